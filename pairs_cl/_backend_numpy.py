@@ -16,10 +16,13 @@ class NumpyBackend:
     description = "numpy (reference)"
 
     def upload_pair(self, a: np.ndarray, b: np.ndarray):
-        return a, b
+        return a.astype(np.float32), b.astype(np.float32)
 
     def velocity_average(self, dense, grid: Grid, radius, kind, sigma):
         return tuple(velocity_average_numpy(d, grid, radius, kind, sigma) for d in dense)
+
+    def median_stats(self, shape, radius):
+        return None  # validate's own numpy reference
 
     def prefilter_pair(self, a, b, kind, shape):
         return prefilter_numpy(a, kind), prefilter_numpy(b, kind)

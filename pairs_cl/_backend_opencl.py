@@ -15,6 +15,7 @@ from .deformation import Deformer, Prefilter
 from .peak import PeakFinder, Peaks
 from .predictor import DensePredictor
 from .runtime import Runtime
+from .validation import MedianStats
 from .windows import Grid
 
 
@@ -47,12 +48,14 @@ class OpenCLBackend:
         return self._pool
 
     def upload_pair(self, a: np.ndarray, b: np.ndarray):
+        """Both frames (any numeric dtype) into the device buffers of their shape, converted
+        to float32 on the way."""
         key = a.shape
         bufs = self._inputs.get(key)
         if bufs is None:
-            bufs = self._inputs[key] = [self.rt.empty(a.nbytes), self.rt.empty(b.nbytes)]
-        self.rt.write(bufs[0], a)
-        self.rt.write(bufs[1], b)
+            bufs = self._inputs[key] = [self.rt.empty(4 * a.size), self.rt.empty(4 * b.size)]
+        self.rt.write_as(bufs[0], a)
+        self.rt.write_as(bufs[1], b)
         return bufs[0], bufs[1]
 
     def velocity_average(self, dense, grid: Grid, radius, kind, sigma):
@@ -60,6 +63,11 @@ class OpenCLBackend:
         plan = self._plan(("vavg", grid, radius, kind, sigma),
                           lambda: VelocityAverager(self.rt, grid, radius, kind, sigma))
         return plan(u, v)
+
+    def median_stats(self, shape, radius):
+        """The validation's neighbourhood medians on the device, for grids of ``shape``."""
+        return self._plan(("median", tuple(shape), radius),
+                          lambda: MedianStats(self.rt, shape, radius))
 
     def prefilter_pair(self, img_a, img_b, kind, shape):
         fa = self._plan(("prefilter", shape, kind, 0), lambda: Prefilter(self.rt, shape, kind))

@@ -143,7 +143,8 @@ class Engine:
         from . import preprocess
 
         t0 = time.perf_counter()
-        a, b = check_pair(frame_a, frame_b)
+        # checked, not converted: the backend converts to float32 on the way to the device
+        a, b = check_pair(frame_a, frame_b, convert=False)
         pre = self.config.preprocess
         raw_shape = a.shape
         if not pre.is_identity or backgrounds is not None:
@@ -237,7 +238,8 @@ class Engine:
             u, v, flags = validate(u, v, ~peaks.valid.reshape(shp), cfg.validation,
                                    ratio=peaks.ratio.reshape(shp),
                                    height=peaks.height.reshape(shp),
-                                   alternatives=alternatives, masked=window_masked)
+                                   alternatives=alternatives, masked=window_masked,
+                                   median_stats=be.median_stats(shp, cfg.validation.radius))
             previous = field
             field = _Field(grid, u, v, flags, peaks, adaptive)
             done = n + 1

@@ -14,19 +14,23 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["as_frame", "check_pair", "read_image", "IMAGE_SUFFIXES"]
+__all__ = ["as_frame", "check_frame", "check_pair", "read_image", "IMAGE_SUFFIXES"]
 
 IMAGE_SUFFIXES = (".tif", ".tiff", ".png", ".bmp", ".jpg", ".jpeg")
 
 
-def as_frame(image, name: str = "frame") -> np.ndarray:
-    """``image`` as a 2-D float32 array (a copy), or an InputError saying what is wrong."""
+def check_frame(image, name: str = "frame") -> np.ndarray:
+    """``image`` as a checked 2-D numeric array, not converted (a view where it can be: no
+    copy of a grey frame is made), or an InputError saying what is wrong.  Colour images
+    become grey float32 (with a warning)."""
     try:
         arr = np.asarray(image)
     except Exception as exc:  # pragma: no cover - exotic array-likes
         raise InputError(f"{name} cannot be read as an array: {exc}") from None
     if arr.dtype == object or not (np.issubdtype(arr.dtype, np.number) or arr.dtype == bool):
         raise InputError(f"{name} must be a numeric image; got dtype {arr.dtype}")
+    if np.issubdtype(arr.dtype, np.complexfloating):
+        raise InputError(f"{name} must be a real image; got dtype {arr.dtype}")
     if arr.ndim == 3 and arr.shape[2] in (3, 4):
         warnings.warn(
             f"{name} is a colour image {arr.shape}; converted to grey (mean of the colour "
@@ -43,21 +47,33 @@ def as_frame(image, name: str = "frame") -> np.ndarray:
         )
     if arr.size == 0:
         raise InputError(f"{name} is empty (shape {arr.shape})")
-    out = arr.astype(np.float32)
-    # integer images cannot hold NaN or inf: only float inputs need the (full-frame) check
-    if np.issubdtype(arr.dtype, np.floating) and not np.all(np.isfinite(out)):
-        bad = int(np.count_nonzero(~np.isfinite(out)))
-        raise InputError(
-            f"{name} holds {bad} NaN or infinite pixel(s); replace them (e.g. with 0) or mask "
-            f"them before processing"
-        )
-    return out
+    # integer images cannot hold NaN or inf: only float inputs need the (full-frame) check,
+    # first as one float64 sum (NaN and inf survive it; float32 values cannot overflow it),
+    # exactly (a temporary mask) only if the sum is not finite
+    if np.issubdtype(arr.dtype, np.floating):
+        with np.errstate(over="ignore", invalid="ignore"):
+            if not np.isfinite(arr.sum(dtype=np.float64)):
+                bad = int(np.count_nonzero(~np.isfinite(arr.astype(np.float32))))
+                if bad:
+                    raise InputError(
+                        f"{name} holds {bad} NaN, infinite or out-of-float32-range pixel(s); "
+                        f"replace them (e.g. with 0) or mask them before processing"
+                    )
+    return arr
 
 
-def check_pair(frame_a, frame_b) -> tuple[np.ndarray, np.ndarray]:
-    """Both frames as float32 2-D arrays of equal shape."""
-    a = as_frame(frame_a, "frame A")
-    b = as_frame(frame_b, "frame B")
+def as_frame(image, name: str = "frame") -> np.ndarray:
+    """``image`` as a 2-D float32 array (a copy), or an InputError saying what is wrong."""
+    arr = check_frame(image, name)
+    return arr.astype(np.float32)
+
+
+def check_pair(frame_a, frame_b, *, convert: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Both frames as 2-D arrays of equal shape: float32 copies, or with ``convert=False``
+    the checked arrays as they are (any numeric dtype; see :func:`check_frame`)."""
+    check = as_frame if convert else check_frame
+    a = check(frame_a, "frame A")
+    b = check(frame_b, "frame B")
     if a.shape != b.shape:
         raise InputError(
             f"frames A and B have different shapes, {a.shape} and {b.shape}; both frames of a "

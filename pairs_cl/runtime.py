@@ -190,6 +190,18 @@ class Runtime:
         """Copy a host array into an existing device buffer (blocking)."""
         self.cl.enqueue_copy(self.queue, buffer, np.ascontiguousarray(array))
 
+    def write_as(self, buffer, array: np.ndarray, dtype=np.float32) -> None:
+        """Write ``array`` converted to ``dtype`` into ``buffer`` (blocking): the buffer is
+        mapped and the conversion writes straight into it, so no converted host copy is
+        made (on a CPU device the map is the buffer's own memory)."""
+        cl = self.cl
+        mapped, _ = cl.enqueue_map_buffer(self.queue, buffer, cl.map_flags.WRITE_INVALIDATE_REGION,
+                                          0, array.shape, dtype)
+        try:
+            np.copyto(mapped, array, casting="unsafe")
+        finally:
+            mapped.base.release(self.queue)
+
 
 def _build_log(exc) -> str:
     # pyopencl puts the per-device build log into the message text

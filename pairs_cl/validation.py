@@ -7,7 +7,9 @@ per component, the norm of both compared with ``threshold``) or classic (``|u - 
 in px).  Rejected vectors may take their second or third correlation peak if that one
 passes the median test against the same neighbourhood; the rest are replaced by the mean
 (or inverse-distance weighted mean) of their valid 3x3 neighbours, sweeping outwards until
-every hole is filled.  The grid is small, so this stage runs on the host.
+every hole is filled.  The grid is small, so this stage runs on the host, but for the
+neighbourhood medians: :class:`MedianStats` runs those on the device (``median.cl``) and
+the numpy functions here are its reference.
 
 Flags (bit mask, per vector): 1 no peak, 2 median test, 4 replaced, 8 peak ratio,
 16 peak height, 32 substituted by another correlation peak, 64 masked.
@@ -31,6 +33,7 @@ __all__ = [
     "normalized_median_residual",
     "validate",
     "replace_outliers",
+    "MedianStats",
 ]
 
 FLAG_NO_PEAK = np.uint8(1)  # blank window or no positive correlation peak
@@ -45,38 +48,100 @@ FLAG_MEANINGS = {1: "no_peak", 2: "median_test", 4: "replaced", 8: "peak_ratio",
 
 
 def _neighbours(a: np.ndarray, radius: int) -> np.ndarray:
-    """(ny, nx, k) stack of each element's neighbours (NaN outside), centre excluded."""
-    ny, nx = a.shape
-    pad = np.full((ny + 2 * radius, nx + 2 * radius), np.nan)
-    pad[radius:radius + ny, radius:radius + nx] = a
-    out = []
-    for dy in range(-radius, radius + 1):
-        for dx in range(-radius, radius + 1):
-            if dy == 0 and dx == 0:
-                continue
-            out.append(pad[radius + dy:radius + dy + ny, radius + dx:radius + dx + nx])
-    return np.stack(out, axis=-1)
+    """(k, ..., ny, nx) stack of the neighbours of each element of ``a`` (..., ny, nx) over
+    its last two axes (NaN outside), centre excluded, in row-major order of the offsets."""
+    *lead, ny, nx = a.shape
+    pad = np.full((*lead, ny + 2 * radius, nx + 2 * radius), np.nan)
+    pad[..., radius:radius + ny, radius:radius + nx] = a
+    offsets = [(dy, dx) for dy in range(-radius, radius + 1) for dx in range(-radius, radius + 1)
+               if dy or dx]
+    out = np.empty((len(offsets), *a.shape))
+    for k, (dy, dx) in enumerate(offsets):
+        out[k] = pad[..., radius + dy:radius + dy + ny, radius + dx:radius + dx + nx]
+    return out
+
+
+# the optimal 19-comparator sorting network of 8 inputs (Knuth, TAOCP vol. 3, 5.3.4): the
+# 3x3 neighbourhood's 8 neighbours sorted by 38 whole-array minimum/maximum operations
+# instead of one small sort per vector
+_NETWORK8 = ((0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7), (0, 1), (2, 3),
+             (4, 5), (6, 7), (2, 4), (3, 5), (1, 4), (3, 6), (1, 2), (3, 4), (5, 6))
+
+
+def _sort0(s: np.ndarray) -> np.ndarray:
+    """``s`` sorted along axis 0 (its rows reused as scratch)."""
+    if s.shape[0] != 8:
+        return np.sort(s, axis=0)
+    rows = list(s)
+    spare = np.empty_like(s[0])
+    for i, j in _NETWORK8:
+        np.minimum(rows[i], rows[j], out=spare)
+        np.maximum(rows[i], rows[j], out=rows[j])
+        rows[i], spare = spare, rows[i]
+    return np.stack(rows)
 
 
 def _nanmedian(stack: np.ndarray) -> np.ndarray:
-    """Median over the last axis ignoring NaN (NaN where all are NaN); sort-based, many
-    times faster than numpy.nanmedian on small stacks."""
-    srt = np.sort(stack, axis=-1)  # NaN sort last
-    cnt = np.sum(~np.isnan(stack), axis=-1)
-    lo = np.clip((cnt - 1) // 2, 0, None)[..., None]
-    hi = np.clip(cnt // 2, 0, None)[..., None]
-    med = 0.5 * (np.take_along_axis(srt, lo, -1) + np.take_along_axis(srt, hi, -1))[..., 0]
+    """Median over axis 0 ignoring NaN (NaN where all are NaN): the missing values become
+    +inf and sort last, the median is taken at the count of the others."""
+    missing = np.isnan(stack)
+    cnt = stack.shape[0] - np.count_nonzero(missing, axis=0)
+    srt = _sort0(np.where(missing, np.inf, stack))
+    lo = np.maximum((cnt - 1) // 2, 0)[None]
+    hi = np.minimum(cnt // 2, stack.shape[0] - 1)[None]
+    med = 0.5 * (np.take_along_axis(srt, lo, 0) + np.take_along_axis(srt, hi, 0))[0]
     return np.where(cnt > 0, med, np.nan)
 
 
 def _median_stats(u, v, radius, valid):
-    """Per vector and component: the neighbours' median and median absolute residual."""
-    out = []
-    for comp in (u, v):
-        nb = _neighbours(np.where(valid, comp, np.nan), radius)
-        med = _nanmedian(nb)
-        out.append((med, _nanmedian(np.abs(nb - med[..., None]))))
-    return out
+    """Per vector and component: the neighbours' median and median absolute residual
+    (both components in one stack)."""
+    nb = _neighbours(np.where(valid, np.stack([u, v]), np.nan), radius)
+    med = _nanmedian(nb)
+    res = _nanmedian(np.abs(nb - med[None]))
+    return [(med[0], res[0]), (med[1], res[1])]
+
+
+class MedianStats:
+    """Plan of ``median.cl``: the neighbours' medians and median absolute residuals of
+    :func:`validate` for one grid shape and radius, on the device (float64 where the
+    device has it, then equal to the numpy reference).
+
+    ``MedianStats(runtime, (ny, nx), radius)(u, v, radius, valid)`` returns the
+    ``[(median u, residual u), (median v, residual v)]`` of ``_median_stats``; vectors that
+    are valid must be finite (:func:`validate` makes them so).
+    """
+
+    LOCAL_SIZE = 64  # fixed work-group size (a new size would trigger a PoCL recompile)
+
+    def __init__(self, runtime, shape, radius: int):
+        self.rt = runtime
+        self.shape = (int(shape[0]), int(shape[1]))
+        self.radius = int(radius)
+        fp64 = "cl_khr_fp64" in runtime.device.extensions
+        self.dtype = np.dtype(np.float64 if fp64 else np.float32)
+        prog = runtime.program("median.cl", {"R": self.radius, "PAIRS_FP64": int(fp64)})
+        self.kernel = runtime.cl.Kernel(prog, "median_stats")
+        n = self.shape[0] * self.shape[1]
+        size = self.dtype.itemsize
+        self._u, self._v = runtime.empty(n * size), runtime.empty(n * size)
+        self._valid = runtime.empty(n)
+        self._out = runtime.empty(4 * n * size)
+        self._global = (-(-n // self.LOCAL_SIZE) * self.LOCAL_SIZE,)
+
+    def __call__(self, u, v, radius, valid):
+        if int(radius) != self.radius or np.shape(u) != self.shape:
+            raise ValueError(f"plan for radius {self.radius} and shape {self.shape}; got "
+                             f"radius {radius} and shape {np.shape(u)}")
+        rt = self.rt
+        rt.write(self._u, np.asarray(u, self.dtype))
+        rt.write(self._v, np.asarray(v, self.dtype))
+        rt.write(self._valid, np.asarray(valid, np.uint8))
+        ny, nx = self.shape
+        self.kernel(rt.queue, self._global, (self.LOCAL_SIZE,), self._u, self._v, self._valid,
+                    np.int32(nx), np.int32(ny), self._out)
+        out = rt.read(self._out, (4, ny, nx), self.dtype).astype(np.float64, copy=False)
+        return [(out[0], out[1]), (out[2], out[3])]
 
 
 def _residual(u, v, stats, method: str, eps: float):
@@ -101,29 +166,39 @@ _DIST_WEIGHTS = {(dy, dx): 1.0 / np.hypot(dy, dx) for dy in (-1, 0, 1) for dx in
 def replace_outliers(u, v, bad, *, weighted: bool = False):
     """Replace the vectors where ``bad`` by the mean (or inverse-distance weighted mean) of
     their valid 3x3 neighbours, sweeping outwards until every hole is filled (an all-bad
-    field becomes zero)."""
+    field becomes zero).  Each sweep fills, from the values before it, every hole (of u or
+    v, NaN included) that has a valid neighbour; only the holes are visited."""
     u = np.where(bad, np.nan, np.asarray(u, float))
     v = np.where(bad, np.nan, np.asarray(v, float))
     if np.all(np.isnan(u)):
         return np.zeros_like(u), np.zeros_like(v)
     order = [(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dy or dx]
     wts = np.array([_DIST_WEIGHTS[o] if weighted else 1.0 for o in order])
+    ody = np.array([o[0] for o in order])[:, None]
+    odx = np.array([o[1] for o in order])[:, None]
+    ny, nx = u.shape
+    uv = np.full((2, ny + 2, nx + 2), np.nan)  # a NaN frame: no neighbours outside
+    uv[0, 1:-1, 1:-1] = u
+    uv[1, 1:-1, 1:-1] = v
+    hy, hx = np.nonzero(np.isnan(u) | np.isnan(v))
+    hy, hx = hy + 1, hx + 1
     for _ in range(max(u.shape) + 1):
-        holes = np.isnan(u)
-        if not holes.any():
+        if hy.size == 0:
             break
-        for comp in (u, v):
-            nb = _neighbours(comp, 1)  # same neighbour order as `order`
-            ok = ~np.isnan(nb)
-            wsum = (ok * wts).sum(axis=-1)
-            mean = np.where(ok, nb, 0.0) @ wts / np.maximum(wsum, 1e-30)
-            fill = holes & (wsum > 0)
-            comp[fill] = mean[fill]
-    return u, v
+        nb = uv[:, hy[None, :] + ody, hx[None, :] + odx]  # (2, 8, holes)
+        ok = ~np.isnan(nb)
+        wsum = np.einsum("k,ckn->cn", wts, ok)
+        mean = np.einsum("k,ckn->cn", wts, np.where(ok, nb, 0.0)) / np.maximum(wsum, 1e-30)
+        cur = uv[:, hy, hx]
+        cur = np.where(np.isnan(cur) & (wsum > 0), mean, cur)
+        uv[:, hy, hx] = cur
+        left = np.isnan(cur).any(axis=0)
+        hy, hx = hy[left], hx[left]
+    return uv[0, 1:-1, 1:-1].copy(), uv[1, 1:-1, 1:-1].copy()
 
 
 def validate(u, v, no_peak, config: ValidationConfig, *, ratio=None, height=None,
-             alternatives=(), masked=None):
+             alternatives=(), masked=None, median_stats=None):
     """Validate a vector field; returns ``(u, v, flags)`` with outliers replaced.
 
     Parameters
@@ -142,6 +217,9 @@ def validate(u, v, no_peak, config: ValidationConfig, *, ratio=None, height=None
         Vectors in masked regions: flagged, excluded from the tests' neighbourhoods and
         filled from their neighbours (so the next pass's predictor stays continuous; the
         engine blanks them in its result).
+    median_stats : callable, optional
+        What computes the median test's neighbourhood statistics: a :class:`MedianStats`
+        plan, or by default the numpy reference.
     """
     u = np.asarray(u, float)
     v = np.asarray(v, float)
@@ -161,7 +239,7 @@ def validate(u, v, no_peak, config: ValidationConfig, *, ratio=None, height=None
         bad |= low
     if config.method != "none":
         good = ~bad & ~masked
-        stats = _median_stats(u, v, config.radius, good)
+        stats = (median_stats or _median_stats)(u, v, config.radius, good)
         r = _residual(u, v, stats, config.method, config.eps)
         outlier = (r > config.threshold) & good
         flags[outlier] |= FLAG_MEDIAN

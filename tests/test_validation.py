@@ -1,5 +1,7 @@
 """Validation: the normalized median test finds planted outliers and replaces them."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -12,6 +14,9 @@ from pairs_cl.validation import (
     FLAG_PEAK_RATIO,
     FLAG_REPLACED,
     FLAG_SUBSTITUTED,
+    MedianStats,
+    _median_stats,
+    _sort0,
     normalized_median_residual,
     replace_outliers,
     validate,
@@ -147,3 +152,66 @@ def test_masked_vectors_are_flagged_and_left_out_of_the_test():
     assert np.all(flags[masked] & FLAG_MASKED)
     assert not np.any(flags[~masked] & FLAG_MEDIAN)
     assert np.all(np.isfinite(ou)) and np.abs(ou - u)[masked].max() < 1.0
+
+
+def test_sorting_network_sorts_every_zero_one_input():
+    # the zero-one principle: a comparator network that sorts all 2^8 0/1 inputs sorts all
+    cases = np.array(list(itertools.product([0.0, 1.0], repeat=8))).T  # (8, 256)
+    assert np.array_equal(_sort0(cases.copy()), np.sort(cases, axis=0))
+
+
+def test_nan_median_of_the_network_matches_numpy():
+    rng = np.random.default_rng(3)
+    u = rng.normal(size=(40, 50))
+    valid = rng.random(u.shape) < 0.3  # some vectors have no valid neighbour
+    (med, res), _ = _median_stats(u, u, 1, valid)
+    nb = np.full((42, 52), np.nan)
+    nb[1:-1, 1:-1] = np.where(valid, u, np.nan)
+    stack = np.stack([nb[1 + dy:41 + dy, 1 + dx:51 + dx] for dy in (-1, 0, 1) for dx in (-1, 0, 1)
+                      if dy or dx])
+    empty = np.all(np.isnan(stack), axis=0)
+    assert empty.any() and (~empty).any()
+    with np.errstate(all="ignore"), pytest.warns(RuntimeWarning):
+        ref = np.nanmedian(stack, axis=0)
+    np.testing.assert_array_equal(med, ref)
+    with np.errstate(all="ignore"), pytest.warns(RuntimeWarning):
+        ref_res = np.nanmedian(np.abs(stack - ref), axis=0)
+    np.testing.assert_array_equal(res, ref_res)
+
+
+@pytest.mark.parametrize("radius", [1, 2, 3])
+@pytest.mark.parametrize("shape", [(1, 1), (1, 6), (9, 4), (37, 41)])
+def test_median_kernel_equals_the_numpy_reference(runtime, radius, shape):
+    rng = np.random.default_rng(radius * 100 + shape[1])
+    u = 5 * rng.normal(size=shape)
+    v = rng.normal(size=shape)
+    valid = rng.random(shape) < 0.7
+    got = MedianStats(runtime, shape, radius)(u, v, radius, valid)
+    ref = _median_stats(u, v, radius, valid)
+    exact = "cl_khr_fp64" in runtime.device.extensions
+    for g_pair, r_pair in zip(got, ref, strict=True):
+        for g, r in zip(g_pair, r_pair, strict=True):
+            np.testing.assert_array_equal(np.isnan(g), np.isnan(r))
+            np.testing.assert_allclose(g, r, rtol=0, atol=0 if exact else 1e-5)
+
+
+def test_validate_with_the_median_kernel_gives_the_numpy_result(runtime):
+    u, v, _, _ = smooth_field()
+    pu, pv, _ = plant(u, v, 0.05)
+    no_peak = np.zeros(u.shape, bool)
+    no_peak[10, 10:14] = True
+    cfg = ValidationConfig()
+    ref = validate(pu, pv, no_peak, cfg)
+    got = validate(pu, pv, no_peak, cfg, median_stats=MedianStats(runtime, u.shape, 1))
+    np.testing.assert_array_equal(got[2], ref[2])
+    np.testing.assert_allclose(got[0], ref[0], atol=1e-12)
+    np.testing.assert_allclose(got[1], ref[1], atol=1e-12)
+
+
+def test_replacement_leaves_the_valid_component_of_a_half_missing_vector():
+    u, v, _, _ = smooth_field(20, 20)
+    u = u.copy()
+    u[5, 5] = np.nan  # only u is missing there
+    ru, rv = replace_outliers(u, v, np.zeros(u.shape, bool))
+    assert np.isfinite(ru[5, 5])
+    assert rv[5, 5] == v[5, 5]
