@@ -24,7 +24,8 @@
  * samples whose taps leave it take the mirrored path, tap by tap.
  *
  * Host defines: H, W (image shape), KIND, ORDER (B-spline degree, 0 otherwise), LOCAL_X
- * (work-group width).  Global size (W rounded up to LOCAL_X, H); one work-item per pixel.
+ * (work-group width).  Global size (W rounded up to LOCAL_X, H); one work-item per pixel
+ * (deform8 below: eight).
  */
 
 #define KIND_CONSTANT 0
@@ -41,6 +42,7 @@
 #ifndef ORDER
 #define ORDER 3
 #endif
+
 
 #if KIND == KIND_CONSTANT
 #define NTAP 1
@@ -147,21 +149,60 @@ inline __attribute__((always_inline)) int mirror_tap(int i, int n)
 #define HSUM(p) ((((p).s0 + (p).s1) + ((p).s2 + (p).s3)) + (((p).s4 + (p).s5) + ((p).s6 + (p).s7)))
 #endif
 
+/* POLY_WEIGHTS(T, t, w): the weights w[0 .. VW-1] (type T: float, or float8 for eight
+ * samples at once) of the polynomial kinds - bilinear, bicubic, B-splines - at the
+ * fraction t in [0, 1); lanes j >= NTAP get 0. */
+#if KIND == KIND_BILINEAR
+#define POLY_WEIGHTS(T, t, w)                                                       \
+    do {                                                                            \
+        (w)[0] = 1.0f - (t);                                                        \
+        (w)[1] = (t);                                                               \
+    } while (0)
+#elif KIND == KIND_BICUBIC
+/* Keys (1981), a = -0.5, at the distances 1 + t, t, 1 - t, 2 - t */
+#define POLY_WEIGHTS(T, t, w)                                                       \
+    do {                                                                            \
+        const T t_ = (t);                                                           \
+        (w)[0] = ((-0.5f * t_ + 1.0f) * t_ - 0.5f) * t_;                            \
+        (w)[1] = (1.5f * t_ - 2.5f) * t_ * t_ + 1.0f;                               \
+        (w)[2] = ((-1.5f * t_ + 2.0f) * t_ + 0.5f) * t_;                            \
+        (w)[3] = (0.5f * t_ - 0.5f) * t_ * t_;                                      \
+    } while (0)
+#elif KIND == KIND_BSPLINE && ORDER == 3
+#define POLY_WEIGHTS(T, t, w)                                                       \
+    do {                                                                            \
+        const T t_ = (t), s_ = 1.0f - t_, t2_ = t_ * t_;                            \
+        (w)[0] = s_ * s_ * s_ * (1.0f / 6.0f);                                      \
+        (w)[1] = (2.0f / 3.0f) + t2_ * (0.5f * t_ - 1.0f);                          \
+        (w)[3] = t2_ * t_ * (1.0f / 6.0f);                                          \
+        (w)[2] = 1.0f - (w)[0] - (w)[1] - (w)[3];                                   \
+    } while (0)
+#elif KIND == KIND_BSPLINE
+/* B-spline of degree ORDER: a[m] = B_d(t + m) by the Cox-de Boor recursion
+ * B_d(x) = (x B_{d-1}(x) + (d + 1 - x) B_{d-1}(x - 1)) / d, tap j gets a[ORDER - j] */
+#define POLY_WEIGHTS(T, t, w)                                                       \
+    do {                                                                            \
+        const T t_ = (t);                                                           \
+        T a_[ORDER + 1];                                                            \
+        a_[0] = 1.0f;                                                               \
+        _Pragma("unroll") for (int d = 1; d <= ORDER; ++d) {                        \
+            const float r_ = 1.0f / (float)d;                                       \
+            a_[d] = (1.0f - t_) * a_[d - 1] * r_;                                   \
+            _Pragma("unroll") for (int m = d - 1; m >= 1; --m)                      \
+                a_[m] = ((t_ + (float)m) * a_[m] + ((float)(d + 1 - m) - t_) * a_[m - 1]) * r_; \
+            a_[0] = t_ * a_[0] * r_;                                                \
+        }                                                                           \
+        _Pragma("unroll") for (int j = 0; j < NTAP; ++j) (w)[j] = a_[ORDER - j];    \
+        _Pragma("unroll") for (int j = NTAP; j < VW; ++j) (w)[j] = 0.0f;            \
+    } while (0)
+#endif
+
 #if KIND != KIND_CONSTANT && KIND != KIND_SIMPLEX
 /* Weights w[0 .. VW-1] of the taps floor(p + SHIFT) + TAP0 + j at the fraction t in [0, 1)
  * (lanes j >= NTAP get 0). */
 inline __attribute__((always_inline)) void weights(const float t, float *w)
 {
-#if KIND == KIND_BILINEAR
-    w[0] = 1.0f - t;
-    w[1] = t;
-#elif KIND == KIND_BICUBIC
-    /* Keys (1981), a = -0.5, at the distances 1 + t, t, 1 - t, 2 - t */
-    w[0] = ((-0.5f * t + 1.0f) * t - 0.5f) * t;
-    w[1] = (1.5f * t - 2.5f) * t * t + 1.0f;
-    w[2] = ((-1.5f * t + 2.0f) * t + 0.5f) * t;
-    w[3] = (0.5f * t - 0.5f) * t * t;
-#elif KIND == KIND_FFT || KIND == KIND_SINC
+#if KIND == KIND_FFT || KIND == KIND_SINC
     /* sin(pi (t - k)) = (-1)^k sin(pi t); s = t - k is exact in float32 */
     const float st = SINPI(t);
     float sum = 0.0f;
@@ -184,29 +225,8 @@ inline __attribute__((always_inline)) void weights(const float t, float *w)
 #pragma unroll
     for (int j = 0; j < 8; ++j) w[j] *= inv;
 #endif
-#elif KIND == KIND_BSPLINE && ORDER == 3
-    const float s = 1.0f - t, t2 = t * t;
-    w[0] = s * s * s * (1.0f / 6.0f);
-    w[1] = (2.0f / 3.0f) + t2 * (0.5f * t - 1.0f);
-    w[3] = t2 * t * (1.0f / 6.0f);
-    w[2] = 1.0f - w[0] - w[1] - w[3];
-#else /* B-spline of degree ORDER: a[m] = B_d(t + m) by the Cox-de Boor recursion
-       * B_d(x) = (x B_{d-1}(x) + (d + 1 - x) B_{d-1}(x - 1)) / d, tap j gets a[ORDER - j] */
-    float a[ORDER + 1];
-    a[0] = 1.0f;
-#pragma unroll
-    for (int d = 1; d <= ORDER; ++d) {
-        const float r = 1.0f / (float)d;
-        a[d] = (1.0f - t) * a[d - 1] * r;
-#pragma unroll
-        for (int m = d - 1; m >= 1; --m)
-            a[m] = ((t + (float)m) * a[m] + ((float)(d + 1 - m) - t) * a[m - 1]) * r;
-        a[0] = t * a[0] * r;
-    }
-#pragma unroll
-    for (int j = 0; j < NTAP; ++j) w[j] = a[ORDER - j];
-#pragma unroll
-    for (int j = NTAP; j < VW; ++j) w[j] = 0.0f;
+#else
+    POLY_WEIGHTS(float, t, w);
 #endif
 }
 #endif
@@ -262,6 +282,8 @@ float sample(__global const float *c, int x, int y, float dx, float dy)
 #endif
 }
 
+/* deform: frame A sampled at (x - u/2, y - v/2) and frame B at (x + u/2, y + v/2) from
+ * the dense predictor u, v; one work-item per pixel (the kinds deform8 does not take) */
 __kernel __attribute__((reqd_work_group_size(LOCAL_X, 1, 1)))
 void deform(__global const float *coef_a, __global const float *coef_b,
             __global const float *u, __global const float *v,
@@ -356,3 +378,163 @@ void dense_predictor(__global const float *cu, __global const float *cv,
         v[y * W + x] = rv;
     }
 }
+
+#if KIND == KIND_BILINEAR || KIND == KIND_BICUBIC || KIND == KIND_BSPLINE
+/* deform8: deform for the polynomial kinds, eight pixels of a row per work-item.
+ *
+ * The taps of eight neighbouring samples overlap: where the integer parts of their
+ * displacements differ by at most 1 (any field smoother than 1/8 px per px), lane l's tap j
+ * along x is column xb + l + sx_l + j with sx_l in {0, 1}, which is lane l of one of two
+ * contiguous float8 loads, and likewise along y; so each sample takes NTAP + 1 rows of
+ * NTAP + 1 vector loads and per-lane selects, the weights computed for all lanes at once.
+ * Blocks that break the rule or touch the border (mirrored taps) and the last, partial
+ * block of a row take the scalar sample() lane by lane.  The sums run along x then y
+ * (sample() goes y then x): the results agree to float32 rounding.
+ *
+ * The predictor comes from the dense fields u, v or, with PRED_ROWS, is finished from the
+ * rows of pairs_cl.predictor.PredictorRows, u = sum_t wy[y, t] tu[iy[y, t], x] over PNTAP
+ * taps (the sums of dense_rows.cl), so the dense fields are never stored.  Every buffer
+ * read by rows of eight (u, v, tu, tv) has 8 floats of padding after its end.
+ * Host defines as for deform plus LOCAL8 (work-group width) and PRED_ROWS, PNTAP.
+ * Global size (ceil(W / 8) rounded up to LOCAL8, H).
+ */
+
+#ifndef PRED_ROWS
+#define PRED_ROWS 0
+#endif
+
+#if PAIRS_POCL
+#define CONVERT_INT8(x) __builtin_convertvector((x), int8)
+#define CONVERT_FLOAT8(x) __builtin_convertvector((x), float8)
+#else
+#define CONVERT_INT8(x) convert_int8(x)
+#define CONVERT_FLOAT8(x) convert_float8(x)
+#endif
+
+/* SPLIT8: SPLIT of eight values, the floor by truncation corrected where it rounded up */
+#if KIND == KIND_BSPLINE && ORDER % 2 == 0
+#define SPLIT8(p, fi, t)                                                            \
+    do {                                                                            \
+        const int8 ti_ = CONVERT_INT8(p);                                           \
+        const float8 tf_ = CONVERT_FLOAT8(ti_);                                     \
+        const int8 up_ = (p) < tf_;                                                 \
+        const float8 th_ = ((p) - (tf_ + CONVERT_FLOAT8(up_))) + 0.5f;              \
+        const int8 ge_ = th_ >= 1.0f;                                               \
+        (fi) = ti_ + up_ - ge_;                                                     \
+        (t) = ge_ ? th_ - 1.0f : th_;                                               \
+    } while (0)
+#else
+#define SPLIT8(p, fi, t)                                                            \
+    do {                                                                            \
+        const int8 ti_ = CONVERT_INT8(p);                                           \
+        const float8 tf_ = CONVERT_FLOAT8(ti_);                                     \
+        const int8 up_ = (p) < tf_;                                                 \
+        (fi) = ti_ + up_;                                                           \
+        (t) = (p) - (tf_ + CONVERT_FLOAT8(up_));                                    \
+    } while (0)
+#endif
+
+inline __attribute__((always_inline)) int hmin8(const int8 v)
+{
+    const int4 a = v.lo < v.hi ? v.lo : v.hi;
+    const int2 b = a.lo < a.hi ? a.lo : a.hi;
+    return b.x < b.y ? b.x : b.y;
+}
+
+inline __attribute__((always_inline)) int hmax8(const int8 v)
+{
+    const int4 a = v.lo > v.hi ? v.lo : v.hi;
+    const int2 b = a.lo > a.hi ? a.lo : a.hi;
+    return b.x > b.y ? b.x : b.y;
+}
+
+#define LANES8(F)                                                                   \
+    F(0, s0) F(1, s1) F(2, s2) F(3, s3) F(4, s4) F(5, s5) F(6, s6) F(7, s7)
+
+/* the interpolant at (x0 + l + dx_l, y + dy_l) for the eight lanes l; xc: the lanes'
+ * columns clamped into the image (the scalar path's pixels) */
+inline __attribute__((always_inline))
+float8 sample8(__global const float *c, const int x0, const int y, const float8 dx,
+               const float8 dy, const int8 xc)
+{
+    int8 kx, ky;
+    float8 tx, ty;
+    SPLIT8(dx, kx, tx);
+    SPLIT8(dy, ky, ty);
+    const int kx0 = hmin8(kx), ky0 = hmin8(ky);
+    const int8 sx = kx - kx0, sy = ky - ky0;
+    const int xb = x0 + kx0 + TAP0, yb = y + ky0 + TAP0;
+    if (hmax8(sx | sy) <= 1 && x0 + 8 <= W && xb >= 0 && xb + NTAP + 8 <= W && yb >= 0 &&
+        yb + NTAP + 1 <= H) {
+        float8 wx[VW], wy[VW];
+        POLY_WEIGHTS(float8, tx, wx);
+        POLY_WEIGHTS(float8, ty, wy);
+        const int8 hx = sx > 0, hy = sy > 0;
+        float8 out = 0.0f, prev = 0.0f;
+#pragma unroll
+        for (int i = 0; i <= NTAP; ++i) {
+            const __global float *q = c + (yb + i) * W + xb;
+            float8 a = LOAD8(q), row = 0.0f;
+#pragma unroll
+            for (int j = 0; j < NTAP; ++j) {
+                const float8 b = LOAD8(q + j + 1);
+                row += wx[j] * (hx ? b : a);
+                a = b;
+            }
+            if (i > 0) out += wy[i - 1] * (hy ? row : prev);
+            prev = row;
+        }
+        return out;
+    }
+    float8 r;
+#define LANE_(l, s) r.s = sample(c, xc.s, y, dx.s, dy.s);
+    LANES8(LANE_)
+#undef LANE_
+    return r;
+}
+
+__kernel __attribute__((reqd_work_group_size(LOCAL8, 1, 1)))
+void deform8(__global const float *coef_a, __global const float *coef_b,
+#if PRED_ROWS
+             __global const float *tu, __global const float *tv,
+             __global const int *iy, __global const float *wy,
+#else
+             __global const float *u, __global const float *v,
+#endif
+             __global float *def_a, __global float *def_b)
+{
+    const int x0 = get_global_id(0) * 8, y = get_global_id(1);
+    if (x0 >= W) return;
+#if PRED_ROWS
+    float8 su = 0.0f, sv = 0.0f;
+#pragma unroll
+    for (int t = 0; t < PNTAP; t++) {
+        const int r = iy[y * PNTAP + t];
+        const float wt = wy[y * PNTAP + t];
+        su += wt * LOAD8(tu + r * W + x0);
+        sv += wt * LOAD8(tv + r * W + x0);
+    }
+#else
+    const float8 su = LOAD8(u + y * W + x0), sv = LOAD8(v + y * W + x0);
+#endif
+    const float8 hu = 0.5f * su, hv = 0.5f * sv;
+    const int8 xs = x0 + (int8)(0, 1, 2, 3, 4, 5, 6, 7);
+    const int8 xc = xs < W ? xs : W - 1;
+    const float8 a = sample8(coef_a, x0, y, -hu, -hv, xc);
+    const float8 b = sample8(coef_b, x0, y, hu, hv, xc);
+    const int p = y * W + x0;
+    if (x0 + 8 <= W) {
+        STORE8(def_a + p, a);
+        STORE8(def_b + p, b);
+    } else {
+        const int n = W - x0;
+#define LANE_(l, s)                                                                 \
+        if (l < n) {                                                                \
+            def_a[p + l] = a.s;                                                     \
+            def_b[p + l] = b.s;                                                     \
+        }
+        LANES8(LANE_)
+#undef LANE_
+    }
+}
+#endif

@@ -33,9 +33,10 @@ class NumpyBackend:
         return (sample_field_numpy(grid, cu, kind, xx, yy).astype(np.float32),
                 sample_field_numpy(grid, cv, kind, xx, yy).astype(np.float32))
 
-    def deform(self, coef_a, coef_b, dense, kind):
-        u, v = dense
-        return deform_numpy(coef_a, u, v, -1.0, kind), deform_numpy(coef_b, u, v, 1.0, kind)
+    def deform(self, coef_a, coef_b, grid: Grid, cu, cv, kind_pred, kind_img, shape):
+        u, v = self.dense_predictor(grid, cu, cv, kind_pred, shape)
+        return (deform_numpy(coef_a, u, v, -1.0, kind_img),
+                deform_numpy(coef_b, u, v, 1.0, kind_img))
 
     def correlate_peaks(self, img_a, img_b, grid, weight, radius, subpixel, *,
                         direct=False, fluid=None, adaptive=None, n_alt=2) -> Peaks:

@@ -11,9 +11,9 @@ import numpy as np
 
 from .averaging import VelocityAverager
 from .correlation import CHUNK_BYTES, Correlator, DirectCorrelator, plane_bytes
-from .deformation import Deformer, Prefilter
+from .deformation import Deformer, Prefilter, takes_rows
 from .peak import PeakFinder, Peaks
-from .predictor import DensePredictor
+from .predictor import DensePredictor, PredictorRows, separable
 from .runtime import Runtime
 from .validation import MedianStats
 from .windows import Grid
@@ -79,9 +79,19 @@ class OpenCLBackend:
         u, v = plan(grid, cu, cv)
         return (u, v, shape)
 
-    def deform(self, coef_a, coef_b, dense, kind):
-        u, v, shape = dense
-        plan = self._plan(("deform", shape, kind), lambda: Deformer(self.rt, shape, kind))
+    def deform(self, coef_a, coef_b, grid: Grid, cu, cv, kind_pred, kind_img, shape):
+        """Both frames deformed along half the predictor of the field (coefficients cu, cv
+        on ``grid``); a separable predictor is finished inside the deform kernel from its
+        rows, the others go through the dense fields."""
+        if separable(kind_pred, cu.shape) and takes_rows(kind_img):
+            rows = self._plan(("rows", shape, kind_pred, grid),
+                              lambda: PredictorRows(self.rt, shape, kind_pred, grid))
+            plan = self._plan(("deform", shape, kind_img, rows.ntap),
+                              lambda: Deformer(self.rt, shape, kind_img, rows.ntap))
+            return plan(coef_a, coef_b, *rows(cu, cv))
+        u, v, _ = self.dense_predictor(grid, cu, cv, kind_pred, shape)
+        plan = self._plan(("deform", shape, kind_img, None),
+                          lambda: Deformer(self.rt, shape, kind_img))
         return plan(coef_a, coef_b, u, v)
 
     def correlate_peaks(self, img_a, img_b, grid: Grid, weight, radius, subpixel, *,

@@ -20,7 +20,8 @@ import numpy as np
 
 from .windows import Grid, window_profile
 
-__all__ = ["velocity_weights", "velocity_average_numpy", "VelocityAverager"]
+__all__ = ["velocity_weights", "velocity_average_numpy", "velocity_average_matrices",
+           "VelocityAverager"]
 
 
 def velocity_weights(centre0: float, radius: float, kind: str, sigma: float = 0.2):
@@ -49,6 +50,39 @@ def velocity_average_numpy(dense: np.ndarray, grid: Grid, radius: float, kind: s
     d = dense[np.clip(py, 0, h - 1)[:, :, None, None], np.clip(px, 0, w - 1)[None, None, :, :]]
     wts = wym[:, :, None, None] * wxm[None, None, :, :]
     return (d * wts).sum(axis=(1, 3)) / np.maximum(wts.sum(axis=(1, 3)), 1e-30)
+
+
+def velocity_average_matrices(old: Grid, new: Grid, kind: str, radius: float,
+                              vkind: str = "tophat", sigma: float = 0.2):
+    """The weighted-average step of a separable predictor as two small matrices.
+
+    The dense predictor of a field on ``old`` with coefficients C (kind ``kind``, see
+    :func:`pairs_cl.predictor.separable`) is ``Ry @ C @ Rx.T``, and the window average
+    around the vectors of ``new`` is separable too (its weights and their normalisation),
+    so the averaged predictor is ``Py @ C @ Px.T`` with ``Py = Ay @ Ry`` (ny_new, ny_old)
+    and ``Px = Ax @ Rx`` (nx_new, nx_old), ``A`` the normalised window weights: the same
+    sums as :func:`velocity_average_numpy` of the dense predictor, in float64, without the
+    dense field.  Returns ``(Py, Px)``.
+    """
+    from .predictor import axis_taps
+
+    h, w = new.image_shape
+
+    def axis(centre0, step_new, n_new, size, origin_old, step_old, n_old):
+        lo, wts = velocity_weights(centre0, radius, vkind, sigma)
+        pix = lo + step_new * np.arange(n_new)[:, None] + np.arange(wts.size)[None, :]
+        wm = np.where((pix >= 0) & (pix < size), wts[None, :], 0.0)
+        wm = wm / np.maximum(wm.sum(axis=1, keepdims=True), 1e-30)
+        idx, tw = axis_taps(kind, np.clip(pix, 0, size - 1).ravel(), origin_old, step_old,
+                            n_old)  # (n_new * k, ntap)
+        rows = np.repeat(np.arange(n_new), wts.size)[:, None] + np.zeros_like(idx)
+        mat = np.zeros((n_new, n_old))
+        np.add.at(mat, (rows, idx), wm.ravel()[:, None] * tw)
+        return mat
+
+    py = axis(new.y[0], new.step[0], new.ny, h, old.y[0], old.step[0], old.ny)
+    px = axis(new.x[0], new.step[1], new.nx, w, old.x[0], old.step[1], old.nx)
+    return py, px
 
 
 LOCAL_SIZE = 64  # fixed work-group size (a new size would trigger a PoCL recompile)

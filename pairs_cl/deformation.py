@@ -349,6 +349,7 @@ def _sample64(coef, py, px, kind: str) -> np.ndarray:
 #: Work-group width of the per-pixel kernels (interpolate.cl).  One fixed size for every
 #: shape: each new work-group size costs PoCL a kernel recompile.
 LOCAL_X = 64
+LOCAL8 = 16  # work-group width of deform8 (eight pixels per work-item)
 #: Lines (rows or columns) filtered by one work-item of prefilter.cl, and the fixed
 #: work-group size of its launches (in work-items).
 _LINES_PER_ITEM = 8
@@ -424,32 +425,55 @@ class Prefilter:
 def _interp_program(runtime, shape, kind_defines: dict[str, int]):
     h, w = shape
     return runtime.program("interpolate.cl", {"H": h, "W": w, "LOCAL_X": LOCAL_X,
-                                              **kind_defines})
+                                              "LOCAL8": LOCAL8, **kind_defines})
+
+
+def takes_rows(kind: str) -> bool:
+    """Whether the image interpolation ``kind`` runs as ``deform8`` (the polynomial kinds:
+    bilinear, bicubic, B-splines), which can finish a separable predictor from its rows."""
+    return _kind(kind).code in (_KIND_BILINEAR, _KIND_BICUBIC, _KIND_BSPLINE)
 
 
 class Deformer:
-    """Both frames resampled along half the dense predictor, on the device
-    (``interpolate.cl``, kernel ``deform``).
+    """Both frames resampled along half the predictor, on the device (``interpolate.cl``:
+    ``deform8`` for the polynomial kinds, ``deform`` for the others).
 
     ``Deformer(runtime, (H, W), kind)(coef_a, coef_b, u, v)`` enqueues one launch and
     returns the plan's two output buffers (float32, (H, W), reused): frame A sampled at
     ``(x - u/2, y - v/2)`` and frame B at ``(x + u/2, y + v/2)``, from the coefficients of
-    :class:`Prefilter` (the images themselves for the kinds without a prefilter).
+    :class:`Prefilter` (the images themselves for the kinds without a prefilter) and the
+    dense predictor's buffers u, v (allocated with :data:`PAD` bytes after their end).
+    With ``predictor_taps=n`` (kinds where :func:`takes_rows`) the plan takes instead the
+    four buffers of a :class:`pairs_cl.predictor.PredictorRows` of an n-tap predictor,
+    ``(coef_a, coef_b, tu, tv, iy, wy)``, and finishes the predictor per pixel itself.
     """
 
-    def __init__(self, runtime, shape, kind: str):
+    PAD = 32  # bytes after the end of a buffer read by rows of eight floats
+
+    def __init__(self, runtime, shape, kind: str, predictor_taps: int | None = None):
         self.rt = runtime
         self.shape = _image_shape(shape)
         self.kind = kind
         h, w = self.shape
-        prog = _interp_program(runtime, self.shape, _kind(kind).defines())
-        self._kernel = runtime.cl.Kernel(prog, "deform")
+        defines = dict(_kind(kind).defines())
+        if takes_rows(kind):
+            defines.update(PRED_ROWS=int(predictor_taps is not None),
+                           PNTAP=int(predictor_taps or 0))
+            name = "deform8"
+            self._global = (_round_up(-(-w // 8), LOCAL8), h)
+            self._local = (LOCAL8, 1)
+        elif predictor_taps is not None:
+            raise ValueError(f"the {kind!r} deformation takes the dense predictor, not rows")
+        else:
+            name = "deform"
+            self._global = (_round_up(w, LOCAL_X), h)
+            self._local = (LOCAL_X, 1)
+        prog = _interp_program(runtime, self.shape, defines)
+        self._kernel = runtime.cl.Kernel(prog, name)
         self._out_a = runtime.empty(4 * h * w)
         self._out_b = runtime.empty(4 * h * w)
-        self._global = (_round_up(w, LOCAL_X), h)
-        self._local = (LOCAL_X, 1)
 
-    def __call__(self, coef_a_buf, coef_b_buf, u_buf, v_buf):
+    def __call__(self, coef_a_buf, coef_b_buf, *predictor_bufs):
         self._kernel(self.rt.queue, self._global, self._local, coef_a_buf, coef_b_buf,
-                     u_buf, v_buf, self._out_a, self._out_b)
+                     *predictor_bufs, self._out_a, self._out_b)
         return self._out_a, self._out_b

@@ -18,11 +18,12 @@ from dataclasses import dataclass
 import numpy as np
 import xarray as xr
 
+from .averaging import velocity_average_matrices
 from .config import PIVConfig
 from .errors import CancelledError, ConfigError, InputError
 from .images import check_pair
 from .peak import Peaks
-from .predictor import grid_coefficients, sample_field_numpy
+from .predictor import grid_coefficients, sample_field_numpy, separable
 from .result import make_dataset
 from .validation import FLAG_MASKED, validate
 from .windows import Grid, make_grid, weighting_window
@@ -216,9 +217,9 @@ class Engine:
                 coef_a, coef_b = coefs[kind_img]
                 cu = grid_coefficients(field.u, kind_pred)
                 cv = grid_coefficients(field.v, kind_pred)
-                dense = be.dense_predictor(field.grid, cu, cv, kind_pred, shape)
-                def_a, def_b = be.deform(coef_a, coef_b, dense, kind_img)
-                pred_u, pred_v = self._predictor_at(i, field.grid, cu, cv, kind_pred, grid, dense)
+                def_a, def_b = be.deform(coef_a, coef_b, field.grid, cu, cv, kind_pred,
+                                         kind_img, shape)
+                pred_u, pred_v = self._predictor_at(i, field.grid, cu, cv, kind_pred, grid, shape)
                 max_d = float(np.max(np.hypot(field.u, field.v)))
             fluid, window_masked = self._fluid(masked, grid, max_d)
             weight = weighting_window(cfg.pass_weighting(i), grid.window,
@@ -283,16 +284,25 @@ class Engine:
         frac = window_mask_fraction(masked, grid)
         return (~m).astype(np.float32), frac > self.config.correlation.mask_threshold
 
-    def _predictor_at(self, index: int, old: Grid, cu, cv, kind, new: Grid, dense):
+    def _predictor_at(self, index: int, old: Grid, cu, cv, kind, new: Grid, shape):
         """The predictor at the new vectors: the interpolant itself (radius 0) or the dense
-        predictor averaged over the pass's velocity window (the weighted-average step)."""
+        predictor averaged over the pass's velocity window (the weighted-average step) -
+        two small matrix products for the separable predictors, the dense field itself
+        for the others."""
         vkind, r = self.config.pass_velocity_window(index)
         if r == 0:
             yy, xx = np.meshgrid(new.y, new.x, indexing="ij")
             return (sample_field_numpy(old, cu, kind, xx, yy),
                     sample_field_numpy(old, cv, kind, xx, yy))
-        return self._backend.velocity_average(dense, new, r, vkind,
-                                              self.config.correlation.gaussian_sigma)
+        sigma = self.config.correlation.gaussian_sigma
+        if separable(kind, old.shape):
+            key = ("vavg", old, new, kind, r, vkind, sigma)
+            if key not in self._cache:
+                self._cache[key] = velocity_average_matrices(old, new, kind, r, vkind, sigma)
+            py, px = self._cache[key]
+            return py @ cu @ px.T, py @ cv @ px.T
+        dense = self._backend.dense_predictor(old, cu, cv, kind, shape)
+        return self._backend.velocity_average(dense, new, r, vkind, sigma)
 
 
 def piv(frame_a, frame_b, config: PIVConfig | str | None = None, *, backend: str = "opencl",

@@ -16,10 +16,11 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from .deformation import _coefficients64, _kind, _sample64
+from .deformation import Deformer, _coefficients64, _kind, _sample64
 from .windows import Grid
 
-__all__ = ["grid_coefficients", "sample_field_numpy", "dense_predictor_numpy", "DensePredictor"]
+__all__ = ["grid_coefficients", "sample_field_numpy", "dense_predictor_numpy", "separable",
+           "axis_taps", "PredictorRows", "DensePredictor"]
 
 
 def grid_coefficients(values: np.ndarray, kind: str) -> np.ndarray:
@@ -74,6 +75,71 @@ def _field_defines(kind: str, shape) -> dict[str, int]:
     return _kind(kind).defines()
 
 
+def separable(kind: str, grid_shape) -> bool:
+    """Whether the interpolant of a grid field of ``grid_shape`` is the tensor product of
+    two axis interpolations (every kind but simplex, on grids of at least 2 x 2): then the
+    dense predictor is ``Ry @ C @ Rx.T`` (:func:`axis_taps`) and runs by rows."""
+    return kind != "simplex" and min(grid_shape) >= 2
+
+
+def axis_taps(kind: str, coords, origin: float, step: float, n: int):
+    """The taps of the interpolation along one grid axis at the pixel coordinates
+    ``coords``: ``(index (N, ntap), weight (N, ntap))`` into the ``n`` grid points
+    ``origin + step * i`` (the grid coordinate clamped to the grid, taps mirrored), so
+    that the interpolant there is ``sum_t weight[:, t] * coef[index[:, t]]``."""
+    from .deformation import _mirror, interpolation_weights
+
+    k = _kind(kind)
+    g = np.clip((np.asarray(coords, float) - origin) / step, 0, n - 1)
+    f = np.floor(g + k.shift)
+    w = interpolation_weights(kind, g + k.shift - f)  # (N, ntap)
+    idx = np.stack([_mirror(f.astype(np.int64) + k.tap0 + j, n) for j in range(k.ntap)], -1)
+    return idx, w
+
+
+class PredictorRows:
+    """The separable dense predictor's first half for one image shape, kind and grid, on
+    the device (``grid_rows`` of ``dense_rows.cl``): the coefficients interpolated along x
+    to every pixel column, ``(ny, W)``, plus the per-pixel-row taps along y.  The kernels
+    ``dense_rows`` and ``deform8`` (with ``PRED_ROWS``) finish the sum per pixel:
+    ``u(x, y) = sum_t wy[y, t] * tu[iy[y, t], x]``."""
+
+    LOCAL_X = 64  # fixed work-group width
+
+    def __init__(self, runtime, shape, kind: str, grid: Grid):
+        from .deformation import _round_up
+
+        self.rt = runtime
+        self.ntap = _kind(kind).ntap
+        self.grid = grid
+        h, w = shape
+        ix, wx = axis_taps(kind, np.arange(w), grid.x[0], grid.step[1], grid.nx)
+        iy, wy = axis_taps(kind, np.arange(h), grid.y[0], grid.step[0], grid.ny)
+        self.ix = runtime.to_device(ix.astype(np.int32))
+        self.wx = runtime.to_device(wx.astype(np.float32))
+        self.iy = runtime.to_device(iy.astype(np.int32))
+        self.wy = runtime.to_device(wy.astype(np.float32))
+        self._cu = runtime.empty(4 * grid.size)
+        self._cv = runtime.empty(4 * grid.size)
+        # zeroed, with the padding deform8 reads past the end of a row of eight
+        pad = Deformer.PAD // 4
+        self.tu = runtime.to_device(np.zeros(grid.ny * w + pad, np.float32), writable=True)
+        self.tv = runtime.to_device(np.zeros(grid.ny * w + pad, np.float32), writable=True)
+        prog = runtime.program("dense_rows.cl", {"NTAP": self.ntap})
+        self._kernel = runtime.cl.Kernel(prog, "grid_rows")
+        self._global = (_round_up(w, self.LOCAL_X), grid.ny)
+        self._w = w
+
+    def __call__(self, cu, cv):
+        """Enqueue the rows of the coefficients (ny, nx); returns ``(tu, tv, iy, wy)``."""
+        self.rt.write(self._cu, np.asarray(cu, np.float32))
+        self.rt.write(self._cv, np.asarray(cv, np.float32))
+        self._kernel(self.rt.queue, self._global, (self.LOCAL_X, 1), self._cu, self._cv,
+                     np.int32(self.grid.nx), np.int32(self._w), self.ix, self.wx, self.tu,
+                     self.tv)
+        return self.tu, self.tv, self.iy, self.wy
+
+
 class DensePredictor:
     """The grid field interpolated to every pixel, on the device (``interpolate.cl``).
 
@@ -91,8 +157,8 @@ class DensePredictor:
         self.kind = kind
         h, w = self.shape
         self._local_x = LOCAL_X
-        self._u = runtime.empty(4 * h * w)
-        self._v = runtime.empty(4 * h * w)
+        self._u = runtime.empty(4 * h * w + Deformer.PAD)  # read by rows of eight
+        self._v = runtime.empty(4 * h * w + Deformer.PAD)
         self._global = (_round_up(w, LOCAL_X), h)
         self._local = (LOCAL_X, 1)
         self._coef_bufs = None
@@ -111,36 +177,18 @@ class DensePredictor:
         return kernel
 
     def _separable(self, grid: Grid, cu, cv):
-        """Separable kinds on grids of at least 2x2: rows along x on the host (ny x W, cheap),
-        then the columns on the device (``dense_rows.cl``) - the same sums as the 2-D
-        kernel in another order, at a quarter (B-spline 3) of its cost."""
-        from .deformation import _mirror, interpolation_weights
-
-        k = _kind(self.kind)
-        h, w = self.shape
+        """Separable kinds on grids of at least 2x2: rows along x, then the columns
+        (``dense_rows.cl``) - the same sums as the 2-D kernel in another order, at a
+        quarter (B-spline 3) of its cost."""
         plan = self._rows.get(grid)
         if plan is None:
-            gy, gx = _grid_coords(grid, np.arange(w, dtype=float), np.arange(h, dtype=float))
-            fx = np.floor(gx + k.shift)
-            fy = np.floor(gy + k.shift)
-            wx = interpolation_weights(self.kind, gx + k.shift - fx)  # (W, ntap)
-            wy = interpolation_weights(self.kind, gy + k.shift - fy)  # (H, ntap)
-            ix = np.stack([_mirror(fx.astype(np.int64) + k.tap0 + j, grid.nx)
-                           for j in range(k.ntap)], -1)
-            iy = np.stack([_mirror(fy.astype(np.int64) + k.tap0 + j, grid.ny)
-                           for j in range(k.ntap)], -1)
-            prog = self.rt.program("dense_rows.cl", {"NTAP": k.ntap})
-            plan = (ix, wx, self.rt.cl.Kernel(prog, "dense_rows"),
-                    self.rt.to_device(iy.astype(np.int32)),
-                    self.rt.to_device(wy.astype(np.float32)),
-                    self.rt.empty(4 * grid.ny * w), self.rt.empty(4 * grid.ny * w))
-            self._rows[grid] = plan
-        ix, wx, kernel, iy_buf, wy_buf, tu_buf, tv_buf = plan
-        for c, buf in ((cu, tu_buf), (cv, tv_buf)):
-            rows = np.einsum("rxt,xt->rx", np.asarray(c, np.float64)[:, ix], wx)
-            self.rt.write(buf, rows.astype(np.float32))
-        kernel(self.rt.queue, self._global, self._local, tu_buf, tv_buf, np.int32(w), iy_buf,
-               wy_buf, self._u, self._v)
+            rows = PredictorRows(self.rt, self.shape, self.kind, grid)
+            prog = self.rt.program("dense_rows.cl", {"NTAP": rows.ntap})
+            plan = self._rows[grid] = (rows, self.rt.cl.Kernel(prog, "dense_rows"))
+        rows, kernel = plan
+        tu, tv, iy, wy = rows(cu, cv)
+        kernel(self.rt.queue, self._global, self._local, tu, tv, np.int32(self.shape[1]), iy,
+               wy, self._u, self._v)
         return self._u, self._v
 
     def __call__(self, grid: Grid, cu, cv):
@@ -149,7 +197,7 @@ class DensePredictor:
         if cu.shape != (grid.ny, grid.nx) or cv.shape != cu.shape:
             raise ValueError(f"coefficients must have the grid's shape {grid.shape}; "
                              f"got {cu.shape} and {cv.shape}")
-        if self.kind != "simplex" and min(cu.shape) >= 2:
+        if separable(self.kind, cu.shape):
             return self._separable(grid, cu, cv)
         if self._coef_bufs is None or self._coef_size < cu.size:
             self._coef_size = cu.size

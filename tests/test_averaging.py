@@ -3,7 +3,12 @@
 import numpy as np
 import pytest
 
-from pairs_cl.averaging import VelocityAverager, velocity_average_numpy
+from pairs_cl.averaging import (
+    VelocityAverager,
+    velocity_average_matrices,
+    velocity_average_numpy,
+)
+from pairs_cl.predictor import dense_predictor_numpy, grid_coefficients
 from pairs_cl.windows import make_grid
 
 
@@ -50,3 +55,22 @@ def test_weighted_window_favours_the_centre():
     bla = velocity_average_numpy(dense, grid, 4, "blackman")[0, 0]
     assert top == pytest.approx(4 / 64)  # 8 x 8 pixels within 4 px of (15.5, 15.5)
     assert bla > 2 * top
+
+
+@pytest.mark.parametrize("kind", ["bilinear", "bicubic", "bspline3", "bspline5", "fft"])
+@pytest.mark.parametrize("radius,vkind", [(4, "tophat"), (6.5, "blackman"), (16, "gaussian")])
+def test_matrices_equal_the_average_of_the_dense_predictor(kind, radius, vkind):
+    # Py @ C @ Px.T against the window average of the dense field itself, for grids whose
+    # window reaches past the image border (radius 16) and an old grid coarser than the new
+    shape = (90, 117)
+    old = make_grid(shape, (32, 32), (16, 16))
+    new = make_grid(shape, (32, 24), (8, 12))
+    rng = np.random.default_rng(5)
+    u = rng.standard_normal(old.shape)
+    c = grid_coefficients(u, kind)
+    py, px = velocity_average_matrices(old, new, kind, radius, vkind)
+    assert py.shape == (new.ny, old.ny) and px.shape == (new.nx, old.nx)
+    dense, _ = dense_predictor_numpy(old, u, u, kind, shape)
+    ref = velocity_average_numpy(dense.astype(np.float64), new, radius, vkind)
+    # the reference's dense field is float32: ~1e-7 of the coefficients
+    np.testing.assert_allclose(py @ c @ px.T, ref, rtol=0, atol=1e-6 * np.abs(c).max())

@@ -162,3 +162,79 @@ def test_shapes_and_kinds_are_checked(runtime):
         Deformer(runtime, (1, 16), "bilinear")
     with pytest.raises(ValueError, match="interpolation"):
         Prefilter(runtime, (16, 16), "cubic")
+
+
+POLY_KINDS = ("bilinear", "bicubic", "bspline2", "bspline3", "bspline4", "bspline5",
+              "bspline6", "bspline7")
+
+
+def _smooth_field(shape, jump=False):
+    """A field smooth enough for deform8's vector path (integer parts of eight neighbours'
+    displacements within 1 px) over most of the image, with large displacements (up to
+    ~5 px, so the fractions take every value); with ``jump`` also a band where u jumps by
+    3.7 px between neighbouring columns, which the vector path must hand to the scalar
+    one."""
+    h, w = shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    u = 2.3 + 2.5 * np.sin(xx / 23.0 + yy / 31.0)
+    v = -1.7 + 2.0 * np.cos(yy / 19.0 - xx / 41.0)
+    if jump:
+        u = np.where((xx > w / 2) & (yy < h / 2), u + 3.7, u)
+    return u.astype(np.float32), v.astype(np.float32)
+
+
+@pytest.mark.parametrize("kind", POLY_KINDS)
+@pytest.mark.parametrize("shape,jump", [((67, 93), True), ((9, 21), False)])
+def test_deform8_matches_the_reference_on_smooth_fields(runtime, kind, shape, jump):
+    # W = 93 and 21 leave a partial block of eight at the end of every row; the 9-row image
+    # is smaller than most samples' taps (all mirrored, the scalar path)
+    a, b = _image(shape, seed=7), _image(shape, seed=8)
+    ca, cb = prefilter_numpy(a, kind), prefilter_numpy(b, kind)
+    u, v = _smooth_field(shape, jump)
+    da, db = _deform(runtime, ca, cb, u, v, kind)
+    scale = max(1.0, float(np.abs(ca).max()), float(np.abs(cb).max()))
+    np.testing.assert_allclose(da, deform_numpy(ca, u, v, -1, kind), rtol=0, atol=2e-6 * scale)
+    np.testing.assert_allclose(db, deform_numpy(cb, u, v, +1, kind), rtol=0, atol=2e-6 * scale)
+
+
+@pytest.mark.parametrize("kind_img,kind_pred", [("bilinear", "bilinear"), ("bilinear", "bspline3"),
+                                               ("bspline3", "bspline3"), ("bspline6", "bicubic")])
+def test_deform8_finishing_the_predictor_from_rows_equals_the_dense_path(runtime, kind_img,
+                                                                          kind_pred):
+    from pairs_cl.predictor import (
+        DensePredictor,
+        PredictorRows,
+        dense_predictor_numpy,
+        grid_coefficients,
+    )
+    from pairs_cl.windows import make_grid
+
+    shape = (72, 101)
+    grid = make_grid(shape, (16, 16), (8, 8))
+    gy, gx = np.meshgrid(grid.y, grid.x, indexing="ij")
+    u = 3.0 * np.sin(gx / 17.0) + 0.5
+    v = 2.0 * np.cos(gy / 13.0) - 1.0
+    cu, cv = grid_coefficients(u, kind_pred), grid_coefficients(v, kind_pred)
+    a, b = _image(shape, seed=9), _image(shape, seed=10)
+    ca, cb = prefilter_numpy(a, kind_img), prefilter_numpy(b, kind_img)
+    rt = runtime
+    bufs = rt.to_device(ca), rt.to_device(cb)
+    rows = PredictorRows(rt, shape, kind_pred, grid)
+    fused = Deformer(rt, shape, kind_img, rows.ntap)(*bufs, *rows(cu, cv))
+    fused = [rt.read(x, shape) for x in fused]
+    du, dv = DensePredictor(rt, shape, kind_pred)(grid, cu, cv)
+    dense = [rt.read(x, shape) for x in Deformer(rt, shape, kind_img)(*bufs, du, dv)]
+    for f, d in zip(fused, dense, strict=True):
+        np.testing.assert_allclose(f, d, rtol=0, atol=1e-6)
+    # and against the numpy references of both stages
+    ru, rv = dense_predictor_numpy(grid, u, v, kind_pred, shape)
+    scale = max(1.0, float(np.abs(ca).max()))
+    np.testing.assert_allclose(fused[0], deform_numpy(ca, ru, rv, -1, kind_img), rtol=0,
+                               atol=5e-6 * scale)
+    np.testing.assert_allclose(fused[1], deform_numpy(cb, ru, rv, +1, kind_img), rtol=0,
+                               atol=5e-6 * scale)
+
+
+def test_rows_of_the_predictor_are_refused_by_the_scalar_kinds(runtime):
+    with pytest.raises(ValueError, match="dense predictor"):
+        Deformer(runtime, (32, 32), "fft", 4)
