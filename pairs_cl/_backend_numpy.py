@@ -24,7 +24,7 @@ class NumpyBackend:
     def median_stats(self, shape, radius):
         return None  # validate's own numpy reference
 
-    def prefilter_pair(self, a, b, kind, shape):
+    def prefilter_pair(self, a, b, kind, shape, *, in_place=False):
         return prefilter_numpy(a, kind), prefilter_numpy(b, kind)
 
     def dense_predictor(self, grid: Grid, cu, cv, kind, shape):

@@ -69,9 +69,13 @@ class OpenCLBackend:
         return self._plan(("median", tuple(shape), radius),
                           lambda: MedianStats(self.rt, shape, radius))
 
-    def prefilter_pair(self, img_a, img_b, kind, shape):
-        fa = self._plan(("prefilter", shape, kind, 0), lambda: Prefilter(self.rt, shape, kind))
-        fb = self._plan(("prefilter", shape, kind, 1), lambda: Prefilter(self.rt, shape, kind))
+    def prefilter_pair(self, img_a, img_b, kind, shape, *, in_place=False):
+        """Both frames' coefficients; ``in_place`` overwrites the frames with them (when the
+        pair needs no other interpolation of the raw frames: 128 MB less at 16 MPx)."""
+        fa = self._plan(("prefilter", shape, kind, 0, in_place),
+                        lambda: Prefilter(self.rt, shape, kind, in_place=in_place))
+        fb = self._plan(("prefilter", shape, kind, 1, in_place),
+                        lambda: Prefilter(self.rt, shape, kind, in_place=in_place))
         return fa(img_a), fb(img_b)
 
     def dense_predictor(self, grid: Grid, cu, cv, kind, shape):

@@ -391,13 +391,15 @@ class Prefilter:
     buffer (float32, (H, W), reused, so overwritten by the next call) holding the
     B-spline coefficients of degree N for ``kind='bsplineN'``; for the kinds without a
     prefilter the image buffer itself is returned unchanged.  The input buffer is never
-    modified.
+    modified, unless ``in_place``: then the coefficients replace the image in its own
+    buffer (the plan holds no buffer; for when the image is not needed afterwards).
     """
 
-    def __init__(self, runtime, shape, kind: str):
+    def __init__(self, runtime, shape, kind: str, *, in_place: bool = False):
         self.rt = runtime
         self.shape = _image_shape(shape)
         self.kind = kind
+        self.in_place = bool(in_place)
         k = _kind(kind)
         self.order = k.order
         if not k.prefiltered:
@@ -407,7 +409,7 @@ class Prefilter:
         # own kernel objects: a plan's arguments never clash with another plan's
         self._rows = runtime.cl.Kernel(prog, "prefilter_rows")
         self._cols = runtime.cl.Kernel(prog, "prefilter_cols")
-        self._coef = runtime.empty(4 * h * w)
+        self._coef = None if self.in_place else runtime.empty(4 * h * w)
         loc = _PREFILTER_LOCAL
         self._g_rows = (_round_up(-(-h // _LINES_PER_ITEM), loc),)
         self._g_cols = (_round_up(-(-w // _LINES_PER_ITEM), loc),)
@@ -417,15 +419,22 @@ class Prefilter:
         if self.order < 2:
             return image_buf
         q = self.rt.queue
-        self._rows(q, self._g_rows, self._local, image_buf, self._coef)
-        self._cols(q, self._g_cols, self._local, self._coef)
-        return self._coef
+        out = image_buf if self.in_place else self._coef  # the row pass allows src == dst
+        self._rows(q, self._g_rows, self._local, image_buf, out)
+        self._cols(q, self._g_cols, self._local, out)
+        return out
 
 
 def _interp_program(runtime, shape, kind_defines: dict[str, int]):
     h, w = shape
     return runtime.program("interpolate.cl", {"H": h, "W": w, "LOCAL_X": LOCAL_X,
                                               "LOCAL8": LOCAL8, **kind_defines})
+
+
+def interpolation_prefiltered(kind: str) -> bool:
+    """Whether the interpolation ``kind`` samples prefiltered coefficients (the B-splines
+    of degree 2 and more) rather than the image itself."""
+    return _kind(kind).prefiltered
 
 
 def takes_rows(kind: str) -> bool:

@@ -20,6 +20,7 @@ import xarray as xr
 
 from .averaging import velocity_average_matrices
 from .config import PIVConfig
+from .deformation import interpolation_prefiltered
 from .errors import CancelledError, ConfigError, InputError
 from .images import check_pair
 from .peak import Peaks
@@ -201,6 +202,10 @@ class Engine:
         schedule = cfg.pass_schedule()
         total = len(schedule)
         done = 0
+        # the raw frames serve the first pass and every later pass's interpolation: when
+        # the later passes all use one prefiltered kind, its coefficients replace them
+        kinds = {cfg.deformation.image_interpolation_of(n, total) for n in range(1, total)}
+        in_place = len(kinds) == 1 and interpolation_prefiltered(next(iter(kinds)))
         for n, i in enumerate(schedule):
             p, grid = cfg.passes[i], grids[i]
             if cancel is not None and cancel.is_set():
@@ -213,7 +218,8 @@ class Engine:
             else:
                 kind_img = cfg.deformation.image_interpolation_of(n, total)
                 if kind_img not in coefs:
-                    coefs[kind_img] = be.prefilter_pair(img_a, img_b, kind_img, shape)
+                    coefs[kind_img] = be.prefilter_pair(img_a, img_b, kind_img, shape,
+                                                        in_place=in_place)
                 coef_a, coef_b = coefs[kind_img]
                 cu = grid_coefficients(field.u, kind_pred)
                 cv = grid_coefficients(field.v, kind_pred)

@@ -238,3 +238,15 @@ def test_deform8_finishing_the_predictor_from_rows_equals_the_dense_path(runtime
 def test_rows_of_the_predictor_are_refused_by_the_scalar_kinds(runtime):
     with pytest.raises(ValueError, match="dense predictor"):
         Deformer(runtime, (32, 32), "fft", 4)
+
+
+@pytest.mark.parametrize("order", [2, 3, 7])
+@pytest.mark.parametrize("shape", [(37, 53), (17, 8)])
+def test_prefilter_in_place_replaces_the_image_by_its_coefficients(runtime, order, shape):
+    img = _image(shape, seed=12)
+    buf = runtime.to_device(img, writable=True)
+    out = Prefilter(runtime, shape, f"bspline{order}", in_place=True)(buf)
+    assert out is buf
+    ref = prefilter_numpy(img, f"bspline{order}")
+    np.testing.assert_allclose(runtime.read(buf, shape), ref, rtol=0,
+                               atol=1e-6 * max(2.0, np.abs(ref).max()))
