@@ -189,6 +189,18 @@ def run_json(args_list: list[str], out: Path, timeout: float) -> dict:
     return d
 
 
+def run_extras(pairs: dict, out: Path, timeout: float) -> dict:
+    """pairs-cl's correlation GFLOP/s and stage times for every size of ``pairs``."""
+    extras: dict = {"gflops": {}, "stages": {}}
+    for k, path in pairs.items():
+        print(f"pairs-cl correlation GFLOP/s and stage times, {k}", flush=True)
+        extras["gflops"][k] = run_json(["--gflops", "--pair", str(path), "--repeats", "7"],
+                                       out / "gflops.json", timeout)
+        extras["stages"][k] = run_json(["--stages", "--pair", str(path), "--repeats", "3"],
+                                       out / "stages.json", timeout)
+    return extras
+
+
 # -- coordinate check ----------------------------------------------------------------------
 def check_offsets(out: Path, tools, timeout: float) -> dict:
     """Fit, for every tool, the offset that best aligns its vectors with sinusoidal fields
@@ -312,13 +324,14 @@ def report(results: dict, extras: dict, meta: dict) -> str:
             labels = sorted({k.split("|", 1)[1] for k in st["stages"]})
             lines += [f"{size} (total {1e3 * st['total']:.0f} ms):", "",
                       "| stage | " + " | ".join(f"pass {i + 1} {p}" for i, p in enumerate(passes))
-                      + " | all |", "|---|" + "---|" * (len(passes) + 1)]
+                      + " | after | all |", "|---|" + "---|" * (len(passes) + 2)]
             for lab in labels:
-                vals = [st["stages"].get(f"{i}|{lab}", 0.0) for i in range(len(passes))]
+                vals = [st["stages"].get(f"{i}|{lab}", 0.0) for i in range(len(passes) + 1)]
                 lines.append(f"| {lab} | " + " | ".join(f"{1e3 * v:.1f}" for v in vals)
                              + f" | {1e3 * sum(vals):.1f} |")
             tot = sum(st["stages"].values())
-            lines.append(f"| other (host, Python) | | | | | {1e3 * (st['total'] - tot):.1f} |")
+            lines.append("| other (host, Python) |" + " |" * (len(passes) + 1)
+                         + f" {1e3 * (st['total'] - tot):.1f} |")
             lines.append("")
     if extras.get("offsets"):
         lines += ["", "Coordinate check (offset that best aligns each tool's vectors with "
@@ -351,7 +364,23 @@ def main(argv=None):
     p.add_argument("--out-dir", type=Path, default=HERE / "out")
     p.add_argument("--report", type=Path, metavar="RESULTS_JSON",
                    help="only print the report of an earlier run's results.json")
+    p.add_argument("--extras-for", type=Path, metavar="RESULTS_JSON",
+                   help="rerun only pairs-cl's extras (GFLOP/s, stage times) for the sizes of "
+                        "an earlier run's results.json and rewrite that run's report")
     args = p.parse_args(argv)
+    if args.extras_for:
+        with open(args.extras_for) as f:
+            d = json.load(f)
+        out = args.out_dir
+        pairs = {k: pair_file(side_of(float(k.split()[0])), args.seed, out) for k in d["results"]}
+        d["extras"].update(run_extras(pairs, out, args.timeout))
+        d["meta"]["extras_date"] = time.strftime("%Y-%m-%d %H:%M")
+        text = report(d["results"], d["extras"], d["meta"])
+        print(text, end="")
+        (out / "results.md").write_text(text)
+        with open(out / "results.json", "w") as f:
+            json.dump(d, f, indent=1, default=float)
+        return
     if args.report:
         with open(args.report) as f:
             d = json.load(f)
@@ -409,13 +438,7 @@ def main(argv=None):
 
     extras: dict = {}
     if not args.no_extras:
-        extras["gflops"], extras["stages"] = {}, {}
-        for k in sizes:
-            print(f"pairs-cl correlation GFLOP/s and stage times, {k}", flush=True)
-            extras["gflops"][k] = run_json(["--gflops", "--pair", str(pairs[k]), "--repeats",
-                                            "7"], out / "gflops.json", args.timeout)
-            extras["stages"][k] = run_json(["--stages", "--pair", str(pairs[k]), "--repeats",
-                                            "3"], out / "stages.json", args.timeout)
+        extras.update(run_extras(pairs, out, args.timeout))
     if args.check_offsets:
         print("coordinate check on sinusoidal fields", flush=True)
         extras["offsets"] = check_offsets(out, tools, args.timeout)

@@ -99,11 +99,13 @@ def run_stages(args, a, b):
         (be, "prefilter_pair", "B-spline prefilter"),
         (engine_mod, "grid_coefficients", "predictor coefficients (host)"),
         (be, "dense_predictor", "dense predictor"),
-        (be, "deform", "deform"),
-        (be, "velocity_average", "velocity average"),
+        (be, "deform", "deform (incl. predictor)"),
+        (engine_mod.Engine, "_predictor_at", "predictor at the vectors"),
         (corr_mod.Correlator, "__call__", "correlate (FFT)"),
-        (peak_mod.PeakFinder, "__call__", "peaks + read back"),
-        (engine_mod, "validate", "validation (host)"),
+        (peak_mod.PeakFinder, "enqueue", "peaks"),
+        (peak_mod.PeakFinder, "read", "peaks read-back"),
+        (engine_mod, "validate", "validation (medians on the device)"),
+        (engine_mod, "make_dataset", "result dataset"),
     ):
         if st.wrap(owner, attr, label):
             wrapped.append(label)
@@ -144,13 +146,18 @@ def run_gflops(args, a, b):
     for w, s in ((64, 32), (32, 16), (32, 8)):
         grid = make_grid(a.shape, (w, w), (s, s))
         c = Correlator(rt, grid, weighting_window("blackman", (w, w)))
-        c(ia, ib)
-        rt.queue.finish()  # build + first launch
+
+        def whole_grid(c=c, grid=grid):
+            # one launch per chunk of windows through the same plane buffers, as the engine
+            for first in range(0, grid.size, c.chunk):
+                c(ia, ib, first=first)
+            rt.queue.finish()
+
+        whole_grid()  # build + first launch
         times = []
         for _ in range(max(3, args.repeats)):
             t0 = time.perf_counter()
-            c(ia, ib)
-            rt.queue.finish()
+            whole_grid()
             times.append(time.perf_counter() - t0)
         n = w * w
         flops = grid.size * (2 * 5 * n * np.log2(n) + 6 * n)

@@ -25,6 +25,9 @@ def pair():
     ((32, 32), (16, 16), "blackman"),
     ((16, 32), (8, 16), "tophat"),
     ((64, 64), (32, 32), "blackman"),
+    ((8, 8), (8, 8), "hann"),
+    ((128, 128), (32, 64), "blackman"),
+    ((64, 128), (32, 64), "tophat"),
 ])
 def test_kernel_matches_numpy(runtime, pair, window, step, weighting):
     a, b = pair
@@ -37,6 +40,23 @@ def test_kernel_matches_numpy(runtime, pair, window, step, weighting):
     assert got.shape == ref.shape
     # normalised planes are <= 1; float32 FFTs of 4096 terms agree to ~1e-6 absolute
     np.testing.assert_allclose(got, ref, atol=2e-5)
+
+
+@pytest.mark.slow
+def test_kernel_matches_numpy_with_the_largest_windows(runtime):
+    # 256 x 256 windows (the largest a pass takes): a cold build costs PoCL ~30 s
+    p = synthetic.make_pair((320, 288), synthetic.Uniform(7.4, -11.2), seed=12)
+    a, b = p.frame_a.astype(np.float32), p.frame_b.astype(np.float32)
+    grid = make_grid(a.shape, (256, 256), (64, 32))
+    w = weighting_window("blackman", (256, 256))
+    ref = correlate_numpy(a, b, grid, w)
+    corr = Correlator(runtime, grid, w)
+    corr(runtime.to_device(a), runtime.to_device(b))
+    # float32 FFTs of 65536 terms: measured 3.4e-5 absolute on normalised planes
+    np.testing.assert_allclose(corr.planes_to_numpy(), ref, atol=5e-5)
+    peaks = find_peaks_numpy(ref, (64, 64))
+    np.testing.assert_allclose(peaks.dx, 7.4, atol=0.1)
+    np.testing.assert_allclose(peaks.dy, -11.2, atol=0.1)
 
 
 def test_peak_at_known_integer_shift():
