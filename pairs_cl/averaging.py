@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy import sparse
 
 from .windows import Grid, window_profile
 
@@ -62,7 +63,7 @@ def velocity_average_matrices(old: Grid, new: Grid, kind: str, radius: float,
     so the averaged predictor is ``Py @ C @ Px.T`` with ``Py = Ay @ Ry`` (ny_new, ny_old)
     and ``Px = Ax @ Rx`` (nx_new, nx_old), ``A`` the normalised window weights: the same
     sums as :func:`velocity_average_numpy` of the dense predictor, in float64, without the
-    dense field.  Returns ``(Py, Px)``.
+    dense field.  Returns ``(Py, Px)`` as scipy CSR matrices (duplicate entries summed).
     """
     from .predictor import axis_taps
 
@@ -76,9 +77,11 @@ def velocity_average_matrices(old: Grid, new: Grid, kind: str, radius: float,
         idx, tw = axis_taps(kind, np.clip(pix, 0, size - 1).ravel(), origin_old, step_old,
                             n_old)  # (n_new * k, ntap)
         rows = np.repeat(np.arange(n_new), wts.size)[:, None] + np.zeros_like(idx)
-        mat = np.zeros((n_new, n_old))
-        np.add.at(mat, (rows, idx), wm.ravel()[:, None] * tw)
-        return mat
+        # sparse (a few grid points per row): its products run in scipy's own loops, not in
+        # a threaded BLAS, whose threads would wait for the cores PoCL's workers hold
+        # (a 125 x 125 dense product took 5 ms there instead of 0.15 ms)
+        vals = (wm.ravel()[:, None] * tw).ravel()
+        return sparse.csr_matrix((vals, (rows.ravel(), idx.ravel())), shape=(n_new, n_old))
 
     py = axis(new.y[0], new.step[0], new.ny, h, old.y[0], old.step[0], old.ny)
     px = axis(new.x[0], new.step[1], new.nx, w, old.x[0], old.step[1], old.nx)

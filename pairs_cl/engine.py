@@ -305,8 +305,8 @@ class Engine:
             key = ("vavg", old, new, kind, r, vkind, sigma)
             if key not in self._cache:
                 self._cache[key] = velocity_average_matrices(old, new, kind, r, vkind, sigma)
-            py, px = self._cache[key]
-            return py @ cu @ px.T, py @ cv @ px.T
+            py, px = self._cache[key]  # sparse
+            return (px @ (py @ cu).T).T, (px @ (py @ cv).T).T
         dense = self._backend.dense_predictor(old, cu, cv, kind, shape)
         return self._backend.velocity_average(dense, new, r, vkind, sigma)
 

@@ -73,4 +73,4 @@ def test_matrices_equal_the_average_of_the_dense_predictor(kind, radius, vkind):
     dense, _ = dense_predictor_numpy(old, u, u, kind, shape)
     ref = velocity_average_numpy(dense.astype(np.float64), new, radius, vkind)
     # the reference's dense field is float32: ~1e-7 of the coefficients
-    np.testing.assert_allclose(py @ c @ px.T, ref, rtol=0, atol=1e-6 * np.abs(c).max())
+    np.testing.assert_allclose((px @ (py @ c).T).T, ref, rtol=0, atol=1e-6 * np.abs(c).max())
