@@ -8,8 +8,10 @@ window of the correlation family (:func:`pairs_cl.windows.window_profile`, its e
 the predictor over a window like the correlation's keeps the iteration from amplifying
 small-scale noise (Astarita 2007).
 
-:func:`velocity_average_numpy` is the reference; :class:`VelocityAverager` runs
-``velocity_average.cl``.
+:func:`velocity_average_numpy` is the reference; the engine uses
+:func:`velocity_average_matrices` (two small sparse matrices, no dense field) for the
+separable predictors and :class:`VelocityAverager` (``velocity_average.cl``, on the dense
+field) for the simplex one.
 """
 
 from __future__ import annotations
