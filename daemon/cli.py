@@ -140,6 +140,9 @@ def _cmd_start(args) -> int:
         cmd.append("--no-resume")
     env = dict(os.environ)
     env.pop(KEY_ENV, None)
+    # the daemon's host code shares the cores with PoCL's workers: a threaded BLAS would
+    # spin its threads on them (docs/opencl.md); an explicit setting of the user's wins
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
     if args.key is not None:
         env[KEY_ENV] = args.key  # through the environment, not the command line
     # a short-lived launcher starts the daemon in its own session and exits, so the daemon

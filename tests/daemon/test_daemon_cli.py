@@ -130,6 +130,12 @@ def detached(tmp_path, data_dir, capsys):
 def test_end_to_end_daemon_process(detached, data_dir, capsys):
     conn = detached("--backend", "fake")
     assert os.stat(conn).st_mode & 0o777 == 0o600
+    environ = f"/proc/{json.loads(conn.read_text())['pid']}/environ"
+    if os.path.exists(environ):  # Linux: BLAS kept to one thread unless the user set it
+        with open(environ, "rb") as f:
+            env = dict(kv.split(b"=", 1) for kv in f.read().split(b"\0") if b"=" in kv)
+        want = os.environ.get("OPENBLAS_NUM_THREADS", "1").encode()
+        assert env.get(b"OPENBLAS_NUM_THREADS") == want
     code, out, err = run(["daemon", "status", "--connection", str(conn)], capsys)
     assert code == 0 and "idle" in out
     code, out, err = run(["submit", str(data_dir / "a0.tif"), str(data_dir / "b0.tif"),
