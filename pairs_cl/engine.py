@@ -242,11 +242,13 @@ class Engine:
             v = pred_v + peaks.dy.reshape(shp)
             alternatives = [(pred_u + peaks.alt_dx[:, j].reshape(shp),
                              pred_v + peaks.alt_dy[:, j].reshape(shp)) for j in range(2)]
+            medians = (be.median_stats(shp, cfg.validation.radius)
+                       if cfg.validation.method != "none" else None)
             u, v, flags = validate(u, v, ~peaks.valid.reshape(shp), cfg.validation,
                                    ratio=peaks.ratio.reshape(shp),
                                    height=peaks.height.reshape(shp),
                                    alternatives=alternatives, masked=window_masked,
-                                   median_stats=be.median_stats(shp, cfg.validation.radius))
+                                   median_stats=medians)
             previous = field
             field = _Field(grid, u, v, flags, peaks, adaptive)
             done = n + 1

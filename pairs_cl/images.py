@@ -48,17 +48,18 @@ def check_frame(image, name: str = "frame") -> np.ndarray:
     if arr.size == 0:
         raise InputError(f"{name} is empty (shape {arr.shape})")
     # integer images cannot hold NaN or inf: only float inputs need the (full-frame) check,
-    # first as one float64 sum (NaN and inf survive it; float32 values cannot overflow it),
-    # exactly (a temporary mask) only if the sum is not finite
+    # first by their extremes (NaN propagates through min/max; no temporary the size of the
+    # frame), exactly (a temporary mask) only if one of them is not a finite float32
     if np.issubdtype(arr.dtype, np.floating):
-        with np.errstate(over="ignore", invalid="ignore"):
-            if not np.isfinite(arr.sum(dtype=np.float64)):
+        big = float(np.finfo(np.float32).max)
+        lo, hi = float(arr.min()), float(arr.max())
+        if not (-big <= lo and hi <= big):  # False for NaN too
+            with np.errstate(over="ignore", invalid="ignore"):
                 bad = int(np.count_nonzero(~np.isfinite(arr.astype(np.float32))))
-                if bad:
-                    raise InputError(
-                        f"{name} holds {bad} NaN, infinite or out-of-float32-range pixel(s); "
-                        f"replace them (e.g. with 0) or mask them before processing"
-                    )
+            raise InputError(
+                f"{name} holds {bad} NaN, infinite or out-of-float32-range pixel(s); "
+                f"replace them (e.g. with 0) or mask them before processing"
+            )
     return arr
 
 

@@ -34,10 +34,15 @@ def grid_coefficients(values: np.ndarray, kind: str) -> np.ndarray:
     return values
 
 
+def _axis_coord(coords, origin: float, step: float, n: int):
+    """Grid coordinate of pixel coordinates along one axis, clamped to the n grid points
+    (the field continues with its edge values outside the grid)."""
+    return np.clip((np.asarray(coords, float) - origin) / step, 0, n - 1)
+
+
 def _grid_coords(grid: Grid, x, y):
-    gx = (np.asarray(x, float) - grid.x[0]) / grid.step[1]
-    gy = (np.asarray(y, float) - grid.y[0]) / grid.step[0]
-    return np.clip(gy, 0, grid.ny - 1), np.clip(gx, 0, grid.nx - 1)
+    return (_axis_coord(y, grid.y[0], grid.step[0], grid.ny),
+            _axis_coord(x, grid.x[0], grid.step[1], grid.nx))
 
 
 def sample_field_numpy(grid: Grid, coef: np.ndarray, kind: str, x, y) -> np.ndarray:
@@ -90,7 +95,7 @@ def axis_taps(kind: str, coords, origin: float, step: float, n: int):
     from .deformation import _mirror, interpolation_weights
 
     k = _kind(kind)
-    g = np.clip((np.asarray(coords, float) - origin) / step, 0, n - 1)
+    g = _axis_coord(coords, origin, step, n)
     f = np.floor(g + k.shift)
     w = interpolation_weights(kind, g + k.shift - f)  # (N, ntap)
     idx = np.stack([_mirror(f.astype(np.int64) + k.tap0 + j, n) for j in range(k.ntap)], -1)

@@ -58,3 +58,13 @@ def test_unreadable_files(tmp_path):
     junk.write_bytes(b"not an image")
     with pytest.raises(InputError, match="cannot read image"):
         read_image(junk)
+
+
+@pytest.mark.parametrize("bad", [np.inf, -np.inf, 1e300, -4e38])
+def test_values_float32_cannot_hold_are_refused_unconverted(bad):
+    # the engine checks frames without converting them: a finite float64 beyond float32's
+    # range would otherwise reach the device as inf
+    a = np.zeros((32, 32))
+    a[5, 7] = bad
+    with pytest.raises(InputError, match="1 NaN, infinite or out-of-float32-range"):
+        check_pair(a, a, convert=False)
