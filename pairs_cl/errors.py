@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-__all__ = ["PairsError", "ConfigError", "InputError", "CancelledError"]
+__all__ = ["PairsError", "ConfigError", "InputError", "CancelledError", "DeviceError",
+           "NoDeviceError", "KernelBuildError", "DeviceMemoryError"]
 
 
 class PairsError(Exception):
@@ -20,3 +21,22 @@ class InputError(PairsError, ValueError):
 
 class CancelledError(PairsError):
     """Processing was cancelled (raised between passes when the cancel event is set)."""
+
+
+class DeviceError(PairsError, RuntimeError):
+    """The OpenCL device could not do the work (not a mistake in the user's input)."""
+
+
+class NoDeviceError(DeviceError):
+    """No OpenCL platform or device matches (the message lists what exists and how to
+    choose one with ``PAIRS_CL_DEVICE``)."""
+
+
+class KernelBuildError(DeviceError):
+    """An OpenCL program failed to build; the message carries the device and the build
+    log."""
+
+
+class DeviceMemoryError(DeviceError, MemoryError):
+    """The device ran out of memory for a buffer (the message says how much was asked and
+    what to reduce)."""
