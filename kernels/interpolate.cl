@@ -1,7 +1,7 @@
 /* interpolate.cl: the interpolation kinds of pairs-cl and the two per-pixel kernels that
  * sample them: deform (both frames resampled along half the dense predictor) and
  * dense_predictor (the vector field of a grid interpolated to every pixel).  One
- * definition of each kind serves both, as pairs_cl.deformation documents them:
+ * definition of each kind serves both, as pairs_cl.interpolation documents them:
  *
  *   KIND_BILINEAR  2 taps, (1 - t, t)
  *   KIND_BICUBIC   Keys cubic convolution a = -0.5, taps floor-1 .. floor+2

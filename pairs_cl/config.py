@@ -24,6 +24,7 @@ from typing import Any
 
 import tomllib
 
+from . import registry
 from .errors import ConfigError
 
 __all__ = [
@@ -44,19 +45,17 @@ SCHEMA_VERSION = 1
 
 #: Correlation weighting windows (applied as sqrt to both frames, so that the effective
 #: weight of the displacement in a window is the named window itself).
-WEIGHTINGS = ("tophat", "tophat_reduced", "blackman", "blackman_harris3", "blackman_harris4",
-              "gaussian", "hann", "triangular", "nogueira1999", "nogueira2005")
+WEIGHTINGS = tuple(registry.WEIGHTINGS)
 #: Sub-pixel peak estimators.
-SUBPIXEL_METHODS = ("gauss3", "gauss2d", "parabolic", "centroid")
+SUBPIXEL_METHODS = tuple(registry.SUBPIXEL_ESTIMATORS)
 #: Interpolation kinds for the dense predictor and the image deformation: bilinear, Keys'
 #: bicubic convolution, linear interpolation on simplexes (triangles), the FFT shift
 #: theorem, windowed sinc, and B-splines of orders 2 to 7 (with their prefilters).
-INTERPOLATIONS = ("bilinear", "bicubic", "simplex", "fft", "sinc", "bspline2", "bspline3",
-                  "bspline4", "bspline5", "bspline6", "bspline7")
+INTERPOLATIONS = tuple(registry.INTERPOLATION_KINDS)
 #: 'median': the normalized median test (Westerweel & Scarano 2005, "universal outlier
 #: detection"); 'classic': the plain median test (Westerweel 1994, threshold in px).
-VALIDATION_METHODS = ("median", "classic", "none")
-REPLACEMENTS = ("average", "weighted")
+VALIDATION_METHODS = tuple(registry.VALIDATION_METHODS)
+REPLACEMENTS = tuple(registry.REPLACEMENTS)
 #: Windows of the weighted-average step (the same family as the correlation's).
 VELOCITY_WINDOWS = WEIGHTINGS
 

@@ -1,11 +1,18 @@
 """The iterative multigrid image deformation method (the paper's Figure 2), one loop.
 
-For each pass: deform both frames by half the dense predictor, cut and weight the windows,
-correlate, find the peaks, add the corrector to the (window-averaged) predictor, validate;
-then interpolate the new field to every pixel as the next pass's dense predictor.
+:class:`Engine` resolves its configuration into a :class:`~pairs_cl.plan.MethodPlan`
+once per image shape (one frozen :class:`~pairs_cl.plan.PassSpec` per scheduled pass) and
+runs it on a :class:`~pairs_cl.backend.Backend`.  Each pass (:meth:`Engine._run`):
 
-:class:`Engine` keeps the compiled kernels and the buffers of each image shape, so use one
-engine for many pairs; :func:`piv` is the one-call form.
+1. deform both frames by half the predictor (the first pass takes them as they are);
+2. take the predictor at the new vectors (the weighted-average step);
+3. correlate the windows and find the peaks;
+4. add the corrector to the predictor;
+5. validate and replace;
+6. report progress, and stop once a repeated pass has converged.
+
+The engine keeps the backend (compiled kernels, buffers) warm, so use one engine for
+many pairs; :func:`piv` is the one-call form.
 """
 
 from __future__ import annotations
@@ -13,51 +20,86 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import xarray as xr
 
-from .averaging import velocity_average_matrices
+from .backend import BACKENDS, Backend, PlanCache, make_backend
 from .config import PIVConfig
-from .deformation import interpolation_prefiltered
 from .errors import CancelledError, ConfigError, InputError
 from .images import check_pair
 from .peak import Peaks
-from .predictor import grid_coefficients, sample_field_numpy, separable
+from .plan import MethodPlan, PassSpec, resolve_plan
+from .predictor import grid_coefficients
 from .result import make_dataset
 from .validation import FLAG_MASKED, validate
-from .windows import Grid, make_grid, weighting_window
+from .windows import Grid
 
 __all__ = ["Engine", "piv", "BACKENDS"]
 
 log = logging.getLogger(__name__)
 
-BACKENDS = ("opencl", "numpy")
-
 
 @dataclass
 class _Field:
-    """A validated vector field on a grid (host arrays)."""
+    """A vector field on a grid (host arrays), with what measured it."""
 
     grid: Grid
     u: np.ndarray
     v: np.ndarray
-    flags: np.ndarray
-    peaks: Peaks
-    adaptive: tuple | None = None  # (tab_x, tab_y, ix, iy, widths_x, widths_y) of the pass
+    flags: np.ndarray | None = None
+    peaks: Peaks | None = None
+    widths: tuple[np.ndarray, np.ndarray] | None = None  # adaptive window widths (x, y), px
+    kind: str | None = None  # the predictor interpolation of its coefficients
+    coefs: tuple[np.ndarray, np.ndarray] | None = None
+
+    def coefficients(self, kind: str) -> tuple[np.ndarray, np.ndarray]:
+        """The interpolation coefficients of (u, v) for ``kind`` (made once)."""
+        if self.kind != kind:
+            self.kind, self.coefs = kind, (grid_coefficients(self.u, kind),
+                                           grid_coefficients(self.v, kind))
+        return self.coefs
+
+    def rms_change(self, other: _Field) -> float:
+        return float(np.sqrt(np.mean((self.u - other.u) ** 2 + (self.v - other.v) ** 2)))
 
 
-def _make_backend(name: str, runtime):
-    if name == "numpy":
-        from ._backend_numpy import NumpyBackend
+@dataclass
+class _Pair:
+    """One pair on the backend: the frames and, per image interpolation, their
+    coefficients (made at the first pass that needs them)."""
 
-        return NumpyBackend()
-    if name == "opencl":
-        from ._backend_opencl import OpenCLBackend
+    a: object
+    b: object
+    coefs: dict = field(default_factory=dict)
 
-        return OpenCLBackend(runtime)
-    raise ConfigError(f"backend must be one of {', '.join(map(repr, BACKENDS))}; got {name!r}")
+
+@dataclass
+class _Masking:
+    """The frames' mask (True = not fluid) and what each pass makes of it."""
+
+    masked: np.ndarray | None
+
+    def fluid(self, be: Backend, previous: _Field | None):
+        """The fluid-weight image: the mask grown by half the largest predicted
+        displacement, since deformed pixels sample up to that far."""
+        if self.masked is None:
+            return None
+        from scipy import ndimage
+
+        max_d = 0.0 if previous is None else float(np.max(np.hypot(previous.u, previous.v)))
+        grow = int(np.ceil(max_d / 2.0))
+        m = ndimage.binary_dilation(self.masked, iterations=grow) if grow > 0 else self.masked
+        return be.fluid((~m).astype(np.float32))
+
+    def windows(self, grid: Grid, threshold: float):
+        """The windows whose masked share exceeds ``threshold`` (None without a mask)."""
+        if self.masked is None:
+            return None
+        from .preprocess import window_mask_fraction
+
+        return window_mask_fraction(self.masked, grid) > threshold
 
 
 class Engine:
@@ -87,9 +129,8 @@ class Engine:
             raise ConfigError(f"config must be a PIVConfig; got {type(config).__name__}")
         self.config = config
         self.backend_name = backend
-        self._backend = _make_backend(backend, runtime)
-        self._grids: dict[tuple[int, int], list[Grid]] = {}
-        self._cache: dict[tuple, object] = {}
+        self._backend = make_backend(backend, runtime)
+        self._plans = PlanCache(8)
 
     def __repr__(self) -> str:
         return f"Engine(backend={self.backend_name!r}, passes={len(self.config.passes)})"
@@ -99,12 +140,18 @@ class Engine:
         """A readable name of where the kernels run."""
         return self._backend.description
 
-    def grids(self, shape) -> list[Grid]:
-        """The window grid of every pass for images of ``shape``."""
+    def plan(self, shape) -> MethodPlan:
+        """The resolved method for frames of ``shape`` (after pre-processing); see
+        :meth:`MethodPlan.describe`."""
         shape = (int(shape[0]), int(shape[1]))
-        if shape not in self._grids:
-            self._grids[shape] = [make_grid(shape, p.window, p.step) for p in self.config.passes]
-        return self._grids[shape]
+        return self._plans.get(shape, lambda: resolve_plan(self.config, shape,
+                                                           self.backend_name))
+
+    def grids(self, shape) -> list[Grid]:
+        """The window grid of every configured pass for images of ``shape``."""
+        plan = self.plan(shape)
+        return [next(p.grid for p in plan.passes if p.config_index == i)
+                for i in range(len(self.config.passes))]
 
     def process(
         self,
@@ -163,154 +210,118 @@ class Engine:
         if masked is not None and any(p.direct for p in self.config.passes):
             raise ConfigError("direct correlation does not take a mask yet; use the FFT "
                               "correlation (PassConfig.direct = false) for masked images")
-        grids = self.grids(a.shape)
-        shape = a.shape
-        images = self._backend.upload_pair(a, b)
+        plan = self.plan(a.shape)
+        pair = _Pair(*self._backend.upload_pair(a, b))
         del a, b  # the device holds them now (a 16 MPx pair is 128 MB of host memory)
-        field, passes_run = self._run(images, shape, grids, masked, progress, cancel)
+        result, passes_run = self._run(plan, pair, _Masking(masked), progress, cancel)
         elapsed = time.perf_counter() - t0
-        log.debug("pair %s processed in %.3f s (%d passes)", shape, elapsed, passes_run)
+        log.debug("pair %s processed in %.3f s (%d passes)", plan.shape, elapsed, passes_run)
+        return self._dataset(result, pre, masked is not None, elapsed, passes_run)
+
+    # -- the method --------------------------------------------------------------
+    def _run(self, plan: MethodPlan, pair: _Pair, masking: _Masking, progress,
+             cancel) -> tuple[_Field, int]:
+        field = None
+        for spec in plan.passes:
+            _check_cancel(cancel, spec)
+            img_a, img_b = self._deform(pair, field, spec)
+            pred_u, pred_v, widths = self._predictor(field, spec)
+            peaks = self._backend.correlate_peaks(img_a, img_b, spec, widths=widths,
+                                                  fluid=masking.fluid(self._backend, field))
+            new = self._validate(plan, spec, peaks, pred_u, pred_v, masking, widths)
+            if progress is not None:
+                progress(spec.position + 1, spec.total)
+            if spec.converges and new.rms_change(field) < plan.convergence:
+                return _converged(new, spec, progress)
+            field = new
+        return field, len(plan.passes)
+
+    # -- the steps -----------------------------------------------------------------
+    def _deform(self, pair: _Pair, field: _Field | None, spec: PassSpec):
+        """Both frames deformed by half the predictor (as they are in the first pass)."""
+        if spec.first:
+            return pair.a, pair.b
+        kind = spec.image_interpolation
+        if kind not in pair.coefs:
+            pair.coefs[kind] = self._backend.prefilter_pair(
+                pair.a, pair.b, kind, spec.grid.image_shape, in_place=spec.in_place)
+        coef_a, coef_b = pair.coefs[kind]
+        cu, cv = field.coefficients(spec.predictor_interpolation)
+        return self._backend.deform(coef_a, coef_b, field.grid, cu, cv,
+                                    spec.predictor_interpolation, kind, spec.grid.image_shape)
+
+    def _predictor(self, field: _Field | None, spec: PassSpec):
+        """The predictor at the new vectors and, for an adaptive pass, the window widths
+        it calls for."""
+        if spec.first:
+            return np.zeros(spec.grid.shape), np.zeros(spec.grid.shape), None
+        cu, cv = field.coefficients(spec.predictor_interpolation)
+        u, v = self._backend.predictor_at(field.grid, cu, cv, spec.predictor_interpolation,
+                                          spec.grid, spec.velocity, spec.grid.image_shape)
+        widths = None
+        if spec.adaptive is not None:
+            from .adaptive import choose_widths
+
+            a = spec.adaptive.config
+            widths = choose_widths(u, v, spec.grid, a.weighting, a)
+        return u, v, widths
+
+    def _validate(self, plan: MethodPlan, spec: PassSpec, peaks: Peaks, pred_u, pred_v,
+                  masking: _Masking, widths) -> _Field:
+        """Corrector added to the predictor, then validated and the outliers replaced."""
+        shp = spec.grid.shape
+        u = pred_u + peaks.dx.reshape(shp)
+        v = pred_v + peaks.dy.reshape(shp)
+        alternatives = [(pred_u + peaks.alt_dx[:, j].reshape(shp),
+                         pred_v + peaks.alt_dy[:, j].reshape(shp)) for j in range(2)]
+        vcfg = plan.validation
+        medians = (self._backend.median_stats(shp, vcfg.radius) if vcfg.method != "none"
+                   else None)
+        u, v, flags = validate(u, v, ~peaks.valid.reshape(shp), vcfg,
+                               ratio=peaks.ratio.reshape(shp), height=peaks.height.reshape(shp),
+                               alternatives=alternatives,
+                               masked=masking.windows(spec.grid, plan.mask_threshold),
+                               median_stats=medians)
+        if widths is not None:  # the width of each window, px
+            from .adaptive import widths as candidates
+
+            a, (wh, ww) = spec.adaptive.config, spec.grid.window
+            widths = (candidates(ww, a)[widths[0]], candidates(wh, a)[widths[1]])
+        return _Field(spec.grid, u, v, flags, peaks, widths)
+
+    def _dataset(self, field: _Field, pre, masked: bool, elapsed: float, passes_run: int):
         u, v = field.u, field.v
-        if masked is not None:
+        if masked:
             blank = (field.flags & FLAG_MASKED) > 0
             u = np.where(blank, np.nan, u)
             v = np.where(blank, np.nan, v)
         offset = (pre.roi[1], pre.roi[0]) if pre.roi is not None else (0, 0)
+        shp = field.grid.shape
         ds = make_dataset(
-            field.grid, u, v, field.flags, field.peaks.ratio.reshape(field.grid.shape),
-            field.peaks.height.reshape(field.grid.shape), self.config, offset=offset,
+            field.grid, u, v, field.flags, field.peaks.ratio.reshape(shp),
+            field.peaks.height.reshape(shp), self.config, offset=offset,
             backend=self.backend_name, device=self.device, seconds=elapsed,
             passes_run=passes_run,
         )
-        if field.adaptive is not None:
-            _, _, ix, iy, wx, wy = field.adaptive
-            shp = field.grid.shape
-            ds["window_width_x"] = (("y", "x"), wx[ix].reshape(shp).astype(np.float32),
-                                    {"units": "px", "long_name": "adaptive window width along x"})
-            ds["window_width_y"] = (("y", "x"), wy[iy].reshape(shp).astype(np.float32),
-                                    {"units": "px", "long_name": "adaptive window width along y"})
+        if field.widths is not None:
+            for axis, w in zip("xy", field.widths, strict=True):
+                ds[f"window_width_{axis}"] = (
+                    ("y", "x"), w.reshape(shp).astype(np.float32),
+                    {"units": "px", "long_name": f"adaptive window width along {axis}"})
         return ds
 
-    # -- the method --------------------------------------------------------------
-    def _run(self, images, shape, grids, masked, progress, cancel) -> tuple[_Field, int]:
-        cfg = self.config
-        be = self._backend
-        kind_pred = cfg.deformation.predictor_interpolation
-        img_a, img_b = images
-        coefs: dict[str, tuple] = {}  # interpolation kind -> both frames' coefficients
-        field: _Field | None = None
-        schedule = cfg.pass_schedule()
-        total = len(schedule)
-        done = 0
-        # the raw frames serve the first pass and every later pass's interpolation: when
-        # the later passes all use one prefiltered kind, its coefficients replace them
-        kinds = {cfg.deformation.image_interpolation_of(n, total) for n in range(1, total)}
-        in_place = len(kinds) == 1 and interpolation_prefiltered(next(iter(kinds)))
-        for n, i in enumerate(schedule):
-            p, grid = cfg.passes[i], grids[i]
-            if cancel is not None and cancel.is_set():
-                raise CancelledError(f"cancelled before pass {n + 1} of {total}")
-            if field is None:
-                def_a, def_b = img_a, img_b
-                pred_u = np.zeros(grid.shape)
-                pred_v = np.zeros(grid.shape)
-                max_d = 0.0
-            else:
-                kind_img = cfg.deformation.image_interpolation_of(n, total)
-                if kind_img not in coefs:
-                    coefs[kind_img] = be.prefilter_pair(img_a, img_b, kind_img, shape,
-                                                        in_place=in_place)
-                coef_a, coef_b = coefs[kind_img]
-                cu = grid_coefficients(field.u, kind_pred)
-                cv = grid_coefficients(field.v, kind_pred)
-                def_a, def_b = be.deform(coef_a, coef_b, field.grid, cu, cv, kind_pred,
-                                         kind_img, shape)
-                pred_u, pred_v = self._predictor_at(i, field.grid, cu, cv, kind_pred, grid, shape)
-                max_d = float(np.max(np.hypot(field.u, field.v)))
-            fluid, window_masked = self._fluid(masked, grid, max_d)
-            weight = weighting_window(cfg.pass_weighting(i), grid.window,
-                                      sigma=cfg.correlation.gaussian_sigma)
-            adaptive = None
-            if p.adaptive and field is not None:
-                adaptive = self._adaptive_widths(grid, pred_u, pred_v)
-            peaks = be.correlate_peaks(def_a, def_b, grid, weight, p.search_radius,
-                                       cfg.correlation.subpixel, direct=p.direct, fluid=fluid,
-                                       adaptive=adaptive,
-                                       n_alt=2 if cfg.validation.substitute_peaks >= 2 else 1)
-            shp = grid.shape
-            u = pred_u + peaks.dx.reshape(shp)
-            v = pred_v + peaks.dy.reshape(shp)
-            alternatives = [(pred_u + peaks.alt_dx[:, j].reshape(shp),
-                             pred_v + peaks.alt_dy[:, j].reshape(shp)) for j in range(2)]
-            medians = (be.median_stats(shp, cfg.validation.radius)
-                       if cfg.validation.method != "none" else None)
-            u, v, flags = validate(u, v, ~peaks.valid.reshape(shp), cfg.validation,
-                                   ratio=peaks.ratio.reshape(shp),
-                                   height=peaks.height.reshape(shp),
-                                   alternatives=alternatives, masked=window_masked,
-                                   median_stats=medians)
-            previous = field
-            field = _Field(grid, u, v, flags, peaks, adaptive)
-            done = n + 1
-            if progress is not None:
-                progress(done, total)
-            if (cfg.convergence is not None and n >= len(cfg.passes) and previous is not None
-                    and previous.grid == grid):
-                change = float(np.sqrt(np.mean((u - previous.u) ** 2 + (v - previous.v) ** 2)))
-                if change < cfg.convergence:
-                    log.debug("converged after %d passes (RMS change %.4f px)", done, change)
-                    if progress is not None and done < total:
-                        progress(total, total)
-                    break
-        assert field is not None
-        return field, done
 
-    def _adaptive_widths(self, grid: Grid, pred_u, pred_v):
-        """Tables and per-window width indices of an adaptive pass (Astarita 2009)."""
-        from .adaptive import choose_widths, profile_tables
+def _check_cancel(cancel, spec: PassSpec) -> None:
+    if cancel is not None and cancel.is_set():
+        raise CancelledError(f"cancelled before pass {spec.position + 1} of {spec.total}")
 
-        acfg = self.config.adaptive
-        key = ("tables", grid.window, acfg)
-        if key not in self._cache:
-            self._cache[key] = profile_tables(acfg.weighting, grid.window, acfg)
-        tx, ty, wx, wy = self._cache[key]
-        ix, iy = choose_widths(pred_u, pred_v, grid, acfg.weighting, acfg)
-        return (tx, ty, ix, iy, wx, wy)
 
-    def _fluid(self, masked, grid: Grid, max_d: float):
-        """The fluid-weight image of this pass (the mask grown by half the largest
-        predicted displacement, since deformed pixels sample up to that far) and the
-        windows whose masked share exceeds the configured limit."""
-        if masked is None:
-            return None, None
-        from scipy import ndimage
-
-        from .preprocess import window_mask_fraction
-
-        grow = int(np.ceil(max_d / 2.0))
-        m = ndimage.binary_dilation(masked, iterations=grow) if grow > 0 else masked
-        frac = window_mask_fraction(masked, grid)
-        return (~m).astype(np.float32), frac > self.config.correlation.mask_threshold
-
-    def _predictor_at(self, index: int, old: Grid, cu, cv, kind, new: Grid, shape):
-        """The predictor at the new vectors: the interpolant itself (radius 0) or the dense
-        predictor averaged over the pass's velocity window (the weighted-average step) -
-        two small matrix products for the separable predictors, the dense field itself
-        for the others."""
-        vkind, r = self.config.pass_velocity_window(index)
-        if r == 0:
-            yy, xx = np.meshgrid(new.y, new.x, indexing="ij")
-            return (sample_field_numpy(old, cu, kind, xx, yy),
-                    sample_field_numpy(old, cv, kind, xx, yy))
-        sigma = self.config.correlation.gaussian_sigma
-        if separable(kind, old.shape):
-            key = ("vavg", old, new, kind, r, vkind, sigma)
-            if key not in self._cache:
-                self._cache[key] = velocity_average_matrices(old, new, kind, r, vkind, sigma)
-            py, px = self._cache[key]  # sparse
-            return (px @ (py @ cu).T).T, (px @ (py @ cv).T).T
-        dense = self._backend.dense_predictor(old, cu, cv, kind, shape)
-        return self._backend.velocity_average(dense, new, r, vkind, sigma)
+def _converged(field: _Field, spec: PassSpec, progress) -> tuple[_Field, int]:
+    done = spec.position + 1
+    log.debug("converged after %d passes", done)
+    if progress is not None and done < spec.total:
+        progress(spec.total, spec.total)
+    return field, done
 
 
 def piv(frame_a, frame_b, config: PIVConfig | str | None = None, *, backend: str = "opencl",

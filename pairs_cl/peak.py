@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .registry import SUBPIXEL_ESTIMATORS
+
 __all__ = ["Peaks", "find_peaks_numpy", "search_mask", "PeakFinder", "EXCLUDE", "RATIO_CAP",
            "SUBPIXEL_CODES"]
 
@@ -29,8 +31,8 @@ EXCLUDE = 2
 RATIO_CAP = 1000.0
 #: smallest correlation value taken into a logarithm
 TINY = 1e-6
-#: sub-pixel estimator -> code of peak.cl's SUBPIX define
-SUBPIXEL_CODES = {"gauss3": 0, "gauss2d": 1, "parabolic": 2, "centroid": 3}
+#: sub-pixel estimator -> code of peak.cl's SUBPIX define (the registry's)
+SUBPIXEL_CODES = SUBPIXEL_ESTIMATORS
 
 
 @dataclass
@@ -128,7 +130,8 @@ def _near(iy, ix, wh, ww):
     return (np.abs(dyc)[:, :, None] <= EXCLUDE) & (np.abs(dxc)[:, None, :] <= EXCLUDE)
 
 
-def find_peaks_numpy(planes: np.ndarray, radius, subpixel: str = "gauss3") -> Peaks:
+def find_peaks_numpy(planes: np.ndarray, radius, subpixel: str = "gauss3",
+                     n_alt: int = 2) -> Peaks:
     """Find the first three peaks of each correlation plane.
 
     Parameters
@@ -138,6 +141,9 @@ def find_peaks_numpy(planes: np.ndarray, radius, subpixel: str = "gauss3") -> Pe
     radius : (float, float)
         (ry, rx): largest |shift| searched along y and x, px.
     subpixel : {'gauss3', 'gauss2d', 'parabolic', 'centroid'}
+    n_alt : {1, 2}
+        Alternative peaks searched: the second only (for the peak ratio; the third is
+        NaN), or the second and the third.
     """
     n, wh, ww = planes.shape
     mask = search_mask((wh, ww), radius)
@@ -154,7 +160,11 @@ def find_peaks_numpy(planes: np.ndarray, radius, subpixel: str = "gauss3") -> Pe
                 local &= p >= np.roll(p, (sy, sx), axis=(1, 2))
     taken = _near(iy, ix, wh, ww)
     alt = []
-    for _ in range(2):
+    for k in range(2):
+        if k >= n_alt:
+            none = np.full(n, np.nan)
+            alt.append((none, none, none))
+            break
         cand = np.where(local & ~taken, p, -np.inf).reshape(n, -1)
         f = cand.argmax(axis=1)
         h = cand[np.arange(n), f]

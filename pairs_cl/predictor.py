@@ -1,7 +1,7 @@
 """Dense predictor: the vector field of a grid interpolated to every pixel.
 
-The grid values are interpolated with any kind of :data:`pairs_cl.config.INTERPOLATIONS`,
-defined in :mod:`pairs_cl.deformation` (the same kinds, weights and mirror boundaries as
+The grid values are interpolated with any kind of :data:`pairs_cl.registry.INTERPOLATION_KINDS`,
+defined in :mod:`pairs_cl.interpolation` (the same kinds, weights and mirror boundaries as
 the image deformation; B-spline coefficients come from the same recursive prefilter);
 outside the grid the field is continued with its edge values (the grid coordinate is
 clamped).  A grid of one row or one column is interpolated linearly along it, a grid of
@@ -16,21 +16,33 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from .deformation import Deformer, _coefficients64, _kind, _sample64
+from .interpolation import (
+    LOCAL_X,
+    Deformer,
+    check_image_shape,
+    coefficients64,
+    interpolation_kind,
+    interpolation_program,
+    interpolation_weights,
+    mirror,
+    round_up,
+    sample64,
+)
+from .registry import KIND_CONSTANT
 from .windows import Grid
 
 __all__ = ["grid_coefficients", "sample_field_numpy", "dense_predictor_numpy", "separable",
-           "axis_taps", "PredictorRows", "DensePredictor"]
+           "axis_taps", "predictor_at_vectors", "PredictorRows", "DensePredictor"]
 
 
 def grid_coefficients(values: np.ndarray, kind: str) -> np.ndarray:
     """Interpolation coefficients (float64) of a grid field: those of
-    :func:`pairs_cl.deformation.prefilter_numpy` (B-spline coefficients for the B-spline
+    :func:`pairs_cl.interpolation.prefilter_numpy` (B-spline coefficients for the B-spline
     kinds, the values themselves for the others and for grids of one row or column)."""
-    _kind(kind)
+    interpolation_kind(kind)
     values = np.asarray(values, np.float64)
     if min(values.shape) >= 2:
-        return _coefficients64(values, kind)
+        return coefficients64(values, kind)
     return values
 
 
@@ -50,7 +62,7 @@ def sample_field_numpy(grid: Grid, coef: np.ndarray, kind: str, x, y) -> np.ndar
     gy, gx = _grid_coords(grid, x, y)
     coef = np.asarray(coef, np.float64)
     if min(coef.shape) >= 2:
-        return _sample64(coef, gy, gx, kind)
+        return sample64(coef, gy, gx, kind)
     order = 1 if max(coef.shape) >= 2 else 0
     return ndimage.map_coordinates(coef, [gy, gx], order=order, prefilter=False, mode="mirror")
 
@@ -71,13 +83,11 @@ def _field_defines(kind: str, shape) -> dict[str, int]:
     """The kernel defines of the interpolation :func:`sample_field_numpy` uses for a grid
     of ``shape``: the kind itself, bilinear for a single row/column, constant for one
     vector."""
-    from .deformation import _KIND_CONSTANT
-
     if min(shape) < 2:
         if max(shape) < 2:
-            return {"KIND": _KIND_CONSTANT, "ORDER": 0}
+            return {"KIND": KIND_CONSTANT, "ORDER": 0}
         kind = "bilinear"
-    return _kind(kind).defines()
+    return interpolation_kind(kind).defines()
 
 
 def separable(kind: str, grid_shape) -> bool:
@@ -92,13 +102,11 @@ def axis_taps(kind: str, coords, origin: float, step: float, n: int):
     ``coords``: ``(index (N, ntap), weight (N, ntap))`` into the ``n`` grid points
     ``origin + step * i`` (the grid coordinate clamped to the grid, taps mirrored), so
     that the interpolant there is ``sum_t weight[:, t] * coef[index[:, t]]``."""
-    from .deformation import _mirror, interpolation_weights
-
-    k = _kind(kind)
+    k = interpolation_kind(kind)
     g = _axis_coord(coords, origin, step, n)
     f = np.floor(g + k.shift)
     w = interpolation_weights(kind, g + k.shift - f)  # (N, ntap)
-    idx = np.stack([_mirror(f.astype(np.int64) + k.tap0 + j, n) for j in range(k.ntap)], -1)
+    idx = np.stack([mirror(f.astype(np.int64) + k.tap0 + j, n) for j in range(k.ntap)], -1)
     return idx, w
 
 
@@ -112,10 +120,8 @@ class PredictorRows:
     LOCAL_X = 64  # fixed work-group width
 
     def __init__(self, runtime, shape, kind: str, grid: Grid):
-        from .deformation import _round_up
-
         self.rt = runtime
-        self.ntap = _kind(kind).ntap
+        self.ntap = interpolation_kind(kind).ntap
         self.grid = grid
         h, w = shape
         ix, wx = axis_taps(kind, np.arange(w), grid.x[0], grid.step[1], grid.nx)
@@ -132,7 +138,7 @@ class PredictorRows:
         self.tv = runtime.to_device(np.zeros(grid.ny * w + pad, np.float32), writable=True)
         prog = runtime.program("dense_rows.cl", {"NTAP": self.ntap})
         self._kernel = runtime.cl.Kernel(prog, "grid_rows")
-        self._global = (_round_up(w, self.LOCAL_X), grid.ny)
+        self._global = (round_up(w, self.LOCAL_X), grid.ny)
         self._w = w
 
     def __call__(self, cu, cv):
@@ -154,17 +160,15 @@ class DensePredictor:
     """
 
     def __init__(self, runtime, shape, kind: str):
-        from .deformation import LOCAL_X, _image_shape, _round_up
-
-        _kind(kind)  # validates kind
+        interpolation_kind(kind)  # validates kind
         self.rt = runtime
-        self.shape = _image_shape(shape)
+        self.shape = check_image_shape(shape)
         self.kind = kind
         h, w = self.shape
         self._local_x = LOCAL_X
         self._u = runtime.empty(4 * h * w + Deformer.PAD)  # read by rows of eight
         self._v = runtime.empty(4 * h * w + Deformer.PAD)
-        self._global = (_round_up(w, LOCAL_X), h)
+        self._global = (round_up(w, LOCAL_X), h)
         self._local = (LOCAL_X, 1)
         self._coef_bufs = None
         self._coef_size = 0
@@ -172,12 +176,10 @@ class DensePredictor:
         self._rows: dict[Grid, tuple] = {}  # separable path: per-grid tables and buffers
 
     def _kernel(self, defines: dict[str, int]):
-        from .deformation import _interp_program
-
         key = tuple(sorted(defines.items()))
         kernel = self._kernels.get(key)
         if kernel is None:
-            prog = _interp_program(self.rt, self.shape, defines)
+            prog = interpolation_program(self.rt, self.shape, defines)
             kernel = self._kernels[key] = self.rt.cl.Kernel(prog, "dense_predictor")
         return kernel
 
@@ -216,3 +218,24 @@ class DensePredictor:
             np.float32(grid.x[0]), np.float32(grid.y[0]), np.float32(1.0 / dx),
             np.float32(1.0 / dy), np.int32(grid.nx), np.int32(grid.ny))
         return self._u, self._v
+
+
+def predictor_at_vectors(old: Grid, cu, cv, kind: str, new: Grid, velocity, shape, plans, *,
+                         dense, average):
+    """The predictor at the vectors of ``new`` of a field on ``old`` (coefficients cu, cv):
+    the interpolant itself (``velocity.radius`` 0), or the dense predictor averaged over
+    the velocity window (the weighted-average step) - two small sparse matrices on the
+    host for the separable predictors (:func:`pairs_cl.averaging.velocity_average_matrices`,
+    kept in the backend's ``plans``), the backend's ``average(dense(old, cu, cv, kind,
+    shape), new, velocity)`` for the others.  Returns float64 arrays (ny, nx)."""
+    from .averaging import velocity_average_matrices
+
+    if velocity.radius == 0:
+        yy, xx = np.meshgrid(new.y, new.x, indexing="ij")
+        return (sample_field_numpy(old, cu, kind, xx, yy),
+                sample_field_numpy(old, cv, kind, xx, yy))
+    if separable(kind, old.shape):
+        py, px = plans.get(("vavg", old, new, kind, velocity), lambda: velocity_average_matrices(
+            old, new, kind, velocity.radius, velocity.kind, velocity.sigma))
+        return (px @ (py @ cu).T).T, (px @ (py @ cv).T).T
+    return average(dense(old, cu, cv, kind, shape), new, velocity)

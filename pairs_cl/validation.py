@@ -34,6 +34,7 @@ __all__ = [
     "validate",
     "replace_outliers",
     "MedianStats",
+    "median_stats_numpy",
 ]
 
 FLAG_NO_PEAK = np.uint8(1)  # blank window or no positive correlation peak
@@ -93,7 +94,7 @@ def _nanmedian(stack: np.ndarray) -> np.ndarray:
     return np.where(cnt > 0, med, np.nan)
 
 
-def _median_stats(u, v, radius, valid):
+def median_stats_numpy(u, v, radius, valid):
     """Per vector and component: the neighbours' median and median absolute residual
     (both components in one stack)."""
     nb = _neighbours(np.where(valid, np.stack([u, v]), np.nan), radius)
@@ -108,7 +109,7 @@ class MedianStats:
     device has it, then equal to the numpy reference).
 
     ``MedianStats(runtime, (ny, nx), radius)(u, v, radius, valid)`` returns the
-    ``[(median u, residual u), (median v, residual v)]`` of ``_median_stats``; vectors that
+    ``[(median u, residual u), (median v, residual v)]`` of ``median_stats_numpy``; vectors that
     are valid must be finite (:func:`validate` makes them so).
     """
 
@@ -156,7 +157,7 @@ def normalized_median_residual(u, v, *, radius: int = 1, eps: float = 0.1, valid
     u = np.asarray(u, float)
     v = np.asarray(v, float)
     valid = np.ones(u.shape, bool) if valid is None else np.asarray(valid, bool)
-    return _residual(u, v, _median_stats(u, v, radius, valid), "median", eps)
+    return _residual(u, v, median_stats_numpy(u, v, radius, valid), "median", eps)
 
 
 _DIST_WEIGHTS = {(dy, dx): 1.0 / np.hypot(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1)
@@ -239,7 +240,7 @@ def validate(u, v, no_peak, config: ValidationConfig, *, ratio=None, height=None
         bad |= low
     if config.method != "none":
         good = ~bad & ~masked
-        stats = (median_stats or _median_stats)(u, v, config.radius, good)
+        stats = (median_stats or median_stats_numpy)(u, v, config.radius, good)
         r = _residual(u, v, stats, config.method, config.eps)
         outlier = (r > config.threshold) & good
         flags[outlier] |= FLAG_MEDIAN

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import WEIGHTINGS
 from .errors import ConfigError, InputError
+from .registry import WEIGHTINGS
 
 __all__ = ["Grid", "make_grid", "weighting_window", "window_profile"]
 
@@ -109,36 +109,11 @@ def window_profile(kind: str, xi: np.ndarray, *, sigma: float = 0.2) -> np.ndarr
     ``generateMTF``, unscaled, citing the paper's equation 6).
     """
     xi = np.asarray(xi, dtype=np.float64)
-    t = xi + 0.5  # in [0, 1]
-    c = np.cos
-    inside = np.abs(xi) <= 0.5 + 1e-12
-    if kind == "tophat":
-        w = np.ones_like(xi)
-    elif kind == "tophat_reduced":
-        w = (np.abs(xi) <= 0.25 + 1e-12).astype(float)
-    elif kind == "blackman":
-        w = 0.42 - 0.5 * c(2 * np.pi * t) + 0.08 * c(4 * np.pi * t)
-    elif kind == "blackman_harris3":
-        w = 0.42323 - 0.49755 * c(2 * np.pi * t) + 0.07922 * c(4 * np.pi * t)
-    elif kind == "blackman_harris4":
-        w = (0.35875 - 0.48829 * c(2 * np.pi * t) + 0.14128 * c(4 * np.pi * t)
-             - 0.01168 * c(6 * np.pi * t))
-    elif kind == "gaussian":
-        w = np.exp(-0.5 * (xi / sigma) ** 2)
-    elif kind == "hann":
-        w = 0.5 - 0.5 * c(2 * np.pi * t)
-    elif kind == "triangular":
-        w = 1.0 - np.abs(2.0 * xi)
-    elif kind == "nogueira1999":
-        w = 4.0 * xi * xi - 4.0 * np.abs(xi) + 1.0  # (1 - 2|xi|)^2, peak 1
-    elif kind == "nogueira2005":
-        a = np.abs(xi)
-        parabola = 3.0 * (1.0 - 2.0 * a) ** 2  # = 3 (4 xi^2 - 4|xi| + 1)
-        harmonics = sum(amp * c(2.0 * np.pi * m * a)
-                        for m, amp in ((2, 0.15), (3, 0.20), (4, 0.10), (5, 0.05)))
-        w = (parabola + harmonics) / 3.5
-    else:
+    profile = WEIGHTINGS.get(kind) if isinstance(kind, str) else None
+    if profile is None:
         raise ConfigError(f"weighting must be one of {', '.join(WEIGHTINGS)}; got {kind!r}")
+    inside = np.abs(xi) <= 0.5 + 1e-12
+    w = profile(xi, sigma)
     return np.where(inside, np.clip(w, 0.0, None), 0.0)
 
 

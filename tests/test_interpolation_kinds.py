@@ -9,7 +9,7 @@ import pytest
 from scipy import ndimage
 
 from pairs_cl.config import INTERPOLATIONS
-from pairs_cl.deformation import (
+from pairs_cl.interpolation import (
     Deformer,
     Prefilter,
     deform_numpy,

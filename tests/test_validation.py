@@ -15,8 +15,8 @@ from pairs_cl.validation import (
     FLAG_REPLACED,
     FLAG_SUBSTITUTED,
     MedianStats,
-    _median_stats,
     _sort0,
+    median_stats_numpy,
     normalized_median_residual,
     replace_outliers,
     validate,
@@ -164,7 +164,7 @@ def test_nan_median_of_the_network_matches_numpy():
     rng = np.random.default_rng(3)
     u = rng.normal(size=(40, 50))
     valid = rng.random(u.shape) < 0.3  # some vectors have no valid neighbour
-    (med, res), _ = _median_stats(u, u, 1, valid)
+    (med, res), _ = median_stats_numpy(u, u, 1, valid)
     nb = np.full((42, 52), np.nan)
     nb[1:-1, 1:-1] = np.where(valid, u, np.nan)
     stack = np.stack([nb[1 + dy:41 + dy, 1 + dx:51 + dx] for dy in (-1, 0, 1) for dx in (-1, 0, 1)
@@ -187,7 +187,7 @@ def test_median_kernel_equals_the_numpy_reference(runtime, radius, shape):
     v = rng.normal(size=shape)
     valid = rng.random(shape) < 0.7
     got = MedianStats(runtime, shape, radius)(u, v, radius, valid)
-    ref = _median_stats(u, v, radius, valid)
+    ref = median_stats_numpy(u, v, radius, valid)
     exact = "cl_khr_fp64" in runtime.device.extensions
     for g_pair, r_pair in zip(got, ref, strict=True):
         for g, r in zip(g_pair, r_pair, strict=True):

@@ -6,7 +6,7 @@ its own known answers, in test_interpolation_kinds.py."""
 import numpy as np
 import pytest
 
-from pairs_cl.deformation import (
+from pairs_cl.interpolation import (
     Deformer,
     Prefilter,
     deform_numpy,

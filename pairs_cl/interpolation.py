@@ -1,10 +1,14 @@
-"""Image deformation: each frame resampled along half the dense predictor, symmetrically.
+"""The interpolation library: every kind's weights, prefilter and sampling, numpy and OpenCL.
 
-Frame A is sampled at ``x - d(x)/2`` and frame B at ``x + d(x)/2`` so that, where the
-predictor is right, both deformed frames show the particles at their mid-time positions
-and the measured correction belongs to the window centre.
+The image deformation and the dense predictor (:mod:`pairs_cl.predictor`) both
+interpolate with the kinds defined here (their registry: ``INTERPOLATION_KINDS`` of
+:mod:`pairs_cl.registry`).  Image deformation resamples each frame along half the dense
+predictor, symmetrically: frame A is sampled at ``x - d(x)/2`` and frame B at
+``x + d(x)/2`` so that, where the predictor is right, both deformed frames show the
+particles at their mid-time positions and the measured correction belongs to the window
+centre.
 
-Interpolation kinds (:data:`pairs_cl.config.INTERPOLATIONS`).  A sample at ``p`` (per
+Interpolation kinds (:data:`pairs_cl.registry.INTERPOLATION_KINDS`).  A sample at ``p`` (per
 axis) is a weighted sum of the coefficients at the taps ``floor(p + s) + TAP0 + j``,
 ``j = 0 .. NTAP-1``, with weights of the fraction ``t = p + s - floor(p + s)``:
 
@@ -56,77 +60,51 @@ from the definitions above otherwise); :class:`Prefilter` (``prefilter.cl``) and
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
 from scipy.signal import lfilter
 
-from .config import INTERPOLATIONS
+from .errors import ConfigError
+from .registry import (
+    FFT_BLOCK,
+    INTERPOLATION_KINDS,
+    SINC_RADIUS,
+    InterpolationKind,
+)
 
 __all__ = [
+    "interpolation_kind",
+    "interpolation_prefiltered",
+    "takes_rows",
     "prefilter_numpy",
     "deform_numpy",
     "interpolate_numpy",
     "interpolation_weights",
+    "coefficients64",
+    "sample64",
+    "mirror",
     "spline_poles",
     "spline_horizon",
+    "spline_filter_numpy",
+    "check_image_shape",
+    "round_up",
+    "interpolation_program",
+    "LOCAL_X",
     "Prefilter",
     "Deformer",
 ]
 
-# -- the interpolation kinds -----------------------------------------------------------
-
-#: codes of the KIND define of interpolate.cl
-_KIND_CONSTANT, _KIND_BILINEAR, _KIND_BICUBIC, _KIND_SIMPLEX = 0, 1, 2, 3
-_KIND_FFT, _KIND_SINC, _KIND_BSPLINE = 4, 5, 6
-
-#: radius of the Lanczos window of 'sinc' and block size of 'fft'
-SINC_RADIUS = 4
-FFT_BLOCK = 8
+# -- the interpolation kinds (pairs_cl.registry.INTERPOLATION_KINDS) -----------------------
 
 
-@dataclass(frozen=True)
-class _Kind:
-    name: str
-    code: int  # KIND define
-    order: int  # B-spline degree, 0 for the others
-    ntap: int  # taps per axis
-    tap0: int  # first tap relative to floor(p + shift)
-    shift: float  # 0.5 for even B-spline degrees (taps centred on the nearest sample)
-
-    @property
-    def prefiltered(self) -> bool:
-        return self.order >= 2
-
-    def defines(self) -> dict[str, int]:
-        return {"KIND": self.code, "ORDER": self.order}
-
-
-def _make_kinds() -> dict[str, _Kind]:
-    kinds = {
-        "bilinear": _Kind("bilinear", _KIND_BILINEAR, 0, 2, 0, 0.0),
-        "bicubic": _Kind("bicubic", _KIND_BICUBIC, 0, 4, -1, 0.0),
-        "simplex": _Kind("simplex", _KIND_SIMPLEX, 0, 2, 0, 0.0),
-        "fft": _Kind("fft", _KIND_FFT, 0, FFT_BLOCK, -(FFT_BLOCK // 2 - 1), 0.0),
-        "sinc": _Kind("sinc", _KIND_SINC, 0, 2 * SINC_RADIUS, -(SINC_RADIUS - 1), 0.0),
-    }
-    for n in range(2, 8):
-        kinds[f"bspline{n}"] = _Kind(f"bspline{n}", _KIND_BSPLINE, n, n + 1, -(n // 2),
-                                     0.0 if n % 2 else 0.5)
-    assert tuple(kinds) == INTERPOLATIONS
-    return kinds
-
-
-_KINDS = _make_kinds()
-
-
-def _kind(kind: str) -> _Kind:
+def interpolation_kind(kind: str) -> InterpolationKind:
+    """The registry entry of interpolation ``kind``, or a ConfigError naming the kinds."""
     try:
-        return _KINDS[kind]
+        return INTERPOLATION_KINDS[kind]
     except (KeyError, TypeError):
-        raise ValueError(f"interpolation must be one of {', '.join(map(repr, _KINDS))}; "
-                         f"got {kind!r}") from None
+        raise ConfigError(f"interpolation must be one of "
+                          f"{', '.join(map(repr, INTERPOLATION_KINDS))}; got {kind!r}") from None
 
 
 #: poles of the B-spline prefilters, degree -> poles in (-1, 0) (Thevenaz et al. 2000,
@@ -201,7 +179,7 @@ def _fft_weights(t: np.ndarray) -> np.ndarray:
 def interpolation_weights(kind: str, t) -> np.ndarray:
     """Weights (..., NTAP) of a separable kind at fractions ``t`` in [0, 1) (float64), for
     the taps ``floor(p + s) + TAP0 + j`` of the module docstring."""
-    k = _kind(kind)
+    k = interpolation_kind(kind)
     t = np.asarray(t, np.float64)
     if k.name == "bilinear":
         return np.stack([1.0 - t, t], axis=-1)
@@ -217,7 +195,7 @@ def interpolation_weights(kind: str, t) -> np.ndarray:
     raise ValueError(f"interpolation {kind!r} is not separable")
 
 
-def _mirror(i: np.ndarray, n: int) -> np.ndarray:
+def mirror(i: np.ndarray, n: int) -> np.ndarray:
     if n == 1:
         return np.zeros_like(i)
     period = 2 * n - 2
@@ -231,7 +209,7 @@ def interpolate_numpy(coef: np.ndarray, py, px, kind: str) -> np.ndarray:
 
     Written from the definitions of the module docstring (no scipy): the reference of the
     kinds scipy does not have, and checked against scipy for those it has."""
-    k = _kind(kind)
+    k = interpolation_kind(kind)
     c = np.asarray(coef, np.float64)
     h, w = c.shape
     py = np.asarray(py, np.float64)
@@ -241,8 +219,8 @@ def interpolate_numpy(coef: np.ndarray, py, px, kind: str) -> np.ndarray:
     ty, tx = py + k.shift - fy, px + k.shift - fx
     iy, ix = fy.astype(np.int64) + k.tap0, fx.astype(np.int64) + k.tap0
     if k.name == "simplex":
-        y0, y1 = _mirror(iy, h), _mirror(iy + 1, h)
-        x0, x1 = _mirror(ix, w), _mirror(ix + 1, w)
+        y0, y1 = mirror(iy, h), mirror(iy + 1, h)
+        x0, x1 = mirror(ix, w), mirror(ix + 1, w)
         f00, f10, f01, f11 = c[y0, x0], c[y0, x1], c[y1, x0], c[y1, x1]
         upper = f00 + tx * (f10 - f00) + ty * (f11 - f10)  # tx >= ty: (0,0) (1,0) (1,1)
         lower = f00 + ty * (f01 - f00) + tx * (f11 - f01)  # tx < ty: (0,0) (0,1) (1,1)
@@ -250,9 +228,9 @@ def interpolate_numpy(coef: np.ndarray, py, px, kind: str) -> np.ndarray:
     wy = interpolation_weights(kind, ty)
     wx = interpolation_weights(kind, tx)
     out = np.zeros(np.broadcast(py, px).shape)
-    cols = [_mirror(ix + j, w) for j in range(k.ntap)]
+    cols = [mirror(ix + j, w) for j in range(k.ntap)]
     for i in range(k.ntap):
-        row = _mirror(iy + i, h)
+        row = mirror(iy + i, h)
         acc = np.zeros_like(out)
         for j in range(k.ntap):
             acc += wx[..., j] * c[row, cols[j]]
@@ -272,7 +250,7 @@ def _spline_filter_axis(c: np.ndarray, z: float, axis: int) -> np.ndarray:
     period = 2 * n - 2
     kmax = spline_horizon(z, eps=1e-18)
     terms = min(period, kmax)
-    idx = _mirror(np.arange(terms), n)
+    idx = mirror(np.arange(terms), n)
     zk = z ** np.arange(terms, dtype=np.float64)
     c0 = np.tensordot(zk, c[idx], axes=(0, 0))
     if terms == period:
@@ -305,8 +283,8 @@ def spline_filter_numpy(values: np.ndarray, order: int) -> np.ndarray:
 _SCIPY_ORDER = {"bilinear": 1, "bspline2": 2, "bspline3": 3, "bspline4": 4, "bspline5": 5}
 
 
-def _coefficients64(values: np.ndarray, kind: str) -> np.ndarray:
-    k = _kind(kind)
+def coefficients64(values: np.ndarray, kind: str) -> np.ndarray:
+    k = interpolation_kind(kind)
     values = np.asarray(values, np.float64)
     if not k.prefiltered:
         return values.copy()
@@ -320,7 +298,7 @@ def prefilter_numpy(image: np.ndarray, kind: str) -> np.ndarray:
     ``'bsplineN'`` (scipy's spline_filter for N <= 5, :func:`spline_filter_numpy` above),
     the image itself for the kinds without a prefilter."""
     image = np.asarray(image, np.float32)
-    return _coefficients64(image, kind).astype(np.float32)
+    return coefficients64(image, kind).astype(np.float32)
 
 
 def deform_numpy(coef: np.ndarray, u: np.ndarray, v: np.ndarray, sign: float, kind: str):
@@ -332,12 +310,12 @@ def deform_numpy(coef: np.ndarray, u: np.ndarray, v: np.ndarray, sign: float, ki
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
     py = yy + 0.5 * sign * np.asarray(v, np.float64)
     px = xx + 0.5 * sign * np.asarray(u, np.float64)
-    return _sample64(coef, py, px, kind).astype(np.float32)
+    return sample64(coef, py, px, kind).astype(np.float32)
 
 
-def _sample64(coef, py, px, kind: str) -> np.ndarray:
+def sample64(coef, py, px, kind: str) -> np.ndarray:
     """scipy where it has the kind (the oracle), :func:`interpolate_numpy` elsewhere."""
-    order = _SCIPY_ORDER.get(_kind(kind).name)
+    order = _SCIPY_ORDER.get(interpolation_kind(kind).name)
     if order is not None:
         return ndimage.map_coordinates(np.asarray(coef, np.float64), [py, px], order=order,
                                        prefilter=False, mode="mirror")
@@ -358,18 +336,18 @@ _PREFILTER_LOCAL = 4
 
 def _order(kind: str) -> int:
     """The B-spline degree of ``kind`` (1 for bilinear, 0 for the other kinds); validates."""
-    k = _kind(kind)
+    k = interpolation_kind(kind)
     return 1 if k.name == "bilinear" else k.order
 
 
-def _image_shape(shape) -> tuple[int, int]:
+def check_image_shape(shape) -> tuple[int, int]:
     h, w = (int(shape[0]), int(shape[1]))
     if h < 2 or w < 2:
         raise ValueError(f"image shape must be at least 2x2 px; got {h}x{w}")
     return h, w
 
 
-def _round_up(n: int, m: int) -> int:
+def round_up(n: int, m: int) -> int:
     return -(-n // m) * m
 
 
@@ -397,10 +375,10 @@ class Prefilter:
 
     def __init__(self, runtime, shape, kind: str, *, in_place: bool = False):
         self.rt = runtime
-        self.shape = _image_shape(shape)
+        self.shape = check_image_shape(shape)
         self.kind = kind
         self.in_place = bool(in_place)
-        k = _kind(kind)
+        k = interpolation_kind(kind)
         self.order = k.order
         if not k.prefiltered:
             return
@@ -411,8 +389,8 @@ class Prefilter:
         self._cols = runtime.cl.Kernel(prog, "prefilter_cols")
         self._coef = None if self.in_place else runtime.empty(4 * h * w)
         loc = _PREFILTER_LOCAL
-        self._g_rows = (_round_up(-(-h // _LINES_PER_ITEM), loc),)
-        self._g_cols = (_round_up(-(-w // _LINES_PER_ITEM), loc),)
+        self._g_rows = (round_up(-(-h // _LINES_PER_ITEM), loc),)
+        self._g_cols = (round_up(-(-w // _LINES_PER_ITEM), loc),)
         self._local = (loc,)
 
     def __call__(self, image_buf):
@@ -425,7 +403,7 @@ class Prefilter:
         return out
 
 
-def _interp_program(runtime, shape, kind_defines: dict[str, int]):
+def interpolation_program(runtime, shape, kind_defines: dict[str, int]):
     h, w = shape
     return runtime.program("interpolate.cl", {"H": h, "W": w, "LOCAL_X": LOCAL_X,
                                               "LOCAL8": LOCAL8, **kind_defines})
@@ -434,13 +412,13 @@ def _interp_program(runtime, shape, kind_defines: dict[str, int]):
 def interpolation_prefiltered(kind: str) -> bool:
     """Whether the interpolation ``kind`` samples prefiltered coefficients (the B-splines
     of degree 2 and more) rather than the image itself."""
-    return _kind(kind).prefiltered
+    return interpolation_kind(kind).prefiltered
 
 
 def takes_rows(kind: str) -> bool:
     """Whether the image interpolation ``kind`` runs as ``deform8`` (the polynomial kinds:
     bilinear, bicubic, B-splines), which can finish a separable predictor from its rows."""
-    return _kind(kind).code in (_KIND_BILINEAR, _KIND_BICUBIC, _KIND_BSPLINE)
+    return interpolation_kind(kind).polynomial
 
 
 class Deformer:
@@ -461,23 +439,23 @@ class Deformer:
 
     def __init__(self, runtime, shape, kind: str, predictor_taps: int | None = None):
         self.rt = runtime
-        self.shape = _image_shape(shape)
+        self.shape = check_image_shape(shape)
         self.kind = kind
         h, w = self.shape
-        defines = dict(_kind(kind).defines())
+        defines = dict(interpolation_kind(kind).defines())
         if takes_rows(kind):
             defines.update(PRED_ROWS=int(predictor_taps is not None),
                            PNTAP=int(predictor_taps or 0))
             name = "deform8"
-            self._global = (_round_up(-(-w // 8), LOCAL8), h)
+            self._global = (round_up(-(-w // 8), LOCAL8), h)
             self._local = (LOCAL8, 1)
         elif predictor_taps is not None:
             raise ValueError(f"the {kind!r} deformation takes the dense predictor, not rows")
         else:
             name = "deform"
-            self._global = (_round_up(w, LOCAL_X), h)
+            self._global = (round_up(w, LOCAL_X), h)
             self._local = (LOCAL_X, 1)
-        prog = _interp_program(runtime, self.shape, defines)
+        prog = interpolation_program(runtime, self.shape, defines)
         self._kernel = runtime.cl.Kernel(prog, name)
         self._out_a = runtime.empty(4 * h * w)
         self._out_b = runtime.empty(4 * h * w)
