@@ -100,7 +100,7 @@ def run_stages(args, a, b):
         (engine_mod, "grid_coefficients", "predictor coefficients (host)"),
         (be, "dense_predictor", "dense predictor"),
         (be, "deform", "deform (incl. predictor)"),
-        (engine_mod.Engine, "_predictor_at", "predictor at the vectors"),
+        (be, "predictor_at", "predictor at the vectors"),
         (corr_mod.Correlator, "__call__", "correlate (FFT)"),
         (peak_mod.PeakFinder, "enqueue", "peaks"),
         (peak_mod.PeakFinder, "read", "peaks read-back"),

@@ -5,7 +5,11 @@ known truth: process, write, plot, print the error), ``presets`` (list them); ot
 modules add theirs through a ``register(subparsers)`` function (``calibrate`` from
 :mod:`pairs_cl.calvi.cli`, ``daemon``/``submit`` from :mod:`pairs_cl.daemon.cli`).
 
-User mistakes print one line on stderr and exit with status 2, never a traceback.
+User mistakes print one line on stderr and exit with status 2, never a traceback; a
+device that cannot do the work (no OpenCL device, a kernel that fails to build, out of
+device memory: :class:`~pairs_cl.errors.DeviceError`) prints one line too and exits with
+status 1, or 2 when the fix is the user's choice (a ``PAIRS_CL_DEVICE`` matching no
+device).
 """
 
 from __future__ import annotations
@@ -18,9 +22,9 @@ import time
 import warnings
 from pathlib import Path
 
-from .errors import InputError, PairsError
+from .errors import DeviceError, InputError, PairsError
 
-__all__ = ["main"]
+__all__ = ["main", "add_config_arguments", "config_from_args"]
 
 #: modules that add their own subcommands (each has ``register(subparsers)``)
 _PLUGINS = ("pairs_cl.calvi.cli", "pairs_cl.daemon.cli", "pairs_cl.mtf")
@@ -28,20 +32,39 @@ _PLUGINS = ("pairs_cl.calvi.cli", "pairs_cl.daemon.cli", "pairs_cl.mtf")
 log = logging.getLogger("pairs_cl")
 
 
-def _config_from_args(args):
-    from .config import load_config
-    from .presets import preset
+def add_config_arguments(p: argparse.ArgumentParser, default_preset: str | None) -> None:
+    """The one ``--preset NAME | --config FILE`` choice (the ``piv``, ``demo``, ``mtf`` and
+    the daemon's ``submit`` subcommands); read it back with :func:`config_from_args`.
+    ``default_preset`` None: neither given means "the receiver's default"."""
+    from .presets import preset_names
+
+    g = p.add_mutually_exclusive_group()
+    default = "" if default_preset is None else f"; default {default_preset}"
+    # no argparse choices: a wrong name is a ConfigError of one line listing the presets
+    g.add_argument("--preset", default=default_preset, metavar="NAME",
+                   help=f"named configuration ({', '.join(preset_names())}{default})")
+    g.add_argument("--config", metavar="FILE", help="configuration file (.toml or .json)")
+
+
+def config_from_args(args):
+    """The PIVConfig chosen by :func:`add_config_arguments`' options (None when neither
+    was given and there is no default)."""
+    from .config import parse_config
 
     if getattr(args, "config", None):
-        return load_config(args.config)
-    return preset(args.preset)
+        return parse_config(Path(args.config))
+    if getattr(args, "preset", None) is None:
+        return None
+    return parse_config(args.preset)
+
+
 
 
 def _cmd_piv(args) -> int:
     from .images import read_image
     from .result import write_result
 
-    config = _config_from_args(args)
+    config = config_from_args(args)
     a = read_image(args.frame_a)
     b = read_image(args.frame_b)
     mask = None
@@ -112,7 +135,7 @@ def _cmd_demo(args) -> int:
 
     out = Path(args.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    config = _config_from_args(args)
+    config = config_from_args(args)
     size = args.size
     field = synthetic.LambOseenVortex(centre=(size / 2, size / 2), core_radius=size / 16,
                                       peak=8.0)
@@ -150,12 +173,7 @@ def _cmd_presets(args) -> int:
 
 
 def _add_method_args(p: argparse.ArgumentParser, default_preset: str) -> None:
-    from .presets import preset_names
-
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--preset", default=default_preset, choices=preset_names(),
-                   help=f"named configuration (default {default_preset})")
-    g.add_argument("--config", metavar="FILE", help="configuration file (.toml or .json)")
+    add_config_arguments(p, default_preset)
     p.add_argument("--backend", default="opencl", choices=("opencl", "numpy"),
                    help="where the stages run (default opencl)")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
@@ -228,6 +246,13 @@ def main(argv=None) -> int:
         with warnings.catch_warnings():
             warnings.simplefilter("default")
             return int(args.func(args) or 0)
+    except DeviceError as exc:
+        # one line; 2 when the fix is the user's choice (a bad PAIRS_CL_DEVICE), else 1
+        log.debug("device error", exc_info=True)
+        if getattr(exc, "log", None):
+            log.debug("build log:\n%s", exc.log)
+        print(f"pairs-cl {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        return 2 if getattr(exc, "user_choice", False) else 1
     except PairsError as exc:
         print(f"pairs-cl {args.command}: error: {exc}", file=sys.stderr)
         return 2
@@ -238,6 +263,10 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -6,10 +6,15 @@
 * :class:`ValidationConfig` - the vector validation and replacement;
 * :class:`DeformationConfig` - dense predictor, image deformation and the weighted-average
   step;
+* :class:`AdaptiveConfig` - the adaptive window widths;
+* :class:`PreprocessConfig` - per-frame pre-processing (:mod:`pairs_cl.preprocess` runs it);
 * :class:`PIVConfig` - all of the above, the whole method.
 
 Every object converts to a plain dict (``to_dict``) carrying ``schema_version`` and back
-(``from_dict``), so configurations travel as JSON/TOML files or msgpack messages.
+(``from_dict``), so configurations travel as JSON/TOML files or msgpack messages.  The
+names each option may take come from :mod:`pairs_cl.registry`.  Every configuration type
+lives here; only :func:`load_config` / :func:`parse_config` look a preset up (lazily:
+:mod:`pairs_cl.presets` is built from these types).
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import tomllib
 
 from . import registry
@@ -37,8 +43,12 @@ __all__ = [
     "ValidationConfig",
     "DeformationConfig",
     "AdaptiveConfig",
+    "PreprocessConfig",
+    "ROTATIONS",
+    "FLIPS",
     "PIVConfig",
     "load_config",
+    "parse_config",
 ]
 
 SCHEMA_VERSION = 1
@@ -426,10 +436,120 @@ class AdaptiveConfig(_Serialisable):
         _set(self, "width_step", _int(o, "width_step", self.width_step, lo=1))
 
 
-def _default_preprocess():
-    from .preprocess import PreprocessConfig
+#: Allowed rotations, degrees counter-clockwise as displayed (numpy.rot90).
+ROTATIONS = (0, 90, 180, 270)
+#: Allowed flips: 'horizontal' mirrors left-right (x -> W-1-x), 'vertical' upside down.
+FLIPS = ("none", "horizontal", "vertical")
 
-    return PreprocessConfig()
+
+@dataclass(frozen=True)
+class PreprocessConfig(_Serialisable):
+    """How each frame is pre-processed before the correlation (see the module docstring
+    for the order of the steps).
+
+    Parameters
+    ----------
+    roi : (int, int, int, int), optional
+        Region of interest ``(y0, x0, height, width)`` in px, in the image *after* the
+        rotation and flip; checked against each image when it is processed.  Default:
+        the whole image.
+    rotate : {0, 90, 180, 270}
+        Rotation in degrees counter-clockwise as the image is displayed (row 0 at the
+        top), the same as ``numpy.rot90(image, rotate // 90)``.  For a clockwise
+        quarter turn use 270.
+    flip : {'none', 'horizontal', 'vertical'}
+        Applied after the rotation: 'horizontal' mirrors left-right (``x -> W-1-x``),
+        'vertical' turns upside down (``y -> H-1-y``).
+    cap : float, optional
+        Intensity capping: pixels above ``mean + cap * std`` of the frame (inside the
+        ROI) are set to that level.  Typical values 1 to 3.  Default: no capping.
+    highpass : float, optional
+        Sigma in px of the Gaussian-smoothed copy subtracted from the frame (negative
+        values clipped to 0); a few particle diameters, e.g. 4 to 8.  Default: none.
+    mask_polygons : list of polygons
+        Each polygon a list of at least three ``(x, y)`` vertices in px on the raw
+        camera image (x = column, y = row downwards, centre of pixel (0, 0) at
+        (0.0, 0.0)); pixels whose centres lie inside (even-odd rule) are masked.
+    """
+
+    roi: Any = None
+    rotate: int = 0
+    flip: str = "none"
+    cap: float | None = None
+    highpass: float | None = None
+    mask_polygons: Any = ()
+
+    def __post_init__(self):
+        o = "PreprocessConfig"
+        if self.roi is not None:
+            _set(self, "roi", _roi(o, self.roi))
+        rot = self.rotate
+        if isinstance(rot, bool) or not isinstance(rot, (int, float)) or rot not in ROTATIONS:
+            raise _fail(o, "rotate",
+                        "must be one of 0, 90, 180, 270 (degrees counter-clockwise, as "
+                        "numpy.rot90; use 270 for a clockwise quarter turn)", rot)
+        _set(self, "rotate", int(rot))
+        _set(self, "flip", _choice(o, "flip", self.flip, FLIPS))
+        if self.cap is not None:
+            _set(self, "cap", _number(o, "cap", self.cap, lo=0.0, lo_open=True))
+        if self.highpass is not None:
+            _set(self, "highpass", _number(o, "highpass", self.highpass, lo=0.0, lo_open=True))
+        _set(self, "mask_polygons", _polygons(o, self.mask_polygons))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "roi": None if self.roi is None else list(self.roi),
+            "rotate": self.rotate,
+            "flip": self.flip,
+            "cap": self.cap,
+            "highpass": self.highpass,
+            "mask_polygons": [[list(v) for v in poly] for poly in self.mask_polygons],
+        }
+
+    @property
+    def is_identity(self) -> bool:
+        """True when :func:`apply` leaves a frame unchanged (no background aside)."""
+        return (self.roi is None and self.rotate == 0 and self.flip == "none"
+                and self.cap is None and self.highpass is None)
+
+
+def _roi(o: str, value: Any) -> tuple[int, int, int, int]:
+    if not isinstance(value, (list, tuple)) or len(value) != 4:
+        raise _fail(o, "roi", "must be None or (y0, x0, height, width) in px", value)
+    try:
+        y0, x0 = (_int(o, "roi", v, lo=0) for v in value[:2])
+        h, w = (_int(o, "roi", v, lo=1) for v in value[2:])
+    except ConfigError:
+        raise _fail(o, "roi", "must be (y0, x0, height, width): integers, y0 and x0 >= 0, "
+                    "height and width >= 1", value) from None
+    return (y0, x0, h, w)
+
+
+def _polygons(o: str, value: Any, field: str = "mask_polygons") -> tuple:
+    if value is None:
+        return ()
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, (list, tuple)):
+        raise _fail(o, field, "must be a list of polygons, each a list of (x, y) "
+                    "vertices in px", value)
+    out = []
+    for i, poly in enumerate(value):
+        name = f"{field}[{i}]"
+        if isinstance(poly, np.ndarray):
+            poly = poly.tolist()
+        if isinstance(poly, (str, bytes, Mapping)) or not isinstance(poly, (list, tuple)):
+            raise _fail(o, name, "must be a list of (x, y) vertices in px", poly)
+        if len(poly) < 3:
+            raise _fail(o, name, "must have at least 3 vertices (x, y)", poly)
+        verts = []
+        for j, v in enumerate(poly):
+            if not isinstance(v, (list, tuple)) or len(v) != 2:
+                raise _fail(o, f"{name}[{j}]", "must be a vertex (x, y) in px", v)
+            verts.append((_number(o, f"{name}[{j}]", v[0]), _number(o, f"{name}[{j}]", v[1])))
+        out.append(tuple(verts))
+    return tuple(out)
+
 
 
 @dataclass(frozen=True)
@@ -441,7 +561,7 @@ class PIVConfig(_Serialisable):
     passes : sequence of PassConfig
         The multigrid passes, first to last.
     correlation, validation, deformation : the stages' options.
-    preprocess : pairs_cl.preprocess.PreprocessConfig
+    preprocess : PreprocessConfig
         Per-pair image pre-processing (region of interest, rotation, capping, high-pass,
         mask polygons).
     adaptive : AdaptiveConfig
@@ -457,14 +577,12 @@ class PIVConfig(_Serialisable):
     correlation: CorrelationConfig = field(default_factory=CorrelationConfig)
     validation: ValidationConfig = field(default_factory=ValidationConfig)
     deformation: DeformationConfig = field(default_factory=DeformationConfig)
-    preprocess: Any = field(default_factory=_default_preprocess)
+    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
     adaptive: AdaptiveConfig = field(default_factory=AdaptiveConfig)
     final_iterations: int = 0
     convergence: float | None = None
 
     def __post_init__(self):
-        from .preprocess import PreprocessConfig
-
         passes = self.passes
         if isinstance(passes, (PassConfig, Mapping)) or not isinstance(passes, (list, tuple)):
             raise _fail("PIVConfig", "passes", "must be a list of passes", passes)
@@ -566,3 +684,32 @@ def load_config(path: str | Path) -> PIVConfig:
         else:
             base[key] = value
     return PIVConfig.from_dict(base)
+
+
+def parse_config(spec: Any, default: PIVConfig | None = None, *,
+                 what: str = "config") -> PIVConfig:
+    """The one reading of a configuration choice, for the CLI, the daemon and the front
+    end: a :class:`PIVConfig`, a preset name, a ``PIVConfig.to_dict()`` mapping, a path
+    of a ``.toml``/``.json`` file (:func:`load_config`), or ``None`` for ``default``.
+    ``what`` names the choice in the messages."""
+    from .presets import preset
+
+    if spec is None:
+        if default is None:
+            raise ConfigError(f"{what} is required (a preset name or a configuration map)")
+        return default
+    if isinstance(spec, PIVConfig):
+        return spec
+    if isinstance(spec, Path):
+        return load_config(spec)
+    if isinstance(spec, str):
+        return preset(spec)
+    if isinstance(spec, Mapping):
+        try:
+            return PIVConfig.from_dict(spec)
+        except ConfigError:
+            raise
+        except (TypeError, ValueError) as exc:  # a field the validators didn't foresee
+            raise ConfigError(f"{what}: {exc}") from None
+    raise ConfigError(f"{what} must be a preset name or a configuration map; "
+                      f"got {type(spec).__name__}")

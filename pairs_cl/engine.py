@@ -211,12 +211,23 @@ class Engine:
             raise ConfigError("direct correlation does not take a mask yet; use the FFT "
                               "correlation (PassConfig.direct = false) for masked images")
         plan = self.plan(a.shape)
-        pair = _Pair(*self._backend.upload_pair(a, b))
-        del a, b  # the device holds them now (a 16 MPx pair is 128 MB of host memory)
-        result, passes_run = self._run(plan, pair, _Masking(masked), progress, cancel)
+        try:
+            pair = _Pair(*self._backend.upload_pair(a, b))
+            del a, b  # the device holds them now (a 16 MPx pair is 128 MB of host memory)
+            result, passes_run = self._run(plan, pair, _Masking(masked), progress, cancel)
+        except Exception as exc:
+            if type(exc).__module__.startswith("pyopencl"):
+                from .runtime import translate_device_error
+
+                raise translate_device_error(exc, self.device) from None
+            raise
         elapsed = time.perf_counter() - t0
         log.debug("pair %s processed in %.3f s (%d passes)", plan.shape, elapsed, passes_run)
-        return self._dataset(result, pre, masked is not None, elapsed, passes_run)
+        ds = self._dataset(result, pre, masked is not None, elapsed, passes_run)
+        # the whole frame (after rotation/flip) that a region of interest was cut from
+        ds.attrs["frame_height"], ds.attrs["frame_width"] = (
+            preprocess.output_shape(raw_shape, pre.replace(roi=None)))
+        return ds
 
     # -- the method --------------------------------------------------------------
     def _run(self, plan: MethodPlan, pair: _Pair, masking: _Masking, progress,

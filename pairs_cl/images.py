@@ -1,8 +1,14 @@
-"""Reading and checking input frames.
+"""Reading and checking input frames: the one image reader and the one frame check.
 
-Frames become 2-D float32 arrays.  Colour images (H, W, 3|4) are converted to grey by the
-mean of their colour channels, with a warning that says so; anything else that is not
-2-D, holds NaN/inf, or is empty is refused with an :class:`~pairs_cl.errors.InputError`.
+:func:`read_image` reads every image file the package takes (TIFF, PNG, BMP, JPEG and
+numpy ``.npy``) for the CLI, the daemon and CalVi; :func:`check_frame` /
+:func:`check_pair` are the one frame check (the engine, the daemon's wire frames), with
+the one dtype policy :data:`FRAME_DTYPES`.
+
+Frames become 2-D float32 arrays on the device.  Colour images (H, W, 3|4) are converted
+to grey by the mean of their colour channels, with a warning that says so; anything else
+that is not 2-D, holds NaN/inf, or is empty is refused with an
+:class:`~pairs_cl.errors.InputError`.
 """
 
 from __future__ import annotations
@@ -14,9 +20,17 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["as_frame", "check_frame", "check_pair", "read_image", "IMAGE_SUFFIXES"]
+__all__ = ["as_frame", "check_frame", "check_pair", "read_image", "IMAGE_SUFFIXES",
+           "FRAME_DTYPES", "MIN_FRAME_SIDE"]
 
-IMAGE_SUFFIXES = (".tif", ".tiff", ".png", ".bmp", ".jpg", ".jpeg")
+IMAGE_SUFFIXES = (".tif", ".tiff", ".png", ".bmp", ".jpg", ".jpeg", ".npy")
+#: The dtypes a frame may have (every real numeric dtype the daemon's wire format carries,
+#: docs/protocol.md, plus float16); each is converted to float32 once, on the way to the
+#: device.
+FRAME_DTYPES = ("bool", "uint8", "int8", "uint16", "int16", "uint32", "int32", "uint64",
+                "int64", "float16", "float32", "float64")
+#: The smallest frame side that holds an interrogation window (8 px).
+MIN_FRAME_SIDE = 8
 
 
 def check_frame(image, name: str = "frame") -> np.ndarray:
@@ -27,10 +41,9 @@ def check_frame(image, name: str = "frame") -> np.ndarray:
         arr = np.asarray(image)
     except Exception as exc:  # pragma: no cover - exotic array-likes
         raise InputError(f"{name} cannot be read as an array: {exc}") from None
-    if arr.dtype == object or not (np.issubdtype(arr.dtype, np.number) or arr.dtype == bool):
-        raise InputError(f"{name} must be a numeric image; got dtype {arr.dtype}")
-    if np.issubdtype(arr.dtype, np.complexfloating):
-        raise InputError(f"{name} must be a real image; got dtype {arr.dtype}")
+    if arr.dtype.name not in FRAME_DTYPES:
+        raise InputError(f"{name} has dtype {arr.dtype}; a frame must be a real numeric image, "
+                         f"one of {', '.join(FRAME_DTYPES)}")
     if arr.ndim == 3 and arr.shape[2] in (3, 4):
         warnings.warn(
             f"{name} is a colour image {arr.shape}; converted to grey (mean of the colour "
@@ -69,9 +82,16 @@ def as_frame(image, name: str = "frame") -> np.ndarray:
     return arr.astype(np.float32)
 
 
-def check_pair(frame_a, frame_b, *, convert: bool = True) -> tuple[np.ndarray, np.ndarray]:
+def check_pair(frame_a, frame_b, *, convert: bool = True,
+               what: str | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Both frames as 2-D arrays of equal shape: float32 copies, or with ``convert=False``
-    the checked arrays as they are (any numeric dtype; see :func:`check_frame`)."""
+    the checked arrays as they are (any numeric dtype; see :func:`check_frame`).
+    ``what`` prefixes the messages (e.g. the daemon's ``frames[3]``)."""
+    if what is not None:
+        try:
+            return check_pair(frame_a, frame_b, convert=convert)
+        except InputError as exc:
+            raise InputError(f"{what}: {exc}") from None
     check = as_frame if convert else check_frame
     a = check(frame_a, "frame A")
     b = check(frame_b, "frame B")
@@ -84,7 +104,10 @@ def check_pair(frame_a, frame_b, *, convert: bool = True) -> tuple[np.ndarray, n
 
 
 def read_image(path) -> np.ndarray:
-    """Read an image file (TIFF 8/16-bit, PNG, BMP, JPEG) as a numpy array, unchanged."""
+    """Read an image file as a checked 2-D array (:func:`check_frame`: grey kept in its
+    dtype, colour converted to grey float32 with a warning): TIFF 8/16-bit/float, PNG,
+    BMP, JPEG, or a numpy ``.npy`` array.  Raises :class:`~pairs_cl.errors.InputError`
+    naming the file when it is missing or cannot be decoded."""
     path = Path(path)
     if not path.is_file():
         raise InputError(f"image file {str(path)!r} does not exist or is not a file")
@@ -93,10 +116,14 @@ def read_image(path) -> np.ndarray:
         if suffix in (".tif", ".tiff"):
             import tifffile
 
-            return np.asarray(tifffile.imread(path))
-        import imageio.v3 as iio
+            img = np.asarray(tifffile.imread(path))
+        elif suffix == ".npy":
+            img = np.load(path, allow_pickle=False)
+        else:
+            import imageio.v3 as iio
 
-        # read the bytes ourselves: imageio leaves the file open when decoding fails
-        return np.asarray(iio.imread(path.read_bytes(), extension=suffix))
+            # read the bytes ourselves: imageio leaves the file open when decoding fails
+            img = np.asarray(iio.imread(path.read_bytes(), extension=suffix))
     except Exception as exc:
         raise InputError(f"cannot read image {str(path)!r}: {exc}") from None
+    return check_frame(img, f"image {str(path)!r}")

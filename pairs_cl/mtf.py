@@ -517,16 +517,15 @@ def plot_mtf(result: MTFResult, path, *, measured: dict[float, float] | None = N
     where that iteration is unstable shaded, and ``measured`` ratios (wavelength -> ratio)
     as points.  Returns the path written."""
     import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
+    from matplotlib.figure import Figure
 
     lam = result.wavelengths
     order = np.argsort(lam)
     lam = lam[order]
-    fig, ax = plt.subplots(figsize=(7.0, 4.4), dpi=120)
+    fig = Figure(figsize=(7.0, 4.4), dpi=120)  # no pyplot: an embedding GUI keeps its state
+    ax = fig.subplots()
     n_it = result.iterations.shape[0]
-    cmap = plt.get_cmap("viridis")
+    cmap = matplotlib.colormaps["viridis"]
     for i in range(n_it):
         ax.semilogx(lam, result.iterations[i, order], color=cmap(i / max(n_it - 1, 1)),
                     lw=1.0, label=f"iteration {i}" if i in (0, n_it - 1) else None)
@@ -557,7 +556,6 @@ def plot_mtf(result: MTFResult, path, *, measured: dict[float, float] | None = N
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path)
-    plt.close(fig)
     return path
 
 
@@ -601,10 +599,9 @@ def _parse_count(text: str) -> int:
 
 
 def _cmd_mtf(args) -> int:
-    from .config import load_config
-    from .presets import preset
+    from .cli import config_from_args
 
-    config = load_config(args.config) if args.config else preset(args.preset)
+    config = config_from_args(args)
     n_it = _parse_count(args.iterations)
     lam = _parse_wavelengths(args.wavelengths, config)
     measured: dict[float, float] = {}
@@ -641,9 +638,9 @@ def register(subparsers) -> None:
         description="Compute the MTF of a method for sinusoidal displacements: after each "
                     "pass, after N extra iterations of the last pass, and the limit of "
                     "infinite iterations with its stability.")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--preset", default="accurate", help="named configuration (default accurate)")
-    g.add_argument("--config", metavar="FILE", help="configuration file (.toml or .json)")
+    from .cli import add_config_arguments
+
+    add_config_arguments(p, "accurate")
     p.add_argument("-o", "--output", default="mtf.png", help="figure to write (default mtf.png)")
     p.add_argument("--iterations", default=str(DEFAULT_ITERATIONS), metavar="N",
                    help=f"extra iterations of the last pass (default {DEFAULT_ITERATIONS})")

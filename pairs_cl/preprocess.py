@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
-from .config import _choice, _fail, _int, _number, _Serialisable, _set
+from .config import FLIPS, ROTATIONS, PreprocessConfig, _choice, _int, _number, _polygons
 from .errors import ConfigError, InputError
 from .images import as_frame, read_image
 
@@ -60,128 +60,11 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-#: Allowed rotations, degrees counter-clockwise as displayed (numpy.rot90).
-ROTATIONS = (0, 90, 180, 270)
-#: Allowed flips: 'horizontal' mirrors left-right (x -> W-1-x), 'vertical' upside down.
-FLIPS = ("none", "horizontal", "vertical")
 #: Background kinds: per-pixel historical minimum or mean.
 BACKGROUND_KINDS = ("min", "mean")
 
 # progress is logged every this many frames while a background is computed
 _LOG_EVERY = 100
-
-
-# --------------------------------------------------------------------------------------
-# configuration
-
-
-@dataclass(frozen=True)
-class PreprocessConfig(_Serialisable):
-    """How each frame is pre-processed before the correlation (see the module docstring
-    for the order of the steps).
-
-    Parameters
-    ----------
-    roi : (int, int, int, int), optional
-        Region of interest ``(y0, x0, height, width)`` in px, in the image *after* the
-        rotation and flip; checked against each image when it is processed.  Default:
-        the whole image.
-    rotate : {0, 90, 180, 270}
-        Rotation in degrees counter-clockwise as the image is displayed (row 0 at the
-        top), the same as ``numpy.rot90(image, rotate // 90)``.  For a clockwise
-        quarter turn use 270.
-    flip : {'none', 'horizontal', 'vertical'}
-        Applied after the rotation: 'horizontal' mirrors left-right (``x -> W-1-x``),
-        'vertical' turns upside down (``y -> H-1-y``).
-    cap : float, optional
-        Intensity capping: pixels above ``mean + cap * std`` of the frame (inside the
-        ROI) are set to that level.  Typical values 1 to 3.  Default: no capping.
-    highpass : float, optional
-        Sigma in px of the Gaussian-smoothed copy subtracted from the frame (negative
-        values clipped to 0); a few particle diameters, e.g. 4 to 8.  Default: none.
-    mask_polygons : list of polygons
-        Each polygon a list of at least three ``(x, y)`` vertices in px on the raw
-        camera image (x = column, y = row downwards, centre of pixel (0, 0) at
-        (0.0, 0.0)); pixels whose centres lie inside (even-odd rule) are masked.
-    """
-
-    roi: Any = None
-    rotate: int = 0
-    flip: str = "none"
-    cap: float | None = None
-    highpass: float | None = None
-    mask_polygons: Any = ()
-
-    def __post_init__(self):
-        o = "PreprocessConfig"
-        if self.roi is not None:
-            _set(self, "roi", _roi(o, self.roi))
-        rot = self.rotate
-        if isinstance(rot, bool) or not isinstance(rot, (int, float)) or rot not in ROTATIONS:
-            raise _fail(o, "rotate",
-                        "must be one of 0, 90, 180, 270 (degrees counter-clockwise, as "
-                        "numpy.rot90; use 270 for a clockwise quarter turn)", rot)
-        _set(self, "rotate", int(rot))
-        _set(self, "flip", _choice(o, "flip", self.flip, FLIPS))
-        if self.cap is not None:
-            _set(self, "cap", _number(o, "cap", self.cap, lo=0.0, lo_open=True))
-        if self.highpass is not None:
-            _set(self, "highpass", _number(o, "highpass", self.highpass, lo=0.0, lo_open=True))
-        _set(self, "mask_polygons", _polygons(o, self.mask_polygons))
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "roi": None if self.roi is None else list(self.roi),
-            "rotate": self.rotate,
-            "flip": self.flip,
-            "cap": self.cap,
-            "highpass": self.highpass,
-            "mask_polygons": [[list(v) for v in poly] for poly in self.mask_polygons],
-        }
-
-    @property
-    def is_identity(self) -> bool:
-        """True when :func:`apply` leaves a frame unchanged (no background aside)."""
-        return (self.roi is None and self.rotate == 0 and self.flip == "none"
-                and self.cap is None and self.highpass is None)
-
-
-def _roi(o: str, value: Any) -> tuple[int, int, int, int]:
-    if not isinstance(value, (list, tuple)) or len(value) != 4:
-        raise _fail(o, "roi", "must be None or (y0, x0, height, width) in px", value)
-    try:
-        y0, x0 = (_int(o, "roi", v, lo=0) for v in value[:2])
-        h, w = (_int(o, "roi", v, lo=1) for v in value[2:])
-    except ConfigError:
-        raise _fail(o, "roi", "must be (y0, x0, height, width): integers, y0 and x0 >= 0, "
-                    "height and width >= 1", value) from None
-    return (y0, x0, h, w)
-
-
-def _polygons(o: str, value: Any, field: str = "mask_polygons") -> tuple:
-    if value is None:
-        return ()
-    if isinstance(value, np.ndarray):
-        value = value.tolist()
-    if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, (list, tuple)):
-        raise _fail(o, field, "must be a list of polygons, each a list of (x, y) "
-                    "vertices in px", value)
-    out = []
-    for i, poly in enumerate(value):
-        name = f"{field}[{i}]"
-        if isinstance(poly, np.ndarray):
-            poly = poly.tolist()
-        if isinstance(poly, (str, bytes, Mapping)) or not isinstance(poly, (list, tuple)):
-            raise _fail(o, name, "must be a list of (x, y) vertices in px", poly)
-        if len(poly) < 3:
-            raise _fail(o, name, "must have at least 3 vertices (x, y)", poly)
-        verts = []
-        for j, v in enumerate(poly):
-            if not isinstance(v, (list, tuple)) or len(v) != 2:
-                raise _fail(o, f"{name}[{j}]", "must be a vertex (x, y) in px", v)
-            verts.append((_number(o, f"{name}[{j}]", v[0]), _number(o, f"{name}[{j}]", v[1])))
-        out.append(tuple(verts))
-    return tuple(out)
 
 
 def _config(config: PreprocessConfig | Mapping | None) -> PreprocessConfig:

@@ -10,10 +10,12 @@ import xarray as xr
 
 from . import __version__
 from .config import PIVConfig
+from .fileio import atomic_path
 from .validation import FLAG_MEANINGS
 from .windows import Grid
 
-__all__ = ["make_dataset", "write_result", "read_result", "result_config", "CONVENTIONS"]
+__all__ = ["make_dataset", "write_result", "write_netcdf", "read_result", "result_config",
+           "CONVENTIONS"]
 
 CONVENTIONS = (
     "image row = y downwards, column = x right, centre of pixel (0, 0) at (0.0, 0.0); "
@@ -64,12 +66,18 @@ def make_dataset(grid: Grid, u, v, flags, peak_ratio, peak_height, config: PIVCo
 
 
 def write_result(ds: xr.Dataset, path) -> Path:
-    """Write a result Dataset to a netCDF-4 file (atomically: temp file, then rename)."""
+    """Write a result Dataset to a netCDF-4 file, atomically (:mod:`pairs_cl.fileio`: a
+    hidden temporary file beside ``path``, flushed, then renamed over it)."""
     path = Path(path)
-    tmp = path.with_name(path.name + ".part")
-    ds.to_netcdf(tmp, engine="h5netcdf")
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        write_netcdf(ds, tmp)
     return path
+
+
+def write_netcdf(ds: xr.Dataset, path) -> None:
+    """Write ``ds`` to the netCDF-4 file ``path`` as it is (not atomically: use
+    :func:`write_result`, or :func:`pairs_cl.fileio.atomic_path` around this)."""
+    ds.to_netcdf(path, engine="h5netcdf")
 
 
 def read_result(path) -> xr.Dataset:

@@ -28,25 +28,35 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Runtime", "KernelBuildError", "DeviceNotFoundError", "kernel_source"]
+from .errors import DeviceError, DeviceMemoryError, KernelBuildError, NoDeviceError
+
+__all__ = ["Runtime", "KernelBuildError", "DeviceNotFoundError", "kernel_source",
+           "translate_device_error"]
 
 _HEADER = "common.clh"
 
 
-class KernelBuildError(RuntimeError):
-    """An OpenCL program failed to build; ``log`` holds the compiler's output."""
-
-    def __init__(self, name: str, defines: Mapping[str, object], log: str):
-        self.name = name
-        self.defines = dict(defines)
-        self.log = log
-        super().__init__(
-            f"OpenCL program {name!r} failed to build with defines {self.defines}:\n{log}"
-        )
+#: the name :class:`~pairs_cl.errors.NoDeviceError` had here before
+DeviceNotFoundError = NoDeviceError
 
 
-class DeviceNotFoundError(RuntimeError):
-    """No OpenCL device matched the request (or none is installed)."""
+def _build_error(name: str, defines: Mapping[str, object], device: str, log: str):
+    """A KernelBuildError of one readable line; the whole compiler output in ``.log``."""
+    first = next((ln.strip() for ln in log.splitlines() if "error" in ln.lower()), "")
+    exc = KernelBuildError(
+        f"OpenCL program {name!r} failed to build on {device} (defines "
+        f"{dict(defines)}){': ' + first if first else ''}; the compiler's log is in the "
+        f"exception's .log (run with -v to see it)")
+    exc.name, exc.defines, exc.log = name, dict(defines), log
+    return exc
+
+
+def _memory_error(nbytes: int, device: str, reason) -> DeviceMemoryError:
+    return DeviceMemoryError(
+        f"the OpenCL device {device} cannot hold a buffer of {nbytes / 2**20:.0f} MiB "
+        f"({reason}); process smaller images (a region of interest), larger grid "
+        f"steps or fewer windows per pass, or choose a device with more memory "
+        f"(PAIRS_CL_DEVICE)")
 
 
 def kernel_source(name: str) -> str:
@@ -74,33 +84,47 @@ def _select_device(spec: str | None):
     try:
         platforms = cl.get_platforms()
     except cl.Error as exc:  # no ICD loader / platform at all
-        raise DeviceNotFoundError(f"no OpenCL platform available ({exc})") from exc
+        raise NoDeviceError(f"no OpenCL platform available ({exc}); install one (the "
+                            f"pocl-binary-distribution wheel gives a CPU device)") from None
     devices = [(p, d) for p in platforms for d in p.get_devices()]
     if not devices:
-        raise DeviceNotFoundError("OpenCL platforms exist but expose no device")
+        raise NoDeviceError("OpenCL platforms exist but expose no device; install a device "
+                            "driver or the pocl-binary-distribution wheel")
     if spec:
-        spec = spec.strip()
-        if ":" in spec and all(part.isdigit() for part in spec.split(":", 1)):
-            pi, di = (int(s) for s in spec.split(":", 1))
-            try:
-                return platforms[pi].get_devices()[di]
-            except IndexError:
-                raise DeviceNotFoundError(
-                    f"PAIRS_CL_DEVICE={spec!r}: no device {di} on platform {pi}; "
-                    f"available: {_describe(devices)}"
-                ) from None
-        low = spec.lower()
-        for p, d in devices:
-            kind = cl.device_type.to_string(d.type).lower()
-            if low in p.name.lower() or low in d.name.lower() or low == kind:
-                return d
-        raise DeviceNotFoundError(
-            f"PAIRS_CL_DEVICE={spec!r} matches no device; available: {_describe(devices)}"
-        )
+        try:
+            return _match_device(spec.strip(), platforms, devices)
+        except NoDeviceError as exc:
+            exc.user_choice = True  # the CLI's exit status 2: the user's setting to fix
+            raise
     for p, d in devices:
         if "portable computing language" in p.name.lower() and d.type & cl.device_type.CPU:
             return d
     return devices[0][1]
+
+
+def _match_device(spec: str, platforms, devices):
+    import pyopencl as cl
+
+    if ":" in spec and all(part.isdigit() for part in spec.split(":", 1)):
+        pi, di = (int(s) for s in spec.split(":", 1))
+        try:
+            return platforms[pi].get_devices()[di]
+        except IndexError:
+            raise NoDeviceError(
+                f"PAIRS_CL_DEVICE={spec!r}: no device {di} on platform {pi}; "
+                f"available: {_describe(devices)}; set PAIRS_CL_DEVICE to one of them "
+                f"(PLATFORM:DEVICE or a part of its name) or unset it"
+            ) from None
+    low = spec.lower()
+    for p, d in devices:
+        kind = cl.device_type.to_string(d.type).lower()
+        if low in p.name.lower() or low in d.name.lower() or low == kind:
+            return d
+    raise NoDeviceError(
+        f"PAIRS_CL_DEVICE={spec!r} matches no device; available: {_describe(devices)}; "
+        f"set PAIRS_CL_DEVICE to one of them (PLATFORM:DEVICE or a part of its name) "
+        f"or unset it"
+    )
 
 
 def _describe(devices) -> str:
@@ -161,12 +185,23 @@ class Runtime:
                 return prog
             src = kernel_source(_HEADER) + "\n#line 1\n" + kernel_source(name)
             options = [f"-D{k}={v}" for k, v in key.defines] + ["-cl-fast-relaxed-math"]
-            try:
-                prog = self.cl.Program(self.context, src).build(options=options)
-            except self.cl.RuntimeError as exc:
-                raise KernelBuildError(name, defines, _build_log(exc)) from None
+            prog = self._build(name, key.defines, src, options)
             self._programs[key] = prog
             return prog
+
+    def build(self, name: str, source: str, defines: Mapping[str, object] | None = None):
+        """Build an OpenCL program from ``source`` (not memoised; :meth:`program` builds
+        the package's kernels), raising :class:`~pairs_cl.errors.KernelBuildError`."""
+        defines = dict(defines or {})
+        items = tuple(sorted((k, str(v)) for k, v in defines.items()))
+        options = [f"-D{k}={v}" for k, v in items] + ["-cl-fast-relaxed-math"]
+        return self._build(name, items, source, options)
+
+    def _build(self, name, defines, src, options):
+        try:
+            return self.cl.Program(self.context, src).build(options=options)
+        except self.cl.Error as exc:
+            raise _build_error(name, dict(defines), self.description, _build_log(exc)) from None
 
     # -- buffers ---------------------------------------------------------------
     def to_device(self, array: np.ndarray, *, writable: bool = False):
@@ -174,11 +209,28 @@ class Runtime:
         mf = self.cl.mem_flags
         flags = (mf.READ_WRITE if writable else mf.READ_ONLY) | mf.COPY_HOST_PTR
         array = np.ascontiguousarray(array)
-        return self.cl.Buffer(self.context, flags, hostbuf=array)
+        try:
+            return self.cl.Buffer(self.context, flags, hostbuf=array)
+        except self.cl.Error as exc:
+            raise self._memory(array.nbytes, exc) from None
 
     def empty(self, nbytes: int):
-        """Allocate an uninitialised read-write device buffer of ``nbytes``."""
-        return self.cl.Buffer(self.context, self.cl.mem_flags.READ_WRITE, size=max(int(nbytes), 4))
+        """Allocate an uninitialised read-write device buffer of ``nbytes``; a request the
+        device cannot meet raises :class:`~pairs_cl.errors.DeviceMemoryError`."""
+        nbytes = max(int(nbytes), 4)
+        if nbytes > self.device.max_mem_alloc_size:
+            raise _memory_error(nbytes, self.description, f"the device's largest buffer is "
+                                f"{self.device.max_mem_alloc_size / 2**20:.0f} MiB")
+        try:
+            return self.cl.Buffer(self.context, self.cl.mem_flags.READ_WRITE, size=nbytes)
+        except self.cl.Error as exc:
+            raise self._memory(nbytes, exc) from None
+
+    def _memory(self, nbytes: int, exc) -> DeviceError:
+        if _is_memory_error(exc):
+            return _memory_error(nbytes, self.description, exc)
+        return DeviceError(f"the OpenCL device {self.description} refused a buffer of "
+                           f"{nbytes} bytes: {exc}")
 
     def read(self, buffer, shape, dtype=np.float32) -> np.ndarray:
         """Copy a device buffer back into a new host array of ``shape``."""
@@ -206,3 +258,28 @@ class Runtime:
 def _build_log(exc) -> str:
     # pyopencl puts the per-device build log into the message text
     return str(exc)
+
+
+_MEMORY_CODES = ("MEM_OBJECT_ALLOCATION_FAILURE", "OUT_OF_RESOURCES", "OUT_OF_HOST_MEMORY",
+                 "INVALID_BUFFER_SIZE")
+
+
+def _is_memory_error(exc) -> bool:
+    import pyopencl as cl
+
+    return isinstance(exc, cl.MemoryError) or any(c in str(exc) for c in _MEMORY_CODES)
+
+
+def translate_device_error(exc: BaseException, device: str) -> BaseException:
+    """The :class:`~pairs_cl.errors.DeviceError` for a pyopencl error raised while a pair
+    ran (an allocation the device made lazily, at a launch), else ``exc`` itself."""
+    import pyopencl as cl
+
+    if isinstance(exc, DeviceError) or not isinstance(exc, cl.Error):
+        return exc
+    if _is_memory_error(exc):
+        return DeviceMemoryError(f"the OpenCL device {device} ran out of memory ({exc}); "
+                                 f"process smaller images (a region of interest), larger grid "
+                                 f"steps, or choose a device with more memory "
+                                 f"(PAIRS_CL_DEVICE)")
+    return DeviceError(f"the OpenCL device {device} failed: {exc}")

@@ -168,8 +168,9 @@ def test_frames_of_different_shapes_or_kinds(state, pair):
     a, b = pair
     err(state, frames_msg("submit_request", [(a, b[:64])]), "InputError", "different shapes")
     err(state, frames_msg("submit_request", [(a[0], b[0])]), "InputError", "2-D")
-    err(state, frames_msg("submit_request", [(a.astype(np.int64), b.astype(np.int64))]),
-        "InputError", "dtype int64")
+    # every real dtype of the wire format is a frame (pairs_cl.images.FRAME_DTYPES): one
+    # policy, the engine's; only a non-2-D array or a mismatch is refused
+    ok(state, frames_msg("submit_request", [(a.astype(np.int16), b.astype(np.int16))]))
 
 
 def test_buffers_must_match_their_descriptors(state, pair):
