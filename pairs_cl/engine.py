@@ -144,8 +144,13 @@ class Engine:
         """The resolved method for frames of ``shape`` (after pre-processing); see
         :meth:`MethodPlan.describe`."""
         shape = (int(shape[0]), int(shape[1]))
-        return self._plans.get(shape, lambda: resolve_plan(self.config, shape,
-                                                           self.backend_name))
+
+        def make():
+            plan = resolve_plan(self.config, shape, self.backend_name)
+            log.debug("%s", plan.describe())
+            return plan
+
+        return self._plans.get(shape, make)
 
     def grids(self, shape) -> list[Grid]:
         """The window grid of every configured pass for images of ``shape``."""

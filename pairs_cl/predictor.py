@@ -173,7 +173,10 @@ class DensePredictor:
         self._coef_bufs = None
         self._coef_size = 0
         self._kernels: dict[tuple, object] = {}
-        self._rows: dict[Grid, tuple] = {}  # separable path: per-grid tables and buffers
+        # separable path: per-grid tables and buffers, the last few grids kept
+        from .backend import PlanCache
+
+        self._rows = PlanCache(4)
 
     def _kernel(self, defines: dict[str, int]):
         key = tuple(sorted(defines.items()))
@@ -187,12 +190,12 @@ class DensePredictor:
         """Separable kinds on grids of at least 2x2: rows along x, then the columns
         (``dense_rows.cl``) - the same sums as the 2-D kernel in another order, at a
         quarter (B-spline 3) of its cost."""
-        plan = self._rows.get(grid)
-        if plan is None:
+        def make():
             rows = PredictorRows(self.rt, self.shape, self.kind, grid)
             prog = self.rt.program("dense_rows.cl", {"NTAP": rows.ntap})
-            plan = self._rows[grid] = (rows, self.rt.cl.Kernel(prog, "dense_rows"))
-        rows, kernel = plan
+            return rows, self.rt.cl.Kernel(prog, "dense_rows")
+
+        rows, kernel = self._rows.get(grid, make)
         tu, tv, iy, wy = rows(cu, cv)
         kernel(self.rt.queue, self._global, self._local, tu, tv, np.int32(self.shape[1]), iy,
                wy, self._u, self._v)

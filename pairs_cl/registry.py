@@ -24,7 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["InterpolationKind", "INTERPOLATION_KINDS", "WEIGHTINGS", "SUBPIXEL_ESTIMATORS",
-           "VALIDATION_METHODS", "REPLACEMENTS", "KIND_CONSTANT", "SINC_RADIUS", "FFT_BLOCK"]
+           "VALIDATION_METHODS", "REPLACEMENTS", "KIND_CONSTANT", "SINC_RADIUS", "FFT_BLOCK",
+           "markdown"]
 
 # -- interpolation kinds -------------------------------------------------------------------
 
@@ -131,10 +132,25 @@ SUBPIXEL_ESTIMATORS: dict[str, int] = {"gauss3": 0, "gauss2d": 1, "parabolic": 2
 #: Validation tests: 'median' the normalized median test (Westerweel & Scarano 2005),
 #: 'classic' the plain median test (Westerweel 1994, threshold in px), 'none'.
 VALIDATION_METHODS: dict[str, str] = {
-    "median": "normalized median test (Westerweel & Scarano 2005)",
-    "classic": "median test, threshold in px (Westerweel 1994)",
+    "median": "normalized median test, Westerweel & Scarano 2005",
+    "classic": "median test with a threshold in px, Westerweel 1994",
     "none": "no validation",
 }
 
 #: Replacement of outliers by their valid 3x3 neighbours.
 REPLACEMENTS: dict[str, str] = {"average": "mean", "weighted": "inverse-distance weighted mean"}
+
+
+def markdown() -> str:
+    """The registered names as the markdown list ``docs/architecture.md`` shows (a test
+    checks that the page holds exactly this text)."""
+    interp = ", ".join(f"`{k}` ({v.description})" for k, v in INTERPOLATION_KINDS.items())
+    rows = [
+        f"- interpolation kinds: {interp}",
+        f"- weightings: {', '.join(f'`{k}`' for k in WEIGHTINGS)}",
+        f"- sub-pixel estimators: {', '.join(f'`{k}`' for k in SUBPIXEL_ESTIMATORS)}",
+        f"- validation methods: "
+        f"{', '.join(f'`{k}` ({v})' for k, v in VALIDATION_METHODS.items())}",
+        f"- replacements: {', '.join(f'`{k}` ({v})' for k, v in REPLACEMENTS.items())}",
+    ]
+    return "\n".join(rows)
