@@ -49,6 +49,10 @@ __all__ = [
     "PIVConfig",
     "load_config",
     "parse_config",
+    "check_choice",
+    "check_number",
+    "check_int",
+    "check_polygons",
 ]
 
 SCHEMA_VERSION = 1
@@ -74,13 +78,13 @@ def _fail(owner: str, name: str, msg: str, value: Any) -> ConfigError:
     return ConfigError(f"{owner}.{name} {msg}; got {value!r}")
 
 
-def _choice(owner: str, name: str, value: Any, allowed: tuple[str, ...]) -> str:
+def check_choice(owner: str, name: str, value: Any, allowed: tuple[str, ...]) -> str:
     if not isinstance(value, str) or value.lower() not in allowed:
         raise _fail(owner, name, f"must be one of {', '.join(map(repr, allowed))}", value)
     return value.lower()
 
 
-def _number(owner: str, name: str, value: Any, *, lo: float | None = None,
+def check_number(owner: str, name: str, value: Any, *, lo: float | None = None,
             lo_open: bool = False, hi: float | None = None) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise _fail(owner, name, "must be a finite number", value)
@@ -91,7 +95,7 @@ def _number(owner: str, name: str, value: Any, *, lo: float | None = None,
     return float(value)
 
 
-def _int(owner: str, name: str, value: Any, *, lo: int) -> int:
+def check_int(owner: str, name: str, value: Any, *, lo: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
         if isinstance(value, float) and value.is_integer():
             value = int(value)
@@ -107,8 +111,8 @@ def _pair(owner: str, name: str, value: Any, *, lo: int) -> tuple[int, int]:
     if isinstance(value, (list, tuple)):
         if len(value) != 2:
             raise _fail(owner, name, "must be an integer or a pair (height, width)", value)
-        return (_int(owner, name, value[0], lo=lo), _int(owner, name, value[1], lo=lo))
-    v = _int(owner, name, value, lo=lo)
+        return (check_int(owner, name, value[0], lo=lo), check_int(owner, name, value[1], lo=lo))
+    v = check_int(owner, name, value, lo=lo)
     return (v, v)
 
 
@@ -203,7 +207,7 @@ class PassConfig(_Serialisable):
             raise ConfigError("PassConfig: give max_displacement (px) or "
                               "max_displacement_fraction, not both")
         if self.max_displacement is not None:
-            md = _number(o, "max_displacement", self.max_displacement, lo=1.0)
+            md = check_number(o, "max_displacement", self.max_displacement, lo=1.0)
             limit = min(win) / 2 - 1
             if md > limit:
                 raise _fail(o, "max_displacement",
@@ -211,7 +215,7 @@ class PassConfig(_Serialisable):
                             self.max_displacement)
             _set(self, "max_displacement", md)
         if self.max_displacement_fraction is not None:
-            f = _number(o, "max_displacement_fraction", self.max_displacement_fraction,
+            f = check_number(o, "max_displacement_fraction", self.max_displacement_fraction,
                         lo=0.0, lo_open=True)
             limit = 0.5 - 1.0 / min(win)
             if f > limit or f * min(win) < 1.0:
@@ -220,12 +224,13 @@ class PassConfig(_Serialisable):
                             f"for window {win}", self.max_displacement_fraction)
             _set(self, "max_displacement_fraction", f)
         if self.weighting is not None:
-            _set(self, "weighting", _choice(o, "weighting", self.weighting, WEIGHTINGS))
+            _set(self, "weighting", check_choice(o, "weighting", self.weighting, WEIGHTINGS))
         if self.velocity_window is not None:
             _set(self, "velocity_window",
-                 _choice(o, "velocity_window", self.velocity_window, VELOCITY_WINDOWS))
+                 check_choice(o, "velocity_window", self.velocity_window, VELOCITY_WINDOWS))
         if self.velocity_radius is not None:
-            _set(self, "velocity_radius", _int(o, "velocity_radius", self.velocity_radius, lo=0))
+            _set(self, "velocity_radius",
+                 check_int(o, "velocity_radius", self.velocity_radius, lo=0))
         if not isinstance(self.direct, bool):
             raise _fail(o, "direct", "must be true or false", self.direct)
         if not isinstance(self.adaptive, bool):
@@ -277,13 +282,13 @@ class CorrelationConfig(_Serialisable):
 
     def __post_init__(self):
         _set(self, "weighting",
-             _choice("CorrelationConfig", "weighting", self.weighting, WEIGHTINGS))
-        _set(self, "gaussian_sigma", _number("CorrelationConfig", "gaussian_sigma",
+             check_choice("CorrelationConfig", "weighting", self.weighting, WEIGHTINGS))
+        _set(self, "gaussian_sigma", check_number("CorrelationConfig", "gaussian_sigma",
                                              self.gaussian_sigma, lo=0.02, hi=2.0))
-        _set(self, "mask_threshold", _number("CorrelationConfig", "mask_threshold",
+        _set(self, "mask_threshold", check_number("CorrelationConfig", "mask_threshold",
                                              self.mask_threshold, lo=0.0, hi=1.0))
         _set(self, "subpixel",
-             _choice("CorrelationConfig", "subpixel", self.subpixel, SUBPIXEL_METHODS))
+             check_choice("CorrelationConfig", "subpixel", self.subpixel, SUBPIXEL_METHODS))
 
 
 @dataclass(frozen=True)
@@ -326,21 +331,23 @@ class ValidationConfig(_Serialisable):
 
     def __post_init__(self):
         o = "ValidationConfig"
-        _set(self, "method", _choice(o, "method", self.method, VALIDATION_METHODS))
-        _set(self, "threshold", _number(o, "threshold", self.threshold, lo=0.0, lo_open=True))
-        _set(self, "eps", _number(o, "eps", self.eps, lo=0.0))
-        _set(self, "radius", _int(o, "radius", self.radius, lo=1))
+        _set(self, "method", check_choice(o, "method", self.method, VALIDATION_METHODS))
+        _set(self, "threshold", check_number(o, "threshold", self.threshold, lo=0.0, lo_open=True))
+        _set(self, "eps", check_number(o, "eps", self.eps, lo=0.0))
+        _set(self, "radius", check_int(o, "radius", self.radius, lo=1))
         if self.radius > 3:
             raise _fail(o, "radius", "must be 1, 2 or 3", self.radius)
         if self.peak_ratio_min is not None:
-            _set(self, "peak_ratio_min", _number(o, "peak_ratio_min", self.peak_ratio_min, lo=1.0))
+            _set(self, "peak_ratio_min",
+                 check_number(o, "peak_ratio_min", self.peak_ratio_min, lo=1.0))
         if self.peak_height_min is not None:
             _set(self, "peak_height_min",
-                 _number(o, "peak_height_min", self.peak_height_min, lo=0.0, hi=1.0))
-        _set(self, "substitute_peaks", _int(o, "substitute_peaks", self.substitute_peaks, lo=0))
+                 check_number(o, "peak_height_min", self.peak_height_min, lo=0.0, hi=1.0))
+        _set(self, "substitute_peaks",
+             check_int(o, "substitute_peaks", self.substitute_peaks, lo=0))
         if self.substitute_peaks > 2:
             raise _fail(o, "substitute_peaks", "must be 0, 1 or 2", self.substitute_peaks)
-        _set(self, "replace", _choice(o, "replace", self.replace, REPLACEMENTS))
+        _set(self, "replace", check_choice(o, "replace", self.replace, REPLACEMENTS))
 
 
 @dataclass(frozen=True)
@@ -377,17 +384,18 @@ class DeformationConfig(_Serialisable):
     def __post_init__(self):
         o = "DeformationConfig"
         _set(self, "image_interpolation",
-             _choice(o, "image_interpolation", self.image_interpolation, INTERPOLATIONS))
+             check_choice(o, "image_interpolation", self.image_interpolation, INTERPOLATIONS))
         _set(self, "predictor_interpolation",
-             _choice(o, "predictor_interpolation", self.predictor_interpolation, INTERPOLATIONS))
+             check_choice(o, "predictor_interpolation", self.predictor_interpolation,
+                          INTERPOLATIONS))
         _set(self, "velocity_window",
-             _choice(o, "velocity_window", self.velocity_window, VELOCITY_WINDOWS))
-        _set(self, "velocity_radius", _int(o, "velocity_radius", self.velocity_radius, lo=0))
+             check_choice(o, "velocity_window", self.velocity_window, VELOCITY_WINDOWS))
+        _set(self, "velocity_radius", check_int(o, "velocity_radius", self.velocity_radius, lo=0))
         if self.final_image_interpolation is not None:
             _set(self, "final_image_interpolation",
-                 _choice(o, "final_image_interpolation", self.final_image_interpolation,
+                 check_choice(o, "final_image_interpolation", self.final_image_interpolation,
                          INTERPOLATIONS))
-        _set(self, "final_passes", _int(o, "final_passes", self.final_passes, lo=0))
+        _set(self, "final_passes", check_int(o, "final_passes", self.final_passes, lo=0))
         if self.final_passes and self.final_image_interpolation is None:
             raise _fail(o, "final_passes", "needs final_image_interpolation to be set",
                         self.final_passes)
@@ -429,11 +437,11 @@ class AdaptiveConfig(_Serialisable):
 
     def __post_init__(self):
         o = "AdaptiveConfig"
-        _set(self, "weighting", _choice(o, "weighting", self.weighting, WEIGHTINGS))
-        _set(self, "min_width", _int(o, "min_width", self.min_width, lo=8))
+        _set(self, "weighting", check_choice(o, "weighting", self.weighting, WEIGHTINGS))
+        _set(self, "min_width", check_int(o, "min_width", self.min_width, lo=8))
         _set(self, "random_error",
-             _number(o, "random_error", self.random_error, lo=0.0, lo_open=True))
-        _set(self, "width_step", _int(o, "width_step", self.width_step, lo=1))
+             check_number(o, "random_error", self.random_error, lo=0.0, lo_open=True))
+        _set(self, "width_step", check_int(o, "width_step", self.width_step, lo=1))
 
 
 #: Allowed rotations, degrees counter-clockwise as displayed (numpy.rot90).
@@ -489,12 +497,12 @@ class PreprocessConfig(_Serialisable):
                         "must be one of 0, 90, 180, 270 (degrees counter-clockwise, as "
                         "numpy.rot90; use 270 for a clockwise quarter turn)", rot)
         _set(self, "rotate", int(rot))
-        _set(self, "flip", _choice(o, "flip", self.flip, FLIPS))
+        _set(self, "flip", check_choice(o, "flip", self.flip, FLIPS))
         if self.cap is not None:
-            _set(self, "cap", _number(o, "cap", self.cap, lo=0.0, lo_open=True))
+            _set(self, "cap", check_number(o, "cap", self.cap, lo=0.0, lo_open=True))
         if self.highpass is not None:
-            _set(self, "highpass", _number(o, "highpass", self.highpass, lo=0.0, lo_open=True))
-        _set(self, "mask_polygons", _polygons(o, self.mask_polygons))
+            _set(self, "highpass", check_number(o, "highpass", self.highpass, lo=0.0, lo_open=True))
+        _set(self, "mask_polygons", check_polygons(o, self.mask_polygons))
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -517,15 +525,15 @@ def _roi(o: str, value: Any) -> tuple[int, int, int, int]:
     if not isinstance(value, (list, tuple)) or len(value) != 4:
         raise _fail(o, "roi", "must be None or (y0, x0, height, width) in px", value)
     try:
-        y0, x0 = (_int(o, "roi", v, lo=0) for v in value[:2])
-        h, w = (_int(o, "roi", v, lo=1) for v in value[2:])
+        y0, x0 = (check_int(o, "roi", v, lo=0) for v in value[:2])
+        h, w = (check_int(o, "roi", v, lo=1) for v in value[2:])
     except ConfigError:
         raise _fail(o, "roi", "must be (y0, x0, height, width): integers, y0 and x0 >= 0, "
                     "height and width >= 1", value) from None
     return (y0, x0, h, w)
 
 
-def _polygons(o: str, value: Any, field: str = "mask_polygons") -> tuple:
+def check_polygons(o: str, value: Any, field: str = "mask_polygons") -> tuple:
     if value is None:
         return ()
     if isinstance(value, np.ndarray):
@@ -546,7 +554,8 @@ def _polygons(o: str, value: Any, field: str = "mask_polygons") -> tuple:
         for j, v in enumerate(poly):
             if not isinstance(v, (list, tuple)) or len(v) != 2:
                 raise _fail(o, f"{name}[{j}]", "must be a vertex (x, y) in px", v)
-            verts.append((_number(o, f"{name}[{j}]", v[0]), _number(o, f"{name}[{j}]", v[1])))
+            verts.append((check_number(o, f"{name}[{j}]", v[0]),
+                          check_number(o, f"{name}[{j}]", v[1])))
         out.append(tuple(verts))
     return tuple(out)
 
@@ -603,10 +612,10 @@ class PIVConfig(_Serialisable):
             raise ConfigError("passes[0]: the first pass cannot be adaptive (adaptive "
                               "resolution needs the field of a previous pass)")
         _set(self, "final_iterations",
-             _int("PIVConfig", "final_iterations", self.final_iterations, lo=0))
+             check_int("PIVConfig", "final_iterations", self.final_iterations, lo=0))
         if self.convergence is not None:
             _set(self, "convergence",
-                 _number("PIVConfig", "convergence", self.convergence, lo=0.0, lo_open=True))
+                 check_number("PIVConfig", "convergence", self.convergence, lo=0.0, lo_open=True))
         for name, cls in (("correlation", CorrelationConfig), ("validation", ValidationConfig),
                           ("deformation", DeformationConfig), ("preprocess", PreprocessConfig),
                           ("adaptive", AdaptiveConfig)):

@@ -237,14 +237,19 @@ class Engine:
     # -- the method --------------------------------------------------------------
     def _run(self, plan: MethodPlan, pair: _Pair, masking: _Masking, progress,
              cancel) -> tuple[_Field, int]:
-        field = None
+        field = None  # the previous pass's validated field
         for spec in plan.passes:
             _check_cancel(cancel, spec)
+            # 1. both frames deformed by half the predictor
             img_a, img_b = self._deform(pair, field, spec)
+            # 2. the predictor at the new vectors (and an adaptive pass's window widths)
             pred_u, pred_v, widths = self._predictor(field, spec)
+            # 3. correlate and find the peaks
             peaks = self._backend.correlate_peaks(img_a, img_b, spec, widths=widths,
                                                   fluid=masking.fluid(self._backend, field))
+            # 4-5. add the corrector, validate and replace
             new = self._validate(plan, spec, peaks, pred_u, pred_v, masking, widths)
+            # 6. progress; stop once a repeated pass has converged
             if progress is not None:
                 progress(spec.position + 1, spec.total)
             if spec.converges and new.rms_change(field) < plan.convergence:

@@ -36,7 +36,15 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
-from .config import FLIPS, ROTATIONS, PreprocessConfig, _choice, _int, _number, _polygons
+from .config import (
+    FLIPS,
+    ROTATIONS,
+    PreprocessConfig,
+    check_choice,
+    check_int,
+    check_number,
+    check_polygons,
+)
 from .errors import ConfigError, InputError
 from .images import as_frame, read_image
 
@@ -329,10 +337,10 @@ def background(frames: Iterable, kind: str = "min", *, reject_dark: bool = True,
         Frames read, used and rejected (indices and reasons).
     """
     o = "background"
-    kind = _choice(o, "kind", kind, BACKGROUND_KINDS)
-    dark_fraction = _number(o, "dark_fraction", dark_fraction, lo=0.0, hi=1.0)
-    flat_fraction = _number(o, "flat_fraction", flat_fraction, lo=0.0, hi=1.0)
-    warmup = _int(o, "warmup", warmup, lo=1)
+    kind = check_choice(o, "kind", kind, BACKGROUND_KINDS)
+    dark_fraction = check_number(o, "dark_fraction", dark_fraction, lo=0.0, hi=1.0)
+    flat_fraction = check_number(o, "flat_fraction", flat_fraction, lo=0.0, hi=1.0)
+    warmup = check_int(o, "warmup", warmup, lo=1)
     if isinstance(frames, np.ndarray) and frames.ndim == 2:
         raise InputError(f"{label}: frames must be a sequence of images, not a single 2-D "
                          f"image; pass [image] for one frame")
@@ -478,7 +486,7 @@ def polygon_mask(shape: tuple[int, int], polygons: Sequence) -> np.ndarray:
     h, w = int(shape[0]), int(shape[1])
     if h < 1 or w < 1:
         raise InputError(f"mask shape must be (height, width) >= 1; got {tuple(shape)}")
-    polys = _polygons("polygon_mask", polygons, "polygons")
+    polys = check_polygons("polygon_mask", polygons, "polygons")
     out = np.zeros((h, w), dtype=bool)
     rows = np.arange(h, dtype=np.float64)[:, None]
     for poly in polys:
