@@ -33,8 +33,12 @@ class NumpyBackend:
         return a.astype(np.float32), b.astype(np.float32)
 
     def prefilter_pair(self, a, b, kind: str, shape, *, in_place: bool = False):
-        # new arrays either way: the frames are host arrays the caller may still hold
-        return prefilter_numpy(a, kind), prefilter_numpy(b, kind)
+        ca, cb = prefilter_numpy(a, kind), prefilter_numpy(b, kind)
+        if not in_place:
+            return ca, cb
+        # the frames are this backend's own float32 copies (upload_pair): overwrite them
+        a[...], b[...] = ca, cb
+        return a, b
 
     def dense_predictor(self, grid: Grid, cu, cv, kind: str, shape):
         h, w = shape

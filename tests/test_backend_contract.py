@@ -150,3 +150,13 @@ def test_engine_plans_stay_bounded(runtime):
     for n in range(40):
         be.median_stats((5 + n, 6), 1)
     assert len(be._plans) <= be._plans.size
+
+
+def test_in_place_prefilter_replaces_the_frames_in_both(backends, pair):
+    for be in backends:
+        fa, fb = be.upload_pair(pair.frame_a, pair.frame_b)
+        ca, _ = be.prefilter_pair(fa, fb, "bspline3", SHAPE)
+        want = be.read(ca, SHAPE).copy()
+        ga, _ = be.prefilter_pair(fa, fb, "bspline3", SHAPE, in_place=True)
+        assert np.array_equal(be.read(ga, SHAPE), want)
+        assert np.array_equal(be.read(fa, SHAPE), want)  # the frame itself now holds them
