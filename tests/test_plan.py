@@ -76,3 +76,20 @@ def test_daemon_engines_share_one_runtime_per_worker_thread():
     t.start()
     t.join(60)
     assert other and other[0]._backend.rt is not e1._backend.rt  # its own queue
+
+
+def test_masked_passes_reuse_one_fluid_buffer(runtime):
+    import numpy as np
+
+    from pairs_cl import synthetic
+
+    pair = synthetic.make_pair((128, 128), synthetic.Uniform(1.2, 0.7), seed=9)
+    mask = np.zeros((128, 128), bool)
+    mask[50:70, 50:70] = True
+    eng = pairs_cl.Engine(pairs_cl.preset("fast"), runtime=runtime)
+    plans = eng._backend._plans
+    eng.process(pair.frame_a, pair.frame_b, mask=mask)
+    (buf,) = plans.get(("fluid", (128, 128)), lambda: pytest.fail("no fluid buffer"))
+    eng.process(pair.frame_a, pair.frame_b, mask=mask)
+    assert plans.get(("fluid", (128, 128)), lambda: None)[0] is buf  # the same buffer
+    assert sum(1 for k in plans._plans if k[0] == "fluid") == 1
