@@ -46,6 +46,19 @@ def test_both_implement_every_step_with_the_same_signatures(backends):
             assert list(got.parameters) == list(want.parameters), (type(be).__name__, name)
 
 
+def test_a_backend_missing_a_step_is_not_a_backend(backends):
+    # control for the test above: drop one step and the protocol check fails
+    class Partial:
+        pass
+
+    numpy_be = type(backends[0])
+    for name, f in vars(numpy_be).items():
+        if callable(f) and name != "correlate_peaks":
+            setattr(Partial, name, f)
+    Partial.description = "partial"
+    assert not isinstance(Partial(), Backend)
+
+
 def test_upload_and_prefilter(backends, pair):
     a = pair.frame_a
     outs = []
