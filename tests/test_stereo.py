@@ -1,0 +1,158 @@
+"""Stereoscopic PIV against exact ground truth: geometry, dewarping, reconstruction,
+disparity correction, and the whole chain on rendered stereo recordings."""
+
+import numpy as np
+import pytest
+
+from pairs_cl import stereo
+from pairs_cl.errors import InputError
+from pairs_cl.stereo.dewarp import camera_map, dewarp
+from pairs_cl.stereo.synthetic import LaserSheet, Uniform3C, Vortex3C, make_recording, make_rig
+
+
+@pytest.fixture(scope="module")
+def rig():
+    return make_rig(30.0)
+
+
+@pytest.fixture(scope="module")
+def setup(rig):
+    return stereo.StereoSetup.from_models(rig.cameras, [rig.image_shape] * 2)
+
+
+def test_reconstruct_is_exact_on_consistent_data_and_reports_inconsistency():
+    rng = np.random.default_rng(0)
+    shape = (5, 7)
+    d_true = rng.normal(size=shape + (3,))
+    jacs, apparent = [], []
+    for _ in range(2):
+        jac = rng.normal(size=shape + (2, 3)) + np.array([[8.0, 0, 3], [0, 8.0, 0.5]])
+        image_motion = np.einsum("...ij,...j->...i", jac, d_true)
+        a = np.linalg.solve(jac[..., :2], image_motion[..., None])[..., 0]
+        jacs.append(jac)
+        apparent.append((a[..., 0], a[..., 1]))
+    u, v, w, res = stereo.reconstruct(apparent, jacs)
+    np.testing.assert_allclose(np.stack([u, v, w], -1), d_true, atol=1e-10)
+    assert np.max(res) < 1e-9
+    # control: one camera's x displacement off by 0.05 mm -> a residual and an error
+    bad = [(apparent[0][0] + 0.05, apparent[0][1]), apparent[1]]
+    u2, v2, w2, res2 = stereo.reconstruct(bad, jacs)
+    assert np.min(res2) > 1e-3
+    assert np.max(np.abs(np.stack([u2, v2, w2], -1) - d_true)) > 1e-3
+    # a NaN of one camera gives NaN there, not a number made up
+    nan = [(np.where(np.arange(7) == 3, np.nan, apparent[0][0]), apparent[0][1]), apparent[1]]
+    assert np.isnan(stereo.reconstruct(nan, jacs)[2][:, 3]).all()
+
+
+def test_sheet_frame_plane_round_trip():
+    frame = stereo.SheetFrame.from_plane(0.5, 0.0175, -0.01)
+    np.testing.assert_allclose(frame.plane(), (0.5, 0.0175, -0.01), atol=1e-12)
+    pts = np.array([[3.0, -2.0, 0.0], [-10.0, 7.0, 0.0]])
+    world = frame.to_world(pts)
+    np.testing.assert_allclose(world[:, 2], 0.5 + 0.0175 * world[:, 0] - 0.01 * world[:, 1])
+    np.testing.assert_allclose(frame.from_world(world), pts, atol=1e-12)
+
+
+def test_common_grid_is_seen_by_both_cameras_and_refuses_what_is_not(rig, setup):
+    g = setup.grid
+    for cam, cmap in zip(rig.cameras, setup.maps, strict=True):
+        corners = g.points(np.array([0, g.shape[1] - 1, 0, g.shape[1] - 1]),
+                           np.array([0, 0, g.shape[0] - 1, g.shape[0] - 1]))
+        uv = cam.project(corners)
+        assert np.all((uv >= 0) & (uv <= 511)), uv
+        assert not cmap.outside[2:-2, 2:-2].any()
+    # the grid resolution is the cameras' own (about 10 px/mm along y, 8.7 along x)
+    assert 0.09 < g.spacing < 0.12
+    with pytest.raises(InputError, match="not seen by every camera"):
+        stereo.common_grid(rig.cameras, [rig.image_size] * 2, region=(-40, 40, -5, 5))
+    far = make_rig(30.0, distance=500.0)
+    shifted = type(far.cameras[1])(far.cameras[1].camera_matrix, far.cameras[1].dist_coeffs,
+                                   far.cameras[1].rvec, far.cameras[1].tvec + [80.0, 0, 0])
+    with pytest.raises(InputError, match="do not overlap"):
+        stereo.common_grid([far.cameras[0], shifted], [far.image_size] * 2)
+
+
+def test_dewarp_samples_each_camera_at_the_grid_points(rig, setup):
+    """A smooth world pattern imaged by each camera comes back on the grid to within the
+    cubic interpolation error; a control with the other camera's map does not."""
+    def pattern(x, y):
+        return 0.5 + 0.25 * np.sin(2 * np.pi * x / 12.0) * np.cos(2 * np.pi * y / 15.0)
+
+    h, w = rig.image_shape
+    vv, uu = np.mgrid[0:h, 0:w]
+    grid_pts = setup.grid.points()
+    truth = pattern(grid_pts[:, 0], grid_pts[:, 1]).reshape(setup.grid.shape)
+    images = []
+    for cam in rig.cameras:
+        world = cam.back_project(np.column_stack((uu.ravel(), vv.ravel())).astype(float), 0.0)
+        images.append(pattern(world[:, 0], world[:, 1]).reshape(h, w))
+    inner = (slice(5, -5), slice(5, -5))
+    for c in range(2):
+        out = dewarp(images[c], setup.maps[c])
+        assert np.max(np.abs(out[inner] - truth[inner])) < 2e-3
+    wrong = dewarp(images[0], setup.maps[1])
+    assert np.max(np.abs(wrong[inner] - truth[inner])) > 0.05
+    with pytest.raises(InputError, match="shape"):
+        dewarp(images[0][:100], setup.maps[0])
+
+
+def _errors(setup, rec, config="standard"):
+    ds = stereo.process_pair(setup, rec.frames, config)
+    inner = ds.isel(x=slice(3, -3), y=slice(3, -3))
+    xx, yy = np.meshgrid(inner.x.values, inner.y.values)
+    pts = setup.frame.to_world(np.column_stack((xx.ravel(), yy.ravel(), np.zeros(xx.size))))
+    truth = np.column_stack(rec.field(pts[:, 0], pts[:, 1], pts[:, 2])) @ setup.frame.rotation
+    return [float(np.sqrt(np.nanmean((inner[k].values.ravel() - truth[:, i]) ** 2)))
+            for i, k in enumerate("uvw")], ds
+
+
+@pytest.mark.slow
+def test_uniform_three_components_from_rendered_cameras(rig, setup):
+    rec = make_recording(rig, Uniform3C(0.2, 0.1, 0.1), LaserSheet(1.0), seed=3)[0]
+    (eu, ev, ew), ds = _errors(setup, rec)
+    # 1 px = 0.107 mm on the grid: in-plane errors of ~0.02-0.03 px, and w within the
+    # geometric limit (in-plane / tan 30 deg)
+    assert eu < 0.004 and ev < 0.004, (eu, ev)
+    assert ew < 1.2 * max(eu, ev) / np.tan(np.radians(30)) + 1e-4, (eu, ev, ew)
+    assert ds.u.attrs["units"] == "mm" and ds.x.attrs["units"] == "mm"
+    assert float(np.nanmedian(ds.residual)) < 0.1  # px: the cameras agree
+    # control: swapping the cameras' frames breaks the reconstruction
+    swapped = type(rec)(rec.frames[::-1], rec.rig, rec.field, rec.sheet)
+    (su, sv, sw), _ = _errors(setup, swapped, "fast")
+    assert sw > 10 * ew
+
+
+@pytest.mark.slow
+def test_disparity_correction_recovers_offset_tilted_sheet(rig, setup):
+    """Sheet 0.5 mm off the target plane and tilted 1 degree: without correction the 3C
+    error shows; with it the residual disparity < 0.1 px, the error within 10 % of the
+    aligned case and the thickness within 15 %."""
+    field = Vortex3C((0.0, 0.0), 8.0, 0.3, 0.2)
+    aligned = make_recording(rig, field, LaserSheet(1.0), seed=5)[0]
+    (au, av, aw), _ = _errors(setup, aligned)
+    sheet = LaserSheet(1.0, offset=0.5, tilt_x=1.0)
+    recs = make_recording(rig, field, sheet, seed=5, n_pairs=5)
+    frames = [[r.frames[c][0] for r in recs] for c in range(2)]
+    corr = stereo.correct_disparity(setup, frames, tolerance=0.05)
+    assert corr.initial > 3.0                       # ~5.7 px of disparity before
+    assert corr.residual < 0.1
+    a, b, c = corr.plane
+    assert abs(a - 0.5) < 0.02 and abs(np.degrees(np.arctan(b)) - 1.0) < 0.05 and abs(c) < 1e-3
+    assert abs(corr.thickness - 1.0) < 0.15
+    (uu, uv, uw), _ = _errors(setup, recs[0])
+    (cu, cv, cw), _ = _errors(corr.setup, recs[0])
+    assert uw > 1.5 * aw                            # the misalignment shows in w
+    assert cw < 1.1 * aw and cu < 1.15 * au and cv < 1.15 * av, (au, av, aw, cu, cv, cw)
+
+
+def test_bad_input_is_refused_in_one_line(rig, setup):
+    rec = make_recording(rig, Uniform3C(0.1, 0.0, 0.0), seed=1)[0]
+    with pytest.raises(InputError, match="camera 2, frame B"):
+        stereo.process_pair(setup, [rec.frames[0], (rec.frames[1][0], rec.frames[1][1][:400])])
+    with pytest.raises(InputError, match="2 cameras' frames|1 cameras' frames"):
+        stereo.process_pair(setup, [rec.frames[0]])
+    with pytest.raises(InputError, match="at least two"):
+        stereo.StereoSetup.from_models(rig.cameras[:1], [rig.image_shape])
+    with pytest.raises(InputError, match="same instants"):
+        stereo.measure_disparity(setup, [[rec.frames[0][0]], []])
+    assert camera_map(rig.cameras[0], setup.grid, rig.image_shape).outside.dtype == bool
