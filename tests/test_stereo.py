@@ -156,3 +156,63 @@ def test_bad_input_is_refused_in_one_line(rig, setup):
     with pytest.raises(InputError, match="same instants"):
         stereo.measure_disparity(setup, [[rec.frames[0][0]], []])
     assert camera_map(rig.cameras[0], setup.grid, rig.image_shape).outside.dtype == bool
+
+
+@pytest.mark.slow
+def test_whole_chain_from_rendered_target_images_and_the_cli(rig, tmp_path):
+    """Detect and calibrate both cameras on rendered dot-target images at three z, save the
+    calibration, and run `pairs-cl stereo` on a rendered recording with an offset sheet:
+    the result matches the truth as with the exact camera models."""
+    import tifffile
+    import xarray as xr
+
+    from pairs_cl import calvi
+    from pairs_cl.calvi._render import render_dot_target
+    from pairs_cl.cli import main
+
+    views = []
+    for c, cam in enumerate(rig.cameras):
+        row = []
+        for k, z in enumerate((-1.0, 0.0, 1.0)):
+            r = render_dot_target(cam, shape=rig.image_shape, pitch=4.0, dot_diameter=1.2,
+                                  i_range=range(-7, 8), j_range=range(-7, 8), z=z,
+                                  blur_sigma=0.8, noise_sigma=0.01, supersample=4,
+                                  seed=10 * c + k)
+            o, x, y = cam.project(np.array([[0, 0, z], [4.0, 0, z], [0, 4.0, z]]))
+            row.append(calvi.detect(r.image, pitch=4.0, z=z, origin=o, x_axis=x, y_axis=y,
+                                    name=f"cam{c + 1}_z{z}"))
+        views.append(row)
+    cals = calvi.calibrate_cameras(views, model="pinhole")
+    assert max(cal.rms for cal in cals) < 0.05
+    cal_file = tmp_path / "cams.json"
+    calvi.save(list(cals), cal_file)
+    sheet = LaserSheet(1.0, offset=0.3)
+    rec = make_recording(rig, Uniform3C(0.15, -0.1, 0.12), sheet, seed=8, n_pairs=3)
+    names = {1: [], 2: []}
+    for k, r in enumerate(rec):
+        for c in (1, 2):
+            for f, frame in zip("ab", r.frames[c - 1], strict=True):
+                path = tmp_path / f"cam{c}_{k}_{f}.tif"
+                tifffile.imwrite(path, frame)
+                names[c].append(str(path))
+    out = tmp_path / "stereo.nc"
+    argv = ["stereo", str(cal_file), "--cam1", *names[1], "--cam2", *names[2], "-o", str(out),
+            "--preset", "standard", "--dt", "0.001", "-q"]
+    assert main(argv) == 0
+    with xr.open_dataset(out, engine="h5netcdf") as ds:
+        ds = ds.load()
+    assert ds.sizes["t"] == 3 and abs(ds.attrs["sheet_thickness_mm"] - 1.0) < 0.15
+    inner = ds.isel(x=slice(3, -3), y=slice(3, -3))
+    for k, truth in zip("uvw", (0.15, -0.1, 0.12), strict=True):
+        rms = float(np.sqrt(np.nanmean((inner[k].values - truth) ** 2)))
+        assert rms < (0.004 if k != "w" else 0.008), (k, rms)
+    np.testing.assert_allclose(inner.U.values, inner.u.values, rtol=1e-6)  # mm/ms = m/s
+    # user mistakes: one line, exit 2, nothing written
+    assert main(argv) == 2                                  # exists, no --force
+    bad = ["stereo", str(cal_file), "--cam1", *names[1], "--cam2", *names[2][:2], "-o",
+           str(tmp_path / "x.nc")]
+    assert main(bad) == 2 and not (tmp_path / "x.nc").exists()
+    assert main(["stereo", str(cal_file), "--cam1", names[1][0], "--cam2", *names[2][:2],
+                 "-o", str(tmp_path / "y.nc")]) == 2
+    assert main(["stereo", str(cal_file), "--cam1", *names[1][:2], "--cam2", *names[2][:2],
+                 "-o", names[1][0]]) == 2

@@ -15,11 +15,25 @@ The chain (Willert 1997; Soloff, Adrian & Liu 1997; Wieneke 2005):
    from the width of the disparity correlation peak.
 """
 
-from .disparity import DisparityResult, correct_disparity, measure_disparity
-from .geometry import PlaneGrid, SheetFrame, common_grid, projection_jacobian
-from .process import StereoProcessor, StereoSetup, process_pair
-from .reconstruct import reconstruct
+import importlib
 
-__all__ = ["DisparityResult", "PlaneGrid", "SheetFrame", "StereoProcessor", "StereoSetup",
-           "common_grid", "correct_disparity", "measure_disparity", "process_pair",
-           "projection_jacobian", "reconstruct"]
+_WHERE = {
+    "DisparityCorrection": "disparity", "DisparityResult": "disparity",
+    "correct_disparity": "disparity", "measure_disparity": "disparity",
+    "PlaneGrid": "geometry", "SheetFrame": "geometry", "common_grid": "geometry",
+    "projection_jacobian": "geometry",
+    "StereoProcessor": "process", "StereoSetup": "process", "process_pair": "process",
+    "reconstruct": "reconstruct",
+}
+
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name):  # PEP 562: the CLI registers `stereo` without importing the chain
+    if name in _WHERE:
+        return getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return __all__

@@ -132,9 +132,9 @@ def assemble(setup: StereoSetup, results: Sequence[xr.Dataset]) -> xr.Dataset:
         "residual": var(res, "px", "reconstruction residual (least-squares, image px)"),
         "flags": (dims, flags, dict(first.flags.attrs)),
     }
-    for c, ds in enumerate(results):
-        data[f"u_cam{c + 1}"] = var(apparent[c][0], "mm", f"camera {c + 1} apparent x displacement")
-        data[f"v_cam{c + 1}"] = var(apparent[c][1], "mm", f"camera {c + 1} apparent y displacement")
+    for c, (ax, ay) in enumerate(apparent):
+        data[f"u_cam{c + 1}"] = var(ax, "mm", f"camera {c + 1} apparent x displacement")
+        data[f"v_cam{c + 1}"] = var(ay, "mm", f"camera {c + 1} apparent y displacement")
     a, b, cc = setup.frame.plane()
     return xr.Dataset(
         data,

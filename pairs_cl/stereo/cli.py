@@ -1,0 +1,154 @@
+"""``pairs-cl stereo``: calibration files + two cameras' image pairs -> a 3C netCDF result."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+from pathlib import Path
+
+from ..errors import InputError
+
+__all__ = ["register"]
+
+log = logging.getLogger(__name__)
+
+
+def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "stereo",
+        help="stereoscopic PIV: (u, v, w) from two calibrated cameras",
+        description="Dewarp each camera's pairs on the common grid of the measurement plane, "
+        "correct the disparity (move the plane onto the laser sheet), run the 2C method on "
+        "each camera and reconstruct the three components (mm).",
+    )
+    p.add_argument("calibration", nargs="+",
+                   help="CalVi camera file(s) (pairs-cl calibrate -o): one file holding both "
+                   "cameras, or one file per camera, in camera order")
+    p.add_argument("--cam1", nargs="+", required=True, metavar="IMAGE",
+                   help="camera 1's frames: A B [A B ...] (one pair or a sequence of pairs)")
+    p.add_argument("--cam2", nargs="+", required=True, metavar="IMAGE",
+                   help="camera 2's frames, the same pairs in the same order")
+    p.add_argument("-o", "--output", required=True, help="result file (.nc)")
+    p.add_argument("--no-disparity", action="store_true",
+                   help="skip the disparity correction (the sheet is on the target plane)")
+    p.add_argument("--tolerance", type=float, default=0.1, metavar="PX",
+                   help="disparity correction: stop below this residual disparity (default 0.1)")
+    p.add_argument("--spacing", type=float, metavar="MM",
+                   help="grid spacing of the dewarped images (default: the cameras' own)")
+    p.add_argument("--region", type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
+                   help="region of the measurement plane to process (mm)")
+    p.add_argument("--dt", type=float, metavar="S",
+                   help="time between the frames (s): adds velocities in m/s")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    from ..cli import _add_method_args
+
+    _add_method_args(p, "accurate")
+    p.set_defaults(func=_cmd_stereo)
+    return p
+
+
+def _pairs(paths: list[str], what: str) -> list[tuple[str, str]]:
+    if len(paths) % 2:
+        raise InputError(f"{what}: {len(paths)} images given; give frames in pairs A B [A B ...]")
+    return [(paths[i], paths[i + 1]) for i in range(0, len(paths), 2)]
+
+
+def _models(paths: list[str]):
+    from .. import calvi
+
+    models = []
+    for p in paths:
+        if not Path(p).is_file():
+            raise InputError(f"calibration file {p!r} does not exist")
+        loaded = calvi.load(p)
+        models.extend(loaded if isinstance(loaded, tuple) else [loaded])
+    if len(models) != 2:
+        raise InputError(f"stereo needs two cameras; the calibration file(s) hold {len(models)}")
+    return models
+
+
+def _check_output(out: Path, inputs: list[str], force: bool) -> None:
+    resolved = out.resolve()
+    for p in inputs:
+        if Path(p).resolve() == resolved:
+            raise InputError(f"the output {str(out)!r} is one of the inputs; choose another name")
+    if out.is_dir():
+        raise InputError(f"the output {str(out)!r} is a directory; give a file name (.nc)")
+    if not out.parent.exists():
+        raise InputError(f"the output's directory {str(out.parent)!r} does not exist")
+    if not os.access(out.parent, os.W_OK):
+        raise InputError(f"the output's directory {str(out.parent)!r} is not writable")
+    if out.exists() and not force:
+        raise InputError(f"{str(out)!r} exists; pass --force to overwrite it")
+
+
+def _cmd_stereo(args) -> int:
+    import numpy as np
+    import xarray as xr
+
+    from ..cli import _config_from_args
+    from ..fileio import atomic_path
+    from ..images import read_image
+    from .disparity import correct_disparity
+    from .process import StereoProcessor, StereoSetup
+
+    pairs1 = _pairs(args.cam1, "--cam1")
+    pairs2 = _pairs(args.cam2, "--cam2")
+    if len(pairs1) != len(pairs2):
+        raise InputError(f"camera 1 has {len(pairs1)} pairs and camera 2 {len(pairs2)}; give "
+                         f"the same pairs of both cameras")
+    out = Path(args.output)
+    inputs = list(args.calibration) + args.cam1 + args.cam2
+    _check_output(out, inputs, args.force)
+    models = _models(args.calibration)
+    config = _config_from_args(args)
+    frames = [[(read_image(a), read_image(b)) for a, b in pairs] for pairs in (pairs1, pairs2)]
+    shapes = []
+    for c, cam in enumerate(frames):
+        shape = cam[0][0].shape
+        for k, (fa, fb) in enumerate(cam):
+            for name, f, path in (("A", fa, (pairs1, pairs2)[c][k][0]),
+                                  ("B", fb, (pairs1, pairs2)[c][k][1])):
+                if f.shape != shape:
+                    raise InputError(f"camera {c + 1}: {path!r} ({name}) is {f.shape}, the first "
+                                     f"frame {shape}; a camera's frames must be of one size")
+        size = getattr(models[c], "image_size", None)
+        if size is not None and tuple(size) != (shape[1], shape[0]):
+            raise InputError(f"camera {c + 1}'s images are {shape[1]}x{shape[0]} px but its "
+                             f"calibration was made on {size[0]}x{size[1]} px images")
+        shapes.append(shape)
+    setup = StereoSetup.from_models(models, shapes, spacing=args.spacing,
+                                    region=tuple(args.region) if args.region else None)
+    say = (lambda *a: None) if args.quiet else print
+    say(f"common grid {setup.grid.shape[1]}x{setup.grid.shape[0]} px of "
+        f"{setup.grid.spacing:.4f} mm")
+    disparity = None
+    if not args.no_disparity:
+        disparity = correct_disparity(setup, [[p[0] for p in cam] for cam in frames],
+                                      tolerance=args.tolerance, progress=say)
+        setup = disparity.setup
+        say(disparity.describe())
+    proc = StereoProcessor(setup, config, backend=args.backend)
+    results = []
+    for k in range(len(pairs1)):
+        results.append(proc.process([frames[0][k], frames[1][k]]))
+        say(f"pair {k + 1}/{len(pairs1)} done")
+    ds = results[0] if len(results) == 1 else xr.concat(results, dim="t")
+    if args.dt is not None:
+        if not args.dt > 0:
+            raise InputError(f"--dt must be a positive time in seconds; got {args.dt}")
+        for k in "uvw":
+            ds[k.upper()] = (ds[k] * (1e-3 / args.dt)).assign_attrs(
+                units="m s-1", long_name=f"velocity {k}")
+        ds.attrs["time_between_frames_s"] = args.dt
+    if disparity is not None:
+        ds.attrs["disparity"] = disparity.describe()
+        ds.attrs["sheet_thickness_mm"] = disparity.thickness
+        ds.attrs["disparity_residual_px"] = disparity.residual
+    ds.attrs["sources"] = " ".join(args.cam1 + args.cam2)
+    with atomic_path(out) as tmp:
+        ds.to_netcdf(tmp, engine="h5netcdf")
+    n_valid = int(np.isfinite(ds.w.values).sum())
+    say(f"wrote {out} ({n_valid} vectors)")
+    return 0
