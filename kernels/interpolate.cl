@@ -300,6 +300,19 @@ void deform(__global const float *coef_a, __global const float *coef_b,
         def_b[p] = b;
     }
 }
+
+/* remap: the image (the coefficients of KIND) sampled at n absolute positions
+ * (mx[i], my[i]) = (column, row) px; one work-item per sample (stereo dewarping on a
+ * grid of the measurement plane).  Taps off the image are mirrored as everywhere. */
+__kernel __attribute__((reqd_work_group_size(LOCAL_X, 1, 1)))
+void remap(__global const float *coef, __global const float *mx, __global const float *my,
+           __global float *out, const int n)
+{
+    const int i = get_global_id(0);
+    const int ic = i < n ? i : n - 1; /* the padding computes the last sample again */
+    const float r = sample(coef, 0, 0, mx[ic], my[ic]);
+    if (i < n) out[i] = r;
+}
 #endif
 
 /* For every pixel (x, y) the grid coordinates gx = clamp((x - x0) / dx, 0, nx - 1) and

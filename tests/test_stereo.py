@@ -216,3 +216,19 @@ def test_whole_chain_from_rendered_target_images_and_the_cli(rig, tmp_path):
                  "-o", str(tmp_path / "y.nc")]) == 2
     assert main(["stereo", str(cal_file), "--cam1", *names[1][:2], "--cam2", *names[2][:2],
                  "-o", names[1][0]]) == 2
+
+
+def test_device_dewarping_equals_the_scipy_reference(rig, setup):
+    from pairs_cl.runtime import Runtime
+    from pairs_cl.stereo.dewarp import Dewarper
+
+    rec = make_recording(rig, Uniform3C(0.1, 0.0, 0.0), seed=2)[0]
+    rt = Runtime()
+    for c in range(2):
+        ref = dewarp(rec.frames[c][0], setup.maps[c])
+        dev = Dewarper(rt, setup.maps[c])(rec.frames[c][0])
+        # float32 sums of 16 taps on 16-bit values: ~1e-5 of full scale
+        assert np.max(np.abs(dev - ref)) < 2e-5 * 65535
+        assert np.array_equal(dev == 0, ref == 0) or (dev[setup.maps[c].outside] == 0).all()
+    with pytest.raises(InputError, match="shape"):
+        Dewarper(rt, setup.maps[0])(rec.frames[0][0][:100])

@@ -23,7 +23,7 @@ _WHERE = {
     "PlaneGrid": "geometry", "SheetFrame": "geometry", "common_grid": "geometry",
     "projection_jacobian": "geometry",
     "StereoProcessor": "process", "StereoSetup": "process", "process_pair": "process",
-    "reconstruct": "reconstruct",
+    "reconstruct": "reconstruction",
 }
 
 __all__ = sorted(_WHERE)

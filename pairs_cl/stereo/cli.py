@@ -123,13 +123,18 @@ def _cmd_stereo(args) -> int:
     say = (lambda *a: None) if args.quiet else print
     say(f"common grid {setup.grid.shape[1]}x{setup.grid.shape[0]} px of "
         f"{setup.grid.spacing:.4f} mm")
+    runtime = None
+    if args.backend == "opencl":
+        from ..runtime import Runtime
+
+        runtime = Runtime()
     disparity = None
     if not args.no_disparity:
         disparity = correct_disparity(setup, [[p[0] for p in cam] for cam in frames],
-                                      tolerance=args.tolerance, progress=say)
+                                      tolerance=args.tolerance, progress=say, runtime=runtime)
         setup = disparity.setup
         say(disparity.describe())
-    proc = StereoProcessor(setup, config, backend=args.backend)
+    proc = StereoProcessor(setup, config, backend=args.backend, runtime=runtime)
     results = []
     for k in range(len(pairs1)):
         results.append(proc.process([frames[0][k], frames[1][k]]))

@@ -16,7 +16,7 @@ from scipy import ndimage
 from ..errors import InputError
 from .geometry import CameraModel, PlaneGrid, SheetFrame, projection_jacobian
 
-__all__ = ["CameraMap", "camera_map", "dewarp"]
+__all__ = ["CameraMap", "camera_map", "dewarp", "Dewarper"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,13 +57,55 @@ def camera_map(model: CameraModel, grid: PlaneGrid, image_shape: tuple[int, int]
     return CameraMap(u, v, jac, outside, (int(h), int(w)))
 
 
-def dewarp(image: np.ndarray, cmap: CameraMap, *, order: int = 3) -> np.ndarray:
-    """Resample ``image`` on the grid of ``cmap`` (cubic B-spline by default); float32,
-    0 outside the camera's view."""
-    img = np.asarray(image)
+def _check_image(img: np.ndarray, cmap: CameraMap) -> None:
     if img.shape != cmap.image_shape:
         raise InputError(f"an image of shape {img.shape} was given for a camera whose images "
                          f"are {cmap.image_shape}")
+
+
+class Dewarper:
+    """Dewarping on the OpenCL device: the image's interpolation coefficients
+    (``prefilter.cl``) sampled at the grid's positions by ``interpolate.cl``'s ``remap``
+    kernel, with the engine's interpolation kinds (default cubic B-spline).
+
+    ``Dewarper(runtime, cmap)(image)`` -> float32 (rows, cols), 0 outside the view. The
+    positions are uploaded once; each call uploads one image and reads one grid back.
+    """
+
+    def __init__(self, runtime, cmap: CameraMap, kind: str = "bspline3"):
+        from ..deformation import LOCAL_X, Prefilter, _interp_program, _kind
+
+        self.rt = runtime
+        self.cmap = cmap
+        h, w = cmap.image_shape
+        self._prefilter = Prefilter(runtime, (h, w), kind)
+        prog = _interp_program(runtime, (h, w), dict(_kind(kind).defines()))
+        self._kernel = runtime.cl.Kernel(prog, "remap")
+        self._n = int(cmap.u.size)
+        self._mx = runtime.to_device(cmap.u.astype(np.float32).ravel())
+        self._my = runtime.to_device(cmap.v.astype(np.float32).ravel())
+        self._image = runtime.empty(4 * h * w)
+        self._out = runtime.empty(4 * self._n)
+        self._global = (-(-self._n // LOCAL_X) * LOCAL_X,)
+        self._local = (LOCAL_X,)
+
+    def __call__(self, image: np.ndarray) -> np.ndarray:
+        img = np.asarray(image)
+        _check_image(img, self.cmap)
+        self.rt.write_as(self._image, img)
+        coef = self._prefilter(self._image)
+        self._kernel(self.rt.queue, self._global, self._local, coef, self._mx, self._my,
+                     self._out, np.int32(self._n))
+        out = self.rt.read(self._out, self.cmap.u.shape)
+        out[self.cmap.outside] = 0.0
+        return out
+
+
+def dewarp(image: np.ndarray, cmap: CameraMap, *, order: int = 3) -> np.ndarray:
+    """Resample ``image`` on the grid of ``cmap`` with scipy (cubic B-spline by default;
+    the reference of :class:`Dewarper`); float32, 0 outside the camera's view."""
+    img = np.asarray(image)
+    _check_image(img, cmap)
     out = ndimage.map_coordinates(img.astype(np.float32, copy=False), [cmap.v, cmap.u],
                                   order=order, mode="constant", cval=0.0, prefilter=order > 1)
     out[cmap.outside] = 0.0

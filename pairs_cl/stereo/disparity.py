@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import InputError
 from .geometry import SheetFrame, projection_jacobian
-from .process import StereoSetup
+from .process import StereoSetup, dewarp_function
 
 __all__ = ["DisparityResult", "measure_disparity", "correct_disparity", "DisparityCorrection"]
 
@@ -174,10 +174,11 @@ def _median_test(dx, dy, shape, threshold=2.0, eps=0.1):
 
 def measure_disparity(setup: StereoSetup, frames: Sequence[Sequence[np.ndarray]], *,
                       window: int = 64, step: int = 32, search: int | None = None,
-                      cameras: tuple[int, int] = (0, 1)) -> DisparityResult:
+                      cameras: tuple[int, int] = (0, 1), runtime=None) -> DisparityResult:
     """Ensemble disparity between two cameras' dewarped images of the same instants.
 
-    ``frames[camera]`` is a sequence of images (the same instants for every camera)."""
+    ``frames[camera]`` is a sequence of images (the same instants for every camera);
+    the dewarping runs on ``runtime``'s OpenCL device when given, else with scipy."""
     c1, c2 = cameras
     if len(frames[c1]) != len(frames[c2]) or len(frames[c1]) == 0:
         raise InputError(f"the disparity needs images of the same instants from both cameras; "
@@ -196,9 +197,10 @@ def measure_disparity(setup: StereoSetup, frames: Sequence[Sequence[np.ndarray]]
     blocked = np.zeros(n, bool)
     for k, (y0, x0) in enumerate((y, x) for y in ys for x in xs):
         blocked[k] = outside[y0:y0 + window, x0:x0 + window].any()
+    dewarp = dewarp_function(setup, runtime)
     for fa, fb in zip(frames[c1], frames[c2], strict=True):
-        d1 = setup.dewarp(c1, fa)
-        d2 = setup.dewarp(c2, fb)
+        d1 = dewarp(c1, fa)
+        d2 = dewarp(c2, fb)
         w1 = np.stack([d1[y:y + window, x:x + window] for y in ys for x in xs]).astype(float)
         w2 = np.stack([d2[y:y + window, x:x + window] for y in ys for x in xs]).astype(float)
         w1 -= w1.mean(axis=(1, 2), keepdims=True)
@@ -268,13 +270,14 @@ class DisparityCorrection:
 
 def correct_disparity(setup: StereoSetup, frames: Sequence[Sequence[np.ndarray]], *,
                       tolerance: float = 0.1, max_iterations: int = 6, window: int = 64,
-                      step: int = 32, progress: Callable[[str], None] | None = None
-                      ) -> DisparityCorrection:
+                      step: int = 32, progress: Callable[[str], None] | None = None,
+                      runtime=None) -> DisparityCorrection:
     """Move the measurement plane onto the laser sheet until the systematic disparity
     (:attr:`DisparityResult.systematic`, grid px) is below ``tolerance``.
-    ``frames[camera]`` are images of the same instants."""
+    ``frames[camera]`` are images of the same instants; ``runtime`` as in
+    :func:`measure_disparity`."""
     history = []
-    result = measure_disparity(setup, frames, window=window, step=step)
+    result = measure_disparity(setup, frames, window=window, step=step, runtime=runtime)
     initial = residual = result.systematic
     it = 0
     while it < max_iterations and not residual < tolerance:
@@ -282,7 +285,7 @@ def correct_disparity(setup: StereoSetup, frames: Sequence[Sequence[np.ndarray]]
         frame = setup.frame.compose(SheetFrame.from_plane(a, b, c))
         setup = setup.moved_to(frame)
         it += 1
-        result = measure_disparity(setup, frames, window=window, step=step)
+        result = measure_disparity(setup, frames, window=window, step=step, runtime=runtime)
         residual = result.systematic
         entry = {"iteration": it, "plane": frame.plane(), "residual_px": residual,
                  "scatter_px": result.rms, "valid": int(result.valid.sum()),

@@ -18,11 +18,11 @@ import xarray as xr
 from .. import __version__
 from ..config import PIVConfig
 from ..errors import InputError
-from .dewarp import CameraMap, camera_map, dewarp
+from .dewarp import CameraMap, Dewarper, camera_map, dewarp
 from .geometry import CameraModel, PlaneGrid, SheetFrame, common_grid, projection_jacobian
-from .reconstruct import reconstruct
+from .reconstruction import reconstruct
 
-__all__ = ["StereoSetup", "process_pair", "StereoProcessor"]
+__all__ = ["StereoSetup", "process_pair", "StereoProcessor", "dewarp_function"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,6 +66,15 @@ class StereoSetup:
         return np.logical_or.reduce([m.outside for m in self.maps])
 
 
+def dewarp_function(setup: StereoSetup, runtime=None):
+    """``f(camera, image) -> dewarped image``: on the OpenCL device of ``runtime``
+    (:class:`~pairs_cl.stereo.dewarp.Dewarper`), or with scipy when ``runtime`` is None."""
+    if runtime is None:
+        return setup.dewarp
+    devices = [Dewarper(runtime, m) for m in setup.maps]
+    return lambda camera, image: devices[camera](image)
+
+
 def _check_frames(setup: StereoSetup, frames) -> None:
     if len(frames) != len(setup.models):
         raise InputError(f"{len(frames)} cameras' frames for {len(setup.models)} cameras")
@@ -82,14 +91,20 @@ class StereoProcessor:
     """Processes stereo pairs of one setup with one warm 2C engine."""
 
     def __init__(self, setup: StereoSetup, config: PIVConfig | str | None = None, *,
-                 backend: str = "opencl", engine=None):
+                 backend: str = "opencl", runtime=None):
         from ..engine import Engine
         from ..presets import preset
 
         if isinstance(config, str):
             config = preset(config)
+        if backend == "opencl" and runtime is None:
+            from ..runtime import Runtime
+
+            runtime = Runtime()
         self.setup = setup
-        self.engine = engine if engine is not None else Engine(config, backend=backend)
+        self.runtime = runtime if backend == "opencl" else None
+        self.engine = Engine(config, backend=backend, runtime=self.runtime)
+        self._dewarp = dewarp_function(setup, self.runtime)
 
     def process(self, frames: Sequence[tuple[np.ndarray, np.ndarray]]) -> xr.Dataset:
         """``frames[camera] = (frame_a, frame_b)`` -> the 3C Dataset."""
@@ -99,7 +114,7 @@ class StereoProcessor:
         mask = outside if outside.any() else None
         results = []
         for c, (fa, fb) in enumerate(frames):
-            da, db = setup.dewarp(c, fa), setup.dewarp(c, fb)
+            da, db = self._dewarp(c, fa), self._dewarp(c, fb)
             results.append(self.engine.process(da, db, mask=mask))
         return assemble(setup, results)
 
@@ -155,6 +170,6 @@ def assemble(setup: StereoSetup, results: Sequence[xr.Dataset]) -> xr.Dataset:
 
 
 def process_pair(setup: StereoSetup, frames, config: PIVConfig | str | None = None, *,
-                 backend: str = "opencl") -> xr.Dataset:
+                 backend: str = "opencl", runtime=None) -> xr.Dataset:
     """One stereo pair: ``frames[camera] = (frame_a, frame_b)``."""
-    return StereoProcessor(setup, config, backend=backend).process(frames)
+    return StereoProcessor(setup, config, backend=backend, runtime=runtime).process(frames)
