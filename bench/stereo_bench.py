@@ -1,0 +1,189 @@
+"""Stereoscopic PIV against exact truth and against the 2C engine (a benchmark).
+
+    python bench/stereo_bench.py [--size 512] [--preset standard] [--speed-size 1024]
+
+1. Accuracy: for half-angles 20, 30, 45 degrees and three 3C fields (uniform, vortex
+   with an out-of-plane jet, shear of w), the RMS error of (u, v) and of w over interior
+   vectors, beside the 2C engine on a pair of the same in-plane flow (in grid px), seeding,
+   particle size and out-of-plane loss (the 2C generator's uniform w = the field's RMS w),
+   and beside the geometric limit of w: (in-plane RMS) / tan(theta).
+2. Disparity: a sheet 0.5 mm off the target plane and tilted 1 degree; the 3C error
+   without and with the correction, the residual disparity, the recovered plane and the
+   sheet thickness (truth 1 mm).
+3. Speed: a stereo pair of two cameras of --speed-size px with the preset; the time split
+   (dewarping on the device, the two 2C runs, reconstruction) beside the 2C time of one
+   camera's raw pair (same run, after a warm-up).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+
+import numpy as np
+
+from pairs_cl import stereo, synthetic
+from pairs_cl.engine import Engine
+from pairs_cl.presets import preset
+from pairs_cl.runtime import Runtime
+from pairs_cl.stereo.process import StereoProcessor, assemble
+from pairs_cl.stereo.synthetic import (
+    LaserSheet,
+    ShearW,
+    Uniform3C,
+    Vortex3C,
+    make_recording,
+    make_rig,
+)
+
+TRIM = 3
+
+
+def stereo_errors(setup, ds, rec):
+    inner = ds.isel(x=slice(TRIM, -TRIM), y=slice(TRIM, -TRIM))
+    xx, yy = np.meshgrid(inner.x.values, inner.y.values)
+    pts = setup.frame.to_world(np.column_stack((xx.ravel(), yy.ravel(), np.zeros(xx.size))))
+    truth = np.column_stack(rec.field(pts[:, 0], pts[:, 1], pts[:, 2])) @ setup.frame.rotation
+    e = [inner[k].values.ravel() - truth[:, i] for i, k in enumerate("uvw")]
+    inplane = float(np.sqrt(np.nanmean(np.concatenate([e[0] ** 2, e[1] ** 2]))))
+    return inplane, float(np.sqrt(np.nanmean(e[2] ** 2))), float(np.sqrt(np.nanmean(e[0] ** 2)))
+
+
+def planar_reference(setup, field3c, engine, size, seed):
+    """The 2C engine on a pair of the same in-plane flow (grid px) and seeding."""
+    g = setup.grid
+    s = g.spacing
+
+    def field(x, y):
+        u, v, _ = field3c(g.x0 + s * np.asarray(x), g.y0 + s * np.asarray(y), 0.0 * x)
+        return u / s, v / s
+
+    probe = g.points()
+    _, _, w = field3c(probe[:, 0], probe[:, 1], probe[:, 2])
+    spec = synthetic.ParticleImageSpec(sheet_thickness=1.0, w=float(np.sqrt(np.mean(w**2))))
+    pair = synthetic.make_pair(g.shape, field, spec, seed=seed)
+    ds = engine.process(pair.frame_a, pair.frame_b)
+    inner = ds.isel(x=slice(TRIM, -TRIM), y=slice(TRIM, -TRIM))
+    yy, xx = np.meshgrid(inner.y.values, inner.x.values, indexing="ij")
+    tu, tv = pair.truth(xx, yy)
+    e = np.concatenate([(inner.u.values - tu).ravel(), (inner.v.values - tv).ravel()])
+    return float(np.sqrt(np.nanmean(e**2))) * s
+
+
+def accuracy(args, rt):
+    fields = {
+        "uniform (0.2, 0.1, 0.1) mm": Uniform3C(0.2, 0.1, 0.1),
+        "vortex 0.3 mm, w jet 0.2 mm": Vortex3C((0.0, 0.0), 8.0, 0.3, 0.2),
+        "shear w = 0.01 X mm": ShearW(0.01),
+    }
+    cfg = preset(args.preset)
+    engine = Engine(cfg, runtime=rt)
+    print(f"\n## Accuracy ({args.size} px cameras, preset {args.preset}, 0.05 ppp, d 2.5 px, "
+          f"sheet 1 mm)\n")
+    print("| half-angle | field | in-plane RMS mm | 2C RMS mm | ratio | w RMS mm | "
+          "in-plane/tan | ratio | u RMS mm | u/tan | ratio |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for theta in (20.0, 30.0, 45.0):
+        rig = make_rig(theta, image_shape=(args.size, args.size))
+        setup = stereo.StereoSetup.from_models(rig.cameras, [rig.image_shape] * 2)
+        proc = StereoProcessor(setup, cfg, runtime=rt)
+        for k, (name, field) in enumerate(fields.items()):
+            rec = make_recording(rig, field, LaserSheet(1.0), seed=10 + k)[0]
+            ip, ew, eu = stereo_errors(setup, proc.process(rec.frames), rec)
+            ref = planar_reference(setup, field, engine, args.size, 10 + k)
+            tan = math.tan(math.radians(theta))
+            print(f"| {theta:.0f} | {name} | {ip:.5f} | {ref:.5f} | {ip / ref:.2f} | {ew:.5f} | "
+                  f"{ip / tan:.5f} | {ew * tan / ip:.2f} | {eu:.5f} | {eu / tan:.5f} | "
+                  f"{ew * tan / eu:.2f} |")
+
+
+def disparity(args, rt):
+    rig = make_rig(30.0, image_shape=(args.size, args.size))
+    setup = stereo.StereoSetup.from_models(rig.cameras, [rig.image_shape] * 2)
+    field = Vortex3C((0.0, 0.0), 8.0, 0.3, 0.2)
+    cfg = preset(args.preset)
+    aligned = make_recording(rig, field, LaserSheet(1.0), seed=5)[0]
+    a = stereo_errors(setup, StereoProcessor(setup, cfg, runtime=rt).process(aligned.frames),
+                      aligned)
+    sheet = LaserSheet(1.0, offset=0.5, tilt_x=1.0)
+    recs = make_recording(rig, field, sheet, seed=5, n_pairs=args.frames)
+    t0 = time.perf_counter()
+    corr = stereo.correct_disparity(setup, [[r.frames[c][0] for r in recs] for c in range(2)],
+                                    tolerance=0.05, runtime=rt)
+    dt = time.perf_counter() - t0
+    u = stereo_errors(setup, StereoProcessor(setup, cfg, runtime=rt).process(recs[0].frames),
+                      recs[0])
+    c = stereo_errors(corr.setup,
+                      StereoProcessor(corr.setup, cfg, runtime=rt).process(recs[0].frames),
+                      recs[0])
+    print(f"\n## Disparity correction (30 deg, sheet offset 0.5 mm, tilt 1 deg, thickness 1 mm, "
+          f"{args.frames} frames ensemble)\n")
+    print("| case | in-plane RMS mm | w RMS mm | 3C RMS mm |")
+    print("|---|---|---|---|")
+    for name, (ip, ew, _) in (("aligned sheet", a), ("offset, uncorrected", u),
+                              ("offset, corrected", c)):
+        three = math.sqrt((2 * ip**2 + ew**2) / 3)
+        print(f"| {name} | {ip:.5f} | {ew:.5f} | {three:.5f} |")
+    pa, pb, pc = corr.plane
+    print(f"\n{corr.describe()}; plane truth Z = 0.5 + {math.tan(math.radians(1)):.5f} X; "
+          f"correction {dt:.1f} s")
+
+
+def speed(args, rt):
+    n = args.speed_size
+    rig = make_rig(30.0, image_shape=(n, n), magnification=10.0 * n / 512)
+    setup = stereo.StereoSetup.from_models(rig.cameras, [rig.image_shape] * 2)
+    rec = make_recording(rig, Uniform3C(0.2, 0.1, 0.1), LaserSheet(1.0), seed=1)[0]
+    cfg = preset(args.preset)
+    proc = StereoProcessor(setup, cfg, runtime=rt)
+    proc.process(rec.frames)  # warm-up: kernels built, plans made
+    engine = proc.engine
+    engine.process(*rec.frames[0])
+    best = {}
+    for _ in range(args.repeats):
+        t = {}
+        t0 = time.perf_counter()
+        dew = [[proc._dewarp(c, f) for f in rec.frames[c]] for c in range(2)]
+        t["dewarp (device)"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        res = [engine.process(*dew[c]) for c in range(2)]
+        t["two 2C runs"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        assemble(setup, res)
+        t["reconstruction"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        engine.process(*rec.frames[0])
+        t["2C raw"] = time.perf_counter() - t0
+        for k, v in t.items():
+            best[k] = min(best.get(k, math.inf), v)
+    total = best["dewarp (device)"] + best["two 2C runs"] + best["reconstruction"]
+    print(f"\n## Speed (2 x {n}x{n} px cameras, grid {setup.grid.shape[1]}x{setup.grid.shape[0]}"
+          f", preset {args.preset}, best of {args.repeats}, load {os.getloadavg()[0]:.1f})\n")
+    print("| stage | s |")
+    print("|---|---|")
+    for k in ("dewarp (device)", "two 2C runs", "reconstruction"):
+        print(f"| {k} | {best[k]:.3f} |")
+    print(f"| **stereo pair total** | {total:.3f} |")
+    print(f"| 2C, one camera's raw pair | {best['2C raw']:.3f} |")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--size", type=int, default=512)
+    ap.add_argument("--speed-size", type=int, default=1024)
+    ap.add_argument("--preset", default="standard")
+    ap.add_argument("--frames", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--only", choices=("accuracy", "disparity", "speed"))
+    args = ap.parse_args()
+    rt = Runtime()
+    print(f"device: {rt.description}; load {os.getloadavg()[0]:.1f}")
+    for name, fn in (("accuracy", accuracy), ("disparity", disparity), ("speed", speed)):
+        if args.only in (None, name):
+            fn(args, rt)
+
+
+if __name__ == "__main__":
+    main()
