@@ -27,7 +27,7 @@ from .errors import DeviceError, InputError, PairsError
 __all__ = ["main", "add_config_arguments", "config_from_args"]
 
 #: modules that add their own subcommands (each has ``register(subparsers)``)
-_PLUGINS = ("pairs_cl.calvi.cli", "pairs_cl.daemon.cli", "pairs_cl.mtf")
+_PLUGINS = ("pairs_cl.calvi.cli", "pairs_cl.daemon.cli", "pairs_cl.mtf", "pairs_cl.stereo.cli")
 
 log = logging.getLogger("pairs_cl")
 

@@ -1,0 +1,112 @@
+"""Dewarping (mapping): a camera's image resampled on the common grid of the sheet plane.
+
+``dewarped[i, j] = image(P(S(x0 + j s, y0 + i s, 0)))`` with ``P`` the camera model and
+``S`` the sheet frame. The positions are computed once per camera and grid
+(:class:`CameraMap`) and reused for every frame; grid points the camera does not see are
+marked in ``CameraMap.outside``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from ..errors import InputError
+from .geometry import CameraModel, PlaneGrid, SheetFrame, projection_jacobian
+
+__all__ = ["CameraMap", "camera_map", "dewarp", "Dewarper"]
+
+
+@dataclass(frozen=True, eq=False)
+class CameraMap:
+    """Where each node of a grid falls in one camera's image, and the mapping's derivative.
+
+    Attributes
+    ----------
+    u, v : ndarray (rows, cols)
+        Image column and row (px) of each grid node.
+    jacobian : ndarray (rows, cols, 2, 3)
+        ``d(u, v) / d(x, y, z)`` (px/mm) in sheet coordinates at each node.
+    outside : ndarray of bool (rows, cols)
+        Nodes outside the camera's image (less one pixel of interpolation support).
+    image_shape : (height, width) of the camera's images
+    """
+
+    u: np.ndarray
+    v: np.ndarray
+    jacobian: np.ndarray
+    outside: np.ndarray
+    image_shape: tuple[int, int]
+
+
+def camera_map(model: CameraModel, grid: PlaneGrid, image_shape: tuple[int, int], *,
+               frame: SheetFrame | None = None) -> CameraMap:
+    """The positions and derivatives of ``grid`` in one camera (``image_shape`` = (h, w))."""
+    frame = frame or SheetFrame()
+    pts = grid.points()
+    uv = model.project(frame.to_world(pts))
+    if not np.all(np.isfinite(uv)):
+        raise InputError("the camera model gave non-finite image positions on the grid")
+    h, w = image_shape
+    u = uv[:, 0].reshape(grid.shape)
+    v = uv[:, 1].reshape(grid.shape)
+    outside = (u < 1) | (u > w - 2) | (v < 1) | (v > h - 2)
+    jac = projection_jacobian(model, pts, frame=frame).reshape(*grid.shape, 2, 3)
+    return CameraMap(u, v, jac, outside, (int(h), int(w)))
+
+
+def _check_image(img: np.ndarray, cmap: CameraMap) -> None:
+    if img.shape != cmap.image_shape:
+        raise InputError(f"an image of shape {img.shape} was given for a camera whose images "
+                         f"are {cmap.image_shape}")
+
+
+class Dewarper:
+    """Dewarping on the OpenCL device: the image's interpolation coefficients
+    (``prefilter.cl``) sampled at the grid's positions by ``interpolate.cl``'s ``remap``
+    kernel, with the engine's interpolation kinds (default cubic B-spline).
+
+    ``Dewarper(runtime, cmap)(image)`` -> float32 (rows, cols), 0 outside the view. The
+    positions are uploaded once; each call uploads one image and reads one grid back.
+    """
+
+    def __init__(self, runtime, cmap: CameraMap, kind: str = "bspline3"):
+        from ..deformation import LOCAL_X, Prefilter, _interp_program, _kind
+
+        self.rt = runtime
+        self.cmap = cmap
+        h, w = cmap.image_shape
+        self._prefilter = Prefilter(runtime, (h, w), kind)
+        prog = _interp_program(runtime, (h, w), dict(_kind(kind).defines()))
+        self._kernel = runtime.cl.Kernel(prog, "remap")
+        self._n = int(cmap.u.size)
+        self._mx = runtime.to_device(cmap.u.astype(np.float32).ravel())
+        self._my = runtime.to_device(cmap.v.astype(np.float32).ravel())
+        self._image = runtime.empty(4 * h * w)
+        self._out = runtime.empty(4 * self._n)
+        self._global = (-(-self._n // LOCAL_X) * LOCAL_X,)
+        self._local = (LOCAL_X,)
+
+    def __call__(self, image: np.ndarray) -> np.ndarray:
+        img = np.asarray(image)
+        _check_image(img, self.cmap)
+        self.rt.write_as(self._image, img)
+        coef = self._prefilter(self._image)
+        self._kernel(self.rt.queue, self._global, self._local, coef, self._mx, self._my,
+                     self._out, np.int32(self._n))
+        out = self.rt.read(self._out, self.cmap.u.shape)
+        out[self.cmap.outside] = 0.0
+        return out
+
+
+def dewarp(image: np.ndarray, cmap: CameraMap, *, order: int = 3) -> np.ndarray:
+    """Resample ``image`` on the grid of ``cmap`` with scipy (cubic B-spline by default;
+    the reference of :class:`Dewarper`); float32, 0 outside the camera's view."""
+    img = np.asarray(image)
+    _check_image(img, cmap)
+    out = ndimage.map_coordinates(img.astype(np.float32, copy=False), [cmap.v, cmap.u],
+                                  order=order, mode="constant", cval=0.0, prefilter=order > 1)
+    out[cmap.outside] = 0.0
+    return out.astype(np.float32, copy=False)
