@@ -87,7 +87,7 @@ def _cmd_stereo(args) -> int:
     import numpy as np
     import xarray as xr
 
-    from ..cli import _config_from_args
+    from ..cli import config_from_args
     from ..fileio import atomic_path
     from ..images import read_image
     from .disparity import correct_disparity
@@ -102,7 +102,7 @@ def _cmd_stereo(args) -> int:
     inputs = list(args.calibration) + args.cam1 + args.cam2
     _check_output(out, inputs, args.force)
     models = _models(args.calibration)
-    config = _config_from_args(args)
+    config = config_from_args(args)
     frames = [[(read_image(a), read_image(b)) for a, b in pairs] for pairs in (pairs1, pairs2)]
     shapes = []
     for c, cam in enumerate(frames):

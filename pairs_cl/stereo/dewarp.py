@@ -73,13 +73,18 @@ class Dewarper:
     """
 
     def __init__(self, runtime, cmap: CameraMap, kind: str = "bspline3"):
-        from ..deformation import LOCAL_X, Prefilter, _interp_program, _kind
+        from ..interpolation import (
+            LOCAL_X,
+            Prefilter,
+            interpolation_kind,
+            interpolation_program,
+        )
 
         self.rt = runtime
         self.cmap = cmap
         h, w = cmap.image_shape
         self._prefilter = Prefilter(runtime, (h, w), kind)
-        prog = _interp_program(runtime, (h, w), dict(_kind(kind).defines()))
+        prog = interpolation_program(runtime, (h, w), interpolation_kind(kind).defines())
         self._kernel = runtime.cl.Kernel(prog, "remap")
         self._n = int(cmap.u.size)
         self._mx = runtime.to_device(cmap.u.astype(np.float32).ravel())
