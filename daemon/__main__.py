@@ -47,10 +47,37 @@ def add_server_args(p: argparse.ArgumentParser) -> None:
                    help="engine backend (fake: a stand-in engine for tests)")
     p.add_argument("--no-resume", action="store_true",
                    help="don't queue again the jobs an earlier run left unfinished")
+    p.add_argument("--preview", metavar="PRESET|FILE", default=None,
+                   help="configuration of the live preview: a preset name or a TOML/JSON "
+                        "configuration file (default: the preset 'preview')")
+    p.add_argument("--curve", action=argparse.BooleanOptionalAction, default=None,
+                   help="CurveZMQ encryption and authentication of every channel (default: "
+                        "on beyond loopback, off on loopback)")
     p.add_argument("--max-message-mb", type=int, default=512, metavar="MB")
     p.add_argument("--max-array-mb", type=int, default=256, metavar="MB")
     p.add_argument("--max-queued-jobs", type=int, default=64, metavar="N")
     p.add_argument("--max-pairs", type=int, default=100_000, metavar="N")
+
+
+def preview_config_from(spec: str | None):
+    """The preview configuration of ``--preview``: None (the default), a preset name, or a
+    configuration file (a path that exists, or ends in .toml/.json)."""
+    if spec is None:
+        return None
+    from pairs_cl.config import load_config
+    from pairs_cl.presets import preset
+
+    if os.path.exists(spec) or spec.lower().endswith((".toml", ".json")):
+        return load_config(spec)
+    return preset(spec)
+
+
+def server_options(args) -> dict:
+    """Keyword arguments of :class:`Server` from the parsed options (not the key, the
+    engine factory or the paths); raises :class:`ConfigError` for a bad option."""
+    return {"ip": args.bind, "allowed_dirs": args.allow_dir, "limits": limits_from_args(args),
+            "backend": args.backend, "resume": not args.no_resume,
+            "preview_config": preview_config_from(args.preview), "curve": args.curve}
 
 
 def limits_from_args(args) -> Limits:
@@ -79,9 +106,7 @@ def main(argv=None) -> int:
     try:
         server = Server(args.state_dir or default_state_dir(),
                         connection_file=args.connection or default_connection_file(),
-                        ip=args.bind, key=key, allowed_dirs=args.allow_dir,
-                        limits=limits_from_args(args), engine_factory=factory,
-                        backend=args.backend, resume=not args.no_resume)
+                        key=key, engine_factory=factory, **server_options(args))
         server.start()
     except (PairsError, OSError) as exc:
         print(f"pairs-cl daemon: error: {exc}", file=sys.stderr)

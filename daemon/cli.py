@@ -17,7 +17,7 @@ from pathlib import Path
 
 from pairs_cl.errors import PairsError
 
-from .__main__ import KEY_ENV, add_server_args
+from .__main__ import KEY_ENV, add_server_args, preview_config_from
 from .connection import default_connection_file, default_state_dir, read_connection_file
 from .errors import DaemonError, DaemonTimeoutError, PathError, RemoteError
 
@@ -129,15 +129,8 @@ def _cmd_start(args) -> int:
     state_dir = Path(args.state_dir).expanduser() if args.state_dir else default_state_dir()
     state_dir.mkdir(parents=True, exist_ok=True)
     log_path = state_dir / "daemon.log"
-    cmd = [sys.executable, "-m", "pairs_cl.daemon", "--connection", str(conn.absolute()),
-           "--state-dir", str(state_dir.absolute()), "--bind", args.bind,
-           "--backend", args.backend, "--max-message-mb", str(args.max_message_mb),
-           "--max-array-mb", str(args.max_array_mb), "--max-queued-jobs",
-           str(args.max_queued_jobs), "--max-pairs", str(args.max_pairs)]
-    for d in args.allow_dir:
-        cmd += ["--allow-dir", str(Path(d).expanduser().absolute())]
-    if args.no_resume:
-        cmd.append("--no-resume")
+    preview_config_from(args.preview)  # a bad preset or file: said here, in one line
+    cmd = daemon_command(args, conn, state_dir)
     env = dict(os.environ)
     env.pop(KEY_ENV, None)
     # the daemon's host code shares the cores with PoCL's workers: a threaded BLAS would
@@ -168,6 +161,28 @@ def _cmd_start(args) -> int:
     return _fail("daemon start", DaemonError(
         f"the daemon did not answer within {args.wait_timeout:g} s"
         + (f"; its log says: {tail}" if tail else f"; see {log_path}")))
+
+
+def daemon_command(args, conn: Path, state_dir: Path) -> list[str]:
+    """The command line of the daemon process ``daemon start`` launches (every option but
+    the key, which goes through the environment)."""
+    cmd = [sys.executable, "-m", "pairs_cl.daemon", "--connection", str(conn.absolute()),
+           "--state-dir", str(Path(state_dir).absolute()), "--bind", args.bind,
+           "--backend", args.backend, "--max-message-mb", str(args.max_message_mb),
+           "--max-array-mb", str(args.max_array_mb), "--max-queued-jobs",
+           str(args.max_queued_jobs), "--max-pairs", str(args.max_pairs)]
+    for d in args.allow_dir:
+        cmd += ["--allow-dir", str(Path(d).expanduser().absolute())]
+    if args.no_resume:
+        cmd.append("--no-resume")
+    if args.preview is not None:
+        spec = args.preview
+        if os.path.exists(spec):  # a file: the daemon's working directory is not ours
+            spec = str(Path(spec).expanduser().absolute())
+        cmd += ["--preview", spec]
+    if args.curve is not None:
+        cmd.append("--curve" if args.curve else "--no-curve")
+    return cmd
 
 
 def _start_failed(log_path: Path) -> bool:

@@ -93,6 +93,11 @@ class Client:
         """A new socket connected to ``channel`` (LINGER 0); the caller closes it."""
         s = self.ctx.socket(kind)
         s.linger = 0
+        info = self.connection_info
+        if info.get("curve_server_key"):  # CurveZMQ: encrypted, this client's key admitted
+            s.curve_serverkey = info["curve_server_key"].encode("ascii")
+            s.curve_publickey = info["curve_client_key"].encode("ascii")
+            s.curve_secretkey = info["curve_client_secret"].encode("ascii")
         s.connect(self.url(channel))
         return s
 

@@ -10,11 +10,11 @@ from __future__ import annotations
 import ipaddress
 import json
 import os
-import uuid
 from pathlib import Path
 from typing import Any
 
 from pairs_cl.errors import ConfigError
+from pairs_cl.fileio import atomic_write_text
 
 from .errors import PathError
 from .protocol import PROTOCOL_VERSION
@@ -67,19 +67,9 @@ def write_connection_file(path: str | os.PathLike, info: dict[str, Any]) -> Path
     """Write ``info`` as JSON to ``path``, readable by the owner only."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    try:
-        os.fchmod(fd, 0o600)  # whatever the umask
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump({"protocol_version": PROTOCOL_VERSION, **info}, f, indent=1)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
+    # created 0600 (never readable by others, whatever the umask), then renamed into place
+    return atomic_write_text(path, json.dumps({"protocol_version": PROTOCOL_VERSION, **info},
+                                              indent=1), mode=0o600)
 
 
 def read_connection_file(path: str | os.PathLike) -> dict[str, Any]:

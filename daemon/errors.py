@@ -6,7 +6,7 @@ section 3), and a message for people.  They subclass :class:`pairs_cl.errors.Pai
 
 from __future__ import annotations
 
-from pairs_cl.errors import PairsError
+from pairs_cl.errors import DeviceError, PairsError
 
 __all__ = [
     "DaemonError",
@@ -108,11 +108,15 @@ class DaemonTimeoutError(DaemonError, TimeoutError):
 
 
 def error_name(exc: BaseException) -> str:
-    """The ``ename`` to send for ``exc``: its own ``ename``, else its class name for
-    the user-facing errors of pairs-cl, else ``InternalError``."""
+    """The ``ename`` to send for ``exc``: its own ``ename``; ``DeviceError`` for every
+    device failure (no device, kernel build failure, device out of memory: the kind is in
+    the message); else the class name for the user-facing errors of pairs-cl; else
+    ``InternalError``."""
     name = getattr(type(exc), "ename", None)
     if isinstance(name, str):
         return name
+    if isinstance(exc, DeviceError):
+        return "DeviceError"
     if isinstance(exc, PairsError):
         return type(exc).__name__
     return "InternalError"

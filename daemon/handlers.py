@@ -34,8 +34,17 @@ from .errors import (
     error_name,
 )
 from .jobs import DONE, FAILED, JobQueue
+from .paths import check_inside, fd_path, open_file
 from .preview import PreviewItem, PreviewSlot
-from .protocol import PROTOCOL_VERSION, Limits, Message, error_content, pack_dataset, unpack_array
+from .protocol import (
+    PROTOCOL_VERSION,
+    Limits,
+    Message,
+    error_content,
+    pack_dataset,
+    short_repr,
+    unpack_array,
+)
 
 __all__ = ["DaemonState", "dispatch", "preview_item", "check_path", "SHELL", "CONTROL"]
 
@@ -62,11 +71,13 @@ class DaemonState:
     session: str = ""
     backend: str = ""
     auth: bool = False
+    curve: bool = False
     auth_failures: int = 0
 
     def __post_init__(self):
         self.state_dir = Path(self.state_dir)
         self.allowed_dirs = tuple(Path(d).resolve() for d in self.allowed_dirs)
+        self.jobs.allow(self.allowed_dirs)
         self._lock = threading.Lock()
 
     def count_auth_failure(self) -> None:
@@ -87,7 +98,7 @@ def _field(content: Mapping, key: str, types, *, required: bool = True, default=
         return default
     value = content[key]
     if isinstance(value, bool) and bool not in (types if isinstance(types, tuple) else (types,)):
-        raise ContentError(f"field {what!r} must be {_tname(types)}; got {value!r}")
+        raise ContentError(f"field {what!r} must be {_tname(types)}; got {short_repr(value)}")
     if not isinstance(value, types):
         raise ContentError(f"field {what!r} must be {_tname(types)}; got "
                            f"{type(value).__name__}")
@@ -98,6 +109,11 @@ def _tname(types) -> str:
     types = types if isinstance(types, tuple) else (types,)
     names = {str: "a string", int: "an integer", list: "a list", dict: "a map", bool: "a boolean"}
     return " or ".join(names.get(t, t.__name__) for t in types)
+
+
+def _q(path: Any) -> str:
+    """A path quoted in a message, cut to 300 characters."""
+    return short_repr(path, 300)
 
 
 def _job_id(content: Mapping) -> str:
@@ -112,41 +128,45 @@ def check_path(path: Any, allowed: tuple[Path, ...], *, what: str = "path") -> s
     """The resolved path of a readable regular file inside an allowed directory, or
     :class:`PathError` saying which rule it breaks."""
     if not isinstance(path, str) or not path:
-        raise ContentError(f"{what} must be a non-empty string; got {path!r}")
+        raise ContentError(f"{what} must be a non-empty string; got {short_repr(path)}")
     if not allowed:
-        raise PathError(f"{what} {path!r}: this daemon reads no paths; start it with "
+        raise PathError(f"{what} {short_repr(path)}: this daemon reads no paths; start it with "
                         "--allow-dir DIR, or send the frames as arrays")
     try:
         if not os.path.isabs(path):
-            raise PathError(f"{what} {path!r} must be absolute (the daemon's working "
+            raise PathError(f"{what} {_q(path)} must be absolute (the daemon's working "
                             "directory is not the client's)")
         resolved = Path(path).resolve()
         if not _in_allowed(resolved, allowed):
-            raise PathError(f"{what} {path!r} is outside the directories this daemon may read "
+            raise PathError(f"{what} {_q(path)} is outside the directories this daemon may read "
                             f"({', '.join(map(str, allowed))})")
         if not resolved.is_file():
-            raise PathError(f"{what} {path!r} does not exist or is not a regular file")
+            raise PathError(f"{what} {_q(path)} does not exist or is not a regular file")
         if not os.access(resolved, os.R_OK):
-            raise PathError(f"{what} {path!r} is not readable by the daemon")
+            raise PathError(f"{what} {_q(path)} is not readable by the daemon")
     except (OSError, ValueError) as exc:
         if isinstance(exc, PathError):
             raise
-        raise PathError(f"{what} {path!r} cannot be used: {exc}") from None
+        raise PathError(f"{what} {_q(path)} cannot be used: {exc}") from None
     return str(resolved)
 
 
 def _check_output_dir(state: DaemonState, path: Any) -> str:
-    if not isinstance(path, str) or not path or not os.path.isabs(path):
-        raise ContentError(f"output_dir must be an absolute path; got {path!r}")
+    if not isinstance(path, str) or not path:
+        raise ContentError(f"output_dir must be a non-empty string (an absolute path); got "
+                           f"{short_repr(path)}")
+    if not os.path.isabs(path):
+        raise PathError(f"output_dir {short_repr(path)} must be absolute (the daemon's "
+                        "working directory is not the client's)")
     try:
         resolved = Path(path).resolve()
     except (OSError, ValueError) as exc:
-        raise PathError(f"output_dir {path!r} cannot be used: {exc}") from None
+        raise PathError(f"output_dir {_q(path)} cannot be used: {exc}") from None
     if not _in_allowed(resolved, state.allowed_dirs):
-        raise PathError(f"output_dir {path!r} is outside the directories this daemon may "
+        raise PathError(f"output_dir {_q(path)} is outside the directories this daemon may "
                         f"use ({', '.join(map(str, state.allowed_dirs)) or 'none'})")
     if resolved.exists() and not resolved.is_dir():
-        raise PathError(f"output_dir {path!r} exists and is not a directory")
+        raise PathError(f"output_dir {_q(path)} exists and is not a directory")
     return str(resolved)
 
 
@@ -157,7 +177,7 @@ def info(state: DaemonState, msg: Message) -> Reply:
             "presets": list(preset_names()), "config": state.config.to_dict(),
             "preview_config": state.preview_config.to_dict(),
             "allowed_dirs": [str(d) for d in state.allowed_dirs],
-            "limits": state.limits.to_dict(), "auth": state.auth}
+            "limits": state.limits.to_dict(), "auth": state.auth, "curve": state.curve}
 
 
 def configure(state: DaemonState, msg: Message) -> Reply:
@@ -192,11 +212,11 @@ def submit(state: DaemonState, msg: Message) -> Reply:
         output_dir = _check_output_dir(state, output_dir)
         user = state.jobs.output_dir_user(output_dir)
         if user is not None:
-            raise PathError(f"output_dir {output_dir!r} is in use by job {user}; choose "
+            raise PathError(f"output_dir {_q(output_dir)} is in use by job {user}; choose "
                             "another directory")
         first = Path(output_dir) / "pair_00000.nc"
         if first.exists():
-            raise PathError(f"output_dir {output_dir!r} already holds results ({first.name}); "
+            raise PathError(f"output_dir {_q(output_dir)} already holds results ({first.name}); "
                             "choose another directory")
     kwargs: dict[str, Any] = {}
     if pairs is not None:
@@ -205,7 +225,8 @@ def submit(state: DaemonState, msg: Message) -> Reply:
         checked = []
         for i, p in enumerate(items):
             if not isinstance(p, list) or len(p) != 2:
-                raise ContentError(f"pairs[{i}] must be a list [path_a, path_b]; got {p!r}"[:200])
+                raise ContentError(f"pairs[{i}] must be a list [path_a, path_b]; got "
+                                   f"{short_repr(p)}")
             checked.append([check_path(p[0], state.allowed_dirs, what=f"pairs[{i}][0]"),
                             check_path(p[1], state.allowed_dirs, what=f"pairs[{i}][1]")])
         kwargs["pairs"] = checked
@@ -261,10 +282,17 @@ def result(state: DaemonState, msg: Message) -> Reply:
     if mark != DONE or not path.exists():
         raise NotFound(f"pair {pair} of job {job.job_id} is not written yet "
                        f"(job {job.state})")
+    # opened where it is, through no symlink: an output directory swapped for a link to
+    # elsewhere since the job ran is refused (PathError), not followed
+    if state.jobs.roots is not None:
+        check_inside(path, state.jobs.roots, what="result file")
+    fd = open_file(path, what="result file")
     try:
-        ds = read_result(path)
+        ds = read_result(fd_path(fd))
     except OSError as exc:
         raise NotFound(f"result file {str(path)!r} cannot be read: {exc}") from None
+    finally:
+        os.close(fd)
     buffers: list = []
     return {"dataset": pack_dataset(ds, buffers), "path": str(path)}, buffers
 
@@ -335,7 +363,7 @@ def dispatch(state: DaemonState, msg: Message,
         handler = table.get(msg.msg_type)
         if handler is None:
             raise UnknownMessageType(
-                f"message type {msg.msg_type!r} is not served on this channel; known: "
+                f"message type {short_repr(msg.msg_type)} is not served on this channel; known: "
                 f"{', '.join(sorted(table))}")
         if msg.buffers and msg.msg_type not in _TAKES_BUFFERS:
             raise ArrayError(f"{msg.msg_type} takes no buffers; got {len(msg.buffers)}")
@@ -355,7 +383,7 @@ def preview_item(state: DaemonState, msg: Message) -> PreviewItem:
     """Check a ``preview_push`` and make the item the preview worker processes."""
     if msg.msg_type != "preview_push":
         raise UnknownMessageType(f"the preview channel takes preview_push only; got "
-                                 f"{msg.msg_type!r}")
+                                 f"{short_repr(msg.msg_type)}")
     seq = _field(msg.content, "seq", int, required=False)
     used: set[int] = set()
     a = unpack_array(msg.content.get("a"), msg.buffers, limits=state.limits, what="a", used=used)

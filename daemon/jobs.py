@@ -17,12 +17,13 @@ from __future__ import annotations
 import json
 import logging
 import os
+import re
 import shutil
 import threading
 import time
 import uuid
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,10 +32,12 @@ import numpy as np
 
 from pairs_cl.config import PIVConfig
 from pairs_cl.errors import CancelledError, PairsError
+from pairs_cl.fileio import atomic_path, atomic_write_text, remove_partials
 
-from .engines import EngineCache, check_frames, read_image, write_result_atomic
-from .errors import JobStateError, LimitError, NotFound, error_name
-from .protocol import utcnow
+from .engines import EngineCache, check_frames, write_result_atomic
+from .errors import JobStateError, LimitError, NotFound, PathError, error_name
+from .paths import check_inside, fd_path, held_dir, read_image_at
+from .protocol import short_repr, utcnow
 
 __all__ = ["Job", "JobQueue", "run_worker", "STATES", "write_json_atomic"]
 
@@ -49,13 +52,34 @@ Publish = Callable[..., None]
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
-    """Write JSON to ``path`` through a temporary file and ``os.replace``."""
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    with open(tmp, "w", encoding="utf-8") as f:
-        json.dump(data, f, indent=1)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    """Write JSON to ``path`` atomically (:func:`pairs_cl.fileio.atomic_write_text`)."""
+    atomic_write_text(path, json.dumps(data, indent=1))
+
+
+# what interrupted writes of the daemon leave: pairs_cl.fileio's ".{name}.{8hex}.part" and
+# the ".tmp" / ".tmp.part" of the writers before it
+_OUR_RESULT = re.compile(r"^\.pair_\d+\.nc\.[0-9a-f]{8}\.")
+_OUR_STATE = re.compile(r"^\.(job|pairs)\.json\.[0-9a-f]{8}\.")
+_LEGACY = re.compile(r"^\..+\.[0-9a-f]{8}\.tmp(\.part)?$")
+
+
+def _remove_leftovers(directory: str | os.PathLike, ours: re.Pattern) -> list[str]:
+    """Remove the leftovers of interrupted writes of ours from ``directory`` (opened
+    without following symlinks); returns their names."""
+    try:
+        with held_dir(directory, what="directory") as dfd:
+            here = fd_path(dfd)
+            names = [p.name for p in remove_partials(here, keep=lambda p: not ours.match(
+                p.name))]
+            for entry in os.scandir(here):
+                if (ours.match(entry.name) and _LEGACY.match(entry.name)
+                        and entry.is_file(follow_symlinks=False)):
+                    os.unlink(entry.name, dir_fd=dfd)
+                    names.append(entry.name)
+    except (PathError, OSError) as exc:
+        log.warning("cannot clean up %s: %s", directory, exc)
+        return []
+    return names
 
 
 @dataclass
@@ -122,15 +146,25 @@ class JobQueue:
         stopped (``running`` ones are first marked ``interrupted``).
     """
 
-    def __init__(self, state_dir: str | os.PathLike, *, max_queued: int = 64, resume: bool = True):
-        self.root = Path(state_dir) / "jobs"
+    def __init__(self, state_dir: str | os.PathLike, *, max_queued: int = 64, resume: bool = True,
+                 allowed_dirs: Iterable[str | os.PathLike] | None = None):
+        self.root = Path(state_dir).resolve() / "jobs"
         self.root.mkdir(parents=True, exist_ok=True)
+        self.roots: tuple[Path, ...] | None = None
+        if allowed_dirs is not None:
+            self.allow(allowed_dirs)
         self.max_queued = max_queued
         self._lock = threading.Condition()
         self._jobs: dict[str, Job] = {}
         self._queue: deque[str] = deque()
         self.running: Job | None = None
         self._load(resume)
+
+    def allow(self, allowed_dirs: Iterable[str | os.PathLike]) -> None:
+        """Where the worker may read and write: the jobs' own directories and
+        ``allowed_dirs`` (checked again where each file is opened).  Without it (the
+        default) only the no-symlink rule of :mod:`paths` applies."""
+        self.roots = (self.root, *(Path(d).resolve() for d in allowed_dirs))
 
     # -- persistence ------------------------------------------------------------------
     def job_dir(self, job_id: str) -> Path:
@@ -160,6 +194,7 @@ class JobQueue:
             entries.append(job)
         entries.sort(key=lambda j: j.created)
         for job in entries:
+            self._remove_leftovers(job)
             if job.state == "running":
                 job.state = "interrupted"
             if job.state in UNFINISHED:
@@ -174,6 +209,16 @@ class JobQueue:
         if entries:
             log.info("read %d job(s) from %s; %d queued", len(entries), self.root,
                      len(self._queue))
+
+    def _remove_leftovers(self, job: Job) -> None:
+        """Remove what interrupted writes left of the job's files (a daemon killed while it
+        wrote), so that its directories hold complete files only."""
+        removed = _remove_leftovers(self.job_dir(job.job_id), _OUR_STATE)
+        if Path(job.output_dir).is_dir():
+            removed += _remove_leftovers(job.output_dir, _OUR_RESULT)
+        if removed:
+            log.info("job %s: removed %d leftover(s) of interrupted writes: %s", job.job_id,
+                     len(removed), ", ".join(sorted(removed)[:5]))
 
     @staticmethod
     def _reconcile(job: Job) -> None:
@@ -211,8 +256,9 @@ class JobQueue:
                 pairs = []
                 for i, (a, b) in enumerate(frames):
                     pa, pb = fdir / f"{i:05d}_a.npy", fdir / f"{i:05d}_b.npy"
-                    np.save(pa, np.asarray(a), allow_pickle=False)
-                    np.save(pb, np.asarray(b), allow_pickle=False)
+                    for path, arr in ((pa, a), (pb, b)):
+                        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+                            np.save(f, np.asarray(arr), allow_pickle=False)
                     pairs.append([str(pa), str(pb)])
             out = Path(output_dir) if output_dir else jdir / "results"
             out.mkdir(parents=True, exist_ok=True)
@@ -241,7 +287,7 @@ class JobQueue:
         with self._lock:
             job = self._jobs.get(job_id) if isinstance(job_id, str) else None
             if job is None:
-                raise NotFound(f"no job {job_id!r}; status_request lists the jobs")
+                raise NotFound(f"no job {short_repr(job_id)}; status_request lists the jobs")
             return job
 
     def summaries(self) -> list[dict]:
@@ -345,14 +391,11 @@ class JobQueue:
                 self.running.cancel_event.set()
 
 
-def _load_pair(paths: list[str]) -> tuple[np.ndarray, np.ndarray]:
-    out = []
-    for p in paths:
-        if p.endswith(".npy"):
-            out.append(np.load(p, allow_pickle=False))
-        else:
-            out.append(read_image(p))
-    return out[0], out[1]
+def _load_pair(paths: list[str], roots) -> tuple[np.ndarray, np.ndarray]:
+    """The two frames, each read where it is (:func:`paths.read_image_at`): inside the
+    job's roots, through no symlink."""
+    a, b = (read_image_at(p, roots, what=f"image {'ab'[k]}") for k, p in enumerate(paths))
+    return a, b
 
 
 def run_job(job: Job, jobs: JobQueue, engines: EngineCache, publish: Publish,
@@ -383,11 +426,17 @@ def run_job(job: Job, jobs: JobQueue, engines: EngineCache, publish: Publish,
                                      "passes_total": int(total_passes),
                                      "pairs_done": _done, "pairs_total": total}, parent=parent)
 
+        path = job.result_path(i)
         try:
-            a, b = _load_pair(job.pairs[i])
-            check_frames(a, b, what=f"pair {i}")
-            ds = engine.process(a, b, progress=progress, cancel=job.cancel_event)
-            path = write_result_atomic(ds, job.result_path(i))
+            # the output directory is held first: one swapped for a symlink is refused
+            # before anything is read, and the result goes into the directory held
+            if jobs.roots is not None:
+                check_inside(job.output_dir, jobs.roots, what="output_dir")
+            with held_dir(job.output_dir, what="output_dir") as out:
+                a, b = _load_pair(job.pairs[i], jobs.roots)
+                check_frames(a, b, what=f"pair {i}")
+                ds = engine.process(a, b, progress=progress, cancel=job.cancel_event)
+                write_result_atomic(ds, fd_path(out) / path.name)
         except CancelledError:
             break
         except Exception as exc:

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from pairs_cl.config import PIVConfig
+from pairs_cl.errors import CancelledError
 
 from .engines import EngineCache
 from .errors import error_name
@@ -86,7 +87,10 @@ class PreviewSlot:
 def run_preview_worker(slot: PreviewSlot, engines: EngineCache,
                        get_config: Callable[[], PIVConfig], publish: Callable[..., Any],
                        stopping: threading.Event, poll: float = 0.1) -> None:
-    """The preview worker thread: process the newest pair until ``stopping`` is set."""
+    """The preview worker thread: process the newest pair until ``stopping`` is set.
+
+    ``stopping`` is also the engine's cancel hook, so a shutdown never waits for a slow
+    preview configuration beyond the pass in progress."""
     try:
         while not stopping.is_set():
             item = slot.take(poll)
@@ -96,10 +100,12 @@ def run_preview_worker(slot: PreviewSlot, engines: EngineCache,
             try:
                 engine = engines.get(get_config())
                 t0 = time.perf_counter()
-                ds = engine.process(item.a, item.b)
+                ds = engine.process(item.a, item.b, cancel=stopping)
                 compute_s = time.perf_counter() - t0
                 buffers: list = []
                 desc = pack_dataset(ds, buffers)
+            except CancelledError:
+                break  # the daemon stops
             except Exception as exc:
                 slot.count_error()
                 ename = error_name(exc)

@@ -16,8 +16,10 @@ import hashlib
 import hmac
 import math
 import os
+import reprlib
 import sys
 import threading
+import time
 import uuid
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
@@ -43,6 +45,12 @@ __all__ = [
     "pack_dataset",
     "unpack_dataset",
     "error_content",
+    "short_repr",
+    "scan_msgpack",
+    "MAX_DEPTH",
+    "REPLAY_MAX_AGE_S",
+    "REPLAY_MAX_AHEAD_S",
+    "REPLAY_HISTORY",
 ]
 
 PROTOCOL_VERSION = "1.0"
@@ -52,6 +60,17 @@ DTYPES = ("bool", "uint8", "int8", "uint16", "int16", "uint32", "int32", "uint64
           "float32", "float64")
 _HEADER_KEYS = ("msg_id", "msg_type", "session", "date", "version")
 MiB = 1 << 20
+#: containers (maps, arrays) nest at most this deep in a header, parent header or content
+MAX_DEPTH = 32
+#: routing identity frames before the delimiter: at most this many, each this small
+MAX_IDENTITIES = 4
+MAX_IDENTITY_BYTES = 256
+#: a signed message must be dated at most this many seconds in the past ...
+REPLAY_MAX_AGE_S = 120.0
+#: ... and at most this many in the future (clock skew between client and daemon)
+REPLAY_MAX_AHEAD_S = 30.0
+#: signatures remembered (those of the last REPLAY_MAX_AGE_S + REPLAY_MAX_AHEAD_S seconds)
+REPLAY_HISTORY = 1 << 17
 
 
 @dataclass(frozen=True)
@@ -72,6 +91,17 @@ class Limits:
 
     def to_dict(self) -> dict[str, int]:
         return asdict(self)
+
+    @property
+    def max_objects(self) -> int:
+        """Objects (maps, arrays, strings, numbers, ...) one msgpack frame may decode to:
+        enough for a job of ``max_pairs`` paths or ``max_buffers`` arrays, no more."""
+        return 4 * self.max_pairs + 16 * self.max_buffers + 1024
+
+    @property
+    def max_frames(self) -> int:
+        """Frames of one message: identities, delimiter, signature, 3 maps, buffers."""
+        return MAX_IDENTITIES + 5 + self.max_buffers
 
     @property
     def hard_frame_bytes(self) -> int:
@@ -113,6 +143,117 @@ def error_content(ename: str, evalue: str) -> dict[str, str]:
     return {"status": "error", "ename": str(ename), "evalue": str(evalue)}
 
 
+_REPR = reprlib.Repr()
+_REPR.maxlevel = 3
+_REPR.maxstring = 60
+_REPR.maxother = 60
+_REPR.maxlist = _REPR.maxtuple = _REPR.maxdict = _REPR.maxset = 6
+
+
+def short_repr(value: Any, n: int = 80) -> str:
+    """``repr(value)`` cut to about ``n`` characters, never recursing deeper than 3 levels
+    (a value nested a thousand deep is quoted as ``[[[...]]]``, not a RecursionError)."""
+    try:
+        if isinstance(value, (str, bytes)):
+            text = repr(value[:n])
+        elif isinstance(value, (bool, int, float)) or value is None:
+            text = repr(value) if not isinstance(value, int) or abs(value) < 10**60 else "<int>"
+        else:
+            text = _REPR.repr(value)
+    except Exception:  # a repr that fails: its type is all we say
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= n else text[: n - 3] + "..."
+
+
+# msgpack type bytes: the total size of fixed-size items (0: not a fixed-size item)
+_FIXED = [0] * 256
+for _b in list(range(0x00, 0x80)) + list(range(0xE0, 0x100)) + [0xC0, 0xC2, 0xC3]:
+    _FIXED[_b] = 1
+for _b, _n in ((0xCA, 5), (0xCB, 9), (0xCC, 2), (0xCD, 3), (0xCE, 5), (0xCF, 9),
+               (0xD0, 2), (0xD1, 3), (0xD2, 5), (0xD3, 9)):
+    _FIXED[_b] = _n
+_EXT = frozenset((0xC7, 0xC8, 0xC9, 0xD4, 0xD5, 0xD6, 0xD7, 0xD8))
+_STR = frozenset(range(0xA0, 0xC0)) | {0xD9, 0xDA, 0xDB}
+_LEN_BYTES = {0xC4: 1, 0xD9: 1, 0xC5: 2, 0xDA: 2, 0xC6: 4, 0xDB: 4,  # bin, str: length
+              0xDC: 2, 0xDD: 4, 0xDE: 2, 0xDF: 4}  # array, map: count
+
+
+def scan_msgpack(data, *, max_objects: int, max_depth: int = MAX_DEPTH,
+                 what: str = "content") -> int:
+    """Walk the msgpack bytes of ``data`` without building anything and refuse what the
+    protocol forbids before it is decoded: more than ``max_objects`` objects
+    (:class:`LimitError`), containers nested deeper than ``max_depth``, map keys that are
+    not strings, extension types (:class:`MessageError`).  Returns the object count.
+
+    Cost: one step per object, stopped at ``max_objects``; memory: one entry per open
+    container (at most ``max_depth``)."""
+    view = _as_view(data)
+    n = len(view)
+    i = objects = 0
+    stack: list[tuple[int, bool]] = []
+    remaining, in_map = 1, False
+    while True:
+        while remaining == 0:
+            if not stack:
+                return objects
+            remaining, in_map = stack.pop()
+        if i >= n:
+            raise MessageError(f"{what} is not valid msgpack (truncated)")
+        is_key = in_map and remaining % 2 == 0
+        remaining -= 1
+        objects += 1
+        if objects > max_objects:
+            raise LimitError(f"{what} holds more than {max_objects} msgpack objects; the "
+                             "limit follows max_pairs and max_buffers")
+        b = view[i]
+        if is_key and b not in _STR:
+            raise MessageError(f"{what}: map keys must be strings (msgpack str); got type "
+                               f"byte 0x{b:02x}")
+        size = _FIXED[b]
+        if size:
+            i += size
+            continue
+        if 0xA0 <= b <= 0xBF:
+            i += 1 + (b & 0x1F)
+            continue
+        if 0x80 <= b <= 0x9F:
+            count, i = b & 0x0F, i + 1
+            is_map = b < 0x90
+        elif b in _LEN_BYTES:
+            k = _LEN_BYTES[b]
+            if i + 1 + k > n:
+                raise MessageError(f"{what} is not valid msgpack (truncated)")
+            count = int.from_bytes(view[i + 1:i + 1 + k], "big")
+            i += 1 + k
+            if b < 0xDC:  # bin or str: skip the bytes
+                i += count
+                continue
+            is_map = b >= 0xDE
+        elif b in _EXT:
+            raise MessageError(f"{what}: msgpack extension types are not allowed (type byte "
+                               f"0x{b:02x}); the protocol has none")
+        else:
+            raise MessageError(f"{what} is not valid msgpack (type byte 0x{b:02x})")
+        if count:
+            if len(stack) + 1 >= max_depth:
+                raise MessageError(f"{what}: maps and arrays nested more than {max_depth} "
+                                   "deep; the protocol allows no deeper nesting")
+            stack.append((remaining, in_map))
+            remaining, in_map = (2 * count, True) if is_map else (count, False)
+        # an empty container is a leaf
+
+
+def _parse_date(value: str) -> float | None:
+    """Seconds since the epoch of an ISO 8601 date; None when it isn't one."""
+    try:
+        d = datetime.fromisoformat(value[:64])
+    except ValueError:
+        return None
+    if d.tzinfo is None:
+        d = d.replace(tzinfo=timezone.utc)
+    return d.timestamp()
+
+
 def _as_view(obj) -> memoryview:
     """A flat byte memoryview of a frame, bytes or array, without copying."""
     buf = getattr(obj, "buffer", None)  # zmq.Frame
@@ -122,24 +263,86 @@ def _as_view(obj) -> memoryview:
     return view
 
 
-class _DigestHistory:
-    """The last ``n`` signatures seen, to drop replayed messages."""
+class _ReplayGuard:
+    """The signatures of the last ``ttl`` seconds, to drop replayed messages; with a
+    ``journal`` file they outlive the process (appended one line per message, read back and
+    compacted at start), so a message recorded before a restart doesn't replay after it.
 
-    def __init__(self, n: int = 65536):
-        self._order: deque[bytes] = deque()
-        self._seen: set[bytes] = set()
+    A message is refused when its signature was seen while it could still pass the date
+    check, that is within ``ttl`` = the past window plus the future window."""
+
+    def __init__(self, ttl: float, *, n: int = REPLAY_HISTORY,
+                 journal: str | os.PathLike | None = None):
+        self._ttl = float(ttl)
         self._n = n
+        self._order: deque[tuple[float, bytes]] = deque()
+        self._seen: set[bytes] = set()
         self._lock = threading.Lock()
+        self._journal = None
+        self._written = 0
+        if journal is not None:
+            self._path = os.fspath(journal)
+            self._load()
 
-    def check_and_add(self, sig: bytes) -> bool:
+    def _load(self) -> None:
+        now = time.time()
+        try:
+            with open(self._path, encoding="ascii", errors="replace") as f:
+                for line in f:
+                    sig, _, expiry = line.strip().partition(" ")
+                    try:
+                        t = float(expiry)
+                    except ValueError:
+                        continue
+                    if t > now and sig:
+                        self._remember(sig.encode("ascii", "replace"), t)
+        except FileNotFoundError:
+            pass
+        self._compact()
+
+    def _compact(self) -> None:
+        from pairs_cl.fileio import atomic_write_text
+
+        if self._journal is not None:
+            self._journal.close()
+        atomic_write_text(self._path, "".join(f"{s.decode()} {t:.3f}\n"
+                                              for t, s in self._order), mode=0o600)
+        self._journal = open(self._path, "a", encoding="ascii")  # noqa: SIM115 (kept open)
+        self._written = len(self._order)
+
+    def _remember(self, sig: bytes, expiry: float) -> None:
+        self._seen.add(sig)
+        self._order.append((expiry, sig))
+
+    def check_and_add(self, sig: bytes) -> str | None:
+        """None when ``sig`` is new (and is now remembered), else why it is refused."""
+        now = time.time()
         with self._lock:
+            while self._order and self._order[0][0] <= now:
+                self._seen.discard(self._order.popleft()[1])
             if sig in self._seen:
-                return False
-            self._seen.add(sig)
-            self._order.append(sig)
-            if len(self._order) > self._n:
-                self._seen.discard(self._order.popleft())
-            return True
+                return "replayed message (signature already seen)"
+            if len(self._order) >= self._n:
+                return (f"more than {self._n} messages within {self._ttl:g} s: the replay "
+                        "history is full, wait")
+            expiry = now + self._ttl
+            self._remember(sig, expiry)
+            if self._journal is not None:
+                try:
+                    self._journal.write(f"{sig.decode()} {expiry:.3f}\n")
+                    self._journal.flush()
+                    self._written += 1
+                    if self._written > 2 * len(self._order) + 4096:
+                        self._compact()
+                except (OSError, ValueError):  # a full disk: memory still protects
+                    pass
+            return None
+
+    def close(self) -> None:
+        with self._lock:
+            if self._journal is not None:
+                self._journal.close()
+                self._journal = None
 
 
 class Session:
@@ -155,16 +358,29 @@ class Session:
     limits : Limits, optional
         What a received message may hold.
     check_replay : bool
-        Drop a message whose signature was already seen (the daemon does; clients reading
-        the iopub channel don't need to).
+        Drop a signed message whose signature was already seen, or whose header date is
+        more than ``max_age_s`` old or ``max_ahead_s`` ahead (the daemon does; clients
+        reading the iopub channel don't need to).
+    replay_journal : path, optional
+        File keeping the signatures seen across restarts (the daemon's state directory).
     """
 
     def __init__(self, key: str | bytes = b"", *, session: str | None = None,
-                 limits: Limits | None = None, check_replay: bool = True):
+                 limits: Limits | None = None, check_replay: bool = True,
+                 replay_journal: str | os.PathLike | None = None,
+                 max_age_s: float = REPLAY_MAX_AGE_S, max_ahead_s: float = REPLAY_MAX_AHEAD_S):
         self.key = key.encode("ascii") if isinstance(key, str) else bytes(key)
         self.session = session or uuid.uuid4().hex
         self.limits = limits or Limits()
-        self._history = _DigestHistory() if check_replay else None
+        self.max_age_s, self.max_ahead_s = float(max_age_s), float(max_ahead_s)
+        self._history = (_ReplayGuard(self.max_age_s + self.max_ahead_s,
+                                      journal=replay_journal if self.key else None)
+                         if check_replay else None)
+
+    def close(self) -> None:
+        """Close the replay journal."""
+        if self._history is not None:
+            self._history.close()
 
     @property
     def signed(self) -> bool:
@@ -211,12 +427,20 @@ class Session:
     def split_identities(frames: Sequence) -> tuple[list[bytes], list]:
         """(routing identities, the frames from the delimiter on).  Without a delimiter,
         the first frame is taken as the identity (what a ROUTER adds for a DEALER) and
-        :class:`MessageError` is raised with ``identities`` set on it."""
+        :class:`MessageError` is raised with ``identities`` set on it.
+
+        Nothing is copied but small identity frames: more than a few identities, or one
+        larger than a ZeroMQ routing id, is refused as it is."""
         for i, f in enumerate(frames):
+            if i > MAX_IDENTITIES or len(f) > MAX_IDENTITY_BYTES:
+                break
             if len(f) == len(DELIMITER) and bytes(_as_view(f)) == DELIMITER:
                 return [bytes(_as_view(x)) for x in frames[:i]], list(frames[i:])
-        exc = MessageError("message has no delimiter frame <PAIRS|MSG>")
-        exc.identities = [bytes(_as_view(x)) for x in frames[:1]]
+        first = frames[:1] if frames and len(frames[0]) <= MAX_IDENTITY_BYTES else []
+        exc = MessageError("message has no delimiter frame <PAIRS|MSG> among its first "
+                           f"{MAX_IDENTITIES + 1} frames, or routing identities over "
+                           f"{MAX_IDENTITY_BYTES} bytes")
+        exc.identities = [bytes(_as_view(x)) for x in first]
         raise exc
 
     def deserialize(self, frames: Sequence, *, identities: Sequence[bytes] = ()) -> Message:
@@ -225,6 +449,21 @@ class Session:
         Raises :class:`SignatureError` (drop, don't answer), :class:`LimitError`,
         :class:`VersionError` or :class:`MessageError`."""
         lim = self.limits
+        # sizes first, from the frames' lengths: nothing is copied, hashed or decoded
+        # for a message over the limits
+        nframes = len(frames)
+        total = sum(len(f) for f in frames[1:])
+        over = None
+        if nframes > 5 + lim.max_buffers:
+            over = (f"message has {nframes - 5} buffers; the limit is {lim.max_buffers} "
+                    "(max_buffers)")
+        elif total > lim.max_message_bytes:
+            over = (f"message of {total} bytes is over the limit of "
+                    f"{lim.max_message_bytes} bytes (max_message_bytes)")
+        if over and self.key:  # can't be answered: its sender is not authenticated
+            raise SignatureError(over + "; dropped before its signature was checked")
+        if over:
+            raise LimitError(over)
         views = [_as_view(f) for f in frames[1:]]
         # the signature first, before anything else is looked at: an unauthenticated
         # peer gets no reply at all, not even about the message's shape
@@ -235,30 +474,30 @@ class Session:
             expected = self.sign(views[1:])
             if not hmac.compare_digest(sig, expected):
                 raise SignatureError("missing or wrong signature" if sig else "unsigned message")
-            if self._history is not None and not self._history.check_and_add(sig):
-                raise SignatureError("replayed message (signature already seen)")
+            if self._history is not None:
+                why = self._history.check_and_add(sig)
+                if why:
+                    raise SignatureError(why)
         if len(frames) < 5:
             raise MessageError(f"message has {len(frames)} frames from the delimiter on; "
                                "at least 5 are needed (delimiter, signature, header, "
                                "parent_header, content)")
-        total = sum(len(v) for v in views)
-        if total > lim.max_message_bytes:
-            raise LimitError(f"message of {total} bytes is over the limit of "
-                             f"{lim.max_message_bytes} bytes (max_message_bytes)")
         nbuf = len(views) - 4
         if nbuf > lim.max_buffers:
             raise LimitError(f"message has {nbuf} buffers; the limit is {lim.max_buffers} "
                              "(max_buffers)")
         header = self._unpack_map(views[1], "header")
-        parent = self._unpack_map(views[2], "parent_header")
         for k in _HEADER_KEYS:
             if not isinstance(header.get(k), str):
                 raise MessageError(f"header field {k!r} must be a string; got "
-                                   f"{header.get(k)!r}")
+                                   f"{short_repr(header.get(k))}")
+        if self.key and self._history is not None:
+            self._check_date(header["date"])
+        parent = self._unpack_map(views[2], "parent_header")
         version = header["version"]
         if version.split(".", 1)[0] != PROTOCOL_VERSION.split(".", 1)[0]:
-            exc = VersionError(f"protocol version {version!r} is not supported; this daemon "
-                               f"speaks {PROTOCOL_VERSION}")
+            exc = VersionError(f"protocol version {short_repr(version)} is not supported; "
+                               f"this daemon speaks {PROTOCOL_VERSION}")
             exc.header = header
             raise exc
         try:
@@ -268,7 +507,22 @@ class Session:
             raise
         return Message(header, parent, content, views[4:], list(identities))
 
+    def _check_date(self, date: str) -> None:
+        """Refuse (as a replay) a signed message dated outside the window."""
+        when = _parse_date(date)
+        if when is None:
+            raise MessageError(f"header field 'date' must be an ISO 8601 date; got "
+                               f"{short_repr(date)}")
+        offset = when - time.time()
+        if offset < -self.max_age_s or offset > self.max_ahead_s:
+            raise SignatureError(
+                f"message dated {short_repr(date)} is {abs(offset):.0f} s "
+                f"{'old' if offset < 0 else 'ahead'}; messages must be dated within "
+                f"{self.max_age_s:g} s before and {self.max_ahead_s:g} s after the daemon's "
+                "clock (replay protection): check the clocks")
+
     def _unpack_map(self, data: memoryview, what: str) -> dict:
+        scan_msgpack(data, max_objects=self.limits.max_objects, what=what)
         lim = self.limits.max_string_bytes
         try:
             obj = msgpack.unpackb(
@@ -348,9 +602,7 @@ def unpack_array(desc: Any, buffers: Sequence, *, limits: Limits | None = None,
     return arr
 
 
-def _short(value: Any, n: int = 80) -> str:
-    text = repr(value)
-    return text if len(text) <= n else text[: n - 3] + "..."
+_short = short_repr
 
 
 # -- datasets ------------------------------------------------------------------------------

@@ -31,10 +31,10 @@ from typing import Any
 import zmq
 
 from pairs_cl.config import PIVConfig
-from pairs_cl.errors import PairsError
+from pairs_cl.errors import ConfigError, PairsError
 
 from . import handlers
-from .connection import channel_url, check_bind, write_connection_file
+from .connection import channel_url, check_bind, is_loopback, write_connection_file
 from .engines import EngineCache, engine_factory
 from .errors import DaemonError, MessageError, SignatureError, error_name
 from .handlers import DaemonState
@@ -93,6 +93,10 @@ class Server:
         ``{"shell": 5555, ...}``; random free ports for those not given.
     config, preview_config : PIVConfig, optional
         Default batch and preview configurations (presets 'fast' and 'preview').
+    curve : bool, optional
+        CurveZMQ on every socket: the transport is encrypted and only peers holding the
+        client key of the connection file complete the handshake (checked by a ZAP
+        handler).  Default: on when binding beyond loopback, off on loopback.
     """
 
     def __init__(self, state_dir: str | os.PathLike, *,
@@ -102,9 +106,18 @@ class Server:
                  engine_factory: Callable[[PIVConfig], Any] | None = None,
                  backend: str = "opencl", resume: bool = True,
                  ports: Mapping[str, int] | None = None, config: PIVConfig | None = None,
-                 preview_config: PIVConfig | None = None):
+                 preview_config: PIVConfig | None = None, curve: bool | None = None):
         key = new_key() if key is None else key
         check_bind(ip, key)
+        if curve is None:
+            curve = not is_loopback(ip) and _has_curve()
+        if curve and not _has_curve():
+            raise ConfigError("CurveZMQ was asked for but this libzmq is built without CURVE "
+                              "(zmq.has('curve') is False); install a pyzmq wheel with "
+                              "libsodium or run without --curve")
+        self.curve = bool(curve)
+        self._curve_keys: dict[str, bytes] = {}
+        self._auth = None
         self.ip = ip
         self.key = key
         self.allowed_dirs = [Path(d) for d in allowed_dirs]
@@ -114,7 +127,7 @@ class Server:
         self.ports_wanted = dict(ports or {})
         self.factory = engine_factory or _default_factory(backend)
         self.backend = getattr(self.factory, "backend", backend)
-        self.session = Session(key, limits=self.limits)
+        self.session = Session(key, limits=self.limits)  # replaced at start (replay journal)
         self.thread_prefix = f"pairs-cl-daemon-{id(self):x}"
         self.stopping = threading.Event()
         self._resume = resume
@@ -140,8 +153,10 @@ class Server:
         self.state_dir.mkdir(parents=True, exist_ok=True)
         self._take_lock()
         try:
+            self.session = Session(self.key, limits=self.limits,
+                                   replay_journal=self.state_dir / "replay.log")
             jobs = JobQueue(self.state_dir, max_queued=self.limits.max_queued_jobs,
-                            resume=self._resume)
+                            resume=self._resume, allowed_dirs=self.allowed_dirs)
             kw = {}
             if self._config is not None:
                 kw["config"] = self._config
@@ -150,8 +165,11 @@ class Server:
             self.state = DaemonState(jobs=jobs, state_dir=self.state_dir, limits=self.limits,
                                      allowed_dirs=tuple(self.allowed_dirs), publish=self.publish,
                                      stopping=self.stopping, session=self.session.session,
-                                     backend=str(self.backend), auth=self.session.signed, **kw)
+                                     backend=str(self.backend), auth=self.session.signed,
+                                     curve=self.curve, **kw)
             self.ctx = zmq.Context()
+            if self.curve:
+                self._start_curve()
             socks = self._bind()
         except BaseException:
             self._cleanup_after_failed_start()
@@ -185,10 +203,14 @@ class Server:
         return self
 
     def connection_info(self) -> dict[str, Any]:
-        return {"transport": "tcp", "ip": self.ip,
+        info = {"transport": "tcp", "ip": self.ip,
                 **{f"{c}_port": p for c, p in self.ports.items()},
                 "key": self.key, "signature_scheme": "hmac-sha256", "pid": os.getpid(),
                 "state_dir": str(self.state_dir)}
+        if self.curve and self._curve_keys:
+            info.update({f"curve_{k}": v.decode("ascii") for k, v in self._curve_keys.items()
+                         if k != "server_secret"})
+        return info
 
     def url(self, channel: str) -> str:
         return channel_url(self.connection_info(), channel)
@@ -250,8 +272,11 @@ class Server:
                     self.connection_file.unlink()
             except (OSError, ValueError):
                 pass
+        if self._auth is not None:
+            self._auth.stop()
         if all(not t.is_alive() for t in self._threads):
             self.ctx.term()
+        self.session.close()
         self._release_lock()
 
     def __enter__(self) -> Server:
@@ -281,7 +306,23 @@ class Server:
             os.close(self._lock_fd)
             self._lock_fd = None
 
+    def _start_curve(self) -> None:
+        """Keys for this run (the server's secret stays in memory; the client's pair goes
+        to the connection file) and a ZAP handler admitting the client key only."""
+        from zmq.auth.thread import ThreadAuthenticator
+
+        server_public, server_secret = zmq.curve_keypair()
+        client_public, client_secret = zmq.curve_keypair()
+        self._curve_keys = {"server_key": server_public, "server_secret": server_secret,
+                            "client_key": client_public, "client_secret": client_secret}
+        self._auth = ThreadAuthenticator(self.ctx, log=logging.getLogger("pairs_cl.zap"))
+        self._auth.start()
+        self._auth.configure_curve_callback("*", credentials_provider=_OneKey(client_public))
+
     def _cleanup_after_failed_start(self) -> None:
+        if self._auth is not None:
+            self._auth.stop()
+        self.session.close()
         if self.ctx is not None:
             self.ctx.destroy(linger=0)
         self._release_lock()
@@ -297,6 +338,10 @@ class Server:
             # replies and the last events get a moment to leave at shutdown
             s.linger = 1000 if name != "preview" else 0
             s.setsockopt(zmq.MAXMSGSIZE, self.limits.hard_frame_bytes)
+            if self.curve:
+                s.curve_secretkey = self._curve_keys["server_secret"]
+                s.curve_publickey = self._curve_keys["server_key"]
+                s.curve_server = True
             if ":" in self.ip:
                 s.ipv6 = True
             if kind == zmq.XPUB:
@@ -431,20 +476,22 @@ class Server:
                 header: dict = {}
                 try:
                     _, rest = self.session.split_identities(frames)
+                except MessageError as exc:
+                    if self.session.signed:  # not even a message: not authenticated
+                        self._note_auth_failure("preview", str(exc))
+                    else:
+                        self._preview_error(exc, {})
+                    continue
+                try:
                     msg = self.session.deserialize(rest)
                     header = msg.header
                     item = handlers.preview_item(self.state, msg)
                 except SignatureError as exc:
                     self._note_auth_failure("preview", str(exc))
                     continue
-                except MessageError as exc:
-                    if self.session.signed and not getattr(exc, "header", None):
-                        self._note_auth_failure("preview", str(exc))
-                        continue
-                    self._preview_error(exc, getattr(exc, "header", None) or header)
-                    continue
                 except (DaemonError, PairsError) as exc:
-                    self._preview_error(exc, header)
+                    # authenticated (or signing off) but malformed: the sender hears of it
+                    self._preview_error(exc, getattr(exc, "header", None) or header)
                     continue
                 except Exception as exc:
                     log.exception("internal error on preview")
@@ -462,3 +509,19 @@ class Server:
 
 def _default_factory(backend: str):
     return engine_factory(backend)
+
+
+def _has_curve() -> bool:
+    return bool(zmq.has("curve"))
+
+
+class _OneKey:
+    """ZAP credentials of one client key (z85)."""
+
+    def __init__(self, key: bytes):
+        self._key = bytes(key)
+
+    def callback(self, domain: str, key: bytes) -> bool:
+        import hmac
+
+        return hmac.compare_digest(bytes(key), self._key)

@@ -184,7 +184,7 @@ def _frames(header=None, parent=b"\x80", content=b"\x80", n=None):
     (_frames(header=b"\x92\x01\x02"), MessageError, "header must be a msgpack map"),
     (_frames(header={"msg_type": "x"}), MessageError, "header field 'msg_id'"),
     (_frames(header={**Session().header("x"), "version": "2.0"}), VersionError, "2.0"),
-    (_frames(content=msgpack.packb({1: 2})), MessageError, "not valid msgpack"),
+    (_frames(content=msgpack.packb({1: 2})), MessageError, "keys must be strings"),
     (_frames(content=msgpack.packb({"a": msgpack.ExtType(1, b"x")})), MessageError, "msgpack"),
 ])
 def test_malformed_messages(frames, err, match):
