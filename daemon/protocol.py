@@ -62,6 +62,8 @@ _HEADER_KEYS = ("msg_id", "msg_type", "session", "date", "version")
 MiB = 1 << 20
 #: containers (maps, arrays) nest at most this deep in a header, parent header or content
 MAX_DEPTH = 32
+#: objects a header or parent header may hold (a header is 5 strings)
+MAX_HEADER_OBJECTS = 256
 #: routing identity frames before the delimiter: at most this many, each this small
 MAX_IDENTITIES = 4
 MAX_IDENTITY_BYTES = 256
@@ -522,7 +524,8 @@ class Session:
                 "clock (replay protection): check the clocks")
 
     def _unpack_map(self, data: memoryview, what: str) -> dict:
-        scan_msgpack(data, max_objects=self.limits.max_objects, what=what)
+        scan_msgpack(data, what=what, max_objects=(
+            self.limits.max_objects if what == "content" else MAX_HEADER_OBJECTS))
         lim = self.limits.max_string_bytes
         try:
             obj = msgpack.unpackb(

@@ -46,6 +46,7 @@ __all__ = ["Server"]
 
 log = logging.getLogger("pairs_cl.daemon")
 _POLL_MS = 100
+_REQUEST_HWM = 16
 
 
 class _EventHandler(logging.Handler):
@@ -349,6 +350,10 @@ class Server:
                 s.sndhwm = 1000
             if kind == zmq.PULL:
                 s.rcvhwm = 4  # the newest-wins slot, not the socket, holds the backlog
+            if kind == zmq.ROUTER:
+                # requests queued per connection before ZeroMQ stops reading from it
+                # (back-pressure, nothing is dropped): what a peer can make it hold
+                s.rcvhwm = _REQUEST_HWM
             port = self.ports_wanted.get(name)
             addr = f"tcp://{'[' + self.ip + ']' if ':' in self.ip else self.ip}"
             if port:

@@ -14,6 +14,7 @@ from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
 import msgpack
+import numpy as np
 import pytest
 import zmq
 from _daemon_helpers import KEY, start_server, wait_until
@@ -613,3 +614,52 @@ def test_curve_refused_without_support(tmp_path, monkeypatch):
     with pytest.raises(ConfigError, match="CURVE"):
         server_mod.Server(tmp_path / "s", curve=True, engine_factory=fake_engine_factory())
 
+
+
+def test_fuzz_signed_malformed_preview_pushes_are_all_preview_errors(tmp_path, data_dir):
+    """Correctly signed pushes with bad headers, types and contents (seeded, bounded): each
+    one is a preview_error, none an authentication failure or an InternalError."""
+    rng = np.random.default_rng(16)
+    s = Session(KEY)
+    forbidden = [b"\x81\xa1a" + b"\x91" * 1000 + b"\xc0", b"\x81\xc4\x01a\x80",
+                 b"\x81\xa1a\xc7\x00\x05", b"\x81\x01\x80", b"\x81\xa1a\xdd\xff\xff\xff\xff"]
+
+    def push():
+        k = rng.integers(5)
+        header = s.header("preview_push")
+        content = msgpack.packb({"a": {"buffer": 0, "dtype": "uint8", "shape": [8, 8]},
+                                 "b": int(rng.integers(-5, 5)), "seq": 1})
+        if k == 0:
+            header["msg_type"] = ["submit_request", "", "preview_pushx"][rng.integers(3)]
+        elif k == 1:
+            header[list(header)[rng.integers(5)]] = [3, None, [], {}, b"x"][rng.integers(5)]
+        elif k == 2:
+            content = forbidden[rng.integers(len(forbidden))]
+        elif k == 3:
+            content = msgpack.packb(["not", "a", "map"])
+        parts = [msgpack.packb(header, use_bin_type=True), b"\x80", content]
+        if k == 4:
+            parts = parts[: rng.integers(1, 3)]  # too few frames
+        return [DELIMITER, s.sign(parts), *parts]
+
+    srv = start_server(tmp_path)
+    events = []
+    n = 120
+    try:
+        with Client(srv.connection_file, timeout=5) as c:
+            sub = c.subscribe(events.append, topics=("preview_",))
+            sock = c.socket(zmq.PUSH, "preview")
+            try:
+                for _ in range(n):
+                    sock.send_multipart(push())
+                    time.sleep(0.002)
+                wait_until(lambda: len(events) >= n, timeout=10)
+            finally:
+                sock.close()
+                sub.close()
+            st = c.status()
+    finally:
+        srv.stop()
+    assert [e.msg_type for e in events] == ["preview_error"] * n
+    assert not [e for e in events if e.content["ename"] == "InternalError"]
+    assert st["auth_failures"] == 0 and st["preview"]["errors"] == n

@@ -318,13 +318,41 @@ def test_version_mismatch(open_server, raw):
     assert content["ename"] == "VersionError" and parent["msg_id"] == header["msg_id"]
 
 
+def _deep_bytes(depth, leaf=b"\xc0"):
+    """msgpack of a value nested ``depth`` arrays deep, without recursion."""
+    return b"\x91" * depth + leaf
+
+
+def _raw_content(rng):
+    """msgpack content bytes the document forbids or that stress the decoder."""
+    k = rng.integers(7)
+    if k == 0:  # nested deeper than MAX_DEPTH, up to beyond msgpack's own stack
+        return b"\x81\xa6config\x81\xa6passes" + _deep_bytes(int(rng.integers(30, 3000)))
+    if k == 1:  # bin keys
+        return b"\x81\xc4\x05pairs" + b"\x91\x92\xa2/a\xa2/b"
+    if k == 2:  # extension types, zero-length and timestamps
+        ext = [b"\xc7\x00\x01", b"\xd4\x01\x00", b"\xd6\xff\0\0\0\0",
+               b"\xc8\x00\x00\x05"][rng.integers(4)]
+        return b"\x81\xa1a" + ext
+    if k == 3:  # containers that claim more items than there are bytes
+        return b"\x81\xa5pairs\xdd\xff\xff\xff\xff\x80"
+    if k == 4:  # integer, nil, float and array map keys
+        return bytes([0x81]) + [b"\x01", b"\xc0", b"\xca\0\0\0\0", b"\x90"][
+            rng.integers(4)] + b"\x80"
+    if k == 5:  # many empty maps
+        n = int(rng.integers(1, 5000))
+        return b"\x81\xa6frames\xdd" + n.to_bytes(4, "big") + b"\x80" * n
+    # deep enough for repr() to overflow where a message quotes the value
+    return b"\x81\xa4pairs\x91" + _deep_bytes(int(rng.integers(980, 1020)), b"\xa2/x")
+
+
 def _mutations(rng, base_messages):
     """Random and mutated messages (seeded)."""
     kinds = ["info_request", "status_request", "result_request", "submit_request",
              "configure_request", "cancel_request", "resume_request", "forget_request",
              "heartbeat_request", "x", ""]
     while True:
-        k = rng.integers(7)
+        k = rng.integers(9)
         frames = [bytes(f) for f in base_messages[rng.integers(len(base_messages))]]
         if k == 0:  # flip bytes in one frame
             i = rng.integers(1, len(frames))
@@ -343,7 +371,8 @@ def _mutations(rng, base_messages):
         elif k == 3:  # random content of a known type
             content = {str(rng.integers(5)): _random_obj(rng, 3),
                        "job_id": _random_obj(rng, 1), "pairs": _random_obj(rng, 2),
-                       "frames": _random_obj(rng, 2), "config": _random_obj(rng, 2)}
+                       "frames": _random_obj(rng, 2), "config": _random_obj(rng, 2),
+                       "output_dir": _random_obj(rng, 1)}
             frames = _valid(kinds[rng.integers(len(kinds))],
                             {k2: v for k2, v in content.items() if rng.random() < 0.5})
         elif k == 4:  # header fields of random types
@@ -352,6 +381,12 @@ def _mutations(rng, base_messages):
             frames = _with(frames, 2, msgpack.packb(h))
         elif k == 5:  # duplicated or extra frames
             frames = frames + [frames[rng.integers(len(frames))]] * int(rng.integers(1, 3))
+        elif k == 6:  # content, header or parent the document forbids (issue 16)
+            kind = "submit_request" if rng.random() < 0.5 else kinds[rng.integers(len(kinds))]
+            frames = _with(_valid(kind), int(rng.choice([2, 3, 4, 4, 4])), _raw_content(rng))
+        elif k == 7:  # identity-like frames before the delimiter
+            frames = [rng.bytes(int(rng.integers(0, 600)))
+                      for _ in range(rng.integers(1, 7))] + frames
         else:  # array descriptors that lie
             n = int(rng.integers(0, 3))
             desc = {"buffer": int(rng.integers(-1, 3)), "dtype": ["uint8", "float64", "x"][
@@ -396,6 +431,7 @@ def test_fuzz_then_a_normal_job_succeeds(open_server, raw, pair):
     r = raw(open_server.url("shell"))
     gen = _mutations(rng, bases)
     sent = answered = 0
+    internal = []
     deadline = time.monotonic() + 30
     while sent < 3000 and time.monotonic() < deadline:
         batch = 50
@@ -403,11 +439,16 @@ def test_fuzz_then_a_normal_job_succeeds(open_server, raw, pair):
             r.send(next(gen))
         sent += batch
         for _ in range(batch):
-            if r.recv(timeout=2.0) is None:
+            reply = r.recv(timeout=2.0)
+            if reply is None:
                 break
             answered += 1
+            content = msgpack.unpackb(reply[reply.index(DELIMITER) + 4])
+            if content.get("ename") == "InternalError":
+                internal.append(content["evalue"])
     assert sent >= 1000, "the fuzz loop was too slow"
     assert answered == sent  # without a key every message gets a reply
+    assert not internal, internal[:5]  # bad input is never a bug of the daemon
     with Client(open_server.connection_file, timeout=5) as c:
         # mutated submits that were still valid queued jobs: clear them out of the way
         for j in c.status()["jobs"]:
