@@ -133,6 +133,7 @@ run_job(job, jobs, EngineCache(fake_engine_factory()), lambda *a, **k: None, thr
 """
 
 
+@pytest.mark.slow
 def test_kill_9_mid_write_then_restart_leaves_only_complete_results(tmp_path):
     marker, log = tmp_path / "marker", tmp_path / "log"
     with open(log, "wb") as out:
@@ -257,10 +258,11 @@ def test_decoded_object_count_is_bounded_before_decoding():
     header = msgpack.packb(s.header("info_request"))
     parts = [header, b"\x80", content]
     frames = [DELIMITER, s.sign(parts), *parts]
+    lim = Limits(max_pairs=1000)  # max_objects 70 560 (466 560 by default): a quicker walk
     tracemalloc.start()
     try:
         with pytest.raises(LimitError, match="objects"):
-            Session(KEY).deserialize(frames)
+            Session(KEY, limits=lim).deserialize(frames)
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
@@ -604,6 +606,31 @@ def test_curve_encrypts_and_authenticates_every_channel(tmp_path, data_dir, pair
         stranger.close()
     finally:
         srv.stop()
+
+
+def test_curve_is_on_by_default_beyond_loopback_only(tmp_path):
+    from pairs_cl.daemon import Server
+
+    factory = fake_engine_factory()
+    assert Server(tmp_path / "a", ip="10.1.2.3", key=KEY, engine_factory=factory).curve is True
+    assert Server(tmp_path / "b", ip="10.1.2.3", key=KEY, engine_factory=factory,
+                  curve=False).curve is False
+    assert Server(tmp_path / "c", key=KEY, engine_factory=factory).curve is False
+
+
+def test_daemon_start_passes_curve_on(tmp_path):
+    import argparse
+
+    from pairs_cl.daemon import cli
+
+    parser = argparse.ArgumentParser()
+    cli.register(parser.add_subparsers())
+    for flag in ("--curve", "--no-curve"):
+        args = parser.parse_args(["daemon", "start", flag])
+        assert flag in cli.daemon_command(args, tmp_path / "c.json", tmp_path)
+    args = parser.parse_args(["daemon", "start"])
+    cmd = cli.daemon_command(args, tmp_path / "c.json", tmp_path)
+    assert "--curve" not in cmd and "--no-curve" not in cmd
 
 
 def test_curve_refused_without_support(tmp_path, monkeypatch):
