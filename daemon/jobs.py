@@ -37,7 +37,7 @@ from pairs_cl.fileio import atomic_path, atomic_write_text, remove_partials
 from .engines import EngineCache, check_frames, write_result_atomic
 from .errors import JobStateError, LimitError, NotFound, PathError, error_name
 from .paths import check_inside, fd_path, held_dir, read_image_at
-from .protocol import short_repr, utcnow
+from .protocol import short_repr, short_text, utcnow
 
 __all__ = ["Job", "JobQueue", "run_worker", "STATES", "write_json_atomic"]
 
@@ -406,7 +406,7 @@ def run_job(job: Job, jobs: JobQueue, engines: EngineCache, publish: Publish,
     try:
         engine = engines.get(PIVConfig.from_dict(job.config))
     except Exception as exc:
-        err = {"ename": error_name(exc), "evalue": str(exc)}
+        err = {"ename": error_name(exc), "evalue": short_text(exc)}
         if err["ename"] == "InternalError":
             log.exception("job %s: cannot build the engine", job.job_id)
         jobs.update(job, state="failed", error=err)
@@ -444,7 +444,7 @@ def run_job(job: Job, jobs: JobQueue, engines: EngineCache, publish: Publish,
             if not isinstance(exc, (PairsError, OSError)):
                 log.exception("job %s pair %d failed", job.job_id, i)
                 ename = "InternalError"
-            failure = {"pair": i, "ename": ename, "evalue": str(exc)}
+            failure = {"pair": i, "ename": ename, "evalue": short_text(exc)}
             jobs.set_pair(job, i, FAILED, failure)
             publish("job_pair_done", {"job_id": job.job_id, **failure}, parent=parent)
             continue
@@ -474,7 +474,7 @@ def run_worker(jobs: JobQueue, engines: EngineCache, publish: Publish,
             run_job(job, jobs, engines, publish, stopping)
         except Exception as exc:  # a bug: the job fails, the worker goes on
             log.exception("job %s: internal error", job.job_id)
-            jobs.update(job, state="failed", error={"ename": "InternalError", "evalue": str(exc)})
-            publish("job_failed", {"job_id": job.job_id, "ename": "InternalError",
-                                   "evalue": str(exc)}, parent=job.parent)
+            err = {"ename": "InternalError", "evalue": short_text(exc)}
+            jobs.update(job, state="failed", error=err)
+            publish("job_failed", {"job_id": job.job_id, **err}, parent=job.parent)
     engines.clear()

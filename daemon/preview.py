@@ -24,7 +24,7 @@ from pairs_cl.errors import CancelledError
 
 from .engines import EngineCache
 from .errors import error_name
-from .protocol import pack_dataset
+from .protocol import pack_dataset, short_text
 
 __all__ = ["PreviewItem", "PreviewSlot", "run_preview_worker"]
 
@@ -111,7 +111,7 @@ def run_preview_worker(slot: PreviewSlot, engines: EngineCache,
                 ename = error_name(exc)
                 if ename == "InternalError":
                     log.exception("preview failed")
-                publish("preview_error", {**seq, "ename": ename, "evalue": str(exc)},
+                publish("preview_error", {**seq, "ename": ename, "evalue": short_text(exc)},
                         parent=item.parent)
                 continue
             slot.count_processed()

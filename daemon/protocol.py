@@ -46,6 +46,7 @@ __all__ = [
     "unpack_dataset",
     "error_content",
     "short_repr",
+    "short_text",
     "scan_msgpack",
     "MAX_DEPTH",
     "REPLAY_MAX_AGE_S",
@@ -140,9 +141,19 @@ def utcnow() -> str:
     return datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
 
 
+#: characters of an error message sent or stored at most
+MAX_EVALUE = 2000
+
+
+def short_text(value: Any, n: int = MAX_EVALUE) -> str:
+    """``str(value)`` cut to ``n`` characters (an error quoting a huge value stays short)."""
+    text = str(value)
+    return text if len(text) <= n else text[: n - 3] + "..."
+
+
 def error_content(ename: str, evalue: str) -> dict[str, str]:
     """The content of an error reply."""
-    return {"status": "error", "ename": str(ename), "evalue": str(evalue)}
+    return {"status": "error", "ename": str(ename), "evalue": short_text(evalue)}
 
 
 _REPR = reprlib.Repr()

@@ -40,7 +40,7 @@ from .errors import DaemonError, MessageError, SignatureError, error_name
 from .handlers import DaemonState
 from .jobs import JobQueue, run_worker
 from .preview import run_preview_worker
-from .protocol import Limits, Session, error_content, new_key
+from .protocol import Limits, Session, error_content, new_key, short_text
 
 __all__ = ["Server"]
 
@@ -508,7 +508,7 @@ class Server:
 
     def _preview_error(self, exc: BaseException, parent: dict) -> None:
         self.state.preview.count_error()
-        self.publish("preview_error", {"ename": error_name(exc), "evalue": str(exc)},
+        self.publish("preview_error", {"ename": error_name(exc), "evalue": short_text(exc)},
                      parent=parent)
 
 

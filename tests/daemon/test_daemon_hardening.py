@@ -690,3 +690,11 @@ def test_fuzz_signed_malformed_preview_pushes_are_all_preview_errors(tmp_path, d
     assert [e.msg_type for e in events] == ["preview_error"] * n
     assert not [e for e in events if e.content["ename"] == "InternalError"]
     assert st["auth_failures"] == 0 and st["preview"]["errors"] == n
+
+
+def test_an_error_quoting_a_huge_value_stays_short(tmp_path):
+    state = DaemonState(jobs=JobQueue(tmp_path / "state"), state_dir=tmp_path / "state")
+    huge = {"schema_version": 1, "passes": ["x" * 60_000] * 20}
+    _, reply, _ = dispatch(state, plain("configure_request", {"config": huge}), SHELL)
+    assert reply["status"] == "error" and reply["ename"] == "ConfigError", reply
+    assert len(reply["evalue"]) <= 2000
