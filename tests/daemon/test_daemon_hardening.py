@@ -4,6 +4,7 @@ input, counters that say what happened, preview cancel, replay protection across
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import textwrap
@@ -105,57 +106,58 @@ def test_connection_file_is_written_through_pairs_cl_fileio(tmp_path, monkeypatc
 
 
 _KILL_SCRIPT = """
-import os, sys, threading, time
+import os, sys, time
 from pathlib import Path
-import numpy as np
-from pairs_cl.daemon.engines import EngineCache
-from pairs_cl.daemon.jobs import JobQueue, run_job
-from pairs_cl.daemon.testing import fake_engine_factory
-from pairs_cl.presets import preset
 
-state, marker = Path(sys.argv[1]), Path(sys.argv[2])
+marker = Path(sys.argv[1])
 real_replace = os.replace
 
 def replace(src, dst, *a, **kw):
-    # the result of pair 1 is fully written under its temporary name: die here
+    # the result of pair 1 is fully written under its temporary name: be killed here
     if Path(dst).name == "pair_00001.nc":
         marker.write_text(os.path.realpath(src))
         time.sleep(60)
     return real_replace(src, dst, *a, **kw)
 
 os.replace = replace
-rng = np.random.default_rng(1)
-frames = [(rng.integers(0, 4000, (64, 64)).astype(np.uint16),) * 2 for _ in range(3)]
-jobs = JobQueue(state)
-jobs.add(config=preset("fast"), frames=frames)
-job = jobs.take(1.0)
-run_job(job, jobs, EngineCache(fake_engine_factory()), lambda *a, **k: None, threading.Event())
+from pairs_cl.daemon.__main__ import main
+
+sys.exit(main(sys.argv[2:]))
 """
 
 
 @pytest.mark.slow
-def test_kill_9_mid_write_then_restart_leaves_only_complete_results(tmp_path):
-    marker, log = tmp_path / "marker", tmp_path / "log"
+def test_kill_9_of_the_daemon_mid_write_then_restart_leaves_only_complete_results(
+        tmp_path, pair):
+    marker, log, conn = tmp_path / "marker", tmp_path / "log", tmp_path / "state.json"
+    env = {**os.environ, "PAIRS_CL_DAEMON_KEY": KEY}
     with open(log, "wb") as out:
-        proc = subprocess.Popen([sys.executable, "-c", textwrap.dedent(_KILL_SCRIPT),
-                                 str(tmp_path / "state"), str(marker)],
-                                stdout=out, stderr=subprocess.STDOUT)
+        proc = subprocess.Popen(
+            [sys.executable, "-c", textwrap.dedent(_KILL_SCRIPT), str(marker), "--backend",
+             "fake", "--state-dir", str(tmp_path / "state"), "--connection", str(conn)],
+            stdout=out, stderr=subprocess.STDOUT, env=env)
     try:
-        deadline = time.monotonic() + 60
-        while not marker.exists() and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.05)
+        wait_until(lambda: conn.exists() or proc.poll() is not None, timeout=60)
+        assert proc.poll() is None, log.read_text()
+        with Client(conn, timeout=10) as c:
+            job_id = c.submit(frames=[pair, pair, pair])
+        wait_until(lambda: marker.exists() or proc.poll() is not None, timeout=60)
         assert marker.exists(), log.read_text()
         partial = Path(marker.read_text())
         assert partial.exists()  # a real leftover of the interrupted write
     finally:
-        proc.kill()
+        proc.kill()  # SIGKILL: no finally, no atexit
         proc.wait(10)
-    jobs = JobQueue(tmp_path / "state")
-    (job,) = [jobs.get(s["job_id"]) for s in jobs.summaries()]
-    assert sorted(p.name for p in Path(job.output_dir).iterdir()) == ["pair_00000.nc"]
-    assert job.state == "queued" and job.progress == "d.."
-    run_next(jobs, Events())
-    assert sorted(p.name for p in Path(job.output_dir).iterdir()) == [
+    out_dir = partial.parent
+    assert sorted(p.name for p in out_dir.iterdir()) == sorted(["pair_00000.nc", partial.name])
+    srv = start_server(tmp_path)  # the same state directory, resume on
+    try:
+        with Client(srv.connection_file, timeout=10) as c:
+            assert c.wait(job_id, timeout=20)["state"] == "done"
+            assert len(list(c.results(job_id))) == 3
+    finally:
+        srv.stop()
+    assert sorted(p.name for p in out_dir.iterdir()) == [
         "pair_00000.nc", "pair_00001.nc", "pair_00002.nc"]
 
 
