@@ -208,6 +208,9 @@ def scan_msgpack(data, *, max_objects: int, max_depth: int = MAX_DEPTH,
     while True:
         while remaining == 0:
             if not stack:
+                if i != n:
+                    raise MessageError(f"{what} is not valid msgpack ("
+                                       f"{'truncated' if i > n else 'bytes after the end'})")
                 return objects
             remaining, in_map = stack.pop()
         if i >= n:
@@ -247,13 +250,12 @@ def scan_msgpack(data, *, max_objects: int, max_depth: int = MAX_DEPTH,
                                f"0x{b:02x}); the protocol has none")
         else:
             raise MessageError(f"{what} is not valid msgpack (type byte 0x{b:02x})")
+        if len(stack) + 1 > max_depth:  # this container's depth (the outermost is 1)
+            raise MessageError(f"{what}: maps and arrays nested more than {max_depth} "
+                               "deep; the protocol allows no deeper nesting")
         if count:
-            if len(stack) + 1 >= max_depth:
-                raise MessageError(f"{what}: maps and arrays nested more than {max_depth} "
-                                   "deep; the protocol allows no deeper nesting")
             stack.append((remaining, in_map))
             remaining, in_map = (2 * count, True) if is_map else (count, False)
-        # an empty container is a leaf
 
 
 def _parse_date(value: str) -> float | None:

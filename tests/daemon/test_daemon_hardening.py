@@ -19,6 +19,8 @@ import numpy as np
 import pytest
 import zmq
 from _daemon_helpers import KEY, start_server, wait_until
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pairs_cl.daemon import Client
 from pairs_cl.daemon.engines import EngineCache
@@ -700,3 +702,42 @@ def test_an_error_quoting_a_huge_value_stays_short(tmp_path):
     _, reply, _ = dispatch(state, plain("configure_request", {"config": huge}), SHELL)
     assert reply["status"] == "error" and reply["ename"] == "ConfigError", reply
     assert len(reply["evalue"]) <= 2000
+
+
+_leaves = (st.none() | st.booleans() | st.integers(-2**63, 2**64 - 1)
+           | st.floats(-3e38, 3e38) | st.text(max_size=300) | st.binary(max_size=300))
+_values = st.recursive(_leaves, lambda kids: st.lists(kids, max_size=20)
+                       | st.dictionaries(st.text(max_size=40), kids, max_size=20),
+                       max_leaves=25)
+
+
+def _count(v):
+    if isinstance(v, list):
+        return 1 + sum(_count(x) for x in v)
+    if isinstance(v, dict):
+        return 1 + sum(1 + _count(x) for x in v.values())
+    return 1
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(st.dictionaries(st.text(max_size=20), _values, max_size=10),
+       st.booleans())
+def test_the_scan_accepts_what_msgpack_packs_and_counts_its_objects(content, single_float):
+    from pairs_cl.daemon.protocol import scan_msgpack
+
+    data = msgpack.packb(content, use_bin_type=True, use_single_float=single_float)
+    assert scan_msgpack(data, max_objects=10**6, max_depth=10**3) == _count(content)
+    assert Session("").deserialize([DELIMITER, b"", msgpack.packb(
+        Session("").header("x")), b"\x80", data]).content == msgpack.unpackb(data)
+
+
+def test_the_scan_refuses_truncated_msgpack():
+    from pairs_cl.daemon.protocol import scan_msgpack
+
+    data = msgpack.packb({"a": [1, "xyz", {"b": b"\0" * 300}, 2.5]}, use_bin_type=True)
+    for n in range(len(data)):
+        with pytest.raises(MessageError):
+            scan_msgpack(data[:n], max_objects=100)
+    with pytest.raises(MessageError, match="after the end"):
+        scan_msgpack(data + b"\xc0", max_objects=100)
+    assert scan_msgpack(data, max_objects=100) == 9  # map, key, list, 1, "xyz", map, key, bin, 2.5
