@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+from pairs_cl.cli import add_config_arguments, config_from_args
 from pairs_cl.errors import PairsError
 
 from .__main__ import KEY_ENV, add_server_args, preview_config_from
@@ -72,10 +73,7 @@ def register(subparsers) -> None:
                               description="Queue a batch job: IMAGES are frame A and frame B "
                                           "of each pair in turn (a0 b0 a1 b1 ...).")
     s.add_argument("images", nargs="+", metavar="IMAGE")
-    g = s.add_mutually_exclusive_group()
-    g.add_argument("--preset", default=None, help="a preset (default: the daemon's "
-                                                  "configuration)")
-    g.add_argument("--config", metavar="FILE", help="a TOML or JSON configuration file")
+    add_config_arguments(s, None)  # neither: the daemon's configuration
     s.add_argument("--daemon", metavar="CONNECTION", default=None,
                    help=f"the daemon's connection file (default {default_connection_file()})")
     s.add_argument("--out", metavar="DIR", default=None,
@@ -251,8 +249,6 @@ def _cmd_stop(args) -> int:
 
 # -- submit --------------------------------------------------------------------------------
 def _cmd_submit(args) -> int:
-    from pairs_cl.config import load_config
-
     from .client import Client
 
     images = [Path(p).expanduser() for p in args.images]
@@ -266,7 +262,8 @@ def _cmd_submit(args) -> int:
                                             if len(missing) > 1 else "")))
     pairs = [(str(images[i].absolute()), str(images[i + 1].absolute()))
              for i in range(0, len(images), 2)]
-    config = load_config(args.config).to_dict() if args.config else args.preset
+    config = config_from_args(args)  # checked here: a bad name or file is one line
+    config = None if config is None else config.to_dict()
     with Client(_connection(args), timeout=30.0) as c:
         job = c.submit(pairs, config=config, output_dir=args.out, name=args.name)
         print(job)

@@ -13,7 +13,7 @@ import os
 import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -322,7 +322,7 @@ def heartbeat(state: DaemonState, msg: Message) -> Reply:
     running = state.jobs.running
     out = {"state": "busy" if running is not None else "idle", "queued": state.jobs.queued,
            "auth_failures": state.auth_failures,
-           "time": datetime.now(timezone.utc).isoformat()}
+           "time": datetime.now(UTC).isoformat()}
     if running is not None:
         out["running_job"] = running.job_id
     return out

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import io
 import os
 import stat
 from collections.abc import Iterable, Iterator
@@ -26,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pairs_cl.errors import InputError
+from pairs_cl.images import decode_image
 
 from .errors import PathError
 from .protocol import short_repr
@@ -131,17 +130,4 @@ def read_image_at(path: str | os.PathLike, roots: Iterable[Path] | None, *,
     from its bytes, read through :func:`open_file` after checking ``path`` against
     ``roots`` (None: no root check)."""
     p = check_inside(path, roots, what=what) if roots is not None else Path(path)
-    data = read_bytes(p, what=what)
-    suffix = p.suffix.lower()
-    try:
-        if suffix == ".npy":
-            return np.load(io.BytesIO(data), allow_pickle=False)
-        if suffix in (".tif", ".tiff"):
-            import tifffile
-
-            return np.asarray(tifffile.imread(io.BytesIO(data)))
-        import imageio.v3 as iio
-
-        return np.asarray(iio.imread(data, extension=suffix))
-    except Exception as exc:
-        raise InputError(f"cannot read image {short_repr(str(p), 300)}: {exc}") from None
+    return decode_image(read_bytes(p, what=what), p.suffix, short_repr(str(p), 300))

@@ -13,6 +13,7 @@ that is not 2-D, holds NaN/inf, or is empty is refused with an
 
 from __future__ import annotations
 
+import io
 import warnings
 from pathlib import Path
 
@@ -20,7 +21,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["as_frame", "check_frame", "check_pair", "read_image", "IMAGE_SUFFIXES",
+__all__ = ["as_frame", "check_frame", "check_pair", "decode_image", "read_image", "IMAGE_SUFFIXES",
            "FRAME_DTYPES", "MIN_FRAME_SIDE"]
 
 IMAGE_SUFFIXES = (".tif", ".tiff", ".png", ".bmp", ".jpg", ".jpeg", ".npy")
@@ -103,6 +104,27 @@ def check_pair(frame_a, frame_b, *, convert: bool = True,
     return a, b
 
 
+def decode_image(data: bytes, suffix: str, name: str) -> np.ndarray:
+    """Decode the bytes of an image file of type ``suffix`` (``.tif``, ``.png``, ``.npy``,
+    ...) into a checked 2-D array, as :func:`read_image` does; ``name`` labels the
+    messages. The daemon reads bytes through its own path checks and decodes them here."""
+    suffix = suffix.lower()
+    try:
+        if suffix in (".tif", ".tiff"):
+            import tifffile
+
+            img = np.asarray(tifffile.imread(io.BytesIO(data)))
+        elif suffix == ".npy":
+            img = np.load(io.BytesIO(data), allow_pickle=False)
+        else:
+            import imageio.v3 as iio
+
+            img = np.asarray(iio.imread(data, extension=suffix))
+    except Exception as exc:
+        raise InputError(f"cannot read image {name}: {exc}") from None
+    return check_frame(img, f"image {name}")
+
+
 def read_image(path) -> np.ndarray:
     """Read an image file as a checked 2-D array (:func:`check_frame`: grey kept in its
     dtype, colour converted to grey float32 with a warning): TIFF 8/16-bit/float, PNG,
@@ -111,19 +133,8 @@ def read_image(path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"image file {str(path)!r} does not exist or is not a file")
-    suffix = path.suffix.lower()
     try:
-        if suffix in (".tif", ".tiff"):
-            import tifffile
-
-            img = np.asarray(tifffile.imread(path))
-        elif suffix == ".npy":
-            img = np.load(path, allow_pickle=False)
-        else:
-            import imageio.v3 as iio
-
-            # read the bytes ourselves: imageio leaves the file open when decoding fails
-            img = np.asarray(iio.imread(path.read_bytes(), extension=suffix))
-    except Exception as exc:
-        raise InputError(f"cannot read image {str(path)!r}: {exc}") from None
-    return check_frame(img, f"image {str(path)!r}")
+        data = path.read_bytes()   # our own read: a decoder never holds the file open
+    except OSError as exc:
+        raise InputError(f"cannot read image {str(path)!r}: {exc.strerror or exc}") from None
+    return decode_image(data, path.suffix, repr(str(path)))

@@ -11,7 +11,7 @@ import textwrap
 import threading
 import time
 import tracemalloc
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import msgpack
@@ -512,7 +512,7 @@ def _dated(s, msg_type, when):
 @pytest.mark.parametrize("offset_s", [-3600, -200, 200, 3600])
 def test_messages_dated_outside_the_window_are_dropped(offset_s):
     s = Session(KEY)
-    frames = _dated(s, "info_request", datetime.now(timezone.utc) + timedelta(seconds=offset_s))
+    frames = _dated(s, "info_request", datetime.now(UTC) + timedelta(seconds=offset_s))
     with pytest.raises(SignatureError, match="dated"):
         Session(KEY).deserialize(frames)
 
@@ -521,7 +521,7 @@ def test_messages_dated_inside_the_window_pass():
     s = Session(KEY)
     for offset_s in (-60, -1, 0, 10):
         frames = _dated(s, "info_request",
-                        datetime.now(timezone.utc) + timedelta(seconds=offset_s))
+                        datetime.now(UTC) + timedelta(seconds=offset_s))
         Session(KEY).deserialize(frames)
 
 
