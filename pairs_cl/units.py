@@ -1,0 +1,131 @@
+"""Physical units: a scaling (px/mm, per axis, with an origin) and the time between frames.
+
+The engine measures displacements in pixels on image axes (row y downwards, column x to
+the right). :func:`apply_scaling` adds, beside those pixel results (kept unchanged):
+
+- coordinates ``x_mm`` (along dimension ``x``) and ``y_mm`` (along ``y``) in mm;
+- velocities ``U``, ``V`` in m/s.
+
+**Physical axes.** X points right as x does; the physical Y points **up** (``y_axis="up"``,
+the default), so the frame (X, Y, Z) is right-handed with Z out of the image, towards the
+viewer::
+
+    X = (x - x0) / sx          Y = -(y - y0) / sy          [mm]
+    U = u / sx / dt * 1e-3     V = -v / sy / dt * 1e-3     [m/s]
+
+with ``sx``, ``sy`` in px/mm, ``(x0, y0)`` the origin in px and ``dt`` in s.  With
+``y_axis="down"`` the physical Y follows the image rows (no sign change; a left-handed
+frame with Z into the image).  A positive vorticity (:mod:`pairs_cl.derived`) is then a
+counter-clockwise rotation as the image is displayed (y_axis "up"), clockwise otherwise.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .errors import ConfigError
+
+__all__ = ["Scaling", "apply_scaling", "parse_scale", "scaling_of"]
+
+
+@dataclass(frozen=True)
+class Scaling:
+    """Pixels to millimetres and displacements to velocities.
+
+    Parameters
+    ----------
+    px_per_mm : (float, float)
+        Image scale along x and y, px/mm (equal for square pixels).
+    dt : float
+        Time between frames A and B, s.
+    origin : (float, float)
+        Position (x0, y0) of the physical origin on the image, px.
+    y_axis : {'up', 'down'}
+        Direction of the physical Y axis on the image (see the module docstring).
+    """
+
+    px_per_mm: tuple[float, float]
+    dt: float
+    origin: tuple[float, float] = (0.0, 0.0)
+    y_axis: str = "up"
+
+    def __post_init__(self):
+        sx, sy = (float(s) for s in self.px_per_mm)
+        if not (math.isfinite(sx) and math.isfinite(sy) and sx > 0 and sy > 0):
+            raise ConfigError(f"scale must be positive px/mm; got {self.px_per_mm}")
+        if not (math.isfinite(self.dt) and self.dt > 0):
+            raise ConfigError(f"dt (time between frames) must be positive seconds; "
+                              f"got {self.dt}")
+        if self.y_axis not in ("up", "down"):
+            raise ConfigError(f"y_axis must be 'up' or 'down'; got {self.y_axis!r}")
+        ox, oy = (float(o) for o in self.origin)
+        object.__setattr__(self, "px_per_mm", (sx, sy))
+        object.__setattr__(self, "origin", (ox, oy))
+        object.__setattr__(self, "dt", float(self.dt))
+
+    @property
+    def y_sign(self) -> float:
+        return -1.0 if self.y_axis == "up" else 1.0
+
+    def x_mm(self, x_px):
+        return (np.asarray(x_px, np.float64) - self.origin[0]) / self.px_per_mm[0]
+
+    def y_mm(self, y_px):
+        return self.y_sign * (np.asarray(y_px, np.float64) - self.origin[1]) / self.px_per_mm[1]
+
+    def velocity(self, u_px, v_px):
+        """(U, V) in m/s of displacements (u, v) in px."""
+        k = 1e-3 / self.dt
+        return (np.asarray(u_px, np.float64) * (k / self.px_per_mm[0]),
+                np.asarray(v_px, np.float64) * (self.y_sign * k / self.px_per_mm[1]))
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self))
+
+    @classmethod
+    def from_json(cls, text: str) -> Scaling:
+        d = json.loads(text)
+        return cls(tuple(d["px_per_mm"]), d["dt"], tuple(d["origin"]), d.get("y_axis", "up"))
+
+
+def parse_scale(text: str) -> tuple[float, float]:
+    """``"12.5"`` or ``"12.5,12.4"`` (px/mm along x, y) as a pair of floats."""
+    try:
+        parts = [float(p) for p in str(text).split(",")]
+    except ValueError:
+        parts = []
+    if len(parts) not in (1, 2):
+        raise ConfigError(f"--scale must be PX_PER_MM or SX,SY (px/mm); got {text!r}")
+    return (parts[0], parts[-1])
+
+
+def apply_scaling(ds, scaling: Scaling):
+    """``ds`` with ``x_mm``, ``y_mm`` (mm) coordinates and ``U``, ``V`` (m/s) added; the
+    pixel coordinates and displacements stay as they are. Works with or without a ``t``
+    dimension."""
+    U, V = scaling.velocity(ds["u"].values, ds["v"].values)
+    out = ds.assign_coords(
+        x_mm=("x", scaling.x_mm(ds["x"].values), {
+            "units": "mm", "long_name": "X (physical, right)",
+            "standard_name": "projection_x_coordinate"}),
+        y_mm=("y", scaling.y_mm(ds["y"].values), {
+            "units": "mm", "long_name": f"Y (physical, {scaling.y_axis})",
+            "standard_name": "projection_y_coordinate"}),
+    )
+    out["U"] = (ds["u"].dims, U.astype(np.float32),
+                {"units": "m s-1", "long_name": "velocity along X"})
+    out["V"] = (ds["v"].dims, V.astype(np.float32),
+                {"units": "m s-1", "long_name": f"velocity along Y ({scaling.y_axis})"})
+    out.attrs["scaling"] = scaling.to_json()
+    out.attrs["dt_s"] = scaling.dt
+    return out
+
+
+def scaling_of(ds) -> Scaling | None:
+    """The scaling recorded in a result, or None."""
+    text = ds.attrs.get("scaling")
+    return Scaling.from_json(text) if text else None
