@@ -1,0 +1,166 @@
+"""Processing a sequence: one warm engine, the next pair read while this one computes.
+
+A reader thread reads (and hashes) the frames of the pairs to do into a bounded queue
+(``prefetch`` pairs ahead, so memory stays a few pairs whatever the length); the calling
+thread runs the :class:`~pairs_cl.engine.Engine` on them in order and writes each result
+into the store (:mod:`pairs_cl.store`) as soon as it is done. The store is resumable: a
+re-run with the same configuration skips the pairs already written.
+
+A frame that cannot be read stops the run with an InputError naming it; the pairs before
+it are kept, and a re-run goes on from there.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from .errors import CancelledError
+
+__all__ = ["process_sequence", "SequenceReport", "provenance_attrs"]
+
+log = logging.getLogger(__name__)
+
+_END = object()
+
+
+@dataclass(frozen=True)
+class SequenceReport:
+    """What a run did: pairs written now, skipped (already in the store), the time."""
+
+    path: Path
+    written: int
+    skipped: int
+    total: int
+    seconds: float
+    compute_seconds: float
+
+    @property
+    def pairs_per_second(self) -> float:
+        return self.written / self.seconds if self.seconds > 0 else float("nan")
+
+
+def provenance_attrs(sequence, config, scaling=None, dt=None) -> dict:
+    """Global attributes recording where a sequence's results come from."""
+    from . import __version__
+
+    attrs = {
+        "source": f"pairs-cl {__version__} (PIV, iterative multigrid image deformation)",
+        "pairs_cl_version": __version__,
+        "config": config.to_json(),
+        "sequence_source": sequence.source,
+        "sequence_pairs": int(sequence.total),
+        "scaling": scaling.to_json() if scaling is not None else "",
+    }
+    if scaling is not None:
+        attrs["dt_s"] = scaling.dt
+    elif dt is not None:
+        attrs["dt_s"] = float(dt)
+    return attrs
+
+
+def _reader(pairs, out: queue.Queue, stop: threading.Event, hashes: bool):
+    from .sequence import file_hash, read_frame
+
+    try:
+        for pair in pairs:
+            if stop.is_set():
+                return
+            a = read_frame(pair.a)
+            b = read_frame(pair.b)
+            h = (file_hash(pair.a.path), file_hash(pair.b.path)) if hashes else ("", "")
+            while not stop.is_set():
+                try:
+                    out.put((pair, a, b, h), timeout=0.1)
+                    break
+                except queue.Full:
+                    continue
+    except BaseException as exc:  # handed to the consumer, raised there
+        out.put(exc)
+        return
+    out.put(_END)
+
+
+def process_sequence(sequence, output, *, config, engine=None, backend: str = "opencl",
+                     scaling=None, dt: float | None = None, mask=None, backgrounds=None,
+                     progress: Callable[[int, int], None] | None = None, cancel=None,
+                     prefetch: int = 2, hashes: bool = True) -> SequenceReport:
+    """Process every pair of ``sequence`` into the store ``output``.
+
+    Parameters
+    ----------
+    sequence : pairs_cl.sequence.Sequence
+        The pairs (checked beforehand: :meth:`~pairs_cl.sequence.Sequence.check`).
+    output : path
+        The Zarr store; an existing one made with the same configuration is resumed.
+    config : PIVConfig
+        The method.
+    engine : Engine, optional
+        A warm engine with ``config`` (default: a new one on ``backend``).
+    scaling : pairs_cl.units.Scaling, optional
+        Adds ``x_mm``, ``y_mm``, ``U``, ``V`` to each result.
+    progress : callable, optional
+        ``progress(done, total)`` after each pair (``done`` counts the skipped ones).
+    cancel : threading.Event, optional
+        Checked between pairs (and by the engine between passes).
+    prefetch : int
+        How many pairs the reader may hold ahead of the engine.
+    """
+    from .store import ResultStore
+
+    t0 = time.perf_counter()
+    store = ResultStore(output, sequence.pairs, provenance_attrs(sequence, config, scaling, dt))
+    todo = store.todo()
+    skipped = len(sequence) - len(todo)
+    total = len(sequence)
+    if progress is not None:
+        progress(skipped, total)
+    if not todo:
+        return SequenceReport(Path(output), 0, skipped, total, time.perf_counter() - t0, 0.0)
+    if engine is None:
+        from .engine import Engine
+
+        engine = Engine(config, backend=backend)
+    q: queue.Queue = queue.Queue(maxsize=max(1, prefetch))
+    stop = threading.Event()
+    reader = threading.Thread(target=_reader, args=(todo, q, stop, hashes),
+                              name="pairs-cl-reader", daemon=True)
+    reader.start()
+    written = 0
+    compute = 0.0
+    try:
+        while True:
+            item = q.get()
+            if item is _END:
+                break
+            if isinstance(item, BaseException):
+                raise item
+            if cancel is not None and cancel.is_set():
+                raise CancelledError(f"cancelled after {written} pair(s); re-run to resume")
+            pair, a, b, h = item
+            c0 = time.perf_counter()
+            ds = engine.process(a, b, mask=mask, backgrounds=backgrounds, cancel=cancel)
+            compute += time.perf_counter() - c0
+            del a, b
+            if scaling is not None:
+                from .units import apply_scaling
+
+                ds = apply_scaling(ds, scaling)
+            store.write(pair, ds, h)
+            written += 1
+            if progress is not None:
+                progress(skipped + written, total)
+    finally:
+        stop.set()
+        while reader.is_alive():  # unblock a reader waiting on a full queue
+            try:
+                q.get_nowait()
+            except queue.Empty:
+                reader.join(0.05)
+    return SequenceReport(Path(output), written, skipped, total, time.perf_counter() - t0,
+                          compute)

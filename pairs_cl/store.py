@@ -1,0 +1,257 @@
+"""The results of a sequence in one Zarr store, a pair at a time.
+
+Why Zarr (format 2, through ``zarr``) rather than netCDF-4 with an unlimited dimension:
+
+- **Crash safety.** Every chunk is its own file, written to a temporary name and renamed
+  (zarr's ``LocalStore``); one pair is one chunk along ``t`` of each variable. A process
+  killed mid-pair leaves the earlier pairs' files untouched; the pair in progress is
+  recognised by its ``done`` flag (written last) and redone. An HDF5 file being appended
+  to can be left unreadable as a whole when its writer dies (its metadata cache is
+  written back lazily), and h5py's SWMR mode does not cover adding attributes or
+  variables.
+- **Many writers.** Workers of a cluster (issue 14's Dask part) can each write their own
+  pairs' chunks at the same time without a lock; HDF5 needs MPI or one writer.
+- **Readers.** ``xarray.open_zarr(path)`` opens it as one Dataset with the time
+  dimension (consolidated metadata, CF-style attributes); Dask reads it lazily; netCDF-C
+  (NCZarr) reads format 2. ``pairs-cl export RESULT --format netcdf`` writes one netCDF-4
+  file for the tools that want one.
+
+Layout: dimensions ``t`` (one entry per pair of the selection, in order), ``y``, ``x``.
+Per pair (along ``t``): every field of the engine's result (``u``, ``v``, ``flags``, ...;
+``U``, ``V`` when scaled), ``pair`` (its index in the whole sequence), ``frame_a``,
+``frame_b`` (paths), ``hash_a``, ``hash_b`` (sha256 of the files), ``seconds`` (engine
+time) and ``done`` (1 once the pair is complete). Attributes: ``Conventions``, the
+configuration, the package version, the time between frames, the scaling, the source.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["ResultStore", "is_store", "open_store", "iter_pairs", "STORE_TITLE"]
+
+STORE_TITLE = "pairs-cl 2C PIV results of a sequence"
+_NAME_WIDTH = 1024  # characters kept of a frame path
+_HASH_WIDTH = 71  # "sha256:" + 64 hex
+
+
+def is_store(path) -> bool:
+    """Whether ``path`` is a result store written by pairs-cl."""
+    attrs = Path(path) / ".zattrs"
+    try:
+        return json.loads(attrs.read_text()).get("title") == STORE_TITLE
+    except (OSError, ValueError):
+        return False
+
+
+def _dims(name_dims):
+    return {"_ARRAY_DIMENSIONS": list(name_dims)}
+
+
+def _jsonable(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return value
+
+
+class ResultStore:
+    """Writer of a sequence's store: open (or create at the first result), skip the pairs
+    done, write one pair at a time.
+
+    Parameters
+    ----------
+    path : path
+        The store (a folder, by convention ``*.zarr``).
+    pairs : list of pairs_cl.sequence.Pair
+        The pairs this run will write.
+    attrs : dict
+        Global attributes (configuration JSON under ``config``, ``dt_s``, ``scaling``...);
+        an existing store must have been made with the same ``config`` and ``scaling``.
+    """
+
+    def __init__(self, path, pairs, attrs: dict):
+        self.path = Path(path)
+        self.pairs = list(pairs)
+        self.attrs = dict(attrs)
+        self._root = None
+        self._slot: dict[int, int] = {}
+        self._done: set[int] = set()
+        if self.path.exists():
+            self._open_existing()
+
+    # -- opening -------------------------------------------------------------------
+    def _open_existing(self):
+        import zarr
+
+        if not is_store(self.path):
+            raise InputError(f"{str(self.path)!r} exists and is not a pairs-cl result store; "
+                             f"choose another output, or --force to replace it")
+        root = zarr.open_group(self.path, mode="r+", zarr_format=2, use_consolidated=False)
+        for key in ("config", "scaling"):
+            if root.attrs.get(key) != self.attrs.get(key):
+                raise InputError(
+                    f"{str(self.path)!r} holds results made with another {key}; choose "
+                    f"another output, or --force to start it again")
+        pair_index = np.asarray(root["pair"][:])
+        done = np.asarray(root["done"][:])
+        self._slot = {int(p): k for k, p in enumerate(pair_index) if p >= 0}
+        self._done = {int(p) for p, d in zip(pair_index, done, strict=True) if d}
+        new = [p.index for p in self.pairs if p.index not in self._slot]
+        if new:  # a wider selection than before: more slots along t
+            n0 = pair_index.size
+            n = n0 + len(new)
+            for name in root.array_keys():
+                arr = root[name]
+                if arr.attrs.get("_ARRAY_DIMENSIONS", [None])[0] == "t":
+                    arr.resize((n, *arr.shape[1:]))
+            root["pair"][n0:] = np.asarray(new, np.int64)
+            for k, index in enumerate(new):
+                self._slot[index] = n0 + k
+            zarr.consolidate_metadata(self.path, zarr_format=2)
+            root = zarr.open_group(self.path, mode="r+", zarr_format=2, use_consolidated=False)
+        self._root = root
+
+    def todo(self) -> list:
+        """The pairs of this run not yet in the store."""
+        return [p for p in self.pairs if p.index not in self._done]
+
+    @property
+    def done_count(self) -> int:
+        return sum(p.index in self._done for p in self.pairs)
+
+    # -- creation at the first result ------------------------------------------------
+    def _create(self, ds):
+        import zarr
+
+        from .fileio import atomic_path
+
+        n = len(self.pairs)
+        ny, nx = ds.sizes["y"], ds.sizes["x"]
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(self.path) as tmp:
+            try:
+                self._skeleton(tmp, ds, n, ny, nx)
+            except BaseException:  # a folder: atomic_path removes only files
+                shutil.rmtree(tmp, ignore_errors=True)
+                raise
+        self._root = zarr.open_group(self.path, mode="r+", zarr_format=2, use_consolidated=False)
+        self._slot = {p.index: k for k, p in enumerate(self.pairs)}
+
+    def _skeleton(self, tmp, ds, n, ny, nx):
+        import zarr
+
+        root = zarr.open_group(tmp, mode="w", zarr_format=2)
+        for name, var in ds.data_vars.items():
+            if var.dims != ("y", "x"):
+                continue
+            floating = np.issubdtype(var.dtype, np.floating)
+            attrs = {k: _jsonable(v) for k, v in var.attrs.items()}
+            root.create_array(name, shape=(n, ny, nx), chunks=(1, ny, nx),
+                              dtype=var.dtype, fill_value=np.nan if floating else None,
+                              attributes={**_dims(("t", "y", "x")), **attrs})
+        for name, coord in ds.coords.items():
+            if len(coord.dims) != 1 or coord.dims[0] not in ("x", "y"):
+                continue
+            arr = root.create_array(name, shape=coord.shape, chunks=coord.shape,
+                                    dtype=coord.dtype, fill_value=None,
+                                    attributes={**_dims(coord.dims),
+                                                **{k: _jsonable(v)
+                                                   for k, v in coord.attrs.items()}})
+            arr[:] = coord.values
+        per_pair = {
+            "pair": ("i8", None, {"long_name": "index of the pair in the whole sequence"}),
+            "frame_a": (f"<U{_NAME_WIDTH}", None, {"long_name": "frame A file"}),
+            "frame_b": (f"<U{_NAME_WIDTH}", None, {"long_name": "frame B file"}),
+            "hash_a": (f"<U{_HASH_WIDTH}", None, {"long_name": "sha256 of frame A's file"}),
+            "hash_b": (f"<U{_HASH_WIDTH}", None, {"long_name": "sha256 of frame B's file"}),
+            "seconds": ("f8", np.nan, {"units": "s", "long_name": "engine time"}),
+            "done": ("u1", None, {"long_name": "1 once the pair is written"}),
+        }
+        for name, (dtype, fill, attrs) in per_pair.items():
+            root.create_array(name, shape=(n,), chunks=(1,), dtype=dtype, fill_value=fill,
+                              attributes={**_dims(("t",)), **attrs})
+        root["pair"][:] = np.asarray([p.index for p in self.pairs], np.int64)
+        tcoord = root.create_array("t", shape=(n,), chunks=(max(n, 1),), dtype="i8",
+                                   fill_value=None,
+                                   attributes={**_dims(("t",)), "units": "1",
+                                               "long_name": "position in the store"})
+        tcoord[:] = np.arange(n)
+        # pair, frame names and hashes are coordinates of t
+        for name in ("u", "v"):
+            if name in root:
+                root[name].attrs["coordinates"] = "pair frame_a frame_b"
+        root.attrs.update({
+            "title": STORE_TITLE,
+            "Conventions": "CF-1.10",
+            "history": f"{_dt.datetime.now(_dt.timezone.utc).isoformat(timespec='seconds')}"
+                       f" created by pairs-cl",
+            **{k: _jsonable(v) for k, v in self.attrs.items()},
+            **{k: _jsonable(v) for k, v in ds.attrs.items()
+               if k not in self.attrs and k not in ("seconds", "passes_run", "title")},
+        })
+        zarr.consolidate_metadata(tmp, zarr_format=2)
+
+    # -- writing -----------------------------------------------------------------------
+    def write(self, pair, ds, hashes=("", "")) -> None:
+        """Write the result ``ds`` of ``pair`` into its slot; ``done`` last."""
+        if self._root is None:
+            self._create(ds)
+        root = self._root
+        k = self._slot[pair.index]
+        shape = root["u"].shape[1:]
+        if (ds.sizes["y"], ds.sizes["x"]) != shape:
+            raise InputError(f"pair {pair.index} ({pair.a.name}) gives a {ds.sizes['y']}x"
+                             f"{ds.sizes['x']} grid, the store's is {shape[0]}x{shape[1]}: "
+                             f"every frame of a sequence needs the same size")
+        for name in root.array_keys():
+            arr = root[name]
+            if name in ds.data_vars and arr.ndim == 3:
+                arr[k] = ds[name].values.astype(arr.dtype)
+        root["frame_a"][k] = pair.a.name[:_NAME_WIDTH]
+        root["frame_b"][k] = pair.b.name[:_NAME_WIDTH]
+        root["hash_a"][k] = hashes[0]
+        root["hash_b"][k] = hashes[1]
+        root["seconds"][k] = float(ds.attrs.get("seconds", np.nan))
+        root["done"][k] = 1
+        self._done.add(pair.index)
+
+
+def remove_store(path) -> None:
+    """Remove a store (``--force``): only a folder that is one of ours, or a file."""
+    path = Path(path)
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    elif path.exists() or path.is_symlink():
+        os.unlink(path)
+
+
+def open_store(path, *, done_only: bool = True):
+    """The store as an xarray Dataset (lazy), by default only the pairs done."""
+    import xarray as xr
+
+    if not is_store(path):
+        raise InputError(f"{str(path)!r} is not a pairs-cl result store")
+    ds = xr.open_zarr(path, consolidated=True)
+    ds = ds.set_coords([c for c in ("pair", "frame_a", "frame_b", "hash_a", "hash_b")
+                        if c in ds])
+    if done_only:
+        done = ds["done"].values.astype(bool)
+        ds = ds.isel(t=np.flatnonzero(done))
+    return ds
+
+
+def iter_pairs(path):
+    """The completed pairs of a store, one Dataset (y, x) in memory at a time, in order."""
+    ds = open_store(path)
+    for k in range(ds.sizes["t"]):
+        yield ds.isel(t=k).load()

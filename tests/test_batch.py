@@ -1,0 +1,148 @@
+"""A sequence into one Zarr store: overlap of reading and computing, crash, resume."""
+
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+import tifffile
+import xarray as xr
+
+import pairs_cl
+from pairs_cl import synthetic
+from pairs_cl.batch import process_sequence
+from pairs_cl.errors import InputError
+from pairs_cl.sequence import from_patterns
+from pairs_cl.store import is_store, iter_pairs, open_store
+from pairs_cl.units import Scaling
+
+
+def _run_files(tmp_path, n, shape=(64, 64), shift=(1.5, -0.75)):
+    for k in range(n):
+        pair = synthetic.make_pair(shape, synthetic.Uniform(*shift), seed=k)
+        tifffile.imwrite(tmp_path / f"f{2 * k:03d}.tif", pair.frame_a.astype(np.uint16))
+        tifffile.imwrite(tmp_path / f"f{2 * k + 1:03d}.tif", pair.frame_b.astype(np.uint16))
+    return from_patterns(f"{tmp_path}/f*.tif").check()
+
+
+class FakeEngine:
+    """Returns the mean of frame A as u (to identify the pair), after ``delay`` s."""
+
+    def __init__(self, delay=0.0, fail_at=None):
+        self.delay, self.fail_at, self.calls, self.log = delay, fail_at, 0, []
+
+    def process(self, a, b, **kw):
+        self.log.append(("start", time.perf_counter()))
+        if self.fail_at is not None and self.calls == self.fail_at:
+            raise RuntimeError("simulated crash")
+        self.calls += 1
+        time.sleep(self.delay)
+        u = np.full((3, 4), float(np.mean(a)), np.float32)
+        ds = xr.Dataset({"u": (("y", "x"), u, {"units": "px"}),
+                         "v": (("y", "x"), -u, {"units": "px"}),
+                         "flags": (("y", "x"), np.zeros((3, 4), np.uint8))},
+                        coords={"x": ("x", np.arange(4) * 16.0, {"units": "px"}),
+                                "y": ("y", np.arange(3) * 16.0, {"units": "px"})},
+                        attrs={"seconds": self.delay})
+        self.log.append(("end", time.perf_counter()))
+        return ds
+
+
+def test_sequence_into_one_store_with_provenance(tmp_path, runtime):
+    seq = _run_files(tmp_path, 3, shape=(128, 128))
+    cfg = pairs_cl.preset("preview")
+    engine = pairs_cl.Engine(cfg, runtime=runtime)
+    out = tmp_path / "run.zarr"
+    seen = []
+    rep = process_sequence(seq, out, config=cfg, engine=engine,
+                           scaling=Scaling((10.0, 10.0), 1e-3),
+                           progress=lambda d, t: seen.append((d, t)))
+    assert rep.written == 3 and rep.skipped == 0 and seen[-1] == (3, 3)
+    assert is_store(out)
+    ds = xr.open_zarr(out)  # a generic reader, no warnings (consolidated metadata)
+    assert ds.sizes["t"] == 3 and ds.u.dims == ("t", "y", "x")
+    assert list(ds.pair.values) == [0, 1, 2]
+    assert ds.frame_a.values[1].endswith("f002.tif") and ds.frame_b.values[1].endswith("f003.tif")
+    assert all(h.startswith("sha256:") for h in ds.hash_a.values)
+    assert ds.attrs["Conventions"] == "CF-1.10" and ds.attrs["dt_s"] == 1e-3
+    assert pairs_cl.PIVConfig.from_dict(json.loads(ds.attrs["config"])) == cfg
+    assert ds.attrs["pairs_cl_version"] == pairs_cl.__version__
+    assert ds.U.attrs["units"] == "m s-1" and ds.u.attrs["units"] == "px"
+    inner = ds.u.isel(x=slice(1, -1), y=slice(1, -1))
+    # 128 px frames, 1.5 px shift, preview preset: within 0.1 px of the truth
+    assert abs(float(inner.mean()) - 1.5) < 0.1
+    # U = 1.5 px / (10 px/mm) / 1 ms = 0.15 m/s
+    assert abs(float(ds.U.isel(x=slice(1, -1), y=slice(1, -1)).mean()) - 0.15) < 0.01
+    assert [int(p.pair) for p in iter_pairs(out)] == [0, 1, 2]
+
+
+def test_reading_overlaps_computing(tmp_path, monkeypatch):
+    import pairs_cl.sequence as sequence
+
+    seq = _run_files(tmp_path, 4, shape=(16, 16))
+    reads = []
+    real = sequence.read_frame
+
+    def slow_read(frame):
+        time.sleep(0.1)
+        reads.append((frame.path.name, time.perf_counter()))
+        return real(frame)
+
+    monkeypatch.setattr(sequence, "read_frame", slow_read)
+    eng = FakeEngine(delay=0.3)
+    process_sequence(seq, tmp_path / "o.zarr", config=pairs_cl.preset("preview"), engine=eng,
+                     hashes=False)
+    ends = [t for kind, t in eng.log if kind == "end"]
+    # the frames of pair k+1 were read while pair k was computed (read serially, after
+    # the computation, they would come 0.2 s after its end)
+    for k in range(3):
+        assert reads[2 * k + 3][1] < ends[k]
+
+
+def test_crash_keeps_the_pairs_done_and_a_rerun_resumes(tmp_path):
+    seq = _run_files(tmp_path, 5, shape=(16, 16))
+    cfg = pairs_cl.preset("preview")
+    out = tmp_path / "o.zarr"
+    with pytest.raises(RuntimeError, match="simulated"):
+        process_sequence(seq, out, config=cfg, engine=FakeEngine(fail_at=2))
+    ds = open_store(out)
+    assert list(ds.pair.values) == [0, 1]  # the pair in progress is not there
+    eng = FakeEngine()
+    rep = process_sequence(seq, out, config=cfg, engine=eng)
+    assert (rep.written, rep.skipped) == (3, 2) and eng.calls == 3
+    done = open_store(out)
+    assert list(done.pair.values) == [0, 1, 2, 3, 4]
+    means = [float(np.mean(tifffile.imread(p.a.path))) for p in seq]
+    np.testing.assert_allclose(done.u.values[:, 0, 0], means, rtol=1e-6)
+    # a third run has nothing to do
+    again = FakeEngine()
+    assert process_sequence(seq, out, config=cfg, engine=again).written == 0 and not again.calls
+    # a wider selection extends the store
+    more = _run_files(tmp_path, 6, shape=(16, 16))  # the same 5 pairs and one more
+    rep = process_sequence(more, out, config=cfg, engine=FakeEngine())
+    assert rep.written == 1 and list(open_store(out).pair.values) == [0, 1, 2, 3, 4, 5]
+
+
+def test_another_configuration_or_a_foreign_folder_is_refused(tmp_path):
+    seq = _run_files(tmp_path, 1, shape=(16, 16))
+    out = tmp_path / "o.zarr"
+    process_sequence(seq, out, config=pairs_cl.preset("preview"), engine=FakeEngine())
+    with pytest.raises(InputError, match="another config"):
+        process_sequence(seq, out, config=pairs_cl.preset("fast"), engine=FakeEngine())
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("keep me")
+    with pytest.raises(InputError, match="not a pairs-cl result store"):
+        process_sequence(seq, foreign, config=pairs_cl.preset("preview"), engine=FakeEngine())
+    assert (foreign / "notes.txt").read_text() == "keep me"
+
+
+def test_unreadable_frame_named_and_earlier_pairs_kept(tmp_path):
+    seq = _run_files(tmp_path, 3, shape=(16, 16))
+    (tmp_path / "f004.tif").write_bytes(b"broken")
+    out = tmp_path / "o.zarr"
+    with pytest.raises(InputError, match=r"f004\.tif"):
+        process_sequence(seq, out, config=pairs_cl.preset("preview"), engine=FakeEngine())
+    assert list(open_store(out).pair.values) == [0, 1]
+    assert threading.active_count() < 10  # the reader thread ended
