@@ -1,0 +1,160 @@
+"""Every export format read back with a library other than ours; readers of peers' files."""
+
+import csv
+
+import meshio
+import numpy as np
+import pytest
+import scipy.io
+import xarray as xr
+
+from pairs_cl.errors import ConfigError, InputError
+from pairs_cl.export import export, format_for, read_openpiv, read_pairs, read_pivlab
+from pairs_cl.units import Scaling, apply_scaling
+
+NY, NX = 4, 5
+
+
+def _pair(seed=0):
+    rng = np.random.default_rng(seed)
+    x = 15.5 + 16.0 * np.arange(NX)
+    y = 15.5 + 16.0 * np.arange(NY)
+    flags = np.zeros((NY, NX), np.uint8)
+    flags[1, 2] = 2 | 4  # rejected by the median test and replaced
+    flags[3, 0] = 64  # masked
+    u = rng.normal(size=(NY, NX)).astype(np.float32)
+    v = rng.normal(size=(NY, NX)).astype(np.float32)
+    u[3, 0] = v[3, 0] = np.nan
+    return xr.Dataset({"u": (("y", "x"), u, {"units": "px"}),
+                       "v": (("y", "x"), v, {"units": "px"}),
+                       "flags": (("y", "x"), flags),
+                       "peak_ratio": (("y", "x"), rng.uniform(1, 3, (NY, NX)).astype(np.float32))},
+                      coords={"x": ("x", x, {"units": "px"}), "y": ("y", y, {"units": "px"})})
+
+
+def _sequence(n=3):
+    return xr.concat([_pair(k) for k in range(n)], dim="t").assign_coords(
+        pair=("t", np.arange(10, 10 + n)))
+
+
+def test_tecplot_read_back_by_numpy(tmp_path):
+    ds = _sequence(2)
+    (path,) = export(ds, tmp_path / "r.dat", "tecplot")
+    lines = path.read_text().splitlines()
+    assert lines[1] == 'VARIABLES = "x" "y" "u" "v" "flags" "peak_ratio"'
+    assert lines[2] == f'ZONE T="pair 10", I={NX}, J={NY}, F=POINT, SOLUTIONTIME=10'
+    block = np.loadtxt(lines[3:3 + NX * NY])
+    xx, yy = np.meshgrid(ds.x, ds.y)
+    np.testing.assert_allclose(block[:, 0], xx.ravel())  # x fastest, as I varies first
+    np.testing.assert_allclose(block[:, 1], yy.ravel())
+    np.testing.assert_allclose(block[:, 2], ds.u.values[0].ravel(), rtol=1e-6)
+    second = np.loadtxt(lines[4 + NX * NY:])
+    np.testing.assert_allclose(second[:, 3], ds.v.values[1].ravel(), rtol=1e-6)
+
+
+def test_pivlab_layout_read_back_by_scipy_and_by_our_reader(tmp_path):
+    ds = _sequence(3)
+    (path,) = export(ds, tmp_path / "r.mat", "pivlab")
+    m = scipy.io.loadmat(path)
+    for key in ("x", "y", "u_original", "v_original", "typevector_original", "u_filtered",
+                "v_filtered", "typevector_filtered", "u_smoothed", "v_smoothed", "calxy",
+                "calu", "calv", "units", "information"):
+        assert key in m
+    assert m["u_filtered"].shape == (3, 1) and m["u_filtered"][1, 0].shape == (NY, NX)
+    np.testing.assert_allclose(m["x"][0, 0][0], ds.x.values + 1)  # 1-based
+    tv = m["typevector_filtered"][0, 0]
+    assert tv[1, 2] == 2 and tv[3, 0] == 0 and tv[0, 0] == 1
+    assert np.isnan(m["u_original"][0, 0][1, 2]) and not np.isnan(m["u_filtered"][0, 0][1, 2])
+    back = read_pivlab(path)
+    np.testing.assert_allclose(back.x, ds.x)
+    np.testing.assert_allclose(back.u.values, ds.u.values, rtol=1e-6)
+    np.testing.assert_array_equal(back.flags.values[:, 1, 2], 4)
+    # one pair: plain matrices, as PIVlab writes the current frame
+    (one,) = export(_pair(), tmp_path / "one.mat", "pivlab")
+    assert scipy.io.loadmat(one)["u_filtered"].shape == (NY, NX)
+    assert read_pivlab(one).u.dims == ("y", "x")
+
+
+def test_pairs_layout_one_file_per_pair(tmp_path):
+    ds = _sequence(2)
+    files = export(ds, tmp_path / "out.mat", "pairs")
+    assert [f.name for f in files] == ["out_00010.mat", "out_00011.mat"]
+    m = scipy.io.loadmat(files[1])
+    assert set(m) >= {"x", "y", "U", "V", "CC", "Info", "SN"}
+    np.testing.assert_allclose(m["x"][0], ds.x.values + 0.5)  # pixel-edge coordinates
+    np.testing.assert_allclose(m["V"], ds.v.values[1], rtol=1e-6)
+    assert m["Info"][1, 2] == 0 and m["Info"][0, 0] == 1
+    back = read_pairs(files[1])
+    np.testing.assert_allclose(back.y, ds.y)
+    np.testing.assert_allclose(back.u, ds.u.values[1], rtol=1e-6)
+    assert back.flags.values[1, 2] == 4
+
+
+@pytest.mark.parametrize("suffix", [".vtk", ".vtu"])
+def test_vtk_read_back_by_meshio(tmp_path, suffix):
+    ds = apply_scaling(_pair(), Scaling((10.0, 10.0), 1e-3))
+    (path,) = export(ds, tmp_path / f"r{suffix}")
+    mesh = meshio.read(path)
+    xx, yy = np.meshgrid(ds.x_mm, ds.y_mm)
+    np.testing.assert_allclose(mesh.points[:, 0], xx.ravel())
+    np.testing.assert_allclose(mesh.points[:, 1], yy.ravel())
+    np.testing.assert_allclose(mesh.point_data["velocity"][:, 0], ds.U.values.ravel(),
+                               rtol=1e-6)
+    np.testing.assert_allclose(mesh.point_data["u"], ds.u.values.ravel(), rtol=1e-6)
+    assert mesh.cells[0].type == "quad" and len(mesh.cells[0].data) == (NX - 1) * (NY - 1)
+
+
+def test_openpiv_text_read_back_by_numpy_and_our_reader(tmp_path):
+    ds = _pair()
+    (path,) = export(ds, tmp_path / "r.txt", "openpiv")
+    assert path.read_text().splitlines()[0] == "# x\ty\tu\tv\tflags\tmask"
+    table = np.loadtxt(path)
+    assert table.shape == (NX * NY, 6)
+    np.testing.assert_allclose(table[:, 2], np.nan_to_num(ds.u.values.ravel(), nan=np.nan),
+                               rtol=1e-4)  # %.4e: 5 significant digits
+    assert table[1 * NX + 2, 4] == 2 and table[3 * NX + 0, 5] == 1
+    back = read_openpiv(path)
+    np.testing.assert_allclose(back.x, ds.x)
+    np.testing.assert_allclose(back.v, ds.v, rtol=1e-4)
+    assert back.flags.values[1, 2] == 4 and back.flags.values[3, 0] == 64
+
+
+def test_csv_read_back_by_the_csv_module(tmp_path):
+    ds = _sequence(2)
+    (path,) = export(ds, tmp_path / "r.csv")
+    with path.open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 2 * NX * NY
+    assert list(rows[0]) == ["pair", "x", "y", "u", "v", "flags", "peak_ratio"]
+    r = rows[NX * NY + NX + 2]  # pair 11, y index 1, x index 2
+    assert int(r["pair"]) == 11 and float(r["x"]) == pytest.approx(ds.x.values[2])
+    assert float(r["u"]) == pytest.approx(float(ds.u.values[1, 1, 2]), rel=1e-6)
+
+
+def test_netcdf_read_back_by_xarray(tmp_path):
+    ds = _sequence(2)
+    (path,) = export(ds, tmp_path / "r.nc")
+    with xr.open_dataset(path) as back:
+        np.testing.assert_allclose(back.u, ds.u)
+
+
+def test_format_errors():
+    with pytest.raises(ConfigError, match="must be one of"):
+        format_for("x.dat", "fortran")
+    with pytest.raises(ConfigError, match="must end in .mat"):
+        format_for("x.txt", "pivlab")
+    with pytest.raises(ConfigError, match="cannot tell the format"):
+        format_for("x.mat", None)
+    with pytest.raises(ConfigError, match="cannot tell the format"):
+        format_for("x.xyz", None)
+
+
+def test_readers_refuse_foreign_files(tmp_path):
+    scipy.io.savemat(tmp_path / "other.mat", {"a": np.ones(3)})
+    with pytest.raises(InputError, match="not a PIVlab MAT file"):
+        read_pivlab(tmp_path / "other.mat")
+    with pytest.raises(InputError, match="not a PaIRS-UniNa result"):
+        read_pairs(tmp_path / "other.mat")
+    (tmp_path / "bad.txt").write_text("1 2\n3 4\n")
+    with pytest.raises(InputError, match="expected columns"):
+        read_openpiv(tmp_path / "bad.txt")
