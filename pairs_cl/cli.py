@@ -22,8 +22,31 @@ from .errors import InputError, PairsError
 
 __all__ = ["main"]
 
-#: modules that add their own subcommands (each has ``register(subparsers)``)
-_PLUGINS = ("pairs_cl.calvi.cli", "pairs_cl.daemon.cli", "pairs_cl.mtf")
+#: subcommand -> the module that registers it with ``register(subparsers)`` (imported only
+#: when it is the command)
+_PLUGIN_COMMANDS = {
+    "calibrate": "pairs_cl.calvi.cli",
+    "daemon": "pairs_cl.daemon.cli",
+    "submit": "pairs_cl.daemon.cli",
+    "mtf": "pairs_cl.mtf",
+    "export": "pairs_cl.cli_experiment",
+    "stats": "pairs_cl.cli_experiment",
+}
+
+#: the one-line help of every subcommand, for the listing of ``pairs-cl --help``
+_HELP = {
+    "piv": "process one image pair or a sequence (patterns, folder, list file) into a result",
+    "background": "historical minimum or mean of a sequence of frames",
+    "demo": "process a synthetic pair and print the error",
+    "presets": "list the presets",
+    "calibrate": "calibrate a camera from target images or a points file",
+    "daemon": "start, query or stop the long-lived daemon",
+    "submit": "queue image pairs on a running daemon",
+    "mtf": "modulation transfer function of a method (plot and table)",
+    "export": "write a result in another tool's format (Tecplot, PIVlab, PaIRS, VTK, OpenPIV, "
+              "CSV, netCDF)",
+    "stats": "mean, standard deviation, Reynolds stresses and valid counts of a sequence",
+}
 
 log = logging.getLogger("pairs_cl")
 
@@ -110,10 +133,16 @@ def _cmd_demo(args) -> int:
     from .plot import plot_result
     from .result import write_result
 
-    out = Path(args.output_dir)
-    out.mkdir(parents=True, exist_ok=True)
     config = _config_from_args(args)
     size = args.size
+    smallest = 2 * max(max(p.window) for p in config.passes)
+    if size < smallest:
+        raise InputError(f"--size must be at least {smallest} px (twice the largest window "
+                         f"of preset/config); got {size}")
+    out = Path(args.output_dir)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"-o {str(out)!r} is a file; give a directory for the demo's files")
+    out.mkdir(parents=True, exist_ok=True)
     field = synthetic.LambOseenVortex(centre=(size / 2, size / 2), core_radius=size / 16,
                                       peak=8.0)
     pair = synthetic.make_pair((size, size), field, seed=args.seed)
@@ -127,10 +156,13 @@ def _cmd_demo(args) -> int:
     half = max(config.passes[-1].window) / 2
     inside = ((xx > half) & (xx < size - 1 - half) & (yy > half) & (yy < size - 1 - half))
     nc = write_result(ds, out / "demo.nc")
-    png = plot_result(ds, out / "demo.png", title=f"demo: Lamb-Oseen vortex, preset {args.preset}")
+    method = f"config {args.config}" if args.config else f"preset {args.preset}"
+    png = plot_result(ds, out / "demo.png", title=f"demo: Lamb-Oseen vortex, {method}")
     rms = float(np.sqrt(np.mean(err[inside] ** 2) / 2))
+    if args.quiet:
+        return 0
     print(f"demo: {size}x{size} px synthetic pair, Lamb-Oseen vortex (8 px peak), "
-          f"preset {args.preset!r}, {engine.device}")
+          f"{method}, {engine.device}")
     print(f"  {ds.u.size} vectors in {elapsed:.2f} s")
     print(f"  error against the truth (interior vectors): RMS {rms:.4f} px per component, "
           f"max {float(err[inside].max()):.3f} px")
@@ -161,8 +193,19 @@ def _add_method_args(p: argparse.ArgumentParser, default_preset: str) -> None:
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _cmd_piv_experiment(args) -> int:
+    from .cli_experiment import cmd_piv
+
+    return cmd_piv(args, _config_from_args, _cmd_piv)
+
+
+def build_parser(command: str | None = "*") -> argparse.ArgumentParser:
+    """The parser; only ``command``'s subparser is built in full (``"*"``: all of them),
+    the others are listed with their help line, so that ``--help`` imports nothing heavy."""
     from . import __version__
+
+    def wanted(name: str) -> bool:
+        return command == "*" or command == name
 
     parser = argparse.ArgumentParser(
         prog="pairs-cl",
@@ -172,43 +215,51 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    p = sub.add_parser("piv", help="process one image pair into a netCDF result")
-    p.add_argument("frame_a", help="first exposure (TIFF, PNG, BMP, JPEG)")
-    p.add_argument("frame_b", help="second exposure")
-    p.add_argument("-o", "--output", required=True, help="result file (.nc)")
-    p.add_argument("--plot", metavar="PNG", help="also write a picture of the result")
-    p.add_argument("--daemon", metavar="CONNECTION",
-                   help="run through a running daemon (its connection file)")
-    p.add_argument("--mask", metavar="IMAGE",
-                   help="binary image, non-zero where the frames are not fluid")
-    p.add_argument("--background", nargs=2, metavar=("BG_A", "BG_B"),
-                   help="background images of frames A and B to subtract "
-                        "(see 'pairs-cl background')")
-    _add_method_args(p, "accurate")
-    p.set_defaults(func=_cmd_piv)
+    for name in ("piv", "background", "demo", "presets"):
+        if not wanted(name):  # listed only
+            sub.add_parser(name, help=_HELP[name], add_help=False)
 
-    p = sub.add_parser("background", help="historical minimum or mean of a sequence of frames")
-    p.add_argument("frames", nargs="+", help="the frames (all A frames, or all B frames)")
-    p.add_argument("-o", "--output", required=True, help="background image (.tif, float32)")
-    p.add_argument("--kind", choices=("min", "mean"), default="min")
-    p.set_defaults(func=_cmd_background)
+    if wanted("piv"):
+        from .cli_experiment import add_piv_arguments
 
-    p = sub.add_parser("demo", help="process a synthetic pair and print the error")
-    p.add_argument("-o", "--output-dir", default="pairs-cl-demo", help="where to write (default "
-                   "./pairs-cl-demo)")
-    p.add_argument("--size", type=int, default=512, help="image size in px (default 512)")
-    p.add_argument("--seed", type=int, default=0)
-    _add_method_args(p, "accurate")
-    p.set_defaults(func=_cmd_demo)
+        p = sub.add_parser("piv", help=_HELP["piv"])
+        add_piv_arguments(p)
+        _add_method_args(p, "accurate")
+        p.set_defaults(func=_cmd_piv_experiment)
 
-    p = sub.add_parser("presets", help="list the presets")
-    p.set_defaults(func=_cmd_presets)
+    if wanted("background"):
+        p = sub.add_parser("background", help=_HELP["background"])
+        p.add_argument("frames", nargs="+", help="the frames (all A frames, or all B frames)")
+        p.add_argument("-o", "--output", required=True,
+                       help="background image (.tif, float32)")
+        p.add_argument("--kind", choices=("min", "mean"), default="min")
+        p.set_defaults(func=_cmd_background)
 
-    for name in _PLUGINS:
+    if wanted("demo"):
+        p = sub.add_parser("demo", help=_HELP["demo"])
+        p.add_argument("-o", "--output-dir", default="pairs-cl-demo",
+                       help="where to write (default ./pairs-cl-demo)")
+        p.add_argument("--size", type=int, default=512, help="image size in px (default 512)")
+        p.add_argument("--seed", type=int, default=0)
+        _add_method_args(p, "accurate")
+        p.set_defaults(func=_cmd_demo)
+
+    if wanted("presets"):
+        p = sub.add_parser("presets", help=_HELP["presets"])
+        p.set_defaults(func=_cmd_presets)
+
+    plugins = {}
+    for name, module in _PLUGIN_COMMANDS.items():
+        plugins.setdefault(module, []).append(name)
+    for module_name, names in plugins.items():
+        if not any(wanted(n) for n in names):  # listed, not built: no import for --help
+            for n in names:
+                sub.add_parser(n, help=_HELP[n], add_help=False)
+            continue
         try:
-            module = importlib.import_module(name)
+            module = importlib.import_module(module_name)
         except ImportError as exc:  # optional pieces missing in a partial install
-            log.debug("subcommands of %s unavailable: %s", name, exc)
+            log.debug("subcommands of %s unavailable: %s", module_name, exc)
             continue
         register = getattr(module, "register", None)
         if register is not None:
@@ -216,8 +267,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _command_of(argv) -> str | None:
+    """The subcommand named in ``argv`` (the first word not an option), or None."""
+    for word in argv:
+        if word == "--":
+            return None
+        if not word.startswith("-"):
+            return word
+    return None
+
+
 def main(argv=None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(_command_of(argv))
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")

@@ -601,9 +601,11 @@ def _parse_count(text: str) -> int:
 
 
 def _cmd_mtf(args) -> int:
+    from .cli_experiment import check_plot_path
     from .config import load_config
     from .presets import preset
 
+    check_plot_path(args.output, force=True, option="-o")  # picture suffix, writable directory
     config = load_config(args.config) if args.config else preset(args.preset)
     n_it = _parse_count(args.iterations)
     lam = _parse_wavelengths(args.wavelengths, config)

@@ -98,12 +98,15 @@ class Sequence:
 
     def check(self) -> Sequence:
         """Refuse (InputError) a sequence with missing or unreadable files, naming them."""
-        bad = [f.name for f in {f.path: f for f in self.frames()}.values()
-               if not (f.path.is_file() and os.access(f.path, os.R_OK))]
-        if bad:
-            shown = ", ".join(bad[:5]) + (f" and {len(bad) - 5} more" if len(bad) > 5 else "")
-            raise InputError(f"{len(bad)} frame file(s) of the sequence are missing or "
-                             f"unreadable: {shown}")
+        paths = list(dict.fromkeys(f.path for f in self.frames()))
+        missing = [str(p) for p in paths if not p.is_file()]
+        unreadable = [str(p) for p in paths if p.is_file() and not os.access(p, os.R_OK)]
+        for bad, what in ((missing, "does not exist or is not a file"),
+                          (unreadable, "is not readable")):
+            if bad:
+                more = (f" (nor {len(bad) - 1} more: {', '.join(bad[1:6])}"
+                        f"{' ...' if len(bad) > 6 else ''})" if len(bad) > 1 else "")
+                raise InputError(f"frame file {bad[0]!r} {what}{more}")
         return self
 
     def select(self, first: int = 0, count: int | None = None, step: int = 1) -> Sequence:

@@ -110,11 +110,9 @@ def apply_scaling(ds, scaling: Scaling):
     U, V = scaling.velocity(ds["u"].values, ds["v"].values)
     out = ds.assign_coords(
         x_mm=("x", scaling.x_mm(ds["x"].values), {
-            "units": "mm", "long_name": "X (physical, right)",
-            "standard_name": "projection_x_coordinate"}),
+            "units": "mm", "long_name": "X (physical, right)"}),
         y_mm=("y", scaling.y_mm(ds["y"].values), {
-            "units": "mm", "long_name": f"Y (physical, {scaling.y_axis})",
-            "standard_name": "projection_y_coordinate"}),
+            "units": "mm", "long_name": f"Y (physical, {scaling.y_axis})"}),
     )
     out["U"] = (ds["u"].dims, U.astype(np.float32),
                 {"units": "m s-1", "long_name": "velocity along X"})

@@ -139,7 +139,7 @@ def test_first_count_step_keep_the_pair_index(tmp_path):
 
 def test_missing_and_unreadable_files_are_named(tmp_path):
     _write(tmp_path / "a.tif")
-    with pytest.raises(InputError, match=r"missing or unreadable: .*nothere\.tif"):
+    with pytest.raises(InputError, match=r"nothere\.tif' does not exist"):
         sequence_from_args([str(tmp_path / "a.tif"), str(tmp_path / "nothere.tif")])
     with pytest.raises(InputError, match="does not exist"):
         from_paths([str(tmp_path / "nope")])

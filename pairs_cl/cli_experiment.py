@@ -1,0 +1,389 @@
+"""The experiment side of the command line: ``piv`` on a sequence, ``export``, ``stats``.
+
+``pairs-cl piv`` takes one pair (``A B -o r.nc``, one netCDF file) or a sequence (two
+patterns, one pattern, a folder, a list file, double-frame TIFFs; ``-o run.zarr``, one
+Zarr store with a time dimension, resumable). Every output is checked before anything is
+computed (:func:`check_output`): an output that is an input is refused, a file that is not
+a pairs-cl result is replaced only with ``--force``, a missing or unwritable directory or
+an output that is a directory is said in one line, and nothing is left behind.
+
+Only light modules are imported here at import time; numpy, xarray and the engine are
+imported inside the commands.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+
+from .errors import ConfigError, InputError
+
+__all__ = ["add_piv_arguments", "cmd_piv", "register", "check_output", "check_plot_path",
+           "PLOT_SUFFIXES", "COMMAND_HELP"]
+
+#: picture formats matplotlib writes without extra packages
+PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg", ".tif", ".tiff", ".eps", ".ps",
+                 ".webp")
+
+#: the subcommands of this module, for the top-level listing
+COMMAND_HELP = {
+    "export": "write a result in another tool's format (Tecplot, PIVlab, PaIRS, VTK, "
+              "OpenPIV, CSV, netCDF)",
+    "stats": "mean, standard deviation, Reynolds stresses and valid counts of a sequence",
+}
+
+
+# -- output checks --------------------------------------------------------------------
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        if a.exists() and b.exists():
+            return os.path.samefile(a, b)
+    except OSError:
+        pass
+    return a.resolve() == b.resolve()
+
+
+def _is_our_netcdf(path: Path) -> bool:
+    try:
+        import h5py
+
+        with h5py.File(path, "r") as f:
+            title = f.attrs.get("title", b"")
+        title = title.decode() if isinstance(title, bytes) else str(title)
+        return title.startswith("pairs-cl")
+    except Exception:
+        return False
+
+
+def _writable_directory(directory: Path, what: str) -> None:
+    if not directory.exists():
+        raise InputError(f"the directory of the {what}, {str(directory)!r}, does not exist; "
+                         f"create it first")
+    if not directory.is_dir():
+        raise InputError(f"the directory of the {what}, {str(directory)!r}, is not a "
+                         f"directory")
+    probe = directory / f".pairs-cl-probe-{uuid.uuid4().hex[:8]}"
+    try:
+        fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise InputError(f"cannot write the {what} in {str(directory)!r}: "
+                         f"{exc.strerror or exc}") from None
+
+
+def check_output(path, *, inputs=(), force: bool = False, kind: str = "file",
+                 what: str = "output") -> Path:
+    """Refuse (InputError) an output that would destroy data or fail after the work.
+
+    ``kind`` is ``"file"`` (replaced only if it is a pairs-cl netCDF result, or with
+    ``force``), ``"store"`` (a pairs-cl Zarr store is resumed, or replaced with ``force``;
+    any other existing path is refused) or ``"export"`` (an existing file is replaced
+    only with ``force``). Returns the path."""
+    path = Path(path)
+    for p in inputs:
+        if p is not None and _same_file(path, Path(p)):
+            raise InputError(f"{what} {str(path)!r} is one of the inputs; choose another "
+                             f"{what} path")
+    if kind == "store":
+        from .store import is_store
+
+        if path.exists() and not is_store(path):
+            if path.is_dir():
+                raise InputError(f"{what} {str(path)!r} is a folder that is not a pairs-cl "
+                                 f"result store; choose another {what}")
+            if not force:
+                raise InputError(f"{what} {str(path)!r} exists and is not a pairs-cl result "
+                                 f"store; choose another {what}, or --force to replace it")
+    else:
+        if path.is_dir():
+            raise InputError(f"{what} {str(path)!r} is a directory; give a file name")
+        if path.exists() and not force and not (kind == "file" and _is_our_netcdf(path)):
+            raise InputError(f"{what} {str(path)!r} exists and is not a pairs-cl result; "
+                             f"choose another {what}, or --force to replace it")
+    _writable_directory(path.parent if str(path.parent) else Path("."), what)
+    return path
+
+
+def check_plot_path(path, *, inputs=(), force=False, option: str = "--plot") -> Path:
+    """:func:`check_output` for a picture, whose suffix must be one matplotlib writes."""
+    path = Path(path)
+    if path.suffix.lower() not in PLOT_SUFFIXES:
+        raise InputError(f"{option} {str(path)!r}: a picture must end in "
+                         f"{', '.join(PLOT_SUFFIXES)}")
+    return check_output(path, inputs=inputs, force=force, kind="export", what="plot")
+
+
+def _plot_atomically(ds, path: Path, title: str) -> None:
+    """Plot into a hidden temporary file beside ``path`` (with the right suffix, from
+    which matplotlib takes the format), then rename it."""
+    from .plot import plot_result
+
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        plot_result(ds, tmp, title=title)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+# -- piv ----------------------------------------------------------------------------------
+def add_piv_arguments(p: argparse.ArgumentParser) -> None:
+    """The sequence, output, scaling and plotting arguments of ``piv``."""
+    p.add_argument("inputs", nargs="+", metavar="INPUT",
+                   help="frames A and B of one pair; or two patterns for the A and B frames "
+                        "(run/*_a.tif run/*_b.tif, run/A%%04d.tif run/B%%04d.tif); or one "
+                        "pattern, a folder, a list file (.txt) or double-frame TIFFs "
+                        "(paired by --pairing)")
+    p.add_argument("-o", "--output", required=True,
+                   help="result: NAME.nc for one pair, NAME.zarr for a sequence (resumed "
+                        "when it exists)")
+    p.add_argument("--pairing", default="1-2/3-4", choices=("1-2/3-4", "1-2/2-3"),
+                   help="pairs of a single run of frames: 1-2/3-4 (default) or "
+                        "time-resolved 1-2/2-3")
+    p.add_argument("--first", type=int, default=0, help="first pair (from 0; default 0)")
+    p.add_argument("--count", type=int, default=None, help="number of pairs (default all)")
+    p.add_argument("--step", type=int, default=1, help="take every STEP-th pair (default 1)")
+    p.add_argument("--scale", metavar="PX_PER_MM[,SY]",
+                   help="image scale in px/mm (x,y if they differ): adds x_mm, y_mm, U, V "
+                        "(m/s); needs --dt")
+    p.add_argument("--dt", type=float, metavar="SECONDS",
+                   help="time between frames A and B, s (recorded; with --scale gives m/s)")
+    p.add_argument("--origin", metavar="X0,Y0", default="0,0",
+                   help="pixel position of the physical origin (default 0,0)")
+    p.add_argument("--y-axis", choices=("up", "down"), default="up",
+                   help="direction of the physical Y on the image (default up)")
+    p.add_argument("--force", action="store_true",
+                   help="replace an output that is not a pairs-cl result (or start a store "
+                        "again)")
+    p.add_argument("--plot", metavar="PNG", help="also write a picture of the (first) result")
+    p.add_argument("--daemon", metavar="CONNECTION",
+                   help="run one pair through a running daemon (its connection file)")
+    p.add_argument("--mask", metavar="IMAGE",
+                   help="binary image, non-zero where the frames are not fluid")
+    p.add_argument("--background", nargs=2, metavar=("BG_A", "BG_B"),
+                   help="background images of frames A and B to subtract "
+                        "(see 'pairs-cl background')")
+
+
+def _scaling_from_args(args):
+    if args.scale is None:
+        if args.dt is not None and not args.dt > 0:
+            raise ConfigError(f"--dt must be positive seconds; got {args.dt}")
+        return None
+    if args.dt is None:
+        raise ConfigError("--scale needs --dt (the time between frames, s) to give m/s")
+    from .units import Scaling, parse_scale
+
+    try:
+        origin = tuple(float(v) for v in args.origin.split(","))
+    except ValueError:
+        origin = ()
+    if len(origin) != 2:
+        raise ConfigError(f"--origin must be X0,Y0 in px; got {args.origin!r}")
+    return Scaling(parse_scale(args.scale), args.dt, origin, args.y_axis)
+
+
+def _progress_bar(args, total: int):
+    if args.quiet or total < 2:
+        return None, None
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, unit="pair", file=sys.stderr, dynamic_ncols=True,
+               desc="pairs-cl piv", smoothing=0.1)
+
+    def show(done, _total):
+        bar.n = done
+        bar.refresh()
+
+    return show, bar
+
+
+def cmd_piv(args, config_from_args, single_via_daemon=None) -> int:
+    """``pairs-cl piv``: one pair to .nc, or a sequence to a .zarr store."""
+    from .sequence import sequence_from_args
+
+    config = config_from_args(args)
+    scaling = _scaling_from_args(args)
+    seq = sequence_from_args(args.inputs, pairing=args.pairing, first=args.first,
+                             count=args.count, step=args.step)
+    out = Path(args.output)
+    suffix = out.suffix.lower()
+    if suffix not in (".nc", ".zarr"):
+        raise InputError(f"-o {str(out)!r}: the result is NAME.nc (one pair) or NAME.zarr "
+                         f"(a sequence)")
+    if suffix == ".nc" and len(seq) > 1:
+        raise InputError(f"{len(seq)} pairs go into a Zarr store: give -o NAME.zarr "
+                         f"(then 'pairs-cl export' writes netCDF or other formats)")
+    inputs = [f.path for f in seq.frames()] + [args.mask, getattr(args, "config", None)]
+    inputs += list(args.background or [])
+    check_output(out, inputs=inputs, force=args.force,
+                 kind="store" if suffix == ".zarr" else "file")
+    plot = None
+    if args.plot:
+        plot = check_plot_path(args.plot, inputs=inputs + [out], force=args.force)
+    if args.daemon:
+        if len(seq) > 1 or suffix != ".nc" or seq[0].a.page is not None:
+            raise InputError("--daemon takes one pair of image files with a .nc output; "
+                             "queue a sequence with 'pairs-cl submit'")
+        if scaling is not None:
+            raise InputError("--scale is not sent to a daemon yet; run without --daemon")
+        args.frame_a, args.frame_b = str(seq[0].a.path), str(seq[0].b.path)
+        return single_via_daemon(args)
+    mask = backgrounds = None
+    if args.mask:
+        from .preprocess import load_mask
+
+        mask = load_mask(args.mask)
+    if args.background:
+        from .images import read_image
+
+        backgrounds = tuple(read_image(p) for p in args.background)
+    if suffix == ".nc":
+        return _single_pair(args, seq, config, scaling, mask, backgrounds, out, plot)
+    return _sequence(args, seq, config, scaling, mask, backgrounds, out, plot)
+
+
+def _single_pair(args, seq, config, scaling, mask, backgrounds, out: Path, plot) -> int:
+    from .batch import provenance_attrs
+    from .engine import Engine
+    from .fileio import atomic_path
+    from .sequence import file_hash, read_frame
+
+    pair = seq[0]
+    a, b = read_frame(pair.a), read_frame(pair.b)
+    t0 = time.perf_counter()
+    engine = Engine(config, backend=args.backend)
+    ds = engine.process(a, b, mask=mask, backgrounds=backgrounds)
+    if scaling is not None:
+        from .units import apply_scaling
+
+        ds = apply_scaling(ds, scaling)
+    ds.attrs.update({k: v for k, v in provenance_attrs(seq, config, scaling, args.dt).items()
+                     if k not in ds.attrs or k in ("dt_s", "scaling")})
+    ds.attrs.update({"Conventions": "CF-1.10", "frame_a": pair.a.name, "frame_b": pair.b.name,
+                     "hash_a": file_hash(pair.a.path), "hash_b": file_hash(pair.b.path)})
+    with atomic_path(out) as tmp:
+        ds.to_netcdf(tmp, engine="h5netcdf")
+    if plot is not None:
+        try:
+            _plot_atomically(ds, plot, f"{pair.a.path.name} -> {pair.b.path.name}")
+        except BaseException:
+            out.unlink(missing_ok=True)  # no result behind an error exit
+            raise
+    if not args.quiet:
+        n_rep = int((ds.flags.values & 4).astype(bool).sum())
+        print(f"{ds.u.size} vectors ({n_rep} replaced) in {time.perf_counter() - t0:.2f} s "
+              f"-> {out}")
+    return 0
+
+
+def _sequence(args, seq, config, scaling, mask, backgrounds, out: Path, plot) -> int:
+    from .batch import process_sequence
+    from .store import remove_store
+
+    if args.force and out.exists():
+        remove_store(out)
+    show, bar = _progress_bar(args, len(seq))
+    try:
+        rep = process_sequence(seq, out, config=config, backend=args.backend, scaling=scaling,
+                               dt=args.dt, mask=mask, backgrounds=backgrounds, progress=show)
+    finally:
+        if bar is not None:
+            bar.close()
+    if plot is not None:
+        from .store import iter_pairs
+
+        first = next(iter_pairs(out))
+        name = Path(str(first.frame_a.values)).name
+        _plot_atomically(first, plot, f"pair {int(first.pair)}: {name}")
+    if not args.quiet:
+        rate = (f", {rep.pairs_per_second:.2f} pairs/s" if rep.written else "")
+        print(f"{rep.written} pair(s) written, {rep.skipped} already done, of {rep.total} "
+              f"in {rep.seconds:.1f} s{rate} -> {out}")
+    return 0
+
+
+# -- export and stats -------------------------------------------------------------------
+def _cmd_export(args) -> int:
+    from .export import FORMATS, _numbered, export, format_for, open_result
+
+    fmt = format_for(args.output, args.format)
+    src = Path(args.result)
+    ds = open_result(src)
+    if args.derived:
+        from .derived import add_derived
+
+        ds = add_derived(ds.load())
+    many = "t" in ds.dims and ds.sizes["t"] > 1 and fmt in ("pairs", "vtk", "openpiv")
+    targets = ([_numbered(Path(args.output), int(p), True) for p in ds["pair"].values]
+               if many else [Path(args.output)])
+    for t in targets:
+        check_output(t, inputs=[src], force=args.force, kind="export")
+    written = export(ds, args.output, fmt)
+    if not args.quiet:
+        extra = f" ({len(written)} files)" if len(written) > 1 else ""
+        print(f"{fmt} ({FORMATS[fmt][0]}){extra} -> {written[0]}")
+    return 0
+
+
+def _cmd_stats(args) -> int:
+    from .fileio import atomic_path
+    from .statistics import INVALID_FLAGS, sequence_statistics
+    from .store import is_store, iter_pairs
+
+    if not is_store(args.result):
+        raise InputError(f"{args.result!r} is not a pairs-cl result store (.zarr from "
+                         f"'pairs-cl piv' on a sequence)")
+    out = check_output(args.output, inputs=[args.result], force=args.force, kind="file")
+    if out.suffix.lower() != ".nc":
+        raise InputError(f"-o {str(out)!r}: statistics are written as NAME.nc")
+    physical = {"auto": None, "pixels": False, "physical": True}[args.units]
+    st = sequence_statistics(iter_pairs(args.result), physical=physical,
+                             invalid_flags=0 if args.all_vectors else INVALID_FLAGS)
+    st.attrs["title"] = "pairs-cl statistics of a sequence"
+    st.attrs["source_store"] = str(args.result)
+    with atomic_path(out) as tmp:
+        st.to_netcdf(tmp, engine="h5netcdf")
+    if not args.quiet:
+        print(f"statistics of {st.attrs['fields']} pairs -> {out} (RMS standard error of "
+              f"the mean after the last: {float(st.sem_rms[-1]):.3g})")
+    return 0
+
+
+def register(sub) -> None:
+    """Add ``export`` and ``stats`` to the subcommands."""
+    from .export import FORMATS
+
+    p = sub.add_parser("export", help=COMMAND_HELP["export"],
+                       description="Write a result (a .nc file or a .zarr store) in another "
+                                   "format; one file per pair for pairs, vtk and openpiv.")
+    p.add_argument("result", help="result: NAME.nc or NAME.zarr")
+    p.add_argument("--format", choices=tuple(FORMATS),
+                   help="output format (default: from the output's suffix)")
+    p.add_argument("-o", "--output", required=True, help="output file")
+    p.add_argument("--derived", action="store_true",
+                   help="add vorticity, divergence, strain, Q and swirling strength")
+    p.add_argument("--force", action="store_true", help="replace existing files")
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(func=_cmd_export)
+
+    p = sub.add_parser("stats", help=COMMAND_HELP["stats"],
+                       description="Statistics over the pairs of a store, one pair in memory "
+                                   "at a time; replaced and rejected vectors left out.")
+    p.add_argument("result", help="a sequence's store (NAME.zarr)")
+    p.add_argument("-o", "--output", required=True, help="statistics file (NAME.nc)")
+    p.add_argument("--units", choices=("auto", "pixels", "physical"), default="auto",
+                   help="px or m/s (default: m/s when the store is scaled)")
+    p.add_argument("--all-vectors", action="store_true",
+                   help="keep replaced and rejected vectors in the statistics")
+    p.add_argument("--force", action="store_true", help="replace an existing file")
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(func=_cmd_stats)
