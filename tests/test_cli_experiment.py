@@ -1,0 +1,199 @@
+"""The command line on sequences, exports and statistics, and one test per user mistake
+(exit status 2, one line on stderr, nothing written)."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import scipy.io
+import tifffile
+import xarray as xr
+
+from pairs_cl import synthetic
+from pairs_cl.cli import main
+from pairs_cl.store import open_store
+
+
+def _frames(folder, n_pairs, shape=(128, 128), shift=(1.25, -0.5)):
+    folder.mkdir(exist_ok=True)
+    for k in range(n_pairs):
+        pair = synthetic.make_pair(shape, synthetic.Uniform(*shift), seed=k)
+        tifffile.imwrite(folder / f"run{k:03d}_a.tif", pair.frame_a.astype(np.uint16))
+        tifffile.imwrite(folder / f"run{k:03d}_b.tif", pair.frame_b.astype(np.uint16))
+    return folder
+
+
+def _listing(root):
+    return sorted(str(p.relative_to(root)) for p in root.rglob("*"))
+
+
+def test_sequence_folder_to_store_resume_stats_and_export(tmp_path, capsys):
+    run = _frames(tmp_path / "run", 3)
+    out = tmp_path / "res.zarr"
+    base = ["piv", str(run), "-o", str(out), "--preset", "preview"]
+    assert main(base + ["--scale", "20", "--dt", "0.001", "--count", "2"]) == 0
+    printed = capsys.readouterr()
+    assert "2 pair(s) written, 0 already done, of 2" in printed.out
+    assert "2/2" in printed.err  # the progress bar: pairs done / total
+    ds = open_store(out)
+    assert ds.sizes["t"] == 2 and "U" in ds and ds.attrs["dt_s"] == 0.001
+    inner = ds.U.isel(x=slice(1, -1), y=slice(1, -1))
+    # 1.25 px / (20 px/mm) / 1 ms = 0.0625 m/s (preview preset, 128 px: within 5 %)
+    assert abs(float(inner.mean()) - 0.0625) < 0.003
+    # the whole folder: the 2 pairs done are skipped
+    assert main(base + ["--scale", "20", "--dt", "0.001", "-q"]) == 0
+    assert capsys.readouterr().out == ""
+    assert list(open_store(out).pair.values) == [0, 1, 2]
+    # statistics of the store
+    assert main(["stats", str(out), "-o", str(tmp_path / "st.nc"), "-q"]) == 0
+    with xr.open_dataset(tmp_path / "st.nc") as st:
+        assert st.attrs["fields"] == 3 and st.mean_U.attrs["units"] == "m s-1"
+        np.testing.assert_allclose(st.mean_U, open_store(out).U.mean("t"), rtol=1e-5)
+    # export: one PIVlab file holding the three pairs
+    assert main(["export", str(out), "-o", str(tmp_path / "r.mat"), "--format", "pivlab",
+                 "--derived", "-q"]) == 0
+    assert scipy.io.loadmat(tmp_path / "r.mat")["u_filtered"].shape == (3, 1)
+    assert main(["export", str(out), "-o", str(tmp_path / "v.vtk"), "-q"]) == 0
+    assert sorted(p.name for p in tmp_path.glob("v_*.vtk")) == [
+        "v_00000.vtk", "v_00001.vtk", "v_00002.vtk"]
+
+
+def test_one_pair_to_netcdf_with_provenance(tmp_path, capsys):
+    run = _frames(tmp_path / "run", 1)
+    a, b = run / "run000_a.tif", run / "run000_b.tif"
+    out = tmp_path / "r.nc"
+    assert main(["piv", str(a), str(b), "-o", str(out), "--preset", "preview", "--dt", "1e-3",
+                 "--plot", str(tmp_path / "r.png"), "-q"]) == 0
+    assert capsys.readouterr().out == ""
+    with xr.open_dataset(out) as ds:
+        assert ds.attrs["frame_a"] == str(a) and ds.attrs["hash_b"].startswith("sha256:")
+        assert ds.attrs["dt_s"] == 1e-3 and ds.attrs["Conventions"] == "CF-1.10"
+    assert (tmp_path / "r.png").stat().st_size > 1000
+    # our own result may be replaced without --force
+    assert main(["piv", str(a), str(b), "-o", str(out), "--preset", "preview", "-q"]) == 0
+
+
+def _mistake(tmp_path, capsys, args, words):
+    before = _listing(tmp_path)
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert words in err, err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    assert _listing(tmp_path) == before  # nothing written, nothing left behind
+    return err
+
+
+@pytest.fixture
+def pair(tmp_path):
+    run = _frames(tmp_path / "run", 1, shape=(64, 64))
+    return run / "run000_a.tif", run / "run000_b.tif"
+
+
+def test_output_equal_to_an_input_is_refused(tmp_path, capsys, pair):
+    a, b = pair
+    data = a.read_bytes()
+    _mistake(tmp_path, capsys, ["piv", str(a), str(b), "-o", str(b), "--preset", "preview"],
+             "the result is NAME.nc")
+    # an input under a .nc name
+    fake = tmp_path / "frame.nc"
+    os.link(a, fake)
+    _mistake(tmp_path, capsys, ["piv", str(fake), str(b), "-o", str(fake)],
+             "is one of the inputs")
+    assert a.read_bytes() == data
+
+
+def test_foreign_file_needs_force(tmp_path, capsys, pair):
+    a, b = pair
+    notes = tmp_path / "notes.nc"
+    notes.write_text("my notes")
+    _mistake(tmp_path, capsys, ["piv", str(a), str(b), "-o", str(notes)],
+             "is not a pairs-cl result; choose another output, or --force")
+    assert notes.read_text() == "my notes"
+    assert main(["piv", str(a), str(b), "-o", str(notes), "--preset", "preview", "--force",
+                 "-q"]) == 0
+    with xr.open_dataset(notes) as ds:
+        assert "u" in ds
+
+
+def test_output_directory_problems_are_said_before_computing(tmp_path, capsys, pair):
+    a, b = pair
+    (tmp_path / "adir.nc").mkdir()
+    _mistake(tmp_path, capsys, ["piv", str(a), str(b), "-o", str(tmp_path / "adir.nc")],
+             "is a directory")
+    _mistake(tmp_path, capsys, ["piv", str(a), str(b), "-o", str(tmp_path / "no" / "r.nc")],
+             "does not exist; create it first")
+    _mistake(tmp_path, capsys, ["piv", str(a), str(b), "-o", str(a) + "/r.nc"],
+             "is not a directory")
+    # /proc refuses new files, even to root
+    _mistake(tmp_path, capsys, ["piv", str(a), str(b), "-o", "/proc/pairs-cl-test.nc"],
+             "cannot write the output in '/proc'")
+
+
+def test_bad_plot_and_mtf_suffixes(tmp_path, capsys, pair, monkeypatch):
+    a, b = pair
+    _mistake(tmp_path, capsys, ["piv", str(a), str(b), "-o", str(tmp_path / "r.nc"),
+                                "--plot", str(tmp_path / "x.xyz")], "a picture must end in")
+    monkeypatch.chdir(tmp_path)
+    _mistake(tmp_path, capsys, ["mtf", "-o", "x.xyz"], "-o 'x.xyz': a picture must end in")
+
+
+def test_demo_size_zero(tmp_path, capsys):
+    _mistake(tmp_path, capsys, ["demo", "--size", "0", "-o", str(tmp_path / "d")],
+             "--size must be at least")
+
+
+@pytest.mark.parametrize("extra,words", [
+    (["--scale", "10"], "--scale needs --dt"),
+    (["--scale", "ten", "--dt", "1"], "--scale must be"),
+    (["--dt", "-1"], "--dt must be positive"),
+    (["--first", "5"], "--first must be in 0..0"),
+])
+def test_bad_sequence_options(tmp_path, capsys, pair, extra, words):
+    a, b = pair
+    _mistake(tmp_path, capsys, ["piv", str(a), str(b), "-o", str(tmp_path / "r.nc")] + extra,
+             words)
+
+
+def test_sequence_outputs(tmp_path, capsys):
+    run = _frames(tmp_path / "run", 2, shape=(64, 64))
+    _mistake(tmp_path, capsys, ["piv", str(run), "-o", str(tmp_path / "r.nc")],
+             "2 pairs go into a Zarr store")
+    (tmp_path / "mine.zarr").mkdir()
+    (tmp_path / "mine.zarr" / "keep.txt").write_text("x")
+    _mistake(tmp_path, capsys, ["piv", str(run), "-o", str(tmp_path / "mine.zarr")],
+             "is a folder that is not a pairs-cl result store")
+    _mistake(tmp_path, capsys, ["piv", str(run / "*_a.tif"), str(run / "*_c.tif"),
+                                "-o", str(tmp_path / "r.zarr")], "no file matches")
+
+
+def test_export_never_overwrites_without_force(tmp_path, capsys, pair):
+    a, b = pair
+    assert main(["piv", str(a), str(b), "-o", str(tmp_path / "r.nc"), "--preset", "preview",
+                 "-q"]) == 0
+    (tmp_path / "r.csv").write_text("precious")
+    _mistake(tmp_path, capsys, ["export", str(tmp_path / "r.nc"), "-o", str(tmp_path / "r.csv")],
+             "exists and is not a pairs-cl result")
+    _mistake(tmp_path, capsys, ["export", str(tmp_path / "r.nc"), "-o", str(tmp_path / "r.xyz")],
+             "cannot tell the format")
+    assert main(["export", str(tmp_path / "r.nc"), "-o", str(tmp_path / "r.csv"), "--force",
+                 "-q"]) == 0
+    assert (tmp_path / "r.csv").read_text().startswith("pair,x,y,u,v")
+
+
+def test_help_imports_nothing_heavy():
+    code = ("import sys, contextlib, io\n"
+            "from pairs_cl.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
+            "    try:\n"
+            "        main(['--help'])\n"
+            "    except SystemExit:\n"
+            "        pass\n"
+            "heavy = [m for m in ('numpy', 'scipy', 'xarray', 'pyopencl', 'pairs_cl.engine',\n"
+            "                     'matplotlib', 'zarr') if m in sys.modules]\n"
+            "print(heavy, 'export' in out.getvalue() and 'calibrate' in out.getvalue())\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "[] True"
