@@ -36,7 +36,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["ResultStore", "is_store", "open_store", "iter_pairs", "STORE_TITLE"]
+__all__ = ["ResultStore", "is_store", "open_store", "iter_pairs", "remove_store", "STORE_TITLE"]
 
 STORE_TITLE = "pairs-cl 2C PIV results of a sequence"
 _NAME_WIDTH = 1024  # characters kept of a frame path
