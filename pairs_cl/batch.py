@@ -2,8 +2,9 @@
 
 A reader thread reads (and hashes) the frames of the pairs to do into a bounded queue
 (``prefetch`` pairs ahead, so memory stays a few pairs whatever the length); the calling
-thread runs the :class:`~pairs_cl.engine.Engine` on them in order and writes each result
-into the store (:mod:`pairs_cl.store`) as soon as it is done. The store is resumable: a
+thread runs the :class:`~pairs_cl.engine.Engine` on them in order; a writer thread writes
+each result into the store (:mod:`pairs_cl.store`) as soon as it is done, while the
+engine computes the next (a queue of one result). The store is resumable: a
 re-run with the same configuration skips the pairs already written.
 
 A frame that cannot be read stops the run with an InputError naming it; the pairs before
@@ -86,6 +87,54 @@ def _reader(pairs, out: queue.Queue, stop: threading.Event, hashes: bool):
     out.put(_END)
 
 
+class _Writer:
+    """Writes results into the store from its own thread, one pair behind the engine
+    (a queue of one: a crash loses at most the pair being written and the one computed)."""
+
+    def __init__(self, store, skipped: int, total: int, progress):
+        self.store, self.skipped, self.total, self.progress = store, skipped, total, progress
+        self.written = 0
+        self.error: BaseException | None = None
+        self._q: queue.Queue = queue.Queue(maxsize=1)
+        self._thread = threading.Thread(target=self._run, name="pairs-cl-writer", daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        while True:
+            item = self._q.get()
+            if item is _END:
+                return
+            if self.error is not None:
+                continue  # drain after a failure
+            pair, ds, h = item
+            try:
+                self.store.write(pair, ds, h)
+            except BaseException as exc:
+                self.error = exc
+                continue
+            self.written += 1
+            if self.progress is not None:
+                self.progress(self.skipped + self.written, self.total)
+
+    def _raise(self):
+        if self.error is not None:
+            raise self.error
+
+    def put(self, pair, ds, h):
+        self._raise()
+        self._q.put((pair, ds, h))
+
+    def finish(self):
+        """Wait for the pairs queued; raise the error of a failed write."""
+        self.close()
+        self._raise()
+
+    def close(self):
+        if self._thread.is_alive():
+            self._q.put(_END)
+            self._thread.join()
+
+
 def process_sequence(sequence, output, *, config, engine=None, backend: str = "opencl",
                      scaling=None, dt: float | None = None, mask=None, backgrounds=None,
                      progress: Callable[[int, int], None] | None = None, cancel=None,
@@ -130,8 +179,8 @@ def process_sequence(sequence, output, *, config, engine=None, backend: str = "o
     stop = threading.Event()
     reader = threading.Thread(target=_reader, args=(todo, q, stop, hashes),
                               name="pairs-cl-reader", daemon=True)
+    writer = _Writer(store, skipped, total, progress)
     reader.start()
-    written = 0
     compute = 0.0
     try:
         while True:
@@ -141,7 +190,8 @@ def process_sequence(sequence, output, *, config, engine=None, backend: str = "o
             if isinstance(item, BaseException):
                 raise item
             if cancel is not None and cancel.is_set():
-                raise CancelledError(f"cancelled after {written} pair(s); re-run to resume")
+                raise CancelledError(f"cancelled after {writer.written} pair(s); re-run to "
+                                     f"resume")
             pair, a, b, h = item
             c0 = time.perf_counter()
             ds = engine.process(a, b, mask=mask, backgrounds=backgrounds, cancel=cancel)
@@ -151,16 +201,16 @@ def process_sequence(sequence, output, *, config, engine=None, backend: str = "o
                 from .units import apply_scaling
 
                 ds = apply_scaling(ds, scaling)
-            store.write(pair, ds, h)
-            written += 1
-            if progress is not None:
-                progress(skipped + written, total)
+            writer.put(pair, ds, h)
+        writer.finish()
     finally:
         stop.set()
+        writer.close()
         while reader.is_alive():  # unblock a reader waiting on a full queue
             try:
                 q.get_nowait()
             except queue.Empty:
                 reader.join(0.05)
+    written = writer.written
     return SequenceReport(Path(output), written, skipped, total, time.perf_counter() - t0,
                           compute)

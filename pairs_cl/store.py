@@ -119,7 +119,12 @@ class ResultStore:
                 self._slot[index] = n0 + k
             zarr.consolidate_metadata(self.path, zarr_format=2)
             root = zarr.open_group(self.path, mode="r+", zarr_format=2, use_consolidated=False)
+        self._use(root)
+
+    def _use(self, root) -> None:
         self._root = root
+        # the array handles, opened once (each look-up reads metadata from disk)
+        self._arrays = {name: root[name] for name in root.array_keys()}
 
     def todo(self) -> list:
         """The pairs of this run not yet in the store."""
@@ -144,7 +149,7 @@ class ResultStore:
             except BaseException:  # a folder: atomic_path removes only files
                 shutil.rmtree(tmp, ignore_errors=True)
                 raise
-        self._root = zarr.open_group(self.path, mode="r+", zarr_format=2, use_consolidated=False)
+        self._use(zarr.open_group(self.path, mode="r+", zarr_format=2, use_consolidated=False))
         self._slot = {p.index: k for k, p in enumerate(self.pairs)}
 
     def _skeleton(self, tmp, ds, n, ny, nx):
@@ -206,23 +211,22 @@ class ResultStore:
         """Write the result ``ds`` of ``pair`` into its slot; ``done`` last."""
         if self._root is None:
             self._create(ds)
-        root = self._root
+        arrays = self._arrays
         k = self._slot[pair.index]
-        shape = root["u"].shape[1:]
+        shape = arrays["u"].shape[1:]
         if (ds.sizes["y"], ds.sizes["x"]) != shape:
             raise InputError(f"pair {pair.index} ({pair.a.name}) gives a {ds.sizes['y']}x"
                              f"{ds.sizes['x']} grid, the store's is {shape[0]}x{shape[1]}: "
                              f"every frame of a sequence needs the same size")
-        for name in root.array_keys():
-            arr = root[name]
+        for name, arr in arrays.items():
             if name in ds.data_vars and arr.ndim == 3:
                 arr[k] = ds[name].values.astype(arr.dtype)
-        root["frame_a"][k] = pair.a.name[:_NAME_WIDTH]
-        root["frame_b"][k] = pair.b.name[:_NAME_WIDTH]
-        root["hash_a"][k] = hashes[0]
-        root["hash_b"][k] = hashes[1]
-        root["seconds"][k] = float(ds.attrs.get("seconds", np.nan))
-        root["done"][k] = 1
+        arrays["frame_a"][k] = pair.a.name[:_NAME_WIDTH]
+        arrays["frame_b"][k] = pair.b.name[:_NAME_WIDTH]
+        arrays["hash_a"][k] = hashes[0]
+        arrays["hash_b"][k] = hashes[1]
+        arrays["seconds"][k] = float(ds.attrs.get("seconds", np.nan))
+        arrays["done"][k] = 1  # last: the pair is complete
         self._done.add(pair.index)
 
 
