@@ -109,6 +109,8 @@ def _cmd_background(args) -> int:
 
     image, report = background(args.frames, kind=args.kind)
     tifffile.imwrite(args.output, image.astype(np.float32))
+    if getattr(args, "quiet", False):
+        return 0
     print(f"{report.n_used} of {report.n_frames} frames used "
           f"({len(report.rejected)} rejected as dark or empty) -> {args.output}")
     return 0
@@ -233,6 +235,7 @@ def build_parser(command: str | None = "*") -> argparse.ArgumentParser:
         p.add_argument("-o", "--output", required=True,
                        help="background image (.tif, float32)")
         p.add_argument("--kind", choices=("min", "mean"), default="min")
+        p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
         p.set_defaults(func=_cmd_background)
 
     if wanted("demo"):
