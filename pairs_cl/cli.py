@@ -105,10 +105,17 @@ def _cmd_background(args) -> int:
     import numpy as np
     import tifffile
 
+    from .cli_experiment import check_output
+    from .fileio import atomic_path
     from .preprocess import background
 
+    out = check_output(args.output, inputs=args.frames, force=args.force, kind="export")
+    if out.suffix.lower() not in (".tif", ".tiff"):
+        raise InputError(f"-o {str(out)!r}: the background is written as a .tif (float32)")
     image, report = background(args.frames, kind=args.kind)
-    tifffile.imwrite(args.output, image.astype(np.float32))
+    with atomic_path(out) as tmp:
+        with open(tmp, "wb") as fh:
+            tifffile.imwrite(fh, image.astype(np.float32))
     if getattr(args, "quiet", False):
         return 0
     print(f"{report.n_used} of {report.n_frames} frames used "
@@ -235,6 +242,7 @@ def build_parser(command: str | None = "*") -> argparse.ArgumentParser:
         p.add_argument("-o", "--output", required=True,
                        help="background image (.tif, float32)")
         p.add_argument("--kind", choices=("min", "mean"), default="min")
+        p.add_argument("--force", action="store_true", help="replace an existing file")
         p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
         p.set_defaults(func=_cmd_background)
 

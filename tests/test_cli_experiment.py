@@ -197,3 +197,17 @@ def test_help_imports_nothing_heavy():
                          timeout=60)
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == "[] True"
+
+
+def test_background_output_checked(tmp_path, capsys, pair):
+    a, b = pair
+    _mistake(tmp_path, capsys, ["background", str(a), str(b), "-o", str(a)],
+             "is one of the inputs")
+    _mistake(tmp_path, capsys, ["background", str(a), str(b), "-o", str(tmp_path / "bg.png")],
+             "written as a .tif")
+    assert main(["background", str(a), str(b), "-o", str(tmp_path / "bg.tif"), "-q"]) == 0
+    assert capsys.readouterr().out == ""
+    np.testing.assert_array_equal(tifffile.imread(tmp_path / "bg.tif"),
+                                  np.minimum(tifffile.imread(a), tifffile.imread(b)))
+    _mistake(tmp_path, capsys, ["background", str(a), str(b), "-o", str(tmp_path / "bg.tif")],
+             "--force to replace it")
