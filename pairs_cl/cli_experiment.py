@@ -166,6 +166,9 @@ def add_piv_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plot", metavar="PNG", help="also write a picture of the (first) result")
     p.add_argument("--daemon", metavar="CONNECTION",
                    help="run one pair through a running daemon (its connection file)")
+    p.add_argument("--dask", metavar="SCHEDULER",
+                   help="run a sequence on a Dask cluster: its scheduler address "
+                        "(tcp://host:8786), or local:N for N worker processes here")
     p.add_argument("--mask", metavar="IMAGE",
                    help="binary image, non-zero where the frames are not fluid")
     p.add_argument("--background", nargs=2, metavar=("BG_A", "BG_B"),
@@ -293,8 +296,12 @@ def _sequence(args, seq, config, scaling, mask, backgrounds, out: Path, plot) ->
         remove_store(out)
     show, bar = _progress_bar(args, len(seq))
     try:
-        rep = process_sequence(seq, out, config=config, backend=args.backend, scaling=scaling,
-                               dt=args.dt, mask=mask, backgrounds=backgrounds, progress=show)
+        if getattr(args, "dask", None):
+            rep = _on_dask(args, seq, config, scaling, mask, backgrounds, out, show)
+        else:
+            rep = process_sequence(seq, out, config=config, backend=args.backend,
+                                   scaling=scaling, dt=args.dt, mask=mask,
+                                   backgrounds=backgrounds, progress=show)
     finally:
         if bar is not None:
             bar.close()
@@ -309,6 +316,45 @@ def _sequence(args, seq, config, scaling, mask, backgrounds, out: Path, plot) ->
         print(f"{rep.written} pair(s) written, {rep.skipped} already done, of {rep.total} "
               f"in {rep.seconds:.1f} s{rate} -> {out}")
     return 0
+
+
+def _on_dask(args, seq, config, scaling, mask, backgrounds, out, show):
+    if mask is not None or backgrounds is not None:
+        raise InputError("--mask and --background are not sent to Dask workers yet; run "
+                         "without --dask")
+    try:
+        from distributed import Client, LocalCluster
+
+        from .distributed import process_sequence_distributed
+    except ImportError:
+        raise InputError("--dask needs the 'distributed' package: pip install "
+                         "'pairs-cl[distributed]'") from None
+    import logging
+
+    if not getattr(args, "verbose", False):  # distributed logs at INFO by its own config
+        logging.getLogger("distributed").setLevel(logging.WARNING)
+    address = args.dask
+    cluster = None
+    if address.startswith("local:"):
+        try:
+            n = int(address.split(":", 1)[1])
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise InputError(f"--dask local:N needs N >= 1 workers; got {address!r}")
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address=None, silence_logs=40)
+        address = cluster
+    try:
+        with Client(address, timeout=10) as client:
+            return process_sequence_distributed(seq, out, config=config, client=client,
+                                                backend=args.backend, scaling=scaling,
+                                                dt=args.dt, progress=show)
+    except OSError as exc:
+        raise InputError(f"cannot reach the Dask scheduler {args.dask!r}: {exc}") from None
+    finally:
+        if cluster is not None:
+            cluster.close()
 
 
 # -- export and stats -------------------------------------------------------------------

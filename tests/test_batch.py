@@ -145,4 +145,5 @@ def test_unreadable_frame_named_and_earlier_pairs_kept(tmp_path):
     with pytest.raises(InputError, match=r"f004\.tif"):
         process_sequence(seq, out, config=pairs_cl.preset("preview"), engine=FakeEngine())
     assert list(open_store(out).pair.values) == [0, 1]
-    assert threading.active_count() < 10  # the reader thread ended
+    # the reader and writer threads ended
+    assert not [t for t in threading.enumerate() if t.name.startswith("pairs-cl-")]

@@ -1,0 +1,167 @@
+"""A sequence on a Dask distributed cluster: pairs are tasks, workers write the store.
+
+Each worker holds one warm engine (its own OpenCL context, made at its first pair and
+kept by a worker plugin), reads its pairs' frames itself and writes each result into the
+shared Zarr store (:mod:`pairs_cl.store`: a chunk per pair, so workers never write the
+same file; ``done`` last). The client only creates the store (from the first pair's
+result, so that the grid is the engine's) and waits. A killed worker loses nothing:
+Dask runs its unfinished pairs again elsewhere, and a pair it left half-written has
+``done = 0`` and is written again, whole, into the same slot; no pair is written twice
+into two places. A re-run skips the pairs done.
+
+The store must be on a file system all workers and the client see (NFS, Lustre...);
+``dask.distributed.Client("tcp://scheduler:8786")`` points it at a real cluster.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from distributed import WorkerPlugin
+
+__all__ = ["EnginePlugin", "process_sequence_distributed", "PLUGIN_NAME"]
+
+PLUGIN_NAME = "pairs-cl-engine"
+
+
+class EnginePlugin(WorkerPlugin):
+    """Worker plugin holding one engine and the open stores of a worker.
+
+    Parameters
+    ----------
+    config_json : str
+        The configuration (``PIVConfig.to_json()``).
+    backend : str
+        Engine backend.
+    engine_factory : callable, optional
+        ``engine_factory(config, backend)`` returning an object with ``process(a, b,
+        ...)``; default :class:`pairs_cl.engine.Engine`.
+    """
+
+    name = PLUGIN_NAME
+
+    def __init__(self, config_json: str, backend: str = "opencl", engine_factory=None):
+        self.config_json = config_json
+        self.backend = backend
+        self.engine_factory = engine_factory
+        self.engine = None
+        self.stores: dict = {}
+
+    def setup(self, worker=None):  # the engine is made at the first pair: setup stays quick
+        self.engine = None
+        self.stores = {}
+
+    def teardown(self, worker=None):
+        self.engine = None
+        self.stores = {}
+
+    def get_engine(self):
+        if self.engine is None:
+            import json
+
+            from .config import PIVConfig
+
+            config = PIVConfig.from_dict(json.loads(self.config_json))
+            if self.engine_factory is not None:
+                self.engine = self.engine_factory(config, self.backend)
+            else:
+                from .engine import Engine
+
+                self.engine = Engine(config, backend=self.backend)
+        return self.engine
+
+    def get_store(self, path: str, pairs, attrs: dict):
+        from .store import ResultStore
+
+        if path not in self.stores:
+            self.stores[path] = ResultStore(path, pairs, attrs)
+        return self.stores[path]
+
+
+def _compute(plugin, pair, scaling_json: str, hashes: bool):
+    from .sequence import file_hash, read_frame
+
+    engine = plugin.get_engine()
+    a, b = read_frame(pair.a), read_frame(pair.b)
+    h = (file_hash(pair.a.path), file_hash(pair.b.path)) if hashes else ("", "")
+    ds = engine.process(a, b)
+    if scaling_json:
+        from .units import Scaling, apply_scaling
+
+        ds = apply_scaling(ds, Scaling.from_json(scaling_json))
+    return ds, h
+
+
+def _first_pair(pair, scaling_json: str, hashes: bool):
+    """Task: the result of a pair, returned to the client (which creates the store)."""
+    from distributed import get_worker
+
+    plugin = get_worker().plugins[PLUGIN_NAME]
+    return _compute(plugin, pair, scaling_json, hashes)
+
+
+def _pair_task(pair, path: str, all_pairs, attrs: dict, scaling_json: str, hashes: bool):
+    """Task: process a pair and write it into the store; returns (pair index, seconds)."""
+    from distributed import get_worker
+
+    plugin = get_worker().plugins[PLUGIN_NAME]
+    t0 = time.perf_counter()
+    ds, h = _compute(plugin, pair, scaling_json, hashes)
+    plugin.get_store(path, all_pairs, attrs).write(pair, ds, h)
+    return pair.index, time.perf_counter() - t0
+
+
+def process_sequence_distributed(sequence, output, *, config, client, backend: str = "opencl",
+                                 scaling=None, dt: float | None = None, hashes: bool = True,
+                                 progress=None, retries: int = 2, engine_factory=None,
+                                 timeout: float | None = None):
+    """:func:`pairs_cl.batch.process_sequence` on the workers of a ``distributed.Client``.
+
+    The pairs are tasks (each retried ``retries`` times on an error; a worker's death
+    re-runs its pairs elsewhere); ``progress(done, total)`` after each pair; ``timeout``
+    (s) bounds the wait for all of them. Returns a :class:`pairs_cl.batch.SequenceReport`.
+    """
+    from distributed import as_completed
+
+    from .batch import SequenceReport, provenance_attrs
+    from .store import ResultStore
+
+    t0 = time.perf_counter()
+    attrs = provenance_attrs(sequence, config, scaling, dt)
+    store = ResultStore(output, sequence.pairs, attrs)
+    todo = store.todo()
+    skipped = len(sequence) - len(todo)
+    total = len(sequence)
+    if progress is not None:
+        progress(skipped, total)
+    if not todo:
+        return SequenceReport(Path(output), 0, skipped, total, time.perf_counter() - t0, 0.0)
+    client.register_plugin(EnginePlugin(config.to_json(), backend, engine_factory),
+                           name=PLUGIN_NAME)
+    scaling_json = scaling.to_json() if scaling is not None else ""
+    written = 0
+    compute = 0.0
+    if not Path(output).exists():  # the first result makes the store (the engine's grid)
+        ds, h = client.submit(_first_pair, todo[0], scaling_json, hashes, pure=False,
+                              retries=retries).result(timeout=timeout)
+        store.write(todo[0], ds, h)
+        written += 1
+        todo = todo[1:]
+        if progress is not None:
+            progress(skipped + written, total)
+    pairs = list(sequence.pairs)
+    futures = [client.submit(_pair_task, p, str(output), pairs, attrs, scaling_json, hashes,
+                             pure=False, retries=retries) for p in todo]
+    try:
+        for fut in as_completed(futures, timeout=timeout):
+            _, seconds = fut.result()
+            written += 1
+            compute += seconds
+            if progress is not None:
+                progress(skipped + written, total)
+    except BaseException:
+        client.cancel(futures)
+        raise
+    return SequenceReport(Path(output), written, skipped, total, time.perf_counter() - t0,
+                          compute)

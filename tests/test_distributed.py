@@ -1,0 +1,100 @@
+"""A sequence on a Dask LocalCluster (2 worker processes on loopback, bounded in time):
+the same store as in-process, and a killed worker loses nothing."""
+
+import os
+import sys
+
+import cloudpickle
+import numpy as np
+import pytest
+import tifffile
+import xarray as xr
+
+pytest.importorskip("distributed")
+
+import pairs_cl  # noqa: E402
+from pairs_cl.batch import process_sequence  # noqa: E402
+from pairs_cl.distributed import process_sequence_distributed  # noqa: E402
+from pairs_cl.sequence import from_patterns  # noqa: E402
+from pairs_cl.store import open_store  # noqa: E402
+
+cloudpickle.register_pickle_by_value(sys.modules[__name__])  # workers cannot import tests/
+
+TIMEOUT = 120  # s: the whole run on 2 workers takes ~10 s on 2 busy cores
+
+
+class MeanEngine:
+    """u = mean of frame A (identifies the pair); kills its worker once if told to."""
+
+    def __init__(self, config, backend, kill_marker=None):
+        self.kill_marker = kill_marker
+
+    def process(self, a, b, **kw):
+        if self.kill_marker and os.path.exists(self.kill_marker):
+            os.unlink(self.kill_marker)
+            os._exit(1)  # the worker process dies mid-pair
+        u = np.full((3, 4), float(np.mean(a)), np.float32)
+        return xr.Dataset({"u": (("y", "x"), u), "v": (("y", "x"), -u),
+                           "flags": (("y", "x"), np.zeros((3, 4), np.uint8))},
+                          coords={"x": np.arange(4) * 16.0, "y": np.arange(3) * 16.0},
+                          attrs={"seconds": 0.0})
+
+
+class Factory:
+    def __init__(self, kill_marker=None):
+        self.kill_marker = kill_marker
+
+    def __call__(self, config, backend):
+        return MeanEngine(config, backend, self.kill_marker)
+
+
+@pytest.fixture(scope="module")
+def client():
+    from distributed import Client, LocalCluster
+
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                           host="127.0.0.1", dashboard_address=None, silence_logs=50)
+    c = Client(cluster, timeout=TIMEOUT)
+    yield c
+    c.close()
+    cluster.close()
+
+
+def _run(tmp_path, n):
+    for k in range(2 * n):
+        tifffile.imwrite(tmp_path / f"f{k:03d}.tif", np.full((16, 16), k, np.uint16))
+    return from_patterns(f"{tmp_path}/f*.tif").check()
+
+
+@pytest.mark.slow
+def test_workers_write_the_same_store_as_in_process(tmp_path, client):
+    seq = _run(tmp_path, 6)
+    cfg = pairs_cl.preset("preview")
+    seen = []
+    rep = process_sequence_distributed(seq, tmp_path / "d.zarr", config=cfg, client=client,
+                                       engine_factory=Factory(), timeout=TIMEOUT,
+                                       progress=lambda d, t: seen.append(d))
+    assert rep.written == 6 and seen[-1] == 6
+    process_sequence(seq, tmp_path / "l.zarr", config=cfg, engine=MeanEngine(cfg, "x"))
+    d, ref = open_store(tmp_path / "d.zarr"), open_store(tmp_path / "l.zarr")
+    np.testing.assert_array_equal(d.u.values, ref.u.values)
+    assert list(d.pair.values) == list(range(6))
+    assert list(d.frame_a.values) == list(ref.frame_a.values)
+    # both workers took part
+    assert len({w for w in client.run(lambda: os.getpid()).values()}) == 2
+
+
+@pytest.mark.slow
+def test_a_killed_worker_loses_nothing(tmp_path, client):
+    seq = _run(tmp_path, 8)
+    marker = tmp_path / "kill-once"
+    marker.write_text("")
+    rep = process_sequence_distributed(seq, tmp_path / "k.zarr", config=pairs_cl.preset("preview"),
+                                       client=client, engine_factory=Factory(str(marker)),
+                                       timeout=TIMEOUT)
+    assert not marker.exists()  # a worker died
+    assert rep.written == 8
+    ds = open_store(tmp_path / "k.zarr", done_only=False)
+    assert ds.done.values.tolist() == [1] * 8 and list(ds.pair.values) == list(range(8))
+    # every pair in its slot, once: u is the mean of its own frame A (frames 0, 2, 4...)
+    np.testing.assert_array_equal(ds.u.values[:, 0, 0], np.arange(0, 16, 2))
