@@ -213,6 +213,14 @@ def _pair_run(frames: list[Frame], pairing: str, source: str) -> Sequence:
     return Sequence(tuple(pairs), source, len(pairs))
 
 
+def _refuse_time_resolved(pairing: str, source: str) -> None:
+    """Time-resolved pairing applies to a run of frames, not to given A/B pairs."""
+    if pairing == "1-2/2-3":
+        raise InputError(f"{source} gives A and B frames in pairs; the time-resolved pairing "
+                         f"1-2/2-3 applies to a single run of frames (give one pattern, or "
+                         f"leave --pairing out)")
+
+
 def _check_gaps(found: dict, source: str) -> None:
     keys = [k for k in found if isinstance(k, int)]
     if len(keys) == len(found) and len(keys) > 1:
@@ -233,6 +241,7 @@ def from_patterns(pattern_a: str, pattern_b: str | None = None, *,
     if pattern_b is None:
         _check_gaps(found_a, str(pattern_a))
         return _pair_run(_run_frames(list(found_a.values())), pairing, str(pattern_a))
+    _refuse_time_resolved(pairing, f"{pattern_a} + {pattern_b}")
     found_b = _expand(str(pattern_b))
     if not found_b:
         raise InputError(f"no file matches {str(pattern_b)!r}")
@@ -276,6 +285,7 @@ def from_folder(folder, *, pairing: str = "1-2/3-4") -> Sequence:
         if lonely:
             raise InputError(f"folder {str(folder)!r}: frame(s) without a partner: "
                              f"{', '.join(lonely[:5])}")
+        _refuse_time_resolved(pairing, f"folder {str(folder)!r} (A/B named pairs)")
         keys = sorted(complete, key=lambda k: _natural_key(k[0]))
         pairs = tuple(Pair(i, Frame(complete[k]["a"]), Frame(complete[k]["b"]))
                       for i, k in enumerate(keys))
@@ -291,6 +301,7 @@ def from_folder(folder, *, pairing: str = "1-2/3-4") -> Sequence:
         return _pair_run(_run_frames(list(found.values())), pairing, f"{folder} (numbered run)")
     pages = [_pages(p) for p in files]
     if all(n == 2 for n in pages):
+        _refuse_time_resolved(pairing, f"folder {str(folder)!r} (double-frame TIFFs)")
         pairs = tuple(Pair(i, Frame(p, 0), Frame(p, 1)) for i, p in enumerate(files))
         return Sequence(pairs, f"{folder} (double-frame TIFFs)", len(pairs))
     return _pair_run(_run_frames(files), pairing, f"{folder} (sorted files)")
@@ -319,6 +330,7 @@ def from_list(list_file, *, pairing: str = "1-2/3-4") -> Sequence:
         raise InputError(f"list file {str(list_file)!r} names no frames")
     widths = {len(r) for r in rows}
     if widths == {2}:
+        _refuse_time_resolved(pairing, f"list file {str(list_file)!r}")
         pairs = tuple(Pair(i, Frame(a), Frame(b)) for i, (a, b) in enumerate(rows))
         return Sequence(pairs, str(list_file), len(pairs))
     if widths == {1}:

@@ -156,3 +156,14 @@ def test_file_hash_follows_the_content(tmp_path):
     c = _write(tmp_path / "c.tif", 2)
     assert file_hash(a) == file_hash(b) != file_hash(c)
     assert file_hash(a).startswith("sha256:") and len(file_hash(a)) == 7 + 64
+
+
+def test_time_resolved_pairing_of_given_pairs_is_refused(tmp_path):
+    for n in (1, 2):
+        _write(tmp_path / f"r{n}_a.tif")
+        _write(tmp_path / f"r{n}_b.tif")
+    with pytest.raises(InputError, match="time-resolved pairing 1-2/2-3 applies to a single run"):
+        from_patterns(f"{tmp_path}/r*_a.tif", f"{tmp_path}/r*_b.tif", pairing="1-2/2-3")
+    with pytest.raises(InputError, match="time-resolved pairing"):
+        from_folder(tmp_path, pairing="1-2/2-3")
+    assert len(from_folder(tmp_path)) == 2
