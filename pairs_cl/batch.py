@@ -151,8 +151,8 @@ def process_sequence(sequence, output, *, config, engine=None, backend: str = "o
         The method.
     engine : Engine, optional
         A warm engine with ``config`` (default: a new one on ``backend``).
-    scaling : pairs_cl.units.Scaling, optional
-        Adds ``x_mm``, ``y_mm``, ``U``, ``V`` to each result.
+    scaling : pairs_cl.units.Scaling or pairs_cl.units.PlaneCalibration, optional
+        Adds physical coordinates and ``U``, ``V`` (m/s) to each result.
     progress : callable, optional
         ``progress(done, total)`` after each pair (``done`` counts the skipped ones).
     cancel : threading.Event, optional
@@ -198,9 +198,7 @@ def process_sequence(sequence, output, *, config, engine=None, backend: str = "o
             compute += time.perf_counter() - c0
             del a, b
             if scaling is not None:
-                from .units import apply_scaling
-
-                ds = apply_scaling(ds, scaling)
+                ds = scaling.apply(ds)
             writer.put(pair, ds, h)
         writer.finish()
     finally:

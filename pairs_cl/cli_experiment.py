@@ -160,6 +160,11 @@ def add_piv_arguments(p: argparse.ArgumentParser) -> None:
                    help="pixel position of the physical origin (default 0,0)")
     p.add_argument("--y-axis", choices=("up", "down"), default="up",
                    help="direction of the physical Y on the image (default up)")
+    p.add_argument("--calibration", metavar="CAMERA.json",
+                   help="a calvi camera model (pairs-cl calibrate): maps the grid to the "
+                        "target plane, adds X_mm, Y_mm, U, V (m/s); needs --dt")
+    p.add_argument("--plane-z", type=float, default=0.0, metavar="MM",
+                   help="Z of the light sheet on the target's axes (default 0)")
     p.add_argument("--force", action="store_true",
                    help="replace an output that is not a pairs-cl result (or start a store "
                         "again)")
@@ -176,7 +181,30 @@ def add_piv_arguments(p: argparse.ArgumentParser) -> None:
                         "(see 'pairs-cl background')")
 
 
+def _calibration_from_args(args):
+    if args.scale is not None:
+        raise ConfigError("give --scale or --calibration, not both")
+    if args.dt is None:
+        raise ConfigError("--calibration needs --dt (the time between frames, s) to give m/s")
+    from . import calvi
+    from .units import PlaneCalibration
+
+    try:
+        model = calvi.load(args.calibration)
+    except OSError as exc:
+        raise InputError(f"cannot read calibration {args.calibration!r}: "
+                         f"{exc.strerror or exc}") from None
+    except Exception as exc:  # calvi's own errors say what is wrong with the file
+        raise InputError(f"calibration {args.calibration!r}: {exc}") from None
+    if isinstance(model, tuple):
+        raise InputError(f"calibration {args.calibration!r} holds {len(model)} cameras; the "
+                         f"planar mapping takes one")
+    return PlaneCalibration(model, args.dt, args.plane_z)
+
+
 def _scaling_from_args(args):
+    if getattr(args, "calibration", None):
+        return _calibration_from_args(args)
     if args.scale is None:
         if args.dt is not None and not args.dt > 0:
             raise ConfigError(f"--dt must be positive seconds; got {args.dt}")
@@ -266,9 +294,7 @@ def _single_pair(args, seq, config, scaling, mask, backgrounds, out: Path, plot)
     engine = Engine(config, backend=args.backend)
     ds = engine.process(a, b, mask=mask, backgrounds=backgrounds)
     if scaling is not None:
-        from .units import apply_scaling
-
-        ds = apply_scaling(ds, scaling)
+        ds = scaling.apply(ds)
     ds.attrs.update({k: v for k, v in provenance_attrs(seq, config, scaling, args.dt).items()
                      if k not in ds.attrs or k in ("dt_s", "scaling")})
     ds.attrs.update({"Conventions": "CF-1.10", "frame_a": pair.a.name, "frame_b": pair.b.name,

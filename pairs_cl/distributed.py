@@ -87,9 +87,9 @@ def _compute(plugin, pair, scaling_json: str, hashes: bool):
     h = (file_hash(pair.a.path), file_hash(pair.b.path)) if hashes else ("", "")
     ds = engine.process(a, b)
     if scaling_json:
-        from .units import Scaling, apply_scaling
+        from .units import from_json
 
-        ds = apply_scaling(ds, Scaling.from_json(scaling_json))
+        ds = from_json(scaling_json).apply(ds)
     return ds, h
 
 

@@ -32,8 +32,9 @@ Formats (``pairs-cl export RESULT --format F -o OUT``):
 ``netcdf``
     One netCDF-4 file (h5netcdf) of the whole dataset.
 
-With a scaling (results with ``U``, ``V``), tecplot, vtk, openpiv and csv also carry the
-physical coordinates and velocities; pivlab writes metres and m/s (``calxy`` etc. say so).
+With a scaling or a plane calibration (results with ``U``, ``V``), tecplot and csv also
+carry the physical coordinates (columns ``X_mm``, ``Y_mm``) and velocities, vtk and openpiv
+are written in mm and m/s, pivlab in metres and m/s (``units`` says so).
 Every file is written atomically (:mod:`pairs_cl.fileio`).
 """
 
@@ -134,19 +135,29 @@ def _grid(f):
     return xx, yy
 
 
+def _physical_grid(f):
+    """(X, Y) in mm on the grid (from a scaling's x_mm, y_mm or a plane calibration's
+    X_mm, Y_mm), or None for pixel results."""
+    if "x_mm" in f.coords and "y_mm" in f.coords:
+        return np.meshgrid(f["x_mm"].values, f["y_mm"].values)
+    if "X_mm" in f.coords and "Y_mm" in f.coords:
+        return f["X_mm"].values, f["Y_mm"].values
+    return None
+
+
 def _tecplot(ds, path: Path) -> list[Path]:
     out = io.StringIO()
-    names = _scalars(next(_fields(ds))[1])
-    phys = "x_mm" in ds.coords
-    cols = ["x", "y"] + (["x_mm", "y_mm"] if phys else []) + names
+    first = next(_fields(ds))[1]
+    names = _scalars(first)
+    phys = _physical_grid(first) is not None
+    cols = ["x", "y"] + (["X_mm", "Y_mm"] if phys else []) + names
     out.write('TITLE = "pairs-cl PIV result"\n')
     out.write("VARIABLES = " + " ".join(f'"{c}"' for c in cols) + "\n")
     for pair, f in _fields(ds):
         xx, yy = _grid(f)
         data = [xx, yy]
         if phys:
-            xm, ym = np.meshgrid(f["x_mm"].values, f["y_mm"].values)
-            data += [xm, ym]
+            data += list(_physical_grid(f))
         data += [f[n].values.astype(np.float64) for n in names]
         ny, nx = xx.shape
         out.write(f'ZONE T="pair {pair}", I={nx}, J={ny}, F=POINT, SOLUTIONTIME={pair}\n')
@@ -164,14 +175,14 @@ def _typevector(flags):
 def _pivlab(ds, path: Path) -> list[Path]:
     import scipy.io
 
-    phys = "U" in ds
     frames = list(_fields(ds))
+    phys = "U" in ds and _physical_grid(frames[0][1]) is not None
     keys = ["x", "y", "u_original", "v_original", "typevector_original", "u_filtered",
             "v_filtered", "typevector_filtered", "u_smoothed", "v_smoothed"]
     cells = {k: [] for k in keys}
     for _, f in frames:
         if phys:
-            xx, yy = np.meshgrid(f["x_mm"].values * 1e-3, f["y_mm"].values * 1e-3)
+            xx, yy = (g * 1e-3 for g in _physical_grid(f))
             u, v = f["U"].values.astype(np.float64), f["V"].values.astype(np.float64)
         else:
             xx, yy = _grid(f)
@@ -239,10 +250,8 @@ def _vtk(ds, path: Path) -> list[Path]:
     frames = list(_fields(ds))
     written = []
     for pair, f in frames:
-        phys = "x_mm" in f.coords
-        x = f["x_mm"].values if phys else f["x"].values
-        y = f["y_mm"].values if phys else f["y"].values
-        xx, yy = np.meshgrid(x, y)
+        grid = _physical_grid(f)
+        xx, yy = grid if grid is not None else _grid(f)
         ny, nx = xx.shape
         points = np.column_stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)])
         j, i = np.meshgrid(np.arange(ny - 1), np.arange(nx - 1), indexing="ij")
@@ -270,9 +279,9 @@ def _openpiv(ds, path: Path) -> list[Path]:
     frames = list(_fields(ds))
     written = []
     for pair, f in frames:
-        phys = "U" in f
-        if phys:
-            xx, yy = np.meshgrid(f["x_mm"].values, f["y_mm"].values)
+        grid = _physical_grid(f)
+        if grid is not None and "U" in f:
+            xx, yy = grid
             u, v = f["U"].values, f["V"].values
         else:
             xx, yy = _grid(f)
@@ -296,14 +305,13 @@ def _csv(ds, path: Path) -> list[Path]:
     w = csv.writer(out, lineterminator="\n")
     first = next(_fields(ds))[1]
     names = _scalars(first)
-    phys = "x_mm" in first.coords
-    w.writerow(["pair", "x", "y"] + (["x_mm", "y_mm"] if phys else []) + names)
+    phys = _physical_grid(first) is not None
+    w.writerow(["pair", "x", "y"] + (["X_mm", "Y_mm"] if phys else []) + names)
     for pair, f in _fields(ds):
         xx, yy = _grid(f)
         cols = [np.full(xx.size, pair), xx.ravel(), yy.ravel()]
         if phys:
-            xm, ym = np.meshgrid(f["x_mm"].values, f["y_mm"].values)
-            cols += [xm.ravel(), ym.ravel()]
+            cols += [g.ravel() for g in _physical_grid(f)]
         cols += [f[n].values.ravel() for n in names]
         for row in zip(*cols, strict=True):
             w.writerow([int(row[0])] + [f"{float(c):.7g}" for c in row[1:]])

@@ -185,8 +185,9 @@ def sequence_statistics(fields, *, physical: bool | None = None,
     if physical:
         out = stats.to_dataset(first["x"].values, first["y"].values, names=("U", "V"),
                                units="m s-1")
-        out = out.assign_coords(x_mm=("x", first["x_mm"].values, first["x_mm"].attrs),
-                                y_mm=("y", first["y_mm"].values, first["y_mm"].attrs))
+        phys = {n: (first[n].dims, first[n].values, first[n].attrs)
+                for n in ("x_mm", "y_mm", "X_mm", "Y_mm") if n in first.coords}
+        out = out.assign_coords(phys)
     else:
         out = stats.to_dataset(first["x"].values, first["y"].values)
     out["x"].attrs.update(first["x"].attrs)

@@ -165,7 +165,7 @@ class ResultStore:
                               dtype=var.dtype, fill_value=np.nan if floating else None,
                               attributes={**_dims(("t", "y", "x")), **attrs})
         for name, coord in ds.coords.items():
-            if len(coord.dims) != 1 or coord.dims[0] not in ("x", "y"):
+            if not coord.dims or not set(coord.dims) <= {"x", "y"}:  # x, y, x_mm, X_mm...
                 continue
             arr = root.create_array(name, shape=coord.shape, chunks=coord.shape,
                                     dtype=coord.dtype, fill_value=None,
@@ -192,9 +192,11 @@ class ResultStore:
                                                "long_name": "position in the store"})
         tcoord[:] = np.arange(n)
         # pair, frame names and hashes are coordinates of t
-        for name in ("u", "v"):
-            if name in root:
-                root[name].attrs["coordinates"] = "pair frame_a frame_b"
+        coords = " ".join(["pair", "frame_a", "frame_b"] +
+                          [c for c in ("x_mm", "y_mm", "X_mm", "Y_mm") if c in ds.coords])
+        for name in root.array_keys():  # CF: the auxiliary coordinates of each field
+            if root[name].ndim == 3:
+                root[name].attrs["coordinates"] = coords
         root.attrs.update({
             "title": STORE_TITLE,
             "Conventions": "CF-1.10",
@@ -246,8 +248,8 @@ def open_store(path, *, done_only: bool = True):
     if not is_store(path):
         raise InputError(f"{str(path)!r} is not a pairs-cl result store")
     ds = xr.open_zarr(path, consolidated=True)
-    ds = ds.set_coords([c for c in ("pair", "frame_a", "frame_b", "hash_a", "hash_b")
-                        if c in ds])
+    ds = ds.set_coords([c for c in ("pair", "frame_a", "frame_b", "hash_a", "hash_b",
+                                    "x_mm", "y_mm", "X_mm", "Y_mm") if c in ds])
     if done_only:
         done = ds["done"].values.astype(bool)
         ds = ds.isel(t=np.flatnonzero(done))

@@ -29,7 +29,8 @@ import numpy as np
 
 from .errors import ConfigError
 
-__all__ = ["Scaling", "apply_scaling", "parse_scale", "scaling_of"]
+__all__ = ["Scaling", "PlaneCalibration", "apply_scaling", "parse_scale", "scaling_of",
+           "from_json"]
 
 
 @dataclass(frozen=True)
@@ -84,12 +85,93 @@ class Scaling:
                 np.asarray(v_px, np.float64) * (self.y_sign * k / self.px_per_mm[1]))
 
     def to_json(self) -> str:
-        return json.dumps(asdict(self))
+        return json.dumps({"kind": "scaling", **asdict(self)})
 
     @classmethod
     def from_json(cls, text: str) -> Scaling:
         d = json.loads(text)
         return cls(tuple(d["px_per_mm"]), d["dt"], tuple(d["origin"]), d.get("y_axis", "up"))
+
+    def apply(self, ds):
+        """:func:`apply_scaling` with this scaling."""
+        return apply_scaling(ds, self)
+
+
+@dataclass(frozen=True)
+class PlaneCalibration:
+    """A calvi camera model mapping the image to the target plane ``Z = z`` (the planar
+    case of a single camera: a light sheet in the target's plane).
+
+    :meth:`apply` adds 2-D coordinates ``X_mm``, ``Y_mm`` (dims y, x: the world position
+    of each vector, on the target's own axes) and ``U``, ``V`` in m/s: the world
+    displacement between the two ends of the image displacement, centred on the vector,
+    ``(P(x + d/2) - P(x - d/2)) / dt``, P the back-projection onto the plane.
+
+    Parameters
+    ----------
+    model : a :mod:`pairs_cl.calvi` camera model (``back_project``, ``to_dict``)
+    dt : float
+        Time between frames, s.
+    z : float
+        The plane's Z on the target's axes, mm.
+    """
+
+    model: object
+    dt: float
+    z: float = 0.0
+
+    def __post_init__(self):
+        if not (math.isfinite(self.dt) and self.dt > 0):
+            raise ConfigError(f"dt (time between frames) must be positive seconds; "
+                              f"got {self.dt}")
+        if not hasattr(self.model, "back_project"):
+            raise ConfigError("a plane calibration needs a calvi camera model "
+                              f"(with back_project); got {type(self.model).__name__}")
+
+    def to_json(self) -> str:
+        return json.dumps({"kind": "calvi-plane", "model": self.model.to_dict(),
+                           "dt": self.dt, "z": self.z})
+
+    def _plane(self, x, y):
+        pts = np.column_stack([np.ravel(x), np.ravel(y)]).astype(np.float64)
+        world = np.full((pts.shape[0], 3), np.nan)
+        ok = np.isfinite(pts).all(axis=1)
+        if ok.any():
+            world[ok] = self.model.back_project(pts[ok], self.z)
+        return world[:, 0].reshape(np.shape(x)), world[:, 1].reshape(np.shape(x))
+
+    def apply(self, ds):
+        """``ds`` with ``X_mm``, ``Y_mm`` and ``U``, ``V`` (m/s) added (any leading dims)."""
+        xx, yy = np.meshgrid(ds["x"].values, ds["y"].values)
+        X, Y = self._plane(xx, yy)
+        u = ds["u"].values.astype(np.float64)
+        v = ds["v"].values.astype(np.float64)
+        xa, ya = self._plane(xx - u / 2, yy - v / 2)
+        xb, yb = self._plane(xx + u / 2, yy + v / 2)
+        k = 1e-3 / self.dt
+        out = ds.assign_coords(
+            X_mm=(("y", "x"), X, {"units": "mm", "long_name": "X on the target plane"}),
+            Y_mm=(("y", "x"), Y, {"units": "mm", "long_name": "Y on the target plane"}))
+        out["U"] = (ds["u"].dims, ((xb - xa) * k).astype(np.float32),
+                    {"units": "m s-1", "long_name": "velocity along the target's X"})
+        out["V"] = (ds["v"].dims, ((yb - ya) * k).astype(np.float32),
+                    {"units": "m s-1", "long_name": "velocity along the target's Y"})
+        out.attrs["scaling"] = self.to_json()
+        out.attrs["dt_s"] = self.dt
+        return out
+
+
+def from_json(text: str):
+    """The :class:`Scaling` or :class:`PlaneCalibration` of its ``to_json``."""
+    d = json.loads(text)
+    if d.get("kind") == "calvi-plane":
+        from . import calvi
+
+        kinds = {cls.kind: cls for cls in (calvi.PinholeModel, calvi.PolynomialModel,
+                                           calvi.RationalModel, calvi.CylinderModel)}
+        model = kinds[d["model"]["model"]].from_dict(d["model"])
+        return PlaneCalibration(model, d["dt"], d.get("z", 0.0))
+    return Scaling.from_json(text)
 
 
 def parse_scale(text: str) -> tuple[float, float]:
@@ -123,7 +205,7 @@ def apply_scaling(ds, scaling: Scaling):
     return out
 
 
-def scaling_of(ds) -> Scaling | None:
-    """The scaling recorded in a result, or None."""
+def scaling_of(ds):
+    """The :class:`Scaling` or :class:`PlaneCalibration` recorded in a result, or None."""
     text = ds.attrs.get("scaling")
-    return Scaling.from_json(text) if text else None
+    return from_json(text) if text else None

@@ -211,3 +211,35 @@ def test_background_output_checked(tmp_path, capsys, pair):
                                   np.minimum(tifffile.imread(a), tifffile.imread(b)))
     _mistake(tmp_path, capsys, ["background", str(a), str(b), "-o", str(tmp_path / "bg.tif")],
              "--force to replace it")
+
+
+def test_sequence_with_a_plane_calibration(tmp_path, capsys):
+    from pairs_cl import calvi
+
+    run = _frames(tmp_path / "run", 2)
+    cam = calvi.PinholeModel([[1000.0, 0, 64], [0, 1000.0, 64], [0, 0, 1]],
+                             tvec=[0, 0, 500.0])  # 0.5 mm/px, target Y along the rows
+    calvi.save(cam, tmp_path / "cam.json")
+    out = tmp_path / "c.zarr"
+    assert main(["piv", str(run), "-o", str(out), "--preset", "preview", "--dt", "1e-3",
+                 "--calibration", str(tmp_path / "cam.json"), "-q"]) == 0
+    ds = open_store(out)
+    assert ds.X_mm.dims == ("y", "x") and ds.U.dims == ("t", "y", "x")
+    np.testing.assert_allclose(ds.X_mm.values[0], (ds.x.values - 64) * 0.5, atol=1e-9)
+    inner = ds.U.isel(x=slice(1, -1), y=slice(1, -1))
+    # 1.25 px * 0.5 mm/px / 1 ms = 0.625 m/s (preview preset: within 5 %)
+    assert abs(float(inner.mean()) - 0.625) < 0.03
+    assert main(["export", str(out), "-o", str(tmp_path / "c.csv"), "-q"]) == 0
+    assert (tmp_path / "c.csv").read_text().startswith("pair,x,y,X_mm,Y_mm,u,v")
+    assert main(["stats", str(out), "-o", str(tmp_path / "s.nc"), "-q"]) == 0
+    calvi.save([cam, cam], tmp_path / "two.json")
+    _mistake(tmp_path, capsys, ["piv", str(run), "-o", str(tmp_path / "d.zarr"), "--dt", "1",
+                                "--calibration", str(tmp_path / "two.json")],
+             "holds 2 cameras")
+    _mistake(tmp_path, capsys, ["piv", str(run), "-o", str(tmp_path / "d.zarr"),
+                                "--calibration", str(tmp_path / "cam.json")],
+             "--calibration needs --dt")
+    (tmp_path / "text.json").write_text("not json")
+    _mistake(tmp_path, capsys, ["piv", str(run), "-o", str(tmp_path / "d.zarr"), "--dt", "1",
+                                "--calibration", str(tmp_path / "text.json")],
+             "is not valid JSON")

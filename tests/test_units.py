@@ -50,3 +50,58 @@ def test_parse_scale():
         parse_scale("a,b")
     with pytest.raises(ConfigError, match="--scale"):
         parse_scale("1,2,3")
+
+
+def _camera(tilt_deg=0.0, f=1000.0, distance=500.0):
+    from pairs_cl.calvi import PinholeModel
+
+    a = np.deg2rad(tilt_deg)
+    return PinholeModel([[f, 0, 64.0], [0, f, 48.0], [0, 0, 1]], rvec=[a, 0, 0],
+                        tvec=[0, 0, distance])
+
+
+def _grid_result(u, v, nx=6, ny=5, step=16.0):
+    x, y = np.arange(nx) * step + 8, np.arange(ny) * step + 8
+    return xr.Dataset({"u": (("y", "x"), np.broadcast_to(u, (ny, nx)).astype(np.float32)),
+                       "v": (("y", "x"), np.broadcast_to(v, (ny, nx)).astype(np.float32))},
+                      coords={"x": x, "y": y})
+
+
+def test_plane_calibration_of_a_camera_facing_the_plane():
+    from pairs_cl.units import PlaneCalibration, from_json
+
+    # f = 1000 px at 500 mm: 0.5 mm/px; the target's Y runs along the image rows here
+    cal = PlaneCalibration(_camera(), 1e-3)
+    ds = cal.apply(_grid_result(2.0, -1.0))
+    np.testing.assert_allclose(ds.X_mm.values[0], (ds.x.values - 64) * 0.5, atol=1e-9)
+    np.testing.assert_allclose(ds.Y_mm.values[:, 0], (ds.y.values - 48) * 0.5, atol=1e-9)
+    np.testing.assert_allclose(ds.U, 1.0, rtol=1e-6)  # 2 px * 0.5 mm/px / 1 ms
+    np.testing.assert_allclose(ds.V, -0.5, rtol=1e-6)
+    again = from_json(ds.attrs["scaling"])
+    assert isinstance(again, PlaneCalibration) and again.dt == 1e-3
+    np.testing.assert_allclose(again.model.camera_matrix, cal.model.camera_matrix)
+
+
+def test_plane_calibration_of_a_tilted_camera_recovers_the_world_flow():
+    from pairs_cl.units import PlaneCalibration
+
+    cam = _camera(tilt_deg=35.0)
+    cal = PlaneCalibration(cam, 2e-3)
+    x, y = np.arange(6) * 16.0 + 8, np.arange(5) * 16.0 + 8
+    xx, yy = np.meshgrid(x, y)
+    P = cam.back_project(np.column_stack([xx.ravel(), yy.ravel()]), 0.0)
+    dW = np.array([0.4, -0.3, 0.0])  # mm between frames, uniform on the plane
+    ia = cam.project(P - dW / 2)
+    ib = cam.project(P + dW / 2)
+    ds = xr.Dataset({"u": (("y", "x"), (ib - ia)[:, 0].reshape(xx.shape)),
+                     "v": (("y", "x"), (ib - ia)[:, 1].reshape(xx.shape))},
+                    coords={"x": x, "y": y})
+    out = cal.apply(ds)
+    # 0.4 mm / 2 ms = 0.2 m/s; the symmetric difference of a projective map about the
+    # measured point differs from the true one by O(d^2) (d < 1 px here): 1e-4 relative
+    np.testing.assert_allclose(out.U, 0.2, rtol=1e-4)
+    np.testing.assert_allclose(out.V, -0.15, rtol=1e-4)
+    # control: one px/mm scale cannot describe the tilted view: its U varies by > 5 %
+    # over the field where the calibrated one is constant
+    flat = Scaling((2.0, 2.0), 2e-3, y_axis="down").apply(ds)
+    assert float(np.ptp(flat.U.values)) > 0.01
