@@ -77,14 +77,26 @@ def _writable_directory(directory: Path, what: str) -> None:
                          f"{exc.strerror or exc}") from None
 
 
+def _is_our_picture(path: Path) -> bool:
+    """Whether a picture was made by matplotlib (as pairs-cl's plots are): its name is in
+    the first bytes of PNG, PDF, SVG and EPS files."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096)
+    except OSError:
+        return False
+    return b"matplotlib" in head.lower()
+
+
 def check_output(path, *, inputs=(), force: bool = False, kind: str = "file",
                  what: str = "output") -> Path:
     """Refuse (InputError) an output that would destroy data or fail after the work.
 
     ``kind`` is ``"file"`` (replaced only if it is a pairs-cl netCDF result, or with
     ``force``), ``"store"`` (a pairs-cl Zarr store is resumed, or replaced with ``force``;
-    any other existing path is refused) or ``"export"`` (an existing file is replaced
-    only with ``force``). Returns the path."""
+    any other existing path is refused), ``"picture"`` (replaced if matplotlib made it,
+    or with ``force``) or ``"export"`` (an existing file is replaced only with ``force``).
+    Returns the path."""
     path = Path(path)
     for p in inputs:
         if p is not None and _same_file(path, Path(p)):
@@ -103,7 +115,9 @@ def check_output(path, *, inputs=(), force: bool = False, kind: str = "file",
     else:
         if path.is_dir():
             raise InputError(f"{what} {str(path)!r} is a directory; give a file name")
-        if path.exists() and not force and not (kind == "file" and _is_our_netcdf(path)):
+        ours = ((kind == "file" and _is_our_netcdf(path))
+                or (kind == "picture" and _is_our_picture(path)))
+        if path.exists() and not force and not ours:
             raise InputError(f"{what} {str(path)!r} exists and is not a pairs-cl result; "
                              f"choose another {what}, or --force to replace it")
     _writable_directory(path.parent if str(path.parent) else Path("."), what)
@@ -116,7 +130,7 @@ def check_plot_path(path, *, inputs=(), force=False, option: str = "--plot") -> 
     if path.suffix.lower() not in PLOT_SUFFIXES:
         raise InputError(f"{option} {str(path)!r}: a picture must end in "
                          f"{', '.join(PLOT_SUFFIXES)}")
-    return check_output(path, inputs=inputs, force=force, kind="export", what="plot")
+    return check_output(path, inputs=inputs, force=force, kind="picture", what="plot")
 
 
 def _plot_atomically(ds, path: Path, title: str) -> None:

@@ -605,7 +605,7 @@ def _cmd_mtf(args) -> int:
     from .config import load_config
     from .presets import preset
 
-    check_plot_path(args.output, force=True, option="-o")  # picture suffix, writable directory
+    check_plot_path(args.output, force=args.force, option="-o")  # before the work
     config = load_config(args.config) if args.config else preset(args.preset)
     n_it = _parse_count(args.iterations)
     lam = _parse_wavelengths(args.wavelengths, config)
@@ -647,6 +647,8 @@ def register(subparsers) -> None:
     g.add_argument("--preset", default="accurate", help="named configuration (default accurate)")
     g.add_argument("--config", metavar="FILE", help="configuration file (.toml or .json)")
     p.add_argument("-o", "--output", default="mtf.png", help="figure to write (default mtf.png)")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing file that matplotlib did not make")
     p.add_argument("--iterations", default=str(DEFAULT_ITERATIONS), metavar="N",
                    help=f"extra iterations of the last pass (default {DEFAULT_ITERATIONS})")
     p.add_argument("--wavelengths", metavar="LIST",

@@ -243,3 +243,15 @@ def test_sequence_with_a_plane_calibration(tmp_path, capsys):
     _mistake(tmp_path, capsys, ["piv", str(run), "-o", str(tmp_path / "d.zarr"), "--dt", "1",
                                 "--calibration", str(tmp_path / "text.json")],
              "is not valid JSON")
+
+
+def test_a_plot_is_replaced_only_if_matplotlib_made_it(tmp_path, capsys, pair):
+    a, b = pair
+    args = ["piv", str(a), str(b), "-o", str(tmp_path / "r.nc"), "--preset", "preview",
+            "--plot", str(tmp_path / "r.png"), "-q"]
+    assert main(args) == 0
+    assert main(args) == 0  # our own picture: replaced
+    (tmp_path / "photo.png").write_bytes(b"\x89PNG\r\n\x1a\n holiday photo")
+    _mistake(tmp_path, capsys, args[:-3] + ["--plot", str(tmp_path / "photo.png")],
+             "plot")
+    assert (tmp_path / "photo.png").read_bytes().endswith(b"holiday photo")
