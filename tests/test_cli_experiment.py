@@ -255,3 +255,35 @@ def test_a_plot_is_replaced_only_if_matplotlib_made_it(tmp_path, capsys, pair):
     _mistake(tmp_path, capsys, args[:-3] + ["--plot", str(tmp_path / "photo.png")],
              "plot")
     assert (tmp_path / "photo.png").read_bytes().endswith(b"holiday photo")
+
+
+def test_double_frame_tiffs_and_time_resolved_selection(tmp_path, capsys):
+    from pairs_cl import synthetic as syn
+
+    dbl = tmp_path / "dbl"
+    dbl.mkdir()
+    for k in range(2):
+        p = syn.make_pair((128, 128), syn.Uniform(-1.0, 0.75), seed=k)
+        tifffile.imwrite(dbl / f"shot{k}.tif", np.stack([p.frame_a, p.frame_b]).astype(np.uint16),
+                         photometric="minisblack")
+    assert main(["piv", str(dbl), "-o", str(tmp_path / "d.zarr"), "--preset", "preview",
+                 "-q"]) == 0
+    ds = open_store(tmp_path / "d.zarr")
+    assert ds.frame_a.values[1].endswith("shot1.tif[0]")
+    assert ds.frame_b.values[1].endswith("shot1.tif[1]")
+    inner = ds.isel(x=slice(1, -1), y=slice(1, -1))
+    # preview preset on 128 px: within 0.1 px of the shift
+    assert abs(float(inner.u.mean()) + 1.0) < 0.1 and abs(float(inner.v.mean()) - 0.75) < 0.1
+    # a time-resolved run, every second pair from the second
+    run = tmp_path / "tr"
+    run.mkdir()
+    for k in range(6):  # particle images (a blank frame may be refused by the engine)
+        frame = syn.make_pair((64, 64), syn.Uniform(0.5, 0.0), seed=10 + k).frame_a
+        tifffile.imwrite(run / f"img{k:04d}.tif", frame.astype(np.uint16))
+    rc = main(["piv", str(run / "img%04d.tif"), "--pairing", "1-2/2-3", "--first", "1",
+               "--step", "2", "-o", str(tmp_path / "t.zarr"), "--preset", "preview", "-q"])
+    assert rc == 0
+    t = open_store(tmp_path / "t.zarr")
+    assert list(t.pair.values) == [1, 3]
+    assert [os.path.basename(f) for f in t.frame_a.values] == ["img0001.tif", "img0003.tif"]
+    assert [os.path.basename(f) for f in t.frame_b.values] == ["img0002.tif", "img0004.tif"]
