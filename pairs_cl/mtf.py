@@ -600,7 +600,9 @@ def _parse_count(text: str) -> int:
 
 def _cmd_mtf(args) -> int:
     from .cli import config_from_args
+    from .cli_experiment import check_plot_path
 
+    check_plot_path(args.output, force=args.force, option="-o")  # before the work
     config = config_from_args(args)
     n_it = _parse_count(args.iterations)
     lam = _parse_wavelengths(args.wavelengths, config)
@@ -642,6 +644,8 @@ def register(subparsers) -> None:
 
     add_config_arguments(p, "accurate")
     p.add_argument("-o", "--output", default="mtf.png", help="figure to write (default mtf.png)")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing file that matplotlib did not make")
     p.add_argument("--iterations", default=str(DEFAULT_ITERATIONS), metavar="N",
                    help=f"extra iterations of the last pass (default {DEFAULT_ITERATIONS})")
     p.add_argument("--wavelengths", metavar="LIST",

@@ -208,7 +208,11 @@ def test_whole_chain_from_rendered_target_images_and_the_cli(rig, tmp_path):
         assert rms < (0.004 if k != "w" else 0.008), (k, rms)
     np.testing.assert_allclose(inner.U.values, inner.u.values, rtol=1e-6)  # mm/ms = m/s
     # user mistakes: one line, exit 2, nothing written
-    assert main(argv) == 2                                  # exists, no --force
+    foreign = tmp_path / "notes.nc"
+    foreign.write_text("not ours")
+    not_ours = [str(foreign) if a == str(out) else a for a in argv]
+    assert main(not_ours) == 2                              # a file not ours, no --force
+    assert foreign.read_text() == "not ours"
     bad = ["stereo", str(cal_file), "--cam1", *names[1], "--cam2", *names[2][:2], "-o",
            str(tmp_path / "x.nc")]
     assert main(bad) == 2 and not (tmp_path / "x.nc").exists()

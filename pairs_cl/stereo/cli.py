@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 from pathlib import Path
 
 from ..errors import InputError
@@ -40,7 +39,8 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="region of the measurement plane to process (mm)")
     p.add_argument("--dt", type=float, metavar="S",
                    help="time between the frames (s): adds velocities in m/s")
-    p.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing file that is not a pairs-cl result")
     from ..cli import _add_method_args
 
     _add_method_args(p, "accurate")
@@ -68,26 +68,12 @@ def _models(paths: list[str]):
     return models
 
 
-def _check_output(out: Path, inputs: list[str], force: bool) -> None:
-    resolved = out.resolve()
-    for p in inputs:
-        if Path(p).resolve() == resolved:
-            raise InputError(f"the output {str(out)!r} is one of the inputs; choose another name")
-    if out.is_dir():
-        raise InputError(f"the output {str(out)!r} is a directory; give a file name (.nc)")
-    if not out.parent.exists():
-        raise InputError(f"the output's directory {str(out.parent)!r} does not exist")
-    if not os.access(out.parent, os.W_OK):
-        raise InputError(f"the output's directory {str(out.parent)!r} is not writable")
-    if out.exists() and not force:
-        raise InputError(f"{str(out)!r} exists; pass --force to overwrite it")
-
-
 def _cmd_stereo(args) -> int:
     import numpy as np
     import xarray as xr
 
     from ..cli import config_from_args
+    from ..cli_experiment import check_output
     from ..fileio import atomic_path
     from ..images import read_image
     from .disparity import correct_disparity
@@ -100,7 +86,7 @@ def _cmd_stereo(args) -> int:
                          f"the same pairs of both cameras")
     out = Path(args.output)
     inputs = list(args.calibration) + args.cam1 + args.cam2
-    _check_output(out, inputs, args.force)
+    check_output(out, inputs=inputs, force=args.force)   # before any work
     models = _models(args.calibration)
     config = config_from_args(args)
     frames = [[(read_image(a), read_image(b)) for a, b in pairs] for pairs in (pairs1, pairs2)]
