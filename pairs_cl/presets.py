@@ -5,19 +5,21 @@ A preset is an ordinary :class:`~pairs_cl.config.PIVConfig`; change any field of
 ``preset = "accurate"`` and the tables to override.  ``docs/presets.md`` gives each
 preset's measured error and speed.
 
-===============  ==================================================  =======================
+===============  ==================================================  ==========================
 name             passes (window/step px)                             what for
-===============  ==================================================  =======================
-preview          64/64 -> 32/32, bilinear, top-hat                  checking a recording live
-fast             64/32 -> 32/16, bilinear, Blackman                 quick looks, many pairs
-standard         64/32 -> 32/16 -> 32/16, B-spline 3, Blackman      everyday processing
-accurate         64/32 -> 32/16 -> 32/8 -> 32/8, B-spline 3,        final results
-                 Blackman, predictor averaged over +-4 px
-high-resolution  accurate + 4 more 32/8 iterations, B-spline 7 in   small structures, low bias
-                 the last two passes, point predictor
-adaptive         accurate whose last two passes adapt the window    flows with both large and
-                 to the local flow (Astarita 2009)                   small scales
-===============  ==================================================  =======================
+===============  ==================================================  ==========================
+preview          64/64 -> 32/32, bilinear, top-hat                   checking a recording live
+fast             64/32 -> 32/16, bilinear, Blackman                  quick looks, many pairs
+standard         64/32 -> 32/16 -> 32/16, B-spline 3, Blackman       everyday processing
+accurate         64/32 -> 32/16 -> 32/8 -> 32/8 + 4 iterations,      final results, noisy and
+                 Gaussian weighting (sigma 0.3), predictor           real images
+                 averaged over +-3 px, B-spline 7 at the end,
+                 median test 1.5, second-peak substitution
+high-resolution  the Blackman 4 passes + 4 more 32/8 iterations,     small structures, low bias
+                 B-spline 7 in the last two, point predictor
+adaptive         the Blackman 4 passes (accurate before issue 13)    flows with both large and
+                 whose last two adapt the window (Astarita 2009)     small scales
+===============  ==================================================  ==========================
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from .config import (
     DeformationConfig,
     PassConfig,
     PIVConfig,
+    ValidationConfig,
 )
 from .errors import ConfigError
 
@@ -52,6 +55,24 @@ def _fast() -> PIVConfig:
 
 
 def _accurate() -> PIVConfig:
+    # issue 13 (docs/presets.md, "Robustness"): a wide Gaussian weighting (sigma 0.3 of
+    # the window) has ~1.4x the effective area of Blackman's, so less random error; four
+    # more iterations of the last pass and a narrower predictor average (+-3 px) give back
+    # the resolution (MTF 0.96 at 48 px, 0.73 at 32 px); B-spline 7 in the last two passes
+    # removes the interpolation bias; a stricter median test (1.5) with second-peak
+    # substitution and distance-weighted replacement catches the outliers of real images
+    return PIVConfig(
+        passes=(PassConfig(64, 32), PassConfig(32, 16), PassConfig(32, 8), PassConfig(32, 8)),
+        correlation=CorrelationConfig(weighting="gaussian", gaussian_sigma=0.3),
+        validation=ValidationConfig(threshold=1.5, substitute_peaks=1, replace="weighted"),
+        deformation=DeformationConfig("bspline3", "bspline3", velocity_radius=3,
+                                      final_image_interpolation="bspline7", final_passes=2),
+        final_iterations=4,
+    )
+
+
+def _accurate_blackman() -> PIVConfig:
+    # the accurate preset before issue 13 (Blackman, 4 passes): the base of 'adaptive'
     return PIVConfig(
         passes=(PassConfig(64, 32), PassConfig(32, 16), PassConfig(32, 8), PassConfig(32, 8)),
         correlation=CorrelationConfig(weighting="blackman"),
@@ -82,8 +103,8 @@ def _high_resolution() -> PIVConfig:
 
 
 def _adaptive() -> PIVConfig:
-    # the accurate passes, the last two adapting each window's width to the local flow
-    base = _accurate()
+    # the Blackman accurate passes, the last two adapting each window's width to the flow
+    base = _accurate_blackman()
     passes = base.passes[:2] + tuple(p.replace(adaptive=True) for p in base.passes[2:])
     return base.replace(passes=passes, deformation=base.deformation.replace(velocity_radius=0),
                         final_iterations=2)

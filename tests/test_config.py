@@ -19,7 +19,13 @@ def test_accurate_and_fast_presets_are_what_the_docs_say():
     assert [(p.window, p.step) for p in acc.passes] == [
         ((64, 64), (32, 32)), ((32, 32), (16, 16)), ((32, 32), (8, 8)), ((32, 32), (8, 8))]
     assert acc.deformation.image_interpolation == "bspline3"
-    assert acc.correlation.weighting == "blackman"
+    # issue 13: Gaussian weighting (sigma 0.3), 4 iterations, B-spline 7 at the end,
+    # median test 1.5 with second-peak substitution (docs/presets.md, "Robustness")
+    assert (acc.correlation.weighting, acc.correlation.gaussian_sigma) == ("gaussian", 0.3)
+    assert acc.final_iterations == 4 and acc.deformation.velocity_radius == 3
+    assert acc.deformation.final_image_interpolation == "bspline7"
+    v = acc.validation
+    assert (v.threshold, v.substitute_peaks, v.replace) == (1.5, 1, "weighted")
     fast = preset("fast")
     assert [p.window[0] for p in fast.passes] == [64, 32]
     assert fast.deformation.image_interpolation == "bilinear"
@@ -50,7 +56,7 @@ def test_rectangular_windows_and_replace():
     assert p.search_radius == (4.0, 8.0)
     c = preset("accurate")
     c2 = c.replace(validation=ValidationConfig(threshold=3.0))
-    assert c2.validation.threshold == 3.0 and c.validation.threshold == 2.0
+    assert c2.validation.threshold == 3.0 and c.validation.threshold == 1.5
 
 
 def test_load_toml_with_preset_override(tmp_path):

@@ -127,7 +127,9 @@ def test_plot_marks_unstable_region(tmp_path):
 
 @pytest.fixture(scope="module")
 def models():
-    return {name: method_mtf(without_validation(preset(name)), ACCEPTANCE, iterations=0)
+    # each model with the preset's own repetitions of the last pass (``iterations[-1]``)
+    return {name: method_mtf(without_validation(preset(name)), ACCEPTANCE,
+                             iterations=preset(name).final_iterations)
             for name in ("accurate", "standard", "fast")}
 
 
@@ -139,9 +141,10 @@ def measured(runtime, name, lam, amplitude=2.0):
 @pytest.mark.slow
 @pytest.mark.parametrize("lam", ACCEPTANCE)
 def test_accurate_preset_response_matches_mtf(runtime, models, lam):
-    model = models["accurate"].passes[-1, ACCEPTANCE.index(lam)]
-    # issue 3 acceptance: within 0.05 (measured: within 0.015 at every wavelength, the
-    # residual being the correlation peak's small nonlinearity and interpolation bias)
+    # the preset repeats its last pass 4 times (issue 13): the model after those
+    model = models["accurate"].iterations[-1, ACCEPTANCE.index(lam)]
+    # issue 3 acceptance: within 0.05 (measured for issue 13's preset: +0.011 at 32 px,
+    # -0.008 at 48 px; the residual is the correlation peak's small nonlinearity)
     assert abs(measured(runtime, "accurate", lam) - model) <= 0.05
 
 

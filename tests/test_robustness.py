@@ -1,0 +1,110 @@
+"""Robustness on hard and real images (issue 13): the default method's error on the
+generator's hard conditions, its resolution, and its outliers on a real recording.
+
+Every bound sits between the shipped ``accurate`` preset and the ``accurate`` of before
+issue 13 (Blackman, 4 passes: ``presets._accurate_blackman``), which serves as the
+control that fails it; numbers measured on 384x384 px pairs, seed 5 (the bench uses
+seed 1, so the bounds were not tuned on these images).
+"""
+
+import numpy as np
+import pytest
+from _samples import median_outliers, openpiv_exp1
+
+import pairs_cl
+from pairs_cl import presets, synthetic
+from pairs_cl.mtf import measured_response, without_validation
+
+SHAPE = (384, 384)
+MARGIN = 40  # px: vectors whose windows reach the border are left out, as in the bench
+
+
+def rms_error(ds, pair):
+    """RMS length of the error vectors >= MARGIN px from the border (bench/robustness.py)."""
+    yy, xx = np.meshgrid(ds.y.values, ds.x.values, indexing="ij")
+    tu, tv = pair.truth(xx, yy)
+    h, w = SHAPE
+    inside = (xx >= MARGIN) & (xx <= w - 1 - MARGIN) & (yy >= MARGIN) & (yy <= h - 1 - MARGIN)
+    e2 = (ds.u.values - tu) ** 2 + (ds.v.values - tv) ** 2
+    return float(np.sqrt(np.mean(e2[inside])))
+
+
+@pytest.fixture(scope="module")
+def engines(runtime):
+    return {"accurate": pairs_cl.Engine(pairs_cl.preset("accurate"), runtime=runtime),
+            "before": pairs_cl.Engine(presets._accurate_blackman(), runtime=runtime)}
+
+
+# (condition, bound px): measured shipped / before:
+#   clean 0.0134 / 0.0196; snr-5 0.146 / 0.167; loss-25 0.125 / 0.150;
+#   diameter-1.2 0.0539 / 0.0620; density-0.01 0.0255 / 0.0319.
+# Each bound is ~6 % above the shipped method (well above the ~2 % seed-to-seed spread
+# of these RMS values) and below the method before issue 13.
+BOUNDS = [("clean", 0.0155), ("snr-5", 0.155), ("loss-25", 0.135), ("diameter-1.2", 0.058),
+          ("density-0.01", 0.0285)]
+
+
+@pytest.mark.parametrize("name,bound", BOUNDS)
+def test_hard_conditions_error_bound(engines, name, bound):
+    pair = synthetic.condition_pair(name, SHAPE, seed=5)
+    shipped = rms_error(engines["accurate"].process(pair.frame_a, pair.frame_b), pair)
+    before = rms_error(engines["before"].process(pair.frame_a, pair.frame_b), pair)
+    assert shipped <= bound < before, (shipped, before)
+
+
+def test_resolution_goal(runtime):
+    # issue 13's resolution goal with 32 px final windows, 0.5 px amplitude, validation off
+    # (the linear method; measured 0.950 and 0.762; the model says 0.958 and 0.751)
+    cfg = without_validation(pairs_cl.preset("accurate"))
+    m48 = measured_response(cfg, 48.0, amplitude=0.5, shape=(256, 1024), seed=3,
+                            runtime=runtime)
+    m32 = measured_response(cfg, 32.0, amplitude=0.5, shape=(256, 1024), seed=3,
+                            runtime=runtime)
+    assert m48 >= 0.94 and m32 >= 0.6, (m48, m32)
+    # control: averaging the predictor over the whole window (PaIRS-UniNa's GUI default,
+    # Blackman +-16 px) costs the resolution: measured 0.815 at 48 px
+    wide = cfg.replace(deformation=cfg.deformation.replace(velocity_window="blackman",
+                                                           velocity_radius=16))
+    assert measured_response(wide, 48.0, amplitude=0.5, shape=(256, 1024), seed=3,
+                             runtime=runtime) < 0.9
+
+
+# -- the independent outlier count ----------------------------------------------------------
+
+
+def test_median_outliers_finds_a_planted_outlier_only():
+    y, x = np.mgrid[0:20, 0:30].astype(float)
+    u, v = 0.05 * x + 0.02 * y, 0.5 * np.sin(x / 5.0)  # smooth: no outliers
+    assert not median_outliers(u, v).any()
+    u2 = u.copy()
+    u2[7, 11] += 1.0  # 1 px off: |r| = 1 / (~0 + 0.1) >> 2
+    v2 = v.copy()
+    v2[0, 0] -= 0.5  # a corner, three neighbours
+    assert set(zip(*np.nonzero(median_outliers(u2, v2)), strict=True)) == {(7, 11), (0, 0)}
+    # a deviation under threshold * eps is not an outlier (0.15 px < 2 * 0.1)
+    u3 = u.copy()
+    u3[5, 5] += 0.15
+    assert not median_outliers(u3, v).any()
+    u4 = u.copy()
+    u4[3, 3] = np.nan
+    assert median_outliers(u4, v)[3, 3] and median_outliers(u4, v).sum() == 1
+
+
+# -- the real pair -------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def exp1():
+    pair, why = openpiv_exp1()
+    if pair is None:
+        pytest.skip(f"OpenPIV's sample pair is not available: {why}")
+    return pair
+
+
+def test_real_pair_outliers(exp1, engines):
+    a, b = exp1
+    assert a.shape == (369, 511) and a.dtype == np.uint8
+    share = {k: float(np.mean(median_outliers(ds.u.values, ds.v.values)))
+             for k, ds in ((k, e.process(a, b)) for k, e in engines.items())}
+    # measured: 0.08 % shipped (2 of 2580 vectors, at the right edge), 0.54 % before
+    assert share["accurate"] <= 0.002 < share["before"], share
