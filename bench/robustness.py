@@ -10,15 +10,18 @@ d = 1.2 px particles, 0.01 particles/px) and OpenPIV's real pair exp1_001
 the configurations (every preset, the variants of :data:`VARIANTS`) and OpenPIV's
 ``windef`` multipass with the settings of ``bench/peer_openpiv.py`` (4 passes
 64/32 -> 32/16 -> 32/8 -> 32/8, B-spline 3 deformation, normalised median test; its
-scipy backend, run in this process when ``openpiv`` imports).
+scipy backend, run in this process when ``openpiv`` imports) and PaIRS-UniNa's C core with
+those of ``bench/peer_pairs.py`` (in ``bench/.venv-pairs`` when ``bench/setup_peers.sh``
+made it).
 
-* synthetic rows: RMS error in px (both components together) over the vectors at least
+* synthetic rows: RMS of the error vectors' length in px over the vectors at least
   40 px from the image border (and in the fluid), against the exact field;
 * the real row: the share of vectors failing an independent normalized median test
   (Westerweel & Scarano 2005: eps 0.1 px, threshold 2, 3x3; ``_samples.median_outliers``,
   not the engine's validation);
 * MTF rows: the amplitude ratio of v = 0.5 sin(2 pi x / lambda) for lambda = 48 and 32 px
-  (``pairs_cl.mtf.measured_response``, 256x1024, validation off: the linear method).
+  (``pairs_cl.mtf.measured_response``, 256x1024, validation off: the linear method; the
+  peers with their validation on, fitted the same way by :func:`peer_mtf`).
 """
 
 from __future__ import annotations
@@ -28,7 +31,9 @@ import contextlib
 import dataclasses
 import io
 import os
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -51,8 +56,9 @@ MARGIN = 40
 
 def _peer_like() -> PIVConfig:
     # what PaIRS-UniNa's GUI does by default: a Blackman velocity window over the whole
-    # 32 px interrogation window, second-peak substitution, distance-weighted replacement
-    c = pairs_cl.preset("accurate")
+    # 32 px interrogation window, second-peak substitution, distance-weighted replacement,
+    # on the passes of the accurate preset before issue 13
+    c = _before()
     # dataclasses.replace: ValidationConfig's field 'replace' hides its replace method
     return c.replace(deformation=c.deformation.replace(velocity_window="blackman",
                                                        velocity_radius=16),
@@ -60,8 +66,16 @@ def _peer_like() -> PIVConfig:
                                                     replace="weighted"))
 
 
-#: Configurations beside the presets (name -> factory), for the comparison and tuning.
-VARIANTS: dict[str, Callable[[], PIVConfig]] = {"peer-like": _peer_like}
+def _before() -> PIVConfig:
+    from pairs_cl import presets
+
+    return presets._accurate_blackman()
+
+
+#: Configurations beside the presets (name -> factory), for the comparison and tuning:
+#: ``accurate-before`` is the accurate preset before issue 13 (Blackman, 4 passes).
+VARIANTS: dict[str, Callable[[], PIVConfig]] = {"accurate-before": _before,
+                                                "peer-like": _peer_like}
 
 
 def config_of(name: str) -> PIVConfig:
@@ -72,8 +86,13 @@ def config_of(name: str) -> PIVConfig:
 
 
 def interior_errors(x, y, u, v, pair, shape, margin=MARGIN):
-    """(du, dv) over the interior fluid vectors of a field on the grid x (nx), y (ny)."""
-    yy, xx = np.meshgrid(np.asarray(y, float), np.asarray(x, float), indexing="ij")
+    """(du, dv) over the interior fluid vectors of a field on the grid x (nx), y (ny), or
+    at the positions x, y (ny, nx)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if x.ndim == 1:
+        yy, xx = np.meshgrid(y, x, indexing="ij")
+    else:
+        xx, yy = x, y
     tu, tv = pair.truth(xx, yy)
     h, w = shape
     inside = ((xx >= margin) & (xx <= w - 1 - margin) & (yy >= margin) & (yy <= h - 1 - margin)
@@ -82,9 +101,11 @@ def interior_errors(x, y, u, v, pair, shape, margin=MARGIN):
 
 
 def rms(du, dv) -> float:
-    """RMS of the error vectors' components (NaN counts as a failure: inf)."""
-    e = np.concatenate([du, dv])
-    return float(np.sqrt(np.mean(e**2))) if np.all(np.isfinite(e)) else float("inf")
+    """RMS of the error vectors' length, sqrt(mean(du^2 + dv^2)) (as bench_piv.py and the
+    issue; docs/presets.md's older table is per component, smaller by sqrt 2); a NaN
+    vector counts as a failure: inf."""
+    e2 = np.asarray(du) ** 2 + np.asarray(dv) ** 2
+    return float(np.sqrt(np.mean(e2))) if np.all(np.isfinite(e2)) else float("inf")
 
 
 def openpiv_field(a, b):
@@ -101,6 +122,30 @@ def openpiv_field(a, b):
     with contextlib.redirect_stdout(io.StringIO()):  # its "Found 0 bad peak(s)" lines
         x, y, u, v = peer_openpiv.process(a.astype(np.float32), b.astype(np.float32), s)
     return x[0, :], y[:, 0], u, v
+
+
+def pairs_field(a, b):
+    """(x, y, u, v) of PaIRS-UniNa's C core (bench/peer_pairs.py's settings, the GUI's
+    defaults matched to ``accurate``), run in ``bench/.venv-pairs`` (bench/setup_peers.sh),
+    in pairs-cl's coordinates; or None when that environment is missing."""
+    py = _HERE / ".venv-pairs" / "bin" / "python"
+    if not py.exists():
+        return None
+    with tempfile.TemporaryDirectory(prefix="pairs-cl-robust-") as tmp:
+        src, out = Path(tmp) / "pair.npy", Path(tmp) / "out.npz"
+        np.save(src, np.stack([a, b]))
+        env = dict(os.environ, OMP_NUM_THREADS="2")
+        proc = subprocess.run([str(py), str(_HERE / "peer_pairs.py"), "--pair", str(src),
+                               "--out", str(out), "--repeats", "1"], env=env,
+                              capture_output=True, text=True, timeout=600, check=False)
+        if proc.returncode != 0 or not out.exists():
+            tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
+            raise RuntimeError("PaIRS-UniNa run failed: " + " | ".join(tail))
+        d = np.load(out)
+        return d["x"], d["y"], d["u"], d["v"]
+
+
+PEERS = {"OpenPIV 0.26.1": openpiv_field, "PaIRS-UniNa 0.2.12": pairs_field}
 
 
 class Runner:
@@ -141,18 +186,18 @@ class Runner:
         ds = self.engine(name, config).process(*pair)
         return float(np.mean(_samples.median_outliers(ds.u.values, ds.v.values)))
 
-    def openpiv_rms(self, row: str) -> float | None:
+    def peer_rms(self, peer: str, row: str) -> float | None:
         p = self.pair(row)
-        out = openpiv_field(p.frame_a, p.frame_b)
+        out = PEERS[peer](p.frame_a, p.frame_b)
         if out is None:
             return None
         return rms(*interior_errors(*out, p, self.shape))
 
-    def openpiv_outliers(self) -> float | None:
+    def peer_outliers(self, peer: str) -> float | None:
         pair, _ = self.real()
         if pair is None:
             return None
-        out = openpiv_field(*pair)
+        out = PEERS[peer](*pair)
         return None if out is None else float(np.mean(_samples.median_outliers(out[2], out[3])))
 
 
@@ -162,21 +207,40 @@ def mtf_of(config: PIVConfig, wavelength: float) -> float:
                                  shape=(256, 1024), seed=3)
 
 
+def peer_mtf(peer: str, wavelength: float) -> float | None:
+    """A peer's amplitude ratio for v = 0.5 cos(2 pi x / wavelength) (the same pair as
+    :func:`mtf_of` would render, 256x1024), fitted over vectors >= 96 px from the edges."""
+    shape = (256, 1024)
+    field = synthetic.Sinusoidal(0.5, wavelength, phase=0.5 * np.pi)
+    p = synthetic.make_pair(shape, field, seed=3)
+    out = PEERS[peer](p.frame_a, p.frame_b)
+    if out is None:
+        return None
+    x, y, _, v = (np.asarray(a, float) for a in out)
+    if x.ndim == 1:
+        x = np.broadcast_to(x[None, :], v.shape)
+    inner = (x >= 96) & (x <= shape[1] - 1 - 96) & np.isfinite(v)
+    k = 2 * np.pi / wavelength
+    basis = np.stack([np.cos(k * x[inner]), np.sin(k * x[inner])], axis=1)
+    sol, *_ = np.linalg.lstsq(basis, v[inner], rcond=None)
+    return float(sol[0] / 0.5)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=1024, help="square image side, px")
-    ap.add_argument("--configs", nargs="+",
+    ap.add_argument("--configs", nargs="*",
                     default=list(pairs_cl.preset_names()) + list(VARIANTS))
     ap.add_argument("--rows", nargs="+", default=list(DEFAULT_ROWS),
                     help=f"conditions, of: {', '.join(synthetic.condition_names())}")
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--no-openpiv", action="store_true")
+    ap.add_argument("--peers", nargs="*", default=list(PEERS), help="of: " + ", ".join(PEERS))
     ap.add_argument("--no-real", action="store_true")
     ap.add_argument("--no-mtf", action="store_true")
     args = ap.parse_args()
     run = Runner(args.size, args.seed)
     t0 = time.perf_counter()
-    cols = list(args.configs) + ([] if args.no_openpiv else ["OpenPIV 0.26.1"])
+    cols = list(args.configs) + list(args.peers)
     print(f"# {args.size}x{args.size} px synthetic pairs (seed {args.seed}), "
           f"load average {os.getloadavg()[0]:.1f}")
     print("| images | " + " | ".join(f"`{c}`" for c in cols) + " |")
@@ -189,8 +253,8 @@ def main() -> None:
 
     for row in args.rows:
         vals = [f"{run.synthetic_rms(c, row):.4f}" for c in args.configs]
-        if not args.no_openpiv:
-            o = run.openpiv_rms(row)
+        for peer in args.peers:
+            o = run.peer_rms(peer, row)
             vals.append(None if o is None else f"{o:.4f}")
         line(f"{row}: {synthetic.CONDITIONS[row].description} (RMS px)", vals)
     if not args.no_real:
@@ -199,8 +263,8 @@ def main() -> None:
             print(f"(real pair skipped: {why})")
         else:
             vals = [f"{100 * run.real_outliers(c):.2f} %" for c in args.configs]
-            if not args.no_openpiv:
-                o = run.openpiv_outliers()
+            for peer in args.peers:
+                o = run.peer_outliers(peer)
                 vals.append(None if o is None else f"{100 * o:.2f} %")
             line("real pair exp1_001: vectors failing an independent normalized median test",
                  vals)
@@ -208,7 +272,8 @@ def main() -> None:
         for lam in (48.0, 32.0):
             vals = [f"{mtf_of(config_of(c), lam):.3f}" for c in args.configs]
             line(f"MTF at lambda = {lam:g} px (0.5 px amplitude)",
-                 vals + ([] if args.no_openpiv else [None]))
+                 vals + [None if (m := peer_mtf(peer, lam)) is None else f"{m:.3f}"
+                         for peer in args.peers])
     print(f"# {time.perf_counter() - t0:.0f} s, load average {os.getloadavg()[0]:.1f}")
 
 
