@@ -54,13 +54,14 @@ def test_hard_conditions_error_bound(engines, name, bound):
 
 def test_resolution_goal(runtime):
     # issue 13's resolution goal with 32 px final windows, 0.5 px amplitude, validation off
-    # (the linear method; measured 0.950 and 0.762; the model says 0.958 and 0.751)
+    # (the linear method): MTF(48) >= 0.95, MTF(32) >= 0.6; measured 0.959 and 0.734, the
+    # model (pairs_cl.mtf.method_mtf) says 0.958 and 0.751
     cfg = without_validation(pairs_cl.preset("accurate"))
     m48 = measured_response(cfg, 48.0, amplitude=0.5, shape=(256, 1024), seed=3,
                             runtime=runtime)
     m32 = measured_response(cfg, 32.0, amplitude=0.5, shape=(256, 1024), seed=3,
                             runtime=runtime)
-    assert m48 >= 0.94 and m32 >= 0.6, (m48, m32)
+    assert m48 >= 0.95 and m32 >= 0.6, (m48, m32)
     # control: averaging the predictor over the whole window (PaIRS-UniNa's GUI default,
     # Blackman +-16 px) costs the resolution: measured 0.815 at 48 px
     wide = cfg.replace(deformation=cfg.deformation.replace(velocity_window="blackman",
