@@ -179,14 +179,21 @@ class Client:
                frames: Iterable[tuple[np.ndarray, np.ndarray]] | None = None,
                config: PIVConfig | str | Mapping | None = None,
                output_dir: str | os.PathLike | None = None, name: str | None = None,
-               timeout: float | None = None) -> str:
+               stereo: Mapping | None = None, timeout: float | None = None) -> str:
         """Queue a job of image pairs, by path (made absolute here) or as arrays; returns
-        the job id."""
+        the job id. A stereo job (``stereo={"calibration": path, ...}``, docs/protocol.md)
+        takes four paths per pair: camera 1's A and B, then camera 2's."""
         content: dict[str, Any] = {}
         buffers: list = []
         if pairs is not None:
-            content["pairs"] = [[os.path.abspath(os.fspath(a)), os.path.abspath(os.fspath(b))]
-                                for a, b in pairs]
+            content["pairs"] = [[os.path.abspath(os.fspath(p)) for p in pair] for pair in pairs]
+        if stereo is not None:
+            spec = dict(stereo)
+            cal = spec.get("calibration")
+            if cal is not None:
+                cal = [cal] if isinstance(cal, str | os.PathLike) else list(cal)
+                spec["calibration"] = [os.path.abspath(os.fspath(p)) for p in cal]
+            content["stereo"] = spec
         if frames is not None:
             content["frames"] = [{"a": pack_array(a, buffers), "b": pack_array(b, buffers)}
                                  for a, b in frames]

@@ -45,6 +45,7 @@ from .protocol import (
     short_repr,
     unpack_array,
 )
+from .stereo_jobs import check_stereo_spec
 
 __all__ = ["DaemonState", "dispatch", "preview_item", "check_path", "SHELL", "CONTROL"]
 
@@ -201,6 +202,15 @@ def submit(state: DaemonState, msg: Message) -> Reply:
     if (pairs is None) == (frames is None):
         raise ContentError("submit_request needs exactly one of 'pairs' (paths) and "
                            "'frames' (arrays)")
+    stereo = c.get("stereo")
+    if stereo is not None:
+        if frames is not None:
+            raise ContentError("a stereo job takes image paths ('pairs': [a1, b1, a2, b2] per "
+                               "pair), not arrays")
+        stereo = check_stereo_spec(
+            stereo, lambda p, what: check_path(p, state.allowed_dirs, what=what),
+            state.jobs.roots)
+    n_paths = 4 if stereo is not None else 2
     items = _field(c, "pairs" if pairs is not None else "frames", list)
     if not items:
         raise ContentError("a job needs at least one pair")
@@ -224,11 +234,11 @@ def submit(state: DaemonState, msg: Message) -> Reply:
             raise ArrayError("a job of paths takes no buffers")
         checked = []
         for i, p in enumerate(items):
-            if not isinstance(p, list) or len(p) != 2:
-                raise ContentError(f"pairs[{i}] must be a list [path_a, path_b]; got "
-                                   f"{short_repr(p)}")
-            checked.append([check_path(p[0], state.allowed_dirs, what=f"pairs[{i}][0]"),
-                            check_path(p[1], state.allowed_dirs, what=f"pairs[{i}][1]")])
+            if not isinstance(p, list) or len(p) != n_paths:
+                form = "[a1, b1, a2, b2] (a stereo job)" if stereo else "[path_a, path_b]"
+                raise ContentError(f"pairs[{i}] must be a list {form}; got {short_repr(p)}")
+            checked.append([check_path(x, state.allowed_dirs, what=f"pairs[{i}][{k}]")
+                            for k, x in enumerate(p)])
         kwargs["pairs"] = checked
     else:
         used: set[int] = set()
@@ -246,7 +256,7 @@ def submit(state: DaemonState, msg: Message) -> Reply:
         kwargs["frames"] = arrays
     try:
         job = state.jobs.add(config=config, output_dir=output_dir, name=name,
-                             parent=msg.header, **kwargs)
+                             parent=msg.header, stereo=stereo, **kwargs)
     except OSError as exc:
         raise PathError(f"cannot create the job's files: {exc}") from None
     state.publish("job_queued", {"job_id": job.job_id, "pairs_total": job.pairs_total},

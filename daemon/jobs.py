@@ -98,6 +98,8 @@ class Job:
     created: str = field(default_factory=utcnow)
     started: str | None = None
     finished: str | None = None
+    #: a stereo job's options (:mod:`.stereo_jobs`): its pairs are four paths each
+    stereo: dict | None = None
     # not persisted
     parent: dict = field(default_factory=dict, repr=False)
     cancel_event: threading.Event = field(default_factory=threading.Event, repr=False)
@@ -121,7 +123,10 @@ class Job:
             "pairs_failed": self.progress.count(FAILED), "created": self.created,
             "started": self.started, "finished": self.finished,
             "output_dir": self.output_dir, "failures": self.failures[-20:],
+            "kind": "stereo" if self.stereo else "2c",
         }
+        if self.stereo and self.stereo.get("disparity_log"):
+            out["disparity"] = self.stereo["disparity_log"]
         if self.error:
             out["error"] = self.error
         return out
@@ -130,7 +135,8 @@ class Job:
         return {"job_id": self.job_id, "name": self.name, "state": self.state,
                 "config": self.config, "output_dir": self.output_dir,
                 "progress": self.progress, "failures": self.failures, "error": self.error,
-                "created": self.created, "started": self.started, "finished": self.finished}
+                "created": self.created, "started": self.started, "finished": self.finished,
+                "stereo": self.stereo}
 
 
 class JobQueue:
@@ -184,7 +190,7 @@ class JobQueue:
                           state=state["state"], progress=state["progress"],
                           failures=state.get("failures", []), error=state.get("error"),
                           created=state["created"], started=state.get("started"),
-                          finished=state.get("finished"))
+                          finished=state.get("finished"), stereo=state.get("stereo"))
                 if len(job.progress) != len(pairs) or job.state not in STATES:
                     raise ValueError("inconsistent job state")
             except (OSError, ValueError, KeyError, TypeError) as exc:
@@ -239,8 +245,11 @@ class JobQueue:
     def add(self, *, config: PIVConfig, pairs: list[list[str]] | None = None,
             frames: list[tuple[np.ndarray, np.ndarray]] | None = None,
             output_dir: str | None = None, name: str = "", parent: dict | None = None,
-            job_id: str | None = None) -> Job:
-        """Create a job (paths or frames), persist it and queue it."""
+            job_id: str | None = None, stereo: dict | None = None) -> Job:
+        """Create a job (paths or frames; a ``stereo`` job: four paths per pair), persist it
+        and queue it."""
+        if stereo is not None and (frames is not None or any(len(p) != 4 for p in pairs)):
+            raise ValueError("a stereo job takes pairs of four image paths")
         with self._lock:
             active = len(self._queue) + (self.running is not None)
             if active >= self.max_queued:
@@ -263,7 +272,8 @@ class JobQueue:
             out = Path(output_dir) if output_dir else jdir / "results"
             out.mkdir(parents=True, exist_ok=True)
             job = Job(job_id=job_id, config=config.to_dict(), pairs=[list(p) for p in pairs],
-                      output_dir=str(out), name=name, parent=dict(parent or {}))
+                      output_dir=str(out), name=name, parent=dict(parent or {}),
+                      stereo=None if stereo is None else dict(stereo))
             write_json_atomic(jdir / "pairs.json", job.pairs)
             self._save(job)
         except BaseException:
@@ -398,13 +408,30 @@ def _load_pair(paths: list[str], roots) -> tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
+def _pair_processor(job: Job, jobs: JobQueue, engines: EngineCache):
+    """``process(i, progress, cancel) -> Dataset`` for the pairs of ``job`` (a 2C pair, or
+    a stereo pair of four images whose measurement plane is found first)."""
+    engine = engines.get(PIVConfig.from_dict(job.config))
+    if job.stereo:
+        from .stereo_jobs import StereoPairs
+
+        return StereoPairs(job, jobs, engine)
+
+    def process(i, progress, cancel):
+        a, b = _load_pair(job.pairs[i], jobs.roots)
+        check_frames(a, b, what=f"pair {i}")
+        return engine.process(a, b, progress=progress, cancel=cancel)
+
+    return process
+
+
 def run_job(job: Job, jobs: JobQueue, engines: EngineCache, publish: Publish,
             stopping: threading.Event) -> None:
     """Run one job to its end (done, failed, cancelled or interrupted)."""
     parent = job.parent
     publish("job_started", {"job_id": job.job_id}, parent=parent)
     try:
-        engine = engines.get(PIVConfig.from_dict(job.config))
+        process = _pair_processor(job, jobs, engines)
     except Exception as exc:
         err = {"ename": error_name(exc), "evalue": short_text(exc)}
         if err["ename"] == "InternalError":
@@ -433,9 +460,7 @@ def run_job(job: Job, jobs: JobQueue, engines: EngineCache, publish: Publish,
             if jobs.roots is not None:
                 check_inside(job.output_dir, jobs.roots, what="output_dir")
             with held_dir(job.output_dir, what="output_dir") as out:
-                a, b = _load_pair(job.pairs[i], jobs.roots)
-                check_frames(a, b, what=f"pair {i}")
-                ds = engine.process(a, b, progress=progress, cancel=job.cancel_event)
+                ds = process(i, progress, job.cancel_event)
                 write_result_atomic(ds, fd_path(out) / path.name)
         except CancelledError:
             break

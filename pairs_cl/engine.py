@@ -140,6 +140,12 @@ class Engine:
         """A readable name of where the kernels run."""
         return self._backend.description
 
+    @property
+    def runtime(self):
+        """The OpenCL runtime the engine's kernels run on (None for the numpy backend),
+        for other device work that should share its context and queue."""
+        return getattr(self._backend, "rt", None)
+
     def plan(self, shape) -> MethodPlan:
         """The resolved method for frames of ``shape`` (after pre-processing); see
         :meth:`MethodPlan.describe`."""

@@ -91,31 +91,44 @@ class StereoProcessor:
     """Processes stereo pairs of one setup with one warm 2C engine."""
 
     def __init__(self, setup: StereoSetup, config: PIVConfig | str | None = None, *,
-                 backend: str = "opencl", runtime=None):
+                 backend: str = "opencl", runtime=None, engine=None):
+        """``engine``: a 2C engine to use (its runtime dewarps too); else one is made of
+        ``config`` on ``backend`` (sharing ``runtime`` when given)."""
         from ..engine import Engine
         from ..presets import preset
 
-        if isinstance(config, str):
-            config = preset(config)
-        if backend == "opencl" and runtime is None:
-            from ..runtime import Runtime
+        if engine is None:
+            if isinstance(config, str):
+                config = preset(config)
+            if backend == "opencl" and runtime is None:
+                from ..runtime import Runtime
 
-            runtime = Runtime()
+                runtime = Runtime()
+            engine = Engine(config, backend=backend,
+                            runtime=runtime if backend == "opencl" else None)
         self.setup = setup
-        self.runtime = runtime if backend == "opencl" else None
-        self.engine = Engine(config, backend=backend, runtime=self.runtime)
+        self.engine = engine
+        self.runtime = engine.runtime
         self._dewarp = dewarp_function(setup, self.runtime)
 
-    def process(self, frames: Sequence[tuple[np.ndarray, np.ndarray]]) -> xr.Dataset:
-        """``frames[camera] = (frame_a, frame_b)`` -> the 3C Dataset."""
+    def process(self, frames: Sequence[tuple[np.ndarray, np.ndarray]], *,
+                progress=None, cancel=None) -> xr.Dataset:
+        """``frames[camera] = (frame_a, frame_b)`` -> the 3C Dataset. ``progress(done,
+        total)`` counts the 2C passes of all cameras; ``cancel`` as in
+        :meth:`pairs_cl.Engine.process`."""
         setup = self.setup
         _check_frames(setup, frames)
         outside = setup.outside()
         mask = outside if outside.any() else None
+        n = len(frames)
         results = []
         for c, (fa, fb) in enumerate(frames):
             da, db = self._dewarp(c, fa), self._dewarp(c, fb)
-            results.append(self.engine.process(da, db, mask=mask))
+            step = None
+            if progress is not None:
+                def step(done, total, _c=c):
+                    progress(_c * total + done, n * total)
+            results.append(self.engine.process(da, db, mask=mask, progress=step, cancel=cancel))
         return assemble(setup, results)
 
 

@@ -1,0 +1,138 @@
+"""Stereo jobs: each pair is four images (camera 1 A, B, camera 2 A, B), the cameras'
+calibration a CalVi file (or one per camera), the result a 3C netCDF per pair
+(``docs/protocol.md``, submit_request's ``stereo``).
+
+At the job's start the measurement plane is found once by the disparity correction
+(ensemble over the A frames of the first ``disparity_pairs`` pairs) and kept in the job's
+state, so a resumed job processes its remaining pairs on the same plane.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from collections.abc import Mapping
+from typing import Any
+
+from .errors import ContentError, PathError
+from .paths import check_inside, fd_path, open_file, read_image_at
+from .protocol import short_repr
+
+__all__ = ["check_stereo_spec", "StereoPairs", "STEREO_DEFAULTS"]
+
+log = logging.getLogger("pairs_cl.daemon.stereo")
+
+STEREO_DEFAULTS = {"disparity": True, "tolerance": 0.1, "disparity_pairs": 20}
+_KEYS = {"calibration", *STEREO_DEFAULTS}
+
+
+def _load_models(paths: list[str], roots) -> list:
+    """The camera models of the calibration file(s), each opened where it is checked."""
+    from pairs_cl import calvi
+
+    models: list = []
+    for k, p in enumerate(paths):
+        where = check_inside(p, roots, what=f"stereo.calibration[{k}]") if roots else p
+        fd = open_file(where, what=f"stereo.calibration[{k}]")
+        try:
+            loaded = calvi.load(fd_path(fd))
+        except calvi.CalibrationError as exc:
+            raise ContentError(f"stereo.calibration[{k}] {short_repr(p)}: {exc}") from None
+        finally:
+            os.close(fd)
+        models.extend(loaded if isinstance(loaded, tuple) else [loaded])
+    if len(models) != 2:
+        raise ContentError(f"stereo.calibration holds {len(models)} camera(s); a stereo job "
+                           f"needs two")
+    return models
+
+
+def check_stereo_spec(spec: Any, check_path, roots=None) -> dict:
+    """The ``stereo`` map of a submit_request, validated and completed with the defaults;
+    ``check_path(path, what=...)`` is the daemon's path rule for readable files."""
+    if not isinstance(spec, Mapping):
+        raise ContentError(f"stereo must be a map; got {short_repr(spec)}")
+    unknown = set(spec) - _KEYS
+    if unknown:
+        raise ContentError(f"stereo has unknown key(s) {', '.join(sorted(map(str, unknown)))}; "
+                           f"known are {', '.join(sorted(_KEYS))}")
+    cal = spec.get("calibration")
+    if isinstance(cal, str):
+        cal = [cal]
+    if not isinstance(cal, list) or not 1 <= len(cal) <= 2:
+        raise ContentError("stereo.calibration must be the path of a CalVi file holding both "
+                           "cameras, or a list of two files, one per camera")
+    out = {**STEREO_DEFAULTS, **{k: spec[k] for k in STEREO_DEFAULTS if k in spec}}
+    out["calibration"] = [check_path(p, what=f"stereo.calibration[{k}]")
+                          for k, p in enumerate(cal)]
+    if not isinstance(out["disparity"], bool):
+        raise ContentError(f"stereo.disparity must be true or false; got "
+                           f"{short_repr(out['disparity'])}")
+    tol = out["tolerance"]
+    if isinstance(tol, bool) or not isinstance(tol, int | float) or not (
+            math.isfinite(tol) and tol > 0):
+        raise ContentError(f"stereo.tolerance must be a positive number of px; got "
+                           f"{short_repr(tol)}")
+    n = out["disparity_pairs"]
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 200:
+        raise ContentError(f"stereo.disparity_pairs must be an integer 1..200; got "
+                           f"{short_repr(n)}")
+    _load_models(out["calibration"], roots)  # a file that is not a calibration: said now
+    return out
+
+
+class StereoPairs:
+    """The processor of a stereo job's pairs, made once per run of the job: ``(i,
+    progress, cancel) -> Dataset``. Finds (or reads back) the measurement plane first."""
+
+    def __init__(self, job, jobs, engine):
+        from pairs_cl.stereo import StereoSetup, correct_disparity
+        from pairs_cl.stereo.geometry import SheetFrame
+        from pairs_cl.stereo.process import StereoProcessor
+
+        self.job, self.roots = job, jobs.roots
+        spec = job.stereo
+        models = _load_models(spec["calibration"], self.roots)
+        first = self._images(0)
+        shapes = [first[0].shape, first[2].shape]
+        for c, model in enumerate(models):
+            size = getattr(model, "image_size", None)
+            h, w = shapes[c]
+            if size is not None and tuple(size) != (w, h):
+                raise PathError(f"camera {c + 1}'s images are {w}x{h} px but its calibration "
+                                f"was made on {size[0]}x{size[1]} px images")
+        setup = StereoSetup.from_models(models, shapes)
+        self.disparity = spec.get("disparity_log", "")
+        if "sheet" in spec:
+            sheet = spec["sheet"]
+            setup = setup.moved_to(SheetFrame(sheet["rotation"], sheet["origin"]))
+        elif spec["disparity"]:
+            n = min(spec["disparity_pairs"], job.pairs_total)
+            frames: list[list] = [[], []]
+            for i in range(n):
+                imgs = first if i == 0 else self._images(i)
+                frames[0].append(imgs[0])
+                frames[1].append(imgs[2])
+            corr = correct_disparity(setup, frames, tolerance=spec["tolerance"],
+                                     runtime=engine.runtime)
+            setup = corr.setup
+            self.disparity = corr.describe()
+            log.info("job %s: %s", job.job_id, self.disparity)
+            jobs.update(job, stereo={**spec, "sheet": setup.frame.to_dict(),
+                                     "disparity_log": self.disparity,
+                                     "thickness_mm": corr.thickness})
+        self.processor = StereoProcessor(setup, engine=engine)
+
+    def _images(self, i: int):
+        paths = self.job.pairs[i]
+        return [read_image_at(p, self.roots, what=f"pair {i} image {k}")
+                for k, p in enumerate(paths)]
+
+    def __call__(self, i: int, progress=None, cancel=None):
+        a1, b1, a2, b2 = self._images(i)
+        ds = self.processor.process([(a1, b1), (a2, b2)], progress=progress, cancel=cancel)
+        if self.disparity:
+            ds.attrs["disparity"] = self.disparity
+        ds.attrs["sources"] = " ".join(self.job.pairs[i])
+        return ds

@@ -1,0 +1,125 @@
+"""Stereo jobs of the daemon: four images per pair and a calibration file in, one 3C
+netCDF per pair out, the measurement plane found once by the disparity correction and
+kept in the job's state."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+from _daemon_helpers import KEY, start_server
+
+from pairs_cl import calvi
+from pairs_cl.daemon import Client, Server
+from pairs_cl.daemon.engines import EngineCache, engine_factory, read_result
+from pairs_cl.daemon.errors import RemoteError
+from pairs_cl.daemon.jobs import JobQueue, run_job
+from pairs_cl.presets import preset
+from pairs_cl.stereo.synthetic import LaserSheet, Uniform3C, make_recording, make_rig
+
+TRUTH = (0.15, -0.1, 0.12)   # mm
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    """Two stereo pairs of 384 px cameras at +-30 degrees, the sheet 0.3 mm off the target
+    plane, written as TIFFs with the cameras' calibration file."""
+    import tifffile
+
+    d = tmp_path_factory.mktemp("stereo") / "data"
+    d.mkdir()
+    rig = make_rig(30.0, image_shape=(384, 384))
+    recs = make_recording(rig, Uniform3C(*TRUTH), LaserSheet(1.0, offset=0.3), seed=4,
+                          n_pairs=2)
+    pairs = []
+    for k, r in enumerate(recs):
+        names = []
+        for c in (0, 1):
+            for f, frame in zip("ab", r.frames[c], strict=True):
+                p = d / f"cam{c + 1}_{k}{f}.tif"
+                tifffile.imwrite(p, frame)
+                names.append(str(p))
+        pairs.append(names)
+    cal = d / "cams.json"
+    calvi.save(list(rig.cameras), cal)
+    return d, pairs, cal
+
+
+def _rms(ds, k, truth):
+    inner = ds[k].isel(x=slice(3, -3), y=slice(3, -3)).values
+    return float(np.sqrt(np.nanmean((inner - truth) ** 2)))
+
+
+@pytest.mark.slow
+def test_a_stereo_job_through_a_real_daemon(tmp_path, recording):
+    d, pairs, cal = recording
+    srv = Server(tmp_path / "state", connection_file=tmp_path / "state.json", key=KEY,
+                 allowed_dirs=[d.parent], engine_factory=engine_factory("opencl")).start()
+    try:
+        with Client(srv.connection_file, timeout=60.0) as c:
+            job = c.submit(pairs, config="fast", stereo={"calibration": str(cal)},
+                           output_dir=d.parent / "out")
+            summary = c.wait(job, timeout=600)
+            assert summary["state"] == "done" and summary["pairs_done"] == 2, summary
+            assert summary["kind"] == "stereo" and "sheet plane" in summary["disparity"]
+            ds = c.result(job, 1)
+    finally:
+        srv.stop()
+    for k, t in zip("uvw", TRUTH, strict=True):
+        assert _rms(ds, k, t) < (0.006 if k != "w" else 0.012), (k, _rms(ds, k, t))
+    assert ds.w.attrs["units"] == "mm" and "disparity" in ds.attrs
+    # the plane is kept with the job: a restarted queue reads it back
+    again = JobQueue(tmp_path / "state", resume=False)
+    kept = again.get(job).stereo
+    a = kept["sheet"]["origin"][2]
+    assert abs(a - 0.3) < 0.03 and abs(kept["thickness_mm"] - 1.0) < 0.2
+
+
+def test_a_job_with_a_kept_plane_does_not_correct_again(tmp_path, recording, monkeypatch):
+    import pairs_cl.stereo as stereo
+
+    d, pairs, cal = recording
+    monkeypatch.setattr(stereo, "correct_disparity",
+                        lambda *a, **k: pytest.fail("the kept plane was not used"))
+    jobs = JobQueue(tmp_path, allowed_dirs=[d])
+    sheet = {"rotation": np.eye(3).tolist(), "origin": [0.0, 0.0, 0.3]}
+    job = jobs.add(config=preset("fast"), pairs=pairs[:1],
+                   stereo={"calibration": [str(cal)], "disparity": True, "tolerance": 0.1,
+                           "disparity_pairs": 20, "sheet": sheet})
+    taken = jobs.take(0.1)
+    run_job(taken, jobs, EngineCache(engine_factory("opencl")), lambda *a, **k: None,
+            threading.Event())
+    assert job.state == "done", job.failures
+    ds = read_result(job.result_path(0))
+    assert _rms(ds, "w", TRUTH[2]) < 0.012
+
+
+def test_stereo_submissions_are_checked(tmp_path, recording):
+    d, pairs, cal = recording
+    srv = start_server(tmp_path, allowed=[d])
+    bad_cal = d / "not_a_calibration.json"
+    bad_cal.write_text("{}")
+    cases = [
+        (dict(pairs=[p[:2] for p in pairs], stereo={"calibration": str(cal)}),
+         "ContentError", "a1, b1, a2, b2"),
+        (dict(pairs=pairs, stereo={"calibration": str(bad_cal)}), "ContentError",
+         "not a CalVi camera file"),
+        (dict(pairs=pairs, stereo={"calibration": str(tmp_path / "x.json")}), "PathError",
+         "outside"),
+        (dict(pairs=pairs, stereo={"calibration": str(cal), "tolerance": -1}), "ContentError",
+         "tolerance"),
+        (dict(pairs=pairs, stereo={"calibration": str(cal), "thickness": 1}), "ContentError",
+         "unknown key"),
+        (dict(frames=[(np.zeros((16, 16), np.uint8),) * 2], stereo={"calibration": str(cal)}),
+         "ContentError", "not arrays"),
+    ]
+    try:
+        with Client(srv.connection_file, timeout=20.0) as c:
+            for kwargs, ename, text in cases:
+                with pytest.raises(RemoteError) as err:
+                    c.submit(**kwargs)
+                assert err.value.ename == ename and text in str(err.value), (kwargs, err.value)
+            assert c.status()["jobs"] == []
+    finally:
+        srv.stop()
