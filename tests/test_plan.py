@@ -31,10 +31,13 @@ def test_one_spec_per_scheduled_pass_with_its_previous_grid():
 
 
 def test_in_place_prefilter_when_the_later_passes_share_one_prefiltered_kind():
-    acc = pairs_cl.preset("accurate")
-    assert all(p.in_place for p in resolve_plan(acc, SHAPE).passes)
-    bil = acc.replace(deformation=DeformationConfig("bilinear", "bspline3"))
+    std = pairs_cl.preset("standard")               # B-spline 3 in every pass
+    assert all(p.in_place for p in resolve_plan(std, SHAPE).passes)
+    bil = std.replace(deformation=DeformationConfig("bilinear", "bspline3"))
     assert not any(p.in_place for p in resolve_plan(bil, SHAPE).passes)  # no prefilter
+    # accurate: B-spline 3, then B-spline 7 in the last two passes: the raw frames are
+    # needed again, so no pass overwrites them
+    assert not any(p.in_place for p in resolve_plan(pairs_cl.preset("accurate"), SHAPE).passes)
 
 
 def test_options_resolve_to_named_settings():
@@ -50,7 +53,9 @@ def test_options_resolve_to_named_settings():
 
 
 def test_describe_says_what_will_run():
-    text = resolve_plan(pairs_cl.preset("accurate"), SHAPE).describe()
+    from pairs_cl.presets import _accurate_blackman  # 4 passes, B-spline 3 throughout
+
+    text = resolve_plan(_accurate_blackman(), SHAPE).describe()
     lines = text.splitlines()
     assert len(lines) == 5 and "256x320 px" in lines[0] and "validation median" in lines[0]
     assert "frames as they are" in lines[1] and "64x64 px windows" in lines[1]
