@@ -135,6 +135,21 @@ class _Writer:
             self._thread.join()
 
 
+def open_store(sequence, output, attrs: dict, progress):
+    """The result store of ``sequence`` with the provenance ``attrs`` (made, or opened to
+    resume) and what is left to do: ``(store, todo, skipped, total)``;
+    ``progress(skipped, total)`` is called once."""
+    from .store import ResultStore
+
+    store = ResultStore(output, sequence.pairs, attrs)
+    todo = store.todo()
+    total = len(sequence)
+    skipped = total - len(todo)
+    if progress is not None:
+        progress(skipped, total)
+    return store, todo, skipped, total
+
+
 def process_sequence(sequence, output, *, config, engine=None, backend: str = "opencl",
                      scaling=None, dt: float | None = None, mask=None, backgrounds=None,
                      progress: Callable[[int, int], None] | None = None, cancel=None,
@@ -160,15 +175,9 @@ def process_sequence(sequence, output, *, config, engine=None, backend: str = "o
     prefetch : int
         How many pairs the reader may hold ahead of the engine.
     """
-    from .store import ResultStore
-
     t0 = time.perf_counter()
-    store = ResultStore(output, sequence.pairs, provenance_attrs(sequence, config, scaling, dt))
-    todo = store.todo()
-    skipped = len(sequence) - len(todo)
-    total = len(sequence)
-    if progress is not None:
-        progress(skipped, total)
+    attrs = provenance_attrs(sequence, config, scaling, dt)
+    store, todo, skipped, total = open_store(sequence, output, attrs, progress)
     if not todo:
         return SequenceReport(Path(output), 0, skipped, total, time.perf_counter() - t0, 0.0)
     if engine is None:

@@ -124,17 +124,11 @@ def process_sequence_distributed(sequence, output, *, config, client, backend: s
     """
     from distributed import as_completed
 
-    from .batch import SequenceReport, provenance_attrs
-    from .store import ResultStore
+    from .batch import SequenceReport, open_store, provenance_attrs
 
     t0 = time.perf_counter()
     attrs = provenance_attrs(sequence, config, scaling, dt)
-    store = ResultStore(output, sequence.pairs, attrs)
-    todo = store.todo()
-    skipped = len(sequence) - len(todo)
-    total = len(sequence)
-    if progress is not None:
-        progress(skipped, total)
+    store, todo, skipped, total = open_store(sequence, output, attrs, progress)
     if not todo:
         return SequenceReport(Path(output), 0, skipped, total, time.perf_counter() - t0, 0.0)
     client.register_plugin(EnginePlugin(config.to_json(), backend, engine_factory),
