@@ -11,7 +11,7 @@ negligible for the dot size used (it grows as dot radius² / viewing distance).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,7 +19,11 @@ import numpy as np
 from scipy import ndimage
 
 __all__ = [
+    "RenderedPlate",
     "RenderedTarget",
+    "ScheimpflugCamera",
+    "render_plate",
+    "scheimpflug_camera",
     "render_chessboard",
     "render_dot_target",
     "grid_points",
@@ -315,3 +319,263 @@ def look_at(
     yc = np.cross(zc, xc)
     rot = np.vstack((xc, yc, zc))
     return rotation_vector(rot), -rot @ center
+
+
+# --------------------------------------------------------------------------------------
+# Real-target conditions: staggered two-level plates, dot-sized marks, textured dots,
+# border cuts, specks and dust, a Scheimpflug camera
+# --------------------------------------------------------------------------------------
+class ScheimpflugCamera:
+    """A lens (pinhole with distortion, principal point at 0) imaging onto a sensor tilted by
+    ``tilt`` rad about the sensor's y axis (Scheimpflug mount), principal point ``(cx, cy)``.
+
+    The lens maps a world point to a point ``p`` (px) of the untilted sensor plane at the
+    focal distance ``f`` (px); the ray through ``(p, f)`` meets the tilted sensor at ``q``,
+    whose in-plane coordinates plus ``(cx, cy)`` are the pixel. Without distortion this is
+    still a central projection (a pinhole of focal ``f cos(tilt)``, turned by the tilt); with
+    distortion it is not exactly a pinhole model, as with a real Scheimpflug camera.
+    """
+
+    def __init__(self, lens: Any, tilt: float, principal_point: tuple[float, float]):
+        self.lens = lens
+        self.f = float(lens.camera_matrix[0, 0])
+        c, s = np.cos(tilt), np.sin(tilt)
+        self.e1 = np.array([c, 0.0, -s])
+        self.e2 = np.array([0.0, 1.0, 0.0])
+        self.n = np.array([s, 0.0, c])
+        self.c0 = np.array([0.0, 0.0, self.f])
+        self.pp = np.asarray(principal_point, dtype=float)
+
+    def project(self, world_xyz: np.ndarray) -> np.ndarray:
+        p = self.lens.project(world_xyz)
+        d = np.column_stack((p, np.full(len(p), self.f)))
+        q = d * ((self.n @ self.c0) / (d @ self.n))[:, None] - self.c0
+        return np.column_stack((q @ self.e1, q @ self.e2)) + self.pp
+
+    def back_project(self, image_xy: np.ndarray, z: float) -> np.ndarray:
+        uv = np.asarray(image_xy, dtype=float) - self.pp
+        q = self.c0 + uv[:, :1] * self.e1 + uv[:, 1:2] * self.e2
+        p = self.f * q[:, :2] / q[:, 2:3]
+        return self.lens.back_project(p, z)
+
+
+def scheimpflug_camera(
+    angle_deg: float,
+    *,
+    distance: float = 600.0,
+    focal_mm: float = 60.0,
+    pixel_mm: float = 0.0065,
+    shape: tuple[int, int] = (768, 768),
+    distortion: Sequence[float] = (0.02, 0.0, 0.0, 0.0, 0.0),
+    roll_deg: float = 0.0,
+) -> ScheimpflugCamera:
+    """A camera ``distance`` mm from the world origin, its axis ``angle_deg`` from the target
+    normal (about the world Y axis), its sensor tilted by the Scheimpflug condition
+    ``tan(tilt) = M tan(angle)`` (``M = f / (distance - f)``) so the target plane is in focus.
+    """
+    a = np.deg2rad(angle_deg)
+    up = (np.sin(np.deg2rad(roll_deg)), np.cos(np.deg2rad(roll_deg)), 0.0)
+    rvec, tvec = look_at([distance * np.sin(a), 0.0, distance * np.cos(a)], [0.0, 0.0, 0.0],
+                         up=up)
+    from .pinhole import PinholeModel
+
+    f = focal_mm / pixel_mm
+    lens = PinholeModel([[f, 0.0, 0.0], [0.0, f, 0.0], [0.0, 0.0, 1.0]], list(distortion),
+                        rvec, tvec)
+    tilt = np.arctan(focal_mm / (distance - focal_mm) * np.tan(a))
+    h, w = shape
+    return ScheimpflugCamera(lens, -tilt, ((w - 1) / 2 + 3.7, (h - 1) / 2 - 2.9))
+
+
+@dataclass(frozen=True, eq=False)
+class RenderedPlate:
+    """A rendered plate image and its truth.
+
+    Attributes
+    ----------
+    image : ndarray (height, width)
+    grid_ij : ndarray of int (n, 2)
+        Front level: dot ``(i, j)`` at ``(i p, j p, z)``; back level of a staggered plate:
+        ``((i + 1/2) p, (j + 1/2) p, z - depth)``.
+    level : ndarray of int (n,)
+        0 front, 1 back.
+    world_xyz, image_xy : ndarray (n, 3), (n, 2)
+        World points and their projections (the calibration truth) of the *complete* dots
+        (the whole outline inside the image).
+    cut_xy : ndarray (m, 2)
+        Projections of the dots cut by the image border (drawn, no truth).
+    mark_xy : dict of str -> ndarray (2,)
+        Projected centres of the marks by shape.
+    speck_xy : ndarray (k, 2)
+        Image positions of the specks.
+    """
+
+    image: np.ndarray
+    grid_ij: np.ndarray
+    level: np.ndarray
+    world_xyz: np.ndarray
+    image_xy: np.ndarray
+    cut_xy: np.ndarray
+    mark_xy: dict
+    speck_xy: np.ndarray
+
+
+def _texture(rng: np.random.Generator, r: float, amplitude: float, speckles: int):
+    """A random grey texture on a dot of radius ``r`` (mm), a function of the offsets from
+    the dot's centre: sinusoids of wavelengths 0.3-1.5 r and a few dark speckles."""
+    k = 6
+    lam = rng.uniform(0.3, 1.5, k) * r
+    th = rng.uniform(0, 2 * np.pi, k)
+    ph = rng.uniform(0, 2 * np.pi, k)
+    amp = amplitude * rng.uniform(0.5, 1.0, k) / np.sqrt(k)
+    kx, ky = 2 * np.pi / lam * np.cos(th), 2 * np.pi / lam * np.sin(th)
+    spots = rng.uniform(-0.7, 0.7, (speckles, 2)) * r
+    spot_r = rng.uniform(0.08, 0.16, speckles) * r
+    spot_depth = rng.uniform(0.3, 0.6, speckles)
+
+    def t(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
+        out = 1.0 + np.sum(amp * np.cos(np.multiply.outer(dx, kx) + np.multiply.outer(dy, ky)
+                                        + ph), axis=-1)
+        for (sx, sy), sr, sd in zip(spots, spot_r, spot_depth, strict=True):
+            out = out * np.where((dx - sx) ** 2 + (dy - sy) ** 2 < sr * sr, 1.0 - sd, 1.0)
+        return np.clip(out, 0.0, None)
+
+    return t
+
+
+def _inside_mark(shape: str, dx: np.ndarray, dy: np.ndarray, size: float) -> np.ndarray:
+    """Pixels of a mark of about ``size`` mm (a dot's diameter) centred on its node."""
+    if shape == "square":
+        return (np.abs(dx) <= 0.45 * size) & (np.abs(dy) <= 0.45 * size)
+    if shape == "triangle":  # equilateral, side 1.1 size, centroid on the node, apex +X
+        s = 1.1 * size
+        hgt = s * np.sqrt(3) / 2
+        return (dx >= -hgt / 3) & (np.abs(dy) <= (2 * hgt / 3 - dx) / np.sqrt(3))
+    if shape == "cross":
+        a, b = 0.6 * size, 0.15 * size
+        return ((np.abs(dx) <= a) & (np.abs(dy) <= b)) | ((np.abs(dy) <= a) & (np.abs(dx) <= b))
+    raise ValueError(f"mark shape must be 'square', 'triangle' or 'cross'; got {shape!r}")
+
+
+def render_plate(
+    model: Any,
+    *,
+    shape: tuple[int, int],
+    pitch: float,
+    dot_diameter: float,
+    i_range: range,
+    j_range: range,
+    z: float = 0.0,
+    layout: str = "square",
+    depth: float = 0.0,
+    marks: dict[tuple[int, int], str] | None = None,
+    texture: float = 0.0,
+    speckles: int = 0,
+    specks: int = 0,
+    background: float = 0.12,
+    foreground: float = 0.75,
+    illumination: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+    blur_sigma: float = 0.0,
+    noise_sigma: float = 0.0,
+    supersample: int = 6,
+    bits: int | None = 16,
+    seed: int = 0,
+    missing: Sequence[tuple[int, int]] = (),
+) -> RenderedPlate:
+    """Render a dot plate as real targets look.
+
+    Parameters
+    ----------
+    layout : {'square', 'staggered'}
+        ``'staggered'``: a two-level plate, front dots on the square lattice of ``pitch``,
+        back dots ``depth`` mm behind at the centres of the squares (no occlusion drawn).
+    marks : dict (i, j) -> {'square', 'triangle', 'cross'}
+        Dot-sized marks replacing the front dots at these nodes.
+    texture : float
+        Relative amplitude of a random grey texture on each dot (0: smooth discs).
+    speckles : int
+        Dark speckles per dot.
+    specks : int
+        Specks and dust (1-5 px, bright or dark) scattered over the image, also on dots.
+    missing : nodes of front dots left out
+    """
+    if layout not in ("square", "staggered"):
+        raise ValueError(f"layout must be 'square' or 'staggered'; got {layout!r}")
+    rng = np.random.default_rng(seed)
+    h, w = shape
+    marks = dict(marks or {})
+    items = []  # (ij, level, world centre, shape)
+    for j in j_range:
+        for i in i_range:
+            if (i, j) in missing:
+                continue
+            items.append(((i, j), 0, (i * pitch, j * pitch, z), marks.get((i, j), "dot")))
+    if layout == "staggered":
+        for j in j_range[:-1]:
+            for i in i_range[:-1]:
+                items.append(((i, j), 1, ((i + 0.5) * pitch, (j + 0.5) * pitch, z - depth),
+                              "dot"))
+    r = dot_diameter / 2.0
+    signal = np.zeros((h, w))
+    offsets = (np.arange(supersample) + 0.5) / supersample - 0.5
+    ang = np.linspace(0.0, 2.0 * np.pi, 64, endpoint=False)
+    truth, cut, mark_xy = [], [], {}
+    for ij, level, c, kind in items:
+        c = np.asarray(c, dtype=float)
+        bound = 0.9 * dot_diameter if kind != "dot" else r
+        ring = c + np.column_stack((bound * np.cos(ang), bound * np.sin(ang), np.zeros(64)))
+        uv = model.project(ring)
+        centre = model.project(c[None])[0]
+        if not np.all(np.isfinite(uv)):
+            continue
+        lo = np.floor(uv.min(axis=0) - 1.0).astype(int)
+        hi = np.ceil(uv.max(axis=0) + 1.0).astype(int)
+        complete = bool(np.all(uv.min(axis=0) >= 0.0) and np.all(uv.max(axis=0) <= (w - 1, h - 1)))
+        lo, hi = np.maximum(lo, 0), np.minimum(hi, (w - 1, h - 1))
+        if np.any(hi < lo):
+            continue
+        us, vs = np.arange(lo[0], hi[0] + 1), np.arange(lo[1], hi[1] + 1)
+        su = (us[:, None] + offsets[None, :]).ravel()
+        sv = (vs[:, None] + offsets[None, :]).ravel()
+        gu, gv = np.meshgrid(su, sv)
+        xyz = model.back_project(np.column_stack((gu.ravel(), gv.ravel())), c[2])
+        dx, dy = xyz[:, 0] - c[0], xyz[:, 1] - c[1]
+        if kind == "dot":
+            inside = dx * dx + dy * dy <= r * r
+        else:
+            inside = _inside_mark(kind, dx, dy, dot_diameter)
+        inside &= np.isfinite(dx)
+        value = inside.astype(float)
+        if texture > 0 or speckles > 0:
+            value *= _texture(rng, r, texture, speckles)(np.nan_to_num(dx), np.nan_to_num(dy))
+        s = value.reshape(len(vs), supersample, len(us), supersample).mean(axis=(1, 3))
+        signal[lo[1] : hi[1] + 1, lo[0] : hi[0] + 1] += s
+        if kind != "dot":
+            mark_xy[kind] = centre
+        elif complete:
+            truth.append((ij, level, c, centre))
+        elif inside.any():
+            cut.append(centre)
+    image = background + (foreground - background) * np.clip(signal, 0.0, None)
+    speck_xy = rng.uniform((0, 0), (w - 1, h - 1), size=(specks, 2))
+    if specks:
+        vv, uu = np.mgrid[0:h, 0:w]
+        for (su_, sv_), d in zip(speck_xy, rng.uniform(1.0, 5.0, specks), strict=True):
+            box = (slice(max(int(sv_ - d), 0), int(sv_ + d) + 2),
+                   slice(max(int(su_ - d), 0), int(su_ + d) + 2))
+            disc = (uu[box] - su_) ** 2 + (vv[box] - sv_) ** 2 <= (d / 2) ** 2 + 0.25
+            level_ = rng.choice([background * 0.3, foreground * 1.1, background + 0.5 * (
+                foreground - background)])
+            image[box][disc] = level_
+    # _finish with coverage = image level already in grey values: background 0, span 1
+    image = _finish(image, 0.0, 1.0, illumination, blur_sigma, noise_sigma, bits, seed + 1)
+    if truth:
+        ij = np.array([t[0] for t in truth], dtype=int)
+        lev = np.array([t[1] for t in truth], dtype=int)
+        world = np.array([t[2] for t in truth])
+        xy = np.array([t[3] for t in truth])
+    else:
+        ij, lev, world, xy = (np.zeros((0, 2), int), np.zeros(0, int), np.zeros((0, 3)),
+                              np.zeros((0, 2)))
+    return RenderedPlate(image, ij, lev, world, xy, np.array(cut).reshape(-1, 2), mark_xy,
+                         speck_xy)
