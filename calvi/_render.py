@@ -422,8 +422,12 @@ class RenderedPlate:
 
 def _texture(rng: np.random.Generator, r: float, amplitude: float, speckles: int):
     """A random grey texture on a dot of radius ``r`` (mm), a function of the offsets from
-    the dot's centre: sinusoids of wavelengths 0.3-1.5 r and a few dark speckles."""
+    the dot's centre: a shading across the dot (a glint on the dot's finish, mostly along +Y
+    of the plate, as on real plates), sinusoids of wavelengths 0.3-1.5 r and a few dark
+    speckles."""
     k = 6
+    phi = np.pi / 2 + rng.normal(0.0, 0.6)
+    gx, gy = 0.6 * amplitude * np.cos(phi) / r, 0.6 * amplitude * np.sin(phi) / r
     lam = rng.uniform(0.3, 1.5, k) * r
     th = rng.uniform(0, 2 * np.pi, k)
     ph = rng.uniform(0, 2 * np.pi, k)
@@ -434,7 +438,7 @@ def _texture(rng: np.random.Generator, r: float, amplitude: float, speckles: int
     spot_depth = rng.uniform(0.3, 0.6, speckles)
 
     def t(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
-        out = 1.0 + np.sum(amp * np.cos(np.multiply.outer(dx, kx) + np.multiply.outer(dy, ky)
+        out = 1.0 + gx * dx + gy * dy + np.sum(amp * np.cos(np.multiply.outer(dx, kx) + np.multiply.outer(dy, ky)
                                         + ph), axis=-1)
         for (sx, sy), sr, sd in zip(spots, spot_r, spot_depth, strict=True):
             out = out * np.where((dx - sx) ** 2 + (dy - sy) ** 2 < sr * sr, 1.0 - sd, 1.0)

@@ -55,4 +55,4 @@ def test_texture_moves_the_intensity_centroid():
         cen.append(np.array([np.sum(s * uu), np.sum(s * vv)]) / s.sum())
     # smooth dot: centroid on the centre (no light gradient); textured: visibly off
     assert np.linalg.norm(cen[0] - cam_c) < 0.01
-    assert np.linalg.norm(cen[1] - cam_c) > 0.05
+    assert np.linalg.norm(cen[1] - cam_c) > 0.2  # the real plates: 0.2-0.6 px
