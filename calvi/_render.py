@@ -83,7 +83,7 @@ def render_dot_target(
     supersample: int = 8,
     bits: int | None = 16,
     seed: int = 0,
-    margin: float = 2.0,
+    margin: float = 0.0,
     depth: float = 0.0,
     alternate: str = "rows",
 ) -> RenderedTarget:
@@ -154,16 +154,16 @@ def render_dot_target(
         uv = model.project(ring)
         lo = np.floor(uv.min(axis=0) - 1.0).astype(int)
         hi = np.ceil(uv.max(axis=0) + 1.0).astype(int)
-        if not (np.all(np.isfinite(uv)) and lo[0] >= 0 and lo[1] >= 0 and hi[0] < w and hi[1] < h):
-            # partly visible dot: drawn, but not reported as visible truth
-            lo = np.maximum(np.nan_to_num(lo, nan=0), 0)
-            hi = np.minimum(np.nan_to_num(hi, nan=0), (w - 1, h - 1))
-            if np.any(hi < lo):
-                continue
-        else:
-            visible[n] = np.all(
-                (uv.min(axis=0) > margin) & (uv.max(axis=0) < np.array([w, h]) - 1 - margin)
-            )
+        if not np.all(np.isfinite(uv)):
+            continue
+        # complete dots (the whole outline inside the image, ``margin`` px from its edge)
+        # are the truth; dots cut by the border are drawn, not reported
+        visible[n] = np.all(
+            (uv.min(axis=0) >= margin) & (uv.max(axis=0) <= np.array([w, h]) - 1 - margin)
+        )
+        lo, hi = np.maximum(lo, 0), np.minimum(hi, (w - 1, h - 1))
+        if np.any(hi < lo):
+            continue
         us = np.arange(lo[0], hi[0] + 1)
         vs = np.arange(lo[1], hi[1] + 1)
         su = (us[:, None] + offsets[None, :]).ravel()
@@ -431,15 +431,15 @@ def _texture(rng: np.random.Generator, r: float, amplitude: float, speckles: int
     lam = rng.uniform(0.3, 1.5, k) * r
     th = rng.uniform(0, 2 * np.pi, k)
     ph = rng.uniform(0, 2 * np.pi, k)
-    amp = amplitude * rng.uniform(0.5, 1.0, k) / np.sqrt(k)
+    amp = 0.3 * amplitude * rng.uniform(0.5, 1.0, k) / np.sqrt(k)  # fine grain
     kx, ky = 2 * np.pi / lam * np.cos(th), 2 * np.pi / lam * np.sin(th)
     spots = rng.uniform(-0.7, 0.7, (speckles, 2)) * r
     spot_r = rng.uniform(0.08, 0.16, speckles) * r
     spot_depth = rng.uniform(0.3, 0.6, speckles)
 
     def t(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
-        out = 1.0 + gx * dx + gy * dy + np.sum(amp * np.cos(np.multiply.outer(dx, kx) + np.multiply.outer(dy, ky)
-                                        + ph), axis=-1)
+        phase = np.multiply.outer(dx, kx) + np.multiply.outer(dy, ky) + ph
+        out = 1.0 + gx * dx + gy * dy + np.sum(amp * np.cos(phase), axis=-1)
         for (sx, sy), sr, sd in zip(spots, spot_r, spot_depth, strict=True):
             out = out * np.where((dx - sx) ** 2 + (dy - sy) ** 2 < sr * sr, 1.0 - sd, 1.0)
         return np.clip(out, 0.0, None)

@@ -28,12 +28,14 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from ._centres import edge_centre
 from ._errors import CalibrationError, TargetNotFoundError
 
 __all__ = ["Detection", "detect"]
 
 _POLARITIES = ("auto", "bright", "dark")
-_FIDUCIALS = ("auto", "big_dot", "missing_dot", "square", "triangle", "none")
+_FIDUCIALS = ("auto", "big_dot", "missing_dot", "square", "triangle", "cross", "none")
+_ALTERNATES = ("rows", "columns", "staggered")
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,8 +52,17 @@ class Detection:
         ``(i pitch, j pitch, z)`` (mm).
     image_shape : (height, width)
     rejected_xy : ndarray, shape (m, 2)
-        Blobs found but not on the grid (spurious detections).
+        Blobs found but not on the grid (spurious detections, specks, lost dots).
     name : str
+    level : ndarray of int, shape (n,)
+        0 for the front level, 1 for the back level of a two-level plate.
+    centre_std : ndarray, shape (n,)
+        Standard deviation (px, per coordinate) of each centre from its edge fit (NaN for
+        the centroid of a large mark).
+    axes_px : ndarray, shape (n, 2)
+        Semi-axes (px) of each dot's fitted ellipse (for the perspective correction).
+    marks : dict of str -> ndarray (k, 2)
+        Dot-sized marks found (``'square'``, ``'triangle'``, ``'cross'``): not grid points.
     """
 
     image_xy: np.ndarray
@@ -60,6 +71,10 @@ class Detection:
     image_shape: tuple[int, int]
     rejected_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     name: str = ""
+    level: np.ndarray | None = None
+    centre_std: np.ndarray | None = None
+    axes_px: np.ndarray | None = None
+    marks: dict = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.image_xy)
@@ -220,12 +235,17 @@ def _order_grid(
     tree = cKDTree(pts)
     a, b = _initial_basis(pts, tree, seed)
     init = [[a.copy(), a.copy()], [b.copy(), b.copy()]]
-    if alternate is not None:
+    alt_axes = () if alternate is None else (0, 1) if alternate == 2 else (alternate,)
+
+    def level(c: tuple[int, int]) -> int:
+        return (c[0] + c[1]) % 2 if alternate == 2 else c[alternate] % 2 if alt_axes else 0
+
+    for alt in alt_axes:
         # the neighbour on the other side along the alternating axis (cell -1, the other
         # level): the nearest point beyond the seed across the other axis' line, chosen like
         # the second basis vector (shortest, at least 60 degrees from the other axis); it is
         # not at seed - step, which is off by twice the parallax
-        v, other = init[alternate][0], init[1 - alternate][0]
+        v, other = init[alt][0], init[1 - alt][0]
         _, idx = tree.query(pts[seed], k=min(13, len(pts)))
         best = None
         for q in idx[1:]:
@@ -235,7 +255,7 @@ def _order_grid(
             if w @ v < 0 and cos < 0.5 and (best is None or n < best[0]):
                 best = (n, w)
         if best is not None and 0.5 < best[0] / np.linalg.norm(v) < 2.0:
-            init[alternate][1] = -best[1]  # step from cell -1 (odd) to cell 0
+            init[alt][1] = -best[1]  # step from cell -1 (odd) to cell 0
     index: dict[int, tuple[int, int]] = {seed: (0, 0)}
     cells: dict[tuple[int, int], int] = {(0, 0): seed}
     steps: dict[int, list[list[np.ndarray]]] = {seed: init}
@@ -245,9 +265,9 @@ def _order_grid(
         cp = index[p]
         for axis in (0, 1):
             for sign in (1, -1):
-                lower = cp[axis] if sign > 0 else cp[axis] - 1
-                step = sign * steps[p][axis][lower % 2]
                 cell = (cp[0] + sign, cp[1]) if axis == 0 else (cp[0], cp[1] + sign)
+                lower = level(cp if sign > 0 else cell)
+                step = sign * steps[p][axis][lower]
                 if cell in cells:
                     continue
                 dist, q = tree.query(pts[p] + step, k=1)
@@ -258,8 +278,8 @@ def _order_grid(
                 cells[cell] = q
                 new = [[v.copy() for v in steps[p][0]], [v.copy() for v in steps[p][1]]]
                 measured = sign * (pts[q] - pts[p])
-                if axis == alternate:
-                    new[axis][lower % 2] = measured
+                if axis in alt_axes:
+                    new[axis][lower] = measured
                 else:
                     new[axis] = [measured, measured.copy()]
                 steps[q] = new
@@ -277,7 +297,7 @@ def _consistent(
     out = dict(index)
     for p, (i, j) in index.items():
         for axis, (di, dj) in enumerate(((1, 0), (0, 1))):
-            n = 2 if axis == alternate else 1
+            n = 2 if alternate in (axis, 2) else 1
             nb1, nb2 = cells.get((i + n * di, j + n * dj)), cells.get((i - n * di, j - n * dj))
             if nb1 is None or nb2 is None:
                 continue
@@ -311,6 +331,19 @@ def assign_axes(
     lattice direction closest to the image's +u (or towards ``x_axis``, or the lattice
     ``(axis, sign)`` given as ``x_lattice``, e.g. by a triangle mark), +Y right-handed with
     +Z towards the camera (or towards ``y_axis``)."""
+    xa, ya = _axis_map(xy, rel, spacing, x_axis, y_axis, x_lattice)
+    return np.column_stack((rel[:, xa[0]] * xa[1], rel[:, ya[0]] * ya[1]))
+
+
+def _axis_map(
+    xy: np.ndarray,
+    rel: np.ndarray,
+    spacing: float,
+    x_axis: Sequence[float] | None,
+    y_axis: Sequence[float] | None,
+    x_lattice: tuple[int, int] | None = None,
+) -> tuple[tuple[int, int], tuple[int, int]]:
+    """``((axis, sign) of X, (axis, sign) of Y)`` in the lattice indices ``rel``."""
     # lattice directions in the image: mean step along each index axis
     steps = []
     for axis in (0, 1):
@@ -350,10 +383,7 @@ def assign_axes(
         a1 = 1 - xa[0]
         xs, ys = xa[1] * steps_arr[xa[0]], steps_arr[a1]
         ya = (a1, -int(np.sign(xs[0] * ys[1] - xs[1] * ys[0])) or 1)
-    gi = rel[:, xa[0]] * xa[1]
-    gj = rel[:, ya[0]] * ya[1]
-    grid = np.column_stack((gi, gj))
-    return grid
+    return xa, ya
 
 
 def detect(
@@ -371,7 +401,7 @@ def detect(
     name: str = "",
     target: str = "dots",
     depth: float | None = None,
-    alternate: str = "rows",
+    alternate: str | None = None,
 ) -> Detection:
     """Find the dots of a dot-grid target, order them into the grid and give world points.
 
@@ -440,8 +470,11 @@ def detect(
             image, square=pitch, z=z, origin=origin, x_axis=x_axis, y_axis=y_axis,
             min_corners=min_dots, name=name,
         )
-    if alternate not in ("rows", "columns"):
-        raise CalibrationError(f"alternate must be 'rows' or 'columns'; got {alternate!r}.")
+    if alternate is not None and alternate not in _ALTERNATES:
+        raise CalibrationError(
+            f"alternate must be 'rows', 'columns' or 'staggered' (or None: by the pattern); "
+            f"got {alternate!r}."
+        )
     if depth is not None and not (np.isfinite(depth) and depth >= 0):
         raise CalibrationError(
             f"depth must be the non-negative distance (mm) between the levels; got {depth!r}."
@@ -477,69 +510,126 @@ def detect(
     typical = areas >= max(4.0, 0.2 * np.pi * dot_size**2 / 4)
     median = float(np.median(areas[typical])) if np.any(typical) else 0.0
     grow = max(2, int(round(dot_size / 3)))
-    centres, blob_area, blob_label = [], [], []
+    edge_img = ndimage.gaussian_filter(img, 0.7)
+    h, w = img.shape
+    centres, blob_area, blob_label, stds, axes = [], [], [], [], []
+    spurious = []
     for lab, (box, area) in enumerate(zip(boxes, areas, strict=True), start=1):
-        if box is None or area < max(4.0, 0.25 * median) or area > 6.0 * median:
+        if box is None:
             continue
+        if area < max(4.0, 0.25 * median) or area > 6.0 * median:
+            spurious.append(ndimage.center_of_mass(labels[box] == lab))
+            spurious[-1] = (spurious[-1][1] + box[1].start, spurious[-1][0] + box[0].start)
+            continue
+        if box[0].start == 0 or box[1].start == 0 or box[0].stop == h or box[1].stop == w:
+            continue  # cut by the image border: only a part of the dot is seen
         bh, bw = box[0].stop - box[0].start, box[1].stop - box[1].start
-        fill = 0.3 if area > 1.8 * median else 0.5  # a large mark may be a triangle
+        fill = 0.3 if area > 1.8 * median else 0.25  # marks: triangles, crosses
         if area / (bh * bw) < fill or max(bh, bw) > 3.0 * min(bh, bw):
             continue  # not a compact blob
-        c = _centroid(
-            raw, 1.0 if polarity == "bright" else -1.0, labels, lab, box, grow,
-            np.sqrt(area / np.pi), gain,
-        )
-        if c is not None:
-            centres.append(c)
-            blob_area.append(area)
-            blob_label.append((lab, box))
-    if len(centres) < max(min_dots, 5):
-        raise TargetNotFoundError(
-            f"found {len(centres)} dot-like blobs, fewer than min_dots={min_dots}; check the "
-            "image, the polarity and that the target fills part of the field."
-        )
-    pts = np.array(centres)
+        pix = np.argwhere(labels[box] == lab)
+        start = (float(pix[:, 1].mean() + box[1].start), float(pix[:, 0].mean() + box[0].start))
+        shape = _mark_shape(pix[:, ::-1].astype(float)) if len(pix) >= 12 else "dot"
+        c = None
+        if shape == "dot":
+            out = edge_centre(edge_img, start, float(np.sqrt(area / np.pi)))
+            if out is not None:
+                c, sd, ax = (float(out[0][0]), float(out[0][1])), out[1], out[2]
+        else:
+            c = _centroid(
+                raw, 1.0 if polarity == "bright" else -1.0, labels, lab, box, grow,
+                np.sqrt(area / np.pi), gain,
+            )
+            sd, ax = float("nan"), (float("nan"), float("nan"))
+            if c is None:
+                c = start
+        if c is None or not np.all(np.isfinite(c)):
+            spurious.append(start)
+            continue
+        centres.append(c)
+        blob_area.append(area)
+        blob_label.append((lab, box, shape))
+        stds.append(sd)
+        axes.append(ax)
+    pts_all = np.array(centres)
     blob_area = np.array(blob_area)
-    med_area = float(np.median(blob_area))
-    big = np.flatnonzero(blob_area > 1.8 * med_area)
+    shapes = [lb[2] for lb in blob_label]
+    is_dot = np.array([sh == "dot" for sh in shapes])
+    med_area = float(np.median(blob_area[is_dot])) if is_dot.any() else float(np.median(blob_area))
+    small_mark = ~is_dot & (blob_area <= 1.8 * med_area)  # dot-sized marks: not on the lattice
+    lattice = np.flatnonzero(~small_mark)
+    pts = pts_all[lattice]
+    l_area = blob_area[lattice]
+    l_std = np.array(stds)[lattice]
+    l_axes = np.array(axes, dtype=float).reshape(-1, 2)[lattice]
+    marks = {}
+    for k in np.flatnonzero(small_mark):
+        marks.setdefault(shapes[k], []).append(pts_all[k])
+    big = np.flatnonzero(l_area > 1.8 * med_area)
+    if len(pts) < 5:
+        raise TargetNotFoundError(
+            f"{_where(name)}found {len(pts)} dots, too few for a grid; check the image and "
+            "the polarity."
+        )
     spacing = float(np.median(cKDTree(pts).query(pts, k=2)[0][:, 1]))
 
     mark = None  # shape of the one large mark, if any
+    mark_xy = None  # a dot-sized mark that fixes the origin
     if len(big) == 1:
-        lab, box = blob_label[int(big[0])]
+        lab, box, _ = blob_label[int(lattice[big[0]])]
         mark_pixels = np.argwhere(labels[box] == lab)[:, ::-1] + (box[1].start, box[0].start)
         mark = _mark_shape(mark_pixels.astype(float))
     if origin is not None:
         seed = _nearest(pts, origin, "origin", spacing)
         mark = None
-    elif fiducial in ("auto", "big_dot", "square", "triangle") and len(big) == 1:
+    elif fiducial in ("auto", "big_dot", "square", "triangle", "cross") and len(big) == 1 and (
+        fiducial in ("auto", "big_dot") or not marks.get(fiducial)
+    ):
         seed = int(big[0])
-        if fiducial in ("square", "triangle") and mark != fiducial:
+        if fiducial in ("square", "triangle", "cross") and mark != fiducial:
             raise TargetNotFoundError(
-                f"fiducial={fiducial!r} but the one large mark looks like a {mark}; pass "
-                "fiducial='auto' or origin=(u, v)."
+                f"{_where(name)}fiducial={fiducial!r} but the one large mark looks like a "
+                f"{mark}; pass fiducial='auto' or origin=(u, v)."
             )
-    elif fiducial in ("big_dot", "square", "triangle"):
+    elif fiducial in ("auto", "square", "triangle", "cross") and any(
+        len(marks.get(f, ())) == 1 for f in ("square", "triangle", "cross")
+    ):
+        want = [fiducial] if fiducial != "auto" else ["square", "triangle", "cross"]
+        found = [f for f in want if len(marks.get(f, ())) == 1]
+        if not found:
+            raise TargetNotFoundError(
+                f"{_where(name)}fiducial={fiducial!r} but the image has "
+                f"{', '.join(f'{len(v)} {k}' for k, v in marks.items()) or 'no'} marks; "
+                "pass another fiducial or origin=(u, v)."
+            )
+        mark_xy = marks[found[0]][0]
+        mark = None
+        seed = int(np.argmin(np.linalg.norm(pts - mark_xy, axis=1)))
+    elif fiducial in ("big_dot", "square", "triangle", "cross"):
         raise TargetNotFoundError(
-            f"fiducial={fiducial!r} but {len(big)} marks are clearly larger than the dots "
-            "(need exactly one); pass origin=(u, v) or another fiducial."
+            f"{_where(name)}fiducial={fiducial!r} but {len(big)} marks are clearly larger "
+            f"than the dots and {sum(len(v) for v in marks.values())} dot-sized marks were "
+            "found (need exactly one); pass origin=(u, v) or another fiducial."
         )
     else:
         seed = int(np.argmin(np.linalg.norm(pts - pts.mean(axis=0), axis=1)))
     alt_axis: int | None = None
     if depth:
-        index, alt_axis = _order_two_level(pts, seed)
+        index, alt_axis, alternate = _order_two_level(pts, seed, alternate, name)
     else:
         index = _consistent(pts, _order_grid(pts, seed))
         if seed not in index:
             index = _order_grid(pts, seed)
+    stagger = alt_axis == 2
     ij = np.array([index[p] for p in sorted(index)])
     keys = np.array(sorted(index))
     origin_ij = np.array(index[seed])
-    if origin is None and fiducial in ("auto", "missing_dot") and not (
+    cells = {tuple(c) for c in ij.tolist()}
+    if mark_xy is not None:
+        origin_ij = _hole_at(pts, index, mark_xy, spacing, stagger, name)
+    elif origin is None and fiducial in ("auto", "missing_dot") and not (
         fiducial == "auto" and len(big) == 1
     ):
-        cells = {tuple(c) for c in ij.tolist()}
         holes = [
             (i, j)
             for i in range(ij[:, 0].min() + 1, ij[:, 0].max())
@@ -547,40 +637,112 @@ def detect(
             if (i, j) not in cells
             and all(c in cells for c in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)))
         ]
-        if len(holes) == 1:
-            origin_ij = np.array(holes[0])
-        elif fiducial == "missing_dot" or fiducial == "auto":
+        # a hole where a blob was seen (a lost dot: vetoed, cut, dusty) is no fiducial
+        others = np.array(spurious + [tuple(p) for p in np.delete(pts, keys, axis=0)])
+        others = others.reshape(-1, 2)
+        real = []
+        for hole in holes:
+            pred = _predict(pts, index, hole, stagger)
+            if pred is None or (len(others) and np.min(
+                    np.linalg.norm(others - pred, axis=1)) < 0.35 * spacing):
+                continue
+            real.append(hole)
+        if len(real) == 1:
+            origin_ij = np.array(real[0])
+        else:
             raise TargetNotFoundError(
-                f"no fiducial found: {len(big)} larger dots and {len(holes)} missing dots "
-                "(need exactly one of either); pass origin=(u, v) with the pixel position of "
-                "the origin dot, or fiducial='none'."
+                f"{_where(name)}no fiducial found: {len(big)} larger dots, "
+                f"{sum(len(v) for v in marks.values())} dot-sized marks and {len(real)} missing "
+                f"dots (need exactly one; {len(holes) - len(real)} holes have a blob in them, "
+                "lost dots, not a fiducial); give the origin (origin=(u, v), --origin U,V) "
+                "or fiducial='none'."
             )
     if len(keys) < min_dots:
         raise TargetNotFoundError(
-            f"only {len(keys)} dots could be ordered into a grid (min_dots={min_dots}); the "
-            "target may be too distorted, out of focus or mostly outside the image."
+            f"{_where(name)}only {len(keys)} dots could be ordered into a grid "
+            f"(min_dots={min_dots}); the target may be too distorted, out of focus or mostly "
+            "outside the image."
         )
     rel = ij - origin_ij
     xy = pts[keys]
-    x_lattice = None
-    if mark == "triangle" and x_axis is None:
-        x_lattice = _apex_direction(mark_pixels.astype(float), xy, rel)
-    elif alt_axis is not None and x_axis is None:
-        # the plate's rows (or columns) of one level fix the axes: with alternating rows
-        # the other lattice direction is X, with alternating columns the alternating one
-        k = 1 - alt_axis if alternate == "rows" else alt_axis
-        step = _mean_step(xy, rel, k)
-        x_lattice = (k, int(np.sign(step[0])) or 1)
-    grid = assign_axes(xy, rel, spacing, x_axis, y_axis, x_lattice)
-    rejected = np.delete(pts, keys, axis=0)
-    zs = np.full(len(grid), float(z))
-    if depth:
-        zs[grid[:, 1 if alternate == "rows" else 0] % 2 == 1] -= float(depth)
-    world = np.column_stack((grid * float(pitch), zs))
+    if stagger:
+        # lattice of nearest neighbours (the front/back diagonals); front dots have an even
+        # index sum. Doubled front-lattice coordinates: U = m + n, V = m - n.
+        u2, v2 = rel[:, 0] + rel[:, 1], rel[:, 0] - rel[:, 1]
+        front = (rel.sum(axis=1) % 2) == 0
+        frel = np.column_stack((u2[front] // 2, v2[front] // 2))
+        xa, ya = _axis_map(xy[front], frel, spacing, x_axis, y_axis, None)
+        d2 = np.column_stack((u2, v2))
+        g2 = np.column_stack((d2[:, xa[0]] * xa[1], d2[:, ya[0]] * ya[1]))
+        grid = np.floor_divide(g2, 2)
+        level = (~front).astype(int)
+        zs = np.where(front, float(z), float(z) - float(depth))
+        world = np.column_stack((g2 * (float(pitch) / 2.0), zs))
+    else:
+        x_lattice = None
+        if mark == "triangle" and x_axis is None:
+            x_lattice = _apex_direction(mark_pixels.astype(float), xy, rel)
+        elif alt_axis is not None and x_axis is None:
+            k = 1 - alt_axis if alternate == "rows" else alt_axis
+            step = _mean_step(xy, rel, k)
+            x_lattice = (k, int(np.sign(step[0])) or 1)
+        grid = assign_axes(xy, rel, spacing, x_axis, y_axis, x_lattice)
+        level = np.zeros(len(grid), int)
+        if depth:
+            level = (grid[:, 1 if alternate == "rows" else 0] % 2 != 0).astype(int)
+        zs = np.where(level == 1, float(z) - float(depth or 0.0), float(z))
+        world = np.column_stack((grid * float(pitch), zs))
+    rejected = np.concatenate((np.delete(pts, keys, axis=0), np.array(spurious).reshape(-1, 2)))
+    std, ax = l_std[keys], l_axes[keys]
     if mark == "triangle":  # fixes origin and axes, but is no calibration point
         keep = ~np.all(grid == 0, axis=1)
-        xy, grid, world = xy[keep], grid[keep], world[keep]
-    return Detection(xy, grid, world, img.shape, rejected, name)
+        xy, grid, world, level, std, ax = (
+            xy[keep], grid[keep], world[keep], level[keep], std[keep], ax[keep])
+    return Detection(xy, grid, world, img.shape, rejected, name, level, std, ax,
+                     {k: np.array(v) for k, v in marks.items()})
+
+
+def _where(name: str) -> str:
+    return f"{name}: " if name else ""
+
+
+def _predict(
+    pts: np.ndarray, index: dict[int, tuple[int, int]], cell: tuple[int, int], stagger: bool
+) -> np.ndarray | None:
+    """Image position of an empty lattice cell from symmetric pairs of neighbours of the same
+    level (mean of their midpoints), or None."""
+    cells = {c: p for p, c in index.items()}
+    offs = [(1, 1), (1, -1), (2, 0), (0, 2)] if stagger else [(1, 0), (0, 1), (1, 1), (1, -1)]
+    mids = []
+    for di, dj in offs:
+        a = cells.get((cell[0] + di, cell[1] + dj))
+        b = cells.get((cell[0] - di, cell[1] - dj))
+        if a is not None and b is not None:
+            mids.append((pts[a] + pts[b]) / 2)
+    return np.mean(mids, axis=0) if mids else None
+
+
+def _hole_at(
+    pts: np.ndarray, index: dict[int, tuple[int, int]], xy: np.ndarray, spacing: float,
+    stagger: bool, name: str,
+) -> np.ndarray:
+    """The lattice cell (empty: a dot-sized mark takes the dot's place) at the mark ``xy``."""
+    ij = np.array(list(index.values()))
+    taken = set(map(tuple, ij.tolist()))
+    best, cell = np.inf, None
+    for i in range(ij[:, 0].min() - 1, ij[:, 0].max() + 2):
+        for j in range(ij[:, 1].min() - 1, ij[:, 1].max() + 2):
+            if (i, j) in taken:
+                continue
+            pred = _predict(pts, index, (i, j), stagger)
+            if pred is not None and np.linalg.norm(pred - xy) < best:
+                best, cell = float(np.linalg.norm(pred - xy)), (i, j)
+    if cell is None or best > 0.3 * spacing:
+        raise TargetNotFoundError(
+            f"{_where(name)}the mark at ({xy[0]:.1f}, {xy[1]:.1f}) px is not on a node of the "
+            "dot grid; give the origin instead (origin=(u, v), --origin U,V)."
+        )
+    return np.array(cell)
 
 
 def _mark_shape(pixels: np.ndarray) -> str:
@@ -630,26 +792,68 @@ def _mean_step(xy: np.ndarray, rel: np.ndarray, axis: int) -> np.ndarray:
     return np.mean(d, axis=0) if d else np.zeros(2)
 
 
-def _order_two_level(pts: np.ndarray, seed: int) -> tuple[dict[int, tuple[int, int]], int | None]:
-    """Order a two-level plate: try each lattice axis as the alternating one, keep the one
-    that orders more dots (ties: the one whose second differences alternate more). Returns
-    the index and the alternating lattice axis, or None when the parallax is too small to
-    tell (then the rows/columns follow the default image axes)."""
+def _order_two_level(
+    pts: np.ndarray, seed: int, alternate: str | None, name: str = ""
+) -> tuple[dict[int, tuple[int, int]], int | None, str]:
+    """Order a two-level plate by the pattern its points show.
+
+    The second differences of the dot positions alternate in sign along a lattice axis when
+    every other line along it lies on the other level (the parallax shifts it): along one
+    axis for alternating rows or columns, along both for a staggered plate (back dots at the
+    square centres: the lattice of nearest neighbours is the front lattice's diagonals).
+    Returns the index, the alternating axis (0, 1, 2 for both, None when the parallax is too
+    small to tell) and the pattern (``alternate`` when given; refused when the points show
+    another one).
+    """
+    plain = _order_grid(pts, seed)
+    cells = {c: p for p, c in plain.items()}
+    d2 = {0: [], 1: []}
+    steps = []
+    for c, p in cells.items():
+        for k, e in enumerate(((1, 0), (0, 1))):
+            up = cells.get((c[0] + e[0], c[1] + e[1]))
+            down = cells.get((c[0] - e[0], c[1] - e[1]))
+            if up is not None and down is not None:
+                d2[k].append((c, pts[up] + pts[down] - 2 * pts[p]))
+                steps.append(np.linalg.norm(pts[up] - pts[down]) / 2)
+    step = float(np.median(steps)) if steps else 1.0
+
+    def score(sign, axes) -> float:
+        # the parallax flips the second difference's sign from one level to the next;
+        # the smooth curvature of perspective and distortion does not, and averages out
+        v = [sign(c) * d for k in axes for c, d in d2[k]]
+        return float(np.linalg.norm(np.mean(v, axis=0)) / step) if v else 0.0
+
+    alt = [score(lambda c: (-1) ** c[0], (0,)), score(lambda c: (-1) ** c[1], (1,)),
+           score(lambda c: (-1) ** (c[0] + c[1]), (0, 1))]
+    best = int(np.argmax(alt))
+    # 2 % of the step: parallax clearly above the centre noise
+    seen = None if alt[best] < 0.02 else "staggered" if best == 2 else "rows or columns"
+    if alternate is None:
+        if seen is None:
+            raise CalibrationError(
+                f"{_where(name)}the parallax between the levels is too small here to tell "
+                "which dots lie on the back level; give alternate='rows', 'columns' or "
+                "'staggered' (--alternate)."
+            )
+        alternate = "staggered" if seen == "staggered" else "rows"
+    elif seen is not None and (seen == "staggered") != (alternate == "staggered"):
+        raise CalibrationError(
+            f"{_where(name)}alternate={alternate!r} does not fit the plate: the dot positions "
+            f"alternate like a {seen} plate (alternation {alt[0]:.3f}, {alt[1]:.3f} along the "
+            f"two grid directions, {alt[2]:.3f} staggered, of the step); check --alternate "
+            "and --depth."
+        )
+    if alternate == "staggered":
+        idx = _consistent(pts, _order_grid(pts, seed, alternate=2), alternate=2)
+        if seed not in idx:
+            idx = _order_grid(pts, seed, alternate=2)
+        return idx, 2, alternate
     results = []
     for k in (0, 1):
         idx = _consistent(pts, _order_grid(pts, seed, alternate=k), alternate=k)
         if seed not in idx:
             idx = _order_grid(pts, seed, alternate=k)
-        cells = {c: p for p, c in idx.items()}
-        e = np.array((1, 0) if k == 0 else (0, 1))
-        d2, steps = [], []
-        for c, p in cells.items():
-            up, down = cells.get(tuple(np.add(c, e))), cells.get(tuple(np.subtract(c, e)))
-            if up is not None and down is not None:
-                d2.append(np.linalg.norm(pts[up] + pts[down] - 2 * pts[p]))
-                steps.append(np.linalg.norm(pts[up] - pts[down]) / 2)
-        alternation = float(np.median(d2) / np.median(steps)) if d2 else 0.0
-        results.append((len(idx), alternation, k, idx))
+        results.append((len(idx), alt[k], k, idx))
     n, alternation, k, idx = max(results, key=lambda r: (r[0], r[1]))
-    # a second difference of 2 % of the step: parallax clearly above the centre noise
-    return idx, (k if alternation > 0.02 else None)
+    return idx, (k if alternation > 0.02 else None), alternate
