@@ -86,7 +86,8 @@ def edge_centre(
     -------
     (centre (2,), std, (a, b)) or None
         The ellipse centre, its standard deviation per coordinate from the edge points'
-        scatter (``rms(distance) * sqrt(2 / n)``, the std of a circle fit's centre), and the
+        scatter (``rms(distance) * sqrt(2 / n)``, the std of a circle fit's centre, with ``n``
+        the independent edge points: one per 6 px of perimeter), and the
         semi-axes (px); None when too few edge points lie inside the image or fit.
     """
     reach = int(np.ceil(1.6 * radius + 6.0))
@@ -152,7 +153,11 @@ def edge_centre(
     if conic is None:
         return None
     dist = _conic_distance(conic, edge[keep])
-    std = float(np.sqrt(np.mean(dist**2)) * np.sqrt(2.0 / keep.sum()))
+    # neighbouring rays are not independent (blur, the smoothing and the dot's texture
+    # correlate them over a few px): count one independent edge point per 6 px of the
+    # perimeter (measured on rendered textured dots: the std then matches the error)
+    n_eff = min(float(keep.sum()), max(2.0 * np.pi * radius * keep_frac / 6.0, 3.0))
+    std = float(np.sqrt(np.mean(dist**2)) * np.sqrt(2.0 / n_eff))
     a, b, c = conic[:3]
     ev = np.linalg.eigvalsh(np.array([[a, b / 2], [b / 2, c]]))
     # semi-axes from the conic at its centre: value there

@@ -287,6 +287,27 @@ def _order_grid(
     return index
 
 
+def _grow(
+    pts: np.ndarray, seed: int, alternate: int | None, check: bool = True
+) -> dict[int, tuple[int, int]]:
+    """The grid grown from ``seed`` or, when that orders fewer dots (a seed next to marks
+    or holes starts from a poor basis), from one of its nearest dots; the largest index that
+    contains ``seed`` wins."""
+    near = np.argsort(np.linalg.norm(pts - pts[seed], axis=1))[: min(7, len(pts))]
+    best: dict[int, tuple[int, int]] = {}
+    for s in near:
+        idx = _order_grid(pts, int(s), alternate=alternate)
+        if check:
+            idx = _consistent(pts, idx, alternate)
+        if int(s) not in idx:
+            idx = _order_grid(pts, int(s), alternate=alternate)
+        if seed in idx and len(idx) > len(best):
+            best = idx
+        if len(best) >= 0.9 * len(pts):
+            break
+    return best or {seed: (0, 0)}
+
+
 def _consistent(
     pts: np.ndarray, index: dict[int, tuple[int, int]], alternate: int | None = None
 ) -> dict[int, tuple[int, int]]:
@@ -617,9 +638,7 @@ def detect(
     if depth:
         index, alt_axis, alternate = _order_two_level(pts, seed, alternate, name)
     else:
-        index = _consistent(pts, _order_grid(pts, seed))
-        if seed not in index:
-            index = _order_grid(pts, seed)
+        index = _grow(pts, seed, None)
     stagger = alt_axis == 2
     ij = np.array([index[p] for p in sorted(index)])
     keys = np.array(sorted(index))
@@ -805,7 +824,9 @@ def _order_two_level(
     small to tell) and the pattern (``alternate`` when given; refused when the points show
     another one).
     """
-    plain = _order_grid(pts, seed)
+    # grown with a step per level along both axes (follows any of the three patterns), no
+    # consistency filter (it would drop the alternating points this looks for)
+    plain = _grow(pts, seed, 2, check=False)
     cells = {c: p for p, c in plain.items()}
     d2 = {0: [], 1: []}
     steps = []
@@ -845,15 +866,10 @@ def _order_two_level(
             "and --depth."
         )
     if alternate == "staggered":
-        idx = _consistent(pts, _order_grid(pts, seed, alternate=2), alternate=2)
-        if seed not in idx:
-            idx = _order_grid(pts, seed, alternate=2)
-        return idx, 2, alternate
+        return _grow(pts, seed, 2), 2, alternate
     results = []
     for k in (0, 1):
-        idx = _consistent(pts, _order_grid(pts, seed, alternate=k), alternate=k)
-        if seed not in idx:
-            idx = _order_grid(pts, seed, alternate=k)
+        idx = _grow(pts, seed, k)
         results.append((len(idx), alt[k], k, idx))
     n, alternation, k, idx = max(results, key=lambda r: (r[0], r[1]))
     return idx, (k if alternation > 0.02 else None), alternate
