@@ -9,7 +9,12 @@ from typing import Any
 import numpy as np
 from scipy.optimize import least_squares
 
-from ._errors import CalibrationError, TooFewPointsError
+from ._errors import (
+    CalibrationError,
+    DegenerateGeometryError,
+    ImplausibleFitError,
+    TooFewPointsError,
+)
 from ._geometry import apply_pose
 from ._views import View, as_views
 from .pinhole import EXTRINSIC_NAMES, INTRINSIC_NAMES, PinholeModel, dlt_pinhole
@@ -204,11 +209,73 @@ def _bundle(
     return vecs, poses, np.asarray(result.jac), result.fun
 
 
-def _std_from_jacobian(jac: np.ndarray, fun: np.ndarray) -> np.ndarray:
+def _std_from_jacobian(
+    jac: np.ndarray, fun: np.ndarray, names: Sequence[str] = (), check: bool = True
+) -> np.ndarray:
+    """Parameter std from the covariance ``s² (JᵀJ)⁻¹``, ``s²`` the residual variance
+    ``|r|² / (n_obs - n_par)``. The Jacobian's columns are scaled to unit norm first; a
+    condition number above 1e10 means some combination of parameters is not determined by
+    the data (rank deficiency): refused, naming the parameters involved."""
     dof = max(len(fun) - jac.shape[1], 1)
     s2 = float(fun @ fun) / dof
-    cov = np.linalg.pinv(jac.T @ jac)
+    norms = np.linalg.norm(jac, axis=0)
+    norms[norms == 0] = 1.0
+    js = jac / norms
+    _, sv, vt = np.linalg.svd(js, full_matrices=False)
+    if check and (sv[-1] <= 1e-10 * sv[0]):
+        v = np.abs(vt[-1])
+        involved = [names[k] for k in np.argsort(v)[::-1][:3] if k < len(names) and v[k] > 0.2]
+        raise DegenerateGeometryError(
+            "the views do not determine all parameters (rank-deficient fit, condition "
+            f"{sv[0] / max(sv[-1], 1e-300):.1e}); undetermined: "
+            f"{', '.join(involved) or 'a combination of parameters'}. Add views at other "
+            "angles or depths, or fix those parameters (fix=...)."
+        )
+    cov = (vt.T / np.maximum(sv, 1e-300) ** 2) @ vt
+    cov = cov / np.outer(norms, norms)
     return np.sqrt(np.clip(np.diag(cov), 0.0, None) * s2)
+
+
+def _check_plausible(
+    models: Sequence[Any], rows: Sequence[Sequence[View | None]], image_size: Any,
+    poses: str, plane: np.ndarray,
+) -> None:
+    """Refuse pinhole fits that cannot be the real camera (:class:`ImplausibleFitError`)."""
+    for c, (mdl, row) in enumerate(zip(models, rows, strict=True)):
+        pin = getattr(mdl, "pinhole", mdl)
+        if not isinstance(pin, PinholeModel):
+            continue
+        who = f"camera {c}: " if len(models) > 1 else ""
+        uv = np.concatenate([v.image_xy for v in row if v is not None])
+        size = max(image_size) if image_size else float(np.max(np.ptp(uv, axis=0)))
+        fx, fy = pin.camera_matrix[0, 0], pin.camera_matrix[1, 1]
+        if not (0.25 * size <= fx <= 100 * size and 0.25 * size <= fy <= 100 * size
+                and 0.75 < fx / fy < 1.33):
+            raise ImplausibleFitError(
+                f"{who}the fit gave fx={fx:.4g} px, fy={fy:.4g} px for an image of about "
+                f"{size:.0f} px: no real lens (fields of view of 0.6 to 127 degrees, nearly "
+                "square pixels); the fit diverged or the labelling of the points is wrong. "
+                "Check the detections (--report), the z values and --depth, or use model "
+                "'soloff'."
+            )
+        if poses == "estimate" and len(row) > 1:
+            # the views' mean depths: nominal (given coordinates) and as fitted
+            dz_nom, dz_fit = [], []
+            for i, v in enumerate(row):
+                if v is None:
+                    continue
+                w = v.world_xyz
+                w_fit = apply_pose(plane[i], w) if i > 0 else w
+                dz_nom.append(float(np.mean((w @ pin.rotation.T + pin.tvec)[:, 2])))
+                dz_fit.append(float(np.mean((w_fit @ pin.rotation.T + pin.tvec)[:, 2])))
+            zs = np.array([np.mean(v.world_xyz[:, 2]) for v in row if v is not None])
+            if np.ptp(zs) > 0 and np.ptp(dz_fit) < 0.2 * np.ptp(zs):
+                raise ImplausibleFitError(
+                    f"{who}poses='estimate' collapsed the views onto one plane (their "
+                    f"depths span {np.ptp(dz_fit):.3g} mm, the given z {np.ptp(zs):.3g} mm): "
+                    "parallel planes moved along the camera axis do not fix the focal "
+                    "length when their positions are free. Use poses='known' (stages)."
+                )
 
 
 def estimate_plane_constants(model: Any, view: View, mask: np.ndarray | None = None) -> np.ndarray:
@@ -386,6 +453,7 @@ def calibrate_cameras(
     outlier_threshold: float | None = None,
     max_outlier_iterations: int = 10,
     image_size: tuple[int, int] | None = None,
+    check: bool = True,
 ) -> tuple[Calibration, ...]:
     """Calibrate several cameras that saw the same target poses, in one world frame.
 
@@ -441,6 +509,7 @@ def calibrate_cameras(
                 fit_cylinder=fit_cylinder, initial=None if initial is None else [initial[c]],
                 outlier_threshold=outlier_threshold,
                 max_outlier_iterations=max_outlier_iterations, image_size=image_size,
+                check=check,
             )[0]
             for c, row in enumerate(rows)
         )
@@ -479,7 +548,19 @@ def calibrate_cameras(
                 [v[s.free] for s, v in zip(specs, vecs, strict=True)] + [plane[1:].ravel()]
                 if poses == "estimate" else [v[s.free] for s, v in zip(specs, vecs, strict=True)]
             )
-            std = _std_from_jacobian(jac, fun)
+            std = _std_from_jacobian(jac, fun, names, check)
+            if check:
+                _check_plausible(models, rows, image_size, poses, plane)
+                for k, n in enumerate(names):
+                    if n.endswith("fx") and std[k] > 0.1 * abs(values[k]):
+                        raise ImplausibleFitError(
+                            f"the views do not determine the focal length ({n} = "
+                            f"{values[k]:.4g} ± {std[k]:.2g} px)"
+                            + (": with poses='estimate' parallel planes leave the distance "
+                               "free; use poses='known' or tilt the target between views."
+                               if poses == "estimate" else
+                               "; add views at other depths or angles.")
+                        )
         worlds = [
             [
                 None if v is None
@@ -560,6 +641,8 @@ def calibrate(
     outlier_threshold: float | None = None,
     max_outlier_iterations: int = 10,
     image_size: tuple[int, int] | None = None,
+    centre_correction: bool = True,
+    check: bool = True,
 ) -> Calibration:
     """Calibrate one camera from views of a target.
 
@@ -594,6 +677,18 @@ def calibrate(
         until no point changes (at most ``max_outlier_iterations`` times).
     image_size : (width, height), optional
         Stored in the model for reports.
+    check : bool
+        Refuse implausible fits (:class:`ImplausibleFitError`): a pinhole focal length
+        outside 0.25-100 times the image size or with fx/fy beyond 0.75-1.33, views
+        collapsed onto one plane by ``poses="estimate"``, an RMS over 10 times the
+        detection noise (and 0.5 px); rank-deficient fits raise
+        :class:`DegenerateGeometryError`.
+    centre_correction : bool
+        For dot detections (views from :func:`detect` with the dots' ellipses): the centre
+        of an imaged circle is not the image of its centre; once a model is fitted, each dot
+        is moved by that perspective offset computed with the model (dot radius from the
+        ellipses' size) and the model refitted, twice (the offset changes by < 1e-3 px
+        after that). The returned views hold the corrected points.
 
     Returns
     -------
@@ -608,11 +703,51 @@ def calibrate(
     DegenerateGeometryError
         Points on a line, or on one plane for a 3-D model.
     """
-    return calibrate_cameras(
-        [list(as_views(views))],
+    kw = dict(
         model=model, poses=poses, fix=fix, order=order, order_z=order_z,
         denominator_order=denominator_order, refine=refine, cylinder=cylinder,
         fit_cylinder=fit_cylinder, initial=None if initial is None else [initial],
         outlier_threshold=outlier_threshold, max_outlier_iterations=max_outlier_iterations,
-        image_size=image_size,
-    )[0]
+        image_size=image_size, check=check,
+    )
+    items = list(views) if not hasattr(views, "image_xy") else [views]
+    cal = calibrate_cameras([list(as_views(items))], **kw)[0]
+    dots = [getattr(v, "axes_px", None) for v in items]
+    if not centre_correction or any(a is None or not np.all(np.isfinite(a)) for a in dots):
+        if check:
+            _check_noise(cal, items)
+        return cal
+    from ._centres import dot_radius_mm, perspective_offset
+
+    base = as_views(items)
+    for _ in range(2):
+        worlds = cal.world_xyz
+        radius = dot_radius_mm(cal.model, np.concatenate(worlds), np.concatenate(dots))
+        corrected = [
+            View(v.image_xy + perspective_offset(cal.model, w, radius), v.world_xyz, v.name)
+            for v, w in zip(base, worlds, strict=True)
+        ]
+        cal = calibrate_cameras([corrected], **kw)[0]
+    if check:
+        _check_noise(cal, items)
+    return cal
+
+
+def _check_noise(cal: Calibration, items: Sequence[Any]) -> None:
+    """Refuse a fit whose RMS is far above the detection noise of the dots (the median
+    per-dot std, times sqrt 2 for the two coordinates): 10 times, and at least 0.5 px."""
+    stds = [getattr(v, "centre_std", None) for v in items]
+    if any(s is None for s in stds):
+        return
+    s = np.concatenate(stds)
+    s = s[np.isfinite(s)]
+    if not len(s):
+        return
+    noise = float(np.median(s)) * np.sqrt(2.0)
+    if cal.rms > max(10.0 * noise, 0.5):
+        raise ImplausibleFitError(
+            f"the fit leaves an RMS of {cal.rms:.3g} px, {cal.rms / noise:.0f} times the "
+            f"detection noise ({noise:.3g} px): the model does not describe these points "
+            "(wrong z values, --depth, or labelling; a model too simple). Check the "
+            "detections (--report)."
+        )

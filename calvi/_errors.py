@@ -11,6 +11,7 @@ __all__ = [
     "TargetNotFoundError",
     "ChessboardNotFoundError",
     "ModelFileError",
+    "ImplausibleFitError",
 ]
 
 
@@ -36,3 +37,9 @@ class ChessboardNotFoundError(TargetNotFoundError):
 
 class ModelFileError(CalibrationError):
     """A camera model file cannot be read (bad JSON, unknown schema or version)."""
+
+
+class ImplausibleFitError(CalibrationError):
+    """A fit converged to a camera that cannot be the real one (diverged, collapsed poses,
+    a focal length far from what the image size allows, residuals far above the detection
+    noise); pass ``check=False`` to :func:`calibrate` to get it anyway."""

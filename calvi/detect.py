@@ -152,20 +152,21 @@ def _centroid(
     grow: int,
     radius: float,
     gain: np.ndarray | None,
+    significant: np.ndarray,
 ) -> tuple[float, float] | None:
     """Sub-pixel centre of one blob, or None when it is too close to the border or to
     another blob. ``img`` is the raw image and ``sign`` +1 for bright, -1 for dark dots."""
     h, w = img.shape
     pad = 2 * grow + 2
-    r0, r1 = box[0].start - pad, box[0].stop + pad
-    c0, c1 = box[1].start - pad, box[1].stop + pad
-    if r0 < 0 or c0 < 0 or r1 > h or c1 > w:
-        return None  # touches the border: a partly visible dot has a biased centre
+    # clipped at the image border: a complete dot next to it keeps its centre (a dot cut
+    # by the border was dropped before)
+    r0, r1 = max(box[0].start - pad, 0), min(box[0].stop + pad, h)
+    c0, c1 = max(box[1].start - pad, 0), min(box[1].stop + pad, w)
     sub = img[r0:r1, c0:c1]
     mask = labels[r0:r1, c0:c1] == label
     inner = ndimage.binary_dilation(mask, iterations=grow)
     ring = ndimage.binary_dilation(mask, iterations=grow + 2) & ~inner
-    other = (labels[r0:r1, c0:c1] > 0) & ~mask
+    other = significant[labels[r0:r1, c0:c1]] & ~mask  # specks do not veto
     if np.any(inner & ndimage.binary_dilation(other, iterations=grow)):
         return None  # another blob too close: its light would pull the centre
     ring &= ~ndimage.binary_dilation(other, iterations=grow + 1)
@@ -533,6 +534,7 @@ def detect(
     grow = max(2, int(round(dot_size / 3)))
     edge_img = ndimage.gaussian_filter(img, 0.7)
     h, w = img.shape
+    significant = np.concatenate(([False], areas >= max(4.0, 0.25 * median)))
     centres, blob_area, blob_label, stds, axes = [], [], [], [], []
     spurious = []
     for lab, (box, area) in enumerate(zip(boxes, areas, strict=True), start=1):
@@ -550,19 +552,22 @@ def detect(
             continue  # not a compact blob
         pix = np.argwhere(labels[box] == lab)
         start = (float(pix[:, 1].mean() + box[1].start), float(pix[:, 0].mean() + box[0].start))
-        shape = _mark_shape(pix[:, ::-1].astype(float)) if len(pix) >= 12 else "dot"
+        # shapes are told apart from 50 px up (smaller blobs are too pixelised)
+        shape = _mark_shape(pix[:, ::-1].astype(float)) if len(pix) >= 50 else "dot"
         c = None
-        if shape == "dot":
+        if shape == "dot" and area >= np.pi * 4.0**2:
             out = edge_centre(edge_img, start, float(np.sqrt(area / np.pi)))
             if out is not None:
                 c, sd, ax = (float(out[0][0]), float(out[0][1])), out[1], out[2]
         else:
+            # marks, and dots under 4 px radius (too few edge pixels; texture is then
+            # below the blur): background-corrected, Gaussian-weighted intensity centroid
             c = _centroid(
                 raw, 1.0 if polarity == "bright" else -1.0, labels, lab, box, grow,
-                np.sqrt(area / np.pi), gain,
+                np.sqrt(area / np.pi), gain, significant,
             )
             sd, ax = float("nan"), (float("nan"), float("nan"))
-            if c is None:
+            if c is None and shape != "dot":
                 c = start
         if c is None or not np.all(np.isfinite(c)):
             spurious.append(start)
@@ -578,6 +583,8 @@ def detect(
     is_dot = np.array([sh == "dot" for sh in shapes])
     med_area = float(np.median(blob_area[is_dot])) if is_dot.any() else float(np.median(blob_area))
     small_mark = ~is_dot & (blob_area <= 1.8 * med_area)  # dot-sized marks: not on the lattice
+    if small_mark.sum() > max(3, 0.05 * len(small_mark)):
+        small_mark[:] = False  # so many "marks" are dots whose shape could not be told
     lattice = np.flatnonzero(~small_mark)
     pts = pts_all[lattice]
     l_area = blob_area[lattice]

@@ -22,7 +22,8 @@ ZS = (-4.0, -2.0, 0.0, 2.0, 4.0)
 def test_public_names_are_pinned():
     assert sorted(calvi.__all__) == sorted([
         "MODELS", "Calibration", "CalibrationError", "ChessboardNotFoundError", "Cylinder",
-        "CylinderModel", "DegenerateGeometryError", "Detection", "ModelFileError",
+        "CylinderModel", "DegenerateGeometryError", "Detection", "ImplausibleFitError",
+        "ModelFileError",
         "PinholeModel", "PolynomialModel", "RationalModel", "TargetNotFoundError",
         "TooFewPointsError", "View", "calibrate", "calibrate_cameras", "detect",
         "detect_chessboard", "estimate_plane_constants", "load",

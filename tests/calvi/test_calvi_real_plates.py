@@ -57,6 +57,13 @@ def test_staggered_plate_every_dot_labelled_and_centres_unbiased(views):
     # goals of issue 15: Soloff <= 0.06 / 0.08 px, pinhole <= 0.08 / 0.12 (frontal / tilted)
     soloff = calibrate(dets, model="soloff")
     pin = calibrate(dets, model="pinhole")
+    # the perspective correction (ellipse centre -> image of the circle's centre) moved
+    # the points towards the truth: the mean error drops (30 deg: 0.012 -> 0.003 px in u)
+    corr = np.concatenate([v.image_xy for v in pin.views])
+    truth = np.concatenate([r.image_xy[np.argmin(np.linalg.norm(
+        det.image_xy[:, None] - r.image_xy[None], axis=2), axis=1)] for r, det in pairs])
+    assert np.linalg.norm((corr - truth).mean(axis=0)) <= np.linalg.norm(err.mean(axis=0))
+    assert np.all(np.abs((corr - truth).mean(axis=0)) < 0.008)
     assert soloff.rms <= (0.06 if angle == 0 else 0.08)
     assert pin.rms <= (0.08 if angle == 0 else 0.12)
     # the fitted models against the true camera, between the nodes and levels
