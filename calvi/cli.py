@@ -12,6 +12,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from pairs_cl.errors import PairsError
+
 from ._calibrate import MODELS, calibrate
 from ._errors import CalibrationError
 from ._views import View
@@ -51,9 +53,10 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--depth", type=float, metavar="MM",
                    help="two-level dot plate: distance from the front level (the target's z) "
                    "to the back level (z - depth)")
-    p.add_argument("--alternate", choices=("rows", "columns"), default=None,
-                   help="two-level plate: the back level holds every other row (odd Y index, "
-                   "default) or column (odd X index); needs --depth")
+    p.add_argument("--alternate", choices=("rows", "columns", "staggered"), default=None,
+                   help="two-level plate: the back level holds every other row (odd Y index), "
+                   "column (odd X index), or the centres of the front squares (staggered); "
+                   "default: read from the dots' parallax; needs --depth")
     p.add_argument("--fiducial", choices=_FIDUCIALS, default=None,
                    help="origin mark of a dot target (default auto: whichever is found); "
                    "'triangle' also fixes +X (its apex)")
@@ -68,6 +71,14 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="bright dots on a dark plate or the reverse (default auto)")
     p.add_argument("--origin", type=_floats, default=None,
                    help="pixel position u,v of the origin dot or corner (same in every image)")
+    p.add_argument("--x-axis", type=_floats, default=None, metavar="U,V",
+                   help="pixel position of any dot on the +X axis through the origin")
+    p.add_argument("--y-axis", type=_floats, default=None, metavar="U,V",
+                   help="pixel position of any dot on the +Y axis through the origin (a "
+                   "target seen from behind)")
+    p.add_argument("--no-check", action="store_true",
+                   help="write the model even when the fit looks implausible (diverged, "
+                   "collapsed poses, RMS far above the detection noise)")
     p.add_argument("--outlier-threshold", type=float, default=None,
                    help="remove points with a residual over this many px and refit")
     p.add_argument("-o", "--output", default=None, help="camera model file to write (JSON)")
@@ -104,13 +115,35 @@ def read_points(path: str) -> list[View]:
 
 
 def _read_image(path: str) -> np.ndarray:
-    if path.lower().endswith((".tif", ".tiff")):
-        import tifffile
+    """The package's reader; the readers' own warnings (imageio, tifffile) are not shown."""
+    import warnings
 
-        return np.asarray(tifffile.imread(path))
-    import imageio.v3 as iio
+    from pairs_cl.images import read_image
 
-    return np.asarray(iio.imread(path))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return read_image(path)
+
+
+#: API spellings in library messages and the options that say the same on the command line
+_CLI_SPELLING = (
+    ("origin=(u, v)", "--origin U,V"),
+    ("fiducial='none'", "--fiducial none"),
+    ("fiducial='auto'", "--fiducial auto"),
+    ("alternate='rows', 'columns' or 'staggered' (--alternate)",
+     "--alternate rows, columns or staggered"),
+    ("check=False", "--no-check"),
+    ("poses='known'", "--poses known"),
+    ("poses='estimate'", "--poses estimate"),
+    ("fix=...", "a points file and the API's fix="),
+    ("min_dots=", "min_dots="),
+)
+
+
+def _cli_message(text: str) -> str:
+    for api, cli in _CLI_SPELLING:
+        text = text.replace(api, cli)
+    return text
 
 
 def _check_options(args: argparse.Namespace, points_file: bool) -> None:
@@ -171,10 +204,12 @@ def _check_options(args: argparse.Namespace, points_file: bool) -> None:
             raise CalibrationError(
                 "--origin replaces the fiducial mark: give --fiducial or --origin, not both."
             )
-    if args.origin is not None and len(args.origin) != 2:
-        raise CalibrationError(
-            f"--origin takes two numbers u,v (px); got {len(args.origin)}."
-        )
+    for opt in ("origin", "x_axis", "y_axis"):
+        v = getattr(args, opt, None)
+        if v is not None and len(v) != 2:
+            raise CalibrationError(
+                f"--{opt.replace('_', '-')} takes two numbers u,v (px); got {len(v)}."
+            )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -185,7 +220,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         inputs: Sequence[str] = args.inputs
-        first_image = None
+        images: list[np.ndarray] = []
         size = None
         points_file = len(inputs) == 1 and inputs[0].lower().endswith((".csv", ".txt"))
         _check_options(args, points_file)
@@ -203,27 +238,35 @@ def run(args: argparse.Namespace) -> int:
                 if not os.path.exists(path):
                     raise CalibrationError(f"image {path!r} does not exist.")
                 img = _read_image(path)
-                first_image = img if first_image is None else first_image
+
+                images.append(img)
                 size = (img.shape[1], img.shape[0])
                 name = os.path.basename(path)
-                if chessboard:
-                    view = detect(img, pitch=args.square, z=z, origin=args.origin, name=name,
-                                  target="chessboard")
-                else:
-                    view = detect(img, pitch=args.pitch, z=z, polarity=args.polarity or "auto",
-                                  fiducial=args.fiducial or "auto", origin=args.origin,
-                                  depth=args.depth, alternate=args.alternate or "rows",
-                                  name=name)
+                try:
+                    if chessboard:
+                        view = detect(img, pitch=args.square, z=z, origin=args.origin,
+                                      x_axis=args.x_axis, y_axis=args.y_axis, name=name,
+                                      target="chessboard")
+                    else:
+                        view = detect(img, pitch=args.pitch, z=z,
+                                      polarity=args.polarity or "auto",
+                                      fiducial=args.fiducial or "auto", origin=args.origin,
+                                      x_axis=args.x_axis, y_axis=args.y_axis,
+                                      depth=args.depth, alternate=args.alternate, name=name)
+                except CalibrationError as e:
+                    text = str(e)
+                    raise type(e)(text if text.startswith(name) else f"{name}: {text}") from None
                 views.append(view)
         cal = calibrate(views, model=args.model, poses=args.poses, order=args.order,
                         order_z=args.order_z, outlier_threshold=args.outlier_threshold,
-                        image_size=size)
+                        image_size=size, check=not getattr(args, "no_check", False))
         print(residual_table(cal))
         if args.output:
             save(cal, args.output)
         if args.report:
-            plot_residuals(cal, args.report, image=first_image)
-    except (CalibrationError, OSError) as e:
-        print(f"pairs-cl calibrate: error: {e}", file=sys.stderr)
+            plot_residuals(cal, args.report, images=images or None,
+                           detections=None if points_file else views)
+    except (PairsError, OSError) as e:
+        print(f"pairs-cl calibrate: error: {_cli_message(str(e))}", file=sys.stderr)
         return 2
     return 0
