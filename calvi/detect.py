@@ -5,9 +5,9 @@ The steps, each a small function:
 1. ``_segment``: local threshold halfway between a background envelope (grey opening) and
    a dot envelope (grey dilation), both wider than a dot, so uneven light does not matter.
 2. ``_blobs``: connected components filtered by area, compactness and image border.
-3. ``_centroid``: intensity centroid of each blob after subtracting a plane fitted to the
-   ring of background pixels around it (removes the illumination gradient without a noise
-   bias).
+3. ``_centres.edge_centre``: ellipse fitted to sub-pixel edge points (corrected for the
+   dot's shading), with a per-dot std; ``_centroid`` (background-corrected intensity
+   centroid) for small dots and marks.
 4. ``_order_grid``: grow the grid from a seed dot by breadth-first search, predicting each
    neighbour from the measured step to it (follows perspective and lens distortion); marks
    off the lattice are rejected.
@@ -441,10 +441,12 @@ def detect(
         World z of the target plane (mm).
     polarity : {'auto', 'bright', 'dark'}, keyword-only
         Bright dots on a dark plate or the reverse; ``'auto'`` takes the minority level.
-    fiducial : {'auto', 'big_dot', 'missing_dot', 'square', 'triangle', 'none'}, keyword-only
+    fiducial : {'auto', 'big_dot', 'missing_dot', 'square', 'triangle', 'cross', 'none'}
         The mark at the origin: a dot clearly larger than the others, a missing dot inside
-        the grid, a filled square, or a filled triangle (centroid on the grid node, apex
-        pointing along +X: it fixes the X axis too, also for a target seen from behind), or
+        the grid (not one where a blob was seen: a lost dot), a filled square, or a filled
+        triangle (when large: centroid on the grid node, apex pointing along +X: it fixes
+        the X axis too, also for a target seen from behind), a dot-sized square, triangle or
+        cross in a dot's place (kept off the lattice; its node is the origin), or
         (``'auto'``) whichever is found. The shapes are told apart by affine-invariant
         moments (3-fold symmetry: triangle, 4-fold: square), so they are recognised in
         oblique views. The square's centre is a calibration point like the big dot; the
@@ -453,7 +455,8 @@ def detect(
         differ between images).
         Ignored when ``origin`` is given.
     origin : (u, v), optional
-        Pixel position of the origin dot (e.g. clicked by the user).
+        Pixel position of the origin dot (e.g. clicked by the user), any dot of the grid
+        (of the front level on a two-level plate).
     x_axis, y_axis : (u, v), optional
         Pixel position of any dot on the +X (+Y) axis. By default +X is the grid direction
         closest to the image's +u and +Y is chosen so that X, Y, Z is right-handed with +Z
@@ -473,8 +476,12 @@ def detect(
         (``"columns"``: odd X index) lies on the back level; the origin mark is on the front
         level. The rows of one level then fix the axes: X along the rows (``"rows"``) or
         across the alternating columns (``"columns"``), towards the image's +u.
-    alternate : {'rows', 'columns'}
-        Which lines of dots alternate between the levels.
+    alternate : {'rows', 'columns', 'staggered'} or None
+        Which dots lie on the back level: every other row or column, or (``'staggered'``)
+        the centres of the front squares, at ``((i + 1/2) pitch, (j + 1/2) pitch,
+        z - depth)`` with ``grid_ij = (i, j)`` and ``level = 1``. None: read from the
+        parallax pattern (refused when too small to tell); a given value that contradicts
+        the pattern seen is refused.
 
     Returns
     -------

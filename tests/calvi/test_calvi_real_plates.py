@@ -66,6 +66,11 @@ def test_staggered_plate_every_dot_labelled_and_centres_unbiased(views):
     assert np.all(np.abs((corr - truth).mean(axis=0)) < 0.008)
     assert soloff.rms <= (0.06 if angle == 0 else 0.08)
     assert pin.rms <= (0.08 if angle == 0 else 0.12)
+    # fit on the outer planes, predict the middle one (issue 15: within 0.2 / 0.3 px)
+    for model in ("soloff", "pinhole"):
+        held = calibrate([dets[0], dets[2]], model=model)
+        e = held.model.project(dets[1].world_xyz) - dets[1].image_xy
+        assert np.sqrt(np.mean(np.sum(e**2, axis=1))) < (0.2 if angle == 0 else 0.3)
     # the fitted models against the true camera, between the nodes and levels
     cam = camera(angle)
     g = np.mgrid[-45:46:7.5, -45:46:7.5].reshape(2, -1).T
