@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from calvi_cameras import plane_views, stereo_camera
 
-from pairs_cl.calvi import calibrate, calibrate_cameras
+from pairs_cl.calvi import ImplausibleFitError, calibrate, calibrate_cameras
 from pairs_cl.calvi._geometry import apply_pose
 
 ZS = (-4.0, -2.0, 0.0, 2.0, 4.0)
@@ -30,7 +30,11 @@ def test_target_moved_by_hand_calibrates_like_known_poses(camera, rng):
     obs = [camera.project(w) + rng.normal(0.0, 0.05, (len(w), 2)) for w in true_w]
     known = calibrate(list(zip(obs, true_w, strict=True)))
     by_hand = [(uv, w) for uv, (_, w) in zip(obs, nominal, strict=True)]
-    ignored = calibrate(by_hand)  # nominal coordinates taken as exact
+    # nominal coordinates taken as exact: the fit is refused (the focal length is not
+    # determined by points that contradict each other); forced, it leaves large residuals
+    with pytest.raises(ImplausibleFitError):
+        calibrate(by_hand)
+    ignored = calibrate(by_hand, check=False)
     est = calibrate(by_hand, poses="estimate")
     # acceptance: RMS within 10 % of the calibration with the true (stage) positions
     assert abs(est.rms / known.rms - 1.0) <= 0.10

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from calvi_cameras import stereo_camera
 
-from pairs_cl.calvi import CalibrationError, PinholeModel, calibrate
+from pairs_cl.calvi import CalibrationError, ImplausibleFitError, PinholeModel, calibrate
 from pairs_cl.calvi._render import grid_points, look_at
 from pairs_cl.calvi.refraction import Cylinder, CylinderModel
 
@@ -61,8 +61,11 @@ def test_project_and_back_project_are_inverse():
 def test_cylinder_model_fits_where_pinhole_cannot():
     cam = stereo_camera(25.0, distortion=False)
     views = _views(CylinderModel(cam, PIPE))
-    plain = calibrate(views)
-    # the wall acts as a cylindrical lens: a plain pinhole leaves systematic residuals
+    # the wall acts as a cylindrical lens: a plain pinhole is refused (fx/fy ~1.6, no real
+    # lens); forced, it leaves systematic residuals
+    with pytest.raises(ImplausibleFitError, match="no real lens"):
+        calibrate(views)
+    plain = calibrate(views, check=False)
     assert plain.rms > 0.5  # acceptance: > 0.5 px for the plain pinhole (measured 3.6 px)
     start = Cylinder([0.4, 0.0, -0.4], [0.0, 1.0, 0.0], 25.1, 28.1, n_wall=1.49, n_fluid=1.333)
     cal = calibrate(views, model="pinhole-cylinder", cylinder=start, initial=_set_up_guess(),
