@@ -131,7 +131,10 @@ def edge_centre(
         if good.sum() < 0.5 * n_rays:
             return None
         edge = (centre + r_edge[:, None] * dirs)[good]
-        keep = np.ones(len(edge), bool)
+        # first guard against edges found on a speck or a neighbour: radii far from the
+        # median (an oblique view makes them vary by less than a quarter)
+        rg = r_edge[good]
+        keep = np.abs(rg - np.median(rg)) < max(2.0, 0.25 * float(np.median(rg)))
         for _ in range(3):
             fit = fit_ellipse(edge[keep])
             if fit is None:

@@ -124,3 +124,18 @@ def test_noise_image_gives_one_readable_error():
     img = np.random.default_rng(0).integers(0, 65535, (256, 256)).astype(np.uint16)
     with pytest.raises(TargetNotFoundError):
         detect(img, pitch=PITCH, name="noise.tif")
+
+
+def test_speck_touching_a_dot_neither_vetoes_nor_pulls_it():
+    r = plate(30.0, 0.0, specks=0)
+    img = r.image.copy()
+    k = 50
+    u, v = r.image_xy[k]
+    # bright and dark specks (2-4 px) just outside the dot's edge (radius ~9.5 px)
+    for du, dv, val in ((11.5, 0.0, img.max()), (0.0, -11.5, img.max()), (-8.5, 8.5, 0)):
+        img[int(v + dv) - 1 : int(v + dv) + 2, int(u + du) - 1 : int(u + du) + 2] = val
+    det = detect(img, pitch=PITCH, depth=DEPTH, alternate="staggered", fiducial="square")
+    err = _check(r, det)
+    d = np.linalg.norm(det.image_xy - r.image_xy[k], axis=1)
+    assert d.min() < 0.15  # found, and its edge fit ignored the specks
+    assert np.sqrt(np.mean(np.sum(err**2, axis=1))) < 0.07
