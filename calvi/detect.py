@@ -825,6 +825,41 @@ def _mean_step(xy: np.ndarray, rel: np.ndarray, axis: int) -> np.ndarray:
     return np.mean(d, axis=0) if d else np.zeros(2)
 
 
+def _pattern_scores(pts: np.ndarray, index: dict[int, tuple[int, int]]) -> list[float]:
+    """Alternation of the dot positions in an ordered grid, as a fraction of the step:
+    along lattice axis 0, along axis 1, and staggered (both, by the index sum's parity).
+
+    The parallax flips the second difference's sign from one level to the next along the
+    alternating direction(s); the smooth curvature of perspective and distortion does not,
+    and averages out of the sign-flipped mean."""
+    cells = {c: p for p, c in index.items()}
+    d2: dict[int, list] = {0: [], 1: []}
+    steps = []
+    for c, p in cells.items():
+        for k, e in enumerate(((1, 0), (0, 1))):
+            up = cells.get((c[0] + e[0], c[1] + e[1]))
+            down = cells.get((c[0] - e[0], c[1] - e[1]))
+            if up is not None and down is not None:
+                d2[k].append((c, pts[up] + pts[down] - 2 * pts[p]))
+                steps.append(np.linalg.norm(pts[up] - pts[down]) / 2)
+    step = float(np.median(steps)) if steps else 1.0
+
+    def score(sign, axes) -> float:
+        v = [sign(c) * d for k in axes for c, d in d2[k]]
+        return float(np.linalg.norm(np.mean(v, axis=0)) / step) if v else 0.0
+
+    return [score(lambda c: (-1) ** c[0], (0,)), score(lambda c: (-1) ** c[1], (1,)),
+            score(lambda c: (-1) ** (c[0] + c[1]), (0, 1))]
+
+
+def _contradicts(pts: np.ndarray, seed: int) -> bool:
+    """Whether a plate said to be staggered, grown as one with its consistency check,
+    shows rows or columns instead (a large parallax can make the free growth read a
+    staggered plate as rows; the staggered growth decides)."""
+    sc = _pattern_scores(pts, _grow(pts, seed, 2))
+    return sc[2] < 0.02 and max(sc[:2]) >= 0.02
+
+
 def _order_two_level(
     pts: np.ndarray, seed: int, alternate: str | None, name: str = ""
 ) -> tuple[dict[int, tuple[int, int]], int | None, str]:
@@ -840,27 +875,7 @@ def _order_two_level(
     """
     # grown with a step per level along both axes (follows any of the three patterns), no
     # consistency filter (it would drop the alternating points this looks for)
-    plain = _grow(pts, seed, 2, check=False)
-    cells = {c: p for p, c in plain.items()}
-    d2 = {0: [], 1: []}
-    steps = []
-    for c, p in cells.items():
-        for k, e in enumerate(((1, 0), (0, 1))):
-            up = cells.get((c[0] + e[0], c[1] + e[1]))
-            down = cells.get((c[0] - e[0], c[1] - e[1]))
-            if up is not None and down is not None:
-                d2[k].append((c, pts[up] + pts[down] - 2 * pts[p]))
-                steps.append(np.linalg.norm(pts[up] - pts[down]) / 2)
-    step = float(np.median(steps)) if steps else 1.0
-
-    def score(sign, axes) -> float:
-        # the parallax flips the second difference's sign from one level to the next;
-        # the smooth curvature of perspective and distortion does not, and averages out
-        v = [sign(c) * d for k in axes for c, d in d2[k]]
-        return float(np.linalg.norm(np.mean(v, axis=0)) / step) if v else 0.0
-
-    alt = [score(lambda c: (-1) ** c[0], (0,)), score(lambda c: (-1) ** c[1], (1,)),
-           score(lambda c: (-1) ** (c[0] + c[1]), (0, 1))]
+    alt = _pattern_scores(pts, _grow(pts, seed, 2, check=False))
     best = int(np.argmax(alt))
     # 2 % of the step: parallax clearly above the centre noise
     seen = None if alt[best] < 0.02 else "staggered" if best == 2 else "rows or columns"
@@ -872,7 +887,9 @@ def _order_two_level(
                 "'staggered' (--alternate)."
             )
         alternate = "staggered" if seen == "staggered" else "rows"
-    elif seen is not None and (seen == "staggered") != (alternate == "staggered"):
+    elif seen is not None and (seen == "staggered") != (alternate == "staggered") and (
+        alternate != "staggered" or _contradicts(pts, seed)
+    ):
         raise CalibrationError(
             f"{_where(name)}alternate={alternate!r} does not fit the plate: the dot positions "
             f"alternate like a {seen} plate (alternation {alt[0]:.3f}, {alt[1]:.3f} along the "

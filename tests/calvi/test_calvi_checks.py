@@ -67,3 +67,27 @@ def test_parameter_std_matches_monte_carlo_spread():
     predicted = np.mean(pred, axis=0)
     # 40 samples: the spread itself is known to ~11 %, so 30 % is a real test
     np.testing.assert_allclose(predicted / spread, 1.0, atol=0.3)
+
+
+@pytest.mark.slow
+def test_parallax_beyond_the_labelling_limit_is_refused_not_silent():
+    # 45 degrees, 3 mm deep staggered plate: the back dots shift by more than a quarter of
+    # the step, the lattice cannot be labelled from the points (see docs/calvi.md); the
+    # labels come out wrong and both fits must refuse rather than write a model
+    from calvi_plates import light
+
+    from pairs_cl.calvi._render import render_plate, scheimpflug_camera
+
+    cam = scheimpflug_camera(45.0, distance=600.0, focal_mm=22.0, shape=(640, 640),
+                             distortion=(0.05, 0.0, 0.0, 0.0, 0.0))
+    dets = []
+    for z in (-1.0, 1.0):
+        r = render_plate(cam, shape=(640, 640), pitch=PITCH, dot_diameter=3.0,
+                         i_range=range(-5, 6), j_range=range(-5, 6), z=z, layout="staggered",
+                         depth=DEPTH, marks={(0, 0): "square"}, texture=0.35, speckles=3,
+                         illumination=light, blur_sigma=1.0, noise_sigma=0.01, supersample=3,
+                         seed=11)
+        dets.append(detect(r.image, pitch=PITCH, z=z, depth=DEPTH, alternate="staggered"))
+    for model in ("soloff", "pinhole"):
+        with pytest.raises(ImplausibleFitError):
+            calibrate(dets, model=model)
