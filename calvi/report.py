@@ -9,7 +9,7 @@ import numpy as np
 
 from ._calibrate import Calibration
 
-__all__ = ["residual_table", "plot_residuals", "model_title"]
+__all__ = ["residual_table", "plot_residuals", "residual_figure", "model_title"]
 
 
 def residual_table(cal: Calibration) -> str:
@@ -81,10 +81,26 @@ def plot_residuals(
     max_panels : int
         Views beyond this many are left out of the figure (and the title says so).
     """
+    from pairs_cl.fileio import atomic_path
+
+    fig = residual_figure(cal, image=image, images=images, detections=detections, scale=scale,
+                          max_panels=max_panels)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+
+
+def residual_figure(
+    cal: Calibration,
+    *,
+    image: np.ndarray | None = None,
+    images: Sequence[np.ndarray] | None = None,
+    detections: Sequence[object] | None = None,
+    scale: float | None = None,
+    max_panels: int = 16,
+) -> object:
+    """The matplotlib Figure that :func:`plot_residuals` writes (for a front end to show)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-
-    from pairs_cl.fileio import atomic_path
 
     n = min(len(cal.views), max_panels)
     cols = int(np.ceil(np.sqrt(n)))
@@ -144,8 +160,7 @@ def plot_residuals(
     more = f" ({len(cal.views) - n} more views not shown)" if len(cal.views) > n else ""
     fig.suptitle(f"{model_title(cal.model)}: RMS {cal.rms:.4f} px over {len(cal.views)} "
                  f"views; residual arrows magnified {s:.3g} times{more}", fontsize=10)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
+    return fig
 
 
 def _draw_axes(ax: object, xy: np.ndarray, w: np.ndarray, model: object) -> None:
