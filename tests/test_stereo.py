@@ -236,3 +236,56 @@ def test_device_dewarping_equals_the_scipy_reference(rig, setup):
         assert np.array_equal(dev == 0, ref == 0) or (dev[setup.maps[c].outside] == 0).all()
     with pytest.raises(InputError, match="shape"):
         Dewarper(rt, setup.maps[0])(rec.frames[0][0][:100])
+
+
+@pytest.mark.slow
+def test_whole_chain_on_real_looking_plates_with_scheimpflug_cameras():
+    """Scheimpflug cameras at +-30 degrees (no pinhole model fits them), a staggered
+    two-level plate with dot-sized marks, textured and speckled dots, specks, uneven light
+    and dots cut by the border, one plane with two border dots missing; CalVi's own
+    detection and a Soloff fit, then stereo with the disparity correction on a sheet 0.4
+    mm off the target plane: every step without hand-editing."""
+    from pairs_cl import calvi
+    from pairs_cl.calvi._render import render_plate
+
+    rig = make_rig(30.0, scheimpflug=True, magnification=6.0)
+    shape = rig.image_shape
+
+    def light(u, v):
+        return 0.55 + 0.5 * u / shape[1] + 0.3 * np.exp(-((u - 320) ** 2 + (v - 200) ** 2) / 4e4)
+
+    views = []
+    for c, cam in enumerate(rig.cameras):
+        row = []
+        for k, z in enumerate((-1.0, 0.0, 1.0)):
+            missing = ((-4, 2), (-4, 3)) if k == 2 else ()
+            r = render_plate(cam, shape=shape, pitch=15.0, dot_diameter=3.0,
+                             i_range=range(-4, 5), j_range=range(-4, 5), z=z,
+                             layout="staggered", depth=3.0,
+                             marks={(0, 0): "square", (1, 0): "triangle"}, texture=0.35,
+                             speckles=3, specks=25, illumination=light, blur_sigma=1.0,
+                             noise_sigma=0.01, supersample=4, seed=10 * c + k, missing=missing)
+            det = calvi.detect(r.image, pitch=15.0, z=z, depth=3.0, alternate="staggered",
+                               fiducial="square", name=f"cam{c + 1}_z{z}")
+            # no wrong world index: every detected point is a rendered one
+            truth = {tuple(p) for p in np.round(r.world_xyz, 6).tolist()}
+            assert {tuple(p) for p in np.round(det.world_xyz, 6).tolist()} <= truth
+            assert len(det.world_xyz) >= len(r.world_xyz) - 2
+            row.append(det)
+        views.append(row)
+    cals = calvi.calibrate_cameras(views, model="soloff")
+    assert max(cal.rms for cal in cals) < 0.08     # measured 0.061, 0.063 px
+    models = [cal.model for cal in cals]
+    field = Uniform3C(0.3, -0.2, 0.2)
+    recs = make_recording(rig, field, LaserSheet(1.0, offset=0.4), seed=3, n_pairs=3)
+    setup = stereo.StereoSetup.from_models(models, [shape] * 2)
+    corr = stereo.correct_disparity(setup, [[r.frames[c][0] for r in recs] for c in range(2)])
+    assert corr.residual < 0.1 and abs(corr.plane[0] - 0.4) < 0.02, corr.describe()
+    assert abs(corr.thickness - 1.0) < 0.15
+    ds = stereo.process_pair(corr.setup, recs[0].frames, "standard")
+    inner = ds.isel(x=slice(3, -3), y=slice(3, -3))
+    for k, truth in zip("uvw", (0.3, -0.2, 0.2), strict=True):
+        rms = float(np.sqrt(np.nanmean((inner[k].values - truth) ** 2)))
+        # the exact cameras give 0.008 / 0.011 / 0.018 mm (0.19 mm grid px)
+        # measured: 0.0084 / 0.0102 / 0.0176 mm, as with the exact camera models
+        assert rms < (0.0125 if k != "w" else 0.025), (k, rms)

@@ -65,7 +65,7 @@ class LaserSheet:
 class StereoRig:
     """Calibrated cameras (their exact models) and the image shape (height, width)."""
 
-    cameras: tuple[PinholeModel, ...]
+    cameras: tuple  # PinholeModel, or the renderer's Scheimpflug cameras
     image_shape: tuple[int, int]
 
     @property
@@ -89,12 +89,27 @@ def _camera(theta_deg: float, side: int, distance: float, focal: float,
 
 def make_rig(half_angle: float = 30.0, *, image_shape: tuple[int, int] = (512, 512),
              magnification: float = 10.0, distance: float = 500.0, k1: float = -0.02,
-             asymmetry: float = 0.0) -> StereoRig:
+             asymmetry: float = 0.0, scheimpflug: bool = False) -> StereoRig:
     """Two cameras at ``-half_angle`` and ``+half_angle`` (+ ``asymmetry`` for the second)
     about the Y axis, ``distance`` mm from the origin, ``magnification`` px/mm at the
-    origin along the optical axis, radial distortion ``k1``."""
+    origin along the optical axis, radial distortion ``k1``.
+
+    ``scheimpflug=True``: cameras whose sensor is tilted by the Scheimpflug condition (the
+    target renderer's :func:`pairs_cl.calvi._render.scheimpflug_camera`, on the +Z side,
+    6.5 µm pixels, the focal length giving ``magnification``), which no pinhole model
+    describes: calibrate them with the polynomial (Soloff) or rational models."""
     if not 0 < half_angle < 80:
         raise InputError(f"half_angle must be between 0 and 80 degrees; got {half_angle}")
+    if scheimpflug:
+        from ..calvi._render import scheimpflug_camera
+
+        pixel = 0.0065
+        focal_mm = magnification * pixel * distance / (1 + magnification * pixel)
+        cams = tuple(scheimpflug_camera(a, distance=distance, focal_mm=focal_mm,
+                                        pixel_mm=pixel, shape=tuple(image_shape),
+                                        distortion=(k1, 0.0, 0.0, 0.0, 0.0))
+                     for a in (-half_angle, half_angle + asymmetry))
+        return StereoRig(cams, (int(image_shape[0]), int(image_shape[1])))
     focal = magnification * distance
     shape = (int(image_shape[0]), int(image_shape[1]))
     cams = (_camera(half_angle, -1, distance, focal, shape, k1),
