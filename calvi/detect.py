@@ -592,6 +592,7 @@ def detect(
     small_mark = ~is_dot & (blob_area <= 1.8 * med_area)  # dot-sized marks: not on the lattice
     if small_mark.sum() > max(3, 0.05 * len(small_mark)):
         small_mark[:] = False  # so many "marks" are dots whose shape could not be told
+    small_mark = _drop_lone_marks(small_mark, shapes, pts_all)
     lattice = np.flatnonzero(~small_mark)
     pts = pts_all[lattice]
     l_area = blob_area[lattice]
@@ -776,6 +777,28 @@ def _hole_at(
             "dot grid; give the origin instead (origin=(u, v), --origin U,V)."
         )
     return np.array(cell)
+
+
+def _drop_lone_marks(small_mark: np.ndarray, shapes: Sequence[str],
+                     pts_all: np.ndarray) -> np.ndarray:
+    """Plates with several dot-sized marks have them side by side (e.g. a square at the
+    origin and a triangle on +X): where two marks of different shapes are neighbours, a
+    "mark" with no such neighbour is a textured or speckled dot whose shape was misread,
+    and goes back to the lattice (else it would be lost, and could be taken for the
+    origin). A plate with a single mark is left as it is."""
+    cand = np.flatnonzero(small_mark)
+    if len(cand) < 2:
+        return small_mark
+    near = cKDTree(pts_all).query(pts_all, k=2)[0][:, 1]
+    reach = 2.2 * float(np.median(near))  # a lattice step, also on a staggered plate
+    paired = [k for k in cand
+              if any(shapes[m] != shapes[k] and np.linalg.norm(pts_all[m] - pts_all[k]) < reach
+                     for m in cand if m != k)]
+    if not paired:
+        return small_mark
+    out = small_mark.copy()
+    out[[k for k in cand if k not in paired]] = False
+    return out
 
 
 def _mark_shape(pixels: np.ndarray) -> str:
