@@ -64,7 +64,7 @@ def test_cli_says_one_line_for_a_bad_device_choice(monkeypatch, capsys, tmp_path
     from pairs_cl.cli import main
 
     monkeypatch.setenv("PAIRS_CL_DEVICE", "nonexistent")
-    assert main(["demo", "-q", "--size", "64", "-o", str(tmp_path)]) == 2
+    assert main(["demo", "-q", "--size", "128", "-o", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "PAIRS_CL_DEVICE='nonexistent'" in err
     assert "available" in err and "Traceback" not in err
