@@ -23,7 +23,7 @@ from .errors import InputError, PairsError
 __all__ = ["main"]
 
 #: modules that add their own subcommands (each has ``register(subparsers)``)
-_PLUGINS = ("pairs_cl.calvi.cli", "pairs_cl.daemon.cli", "pairs_cl.mtf")
+_PLUGINS = ("pairs_cl.calvi.cli", "pairs_cl.daemon.cli", "pairs_cl.mtf", "pairs_cl.gui_tk.cli")
 
 log = logging.getLogger("pairs_cl")
 

@@ -1,0 +1,68 @@
+"""Which daemon the front end talks to: the one of a connection file, else a local one it
+starts (``pairs-cl daemon start`` in a subprocess, so the engine never loads in the GUI).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from pairs_cl.daemon.client import Client
+from pairs_cl.daemon.connection import default_connection_file, read_connection_file
+from pairs_cl.daemon.errors import DaemonError
+from pairs_cl.errors import PairsError
+
+__all__ = ["Connection", "connect", "answers"]
+
+
+@dataclass
+class Connection:
+    client: Client
+    connection_file: Path
+    started: bool  # this front end started the daemon
+    description: str
+
+
+def answers(conn: Path, timeout: float = 1.0) -> bool:
+    try:
+        with Client(conn, timeout=timeout) as c:
+            c.heartbeat(timeout=timeout)
+    except (DaemonError, PairsError, OSError):
+        return False
+    return True
+
+
+def connect(connection_file: str | os.PathLike | None = None, *, start: bool = True,
+            allow_dirs=(), backend: str = "opencl", timeout: float = 60.0) -> Connection:
+    """A client of the daemon of ``connection_file`` (default: the user's); when none answers
+    and ``start``, start a local one allowed to read ``allow_dirs``.  Raises a
+    :class:`~pairs_cl.errors.PairsError` saying what went wrong."""
+    conn = Path(connection_file).expanduser() if connection_file else default_connection_file()
+    started = False
+    if not answers(conn):
+        if not start:
+            raise DaemonError(f"no daemon answers at {conn}; start one with: pairs-cl daemon "
+                              "start")
+        cmd = [sys.executable, "-m", "pairs_cl", "daemon", "start", "--connection", str(conn),
+               "--backend", backend, "--wait-timeout", str(timeout)]
+        for d in allow_dirs:
+            cmd += ["--allow-dir", str(Path(d).expanduser().absolute())]
+        try:
+            r = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True,
+                               timeout=timeout + 30)
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            raise DaemonError(f"could not start a local daemon: {exc}") from None
+        if r.returncode != 0:
+            why = (r.stderr or r.stdout).strip().splitlines()
+            raise DaemonError(f"could not start a local daemon: "
+                              f"{why[-1] if why else 'exit status ' + str(r.returncode)}")
+        started = True
+    info = read_connection_file(conn)
+    client = Client(conn, timeout=10.0)
+    where = "local" if info.get("ip") in ("127.0.0.1", "localhost", "::1") else info["ip"]
+    desc = (f"{'started ' if started else ''}{where} daemon pid {info.get('pid')} "
+            f"(shell port {info.get('shell_port')}, {conn})")
+    return Connection(client, conn, started, desc)

@@ -1,0 +1,502 @@
+"""The run queue: processes submitted to the daemon as jobs, their progress from its events.
+
+Every call to the daemon (submit, cancel, resume, status, result, heartbeat) runs in one
+worker thread of the queue; the daemon's events arrive in the client's subscription thread.
+Both only put messages into :attr:`RunQueue.events` (a :class:`queue.Queue`); the owner of
+the queue (the Tk window through ``root.after``, or ``pairs-cl run``'s loop) calls
+:meth:`RunQueue.poll`, which applies them to the :class:`Job` objects in its own thread.
+So nothing but the polling thread ever changes a job, and no thread touches a widget.
+
+A background process (the historical minimum) runs in the same worker thread, in numpy,
+since the daemon does not offer it.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import re
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pairs_cl.daemon.client import TERMINAL_STATES, Client
+from pairs_cl.daemon.errors import DaemonError, DaemonTimeoutError
+from pairs_cl.errors import InputError, PairsError
+
+from .project import Process, Project
+
+__all__ = ["Job", "LogLine", "RunQueue", "run_folder", "slug"]
+
+_HEARTBEAT_S = 1.0
+_LOG_MAX = 5000
+
+
+@dataclass
+class LogLine:
+    time: float
+    level: str
+    text: str
+
+
+@dataclass
+class Job:
+    """What the window shows of one submitted process."""
+
+    key: int
+    project: str
+    process: str
+    kind: str
+    state: str = "submitting"  # submitting | queued | running | done | failed | cancelled ...
+    job_id: str | None = None
+    pairs_total: int = 0
+    pairs_done: int = 0
+    pairs_failed: int = 0
+    passes_done: int = 0
+    passes_total: int = 0
+    failures: list[tuple[int, str]] = field(default_factory=list)
+    error: str = ""
+    output_dir: str = ""
+    started: float | None = None
+    finished: float | None = None
+    written: list[int] = field(default_factory=list)  # pairs whose result exists
+    copy_to: str | None = None  # results fetched and written here (daemon cannot write it)
+
+    @property
+    def active(self) -> bool:
+        return self.state in ("submitting", "queued", "running")
+
+    @property
+    def rate(self) -> float | None:
+        """Pairs per second since the job started."""
+        if self.started is None or not self.pairs_done:
+            return None
+        end = self.finished or time.monotonic()
+        return self.pairs_done / max(end - self.started, 1e-6)
+
+    @property
+    def eta_s(self) -> float | None:
+        r = self.rate
+        if r is None or not self.active:
+            return None
+        return (self.pairs_total - self.pairs_done - self.pairs_failed) / r
+
+    def progress_text(self) -> str:
+        if self.state == "submitting":
+            return "submitting"
+        s = f"{self.pairs_done}/{self.pairs_total} pairs"
+        if self.pairs_failed:
+            s += f", {self.pairs_failed} failed"
+        if self.state == "running" and self.passes_total:
+            s += f", pass {self.passes_done}/{self.passes_total}"
+        r = self.rate
+        if r is not None:
+            s += f", {r:.2f} pairs/s"
+        eta = self.eta_s
+        if eta is not None:
+            s += f", {eta:.0f} s left"
+        return s
+
+
+def slug(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("_") or "process"
+
+
+def run_folder(output: Path, process: str) -> Path:
+    """``output/<process>/run_NNN``, the next number not used yet (runs never overwrite)."""
+    base = Path(output) / slug(process)
+    n = 1
+    while (base / f"run_{n:03d}").exists():
+        n += 1
+    return base / f"run_{n:03d}"
+
+
+def _within(path: Path, dirs) -> bool:
+    path = Path(os.path.realpath(path))
+    for d in dirs:
+        d = Path(os.path.realpath(d))
+        if path == d or d in path.parents:
+            return True
+    return False
+
+
+def _read_pair(a: Path, b: Path, background):
+    from pairs_cl.images import check_pair, read_image
+
+    fa, fb = check_pair(read_image(a), read_image(b))
+    if background is not None:
+        fa = np.clip(fa - background[0], 0, None).astype(np.float32)
+        fb = np.clip(fb - background[1], 0, None).astype(np.float32)
+    return fa, fb
+
+
+class RunQueue:
+    """Jobs of the processes of open projects, run by one daemon.
+
+    Parameters
+    ----------
+    client : Client
+        The daemon's client (owned by the caller, who closes it after :meth:`close`).
+    subscribe : bool
+        Receive the daemon's events (job progress and log lines).
+    """
+
+    def __init__(self, client: Client, *, subscribe: bool = True):
+        self.client = client
+        self.events: queue.Queue = queue.Queue()
+        self.jobs: list[Job] = []
+        self.log: list[LogLine] = []
+        self.daemon_alive = True
+        self.daemon_error = ""
+        self.results: queue.Queue = queue.Queue()  # (job key, pair, dataset) for the Vis tab
+        self._by_id: dict[str, Job] = {}
+        self._key = 0
+        self._cmds: queue.Queue = queue.Queue()
+        self._stop = threading.Event()
+        self._info: dict | None = None
+        self._sub = None
+        if subscribe:
+            self._sub = client.subscribe(lambda m: self.events.put(("event", m)),
+                                         topics=("job_", "log"))
+        self._worker = threading.Thread(target=self._work, name="pairs-cl-gui-queue",
+                                        daemon=True)
+        self._worker.start()
+
+    # -- worker thread ---------------------------------------------------------------------
+    def _work(self) -> None:
+        last_beat = 0.0
+        while not self._stop.is_set():
+            try:
+                fn = self._cmds.get(timeout=0.1)
+            except queue.Empty:
+                fn = None
+            if fn is not None:
+                try:
+                    fn()
+                except Exception as exc:  # never lose a worker to one command
+                    self.events.put(("log", "ERROR", f"internal error: {exc!r}"))
+            if time.monotonic() - last_beat >= _HEARTBEAT_S:
+                last_beat = time.monotonic()
+                self._beat()
+
+    def _beat(self) -> None:
+        try:
+            self.client.heartbeat(timeout=2.0)
+        except DaemonError as exc:
+            self.events.put(("daemon", False, str(exc)))
+            return
+        self.events.put(("daemon", True, ""))
+        # PUB may drop events: poll the state of our unfinished jobs
+        for job_id in [j for j, job in list(self._by_id.items()) if job.active]:
+            try:
+                st = self.client.status(job_id, timeout=2.0)["job"]
+            except DaemonError:
+                continue
+            self.events.put(("status", job_id, st))
+
+    def info(self) -> dict:
+        if self._info is None:
+            self._info = self.client.info(timeout=10.0)
+        return self._info
+
+    # -- the owner's thread ------------------------------------------------------------------
+    def _log(self, level: str, text: str) -> None:
+        self.log.append(LogLine(time.time(), level, text))
+        del self.log[:-_LOG_MAX]
+
+    def poll(self, max_items: int = 500) -> bool:
+        """Apply the queued messages; True when something changed."""
+        changed = False
+        for _ in range(max_items):
+            try:
+                item = self.events.get_nowait()
+            except queue.Empty:
+                break
+            changed = True
+            kind = item[0]
+            if kind == "event":
+                self._on_event(item[1])
+            elif kind == "log":
+                self._log(item[1], item[2])
+            elif kind == "daemon":
+                alive, why = item[1], item[2]
+                if alive != self.daemon_alive:
+                    if alive:
+                        self._log("INFO", "the daemon answers again")
+                    else:
+                        self._log("ERROR", f"lost the daemon: {why}")
+                self.daemon_alive, self.daemon_error = alive, why
+            elif kind == "submitted":
+                job, job_id, total, out = item[1:]
+                job.job_id, job.pairs_total, job.output_dir = job_id, total, str(out)
+                if job.state == "submitting":
+                    job.state = "queued"
+                self._by_id[job_id] = job
+                self._log("INFO", f"{job.process}: job {job_id} queued, {total} pairs, "
+                                  f"results in {out}")
+            elif kind == "failed":
+                job, msg = item[1], item[2]
+                job.state, job.error, job.finished = "failed", msg, time.monotonic()
+                self._log("ERROR", f"{job.process}: {msg}")
+            elif kind == "local_done":
+                job, out = item[1], item[2]
+                job.state, job.pairs_done, job.finished = "done", job.pairs_total, \
+                    time.monotonic()
+                job.output_dir = str(out)
+                self._log("INFO", f"{job.process}: background written to {out}")
+            elif kind == "local_progress":
+                job, done = item[1], item[2]
+                if job.started is None:
+                    job.started = time.monotonic()
+                job.state, job.pairs_done = "running", done
+            elif kind == "resumed":
+                job = item[1]
+                job.state, job.finished, job.started, job.error = "queued", None, None, ""
+            elif kind == "status":
+                self._on_status(item[1], item[2])
+        return changed
+
+    def _on_status(self, job_id: str, st: dict) -> None:
+        job = self._by_id.get(job_id)
+        if job is None:
+            return
+        job.pairs_done = max(job.pairs_done, int(st.get("pairs_done", 0)))
+        job.pairs_failed = max(job.pairs_failed, int(st.get("pairs_failed", 0)))
+        if st["state"] == "running" and job.started is None:
+            job.started = time.monotonic()
+        if st["state"] != job.state:
+            self._end(job, st["state"], st.get("error"))
+        for f in st.get("failures", []):
+            if f["pair"] not in {p for p, _ in job.failures}:
+                job.failures.append((f["pair"], f"{f['ename']}: {f['evalue']}"))
+
+    def _end(self, job: Job, state: str, error: dict | None = None) -> None:
+        if job.state == state:
+            return
+        job.state = state
+        if state in TERMINAL_STATES:
+            job.finished = time.monotonic()
+            if error:
+                job.error = f"{error.get('ename')}: {error.get('evalue')}"
+            level = "INFO" if state == "done" and not job.pairs_failed else "WARNING"
+            self._log(level, f"{job.process}: job {job.job_id} {state}, {job.pairs_done}/"
+                             f"{job.pairs_total} pairs"
+                             + (f", {job.pairs_failed} failed" if job.pairs_failed else "")
+                             + (f" ({job.error})" if job.error else ""))
+
+    def _on_event(self, msg) -> None:
+        c, t = msg.content, msg.msg_type
+        if t == "log":
+            self._log(str(c.get("level", "INFO")), f"daemon: {c.get('message', '')}")
+            return
+        job = self._by_id.get(c.get("job_id", ""))
+        if job is None:
+            return  # another client's job
+        if t == "job_started":
+            job.state, job.started = "running", job.started or time.monotonic()
+        elif t == "job_progress":
+            if job.started is None:
+                job.state, job.started = "running", time.monotonic()
+            job.passes_done = int(c.get("passes_done", 0))
+            job.passes_total = int(c.get("passes_total", 0))
+        elif t == "job_pair_done":
+            pair = int(c.get("pair", -1))
+            if "ename" in c:
+                job.pairs_failed += 1
+                job.failures.append((pair, f"{c['ename']}: {c.get('evalue', '')}"))
+                self._log("WARNING", f"{job.process}: pair {pair}: {c['ename']}: "
+                                     f"{c.get('evalue', '')}")
+            elif pair not in job.written:
+                job.written.append(pair)
+                job.pairs_done = max(job.pairs_done, len(job.written))
+                if job.copy_to:
+                    self._cmds.put(lambda j=job, p=pair: self._copy_result(j, p))
+        elif t == "job_done":  # the daemon's counts are the truth
+            job.pairs_done = int(c.get("pairs_done", job.pairs_done))
+            job.pairs_failed = int(c.get("pairs_failed", job.pairs_failed))
+            self._end(job, "done")
+        elif t == "job_failed":
+            self._end(job, "failed", {"ename": c.get("ename"), "evalue": c.get("evalue")})
+        elif t == "job_cancelled":
+            self._end(job, str(c.get("state", "cancelled")))
+
+    # -- actions -------------------------------------------------------------------------
+    def submit(self, project: Project, process: Process, *, on_submitted: Callable | None = None
+               ) -> Job:
+        """Queue ``process`` of ``project``; returns its :class:`Job` at once (the submission
+        itself, which reads the input, happens in the worker thread)."""
+        self._key += 1
+        job = Job(self._key, project.name, process.name, process.kind)
+        self.jobs.append(job)
+        snapshot = Process.from_dict(process.to_dict())  # later edits don't change the job
+        background = None
+        if process.kind == "piv" and process.background:
+            bg = project.process(process.background)
+            background = bg
+        if process.kind == "piv":
+            self._cmds.put(lambda: self._submit_piv(job, snapshot, background))
+        elif process.kind == "background":
+            self._cmds.put(lambda: self._run_background(job, snapshot))
+        else:
+            job.state = "failed"
+            job.error = (f"{process.kind_name} processes are run from the CalVi tools "
+                         "(pairs-cl calibrate), not from the queue yet")
+            self._log("WARNING", f"{process.name}: {job.error}")
+        return job
+
+    def _submit_piv(self, job: Job, proc: Process, bg_proc: Process | None) -> None:
+        try:
+            entries = proc.input.pairs(check=True)
+            bad = [e for e in entries if not e.ok]
+            if bad:
+                raise InputError(f"{len(bad)} of {len(entries)} pairs cannot be read, e.g. pair "
+                                 f"{bad[0].index}: {bad[0].problem}; fix the input (Input tab)")
+            out = run_folder(Path(proc.output.folder), proc.name)
+            info = self.info()
+            allowed = info.get("allowed_dirs", [])
+            background = None
+            if bg_proc is not None:
+                background = _background_images(bg_proc)
+            by_path = background is None and all(
+                _within(p, allowed) for e in entries for p in (e.a, e.b))
+            out_ok = _within(out.parent, allowed) if allowed else False
+            kw: dict[str, Any] = {"config": proc.config, "name": f"{job.project}/{proc.name}"}
+            if out_ok:
+                out.mkdir(parents=True, exist_ok=True)
+                kw["output_dir"] = out
+            else:
+                job.copy_to = str(out)
+            if by_path:
+                job_id = self.client.submit([(e.a, e.b) for e in entries], timeout=60.0, **kw)
+            else:
+                frames = [_read_pair(e.a, e.b, background) for e in entries]
+                job_id = self.client.submit(frames=frames, timeout=120.0, **kw)
+        except (PairsError, OSError) as exc:
+            self.events.put(("failed", job, str(exc)))
+            return
+        self.events.put(("submitted", job, job_id, len(entries), out))
+
+    def _copy_result(self, job: Job, pair: int) -> None:
+        from pairs_cl.result import write_result
+
+        try:
+            ds = self.client.result(job.job_id, pair, timeout=30.0)
+            out = Path(job.copy_to)
+            out.mkdir(parents=True, exist_ok=True)
+            write_result(ds, out / f"pair_{pair:05d}.nc")
+        except (PairsError, OSError) as exc:
+            self.events.put(("log", "ERROR", f"{job.process}: cannot copy the result of pair "
+                                             f"{pair} to {job.copy_to}: {exc}"))
+
+    def _run_background(self, job: Job, proc: Process) -> None:
+        from pairs_cl.images import read_image
+        from pairs_cl.preprocess import background_pair
+
+        try:
+            entries = proc.input.pairs(check=True)
+            good = [e for e in entries if e.ok]
+            if not good:
+                raise InputError(f"no readable pair in the input of {proc.name!r}")
+            job.pairs_total = len(good)
+            done = [0]
+
+            def frames(which):
+                for e in good:
+                    if which == "a":
+                        done[0] += 1
+                        self.events.put(("local_progress", job, done[0]))
+                    yield read_image(e.a if which == "a" else e.b)
+
+            kind = proc.options.get("kind", "min")
+            (bg_a, bg_b), _ = background_pair(frames("a"), frames("b"), kind)
+            out = Path(proc.output.folder)
+            write_background(out, bg_a, bg_b)
+        except (PairsError, OSError, ValueError) as exc:
+            self.events.put(("failed", job, str(exc)))
+            return
+        self.events.put(("local_done", job, out))
+
+    def cancel(self, job: Job) -> None:
+        if job.job_id is None:
+            return
+        self._cmds.put(lambda: self._call(job, "cancel"))
+
+    def resume(self, job: Job) -> None:
+        if job.job_id is None:
+            return
+        job.finished = None
+        self._cmds.put(lambda: self._call(job, "resume"))
+
+    def _call(self, job: Job, what: str) -> None:
+        try:
+            state = getattr(self.client, what)(job.job_id, timeout=5.0)
+        except PairsError as exc:
+            self.events.put(("log", "ERROR", f"{job.process}: {what} refused: {exc}"))
+            return
+        self.events.put(("log", "INFO", f"{job.process}: {what} -> {state}"))
+        if what == "resume":
+            self.events.put(("resumed", job))
+
+    def fetch(self, job: Job, pair: int) -> None:
+        """Ask for the result of one pair; it arrives in :attr:`results` as
+        ``(job.key, pair, dataset)`` (or ``(job.key, pair, error text)``)."""
+        if job.job_id is None:
+            return
+
+        def get():
+            try:
+                ds = self.client.result(job.job_id, pair, timeout=10.0)
+            except (PairsError, DaemonTimeoutError) as exc:
+                self.results.put((job.key, pair, str(exc)))
+                return
+            self.results.put((job.key, pair, ds))
+
+        self._cmds.put(get)
+
+    def wait_idle(self, timeout: float = 60.0, step: float = 0.05) -> bool:
+        """Poll until no job is active (for scripts and tests); False at the deadline."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            self.poll()
+            if not any(j.active for j in self.jobs):
+                return True
+            time.sleep(step)
+        self.poll()
+        return not any(j.active for j in self.jobs)
+
+    def close(self) -> None:
+        """Stop the worker and the subscription; jobs on the daemon go on."""
+        self._stop.set()
+        if self._worker is not threading.current_thread():
+            self._worker.join(5.0)
+        if self._sub is not None:
+            self._sub.close()
+            self._sub = None
+
+
+def write_background(folder: Path, bg_a, bg_b) -> None:
+    import tifffile
+
+    from pairs_cl.fileio import atomic_path
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, img in (("background_a.tif", bg_a), ("background_b.tif", bg_b)):
+        with atomic_path(folder / name) as tmp:
+            tifffile.imwrite(tmp, np.asarray(img, np.float32))
+
+
+def _background_images(proc: Process):
+    from pairs_cl.images import read_image
+
+    folder = Path(proc.output.folder)
+    try:
+        return (read_image(folder / "background_a.tif").astype(np.float32),
+                read_image(folder / "background_b.tif").astype(np.float32))
+    except InputError:
+        raise InputError(f"the background of process {proc.name!r} is not computed yet "
+                         f"(no {folder / 'background_a.tif'}); run that process first") from None

@@ -1,0 +1,99 @@
+"""The process form: presets, levels, per-pass table; refused values keep the config."""
+
+from __future__ import annotations
+
+import pytest
+
+from pairs_cl.config import PIVConfig
+from pairs_cl.errors import ConfigError
+from pairs_cl.gui_tk.form import FIELDS, ProcessForm, parse_value
+from pairs_cl.gui_tk.project import Project
+from pairs_cl.presets import preset
+
+
+@pytest.fixture
+def form():
+    return ProcessForm(Project.new("p").add_process("piv"))
+
+
+def test_presets_and_levels(form):
+    assert "accurate" in form.presets
+    assert form.set_preset("accurate") is None
+    assert form.process.config == preset("accurate").to_dict()
+    assert form.process.preset == "accurate"
+    simple = {f.path for f in form.fields("simple")}
+    expert = {f.path for f in form.fields("expert")}
+    assert simple == {("final_window",), ("final_step",)}
+    assert simple < {f.path for f in form.fields("advanced")} < expert == {f.path for f in FIELDS}
+    assert "nope" in form.set_preset("nope")
+
+
+def test_valid_edits_go_into_the_config(form):
+    assert form.set(("final_window",), "16") is None
+    assert form.process.config["passes"][-1]["window"] == [16, 16]
+    assert form.process.preset is None  # edited: custom
+    assert form.set(("validation", "threshold"), " 2.5 ") is None
+    assert form.process.piv_config().validation.threshold == 2.5
+    assert form.set(("convergence",), "none") is None
+    assert form.set(("final_window",), "32x64") is None
+    assert form.text(("final_window",)) == "32x64"
+    assert form.set_pass(0, "direct", "yes") is None
+    assert form.process.piv_config().passes[0].direct is True
+    assert form.add_pass() is None and len(form.passes()) == 3
+    assert form.remove_pass(2) is None and len(form.passes()) == 2
+
+
+def _config_message(**change):
+    try:
+        PIVConfig.from_dict({**preset("fast").to_dict(), **change})
+    except ConfigError as exc:
+        return str(exc)
+    raise AssertionError("the config took it")
+
+
+@pytest.mark.parametrize("path, text", [
+    (("final_window",), "12"), (("final_window",), "512"), (("final_window",), "abc"),
+    (("final_step",), "0"), (("validation", "threshold"), "-1"),
+    (("validation", "threshold"), "two"), (("validation", "radius"), "5"),
+    (("validation", "method"), "mean"), (("correlation", "weighting"), "hamming"),
+    (("deformation", "velocity_radius"), "2.5"), (("final_iterations",), "-1"),
+    (("deformation", "final_passes"), "2"), (("validation", "peak_height_min"), "3"),
+    (("convergence",), "0"), (("adaptive", "min_width"), "x"),
+])
+def test_invalid_values_are_refused_with_the_configs_message(form, path, text):
+    before = dict(form.process.config)
+    err = form.set(path, text)
+    assert err, f"{path}={text!r} was taken"
+    assert form.process.config == before  # nothing changed
+    assert form.blocking() and err in form.blocking()[0]
+    # the message is the configuration's own, word for word
+    new = {k: (v.copy() if isinstance(v, dict) else v) for k, v in before.items()}
+    new["passes"] = [dict(p) for p in before["passes"]]
+    v = parse_value(text, next(f.kind for f in FIELDS if f.path == path))
+    if path[0] in ("final_window", "final_step"):
+        new["passes"][-1][path[0].split("_")[1]] = v
+    elif len(path) == 1:
+        new[path[0]] = v
+    else:
+        new[path[0]][path[1]] = v
+    assert err == _config_message(**new)
+    # a valid value clears the block
+    ok = {"final_window": "32", "final_step": "16"}.get(path[0])
+    if ok:
+        assert form.set(path, ok) is None and not form.blocking()
+
+
+def test_pass_table_refusals(form):
+    err = form.set_pass(1, "max_displacement", "20")
+    assert err.startswith("pass 2: ") and "half the window minus one" in err
+    assert form.set_pass(0, "adaptive", "yes").startswith("pass 1: ")
+    assert "first pass cannot be adaptive" in form.set_pass(0, "adaptive", "yes")
+    assert form.set_pass(1, "weighting", "hann") is None
+    assert form.passes()[1]["weighting"] == "hann"
+    assert form.remove_pass(0) is None
+    assert form.remove_pass(0) == "a process needs at least one pass"
+
+
+def test_not_a_piv_process():
+    with pytest.raises(ConfigError, match="not a PIV process"):
+        ProcessForm(Project.new("p").add_process("background"))

@@ -1,0 +1,155 @@
+"""The run queue against a real daemon (in-process, loopback, the fake engine)."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+import xarray as xr
+from conftest import start_server, wait_until, write_pairs
+
+from pairs_cl.daemon import Client
+from pairs_cl.gui_tk.project import Project
+from pairs_cl.gui_tk.runqueue import RunQueue
+
+
+def _project(tmp_path, folder, out=None):
+    proj = Project.new("p")
+    piv = proj.add_process("piv", name="PIV")
+    piv.input.folder = str(folder)
+    piv.output.folder = str(out or tmp_path / "data" / "results")
+    return proj, piv
+
+
+@pytest.fixture
+def rq(server):
+    c = Client(server.connection_file, timeout=5.0)
+    q = RunQueue(c)
+    yield q
+    q.close()
+    c.close()
+
+
+def test_a_process_runs_by_path_and_writes_where_the_project_says(tmp_path, rq, image_dir,
+                                                                   frames):
+    proj, piv = _project(tmp_path, image_dir)
+    job = rq.submit(proj, piv)
+    assert rq.wait_idle(20)
+    assert job.state == "done", (job.error, rq.log)
+    assert (job.pairs_done, job.pairs_total, job.pairs_failed) == (2, 2, 0)
+    out = tmp_path / "data" / "results" / "PIV" / "run_001"
+    assert job.output_dir == str(out) and job.copy_to is None
+    files = sorted(out.glob("pair_*.nc"))
+    assert [f.name for f in files] == ["pair_00000.nc", "pair_00001.nc"]
+    for i, f in enumerate(files):  # the fake engine's "u" is mean(B) - mean(A)
+        with xr.open_dataset(f, engine="h5netcdf") as ds:
+            want = float(frames[i].frame_b.mean(dtype=np.float64)
+                         - frames[i].frame_a.mean(dtype=np.float64))
+            assert float(ds.u.mean()) == pytest.approx(want, abs=1e-4)
+    assert any("queued" in line.text for line in rq.log)
+    assert any("done, 2/2 pairs" in line.text for line in rq.log)
+    # a second run never overwrites the first
+    job2 = rq.submit(proj, piv)
+    assert rq.wait_idle(20) and job2.state == "done"
+    assert job2.output_dir.endswith("run_002")
+    rq.fetch(job2, 1)
+    key, pair, ds = rq.results.get(timeout=10)
+    assert (key, pair) == (job2.key, 1) and ds.u.shape == (7, 7)
+
+
+def test_outside_the_allowed_dirs_frames_travel_and_results_are_copied(tmp_path, rq, frames):
+    folder = write_pairs(tmp_path / "elsewhere", frames)  # not an allowed dir of the daemon
+    proj, piv = _project(tmp_path, folder, out=tmp_path / "out")
+    job = rq.submit(proj, piv)
+    assert rq.wait_idle(20) and job.state == "done", (job.error, rq.log)
+    assert job.copy_to == str(tmp_path / "out" / "PIV" / "run_001")
+    wait_until(lambda: len(list((tmp_path / "out" / "PIV" / "run_001").glob("*.nc"))) == 2)
+
+
+def test_bad_input_fails_the_job_with_a_readable_message(tmp_path, rq):
+    empty = tmp_path / "data" / "empty"
+    empty.mkdir(parents=True)
+    proj, piv = _project(tmp_path, empty)
+    job = rq.submit(proj, piv)
+    assert rq.wait_idle(10)
+    assert job.state == "failed" and "holds no images" in job.error
+    assert any(line.level == "ERROR" and "holds no images" in line.text for line in rq.log)
+
+
+def test_different_sizes_refused_before_submission(tmp_path, rq, frames):
+    import tifffile
+
+    d = write_pairs(tmp_path / "data" / "mixed", frames)
+    tifffile.imwrite(d / "run_001_b.tif", np.zeros((64, 64), np.uint16))
+    proj, piv = _project(tmp_path, d)
+    job = rq.submit(proj, piv)
+    assert rq.wait_idle(10)
+    assert job.state == "failed" and "different sizes" in job.error
+    assert job.job_id is None  # nothing reached the daemon
+
+
+def test_cancel_and_resume(tmp_path, frames):
+    srv = start_server(tmp_path, delay=0.3, name="slow")
+    d = write_pairs(tmp_path / "data" / "many", frames, n=6)
+    c = Client(srv.connection_file, timeout=5.0)
+    rq = RunQueue(c)
+    try:
+        proj, piv = _project(tmp_path, d)
+        job = rq.submit(proj, piv)
+        wait_until(lambda: rq.poll() or job.state == "running", timeout=10)
+        wait_until(lambda: rq.poll() or job.state == "running", timeout=10)
+        rq.cancel(job)
+        assert rq.wait_idle(10)
+        assert job.state == "cancelled" and job.pairs_done < 6
+        done = job.pairs_done
+        rq.resume(job)
+        wait_until(lambda: rq.poll() or job.active, timeout=5)
+        assert rq.wait_idle(30) and job.state == "done", (job.state, rq.log[-3:])
+        assert job.pairs_done == 6 >= done
+        assert len(list((tmp_path / "data" / "results" / "PIV" / "run_001").glob("*.nc"))) == 6
+    finally:
+        rq.close()
+        c.close()
+        srv.stop()
+
+
+def test_a_dead_daemon_is_reported(tmp_path, frames):
+    srv = start_server(tmp_path, name="dying")
+    c = Client(srv.connection_file, timeout=2.0)
+    rq = RunQueue(c)
+    try:
+        rq.poll()
+        srv.stop()
+        wait_until(lambda: rq.poll() or not rq.daemon_alive, timeout=15)
+        assert "no reply to heartbeat_request" in rq.daemon_error
+        assert any(line.level == "ERROR" and "lost the daemon" in line.text for line in rq.log)
+    finally:
+        rq.close()
+        c.close()
+
+
+def test_headless_run_gives_the_queue_s_results(tmp_path, frames, server):
+    from pairs_cl.gui_tk.headless import run_project
+
+    d = write_pairs(tmp_path / "data" / "imgs", frames)
+    proj, piv = _project(tmp_path, d)
+    path = proj.save(tmp_path / "data" / "p.json")
+    jobs = run_project(path, daemon=server.connection_file, out=sys.stderr)
+    assert [j.state for j in jobs] == ["done"]
+    assert len(list((tmp_path / "data" / "results" / "PIV" / "run_001").glob("*.nc"))) == 2
+
+
+def test_cli_run_and_its_user_errors(tmp_path, frames, server, capsys):
+    from pairs_cl.cli import main
+
+    d = write_pairs(tmp_path / "data" / "imgs", frames)
+    proj, piv = _project(tmp_path, d)
+    path = proj.save(tmp_path / "data" / "p.json")
+    assert main(["run", str(path), "--daemon", str(server.connection_file)]) == 0
+    assert "PIV: done, 2/2 pairs" in capsys.readouterr().err
+    (tmp_path / "bad.json").write_text("{}")
+    assert main(["run", str(tmp_path / "bad.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("pairs-cl run: error: ") and "not a pairs-cl project" in err
+    assert "Traceback" not in err
