@@ -302,3 +302,22 @@ class ProcessForm:
         """What blocks a run (shown before Run): the fields whose last value was refused."""
         return [f"{'.'.join(map(str, k)) if isinstance(k, tuple) else k}: {v}"
                 for k, v in self.errors.items()]
+
+
+def mtf_curves(config: dict, n: int = 30) -> tuple:
+    """(wavelengths, {label: MTF}) of the configured method and of the same with 10 final
+    iterations (the paper's Figure 3), from :func:`pairs_cl.mtf.method_mtf` (numpy only).
+
+    Run in a separate process by the window (it takes about a second of CPU)."""
+    import numpy as np
+
+    from pairs_cl.mtf import method_mtf
+
+    cfg = PIVConfig.from_dict(config)
+    lam = np.geomspace(4, 256, n)
+    fi = cfg.final_iterations
+    res = method_mtf(cfg, lam, iterations=max(10, fi))
+    curves = {f"as configured ({fi} final iterations)": np.asarray(res.iterations[fi], float)}
+    if fi < 10:
+        curves["with 10 final iterations"] = np.asarray(res.iterations[10], float)
+    return lam, curves

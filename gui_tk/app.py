@@ -1,0 +1,713 @@
+"""The main window: project and process trees, the Input / Output / Process / Log / Vis
+tabs, the run queue and the status bar.
+
+Threads: the connection to the daemon is made in a worker thread; the run queue's worker
+and the client's subscription thread put what they receive into queues; MTF curves are
+computed in a worker process.  Only the Tk thread touches widgets: :meth:`App._tick`,
+scheduled with ``root.after``, drains the queues (:meth:`App.post` hands it a callable).
+"""
+
+from __future__ import annotations
+
+import queue
+import sys
+import threading
+import time
+import tkinter as tk
+import traceback
+from pathlib import Path
+from tkinter import filedialog, messagebox, simpledialog, ttk
+
+from pairs_cl.errors import ConfigError, PairsError
+
+from .connect import Connection, connect
+from .project import Process, Project, Workspace
+from .runqueue import Job, RunQueue
+from .settings import Settings
+from .views import InputTab, LogTab, OutputTab, ProcessTab, Tooltip, VisTab
+
+__all__ = ["App", "Heartbeat", "main"]
+
+_TICK_MS = 40
+
+
+class Heartbeat:
+    """A periodic ``after(period)`` callback that records how late each call was (ms)."""
+
+    def __init__(self, root, period_ms: int = 10):
+        self.root, self.period = root, period_ms
+        self.late_ms: list[float] = []
+        self._next = None
+        self._id = None
+
+    def start(self):
+        self._next = time.perf_counter() + self.period / 1000
+        self._id = self.root.after(self.period, self._beat)
+
+    def _beat(self):
+        now = time.perf_counter()
+        self.late_ms.append(max(0.0, (now - self._next) * 1000))
+        self._next = now + self.period / 1000
+        self._id = self.root.after(self.period, self._beat)
+
+    def stop(self):
+        if self._id is not None:
+            self.root.after_cancel(self._id)
+            self._id = None
+
+    def stats(self) -> dict:
+        import numpy as np
+
+        a = np.asarray(self.late_ms or [0.0])
+        return {"n": int(a.size), "p50_ms": float(np.percentile(a, 50)),
+                "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
+
+
+class App:
+    """The window.  ``daemon``: a connection file (default: the user's daemon, started when
+    none answers, unless ``start_daemon`` is false)."""
+
+    def __init__(self, root: tk.Tk, *, daemon=None, start_daemon: bool = True,
+                 settings: Settings | None = None):
+        self.root = root
+        self.settings = settings or Settings()
+        self.ws = Workspace()
+        self.project: Project | None = None
+        self.process: Process | None = None
+        self.conn: Connection | None = None
+        self.rq: RunQueue | None = None
+        self._posted: queue.Queue = queue.Queue()
+        self._log_seen = 0
+        self._jobs_shown: dict[int, tuple] = {}
+        self._frames: dict = {}
+        self._pool = None
+        self._closing = False
+        self._pending_log: list = []
+        root.title("pairs-cl")
+        root.report_callback_exception = self._callback_error
+        root.geometry(self.settings.geometry)
+        root.minsize(900, 560)
+        root.protocol("WM_DELETE_WINDOW", self.quit)
+        self._build()
+        self._bind_keys()
+        self.status("connecting to the daemon...")
+        threading.Thread(target=self._connect, args=(daemon, start_daemon), daemon=True,
+                         name="pairs-cl-gui-connect").start()
+        self._tick_id = root.after(_TICK_MS, self._tick)
+
+    # -- building ----------------------------------------------------------------------
+    def _build(self):
+        root = self.root
+        self._build_menu()
+        self.statusbar = ttk.Frame(root, relief="sunken", padding=(4, 1))
+        self.statusbar.pack(side="bottom", fill="x")
+        self.status_daemon = ttk.Label(self.statusbar, text="")
+        self.status_daemon.pack(side="left")
+        self.status_jobs = ttk.Label(self.statusbar, text="")
+        self.status_jobs.pack(side="right")
+        main = ttk.PanedWindow(root, orient="horizontal")
+        main.pack(fill="both", expand=True)
+        left = ttk.Frame(main, padding=4)
+        main.add(left, weight=0)
+        ttk.Label(left, text="Projects").pack(anchor="w")
+        self.proj_tree = ttk.Treeview(left, show="tree", height=4, selectmode="browse")
+        self.proj_tree.pack(fill="x")
+        self.proj_tree.bind("<<TreeviewSelect>>", lambda _e: self._project_selected())
+        bar = ttk.Frame(left)
+        bar.pack(fill="x", pady=2)
+        for text, cmd, tip in (("New", self.new_project, "New project (Ctrl+N)"),
+                               ("Open", self.open_project, "Open a project file (Ctrl+O)"),
+                               ("Save", self.save_project, "Save the project (Ctrl+S)")):
+            b = ttk.Button(bar, text=text, width=6, command=cmd)
+            b.pack(side="left")
+            Tooltip(b, tip)
+        ttk.Label(left, text="Processes").pack(anchor="w", pady=(6, 0))
+        self.proc_tree = ttk.Treeview(left, columns=("kind",), show="tree headings",
+                                      height=7, selectmode="browse")
+        self.proc_tree.heading("#0", text="name")
+        self.proc_tree.heading("kind", text="kind")
+        self.proc_tree.column("#0", width=150)
+        self.proc_tree.column("kind", width=110)
+        self.proc_tree.tag_configure("off", foreground="#999999")
+        self.proc_tree.pack(fill="both", expand=True)
+        self.proc_tree.bind("<<TreeviewSelect>>", lambda _e: self._process_selected())
+        grid = ttk.Frame(left)
+        grid.pack(fill="x", pady=2)
+        buttons = (("+ Background", lambda: self.add_process("background"),
+                    "Add a minimum-background pre-processing"),
+                   ("+ PIV", lambda: self.add_process("piv"), "Add a 2C PIV process"),
+                   ("+ Calibration", lambda: self.add_process("calibration"),
+                    "Add a calibration process"),
+                   ("Copy", self.copy_process, "Copy the process"),
+                   ("Rename", self.rename_process, "Rename the process (F2)"),
+                   ("On/Off", self.toggle_process, "Enable or disable the process"),
+                   ("Remove", self.remove_process, "Remove the process"))
+        for i, (text, cmd, tip) in enumerate(buttons):
+            b = ttk.Button(grid, text=text, command=cmd)
+            b.grid(row=i // 2, column=i % 2, sticky="we", padx=1, pady=1)
+            Tooltip(b, tip)
+        grid.columnconfigure(0, weight=1)
+        grid.columnconfigure(1, weight=1)
+        right = ttk.PanedWindow(main, orient="vertical")
+        main.add(right, weight=1)
+        self.nb = ttk.Notebook(right)
+        self.tabs = {}
+        for name, cls in (("Input", InputTab), ("Output", OutputTab), ("Process", ProcessTab),
+                          ("Log", LogTab), ("Vis", VisTab)):
+            tab = cls(self.nb, self)
+            self.nb.add(tab, text=name, underline=0)
+            self.tabs[name] = tab
+        right.add(self.nb, weight=1)
+        qf = ttk.Frame(right, padding=(4, 2))
+        right.add(qf, weight=0)
+        qbar = ttk.Frame(qf)
+        qbar.pack(fill="x")
+        ttk.Label(qbar, text="Run queue").pack(side="left")
+        for text, cmd, tip in (("Run", self.run_selected, "Run the selected process (F5)"),
+                               ("Run all", self.run_all, "Run every enabled process of the "
+                                                         "project in order (Shift+F5)"),
+                               ("Cancel", self.cancel_job, "Cancel the selected job (Ctrl+.)"),
+                               ("Resume", self.resume_job, "Resume a cancelled, failed or "
+                                                           "interrupted job"),
+                               ("Show", self.show_job, "Show the job's results in Vis")):
+            b = ttk.Button(qbar, text=text, command=cmd)
+            b.pack(side="left", padx=2)
+            Tooltip(b, tip)
+        self.queue_tree = ttk.Treeview(qf, columns=("state", "progress", "error"),
+                                       show="tree headings", height=4, selectmode="browse")
+        self.queue_tree.heading("#0", text="process")
+        self.queue_tree.heading("state", text="state")
+        self.queue_tree.heading("progress", text="progress")
+        self.queue_tree.heading("error", text="failed pairs / error")
+        self.queue_tree.column("#0", width=170)
+        self.queue_tree.column("state", width=80)
+        self.queue_tree.column("progress", width=330)
+        self.queue_tree.column("error", width=320)
+        self.queue_tree.tag_configure("failed", foreground="#b00020")
+        self.queue_tree.pack(fill="x")
+
+    def _build_menu(self):
+        m = tk.Menu(self.root)
+        f = tk.Menu(m, tearoff=False)
+        f.add_command(label="New project", accelerator="Ctrl+N", command=self.new_project)
+        f.add_command(label="Open...", accelerator="Ctrl+O", command=self.open_project)
+        self.recent_menu = tk.Menu(f, tearoff=False)
+        f.add_cascade(label="Open recent", menu=self.recent_menu)
+        f.add_command(label="Save", accelerator="Ctrl+S", command=self.save_project)
+        f.add_command(label="Save as...", command=lambda: self.save_project(ask=True))
+        f.add_command(label="Close project", command=self.close_project)
+        f.add_separator()
+        f.add_command(label="Quit", accelerator="Ctrl+Q", command=self.quit)
+        m.add_cascade(label="File", menu=f)
+        p = tk.Menu(m, tearoff=False)
+        p.add_command(label="Add minimum background",
+                      command=lambda: self.add_process("background"))
+        p.add_command(label="Add 2C PIV", command=lambda: self.add_process("piv"))
+        p.add_command(label="Add calibration", command=lambda: self.add_process("calibration"))
+        p.add_command(label="Copy", command=self.copy_process)
+        p.add_command(label="Rename...", accelerator="F2", command=self.rename_process)
+        p.add_command(label="Enable / disable", command=self.toggle_process)
+        p.add_command(label="Remove", command=self.remove_process)
+        m.add_cascade(label="Process", menu=p)
+        r = tk.Menu(m, tearoff=False)
+        r.add_command(label="Run process", accelerator="F5", command=self.run_selected)
+        r.add_command(label="Run all enabled", accelerator="Shift+F5", command=self.run_all)
+        r.add_command(label="Cancel job", accelerator="Ctrl+.", command=self.cancel_job)
+        r.add_command(label="Resume job", command=self.resume_job)
+        m.add_cascade(label="Run", menu=r)
+        self.root.configure(menu=m)
+        self._fill_recent()
+
+    def _fill_recent(self):
+        self.recent_menu.delete(0, "end")
+        for path in self.settings.recent:
+            self.recent_menu.add_command(label=path, command=lambda p=path: self.open_project(p))
+
+    def _bind_keys(self):
+        r = self.root
+        r.bind("<Control-n>", lambda _e: self.new_project())
+        r.bind("<Control-o>", lambda _e: self.open_project())
+        r.bind("<Control-s>", lambda _e: self.save_project())
+        r.bind("<Control-q>", lambda _e: self.quit())
+        r.bind("<F5>", lambda _e: self.run_selected())
+        r.bind("<Shift-F5>", lambda _e: self.run_all())
+        r.bind("<Control-period>", lambda _e: self.cancel_job())
+        r.bind("<F2>", lambda _e: self.rename_process())
+        for i, name in enumerate(self.tabs, start=1):
+            r.bind(f"<Alt-Key-{i}>", lambda _e, n=name: self.nb.select(self.tabs[n]))
+
+        def arrows(delta):
+            def go(e):
+                if self.nb.select() == str(self.tabs["Vis"]) and not isinstance(
+                        e.widget, (tk.Entry, ttk.Entry)):
+                    self.tabs["Vis"].step(delta)
+            return go
+
+        r.bind("<Left>", arrows(-1))
+        r.bind("<Right>", arrows(1))
+
+    # -- threads -> Tk ------------------------------------------------------------------
+    def post(self, fn) -> None:
+        """Run ``fn()`` on the Tk thread (callable from any thread)."""
+        self._posted.put(fn)
+
+    def _connect(self, daemon, start):
+        allow = sorted({str(Path(p.input.folder).parent) for pr in self.ws.projects
+                        for p in pr.processes if p.input.folder})
+        try:
+            conn = connect(daemon, start=start, allow_dirs=allow or [str(Path.home())])
+            rq = RunQueue(conn.client)
+        except (PairsError, OSError) as exc:
+            msg = str(exc)
+            self.post(lambda: self._connected(None, None, msg))
+            return
+        self.post(lambda: self._connected(conn, rq, ""))
+
+    def _connected(self, conn, rq, err):
+        if self._closing:
+            if rq is not None:
+                rq.close()
+                conn.client.close()
+            return
+        if conn is None:
+            self.status(f"no daemon: {err}", error=True)
+            self.log("ERROR", f"no daemon: {err}")
+            return
+        self.conn, self.rq = conn, rq
+        self.status(f"connected to the {conn.description}")
+        self.log("INFO", f"connected to the {conn.description}")
+
+    def _tick(self):
+        try:
+            for _ in range(200):
+                try:
+                    fn = self._posted.get_nowait()
+                except queue.Empty:
+                    break
+                fn()
+            if self.rq is not None:
+                changed = self.rq.poll()
+                if len(self.rq.log) > self._log_seen or self._log_seen > len(self.rq.log):
+                    new = self.rq.log[self._log_seen:] if self._log_seen <= len(
+                        self.rq.log) else self.rq.log
+                    self._log_seen = len(self.rq.log)
+                    self.tabs["Log"].add(new)
+                if changed:
+                    self._show_queue()
+                if not self.rq.daemon_alive:
+                    self.status(f"lost the daemon: {self.rq.daemon_error}", error=True)
+                elif self.conn is not None and self.status_daemon.cget("foreground") == \
+                        "#b00020" and self.rq.daemon_alive:
+                    self.status(f"connected to the {self.conn.description}")
+                while True:
+                    try:
+                        key, pair, ds = self.rq.results.get_nowait()
+                    except queue.Empty:
+                        break
+                    self.tabs["Vis"].got(key, pair, ds)
+        finally:
+            if not self._closing:
+                self._tick_id = self.root.after(_TICK_MS, self._tick)
+
+    def _callback_error(self, exc, val, tb):
+        """A bug in a callback: say so in the window and the Log tab, keep working."""
+        text = "".join(traceback.format_exception_only(exc, val)).strip()
+        self.log("ERROR", f"internal error: {text} (please report; details in the log)")
+        self.log("DEBUG", "".join(traceback.format_exception(exc, val, tb)))
+        self.status(f"internal error: {text}", error=True)
+
+    # -- status, log --------------------------------------------------------------------
+    def status(self, text: str, *, error: bool = False) -> None:
+        self.status_daemon.configure(text=text, foreground="#b00020" if error else "")
+
+    def log(self, level: str, text: str) -> None:
+        from .runqueue import LogLine
+
+        line = LogLine(time.time(), level, text)
+        if self.rq is not None:
+            self.rq.log.append(line)  # shown by the next tick, in order
+        else:
+            self.tabs["Log"].add([line])
+
+    # -- projects -----------------------------------------------------------------------
+    def _refresh_trees(self):
+        t = self.proj_tree
+        t.delete(*t.get_children())
+        for i, p in enumerate(self.ws.projects):
+            mark = " *" if p.modified else ""
+            t.insert("", "end", iid=str(i), text=f"{p.name}{mark}")
+        if self.project in self.ws.projects:
+            t.selection_set(str(self.ws.projects.index(self.project)))
+        self._refresh_processes()
+
+    def _refresh_processes(self):
+        t = self.proc_tree
+        t.delete(*t.get_children())
+        if self.project is None:
+            return
+        for i, p in enumerate(self.project.processes):
+            t.insert("", "end", iid=str(i), text=p.name + ("" if p.enabled else " (off)"),
+                     values=(p.kind_name,), tags=() if p.enabled else ("off",))
+        if self.process in self.project.processes:
+            iid = str(self.project.processes.index(self.process))
+            if t.selection() != (iid,):
+                t.selection_set(iid)
+
+    def _project_selected(self):
+        sel = self.proj_tree.selection()
+        if not sel:
+            return
+        proj = self.ws.projects[int(sel[0])]
+        if proj is not self.project:
+            self.project = proj
+            self.process = proj.processes[0] if proj.processes else None
+            self._refresh_processes()
+            self._load_tabs()
+
+    def _process_selected(self):
+        sel = self.proc_tree.selection()
+        if not sel or self.project is None:
+            return
+        proc = self.project.processes[int(sel[0])]
+        if proc is not self.process:
+            self.process = proc
+            self._load_tabs()
+
+    def _load_tabs(self):
+        if self.process is None:
+            return
+        for tab in self.tabs.values():
+            tab.load(self.project, self.process)
+
+    def set_project(self, project: Project):
+        self.project = project
+        self.process = project.processes[0] if project.processes else None
+        self._refresh_trees()
+        self._load_tabs()
+
+    def new_project(self, name: str | None = None) -> Project:
+        proj = Project.new(name or f"Project {len(self.ws.projects) + 1}")
+        proj.add_process("piv")
+        self.ws.add(proj)
+        self.set_project(proj)
+        return proj
+
+    def open_project(self, path=None) -> Project | None:
+        if path is None:
+            path = filedialog.askopenfilename(parent=self.root, filetypes=[
+                ("pairs-cl projects", "*.json"), ("all files", "*")])
+            if not path:
+                return None
+        try:
+            proj = self.ws.open(path)
+        except PairsError as exc:
+            self.error(str(exc))
+            return None
+        self.settings.add_recent(proj.path)
+        self._fill_recent()
+        self.set_project(proj)
+        self.log("INFO", f"opened {proj.path}")
+        return proj
+
+    def save_project(self, path=None, *, ask: bool = False) -> Path | None:
+        proj = self.project
+        if proj is None:
+            return None
+        if path is None and (ask or proj.path is None):
+            path = filedialog.asksaveasfilename(parent=self.root, defaultextension=".json",
+                                                initialfile=f"{proj.name}.pairs.json")
+            if not path:
+                return None
+        try:
+            saved = proj.save(path)
+        except (PairsError, OSError) as exc:
+            self.error(f"cannot save the project: {exc}")
+            return None
+        self.settings.add_recent(saved)
+        self._fill_recent()
+        self._refresh_trees()
+        self.log("INFO", f"saved {saved}")
+        return saved
+
+    def close_project(self):
+        if self.project is None:
+            return
+        self.ws.close(self.project)
+        self.project = self.ws.projects[0] if self.ws.projects else None
+        self.process = self.project.processes[0] if self.project and \
+            self.project.processes else None
+        self._refresh_trees()
+        self._load_tabs()
+
+    def changed(self):
+        """A tab changed the current process: mark the project modified."""
+        self._refresh_trees()
+
+    # -- processes ----------------------------------------------------------------------
+    def add_process(self, kind: str) -> Process | None:
+        if self.project is None:
+            self.new_project()
+        proc = self.project.add_process(kind)
+        if self.process is not None:  # same images and output folder as the selected one
+            proc.input = type(self.process.input).from_dict(self.process.input.to_dict())
+            proc.output.folder = self.process.output.folder
+        if kind == "piv":
+            bgs = [p.name for p in self.project.processes if p.kind == "background"]
+            proc.background = bgs[-1] if bgs else None
+        self.process = proc
+        self._refresh_trees()
+        self._load_tabs()
+        return proc
+
+    def copy_process(self):
+        if self.process is not None:
+            self.process = self.project.copy_process(self.process.name)
+            self._refresh_trees()
+            self._load_tabs()
+
+    def rename_process(self, new: str | None = None):
+        if self.process is None:
+            return
+        if new is None:
+            new = simpledialog.askstring("Rename", "New name of the process",
+                                         initialvalue=self.process.name, parent=self.root)
+            if not new:
+                return
+        try:
+            self.project.rename_process(self.process.name, new)
+        except ConfigError as exc:
+            self.error(str(exc))
+        self._refresh_trees()
+
+    def toggle_process(self):
+        if self.process is not None:
+            self.process.enabled = not self.process.enabled
+            self._refresh_trees()
+
+    def remove_process(self):
+        if self.process is not None:
+            i = self.project.processes.index(self.process)
+            self.project.remove_process(self.process.name)
+            procs = self.project.processes
+            self.process = procs[min(i, len(procs) - 1)] if procs else None
+            self._refresh_trees()
+            self._load_tabs()
+
+    def find_process(self, job: Job) -> Process | None:
+        for proj in self.ws.projects:
+            if proj.name == job.project:
+                for p in proj.processes:
+                    if p.name == job.process:
+                        return p
+        return None
+
+    # -- running ------------------------------------------------------------------------
+    def _need_queue(self) -> bool:
+        if self.rq is None:
+            self.error("not connected to a daemon yet (see the status bar)")
+            return False
+        return True
+
+    def run_selected(self) -> Job | None:
+        if self.process is None or not self._need_queue():
+            return None
+        return self._submit(self.process)
+
+    def run_all(self) -> list[Job]:
+        if self.project is None or not self._need_queue():
+            return []
+        return [self._submit(p) for p in self.project.processes if p.enabled]
+
+    def _submit(self, proc: Process) -> Job:
+        if proc.kind == "piv":
+            blocking = self.tabs["Process"].form.blocking() if (
+                self.tabs["Process"].form is not None
+                and self.tabs["Process"].form.process is proc) else []
+            if blocking:
+                self.error("cannot run " + proc.name + ": " + "; ".join(blocking))
+        job = self.rq.submit(self.project, proc)
+        self._show_queue()
+        return job
+
+    def _selected_job(self) -> Job | None:
+        if self.rq is None:
+            return None
+        sel = self.queue_tree.selection()
+        if sel:
+            for j in self.rq.jobs:
+                if str(j.key) == sel[0]:
+                    return j
+        active = [j for j in self.rq.jobs if j.active]
+        return active[-1] if active else (self.rq.jobs[-1] if self.rq.jobs else None)
+
+    def cancel_job(self, job: Job | None = None):
+        job = job or self._selected_job()
+        if job is not None and self.rq is not None:
+            self.rq.cancel(job)
+
+    def resume_job(self, job: Job | None = None):
+        job = job or self._selected_job()
+        if job is not None and self.rq is not None:
+            self.rq.resume(job)
+
+    def show_job(self, job: Job | None = None):
+        job = job or self._selected_job()
+        if job is not None:
+            self.nb.select(self.tabs["Vis"])
+            self.tabs["Vis"].show_pair(job.written[-1] if job.written else 0, job)
+
+    def queue_jobs(self) -> list[Job]:
+        return list(self.rq.jobs) if self.rq is not None else []
+
+    def _show_queue(self):
+        t = self.queue_tree
+        vis = self.tabs["Vis"]
+        for job in self.rq.jobs:
+            fails = "; ".join(f"pair {p}: {m}" for p, m in job.failures[:3])
+            row = (job.state, job.progress_text(), job.error or fails)
+            iid = str(job.key)
+            if not t.exists(iid):
+                t.insert("", "end", iid=iid, text=f"#{job.key} {job.process}", values=row)
+            elif self._jobs_shown.get(job.key, (None,))[0] != row:
+                t.item(iid, values=row)
+            t.item(iid, tags=("failed",) if job.state == "failed" or job.failures else ())
+            old = self._jobs_shown.get(job.key, (None, 0))
+            if len(job.written) > old[1]:
+                vis.pair_written(job, job.written[-1])
+            self._jobs_shown[job.key] = (row, len(job.written))
+        active = [j for j in self.rq.jobs if j.active]
+        self.status_jobs.configure(text=f"{len(active)} job(s) active" if active else "idle")
+        vis.set_jobs(self.rq.jobs)
+
+    def fetch(self, job: Job, pair: int):
+        if self.rq is not None:
+            self.rq.fetch(job, pair)
+
+    # -- images ---------------------------------------------------------------------------
+    def read_frame(self, path):
+        """A frame for display (cached), or None when it cannot be read."""
+        from pairs_cl.images import read_image
+
+        key = str(path)
+        if key in self._frames:
+            return self._frames[key]
+        try:
+            img = read_image(path)
+        except PairsError:
+            img = None
+        if img is not None and img.ndim == 3:
+            img = img.mean(axis=2)
+        self._frames[key] = img
+        while len(self._frames) > 16:
+            self._frames.pop(next(iter(self._frames)))
+        return img
+
+    def result_image(self, job: Job, pair: int, proc: Process | None):
+        """Frame A of a job's pair, with the process's geometry and region of interest."""
+        if proc is None:
+            return None
+        try:
+            entries = proc.input.pairs()
+        except PairsError:
+            return None
+        if pair >= len(entries):
+            return None
+        img = self.read_frame(entries[pair].a)
+        if img is None or proc.kind != "piv":
+            return img
+        from pairs_cl.preprocess import PreprocessConfig, apply
+
+        pre = proc.config.get("preprocess", {})
+        try:
+            return apply(img, PreprocessConfig(roi=pre.get("roi"), rotate=pre.get("rotate", 0),
+                                               flip=pre.get("flip", "none")))
+        except PairsError:
+            return img
+
+    def compute_mtf(self, config: dict, done) -> None:
+        """``done((wavelengths, curves) or None, error)`` from a worker process."""
+        import concurrent.futures as cf
+        import multiprocessing as mp
+
+        from .form import mtf_curves
+
+        if self._pool is None:
+            self._pool = cf.ProcessPoolExecutor(max_workers=1,
+                                                mp_context=mp.get_context("spawn"))
+        try:
+            fut = self._pool.submit(mtf_curves, config)
+        except RuntimeError as exc:  # shutting down
+            done(None, str(exc))
+            return
+
+        def finished(f):
+            try:
+                done(f.result(), "")
+            except Exception as exc:
+                done(None, str(exc) or type(exc).__name__)
+
+        fut.add_done_callback(finished)
+
+    # -- errors, life -----------------------------------------------------------------------
+    def error(self, text: str) -> None:
+        """A user mistake: the status bar and the Log tab (no modal dialog, no traceback)."""
+        self.status(text, error=True)
+        self.log("ERROR", text)
+
+    def quit(self):
+        """Close the window.  Jobs on the daemon go on (another client's, and ours too: they
+        can be followed with pairs-cl daemon status); a daemon this window started is
+        stopped only when it has nothing queued or running."""
+        if self._closing:
+            return
+        if any(p.modified and p.processes for p in self.ws.projects if p.path is not None):
+            if not messagebox.askyesno("pairs-cl", "Some projects have unsaved changes. "
+                                                   "Quit anyway?", parent=self.root):
+                return
+        self.shutdown()
+
+    def shutdown(self):
+        self._closing = True
+        try:
+            self.settings.geometry = self.root.winfo_geometry().split("+")[0]
+            self.settings.save()
+        except tk.TclError:
+            pass
+        try:
+            self.root.after_cancel(self._tick_id)
+        except (tk.TclError, ValueError):
+            pass
+        if self.rq is not None:
+            self.rq.close()
+        if self.conn is not None:
+            if self.conn.started:
+                try:
+                    hb = self.conn.client.heartbeat(timeout=1.0)
+                    if hb.get("state") == "idle" and not hb.get("queued"):
+                        self.conn.client.shutdown(timeout=2.0)
+                except PairsError:
+                    pass
+            self.conn.client.close()
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+        try:
+            self.root.destroy()
+        except tk.TclError:
+            pass
+
+
+def main(project=None, *, daemon=None) -> int:
+    """``pairs-cl gui [PROJECT]``."""
+    try:
+        root = tk.Tk(className="pairs-cl")
+    except tk.TclError as exc:
+        print(f"pairs-cl gui: error: cannot open a window ({exc}); is DISPLAY set?",
+              file=sys.stderr)
+        return 2
+    app = App(root, daemon=daemon)
+    if project:
+        app.open_project(project)
+    else:
+        app.new_project()
+    root.mainloop()
+    return 0

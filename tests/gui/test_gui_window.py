@@ -1,0 +1,216 @@
+"""The window on a real Tk (Xvfb): every tab, a 2-pair job through a real daemon, vectors,
+cancel, bad input, 1280x720 reachability; screenshots of each tab."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import time
+
+import pytest
+from conftest import start_server, write_pairs
+
+tk = pytest.importorskip("tkinter")
+
+
+def pump(root, seconds=0.0, until=None, timeout=15.0):
+    """Run the Tk loop for ``seconds``, or until ``until()`` (fails at ``timeout``)."""
+    deadline = time.monotonic() + (seconds if until is None else timeout)
+    while time.monotonic() < deadline:
+        root.update()
+        if until is not None and until():
+            return
+        time.sleep(0.01)
+    if until is not None:
+        raise AssertionError(f"condition not met within {timeout} s")
+
+
+def screenshot(root, display, folder, name):
+    if shutil.which("import") is None:
+        return None
+    root.update()
+    path = folder / f"{name}.png"
+    subprocess.run(["import", "-display", display, "-window", "root", "-crop",
+                    f"{root.winfo_width()}x{root.winfo_height()}+0+0", str(path)],
+                   check=True, timeout=30, capture_output=True)
+    return path
+
+
+@pytest.fixture
+def app(display, tmp_path, monkeypatch):
+    from pairs_cl.gui_tk.app import App
+    from pairs_cl.gui_tk.settings import Settings
+
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config"))
+    srv = start_server(tmp_path, delay=0.05)
+    root = tk.Tk()
+    root.geometry("1280x720+0+0")
+    a = App(root, daemon=srv.connection_file, start_daemon=False,
+            settings=Settings(tmp_path / "config" / "gui.json"))
+    root.geometry("1280x720+0+0")
+    pump(root, until=lambda: a.rq is not None, timeout=20)
+    yield a
+    a.shutdown()
+    srv.stop()
+
+
+def _project(app, folder, tmp_path):
+    proj = app.new_project("demo")
+    piv = proj.processes[0]
+    piv.input.folder = str(folder)
+    piv.output.folder = str(tmp_path / "data" / "results")
+    app.set_project(proj)
+    return proj, piv
+
+
+def _reachable(root):
+    """Widgets mapped outside the window (and not inside a scrolled canvas)."""
+    root.update()
+    W, H = root.winfo_width(), root.winfo_height()
+    rx, ry = root.winfo_rootx(), root.winfo_rooty()
+    out = []
+
+    def walk(w, scrolled):
+        for c in w.winfo_children():
+            if not c.winfo_ismapped():
+                continue
+            inside = scrolled or isinstance(c, tk.Canvas)
+            if not scrolled and not isinstance(c, (tk.Toplevel, tk.Menu)):
+                x, y = c.winfo_rootx() - rx, c.winfo_rooty() - ry
+                if x < 0 or y < 0 or x + c.winfo_width() > W + 1 or y + c.winfo_height() > H + 1:
+                    out.append((str(c), x, y, c.winfo_width(), c.winfo_height()))
+            walk(c, inside)
+
+    walk(root, False)
+    return out
+
+
+def test_every_tab_at_1280x720_and_a_job_with_vectors(app, tmp_path, frames, display,
+                                                       shots_dir):
+    root = app.root
+    folder = write_pairs(tmp_path / "data" / "images", frames)
+    proj, piv = _project(app, folder, tmp_path)
+    assert "connected to the" in app.status_daemon.cget("text")
+    assert str(tmp_path / "state.json") in app.status_daemon.cget("text")
+    inp = app.tabs["Input"]
+    assert len(inp.table.get_children()) == 2
+    assert inp.preview.image is not None and inp.preview.image.shape == (128, 128)
+    job = app.run_selected()
+    pump(root, until=lambda: job.state == "done", timeout=30)
+    assert job.pairs_done == 2
+    vis = app.tabs["Vis"]
+    pump(root, until=lambda: vis.plot.field is not None, timeout=10)
+    f = vis.plot.field
+    # the fake engine's uniform "displacement" is mean(B) - mean(A) of the shown pair
+    shown = vis.current[1]
+    want = float(frames[shown].frame_b.mean(dtype="f8") - frames[shown].frame_a.mean(dtype="f8"))
+    assert f.u.mean() == pytest.approx(want, abs=1e-4)
+    assert vis.plot._quiver is not None and vis.plot.cbar is not None
+    vis.step(-1 if shown else 1)
+    pump(root, until=lambda: vis.plot.field is not f, timeout=10)
+    vis.quantity.set("|V|")
+    vis.redraw()
+    assert vis.plot._map is not None and "px" in vis.plot.cbar.ax.get_ylabel()
+    vis.quantity.set("vectors")
+    vis.redraw()
+    png = tmp_path / "vis.png"
+    vis.export(str(png))
+    assert png.stat().st_size > 10_000
+    app.tabs["Process"].level.set("expert")
+    app.tabs["Process"].set_level()
+    problems = {}
+    for name, tab in app.tabs.items():
+        app.nb.select(tab)
+        pump(root, 0.3)
+        problems[name] = _reachable(root)
+        screenshot(root, display, shots_dir, f"tab_{name.lower()}")
+    assert not any(problems.values()), problems
+    log = app.tabs["Log"].content()
+    assert "done, 2/2 pairs" in log
+
+
+def test_bad_inputs_show_in_the_window_and_the_log(app, tmp_path, frames, display, shots_dir):
+    import numpy as np
+    import tifffile
+
+    root = app.root
+    empty = tmp_path / "data" / "empty"
+    empty.mkdir(parents=True)
+    proj, piv = _project(app, empty, tmp_path)
+    inp = app.tabs["Input"]
+    assert "holds no images" in inp.message.cget("text")
+    inp.v["pattern_a"].set("*_x.tif")
+    folder = write_pairs(tmp_path / "data" / "imgs", frames)
+    inp.v["folder"].set(str(folder))
+    inp.apply()
+    assert "pattern '*_x.tif' matches no file" in inp.message.cget("text")
+    inp.v["pattern_a"].set("*_a.tif")
+    tifffile.imwrite(folder / "run_001_b.tif", np.zeros((64, 64), np.uint16))
+    inp.apply()
+    assert "different sizes" in inp.message.cget("text")
+    job = app.run_selected()
+    pump(root, until=lambda: job.state == "failed", timeout=10)
+    screenshot(root, display, shots_dir, "bad_input")
+    # a value the configuration refuses: refused in the field, with its message
+    pt = app.tabs["Process"]
+    var, widget, label = pt.widgets[("final_window",)]
+    var.set("12")
+    pt.set(("final_window",), var)
+    assert "PassConfig.window sizes must be powers of two" in label.cget("text")
+    assert piv.config["passes"][-1]["window"] == [32, 32]
+    pump(root, 0.2)
+    log = app.tabs["Log"].content()
+    for text in ("holds no images", "matches no file", "different sizes",
+                 "PassConfig.window sizes must be powers of two"):
+        assert text in log
+
+
+def test_cancel_a_running_job(display, tmp_path, frames, monkeypatch, shots_dir):
+    from pairs_cl.gui_tk.app import App
+    from pairs_cl.gui_tk.settings import Settings
+
+    srv = start_server(tmp_path, delay=0.3, name="slow")
+    root = tk.Tk()
+    root.geometry("1280x720+0+0")
+    app = App(root, daemon=srv.connection_file, start_daemon=False,
+              settings=Settings(tmp_path / "gui.json"))
+    try:
+        pump(root, until=lambda: app.rq is not None, timeout=20)
+        folder = write_pairs(tmp_path / "data" / "many", frames, n=8)
+        _project(app, folder, tmp_path)
+        job = app.run_selected()
+        pump(root, until=lambda: job.state == "running", timeout=15)
+        t0 = time.monotonic()
+        app.cancel_job(job)
+        pump(root, until=lambda: job.state == "cancelled", timeout=10)
+        assert time.monotonic() - t0 < 2.0  # the fake engine's pass takes 0.3 s
+        assert job.pairs_done < 8
+        assert "cancelled" in app.queue_tree.item(str(job.key), "values")[0]
+        screenshot(root, display, shots_dir, "cancelled")
+    finally:
+        app.shutdown()
+        srv.stop()
+
+
+def test_the_gui_never_loads_the_engine_backends(display, tmp_path):
+    import os
+    import sys
+
+    code = (
+        "import sys, tkinter as tk\n"
+        "from pairs_cl.gui_tk.app import App\n"
+        "from pairs_cl.gui_tk.settings import Settings\n"
+        "root = tk.Tk()\n"
+        f"app = App(root, daemon={str(tmp_path / 'none.json')!r}, start_daemon=False,"
+        f" settings=Settings({str(tmp_path / 's.json')!r}))\n"
+        "app.new_project('x')\n"
+        "for t in app.tabs.values(): app.nb.select(t); root.update()\n"
+        "bad = [m for m in sys.modules if m.split('.')[0] == 'pyopencl' or m in"
+        " ('pairs_cl._backend_opencl', 'pairs_cl._backend_numpy', 'pairs_cl.runtime')]\n"
+        "app.shutdown()\n"
+        "print('BAD', bad)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=120, env={**os.environ, "XDG_CONFIG_HOME": str(tmp_path)})
+    assert r.returncode == 0, r.stderr
+    assert "BAD []" in r.stdout, r.stdout
+    assert "Traceback" not in r.stderr
