@@ -68,8 +68,9 @@ class App:
     none answers, unless ``start_daemon`` is false)."""
 
     def __init__(self, root: tk.Tk, *, daemon=None, start_daemon: bool = True,
-                 settings: Settings | None = None):
+                 settings: Settings | None = None, mtf: bool = True):
         self.root = root
+        self.mtf_enabled = mtf
         self.settings = settings or Settings()
         self.ws = Workspace()
         self.project: Project | None = None

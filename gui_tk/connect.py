@@ -5,6 +5,7 @@ starts (``pairs-cl daemon start`` in a subprocess, so the engine never loads in 
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -15,7 +16,7 @@ from pairs_cl.daemon.connection import default_connection_file, read_connection_
 from pairs_cl.daemon.errors import DaemonError
 from pairs_cl.errors import PairsError
 
-__all__ = ["Connection", "connect", "answers"]
+__all__ = ["Connection", "connect", "answers", "daemon_command"]
 
 
 @dataclass
@@ -35,21 +36,36 @@ def answers(conn: Path, timeout: float = 1.0) -> bool:
     return True
 
 
+def daemon_command(connection_file, *, backend: str = "opencl", allow_dirs=(),
+                   state_dir=None, timeout: float = 60.0, nice: int = 10) -> list[str]:
+    """The command that starts a local daemon for the window: ``pairs-cl daemon start``,
+    run at a lower priority (``nice``) so that a batch on every core leaves the window's
+    event loop the CPU it needs (the heartbeat of docs/gui.md)."""
+    cmd = [sys.executable, "-m", "pairs_cl", "daemon", "start", "--connection",
+           str(connection_file), "--backend", backend, "--wait-timeout", str(timeout)]
+    if state_dir is not None:
+        cmd += ["--state-dir", str(state_dir)]
+    for d in allow_dirs:
+        cmd += ["--allow-dir", str(Path(d).expanduser().absolute())]
+    tool = shutil.which("nice")
+    if nice and tool:
+        cmd = [tool, "-n", str(int(nice)), *cmd]
+    return cmd
+
+
 def connect(connection_file: str | os.PathLike | None = None, *, start: bool = True,
             allow_dirs=(), backend: str = "opencl", timeout: float = 60.0) -> Connection:
     """A client of the daemon of ``connection_file`` (default: the user's); when none answers
-    and ``start``, start a local one allowed to read ``allow_dirs``.  Raises a
-    :class:`~pairs_cl.errors.PairsError` saying what went wrong."""
+    and ``start``, start a local one allowed to read ``allow_dirs`` (see
+    :func:`daemon_command`).  Raises a :class:`~pairs_cl.errors.PairsError` saying what went
+    wrong."""
     conn = Path(connection_file).expanduser() if connection_file else default_connection_file()
     started = False
     if not answers(conn):
         if not start:
             raise DaemonError(f"no daemon answers at {conn}; start one with: pairs-cl daemon "
                               "start")
-        cmd = [sys.executable, "-m", "pairs_cl", "daemon", "start", "--connection", str(conn),
-               "--backend", backend, "--wait-timeout", str(timeout)]
-        for d in allow_dirs:
-            cmd += ["--allow-dir", str(Path(d).expanduser().absolute())]
+        cmd = daemon_command(conn, backend=backend, allow_dirs=allow_dirs, timeout=timeout)
         try:
             r = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True,
                                timeout=timeout + 30)

@@ -12,9 +12,22 @@ from .vis import Field
 __all__ = ["ImagePreview", "VisPlot", "MTFPlot"]
 
 
+def _nice_ceil(x: float) -> float:
+    """The smallest of 1, 2, 2.5, 5 x 10^k that is >= x (1 for 0 or non-finite)."""
+    if not np.isfinite(x) or x <= 0:
+        return 1.0
+    k = np.floor(np.log10(x))
+    for m in (1.0, 2.0, 2.5, 5.0, 10.0):
+        if m * 10 ** k >= x * (1 - 1e-12):
+            return float(m * 10 ** k)
+    return float(10 ** (k + 1))
+
+
 class _Embedded:
-    def __init__(self, parent, size=(5, 4)):
-        self.fig = Figure(figsize=size, dpi=90, layout="constrained")
+    def __init__(self, parent, size=(5, 4), layout="constrained"):
+        # the Vis plot has a fixed layout: a constrained layout is solved again at every
+        # draw, which costs most of a redraw when the cores are busy with a job
+        self.fig = Figure(figsize=size, dpi=90, layout=layout)
         self.canvas = FigureCanvasTkAgg(self.fig, master=parent)
         self.widget = self.canvas.get_tk_widget()
         self.widget.configure(width=size[0] * 90, height=size[1] * 90)
@@ -78,13 +91,18 @@ class ImagePreview(_Embedded):
 
 class VisPlot(_Embedded):
     """Vectors over the image, or a colour map of a quantity with its colour bar; flags
-    marked; artists updated in place when only the values change."""
+    marked.  When only the values change (the next pair, a live result), the data artists
+    are updated in place and blitted over a saved background (axes, ticks, colour bar):
+    the axes' text, which is most of a full draw, is not drawn again."""
 
     def __init__(self, parent, size=(7.0, 4.8)):
-        super().__init__(parent, size)
-        gs = self.fig.add_gridspec(1, 2, width_ratios=(30, 1))
-        self.ax = self.fig.add_subplot(gs[0, 0])
-        self.cax = self.fig.add_subplot(gs[0, 1])  # the colour bar's own axes, reused
+        super().__init__(parent, size, layout=None)
+        from mpl_toolkits.axes_grid1 import make_axes_locatable
+
+        self.fig.subplots_adjust(left=0.06, right=0.94, bottom=0.09, top=0.97)
+        self.ax = self.fig.add_subplot()
+        # the colour bar's own axes, kept beside the (equal-aspect) plot and reused
+        self.cax = make_axes_locatable(self.ax).append_axes("right", size="3%", pad=0.08)
         self.cax.set_visible(False)
         self.cbar = None
         self._key = None
@@ -92,7 +110,13 @@ class VisPlot(_Embedded):
         self._map = None
         self._bg = None
         self._marks = []
+        self._tails = None
+        self._background = None
+        self.blits = 0  # redraws by blitting (for the tests and the benchmark)
+        self.rebuilds = 0  # full redraws
+        self.title = ""
         self.field: Field | None = None
+        self.canvas.mpl_connect("draw_event", self._on_draw)
         self.ax.text(0.5, 0.5, "no result yet: run a process (F5)", ha="center",
                      va="center", transform=self.ax.transAxes)
         self.ax.set_axis_off()
@@ -102,7 +126,8 @@ class VisPlot(_Embedded):
         self.cax.clear()
         self.cax.set_visible(False)
         self.cbar = None
-        self._key = self._quiver = self._map = self._bg = None
+        self._key = self._quiver = self._map = self._bg = self._tails = None
+        self._background = None
         self._marks = []
         if text:
             self.ax.text(0.5, 0.5, text, ha="center", va="center", transform=self.ax.transAxes)
@@ -113,13 +138,42 @@ class VisPlot(_Embedded):
              flags: bool = True, title: str = "") -> None:
         self.field = f
         key = (quantity, f.u.shape, image is not None, flags, f.length_unit)
-        if key != self._key:
-            self._rebuild(f, quantity, image, flags)
-            self._key = key
-        else:
-            self._update(f, quantity, image, flags)
-        self.ax.set_title(title, fontsize=9)
+        if key == self._key and self._background is not None and \
+                self._update(f, quantity, image, flags):
+            self.title = title  # shown by the window beside the plot; in the PNG export
+            self._blit()
+            return
+        self.rebuilds += 1
+        self._rebuild(f, quantity, image, flags)
+        self._key = key
+        self.title = title
+        self._background = None
         self.draw()
+
+    def _animated(self) -> list:
+        arts = [a for a in (self._bg, self._map, self._quiver, self._tails) if a is not None]
+        return arts + self._marks
+
+    def _on_draw(self, _event) -> None:
+        """After a full draw (which leaves the animated artists out): keep the background,
+        then draw the data on it."""
+        if self._key is None:
+            return
+        self._background = self.canvas.copy_from_bbox(self.fig.bbox)
+        for a in self._animated():
+            self.ax.draw_artist(a)
+
+    def _blit(self) -> None:
+        self.canvas.restore_region(self._background)
+        for a in self._animated():
+            self.ax.draw_artist(a)
+        self.canvas.blit(self.ax.bbox)  # only the axes: the data artists lie inside
+        self.blits += 1
+
+    @staticmethod
+    def _fits(new, old) -> bool:
+        """The drawn colour bar can stay: its (rounded) limits are the new ones."""
+        return tuple(map(float, new)) == tuple(map(float, old))
 
     def _bg_extent(self, image, f: Field):
         h, w = image.shape
@@ -132,16 +186,22 @@ class VisPlot(_Embedded):
         self.cax.clear()
         self.cax.set_visible(True)
         self.cbar = None
-        self._quiver = self._map = self._bg = None
+        self._quiver = self._map = self._bg = self._tails = None
         if image is not None:
             lo, hi = np.percentile(image, (0.5, 99.5))
             self._bg = self.ax.imshow(image, cmap="gray", vmin=lo, vmax=max(hi, lo + 1e-6),
-                                      extent=self._bg_extent(image, f), interpolation="nearest")
+                                      extent=self._bg_extent(image, f), interpolation="nearest",
+                                      animated=True)
         if quantity == "vectors":
-            X, Y = np.meshgrid(f.x, f.y)
-            mag = np.hypot(f.u, f.v)
-            self._quiver = self.ax.quiver(X, Y, f.u, f.v, mag, cmap="viridis", angles="xy",
-                                          scale_units="xy", scale=self._qscale(f), width=0.003)
+            from matplotlib.collections import LineCollection
+
+            seg, mag, tails = self._segments(f)
+            self._quiver = LineCollection(seg, array=mag, cmap="viridis", linewidths=1.3,
+                                          animated=True)
+            self._quiver.set_clim(*self._mag_limits(mag))
+            self.ax.add_collection(self._quiver)
+            self._tails = self.ax.scatter(tails[:, 0], tails[:, 1], s=3, c="white",
+                                          linewidths=0, animated=True)
             self.cbar = self.fig.colorbar(self._quiver, cax=self.cax)
             self.cbar.set_label(f"|V| ({f.velocity_unit})")
         else:
@@ -150,13 +210,15 @@ class VisPlot(_Embedded):
             lim = self._limits(values, quantity)
             self._map = self.ax.imshow(values, cmap=cmap, extent=f.extent(), vmin=lim[0],
                                        vmax=lim[1], alpha=0.85 if image is not None else 1.0,
-                                       interpolation="nearest")
+                                       interpolation="nearest", animated=True)
             self.cbar = self.fig.colorbar(self._map, cax=self.cax)
             self.cbar.set_label(f"{quantity} ({unit})")
         if image is None:
             x0, x1, y1, y0 = f.extent()
-            self.ax.set_xlim(x0, x1)
-            self.ax.set_ylim(y1, y0)  # y downwards
+        else:
+            x0, x1, y1, y0 = self._bg_extent(image, f)
+        self.ax.set_xlim(x0, x1)
+        self.ax.set_ylim(y1, y0)  # y downwards
         self.ax.set_aspect("equal")
         self.ax.set_xlabel(f"x ({f.length_unit})", fontsize=8)
         self.ax.set_ylabel(f"y ({f.length_unit})", fontsize=8)
@@ -166,20 +228,42 @@ class VisPlot(_Embedded):
 
     @staticmethod
     def _limits(values, quantity):
+        """Colour limits rounded up to 1, 2, 2.5 or 5 x 10^k (0 to max for magnitudes,
+        symmetric for signed quantities), so that the next pair seldom changes them."""
         finite = values[np.isfinite(values)]
-        if not finite.size:
-            return -1.0, 1.0
+        top = float(np.max(np.abs(finite))) if finite.size else 0.0
+        top = _nice_ceil(top)
         if quantity in ("u", "v", "vorticity"):
-            m = float(np.max(np.abs(finite))) or 1.0
-            return -m, m
-        return 0.0, float(finite.max()) or 1.0
+            return -top, top
+        return 0.0, top
+
+    #: more vectors than this are thinned for display (every k-th along x and y)
+    MAX_ARROWS = 4096
+
+    def _segments(self, f: Field):
+        """Line segments (tail at the vector's position), |V| and the tails; a dot marks
+        the tail, so the direction reads without arrow heads (which matplotlib rebuilds at
+        every draw: too slow for large fields)."""
+        k = max(1, int(np.ceil(np.sqrt(f.u.size / self.MAX_ARROWS))))
+        X, Y = np.meshgrid(f.x[::k], f.y[::k])
+        u, v = f.u[::k, ::k], f.v[::k, ::k]
+        s = 1.0 / self._qscale(f)
+        seg = np.stack([np.stack([X, Y], -1), np.stack([X + u * s, Y + v * s], -1)], -2)
+        seg = seg.reshape(-1, 2, 2)
+        ok = np.isfinite(seg).all(axis=(1, 2))
+        tails = seg[:, 0, :]
+        return seg[ok], np.hypot(u, v).ravel()[ok], tails[ok]
+
+    @classmethod
+    def _mag_limits(cls, mag):
+        return cls._limits(mag, "|V|")
 
     @staticmethod
     def _qscale(f: Field) -> float:
         mag = np.hypot(f.u, f.v)
         vmax = float(np.nanpercentile(mag, 95)) if mag.size else 0.0
         step = float(np.median(np.diff(f.x))) if f.x.size > 1 else 1.0
-        return max(vmax, 1e-12) / (1.2 * step)
+        return max(vmax, 1e-12) / (1.0 * step)  # the longest vectors: one grid step
 
     def _draw_flags(self, f: Field, flags: bool):
         for m in self._marks:
@@ -191,24 +275,46 @@ class VisPlot(_Embedded):
         rep, rej = f.replaced, f.rejected
         if rep.any():
             self._marks.append(self.ax.scatter(X[rep], Y[rep], s=18, facecolors="none",
-                                               edgecolors="orange", label="replaced"))
+                                               edgecolors="orange", label="replaced",
+                                               animated=True))
         if rej.any():
             self._marks.append(self.ax.scatter(X[rej], Y[rej], s=18, c="red", marker="x",
-                                               label="rejected"))
+                                               label="rejected", animated=True))
 
-    def _update(self, f: Field, quantity, image, flags):
-        if self._bg is not None and image is not None:
-            self._bg.set_data(image)
+    def _update(self, f: Field, quantity, image, flags) -> bool:
+        """Put the new values into the artists; False when the colour bar must change
+        (a full redraw then)."""
         if self._quiver is not None:
-            self._quiver.set_UVC(f.u, f.v, np.hypot(f.u, f.v))
-            self._quiver.scale = self._qscale(f)
-            mag = np.hypot(f.u, f.v)
-            self._quiver.set_clim(float(np.nanmin(mag)), float(np.nanmax(mag)) or 1.0)
+            seg, mag, tails = self._segments(f)
+            if not self._fits(self._mag_limits(mag), self._quiver.get_clim()):
+                return False
+            self._quiver.set_segments(seg)
+            self._quiver.set_array(mag)
+            self._tails.set_offsets(tails)
         elif self._map is not None:
             values, _ = f.quantity(quantity)
+            if not self._fits(self._limits(values, quantity), self._map.get_clim()):
+                return False
             self._map.set_data(values)
-            self._map.set_clim(*self._limits(values, quantity))
+        if self._bg is not None and image is not None:
+            self._bg.set_data(image)
         self._draw_flags(f, flags)
+        return True
+
+
+    def export_png(self, path, dpi: int = 150) -> None:
+        """The figure as PNG, with the title the window shows beside it."""
+        for a in self._animated():
+            a.set_animated(False)
+        self.ax.set_title(self.title, fontsize=9)
+        try:
+            self.fig.savefig(path, dpi=dpi)
+        finally:
+            self.ax.set_title("")
+            for a in self._animated():
+                a.set_animated(True)
+            self._background = None
+            self.draw()
 
 
 class MTFPlot(_Embedded):

@@ -62,7 +62,7 @@ class Job:
     failures: list[tuple[int, str]] = field(default_factory=list)
     error: str = ""
     output_dir: str = ""
-    started: float | None = None
+    started: float | None = None  # POSIX times (the daemon's event dates where known)
     finished: float | None = None
     written: list[int] = field(default_factory=list)  # pairs whose result exists
     copy_to: str | None = None  # results fetched and written here (daemon cannot write it)
@@ -76,7 +76,7 @@ class Job:
         """Pairs per second since the job started."""
         if self.started is None or not self.pairs_done:
             return None
-        end = self.finished or time.monotonic()
+        end = self.finished or time.time()
         return self.pairs_done / max(end - self.started, 1e-6)
 
     @property
@@ -94,13 +94,28 @@ class Job:
             s += f", {self.pairs_failed} failed"
         if self.state == "running" and self.passes_total:
             s += f", pass {self.passes_done}/{self.passes_total}"
-        r = self.rate
-        if r is not None:
-            s += f", {r:.2f} pairs/s"
+        if self.started is not None:
+            elapsed = (self.finished or time.time()) - self.started
+            r = self.rate
+            if not self.active:
+                s += f" in {elapsed:.1f} s"
+            elif r is not None and elapsed >= 1.0:
+                s += f", {r:.2f} pairs/s"
         eta = self.eta_s
-        if eta is not None:
+        if eta is not None and self.started is not None and \
+                time.time() - self.started >= 1.0:
             s += f", {eta:.0f} s left"
         return s
+
+
+def _event_time(msg) -> float:
+    """When the daemon sent an event (its header's date), as a POSIX time."""
+    from datetime import datetime
+
+    try:
+        return datetime.fromisoformat(str(msg.header["date"]).replace("Z", "+00:00")).timestamp()
+    except (KeyError, ValueError, TypeError):
+        return time.time()
 
 
 def slug(name: str) -> str:
@@ -155,6 +170,8 @@ class RunQueue:
         self.daemon_error = ""
         self.results: queue.Queue = queue.Queue()  # (job key, pair, dataset) for the Vis tab
         self._by_id: dict[str, Job] = {}
+        # events of jobs whose submit reply is not applied yet (they can overtake it)
+        self._early: dict[str, list] = {}
         self._key = 0
         self._cmds: queue.Queue = queue.Queue()
         self._stop = threading.Event()
@@ -239,20 +256,22 @@ class RunQueue:
                 self._by_id[job_id] = job
                 self._log("INFO", f"{job.process}: job {job_id} queued, {total} pairs, "
                                   f"results in {out}")
+                for msg in self._early.pop(job_id, []):
+                    self._on_event(msg)
             elif kind == "failed":
                 job, msg = item[1], item[2]
-                job.state, job.error, job.finished = "failed", msg, time.monotonic()
+                job.state, job.error, job.finished = "failed", msg, time.time()
                 self._log("ERROR", f"{job.process}: {msg}")
             elif kind == "local_done":
                 job, out = item[1], item[2]
                 job.state, job.pairs_done, job.finished = "done", job.pairs_total, \
-                    time.monotonic()
+                    time.time()
                 job.output_dir = str(out)
                 self._log("INFO", f"{job.process}: background written to {out}")
             elif kind == "local_progress":
                 job, done = item[1], item[2]
                 if job.started is None:
-                    job.started = time.monotonic()
+                    job.started = time.time()
                 job.state, job.pairs_done = "running", done
             elif kind == "resumed":
                 job = item[1]
@@ -268,19 +287,20 @@ class RunQueue:
         job.pairs_done = max(job.pairs_done, int(st.get("pairs_done", 0)))
         job.pairs_failed = max(job.pairs_failed, int(st.get("pairs_failed", 0)))
         if st["state"] == "running" and job.started is None:
-            job.started = time.monotonic()
+            job.started = time.time()
         if st["state"] != job.state:
             self._end(job, st["state"], st.get("error"))
         for f in st.get("failures", []):
             if f["pair"] not in {p for p, _ in job.failures}:
                 job.failures.append((f["pair"], f"{f['ename']}: {f['evalue']}"))
 
-    def _end(self, job: Job, state: str, error: dict | None = None) -> None:
+    def _end(self, job: Job, state: str, error: dict | None = None,
+             when: float | None = None) -> None:
         if job.state == state:
             return
         job.state = state
         if state in TERMINAL_STATES:
-            job.finished = time.monotonic()
+            job.finished = when or time.time()
             if error:
                 job.error = f"{error.get('ename')}: {error.get('evalue')}"
             level = "INFO" if state == "done" and not job.pairs_failed else "WARNING"
@@ -294,14 +314,20 @@ class RunQueue:
         if t == "log":
             self._log(str(c.get("level", "INFO")), f"daemon: {c.get('message', '')}")
             return
-        job = self._by_id.get(c.get("job_id", ""))
-        if job is None:
-            return  # another client's job
+        job_id = c.get("job_id", "")
+        job = self._by_id.get(job_id)
+        if job is None:  # another client's job, or one of ours whose reply is on its way
+            if any(j.state == "submitting" for j in self.jobs):
+                self._early.setdefault(job_id, []).append(msg)
+                while len(self._early) > 50:
+                    self._early.pop(next(iter(self._early)))
+            return
+        when = _event_time(msg)
         if t == "job_started":
-            job.state, job.started = "running", job.started or time.monotonic()
+            job.state, job.started = "running", job.started or when
         elif t == "job_progress":
             if job.started is None:
-                job.state, job.started = "running", time.monotonic()
+                job.state, job.started = "running", when
             job.passes_done = int(c.get("passes_done", 0))
             job.passes_total = int(c.get("passes_total", 0))
         elif t == "job_pair_done":
@@ -319,11 +345,12 @@ class RunQueue:
         elif t == "job_done":  # the daemon's counts are the truth
             job.pairs_done = int(c.get("pairs_done", job.pairs_done))
             job.pairs_failed = int(c.get("pairs_failed", job.pairs_failed))
-            self._end(job, "done")
+            self._end(job, "done", when=when)
         elif t == "job_failed":
-            self._end(job, "failed", {"ename": c.get("ename"), "evalue": c.get("evalue")})
+            self._end(job, "failed", {"ename": c.get("ename"), "evalue": c.get("evalue")},
+                      when=when)
         elif t == "job_cancelled":
-            self._end(job, str(c.get("state", "cancelled")))
+            self._end(job, str(c.get("state", "cancelled")), when=when)
 
     # -- actions -------------------------------------------------------------------------
     def submit(self, project: Project, process: Process, *, on_submitted: Callable | None = None

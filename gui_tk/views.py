@@ -122,6 +122,7 @@ class InputTab(_Tab):
         ttk.Label(top, text="B").grid(row=1, column=4, sticky="e")
         ttk.Radiobutton(top, text="Numbered sequence", variable=self.mode, value="sequence",
                         command=self.apply).grid(row=2, column=0, columnspan=2, sticky="w")
+        ttk.Label(top, text="template").grid(row=2, column=2, sticky="e")
         w = ttk.Entry(top, textvariable=self.v["template"], width=16)
         w.grid(row=2, column=3, sticky="w", padx=2)
         w.bind("<FocusOut>", lambda _e: self.apply())
@@ -454,6 +455,7 @@ class ProcessTab(_Tab):
         body.add(right, weight=2)
         self.widgets: dict = {}
         self._mtf_token = 0
+        self.mtf_shown = 0  # token of the curves on screen
 
     def load(self, project, process):
         self.project, self.process = project, process
@@ -630,6 +632,9 @@ class ProcessTab(_Tab):
         request wins."""
         self._mtf_token += 1
         token = self._mtf_token
+        if not self.app.mtf_enabled:
+            self.mtf.message("MTF off")
+            return
         self.mtf.message("MTF: computing...")
         self.app.compute_mtf(self.process.config, lambda data, err: self.app.post(
             lambda: self._mtf_done(token, data, err)))
@@ -641,6 +646,7 @@ class ProcessTab(_Tab):
             self.mtf.message(f"MTF unavailable: {err}")
         else:
             self.mtf.show(*data, title="MTF of the configured method")
+        self.mtf_shown = token
 
 
 # -- Log ---------------------------------------------------------------------------------
@@ -708,6 +714,8 @@ class LogTab(_Tab):
 
 # -- Vis ---------------------------------------------------------------------------------
 class VisTab(_Tab):
+    LIVE_INTERVAL_S = 0.5
+
     def __init__(self, parent, app):
         super().__init__(parent, app)
         bar = ttk.Frame(self)
@@ -742,11 +750,16 @@ class VisTab(_Tab):
             Tooltip(c, tip)
         ttk.Button(bar, text="Export PNG...", command=self.export).pack(side="left", padx=6)
         self.message.pack(fill="x")
+        self.info = ttk.Label(self, text="", anchor="center")
+        self.info.pack(fill="x")
         self.plot = VisPlot(self)
         self.plot.widget.pack(fill="both", expand=True)
         self.probe = ttk.Label(self, text="", font=("TkFixedFont", 9))
         self.probe.pack(fill="x")
         self.plot.canvas.mpl_connect("motion_notify_event", self._on_motion)
+        self._live = None
+        self._live_id = None
+        self._live_t = 0.0
         self.datasets: dict = {}  # (job key, pair) -> dataset
         self.current = None  # (job, pair)
         self.jobs: list = []
@@ -782,8 +795,25 @@ class VisTab(_Tab):
             self.show_pair(job.written[-1] if job.written else 0, job)
 
     def pair_written(self, job, pair):
-        """A pair of a job was written: show it when following."""
-        if self.follow.get():
+        """A pair of a job was written: show it when following, at most every
+        ``LIVE_INTERVAL_S`` (the newest pair then), so that drawing never crowds the loop."""
+        if not self.follow.get():
+            return
+        self._live = (job, pair)
+        if self._live_id is None:
+            import time as _t
+
+            wait = max(0.0, self.LIVE_INTERVAL_S - (_t.monotonic() - self._live_t))
+            self._live_id = self.after(int(wait * 1000), self._show_live)
+
+    def _show_live(self):
+        import time as _t
+
+        self._live_id = None
+        self._live_t = _t.monotonic()
+        if self._live is not None:
+            job, pair = self._live
+            self._live = None
             self.show_pair(pair, job)
 
     def show_pair(self, pair: int, job=None):
@@ -833,6 +863,7 @@ class VisTab(_Tab):
                  f"{100 * f.invalid_share():.1f} % replaced/rejected")
         self.plot.show(f, self.quantity.get(), image=image, flags=self.with_flags.get(),
                        title=title)
+        self.info.configure(text=title)
         self.say("", error=False)
 
     def _on_motion(self, event):

@@ -38,6 +38,8 @@ def test_a_process_runs_by_path_and_writes_where_the_project_says(tmp_path, rq, 
     assert rq.wait_idle(20)
     assert job.state == "done", (job.error, rq.log)
     assert (job.pairs_done, job.pairs_total, job.pairs_failed) == (2, 2, 0)
+    # every pair was seen through its event (early events are kept until the reply is in)
+    assert sorted(job.written) == [0, 1] and job.started is not None
     out = tmp_path / "data" / "results" / "PIV" / "run_001"
     assert job.output_dir == str(out) and job.copy_to is None
     files = sorted(out.glob("pair_*.nc"))

@@ -36,19 +36,23 @@ def screenshot(root, display, folder, name):
     return path
 
 
-@pytest.fixture
-def app(display, tmp_path, monkeypatch):
+def open_window(tmp_path, connection_file, *, mtf=False):
     from pairs_cl.gui_tk.app import App
     from pairs_cl.gui_tk.settings import Settings
 
-    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config"))
-    srv = start_server(tmp_path, delay=0.05)
     root = tk.Tk()
     root.geometry("1280x720+0+0")
-    a = App(root, daemon=srv.connection_file, start_daemon=False,
+    a = App(root, daemon=connection_file, start_daemon=False, mtf=mtf,
             settings=Settings(tmp_path / "config" / "gui.json"))
-    root.geometry("1280x720+0+0")
     pump(root, until=lambda: a.rq is not None, timeout=20)
+    return a
+
+
+@pytest.fixture
+def app(display, tmp_path, monkeypatch, request):
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config"))
+    srv = start_server(tmp_path, delay=0.05)
+    a = open_window(tmp_path, srv.connection_file, mtf="every_tab" in request.node.name)
     yield a
     a.shutdown()
     srv.stop()
@@ -116,8 +120,11 @@ def test_every_tab_at_1280x720_and_a_job_with_vectors(app, tmp_path, frames, dis
     png = tmp_path / "vis.png"
     vis.export(str(png))
     assert png.stat().st_size > 10_000
-    app.tabs["Process"].level.set("expert")
-    app.tabs["Process"].set_level()
+    pt = app.tabs["Process"]
+    pt.level.set("expert")
+    pt.set_level()
+    pump(root, until=lambda: pt.mtf_shown == pt._mtf_token, timeout=60)  # worker process
+    assert pt.mtf.ax.get_lines(), "no MTF curve drawn"
     problems = {}
     for name, tab in app.tabs.items():
         app.nb.select(tab)
@@ -166,16 +173,10 @@ def test_bad_inputs_show_in_the_window_and_the_log(app, tmp_path, frames, displa
 
 
 def test_cancel_a_running_job(display, tmp_path, frames, monkeypatch, shots_dir):
-    from pairs_cl.gui_tk.app import App
-    from pairs_cl.gui_tk.settings import Settings
-
     srv = start_server(tmp_path, delay=0.3, name="slow")
-    root = tk.Tk()
-    root.geometry("1280x720+0+0")
-    app = App(root, daemon=srv.connection_file, start_daemon=False,
-              settings=Settings(tmp_path / "gui.json"))
+    app = open_window(tmp_path, srv.connection_file)
+    root = app.root
     try:
-        pump(root, until=lambda: app.rq is not None, timeout=20)
         folder = write_pairs(tmp_path / "data" / "many", frames, n=8)
         _project(app, folder, tmp_path)
         job = app.run_selected()
@@ -201,7 +202,7 @@ def test_the_gui_never_loads_the_engine_backends(display, tmp_path):
         "from pairs_cl.gui_tk.app import App\n"
         "from pairs_cl.gui_tk.settings import Settings\n"
         "root = tk.Tk()\n"
-        f"app = App(root, daemon={str(tmp_path / 'none.json')!r}, start_daemon=False,"
+        f"app = App(root, daemon={str(tmp_path / 'none.json')!r}, start_daemon=False, mtf=False,"
         f" settings=Settings({str(tmp_path / 's.json')!r}))\n"
         "app.new_project('x')\n"
         "for t in app.tabs.values(): app.nb.select(t); root.update()\n"
@@ -214,3 +215,109 @@ def test_the_gui_never_loads_the_engine_backends(display, tmp_path):
     assert r.returncode == 0, r.stderr
     assert "BAD []" in r.stdout, r.stdout
     assert "Traceback" not in r.stderr
+
+
+def mainloop_until(root, until, timeout):
+    """Run Tk's own mainloop until ``until()`` (checked every 50 ms) or ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    result = {}
+
+    def check():
+        if until() or time.monotonic() > deadline:
+            result["ok"] = bool(until())
+            root.quit()
+        else:
+            root.after(50, check)
+
+    root.after(50, check)
+    root.mainloop()
+    return result.get("ok", False)
+
+
+@pytest.fixture
+def real_daemon(tmp_path):
+    """A daemon in its own process with the real engine (OpenCL on PoCL), started the way
+    the window starts its local daemon (at nice 10)."""
+    import os
+    import sys
+
+    from pairs_cl.gui_tk.connect import daemon_command
+
+    conn = tmp_path / "real.json"
+    (tmp_path / "data").mkdir(exist_ok=True)
+    cmd = daemon_command(conn, allow_dirs=[tmp_path / "data"], state_dir=tmp_path / "real-state",
+                         timeout=120)
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=180,
+                       env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+    assert r.returncode == 0, r.stderr
+    yield conn
+    subprocess.run([sys.executable, "-m", "pairs_cl", "daemon", "stop", "--connection",
+                    str(conn)], capture_output=True, text=True, timeout=60)
+
+
+@pytest.mark.slow
+def test_real_engine_vectors_and_heartbeat_during_a_batch(display, tmp_path, real_daemon,
+                                                          shots_dir, monkeypatch):
+    """A 2-pair job through a daemon running the real engine shows the true vectors; then a
+    batch job runs while an after(10) heartbeat measures how late the Tk loop answers."""
+    import json
+
+    import numpy as np
+    import tifffile
+
+    from pairs_cl.gui_tk.app import Heartbeat
+    from pairs_cl.synthetic import Uniform, make_pair
+
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config"))
+    folder = tmp_path / "data" / "real"
+    folder.mkdir(parents=True)
+    n = 16
+    for i in range(n):
+        p = make_pair((256, 256), Uniform(2.0, -1.0), seed=100 + i)
+        tifffile.imwrite(folder / f"p{i:03d}_a.tif", p.frame_a)
+        tifffile.imwrite(folder / f"p{i:03d}_b.tif", p.frame_b)
+    app = open_window(tmp_path, real_daemon)
+    root = app.root
+    try:
+        proj, piv = _project(app, folder, tmp_path)
+        piv.input.count = 2
+        app.set_project(proj)
+        job = app.run_selected()
+        assert mainloop_until(root, lambda: not job.active, 180), job.state
+        assert job.state == "done" and job.pairs_done == 2, (job.error, job.failures)
+        vis = app.tabs["Vis"]
+        assert mainloop_until(root, lambda: vis.plot.field is not None, 20)
+        f = vis.plot.field
+        inner = f.u[1:-1, 1:-1], f.v[1:-1, 1:-1]
+        # a uniform 2, -1 px shift of seeded synthetic particles: the 'fast' preset
+        # measures it to a few hundredths of a px; 0.05 px on the mean of the inner vectors
+        assert abs(inner[0].mean() - 2.0) < 0.05 and abs(inner[1].mean() + 1.0) < 0.05, \
+            (inner[0].mean(), inner[1].mean())
+        screenshot(root, display, shots_dir, "real_engine_vis")
+        # the batch, with the heartbeat
+        piv.input.count = None
+        app.nb.select(vis)
+        hb = Heartbeat(root, 10)
+        hb.start()
+        job = app.run_selected()
+        assert mainloop_until(root, lambda: not job.active, 300), job.state
+        hb.stop()
+        assert job.state == "done" and job.pairs_done == n
+        stats = hb.stats()
+        import os
+
+        stats.update(pairs=n, size="256x256", preset="fast", blits=vis.plot.blits,
+                     load_1min=round(os.getloadavg()[0], 2),
+                     rebuilds=vis.plot.rebuilds,
+                     seconds=round(job.finished - job.started, 2))
+        (shots_dir / "heartbeat.json").write_text(json.dumps(stats, indent=1))
+        print(f"\nheartbeat lateness during a {n}-pair batch: {stats}")
+        screenshot(root, display, shots_dir, "real_engine_batch")
+        # the goal is p99 < 100 ms, max < 250 ms (docs/gui.md gives the measured figures);
+        # on a shared 2-core machine the loop gets a fraction of a core, so the test guards
+        # against the stalls a full redraw per pair gave (p99 about 1 s) with some margin
+        assert stats["p99_ms"] < 250 and stats["max_ms"] < 600, stats
+        assert vis.plot.blits >= 1  # live pairs were drawn by blitting, not full redraws
+        assert np.isfinite(vis.plot.field.u).all()
+    finally:
+        app.shutdown()
