@@ -82,6 +82,8 @@ class App:
         self._jobs_shown: dict[int, tuple] = {}
         self._frames: dict = {}
         self._pool = None
+        self.live = None  # LiveFeed while the live preview is on
+        self._lost = False  # the daemon stopped answering
         self._closing = False
         self._pending_log: list = []
         root.title("pairs-cl")
@@ -295,10 +297,12 @@ class App:
                     self.tabs["Log"].add(new)
                 if changed:
                     self._show_queue()
-                if not self.rq.daemon_alive:
-                    self.status(f"lost the daemon: {self.rq.daemon_error}", error=True)
-                elif self.conn is not None and self.status_daemon.cget("foreground") == \
-                        "#b00020" and self.rq.daemon_alive:
+                if not self.rq.daemon_alive and not self._lost:
+                    self._lost = True
+                    self.status(f"lost the daemon: {self.rq.daemon_error}; its jobs stop "
+                                "until it runs again", error=True)
+                elif self._lost and self.rq.daemon_alive:
+                    self._lost = False
                     self.status(f"connected to the {self.conn.description}")
                 while True:
                     try:
@@ -306,6 +310,11 @@ class App:
                     except queue.Empty:
                         break
                     self.tabs["Vis"].got(key, pair, ds)
+            if self.live is not None:
+                ds = self.live.poll()
+                if ds is not None:
+                    self.tabs["Vis"].show_live(ds, self.live)
+                self.tabs["Vis"].message.configure(text=self.live.text(), foreground="")
         finally:
             if not self._closing:
                 self._tick_id = self.root.after(_TICK_MS, self._tick)
@@ -580,6 +589,24 @@ class App:
         self.status_jobs.configure(text=f"{len(active)} job(s) active" if active else "idle")
         vis.set_jobs(self.rq.jobs)
 
+    def set_live(self, on: bool) -> None:
+        """Start or stop the live preview (the Vis tab's checkbox)."""
+        from .live import LiveFeed
+
+        if on and self.live is None:
+            if self.conn is None:
+                self.error("not connected to a daemon yet (see the status bar)")
+                self.tabs["Vis"].live.set(False)
+                return
+            self.live = LiveFeed(self.conn.client)
+            self.live.start()
+            self.tabs["Vis"].follow.set(False)
+            self.log("INFO", "live preview on")
+        elif not on and self.live is not None:
+            self.live.stop()
+            self.live = None
+            self.log("INFO", "live preview off")
+
     def fetch(self, job: Job, pair: int):
         if self.rq is not None:
             self.rq.fetch(job, pair)
@@ -678,6 +705,8 @@ class App:
             self.root.after_cancel(self._tick_id)
         except (tk.TclError, ValueError):
             pass
+        if self.live is not None:
+            self.live.stop()
         if self.rq is not None:
             self.rq.close()
         if self.conn is not None:

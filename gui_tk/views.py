@@ -749,6 +749,12 @@ class VisTab(_Tab):
             c.pack(side="left")
             Tooltip(c, tip)
         ttk.Button(bar, text="Export PNG...", command=self.export).pack(side="left", padx=6)
+        self.live = tk.BooleanVar(value=False)
+        c = ttk.Checkbutton(bar, text="live preview", variable=self.live,
+                            command=lambda: self.app.set_live(self.live.get()))
+        c.pack(side="left")
+        Tooltip(c, "Show each preview result the daemon publishes (pairs pushed by an "
+                   "acquisition program), with its counters")
         self.message.pack(fill="x")
         self.info = ttk.Label(self, text="", anchor="center")
         self.info.pack(fill="x")
@@ -865,6 +871,18 @@ class VisTab(_Tab):
                        title=title)
         self.info.configure(text=title)
         self.say("", error=False)
+
+    def show_live(self, ds, feed) -> None:
+        """The newest live-preview result (no frame under it: the daemon sends none)."""
+        try:
+            f = field_of(ds)
+        except (KeyError, ValueError) as exc:
+            self.say(f"cannot show the preview result: {exc}")
+            return
+        title = f"live #{feed.last_seq}: {f.u.shape[1]}x{f.u.shape[0]} vectors"
+        self.plot.show(f, self.quantity.get(), image=None, flags=self.with_flags.get(),
+                       title=title)
+        self.info.configure(text=title)
 
     def _on_motion(self, event):
         if self.plot.field is None or event.inaxes is not self.plot.ax:

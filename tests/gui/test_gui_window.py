@@ -49,13 +49,18 @@ def open_window(tmp_path, connection_file, *, mtf=False):
 
 
 @pytest.fixture
-def app(display, tmp_path, monkeypatch, request):
-    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config"))
+def server_for_app(tmp_path):
     srv = start_server(tmp_path, delay=0.05)
-    a = open_window(tmp_path, srv.connection_file, mtf="every_tab" in request.node.name)
+    yield srv.connection_file
+    srv.stop()
+
+
+@pytest.fixture
+def app(display, tmp_path, monkeypatch, request, server_for_app):
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config"))
+    a = open_window(tmp_path, server_for_app, mtf="every_tab" in request.node.name)
     yield a
     a.shutdown()
-    srv.stop()
 
 
 def _project(app, folder, tmp_path):
@@ -89,6 +94,7 @@ def _reachable(root):
     return out
 
 
+@pytest.mark.slow
 def test_every_tab_at_1280x720_and_a_job_with_vectors(app, tmp_path, frames, display,
                                                        shots_dir):
     root = app.root
@@ -321,3 +327,47 @@ def test_real_engine_vectors_and_heartbeat_during_a_batch(display, tmp_path, rea
         assert np.isfinite(vis.plot.field.u).all()
     finally:
         app.shutdown()
+
+
+def test_live_preview_shows_pushed_pairs_with_counters(app, tmp_path, frames, server_for_app,
+                                                       shots_dir, display):
+    """Another client (an acquisition program) pushes pairs; the window shows each newest
+    result and the counters, and its loop stays responsive (heartbeat measured)."""
+    import json
+
+    from pairs_cl.daemon import Client
+    from pairs_cl.gui_tk.app import Heartbeat
+
+    root = app.root
+    vis = app.tabs["Vis"]
+    app.nb.select(vis)
+    vis.live.set(True)
+    app.set_live(True)
+    pump(root, until=lambda: app.live.state == "on", timeout=10)
+    hb = Heartbeat(root, 10)
+    hb.start()
+    with Client(server_for_app, timeout=5.0) as acq:
+        with acq.preview(None) as pv:
+            a, b = frames[0].frame_a, frames[0].frame_b
+            t_end = time.monotonic() + 2.0
+            sent = 0
+            while time.monotonic() < t_end:
+                pv.push(a, b)
+                sent += 1
+                pump(root, 0.05)  # 20 pairs/s
+            pump(root, until=lambda: app.live.results >= 5, timeout=10)
+    hb.stop()
+    feed = app.live
+    assert feed.received >= 5 and feed.processed >= 5
+    # the daemon previews with the "preview" preset: 32 px windows, step 32 on 128 px
+    assert vis.plot.field is not None and vis.plot.field.u.shape == (4, 4)
+    text = vis.message.cget("text")
+    assert text.startswith("live: ") and "received" in text and "dropped" in text
+    stats = {**hb.stats(), "pushed": sent, "results": feed.results, "rate": feed.rate}
+    (shots_dir / "heartbeat_live.json").write_text(json.dumps(stats, indent=1))
+    print(f"\nheartbeat lateness during live preview: {stats}")
+    screenshot(root, display, shots_dir, "live_preview")
+    assert stats["p99_ms"] < 250, stats
+    vis.live.set(False)
+    app.set_live(False)
+    assert app.live is None
