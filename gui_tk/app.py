@@ -255,10 +255,11 @@ class App:
         self._posted.put(fn)
 
     def _connect(self, daemon, start):
-        allow = sorted({str(Path(p.input.folder).parent) for pr in self.ws.projects
-                        for p in pr.processes if p.input.folder})
+        allow = sorted({str(Path.home())} | {str(Path(p.input.folder).parent)
+                                             for pr in self.ws.projects
+                                             for p in pr.processes if p.input.folder})
         try:
-            conn = connect(daemon, start=start, allow_dirs=allow or [str(Path.home())])
+            conn = connect(daemon, start=start, allow_dirs=allow)
             rq = RunQueue(conn.client)
         except (PairsError, OSError) as exc:
             msg = str(exc)

@@ -131,15 +131,25 @@ def test_a_dead_daemon_is_reported(tmp_path, frames):
         c.close()
 
 
-def test_headless_run_gives_the_queue_s_results(tmp_path, frames, server):
+def test_headless_run_gives_the_queue_s_results(tmp_path, frames, server, rq):
+    """The project as the window ran it, saved, then run headless: identical results."""
     from pairs_cl.gui_tk.headless import run_project
 
     d = write_pairs(tmp_path / "data" / "imgs", frames)
     proj, piv = _project(tmp_path, d)
+    piv.config["validation"]["threshold"] = 2.5  # an edit the file must carry
+    job = rq.submit(proj, piv)
+    assert rq.wait_idle(20) and job.state == "done"
     path = proj.save(tmp_path / "data" / "p.json")
     jobs = run_project(path, daemon=server.connection_file, out=sys.stderr)
     assert [j.state for j in jobs] == ["done"]
-    assert len(list((tmp_path / "data" / "results" / "PIV" / "run_001").glob("*.nc"))) == 2
+    runs = tmp_path / "data" / "results" / "PIV"
+    for i in range(2):
+        with xr.open_dataset(runs / "run_001" / f"pair_{i:05d}.nc", engine="h5netcdf") as a, \
+                xr.open_dataset(runs / "run_002" / f"pair_{i:05d}.nc", engine="h5netcdf") as b:
+            assert a.attrs["config"] == b.attrs["config"] and '"threshold": 2.5' in \
+                a.attrs["config"]
+            xr.testing.assert_identical(a[["u", "v", "flags"]], b[["u", "v", "flags"]])
 
 
 def test_cli_run_and_its_user_errors(tmp_path, frames, server, capsys):
@@ -155,3 +165,25 @@ def test_cli_run_and_its_user_errors(tmp_path, frames, server, capsys):
     err = capsys.readouterr().err
     assert err.startswith("pairs-cl run: error: ") and "not a pairs-cl project" in err
     assert "Traceback" not in err
+
+
+@pytest.mark.slow
+def test_headless_run_without_a_daemon_uses_the_real_engine(tmp_path, frames, monkeypatch):
+    """No daemon answers: pairs-cl run processes in-process with the engine, and the
+    vectors are the synthetic truth (uniform 2, -1 px and 3, -1 px)."""
+    from pairs_cl.gui_tk.headless import run_project
+
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path / "runtime"))  # no user daemon
+    d = write_pairs(tmp_path / "imgs", frames)
+    proj, piv = _project(tmp_path, d, out=tmp_path / "out")
+    path = proj.save(tmp_path / "p.json")
+    jobs = run_project(path, backend="numpy", out=sys.stderr, timeout=600)
+    assert [j.state for j in jobs] == ["done"], jobs[0].error
+    files = sorted((tmp_path / "out" / "PIV" / "run_001").glob("pair_*.nc"))
+    assert len(files) == 2
+    for i, f in enumerate(files):
+        with xr.open_dataset(f, engine="h5netcdf") as ds:
+            u, v = ds.u.values[1:-1, 1:-1], ds.v.values[1:-1, 1:-1]
+            # seeded particles, uniform shift: the fast preset is within a few 0.01 px
+            assert abs(u.mean() - (2.0 + i)) < 0.05 and abs(v.mean() + 1.0) < 0.05
+            assert ds.attrs["config"]  # the configuration travels with the result
