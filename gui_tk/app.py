@@ -94,9 +94,16 @@ class App:
         self._build()
         self._bind_keys()
         self.status("connecting to the daemon...")
-        threading.Thread(target=self._connect, args=(daemon, start_daemon), daemon=True,
-                         name="pairs-cl-gui-connect").start()
+        self._connection_made: tuple = (None, None)  # (conn, rq) as the thread made them
+        self._connector = threading.Thread(target=self._connect, args=(daemon, start_daemon),
+                                           daemon=True, name="pairs-cl-gui-connect")
+        # the connection (which may start a daemon process) and the MTF worker process
+        # wait until the window is on screen: at start they would compete with the
+        # window's own imports for the cores
+        self._ready = False
+        self._pending_mtf = None
         self._tick_id = root.after(_TICK_MS, self._tick)
+        root.after(150, self._on_shown)
 
     # -- building ----------------------------------------------------------------------
     def _build(self):
@@ -249,6 +256,14 @@ class App:
         r.bind("<Left>", arrows(-1))
         r.bind("<Right>", arrows(1))
 
+    def _on_shown(self):
+        self._ready = True
+        self._connector.start()
+        if self._pending_mtf is not None:
+            config, done = self._pending_mtf
+            self._pending_mtf = None
+            self.compute_mtf(config, done)
+
     # -- threads -> Tk ------------------------------------------------------------------
     def post(self, fn) -> None:
         """Run ``fn()`` on the Tk thread (callable from any thread)."""
@@ -265,13 +280,11 @@ class App:
             msg = str(exc)
             self.post(lambda: self._connected(None, None, msg))
             return
+        self._connection_made = (conn, rq)
         self.post(lambda: self._connected(conn, rq, ""))
 
     def _connected(self, conn, rq, err):
         if self._closing:
-            if rq is not None:
-                rq.close()
-                conn.client.close()
             return
         if conn is None:
             self.status(f"no daemon: {err}", error=True)
@@ -527,15 +540,16 @@ class App:
     def run_all(self) -> list[Job]:
         if self.project is None or not self._need_queue():
             return []
-        return [self._submit(p) for p in self.project.processes if p.enabled]
+        jobs = [self._submit(p) for p in self.project.processes if p.enabled]
+        return [j for j in jobs if j is not None]
 
-    def _submit(self, proc: Process) -> Job:
-        if proc.kind == "piv":
-            blocking = self.tabs["Process"].form.blocking() if (
-                self.tabs["Process"].form is not None
-                and self.tabs["Process"].form.process is proc) else []
-            if blocking:
-                self.error("cannot run " + proc.name + ": " + "; ".join(blocking))
+    def _submit(self, proc: Process) -> Job | None:
+        """Queue ``proc``; refused (None) while a field of its form holds a value the
+        configuration refused: the run would not be what the screen shows."""
+        form = self.tabs["Process"].form
+        if proc.kind == "piv" and form is not None and form.process is proc and form.blocking():
+            self.error(f"cannot run {proc.name}: " + "; ".join(form.blocking()))
+            return None
         job = self.rq.submit(self.project, proc)
         self._show_queue()
         return job
@@ -660,6 +674,9 @@ class App:
 
         from .form import mtf_curves
 
+        if not self._ready:
+            self._pending_mtf = (config, done)
+            return
         if self._pool is None:
             self._pool = cf.ProcessPoolExecutor(max_workers=1,
                                                 mp_context=mp.get_context("spawn"))
@@ -708,6 +725,11 @@ class App:
             pass
         if self.live is not None:
             self.live.stop()
+        if self.conn is None and self._connector.is_alive():
+            # still connecting (starting a daemon, maybe): wait for it, bounded, so that a
+            # daemon this window started is not left behind
+            self._connector.join(timeout=60.0)
+            self.conn, self.rq = self._connection_made
         if self.rq is not None:
             self.rq.close()
         if self.conn is not None:

@@ -171,6 +171,10 @@ def test_bad_inputs_show_in_the_window_and_the_log(app, tmp_path, frames, displa
     pt.set(("final_window",), var)
     assert "PassConfig.window sizes must be powers of two" in label.cget("text")
     assert piv.config["passes"][-1]["window"] == [32, 32]
+    n_jobs = len(app.rq.jobs)
+    assert app.run_selected() is None and len(app.rq.jobs) == n_jobs  # the run is blocked
+    assert "cannot run 2C PIV: final_window: passes[1]: PassConfig.window" in \
+        app.status_daemon.cget("text")
     pump(root, 0.2)
     log = app.tabs["Log"].content()
     for text in ("holds no images", "matches no file", "different sizes",
@@ -371,3 +375,66 @@ def test_live_preview_shows_pushed_pairs_with_counters(app, tmp_path, frames, se
     vis.live.set(False)
     app.set_live(False)
     assert app.live is None
+
+
+@pytest.mark.slow
+def test_pairs_cl_gui_starts_a_daemon_maps_fast_and_leaves_nothing_behind(display, tmp_path):
+    """`pairs-cl gui` with an empty HOME and no USER: the window maps quickly, starts a
+    local daemon (none answers), and Ctrl+Q closes both (the daemon was idle)."""
+    import json
+    import os
+    import sys
+
+    if shutil.which("xdotool") is None:
+        pytest.skip("xdotool not installed (apt-get install xdotool)")
+    home = tmp_path / "home"
+    home.mkdir()
+    env = {k: v for k, v in os.environ.items() if k not in ("USER", "LOGNAME")}
+    env.update(HOME=str(home), XDG_RUNTIME_DIR=str(tmp_path / "run"),
+               XDG_STATE_HOME=str(tmp_path / "state"), XDG_CONFIG_HOME=str(tmp_path / "cfg"))
+    t0 = time.monotonic()
+    gui = subprocess.Popen([sys.executable, "-m", "pairs_cl", "gui"], env=env,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    conn = tmp_path / "run" / "pairs-cl" / "daemon.json"
+    try:
+        wid = None
+        while time.monotonic() - t0 < 90 and wid is None:
+            r = subprocess.run(["xdotool", "search", "--onlyvisible", "--name", "^pairs-cl$"],
+                               capture_output=True, text=True, env=env)
+            wid = r.stdout.split()[0] if r.stdout.split() else None
+            time.sleep(0.05)
+        mapped_s = time.monotonic() - t0
+        assert wid is not None, "the window did not map within 90 s"
+        deadline = time.monotonic() + 90
+        while not conn.exists() and time.monotonic() < deadline:
+            assert gui.poll() is None, gui.communicate()[1]
+            time.sleep(0.2)
+        assert conn.exists(), "no local daemon was started"
+        pid = json.loads(conn.read_text())["pid"]
+        subprocess.run(["xdotool", "windowfocus", "--sync", wid], env=env, timeout=10)
+        subprocess.run(["xdotool", "key", "--window", wid, "ctrl+q"], env=env, timeout=10)
+        _out, err = gui.communicate(timeout=60)
+        assert gui.returncode == 0, err
+        assert "Traceback" not in err, err
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            try:
+                os.kill(pid, 0)
+            except OSError:
+                break
+            time.sleep(0.1)
+        else:
+            raise AssertionError(f"the daemon pid {pid} the window started still runs")
+        assert not conn.exists()
+        print(f"\nwindow mapped {mapped_s:.2f} s after `pairs-cl gui` started (load "
+              f"{os.getloadavg()[0]:.1f})")
+        # most of it is `import pairs_cl` (its __init__ loads the engine module, scipy and
+        # xarray); the bar is 2 s on an idle machine: this guards against a hang
+        assert mapped_s < 60
+    finally:
+        if gui.poll() is None:
+            gui.kill()
+        gui.communicate(timeout=30)
+        if conn.exists():
+            subprocess.run([sys.executable, "-m", "pairs_cl", "daemon", "stop", "--connection",
+                            str(conn)], env=env, capture_output=True, timeout=60)
