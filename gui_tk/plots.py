@@ -111,6 +111,9 @@ class VisPlot(_Embedded):
         self._bg = None
         self._marks = []
         self._tails = None
+        self._scale = 1.0
+        self._grey = (0.0, 1.0)
+        self._shown_cache = None
         self._background = None
         self.blits = 0  # redraws by blitting (for the tests and the benchmark)
         self.rebuilds = 0  # full redraws
@@ -188,22 +191,21 @@ class VisPlot(_Embedded):
         self.cbar = None
         self._quiver = self._map = self._bg = self._tails = None
         if image is not None:
-            lo, hi = np.percentile(image, (0.5, 99.5))
-            self._bg = self.ax.imshow(image, cmap="gray", vmin=lo, vmax=max(hi, lo + 1e-6),
-                                      extent=self._bg_extent(image, f), interpolation="nearest",
-                                      animated=True)
+            lo, hi = np.percentile(image[::4, ::4], (0.5, 99.5))
+            self._grey = (float(lo), float(max(hi, lo + 1e-6)))
+            self._bg = self.ax.imshow(self._shown(image), extent=self._bg_extent(image, f),
+                                      interpolation="none", animated=True)
         if quantity == "vectors":
-            from matplotlib.collections import LineCollection
-
-            seg, mag, tails = self._segments(f)
-            self._quiver = LineCollection(seg, array=mag, cmap="viridis", linewidths=1.3,
-                                          animated=True)
-            self._quiver.set_clim(*self._mag_limits(mag))
-            self.ax.add_collection(self._quiver)
-            self._tails = self.ax.scatter(tails[:, 0], tails[:, 1], s=3, c="white",
-                                          linewidths=0, animated=True)
-            self.cbar = self.fig.colorbar(self._quiver, cax=self.cax)
-            self.cbar.set_label(f"|V| ({f.velocity_unit})")
+            # one polyline with NaN breaks for all the vectors and one marker line for
+            # their tails: two paths whatever the field size (a collection of one path
+            # per vector costs a Path object per vector at every update)
+            self._scale = 1.0 / self._qscale(f)
+            seg, _mag, tails = self._segments(f)
+            (self._quiver,) = self.ax.plot(*self._polyline(seg), color="#00e5ff", lw=1.1,
+                                           animated=True)
+            (self._tails,) = self.ax.plot(tails[:, 0], tails[:, 1], ls="none", marker="o",
+                                          ms=1.6, color="#ffffff", animated=True)
+            self.cax.set_visible(False)
         else:
             values, unit = f.quantity(quantity)
             cmap = "RdBu_r" if quantity in ("u", "v", "vorticity") else "viridis"
@@ -241,18 +243,33 @@ class VisPlot(_Embedded):
     MAX_ARROWS = 4096
 
     def _segments(self, f: Field):
-        """Line segments (tail at the vector's position), |V| and the tails; a dot marks
-        the tail, so the direction reads without arrow heads (which matplotlib rebuilds at
-        every draw: too slow for large fields)."""
+        """Line segments (tail at the vector's position, length ``|V| * scale``), |V| and
+        the tails; a dot marks the tail, so the direction reads without arrow heads
+        (which matplotlib rebuilds at every draw: too slow for large fields)."""
         k = max(1, int(np.ceil(np.sqrt(f.u.size / self.MAX_ARROWS))))
         X, Y = np.meshgrid(f.x[::k], f.y[::k])
         u, v = f.u[::k, ::k], f.v[::k, ::k]
-        s = 1.0 / self._qscale(f)
+        s = self._scale
         seg = np.stack([np.stack([X, Y], -1), np.stack([X + u * s, Y + v * s], -1)], -2)
         seg = seg.reshape(-1, 2, 2)
         ok = np.isfinite(seg).all(axis=(1, 2))
         tails = seg[:, 0, :]
         return seg[ok], np.hypot(u, v).ravel()[ok], tails[ok]
+
+    @staticmethod
+    def _polyline(seg):
+        nan = np.full(len(seg), np.nan)
+        xs = np.column_stack([seg[:, 0, 0], seg[:, 1, 0], nan]).ravel()
+        ys = np.column_stack([seg[:, 0, 1], seg[:, 1, 1], nan]).ravel()
+        return xs, ys
+
+    def scale_text(self) -> str:
+        """What one grid step of vector length means (vectors mode)."""
+        f = self.field
+        if self._quiver is None or f is None or f.x.size < 2:
+            return ""
+        step = float(np.median(np.diff(f.x)))
+        return f"a vector one grid step long = {step / self._scale:.3g} {f.velocity_unit}"
 
     @classmethod
     def _mag_limits(cls, mag):
@@ -284,22 +301,37 @@ class VisPlot(_Embedded):
     def _update(self, f: Field, quantity, image, flags) -> bool:
         """Put the new values into the artists; False when the colour bar must change
         (a full redraw then)."""
-        if self._quiver is not None:
-            seg, mag, tails = self._segments(f)
-            if not self._fits(self._mag_limits(mag), self._quiver.get_clim()):
-                return False
-            self._quiver.set_segments(seg)
-            self._quiver.set_array(mag)
-            self._tails.set_offsets(tails)
+        if self._quiver is not None:  # the same scale as drawn, so pairs compare
+            seg, _mag, tails = self._segments(f)
+            self._quiver.set_data(*self._polyline(seg))
+            self._tails.set_data(tails[:, 0], tails[:, 1])
         elif self._map is not None:
             values, _ = f.quantity(quantity)
             if not self._fits(self._limits(values, quantity), self._map.get_clim()):
                 return False
             self._map.set_data(values)
         if self._bg is not None and image is not None:
-            self._bg.set_data(image)
+            self._bg.set_data(self._shown(image))
         self._draw_flags(f, flags)
         return True
+
+    def _shown(self, image):
+        """The frame as displayed: every k-th pixel, about as many as the axes have screen
+        pixels (the extent stays the full frame's), as grey RGBA bytes (matplotlib then
+        neither normalises nor colour-maps it at each draw); the last one is cached."""
+        side = max(self.ax.bbox.width, self.ax.bbox.height, 200.0)
+        k = max(1, int(np.floor(max(image.shape) / side)))
+        key = (id(image), image.shape, k, self._grey)
+        if self._shown_cache is not None and self._shown_cache[0] == key:
+            return self._shown_cache[1]
+        img = image[::k, ::k] if k > 1 else image
+        lo, hi = self._grey
+        g = np.clip((np.asarray(img, np.float32) - lo) * (255.0 / (hi - lo)), 0, 255)
+        rgba = np.empty(g.shape + (4,), np.uint8)
+        rgba[..., 0] = rgba[..., 1] = rgba[..., 2] = g
+        rgba[..., 3] = 255
+        self._shown_cache = (key, rgba)
+        return rgba
 
 
     def export_png(self, path, dpi: int = 150) -> None:

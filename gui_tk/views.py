@@ -869,7 +869,8 @@ class VisTab(_Tab):
                  f"{100 * f.invalid_share():.1f} % replaced/rejected")
         self.plot.show(f, self.quantity.get(), image=image, flags=self.with_flags.get(),
                        title=title)
-        self.info.configure(text=title)
+        scale = self.plot.scale_text()
+        self.info.configure(text=title + (f"; {scale}" if scale else ""))
         self.say("", error=False)
 
     def show_live(self, ds, feed) -> None:

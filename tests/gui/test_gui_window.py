@@ -115,7 +115,8 @@ def test_every_tab_at_1280x720_and_a_job_with_vectors(app, tmp_path, frames, dis
     shown = vis.current[1]
     want = float(frames[shown].frame_b.mean(dtype="f8") - frames[shown].frame_a.mean(dtype="f8"))
     assert f.u.mean() == pytest.approx(want, abs=1e-4)
-    assert vis.plot._quiver is not None and vis.plot.cbar is not None
+    assert vis.plot._quiver is not None and "a vector one grid step long = " in \
+        vis.info.cget("text")
     vis.step(-1 if shown else 1)
     pump(root, until=lambda: vis.plot.field is not f, timeout=10)
     vis.quantity.set("|V|")
