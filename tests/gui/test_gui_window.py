@@ -439,3 +439,55 @@ def test_pairs_cl_gui_starts_a_daemon_maps_fast_and_leaves_nothing_behind(displa
         if conn.exists():
             subprocess.run([sys.executable, "-m", "pairs_cl", "daemon", "stop", "--connection",
                             str(conn)], env=env, capture_output=True, timeout=60)
+
+
+@pytest.mark.slow
+def test_vis_redraw_rate_of_a_1024_field(display, shots_dir):
+    """Redraws per second of the Vis plot for the field of a 1024x1024 frame (125x125
+    vectors at step 8; the goal is 10/s), vectors alone, over the frame, and a colour map."""
+    import json
+
+    import numpy as np
+    import xarray as xr
+
+    from pairs_cl.gui_tk.plots import VisPlot
+    from pairs_cl.gui_tk.vis import field_of
+
+    root = tk.Tk()
+    root.geometry("1000x640+0+0")
+    try:
+        vp = VisPlot(root)
+        vp.widget.pack(fill="both", expand=True)
+        n = 125
+        xs = np.arange(n) * 8.0 + 16
+        img = np.random.default_rng(0).random((1024, 1024)).astype(np.float32)
+
+        def field(k):
+            u = 2 + np.sin(xs[None, :] / 100 + k / 5) + 0 * xs[:, None]
+            v = np.cos(xs[:, None] / 100 + k / 5) + 0 * xs[None, :]
+            return field_of(xr.Dataset({"u": (("y", "x"), u), "v": (("y", "x"), v),
+                                        "flags": (("y", "x"), np.zeros((n, n), np.uint8))},
+                                       coords={"x": xs, "y": xs}))
+
+        fields = [field(k) for k in range(31)]
+        rates = {}
+        for name, quantity, image in (("vectors", "vectors", None),
+                                      ("vectors over the frame", "vectors", img),
+                                      ("|V| map", "|V|", None)):
+            vp.show(fields[0], quantity, image=image)
+            pump(root, 0.3)
+            b0 = vp.blits
+            t = time.perf_counter()
+            for f in fields[1:]:
+                vp.show(f, quantity, image=image)
+                root.update()
+            rates[name] = round(30 / (time.perf_counter() - t), 1)
+            assert vp.blits - b0 == 30  # every redraw was a blit
+        import os
+
+        rates["load_1min"] = round(os.getloadavg()[0], 2)
+        (shots_dir / "redraw_rate.json").write_text(json.dumps(rates, indent=1))
+        print(f"\nVis redraws per second, 1024x1024 field: {rates}")
+        assert rates["vectors"] >= 5 and rates["|V| map"] >= 5, rates
+    finally:
+        root.destroy()
