@@ -243,10 +243,18 @@ class RunQueue:
             elif kind == "daemon":
                 alive, why = item[1], item[2]
                 if alive != self.daemon_alive:
+                    active = [j for j in self.jobs if j.active and j.job_id]
                     if alive:
                         self._log("INFO", "the daemon answers again")
+                        for j in active:
+                            if j.error.startswith("the daemon stopped answering"):
+                                j.error = ""
                     else:
                         self._log("ERROR", f"lost the daemon: {why}")
+                        for j in active:
+                            j.error = ("the daemon stopped answering; the job goes on (or is "
+                                       "resumed) when it runs again")
+                            self._log("ERROR", f"{j.process}: job {j.job_id}: {j.error}")
                 self.daemon_alive, self.daemon_error = alive, why
             elif kind == "submitted":
                 job, job_id, total, out = item[1:]

@@ -491,3 +491,54 @@ def test_vis_redraw_rate_of_a_1024_field(display, shots_dir):
         assert rates["vectors"] >= 5 and rates["|V| map"] >= 5, rates
     finally:
         root.destroy()
+
+
+@pytest.mark.slow
+def test_a_daemon_that_dies_mid_job_is_reported_and_the_window_keeps_working(
+        display, tmp_path, frames, monkeypatch):
+    """The daemon process is killed (SIGKILL: no goodbye) while a job runs."""
+    import os
+    import signal
+    import sys
+
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config"))
+    conn = tmp_path / "dying.json"
+    (tmp_path / "data").mkdir(exist_ok=True)
+    code = ("from pairs_cl.daemon import Server\n"
+            "from pairs_cl.daemon.testing import fake_engine_factory\n"
+            f"Server({str(tmp_path / 'dying')!r}, connection_file={str(conn)!r}, "
+            f"allowed_dirs=[{str(tmp_path / 'data')!r}], "
+            "engine_factory=fake_engine_factory(0.3)).run()\n")
+    daemon = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    app = None
+    try:
+        deadline = time.monotonic() + 60
+        while not conn.exists():
+            assert daemon.poll() is None and time.monotonic() < deadline
+            time.sleep(0.05)
+        app = open_window(tmp_path, conn)
+        root = app.root
+        folder = write_pairs(tmp_path / "data" / "many", frames, n=8)
+        _project(app, folder, tmp_path)
+        job = app.run_selected()
+        pump(root, until=lambda: job.state == "running", timeout=15)
+        os.kill(daemon.pid, signal.SIGKILL)
+        daemon.wait(10)
+        pump(root, until=lambda: not app.rq.daemon_alive, timeout=15)
+        pump(root, 0.2)
+        assert "lost the daemon" in app.status_daemon.cget("text")
+        assert "the daemon stopped answering" in \
+            app.queue_tree.item(str(job.key), "values")[2]
+        assert "lost the daemon" in app.tabs["Log"].content()
+        # the window still works: tabs, forms, another project
+        app.nb.select(app.tabs["Process"])
+        app.new_project("after")
+        pump(root, 0.2)
+        assert [p.name for p in app.ws.projects][-1] == "after"
+    finally:
+        if app is not None:
+            app.shutdown()
+        if daemon.poll() is None:
+            daemon.kill()
+            daemon.wait(10)
