@@ -256,6 +256,15 @@ class App:
         r.bind("<Left>", arrows(-1))
         r.bind("<Right>", arrows(1))
 
+        def flip(e):
+            if self.nb.select() == str(self.tabs["Vis"]) and not isinstance(
+                    e.widget, (tk.Entry, ttk.Entry)):
+                vis = self.tabs["Vis"]
+                vis.frame_b.set(not vis.frame_b.get())
+                vis.redraw()
+
+        r.bind("<KeyPress-b>", flip)
+
     def _on_shown(self):
         self._ready = True
         self._connector.start()
@@ -645,8 +654,9 @@ class App:
             self._frames.pop(next(iter(self._frames)))
         return img
 
-    def result_image(self, job: Job, pair: int, proc: Process | None):
-        """Frame A of a job's pair, with the process's geometry and region of interest."""
+    def result_image(self, job: Job, pair: int, proc: Process | None, *, b: bool = False):
+        """Frame A (or B) of a job's pair, with the process's geometry and region of
+        interest."""
         if proc is None:
             return None
         try:
@@ -655,7 +665,7 @@ class App:
             return None
         if pair >= len(entries):
             return None
-        img = self.read_frame(entries[pair].a)
+        img = self.read_frame(entries[pair].b if b else entries[pair].a)
         if img is None or proc.kind != "piv":
             return img
         from pairs_cl.preprocess import PreprocessConfig, apply

@@ -201,10 +201,12 @@ class VisPlot(_Embedded):
             # per vector costs a Path object per vector at every update)
             self._scale = 1.0 / self._qscale(f)
             seg, _mag, tails = self._segments(f)
-            (self._quiver,) = self.ax.plot(*self._polyline(seg), color="#00e5ff", lw=1.1,
-                                           animated=True)
+            on_frame = image is not None  # bright on the dark frame, dark on white
+            (self._quiver,) = self.ax.plot(*self._polyline(seg), lw=1.1, animated=True,
+                                           color="#00e5ff" if on_frame else "#0b5394")
             (self._tails,) = self.ax.plot(tails[:, 0], tails[:, 1], ls="none", marker="o",
-                                          ms=1.6, color="#ffffff", animated=True)
+                                          ms=1.6, animated=True,
+                                          color="#ffffff" if on_frame else "#000000")
             self.cax.set_visible(False)
         else:
             values, unit = f.quantity(quantity)

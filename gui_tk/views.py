@@ -739,35 +739,47 @@ class VisTab(_Tab):
         cb.pack(side="left", padx=4)
         cb.bind("<<ComboboxSelected>>", lambda _e: self.redraw())
         self.with_image = tk.BooleanVar(value=True)
+        self.frame_b = tk.BooleanVar(value=False)
         self.with_flags = tk.BooleanVar(value=True)
         self.follow = tk.BooleanVar(value=True)
-        for text, var, tip in (("image", self.with_image, "Frame A under the result"),
+        for text, var, tip in (("image", self.with_image, "The frame under the result"),
+                               ("B", self.frame_b, "Frame B instead of frame A under the "
+                                                   "result (key: b)"),
                                ("flags", self.with_flags, "Mark replaced (orange circles) and "
                                                           "rejected (red crosses) vectors"),
                                ("follow", self.follow, "Show each pair as it is finished")):
             c = ttk.Checkbutton(bar, text=text, variable=var, command=self.redraw)
             c.pack(side="left")
             Tooltip(c, tip)
-        ttk.Button(bar, text="Export PNG...", command=self.export).pack(side="left", padx=6)
-        self.live = tk.BooleanVar(value=False)
-        c = ttk.Checkbutton(bar, text="live preview", variable=self.live,
-                            command=lambda: self.app.set_live(self.live.get()))
-        c.pack(side="left")
-        Tooltip(c, "Show each preview result the daemon publishes (pairs pushed by an "
-                   "acquisition program), with its counters")
         self.message.pack(fill="x")
         self.info = ttk.Label(self, text="", anchor="center")
         self.info.pack(fill="x")
         self.plot = VisPlot(self)
+        bottom = ttk.Frame(self)
+        bottom.pack(side="bottom", fill="x")
+        from matplotlib.backends.backend_tkagg import NavigationToolbar2Tk
+
+        # zoom / pan / home of matplotlib's own toolbar (a zoom is a full draw, after which
+        # the blitting background is taken again)
+        self.toolbar = NavigationToolbar2Tk(self.plot.canvas, bottom, pack_toolbar=False)
+        self.toolbar.pack(side="left")
+        ttk.Button(bottom, text="Export PNG...", command=self.export).pack(side="left", padx=6)
+        self.live = tk.BooleanVar(value=False)
+        c = ttk.Checkbutton(bottom, text="live preview", variable=self.live,
+                            command=lambda: self.app.set_live(self.live.get()))
+        c.pack(side="left")
+        Tooltip(c, "Show each preview result the daemon publishes (pairs pushed by an "
+                   "acquisition program), with its counters")
+        self.probe = ttk.Label(bottom, text="", font=("TkFixedFont", 9))
+        self.probe.pack(side="left", fill="x", padx=8)
         self.plot.widget.pack(fill="both", expand=True)
-        self.probe = ttk.Label(self, text="", font=("TkFixedFont", 9))
-        self.probe.pack(fill="x")
         self.plot.canvas.mpl_connect("motion_notify_event", self._on_motion)
         self._live = None
         self._live_id = None
         self._live_t = 0.0
         self.datasets: dict = {}  # (job key, pair) -> dataset
-        self.current = None  # (job, pair)
+        self.current = None  # (job, pair) asked for
+        self.shown = None  # (job key, pair) on screen
         self.jobs: list = []
 
     def load(self, project, process):
@@ -864,13 +876,15 @@ class VisTab(_Tab):
         except (KeyError, ValueError) as exc:
             self.say(f"cannot show pair {pair}: {exc}")
             return
-        image = self.app.result_image(job, pair, proc) if self.with_image.get() else None
+        image = self.app.result_image(job, pair, proc, b=self.frame_b.get()) \
+            if self.with_image.get() else None
         title = (f"{job.process}, pair {pair}: {f.u.shape[1]}x{f.u.shape[0]} vectors, "
                  f"{100 * f.invalid_share():.1f} % replaced/rejected")
         self.plot.show(f, self.quantity.get(), image=image, flags=self.with_flags.get(),
                        title=title)
         scale = self.plot.scale_text()
         self.info.configure(text=title + (f"; {scale}" if scale else ""))
+        self.shown = (job.key, pair)
         self.say("", error=False)
 
     def show_live(self, ds, feed) -> None:

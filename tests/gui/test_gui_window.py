@@ -109,10 +109,11 @@ def test_every_tab_at_1280x720_and_a_job_with_vectors(app, tmp_path, frames, dis
     pump(root, until=lambda: job.state == "done", timeout=30)
     assert job.pairs_done == 2
     vis = app.tabs["Vis"]
-    pump(root, until=lambda: vis.plot.field is not None, timeout=10)
+    pump(root, until=lambda: vis.shown is not None and vis.shown[1] == vis.current[1],
+         timeout=10)
     f = vis.plot.field
     # the fake engine's uniform "displacement" is mean(B) - mean(A) of the shown pair
-    shown = vis.current[1]
+    shown = vis.shown[1]
     want = float(frames[shown].frame_b.mean(dtype="f8") - frames[shown].frame_a.mean(dtype="f8"))
     assert f.u.mean() == pytest.approx(want, abs=1e-4)
     assert vis.plot._quiver is not None and "a vector one grid step long = " in \
