@@ -29,6 +29,7 @@ from .views import InputTab, LogTab, OutputTab, ProcessTab, Tooltip, VisTab
 __all__ = ["App", "Heartbeat", "main"]
 
 _TICK_MS = 40
+_AUTOSAVE_MS = 30_000
 
 
 class Heartbeat:
@@ -68,9 +69,11 @@ class App:
     none answers, unless ``start_daemon`` is false)."""
 
     def __init__(self, root: tk.Tk, *, daemon=None, start_daemon: bool = True,
-                 settings: Settings | None = None, mtf: bool = True):
+                 settings: Settings | None = None, mtf: bool = True,
+                 autosave_dir: Path | None = None):
         self.root = root
         self.mtf_enabled = mtf
+        self.autosave_dir = autosave_dir  # None: no autosave (tests, scripts)
         self.settings = settings or Settings()
         self.ws = Workspace()
         self.project: Project | None = None
@@ -104,6 +107,8 @@ class App:
         self._pending_mtf = None
         self._tick_id = root.after(_TICK_MS, self._tick)
         root.after(150, self._on_shown)
+        if autosave_dir is not None:
+            root.after(_AUTOSAVE_MS, self._autosave)
 
     # -- building ----------------------------------------------------------------------
     def _build(self):
@@ -264,6 +269,41 @@ class App:
                 vis.redraw()
 
         r.bind("<KeyPress-b>", flip)
+
+    def _autosave(self):
+        from .autosave import autosave
+
+        try:
+            autosave(self.ws.projects, self.autosave_dir)
+        except OSError as exc:
+            self.log("WARNING", f"autosave failed: {exc}")
+        if not self._closing:
+            self.root.after(_AUTOSAVE_MS, self._autosave)
+
+    def recover(self) -> int:
+        """Open the projects a window that did not exit cleanly left; returns how many."""
+        from .autosave import clear, recover
+
+        if self.autosave_dir is None:
+            return 0
+        projects, problems = recover(self.autosave_dir)
+        for text in problems:
+            self.log("WARNING", text)
+        for proj in projects:
+            try:
+                self.ws.add(proj)
+            except ConfigError as exc:
+                self.log("WARNING", f"not recovered: {exc}")
+                continue
+            self.log("WARNING", f"recovered unsaved project {proj.name!r} from the last "
+                                f"session (file {proj.path or 'not saved yet'}); save it to "
+                                "keep it")
+        clear(self.autosave_dir)
+        if self.ws.projects:
+            self.set_project(self.ws.projects[-1])
+            self.status(f"recovered {len(projects)} unsaved project(s) of the last session "
+                        "(see the Log tab)")
+        return len(projects)
 
     def _on_shown(self):
         self._ready = True
@@ -753,6 +793,10 @@ class App:
             self.conn.client.close()
         if self._pool is not None:
             self._pool.shutdown(wait=False, cancel_futures=True)
+        if self.autosave_dir is not None:  # a clean exit: nothing to recover next time
+            from .autosave import clear
+
+            clear(self.autosave_dir)
         try:
             self.root.destroy()
         except tk.TclError:
@@ -767,10 +811,15 @@ def main(project=None, *, daemon=None) -> int:
         print(f"pairs-cl gui: error: cannot open a window ({exc}); is DISPLAY set?",
               file=sys.stderr)
         return 2
-    app = App(root, daemon=daemon)
+    from .autosave import autosave_dir
+
+    app = App(root, daemon=daemon, autosave_dir=autosave_dir())
+    app.recover()
     if project:
-        app.open_project(project)
-    else:
+        path = Path(project).expanduser().absolute()
+        if not any(p.path == path for p in app.ws.projects):
+            app.open_project(project)
+    elif not app.ws.projects:
         app.new_project()
     root.mainloop()
     return 0

@@ -114,3 +114,27 @@ def test_workspace_holds_several_projects(tmp_path):
     assert [p.name for p in ws.projects] == ["jet", "other"]
     with pytest.raises(ConfigError, match="already open"):
         ws.open(tmp_path / "a.json")
+
+
+def test_autosave_and_recovery(tmp_path):
+    from pairs_cl.gui_tk import autosave
+
+    folder = tmp_path / "autosave"
+    saved = _project(tmp_path)
+    saved.save(tmp_path / "jet.json")
+    assert autosave.autosave([saved], folder) == []  # nothing unsaved
+    saved.process("PIV 1").config["validation"]["threshold"] = 3.0
+    fresh = Project.new("new one")
+    fresh.add_process("piv")
+    assert len(autosave.autosave([saved, fresh], folder)) == 2
+    projects, problems = autosave.recover(folder)
+    assert not problems
+    by_name = {p.name: p for p in projects}
+    jet = by_name["jet"]
+    assert jet.path == tmp_path / "jet.json" and jet.modified
+    assert jet.process("PIV 1").config == saved.process("PIV 1").config
+    assert by_name["new one"].path is None
+    (folder / "broken.json").write_text("{")
+    assert len(autosave.recover(folder)[1]) == 1
+    autosave.clear(folder)
+    assert autosave.recover(folder) == ([], [])

@@ -36,14 +36,14 @@ def screenshot(root, display, folder, name):
     return path
 
 
-def open_window(tmp_path, connection_file, *, mtf=False):
+def open_window(tmp_path, connection_file, *, mtf=False, autosave_dir=None):
     from pairs_cl.gui_tk.app import App
     from pairs_cl.gui_tk.settings import Settings
 
     root = tk.Tk()
     root.geometry("1280x720+0+0")
     a = App(root, daemon=connection_file, start_daemon=False, mtf=mtf,
-            settings=Settings(tmp_path / "config" / "gui.json"))
+            settings=Settings(tmp_path / "config" / "gui.json"), autosave_dir=autosave_dir)
     pump(root, until=lambda: a.rq is not None, timeout=20)
     return a
 
@@ -543,3 +543,27 @@ def test_a_daemon_that_dies_mid_job_is_reported_and_the_window_keeps_working(
         if daemon.poll() is None:
             daemon.kill()
             daemon.wait(10)
+
+
+def test_a_killed_window_s_unsaved_project_is_recovered(display, tmp_path, server_for_app):
+    auto = tmp_path / "autosave"
+    first = open_window(tmp_path, server_for_app, autosave_dir=auto)
+    second = None
+    try:
+        proj = first.new_project("unsaved work")
+        proj.processes[0].config["validation"]["threshold"] = 2.75
+        first.root.update()
+        first._autosave()  # what the 30 s timer does
+        # the first window is "killed": a second one starts on the same state
+        second = open_window(tmp_path, server_for_app, autosave_dir=auto)
+        assert second.recover() == 1
+        got = second.ws.projects[-1]
+        assert got.name == "unsaved work" and got.modified
+        assert got.processes[0].config["validation"]["threshold"] == 2.75
+        assert "recovered unsaved project 'unsaved work'" in second.tabs["Log"].content() or \
+            any("recovered unsaved" in ln.text for ln in second.rq.log)
+        assert not list(auto.glob("*.json"))  # taken: not offered twice
+    finally:
+        first.shutdown()
+        if second is not None:
+            second.shutdown()
