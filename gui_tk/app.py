@@ -24,7 +24,7 @@ from .connect import Connection, connect
 from .project import Process, Project, Workspace
 from .runqueue import Job, RunQueue
 from .settings import Settings
-from .views import InputTab, LogTab, OutputTab, ProcessTab, Tooltip, VisTab
+from .views import CalViTab, InputTab, LogTab, OutputTab, ProcessTab, Tooltip, VisTab
 
 __all__ = ["App", "Heartbeat", "main"]
 
@@ -168,7 +168,7 @@ class App:
         self.nb = ttk.Notebook(right)
         self.tabs = {}
         for name, cls in (("Input", InputTab), ("Output", OutputTab), ("Process", ProcessTab),
-                          ("Log", LogTab), ("Vis", VisTab)):
+                          ("Log", LogTab), ("Vis", VisTab), ("CalVi", CalViTab)):
             tab = cls(self.nb, self)
             self.nb.add(tab, text=name, underline=0)
             self.tabs[name] = tab

@@ -567,3 +567,51 @@ def test_a_killed_window_s_unsaved_project_is_recovered(display, tmp_path, serve
         first.shutdown()
         if second is not None:
             second.shutdown()
+
+
+def test_calvi_tab_detects_and_calibrates_rendered_targets(app, tmp_path, display, shots_dir):
+    """Two rendered dot-target planes (z 0 and -10 mm) seen by a known pinhole camera:
+    the tab detects the dots (worker thread), fits a pinhole model and saves it."""
+    import numpy as np
+    import tifffile
+
+    from pairs_cl.calvi import PinholeModel, load
+    from pairs_cl.calvi._render import look_at, render_dot_target
+
+    a = np.deg2rad(30.0)
+    rvec, tvec = look_at([400.0 * np.sin(a), 0.0, 400.0 * np.cos(a)], [0.0, 0.0, 0.0],
+                         up=(0.0, 1.0, 0.0))
+    cam = PinholeModel([[800.0, 0, 162.3], [0, 800.0, 118.3], [0, 0, 1]],
+                       [-0.05, 0.0, 0, 0, 0], rvec, tvec, (320, 240))
+    tab = app.tabs["CalVi"]
+    app.nb.select(tab)
+    for k, z in enumerate((0.0, -10.0)):
+        img = render_dot_target(cam, shape=(240, 320), pitch=10.0, dot_diameter=3.0,
+                                i_range=range(-6, 7), j_range=range(-5, 6), z=z,
+                                blur_sigma=0.7, noise_sigma=0.005, supersample=6).image
+        path = tmp_path / f"target_{k}.tif"
+        tifffile.imwrite(path, img)
+        tab.z.set(str(z))
+        tab.add(path)
+    tab.detect()
+    pump(app.root, until=lambda: not tab.busy, timeout=60)
+    # 13 x 11 dots per plane, a few may be skipped at the border
+    assert all(x.detection is not None and len(x.detection) > 100 for x in tab.session.images), \
+        [x.status for x in tab.session.images]
+    tab.fit()
+    pump(app.root, until=lambda: not tab.busy, timeout=120)
+    cal = tab.session.calibration
+    assert cal is not None, tab.message.cget("text")
+    # rendered with 0.5 % noise: the pinhole fit reprojects to a few hundredths of a px
+    assert cal.rms < 0.1
+    assert "reprojection RMS" in tab.message.cget("text")
+    tab.table.selection_set("1")
+    tab.show_selected()
+    pump(app.root, 0.3)
+    screenshot(app.root, display, shots_dir, "tab_calvi")
+    tab.save(str(tmp_path / "cam.json"))
+    assert load(tmp_path / "cam.json")
+    # a bad pitch is refused with a readable line
+    tab.pitch.set("-1")
+    tab.detect()
+    assert "pitch must be a positive number" in tab.message.cget("text")
