@@ -298,6 +298,7 @@ def test_real_engine_vectors_and_heartbeat_during_a_batch(display, tmp_path, rea
         assert mainloop_until(root, lambda: not job.active, 180), job.state
         assert job.state == "done" and job.pairs_done == 2, (job.error, job.failures)
         vis = app.tabs["Vis"]
+        app.nb.select(vis)
         assert mainloop_until(root, lambda: vis.plot.field is not None, 20)
         f = vis.plot.field
         inner = f.u[1:-1, 1:-1], f.v[1:-1, 1:-1]
