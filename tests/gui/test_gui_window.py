@@ -326,6 +326,24 @@ def test_real_engine_vectors_and_heartbeat_during_a_batch(display, tmp_path, rea
         (shots_dir / "heartbeat.json").write_text(json.dumps(stats, indent=1))
         print(f"\nheartbeat lateness during a {n}-pair batch: {stats}")
         screenshot(root, display, shots_dir, "real_engine_batch")
+        # a configuration the engine refuses (a region of interest smaller than the first
+        # pass's window): the pairs fail with the engine's own message, shown in the queue
+        out = app.tabs["Output"]
+        app.nb.select(out)
+        for k, val in zip(("y0", "x0", "h", "w"), ("0", "0", "40", "40"), strict=True):
+            out.v[k].set(val)
+        out.apply()
+        assert piv.config["preprocess"]["roi"] == [0, 0, 40, 40]
+        piv.input.count = 1
+        bad = app.run_selected()
+        assert mainloop_until(root, lambda: not bad.active, 120), bad.state
+        shown = app.queue_tree.item(str(bad.key), "values")
+        assert bad.failures or bad.error, (bad.state, shown)
+        text = bad.error or bad.failures[0][1]
+        assert "Traceback" not in text and ("window" in text or "larger" in text), text
+        assert text[:40] in (shown[2] or "")
+        app.nb.select(app.tabs["Log"])
+        screenshot(root, display, shots_dir, "engine_refused")
         # the goal is p99 < 100 ms, max < 250 ms (docs/gui.md gives the measured figures);
         # on a shared 2-core machine the loop gets a fraction of a core, so the test guards
         # against the stalls a full redraw per pair gave (p99 about 1 s) with some margin
