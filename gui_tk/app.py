@@ -801,6 +801,12 @@ class App:
             self.root.destroy()
         except tk.TclError:
             pass
+        # collect the cycles that hold Tk variables and images now, in the Tk thread: the
+        # collector may otherwise run their __del__ later in another thread (an event
+        # thread), which Tk refuses ("main thread is not in main loop")
+        import gc
+
+        gc.collect()
 
 
 def main(project=None, *, daemon=None) -> int:

@@ -5,14 +5,21 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
 import pytest
+from _gui_helpers import start_server, write_pairs
 
-from pairs_cl.daemon import Client, Server
-from pairs_cl.daemon.testing import fake_engine_factory
+from pairs_cl.daemon import Client
 from pairs_cl.synthetic import Uniform, make_pair
 
-KEY = "0123456789abcdef" * 4
+
+@pytest.fixture(autouse=True)
+def _collect_tk_garbage():
+    """Collect after each test in the main thread: Tk objects of a closed window whose
+    __del__ ran later in a background thread would raise there."""
+    import gc
+
+    yield
+    gc.collect()
 
 
 @pytest.fixture(scope="session")
@@ -21,29 +28,9 @@ def frames():
     return [make_pair((128, 128), Uniform(2.0 + i, -1.0), seed=10 + i) for i in range(2)]
 
 
-def write_pairs(folder, frames, n=None):
-    import tifffile
-
-    folder.mkdir(parents=True, exist_ok=True)
-    n = len(frames) if n is None else n
-    for i in range(n):
-        p = frames[i % len(frames)]
-        tifffile.imwrite(folder / f"run_{i:03d}_a.tif", p.frame_a)
-        tifffile.imwrite(folder / f"run_{i:03d}_b.tif", p.frame_b)
-    return folder
-
-
 @pytest.fixture
 def image_dir(tmp_path, frames):
     return write_pairs(tmp_path / "data" / "images", frames)
-
-
-def start_server(tmp_path, *, delay=0.0, allowed=None, name="state", **kw) -> Server:
-    allowed = [tmp_path / "data"] if allowed is None else allowed
-    (tmp_path / "data").mkdir(exist_ok=True)
-    return Server(tmp_path / name, connection_file=tmp_path / f"{name}.json", key=KEY,
-                  allowed_dirs=allowed, engine_factory=fake_engine_factory(delay),
-                  **kw).start()
 
 
 @pytest.fixture
@@ -67,17 +54,6 @@ def client(server):
         yield c
 
 
-def wait_until(pred, timeout=10.0, step=0.02):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        v = pred()
-        if v:
-            return v
-        time.sleep(step)
-    raise AssertionError(f"condition not met within {timeout} s")
-
-
-__all__ = ["write_pairs", "start_server", "wait_until", "np"]
 
 
 # -- a display for the view tests ---------------------------------------------------------

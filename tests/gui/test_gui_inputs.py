@@ -19,7 +19,7 @@ def _seq(folder, n, shape=(32, 32)):
 
 
 def test_pattern_pairs_sorted_with_first_step_count(image_dir, tmp_path, frames):
-    from conftest import write_pairs
+    from _gui_helpers import write_pairs
 
     d = write_pairs(tmp_path / "many", frames, n=6)
     spec = InputSpec(folder=str(d), pattern_a="*_a.tif", pattern_b="*_b.tif")

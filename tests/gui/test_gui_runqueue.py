@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 import xarray as xr
-from conftest import start_server, wait_until, write_pairs
+from _gui_helpers import start_server, wait_until, write_pairs
 
 from pairs_cl.daemon import Client
 from pairs_cl.gui_tk.project import Project

@@ -8,7 +8,7 @@ import subprocess
 import time
 
 import pytest
-from conftest import start_server, write_pairs
+from _gui_helpers import start_server, write_pairs
 
 tk = pytest.importorskip("tkinter")
 
