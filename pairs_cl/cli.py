@@ -36,6 +36,8 @@ _PLUGIN_COMMANDS = {
     "export": "pairs_cl.cli_experiment",
     "stats": "pairs_cl.cli_experiment",
     "stereo": "pairs_cl.stereo.cli",
+    "run": "pairs_cl.gui_tk.cli",
+    "gui": "pairs_cl.gui_tk.cli",
 }
 
 #: the one-line help of every subcommand, for the listing of ``pairs-cl --help``
@@ -52,6 +54,8 @@ _HELP = {
               "CSV, netCDF)",
     "stats": "mean, standard deviation, Reynolds stresses and valid counts of a sequence",
     "stereo": "stereoscopic PIV: (u, v, w) from two calibrated cameras",
+    "run": "run a project file's processes without a screen",
+    "gui": "open the Tk desktop front end",
 }
 
 log = logging.getLogger("pairs_cl")

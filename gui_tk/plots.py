@@ -1,0 +1,383 @@
+"""Matplotlib figures embedded in Tk (``FigureCanvasTkAgg`` on explicit ``Figure`` objects,
+never pyplot's global state): the frame preview, the Vis plot, the MTF plot."""
+
+from __future__ import annotations
+
+import numpy as np
+from matplotlib.backends.backend_tkagg import FigureCanvasTkAgg
+from matplotlib.figure import Figure
+
+from .vis import Field
+
+__all__ = ["ImagePreview", "VisPlot", "MTFPlot"]
+
+
+def _nice_ceil(x: float) -> float:
+    """The smallest of 1, 2, 2.5, 5 x 10^k that is >= x (1 for 0 or non-finite)."""
+    if not np.isfinite(x) or x <= 0:
+        return 1.0
+    k = np.floor(np.log10(x))
+    for m in (1.0, 2.0, 2.5, 5.0, 10.0):
+        if m * 10 ** k >= x * (1 - 1e-12):
+            return float(m * 10 ** k)
+    return float(10 ** (k + 1))
+
+
+class _Embedded:
+    def __init__(self, parent, size=(5, 4), layout="constrained"):
+        # the Vis plot has a fixed layout: a constrained layout is solved again at every
+        # draw, which costs most of a redraw when the cores are busy with a job
+        self.fig = Figure(figsize=size, dpi=90, layout=layout)
+        self.canvas = FigureCanvasTkAgg(self.fig, master=parent)
+        self.widget = self.canvas.get_tk_widget()
+        self.widget.configure(width=size[0] * 90, height=size[1] * 90)
+
+    def draw(self):
+        self.canvas.draw_idle()
+
+    def export_png(self, path, dpi: int = 150) -> None:
+        self.fig.savefig(path, dpi=dpi)
+
+
+class ImagePreview(_Embedded):
+    """A grey frame with a contrast control (the upper limit as a percentile)."""
+
+    def __init__(self, parent, size=(4.5, 3.6)):
+        super().__init__(parent, size)
+        self.ax = self.fig.add_subplot()
+        self.ax.set_axis_off()
+        self._im = None
+        self.image = None
+        self.roi_patch = None
+
+    def show(self, image: np.ndarray | None, *, contrast: float = 99.5, title: str = ""):
+        self.image = image
+        self.ax.clear()
+        self._im = None
+        self.roi_patch = None
+        if image is None:
+            self.ax.text(0.5, 0.5, title or "no image", ha="center", va="center",
+                         transform=self.ax.transAxes)
+            self.ax.set_axis_off()
+        else:
+            lo = float(np.percentile(image, 0.5))
+            hi = float(np.percentile(image, contrast))
+            self._im = self.ax.imshow(image, cmap="gray", vmin=lo, vmax=max(hi, lo + 1e-6),
+                                      interpolation="nearest")
+            self.ax.set_title(title, fontsize=9)
+            self.ax.set_xlabel("x (px)", fontsize=8)
+            self.ax.set_ylabel("y (px)", fontsize=8)
+            self.ax.tick_params(labelsize=7)
+        self.draw()
+
+    def set_contrast(self, contrast: float) -> None:
+        if self._im is not None and self.image is not None:
+            lo = float(np.percentile(self.image, 0.5))
+            self._im.set_clim(lo, max(float(np.percentile(self.image, contrast)), lo + 1e-6))
+            self.draw()
+
+    def show_roi(self, roi) -> None:
+        from matplotlib.patches import Rectangle
+
+        if self.roi_patch is not None:
+            self.roi_patch.remove()
+            self.roi_patch = None
+        if roi is not None and self._im is not None:
+            y0, x0, h, w = roi
+            self.roi_patch = self.ax.add_patch(Rectangle((x0 - 0.5, y0 - 0.5), w, h, fill=False,
+                                                         ec="yellow", lw=1.5))
+        self.draw()
+
+
+class VisPlot(_Embedded):
+    """Vectors over the image, or a colour map of a quantity with its colour bar; flags
+    marked.  When only the values change (the next pair, a live result), the data artists
+    are updated in place and blitted over a saved background (axes, ticks, colour bar):
+    the axes' text, which is most of a full draw, is not drawn again."""
+
+    def __init__(self, parent, size=(7.0, 4.8)):
+        super().__init__(parent, size, layout=None)
+        from mpl_toolkits.axes_grid1 import make_axes_locatable
+
+        self.fig.subplots_adjust(left=0.06, right=0.94, bottom=0.09, top=0.97)
+        self.ax = self.fig.add_subplot()
+        # the colour bar's own axes, kept beside the (equal-aspect) plot and reused
+        self.cax = make_axes_locatable(self.ax).append_axes("right", size="3%", pad=0.08)
+        self.cax.set_visible(False)
+        self.cbar = None
+        self._key = None
+        self._quiver = None
+        self._map = None
+        self._bg = None
+        self._marks = []
+        self._tails = None
+        self._scale = 1.0
+        self._grey = (0.0, 1.0)
+        self._shown_cache = None
+        self._background = None
+        self.blits = 0  # redraws by blitting (for the tests and the benchmark)
+        self.rebuilds = 0  # full redraws
+        self.title = ""
+        self.field: Field | None = None
+        self.canvas.mpl_connect("draw_event", self._on_draw)
+        self.ax.text(0.5, 0.5, "no result yet: run a process (F5)", ha="center",
+                     va="center", transform=self.ax.transAxes)
+        self.ax.set_axis_off()
+
+    def clear(self, text: str = "") -> None:
+        self.ax.clear()
+        self.cax.clear()
+        self.cax.set_visible(False)
+        self.cbar = None
+        self._key = self._quiver = self._map = self._bg = self._tails = None
+        self._background = None
+        self._marks = []
+        if text:
+            self.ax.text(0.5, 0.5, text, ha="center", va="center", transform=self.ax.transAxes)
+            self.ax.set_axis_off()
+        self.draw()
+
+    def show(self, f: Field, quantity: str = "vectors", *, image: np.ndarray | None = None,
+             flags: bool = True, title: str = "") -> None:
+        self.field = f
+        key = (quantity, f.u.shape, image is not None, flags, f.length_unit)
+        if key == self._key and self._background is not None and \
+                self._update(f, quantity, image, flags):
+            self.title = title  # shown by the window beside the plot; in the PNG export
+            self._blit()
+            return
+        self.rebuilds += 1
+        self._rebuild(f, quantity, image, flags)
+        self._key = key
+        self.title = title
+        self._background = None
+        self.draw()
+
+    def _animated(self) -> list:
+        arts = [a for a in (self._bg, self._map, self._quiver, self._tails) if a is not None]
+        return arts + self._marks
+
+    def _on_draw(self, _event) -> None:
+        """After a full draw (which leaves the animated artists out): keep the background,
+        then draw the data on it."""
+        if self._key is None:
+            return
+        self._background = self.canvas.copy_from_bbox(self.fig.bbox)
+        for a in self._animated():
+            self.ax.draw_artist(a)
+
+    def _blit(self) -> None:
+        self.canvas.restore_region(self._background)
+        for a in self._animated():
+            self.ax.draw_artist(a)
+        self.canvas.blit(self.ax.bbox)  # only the axes: the data artists lie inside
+        self.blits += 1
+
+    @staticmethod
+    def _fits(new, old) -> bool:
+        """The drawn colour bar can stay: its (rounded) limits are the new ones."""
+        return tuple(map(float, new)) == tuple(map(float, old))
+
+    def _bg_extent(self, image, f: Field):
+        h, w = image.shape
+        s = f.scale
+        return (-0.5 / s, (w - 0.5) / s, (h - 0.5) / s, -0.5 / s)
+
+    def _rebuild(self, f: Field, quantity, image, flags):
+        self.ax.clear()
+        self.ax.set_axis_on()
+        self.cax.clear()
+        self.cax.set_visible(True)
+        self.cbar = None
+        self._quiver = self._map = self._bg = self._tails = None
+        if image is not None:
+            lo, hi = np.percentile(image[::4, ::4], (0.5, 99.5))
+            self._grey = (float(lo), float(max(hi, lo + 1e-6)))
+            self._bg = self.ax.imshow(self._shown(image), extent=self._bg_extent(image, f),
+                                      interpolation="none", animated=True)
+        if quantity == "vectors":
+            # one polyline with NaN breaks for all the vectors and one marker line for
+            # their tails: two paths whatever the field size (a collection of one path
+            # per vector costs a Path object per vector at every update)
+            self._scale = 1.0 / self._qscale(f)
+            seg, _mag, tails = self._segments(f)
+            on_frame = image is not None  # bright on the dark frame, dark on white
+            (self._quiver,) = self.ax.plot(*self._polyline(seg), lw=1.1, animated=True,
+                                           color="#00e5ff" if on_frame else "#0b5394")
+            (self._tails,) = self.ax.plot(tails[:, 0], tails[:, 1], ls="none", marker="o",
+                                          ms=1.6, animated=True,
+                                          color="#ffffff" if on_frame else "#000000")
+            self.cax.set_visible(False)
+        else:
+            values, unit = f.quantity(quantity)
+            cmap = "RdBu_r" if quantity in ("u", "v", "vorticity") else "viridis"
+            lim = self._limits(values, quantity)
+            self._map = self.ax.imshow(values, cmap=cmap, extent=f.extent(), vmin=lim[0],
+                                       vmax=lim[1], alpha=0.85 if image is not None else 1.0,
+                                       interpolation="nearest", animated=True)
+            self.cbar = self.fig.colorbar(self._map, cax=self.cax)
+            self.cbar.set_label(f"{quantity} ({unit})")
+        if image is None:
+            x0, x1, y1, y0 = f.extent()
+        else:
+            x0, x1, y1, y0 = self._bg_extent(image, f)
+        self.ax.set_xlim(x0, x1)
+        self.ax.set_ylim(y1, y0)  # y downwards
+        self.ax.set_aspect("equal")
+        self.ax.set_xlabel(f"x ({f.length_unit})", fontsize=8)
+        self.ax.set_ylabel(f"y ({f.length_unit})", fontsize=8)
+        self.ax.tick_params(labelsize=7)
+        self._marks = []
+        self._draw_flags(f, flags)
+
+    @staticmethod
+    def _limits(values, quantity):
+        """Colour limits rounded up to 1, 2, 2.5 or 5 x 10^k (0 to max for magnitudes,
+        symmetric for signed quantities), so that the next pair seldom changes them."""
+        finite = values[np.isfinite(values)]
+        top = float(np.max(np.abs(finite))) if finite.size else 0.0
+        top = _nice_ceil(top)
+        if quantity in ("u", "v", "vorticity"):
+            return -top, top
+        return 0.0, top
+
+    #: more vectors than this are thinned for display (every k-th along x and y)
+    MAX_ARROWS = 4096
+
+    def _segments(self, f: Field):
+        """Line segments (tail at the vector's position, length ``|V| * scale``), |V| and
+        the tails; a dot marks the tail, so the direction reads without arrow heads
+        (which matplotlib rebuilds at every draw: too slow for large fields)."""
+        k = max(1, int(np.ceil(np.sqrt(f.u.size / self.MAX_ARROWS))))
+        X, Y = np.meshgrid(f.x[::k], f.y[::k])
+        u, v = f.u[::k, ::k], f.v[::k, ::k]
+        s = self._scale
+        seg = np.stack([np.stack([X, Y], -1), np.stack([X + u * s, Y + v * s], -1)], -2)
+        seg = seg.reshape(-1, 2, 2)
+        ok = np.isfinite(seg).all(axis=(1, 2))
+        tails = seg[:, 0, :]
+        return seg[ok], np.hypot(u, v).ravel()[ok], tails[ok]
+
+    @staticmethod
+    def _polyline(seg):
+        nan = np.full(len(seg), np.nan)
+        xs = np.column_stack([seg[:, 0, 0], seg[:, 1, 0], nan]).ravel()
+        ys = np.column_stack([seg[:, 0, 1], seg[:, 1, 1], nan]).ravel()
+        return xs, ys
+
+    def scale_text(self) -> str:
+        """What one grid step of vector length means (vectors mode)."""
+        f = self.field
+        if self._quiver is None or f is None or f.x.size < 2:
+            return ""
+        step = float(np.median(np.diff(f.x)))
+        return f"a vector one grid step long = {step / self._scale:.3g} {f.velocity_unit}"
+
+    @classmethod
+    def _mag_limits(cls, mag):
+        return cls._limits(mag, "|V|")
+
+    @staticmethod
+    def _qscale(f: Field) -> float:
+        mag = np.hypot(f.u, f.v)
+        vmax = float(np.nanpercentile(mag, 95)) if mag.size else 0.0
+        step = float(np.median(np.diff(f.x))) if f.x.size > 1 else 1.0
+        return max(vmax, 1e-12) / (1.0 * step)  # the longest vectors: one grid step
+
+    def _draw_flags(self, f: Field, flags: bool):
+        for m in self._marks:
+            m.remove()
+        self._marks = []
+        if not flags:
+            return
+        X, Y = np.meshgrid(f.x, f.y)
+        rep, rej = f.replaced, f.rejected
+        if rep.any():
+            self._marks.append(self.ax.scatter(X[rep], Y[rep], s=18, facecolors="none",
+                                               edgecolors="orange", label="replaced",
+                                               animated=True))
+        if rej.any():
+            self._marks.append(self.ax.scatter(X[rej], Y[rej], s=18, c="red", marker="x",
+                                               label="rejected", animated=True))
+
+    def _update(self, f: Field, quantity, image, flags) -> bool:
+        """Put the new values into the artists; False when the colour bar must change
+        (a full redraw then)."""
+        if self._quiver is not None:  # the same scale as drawn, so pairs compare
+            seg, _mag, tails = self._segments(f)
+            self._quiver.set_data(*self._polyline(seg))
+            self._tails.set_data(tails[:, 0], tails[:, 1])
+        elif self._map is not None:
+            values, _ = f.quantity(quantity)
+            if not self._fits(self._limits(values, quantity), self._map.get_clim()):
+                return False
+            self._map.set_data(values)
+        if self._bg is not None and image is not None:
+            self._bg.set_data(self._shown(image))
+        self._draw_flags(f, flags)
+        return True
+
+    def _shown(self, image):
+        """The frame as displayed: every k-th pixel, about as many as the axes have screen
+        pixels (the extent stays the full frame's), as grey RGBA bytes (matplotlib then
+        neither normalises nor colour-maps it at each draw); the last one is cached."""
+        side = max(self.ax.bbox.width, self.ax.bbox.height, 200.0)
+        k = max(1, int(np.floor(max(image.shape) / side)))
+        key = (id(image), image.shape, k, self._grey)
+        if self._shown_cache is not None and self._shown_cache[0] == key:
+            return self._shown_cache[1]
+        img = image[::k, ::k] if k > 1 else image
+        lo, hi = self._grey
+        g = np.clip((np.asarray(img, np.float32) - lo) * (255.0 / (hi - lo)), 0, 255)
+        rgba = np.empty(g.shape + (4,), np.uint8)
+        rgba[..., 0] = rgba[..., 1] = rgba[..., 2] = g
+        rgba[..., 3] = 255
+        self._shown_cache = (key, rgba)
+        return rgba
+
+
+    def export_png(self, path, dpi: int = 150) -> None:
+        """The figure as PNG, with the title the window shows beside it."""
+        for a in self._animated():
+            a.set_animated(False)
+        self.ax.set_title(self.title, fontsize=9)
+        try:
+            self.fig.savefig(path, dpi=dpi)
+        finally:
+            self.ax.set_title("")
+            for a in self._animated():
+                a.set_animated(True)
+            self._background = None
+            self.draw()
+
+
+class MTFPlot(_Embedded):
+    """The modulation transfer function of the configured method."""
+
+    def __init__(self, parent, size=(4.2, 3.2)):
+        super().__init__(parent, size)
+        self.ax = self.fig.add_subplot()
+        self.ax.text(0.5, 0.5, "MTF: computing...", ha="center", va="center",
+                     transform=self.ax.transAxes)
+        self.ax.set_axis_off()
+
+    def show(self, wavelengths, curves: dict[str, np.ndarray], title: str = "") -> None:
+        self.ax.clear()
+        self.ax.set_axis_on()
+        for label, values in curves.items():
+            self.ax.semilogx(wavelengths, values, label=label)
+        self.ax.axhline(1.0, color="0.6", lw=0.8)
+        self.ax.set_xlabel("wavelength (px)", fontsize=8)
+        self.ax.set_ylabel("MTF", fontsize=8)
+        self.ax.set_ylim(-0.2, 1.3)
+        self.ax.tick_params(labelsize=7)
+        self.ax.legend(fontsize=7, loc="lower right")
+        self.ax.set_title(title, fontsize=8)
+        self.draw()
+
+    def message(self, text: str) -> None:
+        self.ax.clear()
+        self.ax.text(0.5, 0.5, text, ha="center", va="center", wrap=True, fontsize=8,
+                     transform=self.ax.transAxes)
+        self.ax.set_axis_off()
+        self.draw()
