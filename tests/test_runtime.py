@@ -78,6 +78,6 @@ def test_cli_exit_status_1_when_the_device_runs_out(monkeypatch, capsys, tmp_pat
         runtime.empty(1 << 50)
 
     monkeypatch.setattr(pairs_cl.engine.Engine, "process", too_big)
-    assert main(["demo", "-q", "--size", "64", "-o", str(tmp_path)]) == 1
+    assert main(["demo", "-q", "--size", "128", "-o", str(tmp_path)]) == 1
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "cannot hold a buffer" in err
