@@ -5,10 +5,11 @@ Start one with ``pairs-cl daemon start`` (or :class:`Server` in-process) and tal
 :class:`Client`.
 """
 
+import importlib
+
 from .client import Client, PreviewResult, PreviewSession, Subscription
 from .errors import DaemonError, DaemonTimeoutError, RemoteError
 from .protocol import PROTOCOL_VERSION, Limits
-from .server import Server
 
 __all__ = [
     "PROTOCOL_VERSION",
@@ -22,3 +23,9 @@ __all__ = [
     "Server",
     "Subscription",
 ]
+
+
+def __getattr__(name):  # PEP 562: a client (the GUI, a script) never loads the engine
+    if name == "Server":
+        return importlib.import_module(".server", __name__).Server
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -219,7 +219,8 @@ def test_the_gui_never_loads_the_engine_backends(display, tmp_path):
         "app.new_project('x')\n"
         "for t in app.tabs.values(): app.nb.select(t); root.update()\n"
         "bad = [m for m in sys.modules if m.split('.')[0] == 'pyopencl' or m in"
-        " ('pairs_cl._backend_opencl', 'pairs_cl._backend_numpy', 'pairs_cl.runtime')]\n"
+        " ('pairs_cl.engine', 'pairs_cl._backend_opencl', 'pairs_cl._backend_numpy',"
+        " 'pairs_cl.runtime', 'pairs_cl.daemon.server')]\n"
         "app.shutdown()\n"
         "print('BAD', bad)\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
