@@ -13,6 +13,8 @@ import numpy as np
 
 from pairs_cl.errors import ConfigError, PairsError
 
+from .fields import positive_number
+
 __all__ = ["TargetImage", "CalViSession"]
 
 TARGETS = ("dots", "chessboard")
@@ -48,14 +50,7 @@ class CalViSession:
         from pairs_cl.calvi import MODELS
 
         if pitch is not None:
-            try:
-                pitch = float(pitch)
-            except (TypeError, ValueError):
-                raise ConfigError(f"target pitch must be a positive number (mm); got "
-                                  f"{pitch!r}") from None
-            if not pitch > 0:
-                raise ConfigError(f"target pitch must be a positive number (mm); got {pitch!r}")
-            self.pitch = pitch
+            self.pitch = positive_number(pitch, "target pitch", "mm")
         if target is not None:
             if target not in TARGETS:
                 raise ConfigError(f"target must be one of {', '.join(TARGETS)}; got {target!r}")

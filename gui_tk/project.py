@@ -33,6 +33,7 @@ from pairs_cl.errors import ConfigError
 from pairs_cl.fileio import atomic_write_text
 from pairs_cl.presets import preset
 
+from .fields import positive_number
 from .inputs import InputSpec
 
 __all__ = ["PROJECT_FORMAT", "PROJECT_VERSION", "PROCESS_KINDS", "Process", "Project",
@@ -69,14 +70,7 @@ class OutputSpec:
             if value is None or value == "":
                 setattr(self, name, None)
                 continue
-            try:
-                value = float(value)
-            except (TypeError, ValueError):
-                raise ConfigError(f"output {name} must be a positive number; got "
-                                  f"{value!r}") from None
-            if not value > 0:
-                raise ConfigError(f"output {name} must be a positive number; got {value!r}")
-            setattr(self, name, value)
+            setattr(self, name, positive_number(value, f"output {name}"))
 
     def to_dict(self) -> dict[str, Any]:
         return {"folder": self.folder, "px_per_mm": self.px_per_mm, "dt_s": self.dt_s}

@@ -1,0 +1,23 @@
+"""Values typed into the front end's fields, checked where they enter a presenter (no
+tkinter here)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pairs_cl.errors import ConfigError
+
+__all__ = ["positive_number"]
+
+
+def positive_number(value: Any, what: str, unit: str = "") -> float:
+    """``value`` (a number or the text of a field) as a float > 0, or a ConfigError saying
+    ``"{what} must be a positive number ({unit}); got ..."``."""
+    label = f"{what} must be a positive number{f' ({unit})' if unit else ''}; got {value!r}"
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(label) from None
+    if not number > 0:  # also NaN
+        raise ConfigError(label)
+    return number
