@@ -282,7 +282,9 @@ class VisPlot(_Embedded):
         mag = np.hypot(f.u, f.v)
         vmax = float(np.nanpercentile(mag, 95)) if mag.size else 0.0
         step = float(np.median(np.diff(f.x))) if f.x.size > 1 else 1.0
-        return max(vmax, 1e-12) / (1.0 * step)  # the longest vectors: one grid step
+        # the longest vectors (95th percentile) 0.8 of a grid step: neighbours never touch,
+        # so a uniform field reads as vectors, not as one line through the grid
+        return max(vmax, 1e-12) / (0.8 * step)
 
     def _draw_flags(self, f: Field, flags: bool):
         for m in self._marks:
