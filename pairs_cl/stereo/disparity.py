@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
+from ..validation import normalized_median_residual
 from .geometry import SheetFrame, projection_jacobian
 from .process import StereoSetup, dewarp_function
 
@@ -146,30 +147,15 @@ def _peak_covariance(c: np.ndarray, iy: int, ix: int, r: int = 4) -> np.ndarray 
 
 
 def _median_test(dx, dy, shape, threshold=2.0, eps=0.1):
-    """Normalized median test (Westerweel & Scarano 2005) on a (ny, nx) window field."""
+    """Normalized median test (Westerweel & Scarano 2005, the package's own) on a (ny, nx)
+    window field: True where the disparity is kept."""
     fx = dx.reshape(shape)
     fy = dy.reshape(shape)
     ok = np.isfinite(fx) & np.isfinite(fy)
-    keep = ok.copy()
-    ny, nx = shape
-    for j in range(ny):
-        for i in range(nx):
-            if not ok[j, i]:
-                continue
-            sl = (slice(max(j - 1, 0), j + 2), slice(max(i - 1, 0), i + 2))
-            nb = ok[sl].copy()
-            nb[min(j, 1), min(i, 1)] = False
-            if nb.sum() < 3:
-                continue
-            bad = False
-            for f in (fx, fy):
-                vals = f[sl][nb]
-                med = np.median(vals)
-                rm = np.median(np.abs(vals - med))
-                if abs(f[j, i] - med) / (rm + eps) > threshold:
-                    bad = True
-            keep[j, i] = not bad
-    return keep.ravel()
+    res = normalized_median_residual(np.where(ok, fx, 0.0), np.where(ok, fy, 0.0),
+                                     radius=1, eps=eps, valid=ok)
+    # a window without valid neighbours (NaN residual) is kept when it has a peak
+    return (ok & ~(res > threshold)).ravel()
 
 
 def measure_disparity(setup: StereoSetup, frames: Sequence[Sequence[np.ndarray]], *,

@@ -8,19 +8,17 @@ same pixel-integrated Gaussian particle model as the 2C generator
 mid-time: it is at ``P - d(P)/2`` in frame A and ``P + d(P)/2`` in frame B, so the measured
 displacement at a point is the field there.
 
-World frame: the calibration's, X right and Y down as seen by a camera facing the sheet,
-Z towards the cameras' side away... precisely: the cameras sit at ``Z < 0`` and look
-towards +Z; the target plane at the reference position is ``Z = 0``. The sheet is the
-plane ``Z = offset + tan(tilt_x) X + tan(tilt_y) Y``.
-
-The pinhole model has no Scheimpflug (tilted sensor) term: the synthetic cameras keep
-their sensor perpendicular to the optical axis and every particle is in focus.
+World frame: the pinhole rig's cameras sit at ``Z < 0`` and look towards +Z, X to the
+right and Y downwards in their images; the Scheimpflug rig's (the target renderer's
+cameras) sit at ``Z > 0``, Y upwards in their images. The target plane at the reference
+position is ``Z = 0``; the sheet is the plane ``Z = offset + tan(tilt_x) X + tan(tilt_y) Y``.
+Every particle is rendered in focus (no depth-of-field blur).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -240,6 +238,3 @@ def make_recording(rig: StereoRig, field: Field3C | None = None,
         out.append(StereoRecording(tuple(frames), rig, field, sheet))
     return out
 
-
-def camera_pair_shapes(rig: StereoRig) -> Sequence[tuple[int, int]]:
-    return [rig.image_shape] * len(rig.cameras)
