@@ -20,7 +20,7 @@ from tkinter import filedialog, messagebox, simpledialog, ttk
 
 from pairs_cl.errors import ConfigError, PairsError
 
-from .connect import Connection, connect
+from .connect import Connection, connect, terminate_local_daemon
 from .project import Process, Project, Workspace
 from .runqueue import Job, RunQueue
 from .settings import Settings
@@ -762,6 +762,22 @@ class App:
                 return
         self.shutdown()
 
+    def _stop_own_daemon(self):
+        """Stop the daemon this window started when it is idle.  On a loaded machine the
+        daemon (started at a lower priority) may answer slowly: wait for it a while, and a
+        local daemon of ours that does not answer at all gets SIGTERM (what ``pairs-cl
+        daemon stop`` does), so that it is never left behind."""
+        try:
+            hb = self.conn.client.heartbeat(timeout=8.0)
+        except PairsError:
+            terminate_local_daemon(self.conn.connection_file)
+            return
+        if hb.get("state") == "idle" and not hb.get("queued"):
+            try:
+                self.conn.client.shutdown(timeout=10.0)
+            except PairsError:
+                terminate_local_daemon(self.conn.connection_file)
+
     def shutdown(self):
         self._closing = True
         try:
@@ -784,12 +800,7 @@ class App:
             self.rq.close()
         if self.conn is not None:
             if self.conn.started:
-                try:
-                    hb = self.conn.client.heartbeat(timeout=1.0)
-                    if hb.get("state") == "idle" and not hb.get("queued"):
-                        self.conn.client.shutdown(timeout=2.0)
-                except PairsError:
-                    pass
+                self._stop_own_daemon()
             self.conn.client.close()
         if self._pool is not None:
             self._pool.shutdown(wait=False, cancel_futures=True)

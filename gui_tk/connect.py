@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -16,7 +17,7 @@ from pairs_cl.daemon.connection import default_connection_file, read_connection_
 from pairs_cl.daemon.errors import DaemonError
 from pairs_cl.errors import PairsError
 
-__all__ = ["Connection", "connect", "answers", "daemon_command"]
+__all__ = ["Connection", "connect", "answers", "daemon_command", "terminate_local_daemon"]
 
 
 @dataclass
@@ -82,3 +83,21 @@ def connect(connection_file: str | os.PathLike | None = None, *, start: bool = T
     desc = (f"{'started ' if started else ''}{where} daemon pid {info.get('pid')} "
             f"(shell port {info.get('shell_port')}, {conn})")
     return Connection(client, conn, started, desc)
+
+
+def terminate_local_daemon(connection_file: Path) -> bool:
+    """SIGTERM the local daemon named by ``connection_file`` (one this front end started
+    and that does not answer); True when a signal was sent.  A remote daemon, or a file
+    without a pid, is left alone."""
+    try:
+        info = read_connection_file(Path(connection_file))
+        pid = int(info["pid"])
+    except (PairsError, KeyError, TypeError, ValueError, OSError):
+        return False
+    if info.get("ip") not in ("127.0.0.1", "localhost", "::1") or pid <= 1:
+        return False
+    try:
+        os.kill(pid, signal.SIGTERM)
+    except OSError:
+        return False
+    return True
