@@ -7,10 +7,12 @@
    vectors, beside the 2C engine on a pair of the same in-plane flow (in grid px), seeding,
    particle size and out-of-plane loss (the 2C generator's uniform w = the field's RMS w),
    and beside the geometric limit of w: (in-plane RMS) / tan(theta).
-2. Disparity: a sheet 0.5 mm off the target plane and tilted 1 degree; the 3C error
+2. Dewarping against warping: the dewarping's interpolation, the stereo predictors
+   (``match``, ``warp``) and a control without the out-of-plane change of brightness.
+3. Disparity: a sheet 0.5 mm off the target plane and tilted 1 degree; the 3C error
    without and with the correction, the residual disparity, the recovered plane and the
    sheet thickness (truth 1 mm).
-3. Speed: a stereo pair of two cameras of --speed-size px with the preset; the time split
+4. Speed: a stereo pair of two cameras of --speed-size px with the preset; the time split
    (dewarping on the device, the two 2C runs, reconstruction) beside the 2C time of one
    camera's raw pair (same run, after a warm-up).
 """
@@ -41,18 +43,29 @@ from pairs_cl.stereo.synthetic import (
 TRIM = 3
 
 
-def stereo_errors(setup, ds, rec):
+def _squared_errors(setup, ds, rec):
+    """Squared errors of u, v, w (mm^2) over the interior vectors (flat arrays)."""
     inner = ds.isel(x=slice(TRIM, -TRIM), y=slice(TRIM, -TRIM))
     xx, yy = np.meshgrid(inner.x.values, inner.y.values)
     pts = setup.frame.to_world(np.column_stack((xx.ravel(), yy.ravel(), np.zeros(xx.size))))
     truth = np.column_stack(rec.field(pts[:, 0], pts[:, 1], pts[:, 2])) @ setup.frame.rotation
-    e = [inner[k].values.ravel() - truth[:, i] for i, k in enumerate("uvw")]
-    inplane = float(np.sqrt(np.nanmean(np.concatenate([e[0] ** 2, e[1] ** 2]))))
-    return inplane, float(np.sqrt(np.nanmean(e[2] ** 2))), float(np.sqrt(np.nanmean(e[0] ** 2)))
+    return [(inner[k].values.ravel() - truth[:, i]) ** 2 for i, k in enumerate("uvw")]
 
 
-def planar_reference(setup, field3c, engine, size, seed):
-    """The 2C engine on a pair of the same in-plane flow (grid px) and seeding."""
+def _rms(squares) -> tuple[float, float, float]:
+    """(in-plane, w, u) RMS of pooled squared errors."""
+    su, sv, sw = (np.concatenate([s[i] for s in squares]) for i in range(3))
+    return (float(np.sqrt(np.nanmean(np.concatenate([su, sv])))),
+            float(np.sqrt(np.nanmean(sw))), float(np.sqrt(np.nanmean(su))))
+
+
+def stereo_errors(setup, ds, rec):
+    return _rms([_squared_errors(setup, ds, rec)])
+
+
+def planar_squared_errors(setup, field3c, engine, seed):
+    """The 2C engine on a pair of the same in-plane flow (grid px) and seeding: squared
+    in-plane errors (mm^2)."""
     g = setup.grid
     s = g.spacing
 
@@ -69,7 +82,7 @@ def planar_reference(setup, field3c, engine, size, seed):
     yy, xx = np.meshgrid(inner.y.values, inner.x.values, indexing="ij")
     tu, tv = pair.truth(xx, yy)
     e = np.concatenate([(inner.u.values - tu).ravel(), (inner.v.values - tv).ravel()])
-    return float(np.sqrt(np.nanmean(e**2))) * s
+    return (e * s) ** 2
 
 
 def accuracy(args, rt):
@@ -80,23 +93,73 @@ def accuracy(args, rt):
     }
     cfg = preset(args.preset)
     engine = Engine(cfg, runtime=rt)
+    modes = args.predictors.split(",")
     print(f"\n## Accuracy ({args.size} px cameras, preset {args.preset}, 0.05 ppp, d 2.5 px, "
-          f"sheet 1 mm)\n")
-    print("| half-angle | field | in-plane RMS mm | 2C RMS mm | ratio | w RMS mm | "
-          "in-plane/tan | ratio | u RMS mm | u/tan | ratio |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          f"sheet 1 mm, {args.seeds} seeds pooled, load {os.getloadavg()[0]:.1f})\n")
+    print("| half-angle | field | predictor | in-plane RMS mm | 2C RMS mm | ratio | w RMS mm | "
+          "in-plane/tan | ratio | u RMS mm | u/tan | ratio | s/pair |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for theta in (20.0, 30.0, 45.0):
         rig = make_rig(theta, image_shape=(args.size, args.size))
         setup = stereo.StereoSetup.from_models(rig.cameras, [rig.image_shape] * 2)
-        proc = StereoProcessor(setup, cfg, runtime=rt)
+        procs = {m: StereoProcessor(setup, cfg, runtime=rt, predictor=m) for m in modes}
+        tan = math.tan(math.radians(theta))
         for k, (name, field) in enumerate(fields.items()):
-            rec = make_recording(rig, field, LaserSheet(1.0), seed=10 + k)[0]
-            ip, ew, eu = stereo_errors(setup, proc.process(rec.frames), rec)
-            ref = planar_reference(setup, field, engine, args.size, 10 + k)
-            tan = math.tan(math.radians(theta))
-            print(f"| {theta:.0f} | {name} | {ip:.5f} | {ref:.5f} | {ip / ref:.2f} | {ew:.5f} | "
-                  f"{ip / tan:.5f} | {ew * tan / ip:.2f} | {eu:.5f} | {eu / tan:.5f} | "
-                  f"{ew * tan / eu:.2f} |")
+            seeds = [10 + k + 100 * i for i in range(args.seeds)]
+            recs = [make_recording(rig, field, LaserSheet(1.0), seed=sd)[0] for sd in seeds]
+            ref = float(np.sqrt(np.nanmean(np.concatenate(
+                [planar_squared_errors(setup, field, engine, sd) for sd in seeds]))))
+            for m, proc in procs.items():
+                proc.process(recs[0].frames)        # warm: kernels built, plans made
+                squares, t0 = [], time.perf_counter()
+                for rec in recs:
+                    squares.append(_squared_errors(setup, proc.process(rec.frames), rec))
+                dt = (time.perf_counter() - t0) / len(recs)
+                ip, ew, eu = _rms(squares)
+                print(f"| {theta:.0f} | {name} | {m} | {ip:.5f} | {ref:.5f} | {ip / ref:.2f} | "
+                      f"{ew:.5f} | {ip / tan:.5f} | {ew * tan / ip:.2f} | {eu:.5f} | "
+                      f"{eu / tan:.5f} | {ew * tan / eu:.2f} | {dt:.2f} |", flush=True)
+
+
+def warping(args, rt):
+    """Dewarping against the warping variants on the same recordings (30 degrees, pooled
+    seeds): the dewarping's interpolation (bilinear, B-spline 3, the default: the engine's
+    last pass's, B-spline 7 with ``accurate``), the stereo
+    predictors (``match``, ``warp``: the images resampled once through the mapping and the
+    predicted displacement), and a control without the particles' out-of-plane change of
+    brightness (no loss of pairs)."""
+    cfg = preset(args.preset)
+    theta = 30.0
+    tan = math.tan(math.radians(theta))
+    rig = make_rig(theta, image_shape=(args.size, args.size))
+    setup = stereo.StereoSetup.from_models(rig.cameras, [rig.image_shape] * 2)
+    variants = [("dewarp, bilinear", dict(dewarp_interpolation="bilinear"), True),
+                ("dewarp, B-spline 3", dict(dewarp_interpolation="bspline3"), True),
+                ("dewarp, the engine's last (default)", {}, True),
+                ("predictor match", dict(predictor="match"), True),
+                ("predictor warp", dict(predictor="warp"), True),
+                ("control: no brightness change", {}, False)]
+    fields = {"uniform (0.2, 0.1, 0.1) mm": Uniform3C(0.2, 0.1, 0.1),
+              "vortex 0.3 mm, w jet 0.2 mm": Vortex3C((0.0, 0.0), 8.0, 0.3, 0.2)}
+    print(f"\n## Dewarping and warping ({theta:.0f} deg, {args.size} px, preset {args.preset}, "
+          f"{args.seeds} seeds pooled, load {os.getloadavg()[0]:.1f})\n")
+    print("| field | variant | in-plane RMS mm | w RMS mm | w / (in-plane/tan) | s/pair |")
+    print("|---|---|---|---|---|---|")
+    for k, (name, field) in enumerate(fields.items()):
+        seeds = [10 + k + 100 * i for i in range(args.seeds)]
+        recs = {change: [make_recording(rig, field, LaserSheet(1.0), seed=sd,
+                                        intensity_change=change)[0] for sd in seeds]
+                for change in (True, False)}
+        for label, options, change in variants:
+            proc = StereoProcessor(setup, cfg, runtime=rt, **options)
+            proc.process(recs[change][0].frames)    # warm
+            squares, t0 = [], time.perf_counter()
+            for rec in recs[change]:
+                squares.append(_squared_errors(setup, proc.process(rec.frames), rec))
+            dt = (time.perf_counter() - t0) / len(seeds)
+            ip, ew, _ = _rms(squares)
+            print(f"| {name} | {label} | {ip:.5f} | {ew:.5f} | {ew * tan / ip:.2f} | {dt:.2f} |",
+                  flush=True)
 
 
 def disparity(args, rt):
@@ -152,6 +215,11 @@ def speed(args, rt):
         t["two 2C runs"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         assemble(setup, res)
+        t["reconstruction, Jacobians computed"] = time.perf_counter() - t0
+        cache: dict = {}
+        assemble(setup, res, jacobians=cache)
+        t0 = time.perf_counter()
+        assemble(setup, res, jacobians=cache)
         t["reconstruction"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         engine.process(*rec.frames[0])
@@ -165,6 +233,8 @@ def speed(args, rt):
     print("|---|---|")
     for k in ("dewarp (device)", "two 2C runs", "reconstruction"):
         print(f"| {k} | {best[k]:.3f} |")
+    print(f"| (reconstruction without the Jacobian cache) | "
+          f"{best['reconstruction, Jacobians computed']:.3f} |")
     print(f"| **stereo pair total** | {total:.3f} |")
     print(f"| 2C, one camera's raw pair | {best['2C raw']:.3f} |")
 
@@ -173,14 +243,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=512)
     ap.add_argument("--speed-size", type=int, default=1024)
-    ap.add_argument("--preset", default="standard")
+    ap.add_argument("--preset", default="accurate")
     ap.add_argument("--frames", type=int, default=5)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--only", choices=("accuracy", "disparity", "speed"))
+    ap.add_argument("--seeds", type=int, default=3, help="recordings per accuracy row (pooled)")
+    ap.add_argument("--predictors", default="none",
+                    help="stereo predictors to compare (pairs_cl.stereo.PREDICTORS)")
+    ap.add_argument("--only", choices=("accuracy", "warping", "disparity", "speed"))
     args = ap.parse_args()
     rt = Runtime()
     print(f"device: {rt.description}; load {os.getloadavg()[0]:.1f}")
-    for name, fn in (("accuracy", accuracy), ("disparity", disparity), ("speed", speed)):
+    for name, fn in (("accuracy", accuracy), ("warping", warping), ("disparity", disparity),
+                     ("speed", speed)):
         if args.only in (None, name):
             fn(args, rt)
 

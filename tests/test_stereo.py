@@ -4,7 +4,7 @@ disparity correction, and the whole chain on rendered stereo recordings."""
 import numpy as np
 import pytest
 
-from pairs_cl import stereo
+from pairs_cl import calvi, stereo
 from pairs_cl.errors import InputError
 from pairs_cl.stereo.dewarp import camera_map, dewarp
 from pairs_cl.stereo.synthetic import LaserSheet, Uniform3C, Vortex3C, make_recording, make_rig
@@ -166,7 +166,6 @@ def test_whole_chain_from_rendered_target_images_and_the_cli(rig, tmp_path):
     import tifffile
     import xarray as xr
 
-    from pairs_cl import calvi
     from pairs_cl.calvi._render import render_dot_target
     from pairs_cl.cli import main
 
@@ -245,7 +244,6 @@ def test_whole_chain_on_real_looking_plates_with_scheimpflug_cameras():
     and dots cut by the border, one plane with two border dots missing; CalVi's own
     detection and a Soloff fit, then stereo with the disparity correction on a sheet 0.4
     mm off the target plane: every step without hand-editing."""
-    from pairs_cl import calvi
     from pairs_cl.calvi._render import render_plate
 
     rig = make_rig(30.0, scheimpflug=True, magnification=6.0)
@@ -289,3 +287,218 @@ def test_whole_chain_on_real_looking_plates_with_scheimpflug_cameras():
         # the exact cameras give 0.008 / 0.011 / 0.018 mm (0.19 mm grid px)
         # measured: 0.0084 / 0.0102 / 0.0176 mm, as with the exact camera models
         assert rms < (0.0125 if k != "w" else 0.025), (k, rms)
+
+
+# -- hard conditions, and nothing depending on the generator's idealisations ---------------
+
+@pytest.fixture(scope="module")
+def small_rig():
+    return make_rig(30.0, image_shape=(256, 256))
+
+
+@pytest.fixture(scope="module")
+def small_setup(small_rig):
+    return stereo.StereoSetup.from_models(small_rig.cameras, [small_rig.image_shape] * 2)
+
+
+def _rms3(setup, rec, config="standard"):
+    """RMS errors (mm) of u, v, w over the interior vectors against the exact field."""
+    ds = stereo.process_pair(setup, rec.frames, config)
+    inner = ds.isel(x=slice(3, -3), y=slice(3, -3))
+    xx, yy = np.meshgrid(inner.x.values, inner.y.values)
+    pts = setup.frame.to_world(np.column_stack((xx.ravel(), yy.ravel(), np.zeros(xx.size))))
+    truth = np.column_stack(rec.field(pts[:, 0], pts[:, 1], pts[:, 2])) @ setup.frame.rotation
+    return [float(np.sqrt(np.nanmean((inner[k].values.ravel() - truth[:, i]) ** 2)))
+            for i, k in enumerate("uvw")]
+
+
+# (recording options, w mm, in-plane RMS bound mm); measured u / v / w RMS mm on 256 px
+# cameras with `standard` (the grid px is 0.107 mm: 0.0035 mm is 0.033 px)
+HARD = {
+    "clean": (dict(), 0.1, 0.0035),                                 # 0.0024 0.0025 0.0055
+    "low seeding 0.008 ppp": (dict(density=0.008), 0.1, 0.004),     # 0.0026 0.0024 0.0045
+    "small particles d 1.2 px": (dict(diameter=1.2), 0.1, 0.005),   # 0.0039 0.0025 0.0058
+    "strong noise 8 %": (dict(noise=0.08), 0.1, 0.011),             # 0.0066 0.0077 0.0153
+    "pair loss w 30 % of the sheet": (dict(), 0.3, 0.012),          # 0.0081 0.0082 0.0146
+}
+
+
+@pytest.mark.parametrize("condition", list(HARD))
+def test_three_components_under_hard_conditions(small_rig, small_setup, condition):
+    """Low seeding, small particles, strong noise, loss of pairs by out-of-plane motion:
+    in-plane errors against exact truth within the bound of each condition, and w within
+    1.35x the geometric limit (in-plane RMS) / tan(theta) (measured 0.99-1.29 on 256 px
+    cameras: ~1300 vectors, few independent)."""
+    options, w, bound = HARD[condition]
+    rec = make_recording(small_rig, Uniform3C(0.15, -0.1, w), LaserSheet(1.0), seed=1,
+                         **options)[0]
+    eu, ev, ew = _rms3(small_setup, rec)
+    inplane = np.sqrt((eu**2 + ev**2) / 2)
+    assert inplane < bound, (condition, eu, ev, ew)
+    assert ew < 1.35 * inplane / np.tan(np.radians(30)), (condition, eu, ev, ew)
+
+
+def _dot_views(rig, rng, *, pitch=1.5, drop=0.3, noise=0.03):
+    """Each camera's view of a dot target at z = -1, 0, 1 mm: the exact projections with
+    ``noise`` px of centre error, a random ``drop`` of the dots not found and a corner of
+    every image (top right) where none is seen; the target's origin is not the images'
+    centre."""
+    h, w = rig.image_shape
+    out = []
+    for cam in rig.cameras:
+        row = []
+        for z in (-1.0, 0.0, 1.0):
+            g = np.arange(-16, 17) * pitch
+            xx, yy = np.meshgrid(g + 3.0, g - 2.0)
+            world = np.column_stack((xx.ravel(), yy.ravel(), np.full(xx.size, z)))
+            uv = cam.project(world)
+            keep = (uv[:, 0] > 3) & (uv[:, 0] < w - 4) & (uv[:, 1] > 3) & (uv[:, 1] < h - 4)
+            keep &= rng.random(len(uv)) > drop
+            keep &= ~((uv[:, 0] > 0.7 * w) & (uv[:, 1] < 0.3 * h))
+            row.append(calvi.View(uv[keep] + rng.normal(0, noise, (keep.sum(), 2)),
+                                  world[keep], f"z{z}"))
+        out.append(row)
+    return out
+
+
+def test_nothing_depends_on_the_generators_idealisations():
+    """Non-square pixels (fy = 1.12 fx), principal points off the centre, the optical axes
+    through (3, -2) mm so the world origin is not at the images' centre, the rig turned 12
+    degrees about Z, non-square images; calibrated from dot targets with 30 % of the dots
+    and a corner of each image missing: the 3C errors equal those of the exact cameras, and
+    of an ideal rig. Control: the ideal rig's camera models on these images are 10x off."""
+    field = Uniform3C(0.15, -0.1, 0.1)
+    odd = make_rig(30.0, image_shape=(240, 288), pixel_aspect=1.12, aim=(3.0, -2.0),
+                   roll=12.0, principal_offset=(9.0, -6.0))
+    k = odd.cameras[0].camera_matrix
+    assert abs(k[1][1] / k[0][0] - 1.12) < 1e-9
+    rec = make_recording(odd, field, LaserSheet(1.0), seed=4)[0]
+    exact = stereo.StereoSetup.from_models(odd.cameras, [odd.image_shape] * 2)
+    e_exact = _rms3(exact, rec)
+    cals = calvi.calibrate_cameras(_dot_views(odd, np.random.default_rng(0)), model="pinhole",
+                                   image_size=odd.image_size)
+    assert max(c.rms for c in cals) < 0.06                 # measured 0.042 (0.03 px noise)
+    fitted = np.asarray(cals[0].model.camera_matrix)
+    assert abs(fitted[1, 1] / fitted[0, 0] - 1.12) < 0.01   # the fit finds fy != fx
+    setup = stereo.StereoSetup.from_models([c.model for c in cals], [odd.image_shape] * 2)
+    e_cal = _rms3(setup, rec)
+    # measured: exact 0.0025 / 0.0029 / 0.0047 mm, calibrated the same to 1e-4
+    for a, b in zip(e_cal, e_exact, strict=True):
+        assert a < 1.1 * b + 2e-4, (e_cal, e_exact)
+    assert max(e_cal[:2]) < 0.004 and e_cal[2] < 0.008, e_cal
+    square = make_rig(30.0, image_shape=(240, 288))
+    wrong = stereo.StereoSetup.from_models(square.cameras, [odd.image_shape] * 2)
+    e_wrong = _rms3(wrong, rec)                         # measured 0.024 / 0.043 / 0.006
+    assert max(e_wrong[:2]) > 5 * max(e_cal[:2]), e_wrong
+
+
+def test_cli_refuses_bad_input_in_one_line_and_writes_nothing(small_rig, tmp_path, capsys):
+    """The issue's bad input on the command line: calibrations of different world frames, a
+    region a camera does not see, sequences of different lengths, frames of different sizes
+    (within a camera, and against the calibration): one line, exit status 2, no file."""
+    import tifffile
+
+    from pairs_cl.cli import main
+
+    cams = small_rig.cameras
+    cal = tmp_path / "cams.json"
+    calvi.save(list(cams), cal)
+    moved = type(cams[1])(cams[1].camera_matrix, cams[1].dist_coeffs, cams[1].rvec,
+                          np.asarray(cams[1].tvec) + [80.0, 0, 0], cams[1].image_size)
+    other_frame = tmp_path / "other.json"
+    calvi.save([cams[0], moved], other_frame)
+    rec = make_recording(small_rig, Uniform3C(0.1, 0.0, 0.05), seed=1, n_pairs=2)
+    names = {1: [], 2: []}
+    for k, r in enumerate(rec):
+        for c in (1, 2):
+            for f, frame in zip("ab", r.frames[c - 1], strict=True):
+                path = tmp_path / f"cam{c}_{k}_{f}.tif"
+                tifffile.imwrite(path, frame)
+                names[c].append(str(path))
+    cropped = tmp_path / "cropped.tif"
+    tifffile.imwrite(cropped, rec[0].frames[1][1][:200])
+    small = tmp_path / "small.tif"
+    tifffile.imwrite(small, rec[0].frames[1][0][:200, :200])
+    out = tmp_path / "out.nc"
+
+    def run(calibration, cam1, cam2, *extra):
+        capsys.readouterr()
+        code = main(["stereo", str(calibration), "--cam1", *cam1, "--cam2", *cam2, "-o",
+                     str(out), "--no-disparity", "--preset", "fast", "-q", *extra])
+        err = capsys.readouterr().err
+        return code, [line for line in err.splitlines() if line.strip()]
+
+    cases = {
+        "different world frames": ((other_frame, names[1][:2], names[2][:2]), "overlap"),
+        "region not seen": ((cal, names[1][:2], names[2][:2], "--region", "-40", "40", "-5",
+                             "5"), "not seen by every camera"),
+        "sequences of different lengths": ((cal, names[1], names[2][:2]), "2 pairs"),
+        "frames of different sizes": ((cal, names[1][:2], [names[2][0], str(cropped)]),
+                                      "one size"),
+        "images not of the calibration's size": ((cal, names[1][:2], [str(small), str(small)]),
+                                                 "calibration was made on"),
+    }
+    for name, (args, words) in cases.items():
+        code, lines = run(*args)
+        assert code == 2, (name, code, lines)
+        assert len(lines) == 1 and words in lines[0] and "Traceback" not in lines[0], (name, lines)
+        assert not out.exists(), name
+    # control: the same call with good input writes the result
+    code, lines = run(cal, names[1][:2], names[2][:2])
+    assert code == 0 and out.exists(), lines
+
+
+def test_predictors_and_the_jacobian_cache(small_rig, small_setup, monkeypatch):
+    """The second-pass predictors (``match``, ``warp``) measure what plain dewarping does
+    (docs/stereo.md: no gain; ``none`` is the default); the mappings' derivatives at the
+    vector positions are computed once per setup and grid, not per pair."""
+    from pairs_cl.stereo import process as sp
+    from pairs_cl.stereo.dewarp import shifted_map
+
+    cmap = small_setup.maps[0]
+    zero = np.zeros(small_setup.grid.shape)
+    same = shifted_map(small_rig.cameras[0], small_setup.grid, cmap, zero, zero)
+    np.testing.assert_allclose(same.u, cmap.u, atol=1e-9)
+    moved = shifted_map(small_rig.cameras[0], small_setup.grid, cmap, zero + 0.1, zero)
+    np.testing.assert_allclose(moved.u - cmap.u, 0.1 * cmap.jacobian[..., 0, 0], atol=2e-3)
+    np.testing.assert_allclose(moved.v - cmap.v, 0.1 * cmap.jacobian[..., 1, 0], atol=2e-3)
+
+    rec = make_recording(small_rig, Uniform3C(0.2, 0.1, 0.1), LaserSheet(1.0), seed=2)[0]
+    calls = []
+    real = sp.projection_jacobian
+    monkeypatch.setattr(sp, "projection_jacobian",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    errors = {}
+    for mode in ("none", "match", "warp"):
+        proc = stereo.StereoProcessor(small_setup, "standard", predictor=mode)
+        first = proc.process(rec.frames)
+        n = len(calls)
+        again = proc.process(rec.frames)
+        assert len(calls) == n, "the Jacobians were computed again for the same grid"
+        np.testing.assert_array_equal(first.w.values, again.w.values)
+        inner = first.isel(x=slice(3, -3), y=slice(3, -3))
+        errors[mode] = [float(np.sqrt(np.nanmean((inner[k].values - t) ** 2)))
+                        for k, t in zip("uvw", (0.2, 0.1, 0.1), strict=True)]
+    for mode in ("match", "warp"):
+        for a, b in zip(errors[mode], errors["none"], strict=True):
+            assert a < 1.2 * b + 2e-4, errors
+    # control: with ``warp`` the second pass sees images from which the predictor took the
+    # displacement out (so the offsets added back are what it measures)
+    proc = stereo.StereoProcessor(small_setup, "standard", predictor="warp")
+    seen = []
+    engine_process = proc.engine.process
+
+    def spy(*a, **k):
+        ds = engine_process(*a, **k)
+        seen.append(ds.copy(deep=True))
+        return ds
+
+    proc.engine.process = spy
+    proc.process(rec.frames)
+    assert len(seen) == 4
+    first_u = [float(np.nanmedian(ds.u)) for ds in seen[:2]]      # ~2.4 and ~1.3 px
+    second_u = [float(np.nanmedian(ds.u)) for ds in seen[2:]]
+    assert min(abs(u) for u in first_u) > 1.0 and max(abs(u) for u in second_u) < 0.05, (
+        first_u, second_u)
+    with pytest.raises(InputError, match="predictor"):
+        stereo.StereoProcessor(small_setup, "standard", predictor="bogus")

@@ -16,7 +16,7 @@ from scipy import ndimage
 from ..errors import InputError
 from .geometry import CameraModel, PlaneGrid, SheetFrame, projection_jacobian
 
-__all__ = ["CameraMap", "camera_map", "dewarp", "Dewarper"]
+__all__ = ["CameraMap", "camera_map", "shifted_map", "dewarp", "Dewarper"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,6 +57,25 @@ def camera_map(model: CameraModel, grid: PlaneGrid, image_shape: tuple[int, int]
     return CameraMap(u, v, jac, outside, (int(h), int(w)))
 
 
+def shifted_map(model: CameraModel, grid: PlaneGrid, cmap: CameraMap, shift_x: np.ndarray,
+                shift_y: np.ndarray, *, frame: SheetFrame | None = None) -> CameraMap:
+    """``cmap`` with each grid node moved by (``shift_x``, ``shift_y``) mm in the sheet plane
+    (arrays of the grid's shape): the image positions of the moved points, exactly
+    projected; the derivatives are ``cmap``'s (those of the unmoved nodes)."""
+    frame = frame or SheetFrame()
+    pts = grid.points()
+    pts[:, 0] += np.asarray(shift_x, float).ravel()
+    pts[:, 1] += np.asarray(shift_y, float).ravel()
+    uv = model.project(frame.to_world(pts))
+    if not np.all(np.isfinite(uv)):
+        raise InputError("the camera model gave non-finite image positions on the grid")
+    h, w = cmap.image_shape
+    u = uv[:, 0].reshape(grid.shape)
+    v = uv[:, 1].reshape(grid.shape)
+    outside = cmap.outside | (u < 1) | (u > w - 2) | (v < 1) | (v > h - 2)
+    return CameraMap(u, v, cmap.jacobian, outside, cmap.image_shape)
+
+
 def _check_image(img: np.ndarray, cmap: CameraMap) -> None:
     if img.shape != cmap.image_shape:
         raise InputError(f"an image of shape {img.shape} was given for a camera whose images "
@@ -70,6 +89,8 @@ class Dewarper:
 
     ``Dewarper(runtime, cmap)(image)`` -> float32 (rows, cols), 0 outside the view. The
     positions are uploaded once; each call uploads one image and reads one grid back.
+    ``Dewarper(...)(image, other)`` samples at the positions of ``other``, a map of the same
+    grid and camera (:func:`shifted_map`), uploaded for that call.
     """
 
     def __init__(self, runtime, cmap: CameraMap, kind: str = "bspline3"):
@@ -94,15 +115,22 @@ class Dewarper:
         self._global = (-(-self._n // LOCAL_X) * LOCAL_X,)
         self._local = (LOCAL_X,)
 
-    def __call__(self, image: np.ndarray) -> np.ndarray:
+    def __call__(self, image: np.ndarray, cmap: CameraMap | None = None) -> np.ndarray:
         img = np.asarray(image)
         _check_image(img, self.cmap)
+        mx, my = self._mx, self._my
+        if cmap is not None and cmap is not self.cmap:
+            if cmap.u.shape != self.cmap.u.shape or cmap.image_shape != self.cmap.image_shape:
+                raise ValueError("Dewarper: the other map is of another grid or camera")
+            mx = self.rt.to_device(cmap.u.astype(np.float32).ravel())
+            my = self.rt.to_device(cmap.v.astype(np.float32).ravel())
+        cmap = cmap or self.cmap
         self.rt.write_as(self._image, img)
         coef = self._prefilter(self._image)
-        self._kernel(self.rt.queue, self._global, self._local, coef, self._mx, self._my,
+        self._kernel(self.rt.queue, self._global, self._local, coef, mx, my,
                      self._out, np.int32(self._n))
-        out = self.rt.read(self._out, self.cmap.u.shape)
-        out[self.cmap.outside] = 0.0
+        out = self.rt.read(self._out, cmap.u.shape)
+        out[cmap.outside] = 0.0
         return out
 
 

@@ -14,15 +14,27 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import xarray as xr
+from scipy import ndimage
 
 from .. import __version__
 from ..config import PIVConfig
 from ..errors import InputError
-from .dewarp import CameraMap, Dewarper, camera_map, dewarp
+from .dewarp import CameraMap, Dewarper, camera_map, dewarp, shifted_map
 from .geometry import CameraModel, PlaneGrid, SheetFrame, common_grid, projection_jacobian
 from .reconstruction import reconstruct
 
-__all__ = ["StereoSetup", "process_pair", "StereoProcessor", "dewarp_function"]
+__all__ = ["StereoSetup", "process_pair", "StereoProcessor", "dewarp_function", "PREDICTORS"]
+
+#: How the second pass's images are dewarped (:class:`StereoProcessor`'s ``predictor``):
+#: ``none`` one pass on the plain dewarped images; ``match`` each camera's frames A and B
+#: dewarped at the grid moved by -/+ half its difference from the cameras' mean apparent
+#: displacement, so every camera's 2C pass measures the same displacement (and makes the
+#: same sub-pixel error, which cancels in w); ``warp`` moved by -/+ half the camera's whole
+#: apparent displacement (the warping approach: the original images are resampled once
+#: through the mapping and the displacement predictor, the 2C pass measures what is left).
+PREDICTORS = ("none", "match", "warp")
+#: Gaussian smoothing (std, in vectors) of the predicted offsets.
+PREDICTOR_SMOOTHING = 2.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,21 +70,23 @@ class StereoSetup:
                      for m, s in zip(self.models, self.image_shapes, strict=True))
         return replace(self, frame=frame, maps=maps)
 
-    def dewarp(self, camera: int, image: np.ndarray) -> np.ndarray:
-        return dewarp(image, self.maps[camera])
+    def dewarp(self, camera: int, image: np.ndarray, cmap: CameraMap | None = None) -> np.ndarray:
+        return dewarp(image, cmap or self.maps[camera])
 
     def outside(self) -> np.ndarray:
         """Grid nodes some camera does not see."""
         return np.logical_or.reduce([m.outside for m in self.maps])
 
 
-def dewarp_function(setup: StereoSetup, runtime=None):
-    """``f(camera, image) -> dewarped image``: on the OpenCL device of ``runtime``
-    (:class:`~pairs_cl.stereo.dewarp.Dewarper`), or with scipy when ``runtime`` is None."""
+def dewarp_function(setup: StereoSetup, runtime=None, kind: str = "bspline3"):
+    """``f(camera, image[, cmap]) -> dewarped image`` (at the positions of ``cmap``, by
+    default the camera's map): on the OpenCL device of ``runtime``
+    (:class:`~pairs_cl.stereo.dewarp.Dewarper`, interpolation ``kind``), or with scipy's
+    cubic B-spline when ``runtime`` is None."""
     if runtime is None:
         return setup.dewarp
-    devices = [Dewarper(runtime, m) for m in setup.maps]
-    return lambda camera, image: devices[camera](image)
+    devices = [Dewarper(runtime, m, kind) for m in setup.maps]
+    return lambda camera, image, cmap=None: devices[camera](image, cmap)
 
 
 def _check_frames(setup: StereoSetup, frames) -> None:
@@ -91,12 +105,23 @@ class StereoProcessor:
     """Processes stereo pairs of one setup with one warm 2C engine."""
 
     def __init__(self, setup: StereoSetup, config: PIVConfig | str | None = None, *,
-                 backend: str = "opencl", runtime=None, engine=None):
+                 backend: str = "opencl", runtime=None, engine=None,
+                 predictor: str = "none", predictor_config: PIVConfig | str | None = None,
+                 dewarp_interpolation: str | None = None):
         """``engine``: a 2C engine to use (its runtime dewarps too); else one is made of
-        ``config`` on ``backend`` (sharing ``runtime`` when given)."""
+        ``config`` on ``backend`` (sharing ``runtime`` when given). ``predictor``: one of
+        :data:`PREDICTORS` (default ``none``, from the measurements in docs/stereo.md);
+        ``predictor_config``: the 2C method of the first pass that predicts the cameras'
+        displacements (default the same engine);
+        ``dewarp_interpolation``: the image interpolation of the dewarping (an engine kind,
+        :data:`pairs_cl.config.INTERPOLATIONS`); default that of the engine's last pass
+        (``accurate``: B-spline 7, 3-4 % less error than B-spline 3; docs/stereo.md)."""
         from ..engine import Engine
         from ..presets import preset
 
+        if predictor not in PREDICTORS:
+            raise InputError(f"stereo predictor must be one of {', '.join(PREDICTORS)}; "
+                             f"got {predictor!r}")
         if engine is None:
             if isinstance(config, str):
                 config = preset(config)
@@ -109,43 +134,142 @@ class StereoProcessor:
         self.setup = setup
         self.engine = engine
         self.runtime = engine.runtime
-        self._dewarp = dewarp_function(setup, self.runtime)
+        self.predictor = predictor
+        self.first_engine = engine
+        if predictor != "none" and predictor_config is not None:
+            if isinstance(predictor_config, str):
+                predictor_config = preset(predictor_config)
+            self.first_engine = Engine(predictor_config, backend=engine.backend_name,
+                                       runtime=self.runtime)
+        if dewarp_interpolation is None:
+            d = engine.config.deformation
+            dewarp_interpolation = d.final_image_interpolation or d.image_interpolation
+        self.dewarp_interpolation = dewarp_interpolation
+        self._dewarp = dewarp_function(setup, self.runtime, dewarp_interpolation)
+        self._jacobians: dict = {}
 
     def process(self, frames: Sequence[tuple[np.ndarray, np.ndarray]], *,
                 progress=None, cancel=None) -> xr.Dataset:
         """``frames[camera] = (frame_a, frame_b)`` -> the 3C Dataset. ``progress(done,
-        total)`` counts the 2C passes of all cameras; ``cancel`` as in
-        :meth:`pairs_cl.Engine.process`."""
+        total)`` counts the 2C passes of all cameras (both stages with a predictor);
+        ``cancel`` as in :meth:`pairs_cl.Engine.process`."""
         setup = self.setup
         _check_frames(setup, frames)
         outside = setup.outside()
         mask = outside if outside.any() else None
         n = len(frames)
+        stages = 1 if self.predictor == "none" else 2
+
+        def stepper(stage, c):
+            if progress is None:
+                return None
+
+            def step(done, total):
+                progress((stage * n + c) * total + done, stages * n * total)
+            return step
+
         results = []
         for c, (fa, fb) in enumerate(frames):
             da, db = self._dewarp(c, fa), self._dewarp(c, fb)
-            step = None
-            if progress is not None:
-                def step(done, total, _c=c):
-                    progress(_c * total + done, n * total)
-            results.append(self.engine.process(da, db, mask=mask, progress=step, cancel=cancel))
-        return assemble(setup, results)
+            results.append(self.first_engine.process(da, db, mask=mask, progress=stepper(0, c),
+                                                     cancel=cancel))
+        if self.predictor != "none":
+            results = self._second_pass(frames, results, stepper, cancel)
+        return assemble(setup, results, jacobians=self._jacobians)
+
+    def _second_pass(self, frames, first, stepper, cancel):
+        """Each camera's frames dewarped again at the grid moved by -/+ half its offset
+        (grid px; ``match``: its difference from the cameras' mean apparent displacement,
+        ``warp``: its whole apparent displacement), the 2C engine on them, the offset
+        added back."""
+        setup = self.setup
+        grid = setup.grid
+        s = grid.spacing
+        rows, cols = grid.shape
+        disp = [(_filled(ds.u.values), _filled(ds.v.values)) for ds in first]
+        if self.predictor == "match":
+            mean = [np.mean([d[k] for d in disp], axis=0) for k in range(2)]
+            offsets = [(d[0] - mean[0], d[1] - mean[1]) for d in disp]
+        else:
+            offsets = disp
+        vx, vy = first[0].x.values, first[0].y.values
+        # a smooth predictor: the 2C pass measures a window's mean of what is left, and the
+        # offset added back is the node's, so the offset must vary little over a window
+        offsets = [tuple(ndimage.gaussian_filter(o, PREDICTOR_SMOOTHING, mode="nearest")
+                         for o in off) for off in offsets]
+        yy, xx = np.mgrid[0:rows, 0:cols].astype(float)
+        dense = [[_sample_field(vx, vy, o, xx, yy) for o in off] for off in offsets]
+        maps = []
+        for c, (ox, oy) in enumerate(dense):
+            model, cmap = setup.models[c], setup.maps[c]
+            maps.append((shifted_map(model, grid, cmap, -0.5 * s * ox, -0.5 * s * oy,
+                                     frame=setup.frame),
+                         shifted_map(model, grid, cmap, 0.5 * s * ox, 0.5 * s * oy,
+                                     frame=setup.frame)))
+        outside = np.logical_or.reduce([m.outside for pair in maps for m in pair])
+        mask = outside if outside.any() else None
+        results = []
+        for c, (fa, fb) in enumerate(frames):
+            da = self._dewarp(c, fa, maps[c][0])
+            db = self._dewarp(c, fb, maps[c][1])
+            ds = self.engine.process(da, db, mask=mask, progress=stepper(1, c), cancel=cancel)
+            py, px = np.meshgrid(ds.y.values, ds.x.values, indexing="ij")
+            for comp, o in zip(("u", "v"), offsets[c], strict=True):
+                ds[comp] = ds[comp] + _sample_field(vx, vy, o, px, py).astype(ds[comp].dtype)
+            results.append(ds)
+        return results
 
 
-def assemble(setup: StereoSetup, results: Sequence[xr.Dataset]) -> xr.Dataset:
-    """The 3C Dataset from the cameras' 2C results on the common grid."""
+def _filled(values: np.ndarray) -> np.ndarray:
+    """``values`` with each NaN replaced by its nearest finite neighbour's value."""
+    values = np.asarray(values, float)
+    bad = ~np.isfinite(values)
+    if not bad.any():
+        return values
+    if bad.all():
+        return np.zeros_like(values)
+    idx = ndimage.distance_transform_edt(bad, return_distances=False, return_indices=True)
+    return values[tuple(idx)]
+
+
+def _sample_field(vx: np.ndarray, vy: np.ndarray, values: np.ndarray, x, y) -> np.ndarray:
+    """The cubic-spline interpolant of ``values`` (on the regular vector grid ``vy`` x
+    ``vx``, grid px) at grid-pixel positions (``x``, ``y``); constant beyond the edges."""
+    def coord(v, t):
+        return np.zeros_like(t) if len(v) < 2 else (t - v[0]) / (v[1] - v[0])
+
+    cx = np.clip(coord(vx, np.asarray(x, float)), 0, max(len(vx) - 1, 0))
+    cy = np.clip(coord(vy, np.asarray(y, float)), 0, max(len(vy) - 1, 0))
+    order = 3 if min(values.shape) >= 4 else 1
+    return ndimage.map_coordinates(values, [cy, cx], order=order, mode="nearest")
+
+
+def assemble(setup: StereoSetup, results: Sequence[xr.Dataset], *,
+             jacobians: dict | None = None) -> xr.Dataset:
+    """The 3C Dataset from the cameras' 2C results on the common grid. ``jacobians``: a
+    cache (a dict kept by the caller for one setup) of the mappings' derivatives at the
+    vector positions, so that a sequence computes them once."""
     grid = setup.grid
     first = results[0]
     gx = first.x.values          # grid px
     gy = first.y.values
-    py, px = np.meshgrid(gy, gx, indexing="ij")
-    pts = grid.points(px, py)
-    apparent, jacs = [], []
-    flags = np.zeros(py.shape, np.uint8)
-    for model, ds in zip(setup.models, results, strict=True):
+    key = (gx.tobytes(), gy.tobytes())
+    jacs = None if jacobians is None else jacobians.get(key)
+    if jacs is None:
+        py, px = np.meshgrid(gy, gx, indexing="ij")
+        pts = grid.points(px, py)
+        jacs = [projection_jacobian(m, pts, frame=setup.frame).reshape(*py.shape, 2, 3)
+                for m in setup.models]
+        if jacobians is not None:
+            jacobians.clear()            # one grid at a time: a sequence keeps its grid
+            jacobians[key] = jacs
+    apparent = []
+    flags = np.zeros((len(gy), len(gx)), np.uint8)
+    for ds in results:
+        if not (np.array_equal(ds.x.values, gx) and np.array_equal(ds.y.values, gy)):
+            raise ValueError("assemble: the cameras' 2C results are on different grids")
         apparent.append((grid.spacing * ds.u.values.astype(float),
                          grid.spacing * ds.v.values.astype(float)))
-        jacs.append(projection_jacobian(model, pts, frame=setup.frame).reshape(*py.shape, 2, 3))
         flags |= ds.flags.values.astype(np.uint8)
     u, v, w, res = reconstruct(apparent, jacs)
     dims = ("y", "x")
@@ -183,6 +307,7 @@ def assemble(setup: StereoSetup, results: Sequence[xr.Dataset]) -> xr.Dataset:
 
 
 def process_pair(setup: StereoSetup, frames, config: PIVConfig | str | None = None, *,
-                 backend: str = "opencl", runtime=None) -> xr.Dataset:
+                 backend: str = "opencl", runtime=None, predictor: str = "none") -> xr.Dataset:
     """One stereo pair: ``frames[camera] = (frame_a, frame_b)``."""
-    return StereoProcessor(setup, config, backend=backend, runtime=runtime).process(frames)
+    return StereoProcessor(setup, config, backend=backend, runtime=runtime,
+                           predictor=predictor).process(frames)

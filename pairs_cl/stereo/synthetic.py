@@ -72,25 +72,42 @@ class StereoRig:
 
 
 def _camera(theta_deg: float, side: int, distance: float, focal: float,
-            shape: tuple[int, int], k1: float) -> PinholeModel:
+            shape: tuple[int, int], k1: float, *, pixel_aspect: float = 1.0,
+            aim: tuple[float, float] = (0.0, 0.0), roll: float = 0.0,
+            principal_offset: tuple[float, float] = (0.0, 0.0)) -> PinholeModel:
     th = math.radians(theta_deg)
-    centre = np.array([-side * distance * math.sin(th), 0.0, -distance * math.cos(th)])
-    z_c = -centre / np.linalg.norm(centre)
-    y_c = np.array([0.0, 1.0, 0.0])
+    c, s = math.cos(math.radians(roll)), math.sin(math.radians(roll))
+    rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    target = np.array([aim[0], aim[1], 0.0])
+    centre = target + rz @ np.array([-side * distance * math.sin(th), 0.0,
+                                     -distance * math.cos(th)])
+    z_c = (target - centre) / np.linalg.norm(target - centre)
+    y_c = rz @ np.array([0.0, 1.0, 0.0])
+    y_c = y_c - np.dot(y_c, z_c) * z_c
+    y_c /= np.linalg.norm(y_c)
     x_c = np.cross(y_c, z_c)
     rot = np.vstack([x_c, y_c, z_c])
     h, w = shape
-    k = [[focal, 0.0, (w - 1) / 2], [0.0, focal, (h - 1) / 2], [0.0, 0.0, 1.0]]
+    k = [[focal, 0.0, (w - 1) / 2 + principal_offset[0]],
+         [0.0, focal * pixel_aspect, (h - 1) / 2 + principal_offset[1]], [0.0, 0.0, 1.0]]
     return PinholeModel(k, [k1, 0, 0, 0, 0], Rotation.from_matrix(rot).as_rotvec(),
                         -rot @ centre, (w, h))
 
 
 def make_rig(half_angle: float = 30.0, *, image_shape: tuple[int, int] = (512, 512),
              magnification: float = 10.0, distance: float = 500.0, k1: float = -0.02,
-             asymmetry: float = 0.0, scheimpflug: bool = False) -> StereoRig:
+             asymmetry: float = 0.0, scheimpflug: bool = False, pixel_aspect: float = 1.0,
+             aim: tuple[float, float] = (0.0, 0.0), roll: float = 0.0,
+             principal_offset: tuple[float, float] = (0.0, 0.0)) -> StereoRig:
     """Two cameras at ``-half_angle`` and ``+half_angle`` (+ ``asymmetry`` for the second)
     about the Y axis, ``distance`` mm from the origin, ``magnification`` px/mm at the
     origin along the optical axis, radial distortion ``k1``.
+
+    Away from the idealisations (pinhole rig only): ``pixel_aspect`` = fy / fx (non-square
+    pixels); ``aim`` = the world point (X, Y) mm of Z = 0 the optical axes go through (the
+    world origin then is not at the images' centre); ``roll`` (degrees) turns the rig about
+    the world Z axis (the cameras' plane of symmetry is not the world X-Z plane);
+    ``principal_offset`` (px) moves the principal points off the images' centre.
 
     ``scheimpflug=True``: cameras whose sensor is tilted by the Scheimpflug condition (the
     target renderer's :func:`pairs_cl.calvi._render.scheimpflug_camera`, on the +Z side,
@@ -110,8 +127,10 @@ def make_rig(half_angle: float = 30.0, *, image_shape: tuple[int, int] = (512, 5
         return StereoRig(cams, (int(image_shape[0]), int(image_shape[1])))
     focal = magnification * distance
     shape = (int(image_shape[0]), int(image_shape[1]))
-    cams = (_camera(half_angle, -1, distance, focal, shape, k1),
-            _camera(half_angle + asymmetry, 1, distance, focal, shape, k1))
+    extra = dict(pixel_aspect=pixel_aspect, aim=aim, roll=roll,
+                 principal_offset=principal_offset)
+    cams = (_camera(half_angle, -1, distance, focal, shape, k1, **extra),
+            _camera(half_angle + asymmetry, 1, distance, focal, shape, k1, **extra))
     return StereoRig(cams, shape)
 
 
@@ -194,11 +213,13 @@ def make_recording(rig: StereoRig, field: Field3C | None = None,
                    sheet: LaserSheet | None = None, *, density: float = 0.05,
                    diameter: float = 2.5, peak_intensity: float = 0.6, noise: float = 0.005,
                    background: float = 0.02, bit_depth: int = 16, n_pairs: int = 1,
-                   seed: int = 0) -> list[StereoRecording]:
+                   seed: int = 0, intensity_change: bool = True) -> list[StereoRecording]:
     """Render ``n_pairs`` stereo pairs (new particles each) of ``field`` seen by ``rig``.
 
     ``density`` is the number of particles inside the sheet's e^-2 thickness per pixel of
-    a camera image (the 2C generator's particles per pixel)."""
+    a camera image (the 2C generator's particles per pixel). ``intensity_change=False`` is
+    a control that no real recording has: each particle keeps its mid-time brightness in
+    both frames (no loss of pairs through the out-of-plane motion)."""
     field = field or Uniform3C()
     sheet = sheet or LaserSheet()
     if not density > 0:
@@ -226,7 +247,9 @@ def make_recording(rig: StereoRig, field: Field3C | None = None,
             pair = []
             for sign in (-0.5, 0.5):
                 x, y, z = px + sign * du, py + sign * dv, pz + sign * dw
-                amp = peak_intensity * np.exp(-8.0 * (z - sheet.z(x, y)) ** 2 / sheet.thickness**2)
+                lx, ly, lz = (x, y, z) if intensity_change else (px, py, pz)
+                amp = peak_intensity * np.exp(-8.0 * (lz - sheet.z(lx, ly)) ** 2
+                                              / sheet.thickness**2)
                 lit = amp > 1e-4 * peak_intensity
                 uv = cam.project(np.column_stack((x[lit], y[lit], z[lit])))
                 img = render_particles((h, w), uv[:, 0], uv[:, 1], amp[lit], diameter)
