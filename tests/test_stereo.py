@@ -502,3 +502,49 @@ def test_predictors_and_the_jacobian_cache(small_rig, small_setup, monkeypatch):
         first_u, second_u)
     with pytest.raises(InputError, match="predictor"):
         stereo.StereoProcessor(small_setup, "standard", predictor="bogus")
+
+
+def test_smooth_surface_fit_follows_a_bowed_sheet(small_rig, small_setup):
+    """A sheet 0.2 mm off the target plane and bowed by 0.0015 (X^2 + Y^2) mm (0.5 mm at the
+    grid's corners): the plane cannot follow it (window scatter ~0.4 px, the sheet found
+    0.47 mm off at worst); the quadratic surface beside the plane does (scatter ~0.1 px,
+    within 0.07 mm), and the 3C result on it is no worse."""
+    from pairs_cl.stereo.geometry import surface_z
+
+    field = Vortex3C((0.0, 0.0), 5.0, 0.3, 0.2)
+    sheet = LaserSheet(1.0, offset=0.2, bow=0.0015)
+    recs = make_recording(small_rig, field, sheet, seed=3, n_pairs=4)
+    frames = [[r.frames[c][0] for r in recs] for c in range(2)]
+    pts = small_setup.grid.points()
+
+    def sheet_error(corr):
+        p = pts.copy()
+        if corr.surface is not None:
+            p[:, 2] = surface_z(corr.surface, p[:, 0], p[:, 1])
+        world = corr.setup.frame.to_world(p)
+        return float(np.max(np.abs(world[:, 2] - sheet.z(world[:, 0], world[:, 1]))))
+
+    def errors(setup):
+        ds = stereo.process_pair(setup, recs[0].frames, "standard")
+        inner = ds.isel(x=slice(3, -3), y=slice(3, -3))
+        xx, yy = np.meshgrid(inner.x.values, inner.y.values)
+        p = np.column_stack((xx.ravel(), yy.ravel(), np.zeros(xx.size)))
+        if setup.surface is not None:
+            p[:, 2] = surface_z(setup.surface, p[:, 0], p[:, 1])
+        world = setup.frame.to_world(p)
+        truth = np.column_stack(field(*world.T)) @ setup.frame.rotation
+        assert setup.surface is None or "coefficients" in ds.attrs["sheet_surface"]
+        return [float(np.sqrt(np.nanmean((inner[k].values.ravel() - truth[:, i]) ** 2)))
+                for i, k in enumerate("uvw")]
+
+    plane = stereo.correct_disparity(small_setup, frames)
+    smooth = stereo.correct_disparity(small_setup, frames, surface=True)
+    assert plane.surface is None and len(smooth.surface) == 6
+    # measured: plane scatter 0.43 px, 0.48 mm off; surface 0.11 px, 0.07 mm, 0.42 mm bow
+    assert plane.scatter > 0.3 and sheet_error(plane) > 0.35, plane.describe()
+    assert smooth.residual < 0.1 and smooth.scatter < 0.2, smooth.describe()
+    assert sheet_error(smooth) < 0.12 and 0.3 < smooth.surface_deviation() < 0.55
+    assert "smooth surface" in smooth.describe()
+    e_plane, e_smooth = errors(plane.setup), errors(smooth.setup)
+    for a, b in zip(e_smooth, e_plane, strict=True):
+        assert a < 1.1 * b + 2e-4, (e_smooth, e_plane)

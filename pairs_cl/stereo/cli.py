@@ -31,6 +31,9 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help="result file (.nc)")
     p.add_argument("--no-disparity", action="store_true",
                    help="skip the disparity correction (the sheet is on the target plane)")
+    p.add_argument("--surface", action="store_true",
+                   help="disparity correction: fit a smooth (quadratic) sheet surface beside "
+                   "the plane and dewarp onto it (a curved sheet)")
     p.add_argument("--tolerance", type=float, default=0.1, metavar="PX",
                    help="disparity correction: stop below this residual disparity (default 0.1)")
     p.add_argument("--spacing", type=float, metavar="MM",
@@ -117,7 +120,8 @@ def _cmd_stereo(args) -> int:
     disparity = None
     if not args.no_disparity:
         disparity = correct_disparity(setup, [[p[0] for p in cam] for cam in frames],
-                                      tolerance=args.tolerance, progress=say, runtime=runtime)
+                                      tolerance=args.tolerance, progress=say, runtime=runtime,
+                                      surface=args.surface)
         setup = disparity.setup
         say(disparity.describe())
     proc = StereoProcessor(setup, config, backend=args.backend, runtime=runtime)

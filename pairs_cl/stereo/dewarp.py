@@ -14,7 +14,14 @@ import numpy as np
 from scipy import ndimage
 
 from ..errors import InputError
-from .geometry import CameraModel, PlaneGrid, SheetFrame, projection_jacobian
+from .geometry import (
+    CameraModel,
+    PlaneGrid,
+    SheetFrame,
+    projection_jacobian,
+    sheet_points,
+    surface_z,
+)
 
 __all__ = ["CameraMap", "camera_map", "shifted_map", "dewarp", "Dewarper"]
 
@@ -42,10 +49,11 @@ class CameraMap:
 
 
 def camera_map(model: CameraModel, grid: PlaneGrid, image_shape: tuple[int, int], *,
-               frame: SheetFrame | None = None) -> CameraMap:
-    """The positions and derivatives of ``grid`` in one camera (``image_shape`` = (h, w))."""
+               frame: SheetFrame | None = None, surface=None) -> CameraMap:
+    """The positions and derivatives of ``grid`` in one camera (``image_shape`` = (h, w)),
+    on the sheet plane or on a smooth ``surface`` of it (:func:`.geometry.surface_z`)."""
     frame = frame or SheetFrame()
-    pts = grid.points()
+    pts = sheet_points(grid, surface)
     uv = model.project(frame.to_world(pts))
     if not np.all(np.isfinite(uv)):
         raise InputError("the camera model gave non-finite image positions on the grid")
@@ -58,14 +66,17 @@ def camera_map(model: CameraModel, grid: PlaneGrid, image_shape: tuple[int, int]
 
 
 def shifted_map(model: CameraModel, grid: PlaneGrid, cmap: CameraMap, shift_x: np.ndarray,
-                shift_y: np.ndarray, *, frame: SheetFrame | None = None) -> CameraMap:
+                shift_y: np.ndarray, *, frame: SheetFrame | None = None,
+                surface=None) -> CameraMap:
     """``cmap`` with each grid node moved by (``shift_x``, ``shift_y``) mm in the sheet plane
-    (arrays of the grid's shape): the image positions of the moved points, exactly
-    projected; the derivatives are ``cmap``'s (those of the unmoved nodes)."""
+    (arrays of the grid's shape; on ``surface`` when given): the image positions of the
+    moved points, exactly projected; the derivatives are ``cmap``'s (the unmoved nodes')."""
     frame = frame or SheetFrame()
     pts = grid.points()
     pts[:, 0] += np.asarray(shift_x, float).ravel()
     pts[:, 1] += np.asarray(shift_y, float).ravel()
+    if surface is not None:
+        pts[:, 2] = surface_z(surface, pts[:, 0], pts[:, 1])
     uv = model.project(frame.to_world(pts))
     if not np.all(np.isfinite(uv)):
         raise InputError("the camera model gave non-finite image positions on the grid")

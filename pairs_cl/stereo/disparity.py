@@ -29,7 +29,15 @@ import numpy as np
 
 from ..errors import InputError
 from ..validation import normalized_median_residual
-from .geometry import SheetFrame, projection_jacobian
+from .geometry import (
+    SheetFrame,
+    inplane_jacobian,
+    projection_jacobian,
+    sheet_points,
+    surface_basis,
+    surface_gradient,
+    surface_z,
+)
 from .process import StereoSetup, dewarp_function
 
 __all__ = ["DisparityResult", "measure_disparity", "correct_disparity", "DisparityCorrection"]
@@ -67,34 +75,55 @@ class DisparityResult:
         d2 = self.dx[self.valid] ** 2 + self.dy[self.valid] ** 2
         return float(np.sqrt(np.mean(d2))) if d2.size else float("nan")
 
+    def _fit(self, quadratic: bool) -> np.ndarray:
+        """Least-squares coefficients of the plane (3) or the quadratic surface (6, of
+        :func:`.geometry.surface_basis`) through the valid sheet points (sheet
+        coordinates), with a 3-sigma rejection."""
+        basis = surface_basis(self.sheet_xy[:, 0], self.sheet_xy[:, 1])
+        if not quadratic:
+            basis = basis[:, :3]
+        need = basis.shape[1] + (3 if quadratic else 0)
+        keep = self.valid.copy()
+        if keep.sum() < need:
+            raise InputError(f"fewer than {need} windows gave a disparity: the cameras' images "
+                             f"do not correlate (check the calibrations, the seeding and that "
+                             f"the frames are of the same instant)")
+        coef = np.zeros(basis.shape[1])
+        for _ in range(5):
+            coef, *_ = np.linalg.lstsq(basis[keep], self.z[keep], rcond=None)
+            res = self.z - basis @ coef
+            s = np.std(res[keep])
+            new = self.valid & (np.abs(res) <= max(3 * s, 1e-9))
+            if new.sum() < need or np.array_equal(new, keep):
+                break
+            keep = new
+        return coef
+
     def fit_plane(self) -> tuple[float, float, float]:
         """``(a, b, c)`` of ``z = a + b x + c y`` through the valid sheet points (sheet
         coordinates), with a 3-sigma rejection."""
-        keep = self.valid.copy()
-        if keep.sum() < 3:
-            raise InputError("fewer than 3 windows gave a disparity: the cameras' images do "
-                             "not correlate (check the calibrations, the seeding and that "
-                             "the frames are of the same instant)")
-        coef = np.zeros(3)
-        for _ in range(5):
-            a = np.column_stack((np.ones(keep.sum()), self.sheet_xy[keep]))
-            coef, *_ = np.linalg.lstsq(a, self.z[keep], rcond=None)
-            res = self.z - np.column_stack((np.ones(len(self.z)), self.sheet_xy)) @ coef
-            s = np.std(res[keep])
-            new = self.valid & (np.abs(res) <= max(3 * s, 1e-9))
-            if new.sum() < 3 or np.array_equal(new, keep):
-                break
-            keep = new
-        return float(coef[0]), float(coef[1]), float(coef[2])
+        a, b, c = self._fit(False)
+        return float(a), float(b), float(c)
+
+    def fit_surface(self) -> tuple[float, ...]:
+        """The six coefficients of the quadratic surface ``z(x, y)``
+        (:func:`.geometry.surface_basis`) through the valid sheet points, 3-sigma
+        rejection."""
+        return tuple(float(c) for c in self._fit(True))
+
+    def systematic_of(self, quadratic: bool = False) -> float:
+        """RMS over the valid windows of the disparity that the fitted plane (or quadratic
+        surface) explains (grid px): what a correction would remove, free of the windows'
+        random error."""
+        coef = self._fit(quadratic)
+        basis = surface_basis(self.sheet_xy[:, 0], self.sheet_xy[:, 1])[:, :len(coef)]
+        d = self.gain * (basis @ coef)
+        return float(np.sqrt(np.mean(d[self.valid] ** 2)))
 
     @property
     def systematic(self) -> float:
-        """RMS over the valid windows of the disparity that the fitted plane explains
-        (grid px): what a correction would remove, free of the windows' random error."""
-        a, b, c = self.fit_plane()
-        z = a + b * self.sheet_xy[:, 0] + c * self.sheet_xy[:, 1]
-        d = self.gain * z
-        return float(np.sqrt(np.mean(d[self.valid] ** 2)))
+        """:meth:`systematic_of` the plane."""
+        return self.systematic_of(False)
 
 
 def _windows(shape, window: int, step: int):
@@ -207,11 +236,14 @@ def measure_disparity(setup: StereoSetup, frames: Sequence[Sequence[np.ndarray]]
     wy, wx = np.meshgrid(cy, cx, indexing="ij")
     wx, wy = wx.ravel(), wy.ravel()
     # the shift per mm of depth of each camera's dewarped image, at the window centres
-    pts = grid.points(wx, wy)
+    pts = sheet_points(grid, setup.surface, wx, wy)
     t = []
+    grad = (None if setup.surface is None else
+            surface_gradient(setup.surface, pts[:, 0], pts[:, 1]))
     for c in (c1, c2):
         jac = projection_jacobian(setup.models[c], pts, frame=setup.frame)
-        t.append(np.linalg.solve(jac[:, :, :2], jac[:, :, 2:3])[:, :, 0] / grid.spacing)
+        t.append(np.linalg.solve(inplane_jacobian(jac, grad), jac[:, :, 2:3])[:, :, 0]
+                 / grid.spacing)
     dt = t[1] - t[0]                          # grid px per mm of depth, (n, 2)
     k = np.linalg.norm(dt, axis=1)
     e = dt / k[:, None]
@@ -227,6 +259,7 @@ def measure_disparity(setup: StereoSetup, frames: Sequence[Sequence[np.ndarray]]
     valid = _median_test(dx, dy, (len(ys), len(xs))) & np.isfinite(dx)
     d = np.column_stack((dx, dy))
     z = np.einsum("ij,ij->i", np.nan_to_num(d), dt) / k**2          # least squares on the line
+    # depths are measured from the current sheet surface
     sheet_xy = pts[:, :2] + grid.spacing * (-0.5 * np.nan_to_num(d) - t[0] * z[:, None])
     thick = widths[valid & np.isfinite(widths)]
     return DisparityResult(wx, wy, dx, dy, valid, z, sheet_xy,
@@ -245,10 +278,22 @@ class DisparityCorrection:
     thickness: float                      # mm
     iterations: int
     history: list[dict] = field(default_factory=list)
+    #: the smooth surface fitted beside the plane (``surface=True``): six coefficients of
+    #: :func:`.geometry.surface_basis` in the corrected frame, else None
+    surface: tuple[float, ...] | None = None
+
+    def surface_deviation(self) -> float:
+        """The largest distance (mm) of the fitted surface from the plane over the grid."""
+        if self.surface is None:
+            return 0.0
+        pts = self.setup.grid.points()
+        return float(np.max(np.abs(surface_z(self.surface, pts[:, 0], pts[:, 1]))))
 
     def describe(self) -> str:
         a, b, c = self.plane
-        return (f"sheet plane Z = {a:.4f} + {b:.5f} X + {c:.5f} Y mm; disparity "
+        smooth = ("" if self.surface is None else
+                  f"; smooth surface up to {self.surface_deviation():.3f} mm off the plane")
+        return (f"sheet plane Z = {a:.4f} + {b:.5f} X + {c:.5f} Y mm{smooth}; disparity "
                 f"{self.initial:.3f} -> {self.residual:.3f} px in {self.iterations} "
                 f"iteration(s) (window scatter {self.scatter:.3f} px); thickness "
                 f"{self.thickness:.3f} mm")
@@ -257,34 +302,57 @@ class DisparityCorrection:
 def correct_disparity(setup: StereoSetup, frames: Sequence[Sequence[np.ndarray]], *,
                       tolerance: float = 0.1, max_iterations: int = 6, window: int = 64,
                       step: int = 32, progress: Callable[[str], None] | None = None,
-                      runtime=None) -> DisparityCorrection:
+                      runtime=None, surface: bool = False) -> DisparityCorrection:
     """Move the measurement plane onto the laser sheet until the systematic disparity
     (:attr:`DisparityResult.systematic`, grid px) is below ``tolerance``.
     ``frames[camera]`` are images of the same instants; ``runtime`` as in
-    :func:`measure_disparity`."""
+    :func:`measure_disparity`. ``surface=True``: then fit a smooth (quadratic) surface of
+    the sheet beside the plane, the dewarping moved onto it, until the disparity the
+    surface explains is below ``tolerance``."""
     history = []
-    result = measure_disparity(setup, frames, window=window, step=step, runtime=runtime)
-    initial = residual = result.systematic
-    it = 0
-    while it < max_iterations and not residual < tolerance:
-        a, b, c = result.fit_plane()
-        frame = setup.frame.compose(SheetFrame.from_plane(a, b, c))
-        setup = setup.moved_to(frame)
-        it += 1
-        result = measure_disparity(setup, frames, window=window, step=step, runtime=runtime)
-        residual = result.systematic
-        entry = {"iteration": it, "plane": frame.plane(), "residual_px": residual,
+
+    def measure(s):
+        return measure_disparity(s, frames, window=window, step=step, runtime=runtime)
+
+    def log_step(it, what, residual, result):
+        entry = {"iteration": it, "plane": setup.frame.plane(), "residual_px": residual,
                  "scatter_px": result.rms, "valid": int(result.valid.sum()),
-                 "thickness_mm": result.thickness}
+                 "thickness_mm": result.thickness, "fit": what}
         history.append(entry)
-        msg = (f"disparity iteration {it}: plane Z = {entry['plane'][0]:.4f} + "
+        msg = (f"disparity iteration {it} ({what}): plane Z = {entry['plane'][0]:.4f} + "
                f"{entry['plane'][1]:.5f} X + {entry['plane'][2]:.5f} Y, residual "
                f"{residual:.3f} px")
         log.info(msg)
         if progress is not None:
             progress(msg)
+
+    result = measure(setup)
+    initial = result.systematic_of(surface)
+    residual = result.systematic
+    it = 0
+    while it < max_iterations and not residual < tolerance:
+        a, b, c = result.fit_plane()
+        setup = setup.moved_to(setup.frame.compose(SheetFrame.from_plane(a, b, c)))
+        it += 1
+        result = measure(setup)
+        residual = result.systematic
+        log_step(it, "plane", residual, result)
+    coef = None
+    if surface:
+        coef = np.zeros(6)
+        residual = result.systematic_of(True)
+        n = 0
+        while n < max_iterations and not residual < tolerance:
+            coef = coef + np.asarray(result.fit_surface())
+            setup = setup.moved_to(setup.frame, coef)
+            it += 1
+            n += 1
+            result = measure(setup)
+            residual = result.systematic_of(True)
+            log_step(it, "surface", residual, result)
+        coef = tuple(float(c) for c in coef)
     if not residual < tolerance:
         log.warning("disparity correction stopped after %d iterations at %.3f px (tolerance "
                     "%.3f px)", it, residual, tolerance)
     return DisparityCorrection(setup, setup.frame.plane(), residual, initial, result.rms,
-                               result.thickness, it, history)
+                               result.thickness, it, history, coef)

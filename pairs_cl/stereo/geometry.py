@@ -25,7 +25,8 @@ import numpy as np
 from ..errors import InputError
 
 __all__ = ["CameraModel", "SheetFrame", "PlaneGrid", "common_grid", "projection_jacobian",
-           "camera_scale"]
+           "camera_scale", "surface_basis", "surface_z", "surface_gradient", "inplane_jacobian",
+           "sheet_points"]
 
 
 class CameraModel(Protocol):
@@ -131,6 +132,50 @@ class PlaneGrid:
 
     def to_dict(self) -> dict[str, Any]:
         return {"x0": self.x0, "y0": self.y0, "spacing": self.spacing, "shape": list(self.shape)}
+
+
+def surface_basis(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The quadratic basis ``(1, x, y, x^2, x y, y^2)`` of a smooth sheet surface at sheet
+    points (mm), shape (n, 6)."""
+    x = np.asarray(x, float).ravel()
+    y = np.asarray(y, float).ravel()
+    return np.column_stack((np.ones_like(x), x, y, x * x, x * y, y * y))
+
+
+def surface_z(surface, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The height ``z`` (mm, sheet coordinates) of the surface with coefficients
+    ``surface`` (six, of :func:`surface_basis`; None: the plane ``z = 0``) at (x, y)."""
+    if surface is None:
+        return np.zeros(np.size(x))
+    return surface_basis(x, y) @ np.asarray(surface, float)
+
+
+def surface_gradient(surface, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``(dz/dx, dz/dy)`` of the surface (:func:`surface_z`) at (x, y), shape (n, 2)."""
+    x = np.asarray(x, float).ravel()
+    y = np.asarray(y, float).ravel()
+    if surface is None:
+        return np.zeros((x.size, 2))
+    c = np.asarray(surface, float)
+    return np.column_stack((c[1] + 2 * c[3] * x + c[4] * y, c[2] + c[4] * x + 2 * c[5] * y))
+
+
+def inplane_jacobian(jacobian: np.ndarray, gradient: np.ndarray | None) -> np.ndarray:
+    """The derivative (..., 2, 2) of a camera's image position along the sheet surface with
+    respect to (x, y): ``J^xy + J^z grad(z)`` (``J^xy`` on the plane, ``gradient`` None)."""
+    jac = np.asarray(jacobian, float)
+    if gradient is None:
+        return jac[..., :2]
+    return jac[..., :2] + jac[..., 2:3] * np.asarray(gradient, float)[..., None, :]
+
+
+def sheet_points(grid: PlaneGrid, surface=None, px=None, py=None) -> np.ndarray:
+    """The grid's points (n, 3) in sheet coordinates, on ``surface`` (:func:`surface_z`)
+    when given, else on the plane ``z = 0``; ``px``, ``py`` as in :meth:`PlaneGrid.points`."""
+    pts = grid.points(px, py)
+    if surface is not None:
+        pts[:, 2] = surface_z(surface, pts[:, 0], pts[:, 1])
+    return pts
 
 
 def projection_jacobian(model: CameraModel, world: np.ndarray, *, step: float = 1e-3,

@@ -20,7 +20,16 @@ from .. import __version__
 from ..config import PIVConfig
 from ..errors import InputError
 from .dewarp import CameraMap, Dewarper, camera_map, dewarp, shifted_map
-from .geometry import CameraModel, PlaneGrid, SheetFrame, common_grid, projection_jacobian
+from .geometry import (
+    CameraModel,
+    PlaneGrid,
+    SheetFrame,
+    common_grid,
+    inplane_jacobian,
+    projection_jacobian,
+    sheet_points,
+    surface_gradient,
+)
 from .reconstruction import reconstruct
 
 __all__ = ["StereoSetup", "process_pair", "StereoProcessor", "dewarp_function", "PREDICTORS"]
@@ -46,6 +55,9 @@ class StereoSetup:
     frame: SheetFrame
     grid: PlaneGrid
     maps: tuple[CameraMap, ...]
+    #: a smooth surface of the sheet in the frame (six coefficients of
+    #: :func:`.geometry.surface_basis`), None for the frame's plane z = 0
+    surface: tuple[float, ...] | None = None
 
     @classmethod
     def from_models(cls, models: Sequence[CameraModel], image_shapes: Sequence[tuple[int, int]],
@@ -64,11 +76,13 @@ class StereoSetup:
                      for m, s in zip(models, shapes, strict=True))
         return cls(tuple(models), shapes, frame, grid, maps)
 
-    def moved_to(self, frame: SheetFrame) -> StereoSetup:
-        """The same cameras and grid extent on another measurement plane."""
-        maps = tuple(camera_map(m, self.grid, s, frame=frame)
+    def moved_to(self, frame: SheetFrame, surface=None) -> StereoSetup:
+        """The same cameras and grid extent on another measurement plane (and on a smooth
+        ``surface`` of it, :func:`.geometry.surface_z`, when given)."""
+        surface = None if surface is None else tuple(float(c) for c in surface)
+        maps = tuple(camera_map(m, self.grid, s, frame=frame, surface=surface)
                      for m, s in zip(self.models, self.image_shapes, strict=True))
-        return replace(self, frame=frame, maps=maps)
+        return replace(self, frame=frame, maps=maps, surface=surface)
 
     def dewarp(self, camera: int, image: np.ndarray, cmap: CameraMap | None = None) -> np.ndarray:
         return dewarp(image, cmap or self.maps[camera])
@@ -203,9 +217,9 @@ class StereoProcessor:
         for c, (ox, oy) in enumerate(dense):
             model, cmap = setup.models[c], setup.maps[c]
             maps.append((shifted_map(model, grid, cmap, -0.5 * s * ox, -0.5 * s * oy,
-                                     frame=setup.frame),
+                                     frame=setup.frame, surface=setup.surface),
                          shifted_map(model, grid, cmap, 0.5 * s * ox, 0.5 * s * oy,
-                                     frame=setup.frame)))
+                                     frame=setup.frame, surface=setup.surface)))
         outside = np.logical_or.reduce([m.outside for pair in maps for m in pair])
         mask = outside if outside.any() else None
         results = []
@@ -257,9 +271,12 @@ def assemble(setup: StereoSetup, results: Sequence[xr.Dataset], *,
     jacs = None if jacobians is None else jacobians.get(key)
     if jacs is None:
         py, px = np.meshgrid(gy, gx, indexing="ij")
-        pts = grid.points(px, py)
-        jacs = [projection_jacobian(m, pts, frame=setup.frame).reshape(*py.shape, 2, 3)
-                for m in setup.models]
+        pts = sheet_points(grid, setup.surface, px, py)
+        jac = [projection_jacobian(m, pts, frame=setup.frame).reshape(*py.shape, 2, 3)
+               for m in setup.models]
+        grad = (None if setup.surface is None else
+                surface_gradient(setup.surface, pts[:, 0], pts[:, 1]).reshape(*py.shape, 2))
+        jacs = (jac, [inplane_jacobian(j, grad) for j in jac])
         if jacobians is not None:
             jacobians.clear()            # one grid at a time: a sequence keeps its grid
             jacobians[key] = jacs
@@ -271,7 +288,7 @@ def assemble(setup: StereoSetup, results: Sequence[xr.Dataset], *,
         apparent.append((grid.spacing * ds.u.values.astype(float),
                          grid.spacing * ds.v.values.astype(float)))
         flags |= ds.flags.values.astype(np.uint8)
-    u, v, w, res = reconstruct(apparent, jacs)
+    u, v, w, res = reconstruct(apparent, jacs[0], jacs[1])
     dims = ("y", "x")
 
     def var(a, units, long_name):
@@ -301,6 +318,9 @@ def assemble(setup: StereoSetup, results: Sequence[xr.Dataset], *,
             "grid": json.dumps(grid.to_dict()),
             "sheet_frame": json.dumps(setup.frame.to_dict()),
             "sheet_plane": f"Z = {a:.6g} + {b:.6g} X + {cc:.6g} Y (mm, world)",
+            "sheet_surface": ("none" if setup.surface is None else
+                              json.dumps({"basis": "1 x y x^2 xy y^2 (sheet frame, mm)",
+                                          "coefficients": list(setup.surface)})),
             "cameras": len(setup.models),
         },
     )

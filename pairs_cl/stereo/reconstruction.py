@@ -19,13 +19,16 @@ __all__ = ["reconstruct"]
 
 
 def reconstruct(apparent: Sequence[tuple[np.ndarray, np.ndarray]],
-                jacobians: Sequence[np.ndarray]) -> tuple[np.ndarray, ...]:
+                jacobians: Sequence[np.ndarray],
+                inplane: Sequence[np.ndarray] | None = None) -> tuple[np.ndarray, ...]:
     """``(u, v, w, residual)`` from the cameras' apparent displacements.
 
     Parameters
     ----------
     apparent : per camera ``(a_x, a_y)``, arrays of one shape ``S`` (mm on the sheet plane)
     jacobians : per camera ``d(u, v)/d(x, y, z)``, shape ``S + (2, 3)`` (px/mm)
+    inplane : per camera the derivative ``S + (2, 2)`` along the surface the images were
+        dewarped on (:func:`.geometry.inplane_jacobian`); default ``J^xy`` (the plane)
 
     Returns
     -------
@@ -35,10 +38,12 @@ def reconstruct(apparent: Sequence[tuple[np.ndarray, np.ndarray]],
     if len(apparent) < 2 or len(apparent) != len(jacobians):
         raise ValueError("reconstruct needs the displacements and mappings of >= 2 cameras")
     rows, rhs = [], []
-    for (ax, ay), jac in zip(apparent, jacobians, strict=True):
+    if inplane is None:
+        inplane = [np.asarray(j, float)[..., :2] for j in jacobians]
+    for (ax, ay), jac, jin in zip(apparent, jacobians, inplane, strict=True):
         jac = np.asarray(jac, float)
         a = np.stack([np.asarray(ax, float), np.asarray(ay, float)], axis=-1)
-        image_motion = np.einsum("...ij,...j->...i", jac[..., :2], a)  # J^xy a (px)
+        image_motion = np.einsum("...ij,...j->...i", np.asarray(jin, float), a)  # J^xy a (px)
         rows.append(jac)
         rhs.append(image_motion)
     m = np.concatenate(rows, axis=-2)            # S + (2n, 3)

@@ -38,23 +38,26 @@ Field3C = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.nd
 @dataclass(frozen=True)
 class LaserSheet:
     """A Gaussian light sheet: e^-2 full ``thickness`` (mm) about the plane
-    ``Z = offset + tan(tilt_x) X + tan(tilt_y) Y`` (angles in degrees)."""
+    ``Z = offset + tan(tilt_x) X + tan(tilt_y) Y`` (angles in degrees), bent by
+    ``bow * (X^2 + Y^2)`` (mm; a curved sheet: a diverging or misaligned sheet optic)."""
 
     thickness: float = 1.0
     offset: float = 0.0
     tilt_x: float = 0.0
     tilt_y: float = 0.0
+    bow: float = 0.0
 
     def __post_init__(self):
         if not self.thickness > 0:
             raise InputError(f"LaserSheet.thickness must be > 0 mm; got {self.thickness}")
 
     def z(self, x, y):
-        return (self.offset + math.tan(math.radians(self.tilt_x)) * np.asarray(x)
-                + math.tan(math.radians(self.tilt_y)) * np.asarray(y))
+        x, y = np.asarray(x), np.asarray(y)
+        return (self.offset + math.tan(math.radians(self.tilt_x)) * x
+                + math.tan(math.radians(self.tilt_y)) * y + self.bow * (x * x + y * y))
 
     def plane(self) -> tuple[float, float, float]:
-        """``(a, b, c)`` of ``Z = a + b X + c Y``."""
+        """``(a, b, c)`` of ``Z = a + b X + c Y`` (without the bow)."""
         return (self.offset, math.tan(math.radians(self.tilt_x)),
                 math.tan(math.radians(self.tilt_y)))
 
