@@ -407,6 +407,11 @@ def test_cli_refuses_bad_input_in_one_line_and_writes_nothing(small_rig, tmp_pat
                           np.asarray(cams[1].tvec) + [80.0, 0, 0], cams[1].image_size)
     other_frame = tmp_path / "other.json"
     calvi.save([cams[0], moved], other_frame)
+    # views that still overlap, camera 2's world frame 4 mm off: only the disparity shows it
+    near = type(cams[1])(cams[1].camera_matrix, cams[1].dist_coeffs, cams[1].rvec,
+                         np.asarray(cams[1].tvec) + [4.0, 0, 0], cams[1].image_size)
+    near_frame = tmp_path / "near.json"
+    calvi.save([cams[0], near], near_frame)
     rec = make_recording(small_rig, Uniform3C(0.1, 0.0, 0.05), seed=1, n_pairs=2)
     names = {1: [], 2: []}
     for k, r in enumerate(rec):
@@ -423,13 +428,17 @@ def test_cli_refuses_bad_input_in_one_line_and_writes_nothing(small_rig, tmp_pat
 
     def run(calibration, cam1, cam2, *extra):
         capsys.readouterr()
+        disparity = [] if "--disparity" in extra else ["--no-disparity"]
+        extra = [e for e in extra if e != "--disparity"]
         code = main(["stereo", str(calibration), "--cam1", *cam1, "--cam2", *cam2, "-o",
-                     str(out), "--no-disparity", "--preset", "fast", "-q", *extra])
+                     str(out), *disparity, "--preset", "fast", "-q", *extra])
         err = capsys.readouterr().err
         return code, [line for line in err.splitlines() if line.strip()]
 
     cases = {
         "different world frames": ((other_frame, names[1][:2], names[2][:2]), "overlap"),
+        "different world frames, overlapping": ((near_frame, names[1], names[2],
+                                                 "--disparity"), "one world frame"),
         "region not seen": ((cal, names[1][:2], names[2][:2], "--region", "-40", "40", "-5",
                              "5"), "not seen by every camera"),
         "sequences of different lengths": ((cal, names[1], names[2][:2]), "2 pairs"),
@@ -443,8 +452,11 @@ def test_cli_refuses_bad_input_in_one_line_and_writes_nothing(small_rig, tmp_pat
         assert code == 2, (name, code, lines)
         assert len(lines) == 1 and words in lines[0] and "Traceback" not in lines[0], (name, lines)
         assert not out.exists(), name
-    # control: the same call with good input writes the result
+    # control: the same calls with good input write the result
     code, lines = run(cal, names[1][:2], names[2][:2])
+    assert code == 0 and out.exists(), lines
+    out.unlink()
+    code, lines = run(cal, names[1], names[2], "--disparity")
     assert code == 0 and out.exists(), lines
 
 

@@ -306,7 +306,10 @@ def correct_disparity(setup: StereoSetup, frames: Sequence[Sequence[np.ndarray]]
     """Move the measurement plane onto the laser sheet until the systematic disparity
     (:attr:`DisparityResult.systematic`, grid px) is below ``tolerance``.
     ``frames[camera]`` are images of the same instants; ``runtime`` as in
-    :func:`measure_disparity`. ``surface=True``: then fit a smooth (quadratic) surface of
+    :func:`measure_disparity`. A correction that ends above ``max(1, 10 tolerance)`` px
+    (the views disagree: calibrations of different world frames, frames of different
+    instants) raises :class:`~pairs_cl.errors.InputError`; between the two, a warning.
+    ``surface=True``: then fit a smooth (quadratic) surface of
     the sheet beside the plane, the dewarping moved onto it, until the disparity the
     surface explains is below ``tolerance``."""
     history = []
@@ -352,6 +355,12 @@ def correct_disparity(setup: StereoSetup, frames: Sequence[Sequence[np.ndarray]]
             log_step(it, "surface", residual, result)
         coef = tuple(float(c) for c in coef)
     if not residual < tolerance:
+        if not residual < max(1.0, 10 * tolerance):
+            raise InputError(
+                f"the disparity correction did not converge ({initial:.2f} -> {residual:.2f} px "
+                f"after {it} iterations, tolerance {tolerance:g} px): check that the cameras' "
+                f"calibrations share one world frame and that the frames are of the same "
+                f"instants")
         log.warning("disparity correction stopped after %d iterations at %.3f px (tolerance "
                     "%.3f px)", it, residual, tolerance)
     return DisparityCorrection(setup, setup.frame.plane(), residual, initial, result.rms,
