@@ -96,11 +96,30 @@ def test_dewarp_samples_each_camera_at_the_grid_points(rig, setup):
         dewarp(images[0][:100], setup.maps[0])
 
 
+def _write_frames(recordings, folder):
+    """The recordings' frames as TIFF files: ``{camera: [A, B, A, B, ...] paths}``."""
+    import tifffile
+
+    names = {1: [], 2: []}
+    for k, r in enumerate(recordings):
+        for c in (1, 2):
+            for f, frame in zip("ab", r.frames[c - 1], strict=True):
+                path = folder / f"cam{c}_{k}_{f}.tif"
+                tifffile.imwrite(path, frame)
+                names[c].append(str(path))
+    return names
+
+
 def _errors(setup, rec, config="standard"):
+    """RMS errors (mm) of u, v, w over the interior vectors against the exact field (on
+    the setup's sheet surface when it has one), and the result."""
+    from pairs_cl.stereo.geometry import surface_z
+
     ds = stereo.process_pair(setup, rec.frames, config)
     inner = ds.isel(x=slice(3, -3), y=slice(3, -3))
     xx, yy = np.meshgrid(inner.x.values, inner.y.values)
-    pts = setup.frame.to_world(np.column_stack((xx.ravel(), yy.ravel(), np.zeros(xx.size))))
+    z = surface_z(setup.surface, xx, yy)
+    pts = setup.frame.to_world(np.column_stack((xx.ravel(), yy.ravel(), z)))
     truth = np.column_stack(rec.field(pts[:, 0], pts[:, 1], pts[:, 2])) @ setup.frame.rotation
     return [float(np.sqrt(np.nanmean((inner[k].values.ravel() - truth[:, i]) ** 2)))
             for i, k in enumerate("uvw")], ds
@@ -163,7 +182,6 @@ def test_whole_chain_from_rendered_target_images_and_the_cli(rig, tmp_path):
     """Detect and calibrate both cameras on rendered dot-target images at three z, save the
     calibration, and run `pairs-cl stereo` on a rendered recording with an offset sheet:
     the result matches the truth as with the exact camera models."""
-    import tifffile
     import xarray as xr
 
     from pairs_cl.calvi._render import render_dot_target
@@ -187,13 +205,7 @@ def test_whole_chain_from_rendered_target_images_and_the_cli(rig, tmp_path):
     calvi.save(list(cals), cal_file)
     sheet = LaserSheet(1.0, offset=0.3)
     rec = make_recording(rig, Uniform3C(0.15, -0.1, 0.12), sheet, seed=8, n_pairs=3)
-    names = {1: [], 2: []}
-    for k, r in enumerate(rec):
-        for c in (1, 2):
-            for f, frame in zip("ab", r.frames[c - 1], strict=True):
-                path = tmp_path / f"cam{c}_{k}_{f}.tif"
-                tifffile.imwrite(path, frame)
-                names[c].append(str(path))
+    names = _write_frames(rec, tmp_path)
     out = tmp_path / "stereo.nc"
     argv = ["stereo", str(cal_file), "--cam1", *names[1], "--cam2", *names[2], "-o", str(out),
             "--preset", "standard", "--dt", "0.001", "-q"]
@@ -302,14 +314,7 @@ def small_setup(small_rig):
 
 
 def _rms3(setup, rec, config="standard"):
-    """RMS errors (mm) of u, v, w over the interior vectors against the exact field."""
-    ds = stereo.process_pair(setup, rec.frames, config)
-    inner = ds.isel(x=slice(3, -3), y=slice(3, -3))
-    xx, yy = np.meshgrid(inner.x.values, inner.y.values)
-    pts = setup.frame.to_world(np.column_stack((xx.ravel(), yy.ravel(), np.zeros(xx.size))))
-    truth = np.column_stack(rec.field(pts[:, 0], pts[:, 1], pts[:, 2])) @ setup.frame.rotation
-    return [float(np.sqrt(np.nanmean((inner[k].values.ravel() - truth[:, i]) ** 2)))
-            for i, k in enumerate("uvw")]
+    return _errors(setup, rec, config)[0]
 
 
 # (recording options, w mm, in-plane RMS bound mm); measured u / v / w RMS mm on 256 px
@@ -413,13 +418,7 @@ def test_cli_refuses_bad_input_in_one_line_and_writes_nothing(small_rig, tmp_pat
     near_frame = tmp_path / "near.json"
     calvi.save([cams[0], near], near_frame)
     rec = make_recording(small_rig, Uniform3C(0.1, 0.0, 0.05), seed=1, n_pairs=2)
-    names = {1: [], 2: []}
-    for k, r in enumerate(rec):
-        for c in (1, 2):
-            for f, frame in zip("ab", r.frames[c - 1], strict=True):
-                path = tmp_path / f"cam{c}_{k}_{f}.tif"
-                tifffile.imwrite(path, frame)
-                names[c].append(str(path))
+    names = _write_frames(rec, tmp_path)
     cropped = tmp_path / "cropped.tif"
     tifffile.imwrite(cropped, rec[0].frames[1][1][:200])
     small = tmp_path / "small.tif"
@@ -537,17 +536,9 @@ def test_smooth_surface_fit_follows_a_bowed_sheet(small_rig, small_setup):
         return float(np.max(np.abs(world[:, 2] - sheet.z(world[:, 0], world[:, 1]))))
 
     def errors(setup):
-        ds = stereo.process_pair(setup, recs[0].frames, "standard")
-        inner = ds.isel(x=slice(3, -3), y=slice(3, -3))
-        xx, yy = np.meshgrid(inner.x.values, inner.y.values)
-        p = np.column_stack((xx.ravel(), yy.ravel(), np.zeros(xx.size)))
-        if setup.surface is not None:
-            p[:, 2] = surface_z(setup.surface, p[:, 0], p[:, 1])
-        world = setup.frame.to_world(p)
-        truth = np.column_stack(field(*world.T)) @ setup.frame.rotation
+        e, ds = _errors(setup, recs[0])
         assert setup.surface is None or "coefficients" in ds.attrs["sheet_surface"]
-        return [float(np.sqrt(np.nanmean((inner[k].values.ravel() - truth[:, i]) ** 2)))
-                for i, k in enumerate("uvw")]
+        return e
 
     plane = stereo.correct_disparity(small_setup, frames)
     smooth = stereo.correct_disparity(small_setup, frames, surface=True)
