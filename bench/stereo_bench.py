@@ -1,6 +1,7 @@
 """Stereoscopic PIV against exact truth and against the 2C engine (a benchmark).
 
-    python bench/stereo_bench.py [--size 512] [--preset standard] [--speed-size 1024]
+    python bench/stereo_bench.py [--size 512] [--preset accurate] [--seeds 3] [--speed-size 1024]
+        [--predictors none,match,warp] [--only accuracy|warping|disparity|speed]
 
 1. Accuracy: for half-angles 20, 30, 45 degrees and three 3C fields (uniform, vortex
    with an out-of-plane jet, shear of w), the RMS error of (u, v) and of w over interior
