@@ -24,7 +24,9 @@ from .connect import Connection, connect
 from .project import Process, Project, Workspace
 from .runqueue import Job, RunQueue
 from .settings import Settings
-from .views import CalViTab, InputTab, LogTab, OutputTab, ProcessTab, Tooltip, VisTab
+from .views import InputTab, LogTab, OutputTab, ProcessTab, Tooltip, VisTab
+from .views_calvi import CalViTab
+from .views_stereo import StereoTab
 
 __all__ = ["App", "Heartbeat", "main"]
 
@@ -152,7 +154,9 @@ class App:
                     "Add a minimum-background pre-processing"),
                    ("+ PIV", lambda: self.add_process("piv"), "Add a 2C PIV process"),
                    ("+ Calibration", lambda: self.add_process("calibration"),
-                    "Add a calibration process"),
+                    "Add a calibration process (CalVi tab)"),
+                   ("+ Stereo", lambda: self.add_process("stereo"),
+                    "Add a stereo PIV process (Stereo tab)"),
                    ("Copy", self.copy_process, "Copy the process"),
                    ("Rename", self.rename_process, "Rename the process (F2)"),
                    ("On/Off", self.toggle_process, "Enable or disable the process"),
@@ -168,7 +172,8 @@ class App:
         self.nb = ttk.Notebook(right)
         self.tabs = {}
         for name, cls in (("Input", InputTab), ("Output", OutputTab), ("Process", ProcessTab),
-                          ("Log", LogTab), ("Vis", VisTab), ("CalVi", CalViTab)):
+                          ("Log", LogTab), ("Vis", VisTab), ("CalVi", CalViTab),
+                          ("Stereo", StereoTab)):
             tab = cls(self.nb, self)
             self.nb.add(tab, text=name, underline=0)
             self.tabs[name] = tab
@@ -219,6 +224,7 @@ class App:
                       command=lambda: self.add_process("background"))
         p.add_command(label="Add 2C PIV", command=lambda: self.add_process("piv"))
         p.add_command(label="Add calibration", command=lambda: self.add_process("calibration"))
+        p.add_command(label="Add stereo PIV", command=lambda: self.add_process("stereo"))
         p.add_command(label="Copy", command=self.copy_process)
         p.add_command(label="Rename...", accelerator="F2", command=self.rename_process)
         p.add_command(label="Enable / disable", command=self.toggle_process)
@@ -319,9 +325,10 @@ class App:
         self._posted.put(fn)
 
     def _connect(self, daemon, start):
-        allow = sorted({str(Path.home())} | {str(Path(p.input.folder).parent)
+        allow = sorted({str(Path.home())} | {str(Path(f).parent)
                                              for pr in self.ws.projects
-                                             for p in pr.processes if p.input.folder})
+                                             for p in pr.processes
+                                             for f in _input_folders(p)})
         try:
             conn = connect(daemon, start=start, allow_dirs=allow)
             rq = RunQueue(conn.client)
@@ -527,6 +534,10 @@ class App:
         if kind == "piv":
             bgs = [p.name for p in self.project.processes if p.kind == "background"]
             proc.background = bgs[-1] if bgs else None
+        if kind == "stereo":  # the project's calibration, when it has one
+            cals = [p.name for p in self.project.processes if p.kind == "calibration"]
+            if cals:
+                proc.options = {**proc.options, "calibration_process": cals[-1]}
         self.process = proc
         self._refresh_trees()
         self._load_tabs()
@@ -596,7 +607,8 @@ class App:
         """Queue ``proc``; refused (None) while a field of its form holds a value the
         configuration refused: the run would not be what the screen shows."""
         form = self.tabs["Process"].form
-        if proc.kind == "piv" and form is not None and form.process is proc and form.blocking():
+        if proc.kind in ("piv", "stereo") and form is not None and form.process is proc and \
+                form.blocking():
             self.error(f"cannot run {proc.name}: " + "; ".join(form.blocking()))
             return None
         job = self.rq.submit(self.project, proc)
@@ -705,6 +717,8 @@ class App:
             return None
         if pair >= len(entries):
             return None
+        if proc.kind == "stereo":  # the result is on the measurement plane (mm): no frame
+            return None
         img = self.read_frame(entries[pair].b if b else entries[pair].a)
         if img is None or proc.kind != "piv":
             return img
@@ -793,6 +807,8 @@ class App:
             self.conn.client.close()
         if self._pool is not None:
             self._pool.shutdown(wait=False, cancel_futures=True)
+        for tab in self.tabs.values():  # worker processes of the tabs (CalVi)
+            getattr(tab, "close", lambda: None)()
         if self.autosave_dir is not None:  # a clean exit: nothing to recover next time
             from .autosave import clear
 
@@ -807,6 +823,16 @@ class App:
         import gc
 
         gc.collect()
+
+
+def _input_folders(proc) -> list[str]:
+    """The folders a process reads: its input, and a stereo process's camera 2 and
+    calibration file."""
+    out = [proc.input.folder] if proc.input.folder else []
+    if proc.kind == "stereo":
+        out += [f for f in (proc.options.get("input2", {}).get("folder"),
+                            proc.options.get("calibration")) if f]
+    return out
 
 
 def main(project=None, *, daemon=None) -> int:

@@ -176,7 +176,7 @@ class ProcessForm:
     process keeps its configuration)."""
 
     def __init__(self, process: Process):
-        if process.kind != "piv":
+        if process.kind not in ("piv", "stereo"):
             raise ConfigError(f"process {process.name!r} is a {process.kind_name} process, "
                               "not a PIV process")
         self.process = process

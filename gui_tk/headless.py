@@ -29,6 +29,12 @@ def _allowed(project: Project) -> list[Path]:
     for p in project.processes:
         if p.input.folder:
             dirs.add(Path(p.input.folder).absolute())
+        if p.kind == "stereo":  # camera 2's frames, the calibration file
+            cam2 = p.options.get("input2", {}).get("folder")
+            if cam2:
+                dirs.add(Path(cam2).absolute())
+            if p.options.get("calibration"):
+                dirs.add(Path(p.options["calibration"]).absolute().parent)
         out = Path(p.output.folder).absolute()
         out.mkdir(parents=True, exist_ok=True)
         dirs.add(out)

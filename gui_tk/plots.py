@@ -210,7 +210,7 @@ class VisPlot(_Embedded):
             self.cax.set_visible(False)
         else:
             values, unit = f.quantity(quantity)
-            cmap = "RdBu_r" if quantity in ("u", "v", "vorticity") else "viridis"
+            cmap = "RdBu_r" if quantity in ("u", "v", "w", "vorticity") else "viridis"
             lim = self._limits(values, quantity)
             self._map = self.ax.imshow(values, cmap=cmap, extent=f.extent(), vmin=lim[0],
                                        vmax=lim[1], alpha=0.85 if image is not None else 1.0,
@@ -237,7 +237,7 @@ class VisPlot(_Embedded):
         finite = values[np.isfinite(values)]
         top = float(np.max(np.abs(finite))) if finite.size else 0.0
         top = _nice_ceil(top)
-        if quantity in ("u", "v", "vorticity"):
+        if quantity in ("u", "v", "w", "vorticity"):
             return -top, top
         return 0.0, top
 

@@ -9,7 +9,12 @@ A project is a list of processes run in order.  Each process has a ``kind``:
     two-component PIV; its ``config`` is ``PIVConfig.to_dict()`` (the same serialisation
     as ``pairs-cl piv --config``), never a second schema;
 ``calibration``
-    a CalVi calibration (its options are stored; it is run from ``pairs-cl calibrate``).
+    a CalVi calibration: its target images, clicks and options (:mod:`.calvi_session`);
+    run from the queue, it writes the camera model file;
+``stereo``
+    stereo PIV: camera 1's frames in ``input``, camera 2's and the calibration in
+    ``options`` (:mod:`.stereo`), the 2C configuration of each camera's run in ``config``;
+    run as the daemon's stereo job.
 
 Paths are stored relative to the project file's folder (``/`` separators), so a project
 folder that is moved or copied still loads and reruns.  The file is written atomically.
@@ -41,9 +46,10 @@ __all__ = ["PROJECT_FORMAT", "PROJECT_VERSION", "PROCESS_KINDS", "Process", "Pro
 
 PROJECT_FORMAT = "pairs-cl-project"
 PROJECT_VERSION = 1
-PROCESS_KINDS = ("background", "piv", "calibration")
+PROCESS_KINDS = ("background", "piv", "calibration", "stereo")
+_PIV_KINDS = ("piv", "stereo")  # kinds with a PIVConfig
 _KIND_NAMES = {"background": "Minimum background", "piv": "2C PIV",
-               "calibration": "Calibration"}
+               "calibration": "Calibration", "stereo": "Stereo PIV"}
 
 
 @dataclass
@@ -109,9 +115,13 @@ class Process:
         if self.level not in ("simple", "advanced", "expert"):
             raise ConfigError(f"process level must be simple, advanced or expert; got "
                               f"{self.level!r}")
-        if self.kind == "piv":
+        if self.kind in _PIV_KINDS:
             # the engine's own validation: refuse here what the daemon would refuse later
             self.config = PIVConfig.from_dict(self.config).to_dict()
+        if self.kind == "stereo":
+            from .stereo import check_options
+
+            self.options = check_options(self.options)
 
     @property
     def kind_name(self) -> str:
@@ -123,11 +133,12 @@ class Process:
     def to_dict(self, base: Path | None = None) -> dict[str, Any]:
         d = {"name": self.name, "kind": self.kind, "enabled": self.enabled,
              "input": self.input.to_dict(base), "output": _output_dict(self.output, base)}
-        if self.kind == "piv":
+        if self.kind in _PIV_KINDS:
             d.update(preset=self.preset, level=self.level, config=copy.deepcopy(self.config),
                      background=self.background)
         if self.options:
-            d["options"] = copy.deepcopy(self.options)
+            d["options"] = _options_paths(self.kind, copy.deepcopy(self.options), base,
+                                          relative=True)
         return d
 
     @classmethod
@@ -148,6 +159,9 @@ class Process:
             if "folder" in out and base is not None:
                 out["folder"] = _absolute(out["folder"], base)
             data["output"] = OutputSpec.from_dict(out)
+            if isinstance(data.get("options"), dict):
+                data["options"] = _options_paths(str(data.get("kind")), data["options"], base,
+                                                 relative=False)
             return cls(**data)
         except ConfigError as exc:
             raise ConfigError(f"process {name!r}: {exc}") from None
@@ -156,6 +170,20 @@ class Process:
 
     def copy(self, name: str) -> Process:
         return Process.from_dict({**self.to_dict(), "name": name})
+
+
+def _options_paths(kind: str, options: dict, base: Path | None, *, relative: bool) -> dict:
+    """The paths inside a calibration's or a stereo process's options, relative to the
+    project folder in the file, absolute in memory."""
+    if base is None:
+        return options
+    if kind == "calibration":
+        from .calvi_session import options_paths
+    elif kind == "stereo":
+        from .stereo import options_paths
+    else:
+        return options
+    return options_paths(options, base, relative=relative)
 
 
 def _absolute(path: str, base: Path) -> str:

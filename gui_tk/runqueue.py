@@ -275,7 +275,7 @@ class RunQueue:
                 job.state, job.pairs_done, job.finished = "done", job.pairs_total, \
                     time.time()
                 job.output_dir = str(out)
-                self._log("INFO", f"{job.process}: background written to {out}")
+                self._log("INFO", f"{job.process}: written to {out}")
             elif kind == "local_progress":
                 job, done = item[1], item[2]
                 if job.started is None:
@@ -377,11 +377,20 @@ class RunQueue:
             self._cmds.put(lambda: self._submit_piv(job, snapshot, background))
         elif process.kind == "background":
             self._cmds.put(lambda: self._run_background(job, snapshot))
-        else:
-            job.state = "failed"
-            job.error = (f"{process.kind_name} processes are run from the CalVi tools "
-                         "(pairs-cl calibrate), not from the queue yet")
-            self._log("WARNING", f"{process.name}: {job.error}")
+        elif process.kind == "calibration":
+            from .calvi_session import run_calibration_job
+
+            self._cmds.put(lambda: run_calibration_job(self, job, snapshot))
+        elif process.kind == "stereo":
+            from .stereo import calibration_path, submit_stereo
+
+            try:  # the calibration process's file, named now (it may be run just before)
+                cal = calibration_path(project, process)
+            except PairsError as exc:
+                job.state, job.error, job.finished = "failed", str(exc), time.time()
+                self._log("ERROR", f"{process.name}: {exc}")
+                return job
+            self._cmds.put(lambda: submit_stereo(self, job, snapshot, cal))
         return job
 
     def _submit_piv(self, job: Job, proc: Process, bg_proc: Process | None) -> None:
@@ -509,6 +518,9 @@ class RunQueue:
         self._stop.set()
         if self._worker is not threading.current_thread():
             self._worker.join(5.0)
+        worker = getattr(self, "calvi_worker", None)  # calibration processes' worker
+        if worker is not None:
+            worker.close()
         if self._sub is not None:
             self._sub.close()
             self._sub = None

@@ -19,7 +19,7 @@ from .plots import ImagePreview, MTFPlot, VisPlot
 from .project import OutputSpec
 from .vis import QUANTITIES, field_of, probe_text
 
-__all__ = ["InputTab", "OutputTab", "ProcessTab", "LogTab", "VisTab", "CalViTab", "Tooltip",
+__all__ = ["InputTab", "OutputTab", "ProcessTab", "LogTab", "VisTab", "Tooltip",
            "ScrollFrame"]
 
 ERR = "#b00020"
@@ -462,15 +462,15 @@ class ProcessTab(_Tab):
         for w in self.scroll.body.winfo_children():
             w.destroy()
         self.widgets = {}
-        if process.kind != "piv":
+        if process.kind not in ("piv", "stereo"):
             self.form = None
             self.preset_box.configure(state="disabled")
             text = ("Minimum background: the per-pixel historical minimum of the frames A "
                     "and of the frames B of the input, written as background_a.tif and "
                     "background_b.tif in the output folder; a PIV process subtracts it when "
                     "its 'background' names this process." if process.kind == "background"
-                    else "Calibration: run with pairs-cl calibrate (docs/calvi.md); the "
-                         "CalVi tab is not written yet.")
+                    else "Calibration: the target images, clicks and model are set in the "
+                         "CalVi tab; Run (F5) detects, fits and writes the camera model file.")
             ttk.Label(self.scroll.body, text=text, wraplength=600).pack(anchor="w")
             self.summary.configure(text=process.kind_name)
             self.mtf.message("no MTF for this process")
@@ -880,6 +880,8 @@ class VisTab(_Tab):
             if self.with_image.get() else None
         title = (f"{job.process}, pair {pair}: {f.u.shape[1]}x{f.u.shape[0]} vectors, "
                  f"{100 * f.invalid_share():.1f} % replaced/rejected")
+        if self.quantity.get() not in f.quantities:  # w of a 2C result
+            self.quantity.set("vectors")
         self.plot.show(f, self.quantity.get(), image=image, flags=self.with_flags.get(),
                        title=title)
         scale = self.plot.scale_text()
@@ -895,6 +897,8 @@ class VisTab(_Tab):
             self.say(f"cannot show the preview result: {exc}")
             return
         title = f"live #{feed.last_seq}: {f.u.shape[1]}x{f.u.shape[0]} vectors"
+        if self.quantity.get() not in f.quantities:
+            self.quantity.set("vectors")
         self.plot.show(f, self.quantity.get(), image=None, flags=self.with_flags.get(),
                        title=title)
         self.info.configure(text=title)
@@ -916,199 +920,3 @@ class VisTab(_Tab):
                 self.say(f"cannot write {path}: {exc}")
                 return
             self.say(f"figure written to {Path(path)}", error=False)
-
-
-# -- CalVi -------------------------------------------------------------------------------
-class CalViTab(_Tab):
-    """Target images, detection overlay, model, fit and residuals (one camera)."""
-
-    def __init__(self, parent, app):
-        super().__init__(parent, app)
-        from pairs_cl.calvi import MODELS
-
-        from .calvi_session import TARGETS, CalViSession
-
-        self.session = CalViSession()
-        self.busy = False
-        bar = ttk.Frame(self)
-        bar.pack(fill="x")
-        ttk.Button(bar, text="Add images...", command=self.browse).pack(side="left")
-        ttk.Label(bar, text=" z (mm)").pack(side="left")
-        self.z = tk.StringVar(value="0")
-        e = ttk.Entry(bar, textvariable=self.z, width=6)
-        e.pack(side="left")
-        Tooltip(e, "World z of the target plane of the images added next (mm)")
-        ttk.Label(bar, text=" pitch (mm)").pack(side="left")
-        self.pitch = tk.StringVar(value="10")
-        e = ttk.Entry(bar, textvariable=self.pitch, width=6)
-        e.pack(side="left")
-        Tooltip(e, "Grid spacing of the target (dot pitch, or chessboard square side), mm")
-        self.target = tk.StringVar(value="dots")
-        ttk.Combobox(bar, textvariable=self.target, values=TARGETS, width=10,
-                     state="readonly").pack(side="left", padx=4)
-        ttk.Label(bar, text="model").pack(side="left")
-        self.model = tk.StringVar(value="pinhole")
-        cb = ttk.Combobox(bar, textvariable=self.model, values=MODELS, width=16,
-                          state="readonly")
-        cb.pack(side="left", padx=4)
-        Tooltip(cb, "pinhole + distortion (OpenCV's k1 k2 p1 p2 k3), polynomial, Soloff, "
-                    "rational, pinhole + cylinder (docs/calvi.md)")
-        self.detect_button = ttk.Button(bar, text="Detect", command=self.detect)
-        self.detect_button.pack(side="left", padx=2)
-        self.fit_button = ttk.Button(bar, text="Calibrate", command=self.fit)
-        self.fit_button.pack(side="left", padx=2)
-        ttk.Button(bar, text="Save model...", command=self.save).pack(side="left", padx=2)
-        self.message.pack(fill="x")
-        pane = ttk.PanedWindow(self, orient="horizontal")
-        pane.pack(fill="both", expand=True)
-        left = ttk.Frame(pane)
-        self.table = ttk.Treeview(left, columns=("z", "status"), show="tree headings",
-                                  height=5, selectmode="browse")
-        self.table.heading("#0", text="image")
-        self.table.heading("z", text="z (mm)")
-        self.table.heading("status", text="detection")
-        self.table.column("#0", width=140)
-        self.table.column("z", width=60)
-        self.table.column("status", width=150)
-        self.table.pack(fill="x")
-        self.table.bind("<<TreeviewSelect>>", lambda _e: self.show_selected())
-        self.report = tk.Text(left, height=10, width=50, font=("TkFixedFont", 9),
-                              state="disabled")
-        self.report.pack(fill="both", expand=True, pady=4)
-        pane.add(left, weight=1)
-        self.preview = ImagePreview(pane, size=(5.0, 3.6))
-        pane.add(self.preview.widget, weight=2)
-
-    def load(self, project, process):
-        pass
-
-    def _apply_options(self) -> bool:
-        try:
-            self.session.set_options(pitch=self.pitch.get(), target=self.target.get(),
-                                     model=self.model.get())
-        except ConfigError as exc:
-            self.say(str(exc))
-            return False
-        return True
-
-    def browse(self):
-        paths = filedialog.askopenfilenames(parent=self, filetypes=[
-            ("images", "*.tif *.tiff *.png *.bmp *.jpg"), ("all files", "*")])
-        for p in paths:
-            self.add(p)
-
-    def add(self, path):
-        try:
-            self.session.add(path, self.z.get())
-        except ConfigError as exc:
-            self.say(str(exc))
-            return
-        self.refresh()
-
-    def refresh(self):
-        t = self.table
-        t.delete(*t.get_children())
-        for k, item in enumerate(self.session.images):
-            t.insert("", "end", iid=str(k), text=item.path.name,
-                     values=(f"{item.z:g}", item.status))
-        if self.session.images and not t.selection():
-            t.selection_set("0")
-        self.show_selected()
-        self.report.configure(state="normal")
-        self.report.delete("1.0", "end")
-        self.report.insert("end", self.session.report())
-        self.report.configure(state="disabled")
-
-    def show_selected(self):
-        sel = self.table.selection()
-        if not sel:
-            return
-        item = self.session.images[int(sel[0])]
-        img = self.app.read_frame(item.path)
-        self.preview.show(img, title=f"{item.path.name}: {item.status}")
-        det = item.detection
-        if img is not None and det is not None and len(det):
-            ax = self.preview.ax
-            xy = det.image_xy
-            ax.plot(xy[:, 0], xy[:, 1], "+", color="#00e5ff", ms=6)
-            origin = np.all(det.grid_ij == 0, axis=1)
-            ax.plot(xy[origin, 0], xy[origin, 1], "o", mfc="none", mec="red", ms=10)
-            step = max(1, len(xy) // 40)
-            for (u, v), (i, j) in zip(xy[::step], det.grid_ij[::step], strict=True):
-                ax.text(u + 3, v - 3, f"{i},{j}", color="yellow", fontsize=6)
-            if self.session.calibration is not None:
-                k = [i for i in self.session.images if i.detection is not None].index(item)
-                res = self.session.calibration.residuals[k]
-                scale = 50.0  # residuals magnified for display
-                ax.quiver(xy[:, 0], xy[:, 1], res[:, 0] * scale, res[:, 1] * scale,
-                          color="orange", angles="xy", scale_units="xy", scale=1, width=0.003)
-                ax.set_title(f"{item.path.name}: residuals x{scale:g} (orange)", fontsize=9)
-            self.preview.draw()
-
-    def _run(self, what, work, done):
-        """``work()`` in a worker thread; ``done(result, error)`` back on the Tk thread."""
-        import threading
-
-        if self.busy:
-            self.say("busy: wait for the running step to end")
-            return
-        self.busy = True
-        self.say(f"{what}...", error=False)
-
-        def go():
-            try:
-                result, err = work(), ""
-            except PairsError as exc:
-                result, err = None, str(exc)
-            except Exception as exc:  # a bug: say it, keep the window
-                result, err = None, f"internal error: {exc!r}"
-            self.app.post(lambda: self._finish(done, result, err))
-
-        threading.Thread(target=go, daemon=True, name="pairs-cl-gui-calvi").start()
-
-    def _finish(self, done, result, err):
-        self.busy = False
-        done(result, err)
-
-    def detect(self):
-        if not self._apply_options():
-            return
-
-        def done(problems, err):
-            if err:
-                self.say(err)
-            elif problems:
-                self.say("; ".join(problems))
-            else:
-                self.say(f"detected {sum(len(i.detection) for i in self.session.images)} points "
-                         f"in {len(self.session.images)} images", error=False)
-            self.refresh()
-
-        self._run("detecting", self.session.detect_all, done)
-
-    def fit(self):
-        if not self._apply_options():
-            return
-
-        def done(cal, err):
-            if err:
-                self.say(err)
-            else:
-                self.say(f"{self.session.model}: reprojection RMS {cal.rms:.4f} px",
-                         error=False)
-                self.app.log("INFO", f"CalVi {self.session.model}: RMS {cal.rms:.4f} px")
-            self.refresh()
-
-        self._run("calibrating", self.session.calibrate, done)
-
-    def save(self, path: str | None = None):
-        if path is None:
-            path = filedialog.asksaveasfilename(parent=self, defaultextension=".json",
-                                                filetypes=[("camera model", "*.json")])
-        if path:
-            try:
-                self.session.save(path)
-            except (PairsError, OSError) as exc:
-                self.say(str(exc))
-                return
-            self.say(f"model written to {path}", error=False)

@@ -4,6 +4,8 @@ flags, the probe's readout.  Plain numpy; nothing here imports tkinter or matplo
 Physical units when the process's output has a scale (px/mm) and a time between frames
 (s): x, y in mm, u, v in m/s, vorticity in 1/s; otherwise x, y in px, u, v in px (the
 displacement from frame A to frame B) and vorticity in 1/Δt (per time between frames).
+A stereo result (it has ``w``) is in mm on the measurement plane already: x, y in mm,
+u, v, w in mm, or m/s with a time between frames.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from pairs_cl.validation import (
 
 __all__ = ["QUANTITIES", "Field", "field_of", "probe_text"]
 
-QUANTITIES = ("vectors", "|V|", "u", "v", "vorticity")
+QUANTITIES = ("vectors", "|V|", "u", "v", "w", "vorticity")
 
 _REJECTED = int(FLAG_NO_PEAK | FLAG_MEDIAN | FLAG_PEAK_RATIO | FLAG_PEAK_HEIGHT)
 
@@ -40,6 +42,12 @@ class Field:
     length_unit: str
     velocity_unit: str
     scale: float  # px per length unit (1 for px)
+    w: np.ndarray | None = None  # the out-of-plane component of a stereo result
+
+    @property
+    def quantities(self) -> tuple[str, ...]:
+        """The :data:`QUANTITIES` this field has (``w`` only for a stereo result)."""
+        return tuple(q for q in QUANTITIES if q != "w" or self.w is not None)
 
     def quantity(self, name: str) -> tuple[np.ndarray, str]:
         """(values, unit) of one of :data:`QUANTITIES` (not 'vectors')."""
@@ -49,6 +57,8 @@ class Field:
             return self.u, self.velocity_unit
         if name == "v":
             return self.v, self.velocity_unit
+        if name == "w" and self.w is not None:
+            return self.w, self.velocity_unit
         if name == "vorticity":
             return self.vorticity(), ("1/s" if self.velocity_unit == "m/s" else "1/Δt")
         raise ValueError(f"quantity must be one of {', '.join(QUANTITIES[1:])}; got {name!r}")
@@ -99,6 +109,12 @@ def field_of(ds, *, px_per_mm: float | None = None, dt_s: float | None = None) -
     v = np.asarray(ds["v"].values, np.float64)
     flags = (np.asarray(ds["flags"].values).astype(np.int64) if "flags" in ds
              else np.zeros(u.shape, np.int64))
+    if "w" in ds:  # stereo: mm on the measurement plane
+        w = np.asarray(ds["w"].values, np.float64)
+        if dt_s:
+            k = 1.0 / dt_s / 1000.0
+            return Field(x, y, u * k, v * k, flags, "mm", "m/s", 1.0, w * k)
+        return Field(x, y, u, v, flags, "mm", "mm", 1.0, w)
     if px_per_mm and dt_s:
         # px / (px/mm) = mm; mm / s / 1000 = m/s
         k = 1.0 / px_per_mm
@@ -122,4 +138,6 @@ def probe_text(f: Field, xq: float | None, yq: float | None) -> str:
              else "no peak" if flag & FLAG_NO_PEAK else "rejected" if flag & _REJECTED
              else "valid")
     return (f"x {f.x[j]:.4g} {lu}, y {f.y[i]:.4g} {lu}: u {f.u[i, j]:.4g} {vu}, "
-            f"v {f.v[i, j]:.4g} {vu}, |V| {np.hypot(f.u[i, j], f.v[i, j]):.4g} {vu} ({state})")
+            f"v {f.v[i, j]:.4g} {vu}, "
+            + (f"w {f.w[i, j]:.4g} {vu}, " if f.w is not None else "")
+            + f"|V| {np.hypot(f.u[i, j], f.v[i, j]):.4g} {vu} ({state})")

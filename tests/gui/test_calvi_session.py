@@ -1,0 +1,142 @@
+"""The CalVi presenter without a display: two Scheimpflug cameras' rendered target plates,
+the clicked origin and axes, points left out by a click, the fit, the residuals, the model
+file, and the calibration process stored in a project (paths relative) and run again."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _calvi_helpers import PITCH, rig, write_targets
+
+from pairs_cl.errors import ConfigError
+from pairs_cl.gui_tk.calvi_session import CalViSession, run_calibration
+
+
+@pytest.fixture(scope="module")
+def targets(tmp_path_factory):
+    r = rig()
+    return r, write_targets(tmp_path_factory.mktemp("calvi") / "targets", r)
+
+
+def _session(items, model="soloff"):
+    s = CalViSession(pitch=PITCH, model=model)
+    for path, cam, z, (o, x, y) in items:
+        k = s.images.index(s.add(path, z, cam))
+        s.set_click(k, "origin", o)
+        s.set_click(k, "x_axis", x)
+        s.set_click(k, "y_axis", y)
+    return s
+
+
+def test_two_cameras_clicked_axes_fit_and_reproject_the_truth(targets, tmp_path):
+    the_rig, items = targets
+    s = _session(items)
+    assert s.detect_all() == []
+    assert all(len(i.detection) == 81 for i in s.images)  # 9 x 9 dots, all complete
+    # the clicked origin is the dot (0, 0) at z: world (0, 0, z) at the clicked pixel
+    for item, (_, cam, z, (o, _x, _y)) in zip(s.images, items, strict=True):
+        k = s.nearest(s.images.index(item), o)
+        assert item.detection.world_xyz[k] == pytest.approx([0.0, 0.0, z])
+    s.calibrate()
+    assert [c for c in s.fit_cameras] == [0, 1]
+    assert max(c.rms for c in s.calibrations) < 0.06  # measured 0.026, 0.027 px
+    # each camera's model maps the world like the true camera (rendered truth)
+    w = np.array([[x, y, z] for x in (-15, 0, 15) for y in (-15, 0, 15) for z in (-1, 0, 1)],
+                 float)
+    for cam, cal in zip(the_rig.cameras, s.calibrations, strict=True):
+        assert np.max(np.abs(cal.model.project(w) - cam.project(w))) < 0.1
+    report = s.report()
+    assert "camera 2: Soloff" in report and "largest residuals" in report
+    out = s.save(tmp_path / "cams.json")
+    from pairs_cl import calvi
+
+    assert len(calvi.load(out)) == 2
+
+
+def test_an_origin_clicked_elsewhere_moves_the_indices(targets):
+    """Control: the click is used (the dot right of the origin becomes the origin)."""
+    _, items = targets
+    path, cam, z, (o, x, _y) = items[0]
+    s = CalViSession(pitch=PITCH)
+    s.add(path, z, cam)
+    s.set_click(0, "origin", x)
+    s.detect_all()
+    k = s.nearest(0, o)
+    assert s.images[0].detection.world_xyz[k] == pytest.approx([-PITCH, 0.0, z])
+
+
+def test_a_point_left_out_by_a_click_is_not_fitted_and_comes_back(targets):
+    _, items = targets
+    s = _session(items[:3], model="pinhole")
+    s.detect_all()
+    s.calibrate()
+    assert len(s.calibration.views[1]) == 81
+    xy = s.images[1].detection.image_xy[40]
+    text = s.toggle_point(1, xy + 2.0)
+    assert "left out" in text and "residual" in text and s.stale
+    assert "no detected point" in s.toggle_point(1, (-50.0, -50.0))
+    s.calibrate()
+    assert len(s.calibration.views[1]) == 80 and not s.stale
+    assert s.point_residual(1, 40) is None and s.point_residual(1, 41) is not None
+    assert "taken back" in s.toggle_point(1, xy)
+    s.calibrate()
+    assert len(s.calibration.views[1]) == 81
+
+
+def test_bad_options_and_inputs_are_refused_in_one_line(targets):
+    _, items = targets
+    s = CalViSession()
+    with pytest.raises(ConfigError, match="pitch must be a positive number"):
+        s.set_options(pitch="-1")
+    with pytest.raises(ConfigError, match="needs its depth"):
+        s.set_options(alternate="staggered")
+    with pytest.raises(ConfigError, match="model must be one of"):
+        s.set_options(model="magic")
+    with pytest.raises(ConfigError, match="z of a target plane"):
+        s.add(items[0][0], "deep")
+    with pytest.raises(ConfigError, match="no detected target"):
+        s.calibrate()
+    s.set_options(pitch=PITCH)
+    for path, cam, z, (o, x, y) in items[:1] * 2:  # the same plane twice
+        k = s.images.index(s.add(path, z, cam))
+        s.set_click(k, "origin", o)
+    s.detect_all()
+    with pytest.raises(ConfigError, match="two images at z"):
+        s.calibrate()
+    s.set_options(alternate="staggered", depth=3)  # accepted with a depth
+
+
+def test_the_process_file_keeps_everything_and_reruns(targets, tmp_path):
+    import shutil
+
+    from pairs_cl import calvi
+    from pairs_cl.gui_tk.project import Project
+
+    the_rig, items = targets
+    folder = tmp_path / "proj"
+    (folder / "targets").mkdir(parents=True)
+    moved = [(shutil.copy(p, folder / "targets" / p.name), c, z, k) for p, c, z, k in items]
+    s = _session(moved)
+    s.set_options(outlier_threshold="0.5")
+    s.detect_all()
+    s.toggle_point(0, s.images[0].detection.image_xy[3])
+    proj = Project.new("cal")
+    proc = proj.add_process("calibration")
+    proc.options = s.to_options()
+    proj.save(folder / "cal.pairs.json")
+    text = (folder / "cal.pairs.json").read_text()
+    assert '"path": "targets/cam1_z-1.tif"' in text and str(folder) not in text
+    shutil.move(folder, tmp_path / "elsewhere")
+    again = Project.load(tmp_path / "elsewhere" / "cal.pairs.json").process(proc.name)
+    s2 = CalViSession()
+    s2.load_options(again.options)
+    assert s2.options == s.options and len(s2.images) == 6
+    assert s2.images[0].excluded == s.images[0].excluded and len(s.images[0].excluded) == 1
+    assert s2.images[0].origin == pytest.approx(s.images[0].origin)
+    out = tmp_path / "elsewhere" / "cams.json"
+    summary = run_calibration(again.options, str(out))
+    assert "camera 2 Soloff: RMS" in summary
+    models = calvi.load(out)
+    w = np.array([[5.0, -10.0, 0.5]])
+    for cam, m in zip(the_rig.cameras, models, strict=True):
+        assert np.max(np.abs(m.project(w) - cam.project(w))) < 0.1
