@@ -81,7 +81,7 @@ def test_copy_rename_disable_remove(tmp_path):
     (lambda d: d.pop("format"), "not a pairs-cl project"),
     (lambda d: d["processes"][1]["config"]["passes"][0].update(window=12),
      "PassConfig.window sizes must be powers of two"),
-    (lambda d: d["processes"][1].update(kind="stereo"), "process kind must be one of"),
+    (lambda d: d["processes"][1].update(kind="tomographic"), "process kind must be one of"),
     (lambda d: d["processes"][1].update(colour="red"), "has no field"),
     (lambda d: d["processes"][0].update(name="PIV 1"), "two processes named 'PIV 1'"),
 ])
