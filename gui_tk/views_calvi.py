@@ -237,8 +237,9 @@ class CalViTab(_Tab):
                      tags=("bad",) if item.error else ())
         if self.session.images:
             keep = 0 if keep is None or keep >= len(self.session.images) else keep
-            t.selection_set(str(keep))  # shows it (<<TreeviewSelect>>)
-        self.show_selected()
+            t.selection_set(str(keep))  # shown by <<TreeviewSelect>> (one draw, not two)
+        else:
+            self.show_selected()
         self.report.configure(state="normal")
         self.report.delete("1.0", "end")
         self.report.insert("end", self.session.report())
@@ -287,7 +288,7 @@ class CalViTab(_Tab):
                                    ("y_axis", "$Y$", "#76ff03")):
             p = getattr(item, what)
             if p is not None:
-                ax.plot([p[0]], [p[1]], mark, color=colour, ms=10)
+                ax.plot([p[0]], [p[1]], linestyle="none", marker=mark, color=colour, ms=10)
         self.preview.draw()
 
     # -- clicks ------------------------------------------------------------------------------

@@ -34,7 +34,7 @@ def test_two_cameras_clicked_axes_fit_and_reproject_the_truth(targets, tmp_path)
     assert s.detect_all() == []
     assert all(len(i.detection) == 81 for i in s.images)  # 9 x 9 dots, all complete
     # the clicked origin is the dot (0, 0) at z: world (0, 0, z) at the clicked pixel
-    for item, (_, cam, z, (o, _x, _y)) in zip(s.images, items, strict=True):
+    for item, (_, _cam, z, (o, _x, _y)) in zip(s.images, items, strict=True):
         k = s.nearest(s.images.index(item), o)
         assert item.detection.world_xyz[k] == pytest.approx([0.0, 0.0, z])
     s.calibrate()
@@ -97,7 +97,7 @@ def test_bad_options_and_inputs_are_refused_in_one_line(targets):
     with pytest.raises(ConfigError, match="no detected target"):
         s.calibrate()
     s.set_options(pitch=PITCH)
-    for path, cam, z, (o, x, y) in items[:1] * 2:  # the same plane twice
+    for path, cam, z, (o, _x, _y) in items[:1] * 2:  # the same plane twice
         k = s.images.index(s.add(path, z, cam))
         s.set_click(k, "origin", o)
     s.detect_all()

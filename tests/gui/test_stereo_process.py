@@ -1,0 +1,193 @@
+"""Stereo PIV processes: their options and quadruplets (no display, no daemon), the
+project file (paths relative), the run queue's refusals, and the whole chain headless:
+`pairs-cl run` of a project with a calibration process (rendered targets, clicked axes,
+Soloff) and a stereo process using it, on the real engine, against the exact 3C truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _calvi_helpers import TRUTH, calibration_project, rig, write_recording
+
+from pairs_cl.errors import ConfigError, InputError
+from pairs_cl.gui_tk.project import Project
+from pairs_cl.gui_tk.stereo import calibration_path, check_options, stereo_pairs
+
+
+@pytest.fixture(scope="module")
+def frames(tmp_path_factory):
+    d = tmp_path_factory.mktemp("stereo")
+    return d, write_recording(d / "frames", rig(), n_pairs=2)
+
+
+def _stereo(project, cam1, cam2, **opts):
+    st = project.add_process("stereo")
+    st.input.folder = str(cam1)
+    st.options = check_options({"input2": {"folder": str(cam2)}, **opts})
+    return st
+
+
+def test_options_are_checked_with_a_readable_line():
+    assert check_options({})["disparity"] is True
+    for bad, text in (({"tolerance": -1}, "tolerance must be a positive number"),
+                      ({"disparity_pairs": 0}, "disparity pairs must be a whole number"),
+                      ({"disparity": "yes"}, "true or false"),
+                      ({"thickness": 1}, "no option"),
+                      ({"input2": {"first": 2}}, "shares first / count / step"),
+                      ({"input2": {"mode": "sequence", "template": "x.tif"}}, "template")):
+        with pytest.raises(ConfigError, match=text):
+            check_options(bad)
+
+
+def test_quadruplets_calibration_and_the_project_file(frames, tmp_path):
+    import shutil
+
+    d, (cam1, cam2) = frames
+    proj = Project.new("st")
+    st = _stereo(proj, cam1, cam2, calibration=str(d / "cams.json"))
+    entries = stereo_pairs(st)
+    assert [tuple(p.name for p in e.paths) for e in entries] == [
+        ("run_000_a.tif", "run_000_b.tif", "run_000_a.tif", "run_000_b.tif"),
+        ("run_001_a.tif", "run_001_b.tif", "run_001_a.tif", "run_001_b.tif")]
+    assert [e.paths[2].parent.name for e in entries] == ["cam2", "cam2"]
+    assert calibration_path(proj, st) == d / "cams.json"
+    st.input.count = 1  # camera 2 follows camera 1's first / count / step
+    assert len(stereo_pairs(st)) == 1
+    st.input.count = None
+    st.options = check_options({**st.options, "input2": {**st.options["input2"],
+                                                         "pattern_a": "run_000_a.tif",
+                                                         "pattern_b": "run_000_b.tif"}})
+    with pytest.raises(InputError, match="camera 1 has 2 pairs but camera 2 has 1"):
+        stereo_pairs(st)
+    with pytest.raises(ConfigError, match="no process 'Calib'"):
+        calibration_path(proj, _stereo(proj, cam1, cam2, calibration_process="Calib"))
+    cal = proj.add_process("calibration", name="Calib")
+    assert calibration_path(proj, proj.process("Stereo PIV (2)")).name == "Calib.json"
+    # the file: relative paths; moved with its folder, it still finds the frames
+    folder = tmp_path / "p"
+    shutil.copytree(d, folder)
+    for p in proj.processes:
+        if p.kind == "stereo":
+            p.input.folder = str(folder / "frames" / "cam1")
+            p.options = {**p.options, "input2": {"folder": str(folder / "frames" / "cam2")},
+                         "calibration": str(folder / "cams.json")}
+    cal.output.folder = str(folder / "results")
+    proj.save(folder / "st.pairs.json")
+    text = (folder / "st.pairs.json").read_text()
+    assert '"folder": "frames/cam2"' in text and '"calibration": "cams.json"' in text
+    assert str(folder) not in text
+    shutil.move(folder, tmp_path / "moved")
+    again = Project.load(tmp_path / "moved" / "st.pairs.json")
+    st2 = again.processes[0]
+    assert st2.kind == "stereo" and st2.config == st.config
+    assert stereo_pairs(st2)[0].paths[2] == tmp_path / "moved" / "frames" / "cam2" / \
+        "run_000_a.tif"
+    assert calibration_path(again, st2) == tmp_path / "moved" / "cams.json"
+
+
+def test_the_queue_refuses_what_the_daemon_cannot_run(frames, tmp_path, client):
+    """Against the fake-engine daemon (allowed: tmp_path/data only): a missing calibration
+    file, frames the daemon may not read; each a readable line, nothing submitted."""
+    from pairs_cl.gui_tk.runqueue import RunQueue
+
+    d, (cam1, cam2) = frames
+    proj = Project.new("st")
+    no_file = _stereo(proj, cam1, cam2, calibration=str(tmp_path / "none.json"))
+    (d / "cams.json").write_text("{}")
+    outside = _stereo(proj, cam1, cam2, calibration=str(d / "cams.json"))
+    no_cal = _stereo(proj, cam1, cam2)
+    rq = RunQueue(client)
+    try:
+        jobs = [rq.submit(proj, p) for p in (no_file, outside, no_cal)]
+        assert rq.wait_idle(30)
+    finally:
+        rq.close()
+    assert [j.state for j in jobs] == ["failed"] * 3
+    assert "no calibration file" in jobs[0].error
+    assert "the daemon may not read" in jobs[1].error and "--allow-dir" in jobs[1].error
+    assert "no calibration: choose a CalVi file" in jobs[2].error
+    assert all(j.job_id is None for j in jobs)
+
+
+@pytest.mark.slow
+def test_headless_run_calibration_then_stereo_gives_the_3c_truth(tmp_path):
+    import io
+
+    import xarray as xr
+
+    from pairs_cl.gui_tk.headless import run_project
+
+    calibration_project(tmp_path, rig())
+    out = io.StringIO()
+    jobs = run_project(tmp_path / "stereo.pairs.json", backend="opencl", timeout=900, out=out)
+    assert [(j.process, j.state) for j in jobs] == [("Calibration", "done"),
+                                                     ("Stereo", "done")], out.getvalue()
+    assert "camera 2 Soloff: RMS" in out.getvalue()
+    with xr.open_dataset(next((tmp_path / "results" / "Stereo").glob("run_*/pair_00000.nc")),
+                         engine="h5netcdf") as ds:
+        ds = ds.load()
+    assert ds.w.attrs["units"] == "mm" and "sheet plane" in ds.attrs["disparity"]
+    for k, truth in zip("uvw", TRUTH, strict=True):
+        inner = ds[k].isel(x=slice(3, -3), y=slice(3, -3)).values
+        rms = float(np.sqrt(np.nanmean((inner - truth) ** 2)))
+        # measured 0.015 / 0.019 / 0.023 mm (256 px cameras, preset fast, one pair)
+        assert rms < (0.035 if k != "w" else 0.05), (k, rms)
+
+
+@pytest.mark.slow
+def test_stereo_process_in_the_window_through_a_real_daemon(tmp_path, display, shots_dir,
+                                                            monkeypatch):
+    """The project of a calibration and a stereo process opened in the window; Run all:
+    the calibration in the worker process, the stereo job on a real daemon (OpenCL on
+    PoCL); the Vis tab shows u, v and w (mm)."""
+    from _gui_helpers import KEY
+    from test_gui_window import open_window, pump, screenshot
+
+    from pairs_cl.daemon import Server
+    from pairs_cl.daemon.engines import engine_factory
+
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config"))
+    data = tmp_path / "data"
+    calibration_project(data, rig())
+    srv = Server(tmp_path / "state", connection_file=tmp_path / "state.json", key=KEY,
+                 allowed_dirs=[data], engine_factory=engine_factory("opencl")).start()
+    app = open_window(tmp_path, srv.connection_file)
+    try:
+        root = app.root
+        proj = app.open_project(data / "stereo.pairs.json")
+        st = proj.process("Stereo")
+        app.process = st
+        app._refresh_trees()
+        app._load_tabs()
+        tab = app.tabs["Stereo"]
+        app.nb.select(tab)
+        pump(root, 0.3)
+        assert len(tab.table.get_children()) == 1
+        assert "1 stereo pairs" in tab.count.cget("text")
+        assert "(not written yet)" in tab.count.cget("text")
+        assert tab.cal_process.get() == "Calibration"
+        screenshot(root, display, shots_dir, "tab_stereo")
+        jobs = app.run_all()
+        assert [j.process for j in jobs] == ["Calibration", "Stereo"]
+        pump(root, until=lambda: not any(j.active for j in jobs), timeout=600)
+        assert [j.state for j in jobs] == ["done", "done"], [j.error for j in jobs]
+        vis = app.tabs["Vis"]
+        app.show_job(jobs[1])
+        vis.quantity.set("w")
+        pump(root, until=lambda: vis.plot.field is not None and vis.shown is not None,
+             timeout=30)
+        vis.redraw()
+        pump(root, 0.3)
+        f = vis.plot.field
+        assert f.w is not None and f.length_unit == "mm"
+        for comp, truth in zip((f.u, f.v, f.w), TRUTH, strict=True):
+            assert abs(float(np.nanmedian(comp)) - truth) < 0.03
+        assert "w (mm)" in vis.plot.cbar.ax.get_ylabel()
+        screenshot(root, display, shots_dir, "vis_stereo_w")
+        vis.quantity.set("vectors")
+        vis.redraw()
+        pump(root, 0.3)
+        screenshot(root, display, shots_dir, "vis_stereo_vectors")
+    finally:
+        app.shutdown()
+        srv.stop()
