@@ -140,7 +140,7 @@ class VisPlot(_Embedded):
     def show(self, f: Field, quantity: str = "vectors", *, image: np.ndarray | None = None,
              flags: bool = True, title: str = "") -> None:
         self.field = f
-        key = (quantity, f.u.shape, image is not None, flags, f.length_unit)
+        key = (quantity, f.u.shape, image is not None, flags, f.length_unit, f.y_up)
         if key == self._key and self._background is not None and \
                 self._update(f, quantity, image, flags):
             self.title = title  # shown by the window beside the plot; in the PNG export
@@ -222,7 +222,8 @@ class VisPlot(_Embedded):
         else:
             x0, x1, y1, y0 = self._bg_extent(image, f)
         self.ax.set_xlim(x0, x1)
-        self.ax.set_ylim(y1, y0)  # y downwards
+        # y downwards (image rows), or upwards for a stereo result (the plane's Y)
+        self.ax.set_ylim(*((y0, y1) if f.y_up else (y1, y0)))
         self.ax.set_aspect("equal")
         self.ax.set_xlabel(f"x ({f.length_unit})", fontsize=8)
         self.ax.set_ylabel(f"y ({f.length_unit})", fontsize=8)

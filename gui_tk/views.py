@@ -786,7 +786,7 @@ class VisTab(_Tab):
         pass
 
     def set_jobs(self, jobs):
-        self.jobs = [j for j in jobs if j.kind == "piv" and j.job_id]
+        self.jobs = [j for j in jobs if j.kind in ("piv", "stereo") and j.job_id]
         labels = [f"#{j.key} {j.process} ({j.state})" for j in self.jobs]
         self.job_box.configure(values=labels)
         if self.current is not None:

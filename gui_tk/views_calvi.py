@@ -83,7 +83,7 @@ class CalViTab(_Tab):
 
         field(bar, "pitch (mm)", "pitch", 5, "Grid spacing of the target (dot pitch, or "
               "chessboard square side), mm")
-        field(bar, "target", "target", 9, "Dot grid or chessboard", TARGETS)
+        field(bar, "target", "target", 8, "Dot grid or chessboard", TARGETS)
         field(bar, "origin mark", "fiducial", 10, "The mark at the origin of a dot target "
               "(auto: whichever is found); a clicked origin replaces it", FIDUCIALS)
         bar2 = ttk.Frame(self)
@@ -92,7 +92,7 @@ class CalViTab(_Tab):
               "or the squares' centres (staggered), lie 'depth' mm behind", ALTERNATES)
         field(bar2, "depth (mm)", "depth", 5, "Distance between the front and the back level "
               "of a two-level plate (mm)")
-        field(bar2, "model", "model", 15, "pinhole + distortion (OpenCV's k1 k2 p1 p2 k3), "
+        field(bar2, "model", "model", 13, "pinhole + distortion (OpenCV's k1 k2 p1 p2 k3), "
               "polynomial, Soloff (cubic in X, Y, quadratic in Z), rational, pinhole + "
               "cylinder (docs/calvi.md)", MODELS)
         field(bar2, "poses", "poses", 8, "known: the target's z are exact (on stages); "
@@ -105,7 +105,6 @@ class CalViTab(_Tab):
         self.fit_button = ttk.Button(bar2, text="Calibrate", command=self.fit)
         self.fit_button.pack(side="left", padx=2)
         Tooltip(self.fit_button, "Fit the model of each camera (in a worker process)")
-        ttk.Button(bar2, text="Save model...", command=self.save).pack(side="left", padx=2)
         bar3 = ttk.Frame(self)
         bar3.pack(fill="x", pady=(2, 0))
         ttk.Label(bar3, text="a click on the image sets:").pack(side="left")
@@ -118,13 +117,17 @@ class CalViTab(_Tab):
         b = ttk.Button(bar3, text="Clear clicks", command=self.clear_clicks)
         b.pack(side="left", padx=6)
         Tooltip(b, "Forget the origin and axis points clicked on the selected image")
+        b = ttk.Button(bar3, text="Save model...", command=self.save)
+        b.pack(side="left", padx=6)
+        Tooltip(b, "Write the camera model file of every camera (pairs-cl calibrate's "
+                   "format; a stereo process reads it)")
         self.message.pack(fill="x")
         pane = ttk.PanedWindow(self, orient="horizontal")
         pane.pack(fill="both", expand=True)
         left = ttk.Frame(pane)
         self.table = ttk.Treeview(left, columns=("camera", "z", "status"),
                                   show="tree headings", height=6, selectmode="browse")
-        for col, text, w in (("#0", "image", 130), ("camera", "cam", 36), ("z", "z (mm)", 50),
+        for col, text, w in (("#0", "image", 130), ("camera", "cam", 36), ("z", "z (mm)", 58),
                              ("status", "detection", 150)):
             self.table.heading(col, text=text)
             self.table.column(col, width=w, stretch=col == "status")
@@ -275,11 +278,11 @@ class CalViTab(_Tab):
             if res is not None:
                 rxy, r, inl = res
                 top = float(np.max(np.hypot(r[:, 0], r[:, 1]))) if len(r) else 0.0
-                size = img.shape[1] / 25  # the largest residual drawn this long (px)
+                size = img.shape[1] / 10  # the largest residual drawn this long (px)
                 scale = _nice_floor(size / top) if top > 0 else 1.0
                 ax.quiver(rxy[:, 0], rxy[:, 1], r[:, 0] * scale, r[:, 1] * scale,
                           color=np.where(inl, "orange", "red"), angles="xy",
-                          scale_units="xy", scale=1, width=0.004)
+                          scale_units="xy", scale=1, width=0.005, zorder=5)
                 ax.set_title(f"camera {item.camera + 1}, z {item.z:g} mm: residuals x{scale:g} "
                              f"(orange; largest {top:.3f} px)"
                              + (" - stale, Calibrate again" if self.session.stale else ""),

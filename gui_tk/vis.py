@@ -43,6 +43,7 @@ class Field:
     velocity_unit: str
     scale: float  # px per length unit (1 for px)
     w: np.ndarray | None = None  # the out-of-plane component of a stereo result
+    y_up: bool = False  # y points up (a stereo result's plane), not down the image rows
 
     @property
     def quantities(self) -> tuple[str, ...]:
@@ -113,8 +114,8 @@ def field_of(ds, *, px_per_mm: float | None = None, dt_s: float | None = None) -
         w = np.asarray(ds["w"].values, np.float64)
         if dt_s:
             k = 1.0 / dt_s / 1000.0
-            return Field(x, y, u * k, v * k, flags, "mm", "m/s", 1.0, w * k)
-        return Field(x, y, u, v, flags, "mm", "mm", 1.0, w)
+            return Field(x, y, u * k, v * k, flags, "mm", "m/s", 1.0, w * k, True)
+        return Field(x, y, u, v, flags, "mm", "mm", 1.0, w, True)
     if px_per_mm and dt_s:
         # px / (px/mm) = mm; mm / s / 1000 = m/s
         k = 1.0 / px_per_mm

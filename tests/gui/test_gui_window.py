@@ -632,6 +632,6 @@ def test_calvi_tab_detects_and_calibrates_rendered_targets(app, tmp_path, displa
     tab.save(str(tmp_path / "cam.json"))
     assert load(tmp_path / "cam.json")
     # a bad pitch is refused with a readable line
-    tab.pitch.set("-1")
+    tab.vars["pitch"].set("-1")
     tab.detect()
     assert "pitch must be a positive number" in tab.message.cget("text")
