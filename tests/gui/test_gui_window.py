@@ -218,6 +218,8 @@ def test_the_gui_never_loads_the_engine_backends(display, tmp_path):
         f" settings=Settings({str(tmp_path / 's.json')!r}))\n"
         "app.new_project('x')\n"
         "for t in app.tabs.values(): app.nb.select(t); root.update()\n"
+        "app.add_process('calibration'); app.add_process('stereo')\n"
+        "for t in app.tabs.values(): app.nb.select(t); root.update()\n"
         "bad = [m for m in sys.modules if m.split('.')[0] == 'pyopencl' or m in"
         " ('pairs_cl.engine', 'pairs_cl._backend_opencl', 'pairs_cl._backend_numpy',"
         " 'pairs_cl.runtime', 'pairs_cl.daemon.server')]\n"
