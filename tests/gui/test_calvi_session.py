@@ -140,3 +140,38 @@ def test_the_process_file_keeps_everything_and_reruns(targets, tmp_path):
     w = np.array([[5.0, -10.0, 0.5]])
     for cam, m in zip(the_rig.cameras, models, strict=True):
         assert np.max(np.abs(m.project(w) - cam.project(w))) < 0.1
+
+
+def test_a_staggered_plate_with_a_square_mark_and_estimated_poses(tmp_path):
+    """No clicks: a two-level staggered plate (back dots 2 mm behind the squares' centres)
+    whose origin is a dot-sized square; Soloff with known poses, then pinhole with the
+    poses estimated (plane constants shared by the cameras); both reproject the truth."""
+    import tifffile
+
+    from pairs_cl.calvi._render import render_plate
+
+    the_rig = rig()
+    s = CalViSession(pitch=8.0, model="soloff", alternate="staggered", depth="2",
+                     fiducial="square")
+    for c, cam in enumerate(the_rig.cameras):
+        for k, z in enumerate((-1.0, 0.0, 1.0)):
+            p = render_plate(cam, shape=the_rig.image_shape, pitch=8.0, dot_diameter=2.0,
+                             i_range=range(-2, 3), j_range=range(-2, 3), z=z,
+                             layout="staggered", depth=2.0, marks={(0, 0): "square"},
+                             blur_sigma=0.8, noise_sigma=0.01, supersample=3, seed=10 * c + k)
+            path = tmp_path / f"c{c}_{k}.tif"
+            tifffile.imwrite(path, p.image)
+            s.add(path, z, c)
+    assert s.detect_all() == []
+    # 24 front dots (the square is not a point) and 16 back dots, the back 2 mm behind
+    assert [len(i.detection) for i in s.images] == [40] * 6
+    assert set(np.round(s.images[1].detection.world_xyz[:, 2], 6)) == {0.0, -2.0}
+    w = np.array([[x, y, z] for x in (-12, 0, 12) for y in (-12, 0, 12) for z in (-1, 1)],
+                 float)
+    for model, poses in (("soloff", "known"), ("pinhole", "estimate")):
+        s.set_options(model=model, poses=poses)
+        s.calibrate()
+        assert max(c.rms for c in s.calibrations) < 0.06, (model, s.summary())
+        for cam, cal in zip(the_rig.cameras, s.calibrations, strict=True):
+            assert np.max(np.abs(cal.model.project(w) - cam.project(w))) < 0.15, model
+        assert all(len(s.residuals(k)[1]) == 40 for k in range(6))
