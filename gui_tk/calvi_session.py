@@ -557,21 +557,40 @@ class CalViWorker:
 
 
 def run_calibration_job(rq, job, proc) -> None:
-    """A calibration process from the queue: detection and fit in the queue's CalVi worker
-    process (the queue's worker thread waits for it), the model file written."""
+    """A calibration process from the queue: each image's detection, then the fit, in the
+    queue's CalVi worker process (the queue's worker thread waits for each; the job's
+    progress counts the images detected), the model file written."""
     try:
         out = calibration_file(proc)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        job.pairs_total = len(proc.options.get("images", []))
+        session = CalViSession()
+        session.load_options(proc.options)
+        n = len(session.images)
+        if not n:
+            raise ConfigError(f"{proc.name}: no target images: add them in the CalVi tab")
+        job.pairs_total = n  # images detected (then the fit)
         worker = getattr(rq, "calvi_worker", None)
         if worker is None:
             worker = rq.calvi_worker = CalViWorker()
-        summary = worker.submit(run_calibration, proc.options, str(out)).result()
+        problems = []
+        for k in range(n):
+            try:
+                session.set_detection(k, worker.submit(detect_image,
+                                                       *session.detect_args(k)).result())
+            except PairsError as exc:
+                problems.append(f"image {k + 1} {session.images[k].name}: {exc}")
+            rq.events.put(("local_progress", job, k + 1))
+        if problems:
+            raise ConfigError("; ".join(problems))
+        views, sizes = session.fit_args()
+        session.set_fit(worker.submit(fit_cameras, views, sizes,
+                                      dict(session.options)).result())
+        out.parent.mkdir(parents=True, exist_ok=True)
+        session.save(out)
     except (PairsError, OSError) as exc:
         rq.events.put(("failed", job, str(exc)))
         return
     except Exception as exc:  # a dead worker process
         rq.events.put(("failed", job, f"the calibration worker failed: {exc!r}"))
         return
-    rq.events.put(("log", "INFO", f"{proc.name}: {summary}"))
+    rq.events.put(("log", "INFO", f"{proc.name}: {session.summary()}"))
     rq.events.put(("local_done", job, out))

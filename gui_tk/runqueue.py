@@ -89,7 +89,8 @@ class Job:
     def progress_text(self) -> str:
         if self.state == "submitting":
             return "submitting"
-        s = f"{self.pairs_done}/{self.pairs_total} pairs"
+        unit = "images" if self.kind == "calibration" else "pairs"
+        s = f"{self.pairs_done}/{self.pairs_total} {unit}"
         if self.pairs_failed:
             s += f", {self.pairs_failed} failed"
         if self.state == "running" and self.passes_total:

@@ -272,8 +272,12 @@ class CalViTab(_Tab):
             if det.level is not None:
                 origin &= det.level == 0
             ax.plot(xy[origin, 0], xy[origin, 1], "o", mfc="none", mec="red", ms=11, mew=1.5)
-            step = max(1, int(np.ceil(len(xy) / 60)))
-            for (u, v), (i, j) in zip(xy[::step], det.grid_ij[::step], strict=True):
+            # the indices along the two axes through the origin and at the grid's corners
+            # (they show the axes the detection took; a label on every dot is unreadable)
+            ij = det.grid_ij
+            lo, hi = ij.min(axis=0), ij.max(axis=0)
+            label = (ij == 0).any(axis=1) | ((ij == lo) | (ij == hi)).all(axis=1)
+            for (u, v), (i, j) in zip(xy[label], ij[label], strict=True):
                 ax.text(u + 2, v - 2, f"{i},{j}", color="yellow", fontsize=6)
             if res is not None:
                 rxy, r, inl = res

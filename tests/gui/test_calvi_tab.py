@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pytest
 from _calvi_helpers import PITCH, rig, write_targets
-from test_gui_window import open_window, pump, screenshot
+from test_gui_window import _reachable, open_window, pump, screenshot
 
 from pairs_cl.gui_tk.calvi_session import calibration_file
 
@@ -107,9 +107,16 @@ def test_two_cameras_clicked_detected_fitted_saved_and_run(app, tmp_path, displa
     pump(root, 0.3)
     title = tab.preview.ax.get_title()
     assert "residuals x" in title
+    assert _reachable(root) == []  # every control inside the 1280x720 window
     screenshot(root, display, shots_dir, "calvi_two_cameras")
-    (shots_dir / "heartbeat_calvi.json").write_text(json.dumps(hb.stats()))
     stats = hb.stats()
+    import time
+
+    t0 = time.perf_counter()
+    tab.show_selected()
+    tab.preview.canvas.draw()  # what a redraw of the image with its marks costs here
+    stats["image_draw_ms"] = (time.perf_counter() - t0) * 1000
+    (shots_dir / "heartbeat_calvi.json").write_text(json.dumps(stats))
     # detection and fit run in the worker process; what the loop still waits for is its
     # own redraws of the image (a full matplotlib draw: 0.3-1.8 s measured at load 7)
     assert stats["p50_ms"] < 50, stats

@@ -96,13 +96,18 @@ def test_the_queue_refuses_what_the_daemon_cannot_run(frames, tmp_path, client):
     (d / "cams.json").write_text("{}")
     outside = _stereo(proj, cam1, cam2, calibration=str(d / "cams.json"))
     no_cal = _stereo(proj, cam1, cam2)
+    bad_cal = proj.add_process("calibration")
+    bad_cal.options = {"images": [{"path": str(tmp_path / "gone.tif"), "z": 0.0}]}
+    empty_cal = proj.add_process("calibration")
     rq = RunQueue(client)
     try:
-        jobs = [rq.submit(proj, p) for p in (no_file, outside, no_cal)]
-        assert rq.wait_idle(30)
+        jobs = [rq.submit(proj, p) for p in (no_file, outside, no_cal, bad_cal, empty_cal)]
+        assert rq.wait_idle(60)
     finally:
         rq.close()
-    assert [j.state for j in jobs] == ["failed"] * 3
+    assert [j.state for j in jobs] == ["failed"] * 5
+    assert "image 1 c1 z0 gone:" in jobs[3].error and "gone.tif" in jobs[3].error
+    assert "no target images" in jobs[4].error
     assert "no calibration file" in jobs[0].error
     assert "the daemon may not read" in jobs[1].error and "--allow-dir" in jobs[1].error
     assert "no calibration: choose a CalVi file" in jobs[2].error
@@ -141,7 +146,7 @@ def test_stereo_process_in_the_window_through_a_real_daemon(tmp_path, display, s
     the calibration in the worker process, the stereo job on a real daemon (OpenCL on
     PoCL); the Vis tab shows u, v and w (mm)."""
     from _gui_helpers import KEY
-    from test_gui_window import open_window, pump, screenshot
+    from test_gui_window import _reachable, open_window, pump, screenshot
 
     from pairs_cl.daemon import Server
     from pairs_cl.daemon.engines import engine_factory
@@ -166,6 +171,7 @@ def test_stereo_process_in_the_window_through_a_real_daemon(tmp_path, display, s
         assert "1 stereo pairs" in tab.count.cget("text")
         assert "(not written yet)" in tab.count.cget("text")
         assert tab.cal_process.get() == "Calibration"
+        assert _reachable(root) == []
         screenshot(root, display, shots_dir, "tab_stereo")
         jobs = app.run_all()
         assert [j.process for j in jobs] == ["Calibration", "Stereo"]
