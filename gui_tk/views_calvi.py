@@ -139,6 +139,9 @@ class CalViTab(_Tab):
         self.report.pack(fill="both", expand=True, pady=4)
         pane.add(left, weight=1)
         self.preview = ImagePreview(pane, size=(5.0, 3.6))
+        # a fixed layout: the constrained one is solved at every draw, half of a redraw
+        self.preview.fig.set_layout_engine("none")
+        self.preview.ax.set_position([0.09, 0.1, 0.89, 0.83])
         pane.add(self.preview.widget, weight=2)
         self.preview.canvas.mpl_connect("button_press_event", self._on_click)
         self._show_options()

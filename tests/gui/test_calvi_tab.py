@@ -118,8 +118,8 @@ def test_two_cameras_clicked_detected_fitted_saved_and_run(app, tmp_path, displa
     stats["image_draw_ms"] = (time.perf_counter() - t0) * 1000
     (shots_dir / "heartbeat_calvi.json").write_text(json.dumps(stats))
     # detection and fit run in the worker process; what the loop still waits for is its
-    # own redraws of the image (a full matplotlib draw: 0.3-1.8 s measured at load 7)
-    assert stats["p50_ms"] < 50, stats
+    # own redraws of the image (one matplotlib draw: 0.18 s measured at load 7.4)
+    assert stats["p50_ms"] < 50 and stats["max_ms"] < 1500, stats
     tab.save(str(tmp_path / "cams.json"))
     assert len(calvi.load(tmp_path / "cams.json")) == 2
     # the process keeps what the tab shows; run from the queue, it writes the model file
