@@ -29,8 +29,8 @@ from pairs_cl.errors import ConfigError, PairsError
 from .fields import positive_number
 
 __all__ = ["TargetImage", "CalViSession", "CalViWorker", "TARGETS", "FIDUCIALS",
-           "ALTERNATES", "POSES", "CLICKS", "detect_image", "fit_cameras", "run_calibration",
-           "calibration_file", "options_paths", "run_calibration_job"]
+           "ALTERNATES", "POSES", "CLICKS", "CYLINDER_KEYS", "detect_image", "fit_cameras",
+           "run_calibration", "calibration_file", "options_paths", "run_calibration_job"]
 
 TARGETS = ("dots", "chessboard")
 FIDUCIALS = ("auto", "big_dot", "missing_dot", "square", "triangle", "cross", "none")
@@ -39,7 +39,10 @@ POSES = ("known", "estimate")
 CLICKS = ("origin", "x_axis", "y_axis")
 DEFAULTS: dict[str, Any] = {"pitch": 10.0, "target": "dots", "model": "pinhole",
                             "fiducial": "auto", "alternate": "none", "depth": None,
-                            "poses": "known", "outlier_threshold": None}
+                            "poses": "known", "outlier_threshold": None, "cylinder": None}
+#: the start values of the wall of a pinhole + cylinder model (calvi.refraction.Cylinder)
+CYLINDER_KEYS = ("axis_point", "axis_direction", "inner_radius", "outer_radius", "n_wall",
+                 "n_fluid")
 
 
 def _point(value, what: str):
@@ -83,6 +86,44 @@ def check_options(opts: dict[str, Any]) -> dict[str, Any]:
                           "between the front and the back level")
     if out["target"] == "chessboard" and out["alternate"] != "none":
         raise ConfigError("a chessboard has one level: choose alternate 'none'")
+    out["cylinder"] = _check_cylinder(out["cylinder"])
+    return out
+
+
+def _check_cylinder(cyl):
+    """The wall's start values as a plain map (checked by calvi's Cylinder), or None."""
+    from pairs_cl.calvi import Cylinder
+
+    if cyl in (None, {}):
+        return None
+    if not isinstance(cyl, dict):
+        raise ConfigError(f"the cylinder must be a map of {', '.join(CYLINDER_KEYS)}; got "
+                          f"{cyl!r}")
+    unknown = sorted(set(cyl) - set(CYLINDER_KEYS))
+    missing = [k for k in CYLINDER_KEYS[:4] if cyl.get(k) in (None, "", [])]
+    if unknown or missing:
+        raise ConfigError(f"the cylinder's start values need {', '.join(CYLINDER_KEYS[:4])} "
+                          f"(and n_wall, n_fluid); "
+                          + (f"unknown {', '.join(unknown)}" if unknown
+                             else f"missing {', '.join(missing)}"))
+    out = {}
+    try:
+        for k in ("axis_point", "axis_direction"):
+            v = [float(x) for x in cyl[k]]
+            if len(v) != 3 or not np.all(np.isfinite(v)):
+                raise ValueError
+            out[k] = v
+        for k in CYLINDER_KEYS[2:]:
+            if cyl.get(k) not in (None, ""):
+                out[k] = float(cyl[k])
+    except (TypeError, ValueError):
+        raise ConfigError(f"cylinder {k.replace('_', ' ')} must be "
+                          + ("three numbers x, y, z (mm)" if k.startswith("axis")
+                             else "a number") + f"; got {cyl[k]!r}") from None
+    try:
+        Cylinder(**out)
+    except PairsError as exc:
+        raise ConfigError(f"cylinder: {exc}") from None
     return out
 
 
@@ -112,8 +153,15 @@ def fit_cameras(camera_views: list[list], image_sizes: list[tuple[int, int]], op
     image size); estimated poses: the plane constants shared by all cameras."""
     from pairs_cl.calvi import calibrate, calibrate_cameras
 
-    kw = {"model": opts["model"], "poses": opts["poses"],
-          "outlier_threshold": opts["outlier_threshold"]}
+    kw: dict[str, Any] = {"model": opts["model"], "poses": opts["poses"],
+                          "outlier_threshold": opts["outlier_threshold"]}
+    if opts["model"] == "pinhole-cylinder":
+        from pairs_cl.calvi import Cylinder
+
+        if opts.get("cylinder") is None:
+            raise ConfigError("pinhole + cylinder needs the start values of the wall: its "
+                              "axis point and direction, inner and outer radius (mm)")
+        kw["cylinder"] = Cylinder(**opts["cylinder"])
     if opts["poses"] == "estimate":
         if len(set(image_sizes)) > 1:
             raise ConfigError("estimated poses need the cameras' images of one size; got "
@@ -270,8 +318,8 @@ class CalViSession:
 
     def set_options(self, **kw) -> None:
         """Change options (the text of fields is accepted); ConfigError for a bad one."""
-        kw = {k: v for k, v in kw.items() if v is not None or k in ("depth",
-                                                                   "outlier_threshold")}
+        kw = {k: v for k, v in kw.items() if v is not None or k in (
+            "depth", "outlier_threshold", "cylinder")}
         new = check_options({**self.options, **kw})
         detect_keys = ("pitch", "target", "fiducial", "alternate", "depth")
         if any(new[k] != self.options[k] for k in detect_keys):

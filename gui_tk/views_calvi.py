@@ -105,6 +105,25 @@ class CalViTab(_Tab):
         self.fit_button = ttk.Button(bar2, text="Calibrate", command=self.fit)
         self.fit_button.pack(side="left", padx=2)
         Tooltip(self.fit_button, "Fit the model of each camera (in a worker process)")
+        bar4 = ttk.Frame(self)
+        bar4.pack(fill="x", pady=(2, 0))
+        ttk.Label(bar4, text="wall of pinhole + cylinder: axis point").pack(side="left")
+        self.cyl: dict[str, tk.StringVar] = {}
+        for key, label, width, tip in (
+                ("axis_point", None, 12, "A point on the cylinder's axis: x, y, z (mm)"),
+                ("axis_direction", "direction", 12, "The axis direction: x, y, z"),
+                ("inner_radius", "radius in", 5, "Inner (fluid side) radius, mm"),
+                ("outer_radius", "out", 5, "Outer radius, mm"),
+                ("n_wall", "n wall", 5, "Refractive index of the wall (1.49: acrylic)"),
+                ("n_fluid", "n fluid", 5, "Refractive index of the fluid (1.333: water)")):
+            if label:
+                ttk.Label(bar4, text=label).pack(side="left")
+            var = tk.StringVar()
+            self.cyl[key] = var
+            w = ttk.Entry(bar4, textvariable=var, width=width)
+            w.pack(side="left", padx=(0, 4))
+            w.bind("<Return>", lambda _e: self._apply_options())
+            Tooltip(w, tip + " (start values: axis and inner radius are fitted)")
         bar3 = ttk.Frame(self)
         bar3.pack(fill="x", pady=(2, 0))
         ttk.Label(bar3, text="a click on the image sets:").pack(side="left")
@@ -188,11 +207,21 @@ class CalViTab(_Tab):
             value = self.session.options[name]
             var.set("" if value is None else f"{value:g}" if isinstance(value, float)
                     else str(value))
+        cyl = self.session.options["cylinder"] or {}
+        for key, var in self.cyl.items():
+            value = cyl.get(key)
+            var.set("" if value is None else ", ".join(f"{x:g}" for x in value)
+                    if isinstance(value, list) else f"{value:g}")
 
     def _apply_options(self, quiet: bool = False) -> bool:
         kw = {name: var.get().strip() for name, var in self.vars.items()}
         for name in ("depth", "outlier_threshold"):
             kw[name] = kw[name] or None
+        cyl = {k: v.get().strip() for k, v in self.cyl.items()}
+        for k in ("axis_point", "axis_direction"):
+            if cyl[k]:
+                cyl[k] = [x for x in cyl[k].replace(",", " ").split()]
+        kw["cylinder"] = {k: v for k, v in cyl.items() if v} or None
         try:
             self.session.set_options(**kw)
         except ConfigError as exc:

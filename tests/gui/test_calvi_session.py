@@ -175,3 +175,37 @@ def test_a_staggered_plate_with_a_square_mark_and_estimated_poses(tmp_path):
         for cam, cal in zip(the_rig.cameras, s.calibrations, strict=True):
             assert np.max(np.abs(cal.model.project(w) - cam.project(w))) < 0.15, model
         assert all(len(s.residuals(k)[1]) == 40 for k in range(6))
+
+
+@pytest.mark.slow
+def test_pinhole_cylinder_from_the_wall_s_start_values():
+    """The wall's start values typed as text; without them one readable line."""
+    from pairs_cl.calvi import PinholeModel
+    from pairs_cl.calvi._render import grid_points, look_at
+    from pairs_cl.calvi.refraction import Cylinder, CylinderModel
+    from pairs_cl.gui_tk.calvi_session import check_options, fit_cameras
+
+    a = np.deg2rad(25.0)
+    rvec, tvec = look_at([500.0 * np.sin(a), 0.0, 500.0 * np.cos(a)], [0.0, 0.0, 0.0])
+    pin = PinholeModel([[2400.0, 0, 400], [0, 2400.0, 300], [0, 0, 1]], np.zeros(5), rvec,
+                       tvec, (800, 600))
+    # a wide tank (the DLT start of a narrow pipe needs the set-up's camera: calvi's tests)
+    true = CylinderModel(pin, Cylinder([0.3, 0.0, -0.5], [0.01, 1.0, 0.005], 150.0, 156.0))
+    views = []
+    for z in (-6.0, 0.0, 6.0):
+        _, w = grid_points(range(-3, 4), range(-4, 5), 6.0, z)
+        views.append((true.project(w), w))
+    opts = check_options({"model": "pinhole-cylinder", "cylinder": {
+        "axis_point": ["0", "0", "0"], "axis_direction": "0 1 0".split(),
+        "inner_radius": "145", "outer_radius": "151", "n_wall": "1.49", "n_fluid": "1.333"}})
+    (cal,) = fit_cameras([views], [(800, 600)], opts)
+    assert cal.rms < 1e-3 and abs(cal.model.cylinder.inner_radius - 150.0) < 0.5
+    with pytest.raises(ConfigError, match="needs the start values of the wall"):
+        fit_cameras([views], [(800, 600)], check_options({"model": "pinhole-cylinder"}))
+    for cyl, text in (({"axis_point": [0, 0]}, "missing axis_direction"),
+                      ({"axis_point": "x", "axis_direction": [0, 1, 0], "inner_radius": 2,
+                        "outer_radius": 3}, "axis point must be three numbers"),
+                      ({"axis_point": [0, 0, 0], "axis_direction": [0, 1, 0],
+                        "inner_radius": 3, "outer_radius": 2}, "cylinder:")):
+        with pytest.raises(ConfigError, match=text):
+            check_options({"cylinder": cyl})
