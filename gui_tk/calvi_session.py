@@ -598,6 +598,15 @@ class CalViWorker:
                                                 mp_context=mp.get_context("spawn"))
         return self._pool.submit(fn, *args)
 
+    def cancel(self) -> None:
+        """Stop the running work now: the worker process is ended (a fit cannot be
+        interrupted otherwise); its futures fail, and the next submit starts a new one."""
+        pool, self._pool = self._pool, None
+        if pool is not None:
+            for proc in list(getattr(pool, "_processes", {}).values()):
+                proc.terminate()
+            pool.shutdown(wait=False, cancel_futures=True)
+
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=False, cancel_futures=True)

@@ -71,11 +71,11 @@ def run_project(path, *, daemon=None, backend: str = "opencl", only=None,
     jobs: list[Job] = []
     try:
         deadline = None if timeout is None else time.monotonic() + timeout
+        logged = 0  # log lines printed (the queue's log is one for all the processes)
         for proc in procs:  # in order: a background must exist before the PIV using it
             job = rq.submit(project, proc)
             jobs.append(job)
             last = 0.0
-            logged = 0
             while True:
                 rq.poll()
                 for line in rq.log[logged:]:
@@ -91,7 +91,8 @@ def run_project(path, *, daemon=None, backend: str = "opencl", only=None,
                     rq.wait_idle(10.0)
                     raise TimeoutError(f"{proc.name} did not finish within {timeout:g} s")
                 time.sleep(0.05)
-            print(f"{proc.name}: {job.state}, {job.pairs_done}/{job.pairs_total} pairs"
+            unit = "images" if job.kind == "calibration" else "pairs"
+            print(f"{proc.name}: {job.state}, {job.pairs_done}/{job.pairs_total} {unit}"
                   + (f", {job.pairs_failed} failed" if job.pairs_failed else "")
                   + (f" -> {job.copy_to or job.output_dir}" if job.output_dir else "")
                   + (f" ({job.error})" if job.error else ""), file=out)

@@ -101,7 +101,7 @@ class Job:
             if not self.active:
                 s += f" in {elapsed:.1f} s"
             elif r is not None and elapsed >= 1.0:
-                s += f", {r:.2f} pairs/s"
+                s += f", {r:.2f} {unit}/s"
         eta = self.eta_s
         if eta is not None and self.started is not None and \
                 time.time() - self.started >= 1.0:

@@ -46,6 +46,7 @@ class CalViTab(_Tab):
         self._sessions: dict[int, CalViSession] = {}
         self.worker = CalViWorker()
         self.busy = False
+        self._run = 0  # the number of the detection / fit in progress
         self.where = ttk.Label(self, foreground="#455a64")
         self.where.pack(fill="x")
         bar = ttk.Frame(self)
@@ -105,6 +106,10 @@ class CalViTab(_Tab):
         self.fit_button = ttk.Button(bar2, text="Calibrate", command=self.fit)
         self.fit_button.pack(side="left", padx=2)
         Tooltip(self.fit_button, "Fit the model of each camera (in a worker process)")
+        self.cancel_button = ttk.Button(bar2, text="Cancel", command=self.cancel,
+                                        state="disabled")
+        self.cancel_button.pack(side="left", padx=2)
+        Tooltip(self.cancel_button, "Stop the running detection or fit")
         bar4 = ttk.Frame(self)
         bar4.pack(fill="x", pady=(2, 0))
         ttk.Label(bar4, text="wall of pinhole + cylinder: axis point").pack(side="left")
@@ -368,8 +373,10 @@ class CalViTab(_Tab):
         if not self._apply_options():
             return False
         self.busy = True
+        self._run += 1
         self.detect_button.configure(state="disabled")
         self.fit_button.configure(state="disabled")
+        self.cancel_button.configure(state="normal")
         self.say(f"{what}...", error=False)
         return True
 
@@ -377,9 +384,23 @@ class CalViTab(_Tab):
         self.busy = False
         self.detect_button.configure(state="normal")
         self.fit_button.configure(state="normal")
+        self.cancel_button.configure(state="disabled")
+
+    def cancel(self):
+        """Stop the running detection or fit (its worker process is ended)."""
+        if not self.busy:
+            return
+        self._run += 1  # what the cancelled work still reports is ignored
+        self.worker.cancel()
+        self._end()
+        self.say("cancelled", error=False)
+        self.refresh()
 
     def _later(self, future, done):
-        """``done(result, error)`` on the Tk thread when ``future`` ends."""
+        """``done(result, error)`` on the Tk thread when ``future`` ends (not when the work
+        was cancelled meanwhile)."""
+        run = self._run
+
         def finished(f):
             try:
                 result, err = f.result(), ""
@@ -387,7 +408,7 @@ class CalViTab(_Tab):
                 result, err = None, str(exc)
             except Exception as exc:  # a bug or a dead worker: say it, keep the window
                 result, err = None, f"internal error: {exc!r}"
-            self.app.post(lambda: done(result, err))
+            self.app.post(lambda: done(result, err) if run == self._run else None)
 
         future.add_done_callback(finished)
 

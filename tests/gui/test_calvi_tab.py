@@ -132,6 +132,17 @@ def test_two_cameras_clicked_detected_fitted_saved_and_run(app, tmp_path, displa
     w = np.array([[0.0, 10.0, 0.5]])
     for cam, m in zip(the_rig.cameras, models, strict=True):
         assert np.max(np.abs(m.project(w) - cam.project(w))) < 0.1
+    # Cancel ends the worker process at once; late results are ignored; Detect works again
+    tab.vars["fiducial"].set("none")  # a detection option: the detections are dropped
+    tab.detect()
+    assert tab.busy and str(tab.cancel_button.cget("state")) == "normal"
+    tab.cancel()
+    assert not tab.busy and tab.message.cget("text") == "cancelled"
+    pump(root, 1.0)
+    assert all(i.detection is None for i in tab.session.images)
+    tab.detect()
+    pump(root, until=lambda: not tab.busy, timeout=120)
+    assert all(i.detection is not None for i in tab.session.images), tab.message.cget("text")
     # a bad value: one readable line in the tab, nothing changes
     tab.vars["pitch"].set("-1")
     tab.detect()
