@@ -310,12 +310,6 @@ class CalViSession:
         self.stale = False  # points left out or clicks changed since the fit
 
     # options --------------------------------------------------------------------------
-    def __getattr__(self, name):  # pitch, target, model, ... read from the options
-        opts = self.__dict__.get("options")
-        if opts is not None and name in opts:
-            return opts[name]
-        raise AttributeError(name)
-
     def set_options(self, **kw) -> None:
         """Change options (the text of fields is accepted); ConfigError for a bad one."""
         kw = {k: v for k, v in kw.items() if v is not None or k in (

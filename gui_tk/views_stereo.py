@@ -107,8 +107,9 @@ class StereoTab(_Tab):
         self.project, self.process = project, process
         stereo = process is not None and process.kind == "stereo"
         for w in self.body.winfo_children():
+            on = "readonly" if isinstance(w, ttk.Combobox) else "normal"
             try:
-                w.configure(state="normal" if stereo else "disabled")
+                w.configure(state=on if stereo else "disabled")
             except tk.TclError:
                 pass
         if not stereo:
@@ -118,8 +119,6 @@ class StereoTab(_Tab):
             self.table.delete(*self.table.get_children())
             self.count.configure(text="")
             return
-        for w in (self.cal_box,):
-            w.configure(state="readonly")
         self.where.configure(text=f"stereo process {process.name!r}: camera 1's frames are "
                                   "those of the Input tab, the 2C configuration of each "
                                   "camera's run the Process tab's; runs as the daemon's "
