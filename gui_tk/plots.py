@@ -140,7 +140,7 @@ class VisPlot(_Embedded):
     def show(self, f: Field, quantity: str = "vectors", *, image: np.ndarray | None = None,
              flags: bool = True, title: str = "") -> None:
         self.field = f
-        key = (quantity, f.u.shape, image is not None, flags, f.length_unit)
+        key = (quantity, f.u.shape, image is not None, flags, f.length_unit, f.y_up)
         if key == self._key and self._background is not None and \
                 self._update(f, quantity, image, flags):
             self.title = title  # shown by the window beside the plot; in the PNG export
@@ -210,7 +210,7 @@ class VisPlot(_Embedded):
             self.cax.set_visible(False)
         else:
             values, unit = f.quantity(quantity)
-            cmap = "RdBu_r" if quantity in ("u", "v", "vorticity") else "viridis"
+            cmap = "RdBu_r" if quantity in ("u", "v", "w", "vorticity") else "viridis"
             lim = self._limits(values, quantity)
             self._map = self.ax.imshow(values, cmap=cmap, extent=f.extent(), vmin=lim[0],
                                        vmax=lim[1], alpha=0.85 if image is not None else 1.0,
@@ -222,7 +222,8 @@ class VisPlot(_Embedded):
         else:
             x0, x1, y1, y0 = self._bg_extent(image, f)
         self.ax.set_xlim(x0, x1)
-        self.ax.set_ylim(y1, y0)  # y downwards
+        # y downwards (image rows), or upwards for a stereo result (the plane's Y)
+        self.ax.set_ylim(*((y0, y1) if f.y_up else (y1, y0)))
         self.ax.set_aspect("equal")
         self.ax.set_xlabel(f"x ({f.length_unit})", fontsize=8)
         self.ax.set_ylabel(f"y ({f.length_unit})", fontsize=8)
@@ -237,7 +238,7 @@ class VisPlot(_Embedded):
         finite = values[np.isfinite(values)]
         top = float(np.max(np.abs(finite))) if finite.size else 0.0
         top = _nice_ceil(top)
-        if quantity in ("u", "v", "vorticity"):
+        if quantity in ("u", "v", "w", "vorticity"):
             return -top, top
         return 0.0, top
 

@@ -89,7 +89,8 @@ class Job:
     def progress_text(self) -> str:
         if self.state == "submitting":
             return "submitting"
-        s = f"{self.pairs_done}/{self.pairs_total} pairs"
+        unit = "images" if self.kind == "calibration" else "pairs"
+        s = f"{self.pairs_done}/{self.pairs_total} {unit}"
         if self.pairs_failed:
             s += f", {self.pairs_failed} failed"
         if self.state == "running" and self.passes_total:
@@ -100,7 +101,7 @@ class Job:
             if not self.active:
                 s += f" in {elapsed:.1f} s"
             elif r is not None and elapsed >= 1.0:
-                s += f", {r:.2f} pairs/s"
+                s += f", {r:.2f} {unit}/s"
         eta = self.eta_s
         if eta is not None and self.started is not None and \
                 time.time() - self.started >= 1.0:
@@ -275,7 +276,7 @@ class RunQueue:
                 job.state, job.pairs_done, job.finished = "done", job.pairs_total, \
                     time.time()
                 job.output_dir = str(out)
-                self._log("INFO", f"{job.process}: background written to {out}")
+                self._log("INFO", f"{job.process}: written to {out}")
             elif kind == "local_progress":
                 job, done = item[1], item[2]
                 if job.started is None:
@@ -377,11 +378,20 @@ class RunQueue:
             self._cmds.put(lambda: self._submit_piv(job, snapshot, background))
         elif process.kind == "background":
             self._cmds.put(lambda: self._run_background(job, snapshot))
-        else:
-            job.state = "failed"
-            job.error = (f"{process.kind_name} processes are run from the CalVi tools "
-                         "(pairs-cl calibrate), not from the queue yet")
-            self._log("WARNING", f"{process.name}: {job.error}")
+        elif process.kind == "calibration":
+            from .calvi_session import run_calibration_job
+
+            self._cmds.put(lambda: run_calibration_job(self, job, snapshot))
+        elif process.kind == "stereo":
+            from .stereo import calibration_path, submit_stereo
+
+            try:  # the calibration process's file, named now (it may be run just before)
+                cal = calibration_path(project, process)
+            except PairsError as exc:
+                job.state, job.error, job.finished = "failed", str(exc), time.time()
+                self._log("ERROR", f"{process.name}: {exc}")
+                return job
+            self._cmds.put(lambda: submit_stereo(self, job, snapshot, cal))
         return job
 
     def _submit_piv(self, job: Job, proc: Process, bg_proc: Process | None) -> None:
@@ -509,6 +519,9 @@ class RunQueue:
         self._stop.set()
         if self._worker is not threading.current_thread():
             self._worker.join(5.0)
+        worker = getattr(self, "calvi_worker", None)  # calibration processes' worker
+        if worker is not None:
+            worker.close()
         if self._sub is not None:
             self._sub.close()
             self._sub = None
