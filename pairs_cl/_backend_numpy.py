@@ -15,6 +15,7 @@ from .interpolation import deform_numpy, prefilter_numpy
 from .peak import Peaks, find_peaks_numpy
 from .plan import PassSpec, VelocityWindow
 from .predictor import predictor_at_vectors, sample_field_numpy
+from .uncertainty import correlation_statistics_numpy
 from .validation import median_stats_numpy
 from .windows import Grid
 
@@ -80,6 +81,10 @@ class NumpyBackend:
         a = spec.adaptive
         return self._plans.get(("tables", a), lambda: profile_tables(
             a.config.weighting, a.window, a.config)[:2])
+
+    def correlation_statistics(self, a, b, spec: PassSpec) -> np.ndarray:
+        weight = self._plans.get(("weight", spec.weighting), spec.weighting.array)
+        return correlation_statistics_numpy(a, b, spec.grid, weight)
 
     def read(self, image, shape):
         return np.asarray(image, np.float32).reshape(shape)

@@ -20,6 +20,7 @@ from .peak import PeakFinder, Peaks
 from .plan import PassSpec, VelocityWindow
 from .predictor import DensePredictor, PredictorRows, predictor_at_vectors, separable
 from .runtime import Runtime
+from .uncertainty import StatisticsKernel
 from .validation import MedianStats
 from .windows import Grid
 
@@ -152,6 +153,12 @@ class OpenCLBackend:
         for first in range(0, grid.size, corr.chunk):
             peaks.enqueue(run(first), first, min(corr.chunk, grid.size - first))
         return peaks.read()
+
+    def correlation_statistics(self, a, b, spec: PassSpec) -> np.ndarray:
+        """The statistics of ``uncertainty.cl``: one launch, 9 floats per window back."""
+        plan = self._plans.get(("stats", spec.grid, spec.weighting), lambda: StatisticsKernel(
+            self.rt, spec.grid, spec.weighting.array()))
+        return plan(a, b)
 
     def read(self, image, shape):
         return self.rt.read(image, tuple(shape))

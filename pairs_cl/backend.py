@@ -100,6 +100,11 @@ class Backend(Protocol):
         """Correlate the windows of ``spec.grid`` and find their peaks (``widths``: the
         per-window adaptive width indices (ix, iy) of an adaptive pass)."""
 
+    def correlation_statistics(self, a: Image, b: Image, spec: PassSpec) -> np.ndarray:
+        """The correlation statistics (9, n) float32 of the windows of ``spec.grid`` on
+        the frames ``a``, ``b`` (rows :data:`pairs_cl.uncertainty.STAT_FIELDS`), for the
+        per-vector uncertainty."""
+
     def read(self, image: Image, shape: tuple[int, int]) -> np.ndarray:
         """An image as a float32 host array of ``shape`` (for tests and inspection)."""
 

@@ -70,6 +70,8 @@ INTERPOLATIONS = tuple(registry.INTERPOLATION_KINDS)
 #: detection"); 'classic': the plain median test (Westerweel 1994, threshold in px).
 VALIDATION_METHODS = tuple(registry.VALIDATION_METHODS)
 REPLACEMENTS = tuple(registry.REPLACEMENTS)
+#: Per-vector uncertainty estimates.
+UNCERTAINTY_METHODS = tuple(registry.UNCERTAINTY_METHODS)
 #: Windows of the weighted-average step (the same family as the correlation's).
 VELOCITY_WINDOWS = WEIGHTINGS
 
@@ -273,12 +275,17 @@ class CorrelationConfig(_Serialisable):
     subpixel : {'gauss3', 'gauss2d'}
         Sub-pixel estimator: separable 3-point Gaussian fit, or a 2-D Gaussian fitted by
         least squares to the 3x3 neighbourhood of the peak.
+    uncertainty : {'none', 'statistics'}
+        Per-vector uncertainty (``u_std``, ``v_std`` in the result, px): ``statistics``
+        computes the correlation statistics of the last pass's windows on the device
+        (Wieneke 2015; see ``docs/uncertainty.md``).
     """
 
     weighting: str = "blackman"
     subpixel: str = "gauss3"
     gaussian_sigma: float = 0.2
     mask_threshold: float = 0.5
+    uncertainty: str = "none"
 
     def __post_init__(self):
         _set(self, "weighting",
@@ -289,6 +296,8 @@ class CorrelationConfig(_Serialisable):
                                              self.mask_threshold, lo=0.0, hi=1.0))
         _set(self, "subpixel",
              check_choice("CorrelationConfig", "subpixel", self.subpixel, SUBPIXEL_METHODS))
+        _set(self, "uncertainty", check_choice("CorrelationConfig", "uncertainty",
+                                               self.uncertainty, UNCERTAINTY_METHODS))
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,9 @@ runs it on a :class:`~pairs_cl.backend.Backend`.  Each pass (:meth:`Engine._run`
 3. correlate the windows and find the peaks;
 4. add the corrector to the predictor;
 5. validate and replace;
-6. report progress, and stop once a repeated pass has converged.
+6. report progress, and stop once a repeated pass has converged;
+7. with ``CorrelationConfig.uncertainty``, the correlation statistics of the last pass's
+   windows (:mod:`pairs_cl.uncertainty`), turned into ``u_std``, ``v_std``.
 
 The engine keeps the backend (compiled kernels, buffers) warm, so use one engine for
 many pairs; :func:`piv` is the one-call form.
@@ -53,6 +55,7 @@ class _Field:
     widths: tuple[np.ndarray, np.ndarray] | None = None  # adaptive window widths (x, y), px
     kind: str | None = None  # the predictor interpolation of its coefficients
     coefs: tuple[np.ndarray, np.ndarray] | None = None
+    stats: np.ndarray | None = None  # the last pass's correlation statistics (uncertainty)
 
     def coefficients(self, kind: str) -> tuple[np.ndarray, np.ndarray]:
         """The interpolation coefficients of (u, v) for ``kind`` (made once)."""
@@ -131,6 +134,7 @@ class Engine:
         self.backend_name = backend
         self._backend = make_backend(backend, runtime)
         self._plans = PlanCache(8)
+        self._last = None  # (frame a, frame b, spec) of the pass in progress
 
     def __repr__(self) -> str:
         return f"Engine(backend={self.backend_name!r}, passes={len(self.config.passes)})"
@@ -243,6 +247,16 @@ class Engine:
     # -- the method --------------------------------------------------------------
     def _run(self, plan: MethodPlan, pair: _Pair, masking: _Masking, progress,
              cancel) -> tuple[_Field, int]:
+        field, done = self._passes(plan, pair, masking, progress, cancel)
+        if plan.uncertainty != "none":
+            # 7. the correlation statistics of the last pass's (deformed) windows
+            img_a, img_b, spec = self._last
+            field.stats = self._backend.correlation_statistics(img_a, img_b, spec)
+        self._last = None
+        return field, done
+
+    def _passes(self, plan: MethodPlan, pair: _Pair, masking: _Masking, progress,
+                cancel) -> tuple[_Field, int]:
         field = None  # the previous pass's validated field
         for spec in plan.passes:
             _check_cancel(cancel, spec)
@@ -255,6 +269,7 @@ class Engine:
                                                   fluid=masking.fluid(self._backend, field))
             # 4-5. add the corrector, validate and replace
             new = self._validate(plan, spec, peaks, pred_u, pred_v, masking, widths)
+            self._last = (img_a, img_b, spec)  # the frames the field's peaks came from
             # 6. progress; stop once a repeated pass has converged
             if progress is not None:
                 progress(spec.position + 1, spec.total)
@@ -330,6 +345,16 @@ class Engine:
             backend=self.backend_name, device=self.device, seconds=elapsed,
             passes_run=passes_run,
         )
+        if field.stats is not None:
+            from .uncertainty import vector_sigma
+
+            for name, sigma, axis in zip(("u_std", "v_std"), vector_sigma(field, self.config),
+                                         "xy", strict=True):
+                if masked:
+                    sigma = np.where(blank, np.nan, sigma)
+                ds[name] = (("y", "x"), sigma.astype(np.float32), {
+                    "units": "px", "long_name": f"standard uncertainty of the displacement "
+                    f"along {axis} (correlation statistics, docs/uncertainty.md)"})
         if field.widths is not None:
             for axis, w in zip("xy", field.widths, strict=True):
                 ds[f"window_width_{axis}"] = (

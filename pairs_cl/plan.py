@@ -144,6 +144,7 @@ class MethodPlan:
     validation: ValidationConfig
     mask_threshold: float
     convergence: float | None
+    uncertainty: str = "none"
 
     @cached_property
     def last_grid(self) -> Grid:
@@ -157,7 +158,9 @@ class MethodPlan:
                 + (f" (threshold {v.threshold:g}, radius {v.radius})" if v.method != "none"
                    else "")
                 + (f", stop when the RMS change < {self.convergence:g} px"
-                   if self.convergence is not None else ""))
+                   if self.convergence is not None else "")
+                + (f", uncertainty by {self.uncertainty}" if self.uncertainty != "none"
+                   else ""))
         return "\n".join([head] + ["  " + p.describe() for p in self.passes])
 
 
@@ -198,4 +201,5 @@ def resolve_plan(config: PIVConfig, shape, backend: str = "opencl") -> MethodPla
                        and previous == grid),
         ))
     return MethodPlan(shape, backend, tuple(specs), cfg.validation,
-                      cfg.correlation.mask_threshold, cfg.convergence)
+                      cfg.correlation.mask_threshold, cfg.convergence,
+                      cfg.correlation.uncertainty)

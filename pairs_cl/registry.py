@@ -11,7 +11,8 @@ their build options from them (``KIND``/``ORDER`` of ``interpolate.cl``, ``SUBPI
   profile on normalised positions xi in [-1/2, 1/2];
 * :data:`SUBPIXEL_ESTIMATORS` - sub-pixel peak estimators and their ``SUBPIX`` codes;
 * :data:`VALIDATION_METHODS`, :data:`REPLACEMENTS` - the validation tests and the
-  replacement of outliers.
+  replacement of outliers;
+* :data:`UNCERTAINTY_METHODS` - the per-vector uncertainty estimates.
 
 This module imports nothing of the package: every other module may import it.
 """
@@ -24,8 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["InterpolationKind", "INTERPOLATION_KINDS", "WEIGHTINGS", "SUBPIXEL_ESTIMATORS",
-           "VALIDATION_METHODS", "REPLACEMENTS", "KIND_CONSTANT", "SINC_RADIUS", "FFT_BLOCK",
-           "markdown"]
+           "VALIDATION_METHODS", "REPLACEMENTS", "UNCERTAINTY_METHODS", "KIND_CONSTANT",
+           "SINC_RADIUS", "FFT_BLOCK", "markdown"]
 
 # -- interpolation kinds -------------------------------------------------------------------
 
@@ -140,6 +141,13 @@ VALIDATION_METHODS: dict[str, str] = {
 #: Replacement of outliers by their valid 3x3 neighbours.
 REPLACEMENTS: dict[str, str] = {"average": "mean", "weighted": "inverse-distance weighted mean"}
 
+#: per-vector uncertainty estimates (``u_std``, ``v_std``; pairs_cl.uncertainty)
+UNCERTAINTY_METHODS: dict[str, str] = {
+    "none": "no uncertainty",
+    "statistics": "the correlation statistics of the last pass's windows, Wieneke 2015, "
+                  "calibrated on the synthetic conditions: docs/uncertainty.md",
+}
+
 
 def markdown() -> str:
     """The registered names as the markdown list ``docs/architecture.md`` shows (a test
@@ -152,5 +160,7 @@ def markdown() -> str:
         f"- validation methods: "
         f"{', '.join(f'`{k}` ({v})' for k, v in VALIDATION_METHODS.items())}",
         f"- replacements: {', '.join(f'`{k}` ({v})' for k, v in REPLACEMENTS.items())}",
+        f"- uncertainty estimates: "
+        f"{', '.join(f'`{k}` ({v})' for k, v in UNCERTAINTY_METHODS.items())}",
     ]
     return "\n".join(rows)

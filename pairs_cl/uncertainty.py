@@ -1,0 +1,211 @@
+"""Per-vector uncertainty: the correlation statistics of the last pass's windows.
+
+The statistic (Wieneke 2015, "PIV uncertainty quantification from correlation
+statistics", Meas. Sci. Technol. 26 074002) is computed per window on the device, on the
+frames the last pass correlated: those are deformed by the predictor, so the
+correlation peak of a converged vector sits at shift 0, and the asymmetry of the
+correlation about it is what the random error of the sub-pixel fit is made of.  With
+``a``, ``b`` the window's pixels less their means, ``w`` the effective weighting window
+and ``e`` a one-pixel step along x or y:
+
+    C0 = sum w a b,   C+ = sum_i w_i a_i b_(i+e),   C- = sum_i w_i a_(i+e) b_i,
+    dC_i = w_i (a_i b_(i+e) - a_(i+e) b_i),   d_i = dC_i - mean dC,
+    S0^2 = sum_i d_i^2,   S1^2 = sum_i d_i sum_(j in the 3x3 around i) d_j
+
+(all over sqrt(sum w a^2 sum w b^2)).  S0 is Wieneke's estimate of the spread of
+sum dC, which takes the pixels' contributions as independent; S1 adds the covariances of
+neighbouring pixels' contributions: the estimate of the variance of a sum of correlated
+terms truncated at lag 1 (a particle image without its partner, a speck, makes
+contributions of one sign over its whole image, which S0 misses).
+
+:func:`correlation_statistics_numpy` is the reference; :class:`StatisticsKernel` runs
+``uncertainty.cl``.  :func:`wieneke_sigma` propagates S0 or S1 through the 3-point
+Gaussian estimator, and :func:`vector_sigma` turns the window statistics into the σ of
+each final vector (see ``docs/uncertainty.md``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .peak import TINY
+from .windows import Grid
+
+__all__ = ["STAT_FIELDS", "correlation_statistics_numpy", "StatisticsKernel",
+           "wieneke_sigma", "peak_curvature", "local_scatter", "vector_sigma"]
+
+#: the rows of a statistics array (9, n): C0, then C-, C+, S0, S1 along x and along y
+STAT_FIELDS = ("c0", "cm_x", "cp_x", "s0_x", "s1_x", "cm_y", "cp_y", "s0_y", "s1_y")
+
+_CHUNK = 1024  # windows per numpy block (bounded memory on large grids)
+
+
+def correlation_statistics_numpy(image_a, image_b, grid: Grid, weight: np.ndarray) -> np.ndarray:
+    """The correlation statistics (9, n) float32 of every window of ``grid`` (rows
+    :data:`STAT_FIELDS`), ``weight`` the effective weighting window (wh, ww)."""
+    a_img = np.asarray(image_a, np.float64)
+    b_img = np.asarray(image_b, np.float64)
+    h, w = a_img.shape
+    wh, ww = grid.window
+    oy, ox = grid.origins()
+    wgt = np.asarray(weight, np.float64)
+    out = np.empty((len(STAT_FIELDS), grid.size), np.float64)
+    for s in range(0, grid.size, _CHUNK):
+        sl = slice(s, min(s + _CHUNK, grid.size))
+        # the windows and one more row and column (clamped to the image), for i + e
+        ys = np.minimum(oy[sl, None] + np.arange(wh + 1)[None], h - 1)
+        xs = np.minimum(ox[sl, None] + np.arange(ww + 1)[None], w - 1)
+        a = a_img[ys[:, :, None], xs[:, None, :]]
+        b = b_img[ys[:, :, None], xs[:, None, :]]
+        a -= a[:, :wh, :ww].mean(axis=(1, 2), keepdims=True)
+        b -= b[:, :wh, :ww].mean(axis=(1, 2), keepdims=True)
+        a0, b0 = a[:, :wh, :ww], b[:, :wh, :ww]
+        energy = (wgt * a0 * a0).sum(axis=(1, 2)) * (wgt * b0 * b0).sum(axis=(1, 2))
+        with np.errstate(divide="ignore"):
+            scale = np.where(energy > 0, 1.0 / np.sqrt(energy), 0.0)
+        rows = [(wgt * a0 * b0).sum(axis=(1, 2))]
+        for ae, be in ((a[:, :wh, 1:], b[:, :wh, 1:]), (a[:, 1:, :ww], b[:, 1:, :ww])):
+            plus = wgt * a0 * be  # a_i b_(i+e): C+
+            minus = wgt * ae * b0  # a_(i+e) b_i: C-
+            d = plus - minus
+            d -= d.mean(axis=(1, 2), keepdims=True)
+            # sum_i d_i sum_(j in the 3x3 around i, inside the window) d_j
+            box = np.pad(d, ((0, 0), (1, 1), (1, 1)))
+            near = sum(box[:, 1 + dy:1 + dy + wh, 1 + dx:1 + dx + ww]
+                       for dy in (-1, 0, 1) for dx in (-1, 0, 1))
+            rows += [minus.sum(axis=(1, 2)), plus.sum(axis=(1, 2)),
+                     np.sqrt((d * d).sum(axis=(1, 2))),
+                     np.sqrt(np.maximum((d * near).sum(axis=(1, 2)), 0.0))]
+        out[:, sl] = np.stack(rows) * scale
+    return out.astype(np.float32)
+
+
+LOCAL_SIZE = 64  # fixed work-group size (a new size would trigger a PoCL recompile)
+
+
+class StatisticsKernel:
+    """Plan of ``uncertainty.cl`` for one grid and weighting: calling it with two device
+    images returns the statistics (9, n) float32 host array."""
+
+    def __init__(self, runtime, grid: Grid, weight: np.ndarray):
+        self.runtime = runtime
+        self.grid = grid
+        wh, ww = grid.window
+        program = runtime.program("uncertainty.cl", {"WH": wh, "WW": ww})
+        self.kernel = runtime.cl.Kernel(program, "correlation_statistics")
+        oy, ox = grid.origins()
+        self._oy, self._ox = runtime.to_device(oy), runtime.to_device(ox)
+        self._w = runtime.to_device(np.asarray(weight, np.float32).ravel())
+        self._out = runtime.empty(len(STAT_FIELDS) * grid.size * 4)
+        self._global = (-(-grid.size // LOCAL_SIZE) * LOCAL_SIZE,)
+
+    def __call__(self, image_a, image_b) -> np.ndarray:
+        rt = self.runtime
+        h, w = self.grid.image_shape
+        self.kernel.set_args(image_a, image_b, np.int32(w), np.int32(h), self._oy, self._ox,
+                             self._w, np.int32(self.grid.size), self._out)
+        rt.cl.enqueue_nd_range_kernel(rt.queue, self.kernel, self._global, (LOCAL_SIZE,))
+        return rt.read(self._out, (len(STAT_FIELDS), self.grid.size))
+
+
+def _fit3(cm, c0, cp):
+    """The 3-point Gaussian offset (a parabola's where a value is not positive, as the
+    peak fit of :mod:`pairs_cl.peak`); NaN where neither has a maximum."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ok = (cm > TINY) & (c0 > TINY) & (cp > TINY)
+        lm = np.log(np.where(ok, cm, 1.0))
+        l0 = np.log(np.where(ok, c0, 1.0))
+        lp = np.log(np.where(ok, cp, 1.0))
+        den_g = 2.0 * (lm + lp - 2.0 * l0)
+        den_p = 2.0 * (cm + cp - 2.0 * c0)
+        g = np.where(den_g < 0, (lm - lp) / den_g, np.nan)
+        p = np.where(den_p < 0, (cm - cp) / den_p, np.nan)
+        return np.where(ok, g, p)
+
+
+def wieneke_sigma(stats: np.ndarray, lag: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(σx, σy) px of each window from its statistics (:data:`STAT_FIELDS` rows): S/2
+    (S0 for ``lag`` 0, S1 for 1) moved from C- to C+ and back through the 3-point
+    Gaussian fit (a parabola where a value is not positive), half the spread of the two
+    positions (Wieneke 2015, eq. 13); NaN where the fit has no maximum."""
+    st = np.asarray(stats, np.float64)
+    c0 = st[0]
+    out = []
+    for cm, cp, s0, s1 in (st[1:5], st[5:9]):
+        s = s1 if lag else s0
+        hi = _fit3(cm - s / 2, c0, cp + s / 2)
+        lo = _fit3(cm + s / 2, c0, cp - s / 2)
+        out.append(0.5 * np.abs(hi - lo))
+    return out[0], out[1]
+
+
+#: the calibration of :func:`vector_sigma` (fitted on conditions clean, snr-10, loss-25,
+#: density-0.01, diameter-1.2, diameter-5 and saturated-8bit, seeds 1-2 at 512 px, of the
+#: ``accurate`` preset; checked on every condition with seed 3: docs/uncertainty.md)
+GAIN = 1.6  # the iteration's amplification of the last window's random error
+S0_SHARE = 0.5  # the floor of S1 in units of S0 (an exact match makes S1 too small)
+CURVATURE_EXPONENT = 0.55  # wide correlation peaks (large particle images) err less
+SCATTER_SHARE = 0.9  # the weight of the field's local scatter
+
+
+def peak_curvature(stats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """ln C- + ln C+ - 2 ln C0 along x and y: -1 / (2 s^2) for a Gaussian peak of standard
+    deviation s px (values clipped at :data:`~pairs_cl.peak.TINY`)."""
+    st = np.log(np.maximum(np.asarray(stats, np.float64), TINY))
+    return st[1] + st[2] - 2.0 * st[0], st[5] + st[6] - 2.0 * st[0]
+
+
+def _quadratic_centre_kernel(half: int = 2) -> np.ndarray:
+    """The (2h+1)^2 stencil giving the centre value of a least-squares quadratic surface
+    (a 2-D Savitzky-Golay filter)."""
+    o = np.arange(-half, half + 1, dtype=float)
+    yy, xx = np.meshgrid(o, o, indexing="ij")
+    x, y = xx.ravel(), yy.ravel()
+    design = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=1)
+    return np.linalg.pinv(design)[0].reshape(xx.shape)
+
+
+def local_scatter(f: np.ndarray) -> np.ndarray:
+    """The field's local deviation from a quadratic surface fitted to each vector's 5x5
+    neighbours (a smooth flow is locally quadratic; an error that changes from vector to
+    vector is not), its square averaged over 3x3 and scaled by 1 / (1 - k0) for the fit's
+    own share of the deviation; px, the shape of ``f``."""
+    from scipy import ndimage
+
+    k = _quadratic_centre_kernel(2)
+    dev = f - ndimage.correlate(f, k, mode="nearest")
+    return np.sqrt(ndimage.uniform_filter(dev**2, 3, mode="nearest") / (1.0 - k[2, 2]))
+
+
+def _fill(sigma: np.ndarray) -> np.ndarray:
+    """NaN (no fit) replaced by the largest finite σ of its 3x3 neighbours, else the
+    field's largest."""
+    bad = ~np.isfinite(sigma)
+    if not bad.any():
+        return sigma
+    from scipy import ndimage
+
+    top = np.nanmax(sigma) if (~bad).any() else np.nan
+    near = ndimage.maximum_filter(np.where(bad, -np.inf, sigma), 3, mode="nearest")
+    return np.where(bad, np.where(np.isfinite(near), near, top), sigma)
+
+
+def vector_sigma(field, config=None) -> tuple[np.ndarray, np.ndarray]:
+    """(σu, σv) px of every vector of ``field`` (the engine's last field, with ``stats``
+    of its last pass):
+
+        σ = sqrt((GAIN g max(σ_S1, S0_SHARE σ_S0))^2 + (SCATTER_SHARE scatter)^2),
+        g = min(1, |curvature|)^CURVATURE_EXPONENT,
+
+    σ_S0, σ_S1 from :func:`wieneke_sigma`, the curvature from :func:`peak_curvature`
+    and the scatter from :func:`local_scatter` (docs/uncertainty.md says why each)."""
+    shp = field.grid.shape
+    st = field.stats
+    out = []
+    for s0, s1, curv, comp in zip(wieneke_sigma(st, 0), wieneke_sigma(st, 1),
+                                   peak_curvature(st), (field.u, field.v), strict=True):
+        window = np.fmax(s1, S0_SHARE * s0).reshape(shp)
+        g = np.minimum(1.0, np.abs(curv)).reshape(shp) ** CURVATURE_EXPONENT
+        sigma = np.hypot(GAIN * g * window, SCATTER_SHARE * local_scatter(comp))
+        out.append(_fill(sigma))
+    return out[0], out[1]

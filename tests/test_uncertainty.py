@@ -1,0 +1,160 @@
+"""Per-vector uncertainty (u_std, v_std): the device statistic against its numpy
+reference, what the statistic means on cases with a known answer, the configuration, the
+Dataset and the store, and the coverage against the truth of synthetic conditions (with
+the control that a σ scaled by 2 or 1/2 fails the same bounds)."""
+
+import numpy as np
+import pytest
+import xarray as xr
+
+import pairs_cl
+from pairs_cl import synthetic
+from pairs_cl.backend import make_backend
+from pairs_cl.config import CorrelationConfig
+from pairs_cl.errors import ConfigError
+from pairs_cl.plan import resolve_plan
+from pairs_cl.uncertainty import STAT_FIELDS, correlation_statistics_numpy, wieneke_sigma
+from pairs_cl.windows import make_grid, weighting_window
+
+SHAPE = (128, 160)
+
+
+def _with(cfg, method="statistics"):
+    return cfg.replace(correlation=cfg.correlation.replace(uncertainty=method))
+
+
+@pytest.fixture(scope="module")
+def pair():
+    return synthetic.condition_pair("snr-10", SHAPE, seed=4)
+
+
+def test_device_statistics_match_the_numpy_reference(runtime, pair):
+    cfg = _with(pairs_cl.preset("accurate"))
+    spec = resolve_plan(cfg, SHAPE).passes[-1]
+    out = []
+    for be in (make_backend("numpy"), make_backend("opencl", runtime)):
+        a, b = be.upload_pair(pair.frame_a, pair.frame_b)
+        out.append(be.correlation_statistics(a, b, spec))
+    ref, got = out
+    assert ref.shape == got.shape == (len(STAT_FIELDS), spec.grid.size)
+    # float32 sums of ~1000 terms on the device: 1e-5 of the largest value of each row
+    scale = np.abs(ref).max(axis=1, keepdims=True)
+    assert np.all(np.abs(got - ref) <= 1e-5 * scale)
+
+
+def _windows_stats(a, b, window=32):
+    grid = make_grid(a.shape, (window, window), (window, window))
+    return correlation_statistics_numpy(a, b, grid, weighting_window("tophat", grid.window))
+
+
+def test_independent_white_noise_has_uncorrelated_contributions():
+    # a_i b_(i+e) - a_(i+e) b_i of independent zero-mean pixels: neighbours uncorrelated,
+    # so S1 (with the lag-1 covariances) equals S0 up to sampling (~3 % over 64 windows)
+    rng = np.random.default_rng(0)
+    a, b = rng.standard_normal((2, 256, 256))
+    st = _windows_stats(a, b)
+    for s0, s1 in ((st[3], st[4]), (st[7], st[8])):
+        assert abs(np.mean(s1**2) / np.mean(s0**2) - 1.0) < 0.1
+
+
+def test_an_exact_match_has_no_uncertainty_and_unpaired_particles_correlated_terms():
+    spec = synthetic.ParticleImageSpec(noise=0.0)
+    exact = synthetic.make_pair((256, 256), synthetic.Uniform(0.0, 0.0), spec, seed=2)
+    st = _windows_stats(exact.frame_a, exact.frame_b)
+    # every contribution a_i b_(i+e) - a_(i+e) b_i cancels: C+ = C-, S0 = S1 = 0, sigma 0
+    np.testing.assert_allclose(st[1], st[2], rtol=1e-5)
+    assert np.all(st[[3, 4, 7, 8]] == 0.0)
+    assert np.all(wieneke_sigma(st, 1)[0] == 0.0)
+    # a quarter of the particles unpaired: each one's contributions share a sign over its
+    # image, so the lag-1 covariances add (S1 > S0); with white noise they would not
+    lost = synthetic.make_pair((256, 256), synthetic.Uniform(0.0, 0.0),
+                               synthetic.ParticleImageSpec(noise=0.0, pair_loss=0.25), seed=2)
+    st = _windows_stats(lost.frame_a, lost.frame_b)
+    assert np.median(st[4] / st[3]) > 1.4 and np.median(st[8] / st[7]) > 1.4
+
+
+def test_the_statistic_grows_in_proportion_to_the_noise():
+    # frame B = frame A + white noise of std n: the random error of the peak grows as n
+    # (at small n), and so does the statistic's sigma
+    pair = synthetic.make_pair((256, 256), synthetic.Uniform(0.0, 0.0), seed=2)
+    a = pair.frame_a.astype(np.float64)
+    noise = np.random.default_rng(3).standard_normal(a.shape) * a.std()
+    meds = [np.median(wieneke_sigma(_windows_stats(a, a + k * noise), 1)[0])
+            for k in (0.05, 0.2)]
+    assert 3.0 < meds[1] / meds[0] < 5.0
+
+
+def test_the_option_is_validated_and_off_by_default():
+    assert CorrelationConfig().uncertainty == "none"
+    assert CorrelationConfig(uncertainty="STATISTICS").uncertainty == "statistics"
+    with pytest.raises(ConfigError, match="CorrelationConfig.uncertainty must be one of"):
+        CorrelationConfig(uncertainty="moment")
+    cfg = _with(pairs_cl.preset("fast"))
+    assert pairs_cl.PIVConfig.from_dict(cfg.to_dict()) == cfg
+    assert "uncertainty by statistics" in resolve_plan(cfg, SHAPE).describe()
+
+
+def test_dataset_carries_u_std_v_std_and_the_store_keeps_them(runtime, pair, tmp_path):
+    cfg = pairs_cl.preset("fast")
+    plain = pairs_cl.Engine(cfg, runtime=runtime).process(pair.frame_a, pair.frame_b)
+    assert "u_std" not in plain and "v_std" not in plain
+    ds = pairs_cl.Engine(_with(cfg), runtime=runtime).process(pair.frame_a, pair.frame_b)
+    # the uncertainty does not change the vectors
+    np.testing.assert_array_equal(ds.u.values, plain.u.values)
+    for name in ("u_std", "v_std"):
+        var = ds[name]
+        assert var.dims == ("y", "x") and var.dtype == np.float32
+        assert var.attrs["units"] == "px" and "uncertainty" in var.attrs["long_name"]
+        assert np.all(np.isfinite(var.values)) and np.all(var.values > 0)
+    from pairs_cl.sequence import Pair
+    from pairs_cl.store import ResultStore
+
+    fake = Pair(0, tmp_path / "a.tif", tmp_path / "b.tif")
+    store = ResultStore(tmp_path / "run.zarr", [fake], {"config": cfg.to_json()})
+    store.write(fake, ds)
+    back = xr.open_zarr(tmp_path / "run.zarr")
+    np.testing.assert_array_equal(back.u_std.values[0], ds.u_std.values)
+    assert back.v_std.attrs["units"] == "px"
+
+
+def test_a_masked_vector_has_no_uncertainty(runtime):
+    p = synthetic.make_pair((128, 128), synthetic.Uniform(1.2, 0.4), seed=1)
+    mask = np.zeros((128, 128), bool)
+    mask[:, :48] = True
+    ds = pairs_cl.Engine(_with(pairs_cl.preset("fast")), runtime=runtime).process(
+        p.frame_a, p.frame_b, mask=mask)
+    blank = np.isnan(ds.u.values)
+    assert blank.any() and np.array_equal(np.isnan(ds.u_std.values), blank)
+
+
+# -- coverage against the truth (seed 3: not one the calibration was fitted on) -----------
+
+MARGIN = 40
+
+
+def _coverage(name, size, runtime, seed=3):
+    pair = synthetic.condition_pair(name, (size, size), seed=seed)
+    eng = pairs_cl.Engine(_with(pairs_cl.preset("accurate")), runtime=runtime)
+    ds = eng.process(pair.frame_a, pair.frame_b)
+    yy, xx = np.meshgrid(ds.y.values, ds.x.values, indexing="ij")
+    tu, tv = pair.truth(xx, yy)
+    inside = ((xx >= MARGIN) & (xx <= size - 1 - MARGIN) & (yy >= MARGIN)
+              & (yy <= size - 1 - MARGIN))
+    err = np.abs(np.concatenate([(ds.u.values - tu)[inside], (ds.v.values - tv)[inside]]))
+    sig = np.concatenate([ds.u_std.values[inside], ds.v_std.values[inside]])
+    return lambda scale: float(np.mean(err <= scale * sig))
+
+
+#: 68.3 % within +-1 sigma, +-6 points: one 512 px pair is ~5000 components whose errors
+#: are correlated over a window (sampling spread ~2 points); a sigma 2x too large gives
+#: ~95 %, one 2x too small ~38 % (the control below)
+LO, HI = 0.623, 0.743
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["clean", "snr-5", "loss-25", "diameter-1.2"])
+def test_coverage_within_68_percent_and_a_scaled_sigma_fails(name, runtime):
+    cover = _coverage(name, 512, runtime)
+    assert LO <= cover(1.0) <= HI, (name, cover(1.0))
+    # control: the same bounds reject a sigma scaled by 2 or by 1/2
+    assert cover(2.0) > HI and cover(0.5) < LO, (name, cover(2.0), cover(0.5))
