@@ -139,13 +139,20 @@ def wieneke_sigma(stats: np.ndarray, lag: int = 0) -> tuple[np.ndarray, np.ndarr
     return out[0], out[1]
 
 
-#: the calibration of :func:`vector_sigma` (fitted on conditions clean, snr-10, loss-25,
-#: density-0.01, diameter-1.2, diameter-5 and saturated-8bit, seeds 1-2 at 512 px, of the
-#: ``accurate`` preset; checked on every condition with seed 3: docs/uncertainty.md)
-GAIN = 1.6  # the iteration's amplification of the last window's random error
-S0_SHARE = 0.5  # the floor of S1 in units of S0 (an exact match makes S1 too small)
-CURVATURE_EXPONENT = 0.55  # wide correlation peaks (large particle images) err less
-SCATTER_SHARE = 0.9  # the weight of the field's local scatter
+#: the calibration of :func:`vector_sigma`, fitted (largest |coverage - 68.3 %| over the
+#: conditions, a grid search) on seeds 1-2 at 512 px of the ``accurate`` preset for the
+#: conditions in CALIBRATION_CONDITIONS; the other seven conditions and seeds >= 3 check it
+#: (docs/uncertainty.md, bench/uncertainty.py)
+GAIN = 1.30  # the iteration's amplification of the last window's random error
+S0_SHARE = 0.4  # the floor of S1 in units of S0 (an exact match makes S1 too small)
+CURVATURE_EXPONENT = 0.5  # fixed, not fitted: σ in proportion to 1 / the peak's width
+SCATTER_SHARE = 1.20  # the weight of the field's local scatter
+SCATTER_SMOOTHING = 5  # vectors: the box the squared deviations are averaged over
+CALIBRATION_CONDITIONS = (
+    "clean", "snr-10", "snr-5", "loss-25", "loss-40", "density-0.005", "density-0.01",
+    "density-0.15", "diameter-1", "diameter-1.2", "diameter-5", "saturated-8bit", "gradient",
+    "specks")
+CALIBRATION_SEEDS = (1, 2)
 
 
 def peak_curvature(stats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -165,16 +172,17 @@ def _quadratic_centre_kernel(half: int = 2) -> np.ndarray:
     return np.linalg.pinv(design)[0].reshape(xx.shape)
 
 
-def local_scatter(f: np.ndarray) -> np.ndarray:
+def local_scatter(f: np.ndarray, smoothing: int = SCATTER_SMOOTHING) -> np.ndarray:
     """The field's local deviation from a quadratic surface fitted to each vector's 5x5
     neighbours (a smooth flow is locally quadratic; an error that changes from vector to
-    vector is not), its square averaged over 3x3 and scaled by 1 / (1 - k0) for the fit's
-    own share of the deviation; px, the shape of ``f``."""
+    vector is not), its square averaged over ``smoothing`` x ``smoothing`` vectors and
+    scaled by 1 / (1 - k0) for the fit's own share of the deviation; px, the shape of
+    ``f``."""
     from scipy import ndimage
 
     k = _quadratic_centre_kernel(2)
     dev = f - ndimage.correlate(f, k, mode="nearest")
-    return np.sqrt(ndimage.uniform_filter(dev**2, 3, mode="nearest") / (1.0 - k[2, 2]))
+    return np.sqrt(ndimage.uniform_filter(dev**2, smoothing, mode="nearest") / (1.0 - k[2, 2]))
 
 
 def _fill(sigma: np.ndarray) -> np.ndarray:

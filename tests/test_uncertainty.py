@@ -145,10 +145,10 @@ def _coverage(name, size, runtime, seed=3):
     return lambda scale: float(np.mean(err <= scale * sig))
 
 
-#: 68.3 % within +-1 sigma, +-6 points: one 512 px pair is ~5000 components whose errors
-#: are correlated over a window (sampling spread ~2 points); a sigma 2x too large gives
-#: ~95 %, one 2x too small ~38 % (the control below)
-LO, HI = 0.623, 0.743
+#: the goal: 68.3 % within +-1 sigma, +-5 points (one 512 px pair is ~5000 components
+#: whose errors are correlated over a window: a sampling spread of ~1-2 points); a sigma
+#: 2x too large gives ~95 %, one 2x too small ~37 % (the control below)
+LO, HI = 0.633, 0.733
 
 
 @pytest.mark.slow
@@ -158,3 +158,11 @@ def test_coverage_within_68_percent_and_a_scaled_sigma_fails(name, runtime):
     assert LO <= cover(1.0) <= HI, (name, cover(1.0))
     # control: the same bounds reject a sigma scaled by 2 or by 1/2
     assert cover(2.0) > HI and cover(0.5) < LO, (name, cover(2.0), cover(0.5))
+
+
+def test_numpy_backend_gives_the_same_uncertainty(runtime, pair):
+    cfg = _with(pairs_cl.preset("fast"))
+    ref = pairs_cl.Engine(cfg, backend="numpy").process(pair.frame_a, pair.frame_b)
+    got = pairs_cl.Engine(cfg, runtime=runtime).process(pair.frame_a, pair.frame_b)
+    for name in ("u_std", "v_std"):
+        np.testing.assert_allclose(got[name].values, ref[name].values, rtol=1e-3, atol=1e-5)
