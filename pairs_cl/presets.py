@@ -14,7 +14,8 @@ standard         64/32 -> 32/16 -> 32/16, B-spline 3, Blackman       everyday pr
 accurate         64/32 -> 32/16 -> 32/8 -> 32/8 + 4 iterations,      final results, noisy and
                  Gaussian weighting (sigma 0.3), predictor           real images
                  averaged over +-3 px, B-spline 7 at the end,
-                 median test 1.5, second-peak substitution
+                 median test 1.5, second-peak substitution,
+                 per-vector uncertainty (u_std, v_std)
 high-resolution  the Blackman 4 passes + 4 more 32/8 iterations,     small structures, low bias
                  B-spline 7 in the last two, point predictor
 adaptive         the Blackman 4 passes (accurate before issue 13)    flows with both large and
@@ -60,10 +61,12 @@ def _accurate() -> PIVConfig:
     # more iterations of the last pass and a narrower predictor average (+-3 px) give back
     # the resolution (MTF 0.96 at 48 px, 0.73 at 32 px); B-spline 7 in the last two passes
     # removes the interpolation bias; a stricter median test (1.5) with second-peak
-    # substitution and distance-weighted replacement catches the outliers of real images
+    # substitution and distance-weighted replacement catches the outliers of real images;
+    # u_std, v_std (docs/uncertainty.md: calibrated on this preset, ~4 % of its time)
     return PIVConfig(
         passes=(PassConfig(64, 32), PassConfig(32, 16), PassConfig(32, 8), PassConfig(32, 8)),
-        correlation=CorrelationConfig(weighting="gaussian", gaussian_sigma=0.3),
+        correlation=CorrelationConfig(weighting="gaussian", gaussian_sigma=0.3,
+                                      uncertainty="statistics"),
         validation=ValidationConfig(threshold=1.5, substitute_peaks=1, replace="weighted"),
         deformation=DeformationConfig("bspline3", "bspline3", velocity_radius=3,
                                       final_image_interpolation="bspline7", final_passes=2),

@@ -24,6 +24,7 @@ def test_accurate_and_fast_presets_are_what_the_docs_say():
     assert (acc.correlation.weighting, acc.correlation.gaussian_sigma) == ("gaussian", 0.3)
     assert acc.final_iterations == 4 and acc.deformation.velocity_radius == 3
     assert acc.deformation.final_image_interpolation == "bspline7"
+    assert acc.correlation.uncertainty == "statistics"  # u_std, v_std (docs/uncertainty.md)
     v = acc.validation
     assert (v.threshold, v.substitute_peaks, v.replace) == (1.5, 1, "weighted")
     fast = preset("fast")
