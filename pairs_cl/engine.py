@@ -354,7 +354,8 @@ class Engine:
                     sigma = np.where(blank, np.nan, sigma)
                 ds[name] = (("y", "x"), sigma.astype(np.float32), {
                     "units": "px", "long_name": f"standard uncertainty of the displacement "
-                    f"along {axis} (correlation statistics, docs/uncertainty.md)"})
+                    f"along {axis} (correlation statistics, docs/uncertainty.md)",
+                    "comment": "calibrated on the accurate preset's method"})
         if field.widths is not None:
             for axis, w in zip("xy", field.widths, strict=True):
                 ds[f"window_width_{axis}"] = (
