@@ -140,13 +140,13 @@ def wieneke_sigma(stats: np.ndarray, lag: int = 0) -> tuple[np.ndarray, np.ndarr
 
 
 #: the calibration of :func:`vector_sigma`, fitted (largest |coverage - 68.3 %| over the
-#: conditions, a grid search) on seeds 1-2 at 512 px of the ``accurate`` preset for the
-#: conditions in CALIBRATION_CONDITIONS; the other seven conditions and seeds >= 3 check it
-#: (docs/uncertainty.md, bench/uncertainty.py)
-GAIN = 1.30  # the iteration's amplification of the last window's random error
+#: conditions and both sizes, a grid search) on seeds 1-2 at 512 and 1024 px of the
+#: ``accurate`` preset for the conditions in CALIBRATION_CONDITIONS; the other seven
+#: conditions and seeds >= 3 check it (docs/uncertainty.md, bench/uncertainty.py)
+GAIN = 1.10  # the window term's weight (the iteration amplifies its random error)
 S0_SHARE = 0.4  # the floor of S1 in units of S0 (an exact match makes S1 too small)
 CURVATURE_EXPONENT = 0.5  # fixed, not fitted: σ in proportion to 1 / the peak's width
-SCATTER_SHARE = 1.20  # the weight of the field's local scatter
+SCATTER_SHARE = 1.40  # the weight of the field's local scatter
 SCATTER_SMOOTHING = 5  # vectors: the box the squared deviations are averaged over
 CALIBRATION_CONDITIONS = (
     "clean", "snr-10", "snr-5", "loss-25", "loss-40", "density-0.005", "density-0.01",
