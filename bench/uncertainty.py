@@ -14,7 +14,9 @@ conditions in ``CALIBRATION_CONDITIONS``: seeds >= 3 and the other seven conditi
 out of sample (the table marks the fitted ones).
 
 ``--timing`` processes the clean pair ``--repeat`` times with and without the
-uncertainty, alternately, and prints the medians and the overhead (and the load).
+uncertainty, alternately, and prints the medians and the overhead (and the load), and the
+time of the uncertainty's own two steps inside the runs (the difference of two loaded
+runs is noisier than the steps themselves).
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ import time
 import numpy as np
 
 import pairs_cl
-from pairs_cl import synthetic
+from pairs_cl import synthetic, uncertainty
 from pairs_cl.uncertainty import CALIBRATION_CONDITIONS, CALIBRATION_SEEDS
 
 MARGIN = 40
@@ -86,6 +88,19 @@ def timing(args) -> None:
     times = {k: [] for k in engines}
     for eng in engines.values():  # warm: kernels built, plans made
         eng.process(pair.frame_a, pair.frame_b)
+    spent = {"statistics": [], "sigma": []}  # the uncertainty's own steps, timed inside
+
+    def timed(key, f):
+        def run(*a, **k):
+            t = time.perf_counter()
+            out = f(*a, **k)
+            spent[key].append(time.perf_counter() - t)
+            return out
+        return run
+
+    be = engines["with"]._backend
+    be.correlation_statistics = timed("statistics", be.correlation_statistics)
+    uncertainty.vector_sigma = timed("sigma", uncertainty.vector_sigma)
     load0 = os.getloadavg()[0]
     for _ in range(args.repeat):
         for key, eng in engines.items():
@@ -99,6 +114,10 @@ def timing(args) -> None:
           f"{med['with']:.3f} s (min {min(times['with']):.3f}); overhead "
           f"{100 * (med['with'] / med['without'] - 1):+.1f} % (of the minima "
           f"{100 * (min(times['with']) / min(times['without']) - 1):+.1f} %)")
+    st, sg = (float(np.median(spent[k])) for k in ("statistics", "sigma"))
+    print(f"the uncertainty's steps inside the run: statistics kernel {1e3 * st:.0f} ms, "
+          f"host arithmetic {1e3 * sg:.0f} ms (medians): {100 * (st + sg) / med['without']:.1f} % "
+          f"of the median without")
 
 
 def main() -> None:

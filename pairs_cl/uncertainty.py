@@ -127,7 +127,7 @@ def wieneke_sigma(stats: np.ndarray, lag: int = 0) -> tuple[np.ndarray, np.ndarr
     """(σx, σy) px of each window from its statistics (:data:`STAT_FIELDS` rows): S/2
     (S0 for ``lag`` 0, S1 for 1) moved from C- to C+ and back through the 3-point
     Gaussian fit (a parabola where a value is not positive), half the spread of the two
-    positions (Wieneke 2015, eq. 13); NaN where the fit has no maximum."""
+    positions (Wieneke 2015); NaN where the fit has no maximum."""
     st = np.asarray(stats, np.float64)
     c0 = st[0]
     out = []
