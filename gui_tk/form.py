@@ -14,7 +14,13 @@ import copy
 from dataclasses import dataclass
 from typing import Any
 
-from pairs_cl.config import INTERPOLATIONS, SUBPIXEL_METHODS, WEIGHTINGS, PIVConfig
+from pairs_cl.config import (
+    INTERPOLATIONS,
+    SUBPIXEL_METHODS,
+    UNCERTAINTY_METHODS,
+    WEIGHTINGS,
+    PIVConfig,
+)
 from pairs_cl.errors import ConfigError
 from pairs_cl.presets import preset, preset_names
 
@@ -81,6 +87,9 @@ FIELDS: tuple[Field, ...] = (
           "Width of the 'gaussian' windows as a fraction of their size."),
     Field(("correlation", "mask_threshold"), "Mask threshold", "float", "expert",
           "Windows with more than this share of masked pixels give no vector."),
+    Field(("correlation", "uncertainty"), "Uncertainty", "choice", "expert",
+          "Per-vector uncertainty u_std, v_std (px): 'statistics' is calibrated on the "
+          "accurate preset (docs/uncertainty.md).", UNCERTAINTY_METHODS),
     Field(("validation", "eps"), "Median eps", "float", "expert",
           "Noise level added to the median residual (px).", unit="px"),
     Field(("validation", "radius"), "Median radius", "int", "expert",
