@@ -1,6 +1,8 @@
 /* correlate.cl: weighted circular FFT cross-correlation of interrogation windows.
  *
- * Defines: WH, WW (window height/width, powers of two), LOG2_WH, LOG2_WW, MASKED.
+ * Defines: WH, WW (window height/width, powers of two), LOG2_WH, LOG2_WW, MASKED;
+ * SUP_Y0, SUP_Y1, SUP_X0, SUP_X1 (the rows/columns whose mean is removed: the whole plane,
+ * or a smaller interrogation window zero-padded in it - its weight is zero outside).
  * With MASKED=1 the image `fluid` (1 fluid, 0 masked) weights every pixel: the means are
  * taken over fluid pixels only and masked pixels enter the correlation with weight 0.
  * With ADAPTIVE=1 every window has its own separable weight (adaptive resolution): window
@@ -22,6 +24,14 @@
  */
 
 #define NPIX (WH * WW)
+#ifndef SUP_Y0
+#define SUP_Y0 0
+#define SUP_Y1 WH
+#define SUP_X0 0
+#define SUP_X1 WW
+#endif
+#define NSUP ((SUP_Y1 - SUP_Y0) * (SUP_X1 - SUP_X0))
+#define IN_SUPPORT(i, j) ((i) >= SUP_Y0 && (i) < SUP_Y1 && (j) >= SUP_X0 && (j) < SUP_X1)
 
 #define INLINE inline __attribute__((always_inline))
 #define UNROLL _Pragma("unroll")
@@ -282,10 +292,13 @@ inline void spectrum(__global const float *img_a, __global const float *img_b,
             const float8 m = GATHER8(f, k);
             va *= m;
             vb *= m;
-            cnt += m;
+            if (IN_SUPPORT(i, j))
+                cnt += m;
 #endif
-            sa += va;
-            sb += vb;
+            if (IN_SUPPORT(i, j)) {
+                sa += va;
+                sb += vb;
+            }
             re[i * WW + j] = va;
             im[i * WW + j] = vb;
         }
@@ -294,7 +307,7 @@ inline void spectrum(__global const float *img_a, __global const float *img_b,
     const float8 inv = cnt > 0.0f ? 1.0f / cnt : (float8)(0.0f);
     const float8 ma = sa * inv, mb = sb * inv;
 #else
-    const float8 ma = sa * (1.0f / NPIX), mb = sb * (1.0f / NPIX);
+    const float8 ma = sa * (1.0f / NSUP), mb = sb * (1.0f / NSUP);
 #endif
     float8 ea = (float8)(0.0f), eb = (float8)(0.0f);
 #if ADAPTIVE

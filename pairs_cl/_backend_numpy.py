@@ -72,7 +72,7 @@ class NumpyBackend:
         if spec.direct is not None:
             planes = correlate_direct_numpy(a, b, spec.grid, weight, spec.direct.radius)
         else:
-            planes = correlate_numpy(a, b, spec.grid, weight, fluid)
+            planes = correlate_numpy(a, b, spec.grid, weight, fluid, spec.weighting.support)
         return find_peaks_numpy(planes, spec.search_radius, spec.subpixel, spec.n_alt)
 
     def _adaptive_tables(self, spec: PassSpec):

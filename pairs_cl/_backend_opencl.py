@@ -139,7 +139,8 @@ class OpenCLBackend:
                     tables = profile_tables(adaptive.config.weighting, adaptive.window,
                                             adaptive.config)[:2]
                 return Correlator(self.rt, grid, spec.weighting.array(), masked=masked,
-                                  tables=tables, scratch=scratch)
+                                  tables=tables, scratch=scratch,
+                                  support=spec.weighting.support)
 
             corr = self._plans.get(("corr", grid, spec.weighting, masked, adaptive), make)
             run = lambda first: corr(a, b, fluid, widths=widths, first=first)  # noqa: E731

@@ -159,8 +159,10 @@ class PassConfig(_Serialisable):
     Parameters
     ----------
     window : int or (int, int)
-        Interrogation window size in px, square or (height, width); powers of two from 8
-        to 256.
+        Interrogation window size in px, square or (height, width); even sizes from 8 to
+        256.  A size that is not a power of two (24, 48, ...) is correlated zero-padded in
+        the FFT of the next power of two (see :func:`pairs_cl.windows.fft_size`); such a
+        pass is neither ``direct`` nor ``adaptive``.
     step : int or (int, int)
         Grid step in px (window minus overlap), square or (dy, dx).
     max_displacement : float, optional
@@ -198,8 +200,8 @@ class PassConfig(_Serialisable):
         o = "PassConfig"
         win = _pair(o, "window", self.window, lo=8)
         for n in win:
-            if n & (n - 1) or n > 256:
-                raise _fail(o, "window", "sizes must be powers of two between 8 and 256",
+            if n % 2 or n > 256:
+                raise _fail(o, "window", "sizes must be even numbers between 8 and 256",
                             self.window)
         _set(self, "window", win)
         _set(self, "step", _pair(o, "step", self.step, lo=1))
@@ -238,6 +240,10 @@ class PassConfig(_Serialisable):
         if self.adaptive and self.direct:
             raise ConfigError("PassConfig: adaptive resolution runs on the FFT correlation; "
                               "set direct = false for an adaptive pass")
+        if any(n & (n - 1) for n in win) and (self.direct or self.adaptive):
+            raise _fail(o, "window", "a window that is not a power of two is correlated "
+                        "zero-padded by FFT; direct and adaptive passes take powers of two",
+                        self.window)
         if self.direct and max(win) > 64:
             raise _fail(o, "direct", "direct correlation takes windows of at most 64 px "
                         f"(this pass has {win}); use the FFT correlation for larger windows",

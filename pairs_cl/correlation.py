@@ -26,19 +26,31 @@ def cut_windows(image: np.ndarray, grid: Grid) -> np.ndarray:
     return view[oy, ox]
 
 
-def _prepare(windows: np.ndarray, sqrt_weight: np.ndarray, fluid=None) -> np.ndarray:
+def support_slices(plane, support) -> tuple[slice, slice]:
+    """The rows and columns of a window of ``support`` (h, w) px centred in a plane of
+    ``plane`` px (the whole plane when ``support`` is None)."""
+    if support is None:
+        return slice(None), slice(None)
+    return tuple(slice((p - n) // 2, (p - n) // 2 + n)
+                 for p, n in zip(plane, support, strict=True))
+
+
+def _prepare(windows: np.ndarray, sqrt_weight: np.ndarray, fluid=None,
+             support=None) -> np.ndarray:
     w = windows.astype(np.float64)
+    sy, sx = support_slices(w.shape[1:], support)
     if fluid is None:
-        w -= w.mean(axis=(1, 2), keepdims=True)
+        w -= w[:, sy, sx].mean(axis=(1, 2), keepdims=True)
         w *= sqrt_weight
         return w
-    cnt = fluid.sum(axis=(1, 2), keepdims=True)
-    mean = np.where(cnt > 0, (w * fluid).sum(axis=(1, 2), keepdims=True) / np.maximum(cnt, 1),
-                    0.0)
+    cnt = fluid[:, sy, sx].sum(axis=(1, 2), keepdims=True)
+    mean = np.where(cnt > 0, (w * fluid)[:, sy, sx].sum(axis=(1, 2), keepdims=True)
+                    / np.maximum(cnt, 1), 0.0)
     return (w - mean) * sqrt_weight * fluid
 
 
-def correlate_numpy(image_a, image_b, grid: Grid, weight: np.ndarray, fluid=None) -> np.ndarray:
+def correlate_numpy(image_a, image_b, grid: Grid, weight: np.ndarray, fluid=None,
+                    support=None) -> np.ndarray:
     """Normalised circular cross-correlation planes (n, wh, ww), float32, zero shift at [0, 0].
 
     Parameters
@@ -52,11 +64,15 @@ def correlate_numpy(image_a, image_b, grid: Grid, weight: np.ndarray, fluid=None
     fluid : ndarray (H, W), optional
         1 where the image shows fluid, 0 where it is masked: masked pixels are left out of
         the windows' means and enter the correlation with weight 0.
+    support : (int, int), optional
+        The interrogation window (h, w) centred in the grid's planes when it is smaller
+        (a window that is not a power of two, zero-padded to the FFT size; ``weight`` is
+        zero outside it): the means are taken over the support only.
     """
     sw = np.sqrt(np.clip(weight, 0.0, None))
     fw = None if fluid is None else cut_windows(np.asarray(fluid, np.float64), grid)
-    a = _prepare(cut_windows(np.asarray(image_a), grid), sw, fw)
-    b = _prepare(cut_windows(np.asarray(image_b), grid), sw, fw)
+    a = _prepare(cut_windows(np.asarray(image_a), grid), sw, fw, support)
+    b = _prepare(cut_windows(np.asarray(image_b), grid), sw, fw, support)
     fa = np.fft.rfft2(a)
     fb = np.fft.rfft2(b)
     r = np.fft.irfft2(np.conj(fa) * fb, s=grid.window)
@@ -89,6 +105,17 @@ def _chunk_size(n: int, window, multiple: int, chunk: int | None = None) -> int:
     return -(-min(n, chunk) // multiple) * multiple
 
 
+def _support_defines(plane, support) -> dict:
+    """correlate.cl's SUP_Y0, SUP_Y1, SUP_X0, SUP_X1: the rows and columns of the window
+    whose mean is removed, for a smaller window zero-padded in the plane (none for the whole
+    plane: the kernel's default, and the programs built before keep their cache key)."""
+    if support is None or tuple(support) == tuple(plane):
+        return {}
+    sy, sx = support_slices(plane, support)
+    return {"SUP_Y0": sy.start or 0, "SUP_Y1": plane[0] if sy.stop is None else sy.stop,
+            "SUP_X0": sx.start or 0, "SUP_X1": plane[1] if sx.stop is None else sx.stop}
+
+
 def _twiddles(n: int) -> tuple[np.ndarray, np.ndarray]:
     j = np.arange(max(n // 2, 1))
     return (np.cos(2 * np.pi * j / n).astype(np.float32),
@@ -106,7 +133,7 @@ class Correlator:
     """
 
     def __init__(self, runtime, grid: Grid, weight: np.ndarray, *, masked: bool = False,
-                 tables=None, chunk: int | None = None, scratch=None):
+                 tables=None, chunk: int | None = None, scratch=None, support=None):
         cl = runtime.cl
         self.runtime = runtime
         self.grid = grid
@@ -121,7 +148,8 @@ class Correlator:
             "correlate.cl",
             {"WH": wh, "WW": ww, "LOG2_WH": wh.bit_length() - 1, "LOG2_WW": ww.bit_length() - 1,
              "MASKED": int(masked), "ADAPTIVE": int(self.adaptive),
-             "NW": 0 if tables is None else int(tables[0].shape[0])},
+             "NW": 0 if tables is None else int(tables[0].shape[0]),
+             **_support_defines(grid.window, support)},
         )
         self.kernel = cl.Kernel(self.program, "correlate")
         self.n_padded = -(-self.n // self.chunk) * self.chunk

@@ -21,7 +21,7 @@ import numpy as np
 
 from .config import AdaptiveConfig, PIVConfig, ValidationConfig
 from .interpolation import interpolation_prefiltered
-from .windows import Grid, make_grid, weighting_window
+from .windows import Grid, fft_size, make_grid, padded_weight, weighting_window
 
 __all__ = ["WeightSpec", "VelocityWindow", "DirectSpec", "AdaptiveSpec", "PassSpec",
            "MethodPlan", "resolve_plan"]
@@ -29,15 +29,22 @@ __all__ = ["WeightSpec", "VelocityWindow", "DirectSpec", "AdaptiveSpec", "PassSp
 
 @dataclass(frozen=True)
 class WeightSpec:
-    """A correlation weighting window: its kind, size (h, w) px and Gaussian sigma."""
+    """A correlation weighting window: its kind, plane size (h, w) px and Gaussian sigma;
+    ``support`` (h, w) is the interrogation window inside the plane when it is smaller
+    (a window that is not a power of two, zero-padded to the FFT size), else None."""
 
     kind: str
     window: tuple[int, int]
     sigma: float
+    support: tuple[int, int] | None = None
 
     def array(self) -> np.ndarray:
-        """The effective weight (h, w), float64 (:func:`pairs_cl.windows.weighting_window`)."""
-        return weighting_window(self.kind, self.window, sigma=self.sigma)
+        """The effective weight (h, w), float64 (:func:`pairs_cl.windows.weighting_window`
+        of the support, zero-padded to the plane)."""
+        if self.support is None:
+            return weighting_window(self.kind, self.window, sigma=self.sigma)
+        return padded_weight(weighting_window(self.kind, self.support, sigma=self.sigma),
+                             self.window)
 
 
 @dataclass(frozen=True)
@@ -121,7 +128,10 @@ class PassSpec:
         """One line: what this pass does."""
         g = self.grid
         kind = ("direct" if self.direct else "FFT") + (", adaptive" if self.adaptive else "")
-        s = (f"pass {self.position + 1}/{self.total}: {g.window[0]}x{g.window[1]} px "
+        sup = self.weighting.support
+        size = (f"{g.window[0]}x{g.window[1]}" if sup is None else
+                f"{sup[0]}x{sup[1]} (FFT {g.window[0]}x{g.window[1]})")
+        s = (f"pass {self.position + 1}/{self.total}: {size} px "
              f"windows every {g.step[0]}x{g.step[1]} px ({g.ny}x{g.nx} vectors), {kind} "
              f"correlation, {self.weighting.kind} weighting, search "
              f"+-{self.search_radius[0]:g}x{self.search_radius[1]:g} px")
@@ -169,7 +179,9 @@ def resolve_plan(config: PIVConfig, shape, backend: str = "opencl") -> MethodPla
     """
     shape = (int(shape[0]), int(shape[1]))
     cfg = config
-    grids = [make_grid(shape, p.window, p.step) for p in cfg.passes]
+    # a window that is not a power of two is correlated in the next power of two's plane,
+    # zero-padded: its grid is that plane's (same centres; the plane stays in the image)
+    grids = [make_grid(shape, fft_size(p.window), p.step) for p in cfg.passes]
     schedule = cfg.pass_schedule()
     total = len(schedule)
     sigma = cfg.correlation.gaussian_sigma
@@ -187,7 +199,8 @@ def resolve_plan(config: PIVConfig, shape, backend: str = "opencl") -> MethodPla
                                  else cfg.deformation.image_interpolation_of(n, total)),
             predictor_interpolation=(None if n == 0
                                      else cfg.deformation.predictor_interpolation),
-            weighting=WeightSpec(cfg.pass_weighting(i), grid.window, sigma),
+            weighting=WeightSpec(cfg.pass_weighting(i), grid.window, sigma,
+                                 None if tuple(p.window) == grid.window else tuple(p.window)),
             search_radius=tuple(float(r) for r in p.search_radius),
             subpixel=cfg.correlation.subpixel,
             direct=DirectSpec(tuple(float(r) for r in p.search_radius)) if p.direct else None,

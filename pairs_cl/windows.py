@@ -14,7 +14,7 @@ import numpy as np
 from .errors import ConfigError, InputError
 from .registry import WEIGHTINGS
 
-__all__ = ["Grid", "make_grid", "weighting_window", "window_profile"]
+__all__ = ["Grid", "make_grid", "fft_size", "padded_weight", "weighting_window", "window_profile"]
 
 
 @dataclass(frozen=True)
@@ -131,3 +131,23 @@ def weighting_window(kind: str, window, *, sigma: float = 0.2) -> np.ndarray:
     """
     wh, ww = window
     return np.outer(_profile(kind, wh, sigma), _profile(kind, ww, sigma))
+
+
+def fft_size(window) -> tuple[int, int]:
+    """The FFT plane (h, w) that correlates windows of ``window`` px: each size rounded up
+    to a power of two.  A smaller window sits centred in it, zero-padded (its weight is
+    zero outside, and its mean is taken over the window only), so the vector belongs to the
+    same centre and shifts up to half the padding are free of wrap-around."""
+    return tuple(1 << (int(n) - 1).bit_length() for n in window)
+
+
+def padded_weight(weight: np.ndarray, plane) -> np.ndarray:
+    """``weight`` (h, w) centred in a zero array of ``plane`` (H, W) (H - h, W - w even)."""
+    h, w = weight.shape
+    ph, pw = plane
+    if (ph, pw) == (h, w):
+        return weight
+    oy, ox = (ph - h) // 2, (pw - w) // 2
+    out = np.zeros((ph, pw), dtype=weight.dtype)
+    out[oy:oy + h, ox:ox + w] = weight
+    return out

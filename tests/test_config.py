@@ -32,7 +32,7 @@ def test_accurate_and_fast_presets_are_what_the_docs_say():
 
 
 @pytest.mark.parametrize("make,words", [
-    (lambda: PassConfig(window=30), ["PassConfig.window", "powers of two", "30"]),
+    (lambda: PassConfig(window=31), ["PassConfig.window", "even numbers", "31"]),
     (lambda: PassConfig(step=0), ["PassConfig.step", ">= 1", "0"]),
     (lambda: PassConfig(window=32, max_displacement=20), ["max_displacement", "15"]),
     (lambda: CorrelationConfig(weighting="hamming"), ["weighting", "'blackman'", "hamming"]),

@@ -85,8 +85,8 @@ def test_configure(state):
     assert state.config == preset("accurate") and state.preview_config == preset("fast")
     assert c["config"]["passes"][-1]["step"] == [8, 8]
     d = preset("fast").to_dict()
-    d["passes"][0]["window"] = 12
-    err(state, msg("configure_request", {"config": d}), "ConfigError", "powers of two")
+    d["passes"][0]["window"] = 13
+    err(state, msg("configure_request", {"config": d}), "ConfigError", "even numbers")
     assert state.config == preset("accurate")  # unchanged on error
     err(state, msg("configure_request", {"config": "nope"}), "ConfigError", "unknown preset")
     err(state, msg("configure_request", {"config": 3}), "ConfigError", "preset name or")

@@ -79,8 +79,8 @@ def test_copy_rename_disable_remove(tmp_path):
 @pytest.mark.parametrize("edit, message", [
     (lambda d: d.update(version=99), "project version 99"),
     (lambda d: d.pop("format"), "not a pairs-cl project"),
-    (lambda d: d["processes"][1]["config"]["passes"][0].update(window=12),
-     "PassConfig.window sizes must be powers of two"),
+    (lambda d: d["processes"][1]["config"]["passes"][0].update(window=13),
+     "PassConfig.window sizes must be even numbers"),
     (lambda d: d["processes"][1].update(kind="stereo"), "process kind must be one of"),
     (lambda d: d["processes"][1].update(colour="red"), "has no field"),
     (lambda d: d["processes"][0].update(name="PIV 1"), "two processes named 'PIV 1'"),

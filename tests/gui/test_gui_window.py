@@ -169,9 +169,9 @@ def test_bad_inputs_show_in_the_window_and_the_log(app, tmp_path, frames, displa
     # a value the configuration refuses: refused in the field, with its message
     pt = app.tabs["Process"]
     var, widget, label = pt.widgets[("final_window",)]
-    var.set("12")
+    var.set("13")
     pt.set(("final_window",), var)
-    assert "PassConfig.window sizes must be powers of two" in label.cget("text")
+    assert "PassConfig.window sizes must be even numbers" in label.cget("text")
     assert piv.config["passes"][-1]["window"] == [32, 32]
     n_jobs = len(app.rq.jobs)
     assert app.run_selected() is None and len(app.rq.jobs) == n_jobs  # the run is blocked
@@ -180,7 +180,7 @@ def test_bad_inputs_show_in_the_window_and_the_log(app, tmp_path, frames, displa
     pump(root, 0.2)
     log = app.tabs["Log"].content()
     for text in ("holds no images", "matches no file", "different sizes",
-                 "PassConfig.window sizes must be powers of two"):
+                 "PassConfig.window sizes must be even numbers"):
         assert text in log
 
 
