@@ -72,9 +72,16 @@ def _before() -> PIVConfig:
     return presets._accurate_blackman()
 
 
+def _unfiltered() -> PIVConfig:
+    # the shipped accurate preset with its noise-adaptive filter switched off (the control)
+    return pairs_cl.preset("accurate").replace(denoise="none")
+
+
 #: Configurations beside the presets (name -> factory), for the comparison and tuning:
-#: ``accurate-before`` is the accurate preset before issue 13 (Blackman, 4 passes).
+#: ``accurate-before`` is the accurate preset before issue 13 (Blackman, 4 passes);
+#: ``accurate-unfiltered`` the shipped one without its final noise-adaptive filter.
 VARIANTS: dict[str, Callable[[], PIVConfig]] = {"accurate-before": _before,
+                                                "accurate-unfiltered": _unfiltered,
                                                 "peer-like": _peer_like}
 
 

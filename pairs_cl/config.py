@@ -586,6 +586,11 @@ class PIVConfig(_Serialisable):
     convergence : float, optional
         Stop repeating the last pass once the RMS change of the field between two
         iterations is below this (px).
+    denoise : {'none', 'wiener'}
+        A filter of the final field: ``'wiener'`` takes away, wavenumber by wavenumber,
+        the share of the field's power that is noise, the noise measured from the field
+        itself (:func:`pairs_cl.denoise.wiener_field`): nothing on clean images, a
+        smoother field on noisy ones.
     """
 
     passes: tuple = (PassConfig(64, 32), PassConfig(32, 16))
@@ -596,6 +601,7 @@ class PIVConfig(_Serialisable):
     adaptive: AdaptiveConfig = field(default_factory=AdaptiveConfig)
     final_iterations: int = 0
     convergence: float | None = None
+    denoise: str = "none"
 
     def __post_init__(self):
         passes = self.passes
@@ -619,6 +625,9 @@ class PIVConfig(_Serialisable):
                               "resolution needs the field of a previous pass)")
         _set(self, "final_iterations",
              check_int("PIVConfig", "final_iterations", self.final_iterations, lo=0))
+        from .denoise import DENOISERS
+
+        _set(self, "denoise", check_choice("PIVConfig", "denoise", self.denoise, DENOISERS))
         if self.convergence is not None:
             _set(self, "convergence",
                  check_number("PIVConfig", "convergence", self.convergence, lo=0.0, lo_open=True))

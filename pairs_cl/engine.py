@@ -9,7 +9,10 @@ runs it on a :class:`~pairs_cl.backend.Backend`.  Each pass (:meth:`Engine._run`
 3. correlate the windows and find the peaks;
 4. add the corrector to the predictor;
 5. validate and replace;
-6. report progress, and stop once a repeated pass has converged.
+6. report progress, and stop once a repeated pass has converged;
+
+and, with ``PIVConfig.denoise = 'wiener'``, the final field goes through the
+noise-adaptive filter of :mod:`pairs_cl.denoise`.
 
 The engine keeps the backend (compiled kernels, buffers) warm, so use one engine for
 many pairs; :func:`piv` is the one-call form.
@@ -33,7 +36,7 @@ from .peak import Peaks
 from .plan import MethodPlan, PassSpec, resolve_plan
 from .predictor import grid_coefficients
 from .result import make_dataset
-from .validation import FLAG_MASKED, validate
+from .validation import FLAG_MASKED, FLAG_MEDIAN, FLAG_SUBSTITUTED, validate
 from .windows import Grid
 
 __all__ = ["Engine", "piv", "BACKENDS"]
@@ -226,6 +229,7 @@ class Engine:
             pair = _Pair(*self._backend.upload_pair(a, b))
             del a, b  # the device holds them now (a 16 MPx pair is 128 MB of host memory)
             result, passes_run = self._run(plan, pair, _Masking(masked), progress, cancel)
+            noise = self._denoise(plan, result)
         except Exception as exc:
             if type(exc).__module__.startswith("pyopencl"):
                 from .runtime import translate_device_error
@@ -235,6 +239,8 @@ class Engine:
         elapsed = time.perf_counter() - t0
         log.debug("pair %s processed in %.3f s (%d passes)", plan.shape, elapsed, passes_run)
         ds = self._dataset(result, pre, masked is not None, elapsed, passes_run)
+        if noise is not None:
+            ds.attrs["denoise_noise_px"], ds.attrs["denoise_change_px"] = noise
         # the whole frame (after rotation/flip) that a region of interest was cut from
         ds.attrs["frame_height"], ds.attrs["frame_width"] = (
             preprocess.output_shape(raw_shape, pre.replace(roi=None)))
@@ -315,6 +321,48 @@ class Engine:
             a, (wh, ww) = spec.adaptive.config, spec.grid.window
             widths = (candidates(ww, a)[widths[0]], candidates(wh, a)[widths[1]])
         return _Field(spec.grid, u, v, flags, peaks, widths)
+
+    def _denoise(self, plan: MethodPlan, field: _Field) -> tuple[float, float] | None:
+        """The final field through the configured filter, in place; (noise floor, RMS
+        change) in px, or None without a filter.
+
+        The filter runs twice: the validation's median test (without peak substitution)
+        runs on the first filtered field, and the vectors it rejects are replaced and left
+        out of the second filter's estimate (a vector that a smooth field shows as an
+        outlier, which the test on the noisy field could not see)."""
+        if self.config.denoise == "none":
+            return None
+        import dataclasses
+
+        from .denoise import wiener_field
+
+        shp = field.grid.shape
+        height = field.peaks.height.reshape(shp)
+        flags = field.flags if field.flags is not None else np.zeros(shp, np.uint8)
+        unmasked = (flags & FLAG_MASKED) == 0
+        u = np.where(unmasked, field.u, np.nan)
+        v = np.where(unmasked, field.v, np.nan)
+        # the vectors the validation replaced stay out of the noise estimate
+        rejected = (flags & ~(FLAG_SUBSTITUTED | FLAG_MASKED)) > 0
+        out = wiener_field(u, v, height, exclude=rejected)
+        vcfg = plan.validation
+        if vcfg.method != "none":
+            # dataclasses.replace: ValidationConfig's field 'replace' hides its method
+            again = dataclasses.replace(vcfg, substitute_peaks=0)
+            ru, rv, rflags = validate(np.where(unmasked, out.u, 0.0),
+                                      np.where(unmasked, out.v, 0.0), np.zeros(shp, bool),
+                                      again, masked=~unmasked,
+                                      median_stats=self._backend.median_stats(shp, vcfg.radius))
+            bad = (rflags & FLAG_MEDIAN) > 0
+            if bad.any():
+                flags = flags | np.where(bad, rflags, 0).astype(flags.dtype)
+                field.flags = flags
+                out = wiener_field(np.where(bad, ru, u), np.where(bad, rv, v), height,
+                                   exclude=rejected | bad)
+        keep = ~np.isfinite(out.u)
+        field.u = np.where(keep, field.u, out.u)
+        field.v = np.where(keep, field.v, out.v)
+        return out.noise, out.removed
 
     def _dataset(self, field: _Field, pre, masked: bool, elapsed: float, passes_run: int):
         u, v = field.u, field.v

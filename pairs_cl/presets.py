@@ -14,7 +14,8 @@ standard         64/32 -> 32/16 -> 32/16, B-spline 3, Blackman       everyday pr
 accurate         64/32 -> 32/16 -> 32/8 -> 32/8 + 4 iterations,      final results, noisy and
                  Gaussian weighting (sigma 0.3), predictor           real images
                  averaged over +-3 px, B-spline 7 at the end,
-                 median test 1.5, second-peak substitution
+                 median test 1.5, second-peak substitution,
+                 noise-adaptive Wiener filter of the final field
 high-resolution  the Blackman 4 passes + 4 more 32/8 iterations,     small structures, low bias
                  B-spline 7 in the last two, point predictor
 adaptive         the Blackman 4 passes (accurate before issue 13)    flows with both large and
@@ -60,7 +61,10 @@ def _accurate() -> PIVConfig:
     # more iterations of the last pass and a narrower predictor average (+-3 px) give back
     # the resolution (MTF 0.96 at 48 px, 0.73 at 32 px); B-spline 7 in the last two passes
     # removes the interpolation bias; a stricter median test (1.5) with second-peak
-    # substitution and distance-weighted replacement catches the outliers of real images
+    # substitution and distance-weighted replacement catches the outliers of real images;
+    # the final field goes through the noise-adaptive Wiener filter (pairs_cl.denoise):
+    # it measures the field's noise floor and removes the noise's share, wavenumber by
+    # wavenumber - nothing on clean images (MTF unchanged), half the error on noisy ones
     return PIVConfig(
         passes=(PassConfig(64, 32), PassConfig(32, 16), PassConfig(32, 8), PassConfig(32, 8)),
         correlation=CorrelationConfig(weighting="gaussian", gaussian_sigma=0.3),
@@ -68,6 +72,7 @@ def _accurate() -> PIVConfig:
         deformation=DeformationConfig("bspline3", "bspline3", velocity_radius=3,
                                       final_image_interpolation="bspline7", final_passes=2),
         final_iterations=4,
+        denoise="wiener",
     )
 
 

@@ -1,10 +1,11 @@
 """Robustness on hard and real images (issue 13): the default method's error on the
 generator's hard conditions, its resolution, and its outliers on a real recording.
 
-Every bound sits between the shipped ``accurate`` preset and the ``accurate`` of before
-issue 13 (Blackman, 4 passes: ``presets._accurate_blackman``), which serves as the
-control that fails it; numbers measured on 384x384 px pairs, seed 5 (the bench uses
-seed 1, so the bounds were not tuned on these images).
+Every bound sits between the shipped ``accurate`` preset and two controls that fail it:
+the same preset with its noise-adaptive filter switched off (``denoise = 'none'``: the
+adaptation is what the bounds test) and the ``accurate`` of before issue 13 (Blackman, 4
+passes: ``presets._accurate_blackman``); numbers measured on 384x384 px pairs, seed 5 (the
+filter was tuned on 512x512 px pairs, seed 1; seeds 2, 3 and 6 checked).
 """
 
 import numpy as np
@@ -31,31 +32,36 @@ def rms_error(ds, pair):
 
 @pytest.fixture(scope="module")
 def engines(runtime):
-    return {"accurate": pairs_cl.Engine(pairs_cl.preset("accurate"), runtime=runtime),
+    accurate = pairs_cl.preset("accurate")
+    return {"accurate": pairs_cl.Engine(accurate, runtime=runtime),
+            "unfiltered": pairs_cl.Engine(accurate.replace(denoise="none"), runtime=runtime),
             "before": pairs_cl.Engine(presets._accurate_blackman(), runtime=runtime)}
 
 
-# (condition, bound px): measured shipped / before:
-#   clean 0.0134 / 0.0196; snr-5 0.146 / 0.167; loss-25 0.125 / 0.150;
-#   diameter-1.2 0.0539 / 0.0620; density-0.01 0.0255 / 0.0319.
-# Each bound is ~6 % above the shipped method (well above the ~2 % seed-to-seed spread
-# of these RMS values) and below the method before issue 13.
-BOUNDS = [("clean", 0.0155), ("snr-5", 0.155), ("loss-25", 0.135), ("diameter-1.2", 0.058),
-          ("density-0.01", 0.0285)]
+# (condition, bound px): measured shipped / unfiltered / before (seed 5; seed 6 in []):
+#   clean 0.0088 [0.0083] / 0.0134 / 0.0196; snr-5 0.0771 [0.0739] / 0.146 / 0.167;
+#   loss-25 0.0668 [0.0606] / 0.125 / 0.150; diameter-1.2 0.0295 [0.0302] / 0.0539 /
+#   0.0620; density-0.01 0.0172 / 0.0255 / 0.0319.
+# Each bound is ~20 % above the shipped method (the filtered RMS varies more from seed to
+# seed than the unfiltered one: up to 10 %) and well below both controls.
+BOUNDS = [("clean", 0.0106), ("snr-5", 0.095), ("loss-25", 0.082), ("diameter-1.2", 0.037),
+          ("density-0.01", 0.0215)]
 
 
 @pytest.mark.parametrize("name,bound", BOUNDS)
 def test_hard_conditions_error_bound(engines, name, bound):
     pair = synthetic.condition_pair(name, SHAPE, seed=5)
-    shipped = rms_error(engines["accurate"].process(pair.frame_a, pair.frame_b), pair)
-    before = rms_error(engines["before"].process(pair.frame_a, pair.frame_b), pair)
-    assert shipped <= bound < before, (shipped, before)
+    err = {k: rms_error(e.process(pair.frame_a, pair.frame_b), pair)
+           for k, e in engines.items()}
+    assert err["accurate"] <= bound < min(err["unfiltered"], err["before"]), err
 
 
 def test_resolution_goal(runtime):
     # issue 13's resolution goal with 32 px final windows, 0.5 px amplitude, validation off
-    # (the linear method): MTF(48) >= 0.95, MTF(32) >= 0.6; measured 0.959 and 0.734, the
-    # model (pairs_cl.mtf.method_mtf) says 0.958 and 0.751
+    # (the linear method; the noise-adaptive filter stays on: it is part of the method and
+    # leaves clean images alone): MTF(48) >= 0.95, MTF(32) >= 0.6; measured 0.961 and
+    # 0.737 (0.961 and 0.737 without the filter), the model (pairs_cl.mtf.method_mtf) of
+    # the linear method says 0.958 and 0.751
     cfg = without_validation(pairs_cl.preset("accurate"))
     m48 = measured_response(cfg, 48.0, amplitude=0.5, shape=(256, 1024), seed=3,
                             runtime=runtime)
@@ -107,5 +113,6 @@ def test_real_pair_outliers(exp1, engines):
     assert a.shape == (369, 511) and a.dtype == np.uint8
     share = {k: float(np.mean(median_outliers(ds.u.values, ds.v.values)))
              for k, ds in ((k, e.process(a, b)) for k, e in engines.items())}
-    # measured: 0.08 % shipped (2 of 2580 vectors, at the right edge), 0.54 % before
-    assert share["accurate"] <= 0.002 < share["before"], share
+    # measured: 0 % shipped (0 of 2580 vectors), 0.08 % unfiltered (2, at the right
+    # edge), 0.54 % before
+    assert share["accurate"] <= 0.0005 < min(share["unfiltered"], share["before"]), share

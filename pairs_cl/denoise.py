@@ -1,0 +1,185 @@
+"""A noise-adaptive Wiener filter of the final vector field, driven by the field itself.
+
+The random error of a PIV field is broadband: with 32 px windows every 8 px its spectrum
+is flat up to wavelengths of ~36 px and falls beyond, while the displacement of most
+flows lives at long wavelengths.  :func:`wiener_field` measures the error's power from the
+field (no truth, no condition name) and takes away, wavenumber by wavenumber, the share of
+the power that is noise:
+
+1. vectors that measure nothing (correlation peak height below ``reliable`` times the
+   field's median: a wall, a body, a glare; masked vectors) are left out: filled from
+   their nearest measured neighbour for the transform and given back unchanged; those the
+   validation replaced keep their replacement for the transform, stay out of the noise
+   estimate and take the filtered value;
+2. a least-squares quadratic trend is taken out (and put back at the end), and the rest
+   of the field (u and v) goes through a 2-D DCT-II (an even extension: no jump at the
+   borders, so no leakage; the trend keeps it from flattening a gradient at the edges);
+3. the noise power per coefficient ``N`` is measured in the band of wavelengths
+   2/0.5 .. 2/0.25 grid steps (32-64 px at an 8 px step) twice: the median power of the
+   band's coefficients over ln 2 (the median of the exponential distribution of a noise
+   coefficient's power, u and v together), which a structure of few wavenumbers (a
+   sinusoid, a vortex) does not move, and the median over the vectors of the band-passed
+   field's local energy (5x5 vectors; a Gaussian band-pass in wavenumber), which a
+   structure of few vectors (a wall, a reflection line) does not move; the smaller of
+   the two, and at most what the correlation quality allows (:data:`QUALITY_GAIN`
+   sqrt(1 - h) / h for the median peak height h: a field whose band holds real small
+   structures - turbulence - is not taken for noise);
+4. every coefficient is multiplied by ``H = max(0, 1 - 0.7 N / P)``, with ``P`` its
+   power averaged over its 3x3 neighbours (spectral subtraction, the empirical Wiener
+   gain, a little under-subtracted: :data:`SUBTRACT`), the mean kept.
+
+The engine (:meth:`pairs_cl.Engine.process`) runs it twice, with the validation's median
+test between the two: the vectors the test rejects on the smoothed field are replaced and
+left out of the second run.
+
+On clean images ``N`` is tiny and ``H`` is 1 wherever the field has a structure: the
+response to a sinusoid (the MTF) is unchanged; on noisy images the filter removes what
+the noise swamps, so the resolution falls with the image quality, as it should.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["WienerResult", "wiener_field", "DENOISERS"]
+
+#: The final-field filters of :attr:`pairs_cl.config.PIVConfig.denoise`.
+DENOISERS = ("none", "wiener")
+
+BAND = (0.25, 0.5)  # the noise band: DCT index / size (1 = the grid's Nyquist)
+#: The noise floor the correlation quality allows: QUALITY_GAIN sqrt(1 - h) / h px for a
+#: median peak height h.  The floor measured from the field, over sqrt(1 - h) / h, is
+#: 0.25-0.38 on the noise, pair-loss and diameter conditions of the synthetic test bed
+#: (0.47-0.56 at 0.005-0.01 particles/px, which the cap then lowers a little); a field
+#: whose band holds real structures (random turbulence down to 32 px: up to 5.4) is capped.
+QUALITY_GAIN = 0.4
+#: Under-subtraction: the gain is 1 - SUBTRACT N / P, so that a floor over-estimated by
+#: up to 1 / SUBTRACT (structures in the band that pass the cap) removes no signal.
+SUBTRACT = 0.7
+
+
+@dataclass(frozen=True)
+class WienerResult:
+    """The filtered field and what was measured.
+
+    Attributes
+    ----------
+    u, v : ndarray
+        The filtered components (NaN where the input was NaN).
+    noise : float
+        The noise floor, px: sqrt of the noise power per coefficient (u and v together),
+        the RMS error-vector length of a white noise of that floor.
+    removed : float
+        The RMS length of the change made to the vectors, px.
+    reliable : ndarray of bool
+        The vectors that took part (the others are given back unchanged).
+    """
+
+    u: np.ndarray
+    v: np.ndarray
+    noise: float
+    removed: float
+    reliable: np.ndarray
+
+
+def _fill(values: np.ndarray, good: np.ndarray) -> np.ndarray:
+    """``values`` with the entries where ``good`` is False set to their nearest good
+    neighbour's."""
+    if good.all():
+        return values
+    from scipy import ndimage
+
+    idx = ndimage.distance_transform_edt(~good, return_distances=False, return_indices=True)
+    return values[tuple(idx)]
+
+
+def _trend(values: np.ndarray, good: np.ndarray) -> np.ndarray:
+    """The least-squares quadratic surface through ``values`` at ``good``."""
+    ny, nx = values.shape
+    y, x = np.meshgrid(np.linspace(-1, 1, ny), np.linspace(-1, 1, nx), indexing="ij")
+    basis = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=-1)
+    coef, *_ = np.linalg.lstsq(basis[good], values[good], rcond=None)
+    return basis @ coef
+
+
+def wiener_field(u, v, height=None, *, exclude=None, reliable: float = 0.5) -> WienerResult:
+    """Filter the field (u, v) on its grid (see the module docstring).
+
+    Parameters
+    ----------
+    u, v : array_like (ny, nx)
+        The displacement, px; NaN where there is no vector.
+    height : array_like (ny, nx), optional
+        The correlation peak height of every vector (the quality that tells which
+        vectors measure anything).
+    exclude : array_like of bool (ny, nx), optional
+        Vectors to leave out of the estimate besides (those the validation rejected and
+        replaced by their neighbours' average): they take the filtered value of the
+        field filled from their measured neighbours, so they stay in line with them.
+    reliable : float
+        Vectors whose peak height is below this fraction of the median are left out.
+    """
+    from scipy import fft, ndimage
+
+    u = np.asarray(u, np.float64)
+    v = np.asarray(v, np.float64)
+    finite = np.isfinite(u) & np.isfinite(v)
+    good = finite.copy()
+    if height is not None:  # measured: a peak of a height like the others'
+        h = np.asarray(height, np.float64)
+        good &= np.isfinite(h)
+        if good.any():
+            good &= h >= reliable * np.median(h[good])
+    keep = ~good  # given back unchanged: no vector, or one that measures nothing
+    if exclude is not None:
+        good &= ~np.asarray(exclude, bool)
+    good_h = None if height is None else h[good]
+    ny, nx = u.shape
+    if good.sum() < 16 or min(ny, nx) < 4:
+        return WienerResult(u.copy(), v.copy(), float("nan"), 0.0, good)
+    # the unmeasured vectors filled from their nearest measured neighbour; the replaced
+    # ones keep the validation's replacement (an average of their neighbours)
+    uf, vf = _fill(u, ~keep), _fill(v, ~keep)
+    # a quadratic trend (least squares over the measured vectors) is taken out first and
+    # put back after: the DCT's even extension flattens a gradient at the border, which
+    # would bias the edge vectors of a sheared flow
+    trend_u, trend_v = _trend(uf, good), _trend(vf, good)
+    uf, vf = uf - trend_u, vf - trend_v
+    cu = fft.dctn(uf, norm="ortho")
+    cv = fft.dctn(vf, norm="ortho")
+    power = cu * cu + cv * cv
+    ky, kx = np.meshgrid(np.arange(ny) / ny, np.arange(nx) / nx, indexing="ij")
+    k = np.hypot(ky, kx)
+    band = (k >= BAND[0]) & (k < BAND[1])
+    if band.sum() < 8:
+        return WienerResult(u.copy(), v.copy(), float("nan"), 0.0, good)
+    # the noise floor twice, each robust where the other is not: the median power of the
+    # band's coefficients (not moved by a structure of few wavenumbers: a sinusoid) and
+    # the median over the field of the band-passed field's local energy (not moved by a
+    # structure of few vectors: a wall, a reflection); the smaller is the floor
+    spectral = np.median(power[band]) / np.log(2.0)
+    # (the band-pass is a Gaussian in wavenumber, centred in the band: a sharp one rings
+    # far from a wall's jump)
+    taper = np.exp(-0.5 * ((k - 0.5 * (BAND[0] + BAND[1])) / 0.08) ** 2)
+    bu = fft.idctn(taper * cu, norm="ortho")
+    bv = fft.idctn(taper * cv, norm="ortho")
+    local = ndimage.uniform_filter(bu * bu + bv * bv, 5, mode="nearest")
+    spatial = np.median(local[good]) * (ny * nx) / np.sum(taper * taper)
+    noise = min(spectral, spatial)
+    if good_h is not None:  # what the correlation quality allows
+        hm = float(np.clip(np.median(good_h), 1e-3, 1.0))
+        noise = min(noise, (QUALITY_GAIN * np.sqrt(1.0 - hm) / hm) ** 2)
+    noise = float(noise)
+    smooth = ndimage.uniform_filter(power, 3, mode="nearest")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gain = np.clip(1.0 - SUBTRACT * noise / smooth, 0.0, 1.0)
+    gain[~np.isfinite(gain)] = 0.0
+    gain[0, 0] = 1.0
+    ou = fft.idctn(cu * gain, norm="ortho") + trend_u
+    ov = fft.idctn(cv * gain, norm="ortho") + trend_v
+    ou = np.where(keep, u, ou)
+    ov = np.where(keep, v, ov)
+    d2 = ((ou - u) ** 2 + (ov - v) ** 2)[good]
+    return WienerResult(ou, ov, float(np.sqrt(noise)), float(np.sqrt(np.mean(d2))), good)
