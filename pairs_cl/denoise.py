@@ -95,13 +95,15 @@ def _fill(values: np.ndarray, good: np.ndarray) -> np.ndarray:
     return values[tuple(idx)]
 
 
-def _trend(values: np.ndarray, good: np.ndarray) -> np.ndarray:
-    """The least-squares quadratic surface through ``values`` at ``good``."""
-    ny, nx = values.shape
+def _trend(u: np.ndarray, v: np.ndarray, good: np.ndarray):
+    """The least-squares quadratic surfaces through ``u`` and ``v`` at ``good`` (the
+    normal equations of 6 terms: an SVD of the whole basis costs 10x more)."""
+    ny, nx = u.shape
     y, x = np.meshgrid(np.linspace(-1, 1, ny), np.linspace(-1, 1, nx), indexing="ij")
     basis = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=-1)
-    coef, *_ = np.linalg.lstsq(basis[good], values[good], rcond=None)
-    return basis @ coef
+    b = basis[good]
+    coef = np.linalg.solve(b.T @ b, b.T @ np.stack([u[good], v[good]], axis=1))
+    return basis @ coef[:, 0], basis @ coef[:, 1]
 
 
 def wiener_field(u, v, height=None, *, exclude=None, reliable: float = 0.5) -> WienerResult:
@@ -145,7 +147,7 @@ def wiener_field(u, v, height=None, *, exclude=None, reliable: float = 0.5) -> W
     # a quadratic trend (least squares over the measured vectors) is taken out first and
     # put back after: the DCT's even extension flattens a gradient at the border, which
     # would bias the edge vectors of a sheared flow
-    trend_u, trend_v = _trend(uf, good), _trend(vf, good)
+    trend_u, trend_v = _trend(uf, vf, good)
     uf, vf = uf - trend_u, vf - trend_v
     cu = fft.dctn(uf, norm="ortho")
     cv = fft.dctn(vf, norm="ortho")
