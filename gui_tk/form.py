@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from pairs_cl.config import INTERPOLATIONS, SUBPIXEL_METHODS, WEIGHTINGS, PIVConfig
+from pairs_cl.denoise import DENOISERS
 from pairs_cl.errors import ConfigError
 from pairs_cl.presets import preset, preset_names
 
@@ -41,14 +42,19 @@ class Field:
 
 FIELDS: tuple[Field, ...] = (
     Field(("final_window",), "Final window", "size", "simple",
-          "Interrogation window of the last pass (px): a power of two from 8 to 256, "
-          "square (32) or height x width (32x64).", unit="px"),
+          "Interrogation window of the last pass (px): an even size from 8 to 256 (not a "
+          "power of two: zero-padded to the next one's FFT), square (32) or height x "
+          "width (32x64).", unit="px"),
     Field(("final_step",), "Final grid step", "size", "simple",
           "Grid step of the last pass (px): window minus overlap; 8 with a 32 px window "
           "is 75 % overlap.", unit="px"),
     Field(("final_iterations",), "Final iterations", "int", "advanced",
           "Repeat the last pass this many more times (the iterations of the paper's "
           "Figure 3)."),
+    Field(("denoise",), "Noise filter", "choice", "advanced",
+          "'wiener': a final filter that measures the field's noise and removes only what "
+          "the noise swamps (nothing on clean images); 'none': the field as measured.",
+          DENOISERS),
     Field(("validation", "method"), "Validation", "choice", "advanced",
           "Normalized median test (Westerweel & Scarano 2005), classic median test, or none.",
           ("median", "classic", "none")),

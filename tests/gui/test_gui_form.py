@@ -52,7 +52,7 @@ def _config_message(**change):
 
 
 @pytest.mark.parametrize("path, text", [
-    (("final_window",), "12"), (("final_window",), "512"), (("final_window",), "abc"),
+    (("final_window",), "13"), (("final_window",), "512"), (("final_window",), "abc"),
     (("final_step",), "0"), (("validation", "threshold"), "-1"),
     (("validation", "threshold"), "two"), (("validation", "radius"), "5"),
     (("validation", "method"), "mean"), (("correlation", "weighting"), "hamming"),
