@@ -7,8 +7,8 @@ field (no truth, no condition name) and takes away, wavenumber by wavenumber, th
 the power that is noise:
 
 1. vectors that measure nothing (correlation peak height below ``reliable`` times the
-   field's median: a wall, a body, a glare; masked vectors) are left out: filled from
-   their nearest measured neighbour for the transform and given back unchanged; those the
+   field's median: a wall, a body, a glare; masked vectors) are left out: filled smoothly
+   from their measured neighbours for the transform and given back unchanged; those the
    validation replaced keep their replacement for the transform, stay out of the noise
    estimate and take the filtered value;
 2. a least-squares quadratic trend is taken out (and put back at the end), and the rest
@@ -85,14 +85,29 @@ class WienerResult:
 
 
 def _fill(values: np.ndarray, good: np.ndarray) -> np.ndarray:
-    """``values`` with the entries where ``good`` is False set to their nearest good
-    neighbour's."""
+    """``values`` with the entries where ``good`` is False filled smoothly from the good
+    ones: normalised convolution with Gaussians of 1, 2, 4, ... grid steps, the smallest
+    that reaches each entry (a jump at a hole's edge would put power at every wavenumber,
+    which the global gain would take for signal); what none reaches, from the nearest."""
     if good.all():
         return values
     from scipy import ndimage
 
-    idx = ndimage.distance_transform_edt(~good, return_distances=False, return_indices=True)
-    return values[tuple(idx)]
+    out = np.where(good, values, 0.0)
+    todo = ~good
+    w = good.astype(np.float64)
+    sigma = 1.0
+    while todo.any() and sigma <= max(values.shape):
+        num = ndimage.gaussian_filter(out * w, sigma, mode="nearest")
+        den = ndimage.gaussian_filter(w, sigma, mode="nearest")
+        reach = todo & (den > 1e-3)
+        out[reach] = num[reach] / den[reach]
+        todo &= ~reach
+        sigma *= 2.0
+    if todo.any():
+        idx = ndimage.distance_transform_edt(todo, return_distances=False, return_indices=True)
+        out = out[tuple(idx)]
+    return out
 
 
 def _trend(u: np.ndarray, v: np.ndarray, good: np.ndarray):
@@ -106,7 +121,8 @@ def _trend(u: np.ndarray, v: np.ndarray, good: np.ndarray):
     return basis @ coef[:, 0], basis @ coef[:, 1]
 
 
-def wiener_field(u, v, height=None, *, exclude=None, reliable: float = 0.5) -> WienerResult:
+def wiener_field(u, v, height=None, *, exclude=None, leave=None,
+                 reliable: float = 0.5) -> WienerResult:
     """Filter the field (u, v) on its grid (see the module docstring).
 
     Parameters
@@ -120,6 +136,9 @@ def wiener_field(u, v, height=None, *, exclude=None, reliable: float = 0.5) -> W
         Vectors to leave out of the estimate besides (those the validation rejected and
         replaced by their neighbours' average): they take the filtered value of the
         field filled from their measured neighbours, so they stay in line with them.
+    leave : array_like of bool (ny, nx), optional
+        Vectors to leave as they are, like the unmeasured ones (the engine: those whose
+        window reaches into a mask, which carry the mask's border error).
     reliable : float
         Vectors whose peak height is below this fraction of the median are left out.
     """
@@ -129,6 +148,8 @@ def wiener_field(u, v, height=None, *, exclude=None, reliable: float = 0.5) -> W
     v = np.asarray(v, np.float64)
     finite = np.isfinite(u) & np.isfinite(v)
     good = finite.copy()
+    if leave is not None:
+        good &= ~np.asarray(leave, bool)
     if height is not None:  # measured: a peak of a height like the others'
         h = np.asarray(height, np.float64)
         good &= np.isfinite(h)
@@ -141,8 +162,8 @@ def wiener_field(u, v, height=None, *, exclude=None, reliable: float = 0.5) -> W
     ny, nx = u.shape
     if good.sum() < 16 or min(ny, nx) < 4:
         return WienerResult(u.copy(), v.copy(), float("nan"), 0.0, good)
-    # the unmeasured vectors filled from their nearest measured neighbour; the replaced
-    # ones keep the validation's replacement (an average of their neighbours)
+    # the unmeasured vectors filled smoothly from the measured ones; the replaced ones
+    # keep the validation's replacement (an average of their neighbours)
     uf, vf = _fill(u, ~keep), _fill(v, ~keep)
     # a quadratic trend (least squares over the measured vectors) is taken out first and
     # put back after: the DCT's even extension flattens a gradient at the border, which
@@ -168,7 +189,10 @@ def wiener_field(u, v, height=None, *, exclude=None, reliable: float = 0.5) -> W
     bu = fft.idctn(taper * cu, norm="ortho")
     bv = fft.idctn(taper * cv, norm="ortho")
     local = ndimage.uniform_filter(bu * bu + bv * bv, 5, mode="nearest")
-    spatial = np.median(local[good]) * (ny * nx) / np.sum(taper * taper)
+    # (over the vectors at least 3 from an unmeasured one: a filled hole is no noise)
+    far = ndimage.binary_erosion(~keep, iterations=3, border_value=1) & good
+    spatial = np.median(local[far if far.sum() >= 16 else good]) * (ny * nx) / np.sum(
+        taper * taper)
     noise = min(spectral, spatial)
     if good_h is not None:  # what the correlation quality allows
         hm = float(np.clip(np.median(good_h), 1e-3, 1.0))

@@ -228,8 +228,9 @@ class Engine:
         try:
             pair = _Pair(*self._backend.upload_pair(a, b))
             del a, b  # the device holds them now (a 16 MPx pair is 128 MB of host memory)
-            result, passes_run = self._run(plan, pair, _Masking(masked), progress, cancel)
-            noise = self._denoise(plan, result)
+            masking = _Masking(masked)
+            result, passes_run = self._run(plan, pair, masking, progress, cancel)
+            noise = self._denoise(plan, result, masking)
         except Exception as exc:
             if type(exc).__module__.startswith("pyopencl"):
                 from .runtime import translate_device_error
@@ -322,7 +323,8 @@ class Engine:
             widths = (candidates(ww, a)[widths[0]], candidates(wh, a)[widths[1]])
         return _Field(spec.grid, u, v, flags, peaks, widths)
 
-    def _denoise(self, plan: MethodPlan, field: _Field) -> tuple[float, float] | None:
+    def _denoise(self, plan: MethodPlan, field: _Field,
+                 masking: _Masking) -> tuple[float, float] | None:
         """The final field through the configured filter, in place; (noise floor, RMS
         change) in px, or None without a filter.
 
@@ -342,9 +344,11 @@ class Engine:
         unmasked = (flags & FLAG_MASKED) == 0
         u = np.where(unmasked, field.u, np.nan)
         v = np.where(unmasked, field.v, np.nan)
-        # the vectors the validation replaced stay out of the noise estimate
+        # the vectors the validation replaced stay out of the noise estimate; those whose
+        # window reaches into the mask stay as they are (they carry its border error)
         rejected = (flags & ~(FLAG_SUBSTITUTED | FLAG_MASKED)) > 0
-        out = wiener_field(u, v, height, exclude=rejected)
+        touching = masking.windows(field.grid, 0.0)
+        out = wiener_field(u, v, height, exclude=rejected, leave=touching)
         vcfg = plan.validation
         if vcfg.method != "none":
             # dataclasses.replace: ValidationConfig's field 'replace' hides its method
@@ -358,7 +362,7 @@ class Engine:
                 flags = flags | np.where(bad, rflags, 0).astype(flags.dtype)
                 field.flags = flags
                 out = wiener_field(np.where(bad, ru, u), np.where(bad, rv, v), height,
-                                   exclude=rejected | bad)
+                                   exclude=rejected | bad, leave=touching)
         keep = ~np.isfinite(out.u)
         field.u = np.where(keep, field.u, out.u)
         field.v = np.where(keep, field.v, out.v)

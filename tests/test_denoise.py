@@ -84,3 +84,34 @@ def test_config_choice():
         PIVConfig(denoise="median")
     d = pairs_cl.preset("accurate").to_dict()
     assert PIVConfig.from_dict(d) == pairs_cl.preset("accurate")
+
+
+def test_engine_filter_with_a_mask(runtime):
+    # a masked body: its vectors stay NaN, the rest is filtered, the floor is recorded
+    from pairs_cl import synthetic
+
+    # (a body at the side of the field; one on the vortex core of a 256 px image is a case
+    # the filter does not help: the vortex fills the field's band, the floor reads high)
+    p = synthetic.condition_pair("snr-10", (384, 384), seed=2)
+    mask = np.zeros((384, 384), bool)
+    mask[150:230, 300:384] = True
+    cfg = pairs_cl.preset("accurate")
+    ds = pairs_cl.Engine(cfg, runtime=runtime).process(p.frame_a, p.frame_b, mask=mask)
+    raw = pairs_cl.Engine(cfg.replace(denoise="none"), runtime=runtime).process(
+        p.frame_a, p.frame_b, mask=mask)
+    blank = np.isnan(raw.u.values)
+    assert blank.any()
+    np.testing.assert_array_equal(np.isnan(ds.u.values), blank)
+    assert 0 < ds.attrs["denoise_noise_px"] < 0.3 and ds.attrs["denoise_change_px"] > 0
+    assert "denoise_noise_px" not in raw.attrs
+    yy, xx = np.meshgrid(ds.y.values, ds.x.values, indexing="ij")
+    tu, tv = p.truth(xx, yy)
+    # away from the mask: the vectors beside it carry the engine's own mask-border error
+    # (0.3-0.7 px here, with or without the filter)
+    from scipy import ndimage
+
+    near = ndimage.binary_dilation(blank, iterations=2)
+    ok = ~near & (xx > 40) & (xx < 343) & (yy > 40) & (yy < 343)
+    err = {k: np.sqrt(np.mean(((d.u.values - tu) ** 2 + (d.v.values - tv) ** 2)[ok]))
+           for k, d in (("filtered", ds), ("raw", raw))}
+    assert err["filtered"] < 0.85 * err["raw"], err  # measured 0.049 against 0.068
