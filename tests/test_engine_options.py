@@ -29,7 +29,10 @@ def test_masked_solid_body(runtime, pair):
     rng = np.random.default_rng(0)
     a[body] = 40000 + 5000 * rng.random(body.sum())
     b[body] = 40000 + 5000 * rng.random(body.sum())
-    eng = engine(runtime, pairs_cl.preset("accurate"))
+    # the correlation's mask handling, without the final filter (which leaves the vectors
+    # whose windows reach into the mask as they are, and lowers the free-stream error
+    # below: checked at the end)
+    eng = engine(runtime, pairs_cl.preset("accurate").replace(denoise="none"))
     ds = eng.process(a, b, mask=body)
     x, y = np.meshgrid(ds.x.values, ds.y.values)
     r = np.hypot(x - 256, y - 256)
@@ -46,6 +49,14 @@ def test_masked_solid_body(runtime, pair):
     unmasked = eng.process(a, b)
     err_un = np.hypot(unmasked.u.values - 3.3, unmasked.v.values - 1.2)
     assert np.sqrt(np.mean(err_un[near] ** 2)) > 0.3  # the body would spoil them
+    # with the filter (the preset as shipped): the masked vectors stay NaN, the free
+    # stream gets better (measured 0.0040 against 0.0074 px), next to the body nothing
+    # gets worse
+    fds = engine(runtime, pairs_cl.preset("accurate")).process(a, b, mask=body)
+    ferr = np.hypot(fds.u.values - 3.3, fds.v.values - 1.2)
+    assert np.all(np.isnan(fds.u.values[inside]))
+    assert np.sqrt(np.nanmean(ferr[far] ** 2)) < 0.7 * rms_far
+    assert np.sqrt(np.nanmean(ferr[near] ** 2)) <= 1.1 * rms_near and np.nanmax(ferr[near]) < 0.25
 
 
 def test_mask_must_match_the_frames(runtime, pair):
