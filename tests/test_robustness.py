@@ -116,3 +116,38 @@ def test_real_pair_outliers(exp1, engines):
     # measured: 0 % shipped (0 of 2580 vectors), 0.08 % unfiltered (2, at the right
     # edge), 0.54 % before
     assert share["accurate"] <= 0.0005 < min(share["unfiltered"], share["before"]), share
+
+
+# -- where the filter could hurt: small scales as strong as the noise ------------------------
+
+
+class _Turbulence:
+    """A random divergence-free field: 300 modes of wavelength 32..512 px, E(k) ~ k^-5/3,
+    1 px RMS (docs/presets.md, "The noise-adaptive filter")."""
+
+    def __init__(self, seed=5, lmin=32.0, rms=1.0):
+        rng = np.random.default_rng(seed)
+        lam = np.exp(rng.uniform(np.log(lmin), np.log(512.0), 300))
+        k, th = 2 * np.pi / lam, rng.uniform(0, 2 * np.pi, 300)
+        self.kx, self.ky = k * np.cos(th), k * np.sin(th)
+        self.phase = rng.uniform(0, 2 * np.pi, 300)
+        a = k ** (-1.0 / 3.0)
+        self.a = a * rms / np.sqrt(0.5 * np.sum(a ** 2))
+
+    def __call__(self, x, y):
+        s = np.sin(self.kx * x[..., None] + self.ky * y[..., None] + self.phase) * self.a
+        kk = np.hypot(self.kx, self.ky)
+        return -(s * self.ky / kk).sum(-1), (s * self.kx / kk).sum(-1)
+
+
+@pytest.mark.parametrize("noise", [0.005, 0.05], ids=["clean", "snr-12"])
+def test_filter_keeps_small_scales_that_are_no_noise(engines, noise):
+    # 32 px structures as strong as the noise: the correlation quality caps the floor the
+    # field shows, so the filter does not smooth them away (measured here, filtered /
+    # unfiltered: 0.0548 / 0.0557 clean, 0.0740 / 0.0749 at SNR 12; the control, without
+    # the cap (denoise.QUALITY_GAIN = 100): 0.156 and 0.159, which fails)
+    spec = synthetic.ParticleImageSpec(noise=noise, background=max(0.02, 3 * noise))
+    pair = synthetic.make_pair(SHAPE, _Turbulence(), spec, seed=2)
+    err = {k: rms_error(engines[k].process(pair.frame_a, pair.frame_b), pair)
+           for k in ("accurate", "unfiltered")}
+    assert err["accurate"] <= 1.02 * err["unfiltered"], err
