@@ -141,7 +141,7 @@ class _Turbulence:
 
 
 @pytest.mark.parametrize("noise", [0.005, 0.05], ids=["clean", "snr-12"])
-def test_filter_keeps_small_scales_that_are_no_noise(engines, noise):
+def test_filter_keeps_small_scales_that_are_no_noise(engines, noise, monkeypatch):
     # 32 px structures as strong as the noise: the correlation quality caps the floor the
     # field shows, so the filter does not smooth them away (measured here, filtered /
     # unfiltered: 0.0548 / 0.0557 clean, 0.0740 / 0.0749 at SNR 12; the control, without
@@ -151,3 +151,9 @@ def test_filter_keeps_small_scales_that_are_no_noise(engines, noise):
     err = {k: rms_error(engines[k].process(pair.frame_a, pair.frame_b), pair)
            for k in ("accurate", "unfiltered")}
     assert err["accurate"] <= 1.02 * err["unfiltered"], err
+    if noise == 0.005:  # the control: without the cap the structures are smoothed away
+        from pairs_cl import denoise
+
+        monkeypatch.setattr(denoise, "QUALITY_GAIN", 100.0)
+        capless = rms_error(engines["accurate"].process(pair.frame_a, pair.frame_b), pair)
+        assert capless > 1.5 * err["unfiltered"], (capless, err)
