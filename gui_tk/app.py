@@ -195,8 +195,8 @@ class App:
         self.queue_tree.heading("progress", text="progress")
         self.queue_tree.heading("error", text="failed pairs / error")
         self.queue_tree.column("#0", width=170)
-        self.queue_tree.column("state", width=80)
-        self.queue_tree.column("progress", width=330)
+        self.queue_tree.column("state", width=130)
+        self.queue_tree.column("progress", width=280)
         self.queue_tree.column("error", width=320)
         self.queue_tree.tag_configure("failed", foreground="#b00020")
         self.queue_tree.pack(fill="x")
@@ -638,13 +638,13 @@ class App:
         vis = self.tabs["Vis"]
         for job in self.rq.jobs:
             fails = "; ".join(f"pair {p}: {m}" for p, m in job.failures[:3])
-            row = (job.state, job.progress_text(), job.error or fails)
+            row = (job.shown_state, job.progress_text(), job.error or fails)
             iid = str(job.key)
             if not t.exists(iid):
                 t.insert("", "end", iid=iid, text=f"#{job.key} {job.process}", values=row)
             elif self._jobs_shown.get(job.key, (None,))[0] != row:
                 t.item(iid, values=row)
-            t.item(iid, tags=("failed",) if job.state == "failed" or job.failures else ())
+            t.item(iid, tags=("failed",) if job.shown_state == "failed" or job.failures else ())
             old = self._jobs_shown.get(job.key, (None, 0))
             if len(job.written) > old[1]:
                 vis.pair_written(job, job.written[-1])

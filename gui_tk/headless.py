@@ -79,20 +79,20 @@ def run_project(path, *, daemon=None, backend: str = "opencl", only=None,
                     break
                 if time.monotonic() - last > 2.0:
                     last = time.monotonic()
-                    print(f"  {proc.name}: {job.state}, {job.progress_text()}", file=out)
+                    print(f"  {proc.name}: {job.shown_state}, {job.progress_text()}", file=out)
                 if deadline is not None and time.monotonic() > deadline:
                     rq.cancel(job)
                     rq.wait_idle(10.0)
                     raise TimeoutError(f"{proc.name} did not finish within {timeout:g} s")
                 time.sleep(0.05)
-            print(f"{proc.name}: {job.state}, {job.pairs_done}/{job.pairs_total} pairs"
+            print(f"{proc.name}: {job.shown_state}, {job.pairs_done}/{job.pairs_total} pairs"
                   + (f", {job.pairs_failed} failed" if job.pairs_failed else "")
                   + (f" -> {job.copy_to or job.output_dir}" if job.output_dir else "")
                   + (f" ({job.error})" if job.error else ""), file=out)
             # results the daemon could not write where the project wants them are copied
             # by the queue's worker: let it finish before the next process / the exit
             _drain_copies(rq)
-            if job.state != "done":
+            if job.state != "done" or not job.pairs_done:  # nothing for the next to use
                 break
     finally:
         rq.close()

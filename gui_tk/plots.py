@@ -23,6 +23,17 @@ def _nice_ceil(x: float) -> float:
     return float(10 ** (k + 1))
 
 
+def _nice_floor(x: float) -> float:
+    """The largest of 1, 2, 2.5, 5 x 10^k that is <= x (1 for 0 or non-finite)."""
+    if not np.isfinite(x) or x <= 0:
+        return 1.0
+    k = np.floor(np.log10(x))
+    for m in (10.0, 5.0, 2.5, 2.0, 1.0):
+        if m * 10 ** k <= x * (1 + 1e-12):
+            return float(m * 10 ** k)
+    return float(10 ** k)
+
+
 class _Embedded:
     def __init__(self, parent, size=(5, 4), layout="constrained"):
         # the Vis plot has a fixed layout: a constrained layout is solved again at every
@@ -99,7 +110,7 @@ class VisPlot(_Embedded):
         super().__init__(parent, size, layout=None)
         from mpl_toolkits.axes_grid1 import make_axes_locatable
 
-        self.fig.subplots_adjust(left=0.06, right=0.94, bottom=0.09, top=0.97)
+        self.fig.subplots_adjust(left=0.06, right=0.94, bottom=0.09, top=0.93)
         self.ax = self.fig.add_subplot()
         # the colour bar's own axes, kept beside the (equal-aspect) plot and reused
         self.cax = make_axes_locatable(self.ax).append_axes("right", size="3%", pad=0.08)
@@ -110,7 +121,7 @@ class VisPlot(_Embedded):
         self._map = None
         self._bg = None
         self._marks = []
-        self._tails = None
+        self._qkey = None
         self._scale = 1.0
         self._grey = (0.0, 1.0)
         self._shown_cache = None
@@ -129,7 +140,7 @@ class VisPlot(_Embedded):
         self.cax.clear()
         self.cax.set_visible(False)
         self.cbar = None
-        self._key = self._quiver = self._map = self._bg = self._tails = None
+        self._key = self._quiver = self._map = self._bg = self._qkey = None
         self._background = None
         self._marks = []
         if text:
@@ -154,7 +165,7 @@ class VisPlot(_Embedded):
         self.draw()
 
     def _animated(self) -> list:
-        arts = [a for a in (self._bg, self._map, self._quiver, self._tails) if a is not None]
+        arts = [a for a in (self._bg, self._map, self._quiver) if a is not None]
         return arts + self._marks
 
     def _on_draw(self, _event) -> None:
@@ -189,24 +200,34 @@ class VisPlot(_Embedded):
         self.cax.clear()
         self.cax.set_visible(True)
         self.cbar = None
-        self._quiver = self._map = self._bg = self._tails = None
+        self._quiver = self._map = self._bg = self._qkey = None
         if image is not None:
             lo, hi = np.percentile(image[::4, ::4], (0.5, 99.5))
             self._grey = (float(lo), float(max(hi, lo + 1e-6)))
             self._bg = self.ax.imshow(self._shown(image), extent=self._bg_extent(image, f),
                                       interpolation="none", animated=True)
         if quantity == "vectors":
-            # one polyline with NaN breaks for all the vectors and one marker line for
-            # their tails: two paths whatever the field size (a collection of one path
-            # per vector costs a Path object per vector at every update)
+            # matplotlib's quiver (arrows with heads) on the thinned grid, in data units:
+            # an arrow from (x, y) to (x + u*s, y + v*s) whatever the y axis' direction
             self._scale = 1.0 / self._qscale(f)
-            seg, _mag, tails = self._segments(f)
+            X, Y, u, v = self._arrows(f)
             on_frame = image is not None  # bright on the dark frame, dark on white
-            (self._quiver,) = self.ax.plot(*self._polyline(seg), lw=1.1, animated=True,
-                                           color="#00e5ff" if on_frame else "#0b5394")
-            (self._tails,) = self.ax.plot(tails[:, 0], tails[:, 1], ls="none", marker="o",
-                                          ms=1.6, animated=True,
-                                          color="#ffffff" if on_frame else "#000000")
+            # the shaft a tenth of the step between the arrows shown (as a fraction of the
+            # axes' width), the head three shafts wide and long: the longest arrows (0.8
+            # of a step) read as arrows, not as heads alone
+            span = abs(float(f.x[-1] - f.x[0])) + 1.0 if f.x.size > 1 else 1.0
+            step = float(np.median(np.diff(f.x))) * self._thin(f) if f.x.size > 1 else span
+            width = float(np.clip(0.1 * step / span, 0.0012, 0.006))
+            self._quiver = self.ax.quiver(
+                X, Y, u, v, angles="xy", scale_units="xy", scale=1.0 / self._scale,
+                color="#00e5ff" if on_frame else "#0b5394", width=width, headwidth=3.0,
+                headlength=3.0, headaxislength=2.7, minlength=0.5, pivot="tail",
+                animated=True)
+            ref = self.reference(f)
+            self._qkey = self.ax.quiverkey(
+                self._quiver, 0.80, 1.035, ref, f"{ref:g} {f.velocity_unit}",
+                labelpos="E", coordinates="axes", color="#0b5394",
+                fontproperties={"size": 8})
             self.cax.set_visible(False)
         else:
             values, unit = f.quantity(quantity)
@@ -242,28 +263,27 @@ class VisPlot(_Embedded):
         return 0.0, top
 
     #: more vectors than this are thinned for display (every k-th along x and y)
-    MAX_ARROWS = 4096
+    MAX_ARROWS = 2500
 
-    def _segments(self, f: Field):
-        """Line segments (tail at the vector's position, length ``|V| * scale``), |V| and
-        the tails; a dot marks the tail, so the direction reads without arrow heads
-        (which matplotlib rebuilds at every draw: too slow for large fields)."""
-        k = max(1, int(np.ceil(np.sqrt(f.u.size / self.MAX_ARROWS))))
+    def _arrows(self, f: Field):
+        """The thinned grid and its vectors (every k-th along x and y, at most
+        ``MAX_ARROWS``); invalid (NaN) vectors masked, so they draw nothing."""
+        k = self._thin(f)
         X, Y = np.meshgrid(f.x[::k], f.y[::k])
-        u, v = f.u[::k, ::k], f.v[::k, ::k]
-        s = self._scale
-        seg = np.stack([np.stack([X, Y], -1), np.stack([X + u * s, Y + v * s], -1)], -2)
-        seg = seg.reshape(-1, 2, 2)
-        ok = np.isfinite(seg).all(axis=(1, 2))
-        tails = seg[:, 0, :]
-        return seg[ok], np.hypot(u, v).ravel()[ok], tails[ok]
+        u = np.ma.masked_invalid(f.u[::k, ::k])
+        v = np.ma.masked_invalid(f.v[::k, ::k])
+        return X, Y, u, v
 
-    @staticmethod
-    def _polyline(seg):
-        nan = np.full(len(seg), np.nan)
-        xs = np.column_stack([seg[:, 0, 0], seg[:, 1, 0], nan]).ravel()
-        ys = np.column_stack([seg[:, 0, 1], seg[:, 1, 1], nan]).ravel()
-        return xs, ys
+    @classmethod
+    def _thin(cls, f: Field) -> int:
+        return max(1, int(np.ceil(np.sqrt(f.u.size / cls.MAX_ARROWS))))
+
+    def reference(self, f: Field) -> float:
+        """The reference arrow's length (velocity units): a round value near the 95th
+        percentile of |V|."""
+        step = float(np.median(np.diff(f.x))) * self._thin(f) if f.x.size > 1 else 1.0
+        vmax = 0.8 * step / self._scale
+        return _nice_floor(vmax)
 
     def scale_text(self) -> str:
         """What one grid step of vector length means (vectors mode)."""
@@ -277,11 +297,12 @@ class VisPlot(_Embedded):
     def _mag_limits(cls, mag):
         return cls._limits(mag, "|V|")
 
-    @staticmethod
-    def _qscale(f: Field) -> float:
+    @classmethod
+    def _qscale(cls, f: Field) -> float:
         mag = np.hypot(f.u, f.v)
         vmax = float(np.nanpercentile(mag, 95)) if mag.size else 0.0
-        step = float(np.median(np.diff(f.x))) if f.x.size > 1 else 1.0
+        # the step between the arrows shown (the grid's, times the thinning)
+        step = float(np.median(np.diff(f.x))) * cls._thin(f) if f.x.size > 1 else 1.0
         # the longest vectors (95th percentile) 0.8 of a grid step: neighbours never touch,
         # so a uniform field reads as vectors, not as one line through the grid
         return max(vmax, 1e-12) / (0.8 * step)
@@ -306,9 +327,8 @@ class VisPlot(_Embedded):
         """Put the new values into the artists; False when the colour bar must change
         (a full redraw then)."""
         if self._quiver is not None:  # the same scale as drawn, so pairs compare
-            seg, _mag, tails = self._segments(f)
-            self._quiver.set_data(*self._polyline(seg))
-            self._tails.set_data(tails[:, 0], tails[:, 1])
+            _X, _Y, u, v = self._arrows(f)
+            self._quiver.set_UVC(u, v)
         elif self._map is not None:
             values, _ = f.quantity(quantity)
             if not self._fits(self._limits(values, quantity), self._map.get_clim()):

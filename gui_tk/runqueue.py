@@ -72,6 +72,21 @@ class Job:
         return self.state in ("submitting", "queued", "running")
 
     @property
+    def shown_state(self) -> str:
+        """The state as the window says it: a job the daemon finished with every pair
+        failed is "failed"; with some failed, "done with N failed"."""
+        if self.state == "done" and self.pairs_failed:
+            if not self.pairs_done:
+                return "failed"
+            return f"done with {self.pairs_failed} failed"
+        return self.state
+
+    @property
+    def ok(self) -> bool:
+        """Finished with every pair written."""
+        return self.state == "done" and not self.pairs_failed
+
+    @property
     def rate(self) -> float | None:
         """Pairs per second since the job started."""
         if self.started is None or not self.pairs_done:
@@ -312,7 +327,8 @@ class RunQueue:
             if error:
                 job.error = f"{error.get('ename')}: {error.get('evalue')}"
             level = "INFO" if state == "done" and not job.pairs_failed else "WARNING"
-            self._log(level, f"{job.process}: job {job.job_id} {state}, {job.pairs_done}/"
+            self._log(level, f"{job.process}: job {job.job_id} {job.shown_state}, "
+                             f"{job.pairs_done}/"
                              f"{job.pairs_total} pairs"
                              + (f", {job.pairs_failed} failed" if job.pairs_failed else "")
                              + (f" ({job.error})" if job.error else ""))

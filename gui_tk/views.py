@@ -787,7 +787,7 @@ class VisTab(_Tab):
 
     def set_jobs(self, jobs):
         self.jobs = [j for j in jobs if j.kind == "piv" and j.job_id]
-        labels = [f"#{j.key} {j.process} ({j.state})" for j in self.jobs]
+        labels = [f"#{j.key} {j.process} ({j.shown_state})" for j in self.jobs]
         self.job_box.configure(values=labels)
         if self.current is not None:
             for i, j in enumerate(self.jobs):

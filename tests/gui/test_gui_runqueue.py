@@ -187,3 +187,57 @@ def test_headless_run_without_a_daemon_uses_the_real_engine(tmp_path, frames, mo
             # seeded particles, uniform shift: the fast preset is within a few 0.01 px
             assert abs(u.mean() - (2.0 + i)) < 0.05 and abs(v.mean() + 1.0) < 0.05
             assert ds.attrs["config"]  # the configuration travels with the result
+
+
+def _failing_factory(fail):
+    """The fake engine, failing the pairs for which ``fail(frame_a)`` is true."""
+    from pairs_cl.daemon.testing import FakeEngine
+
+    class Failing(FakeEngine):
+        def process(self, frame_a, frame_b, **kw):
+            if fail(frame_a):
+                raise ValueError("a pair this engine refuses")
+            return super().process(frame_a, frame_b, **kw)
+
+    def make(config):
+        return Failing(config)
+
+    make.backend = "fake"
+    return make
+
+
+@pytest.mark.parametrize("which, shown, level", [
+    ("all", "failed", "WARNING"),
+    ("first", "done with 1 failed", "WARNING"),
+    ("none", "done", "INFO"),
+])
+def test_a_job_whose_pairs_failed_says_so(tmp_path, frames, which, shown, level):
+    """Every pair failed: "failed" (the daemon's state is "done"); some: "done with N
+    failed"; none: "done" (the control)."""
+    from pairs_cl.daemon import Server
+
+    first_mean = float(np.mean(frames[0].frame_a))
+    fail = {"all": lambda a: True, "none": lambda a: False,
+            "first": lambda a: abs(float(np.mean(a)) - first_mean) < 1e-3}[which]
+    (tmp_path / "data").mkdir(exist_ok=True)
+    from _gui_helpers import KEY
+
+    srv = Server(tmp_path / "st", connection_file=tmp_path / "st.json", key=KEY,
+                 allowed_dirs=[tmp_path / "data"], engine_factory=_failing_factory(fail)
+                 ).start()
+    c = Client(srv.connection_file, timeout=5.0)
+    q = RunQueue(c)
+    try:
+        d = write_pairs(tmp_path / "data" / "imgs", frames)
+        proj, piv = _project(tmp_path, d)
+        job = q.submit(proj, piv)
+        assert q.wait_idle(20)
+        assert job.state == "done"  # the daemon's word
+        assert job.shown_state == shown, (job.pairs_done, job.pairs_failed)
+        assert job.ok == (which == "none")
+        last = [ln for ln in q.log if f"job {job.job_id}" in ln.text][-1]
+        assert last.level == level and shown in last.text, last
+    finally:
+        q.close()
+        c.close()
+        srv.stop()

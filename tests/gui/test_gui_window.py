@@ -504,12 +504,18 @@ def test_vis_redraw_rate_of_a_1024_field(display, shots_dir):
                 root.update()
             rates[name] = round(30 / (time.perf_counter() - t), 1)
             assert vp.blits - b0 == 30  # every redraw was a blit
+            if quantity == "vectors":  # arrows with heads and the reference key
+                assert vp._quiver is not None and vp._qkey is not None
+                assert vp._quiver.U.size <= vp.MAX_ARROWS
+                screenshot(root, display, shots_dir,
+                           "redraw_vectors" + ("_frame" if image is not None else ""))
         import os
 
         rates["load_1min"] = round(os.getloadavg()[0], 2)
         (shots_dir / "redraw_rate.json").write_text(json.dumps(rates, indent=1))
         print(f"\nVis redraws per second, 1024x1024 field: {rates}")
         assert rates["vectors"] >= 5 and rates["|V| map"] >= 5, rates
+        assert rates["vectors over the frame"] >= 3, rates
     finally:
         root.destroy()
 
