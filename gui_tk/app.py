@@ -309,9 +309,9 @@ class App:
         self._ready = True
         self._connector.start()
         if self._pending_mtf is not None:
-            config, done = self._pending_mtf
+            args, done = self._pending_mtf
             self._pending_mtf = None
-            self.compute_mtf(config, done)
+            self.compute_mtf(*args, done=done)
 
     # -- threads -> Tk ------------------------------------------------------------------
     def post(self, fn) -> None:
@@ -717,21 +717,41 @@ class App:
         except PairsError:
             return img
 
-    def compute_mtf(self, config: dict, done) -> None:
-        """``done((wavelengths, curves) or None, error)`` from a worker process."""
+    def frame_shape(self, proc: Process | None):
+        """The size (h, w) of the first frame A of ``proc``'s input (before the region
+        of interest), or None when there is none to read."""
+        if proc is None:
+            return None
+        try:
+            entries = proc.input.pairs()
+        except PairsError:
+            return None
+        img = self.read_frame(entries[0].a) if entries else None
+        return None if img is None else tuple(img.shape[:2])
+
+    def daemon_backend(self) -> str:
+        """The daemon's backend name as its ``info`` said (``opencl`` until it answers)."""
+        info = getattr(self.rq, "_info", None) if self.rq is not None else None
+        return str((info or {}).get("backend") or "opencl")
+
+    def compute_mtf(self, config: dict, shape=None, backend: str = "opencl", *,
+                    done) -> None:
+        """``done(((wavelengths, curves), plan text) or None, error)`` from a worker
+        process: the MTF and the engine's plan of the method (``MethodPlan.describe()``
+        for frames of ``shape``), neither of which the window's process computes."""
         import concurrent.futures as cf
         import multiprocessing as mp
 
-        from .form import mtf_curves
+        from .form import mtf_and_plan
 
         if not self._ready:
-            self._pending_mtf = (config, done)
+            self._pending_mtf = ((config, shape, backend), done)
             return
         if self._pool is None:
             self._pool = cf.ProcessPoolExecutor(max_workers=1,
                                                 mp_context=mp.get_context("spawn"))
         try:
-            fut = self._pool.submit(mtf_curves, config)
+            fut = self._pool.submit(mtf_and_plan, config, shape or (1024, 1024), backend)
         except RuntimeError as exc:  # shutting down
             done(None, str(exc))
             return

@@ -321,3 +321,28 @@ def mtf_curves(config: dict, n: int = 30) -> tuple:
     if fi < 10:
         curves["with 10 final iterations"] = np.asarray(res.iterations[10], float)
     return lam, curves
+
+
+def plan_text(config: dict, shape, backend: str = "opencl") -> str:
+    """The engine's own account of the method as planned (``MethodPlan.describe()``) for
+    frames of ``shape`` (before pre-processing: the region of interest and the rotation
+    are applied here) on ``backend``, or the reason it cannot be planned.
+
+    ``pairs_cl.plan`` resolves the configuration with numpy and scipy only: neither the
+    engine nor a backend nor pyopencl is imported (``tests/gui`` checks it).  The window
+    runs this in its worker process with the MTF (scipy's import is slow)."""
+    from pairs_cl.errors import PairsError
+    from pairs_cl.plan import resolve_plan
+    from pairs_cl.preprocess import output_shape
+
+    try:
+        cfg = PIVConfig.from_dict(config)
+        shape = output_shape((int(shape[0]), int(shape[1])), cfg.preprocess)
+        return resolve_plan(cfg, shape, backend).describe()
+    except (PairsError, ValueError) as exc:
+        return f"cannot plan the method for {shape[0]}x{shape[1]} px frames: {exc}"
+
+
+def mtf_and_plan(config: dict, shape, backend: str) -> tuple:
+    """:func:`mtf_curves` and :func:`plan_text` in one call of the worker process."""
+    return mtf_curves(config), plan_text(config, shape, backend)

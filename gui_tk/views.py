@@ -452,6 +452,11 @@ class ProcessTab(_Tab):
         right = ttk.Frame(body)
         self.mtf = MTFPlot(right)
         self.mtf.widget.pack(fill="both", expand=True)
+        ttk.Label(right, text="The method as planned (the engine's MethodPlan.describe())"
+                  ).pack(anchor="w")
+        self.plan = tk.Text(right, height=7, wrap="word", state="disabled",
+                            font=("TkFixedFont", 8), background="#f4f4f4")
+        self.plan.pack(fill="x")
         body.add(right, weight=2)
         self.widgets: dict = {}
         self._mtf_token = 0
@@ -634,18 +639,37 @@ class ProcessTab(_Tab):
         token = self._mtf_token
         if not self.app.mtf_enabled:
             self.mtf.message("MTF off")
+            self.show_plan("(the MTF and the plan are off in this window)")
             return
         self.mtf.message("MTF: computing...")
-        self.app.compute_mtf(self.process.config, lambda data, err: self.app.post(
-            lambda: self._mtf_done(token, data, err)))
+        shape = self.app.frame_shape(self.process)
+        self.plan_shape = shape or (1024, 1024)
+        self.show_plan("planning...")
+        self.app.compute_mtf(self.process.config, self.plan_shape,
+                             self.app.daemon_backend(),
+                             done=lambda data, err: self.app.post(
+                                 lambda: self._mtf_done(token, data, err, shape is None)))
 
-    def _mtf_done(self, token, data, err):
+    def show_plan(self, text: str) -> None:
+        self.plan.configure(state="normal")
+        self.plan.delete("1.0", "end")
+        self.plan.insert("end", text)
+        self.plan.configure(state="disabled")
+
+    def plan_text(self) -> str:
+        return self.plan.get("1.0", "end").strip()
+
+    def _mtf_done(self, token, data, err, nominal=False):
         if token != self._mtf_token:
             return
         if data is None:
             self.mtf.message(f"MTF unavailable: {err}")
+            self.show_plan(f"plan unavailable: {err}")
         else:
-            self.mtf.show(*data, title="MTF of the configured method")
+            curves, plan = data
+            self.mtf.show(*curves, title="MTF of the configured method")
+            self.show_plan(plan + ("\n(for a nominal 1024x1024 frame: the input has no "
+                                   "readable frame yet)" if nominal else ""))
         self.mtf_shown = token
 
 

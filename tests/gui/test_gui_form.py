@@ -97,3 +97,39 @@ def test_pass_table_refusals(form):
 def test_not_a_piv_process():
     with pytest.raises(ConfigError, match="not a PIV process"):
         ProcessForm(Project.new("p").add_process("background"))
+
+
+def test_the_plan_text_is_the_engine_s_describe_without_the_engine(tmp_path):
+    """The Process tab's plan: ``MethodPlan.describe()`` for the frame after the region of
+    interest, computed without loading the engine, a backend or pyopencl."""
+    import subprocess
+    import sys
+
+    from pairs_cl.gui_tk.form import plan_text
+    from pairs_cl.plan import resolve_plan
+
+    proc = Project.new("p").add_process("piv")
+    cfg = PIVConfig.from_dict(proc.config)
+    text = plan_text(proc.config, (512, 384), "opencl")
+    assert text == resolve_plan(cfg, (512, 384), "opencl").describe()
+    assert text.startswith("512x384 px on opencl:")
+    # the region of interest is what the engine plans for
+    with_roi = PIVConfig.from_dict({**proc.config, "preprocess": {
+        **proc.config["preprocess"], "roi": [0, 0, 256, 200]}}).to_dict()
+    roi = plan_text(with_roi, (512, 384), "numpy")
+    assert roi.startswith("256x200 px on numpy:") and roi != text
+    # a frame smaller than the window: the plan's own refusal, one line
+    small = plan_text(PIVConfig().to_dict(), (16, 16))
+    assert small.startswith("cannot plan the method for 16x16 px frames:"), small
+    code = ("import sys\n"
+            "from pairs_cl.gui_tk.form import plan_text\n"
+            "from pairs_cl.config import PIVConfig\n"
+            "print(plan_text(PIVConfig().to_dict(), (256, 256)).splitlines()[0])\n"
+            "bad = [m for m in sys.modules if m.split('.')[0] == 'pyopencl' or m in"
+            " ('pairs_cl.engine', 'pairs_cl._backend_opencl', 'pairs_cl._backend_numpy',"
+            " 'pairs_cl.runtime', 'pairs_cl.backend')]\n"
+            "print('BAD', bad)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "256x256 px on opencl" in r.stdout and "BAD []" in r.stdout, r.stdout

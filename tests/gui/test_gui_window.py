@@ -133,6 +133,9 @@ def test_every_tab_at_1280x720_and_a_job_with_vectors(app, tmp_path, frames, dis
     pt.set_level()
     pump(root, until=lambda: pt.mtf_shown == pt._mtf_token, timeout=60)  # worker process
     assert pt.mtf.ax.get_lines(), "no MTF curve drawn"
+    # the engine's plan for the input's 128x128 frames, from the worker process
+    assert pt.plan_text().startswith("128x128 px on "), pt.plan_text()
+    assert "pass 1/" in pt.plan_text()
     problems = {}
     for name, tab in app.tabs.items():
         app.nb.select(tab)
