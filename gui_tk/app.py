@@ -10,7 +10,6 @@ scheduled with ``root.after``, drains the queues (:meth:`App.post` hands it a ca
 from __future__ import annotations
 
 import queue
-import sys
 import threading
 import time
 import tkinter as tk
@@ -62,6 +61,38 @@ class Heartbeat:
         a = np.asarray(self.late_ms or [0.0])
         return {"n": int(a.size), "p50_ms": float(np.percentile(a, 50)),
                 "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
+
+
+class _LazyTab(ttk.Frame):
+    """A notebook page whose tab is built the first time it is shown or used (the CalVi
+    tab imports the calibration module, scipy.optimize: seconds at start-up under load)."""
+
+    def __init__(self, parent, app, cls):
+        super().__init__(parent)
+        self._app, self._cls, self._tab, self._loaded = app, cls, None, None
+
+    @property
+    def tab(self):
+        if self._tab is None:
+            self._tab = self._cls(self, self._app)
+            self._tab.pack(fill="both", expand=True)
+            if self._loaded is not None:
+                self._tab.load(*self._loaded)
+        return self._tab
+
+    @property
+    def built(self) -> bool:
+        return self._tab is not None
+
+    def load(self, project, process):
+        self._loaded = (project, process)
+        if self._tab is not None:
+            self._tab.load(project, process)
+
+    def __getattr__(self, name):  # everything else is the tab's
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return getattr(self.tab, name)
 
 
 class App:
@@ -169,9 +200,10 @@ class App:
         self.tabs = {}
         for name, cls in (("Input", InputTab), ("Output", OutputTab), ("Process", ProcessTab),
                           ("Log", LogTab), ("Vis", VisTab), ("CalVi", CalViTab)):
-            tab = cls(self.nb, self)
+            tab = _LazyTab(self.nb, self, cls) if name == "CalVi" else cls(self.nb, self)
             self.nb.add(tab, text=name, underline=0)
             self.tabs[name] = tab
+        self.nb.bind("<<NotebookTabChanged>>", lambda _e: self._build_shown_tab())
         right.add(self.nb, weight=1)
         qf = ttk.Frame(right, padding=(4, 2))
         right.add(qf, weight=0)
@@ -237,6 +269,11 @@ class App:
         self.recent_menu.delete(0, "end")
         for path in self.settings.recent:
             self.recent_menu.add_command(label=path, command=lambda p=path: self.open_project(p))
+
+    def _build_shown_tab(self):
+        shown = self.nb.nametowidget(self.nb.select()) if self.nb.select() else None
+        if isinstance(shown, _LazyTab) and not shown.built:
+            shown.tab  # noqa: B018 (builds it)
 
     def _bind_keys(self):
         r = self.root
@@ -830,22 +867,7 @@ class App:
 
 
 def main(project=None, *, daemon=None) -> int:
-    """``pairs-cl gui [PROJECT]``."""
-    try:
-        root = tk.Tk(className="pairs-cl")
-    except tk.TclError as exc:
-        print(f"pairs-cl gui: error: cannot open a window ({exc}); is DISPLAY set?",
-              file=sys.stderr)
-        return 2
-    from .autosave import autosave_dir
+    """``pairs-cl gui [PROJECT]`` (:func:`pairs_cl.gui_tk.start.main`)."""
+    from .start import main as start
 
-    app = App(root, daemon=daemon, autosave_dir=autosave_dir())
-    app.recover()
-    if project:
-        path = Path(project).expanduser().absolute()
-        if not any(p.path == path for p in app.ws.projects):
-            app.open_project(project)
-    elif not app.ws.projects:
-        app.new_project()
-    root.mainloop()
-    return 0
+    return start(project, daemon=daemon)

@@ -56,7 +56,7 @@ def _cmd_gui(args) -> int:
     from pairs_cl.errors import PairsError
 
     try:
-        from .app import main
+        from .start import main
     except ImportError as exc:  # no tkinter in this Python
         return _fail("gui", exc)
     try:

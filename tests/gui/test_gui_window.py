@@ -415,7 +415,7 @@ def test_pairs_cl_gui_starts_a_daemon_maps_fast_and_leaves_nothing_behind(displa
     home = tmp_path / "home"
     home.mkdir()
     env = {k: v for k, v in os.environ.items() if k not in ("USER", "LOGNAME")}
-    env.update(HOME=str(home), XDG_RUNTIME_DIR=str(tmp_path / "run"),
+    env.update(HOME=str(home), XDG_RUNTIME_DIR=str(tmp_path / "run"), PAIRS_CL_GUI_TIMING="1",
                XDG_STATE_HOME=str(tmp_path / "state"), XDG_CONFIG_HOME=str(tmp_path / "cfg"))
     t0 = time.monotonic()
     gui = subprocess.Popen([sys.executable, "-m", "pairs_cl", "gui"], env=env,
@@ -451,11 +451,17 @@ def test_pairs_cl_gui_starts_a_daemon_maps_fast_and_leaves_nothing_behind(displa
         else:
             raise AssertionError(f"the daemon pid {pid} the window started still runs")
         assert not conn.exists()
-        print(f"\nwindow mapped {mapped_s:.2f} s after `pairs-cl gui` started (load "
-              f"{os.getloadavg()[0]:.1f})")
-        # most of it is `import pairs_cl` (its __init__ loads the engine module, scipy and
-        # xarray); the bar is 2 s on an idle machine: this guards against a hang
-        assert mapped_s < 60
+        import re
+
+        inside = re.search(r"window mapped ([\d.]+) s after the start of the GUI, built "
+                           r"([\d.]+) s after", err)
+        assert inside, err
+        print(f"\nwindow mapped {mapped_s:.2f} s after `pairs-cl gui` started (xdotool; "
+              f"in the process: mapped {inside[1]} s, tabs built {inside[2]} s after Tk "
+              f"started; load {os.getloadavg()[0]:.1f})")
+        # the bar is 2 s; a loaded machine (8 sessions on 2 cores) varies: this guards
+        # against a hang and against the window waiting for its imports again
+        assert mapped_s < 60 and float(inside[1]) < 5, (mapped_s, inside[0])
     finally:
         if gui.poll() is None:
             gui.kill()
