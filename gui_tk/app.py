@@ -20,6 +20,7 @@ from tkinter import filedialog, messagebox, simpledialog, ttk
 from pairs_cl.errors import ConfigError, PairsError
 
 from .connect import Connection, connect
+from .history import History
 from .project import Process, Project, Workspace
 from .runqueue import Job, RunQueue
 from .settings import Settings
@@ -107,6 +108,7 @@ class App:
         self.autosave_dir = autosave_dir  # None: no autosave (tests, scripts)
         self.settings = settings or Settings()
         self.ws = Workspace()
+        self.history = History()
         self.project: Project | None = None
         self.process: Process | None = None
         self.conn: Connection | None = None
@@ -246,6 +248,10 @@ class App:
         f.add_separator()
         f.add_command(label="Quit", accelerator="Ctrl+Q", command=self.quit)
         m.add_cascade(label="File", menu=f)
+        e = tk.Menu(m, tearoff=False)
+        e.add_command(label="Undo setting", accelerator="Ctrl+Z", command=self.undo)
+        e.add_command(label="Redo setting", accelerator="Ctrl+Y", command=self.redo)
+        m.add_cascade(label="Edit", menu=e)
         p = tk.Menu(m, tearoff=False)
         p.add_command(label="Add minimum background",
                       command=lambda: self.add_process("background"))
@@ -285,6 +291,10 @@ class App:
         r.bind("<Shift-F5>", lambda _e: self.run_all())
         r.bind("<Control-period>", lambda _e: self.cancel_job())
         r.bind("<F2>", lambda _e: self.rename_process())
+        for key in ("<Control-z>", "<Control-Z>"):
+            r.bind(key, lambda _e: self.undo())
+        for key in ("<Control-y>", "<Control-Y>", "<Control-Shift-z>", "<Control-Shift-Z>"):
+            r.bind(key, lambda _e: self.redo())
         for i, name in enumerate(self.tabs, start=1):
             r.bind(f"<Alt-Key-{i}>", lambda _e, n=name: self.nb.select(self.tabs[n]))
 
@@ -486,6 +496,7 @@ class App:
     def _load_tabs(self):
         if self.process is None:
             return
+        self.history.track(self.process)
         for tab in self.tabs.values():
             tab.load(self.project, self.process)
 
@@ -550,8 +561,31 @@ class App:
         self._load_tabs()
 
     def changed(self):
-        """A tab changed the current process: mark the project modified."""
+        """A tab changed the current process: mark the project modified (and keep the
+        settings for undo)."""
+        if self.process is not None:
+            self.history.note(self.process)
         self._refresh_trees()
+
+    def undo(self) -> bool:
+        """Ctrl+Z: the current process's settings before its last edit."""
+        return self._history_step("undo")
+
+    def redo(self) -> bool:
+        """Ctrl+Y: the edit last undone, again."""
+        return self._history_step("redo")
+
+    def _history_step(self, what: str) -> bool:
+        proc = self.process
+        if proc is None:
+            return False
+        if not getattr(self.history, what)(proc):
+            self.status(f"nothing to {what} for {proc.name}")
+            return False
+        self._load_tabs()
+        self._refresh_trees()
+        self.status(f"{what}: {proc.name} settings")
+        return True
 
     # -- processes ----------------------------------------------------------------------
     def add_process(self, kind: str) -> Process | None:
