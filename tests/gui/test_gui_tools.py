@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 from _gui_helpers import start_server, write_pairs
-from test_gui_window import _project, open_window, pump, screenshot
+from test_gui_window import _project, open_window
 
 tk = pytest.importorskip("tkinter")
 
