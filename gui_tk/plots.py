@@ -66,6 +66,7 @@ class ImagePreview(_Embedded):
         self.ax.clear()
         self._im = None
         self.roi_patch = None
+        self._shapes = []
         if image is None:
             self.ax.text(0.5, 0.5, title or "no image", ha="center", va="center",
                          transform=self.ax.transAxes)
@@ -86,6 +87,29 @@ class ImagePreview(_Embedded):
             lo = float(np.percentile(self.image, 0.5))
             self._im.set_clim(lo, max(float(np.percentile(self.image, contrast)), lo + 1e-6))
             self.draw()
+
+    def show_shapes(self, polygons=(), ruler=(), pending=()) -> None:
+        """The mask polygons (red, hatched), the ruler's points and line (yellow) and a
+        polygon being drawn, over the frame (display coordinates)."""
+        from matplotlib.patches import Polygon
+
+        for a in getattr(self, "_shapes", []):
+            a.remove()
+        self._shapes = []
+        if self._im is None:
+            return
+        for poly in polygons:
+            self._shapes.append(self.ax.add_patch(Polygon(
+                poly, closed=True, fc=(1, 0, 0, 0.25), ec="red", lw=1.2, hatch="//")))
+        if ruler:
+            xs, ys = zip(*ruler, strict=True)
+            (line,) = self.ax.plot(xs, ys, "-o", color="yellow", ms=4, lw=1.5)
+            self._shapes.append(line)
+        if pending:
+            xs, ys = zip(*pending, strict=True)
+            (line,) = self.ax.plot(xs, ys, "--o", color="red", ms=3, lw=1)
+            self._shapes.append(line)
+        self.draw()
 
     def show_roi(self, roi) -> None:
         from matplotlib.patches import Rectangle
@@ -129,6 +153,8 @@ class VisPlot(_Embedded):
         self.blits = 0  # redraws by blitting (for the tests and the benchmark)
         self.rebuilds = 0  # full redraws
         self.title = ""
+        self.outlines: tuple = ()
+        self._outline_patches: list = []
         self.field: Field | None = None
         self.canvas.mpl_connect("draw_event", self._on_draw)
         self.ax.text(0.5, 0.5, "no result yet: run a process (F5)", ha="center",
@@ -141,6 +167,7 @@ class VisPlot(_Embedded):
         self.cax.set_visible(False)
         self.cbar = None
         self._key = self._quiver = self._map = self._bg = self._qkey = None
+        self._outline_patches = []
         self._background = None
         self._marks = []
         if text:
@@ -149,9 +176,11 @@ class VisPlot(_Embedded):
         self.draw()
 
     def show(self, f: Field, quantity: str = "vectors", *, image: np.ndarray | None = None,
-             flags: bool = True, title: str = "") -> None:
+             flags: bool = True, title: str = "", outlines=()) -> None:
+        """``outlines``: the mask polygons (result coordinates, px) drawn in red."""
         self.field = f
-        key = (quantity, f.u.shape, image is not None, flags, f.length_unit)
+        self.outlines = tuple(tuple(map(tuple, p)) for p in outlines)
+        key = (quantity, f.u.shape, image is not None, flags, f.length_unit, self.outlines)
         if key == self._key and self._background is not None and \
                 self._update(f, quantity, image, flags):
             self.title = title  # shown by the window beside the plot; in the PNG export
@@ -165,8 +194,9 @@ class VisPlot(_Embedded):
         self.draw()
 
     def _animated(self) -> list:
-        arts = [a for a in (self._bg, self._map, self._quiver) if a is not None]
-        return arts + self._marks
+        arts = [a for a in (self._bg, self._map) if a is not None]
+        arts += self._outline_patches
+        return arts + [a for a in (self._quiver,) if a is not None] + self._marks
 
     def _on_draw(self, _event) -> None:
         """After a full draw (which leaves the animated artists out): keep the background,
@@ -245,6 +275,14 @@ class VisPlot(_Embedded):
         self.ax.set_xlim(x0, x1)
         self.ax.set_ylim(y1, y0)  # y downwards
         self.ax.set_aspect("equal")
+        self._outline_patches = []
+        for poly in self.outlines:  # over the frame (animated: the frame is)
+            from matplotlib.patches import Polygon
+
+            s = f.scale
+            self._outline_patches.append(self.ax.add_patch(Polygon(
+                [(x / s, y / s) for x, y in poly], closed=True, fc=(1, 0, 0, 0.15),
+                ec="red", lw=1.2, hatch="//", animated=True)))
         self.ax.set_xlabel(f"x ({f.length_unit})", fontsize=8)
         self.ax.set_ylabel(f"y ({f.length_unit})", fontsize=8)
         self.ax.tick_params(labelsize=7)

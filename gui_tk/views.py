@@ -16,6 +16,7 @@ from pairs_cl.errors import ConfigError, PairsError
 from .form import PASS_COLUMNS, ProcessForm
 from .inputs import InputSpec, detect_pattern
 from .plots import ImagePreview, MTFPlot, VisPlot
+from .drawing import MaskEditor, Ruler, mask_outlines
 from .project import OutputSpec
 from .vis import QUANTITIES, field_of, probe_text
 
@@ -277,6 +278,9 @@ class InputTab(_Tab):
 
 
 # -- Output ------------------------------------------------------------------------------
+TOOLS = ("region of interest", "mask rectangle", "mask polygon", "ruler (px/mm)")
+
+
 class OutputTab(_Tab):
     def __init__(self, parent, app):
         super().__init__(parent, app)
@@ -321,10 +325,39 @@ class OutputTab(_Tab):
                           values=("none", "horizontal", "vertical"), width=10, state="readonly")
         cb.grid(row=1, column=3, columnspan=2, sticky="w")
         cb.bind("<<ComboboxSelected>>", lambda _e: self.apply())
+        tools = ttk.LabelFrame(self, text="Draw on the frame", padding=4)
+        tools.pack(fill="x")
+        self.tool = tk.StringVar(value="region of interest")
+        cb = ttk.Combobox(tools, textvariable=self.tool, values=TOOLS, width=20,
+                          state="readonly")
+        cb.pack(side="left")
+        cb.bind("<<ComboboxSelected>>", lambda _e: self.set_tool())
+        Tooltip(cb, "What a drag or click on the frame does: the region of interest "
+                    "(drag); a mask rectangle (drag) or polygon (click the vertices, click "
+                    "the first again to close; Esc drops it) over a body in view, whose "
+                    "vectors the engine leaves out; the ruler (click two points of known "
+                    "distance, type it, Set px/mm)")
+        b = ttk.Button(tools, text="Remove last mask", command=self.remove_mask)
+        b.pack(side="left", padx=(8, 2))
+        ttk.Button(tools, text="Clear masks", command=self.clear_masks).pack(side="left")
+        ttk.Label(tools, text="  ruler (mm)").pack(side="left")
+        self.ruler_mm = tk.StringVar()
+        e = ttk.Entry(tools, textvariable=self.ruler_mm, width=8)
+        e.pack(side="left", padx=2)
+        e.bind("<Return>", lambda _e: self.set_scale())
+        Tooltip(e, "The distance between the ruler's two points on the frame, in mm")
+        ttk.Button(tools, text="Set px/mm", command=self.set_scale).pack(side="left")
+        self.tool_info = ttk.Label(tools, text="")
+        self.tool_info.pack(side="left", padx=6)
         self.message.pack(fill="x")
         self.preview = ImagePreview(self, size=(5.0, 3.4))
         self.preview.widget.pack(fill="both", expand=True)
         self._selector = None
+        self._click_cid = None
+        self.ruler = Ruler()
+        self.masks: MaskEditor | None = None
+        self._geometry = (0, "none")
+        self._raw_shape = None
 
     def load(self, project, process):
         self.project, self.process = project, process
@@ -349,21 +382,125 @@ class OutputTab(_Tab):
                 img = self.app.read_frame(entries[0].a) if entries else None
             except PairsError:
                 img = None
+        self._raw_shape = None if img is None else tuple(img.shape[:2])
+        self.masks = None
         if img is not None and self.process.kind == "piv":
             from pairs_cl.preprocess import PreprocessConfig, apply
 
             pre = dict(self.process.config.get("preprocess", {}))
-            geo = PreprocessConfig(rotate=pre.get("rotate", 0), flip=pre.get("flip", "none"))
+            self._geometry = (pre.get("rotate", 0), pre.get("flip", "none"))
+            geo = PreprocessConfig(rotate=self._geometry[0], flip=self._geometry[1])
             img = apply(img, geo)
-        self.preview.show(img, title="drag to set the region of interest" if img is not None
-                          else "no input image")
+            self.masks = MaskEditor(self.process.config, self._raw_shape, *self._geometry)
+        self.preview.show(img, title="drag or click to draw (the tool above)"
+                          if img is not None else "no input image")
         if img is not None:
             self.preview.show_roi(self.process.config.get("preprocess", {}).get("roi")
                                   if self.process.kind == "piv" else None)
-            from matplotlib.widgets import RectangleSelector
+            self.set_tool()
 
-            self._selector = RectangleSelector(self.preview.ax, self._on_select, useblit=False,
+    def set_tool(self):
+        """Connect the drawing tool chosen above to the frame."""
+        from matplotlib.widgets import PolygonSelector, RectangleSelector
+
+        if self._selector is not None:
+            self._selector.set_active(False)
+            self._selector = None
+        if self._click_cid is not None:
+            self.preview.canvas.mpl_disconnect(self._click_cid)
+            self._click_cid = None
+        if self.preview.image is None:
+            return
+        tool = self.tool.get()
+        ax = self.preview.ax
+        if tool == "region of interest":
+            self._selector = RectangleSelector(ax, self._on_select, useblit=False,
                                                button=[1], interactive=False)
+        elif tool == "mask rectangle":
+            self._selector = RectangleSelector(ax, self._on_mask_rect, useblit=False,
+                                               button=[1], interactive=False,
+                                               props={"ec": "red", "fill": False})
+        elif tool == "mask polygon":
+            self._selector = PolygonSelector(ax, self._on_mask_polygon, useblit=False,
+                                             props={"color": "red"})
+        else:  # ruler
+            self._click_cid = self.preview.canvas.mpl_connect("button_press_event",
+                                                              self._on_ruler_click)
+        self.show_shapes()
+
+    def show_shapes(self):
+        polys = self.masks.display_polygons() if self.masks is not None else []
+        self.preview.show_shapes(polys, self.ruler.points)
+        n = len(polys)
+        ruler = (f"ruler {self.ruler.length_px:.1f} px" if self.ruler.length_px is not None
+                 else f"ruler: {len(self.ruler.points)}/2 points")
+        self.tool_info.configure(text=f"{n} mask polygon(s); {ruler}")
+
+    def _store_masks(self) -> None:
+        try:
+            self.process.config = self.masks.apply(self.process.config)
+        except ConfigError as exc:
+            self.say(str(exc))
+            return
+        self.say("", error=False)
+        self.show_shapes()
+        self.app.changed()
+
+    def _on_mask_rect(self, press, release):
+        if self.masks is None or press.xdata is None or release.xdata is None:
+            return
+        try:
+            self.masks.add_rectangle(press.xdata, press.ydata, release.xdata, release.ydata)
+        except ConfigError as exc:
+            self.say(str(exc))
+            return
+        self._store_masks()
+
+    def _on_mask_polygon(self, verts):
+        if self.masks is None:
+            return
+        try:
+            self.masks.add_polygon(verts)
+        except ConfigError as exc:
+            self.say(str(exc))
+            return
+        self._store_masks()
+        self.set_tool()  # a fresh selector for the next polygon
+
+    def add_mask_polygon(self, verts):
+        """A polygon in the frame's display coordinates (what the selector gives)."""
+        self._on_mask_polygon(verts)
+
+    def remove_mask(self):
+        if self.masks is not None and self.masks.remove_last():
+            self._store_masks()
+
+    def clear_masks(self):
+        if self.masks is not None and self.masks.polygons:
+            self.masks.clear()
+            self._store_masks()
+
+    def _on_ruler_click(self, event):
+        if event.inaxes is not self.preview.ax or event.button != 1 or event.xdata is None:
+            return
+        self.ruler_click(event.xdata, event.ydata)
+
+    def ruler_click(self, x, y):
+        self.ruler.click(x, y)
+        self.show_shapes()
+
+    def set_scale(self):
+        """px/mm from the ruler and the typed distance, into the scale field."""
+        try:
+            scale = self.ruler.px_per_mm(self.ruler_mm.get().strip())
+        except ConfigError as exc:
+            self.say(str(exc))
+            return
+        self.v["px_per_mm"].set(f"{scale:.6g}")
+        self.apply()
+        if not self.message.cget("text"):
+            self.say(f"scale {scale:.6g} px/mm: {self.ruler.length_px:.2f} px over "
+                     f"{self.ruler_mm.get().strip()} mm", error=False)
 
     def _on_select(self, press, release):
         x0, x1 = sorted((press.xdata, release.xdata))
@@ -904,8 +1041,14 @@ class VisTab(_Tab):
             if self.with_image.get() else None
         title = (f"{job.process}, pair {pair}: {f.u.shape[1]}x{f.u.shape[0]} vectors, "
                  f"{100 * f.invalid_share():.1f} % replaced/rejected")
+        outlines = ()
+        if proc is not None and proc.kind == "piv" and \
+                proc.config.get("preprocess", {}).get("mask_polygons"):
+            raw = self.app.frame_shape(proc)
+            if raw is not None:
+                outlines = mask_outlines(proc.config, raw)
         self.plot.show(f, self.quantity.get(), image=image, flags=self.with_flags.get(),
-                       title=title)
+                       title=title, outlines=outlines)
         scale = self.plot.scale_text()
         self.info.configure(text=title + (f"; {scale}" if scale else ""))
         self.shown = (job.key, pair)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 from _gui_helpers import start_server, write_pairs
-from test_gui_window import _project, open_window
+from test_gui_window import _project, open_window, pump, screenshot
 
 tk = pytest.importorskip("tkinter")
 
@@ -58,3 +58,77 @@ def test_ctrl_z_and_ctrl_y_undo_and_redo_setting_edits(app, tmp_path, frames):
     _key(root, ot, "y")
     assert piv.output.px_per_mm == 12.5 and ot.v["px_per_mm"].get() == "12.5"
     assert not app.redo()
+
+
+def _click(root, plot, x, y):
+    """A left click at data point (x, y) of ``plot``'s axes, through Tk's own events."""
+    root.update()
+    dx, dy = plot.ax.transData.transform((x, y))
+    h = plot.widget.winfo_height()
+    # the figure may be drawn smaller than the widget's height on HiDPI: matplotlib's Tk
+    # backend flips y with the canvas' height
+    plot.widget.event_generate("<Motion>", x=int(dx), y=int(h - dy))
+    plot.widget.event_generate("<ButtonPress-1>", x=int(dx), y=int(h - dy))
+    plot.widget.event_generate("<ButtonRelease-1>", x=int(dx), y=int(h - dy))
+    root.update()
+
+
+def test_ruler_and_masks_drawn_on_the_output_tab(app, tmp_path, frames, display, shots_dir):
+    from types import SimpleNamespace as NS
+
+    from pairs_cl.gui_tk.project import Project
+
+    root = app.root
+    folder = write_pairs(tmp_path / "data" / "imgs", frames)
+    proj, piv = _project(app, folder, tmp_path)
+    ot = app.tabs["Output"]
+    app.nb.select(ot)
+    pump(root, 0.3)
+    assert ot.preview.image is not None and ot.preview.image.shape == (128, 128)
+    # the ruler: two real clicks on the frame, 60 px apart; 6 mm -> 10 px/mm
+    ot.tool.set("ruler (px/mm)")
+    ot.set_tool()
+    _click(root, ot.preview, 20.0, 30.0)
+    _click(root, ot.preview, 80.0, 30.0)
+    assert len(ot.ruler.points) == 2, ot.ruler.points
+    assert ot.ruler.length_px == pytest.approx(60.0, abs=1.0)  # a click is a screen pixel
+    ot.ruler_mm.set("0")
+    ot.set_scale()
+    assert "positive number (mm)" in ot.message.cget("text") and piv.output.px_per_mm is None
+    ot.ruler_mm.set("6")
+    ot.set_scale()
+    assert piv.output.px_per_mm == pytest.approx(ot.ruler.length_px / 6)
+    assert ot.v["px_per_mm"].get() == f"{piv.output.px_per_mm:.6g}"
+    # masks: a dragged rectangle and a clicked polygon (the selectors' callbacks)
+    ot.tool.set("mask rectangle")
+    ot.set_tool()
+    ot._on_mask_rect(NS(xdata=60.5, ydata=40.5), NS(xdata=90.5, ydata=100.5))
+    ot.tool.set("mask polygon")
+    ot.set_tool()
+    ot.add_mask_polygon([(10, 100), (40, 100), (25, 125)])
+    polys = piv.config["preprocess"]["mask_polygons"]
+    assert len(polys) == 2 and polys[0][0] == [60.5, 40.5]
+    assert "2 mask polygon(s)" in ot.tool_info.cget("text")
+    ot.tool.set("ruler (px/mm)")
+    ot.set_tool()
+    pump(root, 0.3)
+    screenshot(root, display, shots_dir, "output_masks_ruler")
+    # saved in the project and read back
+    path = proj.save(tmp_path / "masks.pairs.json")
+    assert Project.load(path).processes[0].config["preprocess"]["mask_polygons"] == polys
+    # undo the polygon, redo it
+    assert app.undo() and len(piv.config["preprocess"]["mask_polygons"]) == 1
+    assert app.redo() and len(piv.config["preprocess"]["mask_polygons"]) == 2
+    # processed with the mask (the daemon gets the config), and outlined in Vis
+    job = app.run_selected()
+    pump(root, until=lambda: job.state == "done", timeout=30)
+    vis = app.tabs["Vis"]
+    app.nb.select(vis)
+    pump(root, until=lambda: vis.shown is not None, timeout=10)
+    vis.redraw()
+    pump(root, 0.3)
+    assert len(vis.plot.outlines) == 2
+    from matplotlib.patches import Polygon
+
+    assert sum(isinstance(p, Polygon) for p in vis.plot.ax.patches) == 2
+    screenshot(root, display, shots_dir, "vis_masks")
