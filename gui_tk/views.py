@@ -13,10 +13,10 @@ import numpy as np
 from pairs_cl.config import PIVConfig
 from pairs_cl.errors import ConfigError, PairsError
 
+from .drawing import MaskEditor, Ruler, mask_outlines
 from .form import PASS_COLUMNS, ProcessForm
 from .inputs import InputSpec, detect_pattern
 from .plots import ImagePreview, MTFPlot, VisPlot
-from .drawing import MaskEditor, Ruler, mask_outlines
 from .project import OutputSpec
 from .vis import QUANTITIES, field_of, probe_text
 
