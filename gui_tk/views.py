@@ -14,6 +14,7 @@ from pairs_cl.config import PIVConfig
 from pairs_cl.errors import ConfigError, PairsError
 
 from .drawing import MaskEditor, Ruler, mask_outlines
+from .exports import EXPORTS
 from .form import PASS_COLUMNS, ProcessForm
 from .inputs import InputSpec, detect_pattern
 from .plots import ImagePreview, MTFPlot, VisPlot
@@ -916,6 +917,8 @@ class VisTab(_Tab):
         self.info = ttk.Label(self, text="", anchor="center")
         self.info.pack(fill="x")
         self.plot = VisPlot(self)
+        row2 = ttk.Frame(self)  # exports and the live modes, under the toolbar
+        row2.pack(side="bottom", fill="x")
         bottom = ttk.Frame(self)
         bottom.pack(side="bottom", fill="x")
         from matplotlib.backends.backend_tkagg import NavigationToolbar2Tk
@@ -924,15 +927,33 @@ class VisTab(_Tab):
         # the blitting background is taken again)
         self.toolbar = NavigationToolbar2Tk(self.plot.canvas, bottom, pack_toolbar=False)
         self.toolbar.pack(side="left")
-        ttk.Button(bottom, text="Export PNG...", command=self.export).pack(side="left", padx=6)
+        ttk.Button(bottom, text="Export PNG...", command=self.export).pack(side="left",
+                                                                          padx=6)
+        self.probe = ttk.Label(bottom, text="", font=("TkFixedFont", 9))
+        self.probe.pack(side="left", fill="x", padx=8)
+        ttk.Label(row2, text="Export").pack(side="left")
+        self.export_as = tk.StringVar(value="CSV (.csv)")
+        cb = ttk.Combobox(row2, textvariable=self.export_as, values=list(EXPORTS),
+                          width=26, state="readonly")
+        cb.pack(side="left", padx=2)
+        Tooltip(cb, "The format of Export data: CSV, Tecplot, MATLAB (PIVlab or PaIRS "
+                    "layout), VTK, OpenPIV text, netCDF; in mm and m/s as well when the "
+                    "Output tab has a scale and a time between frames")
+        self.export_all = tk.BooleanVar(value=False)
+        c = ttk.Checkbutton(row2, text="all pairs", variable=self.export_all)
+        c.pack(side="left")
+        Tooltip(c, "Every pair the job wrote (one file per pair), not only the shown one")
+        ttk.Button(row2, text="Export data...", command=self.export_data).pack(
+            side="left", padx=2)
+        self.exported: list = []  # the files of the last export
+        ttk.Separator(row2, orient="vertical").pack(side="left", fill="y", padx=8)
         self.live = tk.BooleanVar(value=False)
-        c = ttk.Checkbutton(bottom, text="live preview", variable=self.live,
+        c = ttk.Checkbutton(row2, text="live preview", variable=self.live,
                             command=lambda: self.app.set_live(self.live.get()))
         c.pack(side="left")
         Tooltip(c, "Show each preview result the daemon publishes (pairs pushed by an "
                    "acquisition program), with its counters")
-        self.probe = ttk.Label(bottom, text="", font=("TkFixedFont", 9))
-        self.probe.pack(side="left", fill="x", padx=8)
+        self.row2 = row2
         self.plot.widget.pack(fill="both", expand=True)
         self.plot.canvas.mpl_connect("motion_notify_event", self._on_motion)
         self._live = None
@@ -1071,6 +1092,61 @@ class VisTab(_Tab):
             self.probe.configure(text="")
             return
         self.probe.configure(text=probe_text(self.plot.field, event.xdata, event.ydata))
+
+    def export_data(self, path: str | None = None) -> bool:
+        """The shown pair (or every pair of its job) in the chosen format, written in a
+        worker thread; the outcome in the tab's message line and the Log tab."""
+        import threading
+
+        if self.current is None or self.shown is None:
+            self.say("nothing to export: show a result first")
+            return False
+        job, pair = self.current
+        label = self.export_as.get()
+        if path is None:
+            suffix = EXPORTS[label][1]
+            path = filedialog.asksaveasfilename(parent=self, defaultextension=suffix,
+                                                filetypes=[(label, "*" + suffix)])
+        if not path:
+            return False
+        proc = self.app.find_process(job)
+        out = proc.output if proc is not None else OutputSpec()
+        every = self.export_all.get()
+        ds = self.datasets.get(self.shown)  # what is on screen
+        if ds is None and not every:
+            self.say(f"the result of pair {pair} is not loaded yet")
+            return False
+        folder = job.copy_to or job.output_dir
+
+        def work():
+            from pairs_cl.errors import PairsError
+
+            from .exports import export_job, export_pair
+
+            try:
+                if every:
+                    files = export_job(folder, path, label, px_per_mm=out.px_per_mm,
+                                       dt_s=out.dt_s)
+                else:
+                    files = export_pair(ds, path, label, px_per_mm=out.px_per_mm,
+                                        dt_s=out.dt_s)
+            except (PairsError, OSError, ValueError):
+                self.app.post(lambda: self.say(f"export to {path} failed: {exc}"))
+                return
+            except Exception:  # never a silent worker: say it in the window
+                self.app.post(lambda: self.say(f"export to {path} failed: {exc!r}"))
+                return
+            self.app.post(lambda: self._exported(files))
+
+        self.say(f"exporting to {path}...", error=False)
+        threading.Thread(target=work, name="pairs-cl-gui-export", daemon=True).start()
+        return True
+
+    def _exported(self, files):
+        self.exported = list(files)
+        where = files[0] if len(files) == 1 else f"{len(files)} files, {files[0]}..."
+        self.say(f"exported: {where}", error=False)
+        self.app.log("INFO", f"exported {len(files)} file(s): {files[0]}")
 
     def export(self, path: str | None = None):
         if path is None:

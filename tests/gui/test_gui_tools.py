@@ -132,3 +132,38 @@ def test_ruler_and_masks_drawn_on_the_output_tab(app, tmp_path, frames, display,
 
     assert sum(isinstance(p, Polygon) for p in vis.plot.ax.patches) == 2
     screenshot(root, display, shots_dir, "vis_masks")
+
+
+def test_vis_exports_the_shown_pair_and_the_whole_job(app, tmp_path, frames, display,
+                                                      shots_dir):
+    import csv
+    import io
+
+    root = app.root
+    folder = write_pairs(tmp_path / "data" / "imgs", frames)
+    _proj, piv = _project(app, folder, tmp_path)
+    ot = app.tabs["Output"]
+    ot.v["px_per_mm"].set("10")
+    ot.v["dt_s"].set("0.001")
+    ot.apply()
+    job = app.run_selected()
+    pump(root, until=lambda: job.state == "done", timeout=30)
+    vis = app.tabs["Vis"]
+    app.nb.select(vis)
+    pump(root, until=lambda: vis.shown is not None, timeout=10)
+    vis.export_as.set("CSV (.csv)")
+    assert vis.export_data(str(tmp_path / "shown.csv"))
+    pump(root, until=lambda: vis.exported, timeout=20)
+    (f,) = vis.exported
+    rows = list(csv.DictReader(io.StringIO(f.read_text())))
+    ds = vis.datasets[(job.key, vis.shown[1])]
+    assert len(rows) == ds.u.size and "U" in rows[0]
+    assert float(rows[0]["u"]) == pytest.approx(float(ds.u.values.ravel()[0]), abs=1e-5)
+    assert "exported:" in vis.message.cget("text")
+    vis.exported = []
+    vis.export_as.set("Tecplot (.dat)")
+    vis.export_all.set(True)
+    assert vis.export_data(str(tmp_path / "all.dat"))
+    pump(root, until=lambda: vis.exported, timeout=30)
+    assert sorted(p.name for p in vis.exported) == ["all_00000.dat", "all_00001.dat"]
+    screenshot(root, display, shots_dir, "vis_export")
