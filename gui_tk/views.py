@@ -1130,11 +1130,13 @@ class VisTab(_Tab):
                 else:
                     files = export_pair(ds, path, label, px_per_mm=out.px_per_mm,
                                         dt_s=out.dt_s)
-            except (PairsError, OSError, ValueError):
-                self.app.post(lambda: self.say(f"export to {path} failed: {exc}"))
+            except (PairsError, OSError, ValueError) as exc:
+                msg = f"export to {path} failed: {exc}"
+                self.app.post(lambda: self.say(msg))
                 return
-            except Exception:  # never a silent worker: say it in the window
-                self.app.post(lambda: self.say(f"export to {path} failed: {exc!r}"))
+            except Exception as exc:  # never a silent worker: say it in the window
+                msg = f"export to {path} failed: {exc!r}"
+                self.app.post(lambda: self.say(msg))
                 return
             self.app.post(lambda: self._exported(files))
 
