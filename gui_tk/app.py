@@ -119,6 +119,8 @@ class App:
         self._frames: dict = {}
         self._pool = None
         self.live = None  # LiveFeed while the live preview is on
+        self.watch = None  # FolderWatch while the folder-watch mode is on
+        self._watch_pv: dict = {}
         self._lost = False  # the daemon stopped answering
         self._closing = False
         self._pending_log: list = []
@@ -424,7 +426,10 @@ class App:
                 ds = self.live.poll()
                 if ds is not None:
                     self.tabs["Vis"].show_live(ds, self.live)
-                self.tabs["Vis"].message.configure(text=self.live.text(), foreground="")
+                text = self.live.text()
+                if self.watch is not None:
+                    text = self.watch.text() + "\n" + text
+                self.tabs["Vis"].message.configure(text=text, foreground="")
         finally:
             if not self._closing:
                 self._tick_id = self.root.after(_TICK_MS, self._tick)
@@ -738,9 +743,54 @@ class App:
             self.tabs["Vis"].follow.set(False)
             self.log("INFO", "live preview on")
         elif not on and self.live is not None:
+            if self.watch is not None:  # nothing would show what it pushes
+                self.tabs["Vis"].watch.set(False)
+                self.set_watch(False)
             self.live.stop()
             self.live = None
             self.log("INFO", "live preview off")
+
+    def set_watch(self, on: bool) -> None:
+        """Start or stop the folder-watch live mode (the Vis tab's checkbox): each new pair
+        written into the current process's input folder is pushed to the daemon's preview
+        (with the process's configuration) and shown by the live preview."""
+        from .watch import FolderWatch
+
+        vis = self.tabs["Vis"]
+        if on and self.watch is None:
+            if self.conn is None:
+                self.error("not connected to a daemon yet (see the status bar)")
+                vis.watch.set(False)
+                return
+            proc = self.process
+            if proc is None or proc.kind != "piv" or not proc.input.folder:
+                self.error("folder watch: select a PIV process with an input folder "
+                           "(Input tab) first")
+                vis.watch.set(False)
+                return
+            if self.live is None:
+                vis.live.set(True)
+                self.set_live(True)
+            client, config, holder = self.conn.client, dict(proc.config), {}
+
+            def push(a, b):  # in the watch thread: the session is made there, once
+                pv = holder.get("pv")
+                if pv is None:
+                    pv = holder["pv"] = client.preview(None, config=config)
+                return pv.push(a, b)
+
+            self.watch = FolderWatch(proc.input, push)
+            self._watch_pv = holder
+            self.watch.start()
+            self.log("INFO", f"folder watch on: {proc.input.folder} (pairs as the Input "
+                             "tab makes them)")
+        elif not on and self.watch is not None:
+            self.watch.stop()
+            pv = self._watch_pv.get("pv")
+            if pv is not None:
+                pv.close()
+            self.watch, self._watch_pv = None, {}
+            self.log("INFO", "folder watch off")
 
     def fetch(self, job: Job, pair: int):
         if self.rq is not None:
@@ -854,6 +904,8 @@ class App:
         self.shutdown()
 
     def shutdown(self):
+        if getattr(self, "_shut", False):  # once (quit, then a caller's shutdown)
+            return
         self._closing = True
         try:
             self.settings.geometry = self.root.winfo_geometry().split("+")[0]
@@ -864,6 +916,8 @@ class App:
             self.root.after_cancel(self._tick_id)
         except (tk.TclError, ValueError):
             pass
+        if self.watch is not None:
+            self.set_watch(False)
         if self.live is not None:
             self.live.stop()
         if self.conn is None and self._connector.is_alive():
@@ -895,8 +949,14 @@ class App:
         # collect the cycles that hold Tk variables and images now, in the Tk thread: the
         # collector may otherwise run their __del__ later in another thread (an event
         # thread), which Tk refuses ("main thread is not in main loop")
+        # and drop this window's references first: whoever still holds the App (a test's
+        # fixture, a caller) keeps no widget, variable or image alive for a later
+        # collection in another thread
         import gc
 
+        keep = {"root": self.root, "_closing": True, "_shut": True}
+        self.__dict__.clear()
+        self.__dict__.update(keep)
         gc.collect()
 
 

@@ -953,6 +953,13 @@ class VisTab(_Tab):
         c.pack(side="left")
         Tooltip(c, "Show each preview result the daemon publishes (pairs pushed by an "
                    "acquisition program), with its counters")
+        self.watch = tk.BooleanVar(value=False)
+        c = ttk.Checkbutton(row2, text="watch input folder", variable=self.watch,
+                            command=lambda: self.app.set_watch(self.watch.get()))
+        c.pack(side="left", padx=4)
+        Tooltip(c, "Preview each new pair an acquisition writes into the process's input "
+                   "folder (paired as in the Input tab; a file is taken when its size has "
+                   "stopped changing), through the daemon's live preview")
         self.row2 = row2
         self.plot.widget.pack(fill="both", expand=True)
         self.plot.canvas.mpl_connect("motion_notify_event", self._on_motion)

@@ -20,9 +20,13 @@ def server_for_app(tmp_path):
 @pytest.fixture
 def app(display, tmp_path, monkeypatch, server_for_app):
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config"))
+    import gc
+
     a = open_window(tmp_path, server_for_app)
     yield a
     a.shutdown()
+    del a
+    gc.collect()  # here, in the Tk thread: not later in a daemon thread of the next test
 
 
 def _key(root, widget, keysym, state="Control"):
@@ -121,7 +125,13 @@ def test_ruler_and_masks_drawn_on_the_output_tab(app, tmp_path, frames, display,
     assert app.redo() and len(piv.config["preprocess"]["mask_polygons"]) == 2
     # processed with the mask (the daemon gets the config), and outlined in Vis
     job = app.run_selected()
-    pump(root, until=lambda: job.state == "done", timeout=30)
+    assert job is not None, app.status_daemon.cget("text")
+    try:
+        pump(root, until=lambda: not job.active, timeout=30)
+    except AssertionError:
+        raise AssertionError((job.state, job.error, app.tabs["Log"].content()[-1500:])
+                             ) from None
+    assert job.state == "done", (job.state, job.error, app.tabs["Log"].content()[-800:])
     vis = app.tabs["Vis"]
     app.nb.select(vis)
     pump(root, until=lambda: vis.shown is not None, timeout=10)
@@ -147,7 +157,9 @@ def test_vis_exports_the_shown_pair_and_the_whole_job(app, tmp_path, frames, dis
     ot.v["dt_s"].set("0.001")
     ot.apply()
     job = app.run_selected()
-    pump(root, until=lambda: job.state == "done", timeout=30)
+    assert job is not None, app.status_daemon.cget("text")
+    pump(root, until=lambda: not job.active, timeout=30)
+    assert job.state == "done", (job.state, job.error, app.tabs["Log"].content()[-800:])
     vis = app.tabs["Vis"]
     app.nb.select(vis)
     pump(root, until=lambda: vis.shown is not None, timeout=10)
@@ -167,3 +179,48 @@ def test_vis_exports_the_shown_pair_and_the_whole_job(app, tmp_path, frames, dis
     pump(root, until=lambda: vis.exported, timeout=30)
     assert sorted(p.name for p in vis.exported) == ["all_00000.dat", "all_00001.dat"]
     screenshot(root, display, shots_dir, "vis_export")
+
+
+def test_folder_watch_previews_pairs_an_acquisition_writes(app, tmp_path, frames, display,
+                                                           shots_dir):
+    import json
+    import os
+    import time
+
+    from pairs_cl.gui_tk.app import Heartbeat
+
+    root = app.root
+    acq = tmp_path / "data" / "acq"
+    acq.mkdir(parents=True)
+    _proj, piv = _project(app, acq, tmp_path)
+    vis = app.tabs["Vis"]
+    app.nb.select(vis)
+    vis.watch.set(True)
+    app.set_watch(True)
+    assert app.watch is not None and app.live is not None and vis.live.get()
+    pump(root, until=lambda: app.live.state == "on", timeout=10)
+    hb = Heartbeat(root, 10)
+    hb.start()
+    staging = tmp_path / "staging"
+    for i in range(4):  # a pair every 0.4 s, each file renamed in when written
+        write_pairs(staging, frames[i % 2:], n=1)
+        for f in sorted(staging.glob("*.tif")):
+            f.rename(acq / f.name.replace("run_000", f"run_{i:03d}"))
+        pump(root, 0.4)
+    pump(root, until=lambda: app.live.results >= 2 and app.watch.pushed >= 3, timeout=20)
+    hb.stop()
+    text = vis.message.cget("text")
+    assert text.startswith("watching acq/:") and "new pairs, pushed" in text, text
+    assert "received" in text
+    # the process's configuration previews: its final 32 px windows, step 16 on 128 px
+    assert vis.plot.field is not None and vis.plot.field.u.shape == (7, 7)
+    stats = {**hb.stats(), "found": app.watch.found, "pushed": app.watch.pushed,
+             "results": app.live.results, "load_1min": round(os.getloadavg()[0], 2)}
+    (shots_dir / "heartbeat_watch.json").write_text(json.dumps(stats, indent=1))
+    print(f"\nheartbeat lateness during the folder watch: {stats}")
+    screenshot(root, display, shots_dir, "folder_watch")
+    assert stats["p99_ms"] < 250, stats
+    vis.live.set(False)
+    app.set_live(False)  # stops the watch as well
+    assert app.watch is None and not vis.watch.get()
+    time.sleep(0.1)
