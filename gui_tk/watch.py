@@ -61,7 +61,11 @@ class FolderWatch:
 
     # -- the worker ----------------------------------------------------------------------
     def start(self) -> None:
+        """Note the pairs there now (not previewed: a listing, no image read), then poll
+        in the worker thread."""
         self.state = "watching"
+        if not self.include_existing:
+            self.poll_once()
         self._thread = threading.Thread(target=self._run, name="pairs-cl-gui-watch",
                                         daemon=True)
         self._thread.start()

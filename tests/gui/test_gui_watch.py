@@ -103,10 +103,18 @@ def test_watch_through_a_real_daemon_s_preview(tmp_path, frames, client):
             write_pairs(folder / ".." / "tmp", frames[i:], n=1)
             for f in sorted((folder / ".." / "tmp").glob("*.tif")):
                 f.rename(folder / f.name.replace("run_000", f"run_{i:03d}"))
-            wait_until(lambda i=i: shown.append(feed.poll()) or feed.results > i, timeout=20)
+            try:
+                wait_until(lambda i=i: shown.append(feed.poll()) or w.pushed > i, timeout=20)
+            except AssertionError:
+                raise AssertionError((i, w.text(), w.state, w.last_error,
+                                      sorted(p.name for p in folder.iterdir()))) from None
+        # the daemon may drop a pair that a newer one overtook: all arrive, one at least
+        # is processed and shown
+        wait_until(lambda: shown.append(feed.poll()) or (
+            feed.received >= 2 and feed.results >= 1), timeout=20)
         ds = [d for d in shown if d is not None][-1]
-        assert ds.u.shape[0] > 0 and feed.received >= 2, (feed.text(), w.text())
-        assert w.pushed == 2 and w.found == 2, w.text()
+        assert ds.u.shape[0] > 0, (feed.text(), w.text())
+        assert w.pushed == 2 and w.found == 2 and w.errors == 0, w.text()
     finally:
         w.stop()
         pv.close()
