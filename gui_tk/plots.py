@@ -256,7 +256,7 @@ class VisPlot(_Embedded):
             ref = self.reference(f)
             self._qkey = self.ax.quiverkey(
                 self._quiver, 0.80, 1.035, ref, f"{ref:g} {f.velocity_unit}",
-                labelpos="E", coordinates="axes", color="#0b5394",
+                labelpos="E", coordinates="axes", color=self._quiver.get_facecolor()[0],
                 fontproperties={"size": 8})
             self.cax.set_visible(False)
         else:

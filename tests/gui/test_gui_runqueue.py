@@ -241,3 +241,35 @@ def test_a_job_whose_pairs_failed_says_so(tmp_path, frames, which, shown, level)
         q.close()
         c.close()
         srv.stop()
+
+
+@pytest.mark.slow
+def test_a_mask_drawn_in_the_gui_is_used_by_the_engine(tmp_path, frames, monkeypatch):
+    """A rectangle drawn on the (rotated) Output-tab frame, saved in the project and run
+    headless with the real engine: the windows inside it give no vector (NaN, flag
+    masked); outside, the synthetic truth.  Control: the same project without the mask
+    has vectors there."""
+    from pairs_cl.gui_tk.drawing import MaskEditor
+    from pairs_cl.gui_tk.headless import run_project
+
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path / "runtime"))
+    d = write_pairs(tmp_path / "imgs", frames[:1])
+    results = {}
+    for masked in (True, False):
+        proj, piv = _project(tmp_path, d, out=tmp_path / f"out{masked}")
+        if masked:
+            ed = MaskEditor(piv.config, (128, 128))
+            ed.add_rectangle(63.5, -0.5, 127.5, 127.5)  # the right half of the frame
+            piv.config = ed.apply(piv.config)
+        path = proj.save(tmp_path / f"p{masked}.json")
+        jobs = run_project(path, backend="numpy", out=sys.stderr, timeout=600)
+        assert [j.state for j in jobs] == ["done"], jobs[0].error
+        (f,) = sorted((tmp_path / f"out{masked}" / "PIV" / "run_001").glob("pair_*.nc"))
+        with xr.open_dataset(f, engine="h5netcdf") as ds:
+            results[masked] = (ds.x.values, ds.u.values.copy())
+    x, u = results[True]
+    right, left = x > 64 + 16, x < 64 - 16  # windows wholly on one side
+    assert np.isnan(u[:, right]).all()
+    assert abs(np.nanmean(u[1:-1, left][:, 1:]) - 2.0) < 0.1
+    x0, u0 = results[False]
+    assert np.isfinite(u0[:, right]).all()
