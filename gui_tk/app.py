@@ -60,8 +60,11 @@ class Heartbeat:
         import numpy as np
 
         a = np.asarray(self.late_ms or [0.0])
+        worst = np.argsort(a)[::-1][:3]
         return {"n": int(a.size), "p50_ms": float(np.percentile(a, 50)),
-                "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
+                "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max()),
+                # the three latest beats and where they came (index of the beat)
+                "worst": [[int(i), round(float(a[i]), 1)] for i in worst]}
 
 
 class _LazyTab(ttk.Frame):
