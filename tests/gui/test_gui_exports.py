@@ -68,3 +68,26 @@ def test_a_job_s_pairs_each_to_a_numbered_file(tmp_path):
     assert files[0].read_text() != files[1].read_text()  # the pairs' own values
     with pytest.raises(InputError, match="holds no pair_NNNNN.nc"):
         export_job(tmp_path / "empty", tmp_path / "x.csv", "CSV (.csv)")
+
+
+def test_exports_load_neither_the_engine_nor_a_backend(tmp_path):
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "import numpy as np, xarray as xr\n"
+            "from pairs_cl.gui_tk.exports import EXPORTS, export_pair\n"
+            "ds = xr.Dataset({'u': (('y', 'x'), np.ones((3, 4), 'f4')),"
+            " 'v': (('y', 'x'), np.zeros((3, 4), 'f4')),"
+            " 'flags': (('y', 'x'), np.zeros((3, 4), 'u1'))},"
+            " coords={'x': np.arange(4.0), 'y': np.arange(3.0)})\n"
+            f"for label in EXPORTS: export_pair(ds, {str(tmp_path / 'o')!r}, label)\n"
+            "bad = [m for m in sys.modules if m.split('.')[0] == 'pyopencl' or m in"
+            " ('pairs_cl.engine', 'pairs_cl._backend_opencl', 'pairs_cl._backend_numpy',"
+            " 'pairs_cl.runtime', 'pairs_cl.backend')]\n"
+            "print('BAD', bad)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=180)
+    assert r.returncode == 0, r.stderr
+    assert "BAD []" in r.stdout, r.stdout
+    assert len(list(tmp_path.iterdir())) >= len(set(v[1] for v in EXPORTS.values()))
