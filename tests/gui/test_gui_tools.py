@@ -77,6 +77,7 @@ def _click(root, plot, x, y):
     root.update()
 
 
+@pytest.mark.slow
 def test_ruler_and_masks_drawn_on_the_output_tab(app, tmp_path, frames, display, shots_dir):
     from types import SimpleNamespace as NS
 
@@ -144,6 +145,7 @@ def test_ruler_and_masks_drawn_on_the_output_tab(app, tmp_path, frames, display,
     screenshot(root, display, shots_dir, "vis_masks")
 
 
+@pytest.mark.slow
 def test_vis_exports_the_shown_pair_and_the_whole_job(app, tmp_path, frames, display,
                                                       shots_dir):
     import csv
@@ -181,6 +183,7 @@ def test_vis_exports_the_shown_pair_and_the_whole_job(app, tmp_path, frames, dis
     screenshot(root, display, shots_dir, "vis_export")
 
 
+@pytest.mark.slow
 def test_folder_watch_previews_pairs_an_acquisition_writes(app, tmp_path, frames, display,
                                                            shots_dir):
     import json
