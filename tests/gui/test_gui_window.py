@@ -432,7 +432,10 @@ def test_pairs_cl_gui_starts_a_daemon_maps_fast_and_leaves_nothing_behind(displa
     try:
         wid = None
         while time.monotonic() - t0 < 90 and wid is None:
-            r = subprocess.run(["xdotool", "search", "--onlyvisible", "--name", "^pairs-cl$"],
+            # by the class name of `pairs-cl gui`'s window (Tk(className="pairs-cl")), not the
+            # title, which an in-process test window left mapped would share
+            r = subprocess.run(["xdotool", "search", "--onlyvisible", "--classname",
+                                "^pairs-cl$"],
                                capture_output=True, text=True, env=env)
             wid = r.stdout.split()[0] if r.stdout.split() else None
             time.sleep(0.05)
