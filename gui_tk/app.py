@@ -367,8 +367,11 @@ class App:
 
     # -- threads -> Tk ------------------------------------------------------------------
     def post(self, fn) -> None:
-        """Run ``fn()`` on the Tk thread (callable from any thread)."""
-        self._posted.put(fn)
+        """Run ``fn()`` on the Tk thread (callable from any thread); dropped once the
+        window is shut down (a worker finishing late)."""
+        posted = self.__dict__.get("_posted")
+        if posted is not None:
+            posted.put(fn)
 
     def _connect(self, daemon, start):
         allow = sorted({str(Path.home())} | {str(Path(p.input.folder).parent)
