@@ -10,7 +10,6 @@ scheduled with ``root.after``, drains the queues (:meth:`App.post` hands it a ca
 from __future__ import annotations
 
 import queue
-import sys
 import threading
 import time
 import tkinter as tk
@@ -21,6 +20,7 @@ from tkinter import filedialog, messagebox, simpledialog, ttk
 from pairs_cl.errors import ConfigError, PairsError
 
 from .connect import Connection, connect, terminate_local_daemon
+from .history import History
 from .project import Process, Project, Workspace
 from .runqueue import Job, RunQueue
 from .settings import Settings
@@ -62,8 +62,43 @@ class Heartbeat:
         import numpy as np
 
         a = np.asarray(self.late_ms or [0.0])
+        worst = np.argsort(a)[::-1][:3]
         return {"n": int(a.size), "p50_ms": float(np.percentile(a, 50)),
-                "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
+                "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max()),
+                # the three latest beats and where they came (index of the beat)
+                "worst": [[int(i), round(float(a[i]), 1)] for i in worst]}
+
+
+class _LazyTab(ttk.Frame):
+    """A notebook page whose tab is built the first time it is shown or used (the CalVi
+    tab imports the calibration module, scipy.optimize: seconds at start-up under load)."""
+
+    def __init__(self, parent, app, cls):
+        super().__init__(parent)
+        self._app, self._cls, self._tab, self._loaded = app, cls, None, None
+
+    @property
+    def tab(self):
+        if self._tab is None:
+            self._tab = self._cls(self, self._app)
+            self._tab.pack(fill="both", expand=True)
+            if self._loaded is not None:
+                self._tab.load(*self._loaded)
+        return self._tab
+
+    @property
+    def built(self) -> bool:
+        return self._tab is not None
+
+    def load(self, project, process):
+        self._loaded = (project, process)
+        if self._tab is not None:
+            self._tab.load(project, process)
+
+    def __getattr__(self, name):  # everything else is the tab's
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return getattr(self.tab, name)
 
 
 class App:
@@ -78,6 +113,7 @@ class App:
         self.autosave_dir = autosave_dir  # None: no autosave (tests, scripts)
         self.settings = settings or Settings()
         self.ws = Workspace()
+        self.history = History()
         self.project: Project | None = None
         self.process: Process | None = None
         self.conn: Connection | None = None
@@ -88,6 +124,8 @@ class App:
         self._frames: dict = {}
         self._pool = None
         self.live = None  # LiveFeed while the live preview is on
+        self.watch = None  # FolderWatch while the folder-watch mode is on
+        self._watch_pv: dict = {}
         self._lost = False  # the daemon stopped answering
         self._closing = False
         self._pending_log: list = []
@@ -174,9 +212,10 @@ class App:
         for name, cls in (("Input", InputTab), ("Output", OutputTab), ("Process", ProcessTab),
                           ("Log", LogTab), ("Vis", VisTab), ("CalVi", CalViTab),
                           ("Stereo", StereoTab)):
-            tab = cls(self.nb, self)
+            tab = _LazyTab(self.nb, self, cls) if name == "CalVi" else cls(self.nb, self)
             self.nb.add(tab, text=name, underline=0)
             self.tabs[name] = tab
+        self.nb.bind("<<NotebookTabChanged>>", lambda _e: self._build_shown_tab())
         right.add(self.nb, weight=1)
         qf = ttk.Frame(right, padding=(4, 2))
         right.add(qf, weight=0)
@@ -200,8 +239,8 @@ class App:
         self.queue_tree.heading("progress", text="progress")
         self.queue_tree.heading("error", text="failed pairs / error")
         self.queue_tree.column("#0", width=170)
-        self.queue_tree.column("state", width=80)
-        self.queue_tree.column("progress", width=330)
+        self.queue_tree.column("state", width=130)
+        self.queue_tree.column("progress", width=280)
         self.queue_tree.column("error", width=320)
         self.queue_tree.tag_configure("failed", foreground="#b00020")
         self.queue_tree.pack(fill="x")
@@ -219,6 +258,10 @@ class App:
         f.add_separator()
         f.add_command(label="Quit", accelerator="Ctrl+Q", command=self.quit)
         m.add_cascade(label="File", menu=f)
+        e = tk.Menu(m, tearoff=False)
+        e.add_command(label="Undo setting", accelerator="Ctrl+Z", command=self.undo)
+        e.add_command(label="Redo setting", accelerator="Ctrl+Y", command=self.redo)
+        m.add_cascade(label="Edit", menu=e)
         p = tk.Menu(m, tearoff=False)
         p.add_command(label="Add minimum background",
                       command=lambda: self.add_process("background"))
@@ -244,6 +287,11 @@ class App:
         for path in self.settings.recent:
             self.recent_menu.add_command(label=path, command=lambda p=path: self.open_project(p))
 
+    def _build_shown_tab(self):
+        shown = self.nb.nametowidget(self.nb.select()) if self.nb.select() else None
+        if isinstance(shown, _LazyTab) and not shown.built:
+            shown.tab  # noqa: B018 (builds it)
+
     def _bind_keys(self):
         r = self.root
         r.bind("<Control-n>", lambda _e: self.new_project())
@@ -254,6 +302,10 @@ class App:
         r.bind("<Shift-F5>", lambda _e: self.run_all())
         r.bind("<Control-period>", lambda _e: self.cancel_job())
         r.bind("<F2>", lambda _e: self.rename_process())
+        for key in ("<Control-z>", "<Control-Z>"):
+            r.bind(key, lambda _e: self.undo())
+        for key in ("<Control-y>", "<Control-Y>", "<Control-Shift-z>", "<Control-Shift-Z>"):
+            r.bind(key, lambda _e: self.redo())
         for i, name in enumerate(self.tabs, start=1):
             r.bind(f"<Alt-Key-{i}>", lambda _e, n=name: self.nb.select(self.tabs[n]))
 
@@ -315,14 +367,17 @@ class App:
         self._ready = True
         self._connector.start()
         if self._pending_mtf is not None:
-            config, done = self._pending_mtf
+            args, done = self._pending_mtf
             self._pending_mtf = None
-            self.compute_mtf(config, done)
+            self.compute_mtf(*args, done=done)
 
     # -- threads -> Tk ------------------------------------------------------------------
     def post(self, fn) -> None:
-        """Run ``fn()`` on the Tk thread (callable from any thread)."""
-        self._posted.put(fn)
+        """Run ``fn()`` on the Tk thread (callable from any thread); dropped once the
+        window is shut down (a worker finishing late)."""
+        posted = self.__dict__.get("_posted")
+        if posted is not None:
+            posted.put(fn)
 
     def _connect(self, daemon, start):
         allow = sorted({str(Path.home())} | {str(Path(f).parent)
@@ -384,7 +439,10 @@ class App:
                 ds = self.live.poll()
                 if ds is not None:
                     self.tabs["Vis"].show_live(ds, self.live)
-                self.tabs["Vis"].message.configure(text=self.live.text(), foreground="")
+                text = self.live.text()
+                if self.watch is not None:
+                    text = self.watch.text() + "\n" + text
+                self.tabs["Vis"].message.configure(text=text, foreground="")
         finally:
             if not self._closing:
                 self._tick_id = self.root.after(_TICK_MS, self._tick)
@@ -456,6 +514,7 @@ class App:
     def _load_tabs(self):
         if self.process is None:
             return
+        self.history.track(self.process)
         for tab in self.tabs.values():
             tab.load(self.project, self.process)
 
@@ -520,8 +579,31 @@ class App:
         self._load_tabs()
 
     def changed(self):
-        """A tab changed the current process: mark the project modified."""
+        """A tab changed the current process: mark the project modified (and keep the
+        settings for undo)."""
+        if self.process is not None:
+            self.history.note(self.process)
         self._refresh_trees()
+
+    def undo(self) -> bool:
+        """Ctrl+Z: the current process's settings before its last edit."""
+        return self._history_step("undo")
+
+    def redo(self) -> bool:
+        """Ctrl+Y: the edit last undone, again."""
+        return self._history_step("redo")
+
+    def _history_step(self, what: str) -> bool:
+        proc = self.process
+        if proc is None:
+            return False
+        if not getattr(self.history, what)(proc):
+            self.status(f"nothing to {what} for {proc.name}")
+            return False
+        self._load_tabs()
+        self._refresh_trees()
+        self.status(f"{what}: {proc.name} settings")
+        return True
 
     # -- processes ----------------------------------------------------------------------
     def add_process(self, kind: str) -> Process | None:
@@ -650,13 +732,13 @@ class App:
         vis = self.tabs["Vis"]
         for job in self.rq.jobs:
             fails = "; ".join(f"pair {p}: {m}" for p, m in job.failures[:3])
-            row = (job.state, job.progress_text(), job.error or fails)
+            row = (job.shown_state, job.progress_text(), job.error or fails)
             iid = str(job.key)
             if not t.exists(iid):
                 t.insert("", "end", iid=iid, text=f"#{job.key} {job.process}", values=row)
             elif self._jobs_shown.get(job.key, (None,))[0] != row:
                 t.item(iid, values=row)
-            t.item(iid, tags=("failed",) if job.state == "failed" or job.failures else ())
+            t.item(iid, tags=("failed",) if job.shown_state == "failed" or job.failures else ())
             old = self._jobs_shown.get(job.key, (None, 0))
             if len(job.written) > old[1]:
                 vis.pair_written(job, job.written[-1])
@@ -679,9 +761,54 @@ class App:
             self.tabs["Vis"].follow.set(False)
             self.log("INFO", "live preview on")
         elif not on and self.live is not None:
+            if self.watch is not None:  # nothing would show what it pushes
+                self.tabs["Vis"].watch.set(False)
+                self.set_watch(False)
             self.live.stop()
             self.live = None
             self.log("INFO", "live preview off")
+
+    def set_watch(self, on: bool) -> None:
+        """Start or stop the folder-watch live mode (the Vis tab's checkbox): each new pair
+        written into the current process's input folder is pushed to the daemon's preview
+        (with the process's configuration) and shown by the live preview."""
+        from .watch import FolderWatch
+
+        vis = self.tabs["Vis"]
+        if on and self.watch is None:
+            if self.conn is None:
+                self.error("not connected to a daemon yet (see the status bar)")
+                vis.watch.set(False)
+                return
+            proc = self.process
+            if proc is None or proc.kind != "piv" or not proc.input.folder:
+                self.error("folder watch: select a PIV process with an input folder "
+                           "(Input tab) first")
+                vis.watch.set(False)
+                return
+            if self.live is None:
+                vis.live.set(True)
+                self.set_live(True)
+            client, config, holder = self.conn.client, dict(proc.config), {}
+
+            def push(a, b):  # in the watch thread: the session is made there, once
+                pv = holder.get("pv")
+                if pv is None:
+                    pv = holder["pv"] = client.preview(None, config=config)
+                return pv.push(a, b)
+
+            self.watch = FolderWatch(proc.input, push)
+            self._watch_pv = holder
+            self.watch.start()
+            self.log("INFO", f"folder watch on: {proc.input.folder} (pairs as the Input "
+                             "tab makes them)")
+        elif not on and self.watch is not None:
+            self.watch.stop()
+            pv = self._watch_pv.get("pv")
+            if pv is not None:
+                pv.close()
+            self.watch, self._watch_pv = None, {}
+            self.log("INFO", "folder watch off")
 
     def fetch(self, job: Job, pair: int):
         if self.rq is not None:
@@ -731,21 +858,41 @@ class App:
         except PairsError:
             return img
 
-    def compute_mtf(self, config: dict, done) -> None:
-        """``done((wavelengths, curves) or None, error)`` from a worker process."""
+    def frame_shape(self, proc: Process | None):
+        """The size (h, w) of the first frame A of ``proc``'s input (before the region
+        of interest), or None when there is none to read."""
+        if proc is None:
+            return None
+        try:
+            entries = proc.input.pairs()
+        except PairsError:
+            return None
+        img = self.read_frame(entries[0].a) if entries else None
+        return None if img is None else tuple(img.shape[:2])
+
+    def daemon_backend(self) -> str:
+        """The daemon's backend name as its ``info`` said (``opencl`` until it answers)."""
+        info = getattr(self.rq, "_info", None) if self.rq is not None else None
+        return str((info or {}).get("backend") or "opencl")
+
+    def compute_mtf(self, config: dict, shape=None, backend: str = "opencl", *,
+                    done) -> None:
+        """``done(((wavelengths, curves), plan text) or None, error)`` from a worker
+        process: the MTF and the engine's plan of the method (``MethodPlan.describe()``
+        for frames of ``shape``), neither of which the window's process computes."""
         import concurrent.futures as cf
         import multiprocessing as mp
 
-        from .form import mtf_curves
+        from .form import mtf_and_plan
 
         if not self._ready:
-            self._pending_mtf = (config, done)
+            self._pending_mtf = ((config, shape, backend), done)
             return
         if self._pool is None:
             self._pool = cf.ProcessPoolExecutor(max_workers=1,
                                                 mp_context=mp.get_context("spawn"))
         try:
-            fut = self._pool.submit(mtf_curves, config)
+            fut = self._pool.submit(mtf_and_plan, config, shape or (1024, 1024), backend)
         except RuntimeError as exc:  # shutting down
             done(None, str(exc))
             return
@@ -793,6 +940,8 @@ class App:
                 terminate_local_daemon(self.conn.connection_file)
 
     def shutdown(self):
+        if getattr(self, "_shut", False):  # once (quit, then a caller's shutdown)
+            return
         self._closing = True
         try:
             self.settings.geometry = self.root.winfo_geometry().split("+")[0]
@@ -803,6 +952,8 @@ class App:
             self.root.after_cancel(self._tick_id)
         except (tk.TclError, ValueError):
             pass
+        if self.watch is not None:
+            self.set_watch(False)
         if self.live is not None:
             self.live.stop()
         if self.conn is None and self._connector.is_alive():
@@ -831,8 +982,14 @@ class App:
         # collect the cycles that hold Tk variables and images now, in the Tk thread: the
         # collector may otherwise run their __del__ later in another thread (an event
         # thread), which Tk refuses ("main thread is not in main loop")
+        # and drop this window's references first: whoever still holds the App (a test's
+        # fixture, a caller) keeps no widget, variable or image alive for a later
+        # collection in another thread
         import gc
 
+        keep = {"root": self.root, "_closing": True, "_shut": True}
+        self.__dict__.clear()
+        self.__dict__.update(keep)
         gc.collect()
 
 
@@ -847,22 +1004,7 @@ def _input_folders(proc) -> list[str]:
 
 
 def main(project=None, *, daemon=None) -> int:
-    """``pairs-cl gui [PROJECT]``."""
-    try:
-        root = tk.Tk(className="pairs-cl")
-    except tk.TclError as exc:
-        print(f"pairs-cl gui: error: cannot open a window ({exc}); is DISPLAY set?",
-              file=sys.stderr)
-        return 2
-    from .autosave import autosave_dir
+    """``pairs-cl gui [PROJECT]`` (:func:`pairs_cl.gui_tk.start.main`)."""
+    from .start import main as start
 
-    app = App(root, daemon=daemon, autosave_dir=autosave_dir())
-    app.recover()
-    if project:
-        path = Path(project).expanduser().absolute()
-        if not any(p.path == path for p in app.ws.projects):
-            app.open_project(project)
-    elif not app.ws.projects:
-        app.new_project()
-    root.mainloop()
-    return 0
+    return start(project, daemon=daemon)

@@ -13,6 +13,8 @@ import numpy as np
 from pairs_cl.config import PIVConfig
 from pairs_cl.errors import ConfigError, PairsError
 
+from .drawing import MaskEditor, Ruler, mask_outlines
+from .exports import EXPORTS
 from .form import PASS_COLUMNS, ProcessForm
 from .inputs import InputSpec, detect_pattern
 from .plots import ImagePreview, MTFPlot, VisPlot
@@ -277,6 +279,9 @@ class InputTab(_Tab):
 
 
 # -- Output ------------------------------------------------------------------------------
+TOOLS = ("region of interest", "mask rectangle", "mask polygon", "ruler (px/mm)")
+
+
 class OutputTab(_Tab):
     def __init__(self, parent, app):
         super().__init__(parent, app)
@@ -321,10 +326,39 @@ class OutputTab(_Tab):
                           values=("none", "horizontal", "vertical"), width=10, state="readonly")
         cb.grid(row=1, column=3, columnspan=2, sticky="w")
         cb.bind("<<ComboboxSelected>>", lambda _e: self.apply())
+        tools = ttk.LabelFrame(self, text="Draw on the frame", padding=4)
+        tools.pack(fill="x")
+        self.tool = tk.StringVar(value="region of interest")
+        cb = ttk.Combobox(tools, textvariable=self.tool, values=TOOLS, width=20,
+                          state="readonly")
+        cb.pack(side="left")
+        cb.bind("<<ComboboxSelected>>", lambda _e: self.set_tool())
+        Tooltip(cb, "What a drag or click on the frame does: the region of interest "
+                    "(drag); a mask rectangle (drag) or polygon (click the vertices, click "
+                    "the first again to close; Esc drops it) over a body in view, whose "
+                    "vectors the engine leaves out; the ruler (click two points of known "
+                    "distance, type it, Set px/mm)")
+        b = ttk.Button(tools, text="Remove last mask", command=self.remove_mask)
+        b.pack(side="left", padx=(8, 2))
+        ttk.Button(tools, text="Clear masks", command=self.clear_masks).pack(side="left")
+        ttk.Label(tools, text="  ruler (mm)").pack(side="left")
+        self.ruler_mm = tk.StringVar()
+        e = ttk.Entry(tools, textvariable=self.ruler_mm, width=8)
+        e.pack(side="left", padx=2)
+        e.bind("<Return>", lambda _e: self.set_scale())
+        Tooltip(e, "The distance between the ruler's two points on the frame, in mm")
+        ttk.Button(tools, text="Set px/mm", command=self.set_scale).pack(side="left")
+        self.tool_info = ttk.Label(tools, text="")
+        self.tool_info.pack(side="left", padx=6)
         self.message.pack(fill="x")
         self.preview = ImagePreview(self, size=(5.0, 3.4))
         self.preview.widget.pack(fill="both", expand=True)
         self._selector = None
+        self._click_cid = None
+        self.ruler = Ruler()
+        self.masks: MaskEditor | None = None
+        self._geometry = (0, "none")
+        self._raw_shape = None
 
     def load(self, project, process):
         self.project, self.process = project, process
@@ -349,21 +383,125 @@ class OutputTab(_Tab):
                 img = self.app.read_frame(entries[0].a) if entries else None
             except PairsError:
                 img = None
+        self._raw_shape = None if img is None else tuple(img.shape[:2])
+        self.masks = None
         if img is not None and self.process.kind == "piv":
             from pairs_cl.preprocess import PreprocessConfig, apply
 
             pre = dict(self.process.config.get("preprocess", {}))
-            geo = PreprocessConfig(rotate=pre.get("rotate", 0), flip=pre.get("flip", "none"))
+            self._geometry = (pre.get("rotate", 0), pre.get("flip", "none"))
+            geo = PreprocessConfig(rotate=self._geometry[0], flip=self._geometry[1])
             img = apply(img, geo)
-        self.preview.show(img, title="drag to set the region of interest" if img is not None
-                          else "no input image")
+            self.masks = MaskEditor(self.process.config, self._raw_shape, *self._geometry)
+        self.preview.show(img, title="drag or click to draw (the tool above)"
+                          if img is not None else "no input image")
         if img is not None:
             self.preview.show_roi(self.process.config.get("preprocess", {}).get("roi")
                                   if self.process.kind == "piv" else None)
-            from matplotlib.widgets import RectangleSelector
+            self.set_tool()
 
-            self._selector = RectangleSelector(self.preview.ax, self._on_select, useblit=False,
+    def set_tool(self):
+        """Connect the drawing tool chosen above to the frame."""
+        from matplotlib.widgets import PolygonSelector, RectangleSelector
+
+        if self._selector is not None:
+            self._selector.set_active(False)
+            self._selector = None
+        if self._click_cid is not None:
+            self.preview.canvas.mpl_disconnect(self._click_cid)
+            self._click_cid = None
+        if self.preview.image is None:
+            return
+        tool = self.tool.get()
+        ax = self.preview.ax
+        if tool == "region of interest":
+            self._selector = RectangleSelector(ax, self._on_select, useblit=False,
                                                button=[1], interactive=False)
+        elif tool == "mask rectangle":
+            self._selector = RectangleSelector(ax, self._on_mask_rect, useblit=False,
+                                               button=[1], interactive=False,
+                                               props={"ec": "red", "fill": False})
+        elif tool == "mask polygon":
+            self._selector = PolygonSelector(ax, self._on_mask_polygon, useblit=False,
+                                             props={"color": "red"})
+        else:  # ruler
+            self._click_cid = self.preview.canvas.mpl_connect("button_press_event",
+                                                              self._on_ruler_click)
+        self.show_shapes()
+
+    def show_shapes(self):
+        polys = self.masks.display_polygons() if self.masks is not None else []
+        self.preview.show_shapes(polys, self.ruler.points)
+        n = len(polys)
+        ruler = (f"ruler {self.ruler.length_px:.1f} px" if self.ruler.length_px is not None
+                 else f"ruler: {len(self.ruler.points)}/2 points")
+        self.tool_info.configure(text=f"{n} mask polygon(s); {ruler}")
+
+    def _store_masks(self) -> None:
+        try:
+            self.process.config = self.masks.apply(self.process.config)
+        except ConfigError as exc:
+            self.say(str(exc))
+            return
+        self.say("", error=False)
+        self.show_shapes()
+        self.app.changed()
+
+    def _on_mask_rect(self, press, release):
+        if self.masks is None or press.xdata is None or release.xdata is None:
+            return
+        try:
+            self.masks.add_rectangle(press.xdata, press.ydata, release.xdata, release.ydata)
+        except ConfigError as exc:
+            self.say(str(exc))
+            return
+        self._store_masks()
+
+    def _on_mask_polygon(self, verts):
+        if self.masks is None:
+            return
+        try:
+            self.masks.add_polygon(verts)
+        except ConfigError as exc:
+            self.say(str(exc))
+            return
+        self._store_masks()
+        self.set_tool()  # a fresh selector for the next polygon
+
+    def add_mask_polygon(self, verts):
+        """A polygon in the frame's display coordinates (what the selector gives)."""
+        self._on_mask_polygon(verts)
+
+    def remove_mask(self):
+        if self.masks is not None and self.masks.remove_last():
+            self._store_masks()
+
+    def clear_masks(self):
+        if self.masks is not None and self.masks.polygons:
+            self.masks.clear()
+            self._store_masks()
+
+    def _on_ruler_click(self, event):
+        if event.inaxes is not self.preview.ax or event.button != 1 or event.xdata is None:
+            return
+        self.ruler_click(event.xdata, event.ydata)
+
+    def ruler_click(self, x, y):
+        self.ruler.click(x, y)
+        self.show_shapes()
+
+    def set_scale(self):
+        """px/mm from the ruler and the typed distance, into the scale field."""
+        try:
+            scale = self.ruler.px_per_mm(self.ruler_mm.get().strip())
+        except ConfigError as exc:
+            self.say(str(exc))
+            return
+        self.v["px_per_mm"].set(f"{scale:.6g}")
+        self.apply()
+        if not self.message.cget("text"):
+            self.say(f"scale {scale:.6g} px/mm: {self.ruler.length_px:.2f} px over "
+                     f"{self.ruler_mm.get().strip()} mm", error=False)
 
     def _on_select(self, press, release):
         x0, x1 = sorted((press.xdata, release.xdata))
@@ -452,6 +590,11 @@ class ProcessTab(_Tab):
         right = ttk.Frame(body)
         self.mtf = MTFPlot(right)
         self.mtf.widget.pack(fill="both", expand=True)
+        ttk.Label(right, text="The method as planned (the engine's MethodPlan.describe())"
+                  ).pack(anchor="w")
+        self.plan = tk.Text(right, height=7, wrap="word", state="disabled",
+                            font=("TkFixedFont", 8), background="#f4f4f4")
+        self.plan.pack(fill="x")
         body.add(right, weight=2)
         self.widgets: dict = {}
         self._mtf_token = 0
@@ -634,18 +777,37 @@ class ProcessTab(_Tab):
         token = self._mtf_token
         if not self.app.mtf_enabled:
             self.mtf.message("MTF off")
+            self.show_plan("(the MTF and the plan are off in this window)")
             return
         self.mtf.message("MTF: computing...")
-        self.app.compute_mtf(self.process.config, lambda data, err: self.app.post(
-            lambda: self._mtf_done(token, data, err)))
+        shape = self.app.frame_shape(self.process)
+        self.plan_shape = shape or (1024, 1024)
+        self.show_plan("planning...")
+        self.app.compute_mtf(self.process.config, self.plan_shape,
+                             self.app.daemon_backend(),
+                             done=lambda data, err: self.app.post(
+                                 lambda: self._mtf_done(token, data, err, shape is None)))
 
-    def _mtf_done(self, token, data, err):
+    def show_plan(self, text: str) -> None:
+        self.plan.configure(state="normal")
+        self.plan.delete("1.0", "end")
+        self.plan.insert("end", text)
+        self.plan.configure(state="disabled")
+
+    def plan_text(self) -> str:
+        return self.plan.get("1.0", "end").strip()
+
+    def _mtf_done(self, token, data, err, nominal=False):
         if token != self._mtf_token:
             return
         if data is None:
             self.mtf.message(f"MTF unavailable: {err}")
+            self.show_plan(f"plan unavailable: {err}")
         else:
-            self.mtf.show(*data, title="MTF of the configured method")
+            curves, plan = data
+            self.mtf.show(*curves, title="MTF of the configured method")
+            self.show_plan(plan + ("\n(for a nominal 1024x1024 frame: the input has no "
+                                   "readable frame yet)" if nominal else ""))
         self.mtf_shown = token
 
 
@@ -755,6 +917,8 @@ class VisTab(_Tab):
         self.info = ttk.Label(self, text="", anchor="center")
         self.info.pack(fill="x")
         self.plot = VisPlot(self)
+        row2 = ttk.Frame(self)  # exports and the live modes, under the toolbar
+        row2.pack(side="bottom", fill="x")
         bottom = ttk.Frame(self)
         bottom.pack(side="bottom", fill="x")
         from matplotlib.backends.backend_tkagg import NavigationToolbar2Tk
@@ -763,15 +927,40 @@ class VisTab(_Tab):
         # the blitting background is taken again)
         self.toolbar = NavigationToolbar2Tk(self.plot.canvas, bottom, pack_toolbar=False)
         self.toolbar.pack(side="left")
-        ttk.Button(bottom, text="Export PNG...", command=self.export).pack(side="left", padx=6)
+        ttk.Button(bottom, text="Export PNG...", command=self.export).pack(side="left",
+                                                                          padx=6)
+        self.probe = ttk.Label(bottom, text="", font=("TkFixedFont", 9))
+        self.probe.pack(side="left", fill="x", padx=8)
+        ttk.Label(row2, text="Export").pack(side="left")
+        self.export_as = tk.StringVar(value="CSV (.csv)")
+        cb = ttk.Combobox(row2, textvariable=self.export_as, values=list(EXPORTS),
+                          width=26, state="readonly")
+        cb.pack(side="left", padx=2)
+        Tooltip(cb, "The format of Export data: CSV, Tecplot, MATLAB (PIVlab or PaIRS "
+                    "layout), VTK, OpenPIV text, netCDF; in mm and m/s as well when the "
+                    "Output tab has a scale and a time between frames")
+        self.export_all = tk.BooleanVar(value=False)
+        c = ttk.Checkbutton(row2, text="all pairs", variable=self.export_all)
+        c.pack(side="left")
+        Tooltip(c, "Every pair the job wrote (one file per pair), not only the shown one")
+        ttk.Button(row2, text="Export data...", command=self.export_data).pack(
+            side="left", padx=2)
+        self.exported: list = []  # the files of the last export
+        ttk.Separator(row2, orient="vertical").pack(side="left", fill="y", padx=8)
         self.live = tk.BooleanVar(value=False)
-        c = ttk.Checkbutton(bottom, text="live preview", variable=self.live,
+        c = ttk.Checkbutton(row2, text="live preview", variable=self.live,
                             command=lambda: self.app.set_live(self.live.get()))
         c.pack(side="left")
         Tooltip(c, "Show each preview result the daemon publishes (pairs pushed by an "
                    "acquisition program), with its counters")
-        self.probe = ttk.Label(bottom, text="", font=("TkFixedFont", 9))
-        self.probe.pack(side="left", fill="x", padx=8)
+        self.watch = tk.BooleanVar(value=False)
+        c = ttk.Checkbutton(row2, text="watch input folder", variable=self.watch,
+                            command=lambda: self.app.set_watch(self.watch.get()))
+        c.pack(side="left", padx=4)
+        Tooltip(c, "Preview each new pair an acquisition writes into the process's input "
+                   "folder (paired as in the Input tab; a file is taken when its size has "
+                   "stopped changing), through the daemon's live preview")
+        self.row2 = row2
         self.plot.widget.pack(fill="both", expand=True)
         self.plot.canvas.mpl_connect("motion_notify_event", self._on_motion)
         self._live = None
@@ -787,7 +976,7 @@ class VisTab(_Tab):
 
     def set_jobs(self, jobs):
         self.jobs = [j for j in jobs if j.kind in ("piv", "stereo") and j.job_id]
-        labels = [f"#{j.key} {j.process} ({j.state})" for j in self.jobs]
+        labels = [f"#{j.key} {j.process} ({j.shown_state})" for j in self.jobs]
         self.job_box.configure(values=labels)
         if self.current is not None:
             for i, j in enumerate(self.jobs):
@@ -882,8 +1071,14 @@ class VisTab(_Tab):
                  f"{100 * f.invalid_share():.1f} % replaced/rejected")
         if self.quantity.get() not in f.quantities:  # w of a 2C result
             self.quantity.set("vectors")
+        outlines = ()
+        if proc is not None and proc.kind == "piv" and \
+                proc.config.get("preprocess", {}).get("mask_polygons"):
+            raw = self.app.frame_shape(proc)
+            if raw is not None:
+                outlines = mask_outlines(proc.config, raw)
         self.plot.show(f, self.quantity.get(), image=image, flags=self.with_flags.get(),
-                       title=title)
+                       title=title, outlines=outlines)
         scale = self.plot.scale_text()
         self.info.configure(text=title + (f"; {scale}" if scale else ""))
         self.shown = (job.key, pair)
@@ -908,6 +1103,63 @@ class VisTab(_Tab):
             self.probe.configure(text="")
             return
         self.probe.configure(text=probe_text(self.plot.field, event.xdata, event.ydata))
+
+    def export_data(self, path: str | None = None) -> bool:
+        """The shown pair (or every pair of its job) in the chosen format, written in a
+        worker thread; the outcome in the tab's message line and the Log tab."""
+        import threading
+
+        if self.current is None or self.shown is None:
+            self.say("nothing to export: show a result first")
+            return False
+        job, pair = self.current
+        label = self.export_as.get()
+        if path is None:
+            suffix = EXPORTS[label][1]
+            path = filedialog.asksaveasfilename(parent=self, defaultextension=suffix,
+                                                filetypes=[(label, "*" + suffix)])
+        if not path:
+            return False
+        proc = self.app.find_process(job)
+        out = proc.output if proc is not None else OutputSpec()
+        every = self.export_all.get()
+        ds = self.datasets.get(self.shown)  # what is on screen
+        if ds is None and not every:
+            self.say(f"the result of pair {pair} is not loaded yet")
+            return False
+        folder = job.copy_to or job.output_dir
+
+        def work():
+            from pairs_cl.errors import PairsError
+
+            from .exports import export_job, export_pair
+
+            try:
+                if every:
+                    files = export_job(folder, path, label, px_per_mm=out.px_per_mm,
+                                       dt_s=out.dt_s)
+                else:
+                    files = export_pair(ds, path, label, px_per_mm=out.px_per_mm,
+                                        dt_s=out.dt_s)
+            except (PairsError, OSError, ValueError) as exc:
+                msg = f"export to {path} failed: {exc}"
+                self.app.post(lambda: self.say(msg))
+                return
+            except Exception as exc:  # never a silent worker: say it in the window
+                msg = f"export to {path} failed: {exc!r}"
+                self.app.post(lambda: self.say(msg))
+                return
+            self.app.post(lambda: self._exported(files))
+
+        self.say(f"exporting to {path}...", error=False)
+        threading.Thread(target=work, name="pairs-cl-gui-export", daemon=True).start()
+        return True
+
+    def _exported(self, files):
+        self.exported = list(files)
+        where = files[0] if len(files) == 1 else f"{len(files)} files, {files[0]}..."
+        self.say(f"exported: {where}", error=False)
+        self.app.log("INFO", f"exported {len(files)} file(s): {files[0]}")
 
     def export(self, path: str | None = None):
         if path is None:

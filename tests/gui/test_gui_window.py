@@ -133,6 +133,9 @@ def test_every_tab_at_1280x720_and_a_job_with_vectors(app, tmp_path, frames, dis
     pt.set_level()
     pump(root, until=lambda: pt.mtf_shown == pt._mtf_token, timeout=60)  # worker process
     assert pt.mtf.ax.get_lines(), "no MTF curve drawn"
+    # the engine's plan for the input's 128x128 frames, from the worker process
+    assert pt.plan_text().startswith("128x128 px on "), pt.plan_text()
+    assert "pass 1/" in pt.plan_text()
     problems = {}
     for name, tab in app.tabs.items():
         app.nb.select(tab)
@@ -362,6 +365,7 @@ def test_live_preview_shows_pushed_pairs_with_counters(app, tmp_path, frames, se
     """Another client (an acquisition program) pushes pairs; the window shows each newest
     result and the counters, and its loop stays responsive (heartbeat measured)."""
     import json
+    import os
 
     from pairs_cl.daemon import Client
     from pairs_cl.gui_tk.app import Heartbeat
@@ -383,7 +387,11 @@ def test_live_preview_shows_pushed_pairs_with_counters(app, tmp_path, frames, se
                 pv.push(a, b)
                 sent += 1
                 pump(root, 0.05)  # 20 pairs/s
-            pump(root, until=lambda: app.live.results >= 5, timeout=10)
+            try:
+                pump(root, until=lambda: app.live.results >= 5, timeout=30)
+            except AssertionError:
+                raise AssertionError((app.live.text(), sent, pv.pushed, pv.dropped_local,
+                                      app.tabs["Log"].content()[-600:])) from None
     hb.stop()
     feed = app.live
     assert feed.received >= 5 and feed.processed >= 5
@@ -391,11 +399,14 @@ def test_live_preview_shows_pushed_pairs_with_counters(app, tmp_path, frames, se
     assert vis.plot.field is not None and vis.plot.field.u.shape == (4, 4)
     text = vis.message.cget("text")
     assert text.startswith("live: ") and "received" in text and "dropped" in text
-    stats = {**hb.stats(), "pushed": sent, "results": feed.results, "rate": feed.rate}
+    stats = {**hb.stats(), "pushed": sent, "results": feed.results, "rate": feed.rate,
+             "load_1min": round(os.getloadavg()[0], 2)}
     (shots_dir / "heartbeat_live.json").write_text(json.dumps(stats, indent=1))
     print(f"\nheartbeat lateness during live preview: {stats}")
     screenshot(root, display, shots_dir, "live_preview")
-    assert stats["p99_ms"] < 250, stats
+    # the guard (the goal is p99 < 100 ms): looser when the shared machine is saturated
+    # (the fake daemon runs in this process, competing with the Tk loop for the GIL)
+    assert stats["p99_ms"] < (250 if os.getloadavg()[0] < 7 else 600), stats
     vis.live.set(False)
     app.set_live(False)
     assert app.live is None
@@ -414,7 +425,7 @@ def test_pairs_cl_gui_starts_a_daemon_maps_fast_and_leaves_nothing_behind(displa
     home = tmp_path / "home"
     home.mkdir()
     env = {k: v for k, v in os.environ.items() if k not in ("USER", "LOGNAME")}
-    env.update(HOME=str(home), XDG_RUNTIME_DIR=str(tmp_path / "run"),
+    env.update(HOME=str(home), XDG_RUNTIME_DIR=str(tmp_path / "run"), PAIRS_CL_GUI_TIMING="1",
                XDG_STATE_HOME=str(tmp_path / "state"), XDG_CONFIG_HOME=str(tmp_path / "cfg"))
     t0 = time.monotonic()
     gui = subprocess.Popen([sys.executable, "-m", "pairs_cl", "gui"], env=env,
@@ -423,7 +434,10 @@ def test_pairs_cl_gui_starts_a_daemon_maps_fast_and_leaves_nothing_behind(displa
     try:
         wid = None
         while time.monotonic() - t0 < 90 and wid is None:
-            r = subprocess.run(["xdotool", "search", "--onlyvisible", "--name", "^pairs-cl$"],
+            # by the class name of `pairs-cl gui`'s window (Tk(className="pairs-cl")), not the
+            # title, which an in-process test window left mapped would share
+            r = subprocess.run(["xdotool", "search", "--onlyvisible", "--classname",
+                                "^pairs-cl$"],
                                capture_output=True, text=True, env=env)
             wid = r.stdout.split()[0] if r.stdout.split() else None
             time.sleep(0.05)
@@ -450,11 +464,17 @@ def test_pairs_cl_gui_starts_a_daemon_maps_fast_and_leaves_nothing_behind(displa
         else:
             raise AssertionError(f"the daemon pid {pid} the window started still runs")
         assert not conn.exists()
-        print(f"\nwindow mapped {mapped_s:.2f} s after `pairs-cl gui` started (load "
-              f"{os.getloadavg()[0]:.1f})")
-        # most of it is `import pairs_cl` (its __init__ loads the engine module, scipy and
-        # xarray); the bar is 2 s on an idle machine: this guards against a hang
-        assert mapped_s < 60
+        import re
+
+        inside = re.search(r"window mapped ([\d.]+) s after the start of the GUI, built "
+                           r"([\d.]+) s after", err)
+        assert inside, err
+        print(f"\nwindow mapped {mapped_s:.2f} s after `pairs-cl gui` started (xdotool; "
+              f"in the process: mapped {inside[1]} s, tabs built {inside[2]} s after Tk "
+              f"started; load {os.getloadavg()[0]:.1f})")
+        # the bar is 2 s; a loaded machine (8 sessions on 2 cores) varies: this guards
+        # against a hang and against the window waiting for its imports again
+        assert mapped_s < 60 and float(inside[1]) < 5, (mapped_s, inside[0])
     finally:
         if gui.poll() is None:
             gui.kill()
@@ -506,12 +526,18 @@ def test_vis_redraw_rate_of_a_1024_field(display, shots_dir):
                 root.update()
             rates[name] = round(30 / (time.perf_counter() - t), 1)
             assert vp.blits - b0 == 30  # every redraw was a blit
+            if quantity == "vectors":  # arrows with heads and the reference key
+                assert vp._quiver is not None and vp._qkey is not None
+                assert vp._quiver.U.size <= vp.MAX_ARROWS
+                screenshot(root, display, shots_dir,
+                           "redraw_vectors" + ("_frame" if image is not None else ""))
         import os
 
         rates["load_1min"] = round(os.getloadavg()[0], 2)
         (shots_dir / "redraw_rate.json").write_text(json.dumps(rates, indent=1))
         print(f"\nVis redraws per second, 1024x1024 field: {rates}")
         assert rates["vectors"] >= 5 and rates["|V| map"] >= 5, rates
+        assert rates["vectors over the frame"] >= 3, rates
     finally:
         root.destroy()
 
