@@ -12,6 +12,12 @@ texture changes the height of the step at the edge, not where it is steepest; a
 symmetric blur moves all edge points of a convex dot inwards by about the same distance,
 which changes the fitted size, not the centre.
 
+The edge ellipse then starts ``model_centre``, a least-squares fit of the pixels about the
+edge (a blurred step across the ellipse whose height and slope across the edge vary with
+the angle, on a background plane), which uses every pixel's light where the edge estimator
+uses the derivative's peak on a few samples per ray: on the rendered real-condition plates
+the centre error fell from 0.058-0.063 to 0.041-0.044 px (``dot_centre`` does both).
+
 The ellipse centre is the centre of the *imaged* ellipse, not the image of the circle's
 centre (perspective moves them apart by a few 0.01 px on large, tilted dots):
 ``perspective_offset`` computes that difference with a camera model, and the calibration
@@ -23,9 +29,14 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy import ndimage
+from scipy import ndimage, special
 
-__all__ = ["edge_centre", "fit_ellipse", "perspective_offset"]
+__all__ = ["dot_centre", "edge_centre", "fit_ellipse", "model_centre", "perspective_offset"]
+
+# measured on the rendered textured plates (tests/calvi/measure_centres.py): the texture
+# that looks like a shift of the edge goes into the centre, not into the residuals, so the
+# least-squares std of the model fit is short of the observed spread by this factor
+_TEXTURE_STD_FACTOR = 1.6
 
 
 def fit_ellipse(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -73,6 +84,23 @@ def edge_centre(
 ) -> tuple[np.ndarray, float, tuple[float, float]] | None:
     """Centre of a bright dot from its edge.
 
+    See :func:`_edge_fit` (which also returns the ellipse's quadratic form).
+    """
+    out = _edge_fit(img, start, radius, n_rays=n_rays, iterations=iterations, order=order)
+    return None if out is None else out[:3]
+
+
+def _edge_fit(
+    img: np.ndarray,
+    start: tuple[float, float],
+    radius: float,
+    *,
+    n_rays: int = 48,
+    iterations: int = 2,
+    order: int = 3,
+) -> tuple[np.ndarray, float, tuple[float, float], np.ndarray] | None:
+    """Centre of a bright dot from its edge.
+
     Parameters
     ----------
     img : ndarray
@@ -84,11 +112,12 @@ def edge_centre(
 
     Returns
     -------
-    (centre (2,), std, (a, b)) or None
+    (centre (2,), std, (a, b), Q (2, 2)) or None
         The ellipse centre, its standard deviation per coordinate from the edge points'
         scatter (``rms(distance) * sqrt(2 / n)``, the std of a circle fit's centre, with ``n``
         the independent edge points: one per 6 px of perimeter), and the
-        semi-axes (px); None when too few edge points lie inside the image or fit.
+        semi-axes (px), the ellipse ``(p - c)ᵀ Q (p - c) = 1`` (px⁻²); None when too few
+        edge points lie inside the image or fit.
     """
     reach = int(np.ceil(1.6 * radius + 6.0))
     u0, v0 = int(round(start[0])), int(round(start[1]))
@@ -167,7 +196,8 @@ def edge_centre(
     x0, y0 = (centre - conic[7:9]) / conic[6]
     val0 = (a * x0 * x0 + b * x0 * y0 + c * y0 * y0 + conic[3] * x0 + conic[4] * y0 + conic[5])
     axes = conic[6] * np.sqrt(np.abs(val0 / ev))
-    return centre, std, (float(axes.max()), float(axes.min()))
+    q = np.array([[a, b / 2], [b / 2, c]]) / (-val0 * conic[6] ** 2)
+    return centre, std, (float(axes.max()), float(axes.min())), q
 
 
 def _shading_shift(
@@ -202,6 +232,174 @@ def _shading_shift(
     good = (level > 0) & (sigma > 0.3) & (sigma < 4.0)
     shift = np.where(good, sigma**2 * slope / np.where(good, level, 1.0), 0.0)
     return np.clip(shift, -1.0, 1.0)
+
+
+def dot_centre(
+    img: np.ndarray, smooth: np.ndarray, start: tuple[float, float], radius: float
+) -> tuple[np.ndarray, float, tuple[float, float]] | None:
+    """Centre of a bright dot: the edge ellipse (:func:`edge_centre` on the lightly
+    smoothed image ``smooth``) refined by the 2-D model fit (:func:`model_centre` on the raw
+    image ``img``); the edge ellipse when the model fit fails. Returns ``(centre, std per
+    coordinate, semi-axes)`` or None."""
+    edge = _edge_fit(smooth, start, radius)
+    if edge is None:
+        return None
+    c, sd, ax, q = edge
+    fit = model_centre(img, c, q)
+    if fit is None or np.linalg.norm(fit[0] - c) > 1.0:
+        return c, sd, ax
+    return fit
+
+
+def _signed_distance(p: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Distance (px) of pixels ``(x, y)`` outside the ellipse ``p = (cx, cy, q11, q12, q22)``
+    along the ray from its centre (negative inside)."""
+    px, py = x - p[0], y - p[1]
+    rho = np.sqrt(np.maximum(px * (p[2] * px + p[3] * py) + py * (p[3] * px + p[4] * py),
+                             1e-12))
+    r = np.hypot(px, py)
+    return r - r / rho
+
+
+def _model_columns(d: np.ndarray, sigma: float, harmonics: np.ndarray,
+                   background: np.ndarray) -> np.ndarray:
+    """Linear basis of the dot model at distances ``d``: the background plane, and per
+    angular harmonic the blurred step ``S`` and the blurred ramp ``d S + sigma² S'`` (the
+    exact blur of a light that changes linearly across the edge)."""
+    t = d / sigma
+    step = 0.5 * special.erfc(t / np.sqrt(2.0))
+    dstep = -np.exp(-0.5 * t * t) / (np.sqrt(2.0 * np.pi) * sigma)
+    ramp = d * step + sigma * sigma * dstep
+    return np.column_stack((background, harmonics * step[:, None], harmonics * ramp[:, None]))
+
+
+def model_centre(
+    img: np.ndarray,
+    centre: np.ndarray,
+    q: np.ndarray,
+    *,
+    sigma: float = 1.2,
+    harmonics: int = 4,
+    band: float = 2.5,
+    iterations: int = 4,
+) -> tuple[np.ndarray, float, tuple[float, float]] | None:
+    """Centre of a bright dot by a 2-D model fit of the pixels about its edge.
+
+    Model of the pixels within ``band sigma + 1.5`` px of the edge: a background plane plus
+    the dot's light times a step blurred by a Gaussian (``erfc``) across the ellipse
+    ``(p - c)ᵀ Q (p - c) = 1``; the light's height and its slope across the edge are free
+    functions of the angle about the centre (Fourier series to ``harmonics``), so a
+    texture, a glint or a shading changes the step's height, not its place, and a light
+    that changes across the edge is blurred exactly (``d S + sigma² S'``) instead of
+    moving it. Gauss-Newton on the ellipse (5), the blur (1) and the linear terms together,
+    with Cauchy weights on the residuals (scale: their MAD) and, after two iterations, the
+    pixels of speckles and specks (residual over 3.5 MADs, grown by one pixel) left out.
+
+    ``centre`` and ``q`` start the fit (the edge ellipse, :func:`_edge_fit`). Returns
+    ``(centre, std, (a, b))``, ``std`` per coordinate from the weighted least-squares
+    covariance scaled by the residual and by ``_TEXTURE_STD_FACTOR`` (measured), or None.
+    """
+    q = np.asarray(q, dtype=float)
+    ev = np.linalg.eigvalsh(q)
+    if not np.all(ev > 0) or not np.all(np.isfinite(centre)):
+        return None
+    amax = 1.0 / np.sqrt(ev.min())
+    half = band * sigma + 1.5
+    reach = int(np.ceil(amax + half + 2))
+    u0, v0 = int(round(centre[0])), int(round(centre[1]))
+    h, w = img.shape
+    r0, r1 = max(v0 - reach, 0), min(v0 + reach + 1, h)
+    c0, c1 = max(u0 - reach, 0), min(u0 + reach + 1, w)
+    if r1 - r0 < 5 or c1 - c0 < 5:
+        return None
+    vv, uu = np.mgrid[r0:r1, c0:c1]
+    shape2 = (r1 - r0, c1 - c0)
+    p = np.array([centre[0], centre[1], q[0, 0], q[0, 1], q[1, 1], sigma], dtype=float)
+    d = _signed_distance(p, uu.ravel(), vv.ravel())
+    flat = np.flatnonzero(np.abs(d) < half)
+    x, y = uu.ravel()[flat].astype(float), vv.ravel()[flat].astype(float)
+    z = np.asarray(img[r0:r1, c0:c1], dtype=float).ravel()[flat]
+    # the band must lie mostly inside the image (a dot at the border keeps its edge ellipse)
+    if len(flat) < 0.8 * np.pi * ((amax + half) ** 2 - max(amax - half, 0.0) ** 2) * (
+            ev.max() / ev.min()) ** -0.5:
+        return None
+    th = np.arctan2(y - centre[1], x - centre[0])
+    fourier = [np.ones_like(th)]
+    for k in range(1, harmonics + 1):
+        fourier += [np.cos(k * th), np.sin(k * th)]
+    four = np.column_stack(fourier)
+    bg = np.column_stack((np.ones_like(x), (x - centre[0]) / amax, (y - centre[1]) / amax))
+    wts = np.ones_like(z)
+    eps = np.array([1e-4, 1e-4, 1e-4 * p[2], 1e-4 * p[2], 1e-4 * p[4], 1e-4])
+    nf = four.shape[1]
+    done = False
+    for it in range(iterations + 1):
+        d = _signed_distance(p, x, y)
+        m = _model_columns(d, p[5], four, bg)
+        sw = np.sqrt(wts)
+        coef = _solve(m * sw[:, None], z * sw)
+        f0 = m @ coef
+        res = z - f0
+        s = 1.4826 * float(np.median(np.abs(res[wts > 0]))) + 1e-12
+        wts = 1.0 / (1.0 + (res / (3.0 * s)) ** 2)
+        if it >= 2:
+            bad = np.zeros(shape2[0] * shape2[1], bool)
+            bad[flat] = np.abs(res) > 3.5 * s
+            bad = ndimage.binary_dilation(bad.reshape(shape2)).ravel()[flat]
+            wts[bad] = 0.0
+        # d f / d d = (height) S' + (slope) S; the ellipse enters only through d
+        t = d / p[5]
+        step_ = 0.5 * special.erfc(t / np.sqrt(2.0))
+        dstep = -np.exp(-0.5 * t * t) / (np.sqrt(2.0 * np.pi) * p[5])
+        dfdd = (four @ coef[3 : 3 + nf]) * dstep + (four @ coef[3 + nf :]) * step_
+        jac = np.empty((len(z), 6))
+        for k in range(5):
+            pk = p.copy()
+            pk[k] += eps[k]
+            jac[:, k] = dfdd * (_signed_distance(pk, x, y) - d) / eps[k]
+        pk = p.copy()
+        pk[5] += eps[5]
+        jac[:, 5] = (_model_columns(d, pk[5], four, bg) @ coef - f0) / eps[5]
+        a = np.column_stack((jac, m)) * np.sqrt(wts)[:, None]
+        if done or it == iterations:
+            break
+        step = _solve(a, res * np.sqrt(wts))[:6]
+        big = max(abs(step[0]), abs(step[1]))
+        if big > 0.5:
+            step *= 0.5 / big
+        p += step
+        if not (p[5] > 0.2 and np.all(np.isfinite(p))):
+            return None
+        done = np.hypot(step[0], step[1]) < 1e-4
+    good = wts > 0
+    dof = int(good.sum()) - a.shape[1]
+    if dof < 10 or not (0.3 < p[5] < 5.0):
+        return None
+    s2 = float(np.sum((res * np.sqrt(wts)) ** 2) / dof)
+    cov = np.linalg.pinv(np.einsum("ki,kj->ij", a, a))[:2, :2] * s2
+    std = float(np.sqrt(max(np.trace(cov), 0.0) / 2.0)) * _TEXTURE_STD_FACTOR
+    qf = np.array([[p[2], p[3]], [p[3], p[4]]])
+    evf = np.linalg.eigvalsh(qf)
+    if not np.all(evf > 0):
+        return None
+    axes = 1.0 / np.sqrt(evf)
+    return p[:2].copy(), std, (float(axes.max()), float(axes.min()))
+
+
+def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Least squares by the column-scaled normal equations: small systems (a few hundred
+    rows, ~30 columns), for which LAPACK's threaded solvers are slower than this by 10x on a
+    loaded machine."""
+    scale = np.sqrt(np.einsum("ij,ij->j", a, a))
+    scale[scale == 0] = 1.0
+    an = a / scale
+    n = np.einsum("ki,kj->ij", an, an)
+    rhs = np.einsum("ki,k->i", an, b)
+    try:
+        x = np.linalg.solve(n + 1e-12 * np.eye(len(n)), rhs)
+    except np.linalg.LinAlgError:
+        x = np.linalg.lstsq(an, b, rcond=None)[0]
+    return x / scale
 
 
 def perspective_offset(

@@ -5,8 +5,9 @@ The steps, each a small function:
 1. ``_segment``: local threshold halfway between a background envelope (grey opening) and
    a dot envelope (grey dilation), both wider than a dot, so uneven light does not matter.
 2. ``_blobs``: connected components filtered by area, compactness and image border.
-3. ``_centres.edge_centre``: ellipse fitted to sub-pixel edge points (corrected for the
-   dot's shading), with a per-dot std; ``_centroid`` (background-corrected intensity
+3. ``_centres.dot_centre``: ellipse fitted to sub-pixel edge points (corrected for the
+   dot's shading), refined by a 2-D model fit of the pixels about the edge, with a per-dot
+   std; ``_centroid`` (background-corrected intensity
    centroid) for small dots and marks.
 4. ``_order_grid``: grow the grid from a seed dot by breadth-first search, predicting each
    neighbour from the measured step to it (follows perspective and lens distortion); marks
@@ -28,7 +29,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from ._centres import edge_centre
+from ._centres import dot_centre
 from ._errors import CalibrationError, TargetNotFoundError
 
 __all__ = ["Detection", "detect"]
@@ -551,8 +552,8 @@ def detect(
             spurious.append(ndimage.center_of_mass(labels[box] == lab))
             spurious[-1] = (spurious[-1][1] + box[1].start, spurious[-1][0] + box[0].start)
             continue
-        if box[0].start == 0 or box[1].start == 0 or box[0].stop == h or box[1].stop == w:
-            continue  # cut by the image border: only a part of the dot is seen
+        at_border = box[0].start == 0 or box[1].start == 0 or box[0].stop == h or (
+            box[1].stop == w)
         bh, bw = box[0].stop - box[0].start, box[1].stop - box[1].start
         fill = 0.3 if area > 1.8 * median else 0.25  # marks: triangles, crosses
         if area / (bh * bw) < fill or max(bh, bw) > 3.0 * min(bh, bw):
@@ -562,8 +563,10 @@ def detect(
         # shapes are told apart from 50 px up (smaller blobs are too pixelised)
         shape = _mark_shape(pix[:, ::-1].astype(float)) if len(pix) >= 50 else "dot"
         c = None
+        if at_border and not (shape == "dot" and _complete(edge_img, start, area, median)):
+            continue  # cut by the image border: only a part of the dot is seen
         if shape == "dot" and area >= np.pi * 4.0**2:
-            out = edge_centre(edge_img, start, float(np.sqrt(area / np.pi)))
+            out = dot_centre(img, edge_img, start, float(np.sqrt(area / np.pi)))
             if out is not None:
                 c, sd, ax = (float(out[0][0]), float(out[0][1])), out[1], out[2]
         else:
@@ -593,6 +596,15 @@ def detect(
     if small_mark.sum() > max(3, 0.05 * len(small_mark)):
         small_mark[:] = False  # so many "marks" are dots whose shape could not be told
     small_mark = _drop_lone_marks(small_mark, shapes, pts_all)
+    # a dot whose shape was misread (texture, speckles) and is back on the lattice: its
+    # centre from the dot's edge and model, not the mark's intensity centroid (which
+    # follows the glint and specks: 1.1-1.3 px off on the 512 px Scheimpflug plates)
+    for k in np.flatnonzero(~small_mark & ~is_dot & (blob_area <= 1.8 * med_area)
+                            & (blob_area >= np.pi * 4.0**2)):
+        out = dot_centre(img, edge_img, tuple(pts_all[k]), float(np.sqrt(blob_area[k] / np.pi)))
+        if out is not None and np.linalg.norm(out[0] - pts_all[k]) < 0.25 * np.sqrt(
+                blob_area[k] / np.pi):
+            pts_all[k], stds[k], axes[k] = out[0], out[1], out[2]
     lattice = np.flatnonzero(~small_mark)
     pts = pts_all[lattice]
     l_area = blob_area[lattice]
@@ -734,6 +746,35 @@ def detect(
             xy[keep], grid[keep], world[keep], level[keep], std[keep], ax[keep])
     return Detection(xy, grid, world, img.shape, rejected, name, level, std, ax,
                      {k: np.array(v) for k, v in marks.items()})
+
+
+def _complete(edge_img: np.ndarray, start: tuple[float, float], area: float,
+              median: float) -> bool:
+    """Whether a blob that touches the image border is a complete dot: the mask of a dot
+    whose outline ends within a pixel or so of the border (its blur) reaches the border
+    too. It is complete when its edge ellipse, fitted to the edge points inside the image,
+    about the 2-D model fit's centre lies inside the image (the span of the pixel centres,
+    the renderer's definition) and its area is a dot's (0.9-1.25 times the median blob's: a
+    dot cut by 2.8 px, whose visible edge fits a smaller ellipse inside, gave 0.83)."""
+    if area < 0.6 * median or area < np.pi * 4.0**2:
+        return False
+    from ._centres import _edge_fit
+
+    fit = _edge_fit(edge_img, start, float(np.sqrt(area / np.pi)))
+    if fit is None:
+        return False
+    _, _, ax, q = fit
+    best = dot_centre(edge_img, edge_img, start, float(np.sqrt(area / np.pi)))
+    if best is None:
+        return False
+    c = best[0]  # the model fit's centre: the edge ellipse's leans away from the cut
+    try:
+        half = np.sqrt(np.diag(np.linalg.inv(q)))  # the ellipse's half extents in u, v
+    except np.linalg.LinAlgError:
+        return False
+    h, w = edge_img.shape
+    return bool(np.all(c - half >= 0.0) and c[0] + half[0] <= w - 1 and c[1] + half[1] <= h - 1
+                and 0.9 * median < np.pi * ax[0] * ax[1] < 1.25 * median)
 
 
 def _where(name: str) -> str:

@@ -1,6 +1,7 @@
 """A textured, speckled dot whose shape is misread as a mark goes back to the lattice when
 the plate's real marks (a square and a triangle side by side) are found: it is neither lost
-nor taken for the origin."""
+nor taken for the origin, and its centre is a dot's. Every complete dot is found, also one
+whose blob touches the image border."""
 
 import importlib
 
@@ -34,10 +35,17 @@ def test_a_dot_misread_as_a_mark_is_kept_on_the_lattice(seed, monkeypatch):
     r = _plate(seed)
     det = calvi.detect(r.image, pitch=15.0, depth=3.0, alternate="staggered",
                        fiducial=fiducial)
-    truth = {tuple(p) for p in np.round(r.world_xyz, 6).tolist()}
-    found = {tuple(p) for p in np.round(det.world_xyz, 6).tolist()}
-    assert found <= truth                                   # no wrong index
-    assert len(found) >= len(truth) - 2                     # (the triangle is no point)
+    # every complete dot found (78 of 78: the corner dot whose outline ends 0.2 px from the
+    # top border, whose blob touches it, included; the dot cut 0.3 px by the bottom border
+    # not), each at its world point, and the misread dot's centre from its edge, not from
+    # the mark's intensity centroid (which was 1.1-1.3 px off)
+    d = np.linalg.norm(det.image_xy[:, None] - r.image_xy[None], axis=2)
+    m = np.argmin(d, axis=1)
+    assert len(det) == len(r.image_xy) == len(set(m.tolist()))
+    np.testing.assert_array_equal(det.world_xyz, r.world_xyz[m])   # no wrong index
+    err = det.image_xy - r.image_xy[m]
+    assert np.abs(err).max() < 0.2
+    assert np.sqrt(np.mean(np.sum(err**2, axis=1))) < 0.06
     # control: without the rule the misread dot is a second mark and the origin ambiguous
     monkeypatch.setattr(detect_module, "_drop_lone_marks", lambda m, s, p: m)
     with pytest.raises(calvi.TargetNotFoundError, match=f"2 {fiducial}"):

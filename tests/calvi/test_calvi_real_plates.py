@@ -46,13 +46,14 @@ def test_staggered_plate_every_dot_labelled_and_centres_unbiased(views):
     err = np.concatenate([_check(r, det) for r, det in pairs])
     rms = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
     # texture and glint shading move an intensity centroid by 0.2-0.6 px (the renderer's
-    # test); the edge fit stays at the noise level: measured 0.058 (frontal), 0.063 px
-    # (30 degrees, including the perspective offset of the ellipse centre, 0.01 px)
-    assert rms < 0.07
+    # test); the edge ellipse alone gave 0.058 (frontal), 0.063 px (30 degrees), the 2-D
+    # model fit 0.043, 0.042 px (including the perspective offset of the ellipse centre,
+    # 0.01 px; issue 15's goal: 0.05 px)
+    assert rms < 0.05
     assert np.all(np.abs(err.mean(axis=0)) < 0.02)  # no bias
-    # the reported per-dot std is of the size of the error (within a factor 2)
+    # the reported per-dot std is the size of the error (within 30 %; measured 0.8)
     std = np.concatenate([det.centre_std for _, det in pairs])
-    assert 0.5 < np.sqrt(2 * np.mean(std**2)) / rms < 2.0
+    assert 0.7 < np.sqrt(2 * np.mean(std**2)) / rms < 1.3
     dets = [det for _, det in pairs]
     # goals of issue 15: Soloff <= 0.06 / 0.08 px, pinhole <= 0.08 / 0.12 (frontal / tilted)
     soloff = calibrate(dets, model="soloff")
@@ -64,6 +65,7 @@ def test_staggered_plate_every_dot_labelled_and_centres_unbiased(views):
         det.image_xy[:, None] - r.image_xy[None], axis=2), axis=1)] for r, det in pairs])
     assert np.linalg.norm((corr - truth).mean(axis=0)) <= np.linalg.norm(err.mean(axis=0))
     assert np.all(np.abs((corr - truth).mean(axis=0)) < 0.008)
+    # measured: Soloff 0.040 / 0.040, pinhole 0.042 / 0.041 px
     assert soloff.rms <= (0.06 if angle == 0 else 0.08)
     assert pin.rms <= (0.08 if angle == 0 else 0.12)
     # fit on the outer planes, predict the middle one (issue 15: within 0.2 / 0.3 px)
