@@ -494,7 +494,9 @@ def render_plate(
         ``'staggered'``: a two-level plate, front dots on the square lattice of ``pitch``,
         back dots ``depth`` mm behind at the centres of the squares (no occlusion drawn).
     marks : dict (i, j) -> {'square', 'triangle', 'cross'}
-        Dot-sized marks replacing the front dots at these nodes.
+        Dot-sized marks replacing the front dots at these nodes; a key with a fractional
+        part (e.g. ``(0.5, 0.5)``: the centre of a square; ``(0.5, 0)``: between two front
+        dots) puts the mark there, on the front level, and no dot is left out.
     texture : float
         Relative amplitude of a random grey texture on each dot (0: smooth discs).
     speckles : int
@@ -514,6 +516,9 @@ def render_plate(
             if (i, j) in missing:
                 continue
             items.append(((i, j), 0, (i * pitch, j * pitch, z), marks.get((i, j), "dot")))
+    for key, kind in marks.items():  # a mark between the nodes (no dot in its place)
+        if not all(float(k).is_integer() for k in key):
+            items.append((key, 0, (key[0] * pitch, key[1] * pitch, z), kind))
     if layout == "staggered":
         for j in j_range[:-1]:
             for i in i_range[:-1]:

@@ -671,8 +671,15 @@ def detect(
     keys = np.array(sorted(index))
     origin_ij = np.array(index[seed])
     cells = {tuple(c) for c in ij.tolist()}
+    between = False  # a dot-sized mark between the nodes (not in a dot's place)
     if mark_xy is not None:
-        origin_ij = _hole_at(pts, index, mark_xy, spacing, stagger, name)
+        node = _hole_at(pts, index, mark_xy, spacing, stagger, name,
+                        between_ok=not depth)
+        if node is None:
+            between = True
+            origin_ij = _node_below(pts, index, mark_xy)
+        else:
+            origin_ij = node
     elif origin is None and fiducial in ("auto", "missing_dot") and not (
         fiducial == "auto" and len(big) == 1
     ):
@@ -738,6 +745,13 @@ def detect(
             level = (grid[:, 1 if alternate == "rows" else 0] % 2 != 0).astype(int)
         zs = np.where(level == 1, float(z) - float(depth or 0.0), float(z))
         world = np.column_stack((grid * float(pitch), zs))
+    if between:
+        # the origin is the node whose +X+Y cell holds the mark: the mark at world (½ or 0,
+        # ½ or 0) pitch; the world frame is fixed, so a shift of the origin is a translation
+        w = _local_world(xy, world[:, :2], mark_xy) / float(pitch)
+        shift = np.floor(np.round(2.0 * w) / 2.0 + 1e-9)
+        grid = grid - shift.astype(int)
+        world = np.column_stack((world[:, :2] - shift * float(pitch), world[:, 2]))
     rejected = np.concatenate((np.delete(pts, keys, axis=0), np.array(spurious).reshape(-1, 2)))
     std, ax = l_std[keys], l_axes[keys]
     if mark == "triangle":  # fixes origin and axes, but is no calibration point
@@ -797,11 +811,45 @@ def _predict(
     return np.mean(mids, axis=0) if mids else None
 
 
+def _local_affine(src: np.ndarray, dst: np.ndarray, at: np.ndarray, k: int = 8) -> np.ndarray:
+    """``dst`` at the point ``at`` of ``src`` by an affine map fitted to the ``k`` points of
+    ``src`` nearest to it (follows perspective and distortion locally)."""
+    near = np.argsort(np.linalg.norm(src - at, axis=1))[: min(k, len(src))]
+    a = np.column_stack((src[near], np.ones(len(near))))
+    coef = np.linalg.lstsq(a, dst[near], rcond=None)[0]
+    return np.append(at, 1.0) @ coef
+
+
+def _local_world(xy: np.ndarray, world_xy: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """World (X, Y) of the image point ``at`` from the nearest grid points."""
+    return _local_affine(np.asarray(xy, float), np.asarray(world_xy, float),
+                         np.asarray(at, float))
+
+
+def _mark_fraction(pts: np.ndarray, index: dict[int, tuple[int, int]],
+                   xy: np.ndarray) -> np.ndarray:
+    """Fractional lattice index of the image point ``xy``."""
+    keys = np.array(list(index))
+    ij = np.array([index[k] for k in keys], dtype=float)
+    return _local_affine(pts[keys], ij, np.asarray(xy, float))
+
+
+def _node_below(pts: np.ndarray, index: dict[int, tuple[int, int]],
+                xy: np.ndarray) -> np.ndarray:
+    """A lattice node next to a mark between the nodes (the origin is then moved to the one
+    whose +X+Y cell holds the mark, once the axes are known)."""
+    return np.floor(_mark_fraction(pts, index, xy) + 1e-9).astype(int)
+
+
 def _hole_at(
     pts: np.ndarray, index: dict[int, tuple[int, int]], xy: np.ndarray, spacing: float,
-    stagger: bool, name: str,
-) -> np.ndarray:
-    """The lattice cell (empty: a dot-sized mark takes the dot's place) at the mark ``xy``."""
+    stagger: bool, name: str, between_ok: bool = False,
+) -> np.ndarray | None:
+    """The lattice cell (empty: a dot-sized mark takes the dot's place) at the mark ``xy``;
+    with ``between_ok``, None when the mark lies halfway between nodes (at the centre of a
+    lattice square or between two neighbours; single-level plates: on a staggered or
+    alternating plate such a place is as near the back level's dots as the front's, and
+    the mark would not tell which level is the front)."""
     ij = np.array(list(index.values()))
     taken = set(map(tuple, ij.tolist()))
     best, cell = np.inf, None
@@ -812,10 +860,19 @@ def _hole_at(
             pred = _predict(pts, index, (i, j), stagger)
             if pred is not None and np.linalg.norm(pred - xy) < best:
                 best, cell = float(np.linalg.norm(pred - xy)), (i, j)
+    if (cell is None or best > 0.3 * spacing) and between_ok:
+        f = _mark_fraction(pts, index, xy)
+        # halfway: every index coordinate a multiple of 1/2 (to 0.15), not all whole
+        if np.all(np.abs(2 * f - np.round(2 * f)) < 0.3) and np.any(
+                np.abs(f - np.round(f)) > 0.25):
+            return None
     if cell is None or best > 0.3 * spacing:
+        where = ("on a node of the dot grid or halfway between nodes" if between_ok else
+                 "on a node of the dot grid (a mark between the nodes of a two-level plate "
+                 "does not tell which level is the front)")
         raise TargetNotFoundError(
-            f"{_where(name)}the mark at ({xy[0]:.1f}, {xy[1]:.1f}) px is not on a node of the "
-            "dot grid; give the origin instead (origin=(u, v), --origin U,V)."
+            f"{_where(name)}the mark at ({xy[0]:.1f}, {xy[1]:.1f}) px is not {where}; give the "
+            "origin instead (origin=(u, v), --origin U,V)."
         )
     return np.array(cell)
 
@@ -843,13 +900,14 @@ def _drop_lone_marks(small_mark: np.ndarray, shapes: Sequence[str],
 
 
 def _mark_shape(pixels: np.ndarray) -> str:
-    """'dot', 'square' or 'triangle' from the pixel coordinates (n, 2) of a mark.
+    """'dot', 'square', 'triangle' or 'cross' from the pixel coordinates (n, 2) of a mark.
 
     After whitening (the mark's covariance made the identity, which undoes any affine view)
     a circle, a square and a triangle have 0, 4- and 3-fold symmetry: the normalised complex
     moments ``|E[z^3]| / E[|z|^3]`` (triangle 0.66, else ~0) and ``|E[z^4]| / E[|z|^4]``
     (square 0.43, else ~0) tell them apart; the thresholds (0.3, 0.2) are about halfway,
-    leaving margin for pixelisation, blur and perspective.
+    leaving margin for pixelisation, blur and perspective. A cross is 4-fold like a square
+    and is told from it by its solidity (``_solidity``: under 0.78).
     """
     d = pixels - pixels.mean(axis=0)
     cov = d.T @ d / len(d)
@@ -862,8 +920,21 @@ def _mark_shape(pixels: np.ndarray) -> str:
     if m3 > 0.3:
         return "triangle"
     if m4 > 0.2:
-        return "square"
+        return "cross" if _solidity(pixels) < 0.78 else "square"
     return "dot"
+
+
+def _solidity(pixels: np.ndarray) -> float:
+    """Area of the pixels over that of their convex hull (pixel corners): a square fills
+    its hull (0.9-1 with pixelisation), a cross of arms 0.25 of its span does not (~0.6)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    corners = (pixels[:, None, :] + np.array([[-.5, -.5], [-.5, .5], [.5, -.5], [.5, .5]]))
+    try:
+        hull = ConvexHull(corners.reshape(-1, 2))
+    except QhullError:
+        return 1.0
+    return float(len(pixels) / hull.volume)
 
 
 def _apex_direction(pixels: np.ndarray, xy: np.ndarray, rel: np.ndarray) -> tuple[int, int]:
