@@ -17,6 +17,9 @@ The steps, each a small function:
    axis points are given, a triangle's apex points along +X, or the rows of a two-level
    plate fix them. Two-level plates (``depth=``) give every other row or column the back
    level's z; their grid growth predicts each step from the last one of the same parity.
+   Staggered plates are also ordered one level at a time (``_order_sublattices``: each
+   level a square lattice of its own, so a parallax over a quarter step does not scramble
+   the labels), the smoother of the two labellings kept.
 """
 
 from __future__ import annotations
@@ -203,11 +206,15 @@ def _centroid(
     return cu, cv
 
 
-def _initial_basis(pts: np.ndarray, tree: cKDTree, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    k = min(9, len(pts))
+def _initial_basis(pts: np.ndarray, tree: cKDTree, seed: int, min_step: float = 0.0
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    k = min(9 if not min_step else 25, len(pts))
     _, idx = tree.query(pts[seed], k=k)
     vecs = pts[idx[1:]] - pts[seed]
     lengths = np.linalg.norm(vecs, axis=1)
+    vecs, lengths = vecs[lengths >= min_step], lengths[lengths >= min_step]
+    if len(vecs) < 2:
+        raise TargetNotFoundError("too few dots around the seed dot for a 2-D grid.")
     a = vecs[0]
     best, b = None, None
     for v, length in zip(vecs[1:], lengths[1:], strict=True):
@@ -223,7 +230,8 @@ def _initial_basis(pts: np.ndarray, tree: cKDTree, seed: int) -> tuple[np.ndarra
 
 
 def _order_grid(
-    pts: np.ndarray, seed: int, tol: float = 0.3, alternate: int | None = None
+    pts: np.ndarray, seed: int, tol: float = 0.3, alternate: int | None = None,
+    min_step: float = 0.0,
 ) -> dict[int, tuple[int, int]]:
     """Breadth-first growth of the grid from ``seed``: point index -> (i, j) along the two
     lattice directions found at the seed.
@@ -235,7 +243,7 @@ def _order_grid(
     odd-to-even steps differ, and each is predicted from the last step of the same kind.
     """
     tree = cKDTree(pts)
-    a, b = _initial_basis(pts, tree, seed)
+    a, b = _initial_basis(pts, tree, seed, min_step)
     init = [[a.copy(), a.copy()], [b.copy(), b.copy()]]
     alt_axes = () if alternate is None else (0, 1) if alternate == 2 else (alternate,)
 
@@ -308,6 +316,74 @@ def _grow(
         if len(best) >= 0.9 * len(pts):
             break
     return best or {seed: (0, 0)}
+
+
+def _order_sublattices(pts: np.ndarray, seed: int) -> dict[int, tuple[int, int]]:
+    """A staggered plate ordered one level at a time: the seed's level grown as a square
+    lattice of its own (steps of the pitch, at least 1.2 times the nearest-neighbour
+    distance: no step crosses the levels, so the parallax does not enter), then each dot
+    of the other level put in the square of the first that holds it: its fractional
+    index by a local affine map of the 8 nearest first-level dots, less one half and the
+    median parallax (the other level's mean shift, in steps), rounded. Works while the
+    parallax varies across the image by less than ~0.3 of the pitch (the diagonal growth
+    of ``_order_grid`` needs the parallax under a quarter of the diagonal step). Returns
+    the index of the diagonal lattice as ``_order_grid(alternate=2)`` does: first-level
+    dot (a, b) at (a + b, a - b), the other's dot in square (a, b) at (a + b + 1, a - b)."""
+    tree = cKDTree(pts)
+    nn = float(np.median(tree.query(pts, k=2)[0][:, 1]))
+    best: dict[int, tuple[int, int]] = {}
+    for s in np.argsort(np.linalg.norm(pts - pts[seed], axis=1))[: min(5, len(pts))]:
+        try:
+            first = _order_grid(pts, int(s), min_step=1.2 * nn)
+        except TargetNotFoundError:
+            continue
+        sub = _place_other_level(pts, first)
+        if seed in sub and len(sub) > len(best) and (
+                not best or _roughness(pts, sub) <= 2 * _roughness(pts, best) + 0.02):
+            best = sub
+    return best
+
+
+def _place_other_level(pts: np.ndarray, first: dict[int, tuple[int, int]]
+                       ) -> dict[int, tuple[int, int]]:
+    """The diagonal index of a staggered plate from one level's square lattice ``first``:
+    see ``_order_sublattices``."""
+    if len(first) < 4:
+        return {}
+    keys = np.array(list(first))
+    ij = np.array([first[k] for k in keys], dtype=float)
+    others = np.setdiff1d(np.arange(len(pts)), keys)
+    frac = np.array([_local_affine(pts[keys], ij, pts[q]) for q in others]).reshape(-1, 2)
+    off = frac - 0.5
+    parallax = np.median(off - np.round(off), axis=0) if len(off) else np.zeros(2)
+    g = off - parallax
+    cell = np.round(g).astype(int)
+    good = np.all(np.abs(g - cell) < 0.3, axis=1)
+    out = {int(k): (int(a + b), int(a - b)) for k, (a, b) in zip(keys, ij.astype(int),
+                                                                   strict=True)}
+    seen: dict[tuple[int, int], list[int]] = {}
+    for q, c, ok in zip(others, cell, good, strict=True):
+        if ok:
+            seen.setdefault((int(c[0]), int(c[1])), []).append(int(q))
+    for (a, b), qs in seen.items():
+        if len(qs) == 1:  # two dots in one square: neither is labelled
+            out[qs[0]] = (a + b + 1, a - b)
+    return out
+
+
+def _roughness(pts: np.ndarray, index: dict[int, tuple[int, int]]) -> float:
+    """How far a staggered labelling is from two smooth lattices: the 90th percentile of
+    the second differences of same-level neighbours (steps (1, 1) and (1, -1) of the
+    diagonal index) over their step; ~0.01-0.05 when right, tenths when scrambled."""
+    cells = {c: p for p, c in index.items()}
+    out = []
+    for c, p in cells.items():
+        for e in ((1, 1), (1, -1)):
+            a, b = cells.get((c[0] + e[0], c[1] + e[1])), cells.get((c[0] - e[0], c[1] - e[1]))
+            if a is not None and b is not None:
+                step = np.linalg.norm(pts[a] - pts[b]) / 2 or 1.0
+                out.append(np.linalg.norm(pts[a] + pts[b] - 2 * pts[p]) / step)
+    return float(np.percentile(out, 90)) if out else np.inf
 
 
 def _consistent(
@@ -1032,7 +1108,12 @@ def _order_two_level(
             "and --depth."
         )
     if alternate == "staggered":
-        return _grow(pts, seed, 2), 2, alternate
+        diag = _grow(pts, seed, 2)
+        # each level on its own (no parallax limit), when it orders about as many dots and
+        # its levels are as smooth (a parallax over a quarter step scrambles ``diag``)
+        sub = _order_sublattices(pts, seed)
+        use = len(sub) >= 0.9 * len(diag) and _roughness(pts, sub) <= _roughness(pts, diag)
+        return (sub if use else diag), 2, alternate
     results = []
     for k in (0, 1):
         idx = _grow(pts, seed, k)

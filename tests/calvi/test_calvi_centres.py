@@ -49,7 +49,7 @@ def test_model_fit_beats_the_edge_ellipse_on_textured_tilted_dots():
 
 def test_model_fit_on_smooth_dots_is_at_the_noise_level():
     model, edge, std = _errors(45.0, texture=0.0, speckles=0)
-    # measured: 0.030 px (edge ellipse 0.038 px); blur 1 px, noise 1 %
+    # measured: 0.025 px (edge ellipse 0.038 px); blur 1 px, noise 1 %
     assert _rms(model) < 0.035
     assert _rms(model) < _rms(edge)
     ratio = np.sqrt(2 * np.mean(std**2)) / _rms(model)

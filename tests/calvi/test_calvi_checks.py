@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 import pytest
 from calvi_cameras import plane_views, stereo_camera
@@ -70,24 +72,47 @@ def test_parameter_std_matches_monte_carlo_spread():
 
 
 @pytest.mark.slow
-def test_parallax_beyond_the_labelling_limit_is_refused_not_silent():
+def test_deep_staggered_plate_at_45_degrees_is_labelled_level_by_level(monkeypatch):
     # 45 degrees, 3 mm deep staggered plate: the back dots shift by more than a quarter of
-    # the step, the lattice cannot be labelled from the points (see docs/calvi.md); the
-    # labels come out wrong and both fits must refuse rather than write a model
+    # the diagonal step, which scrambles the diagonal growth; each level grown as a lattice
+    # of its own (``_order_sublattices``) labels every dot right
     from calvi_plates import light
 
     from pairs_cl.calvi._render import render_plate, scheimpflug_camera
 
+    detect_module = importlib.import_module("pairs_cl.calvi.detect")
     cam = scheimpflug_camera(45.0, distance=600.0, focal_mm=22.0, shape=(640, 640),
                              distortion=(0.05, 0.0, 0.0, 0.0, 0.0))
+    plates = [render_plate(cam, shape=(640, 640), pitch=PITCH, dot_diameter=3.0,
+                           i_range=range(-5, 6), j_range=range(-5, 6), z=z, layout="staggered",
+                           depth=DEPTH, marks={(0, 0): "square"}, texture=0.35, speckles=3,
+                           illumination=light, blur_sigma=1.0, noise_sigma=0.01, supersample=3,
+                           seed=11) for z in (-1.0, 1.0)]
     dets = []
-    for z in (-1.0, 1.0):
-        r = render_plate(cam, shape=(640, 640), pitch=PITCH, dot_diameter=3.0,
-                         i_range=range(-5, 6), j_range=range(-5, 6), z=z, layout="staggered",
-                         depth=DEPTH, marks={(0, 0): "square"}, texture=0.35, speckles=3,
-                         illumination=light, blur_sigma=1.0, noise_sigma=0.01, supersample=3,
-                         seed=11)
-        dets.append(detect(r.image, pitch=PITCH, z=z, depth=DEPTH, alternate="staggered"))
+    for r, z in zip(plates, (-1.0, 1.0), strict=True):
+        det = detect(r.image, pitch=PITCH, z=z, depth=DEPTH, alternate="staggered")
+        d = np.linalg.norm(det.image_xy[:, None] - r.image_xy[None], axis=2)
+        m = np.argmin(d, axis=1)
+        assert len(det) == len(r.image_xy) == len(set(m.tolist()))  # 139 and 145 dots
+        np.testing.assert_array_equal(det.world_xyz, r.world_xyz[m])  # no wrong index
+        np.testing.assert_array_equal(det.level, r.level[m])
+        err = det.image_xy - r.image_xy[m]
+        assert np.sqrt(np.mean(np.sum(err**2, axis=1))) < 0.06  # measured 0.052, 0.050
+        dets.append(det)
+    # measured (3 planes): Soloff 0.054, pinhole 0.047 px; goals for a tilted camera
+    assert calibrate(dets, model="soloff").rms < 0.08
+    pin = calibrate(dets, model="pinhole")
+    assert pin.rms < 0.12
+    g = np.mgrid[-45:46:7.5, -45:46:7.5].reshape(2, -1).T
+    w = np.column_stack((g, np.full(len(g), -0.5)))
+    uv = cam.project(w)
+    inside = np.all((uv > 40) & (uv < 600), axis=1)
+    e = pin.model.project(w[inside]) - uv[inside]
+    assert np.sqrt(np.mean(np.sum(e**2, axis=1))) < 0.1
+    # control: the diagonal growth alone mislabels; then both fits refuse (not silent)
+    monkeypatch.setattr(detect_module, "_order_sublattices", lambda pts, seed: {})
+    bad = [detect(r.image, pitch=PITCH, z=z, depth=DEPTH, alternate="staggered")
+           for r, z in zip(plates, (-1.0, 1.0), strict=True)]
     for model in ("soloff", "pinhole"):
         with pytest.raises(ImplausibleFitError):
-            calibrate(dets, model=model)
+            calibrate(bad, model=model)
