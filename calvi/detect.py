@@ -5,8 +5,9 @@ The steps, each a small function:
 1. ``_segment``: local threshold halfway between a background envelope (grey opening) and
    a dot envelope (grey dilation), both wider than a dot, so uneven light does not matter.
 2. ``_blobs``: connected components filtered by area, compactness and image border.
-3. ``_centres.edge_centre``: ellipse fitted to sub-pixel edge points (corrected for the
-   dot's shading), with a per-dot std; ``_centroid`` (background-corrected intensity
+3. ``_centres.dot_centre``: ellipse fitted to sub-pixel edge points (corrected for the
+   dot's shading), refined by a 2-D model fit of the pixels about the edge, with a per-dot
+   std; ``_centroid`` (background-corrected intensity
    centroid) for small dots and marks.
 4. ``_order_grid``: grow the grid from a seed dot by breadth-first search, predicting each
    neighbour from the measured step to it (follows perspective and lens distortion); marks
@@ -16,6 +17,9 @@ The steps, each a small function:
    axis points are given, a triangle's apex points along +X, or the rows of a two-level
    plate fix them. Two-level plates (``depth=``) give every other row or column the back
    level's z; their grid growth predicts each step from the last one of the same parity.
+   Staggered plates are also ordered one level at a time (``_order_sublattices``: each
+   level a square lattice of its own, so a parallax over a quarter step does not scramble
+   the labels), the smoother of the two labellings kept.
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from ._centres import edge_centre
+from ._centres import dot_centre
 from ._errors import CalibrationError, TargetNotFoundError
 
 __all__ = ["Detection", "detect"]
@@ -202,11 +206,15 @@ def _centroid(
     return cu, cv
 
 
-def _initial_basis(pts: np.ndarray, tree: cKDTree, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    k = min(9, len(pts))
+def _initial_basis(pts: np.ndarray, tree: cKDTree, seed: int, min_step: float = 0.0
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    k = min(9 if not min_step else 25, len(pts))
     _, idx = tree.query(pts[seed], k=k)
     vecs = pts[idx[1:]] - pts[seed]
     lengths = np.linalg.norm(vecs, axis=1)
+    vecs, lengths = vecs[lengths >= min_step], lengths[lengths >= min_step]
+    if len(vecs) < 2:
+        raise TargetNotFoundError("too few dots around the seed dot for a 2-D grid.")
     a = vecs[0]
     best, b = None, None
     for v, length in zip(vecs[1:], lengths[1:], strict=True):
@@ -222,7 +230,8 @@ def _initial_basis(pts: np.ndarray, tree: cKDTree, seed: int) -> tuple[np.ndarra
 
 
 def _order_grid(
-    pts: np.ndarray, seed: int, tol: float = 0.3, alternate: int | None = None
+    pts: np.ndarray, seed: int, tol: float = 0.3, alternate: int | None = None,
+    min_step: float = 0.0,
 ) -> dict[int, tuple[int, int]]:
     """Breadth-first growth of the grid from ``seed``: point index -> (i, j) along the two
     lattice directions found at the seed.
@@ -234,7 +243,7 @@ def _order_grid(
     odd-to-even steps differ, and each is predicted from the last step of the same kind.
     """
     tree = cKDTree(pts)
-    a, b = _initial_basis(pts, tree, seed)
+    a, b = _initial_basis(pts, tree, seed, min_step)
     init = [[a.copy(), a.copy()], [b.copy(), b.copy()]]
     alt_axes = () if alternate is None else (0, 1) if alternate == 2 else (alternate,)
 
@@ -307,6 +316,74 @@ def _grow(
         if len(best) >= 0.9 * len(pts):
             break
     return best or {seed: (0, 0)}
+
+
+def _order_sublattices(pts: np.ndarray, seed: int) -> dict[int, tuple[int, int]]:
+    """A staggered plate ordered one level at a time: the seed's level grown as a square
+    lattice of its own (steps of the pitch, at least 1.2 times the nearest-neighbour
+    distance: no step crosses the levels, so the parallax does not enter), then each dot
+    of the other level put in the square of the first that holds it: its fractional
+    index by a local affine map of the 8 nearest first-level dots, less one half and the
+    median parallax (the other level's mean shift, in steps), rounded. Works while the
+    parallax varies across the image by less than ~0.3 of the pitch (the diagonal growth
+    of ``_order_grid`` needs the parallax under a quarter of the diagonal step). Returns
+    the index of the diagonal lattice as ``_order_grid(alternate=2)`` does: first-level
+    dot (a, b) at (a + b, a - b), the other's dot in square (a, b) at (a + b + 1, a - b)."""
+    tree = cKDTree(pts)
+    nn = float(np.median(tree.query(pts, k=2)[0][:, 1]))
+    best: dict[int, tuple[int, int]] = {}
+    for s in np.argsort(np.linalg.norm(pts - pts[seed], axis=1))[: min(5, len(pts))]:
+        try:
+            first = _order_grid(pts, int(s), min_step=1.2 * nn)
+        except TargetNotFoundError:
+            continue
+        sub = _place_other_level(pts, first)
+        if seed in sub and len(sub) > len(best) and (
+                not best or _roughness(pts, sub) <= 2 * _roughness(pts, best) + 0.02):
+            best = sub
+    return best
+
+
+def _place_other_level(pts: np.ndarray, first: dict[int, tuple[int, int]]
+                       ) -> dict[int, tuple[int, int]]:
+    """The diagonal index of a staggered plate from one level's square lattice ``first``:
+    see ``_order_sublattices``."""
+    if len(first) < 4:
+        return {}
+    keys = np.array(list(first))
+    ij = np.array([first[k] for k in keys], dtype=float)
+    others = np.setdiff1d(np.arange(len(pts)), keys)
+    frac = np.array([_local_affine(pts[keys], ij, pts[q]) for q in others]).reshape(-1, 2)
+    off = frac - 0.5
+    parallax = np.median(off - np.round(off), axis=0) if len(off) else np.zeros(2)
+    g = off - parallax
+    cell = np.round(g).astype(int)
+    good = np.all(np.abs(g - cell) < 0.3, axis=1)
+    out = {int(k): (int(a + b), int(a - b)) for k, (a, b) in zip(keys, ij.astype(int),
+                                                                   strict=True)}
+    seen: dict[tuple[int, int], list[int]] = {}
+    for q, c, ok in zip(others, cell, good, strict=True):
+        if ok:
+            seen.setdefault((int(c[0]), int(c[1])), []).append(int(q))
+    for (a, b), qs in seen.items():
+        if len(qs) == 1:  # two dots in one square: neither is labelled
+            out[qs[0]] = (a + b + 1, a - b)
+    return out
+
+
+def _roughness(pts: np.ndarray, index: dict[int, tuple[int, int]]) -> float:
+    """How far a staggered labelling is from two smooth lattices: the 90th percentile of
+    the second differences of same-level neighbours (steps (1, 1) and (1, -1) of the
+    diagonal index) over their step; ~0.01-0.05 when right, tenths when scrambled."""
+    cells = {c: p for p, c in index.items()}
+    out = []
+    for c, p in cells.items():
+        for e in ((1, 1), (1, -1)):
+            a, b = cells.get((c[0] + e[0], c[1] + e[1])), cells.get((c[0] - e[0], c[1] - e[1]))
+            if a is not None and b is not None:
+                step = np.linalg.norm(pts[a] - pts[b]) / 2 or 1.0
+                out.append(np.linalg.norm(pts[a] + pts[b] - 2 * pts[p]) / step)
+    return float(np.percentile(out, 90)) if out else np.inf
 
 
 def _consistent(
@@ -551,8 +628,8 @@ def detect(
             spurious.append(ndimage.center_of_mass(labels[box] == lab))
             spurious[-1] = (spurious[-1][1] + box[1].start, spurious[-1][0] + box[0].start)
             continue
-        if box[0].start == 0 or box[1].start == 0 or box[0].stop == h or box[1].stop == w:
-            continue  # cut by the image border: only a part of the dot is seen
+        at_border = box[0].start == 0 or box[1].start == 0 or box[0].stop == h or (
+            box[1].stop == w)
         bh, bw = box[0].stop - box[0].start, box[1].stop - box[1].start
         fill = 0.3 if area > 1.8 * median else 0.25  # marks: triangles, crosses
         if area / (bh * bw) < fill or max(bh, bw) > 3.0 * min(bh, bw):
@@ -562,8 +639,10 @@ def detect(
         # shapes are told apart from 50 px up (smaller blobs are too pixelised)
         shape = _mark_shape(pix[:, ::-1].astype(float)) if len(pix) >= 50 else "dot"
         c = None
+        if at_border and not (shape == "dot" and _complete(edge_img, start, area, median)):
+            continue  # cut by the image border: only a part of the dot is seen
         if shape == "dot" and area >= np.pi * 4.0**2:
-            out = edge_centre(edge_img, start, float(np.sqrt(area / np.pi)))
+            out = dot_centre(img, edge_img, start, float(np.sqrt(area / np.pi)))
             if out is not None:
                 c, sd, ax = (float(out[0][0]), float(out[0][1])), out[1], out[2]
         else:
@@ -593,6 +672,15 @@ def detect(
     if small_mark.sum() > max(3, 0.05 * len(small_mark)):
         small_mark[:] = False  # so many "marks" are dots whose shape could not be told
     small_mark = _drop_lone_marks(small_mark, shapes, pts_all)
+    # a dot whose shape was misread (texture, speckles) and is back on the lattice: its
+    # centre from the dot's edge and model, not the mark's intensity centroid (which
+    # follows the glint and specks: 1.1-1.3 px off on the 512 px Scheimpflug plates)
+    for k in np.flatnonzero(~small_mark & ~is_dot & (blob_area <= 1.8 * med_area)
+                            & (blob_area >= np.pi * 4.0**2)):
+        out = dot_centre(img, edge_img, tuple(pts_all[k]), float(np.sqrt(blob_area[k] / np.pi)))
+        if out is not None and np.linalg.norm(out[0] - pts_all[k]) < 0.25 * np.sqrt(
+                blob_area[k] / np.pi):
+            pts_all[k], stds[k], axes[k] = out[0], out[1], out[2]
     lattice = np.flatnonzero(~small_mark)
     pts = pts_all[lattice]
     l_area = blob_area[lattice]
@@ -659,8 +747,15 @@ def detect(
     keys = np.array(sorted(index))
     origin_ij = np.array(index[seed])
     cells = {tuple(c) for c in ij.tolist()}
+    between = False  # a dot-sized mark between the nodes (not in a dot's place)
     if mark_xy is not None:
-        origin_ij = _hole_at(pts, index, mark_xy, spacing, stagger, name)
+        node = _hole_at(pts, index, mark_xy, spacing, stagger, name,
+                        between_ok=not depth)
+        if node is None:
+            between = True
+            origin_ij = _node_below(pts, index, mark_xy)
+        else:
+            origin_ij = node
     elif origin is None and fiducial in ("auto", "missing_dot") and not (
         fiducial == "auto" and len(big) == 1
     ):
@@ -726,6 +821,13 @@ def detect(
             level = (grid[:, 1 if alternate == "rows" else 0] % 2 != 0).astype(int)
         zs = np.where(level == 1, float(z) - float(depth or 0.0), float(z))
         world = np.column_stack((grid * float(pitch), zs))
+    if between:
+        # the origin is the node whose +X+Y cell holds the mark: the mark at world (½ or 0,
+        # ½ or 0) pitch; the world frame is fixed, so a shift of the origin is a translation
+        w = _local_world(xy, world[:, :2], mark_xy) / float(pitch)
+        shift = np.floor(np.round(2.0 * w) / 2.0 + 1e-9)
+        grid = grid - shift.astype(int)
+        world = np.column_stack((world[:, :2] - shift * float(pitch), world[:, 2]))
     rejected = np.concatenate((np.delete(pts, keys, axis=0), np.array(spurious).reshape(-1, 2)))
     std, ax = l_std[keys], l_axes[keys]
     if mark == "triangle":  # fixes origin and axes, but is no calibration point
@@ -734,6 +836,35 @@ def detect(
             xy[keep], grid[keep], world[keep], level[keep], std[keep], ax[keep])
     return Detection(xy, grid, world, img.shape, rejected, name, level, std, ax,
                      {k: np.array(v) for k, v in marks.items()})
+
+
+def _complete(edge_img: np.ndarray, start: tuple[float, float], area: float,
+              median: float) -> bool:
+    """Whether a blob that touches the image border is a complete dot: the mask of a dot
+    whose outline ends within a pixel or so of the border (its blur) reaches the border
+    too. It is complete when its edge ellipse, fitted to the edge points inside the image,
+    about the 2-D model fit's centre lies inside the image (the span of the pixel centres,
+    the renderer's definition) and its area is a dot's (0.9-1.25 times the median blob's: a
+    dot cut by 2.8 px, whose visible edge fits a smaller ellipse inside, gave 0.83)."""
+    if area < 0.6 * median or area < np.pi * 4.0**2:
+        return False
+    from ._centres import _edge_fit
+
+    fit = _edge_fit(edge_img, start, float(np.sqrt(area / np.pi)))
+    if fit is None:
+        return False
+    _, _, ax, q = fit
+    best = dot_centre(edge_img, edge_img, start, float(np.sqrt(area / np.pi)))
+    if best is None:
+        return False
+    c = best[0]  # the model fit's centre: the edge ellipse's leans away from the cut
+    try:
+        half = np.sqrt(np.diag(np.linalg.inv(q)))  # the ellipse's half extents in u, v
+    except np.linalg.LinAlgError:
+        return False
+    h, w = edge_img.shape
+    return bool(np.all(c - half >= 0.0) and c[0] + half[0] <= w - 1 and c[1] + half[1] <= h - 1
+                and 0.9 * median < np.pi * ax[0] * ax[1] < 1.25 * median)
 
 
 def _where(name: str) -> str:
@@ -756,11 +887,45 @@ def _predict(
     return np.mean(mids, axis=0) if mids else None
 
 
+def _local_affine(src: np.ndarray, dst: np.ndarray, at: np.ndarray, k: int = 8) -> np.ndarray:
+    """``dst`` at the point ``at`` of ``src`` by an affine map fitted to the ``k`` points of
+    ``src`` nearest to it (follows perspective and distortion locally)."""
+    near = np.argsort(np.linalg.norm(src - at, axis=1))[: min(k, len(src))]
+    a = np.column_stack((src[near], np.ones(len(near))))
+    coef = np.linalg.lstsq(a, dst[near], rcond=None)[0]
+    return np.append(at, 1.0) @ coef
+
+
+def _local_world(xy: np.ndarray, world_xy: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """World (X, Y) of the image point ``at`` from the nearest grid points."""
+    return _local_affine(np.asarray(xy, float), np.asarray(world_xy, float),
+                         np.asarray(at, float))
+
+
+def _mark_fraction(pts: np.ndarray, index: dict[int, tuple[int, int]],
+                   xy: np.ndarray) -> np.ndarray:
+    """Fractional lattice index of the image point ``xy``."""
+    keys = np.array(list(index))
+    ij = np.array([index[k] for k in keys], dtype=float)
+    return _local_affine(pts[keys], ij, np.asarray(xy, float))
+
+
+def _node_below(pts: np.ndarray, index: dict[int, tuple[int, int]],
+                xy: np.ndarray) -> np.ndarray:
+    """A lattice node next to a mark between the nodes (the origin is then moved to the one
+    whose +X+Y cell holds the mark, once the axes are known)."""
+    return np.floor(_mark_fraction(pts, index, xy) + 1e-9).astype(int)
+
+
 def _hole_at(
     pts: np.ndarray, index: dict[int, tuple[int, int]], xy: np.ndarray, spacing: float,
-    stagger: bool, name: str,
-) -> np.ndarray:
-    """The lattice cell (empty: a dot-sized mark takes the dot's place) at the mark ``xy``."""
+    stagger: bool, name: str, between_ok: bool = False,
+) -> np.ndarray | None:
+    """The lattice cell (empty: a dot-sized mark takes the dot's place) at the mark ``xy``;
+    with ``between_ok``, None when the mark lies halfway between nodes (at the centre of a
+    lattice square or between two neighbours; single-level plates: on a staggered or
+    alternating plate such a place is as near the back level's dots as the front's, and
+    the mark would not tell which level is the front)."""
     ij = np.array(list(index.values()))
     taken = set(map(tuple, ij.tolist()))
     best, cell = np.inf, None
@@ -771,10 +936,19 @@ def _hole_at(
             pred = _predict(pts, index, (i, j), stagger)
             if pred is not None and np.linalg.norm(pred - xy) < best:
                 best, cell = float(np.linalg.norm(pred - xy)), (i, j)
+    if (cell is None or best > 0.3 * spacing) and between_ok:
+        f = _mark_fraction(pts, index, xy)
+        # halfway: every index coordinate a multiple of 1/2 (to 0.15), not all whole
+        if np.all(np.abs(2 * f - np.round(2 * f)) < 0.3) and np.any(
+                np.abs(f - np.round(f)) > 0.25):
+            return None
     if cell is None or best > 0.3 * spacing:
+        where = ("on a node of the dot grid or halfway between nodes" if between_ok else
+                 "on a node of the dot grid (a mark between the nodes of a two-level plate "
+                 "does not tell which level is the front)")
         raise TargetNotFoundError(
-            f"{_where(name)}the mark at ({xy[0]:.1f}, {xy[1]:.1f}) px is not on a node of the "
-            "dot grid; give the origin instead (origin=(u, v), --origin U,V)."
+            f"{_where(name)}the mark at ({xy[0]:.1f}, {xy[1]:.1f}) px is not {where}; give the "
+            "origin instead (origin=(u, v), --origin U,V)."
         )
     return np.array(cell)
 
@@ -802,13 +976,14 @@ def _drop_lone_marks(small_mark: np.ndarray, shapes: Sequence[str],
 
 
 def _mark_shape(pixels: np.ndarray) -> str:
-    """'dot', 'square' or 'triangle' from the pixel coordinates (n, 2) of a mark.
+    """'dot', 'square', 'triangle' or 'cross' from the pixel coordinates (n, 2) of a mark.
 
     After whitening (the mark's covariance made the identity, which undoes any affine view)
     a circle, a square and a triangle have 0, 4- and 3-fold symmetry: the normalised complex
     moments ``|E[z^3]| / E[|z|^3]`` (triangle 0.66, else ~0) and ``|E[z^4]| / E[|z|^4]``
     (square 0.43, else ~0) tell them apart; the thresholds (0.3, 0.2) are about halfway,
-    leaving margin for pixelisation, blur and perspective.
+    leaving margin for pixelisation, blur and perspective. A cross is 4-fold like a square
+    and is told from it by its solidity (``_solidity``: under 0.78).
     """
     d = pixels - pixels.mean(axis=0)
     cov = d.T @ d / len(d)
@@ -821,8 +996,21 @@ def _mark_shape(pixels: np.ndarray) -> str:
     if m3 > 0.3:
         return "triangle"
     if m4 > 0.2:
-        return "square"
+        return "cross" if _solidity(pixels) < 0.78 else "square"
     return "dot"
+
+
+def _solidity(pixels: np.ndarray) -> float:
+    """Area of the pixels over that of their convex hull (pixel corners): a square fills
+    its hull (0.9-1 with pixelisation), a cross of arms 0.25 of its span does not (~0.6)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    corners = (pixels[:, None, :] + np.array([[-.5, -.5], [-.5, .5], [.5, -.5], [.5, .5]]))
+    try:
+        hull = ConvexHull(corners.reshape(-1, 2))
+    except QhullError:
+        return 1.0
+    return float(len(pixels) / hull.volume)
 
 
 def _apex_direction(pixels: np.ndarray, xy: np.ndarray, rel: np.ndarray) -> tuple[int, int]:
@@ -920,7 +1108,12 @@ def _order_two_level(
             "and --depth."
         )
     if alternate == "staggered":
-        return _grow(pts, seed, 2), 2, alternate
+        diag = _grow(pts, seed, 2)
+        # each level on its own (no parallax limit), when it orders about as many dots and
+        # its levels are as smooth (a parallax over a quarter step scrambles ``diag``)
+        sub = _order_sublattices(pts, seed)
+        use = len(sub) >= 0.9 * len(diag) and _roughness(pts, sub) <= _roughness(pts, diag)
+        return (sub if use else diag), 2, alternate
     results = []
     for k in (0, 1):
         idx = _grow(pts, seed, k)
