@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import io
 import os
 import subprocess
@@ -59,11 +58,10 @@ def _peer_like() -> PIVConfig:
     # 32 px interrogation window, second-peak substitution, distance-weighted replacement,
     # on the passes of the accurate preset before issue 13
     c = _before()
-    # dataclasses.replace: ValidationConfig's field 'replace' hides its replace method
     return c.replace(deformation=c.deformation.replace(velocity_window="blackman",
                                                        velocity_radius=16),
-                     validation=dataclasses.replace(c.validation, substitute_peaks=1,
-                                                    replace="weighted"))
+                     validation=c.validation.replace(substitute_peaks=1,
+                                                     replacement="weighted"))
 
 
 def _before() -> PIVConfig:

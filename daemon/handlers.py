@@ -64,7 +64,7 @@ class DaemonState:
     state_dir: Path
     limits: Limits = field(default_factory=Limits)
     allowed_dirs: tuple[Path, ...] = ()
-    config: PIVConfig = field(default_factory=lambda: preset("fast"))
+    config: PIVConfig = field(default_factory=lambda: preset("accurate"))  # as the CLI
     preview_config: PIVConfig = field(default_factory=lambda: preset("preview"))
     preview: PreviewSlot = field(default_factory=PreviewSlot)
     stopping: threading.Event = field(default_factory=threading.Event)

@@ -93,7 +93,8 @@ class Server:
     ports : mapping, optional
         ``{"shell": 5555, ...}``; random free ports for those not given.
     config, preview_config : PIVConfig, optional
-        Default batch and preview configurations (presets 'fast' and 'preview').
+        Default batch and preview configurations (presets 'accurate', the CLI's default,
+        and 'preview').
     curve : bool, optional
         CurveZMQ on every socket: the transport is encrypted and only peers holding the
         client key of the connection file complete the handshake (checked by a ZAP

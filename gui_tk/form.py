@@ -91,9 +91,10 @@ FIELDS: tuple[Field, ...] = (
           "Reject vectors whose normalised correlation peak is below this (e.g. 0.1)."),
     Field(("validation", "substitute_peaks"), "Substitute peaks", "int", "expert",
           "Try the 2nd (and 3rd) correlation peak before replacing an outlier: 0, 1 or 2."),
-    Field(("validation", "replace"), "Replacement", "choice", "expert",
-          "Remaining outliers become the mean or the weighted mean of valid neighbours.",
-          ("average", "weighted")),
+    Field(("validation", "replacement"), "Replacement", "choice", "expert",
+          "Remaining outliers become the mean or the weighted mean of valid neighbours "
+          "(none: flagged only, kept as measured).",
+          ("average", "weighted", "none")),
     Field(("adaptive", "weighting"), "Adaptive window", "choice", "expert",
           "Family of the adaptive windows (Astarita 2009).", WEIGHTINGS),
     Field(("adaptive", "min_width"), "Adaptive min width", "int", "expert",

@@ -324,6 +324,7 @@ def main(argv=None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("default")
+            warnings.showwarning = _warning_line(args.command)
             return int(args.func(args) or 0)
     except DeviceError as exc:
         # one line; 2 when the fix is the user's choice (a bad PAIRS_CL_DEVICE), else 1
@@ -342,6 +343,13 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+
+
+def _warning_line(command):
+    """A ``warnings.showwarning`` that prints one line per warning (no source line)."""
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"pairs-cl {command}: warning: {_one_line(message)}", file=file or sys.stderr)
+    return show
 
 
 def _one_line(exc: BaseException) -> str:

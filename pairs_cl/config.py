@@ -23,6 +23,7 @@ import dataclasses
 import json
 import math
 import tomllib
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -148,7 +149,14 @@ class _Serialisable:
         return cls(**{k: v for k, v in data.items() if k in known})
 
     def replace(self, **changes):
-        """A copy with some fields changed (validated again)."""
+        """A copy with some fields changed (validated again); an unknown field name is a
+        :class:`ConfigError` that lists the known ones."""
+        known = {f.name for f in fields(self)}
+        unknown = sorted(set(changes) - known)
+        if unknown:
+            raise ConfigError(
+                f"{type(self).__name__} has no field(s) {', '.join(unknown)}; "
+                f"known fields: {', '.join(sorted(known))}")
         return dataclasses.replace(self, **changes)
 
 
@@ -315,9 +323,13 @@ class ValidationConfig(_Serialisable):
     substitute_peaks : int
         0, 1 or 2: before replacing an outlier, try its second (and third) correlation peak
         and keep the first that passes the median test.
-    replace : {'average', 'weighted'}
+    replacement : {'average', 'weighted', 'none'}
         Remaining outliers become the mean ('average') or the inverse-distance weighted
-        mean ('weighted') of their valid 3x3 neighbours.
+        mean ('weighted') of their valid 3x3 neighbours; 'none' flags them and keeps them
+        as measured in the result (NaN where there was no peak; the next pass's predictor
+        still fills them with the mean, since a predictor has to be continuous).  Before
+        version 0.4 this field was named ``replace`` (which hid :meth:`replace`); files
+        and maps with the old key are still read, with a deprecation note.
     """
 
     method: str = "median"
@@ -327,7 +339,7 @@ class ValidationConfig(_Serialisable):
     peak_ratio_min: float | None = None
     peak_height_min: float | None = None
     substitute_peaks: int = 0
-    replace: str = "average"
+    replacement: str = "average"
 
     def __post_init__(self):
         o = "ValidationConfig"
@@ -347,7 +359,25 @@ class ValidationConfig(_Serialisable):
              check_int(o, "substitute_peaks", self.substitute_peaks, lo=0))
         if self.substitute_peaks > 2:
             raise _fail(o, "substitute_peaks", "must be 0, 1 or 2", self.substitute_peaks)
-        _set(self, "replace", check_choice(o, "replace", self.replace, REPLACEMENTS))
+        _set(self, "replacement",
+             check_choice(o, "replacement", self.replacement, REPLACEMENTS))
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> ValidationConfig:
+        return super().from_dict(_renamed_keys(data))
+
+
+def _renamed_keys(data):
+    """A validation table with the former key ``replace`` renamed ``replacement`` (with a
+    deprecation note); anything else as it is."""
+    if isinstance(data, Mapping) and "replace" in data:
+        if "replacement" in data:
+            raise ConfigError("ValidationConfig: give replacement (the old name "
+                              "'replace' is deprecated), not both")
+        warnings.warn("ValidationConfig: the key 'replace' is deprecated; name it "
+                      "'replacement'", DeprecationWarning, stacklevel=4)
+        data = {("replacement" if k == "replace" else k): v for k, v in data.items()}
+    return data
 
 
 @dataclass(frozen=True)
@@ -687,6 +717,8 @@ def load_config(path: str | Path) -> PIVConfig:
     if name is None:
         return PIVConfig.from_dict(data)
     base = preset(name).to_dict()
+    if "validation" in data:
+        data["validation"] = _renamed_keys(data["validation"])
     for key, value in data.items():
         if isinstance(value, dict) and isinstance(base.get(key), dict):
             base[key] = {**base[key], **value}

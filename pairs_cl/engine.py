@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -27,13 +28,14 @@ import xarray as xr
 
 from .backend import BACKENDS, Backend, PlanCache, make_backend
 from .config import PIVConfig
-from .errors import CancelledError, ConfigError, InputError
-from .images import check_pair
+from .errors import CancelledError, ConfigError, InputError, QualityWarning
+from .images import check_pair, check_texture
 from .peak import Peaks
 from .plan import MethodPlan, PassSpec, resolve_plan
 from .predictor import grid_coefficients
 from .result import make_dataset
-from .validation import FLAG_MASKED, validate
+from .validation import (FLAG_MASKED, MOSTLY_INVALID, rejected, replace_outliers,
+                         valid_fraction, validate)
 from .windows import Grid
 
 __all__ = ["Engine", "piv", "BACKENDS"]
@@ -51,6 +53,7 @@ class _Field:
     flags: np.ndarray | None = None
     peaks: Peaks | None = None
     widths: tuple[np.ndarray, np.ndarray] | None = None  # adaptive window widths (x, y), px
+    shown: tuple[np.ndarray, np.ndarray] | None = None  # the result's (u, v), if not (u, v)
     kind: str | None = None  # the predictor interpolation of its coefficients
     coefs: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -107,8 +110,8 @@ class Engine:
 
     Parameters
     ----------
-    config : PIVConfig, optional
-        The method; default the ``accurate`` preset.
+    config : PIVConfig or str, optional
+        The method, or the name of a preset (``'fast'``, ...); default ``'accurate'``.
     backend : {'opencl', 'numpy'}
         ``'opencl'`` runs the kernels of ``pairs_cl.kernels`` (PoCL on the CPU by default,
         see :mod:`pairs_cl.runtime`); ``'numpy'`` runs the plain numpy references.
@@ -120,13 +123,15 @@ class Engine:
     Not thread-safe: use an engine from one thread at a time.
     """
 
-    def __init__(self, config: PIVConfig | None = None, *, backend: str = "opencl", runtime=None):
-        if config is None:
+    def __init__(self, config: PIVConfig | str | None = None, *, backend: str = "opencl",
+                 runtime=None):
+        if config is None or isinstance(config, str):
             from .presets import preset
 
-            config = preset("accurate")
+            config = preset("accurate" if config is None else config)
         if not isinstance(config, PIVConfig):
-            raise ConfigError(f"config must be a PIVConfig; got {type(config).__name__}")
+            raise ConfigError(f"config must be a PIVConfig or a preset name; got "
+                              f"{type(config).__name__}")
         self.config = config
         self.backend_name = backend
         self._backend = make_backend(backend, runtime)
@@ -209,6 +214,8 @@ class Engine:
         raw_shape = a.shape
         if not pre.is_identity or backgrounds is not None:
             a, b = preprocess.apply_pair(a, b, pre, backgrounds=backgrounds)
+        check_texture(a, "frame A")
+        check_texture(b, "frame B")
         if mask is not None:
             mask = np.asarray(mask)
             if mask.shape != raw_shape:
@@ -314,10 +321,20 @@ class Engine:
 
             a, (wh, ww) = spec.adaptive.config, spec.grid.window
             widths = (candidates(ww, a)[widths[0]], candidates(wh, a)[widths[1]])
-        return _Field(spec.grid, u, v, flags, peaks, widths)
+        shown = None
+        if vcfg.replacement == "none" or not (np.isfinite(u).all() and np.isfinite(v).all()):
+            # the result keeps what was measured (outliers unreplaced, NaN without a vector);
+            # the next pass's predictor must be continuous: the holes filled, and a field
+            # without any valid vector predicts no displacement (as before the first pass)
+            shown = (u, v)
+            holes = rejected(flags) | ((flags & FLAG_MASKED) > 0) | ~np.isfinite(u + v)
+            u, v = replace_outliers(u, v, holes)
+            if not np.isfinite(u + v).all():
+                u, v = np.zeros(shp), np.zeros(shp)
+        return _Field(spec.grid, u, v, flags, peaks, widths, shown=shown)
 
     def _dataset(self, field: _Field, pre, masked: bool, elapsed: float, passes_run: int):
-        u, v = field.u, field.v
+        u, v = field.shown if field.shown is not None else (field.u, field.v)
         if masked:
             blank = (field.flags & FLAG_MASKED) > 0
             u = np.where(blank, np.nan, u)
@@ -330,6 +347,14 @@ class Engine:
             backend=self.backend_name, device=self.device, seconds=elapsed,
             passes_run=passes_run,
         )
+        share = valid_fraction(field.flags)
+        ds.attrs["valid_fraction"] = share
+        ds.attrs["mostly_invalid"] = int(share < MOSTLY_INVALID)
+        if share < MOSTLY_INVALID:
+            warnings.warn(
+                f"only {100 * share:.0f} % of the vectors passed validation (flags "
+                f"'mostly_invalid'): the frames barely correlate; check the pair, the "
+                f"seeding or the window size", QualityWarning, stacklevel=3)
         if field.widths is not None:
             for axis, w in zip("xy", field.widths, strict=True):
                 ds[f"window_width_{axis}"] = (
@@ -355,8 +380,4 @@ def piv(frame_a, frame_b, config: PIVConfig | str | None = None, *, backend: str
         **kwargs) -> xr.Dataset:
     """Process one image pair; ``config`` is a PIVConfig or a preset name (default
     ``'accurate'``).  For many pairs make one :class:`Engine` and call its ``process``."""
-    if isinstance(config, str):
-        from .presets import preset
-
-        config = preset(config)
     return Engine(config, backend=backend).process(frame_a, frame_b, **kwargs)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 __all__ = ["PairsError", "ConfigError", "InputError", "CancelledError", "DeviceError",
-           "NoDeviceError", "KernelBuildError", "DeviceMemoryError"]
+           "NoDeviceError", "KernelBuildError", "DeviceMemoryError", "QualityWarning"]
 
 
 class PairsError(Exception):
@@ -40,3 +40,8 @@ class KernelBuildError(DeviceError):
 class DeviceMemoryError(DeviceError, MemoryError):
     """The device ran out of memory for a buffer (the message says how much was asked and
     what to reduce)."""
+
+
+class QualityWarning(UserWarning):
+    """A result was made but is poor: e.g. most of its vectors failed validation (the
+    result says so in its attributes too)."""

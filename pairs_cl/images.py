@@ -21,7 +21,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["as_frame", "check_frame", "check_pair", "decode_image", "read_image", "IMAGE_SUFFIXES",
+__all__ = ["as_frame", "check_frame", "check_pair", "check_texture", "decode_image", "read_image", "IMAGE_SUFFIXES",
            "FRAME_DTYPES", "MIN_FRAME_SIDE"]
 
 IMAGE_SUFFIXES = (".tif", ".tiff", ".png", ".bmp", ".jpg", ".jpeg", ".npy")
@@ -102,6 +102,17 @@ def check_pair(frame_a, frame_b, *, convert: bool = True,
             f"pair must have the same size"
         )
     return a, b
+
+
+def check_texture(frame: np.ndarray, name: str = "frame") -> None:
+    """An InputError when ``frame`` is blank or constant (every pixel the same value): it
+    holds no particle image, so nothing can be correlated (a constant frame would
+    otherwise give a field of no peaks, not a measurement)."""
+    lo, hi = frame.min(), frame.max()
+    if lo == hi:
+        raise InputError(f"{name} is blank: every pixel is {lo.item():g}, so it holds no "
+                         f"particle image to correlate (check the file, the exposure or "
+                         f"the region of interest)")
 
 
 def decode_image(data: bytes, suffix: str, name: str) -> np.ndarray:

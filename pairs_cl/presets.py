@@ -64,7 +64,7 @@ def _accurate() -> PIVConfig:
     return PIVConfig(
         passes=(PassConfig(64, 32), PassConfig(32, 16), PassConfig(32, 8), PassConfig(32, 8)),
         correlation=CorrelationConfig(weighting="gaussian", gaussian_sigma=0.3),
-        validation=ValidationConfig(threshold=1.5, substitute_peaks=1, replace="weighted"),
+        validation=ValidationConfig(threshold=1.5, substitute_peaks=1, replacement="weighted"),
         deformation=DeformationConfig("bspline3", "bspline3", velocity_radius=3,
                                       final_image_interpolation="bspline7", final_passes=2),
         final_iterations=4,

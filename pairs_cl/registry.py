@@ -137,8 +137,9 @@ VALIDATION_METHODS: dict[str, str] = {
     "none": "no validation",
 }
 
-#: Replacement of outliers by their valid 3x3 neighbours.
-REPLACEMENTS: dict[str, str] = {"average": "mean", "weighted": "inverse-distance weighted mean"}
+#: Replacement of outliers by their valid 3x3 neighbours ('none': flagged, not replaced).
+REPLACEMENTS: dict[str, str] = {"average": "mean", "weighted": "inverse-distance weighted mean",
+                                "none": "flag only, kept as measured"}
 
 
 def markdown() -> str:

@@ -33,6 +33,9 @@ __all__ = [
     "normalized_median_residual",
     "validate",
     "replace_outliers",
+    "rejected",
+    "valid_fraction",
+    "MOSTLY_INVALID",
     "MedianStats",
     "median_stats_numpy",
 ]
@@ -46,6 +49,26 @@ FLAG_SUBSTITUTED = np.uint8(32)  # value taken from the second or third correlat
 FLAG_MASKED = np.uint8(64)  # window (mostly) masked: no vector
 FLAG_MEANINGS = {1: "no_peak", 2: "median_test", 4: "replaced", 8: "peak_ratio",
                  16: "peak_height", 32: "substituted", 64: "masked"}
+_REJECTING = FLAG_NO_PEAK | FLAG_MEDIAN | FLAG_PEAK_RATIO | FLAG_PEAK_HEIGHT
+#: A field whose share of valid vectors (outside masked windows) is below this is flagged
+#: as mostly invalid (the result's ``mostly_invalid`` attribute and a warning).
+MOSTLY_INVALID = 0.5
+
+
+def rejected(flags) -> np.ndarray:
+    """The vectors that failed a test and were not rescued by another correlation peak
+    (whether replaced or not)."""
+    flags = np.asarray(flags)
+    return ((flags & _REJECTING) != 0) & ((flags & FLAG_SUBSTITUTED) == 0)
+
+
+def valid_fraction(flags) -> float:
+    """The share of vectors outside masked windows that passed validation (substituted
+    ones count as valid); NaN when every window is masked."""
+    flags = np.asarray(flags)
+    live = (flags & FLAG_MASKED) == 0
+    n = int(np.count_nonzero(live))
+    return float(np.count_nonzero(live & ~rejected(flags)) / n) if n else float("nan")
 
 
 def _neighbours(a: np.ndarray, radius: int) -> np.ndarray:
@@ -166,13 +189,14 @@ _DIST_WEIGHTS = {(dy, dx): 1.0 / np.hypot(dy, dx) for dy in (-1, 0, 1) for dx in
 
 def replace_outliers(u, v, bad, *, weighted: bool = False):
     """Replace the vectors where ``bad`` by the mean (or inverse-distance weighted mean) of
-    their valid 3x3 neighbours, sweeping outwards until every hole is filled (an all-bad
-    field becomes zero).  Each sweep fills, from the values before it, every hole (of u or
+    their valid 3x3 neighbours, sweeping outwards until every hole is filled.  A field
+    with no valid vector has nothing to fill from: it comes back all NaN (never made-up
+    zeros).  Each sweep fills, from the values before it, every hole (of u or
     v, NaN included) that has a valid neighbour; only the holes are visited."""
     u = np.where(bad, np.nan, np.asarray(u, float))
     v = np.where(bad, np.nan, np.asarray(v, float))
-    if np.all(np.isnan(u)):
-        return np.zeros_like(u), np.zeros_like(v)
+    if np.all(np.isnan(u) | np.isnan(v)):
+        return np.full_like(u, np.nan), np.full_like(v, np.nan)
     order = [(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dy or dx]
     wts = np.array([_DIST_WEIGHTS[o] if weighted else 1.0 for o in order])
     ody = np.array([o[0] for o in order])[:, None]
@@ -200,7 +224,9 @@ def replace_outliers(u, v, bad, *, weighted: bool = False):
 
 def validate(u, v, no_peak, config: ValidationConfig, *, ratio=None, height=None,
              alternatives=(), masked=None, median_stats=None):
-    """Validate a vector field; returns ``(u, v, flags)`` with outliers replaced.
+    """Validate a vector field; returns ``(u, v, flags)`` with outliers replaced (with
+    ``config.replacement == 'none'`` kept as measured, NaN where there was no peak; see
+    :func:`rejected` for the vectors that failed).
 
     Parameters
     ----------
@@ -255,7 +281,10 @@ def validate(u, v, no_peak, config: ValidationConfig, *, ratio=None, height=None
             flags[ok] |= FLAG_SUBSTITUTED
             bad &= ~ok
     holes = bad | masked
-    if holes.any():
-        u, v = replace_outliers(u, v, holes, weighted=config.replace == "weighted")
-        flags[bad] |= FLAG_REPLACED
+    if config.replacement == "none":
+        u = np.where(no_peak, np.nan, u)
+        v = np.where(no_peak, np.nan, v)
+    elif holes.any():
+        u, v = replace_outliers(u, v, holes, weighted=config.replacement == "weighted")
+        flags[bad & np.isfinite(u) & np.isfinite(v)] |= FLAG_REPLACED
     return u, v, flags

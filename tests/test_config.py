@@ -25,7 +25,7 @@ def test_accurate_and_fast_presets_are_what_the_docs_say():
     assert acc.final_iterations == 4 and acc.deformation.velocity_radius == 3
     assert acc.deformation.final_image_interpolation == "bspline7"
     v = acc.validation
-    assert (v.threshold, v.substitute_peaks, v.replace) == (1.5, 1, "weighted")
+    assert (v.threshold, v.substitute_peaks, v.replacement) == (1.5, 1, "weighted")
     fast = preset("fast")
     assert [p.window[0] for p in fast.passes] == [64, 32]
     assert fast.deformation.image_interpolation == "bilinear"
@@ -57,6 +57,43 @@ def test_rectangular_windows_and_replace():
     c = preset("accurate")
     c2 = c.replace(validation=ValidationConfig(threshold=3.0))
     assert c2.validation.threshold == 3.0 and c.validation.threshold == 1.5
+
+
+def test_validation_replace_is_the_method_and_replacement_the_field():
+    v = ValidationConfig()
+    # the field was named 'replace' and hid the method: v.replace(...) was a TypeError
+    w = v.replace(threshold=3.0, replacement="none")
+    assert (w.threshold, w.replacement) == (3.0, "none") and v.replacement == "average"
+
+
+@pytest.mark.parametrize("obj", [preset("fast"), ValidationConfig(), PassConfig()])
+def test_replace_with_an_unknown_field_is_a_config_error(obj):
+    with pytest.raises(ConfigError) as info:
+        obj.replace(nonsense=1)
+    msg = str(info.value)
+    assert type(obj).__name__ in msg and "nonsense" in msg and "known fields" in msg
+    assert fields_of(obj)[0] in msg
+
+
+def fields_of(obj):
+    import dataclasses
+
+    return [f.name for f in dataclasses.fields(obj)]
+
+
+def test_old_replace_key_is_read_with_a_deprecation_note(tmp_path):
+    f = tmp_path / "old.toml"
+    f.write_text('preset = "fast"\n[validation]\nreplace = "weighted"\n')
+    with pytest.warns(DeprecationWarning, match="'replace' is deprecated.*'replacement'"):
+        c = load_config(f)
+    assert c.validation.replacement == "weighted"
+    old = preset("fast").to_dict()
+    old["validation"]["replace"] = old["validation"].pop("replacement")
+    with pytest.warns(DeprecationWarning):
+        assert PIVConfig.from_dict(old) == preset("fast")
+    both = {"replace": "average", "replacement": "weighted"}
+    with pytest.raises(ConfigError, match="not both"):
+        ValidationConfig.from_dict(both)
 
 
 def test_load_toml_with_preset_override(tmp_path):

@@ -18,7 +18,9 @@ from pairs_cl.validation import (
     _sort0,
     median_stats_numpy,
     normalized_median_residual,
+    rejected,
     replace_outliers,
+    valid_fraction,
     validate,
 )
 
@@ -79,10 +81,37 @@ def test_residual_of_a_single_spike():
     assert r[2, 2] == pytest.approx(10.0)  # |1 - 0| / (0 + 0.1)
 
 
-def test_all_bad_becomes_zero():
+def test_all_bad_is_not_made_up():
+    # a field with no valid vector has nothing to fill from: NaN, not zeros (the former
+    # behaviour turned a blank pair into a confident zero field)
     u = np.ones((3, 3))
     ou, ov = replace_outliers(u, u, np.ones((3, 3), bool))
-    assert np.all(ou == 0) and np.all(ov == 0)
+    assert np.all(np.isnan(ou)) and np.all(np.isnan(ov))
+    _, _, flags = validate(u, u, np.ones((3, 3), bool), ValidationConfig())
+    assert not np.any(flags & FLAG_REPLACED)  # nothing was replaced
+    assert np.all(rejected(flags)) and valid_fraction(flags) == 0.0
+
+
+def test_flag_only_keeps_outliers_as_measured():
+    u, v, _, _ = smooth_field()
+    pu, pv, bad = plant(u, v, 0.05)
+    no_peak = np.zeros(u.shape, bool)
+    no_peak[3, 4] = True
+    ou, ov, flags = validate(pu, pv, no_peak, ValidationConfig(replacement="none"))
+    caught = rejected(flags)
+    assert caught[bad].all() and caught[3, 4]
+    keep = ~no_peak
+    assert np.array_equal(ou[keep], pu[keep]) and np.array_equal(ov[keep], pv[keep])
+    assert np.isnan(ou[3, 4]) and np.isnan(ov[3, 4])
+    assert not np.any(flags & FLAG_REPLACED)
+    # control: the default replaces the same outliers
+    ru, _, rflags = validate(pu, pv, no_peak, ValidationConfig())
+    assert np.all(rflags[bad] & FLAG_REPLACED) and not np.array_equal(ru[bad], pu[bad])
+
+
+def test_valid_fraction_leaves_masked_and_substituted_out():
+    flags = np.array([[0, FLAG_MEDIAN, FLAG_MEDIAN | FLAG_SUBSTITUTED, FLAG_MASKED]], np.uint8)
+    assert valid_fraction(flags) == pytest.approx(2 / 3)
 
 
 def test_method_none_keeps_everything():

@@ -65,7 +65,7 @@ def test_info(state):
     c = ok(state, msg("info_request"))
     assert c["protocol_version"] == "1.2" and "preview" in c["presets"]
     assert c["allowed_dirs"] == [str(state.allowed_dirs[0])]
-    assert c["config"] == preset("fast").to_dict()
+    assert c["config"] == preset("accurate").to_dict()
 
 
 def test_every_request_type_gets_its_reply_type(state):
