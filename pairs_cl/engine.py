@@ -34,8 +34,14 @@ from .peak import Peaks
 from .plan import MethodPlan, PassSpec, resolve_plan
 from .predictor import grid_coefficients
 from .result import make_dataset
-from .validation import (FLAG_MASKED, MOSTLY_INVALID, rejected, replace_outliers,
-                         valid_fraction, validate)
+from .validation import (
+    FLAG_MASKED,
+    MOSTLY_INVALID,
+    rejected,
+    replace_outliers,
+    valid_fraction,
+    validate,
+)
 from .windows import Grid
 
 __all__ = ["Engine", "piv", "BACKENDS"]

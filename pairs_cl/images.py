@@ -21,8 +21,8 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["as_frame", "check_frame", "check_pair", "check_texture", "decode_image", "read_image", "IMAGE_SUFFIXES",
-           "FRAME_DTYPES", "MIN_FRAME_SIDE"]
+__all__ = ["as_frame", "check_frame", "check_pair", "check_texture", "decode_image",
+           "read_image", "IMAGE_SUFFIXES", "FRAME_DTYPES", "MIN_FRAME_SIDE"]
 
 IMAGE_SUFFIXES = (".tif", ".tiff", ".png", ".bmp", ".jpg", ".jpeg", ".npy")
 #: The dtypes a frame may have (every real numeric dtype the daemon's wire format carries,
