@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from pairs_cl.cli import add_config_arguments, config_from_args
+from pairs_cl.cli_experiment import add_scaling_arguments, scaling_spec_from_args
 from pairs_cl.errors import PairsError
 
 from .__main__ import KEY_ENV, add_server_args, preview_config_from
@@ -79,6 +80,7 @@ def register(subparsers) -> None:
     s.add_argument("--out", metavar="DIR", default=None,
                    help="output directory (inside one of the daemon's --allow-dir); default: "
                         "the job's directory in the daemon's state directory")
+    add_scaling_arguments(s)
     s.add_argument("--name", default=None, help="a name for the job")
     s.add_argument("--wait", action="store_true", help="wait for the job to end")
     s.add_argument("--timeout", type=float, default=None, metavar="S",
@@ -264,8 +266,10 @@ def _cmd_submit(args) -> int:
              for i in range(0, len(images), 2)]
     config = config_from_args(args)  # checked here: a bad name or file is one line
     config = None if config is None else config.to_dict()
+    scaling = scaling_spec_from_args(args)  # the daemon reads and checks it
     with Client(_connection(args), timeout=30.0) as c:
-        job = c.submit(pairs, config=config, output_dir=args.out, name=args.name)
+        job = c.submit(pairs, config=config, output_dir=args.out, name=args.name,
+                       scaling=scaling)
         print(job)
         if not args.wait:
             return 0
@@ -278,8 +282,10 @@ def _cmd_submit(args) -> int:
 
 
 # -- pairs-cl piv --daemon -------------------------------------------------------------------
-def piv_via_daemon(connection_file, frame_a, frame_b, config, *, timeout: float | None = None):
-    """Process one pair through a running daemon; returns the result ``xarray.Dataset``.
+def piv_via_daemon(connection_file, frame_a, frame_b, config, *, scaling=None,
+                   timeout: float | None = None):
+    """Process one pair through a running daemon; returns the result ``xarray.Dataset``
+    (with ``scaling``, a submit_request's scaling map, in physical units too).
 
     The frames travel as arrays; the daemon's job and its files are removed afterwards.
     Raises :class:`RemoteError` (a ``PairsError``) when the daemon refuses or fails the pair,
@@ -287,7 +293,8 @@ def piv_via_daemon(connection_file, frame_a, frame_b, config, *, timeout: float 
     from .client import Client
 
     with Client(Path(connection_file).expanduser(), timeout=30.0) as c:
-        job = c.submit(frames=[(frame_a, frame_b)], config=config, name="piv")
+        job = c.submit(frames=[(frame_a, frame_b)], config=config, name="piv",
+                       scaling=scaling)
         try:
             summary = c.wait(job, timeout=timeout)
             if summary["state"] != "done" or summary["pairs_failed"]:

@@ -50,6 +50,19 @@ TERMINAL_STATES = ("done", "failed", "cancelled", "interrupted")
 _JOB_END_EVENTS = ("job_done", "job_failed", "job_cancelled")
 
 
+def _scaling_spec(scaling: Any) -> dict:
+    """A scaling as the protocol's map (a calibration path made absolute)."""
+    if hasattr(scaling, "px_per_mm"):  # a pairs_cl.units.Scaling
+        return {"px_per_mm": list(scaling.px_per_mm), "dt": scaling.dt,
+                "origin": list(scaling.origin), "y_axis": scaling.y_axis}
+    if not isinstance(scaling, Mapping):
+        return scaling  # the daemon says what is wrong with it
+    spec = dict(scaling)
+    if isinstance(spec.get("calibration"), str | os.PathLike):
+        spec["calibration"] = os.path.abspath(os.fspath(spec["calibration"]))
+    return spec
+
+
 def _config_spec(config: PIVConfig | str | Mapping | None):
     if config is None or isinstance(config, str):
         return config
@@ -179,14 +192,20 @@ class Client:
                frames: Iterable[tuple[np.ndarray, np.ndarray]] | None = None,
                config: PIVConfig | str | Mapping | None = None,
                output_dir: str | os.PathLike | None = None, name: str | None = None,
-               stereo: Mapping | None = None, timeout: float | None = None) -> str:
+               stereo: Mapping | None = None, scaling: Any = None,
+               timeout: float | None = None) -> str:
         """Queue a job of image pairs, by path (made absolute here) or as arrays; returns
         the job id. A stereo job (``stereo={"calibration": path, ...}``, docs/protocol.md)
-        takes four paths per pair: camera 1's A and B, then camera 2's."""
+        takes four paths per pair: camera 1's A and B, then camera 2's.  ``scaling``: the
+        physical units of every result, a map ``{"px_per_mm", "dt", "origin"?,
+        "y_axis"?}`` or ``{"calibration": path, "dt", "plane_z"?}``, or a
+        :class:`pairs_cl.units.Scaling`."""
         content: dict[str, Any] = {}
         buffers: list = []
         if pairs is not None:
             content["pairs"] = [[os.path.abspath(os.fspath(p)) for p in pair] for pair in pairs]
+        if scaling is not None:
+            content["scaling"] = _scaling_spec(scaling)
         if stereo is not None:
             spec = dict(stereo)
             cal = spec.get("calibration")

@@ -152,6 +152,31 @@ def check_path(path: Any, allowed: tuple[Path, ...], *, what: str = "path") -> s
     return str(resolved)
 
 
+def check_scaling(state: DaemonState, spec: Any) -> str:
+    """A submit_request's ``scaling`` map checked and loaded (a calibration file by the
+    daemon's path rules, opened where it was checked), as the JSON kept in the job
+    (``pairs_cl.units.from_json``); ContentError naming the bad key otherwise."""
+    from pairs_cl.errors import ConfigError, InputError
+    from pairs_cl.units import load_camera, scaling_from_dict
+
+    def load(path, what):
+        checked = check_path(path, state.allowed_dirs, what=what)
+        roots = state.jobs.roots
+        where = check_inside(checked, roots, what=what) if roots else checked
+        fd = open_file(where, what=what)
+        try:
+            return load_camera(fd_path(fd), what)
+        finally:
+            os.close(fd)
+
+    if not isinstance(spec, Mapping):
+        raise ContentError(f"scaling must be a map; got {short_repr(spec)}")
+    try:
+        return scaling_from_dict(spec, where="scaling", load_model=load).to_json()
+    except (ConfigError, InputError) as exc:
+        raise ContentError(str(exc)) from None
+
+
 def _check_output_dir(state: DaemonState, path: Any) -> str:
     if not isinstance(path, str) or not path:
         raise ContentError(f"output_dir must be a non-empty string (an absolute path); got "
@@ -203,6 +228,8 @@ def submit(state: DaemonState, msg: Message) -> Reply:
         raise ContentError("submit_request needs exactly one of 'pairs' (paths) and "
                            "'frames' (arrays)")
     stereo = c.get("stereo")
+    if stereo is not None and c.get("scaling") is not None:
+        raise ContentError("a stereo job's results are in mm already; scaling is for 2C jobs")
     if stereo is not None:
         if frames is not None:
             raise ContentError("a stereo job takes image paths ('pairs': [a1, b1, a2, b2] per "
@@ -210,6 +237,9 @@ def submit(state: DaemonState, msg: Message) -> Reply:
         stereo = check_stereo_spec(
             stereo, lambda p, what: check_path(p, state.allowed_dirs, what=what),
             state.jobs.roots)
+    scaling = c.get("scaling")
+    if scaling is not None:
+        scaling = check_scaling(state, scaling)
     n_paths = 4 if stereo is not None else 2
     items = _field(c, "pairs" if pairs is not None else "frames", list)
     if not items:
@@ -256,7 +286,7 @@ def submit(state: DaemonState, msg: Message) -> Reply:
         kwargs["frames"] = arrays
     try:
         job = state.jobs.add(config=config, output_dir=output_dir, name=name,
-                             parent=msg.header, stereo=stereo, **kwargs)
+                             parent=msg.header, stereo=stereo, scaling=scaling, **kwargs)
     except OSError as exc:
         raise PathError(f"cannot create the job's files: {exc}") from None
     state.publish("job_queued", {"job_id": job.job_id, "pairs_total": job.pairs_total},

@@ -100,6 +100,8 @@ class Job:
     finished: str | None = None
     #: a stereo job's options (:mod:`.stereo_jobs`): its pairs are four paths each
     stereo: dict | None = None
+    #: physical units applied to every result (``pairs_cl.units`` ``to_json``), or None
+    scaling: str | None = None
     # not persisted
     parent: dict = field(default_factory=dict, repr=False)
     cancel_event: threading.Event = field(default_factory=threading.Event, repr=False)
@@ -125,6 +127,9 @@ class Job:
             "output_dir": self.output_dir, "failures": self.failures[-20:],
             "kind": "stereo" if self.stereo else "2c",
         }
+        if self.scaling:
+            out["scaling"] = {k: v for k, v in json.loads(self.scaling).items()
+                              if k != "model"}
         if self.stereo and self.stereo.get("disparity_log"):
             out["disparity"] = self.stereo["disparity_log"]
         if self.error:
@@ -136,7 +141,7 @@ class Job:
                 "config": self.config, "output_dir": self.output_dir,
                 "progress": self.progress, "failures": self.failures, "error": self.error,
                 "created": self.created, "started": self.started, "finished": self.finished,
-                "stereo": self.stereo}
+                "stereo": self.stereo, "scaling": self.scaling}
 
 
 class JobQueue:
@@ -190,7 +195,8 @@ class JobQueue:
                           state=state["state"], progress=state["progress"],
                           failures=state.get("failures", []), error=state.get("error"),
                           created=state["created"], started=state.get("started"),
-                          finished=state.get("finished"), stereo=state.get("stereo"))
+                          finished=state.get("finished"), stereo=state.get("stereo"),
+                          scaling=state.get("scaling"))
                 if len(job.progress) != len(pairs) or job.state not in STATES:
                     raise ValueError("inconsistent job state")
             except (OSError, ValueError, KeyError, TypeError) as exc:
@@ -245,7 +251,8 @@ class JobQueue:
     def add(self, *, config: PIVConfig, pairs: list[list[str]] | None = None,
             frames: list[tuple[np.ndarray, np.ndarray]] | None = None,
             output_dir: str | None = None, name: str = "", parent: dict | None = None,
-            job_id: str | None = None, stereo: dict | None = None) -> Job:
+            job_id: str | None = None, stereo: dict | None = None,
+            scaling: str | None = None) -> Job:
         """Create a job (paths or frames; a ``stereo`` job: four paths per pair), persist it
         and queue it."""
         if stereo is not None and (frames is not None or any(len(p) != 4 for p in pairs)):
@@ -273,7 +280,7 @@ class JobQueue:
             out.mkdir(parents=True, exist_ok=True)
             job = Job(job_id=job_id, config=config.to_dict(), pairs=[list(p) for p in pairs],
                       output_dir=str(out), name=name, parent=dict(parent or {}),
-                      stereo=None if stereo is None else dict(stereo))
+                      stereo=None if stereo is None else dict(stereo), scaling=scaling)
             write_json_atomic(jdir / "pairs.json", job.pairs)
             self._save(job)
         except BaseException:
@@ -416,11 +423,17 @@ def _pair_processor(job: Job, jobs: JobQueue, engines: EngineCache):
         from .stereo_jobs import StereoPairs
 
         return StereoPairs(job, jobs, engine)
+    scaling = None
+    if job.scaling:
+        from pairs_cl.units import from_json
+
+        scaling = from_json(job.scaling)
 
     def process(i, progress, cancel):
         a, b = _load_pair(job.pairs[i], jobs.roots)
         check_frames(a, b, what=f"pair {i}")
-        return engine.process(a, b, progress=progress, cancel=cancel)
+        ds = engine.process(a, b, progress=progress, cancel=cancel)
+        return ds if scaling is None else scaling.apply(ds)
 
     return process
 

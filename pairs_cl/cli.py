@@ -111,7 +111,8 @@ def _cmd_piv(args) -> int:
     if args.daemon:
         from .daemon.cli import piv_via_daemon
 
-        ds = piv_via_daemon(args.daemon, a, b, config)
+        ds = piv_via_daemon(args.daemon, a, b, config,
+                            scaling=getattr(args, "scaling_spec", None))
     else:
         from .engine import Engine
 

@@ -23,7 +23,8 @@ from pathlib import Path
 
 from .errors import ConfigError, InputError
 
-__all__ = ["add_piv_arguments", "cmd_piv", "register", "check_output", "check_plot_path",
+__all__ = ["add_piv_arguments", "add_scaling_arguments", "scaling_spec_from_args", "cmd_piv",
+           "register", "check_output", "check_plot_path",
            "PLOT_SUFFIXES", "COMMAND_HELP"]
 
 #: picture formats matplotlib writes without extra packages
@@ -149,6 +150,25 @@ def _plot_atomically(ds, path: Path, title: str) -> None:
 
 
 # -- piv ----------------------------------------------------------------------------------
+def add_scaling_arguments(p: argparse.ArgumentParser) -> None:
+    """The physical-units options (``piv`` and ``submit``); a ``[scaling]`` table of the
+    ``--config`` file gives the same, the options given here win key by key."""
+    p.add_argument("--scale", metavar="PX_PER_MM[,SY]",
+                   help="image scale in px/mm (x,y if they differ): adds x_mm, y_mm, U, V "
+                        "(m/s); needs --dt")
+    p.add_argument("--dt", type=float, metavar="SECONDS",
+                   help="time between frames A and B, s (recorded; with --scale gives m/s)")
+    p.add_argument("--origin", metavar="X0,Y0", default=None,
+                   help="pixel position of the physical origin (default 0,0)")
+    p.add_argument("--y-axis", choices=("up", "down"), default=None,
+                   help="direction of the physical Y on the image (default up)")
+    p.add_argument("--calibration", metavar="CAMERA.json",
+                   help="a calvi camera model (pairs-cl calibrate): maps the grid to the "
+                        "target plane, adds X_mm, Y_mm, U, V (m/s); needs --dt")
+    p.add_argument("--plane-z", type=float, default=None, metavar="MM",
+                   help="Z of the light sheet on the target's axes (default 0)")
+
+
 def add_piv_arguments(p: argparse.ArgumentParser) -> None:
     """The sequence, output, scaling and plotting arguments of ``piv``."""
     p.add_argument("inputs", nargs="+", metavar="INPUT",
@@ -165,20 +185,7 @@ def add_piv_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--first", type=int, default=0, help="first pair (from 0; default 0)")
     p.add_argument("--count", type=int, default=None, help="number of pairs (default all)")
     p.add_argument("--step", type=int, default=1, help="take every STEP-th pair (default 1)")
-    p.add_argument("--scale", metavar="PX_PER_MM[,SY]",
-                   help="image scale in px/mm (x,y if they differ): adds x_mm, y_mm, U, V "
-                        "(m/s); needs --dt")
-    p.add_argument("--dt", type=float, metavar="SECONDS",
-                   help="time between frames A and B, s (recorded; with --scale gives m/s)")
-    p.add_argument("--origin", metavar="X0,Y0", default="0,0",
-                   help="pixel position of the physical origin (default 0,0)")
-    p.add_argument("--y-axis", choices=("up", "down"), default="up",
-                   help="direction of the physical Y on the image (default up)")
-    p.add_argument("--calibration", metavar="CAMERA.json",
-                   help="a calvi camera model (pairs-cl calibrate): maps the grid to the "
-                        "target plane, adds X_mm, Y_mm, U, V (m/s); needs --dt")
-    p.add_argument("--plane-z", type=float, default=0.0, metavar="MM",
-                   help="Z of the light sheet on the target's axes (default 0)")
+    add_scaling_arguments(p)
     p.add_argument("--force", action="store_true",
                    help="replace an output that is not a pairs-cl result (or start a store "
                         "again)")
@@ -195,45 +202,76 @@ def add_piv_arguments(p: argparse.ArgumentParser) -> None:
                         "(see 'pairs-cl background')")
 
 
-def _calibration_from_args(args):
-    if args.scale is not None:
-        raise ConfigError("give --scale or --calibration, not both")
-    if args.dt is None:
-        raise ConfigError("--calibration needs --dt (the time between frames, s) to give m/s")
-    from . import calvi
-    from .units import PlaneCalibration
+def scaling_spec_from_args(args) -> dict | None:
+    """The scaling table chosen by the options of :func:`add_scaling_arguments` and the
+    ``[scaling]`` table of the ``--config`` file (the options win key by key; a
+    ``--scale`` or ``--calibration`` replaces the file's table), as the map that
+    :func:`pairs_cl.units.scaling_from_dict` reads and the daemon's ``scaling`` takes; a
+    calibration path is made absolute.  None without a scaling."""
+    if args.dt is not None and not args.dt > 0:
+        raise ConfigError(f"--dt must be positive seconds; got {args.dt}")
+    spec = None
+    cfg = getattr(args, "config", None)
+    if cfg:
+        from .config import read_config_file
 
-    try:
-        model = calvi.load(args.calibration)
-    except OSError as exc:
-        raise InputError(f"cannot read calibration {args.calibration!r}: "
-                         f"{exc.strerror or exc}") from None
-    except Exception as exc:  # calvi's own errors say what is wrong with the file
-        raise InputError(f"calibration {args.calibration!r}: {exc}") from None
-    if isinstance(model, tuple):
-        raise InputError(f"calibration {args.calibration!r} holds {len(model)} cameras; the "
-                         f"planar mapping takes one")
-    return PlaneCalibration(model, args.dt, args.plane_z)
+        table = read_config_file(cfg).get("scaling")
+        if table is not None:
+            if not isinstance(table, dict):
+                raise ConfigError(f"configuration file {cfg!r}: scaling must be a table; "
+                                  f"got {table!r}")
+            spec = dict(table)
+            cal = spec.get("calibration")
+            if isinstance(cal, str) and cal and not os.path.isabs(cal):
+                spec["calibration"] = str((Path(cfg).parent / cal).absolute())
+    if args.calibration and args.scale is not None:
+        raise ConfigError("give --scale or --calibration, not both")
+    if args.calibration:
+        if args.dt is None and (spec or {}).get("dt") is None:
+            raise ConfigError("--calibration needs --dt (the time between frames, s) to "
+                              "give m/s")
+        spec = {"calibration": str(Path(args.calibration).absolute()),
+                "dt": args.dt if args.dt is not None else spec["dt"]}
+    elif args.scale is not None:
+        if args.dt is None and (spec or {}).get("dt") is None:
+            raise ConfigError("--scale needs --dt (the time between frames, s) to give m/s")
+        from .units import parse_scale
+
+        spec = {"px_per_mm": list(parse_scale(args.scale)),
+                "dt": args.dt if args.dt is not None else spec["dt"]}
+    elif spec is None:
+        return None
+    elif args.dt is not None:
+        spec["dt"] = args.dt
+    calibrated = "calibration" in spec
+    if args.plane_z is not None and calibrated:
+        spec["plane_z"] = args.plane_z
+    if args.origin is not None and not calibrated:
+        try:
+            origin = [float(v) for v in args.origin.split(",")]
+        except ValueError:
+            origin = []
+        if len(origin) != 2:
+            raise ConfigError(f"--origin must be X0,Y0 in px; got {args.origin!r}")
+        spec["origin"] = origin
+    if args.y_axis is not None and not calibrated:
+        spec["y_axis"] = args.y_axis
+    return spec
 
 
 def _scaling_from_args(args):
-    if getattr(args, "calibration", None):
-        return _calibration_from_args(args)
-    if args.scale is None:
-        if args.dt is not None and not args.dt > 0:
-            raise ConfigError(f"--dt must be positive seconds; got {args.dt}")
+    """The :class:`~pairs_cl.units.Scaling` or ``PlaneCalibration`` of the options and the
+    configuration file, or None."""
+    spec = scaling_spec_from_args(args)
+    if spec is None:
         return None
-    if args.dt is None:
-        raise ConfigError("--scale needs --dt (the time between frames, s) to give m/s")
-    from .units import Scaling, parse_scale
+    from .units import scaling_from_dict
 
-    try:
-        origin = tuple(float(v) for v in args.origin.split(","))
-    except ValueError:
-        origin = ()
-    if len(origin) != 2:
-        raise ConfigError(f"--origin must be X0,Y0 in px; got {args.origin!r}")
-    return Scaling(parse_scale(args.scale), args.dt, origin, args.y_axis)
+    return scaling_from_dict(spec)
+
+
+def _dt(args, scaling):
+    return scaling.dt if scaling is not None else args.dt
 
 
 def _progress_bar(args, total: int):
@@ -278,9 +316,8 @@ def cmd_piv(args, config_from_args, single_via_daemon=None) -> int:
         if len(seq) > 1 or suffix != ".nc" or seq[0].a.page is not None:
             raise InputError("--daemon takes one pair of image files with a .nc output; "
                              "queue a sequence with 'pairs-cl submit'")
-        if scaling is not None:
-            raise InputError("--scale is not sent to a daemon yet; run without --daemon")
         args.frame_a, args.frame_b = str(seq[0].a.path), str(seq[0].b.path)
+        args.scaling_spec = scaling_spec_from_args(args)  # the daemon applies it
         return single_via_daemon(args)
     mask = backgrounds = None
     if args.mask:
@@ -309,7 +346,8 @@ def _single_pair(args, seq, config, scaling, mask, backgrounds, out: Path, plot)
     ds = engine.process(a, b, mask=mask, backgrounds=backgrounds)
     if scaling is not None:
         ds = scaling.apply(ds)
-    ds.attrs.update({k: v for k, v in provenance_attrs(seq, config, scaling, args.dt).items()
+    ds.attrs.update({k: v for k, v in provenance_attrs(seq, config, scaling,
+                                                       _dt(args, scaling)).items()
                      if k not in ds.attrs or k in ("dt_s", "scaling")})
     ds.attrs.update({"Conventions": "CF-1.10", "frame_a": pair.a.name, "frame_b": pair.b.name,
                      "hash_a": file_hash(pair.a.path), "hash_b": file_hash(pair.b.path)})
@@ -340,7 +378,7 @@ def _sequence(args, seq, config, scaling, mask, backgrounds, out: Path, plot) ->
             rep = _on_dask(args, seq, config, scaling, mask, backgrounds, out, show)
         else:
             rep = process_sequence(seq, out, config=config, backend=args.backend,
-                                   scaling=scaling, dt=args.dt, mask=mask,
+                                   scaling=scaling, dt=_dt(args, scaling), mask=mask,
                                    backgrounds=backgrounds, progress=show)
     finally:
         if bar is not None:
@@ -389,7 +427,7 @@ def _on_dask(args, seq, config, scaling, mask, backgrounds, out, show):
         with Client(address, timeout=10) as client:
             return process_sequence_distributed(seq, out, config=config, client=client,
                                                 backend=args.backend, scaling=scaling,
-                                                dt=args.dt, progress=show)
+                                                dt=_dt(args, scaling), progress=show)
     except OSError as exc:
         raise InputError(f"cannot reach the Dask scheduler {args.dask!r}: {exc}") from None
     finally:

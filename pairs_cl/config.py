@@ -49,6 +49,7 @@ __all__ = [
     "FLIPS",
     "PIVConfig",
     "load_config",
+    "read_config_file",
     "parse_config",
     "check_choice",
     "check_number",
@@ -690,14 +691,41 @@ class PIVConfig(_Serialisable):
         return (p.velocity_window or d.velocity_window, radius)
 
 
+#: Tables of a configuration file that are not the engine's method: ``[scaling]`` (read by
+#: :func:`pairs_cl.units.load_scaling`).
+EXPERIMENT_TABLES = ("scaling",)
+
+
 def load_config(path: str | Path) -> PIVConfig:
     """Read a :class:`PIVConfig` from a ``.toml`` or ``.json`` file.
 
     The file may hold the configuration at its top level, or a ``preset = "NAME"`` key
-    whose preset is then overridden by the other tables given.
+    whose preset is then overridden by the other tables given.  A ``[scaling]`` table
+    (physical units, :func:`pairs_cl.units.load_scaling`) is not part of the method and
+    is left out here.
     """
     from .presets import preset
 
+    data = read_config_file(path)
+    for key in EXPERIMENT_TABLES:
+        data.pop(key, None)
+    name = data.pop("preset", None)
+    if name is None:
+        return PIVConfig.from_dict(data)
+    base = preset(name).to_dict()
+    if "validation" in data:
+        data["validation"] = _renamed_keys(data["validation"])
+    for key, value in data.items():
+        if isinstance(value, dict) and isinstance(base.get(key), dict):
+            base[key] = {**base[key], **value}
+        else:
+            base[key] = value
+    return PIVConfig.from_dict(base)
+
+
+def read_config_file(path: str | Path) -> dict[str, Any]:
+    """The top-level table of a ``.toml`` or ``.json`` configuration file, or a
+    :class:`ConfigError` in one line (unreadable, not valid TOML/JSON, not a table)."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -713,18 +741,7 @@ def load_config(path: str | Path) -> PIVConfig:
         raise ConfigError(f"configuration file {str(path)!r} is not valid {kind}: {exc}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"configuration file {str(path)!r} must hold a table at its top level")
-    name = data.pop("preset", None)
-    if name is None:
-        return PIVConfig.from_dict(data)
-    base = preset(name).to_dict()
-    if "validation" in data:
-        data["validation"] = _renamed_keys(data["validation"])
-    for key, value in data.items():
-        if isinstance(value, dict) and isinstance(base.get(key), dict):
-            base[key] = {**base[key], **value}
-        else:
-            base[key] = value
-    return PIVConfig.from_dict(base)
+    return data
 
 
 def parse_config(spec: Any, default: PIVConfig | None = None, *,

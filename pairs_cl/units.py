@@ -23,14 +23,18 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from .errors import ConfigError
 
 __all__ = ["Scaling", "PlaneCalibration", "apply_scaling", "parse_scale", "scaling_of",
-           "from_json"]
+           "from_json", "scaling_from_dict", "load_scaling", "load_camera", "SCALE_KEYS",
+           "CALIBRATION_KEYS"]
 
 
 @dataclass(frozen=True)
@@ -209,3 +213,118 @@ def scaling_of(ds):
     """The :class:`Scaling` or :class:`PlaneCalibration` recorded in a result, or None."""
     text = ds.attrs.get("scaling")
     return from_json(text) if text else None
+
+
+#: The keys of a scaling table (a configuration file's ``[scaling]``, the daemon's
+#: ``scaling`` map): a px/mm scale ...
+SCALE_KEYS = ("px_per_mm", "dt", "origin", "y_axis")
+#: ... or a single camera's calvi calibration mapping the grid to the target plane.
+CALIBRATION_KEYS = ("calibration", "dt", "plane_z")
+
+
+def _number(where: str, key: str, value: Any, what: str, *, positive: bool) -> float:
+    if (isinstance(value, bool) or not isinstance(value, (int, float))
+            or not math.isfinite(value) or (positive and not value > 0)):
+        raise ConfigError(f"{where}.{key} must be {what}; got {value!r}")
+    return float(value)
+
+
+def _numbers(where: str, key: str, value: Any, what: str, *, positive: bool,
+             scalar: bool) -> tuple[float, float]:
+    if scalar and not isinstance(value, (list, tuple)):
+        v = _number(where, key, value, what, positive=positive)
+        return (v, v)
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        form = "a number or a pair [x, y]" if scalar else "a pair [x, y]"
+        raise ConfigError(f"{where}.{key} must be {form} of {what}; got {value!r}")
+    return (_number(where, f"{key}[0]", value[0], what, positive=positive),
+            _number(where, f"{key}[1]", value[1], what, positive=positive))
+
+
+def load_camera(path: str | Path, what: str = "calibration"):
+    """The one camera model of a calvi file (``pairs-cl calibrate``), or an
+    :class:`~pairs_cl.errors.InputError` saying why not (unreadable, not a calibration,
+    two cameras)."""
+    from . import calvi
+    from .errors import InputError
+
+    try:
+        model = calvi.load(path)
+    except OSError as exc:
+        raise InputError(f"cannot read {what} {str(path)!r}: {exc.strerror or exc}") from None
+    except Exception as exc:  # calvi's own errors say what is wrong with the file
+        raise InputError(f"{what} {str(path)!r}: {exc}") from None
+    if isinstance(model, tuple):
+        raise InputError(f"{what} {str(path)!r} holds {len(model)} cameras; the planar "
+                         f"mapping takes one")
+    return model
+
+
+def scaling_from_dict(data: Mapping[str, Any], *, where: str = "scaling",
+                      load_model: Callable[[str, str], object] | None = None):
+    """The :class:`Scaling` or :class:`PlaneCalibration` of a scaling table, checked key
+    by key (the one reading for the configuration file's ``[scaling]``, the daemon's
+    ``scaling`` map and the API).
+
+    Either ``{px_per_mm: S | [SX, SY], dt: s, origin?: [X0, Y0] px, y_axis?: "up"|"down"}``
+    or ``{calibration: PATH, dt: s, plane_z?: mm}`` (a single camera's calvi file, read
+    by ``load_model(path, what)``; default :func:`load_camera`).  A bad or unknown key is
+    a :class:`ConfigError` naming it (``scaling.dt must be ...``).
+    """
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{where} must be a table/map; got {data!r}")
+    calibrated = "calibration" in data
+    known = CALIBRATION_KEYS if calibrated else SCALE_KEYS
+    unknown = sorted(str(k) for k in data if k not in known)
+    if calibrated and "px_per_mm" in data:
+        raise ConfigError(f"{where}: give px_per_mm (a scale) or calibration (a calvi "
+                          f"file), not both")
+    if unknown:
+        raise ConfigError(f"{where} has no key(s) {', '.join(unknown)}; known keys: "
+                          f"{', '.join(SCALE_KEYS)} (a scale) or "
+                          f"{', '.join(CALIBRATION_KEYS)} (a calvi file)")
+    if "dt" not in data:
+        raise ConfigError(f"{where}.dt is required: the time between frames A and B, s")
+    dt = _number(where, "dt", data["dt"], "positive seconds", positive=True)
+    if calibrated:
+        path = data["calibration"]
+        if not isinstance(path, str) or not path:
+            raise ConfigError(f"{where}.calibration must be the path of a calvi file; got "
+                              f"{path!r}")
+        z = _number(where, "plane_z", data.get("plane_z", 0.0), "a number of mm",
+                    positive=False)
+        model = (load_model or load_camera)(path, f"{where}.calibration")
+        return PlaneCalibration(model, dt, z)
+    if "px_per_mm" not in data:
+        raise ConfigError(f"{where} needs px_per_mm (the image scale) or calibration (a "
+                          f"calvi file)")
+    scale = _numbers(where, "px_per_mm", data["px_per_mm"], "positive px/mm", positive=True,
+                     scalar=True)
+    origin = _numbers(where, "origin", data.get("origin", (0.0, 0.0)), "px", positive=False,
+                      scalar=False)
+    y_axis = data.get("y_axis", "up")
+    if y_axis not in ("up", "down"):
+        raise ConfigError(f"{where}.y_axis must be 'up' or 'down'; got {y_axis!r}")
+    return Scaling(scale, dt, origin, y_axis)
+
+
+def load_scaling(path: str | Path):
+    """The ``[scaling]`` table of a configuration file (the one ``--config`` reads) as a
+    :class:`Scaling` or :class:`PlaneCalibration`, or None when it has none.  A relative
+    ``calibration`` path is taken from the configuration file's folder; errors name the
+    file and the key."""
+    from .config import read_config_file
+
+    path = Path(path)
+    table = read_config_file(path).get("scaling")
+    if table is None:
+        return None
+
+    def load(p, what):
+        p = Path(p)
+        return load_camera(p if p.is_absolute() else path.parent / p, what)
+
+    try:
+        return scaling_from_dict(table, load_model=load)
+    except ConfigError as exc:
+        raise ConfigError(f"configuration file {str(path)!r}: {exc}") from None

@@ -156,6 +156,37 @@ def test_bad_sequence_options(tmp_path, capsys, pair, extra, words):
              words)
 
 
+def test_scaling_from_the_configuration_file(tmp_path, capsys, pair):
+    a, b = pair
+    cfg = tmp_path / "exp.toml"
+    cfg.write_text('preset = "preview"\n[scaling]\npx_per_mm = 20\ndt = 0.001\n'
+                   'origin = [8, 8]\n')
+    out = tmp_path / "r.nc"
+    assert main(["piv", str(a), str(b), "-o", str(out), "--config", str(cfg), "-q"]) == 0
+    with xr.open_dataset(out) as ds:
+        np.testing.assert_allclose(ds.x_mm.values, (ds.x.values - 8) / 20)
+        assert ds.attrs["dt_s"] == 0.001
+        # U = u / (20 px/mm) / 1 ms, in m/s; V = -v (Y up)
+        np.testing.assert_allclose(ds.U.values, ds.u.values / 20, rtol=1e-6)
+        np.testing.assert_allclose(ds.V.values, -ds.v.values / 20, rtol=1e-6)
+    # an option given on the command line wins over the file's key
+    out2 = tmp_path / "r2.nc"
+    assert main(["piv", str(a), str(b), "-o", str(out2), "--config", str(cfg), "--dt", "0.002",
+                 "--origin", "0,0", "-q"]) == 0
+    with xr.open_dataset(out2) as ds2, xr.open_dataset(out) as ds:
+        assert ds2.attrs["dt_s"] == 0.002 and float(ds2.x_mm[0]) == float(ds.x[0]) / 20
+        np.testing.assert_allclose(ds2.U.values, ds.U.values / 2, rtol=1e-6)
+    # a bad key: one line naming the file and the key, nothing written
+    bad = tmp_path / "bad.toml"
+    bad.write_text('preset = "preview"\n[scaling]\npx_per_mm = 20\ndt = 0.001\n'
+                   'orign = [8, 8]\n')
+    _mistake(tmp_path, capsys, ["piv", str(a), str(b), "-o", str(tmp_path / "r3.nc"),
+                                "--config", str(bad)], "scaling has no key(s) orign")
+    bad.write_text('preset = "preview"\n[scaling]\npx_per_mm = -20\ndt = 0.001\n')
+    _mistake(tmp_path, capsys, ["piv", str(a), str(b), "-o", str(tmp_path / "r3.nc"),
+                                "--config", str(bad)], "scaling.px_per_mm must be")
+
+
 def test_sequence_outputs(tmp_path, capsys):
     run = _frames(tmp_path / "run", 2, shape=(64, 64))
     _mistake(tmp_path, capsys, ["piv", str(run), "-o", str(tmp_path / "r.nc")],

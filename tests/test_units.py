@@ -105,3 +105,62 @@ def test_plane_calibration_of_a_tilted_camera_recovers_the_world_flow():
     # over the field where the calibrated one is constant
     flat = Scaling((2.0, 2.0), 2e-3, y_axis="down").apply(ds)
     assert float(np.ptp(flat.U.values)) > 0.01
+
+
+# -- the scaling table: configuration file, daemon protocol, API ----------------------------
+def test_scaling_table_gives_the_scaling_by_hand():
+    from pairs_cl.units import scaling_from_dict
+
+    s = scaling_from_dict({"px_per_mm": [20, 10], "dt": 1e-4, "origin": [10, 21]})
+    assert s == Scaling((20.0, 10.0), 1e-4, origin=(10.0, 21.0))
+    assert scaling_from_dict({"px_per_mm": 12.5, "dt": 1, "y_axis": "down"}) == Scaling(
+        (12.5, 12.5), 1.0, y_axis="down")
+
+
+@pytest.mark.parametrize("table,words", [
+    ({"px_per_mm": 10}, ["scaling.dt is required"]),
+    ({"px_per_mm": 10, "dt": -1}, ["scaling.dt", "positive seconds", "-1"]),
+    ({"px_per_mm": 10, "dt": "1ms"}, ["scaling.dt", "'1ms'"]),
+    ({"px_per_mm": [10, 0], "dt": 1}, ["scaling.px_per_mm[1]", "positive px/mm", "0"]),
+    ({"px_per_mm": [1, 2, 3], "dt": 1}, ["scaling.px_per_mm", "a number or a pair"]),
+    ({"px_per_mm": 10, "dt": 1, "origin": 5}, ["scaling.origin", "a pair [x, y]"]),
+    ({"px_per_mm": 10, "dt": 1, "y_axis": "left"}, ["scaling.y_axis", "'left'"]),
+    ({"px_per_mm": 10, "dt": 1, "dtt": 1}, ["no key(s) dtt", "known keys: px_per_mm, dt"]),
+    ({"dt": 1}, ["needs px_per_mm", "or calibration"]),
+    ({"calibration": "c.json", "px_per_mm": 1, "dt": 1}, ["not both"]),
+    ({"calibration": "c.json", "dt": 1, "origin": [0, 0]}, ["no key(s) origin"]),
+    ({"calibration": "", "dt": 1}, ["scaling.calibration", "path of a calvi file"]),
+    ([1, 2], ["scaling must be a table"]),
+])
+def test_scaling_table_errors_name_the_key(table, words):
+    from pairs_cl.units import scaling_from_dict
+
+    with pytest.raises(ConfigError) as info:
+        scaling_from_dict(table)
+    for w in words:
+        assert w in str(info.value), str(info.value)
+
+
+def test_config_file_scaling_table(tmp_path):
+    from pairs_cl import calvi, load_config, preset
+    from pairs_cl.units import PlaneCalibration, load_scaling
+
+    f = tmp_path / "exp.toml"
+    f.write_text('preset = "fast"\n[scaling]\npx_per_mm = [20, 10]\ndt = 1e-4\n'
+                 'origin = [10, 21]\n')
+    assert load_config(f) == preset("fast")  # the method is unchanged by the table
+    assert load_scaling(f) == Scaling((20.0, 10.0), 1e-4, origin=(10.0, 21.0))
+    # a calvi file named relative to the configuration file's folder
+    (tmp_path / "cal").mkdir()
+    calvi.save(_camera(), tmp_path / "cal" / "cam.json")
+    j = tmp_path / "exp.json"
+    j.write_text('{"preset": "fast", "scaling": {"calibration": "cal/cam.json", "dt": 0.002,'
+                 ' "plane_z": 1.5}}')
+    s = load_scaling(j)
+    assert isinstance(s, PlaneCalibration) and (s.dt, s.z) == (0.002, 1.5)
+    assert load_scaling(tmp_path / "exp.toml") is not None
+    (tmp_path / "none.toml").write_text('preset = "fast"\n')
+    assert load_scaling(tmp_path / "none.toml") is None
+    f.write_text('preset = "fast"\n[scaling]\npx_per_mm = 20\ndt = 0\n')
+    with pytest.raises(ConfigError, match=r"exp.toml.*scaling.dt must be positive"):
+        load_scaling(f)
