@@ -85,6 +85,9 @@ def register(subparsers) -> None:
     s.add_argument("--wait", action="store_true", help="wait for the job to end")
     s.add_argument("--timeout", type=float, default=None, metavar="S",
                    help="with --wait: give up after S seconds")
+    s.add_argument("-q", "--quiet", action="store_true",
+                   help="with --wait: no progress bar and no summary line (the job id and "
+                        "errors are still printed)")
     s.set_defaults(func=_guarded("submit", _cmd_submit))
 
 
@@ -270,15 +273,45 @@ def _cmd_submit(args) -> int:
     with Client(_connection(args), timeout=30.0) as c:
         job = c.submit(pairs, config=config, output_dir=args.out, name=args.name,
                        scaling=scaling)
-        print(job)
+        print(job, flush=True)
         if not args.wait:
             return 0
-        summary = c.wait(job, timeout=args.timeout)
-    print(f"job {job} {summary['state']}: {summary['pairs_done']}/{summary['pairs_total']} "
-          f"pairs written to {summary['output_dir']}", file=sys.stderr)
+        bar = None if args.quiet else _ProgressBar(len(pairs))
+        try:
+            summary = c.wait(job, timeout=args.timeout, poll=0.5,
+                             progress=None if bar is None else bar.update)
+        finally:
+            if bar is not None:
+                bar.close()
+    if not args.quiet:
+        print(f"job {job} {summary['state']}: {summary['pairs_done']}/"
+              f"{summary['pairs_total']} pairs written to {summary['output_dir']}",
+              file=sys.stderr)
     for f in summary.get("failures", []):
         print(f"  pair {f['pair']}: {f['ename']}: {f['evalue']}", file=sys.stderr)
     return 0 if summary["state"] == "done" and not summary["pairs_failed"] else 1
+
+
+class _ProgressBar:
+    """A tqdm bar on stderr over a job's pairs (done and failed), with the rate and the
+    time left; fed by :meth:`Client.wait`'s ``progress``."""
+
+    def __init__(self, total: int):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, unit="pair", file=sys.stderr, dynamic_ncols=True,
+                        desc="pairs-cl submit", smoothing=0.1)
+
+    def update(self, done: int, failed: int, total: int) -> None:
+        if total != self.bar.total:
+            self.bar.total = total
+        self.bar.n = done + failed
+        if failed:
+            self.bar.set_postfix_str(f"{failed} failed", refresh=False)
+        self.bar.refresh()
+
+    def close(self) -> None:
+        self.bar.close()
 
 
 # -- pairs-cl piv --daemon -------------------------------------------------------------------

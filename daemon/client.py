@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import collections
 import logging
+import math
 import os
 import threading
 import time
@@ -247,32 +248,64 @@ class Client:
         """Ask the daemon to stop (through the control channel)."""
         self.request("shutdown", timeout=timeout, channel="control")
 
-    def wait(self, job_id: str, *, timeout: float | None = None, poll: float = 1.0) -> dict:
+    def wait(self, job_id: str, *, timeout: float | None = None, poll: float = 1.0,
+             progress: Callable[[int, int, int], Any] | None = None) -> dict:
         """Wait until the job is done, failed, cancelled or interrupted; returns its
         summary.  Woken by the job's events; polls ``status`` every ``poll`` s as well,
-        since PUB may drop events.  ``timeout=None`` waits without a deadline."""
+        since PUB may drop events.  ``timeout=None`` waits without a deadline.
+        ``progress(pairs_done, pairs_failed, pairs_total)`` is called (in this thread)
+        whenever those counts change, from the job's ``job_pair_done`` events and the
+        status polls."""
         deadline = None if timeout is None else time.monotonic() + timeout
-        ended = threading.Event()
+        wake = threading.Event()
+        ended = False
+        counts = {"done": 0, "failed": 0}
+        lock = threading.Lock()
 
         def on_event(msg: Message) -> None:
-            if msg.msg_type in _JOB_END_EVENTS and msg.content.get("job_id") == job_id:
-                ended.set()
+            nonlocal ended
+            if msg.content.get("job_id") != job_id:
+                return
+            if msg.msg_type in _JOB_END_EVENTS:
+                ended = True
+            elif msg.msg_type == "job_pair_done":
+                with lock:
+                    counts["failed" if "ename" in msg.content else "done"] += 1
+            wake.set()
 
+        topics = _JOB_END_EVENTS + (("job_pair_done",) if progress is not None else ())
         try:
-            sub = self.subscribe(on_event, topics=_JOB_END_EVENTS,
+            sub = self.subscribe(on_event, topics=topics,
                                  timeout=min(5.0, timeout if timeout is not None else 5.0))
         except DaemonTimeoutError:
             sub, poll = None, min(poll, 0.2)
+        shown = None
+        last_status = -math.inf
         try:
             while True:
-                job = self.status(job_id)["job"]
-                if job["state"] in TERMINAL_STATES:
-                    return job
+                wake.clear()
+                if ended or time.monotonic() - last_status >= poll or progress is None:
+                    job = self.status(job_id)["job"]
+                    last_status = time.monotonic()
+                    with lock:  # the daemon's counts: events may have been missed
+                        counts["done"] = max(counts["done"], job["pairs_done"])
+                        counts["failed"] = max(counts["failed"], job["pairs_failed"])
+                    if job["state"] in TERMINAL_STATES:
+                        if progress is not None:
+                            progress(job["pairs_done"], job["pairs_failed"], job["pairs_total"])
+                        return job
+                    total = job["pairs_total"]
+                if progress is not None:
+                    with lock:
+                        now = (counts["done"], counts["failed"])
+                    if now != shown:
+                        shown = now
+                        progress(now[0], now[1], total)
                 left = None if deadline is None else deadline - time.monotonic()
                 if left is not None and left <= 0:
                     raise DaemonTimeoutError(f"job {job_id} is still {job['state']} after "
                                              f"{timeout:g} s")
-                ended.wait(poll if left is None else min(poll, left))
+                wake.wait(poll if left is None else min(poll, left))
         finally:
             if sub is not None:
                 sub.close()

@@ -176,3 +176,41 @@ def test_start_reports_a_daemon_that_cannot_start(tmp_path, capsys):
                         "--backend", "fake", "--wait-timeout", "30"], capsys)
     assert code == 2 and "needs authentication" in err
     assert time.monotonic() - t0 < 30
+
+
+def test_submit_wait_shows_a_progress_bar(slow_server, data_dir, capsys):
+    # 2 pairs of the fake engine at 0.2 s a pass: the bar over the pairs with its rate
+    # and time left, on stderr; stdout holds the job id only
+    code, out, err = run(["submit", str(data_dir / "a0.tif"), str(data_dir / "b0.tif"),
+                          str(data_dir / "a1.tif"), str(data_dir / "b1.tif"),
+                          "--daemon", str(slow_server.connection_file), "--wait",
+                          "--timeout", "30", "--preset", "preview"], capsys)
+    assert code == 0, err
+    assert out.strip() == out.strip().split()[0]  # the job id alone
+    assert "pairs-cl submit:" in err and "2/2" in err
+    assert "pair/s" in err or "s/pair" in err
+    assert "0/2" in err  # drawn before the first pair ended
+    assert err.rstrip().splitlines()[-1].startswith(f"job {out.strip()} done: 2/2 pairs")
+
+
+def test_submit_wait_quiet_prints_the_job_id_only(slow_server, data_dir, capsys):
+    code, out, err = run(["submit", str(data_dir / "a0.tif"), str(data_dir / "b0.tif"),
+                          "--daemon", str(slow_server.connection_file), "--wait", "-q",
+                          "--timeout", "30", "--preset", "preview"], capsys)
+    assert code == 0 and err == "" and len(out.split()) == 1
+
+
+def test_wait_reports_done_and_failed_pairs(slow_server, data_dir):
+    from pairs_cl.daemon import Client
+
+    seen = []
+    d = data_dir
+    with Client(slow_server.connection_file, timeout=5.0) as c:
+        job = c.submit([[d / "a0.tif", d / "b0.tif"], [d / "a1.tif", d / "b1.tif"],
+                        [d / "a0.tif", d / "b0.tif"]], config="preview")
+        (d / "b1.tif").unlink()  # gone before the worker reaches it: that pair fails
+        summary = c.wait(job, timeout=30, progress=lambda *a: seen.append(a))
+    assert summary["state"] == "done" and seen[-1] == (2, 1, 3)
+    assert all(a[2] == 3 for a in seen)
+    processed = [d + f for d, f, _ in seen]
+    assert processed == sorted(processed) and len(set(processed)) == len(processed)
