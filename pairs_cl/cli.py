@@ -123,7 +123,8 @@ def _cmd_piv(args) -> int:
     if args.plot:
         from .plot import plot_result
 
-        plot_result(ds, args.plot, title=f"{Path(args.frame_a).name} -> {Path(args.frame_b).name}")
+        plot_result(ds, args.plot, title=f"{Path(args.frame_a).name} -> {Path(args.frame_b).name}",
+                    options=getattr(args, "plot_options", None))
     if not args.quiet:
         n_rep = int((ds.flags.values & 4).astype(bool).sum())
         print(f"{ds.u.size} vectors ({n_rep} replaced) in {time.perf_counter() - t0:.2f} s "

@@ -23,7 +23,8 @@ from pathlib import Path
 
 from .errors import ConfigError, InputError
 
-__all__ = ["add_piv_arguments", "add_scaling_arguments", "scaling_spec_from_args", "cmd_piv",
+__all__ = ["add_piv_arguments", "add_scaling_arguments", "add_plot_arguments",
+           "plot_options_from_args", "scaling_spec_from_args", "cmd_piv",
            "register", "check_output", "check_plot_path",
            "PLOT_SUFFIXES", "COMMAND_HELP"]
 
@@ -134,7 +135,7 @@ def check_plot_path(path, *, inputs=(), force=False, option: str = "--plot") -> 
     return check_output(path, inputs=inputs, force=force, kind="picture", what="plot")
 
 
-def _plot_atomically(ds, path: Path, title: str) -> None:
+def _plot_atomically(ds, path: Path, title: str, options=None) -> None:
     """Plot into a hidden temporary file beside ``path`` (with the right suffix, from
     which matplotlib takes the format), then rename it."""
     from .plot import plot_result
@@ -142,7 +143,7 @@ def _plot_atomically(ds, path: Path, title: str) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
     os.close(fd)
     try:
-        plot_result(ds, tmp, title=title)
+        plot_result(ds, tmp, title=title, options=options)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
@@ -169,6 +170,42 @@ def add_scaling_arguments(p: argparse.ArgumentParser) -> None:
                    help="Z of the light sheet on the target's axes (default 0)")
 
 
+def add_plot_arguments(p: argparse.ArgumentParser) -> None:
+    """What ``--plot`` draws (:class:`pairs_cl.plot.PlotOptions`)."""
+    g = p.add_argument_group("picture (--plot)")
+    g.add_argument("--plot-quantity", default="magnitude",
+                   choices=("magnitude", "u", "v", "vorticity", "flags"),
+                   help="the colour map: |V| (default), u, v, vorticity (> 0 "
+                        "counter-clockwise) or each vector's validation state")
+    g.add_argument("--plot-limits", metavar="VMIN,VMAX",
+                   help="colour limits (default the data's; symmetric for u, v, "
+                        "vorticity); a negative VMIN after '=': --plot-limits=-1,1")
+    g.add_argument("--plot-reference", type=float, metavar="LENGTH",
+                   help="reference arrow in the velocity's units, px or m/s (default a "
+                        "round value near the largest arrows; 0: none)")
+    g.add_argument("--plot-axes", default="auto", choices=("auto", "px", "physical"),
+                   help="axes in px, or in mm with m/s (default: physical when scaled)")
+    g.add_argument("--plot-arrows", type=int, default=32, metavar="N",
+                   help="at most N arrows along each axis (default 32)")
+
+
+def plot_options_from_args(args):
+    """The :class:`~pairs_cl.plot.PlotOptions` of :func:`add_plot_arguments`' options."""
+    from .plot import PlotOptions
+
+    vmin = vmax = None
+    if getattr(args, "plot_limits", None):
+        try:
+            vmin, vmax = (float(v) for v in args.plot_limits.split(","))
+        except ValueError:
+            raise ConfigError(f"--plot-limits must be VMIN,VMAX; got "
+                              f"{args.plot_limits!r}") from None
+    return PlotOptions(quantity=getattr(args, "plot_quantity", "magnitude"), vmin=vmin,
+                       vmax=vmax, reference=getattr(args, "plot_reference", None),
+                       axes=getattr(args, "plot_axes", "auto"),
+                       max_arrows=getattr(args, "plot_arrows", 32))
+
+
 def add_piv_arguments(p: argparse.ArgumentParser) -> None:
     """The sequence, output, scaling and plotting arguments of ``piv``."""
     p.add_argument("inputs", nargs="+", metavar="INPUT",
@@ -190,6 +227,7 @@ def add_piv_arguments(p: argparse.ArgumentParser) -> None:
                    help="replace an output that is not a pairs-cl result (or start a store "
                         "again)")
     p.add_argument("--plot", metavar="PNG", help="also write a picture of the (first) result")
+    add_plot_arguments(p)
     p.add_argument("--daemon", metavar="CONNECTION",
                    help="run one pair through a running daemon (its connection file)")
     p.add_argument("--dask", metavar="SCHEDULER",
@@ -312,6 +350,10 @@ def cmd_piv(args, config_from_args, single_via_daemon=None) -> int:
     plot = None
     if args.plot:
         plot = check_plot_path(args.plot, inputs=inputs + [out], force=args.force)
+        args.plot_options = plot_options_from_args(args)  # a bad option: said before
+        if args.plot_options.axes == "physical" and scaling is None:
+            raise ConfigError("--plot-axes physical needs a scaling (--scale/--dt, "
+                              "--calibration/--dt or the configuration's [scaling])")
     if args.daemon:
         if len(seq) > 1 or suffix != ".nc" or seq[0].a.page is not None:
             raise InputError("--daemon takes one pair of image files with a .nc output; "
@@ -355,7 +397,8 @@ def _single_pair(args, seq, config, scaling, mask, backgrounds, out: Path, plot)
         ds.to_netcdf(tmp, engine="h5netcdf")
     if plot is not None:
         try:
-            _plot_atomically(ds, plot, f"{pair.a.path.name} -> {pair.b.path.name}")
+            _plot_atomically(ds, plot, f"{pair.a.path.name} -> {pair.b.path.name}",
+                             args.plot_options)
         except BaseException:
             out.unlink(missing_ok=True)  # no result behind an error exit
             raise
@@ -388,7 +431,7 @@ def _sequence(args, seq, config, scaling, mask, backgrounds, out: Path, plot) ->
 
         first = next(iter_pairs(out))
         name = Path(str(first.frame_a.values)).name
-        _plot_atomically(first, plot, f"pair {int(first.pair)}: {name}")
+        _plot_atomically(first, plot, f"pair {int(first.pair)}: {name}", args.plot_options)
     if not args.quiet:
         rate = (f", {rep.pairs_per_second:.2f} pairs/s" if rep.written else "")
         print(f"{rep.written} pair(s) written, {rep.skipped} already done, of {rep.total} "

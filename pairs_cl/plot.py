@@ -1,21 +1,82 @@
-"""Pictures of a result: displacement magnitude with a quiver of the vectors.
+"""Pictures of a result: a colour map of one quantity with a quiver of the vectors.
 
 Figures are explicit :class:`matplotlib.figure.Figure` objects: no ``matplotlib.use``,
 no pyplot, so an embedding front end (Tk, a notebook) keeps its own backend and state.
-:func:`result_figure` makes the figure (to embed), :func:`plot_result` writes it.
-A result of a region of interest keeps its full-frame coordinates, and the picture shows
-the whole frame with the measured region in place.
+:func:`result_figure` draws into a given figure (or a new one), :func:`plot_result`
+writes it; :class:`PlotOptions` says what to draw:
+
+* ``quantity``: ``magnitude`` (|V|), ``u``, ``v``, ``vorticity`` (right-handed, Y up:
+  positive counter-clockwise as displayed, :mod:`pairs_cl.derived`) or ``flags`` (each
+  vector's validation state: valid, substituted, replaced, rejected, masked);
+* ``vmin``/``vmax``: the colour limits (default the data's, for vorticity symmetric);
+* ``reference``: the length of a reference arrow in the velocity's units (default a round
+  value near the largest arrows; 0: none);
+* ``axes``: ``auto`` (physical when the result is scaled), ``px`` or ``physical``: a
+  scaled result (``x_mm``, ``y_mm``, ``U``, ``V``) is drawn in mm with the physical Y
+  (up by default) and the velocities in m/s; a plane calibration's 2-D ``X_mm``, ``Y_mm``
+  as a mesh on the target plane;
+* ``max_arrows``: at most this many arrows along each axis (the grid is thinned by a
+  whole stride), each arrow at most 0.9 of the thinned spacing, so neighbours never touch.
+
+In pixel axes a result of a region of interest keeps its full-frame coordinates, and the
+picture shows the whole frame with the measured region in place.
 """
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
-__all__ = ["plot_result", "result_figure"]
+from .errors import ConfigError
+
+__all__ = ["plot_result", "result_figure", "PlotOptions", "QUANTITIES", "AXES"]
+
+QUANTITIES = ("magnitude", "u", "v", "vorticity", "flags")
+AXES = ("auto", "px", "physical")
+
+# the validation states the 'flags' picture tells apart (pairs_cl.validation's bits)
+_STATES = ("valid", "substituted", "replaced", "rejected", "masked")
+_STATE_COLOURS = ("#2a9d8f", "#8ab17d", "#f4a261", "#e63946", "#8d99ae")
+
+
+@dataclass(frozen=True)
+class PlotOptions:
+    """What a result picture shows (see the module docstring)."""
+
+    quantity: str = "magnitude"
+    vmin: float | None = None
+    vmax: float | None = None
+    reference: float | None = None
+    axes: str = "auto"
+    max_arrows: int = 32
+
+    def __post_init__(self):
+        if self.quantity not in QUANTITIES:
+            raise ConfigError(f"plot quantity must be one of {', '.join(QUANTITIES)}; got "
+                              f"{self.quantity!r}")
+        if self.axes not in AXES:
+            raise ConfigError(f"plot axes must be one of {', '.join(AXES)}; got {self.axes!r}")
+        for name in ("vmin", "vmax", "reference"):
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
+                                  or not math.isfinite(v)):
+                raise ConfigError(f"plot {name} must be a finite number; got {v!r}")
+        if self.vmin is not None and self.vmax is not None and not self.vmin < self.vmax:
+            raise ConfigError(f"plot colour limits (--plot-limits) must have vmin < vmax; got "
+                              f"{self.vmin:g}, {self.vmax:g}")
+        if self.reference is not None and self.reference < 0:
+            raise ConfigError(f"plot reference arrow (--plot-reference) must be >= 0 (0: "
+                              f"none); got "
+                              f"{self.reference:g}")
+        if (isinstance(self.max_arrows, bool) or not isinstance(self.max_arrows, int)
+                or self.max_arrows < 2):
+            raise ConfigError(f"plot max_arrows (--plot-arrows) must be an integer >= 2; got "
+                              f"{self.max_arrows!r}")
 
 
 def frame_size(ds: xr.Dataset) -> tuple[int, int]:
@@ -27,43 +88,184 @@ def frame_size(ds: xr.Dataset) -> tuple[int, int]:
     return int(h), int(w)
 
 
-def result_figure(ds: xr.Dataset, *, title: str | None = None, max_arrows: int = 48,
-                  figure: Figure | None = None) -> Figure:
-    """A figure of |d| (colour) with vectors (arrows) and replaced vectors marked, over
-    the whole frame; drawn into ``figure`` when given (e.g. a front end's canvas)."""
-    x, y = ds.x.values, ds.y.values
-    u, v = ds.u.values, ds.v.values
+@dataclass
+class _View:
+    """Where the vectors are and what they are, in the picture's axes."""
+
+    x: np.ndarray  # (ny, nx) positions
+    y: np.ndarray
+    u: np.ndarray  # components along the picture's axes
+    v: np.ndarray
+    length_unit: str
+    velocity_unit: str
+    xlabel: str
+    ylabel: str
+    physical: bool
+    rectilinear: bool
+
+
+def _view(ds: xr.Dataset, axes: str) -> _View:
+    scaled = "U" in ds and "V" in ds and ("x_mm" in ds.coords or "X_mm" in ds.coords)
+    if axes == "physical" and not scaled:
+        raise ConfigError("plot axes 'physical' need a scaled result (give --scale/--dt or "
+                          "--calibration/--dt)")
+    physical = scaled and axes != "px"
+    if not physical:
+        xx, yy = np.meshgrid(ds.x.values, ds.y.values)
+        return _View(xx, yy, ds.u.values, ds.v.values, "px", "px", "x (px)",
+                     "y (px, downwards)", False, True)
+    if "x_mm" in ds.coords:
+        xx, yy = np.meshgrid(ds.x_mm.values, ds.y_mm.values)
+        label = ds.y_mm.attrs.get("long_name", "Y (physical)")
+        return _View(xx, yy, ds.U.values, ds.V.values, "mm", "m/s", "X (mm)",
+                     f"{label} (mm)".replace("physical, ", ""), True, True)
+    return _View(ds.X_mm.values, ds.Y_mm.values, ds.U.values, ds.V.values, "mm", "m/s",
+                 "X on the target plane (mm)", "Y on the target plane (mm)", True, False)
+
+
+def _quantity(ds: xr.Dataset, view: _View, quantity: str):
+    """(values, colour-bar label, colour map) of the quantity."""
+    if quantity == "magnitude":
+        return np.hypot(view.u, view.v), f"|V| ({view.velocity_unit})", "viridis"
+    if quantity == "v":
+        label = "V (m/s, along Y)" if view.physical else "v (px, downwards)"
+        return view.v, label, "RdBu_r"
+    if quantity == "u":
+        return view.u, "U (m/s)" if view.physical else "u (px)", "RdBu_r"
+    if quantity == "vorticity":
+        from .derived import add_derived
+
+        w = add_derived(ds, ["vorticity"])["vorticity"]
+        unit = {"s-1": "1/s", "1": "px/px per frame interval"}.get(w.attrs["units"],
+                                                                    w.attrs["units"])
+        return w.values, f"vorticity ω_z ({unit}; > 0 counter-clockwise)", "RdBu_r"
+    return _flag_states(ds), "validation", None
+
+
+def _flag_states(ds: xr.Dataset) -> np.ndarray:
+    """The index into ``_STATES`` of each vector."""
+    from .validation import FLAG_MASKED, FLAG_REPLACED, FLAG_SUBSTITUTED, rejected
+
+    if "flags" not in ds:
+        raise ConfigError("plot quantity 'flags' needs a result with flags")
+    f = ds.flags.values
+    out = np.zeros(f.shape, np.int8)
+    out[(f & FLAG_SUBSTITUTED) > 0] = 1
+    out[rejected(f)] = 3
+    out[(f & FLAG_REPLACED) > 0] = 2
+    out[(f & FLAG_MASKED) > 0] = 4
+    return out
+
+
+def _stride(n: int, max_arrows: int) -> int:
+    return max(1, int(math.ceil(n / max_arrows)))
+
+
+def _nice(value: float) -> float:
+    """A round number (1, 2 or 5 times a power of ten) at most ``value``."""
+    if not value > 0 or not math.isfinite(value):
+        return 0.0
+    e = math.floor(math.log10(value))
+    for m in (5, 2, 1):
+        if m * 10**e <= value:
+            return m * 10**e
+    return 10**e
+
+
+def _draw_field(fig, ax, view: _View, q, label: str, cmap, options: PlotOptions):
+    import matplotlib.colors as mcolors
+
+    norm = None
+    vmin, vmax = options.vmin, options.vmax
+    if cmap is None:  # flags: one colour per state
+        cmap = mcolors.ListedColormap(_STATE_COLOURS)
+        norm = mcolors.BoundaryNorm(np.arange(len(_STATES) + 1) - 0.5, len(_STATES))
+        vmin = vmax = None
+    elif cmap == "RdBu_r" and vmin is None and vmax is None:
+        m = float(np.nanmax(np.abs(q))) if np.isfinite(q).any() else 1.0
+        vmin, vmax = -m, m  # diverging: centred on zero
+    kw = dict(cmap=cmap, norm=norm) if norm is not None else dict(cmap=cmap, vmin=vmin,
+                                                                  vmax=vmax)
+    if view.rectilinear:
+        xs, ys = view.x[0], view.y[:, 0]
+        dx = xs[1] - xs[0] if xs.size > 1 else 1.0
+        dy = ys[1] - ys[0] if ys.size > 1 else 1.0
+        # extent (left, right, bottom, top): row 0 at the top; a Y-up physical axis has
+        # ys decreasing, so the axis grows upwards; px y grows downwards
+        im = ax.imshow(q, origin="upper", interpolation="nearest", aspect="equal",
+                       extent=(xs[0] - dx / 2, xs[-1] + dx / 2, ys[-1] + dy / 2,
+                               ys[0] - dy / 2), **kw)
+    else:
+        im = ax.pcolormesh(view.x, view.y, q, shading="nearest", **kw)
+        ax.set_aspect("equal")
+    cb = fig.colorbar(im, ax=ax, label=label, shrink=0.8)
+    if norm is not None:
+        cb.set_ticks(range(len(_STATES)))
+        cb.set_ticklabels(_STATES)
+    return im
+
+
+def _draw_arrows(ax, view: _View, options: PlotOptions):
+    ny, nx = view.u.shape
+    sy, sx = _stride(ny, options.max_arrows), _stride(nx, options.max_arrows)
+    x, y = view.x[::sy, ::sx], view.y[::sy, ::sx]
+    u, v = view.u[::sy, ::sx], view.v[::sy, ::sx]
+    # the thinned spacing in data units (the smaller of the two axes)
+    gaps = []
+    if x.shape[1] > 1:
+        gaps.append(np.nanmedian(np.hypot(np.diff(x, axis=1), np.diff(y, axis=1))))
+    if x.shape[0] > 1:
+        gaps.append(np.nanmedian(np.hypot(np.diff(x, axis=0), np.diff(y, axis=0))))
+    spacing = float(min(gaps)) if gaps else 1.0
     mag = np.hypot(u, v)
+    longest = float(np.nanpercentile(mag, 95)) if np.isfinite(mag).any() else 0.0
+    if not longest > 0:
+        longest = 1.0
+    # quiver's scale: data units of the vector per data unit of the axes; the 95th
+    # percentile arrow is 0.9 of the spacing (so neighbours never touch)
+    scale = longest / (0.9 * spacing)
+    q = ax.quiver(x, y, u, v, color="white", edgecolor="black", linewidth=0.3,
+                  angles="xy", scale_units="xy", scale=scale, width=0.003)
+    ref = _nice(longest) if options.reference is None else float(options.reference)
+    if ref > 0:
+        ax.quiverkey(q, 0.88, 1.02, ref, f"{ref:g} {view.velocity_unit}", labelpos="W",
+                     coordinates="axes", color="black", fontproperties={"size": 8})
+    return q, (sy, sx), scale
+
+
+def result_figure(ds: xr.Dataset, *, title: str | None = None,
+                  options: PlotOptions | None = None, max_arrows: int | None = None,
+                  figure: Figure | None = None, **option_values) -> Figure:
+    """A figure of one quantity (colour) with the vectors (arrows), drawn into ``figure``
+    when given (a front end's canvas), else into a new Figure.  ``options`` (or their
+    fields as keywords: ``quantity='vorticity'``, ``vmin=...``) say what to draw."""
+    if options is None:
+        if max_arrows is not None:
+            option_values["max_arrows"] = max_arrows
+        options = PlotOptions(**option_values)
+    elif option_values or max_arrows is not None:
+        raise TypeError("give options or their fields as keywords, not both")
+    view = _view(ds, options.axes)
     h, w = frame_size(ds)
     fig = figure if figure is not None else Figure(figsize=(7, 7 * h / w + 0.6), dpi=110)
     ax = fig.subplots()
-    dx = x[1] - x[0] if x.size > 1 else 1.0
-    dy = y[1] - y[0] if y.size > 1 else 1.0
-    im = ax.imshow(mag, origin="upper", cmap="viridis",
-                   extent=(x[0] - dx / 2, x[-1] + dx / 2, y[-1] + dy / 2, y[0] - dy / 2))
-    fig.colorbar(im, ax=ax, label="|d| (px)", shrink=0.8)
-    sy = max(1, int(np.ceil(y.size / max_arrows)))
-    sx = max(1, int(np.ceil(x.size / max_arrows)))
-    xx, yy = np.meshgrid(x[::sx], y[::sy])
-    # y points down in the image: quiver with angles='xy' on an inverted axis draws v down
-    ax.quiver(xx, yy, u[::sy, ::sx], v[::sy, ::sx], color="white", angles="xy",
-              scale_units="xy", scale=None, width=0.002)
-    if "flags" in ds:
-        fy, fx = np.nonzero(ds.flags.values & 4)
-        if fy.size:
-            ax.plot(x[fx], y[fy], "r.", ms=3, label=f"replaced ({fy.size})")
-            ax.legend(loc="lower right", fontsize=8)
-    ax.set_xlim(-0.5, w - 0.5)
-    ax.set_ylim(h - 0.5, -0.5)
-    ax.set_xlabel("x (px)")
-    ax.set_ylabel("y (px, downwards)")
-    ax.set_title(title or "pairs-cl displacement")
+    q, label, cmap = _quantity(ds, view, options.quantity)
+    _draw_field(fig, ax, view, q, label, cmap, options)
+    _draw_arrows(ax, view, options)
+    if not view.physical:  # the whole frame, also for a region of interest
+        ax.set_xlim(-0.5, w - 0.5)
+        ax.set_ylim(h - 0.5, -0.5)
+    ax.set_xlabel(view.xlabel)
+    ax.set_ylabel(view.ylabel)
+    ax.set_title(title or "pairs-cl displacement", fontsize=10, loc="left")
     fig.tight_layout()
     return fig
 
 
-def plot_result(ds: xr.Dataset, path, *, title: str | None = None, max_arrows: int = 48) -> Path:
-    """Write a PNG of :func:`result_figure`; returns the path."""
+def plot_result(ds: xr.Dataset, path, *, title: str | None = None,
+                options: PlotOptions | None = None, **option_values) -> Path:
+    """Write a picture of :func:`result_figure` (its format from the suffix); returns the
+    path."""
     path = Path(path)
-    result_figure(ds, title=title, max_arrows=max_arrows).savefig(path)
+    result_figure(ds, title=title, options=options, **option_values).savefig(path)
     return path

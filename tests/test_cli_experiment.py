@@ -187,6 +187,26 @@ def test_scaling_from_the_configuration_file(tmp_path, capsys, pair):
                                 "--config", str(bad)], "scaling.px_per_mm must be")
 
 
+def test_plot_options(tmp_path, capsys, pair):
+    import matplotlib.image
+
+    a, b = pair
+    base = ["piv", str(a), str(b), "--preset", "preview", "-q"]
+    png = tmp_path / "w.png"
+    assert main(base + ["-o", str(tmp_path / "w.nc"), "--plot", str(png), "--plot-quantity",
+                        "vorticity", "--plot-limits=-0.1,0.1", "--plot-reference", "1",
+                        "--plot-arrows", "8", "--scale", "20", "--dt", "1e-3"]) == 0
+    assert matplotlib.image.imread(png).ndim == 3
+    for extra, words in [
+        (["--plot-limits", "1"], "--plot-limits must be VMIN,VMAX"),
+        (["--plot-limits", "2,1"], "vmin < vmax"),
+        (["--plot-arrows", "1"], "--plot-arrows"),
+        (["--plot-axes", "physical"], "--plot-axes physical needs a scaling"),
+    ]:
+        _mistake(tmp_path, capsys, base + ["-o", str(tmp_path / "x.nc"), "--plot",
+                                           str(tmp_path / "x.png")] + extra, words)
+
+
 def test_sequence_outputs(tmp_path, capsys):
     run = _frames(tmp_path / "run", 2, shape=(64, 64))
     _mistake(tmp_path, capsys, ["piv", str(run), "-o", str(tmp_path / "r.nc")],
