@@ -83,7 +83,7 @@ def test_events_of_a_job(client, pair):
     got = []
     sub = client.subscribe(got.append, topics=("job_",))
     try:
-        job = client.submit(frames=frames_of(1, pair))
+        job = client.submit(frames=frames_of(1, pair), config="fast")  # 2 passes
         client.wait(job, timeout=10)
         wait_until(lambda: got and got[-1].msg_type == "job_done", timeout=5)
     finally:
