@@ -81,6 +81,9 @@ def register(subparsers) -> None:
                    help="output directory (inside one of the daemon's --allow-dir); default: "
                         "the job's directory in the daemon's state directory")
     add_scaling_arguments(s)
+    s.add_argument("--dask", metavar="SCHEDULER", default=None,
+                   help="the daemon sends the pairs to this Dask cluster (tcp://HOST:8786) "
+                        "instead of computing them itself")
     s.add_argument("--name", default=None, help="a name for the job")
     s.add_argument("--wait", action="store_true", help="wait for the job to end")
     s.add_argument("--timeout", type=float, default=None, metavar="S",
@@ -272,7 +275,7 @@ def _cmd_submit(args) -> int:
     scaling = scaling_spec_from_args(args)  # the daemon reads and checks it
     with Client(_connection(args), timeout=30.0) as c:
         job = c.submit(pairs, config=config, output_dir=args.out, name=args.name,
-                       scaling=scaling)
+                       scaling=scaling, dask=args.dask)
         print(job, flush=True)
         if not args.wait:
             return 0

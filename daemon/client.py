@@ -194,19 +194,23 @@ class Client:
                config: PIVConfig | str | Mapping | None = None,
                output_dir: str | os.PathLike | None = None, name: str | None = None,
                stereo: Mapping | None = None, scaling: Any = None,
-               timeout: float | None = None) -> str:
+               dask: str | None = None, timeout: float | None = None) -> str:
         """Queue a job of image pairs, by path (made absolute here) or as arrays; returns
         the job id. A stereo job (``stereo={"calibration": path, ...}``, docs/protocol.md)
         takes four paths per pair: camera 1's A and B, then camera 2's.  ``scaling``: the
         physical units of every result, a map ``{"px_per_mm", "dt", "origin"?,
         "y_axis"?}`` or ``{"calibration": path, "dt", "plane_z"?}``, or a
-        :class:`pairs_cl.units.Scaling`."""
+        :class:`pairs_cl.units.Scaling`.  ``dask``: a Dask scheduler's address
+        (``tcp://host:8786``): the daemon sends the job's pairs to that cluster instead
+        of computing them itself."""
         content: dict[str, Any] = {}
         buffers: list = []
         if pairs is not None:
             content["pairs"] = [[os.path.abspath(os.fspath(p)) for p in pair] for pair in pairs]
         if scaling is not None:
             content["scaling"] = _scaling_spec(scaling)
+        if dask is not None:
+            content["dask"] = dask
         if stereo is not None:
             spec = dict(stereo)
             cal = spec.get("calibration")
@@ -291,8 +295,9 @@ class Client:
                         counts["done"] = max(counts["done"], job["pairs_done"])
                         counts["failed"] = max(counts["failed"], job["pairs_failed"])
                     if job["state"] in TERMINAL_STATES:
-                        if progress is not None:
-                            progress(job["pairs_done"], job["pairs_failed"], job["pairs_total"])
+                        final = (job["pairs_done"], job["pairs_failed"])
+                        if progress is not None and final != shown:
+                            progress(*final, job["pairs_total"])
                         return job
                     total = job["pairs_total"]
                 if progress is not None:

@@ -66,6 +66,12 @@ class EngineCache:
         self._size = size
         self._engines: collections.OrderedDict[str, Any] = collections.OrderedDict()
 
+    @property
+    def factory(self) -> Callable[[PIVConfig], Any]:
+        """What makes the engines (its ``backend`` and, for Dask workers, its
+        ``dask_factory`` attributes are read by :mod:`.dask_jobs`)."""
+        return self._factory
+
     def get(self, config: PIVConfig):
         key = config.to_json()
         engine = self._engines.pop(key, None)

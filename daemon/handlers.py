@@ -22,6 +22,7 @@ from pairs_cl.config import PIVConfig
 from pairs_cl.errors import PairsError
 from pairs_cl.presets import preset, preset_names
 
+from .dask_jobs import check_dask_spec
 from .engines import check_frames, parse_config, read_result
 from .errors import (
     ArrayError,
@@ -230,6 +231,11 @@ def submit(state: DaemonState, msg: Message) -> Reply:
     stereo = c.get("stereo")
     if stereo is not None and c.get("scaling") is not None:
         raise ContentError("a stereo job's results are in mm already; scaling is for 2C jobs")
+    dask = c.get("dask")
+    if dask is not None:
+        if stereo is not None:
+            raise ContentError("a stereo job runs on the daemon's engine; dask is for 2C jobs")
+        dask = check_dask_spec(dask)
     if stereo is not None:
         if frames is not None:
             raise ContentError("a stereo job takes image paths ('pairs': [a1, b1, a2, b2] per "
@@ -286,7 +292,8 @@ def submit(state: DaemonState, msg: Message) -> Reply:
         kwargs["frames"] = arrays
     try:
         job = state.jobs.add(config=config, output_dir=output_dir, name=name,
-                             parent=msg.header, stereo=stereo, scaling=scaling, **kwargs)
+                             parent=msg.header, stereo=stereo, scaling=scaling, dask=dask,
+                             **kwargs)
     except OSError as exc:
         raise PathError(f"cannot create the job's files: {exc}") from None
     state.publish("job_queued", {"job_id": job.job_id, "pairs_total": job.pairs_total},

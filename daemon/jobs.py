@@ -39,7 +39,7 @@ from .errors import JobStateError, LimitError, NotFound, PathError, error_name
 from .paths import check_inside, fd_path, held_dir, read_image_at
 from .protocol import short_repr, short_text, utcnow
 
-__all__ = ["Job", "JobQueue", "run_worker", "STATES", "write_json_atomic"]
+__all__ = ["Job", "JobQueue", "run_worker", "run_job", "STATES", "write_json_atomic"]
 
 log = logging.getLogger("pairs_cl.daemon.jobs")
 
@@ -102,6 +102,8 @@ class Job:
     stereo: dict | None = None
     #: physical units applied to every result (``pairs_cl.units`` ``to_json``), or None
     scaling: str | None = None
+    #: the Dask scheduler's address when the job runs on a cluster (:mod:`.dask_jobs`)
+    dask: str | None = None
     # not persisted
     parent: dict = field(default_factory=dict, repr=False)
     cancel_event: threading.Event = field(default_factory=threading.Event, repr=False)
@@ -127,6 +129,8 @@ class Job:
             "output_dir": self.output_dir, "failures": self.failures[-20:],
             "kind": "stereo" if self.stereo else "2c",
         }
+        if self.dask:
+            out["dask"] = self.dask
         if self.scaling:
             out["scaling"] = {k: v for k, v in json.loads(self.scaling).items()
                               if k != "model"}
@@ -141,7 +145,7 @@ class Job:
                 "config": self.config, "output_dir": self.output_dir,
                 "progress": self.progress, "failures": self.failures, "error": self.error,
                 "created": self.created, "started": self.started, "finished": self.finished,
-                "stereo": self.stereo, "scaling": self.scaling}
+                "stereo": self.stereo, "scaling": self.scaling, "dask": self.dask}
 
 
 class JobQueue:
@@ -196,7 +200,7 @@ class JobQueue:
                           failures=state.get("failures", []), error=state.get("error"),
                           created=state["created"], started=state.get("started"),
                           finished=state.get("finished"), stereo=state.get("stereo"),
-                          scaling=state.get("scaling"))
+                          scaling=state.get("scaling"), dask=state.get("dask"))
                 if len(job.progress) != len(pairs) or job.state not in STATES:
                     raise ValueError("inconsistent job state")
             except (OSError, ValueError, KeyError, TypeError) as exc:
@@ -252,7 +256,7 @@ class JobQueue:
             frames: list[tuple[np.ndarray, np.ndarray]] | None = None,
             output_dir: str | None = None, name: str = "", parent: dict | None = None,
             job_id: str | None = None, stereo: dict | None = None,
-            scaling: str | None = None) -> Job:
+            scaling: str | None = None, dask: str | None = None) -> Job:
         """Create a job (paths or frames; a ``stereo`` job: four paths per pair), persist it
         and queue it."""
         if stereo is not None and (frames is not None or any(len(p) != 4 for p in pairs)):
@@ -280,7 +284,8 @@ class JobQueue:
             out.mkdir(parents=True, exist_ok=True)
             job = Job(job_id=job_id, config=config.to_dict(), pairs=[list(p) for p in pairs],
                       output_dir=str(out), name=name, parent=dict(parent or {}),
-                      stereo=None if stereo is None else dict(stereo), scaling=scaling)
+                      stereo=None if stereo is None else dict(stereo), scaling=scaling,
+                      dask=dask)
             write_json_atomic(jdir / "pairs.json", job.pairs)
             self._save(job)
         except BaseException:
@@ -440,17 +445,18 @@ def _pair_processor(job: Job, jobs: JobQueue, engines: EngineCache):
 
 def run_job(job: Job, jobs: JobQueue, engines: EngineCache, publish: Publish,
             stopping: threading.Event) -> None:
-    """Run one job to its end (done, failed, cancelled or interrupted)."""
+    """Run one job to its end (done, failed, cancelled or interrupted): on this thread's
+    engine, or on a Dask cluster for a job with ``dask`` (:mod:`.dask_jobs`)."""
+    if job.dask:
+        from .dask_jobs import run_dask_job
+
+        return run_dask_job(job, jobs, engines.factory, publish, stopping)
     parent = job.parent
     publish("job_started", {"job_id": job.job_id}, parent=parent)
     try:
         process = _pair_processor(job, jobs, engines)
     except Exception as exc:
-        err = {"ename": error_name(exc), "evalue": short_text(exc)}
-        if err["ename"] == "InternalError":
-            log.exception("job %s: cannot build the engine", job.job_id)
-        jobs.update(job, state="failed", error=err)
-        publish("job_failed", {"job_id": job.job_id, **err}, parent=parent)
+        fail_job(job, jobs, publish, exc, "cannot build the engine")
         return
     total = job.pairs_total
     for i in range(total):
@@ -466,29 +472,60 @@ def run_job(job: Job, jobs: JobQueue, engines: EngineCache, publish: Publish,
                                      "passes_total": int(total_passes),
                                      "pairs_done": _done, "pairs_total": total}, parent=parent)
 
-        path = job.result_path(i)
         try:
-            # the output directory is held first: one swapped for a symlink is refused
-            # before anything is read, and the result goes into the directory held
-            if jobs.roots is not None:
-                check_inside(job.output_dir, jobs.roots, what="output_dir")
-            with held_dir(job.output_dir, what="output_dir") as out:
-                ds = process(i, progress, job.cancel_event)
-                write_result_atomic(ds, fd_path(out) / path.name)
+            write_pair(job, jobs, i, lambda _i=i: process(_i, progress, job.cancel_event))
         except CancelledError:
             break
         except Exception as exc:
-            ename = error_name(exc)
-            if not isinstance(exc, (PairsError, OSError)):
-                log.exception("job %s pair %d failed", job.job_id, i)
-                ename = "InternalError"
-            failure = {"pair": i, "ename": ename, "evalue": short_text(exc)}
-            jobs.set_pair(job, i, FAILED, failure)
-            publish("job_pair_done", {"job_id": job.job_id, **failure}, parent=parent)
+            fail_pair(job, jobs, publish, i, exc)
             continue
-        jobs.set_pair(job, i, DONE)
-        publish("job_pair_done", {"job_id": job.job_id, "pair": i, "path": str(path)},
-                parent=parent)
+        pair_done(job, jobs, publish, i)
+    finish_job(job, jobs, publish, stopping)
+
+
+def fail_job(job: Job, jobs: JobQueue, publish: Publish, exc: BaseException,
+             what: str, ename: str | None = None) -> None:
+    """The job failed before its pairs (``what`` for the log of an internal error)."""
+    err = {"ename": ename or error_name(exc), "evalue": short_text(exc)}
+    if err["ename"] == "InternalError":
+        log.exception("job %s: %s", job.job_id, what)
+    jobs.update(job, state="failed", error=err)
+    publish("job_failed", {"job_id": job.job_id, **err}, parent=job.parent)
+
+
+def write_pair(job: Job, jobs: JobQueue, i: int, compute: Callable[[], Any]) -> None:
+    """``compute()``'s result written as pair ``i``'s file: the output directory is held
+    first (one swapped for a symlink is refused before anything is read), and the result
+    goes into the directory held, atomically."""
+    if jobs.roots is not None:
+        check_inside(job.output_dir, jobs.roots, what="output_dir")
+    with held_dir(job.output_dir, what="output_dir") as out:
+        ds = compute()
+        write_result_atomic(ds, fd_path(out) / job.result_path(i).name)
+
+
+def pair_done(job: Job, jobs: JobQueue, publish: Publish, i: int) -> None:
+    jobs.set_pair(job, i, DONE)
+    publish("job_pair_done", {"job_id": job.job_id, "pair": i, "path": str(job.result_path(i))},
+            parent=job.parent)
+
+
+def fail_pair(job: Job, jobs: JobQueue, publish: Publish, i: int, exc: BaseException,
+              ename: str | None = None) -> None:
+    """Pair ``i`` failed: marked, said in the job's failures and an event."""
+    if ename is None:
+        ename = error_name(exc)
+        if not isinstance(exc, (PairsError, OSError)):
+            log.error("job %s pair %d failed", job.job_id, i, exc_info=exc)
+            ename = "InternalError"
+    failure = {"pair": i, "ename": ename, "evalue": short_text(exc)}
+    jobs.set_pair(job, i, FAILED, failure)
+    publish("job_pair_done", {"job_id": job.job_id, **failure}, parent=job.parent)
+
+
+def finish_job(job: Job, jobs: JobQueue, publish: Publish, stopping: threading.Event) -> None:
+    """The job's end state after its loop: done, or cancelled/interrupted with pairs left."""
+    parent, total = job.parent, job.pairs_total
     if PENDING in job.progress:
         state = "interrupted" if stopping.is_set() else "cancelled"
         jobs.update(job, state=state)

@@ -19,7 +19,7 @@ from pairs_cl import __version__
 from pairs_cl.config import PIVConfig
 from pairs_cl.errors import CancelledError, InputError
 
-__all__ = ["FakeEngine", "fake_engine_factory"]
+__all__ = ["FakeEngine", "fake_engine_factory", "FakeDaskEngineFactory"]
 
 
 class FakeEngine:
@@ -74,11 +74,38 @@ class FakeEngine:
         )
 
 
+class _PidEngine:
+    """A FakeEngine whose results say which process made them (``worker_pid``)."""
+
+    def __init__(self, engine: FakeEngine):
+        self.engine = engine
+
+    def process(self, frame_a, frame_b, **kw):
+        import os
+
+        ds = self.engine.process(frame_a, frame_b, **kw)
+        ds.attrs["worker_pid"] = os.getpid()
+        return ds
+
+
+class FakeDaskEngineFactory:
+    """``factory(config, backend)`` of the fake engine on Dask workers (picklable: the
+    workers import it from here); its results carry the worker's pid."""
+
+    def __init__(self, delay: float = 0.0):
+        self.delay = float(delay)
+
+    def __call__(self, config: PIVConfig, backend: str):
+        return _PidEngine(FakeEngine(config, delay=self.delay))
+
+
 def fake_engine_factory(delay: float = 0.0, gate: threading.Event | None = None):
-    """``factory(config) -> FakeEngine``, as ``Server(engine_factory=...)`` takes."""
+    """``factory(config) -> FakeEngine``, as ``Server(engine_factory=...)`` takes (its
+    ``dask_factory`` makes the same engine on the workers of a Dask job)."""
 
     def make(config: PIVConfig) -> FakeEngine:
         return FakeEngine(config, delay=delay, gate=gate)
 
     make.backend = "fake"
+    make.dask_factory = FakeDaskEngineFactory(delay)
     return make

@@ -20,7 +20,8 @@ from pathlib import Path
 
 from distributed import WorkerPlugin
 
-__all__ = ["EnginePlugin", "process_sequence_distributed", "PLUGIN_NAME"]
+__all__ = ["EnginePlugin", "process_sequence_distributed", "PLUGIN_NAME", "register_engine",
+           "process_arrays"]
 
 PLUGIN_NAME = "pairs-cl-engine"
 
@@ -77,6 +78,29 @@ class EnginePlugin(WorkerPlugin):
         if path not in self.stores:
             self.stores[path] = ResultStore(path, pairs, attrs)
         return self.stores[path]
+
+
+def register_engine(client, config, *, backend: str = "opencl", engine_factory=None) -> str:
+    """Give every worker of ``client`` a warm engine of ``config`` (an :class:`EnginePlugin`
+    named after the configuration, so engines of several configurations coexist and a
+    second job of the same one finds its engine warm); returns the plugin's name, for
+    :func:`process_arrays`."""
+    import hashlib
+
+    text = config.to_json()
+    name = f"{PLUGIN_NAME}-{backend}-{hashlib.sha1(text.encode()).hexdigest()[:12]}"
+    if engine_factory is not None:
+        name += f"-{type(engine_factory).__name__}"
+    client.register_plugin(EnginePlugin(text, backend, engine_factory), name=name)
+    return name
+
+
+def process_arrays(frame_a, frame_b, plugin_name: str):
+    """Task: the result of one pair of frames sent as arrays, on the worker's warm engine
+    (:func:`register_engine`)."""
+    from distributed import get_worker
+
+    return get_worker().plugins[plugin_name].get_engine().process(frame_a, frame_b)
 
 
 def _compute(plugin, pair, scaling_json: str, hashes: bool):

@@ -1,0 +1,131 @@
+"""Batch jobs the daemon sends to a Dask cluster (submit_request's ``dask``): a LocalCluster
+of 2 worker processes on loopback, the fake engine on the workers, bounded in time."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+import xarray as xr
+from _daemon_helpers import start_server, wait_until
+
+pytest.importorskip("distributed")
+
+from pairs_cl.daemon import (  # noqa: E402
+    Client,
+    RemoteError,
+    dask_jobs,  # noqa: E402
+)
+
+TIMEOUT = 60  # s for a job of a few pairs (measured 2-5 s on 2 busy cores)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    from distributed import LocalCluster
+
+    c = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                     dashboard_address=None, silence_logs=50)
+    yield c
+    c.close()
+
+
+def _pairs(data_dir, n):
+    return [[data_dir / f"a{i % 2}.tif", data_dir / f"b{i % 2}.tif"] for i in range(n)]
+
+
+@pytest.mark.slow
+def test_a_job_on_the_cluster_writes_what_the_daemon_would(tmp_path, data_dir, cluster, pair):
+    srv = start_server(tmp_path)
+    events = []
+    try:
+        with Client(srv.connection_file, timeout=10.0) as c:
+            sub = c.subscribe(lambda m: events.append((m.msg_type, dict(m.content))),
+                              topics=("job_",))
+            job = c.submit(_pairs(data_dir, 6), config="preview",
+                           dask=cluster.scheduler_address,
+                           scaling={"px_per_mm": 20, "dt": 1e-3})
+            summary = c.wait(job, timeout=TIMEOUT)
+            sub.close()
+            local = c.submit(_pairs(data_dir, 1), config="preview")  # the daemon's engine
+            c.wait(local, timeout=TIMEOUT)
+            ref = c.result(local, 0)
+    finally:
+        srv.stop()
+    assert summary["state"] == "done" and summary["pairs_done"] == 6, summary
+    assert summary["dask"] == cluster.scheduler_address
+    pids = set()
+    for i in range(6):
+        with xr.open_dataset(srv.state_dir / "jobs" / job / "results" /
+                             f"pair_{i:05d}.nc") as ds:
+            # the fake engine's u is the frames' mean difference: as computed in-process
+            np.testing.assert_array_equal(ds.u.values, ref.u.values)
+            np.testing.assert_allclose(ds.U.values, ds.u.values / 20, rtol=1e-6)  # scaled
+            pids.add(int(ds.attrs["worker_pid"]))
+    assert len(pids) == 2 and os.getpid() not in pids  # both workers, not the daemon
+    mine = [(t, e) for t, e in events if e.get("job_id") == job]
+    done = [e["pair"] for t, e in mine if t == "job_pair_done"]
+    assert sorted(done) == list(range(6))
+    ends = [e for t, e in mine if t == "job_progress" and e["passes_done"] == e["passes_total"]]
+    assert sorted(e["pair"] for e in ends) == list(range(6))
+    assert [t for t, _ in mine][:2] == ["job_queued", "job_started"]
+    assert mine[-1][0] == "job_done"
+
+
+@pytest.mark.slow
+def test_a_cancelled_cluster_job_stops_and_keeps_what_it_wrote(tmp_path, data_dir, cluster):
+    srv = start_server(tmp_path, delay=0.3)  # 2 passes: 0.6 s a pair on a worker
+    try:
+        with Client(srv.connection_file, timeout=10.0) as c:
+            job = c.submit(_pairs(data_dir, 20), config="preview",
+                           dask=cluster.scheduler_address)
+            wait_until(lambda: c.status(job)["job"]["pairs_done"] >= 1, timeout=TIMEOUT)
+            c.cancel(job)
+            summary = c.wait(job, timeout=TIMEOUT)
+            # the cluster is told: nothing of the job is left running there
+            from distributed import Client as DaskClient
+
+            with DaskClient(cluster.scheduler_address, timeout=10) as dc:
+                wait_until(lambda: not any(
+                    str(k).startswith(f"pairs-cl-{job}")
+                    for k in dc.run_on_scheduler(lambda dask_scheduler: list(
+                        dask_scheduler.tasks))), timeout=20)
+    finally:
+        srv.stop()
+    assert summary["state"] == "cancelled" and 1 <= summary["pairs_done"] < 20
+    out = srv.state_dir / "jobs" / job / "results"
+    written = sorted(p.name for p in out.iterdir())
+    assert len(written) == summary["pairs_done"]
+    for name in written:  # complete files only
+        with xr.open_dataset(out / name) as ds:
+            assert ds.u.shape[0] > 0
+
+
+def test_an_unreachable_scheduler_fails_the_job_in_one_line(tmp_path, data_dir, monkeypatch):
+    monkeypatch.setattr(dask_jobs, "CONNECT_TIMEOUT", 1.0)
+    srv = start_server(tmp_path)
+    try:
+        with Client(srv.connection_file, timeout=10.0) as c:
+            job = c.submit(_pairs(data_dir, 1), dask="tcp://127.0.0.1:9")  # discard port
+            summary = c.wait(job, timeout=30)
+    finally:
+        srv.stop()
+    assert summary["state"] == "failed"
+    assert summary["error"]["ename"] == "ClusterError"
+    assert "cannot reach the Dask scheduler 'tcp://127.0.0.1:9'" in summary["error"]["evalue"]
+
+
+@pytest.mark.parametrize("spec", ["local:2", "127.0.0.1:8786", "tcp://host", 8786,
+                                  "tcp://a b:1"])
+def test_a_bad_address_is_refused_at_submit(client, data_dir, spec):
+    with pytest.raises(RemoteError) as info:
+        client.submit(_pairs(data_dir, 1), dask=spec)
+    assert info.value.ename == "ContentError" and "scheduler's address" in str(info.value)
+
+
+def test_a_stereo_job_is_not_sent_to_a_cluster(client, data_dir):
+    with pytest.raises(RemoteError, match="dask is for 2C jobs"):
+        client.submit([[data_dir / "a0.tif", data_dir / "b0.tif"] * 2],
+                      stereo={"calibration": str(data_dir / "a0.tif")},
+                      dask="tcp://127.0.0.1:8786")
