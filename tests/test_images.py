@@ -35,7 +35,7 @@ def test_nan_is_refused():
 
 
 def test_window_larger_than_image():
-    a = np.ones((48, 48), np.float32)
+    a = np.random.default_rng(0).random((48, 48), np.float32)  # not blank: that is refused first
     with pytest.raises(InputError, match="larger than the image"):
         pairs_cl.piv(a, a, "accurate", backend="numpy")
 

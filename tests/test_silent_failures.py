@@ -149,3 +149,23 @@ def test_the_daemon_default_preset_is_the_cli_default(tmp_path):
     state = DaemonState(jobs=JobQueue(tmp_path), state_dir=tmp_path)
     assert args.preset == "accurate"
     assert state.config == pairs_cl.preset(args.preset)
+
+
+def test_a_daemon_job_with_a_blank_frame_fails_that_pair_clearly(tmp_path, pair):
+    import threading
+
+    from pairs_cl.daemon.engines import EngineCache, engine_factory
+    from pairs_cl.daemon.jobs import JobQueue, run_job
+
+    jobs = JobQueue(tmp_path)
+    blank = np.zeros((N, N), np.uint16)
+    job = jobs.add(config=pairs_cl.preset("fast"), frames=[(blank, pair.frame_b)])
+    taken = jobs.take(0.1)
+    events = []
+    run_job(taken, jobs, EngineCache(engine_factory("numpy")),
+            lambda t, c, parent=None, buffers=(): events.append((t, c)), threading.Event())
+    s = jobs.summary(job.job_id)
+    assert s["pairs_failed"] == 1 and s["pairs_done"] == 0
+    (failure,) = s["failures"]
+    assert failure["ename"] == "InputError" and "frame A is blank" in failure["evalue"]
+    assert not job.result_path(0).exists()  # no zero field written
