@@ -251,17 +251,9 @@ def scaling_spec_from_args(args) -> dict | None:
     spec = None
     cfg = getattr(args, "config", None)
     if cfg:
-        from .config import read_config_file
+        from .units import scaling_table
 
-        table = read_config_file(cfg).get("scaling")
-        if table is not None:
-            if not isinstance(table, dict):
-                raise ConfigError(f"configuration file {cfg!r}: scaling must be a table; "
-                                  f"got {table!r}")
-            spec = dict(table)
-            cal = spec.get("calibration")
-            if isinstance(cal, str) and cal and not os.path.isabs(cal):
-                spec["calibration"] = str((Path(cfg).parent / cal).absolute())
+        spec = scaling_table(cfg)
     if args.calibration and args.scale is not None:
         raise ConfigError("give --scale or --calibration, not both")
     if args.calibration:

@@ -33,8 +33,8 @@ import numpy as np
 from .errors import ConfigError
 
 __all__ = ["Scaling", "PlaneCalibration", "apply_scaling", "parse_scale", "scaling_of",
-           "from_json", "scaling_from_dict", "load_scaling", "load_camera", "SCALE_KEYS",
-           "CALIBRATION_KEYS"]
+           "from_json", "scaling_from_dict", "scaling_table", "load_scaling", "load_camera",
+           "SCALE_KEYS", "CALIBRATION_KEYS"]
 
 
 @dataclass(frozen=True)
@@ -308,23 +308,35 @@ def scaling_from_dict(data: Mapping[str, Any], *, where: str = "scaling",
     return Scaling(scale, dt, origin, y_axis)
 
 
-def load_scaling(path: str | Path):
-    """The ``[scaling]`` table of a configuration file (the one ``--config`` reads) as a
-    :class:`Scaling` or :class:`PlaneCalibration`, or None when it has none.  A relative
-    ``calibration`` path is taken from the configuration file's folder; errors name the
-    file and the key."""
+def scaling_table(path: str | Path) -> dict | None:
+    """The ``[scaling]`` table of a configuration file as a map (a relative
+    ``calibration`` path made absolute from the file's folder), or None when it has
+    none; not checked further (:func:`scaling_from_dict` does)."""
     from .config import read_config_file
 
     path = Path(path)
     table = read_config_file(path).get("scaling")
     if table is None:
         return None
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"configuration file {str(path)!r}: scaling must be a table; got "
+                          f"{table!r}")
+    table = dict(table)
+    cal = table.get("calibration")
+    if isinstance(cal, str) and cal and not Path(cal).is_absolute():
+        table["calibration"] = str((path.parent / cal).absolute())
+    return table
 
-    def load(p, what):
-        p = Path(p)
-        return load_camera(p if p.is_absolute() else path.parent / p, what)
 
+def load_scaling(path: str | Path):
+    """The ``[scaling]`` table of a configuration file (the one ``--config`` reads) as a
+    :class:`Scaling` or :class:`PlaneCalibration`, or None when it has none.  A relative
+    ``calibration`` path is taken from the configuration file's folder; errors name the
+    file and the key."""
+    table = scaling_table(path)
+    if table is None:
+        return None
     try:
-        return scaling_from_dict(table, load_model=load)
+        return scaling_from_dict(table)
     except ConfigError as exc:
         raise ConfigError(f"configuration file {str(path)!r}: {exc}") from None
