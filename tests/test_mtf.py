@@ -187,6 +187,8 @@ def test_fast_preset_short_wavelengths_in_the_linear_range(runtime, models, lam)
 
 
 @pytest.mark.slow
+# about half the vectors are rejected on purpose here: the engine's QualityWarning says so
+@pytest.mark.filterwarnings("ignore::pairs_cl.errors.QualityWarning")
 def test_median_test_rejects_sinusoid_crests(runtime, models):
     # why the measurements switch validation off: at a crest the 8 neighbours' residual
     # median is ~0, so the normalised median test flags the crest and replacement flattens
