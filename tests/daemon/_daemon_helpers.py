@@ -13,6 +13,15 @@ from pairs_cl.daemon.testing import fake_engine_factory
 KEY = "0123456789abcdef" * 4
 
 
+def run_cli(argv, capsys):
+    """``pairs-cl`` daemon subcommands in-process: (exit status, stdout, stderr)."""
+    from pairs_cl.daemon.cli import main
+
+    code = main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
 def start_server(tmp_path, *, key=KEY, delay=0.0, gate=None, allowed=None, name="state",
                  **kw) -> Server:
     allowed = [tmp_path / "data"] if allowed is None else allowed

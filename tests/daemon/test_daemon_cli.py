@@ -11,16 +11,11 @@ import time
 import numpy as np
 import pytest
 import xarray as xr
+from _daemon_helpers import run_cli as run
 from _daemon_helpers import wait_until
 
 from pairs_cl.daemon.cli import main, piv_via_daemon
 from pairs_cl.presets import preset
-
-
-def run(argv, capsys):
-    code = main(argv)
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def test_submit_and_wait(server, data_dir, capsys):

@@ -9,17 +9,12 @@ import json
 import numpy as np
 import pytest
 import xarray as xr
+from _daemon_helpers import run_cli as run
 
 from pairs_cl.daemon import RemoteError
-from pairs_cl.daemon.cli import main, piv_via_daemon
+from pairs_cl.daemon.cli import piv_via_daemon
 from pairs_cl.daemon.jobs import JobQueue
 from pairs_cl.presets import preset
-
-
-def run(argv, capsys):
-    code = main(argv)
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def test_submit_with_a_scale_gives_results_in_m_per_s(server, data_dir, capsys):
