@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from pairs_cl.cli import add_config_arguments, config_from_args
+from pairs_cl.cli_experiment import add_scaling_arguments, scaling_spec_from_args
 from pairs_cl.errors import PairsError
 
 from .__main__ import KEY_ENV, add_server_args, preview_config_from
@@ -79,10 +80,17 @@ def register(subparsers) -> None:
     s.add_argument("--out", metavar="DIR", default=None,
                    help="output directory (inside one of the daemon's --allow-dir); default: "
                         "the job's directory in the daemon's state directory")
+    add_scaling_arguments(s)
+    s.add_argument("--dask", metavar="SCHEDULER", default=None,
+                   help="the daemon sends the pairs to this Dask cluster (tcp://HOST:8786) "
+                        "instead of computing them itself")
     s.add_argument("--name", default=None, help="a name for the job")
     s.add_argument("--wait", action="store_true", help="wait for the job to end")
     s.add_argument("--timeout", type=float, default=None, metavar="S",
                    help="with --wait: give up after S seconds")
+    s.add_argument("-q", "--quiet", action="store_true",
+                   help="with --wait: no progress bar and no summary line (the job id and "
+                        "errors are still printed)")
     s.set_defaults(func=_guarded("submit", _cmd_submit))
 
 
@@ -264,22 +272,56 @@ def _cmd_submit(args) -> int:
              for i in range(0, len(images), 2)]
     config = config_from_args(args)  # checked here: a bad name or file is one line
     config = None if config is None else config.to_dict()
+    scaling = scaling_spec_from_args(args)  # the daemon reads and checks it
     with Client(_connection(args), timeout=30.0) as c:
-        job = c.submit(pairs, config=config, output_dir=args.out, name=args.name)
-        print(job)
+        job = c.submit(pairs, config=config, output_dir=args.out, name=args.name,
+                       scaling=scaling, dask=args.dask)
+        print(job, flush=True)
         if not args.wait:
             return 0
-        summary = c.wait(job, timeout=args.timeout)
-    print(f"job {job} {summary['state']}: {summary['pairs_done']}/{summary['pairs_total']} "
-          f"pairs written to {summary['output_dir']}", file=sys.stderr)
+        bar = None if args.quiet else _ProgressBar(len(pairs))
+        try:
+            summary = c.wait(job, timeout=args.timeout, poll=0.5,
+                             progress=None if bar is None else bar.update)
+        finally:
+            if bar is not None:
+                bar.close()
+    if not args.quiet:
+        print(f"job {job} {summary['state']}: {summary['pairs_done']}/"
+              f"{summary['pairs_total']} pairs written to {summary['output_dir']}",
+              file=sys.stderr)
     for f in summary.get("failures", []):
         print(f"  pair {f['pair']}: {f['ename']}: {f['evalue']}", file=sys.stderr)
     return 0 if summary["state"] == "done" and not summary["pairs_failed"] else 1
 
 
+class _ProgressBar:
+    """A tqdm bar on stderr over a job's pairs (done and failed), with the rate and the
+    time left; fed by :meth:`Client.wait`'s ``progress``."""
+
+    def __init__(self, total: int):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, unit="pair", file=sys.stderr, dynamic_ncols=True,
+                        desc="pairs-cl submit", smoothing=0.1)
+
+    def update(self, done: int, failed: int, total: int) -> None:
+        if total != self.bar.total:
+            self.bar.total = total
+        self.bar.n = done + failed
+        if failed:
+            self.bar.set_postfix_str(f"{failed} failed", refresh=False)
+        self.bar.refresh()
+
+    def close(self) -> None:
+        self.bar.close()
+
+
 # -- pairs-cl piv --daemon -------------------------------------------------------------------
-def piv_via_daemon(connection_file, frame_a, frame_b, config, *, timeout: float | None = None):
-    """Process one pair through a running daemon; returns the result ``xarray.Dataset``.
+def piv_via_daemon(connection_file, frame_a, frame_b, config, *, scaling=None,
+                   timeout: float | None = None):
+    """Process one pair through a running daemon; returns the result ``xarray.Dataset``
+    (with ``scaling``, a submit_request's scaling map, in physical units too).
 
     The frames travel as arrays; the daemon's job and its files are removed afterwards.
     Raises :class:`RemoteError` (a ``PairsError``) when the daemon refuses or fails the pair,
@@ -287,7 +329,8 @@ def piv_via_daemon(connection_file, frame_a, frame_b, config, *, timeout: float 
     from .client import Client
 
     with Client(Path(connection_file).expanduser(), timeout=30.0) as c:
-        job = c.submit(frames=[(frame_a, frame_b)], config=config, name="piv")
+        job = c.submit(frames=[(frame_a, frame_b)], config=config, name="piv",
+                       scaling=scaling)
         try:
             summary = c.wait(job, timeout=timeout)
             if summary["state"] != "done" or summary["pairs_failed"]:

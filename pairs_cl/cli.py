@@ -111,7 +111,8 @@ def _cmd_piv(args) -> int:
     if args.daemon:
         from .daemon.cli import piv_via_daemon
 
-        ds = piv_via_daemon(args.daemon, a, b, config)
+        ds = piv_via_daemon(args.daemon, a, b, config,
+                            scaling=getattr(args, "scaling_spec", None))
     else:
         from .engine import Engine
 
@@ -122,7 +123,8 @@ def _cmd_piv(args) -> int:
     if args.plot:
         from .plot import plot_result
 
-        plot_result(ds, args.plot, title=f"{Path(args.frame_a).name} -> {Path(args.frame_b).name}")
+        plot_result(ds, args.plot, title=f"{Path(args.frame_a).name} -> {Path(args.frame_b).name}",
+                    options=getattr(args, "plot_options", None))
     if not args.quiet:
         n_rep = int((ds.flags.values & 4).astype(bool).sum())
         print(f"{ds.u.size} vectors ({n_rep} replaced) in {time.perf_counter() - t0:.2f} s "
@@ -324,6 +326,7 @@ def main(argv=None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("default")
+            warnings.showwarning = _warning_line(args.command)
             return int(args.func(args) or 0)
     except DeviceError as exc:
         # one line; 2 when the fix is the user's choice (a bad PAIRS_CL_DEVICE), else 1
@@ -342,6 +345,13 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+
+
+def _warning_line(command):
+    """A ``warnings.showwarning`` that prints one line per warning (no source line)."""
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"pairs-cl {command}: warning: {_one_line(message)}", file=file or sys.stderr)
+    return show
 
 
 def _one_line(exc: BaseException) -> str:

@@ -23,7 +23,9 @@ from pathlib import Path
 
 from .errors import ConfigError, InputError
 
-__all__ = ["add_piv_arguments", "cmd_piv", "register", "check_output", "check_plot_path",
+__all__ = ["add_piv_arguments", "add_scaling_arguments", "add_plot_arguments",
+           "plot_options_from_args", "scaling_spec_from_args", "cmd_piv",
+           "register", "check_output", "check_plot_path",
            "PLOT_SUFFIXES", "COMMAND_HELP"]
 
 #: picture formats matplotlib writes without extra packages
@@ -133,7 +135,7 @@ def check_plot_path(path, *, inputs=(), force=False, option: str = "--plot") -> 
     return check_output(path, inputs=inputs, force=force, kind="picture", what="plot")
 
 
-def _plot_atomically(ds, path: Path, title: str) -> None:
+def _plot_atomically(ds, path: Path, title: str, options=None) -> None:
     """Plot into a hidden temporary file beside ``path`` (with the right suffix, from
     which matplotlib takes the format), then rename it."""
     from .plot import plot_result
@@ -141,7 +143,7 @@ def _plot_atomically(ds, path: Path, title: str) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
     os.close(fd)
     try:
-        plot_result(ds, tmp, title=title)
+        plot_result(ds, tmp, title=title, options=options)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
@@ -149,6 +151,61 @@ def _plot_atomically(ds, path: Path, title: str) -> None:
 
 
 # -- piv ----------------------------------------------------------------------------------
+def add_scaling_arguments(p: argparse.ArgumentParser) -> None:
+    """The physical-units options (``piv`` and ``submit``); a ``[scaling]`` table of the
+    ``--config`` file gives the same, the options given here win key by key."""
+    p.add_argument("--scale", metavar="PX_PER_MM[,SY]",
+                   help="image scale in px/mm (x,y if they differ): adds x_mm, y_mm, U, V "
+                        "(m/s); needs --dt")
+    p.add_argument("--dt", type=float, metavar="SECONDS",
+                   help="time between frames A and B, s (recorded; with --scale gives m/s)")
+    p.add_argument("--origin", metavar="X0,Y0", default=None,
+                   help="pixel position of the physical origin (default 0,0)")
+    p.add_argument("--y-axis", choices=("up", "down"), default=None,
+                   help="direction of the physical Y on the image (default up)")
+    p.add_argument("--calibration", metavar="CAMERA.json",
+                   help="a calvi camera model (pairs-cl calibrate): maps the grid to the "
+                        "target plane, adds X_mm, Y_mm, U, V (m/s); needs --dt")
+    p.add_argument("--plane-z", type=float, default=None, metavar="MM",
+                   help="Z of the light sheet on the target's axes (default 0)")
+
+
+def add_plot_arguments(p: argparse.ArgumentParser) -> None:
+    """What ``--plot`` draws (:class:`pairs_cl.plot.PlotOptions`)."""
+    g = p.add_argument_group("picture (--plot)")
+    g.add_argument("--plot-quantity", default="magnitude",
+                   choices=("magnitude", "u", "v", "vorticity", "flags"),
+                   help="the colour map: |V| (default), u, v, vorticity (> 0 "
+                        "counter-clockwise) or each vector's validation state")
+    g.add_argument("--plot-limits", metavar="VMIN,VMAX",
+                   help="colour limits (default the data's; symmetric for u, v, "
+                        "vorticity); a negative VMIN after '=': --plot-limits=-1,1")
+    g.add_argument("--plot-reference", type=float, metavar="LENGTH",
+                   help="reference arrow in the velocity's units, px or m/s (default a "
+                        "round value near the largest arrows; 0: none)")
+    g.add_argument("--plot-axes", default="auto", choices=("auto", "px", "physical"),
+                   help="axes in px, or in mm with m/s (default: physical when scaled)")
+    g.add_argument("--plot-arrows", type=int, default=32, metavar="N",
+                   help="at most N arrows along each axis (default 32)")
+
+
+def plot_options_from_args(args):
+    """The :class:`~pairs_cl.plot.PlotOptions` of :func:`add_plot_arguments`' options."""
+    from .plot import PlotOptions
+
+    vmin = vmax = None
+    if getattr(args, "plot_limits", None):
+        try:
+            vmin, vmax = (float(v) for v in args.plot_limits.split(","))
+        except ValueError:
+            raise ConfigError(f"--plot-limits must be VMIN,VMAX; got "
+                              f"{args.plot_limits!r}") from None
+    return PlotOptions(quantity=getattr(args, "plot_quantity", "magnitude"), vmin=vmin,
+                       vmax=vmax, reference=getattr(args, "plot_reference", None),
+                       axes=getattr(args, "plot_axes", "auto"),
+                       max_arrows=getattr(args, "plot_arrows", 32))
+
+
 def add_piv_arguments(p: argparse.ArgumentParser) -> None:
     """The sequence, output, scaling and plotting arguments of ``piv``."""
     p.add_argument("inputs", nargs="+", metavar="INPUT",
@@ -165,24 +222,12 @@ def add_piv_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--first", type=int, default=0, help="first pair (from 0; default 0)")
     p.add_argument("--count", type=int, default=None, help="number of pairs (default all)")
     p.add_argument("--step", type=int, default=1, help="take every STEP-th pair (default 1)")
-    p.add_argument("--scale", metavar="PX_PER_MM[,SY]",
-                   help="image scale in px/mm (x,y if they differ): adds x_mm, y_mm, U, V "
-                        "(m/s); needs --dt")
-    p.add_argument("--dt", type=float, metavar="SECONDS",
-                   help="time between frames A and B, s (recorded; with --scale gives m/s)")
-    p.add_argument("--origin", metavar="X0,Y0", default="0,0",
-                   help="pixel position of the physical origin (default 0,0)")
-    p.add_argument("--y-axis", choices=("up", "down"), default="up",
-                   help="direction of the physical Y on the image (default up)")
-    p.add_argument("--calibration", metavar="CAMERA.json",
-                   help="a calvi camera model (pairs-cl calibrate): maps the grid to the "
-                        "target plane, adds X_mm, Y_mm, U, V (m/s); needs --dt")
-    p.add_argument("--plane-z", type=float, default=0.0, metavar="MM",
-                   help="Z of the light sheet on the target's axes (default 0)")
+    add_scaling_arguments(p)
     p.add_argument("--force", action="store_true",
                    help="replace an output that is not a pairs-cl result (or start a store "
                         "again)")
     p.add_argument("--plot", metavar="PNG", help="also write a picture of the (first) result")
+    add_plot_arguments(p)
     p.add_argument("--daemon", metavar="CONNECTION",
                    help="run one pair through a running daemon (its connection file)")
     p.add_argument("--dask", metavar="SCHEDULER",
@@ -195,45 +240,68 @@ def add_piv_arguments(p: argparse.ArgumentParser) -> None:
                         "(see 'pairs-cl background')")
 
 
-def _calibration_from_args(args):
-    if args.scale is not None:
-        raise ConfigError("give --scale or --calibration, not both")
-    if args.dt is None:
-        raise ConfigError("--calibration needs --dt (the time between frames, s) to give m/s")
-    from . import calvi
-    from .units import PlaneCalibration
+def scaling_spec_from_args(args) -> dict | None:
+    """The scaling table chosen by the options of :func:`add_scaling_arguments` and the
+    ``[scaling]`` table of the ``--config`` file (the options win key by key; a
+    ``--scale`` or ``--calibration`` replaces the file's table), as the map that
+    :func:`pairs_cl.units.scaling_from_dict` reads and the daemon's ``scaling`` takes; a
+    calibration path is made absolute.  None without a scaling."""
+    if args.dt is not None and not args.dt > 0:
+        raise ConfigError(f"--dt must be positive seconds; got {args.dt}")
+    spec = None
+    cfg = getattr(args, "config", None)
+    if cfg:
+        from .units import scaling_table
 
-    try:
-        model = calvi.load(args.calibration)
-    except OSError as exc:
-        raise InputError(f"cannot read calibration {args.calibration!r}: "
-                         f"{exc.strerror or exc}") from None
-    except Exception as exc:  # calvi's own errors say what is wrong with the file
-        raise InputError(f"calibration {args.calibration!r}: {exc}") from None
-    if isinstance(model, tuple):
-        raise InputError(f"calibration {args.calibration!r} holds {len(model)} cameras; the "
-                         f"planar mapping takes one")
-    return PlaneCalibration(model, args.dt, args.plane_z)
+        spec = scaling_table(cfg)
+    if args.calibration and args.scale is not None:
+        raise ConfigError("give --scale or --calibration, not both")
+    if args.calibration:
+        if args.dt is None and (spec or {}).get("dt") is None:
+            raise ConfigError("--calibration needs --dt (the time between frames, s) to "
+                              "give m/s")
+        spec = {"calibration": str(Path(args.calibration).absolute()),
+                "dt": args.dt if args.dt is not None else spec["dt"]}
+    elif args.scale is not None:
+        if args.dt is None and (spec or {}).get("dt") is None:
+            raise ConfigError("--scale needs --dt (the time between frames, s) to give m/s")
+        from .units import parse_scale
+
+        spec = {"px_per_mm": list(parse_scale(args.scale)),
+                "dt": args.dt if args.dt is not None else spec["dt"]}
+    elif spec is None:
+        return None
+    elif args.dt is not None:
+        spec["dt"] = args.dt
+    calibrated = "calibration" in spec
+    if args.plane_z is not None and calibrated:
+        spec["plane_z"] = args.plane_z
+    if args.origin is not None and not calibrated:
+        try:
+            origin = [float(v) for v in args.origin.split(",")]
+        except ValueError:
+            origin = []
+        if len(origin) != 2:
+            raise ConfigError(f"--origin must be X0,Y0 in px; got {args.origin!r}")
+        spec["origin"] = origin
+    if args.y_axis is not None and not calibrated:
+        spec["y_axis"] = args.y_axis
+    return spec
 
 
 def _scaling_from_args(args):
-    if getattr(args, "calibration", None):
-        return _calibration_from_args(args)
-    if args.scale is None:
-        if args.dt is not None and not args.dt > 0:
-            raise ConfigError(f"--dt must be positive seconds; got {args.dt}")
+    """The :class:`~pairs_cl.units.Scaling` or ``PlaneCalibration`` of the options and the
+    configuration file, or None."""
+    spec = scaling_spec_from_args(args)
+    if spec is None:
         return None
-    if args.dt is None:
-        raise ConfigError("--scale needs --dt (the time between frames, s) to give m/s")
-    from .units import Scaling, parse_scale
+    from .units import scaling_from_dict
 
-    try:
-        origin = tuple(float(v) for v in args.origin.split(","))
-    except ValueError:
-        origin = ()
-    if len(origin) != 2:
-        raise ConfigError(f"--origin must be X0,Y0 in px; got {args.origin!r}")
-    return Scaling(parse_scale(args.scale), args.dt, origin, args.y_axis)
+    return scaling_from_dict(spec)
+
+
+def _dt(args, scaling):
+    return scaling.dt if scaling is not None else args.dt
 
 
 def _progress_bar(args, total: int):
@@ -274,13 +342,16 @@ def cmd_piv(args, config_from_args, single_via_daemon=None) -> int:
     plot = None
     if args.plot:
         plot = check_plot_path(args.plot, inputs=inputs + [out], force=args.force)
+        args.plot_options = plot_options_from_args(args)  # a bad option: said before
+        if args.plot_options.axes == "physical" and scaling is None:
+            raise ConfigError("--plot-axes physical needs a scaling (--scale/--dt, "
+                              "--calibration/--dt or the configuration's [scaling])")
     if args.daemon:
         if len(seq) > 1 or suffix != ".nc" or seq[0].a.page is not None:
             raise InputError("--daemon takes one pair of image files with a .nc output; "
                              "queue a sequence with 'pairs-cl submit'")
-        if scaling is not None:
-            raise InputError("--scale is not sent to a daemon yet; run without --daemon")
         args.frame_a, args.frame_b = str(seq[0].a.path), str(seq[0].b.path)
+        args.scaling_spec = scaling_spec_from_args(args)  # the daemon applies it
         return single_via_daemon(args)
     mask = backgrounds = None
     if args.mask:
@@ -309,7 +380,8 @@ def _single_pair(args, seq, config, scaling, mask, backgrounds, out: Path, plot)
     ds = engine.process(a, b, mask=mask, backgrounds=backgrounds)
     if scaling is not None:
         ds = scaling.apply(ds)
-    ds.attrs.update({k: v for k, v in provenance_attrs(seq, config, scaling, args.dt).items()
+    ds.attrs.update({k: v for k, v in provenance_attrs(seq, config, scaling,
+                                                       _dt(args, scaling)).items()
                      if k not in ds.attrs or k in ("dt_s", "scaling")})
     ds.attrs.update({"Conventions": "CF-1.10", "frame_a": pair.a.name, "frame_b": pair.b.name,
                      "hash_a": file_hash(pair.a.path), "hash_b": file_hash(pair.b.path)})
@@ -317,7 +389,8 @@ def _single_pair(args, seq, config, scaling, mask, backgrounds, out: Path, plot)
         ds.to_netcdf(tmp, engine="h5netcdf")
     if plot is not None:
         try:
-            _plot_atomically(ds, plot, f"{pair.a.path.name} -> {pair.b.path.name}")
+            _plot_atomically(ds, plot, f"{pair.a.path.name} -> {pair.b.path.name}",
+                             args.plot_options)
         except BaseException:
             out.unlink(missing_ok=True)  # no result behind an error exit
             raise
@@ -340,7 +413,7 @@ def _sequence(args, seq, config, scaling, mask, backgrounds, out: Path, plot) ->
             rep = _on_dask(args, seq, config, scaling, mask, backgrounds, out, show)
         else:
             rep = process_sequence(seq, out, config=config, backend=args.backend,
-                                   scaling=scaling, dt=args.dt, mask=mask,
+                                   scaling=scaling, dt=_dt(args, scaling), mask=mask,
                                    backgrounds=backgrounds, progress=show)
     finally:
         if bar is not None:
@@ -350,7 +423,7 @@ def _sequence(args, seq, config, scaling, mask, backgrounds, out: Path, plot) ->
 
         first = next(iter_pairs(out))
         name = Path(str(first.frame_a.values)).name
-        _plot_atomically(first, plot, f"pair {int(first.pair)}: {name}")
+        _plot_atomically(first, plot, f"pair {int(first.pair)}: {name}", args.plot_options)
     if not args.quiet:
         rate = (f", {rep.pairs_per_second:.2f} pairs/s" if rep.written else "")
         print(f"{rep.written} pair(s) written, {rep.skipped} already done, of {rep.total} "
@@ -389,7 +462,7 @@ def _on_dask(args, seq, config, scaling, mask, backgrounds, out, show):
         with Client(address, timeout=10) as client:
             return process_sequence_distributed(seq, out, config=config, client=client,
                                                 backend=args.backend, scaling=scaling,
-                                                dt=args.dt, progress=show)
+                                                dt=_dt(args, scaling), progress=show)
     except OSError as exc:
         raise InputError(f"cannot reach the Dask scheduler {args.dask!r}: {exc}") from None
     finally:

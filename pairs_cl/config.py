@@ -23,6 +23,7 @@ import dataclasses
 import json
 import math
 import tomllib
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -48,6 +49,7 @@ __all__ = [
     "FLIPS",
     "PIVConfig",
     "load_config",
+    "read_config_file",
     "parse_config",
     "check_choice",
     "check_number",
@@ -150,7 +152,14 @@ class _Serialisable:
         return cls(**{k: v for k, v in data.items() if k in known})
 
     def replace(self, **changes):
-        """A copy with some fields changed (validated again)."""
+        """A copy with some fields changed (validated again); an unknown field name is a
+        :class:`ConfigError` that lists the known ones."""
+        known = {f.name for f in fields(self)}
+        unknown = sorted(set(changes) - known)
+        if unknown:
+            raise ConfigError(
+                f"{type(self).__name__} has no field(s) {', '.join(unknown)}; "
+                f"known fields: {', '.join(sorted(known))}")
         return dataclasses.replace(self, **changes)
 
 
@@ -330,9 +339,13 @@ class ValidationConfig(_Serialisable):
     substitute_peaks : int
         0, 1 or 2: before replacing an outlier, try its second (and third) correlation peak
         and keep the first that passes the median test.
-    replace : {'average', 'weighted'}
+    replacement : {'average', 'weighted', 'none'}
         Remaining outliers become the mean ('average') or the inverse-distance weighted
-        mean ('weighted') of their valid 3x3 neighbours.
+        mean ('weighted') of their valid 3x3 neighbours; 'none' flags them and keeps them
+        as measured in the result (NaN where there was no peak; the next pass's predictor
+        still fills them with the mean, since a predictor has to be continuous).  Before
+        version 0.4 this field was named ``replace`` (which hid :meth:`replace`); files
+        and maps with the old key are still read, with a deprecation note.
     """
 
     method: str = "median"
@@ -342,7 +355,7 @@ class ValidationConfig(_Serialisable):
     peak_ratio_min: float | None = None
     peak_height_min: float | None = None
     substitute_peaks: int = 0
-    replace: str = "average"
+    replacement: str = "average"
 
     def __post_init__(self):
         o = "ValidationConfig"
@@ -362,7 +375,25 @@ class ValidationConfig(_Serialisable):
              check_int(o, "substitute_peaks", self.substitute_peaks, lo=0))
         if self.substitute_peaks > 2:
             raise _fail(o, "substitute_peaks", "must be 0, 1 or 2", self.substitute_peaks)
-        _set(self, "replace", check_choice(o, "replace", self.replace, REPLACEMENTS))
+        _set(self, "replacement",
+             check_choice(o, "replacement", self.replacement, REPLACEMENTS))
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> ValidationConfig:
+        return super().from_dict(_renamed_keys(data))
+
+
+def _renamed_keys(data):
+    """A validation table with the former key ``replace`` renamed ``replacement`` (with a
+    deprecation note); anything else as it is."""
+    if isinstance(data, Mapping) and "replace" in data:
+        if "replacement" in data:
+            raise ConfigError("ValidationConfig: give replacement (the old name "
+                              "'replace' is deprecated), not both")
+        warnings.warn("ValidationConfig: the key 'replace' is deprecated; name it "
+                      "'replacement'", DeprecationWarning, stacklevel=4)
+        data = {("replacement" if k == "replace" else k): v for k, v in data.items()}
+    return data
 
 
 @dataclass(frozen=True)
@@ -684,14 +715,41 @@ class PIVConfig(_Serialisable):
         return (p.velocity_window or d.velocity_window, radius)
 
 
+#: Tables of a configuration file that are not the engine's method: ``[scaling]`` (read by
+#: :func:`pairs_cl.units.load_scaling`).
+EXPERIMENT_TABLES = ("scaling",)
+
+
 def load_config(path: str | Path) -> PIVConfig:
     """Read a :class:`PIVConfig` from a ``.toml`` or ``.json`` file.
 
     The file may hold the configuration at its top level, or a ``preset = "NAME"`` key
-    whose preset is then overridden by the other tables given.
+    whose preset is then overridden by the other tables given.  A ``[scaling]`` table
+    (physical units, :func:`pairs_cl.units.load_scaling`) is not part of the method and
+    is left out here.
     """
     from .presets import preset
 
+    data = read_config_file(path)
+    for key in EXPERIMENT_TABLES:
+        data.pop(key, None)
+    name = data.pop("preset", None)
+    if name is None:
+        return PIVConfig.from_dict(data)
+    base = preset(name).to_dict()
+    if "validation" in data:
+        data["validation"] = _renamed_keys(data["validation"])
+    for key, value in data.items():
+        if isinstance(value, dict) and isinstance(base.get(key), dict):
+            base[key] = {**base[key], **value}
+        else:
+            base[key] = value
+    return PIVConfig.from_dict(base)
+
+
+def read_config_file(path: str | Path) -> dict[str, Any]:
+    """The top-level table of a ``.toml`` or ``.json`` configuration file, or a
+    :class:`ConfigError` in one line (unreadable, not valid TOML/JSON, not a table)."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -707,16 +765,7 @@ def load_config(path: str | Path) -> PIVConfig:
         raise ConfigError(f"configuration file {str(path)!r} is not valid {kind}: {exc}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"configuration file {str(path)!r} must hold a table at its top level")
-    name = data.pop("preset", None)
-    if name is None:
-        return PIVConfig.from_dict(data)
-    base = preset(name).to_dict()
-    for key, value in data.items():
-        if isinstance(value, dict) and isinstance(base.get(key), dict):
-            base[key] = {**base[key], **value}
-        else:
-            base[key] = value
-    return PIVConfig.from_dict(base)
+    return data
 
 
 def parse_config(spec: Any, default: PIVConfig | None = None, *,

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import logging
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -31,13 +32,22 @@ import xarray as xr
 
 from .backend import BACKENDS, Backend, PlanCache, make_backend
 from .config import PIVConfig
-from .errors import CancelledError, ConfigError, InputError
-from .images import check_pair
+from .errors import CancelledError, ConfigError, InputError, QualityWarning
+from .images import check_pair, check_texture
 from .peak import Peaks
 from .plan import MethodPlan, PassSpec, resolve_plan
 from .predictor import grid_coefficients
 from .result import make_dataset
-from .validation import FLAG_MASKED, FLAG_MEDIAN, FLAG_SUBSTITUTED, validate
+from .validation import (
+    FLAG_MASKED,
+    FLAG_MEDIAN,
+    FLAG_SUBSTITUTED,
+    MOSTLY_INVALID,
+    rejected,
+    replace_outliers,
+    valid_fraction,
+    validate,
+)
 from .windows import Grid
 
 __all__ = ["Engine", "piv", "BACKENDS"]
@@ -55,6 +65,7 @@ class _Field:
     flags: np.ndarray | None = None
     peaks: Peaks | None = None
     widths: tuple[np.ndarray, np.ndarray] | None = None  # adaptive window widths (x, y), px
+    shown: tuple[np.ndarray, np.ndarray] | None = None  # the result's (u, v), if not (u, v)
     kind: str | None = None  # the predictor interpolation of its coefficients
     coefs: tuple[np.ndarray, np.ndarray] | None = None
     stats: np.ndarray | None = None  # the last pass's correlation statistics (uncertainty)
@@ -112,8 +123,8 @@ class Engine:
 
     Parameters
     ----------
-    config : PIVConfig, optional
-        The method; default the ``accurate`` preset.
+    config : PIVConfig or str, optional
+        The method, or the name of a preset (``'fast'``, ...); default ``'accurate'``.
     backend : {'opencl', 'numpy'}
         ``'opencl'`` runs the kernels of ``pairs_cl.kernels`` (PoCL on the CPU by default,
         see :mod:`pairs_cl.runtime`); ``'numpy'`` runs the plain numpy references.
@@ -125,13 +136,15 @@ class Engine:
     Not thread-safe: use an engine from one thread at a time.
     """
 
-    def __init__(self, config: PIVConfig | None = None, *, backend: str = "opencl", runtime=None):
-        if config is None:
+    def __init__(self, config: PIVConfig | str | None = None, *, backend: str = "opencl",
+                 runtime=None):
+        if config is None or isinstance(config, str):
             from .presets import preset
 
-            config = preset("accurate")
+            config = preset("accurate" if config is None else config)
         if not isinstance(config, PIVConfig):
-            raise ConfigError(f"config must be a PIVConfig; got {type(config).__name__}")
+            raise ConfigError(f"config must be a PIVConfig or a preset name; got "
+                              f"{type(config).__name__}")
         self.config = config
         self.backend_name = backend
         self._backend = make_backend(backend, runtime)
@@ -215,6 +228,8 @@ class Engine:
         raw_shape = a.shape
         if not pre.is_identity or backgrounds is not None:
             a, b = preprocess.apply_pair(a, b, pre, backgrounds=backgrounds)
+        check_texture(a, "frame A")
+        check_texture(b, "frame B")
         if mask is not None:
             mask = np.asarray(mask)
             if mask.shape != raw_shape:
@@ -335,7 +350,17 @@ class Engine:
 
             a, (wh, ww) = spec.adaptive.config, spec.grid.window
             widths = (candidates(ww, a)[widths[0]], candidates(wh, a)[widths[1]])
-        return _Field(spec.grid, u, v, flags, peaks, widths)
+        shown = None
+        if vcfg.replacement == "none" or not (np.isfinite(u).all() and np.isfinite(v).all()):
+            # the result keeps what was measured (outliers unreplaced, NaN without a vector);
+            # the next pass's predictor must be continuous: the holes filled, and a field
+            # without any valid vector predicts no displacement (as before the first pass)
+            shown = (u, v)
+            holes = rejected(flags) | ((flags & FLAG_MASKED) > 0) | ~np.isfinite(u + v)
+            u, v = replace_outliers(u, v, holes)
+            if not np.isfinite(u + v).all():
+                u, v = np.zeros(shp), np.zeros(shp)
+        return _Field(spec.grid, u, v, flags, peaks, widths, shown=shown)
 
     def _denoise(self, plan: MethodPlan, field: _Field,
                  masking: _Masking) -> tuple[float, float] | None:
@@ -348,8 +373,6 @@ class Engine:
         outlier, which the test on the noisy field could not see)."""
         if self.config.denoise == "none":
             return None
-        import dataclasses
-
         from .denoise import wiener_field
 
         shp = field.grid.shape
@@ -360,13 +383,12 @@ class Engine:
         v = np.where(unmasked, field.v, np.nan)
         # the vectors the validation replaced stay out of the noise estimate; those whose
         # window reaches into the mask stay as they are (they carry its border error)
-        rejected = (flags & ~(FLAG_SUBSTITUTED | FLAG_MASKED)) > 0
+        replaced = (flags & ~(FLAG_SUBSTITUTED | FLAG_MASKED)) > 0
         touching = masking.windows(field.grid, 0.0)
-        out = wiener_field(u, v, height, exclude=rejected, leave=touching)
+        out = wiener_field(u, v, height, exclude=replaced, leave=touching)
         vcfg = plan.validation
         if vcfg.method != "none":
-            # dataclasses.replace: ValidationConfig's field 'replace' hides its method
-            again = dataclasses.replace(vcfg, substitute_peaks=0)
+            again = vcfg.replace(substitute_peaks=0)
             ru, rv, rflags = validate(np.where(unmasked, out.u, 0.0),
                                       np.where(unmasked, out.v, 0.0), np.zeros(shp, bool),
                                       again, masked=~unmasked,
@@ -376,14 +398,14 @@ class Engine:
                 flags = flags | np.where(bad, rflags, 0).astype(flags.dtype)
                 field.flags = flags
                 out = wiener_field(np.where(bad, ru, u), np.where(bad, rv, v), height,
-                                   exclude=rejected | bad, leave=touching)
+                                   exclude=replaced | bad, leave=touching)
         keep = ~np.isfinite(out.u)
         field.u = np.where(keep, field.u, out.u)
         field.v = np.where(keep, field.v, out.v)
         return out.noise, out.removed
 
     def _dataset(self, field: _Field, pre, masked: bool, elapsed: float, passes_run: int):
-        u, v = field.u, field.v
+        u, v = field.shown if field.shown is not None else (field.u, field.v)
         if masked:
             blank = (field.flags & FLAG_MASKED) > 0
             u = np.where(blank, np.nan, u)
@@ -407,6 +429,14 @@ class Engine:
                     "units": "px", "long_name": f"standard uncertainty of the displacement "
                     f"along {axis} (correlation statistics, docs/uncertainty.md)",
                     "comment": "calibrated on the accurate preset's method"})
+        share = valid_fraction(field.flags)
+        ds.attrs["valid_fraction"] = share
+        ds.attrs["mostly_invalid"] = int(share < MOSTLY_INVALID)
+        if share < MOSTLY_INVALID:
+            warnings.warn(
+                f"only {100 * share:.0f} % of the vectors passed validation (flags "
+                f"'mostly_invalid'): the frames barely correlate; check the pair, the "
+                f"seeding or the window size", QualityWarning, stacklevel=3)
         if field.widths is not None:
             for axis, w in zip("xy", field.widths, strict=True):
                 ds[f"window_width_{axis}"] = (
@@ -432,8 +462,4 @@ def piv(frame_a, frame_b, config: PIVConfig | str | None = None, *, backend: str
         **kwargs) -> xr.Dataset:
     """Process one image pair; ``config`` is a PIVConfig or a preset name (default
     ``'accurate'``).  For many pairs make one :class:`Engine` and call its ``process``."""
-    if isinstance(config, str):
-        from .presets import preset
-
-        config = preset(config)
     return Engine(config, backend=backend).process(frame_a, frame_b, **kwargs)
