@@ -95,6 +95,10 @@ class _LazyTab(ttk.Frame):
         if self._tab is not None:
             self._tab.load(project, process)
 
+    def close(self):  # an unbuilt tab has nothing to close (and is not built for it)
+        if self._tab is not None:
+            getattr(self._tab, "close", lambda: None)()
+
     def __getattr__(self, name):  # everything else is the tab's
         if name.startswith("_"):
             raise AttributeError(name)

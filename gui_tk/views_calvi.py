@@ -53,13 +53,13 @@ class CalViTab(_Tab):
         bar.pack(fill="x")
         ttk.Button(bar, text="Add images...", command=self.browse).pack(side="left")
         ttk.Label(bar, text=" camera").pack(side="left")
-        self.camera = tk.StringVar(value="1")
+        self.camera = tk.StringVar(self, value="1")
         sb = ttk.Spinbox(bar, from_=1, to=8, textvariable=self.camera, width=3)
         sb.pack(side="left")
         Tooltip(sb, "Camera of the images added next (1, 2, ...): a stereo calibration has "
                     "the images of each camera at the same planes")
         ttk.Label(bar, text=" z (mm)").pack(side="left")
-        self.z = tk.StringVar(value="0")
+        self.z = tk.StringVar(self, value="0")
         e = ttk.Entry(bar, textvariable=self.z, width=6)
         e.pack(side="left")
         Tooltip(e, "World z of the target plane of the images added next (mm)")
@@ -69,7 +69,7 @@ class CalViTab(_Tab):
 
         def field(parent, label, name, width, tip, values=None):
             ttk.Label(parent, text=label).pack(side="left")
-            var = tk.StringVar()
+            var = tk.StringVar(self)
             self.vars[name] = var
             if values is None:
                 w = ttk.Entry(parent, textvariable=var, width=width)
@@ -123,7 +123,7 @@ class CalViTab(_Tab):
                 ("n_fluid", "n fluid", 5, "Refractive index of the fluid (1.333: water)")):
             if label:
                 ttk.Label(bar4, text=label).pack(side="left")
-            var = tk.StringVar()
+            var = tk.StringVar(self)
             self.cyl[key] = var
             w = ttk.Entry(bar4, textvariable=var, width=width)
             w.pack(side="left", padx=(0, 4))
@@ -132,7 +132,7 @@ class CalViTab(_Tab):
         bar3 = ttk.Frame(self)
         bar3.pack(fill="x", pady=(2, 0))
         ttk.Label(bar3, text="a click on the image sets:").pack(side="left")
-        self.click = tk.StringVar(value="origin")
+        self.click = tk.StringVar(self, value="origin")
         for what in (*CLICKS, "outlier"):
             rb = ttk.Radiobutton(bar3, text=_CLICK_NAMES[what], value=what,
                                  variable=self.click)

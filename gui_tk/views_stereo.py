@@ -29,7 +29,7 @@ class StereoTab(_Tab):
 
         def entry(row, col, label, name, width, tip):
             ttk.Label(b, text=label).grid(row=row, column=col, sticky="e", padx=(6, 2))
-            var = tk.StringVar()
+            var = tk.StringVar(self)
             self.v[name] = var
             e = ttk.Entry(b, textvariable=var, width=width)
             e.grid(row=row, column=col + 1, sticky="we", pady=1)
@@ -39,11 +39,11 @@ class StereoTab(_Tab):
 
         ttk.Label(b, text="Calibration", font=("TkDefaultFont", 9, "bold")).grid(
             row=0, column=0, sticky="w")
-        self.cal_source = tk.StringVar(value="process")
+        self.cal_source = tk.StringVar(self, value="process")
         ttk.Radiobutton(b, text="calibration process", value="process",
                         variable=self.cal_source, command=self.apply).grid(row=1, column=0,
                                                                            sticky="w")
-        self.cal_process = tk.StringVar()
+        self.cal_process = tk.StringVar(self)
         self.cal_box = ttk.Combobox(b, textvariable=self.cal_process, width=30,
                                     state="readonly")
         self.cal_box.grid(row=1, column=1, sticky="we")
@@ -52,7 +52,7 @@ class StereoTab(_Tab):
                               "its camera model file of both cameras")
         ttk.Radiobutton(b, text="CalVi file", value="file", variable=self.cal_source,
                         command=self.apply).grid(row=2, column=0, sticky="w")
-        self.v["calibration"] = tk.StringVar()
+        self.v["calibration"] = tk.StringVar(self)
         e = ttk.Entry(b, textvariable=self.v["calibration"], width=50)
         e.grid(row=2, column=1, columnspan=3, sticky="we")
         e.bind("<Return>", lambda _e: self.apply())
@@ -67,7 +67,7 @@ class StereoTab(_Tab):
                                                                        sticky="w")
         ttk.Button(b, text="Detect", command=self.detect).grid(row=4, column=5, sticky="w")
         ttk.Label(b, text="mode").grid(row=5, column=0, sticky="e")
-        self.v["mode"] = tk.StringVar(value="pattern")
+        self.v["mode"] = tk.StringVar(self, value="pattern")
         cb = ttk.Combobox(b, textvariable=self.v["mode"], values=("pattern", "sequence"),
                           width=9, state="readonly")
         cb.grid(row=5, column=1, sticky="w")
@@ -79,7 +79,7 @@ class StereoTab(_Tab):
                   foreground="#455a64").grid(row=7, column=2, columnspan=4, sticky="w")
         ttk.Label(b, text="Disparity correction", font=("TkDefaultFont", 9, "bold")).grid(
             row=8, column=0, sticky="w", pady=(6, 0))
-        self.disparity = tk.BooleanVar(value=True)
+        self.disparity = tk.BooleanVar(self, value=True)
         c = ttk.Checkbutton(b, text="move the measurement plane onto the laser sheet first",
                             variable=self.disparity, command=self.apply)
         c.grid(row=9, column=0, columnspan=2, sticky="w")

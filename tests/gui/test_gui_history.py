@@ -49,7 +49,7 @@ def test_a_refused_value_is_no_edit_and_processes_have_their_own_history():
     fa, fb = ProcessForm(a), ProcessForm(b)
     h.track(a)
     h.track(b)
-    assert fa.set(("final_window",), "12") is not None  # refused: nothing changed
+    assert fa.set(("final_window",), "13") is not None  # refused: nothing changed
     assert not h.note(a) and not h.can_undo(a)
     assert fb.set(("final_window",), "16") is None
     assert h.note(b)

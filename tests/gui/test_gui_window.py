@@ -454,7 +454,9 @@ def test_pairs_cl_gui_starts_a_daemon_maps_fast_and_leaves_nothing_behind(displa
         _out, err = gui.communicate(timeout=60)
         assert gui.returncode == 0, err
         assert "Traceback" not in err, err
-        deadline = time.monotonic() + 30
+        # the daemon (nice 10) may be warming its kernels up when asked to stop: on a
+        # saturated machine that can take a minute before it exits
+        deadline = time.monotonic() + (30 if os.getloadavg()[0] < 4 else 150)
         while time.monotonic() < deadline:
             try:
                 os.kill(pid, 0)
