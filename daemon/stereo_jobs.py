@@ -23,7 +23,7 @@ __all__ = ["check_stereo_spec", "StereoPairs", "STEREO_DEFAULTS"]
 
 log = logging.getLogger("pairs_cl.daemon.stereo")
 
-STEREO_DEFAULTS = {"disparity": True, "tolerance": 0.1, "disparity_pairs": 20}
+STEREO_DEFAULTS = {"disparity": True, "tolerance": 0.1, "disparity_pairs": 20, "surface": False}
 _KEYS = {"calibration", *STEREO_DEFAULTS}
 
 
@@ -66,9 +66,10 @@ def check_stereo_spec(spec: Any, check_path, roots=None) -> dict:
     out = {**STEREO_DEFAULTS, **{k: spec[k] for k in STEREO_DEFAULTS if k in spec}}
     out["calibration"] = [check_path(p, what=f"stereo.calibration[{k}]")
                           for k, p in enumerate(cal)]
-    if not isinstance(out["disparity"], bool):
-        raise ContentError(f"stereo.disparity must be true or false; got "
-                           f"{short_repr(out['disparity'])}")
+    for key in ("disparity", "surface"):
+        if not isinstance(out[key], bool):
+            raise ContentError(f"stereo.{key} must be true or false; got "
+                               f"{short_repr(out[key])}")
     tol = out["tolerance"]
     if isinstance(tol, bool) or not isinstance(tol, int | float) or not (
             math.isfinite(tol) and tol > 0):
@@ -106,7 +107,8 @@ class StereoPairs:
         self.disparity = spec.get("disparity_log", "")
         if "sheet" in spec:
             sheet = spec["sheet"]
-            setup = setup.moved_to(SheetFrame(sheet["rotation"], sheet["origin"]))
+            setup = setup.moved_to(SheetFrame(sheet["rotation"], sheet["origin"]),
+                                   surface=spec.get("sheet_surface"))
         elif spec["disparity"]:
             n = min(spec["disparity_pairs"], job.pairs_total)
             frames: list[list] = [[], []]
@@ -115,11 +117,14 @@ class StereoPairs:
                 frames[0].append(imgs[0])
                 frames[1].append(imgs[2])
             corr = correct_disparity(setup, frames, tolerance=spec["tolerance"],
-                                     runtime=engine.runtime)
+                                     runtime=engine.runtime,
+                                     surface=spec.get("surface", False))
             setup = corr.setup
             self.disparity = corr.describe()
             log.info("job %s: %s", job.job_id, self.disparity)
+            surf = None if setup.surface is None else list(setup.surface)
             jobs.update(job, stereo={**spec, "sheet": setup.frame.to_dict(),
+                                     "sheet_surface": surf,
                                      "disparity_log": self.disparity,
                                      "thickness_mm": corr.thickness})
         self.processor = StereoProcessor(setup, engine=engine)

@@ -1,5 +1,5 @@
 """Stereo PIV processes: the presenter (no tkinter) of the Stereo tab and the submission of
-a stereo process to the daemon as its stereo job type (docs/protocol.md, 1.2).
+a stereo process to the daemon as its stereo job type (docs/protocol.md, 1.2; `surface` 1.3).
 
 A stereo process is a ``Process`` of kind ``stereo``: its ``input`` is camera 1's frames
 (edited in the Input tab), its ``config`` the 2C PIV configuration of each camera's run
@@ -8,7 +8,8 @@ A stereo process is a ``Process`` of kind ``stereo``: its ``input`` is camera 1'
     {"input2": {"folder", "mode", "pattern_a", "pattern_b", "template"},  camera 2's files
      "calibration": "cams.json",          a CalVi file holding both cameras, or
      "calibration_process": "Calibration", the calibration process of the project writing it
-     "disparity": true, "tolerance": 0.1, "disparity_pairs": 20}
+     "disparity": true, "tolerance": 0.1, "disparity_pairs": 20,
+     "surface": false}                    fit a smooth (quadratic) sheet surface too
 
 Camera 2 shares camera 1's first / count / step and pairing, so pair k of the job is
 camera 1's pair k and camera 2's pair k: ``[a1, b1, a2, b2]``.  Paths are stored relative
@@ -36,7 +37,7 @@ STEREO_DEFAULTS: dict[str, Any] = {
     "input2": {"folder": "", "mode": "pattern", "pattern_a": "*_a.tif",
                "pattern_b": "*_b.tif", "template": "img_{:05d}.tif"},
     "calibration": "", "calibration_process": None,
-    "disparity": True, "tolerance": 0.1, "disparity_pairs": 20}
+    "disparity": True, "tolerance": 0.1, "disparity_pairs": 20, "surface": False}
 
 
 def check_options(opts: dict[str, Any] | None) -> dict[str, Any]:
@@ -62,8 +63,9 @@ def check_options(opts: dict[str, Any] | None) -> dict[str, Any]:
     if cp is not None and (not isinstance(cp, str) or not cp.strip()):
         raise ConfigError(f"stereo calibration_process must name a calibration process; got "
                           f"{cp!r}")
-    if not isinstance(out["disparity"], bool):
-        raise ConfigError(f"stereo disparity must be true or false; got {out['disparity']!r}")
+    for key in ("disparity", "surface"):
+        if not isinstance(out[key], bool):
+            raise ConfigError(f"stereo {key} must be true or false; got {out[key]!r}")
     try:
         tol = float(out["tolerance"])
     except (TypeError, ValueError):
@@ -190,6 +192,8 @@ def submit_stereo(rq, job, proc, cal: Path) -> None:
             job.copy_to = str(out)
         stereo = {"calibration": str(cal), "disparity": opts["disparity"],
                   "tolerance": opts["tolerance"], "disparity_pairs": opts["disparity_pairs"]}
+        if opts["surface"]:  # sent only when asked: a plane-only job stays protocol 1.2's
+            stereo["surface"] = True
         job_id = rq.client.submit([[str(p) for p in e.paths] for e in entries],
                                   stereo=stereo, timeout=60.0, **kw)
     except (PairsError, OSError) as exc:

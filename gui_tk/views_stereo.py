@@ -88,7 +88,13 @@ class StereoTab(_Tab):
         entry(9, 2, "tolerance (px)", "tolerance", 6, "Residual disparity to reach, px")
         entry(10, 2, "pairs used", "disparity_pairs", 6, "A frames used for the correction, "
               "1..200")
-        ttk.Button(b, text="Apply", command=self.apply).grid(row=10, column=0, sticky="w")
+        self.surface = tk.BooleanVar(value=False)
+        c = ttk.Checkbutton(b, text="fit a smooth sheet surface too", variable=self.surface,
+                            command=self.apply)
+        c.grid(row=10, column=0, columnspan=2, sticky="w")
+        Tooltip(c, "After the plane, fit a quadratic surface of the sheet (a curved sheet) "
+                   "and dewarp on it (docs/stereo.md)")
+        ttk.Button(b, text="Apply", command=self.apply).grid(row=11, column=0, sticky="w")
         b.columnconfigure(1, weight=1)
         self.message.pack(fill="x")
         self.count = ttk.Label(self)
@@ -132,6 +138,7 @@ class StereoTab(_Tab):
         self.cal_process.set(opts["calibration_process"] or "")
         self.cal_source.set("process" if opts["calibration_process"] else "file")
         self.disparity.set(opts["disparity"])
+        self.surface.set(opts["surface"])
         self.v["tolerance"].set(f"{opts['tolerance']:g}")
         self.v["disparity_pairs"].set(str(opts["disparity_pairs"]))
         self.refresh()
@@ -145,6 +152,7 @@ class StereoTab(_Tab):
                "calibration": self.v["calibration"].get().strip(),
                "calibration_process": (self.cal_process.get() or None) if use_process else None,
                "disparity": bool(self.disparity.get()),
+               "surface": bool(self.surface.get()),
                "tolerance": self.v["tolerance"].get().strip(),
                "disparity_pairs": self.v["disparity_pairs"].get().strip()}
         try:

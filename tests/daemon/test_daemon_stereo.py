@@ -95,6 +95,75 @@ def test_a_job_with_a_kept_plane_does_not_correct_again(tmp_path, recording, mon
     assert _rms(ds, "w", TRUTH[2]) < 0.012
 
 
+@pytest.fixture(scope="module")
+def bowed(tmp_path_factory):
+    """One stereo pair of 320 px cameras at +-30 degrees, the sheet 0.2 mm off and bowed by
+    0.0015 (X^2 + Y^2) mm (about 0.6 mm at the corners), with the calibration file."""
+    import tifffile
+
+    d = tmp_path_factory.mktemp("bowed")
+    rig = make_rig(30.0, image_shape=(320, 320))
+    rec = make_recording(rig, Uniform3C(*TRUTH), LaserSheet(1.0, offset=0.2, bow=0.0015),
+                         seed=6)[0]
+    names = []
+    for c in (0, 1):
+        for f, frame in zip("ab", rec.frames[c], strict=True):
+            tifffile.imwrite(d / f"cam{c + 1}{f}.tif", frame)
+            names.append(str(d / f"cam{c + 1}{f}.tif"))
+    calvi.save(list(rig.cameras), d / "cams.json")
+    return d, [names], d / "cams.json"
+
+
+def test_the_surface_option_is_fitted_kept_and_reused(tmp_path, bowed, monkeypatch):
+    """``stereo.surface``: the job's disparity correction fits the smooth surface of a bowed
+    sheet, the job keeps its coefficients beside the plane, and a resumed job dewarps on
+    them (no second correction). Controls: a spec without the key is the plane-only job
+    of protocol 1.2 (default false), and the plane-only job finds no surface."""
+    import json
+
+    import pairs_cl.stereo as stereo
+    from pairs_cl.daemon.stereo_jobs import check_stereo_spec
+
+    d, pairs, cal = bowed
+    plain = check_stereo_spec({"calibration": str(cal)}, lambda p, what: p)
+    assert plain["surface"] is False                  # backward compatible default
+    spec = check_stereo_spec({"calibration": str(cal), "surface": True}, lambda p, what: p)
+    real, seen = stereo.correct_disparity, []
+
+    def spy(*a, **k):
+        seen.append(k.get("surface"))
+        return real(*a, **k)
+
+    monkeypatch.setattr(stereo, "correct_disparity", spy)
+    cache = EngineCache(engine_factory("opencl"))
+    results = {}
+    for name, s in (("plane", plain), ("surface", spec)):
+        jobs = JobQueue(tmp_path / name, allowed_dirs=[d])
+        job = jobs.add(config=preset("fast"), pairs=pairs, stereo=s)
+        run_job(jobs.take(0.1), jobs, cache, lambda *a, **k: None, threading.Event())
+        assert job.state == "done", job.failures
+        results[name] = job, read_result(job.result_path(0))
+    assert seen == [False, True]
+    assert results["plane"][0].stereo["sheet_surface"] is None
+    assert results["plane"][1].attrs["sheet_surface"] == "none"
+    job, first = results["surface"]
+    kept = job.stereo["sheet_surface"]
+    assert kept is not None and len(kept) == 6
+    # the bow in the sheet frame: z ~ 0.0015 (x^2 + y^2)
+    assert 0.001 < kept[3] < 0.002 and 0.001 < kept[5] < 0.002, kept
+    assert json.loads(first.attrs["sheet_surface"])["coefficients"] == pytest.approx(kept)
+    # resumed: the kept plane and surface, no correction
+    monkeypatch.setattr(stereo, "correct_disparity",
+                        lambda *a, **k: pytest.fail("the kept surface was not used"))
+    jobs = JobQueue(tmp_path / "resumed", allowed_dirs=[d])
+    again = jobs.add(config=preset("fast"), pairs=pairs, stereo=dict(job.stereo))
+    run_job(jobs.take(0.1), jobs, cache, lambda *a, **k: None, threading.Event())
+    assert again.state == "done", again.failures
+    ds = read_result(again.result_path(0))
+    assert json.loads(ds.attrs["sheet_surface"])["coefficients"] == pytest.approx(kept)
+    np.testing.assert_allclose(ds.w.values, first.w.values, atol=1e-6)
+
+
 def test_stereo_submissions_are_checked(tmp_path, recording):
     d, pairs, cal = recording
     srv = start_server(tmp_path, allowed=[d])
@@ -111,6 +180,8 @@ def test_stereo_submissions_are_checked(tmp_path, recording):
          "tolerance"),
         (dict(pairs=pairs, stereo={"calibration": str(cal), "thickness": 1}), "ContentError",
          "unknown key"),
+        (dict(pairs=pairs, stereo={"calibration": str(cal), "surface": "yes"}), "ContentError",
+         "stereo.surface must be true or false"),
         (dict(frames=[(np.zeros((16, 16), np.uint8),) * 2], stereo={"calibration": str(cal)}),
          "ContentError", "not arrays"),
     ]

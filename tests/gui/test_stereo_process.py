@@ -28,10 +28,11 @@ def _stereo(project, cam1, cam2, **opts):
 
 
 def test_options_are_checked_with_a_readable_line():
-    assert check_options({})["disparity"] is True
+    assert check_options({})["disparity"] is True and check_options({})["surface"] is False
     for bad, text in (({"tolerance": -1}, "tolerance must be a positive number"),
                       ({"disparity_pairs": 0}, "disparity pairs must be a whole number"),
                       ({"disparity": "yes"}, "true or false"),
+                      ({"surface": 1}, "stereo surface must be true or false"),
                       ({"thickness": 1}, "no option"),
                       ({"input2": {"first": 2}}, "shares first / count / step"),
                       ({"input2": {"mode": "sequence", "template": "x.tif"}}, "template")):
@@ -83,6 +84,35 @@ def test_quadruplets_calibration_and_the_project_file(frames, tmp_path):
     assert stereo_pairs(st2)[0].paths[2] == tmp_path / "moved" / "frames" / "cam2" / \
         "run_000_a.tif"
     assert calibration_path(again, st2) == tmp_path / "moved" / "cams.json"
+
+
+def test_the_surface_option_goes_into_the_stereo_job(frames, tmp_path):
+    """The Stereo tab's "fit a smooth sheet surface" is the job's ``stereo.surface``; left
+    off, the job spec is protocol 1.2's (no ``surface`` key: older daemons take it)."""
+    import queue
+    from types import SimpleNamespace
+
+    from pairs_cl.gui_tk.stereo import submit_stereo
+
+    d, (cam1, cam2) = frames
+    cal = tmp_path / "cams.json"
+    cal.write_text("{}")
+    sent = []
+
+    def submit(pairs, **kw):
+        sent.append(kw["stereo"])
+        return "job-1"
+
+    rq = SimpleNamespace(info=lambda: {"allowed_dirs": [str(d), str(tmp_path)]},
+                         client=SimpleNamespace(submit=submit), events=queue.Queue())
+    proj = Project.new("st")
+    for surface in (False, True):
+        st = _stereo(proj, cam1, cam2, calibration=str(cal), surface=surface)
+        st.output.folder = str(tmp_path / "out")
+        submit_stereo(rq, SimpleNamespace(project="st", copy_to=None), st, cal)
+        assert rq.events.get_nowait()[0] == "submitted"
+    assert [s.get("surface") for s in sent] == [None, True]
+    assert "surface" not in sent[0] and sent[0]["disparity"] is True
 
 
 def test_the_queue_refuses_what_the_daemon_cannot_run(frames, tmp_path, client):
