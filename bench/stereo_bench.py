@@ -2,6 +2,7 @@
 
     python bench/stereo_bench.py [--size 512] [--preset accurate] [--seeds 3] [--speed-size 1024]
         [--predictors none,match,warp] [--only accuracy|warping|disparity|speed]
+        [--denoise none|wiener]
 
 1. Accuracy: for half-angles 20, 30, 45 degrees and three 3C fields (uniform, vortex
    with an out-of-plane jet, shear of w), the RMS error of (u, v) and of w over interior
@@ -86,16 +87,26 @@ def planar_squared_errors(setup, field3c, engine, seed):
     return (e * s) ** 2
 
 
+def _config(args):
+    """The preset, with its final-field filter switched when ``--denoise`` is given."""
+    cfg = preset(args.preset)
+    return cfg if args.denoise is None else cfg.replace(denoise=args.denoise)
+
+
+def _name(args) -> str:
+    return args.preset + ("" if args.denoise is None else f", denoise {args.denoise}")
+
+
 def accuracy(args, rt):
     fields = {
         "uniform (0.2, 0.1, 0.1) mm": Uniform3C(0.2, 0.1, 0.1),
         "vortex 0.3 mm, w jet 0.2 mm": Vortex3C((0.0, 0.0), 8.0, 0.3, 0.2),
         "shear w = 0.01 X mm": ShearW(0.01),
     }
-    cfg = preset(args.preset)
+    cfg = _config(args)
     engine = Engine(cfg, runtime=rt)
     modes = args.predictors.split(",")
-    print(f"\n## Accuracy ({args.size} px cameras, preset {args.preset}, 0.05 ppp, d 2.5 px, "
+    print(f"\n## Accuracy ({args.size} px cameras, preset {_name(args)}, 0.05 ppp, d 2.5 px, "
           f"sheet 1 mm, {args.seeds} seeds pooled, load {os.getloadavg()[0]:.1f})\n")
     print("| half-angle | field | predictor | in-plane RMS mm | 2C RMS mm | ratio | w RMS mm | "
           "in-plane/tan | ratio | u RMS mm | u/tan | ratio | s/pair |")
@@ -129,7 +140,7 @@ def warping(args, rt):
     predictors (``match``, ``warp``: the images resampled once through the mapping and the
     predicted displacement), and a control without the particles' out-of-plane change of
     brightness (no loss of pairs)."""
-    cfg = preset(args.preset)
+    cfg = _config(args)
     theta = 30.0
     tan = math.tan(math.radians(theta))
     rig = make_rig(theta, image_shape=(args.size, args.size))
@@ -142,7 +153,7 @@ def warping(args, rt):
                 ("control: no brightness change", {}, False)]
     fields = {"uniform (0.2, 0.1, 0.1) mm": Uniform3C(0.2, 0.1, 0.1),
               "vortex 0.3 mm, w jet 0.2 mm": Vortex3C((0.0, 0.0), 8.0, 0.3, 0.2)}
-    print(f"\n## Dewarping and warping ({theta:.0f} deg, {args.size} px, preset {args.preset}, "
+    print(f"\n## Dewarping and warping ({theta:.0f} deg, {args.size} px, preset {_name(args)}, "
           f"{args.seeds} seeds pooled, load {os.getloadavg()[0]:.1f})\n")
     print("| field | variant | in-plane RMS mm | w RMS mm | w / (in-plane/tan) | s/pair |")
     print("|---|---|---|---|---|---|")
@@ -167,7 +178,7 @@ def disparity(args, rt):
     rig = make_rig(30.0, image_shape=(args.size, args.size))
     setup = stereo.StereoSetup.from_models(rig.cameras, [rig.image_shape] * 2)
     field = Vortex3C((0.0, 0.0), 8.0, 0.3, 0.2)
-    cfg = preset(args.preset)
+    cfg = _config(args)
     aligned = make_recording(rig, field, LaserSheet(1.0), seed=5)[0]
     a = stereo_errors(setup, StereoProcessor(setup, cfg, runtime=rt).process(aligned.frames),
                       aligned)
@@ -200,7 +211,7 @@ def speed(args, rt):
     rig = make_rig(30.0, image_shape=(n, n), magnification=10.0 * n / 512)
     setup = stereo.StereoSetup.from_models(rig.cameras, [rig.image_shape] * 2)
     rec = make_recording(rig, Uniform3C(0.2, 0.1, 0.1), LaserSheet(1.0), seed=1)[0]
-    cfg = preset(args.preset)
+    cfg = _config(args)
     proc = StereoProcessor(setup, cfg, runtime=rt)
     proc.process(rec.frames)  # warm-up: kernels built, plans made
     engine = proc.engine
@@ -229,7 +240,7 @@ def speed(args, rt):
             best[k] = min(best.get(k, math.inf), v)
     total = best["dewarp (device)"] + best["two 2C runs"] + best["reconstruction"]
     print(f"\n## Speed (2 x {n}x{n} px cameras, grid {setup.grid.shape[1]}x{setup.grid.shape[0]}"
-          f", preset {args.preset}, best of {args.repeats}, load {os.getloadavg()[0]:.1f})\n")
+          f", preset {_name(args)}, best of {args.repeats}, load {os.getloadavg()[0]:.1f})\n")
     print("| stage | s |")
     print("|---|---|")
     for k in ("dewarp (device)", "two 2C runs", "reconstruction"):
@@ -251,6 +262,8 @@ def main() -> None:
     ap.add_argument("--predictors", default="none",
                     help="stereo predictors to compare (pairs_cl.stereo.PREDICTORS)")
     ap.add_argument("--only", choices=("accuracy", "warping", "disparity", "speed"))
+    ap.add_argument("--denoise", choices=("none", "wiener"),
+                    help="the preset's final-field filter switched (default: the preset's)")
     args = ap.parse_args()
     rt = Runtime()
     print(f"device: {rt.description}; load {os.getloadavg()[0]:.1f}")
