@@ -2,7 +2,7 @@
 
     python bench/stereo_bench.py [--size 512] [--preset accurate] [--seeds 3] [--speed-size 1024]
         [--predictors none,match,warp] [--only accuracy|warping|disparity|speed]
-        [--denoise none|wiener]
+        [--denoise none|wiener] [--thetas 20,30,45] [--no-intensity-change]
 
 1. Accuracy: for half-angles 20, 30, 45 degrees and three 3C fields (uniform, vortex
    with an out-of-plane jet, shear of w), the RMS error of (u, v) and of w over interior
@@ -14,7 +14,14 @@
 3. Disparity: a sheet 0.5 mm off the target plane and tilted 1 degree; the 3C error
    without and with the correction, the residual disparity, the recovered plane and the
    sheet thickness (truth 1 mm).
-4. Speed: a stereo pair of two cameras of --speed-size px with the preset; the time split
+4. Correlation: per accuracy row, the correlation rho of the two cameras' x (and y)
+   errors (their apparent displacements against the truth mapped through each camera's
+   linear model ``a_c = (J_c^xy)^-1 J_c d``, the model the reconstruction inverts),
+   ``sqrt((1 - rho_x) / (1 + rho_x))`` beside the measured w / (u RMS / tan), and the w
+   of the least squares weighted by each camera's ``u_std`` / ``v_std``;
+   ``--no-intensity-change`` renders the recordings without the out-of-plane change of
+   brightness (the control).
+5. Speed: a stereo pair of two cameras of --speed-size px with the preset; the time split
    (dewarping on the device, the two 2C runs, reconstruction) beside the 2C time of one
    camera's raw pair (same run, after a warm-up).
 """
@@ -32,6 +39,7 @@ from pairs_cl import stereo, synthetic
 from pairs_cl.engine import Engine
 from pairs_cl.presets import preset
 from pairs_cl.runtime import Runtime
+from pairs_cl.stereo.geometry import sheet_points
 from pairs_cl.stereo.process import StereoProcessor, assemble
 from pairs_cl.stereo.synthetic import (
     LaserSheet,
@@ -206,6 +214,74 @@ def disparity(args, rt):
           f"correction {dt:.1f} s")
 
 
+def _solve(rows, rhs):
+    """Least squares per vector: rows S x 4 x 3, rhs S x 4."""
+    mtm = np.einsum("...ki,...kj->...ij", rows, rows)
+    mtb = np.einsum("...ki,...k->...i", rows, rhs)
+    return np.linalg.solve(mtm, mtb[..., None])[..., 0]
+
+
+def _camera_errors(setup, proc, rec):
+    """Each camera's apparent-displacement errors (mm, interior, S x 2) against the truth
+    through its linear model, and the 3C errors of the plain and of the u_std/v_std
+    weighted least squares (S x 3 each)."""
+    res = [proc.engine.process(proc._dewarp(c, fa), proc._dewarp(c, fb))
+           for c, (fa, fb) in enumerate(rec.frames)]
+    cache: dict = {}
+    assemble(setup, res, jacobians=cache)
+    jac, inp = next(iter(cache.values()))
+    py, px = np.meshgrid(res[0].y.values, res[0].x.values, indexing="ij")
+    world = setup.frame.to_world(sheet_points(setup.grid, setup.surface, px, py))
+    d = (np.column_stack(rec.field(world[:, 0], world[:, 1], world[:, 2]))
+         @ setup.frame.rotation).reshape(*py.shape, 3)
+    s = setup.grid.spacing
+    inner = (slice(TRIM, -TRIM), slice(TRIM, -TRIM))
+    model = [np.linalg.solve(inp[c], jac[c]) for c in range(2)]          # S x 2 x 3
+    a = [np.stack([s * r.u.values, s * r.v.values], -1).astype(float) for r in res]
+    sig = [np.stack([s * r.u_std.values, s * r.v_std.values], -1).astype(float) for r in res]
+    cams = [(a[c] - np.einsum("...ij,...j->...i", model[c], d))[inner] for c in range(2)]
+    rows, rhs = np.concatenate(model, -2), np.concatenate(a, -1)
+    wgt = 1.0 / np.concatenate(sig, -1)
+    wgt = np.where(np.isfinite(wgt), wgt, np.nanmedian(wgt))
+    plain = (_solve(rows, rhs) - d)[inner]
+    weighted = (_solve(rows * wgt[..., None], rhs * wgt) - d)[inner]
+    return cams, plain, weighted
+
+
+def correlation(args, rt):
+    cfg = _config(args)
+    change = not args.no_intensity_change
+    fields = {"uniform": Uniform3C(0.2, 0.1, 0.1), "vortex": Vortex3C((0.0, 0.0), 8.0, 0.3, 0.2),
+              "shear": ShearW(0.01)}
+    print(f"\n## The cameras' error correlation ({args.size} px, preset {_name(args)}, "
+          f"brightness change {change}, {args.seeds} seeds pooled, "
+          f"load {os.getloadavg()[0]:.1f})\n")
+    print("| half-angle | field | rho_x | rho_y | sigma_x1/sigma_x2 | w / (u/tan) | "
+          "sqrt((1-rho_x)/(1+rho_x)) | w RMS mm, plain / weighted | v RMS mm, plain / weighted |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for theta in (float(t) for t in args.thetas.split(",")):
+        rig = make_rig(theta, image_shape=(args.size, args.size))
+        setup = stereo.StereoSetup.from_models(rig.cameras, [rig.image_shape] * 2)
+        proc = StereoProcessor(setup, cfg, runtime=rt)
+        tan = math.tan(math.radians(theta))
+        for k, (name, field) in enumerate(fields.items()):
+            parts = []
+            for i in range(args.seeds):
+                rec = make_recording(rig, field, LaserSheet(1.0), seed=10 + k + 100 * i,
+                                     intensity_change=change)[0]
+                cams, plain, weighted = _camera_errors(setup, proc, rec)
+                parts.append(np.column_stack([cams[0].reshape(-1, 2), cams[1].reshape(-1, 2),
+                                              plain.reshape(-1, 3), weighted.reshape(-1, 3)]))
+            e = np.concatenate(parts)
+            e = e[np.all(np.isfinite(e), axis=1)]
+            rms = np.sqrt(np.mean(e ** 2, axis=0))
+            rx = float(np.corrcoef(e[:, 0], e[:, 2])[0, 1])
+            ry = float(np.corrcoef(e[:, 1], e[:, 3])[0, 1])
+            print(f"| {theta:.0f} | {name} | {rx:+.3f} | {ry:+.3f} | {rms[0] / rms[2]:.2f} | "
+                  f"{rms[6] * tan / rms[4]:.2f} | {math.sqrt((1 - rx) / (1 + rx)):.2f} | "
+                  f"{rms[6]:.5f} / {rms[9]:.5f} | {rms[5]:.5f} / {rms[8]:.5f} |", flush=True)
+
+
 def speed(args, rt):
     n = args.speed_size
     rig = make_rig(30.0, image_shape=(n, n), magnification=10.0 * n / 512)
@@ -261,15 +337,19 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=3, help="recordings per accuracy row (pooled)")
     ap.add_argument("--predictors", default="none",
                     help="stereo predictors to compare (pairs_cl.stereo.PREDICTORS)")
-    ap.add_argument("--only", choices=("accuracy", "warping", "disparity", "speed"))
+    ap.add_argument("--only", choices=("accuracy", "warping", "disparity", "correlation",
+                                       "speed"))
+    ap.add_argument("--thetas", default="20,30,45", help="half-angles of --only correlation")
+    ap.add_argument("--no-intensity-change", action="store_true",
+                    help="correlation: recordings without the out-of-plane brightness change")
     ap.add_argument("--denoise", choices=("none", "wiener"),
                     help="the preset's final-field filter switched (default: the preset's)")
     args = ap.parse_args()
     rt = Runtime()
     print(f"device: {rt.description}; load {os.getloadavg()[0]:.1f}")
     for name, fn in (("accuracy", accuracy), ("warping", warping), ("disparity", disparity),
-                     ("speed", speed)):
-        if args.only in (None, name):
+                     ("correlation", correlation), ("speed", speed)):
+        if args.only == name or (args.only is None and name != "correlation"):
             fn(args, rt)
 
 
