@@ -2,6 +2,7 @@
 
     python bench/stereo_bench.py [--size 512] [--preset accurate] [--seeds 3] [--speed-size 1024]
         [--predictors none,match,warp] [--only accuracy|warping|disparity|speed]
+        [--denoise none|wiener] [--thetas 20,30,45] [--no-intensity-change]
 
 1. Accuracy: for half-angles 20, 30, 45 degrees and three 3C fields (uniform, vortex
    with an out-of-plane jet, shear of w), the RMS error of (u, v) and of w over interior
@@ -13,7 +14,14 @@
 3. Disparity: a sheet 0.5 mm off the target plane and tilted 1 degree; the 3C error
    without and with the correction, the residual disparity, the recovered plane and the
    sheet thickness (truth 1 mm).
-4. Speed: a stereo pair of two cameras of --speed-size px with the preset; the time split
+4. Correlation: per accuracy row, the correlation rho of the two cameras' x (and y)
+   errors (their apparent displacements against the truth mapped through each camera's
+   linear model ``a_c = (J_c^xy)^-1 J_c d``, the model the reconstruction inverts),
+   ``sqrt((1 - rho_x) / (1 + rho_x))`` beside the measured w / (u RMS / tan), and the w
+   of the least squares weighted by each camera's ``u_std`` / ``v_std``;
+   ``--no-intensity-change`` renders the recordings without the out-of-plane change of
+   brightness (the control).
+5. Speed: a stereo pair of two cameras of --speed-size px with the preset; the time split
    (dewarping on the device, the two 2C runs, reconstruction) beside the 2C time of one
    camera's raw pair (same run, after a warm-up).
 """
@@ -31,6 +39,7 @@ from pairs_cl import stereo, synthetic
 from pairs_cl.engine import Engine
 from pairs_cl.presets import preset
 from pairs_cl.runtime import Runtime
+from pairs_cl.stereo.geometry import sheet_points
 from pairs_cl.stereo.process import StereoProcessor, assemble
 from pairs_cl.stereo.synthetic import (
     LaserSheet,
@@ -86,16 +95,26 @@ def planar_squared_errors(setup, field3c, engine, seed):
     return (e * s) ** 2
 
 
+def _config(args):
+    """The preset, with its final-field filter switched when ``--denoise`` is given."""
+    cfg = preset(args.preset)
+    return cfg if args.denoise is None else cfg.replace(denoise=args.denoise)
+
+
+def _name(args) -> str:
+    return args.preset + ("" if args.denoise is None else f", denoise {args.denoise}")
+
+
 def accuracy(args, rt):
     fields = {
         "uniform (0.2, 0.1, 0.1) mm": Uniform3C(0.2, 0.1, 0.1),
         "vortex 0.3 mm, w jet 0.2 mm": Vortex3C((0.0, 0.0), 8.0, 0.3, 0.2),
         "shear w = 0.01 X mm": ShearW(0.01),
     }
-    cfg = preset(args.preset)
+    cfg = _config(args)
     engine = Engine(cfg, runtime=rt)
     modes = args.predictors.split(",")
-    print(f"\n## Accuracy ({args.size} px cameras, preset {args.preset}, 0.05 ppp, d 2.5 px, "
+    print(f"\n## Accuracy ({args.size} px cameras, preset {_name(args)}, 0.05 ppp, d 2.5 px, "
           f"sheet 1 mm, {args.seeds} seeds pooled, load {os.getloadavg()[0]:.1f})\n")
     print("| half-angle | field | predictor | in-plane RMS mm | 2C RMS mm | ratio | w RMS mm | "
           "in-plane/tan | ratio | u RMS mm | u/tan | ratio | s/pair |")
@@ -129,7 +148,7 @@ def warping(args, rt):
     predictors (``match``, ``warp``: the images resampled once through the mapping and the
     predicted displacement), and a control without the particles' out-of-plane change of
     brightness (no loss of pairs)."""
-    cfg = preset(args.preset)
+    cfg = _config(args)
     theta = 30.0
     tan = math.tan(math.radians(theta))
     rig = make_rig(theta, image_shape=(args.size, args.size))
@@ -142,7 +161,7 @@ def warping(args, rt):
                 ("control: no brightness change", {}, False)]
     fields = {"uniform (0.2, 0.1, 0.1) mm": Uniform3C(0.2, 0.1, 0.1),
               "vortex 0.3 mm, w jet 0.2 mm": Vortex3C((0.0, 0.0), 8.0, 0.3, 0.2)}
-    print(f"\n## Dewarping and warping ({theta:.0f} deg, {args.size} px, preset {args.preset}, "
+    print(f"\n## Dewarping and warping ({theta:.0f} deg, {args.size} px, preset {_name(args)}, "
           f"{args.seeds} seeds pooled, load {os.getloadavg()[0]:.1f})\n")
     print("| field | variant | in-plane RMS mm | w RMS mm | w / (in-plane/tan) | s/pair |")
     print("|---|---|---|---|---|---|")
@@ -167,7 +186,7 @@ def disparity(args, rt):
     rig = make_rig(30.0, image_shape=(args.size, args.size))
     setup = stereo.StereoSetup.from_models(rig.cameras, [rig.image_shape] * 2)
     field = Vortex3C((0.0, 0.0), 8.0, 0.3, 0.2)
-    cfg = preset(args.preset)
+    cfg = _config(args)
     aligned = make_recording(rig, field, LaserSheet(1.0), seed=5)[0]
     a = stereo_errors(setup, StereoProcessor(setup, cfg, runtime=rt).process(aligned.frames),
                       aligned)
@@ -195,12 +214,80 @@ def disparity(args, rt):
           f"correction {dt:.1f} s")
 
 
+def _solve(rows, rhs):
+    """Least squares per vector: rows S x 4 x 3, rhs S x 4."""
+    mtm = np.einsum("...ki,...kj->...ij", rows, rows)
+    mtb = np.einsum("...ki,...k->...i", rows, rhs)
+    return np.linalg.solve(mtm, mtb[..., None])[..., 0]
+
+
+def _camera_errors(setup, proc, rec):
+    """Each camera's apparent-displacement errors (mm, interior, S x 2) against the truth
+    through its linear model, and the 3C errors of the plain and of the u_std/v_std
+    weighted least squares (S x 3 each)."""
+    res = [proc.engine.process(proc._dewarp(c, fa), proc._dewarp(c, fb))
+           for c, (fa, fb) in enumerate(rec.frames)]
+    cache: dict = {}
+    assemble(setup, res, jacobians=cache)
+    jac, inp = next(iter(cache.values()))
+    py, px = np.meshgrid(res[0].y.values, res[0].x.values, indexing="ij")
+    world = setup.frame.to_world(sheet_points(setup.grid, setup.surface, px, py))
+    d = (np.column_stack(rec.field(world[:, 0], world[:, 1], world[:, 2]))
+         @ setup.frame.rotation).reshape(*py.shape, 3)
+    s = setup.grid.spacing
+    inner = (slice(TRIM, -TRIM), slice(TRIM, -TRIM))
+    model = [np.linalg.solve(inp[c], jac[c]) for c in range(2)]          # S x 2 x 3
+    a = [np.stack([s * r.u.values, s * r.v.values], -1).astype(float) for r in res]
+    sig = [np.stack([s * r.u_std.values, s * r.v_std.values], -1).astype(float) for r in res]
+    cams = [(a[c] - np.einsum("...ij,...j->...i", model[c], d))[inner] for c in range(2)]
+    rows, rhs = np.concatenate(model, -2), np.concatenate(a, -1)
+    wgt = 1.0 / np.concatenate(sig, -1)
+    wgt = np.where(np.isfinite(wgt), wgt, np.nanmedian(wgt))
+    plain = (_solve(rows, rhs) - d)[inner]
+    weighted = (_solve(rows * wgt[..., None], rhs * wgt) - d)[inner]
+    return cams, plain, weighted
+
+
+def correlation(args, rt):
+    cfg = _config(args)
+    change = not args.no_intensity_change
+    fields = {"uniform": Uniform3C(0.2, 0.1, 0.1), "vortex": Vortex3C((0.0, 0.0), 8.0, 0.3, 0.2),
+              "shear": ShearW(0.01)}
+    print(f"\n## The cameras' error correlation ({args.size} px, preset {_name(args)}, "
+          f"brightness change {change}, {args.seeds} seeds pooled, "
+          f"load {os.getloadavg()[0]:.1f})\n")
+    print("| half-angle | field | rho_x | rho_y | sigma_x1/sigma_x2 | w / (u/tan) | "
+          "sqrt((1-rho_x)/(1+rho_x)) | w RMS mm, plain / weighted | v RMS mm, plain / weighted |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for theta in (float(t) for t in args.thetas.split(",")):
+        rig = make_rig(theta, image_shape=(args.size, args.size))
+        setup = stereo.StereoSetup.from_models(rig.cameras, [rig.image_shape] * 2)
+        proc = StereoProcessor(setup, cfg, runtime=rt)
+        tan = math.tan(math.radians(theta))
+        for k, (name, field) in enumerate(fields.items()):
+            parts = []
+            for i in range(args.seeds):
+                rec = make_recording(rig, field, LaserSheet(1.0), seed=10 + k + 100 * i,
+                                     intensity_change=change)[0]
+                cams, plain, weighted = _camera_errors(setup, proc, rec)
+                parts.append(np.column_stack([cams[0].reshape(-1, 2), cams[1].reshape(-1, 2),
+                                              plain.reshape(-1, 3), weighted.reshape(-1, 3)]))
+            e = np.concatenate(parts)
+            e = e[np.all(np.isfinite(e), axis=1)]
+            rms = np.sqrt(np.mean(e ** 2, axis=0))
+            rx = float(np.corrcoef(e[:, 0], e[:, 2])[0, 1])
+            ry = float(np.corrcoef(e[:, 1], e[:, 3])[0, 1])
+            print(f"| {theta:.0f} | {name} | {rx:+.3f} | {ry:+.3f} | {rms[0] / rms[2]:.2f} | "
+                  f"{rms[6] * tan / rms[4]:.2f} | {math.sqrt((1 - rx) / (1 + rx)):.2f} | "
+                  f"{rms[6]:.5f} / {rms[9]:.5f} | {rms[5]:.5f} / {rms[8]:.5f} |", flush=True)
+
+
 def speed(args, rt):
     n = args.speed_size
     rig = make_rig(30.0, image_shape=(n, n), magnification=10.0 * n / 512)
     setup = stereo.StereoSetup.from_models(rig.cameras, [rig.image_shape] * 2)
     rec = make_recording(rig, Uniform3C(0.2, 0.1, 0.1), LaserSheet(1.0), seed=1)[0]
-    cfg = preset(args.preset)
+    cfg = _config(args)
     proc = StereoProcessor(setup, cfg, runtime=rt)
     proc.process(rec.frames)  # warm-up: kernels built, plans made
     engine = proc.engine
@@ -229,7 +316,7 @@ def speed(args, rt):
             best[k] = min(best.get(k, math.inf), v)
     total = best["dewarp (device)"] + best["two 2C runs"] + best["reconstruction"]
     print(f"\n## Speed (2 x {n}x{n} px cameras, grid {setup.grid.shape[1]}x{setup.grid.shape[0]}"
-          f", preset {args.preset}, best of {args.repeats}, load {os.getloadavg()[0]:.1f})\n")
+          f", preset {_name(args)}, best of {args.repeats}, load {os.getloadavg()[0]:.1f})\n")
     print("| stage | s |")
     print("|---|---|")
     for k in ("dewarp (device)", "two 2C runs", "reconstruction"):
@@ -250,13 +337,19 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=3, help="recordings per accuracy row (pooled)")
     ap.add_argument("--predictors", default="none",
                     help="stereo predictors to compare (pairs_cl.stereo.PREDICTORS)")
-    ap.add_argument("--only", choices=("accuracy", "warping", "disparity", "speed"))
+    ap.add_argument("--only", choices=("accuracy", "warping", "disparity", "correlation",
+                                       "speed"))
+    ap.add_argument("--thetas", default="20,30,45", help="half-angles of --only correlation")
+    ap.add_argument("--no-intensity-change", action="store_true",
+                    help="correlation: recordings without the out-of-plane brightness change")
+    ap.add_argument("--denoise", choices=("none", "wiener"),
+                    help="the preset's final-field filter switched (default: the preset's)")
     args = ap.parse_args()
     rt = Runtime()
     print(f"device: {rt.description}; load {os.getloadavg()[0]:.1f}")
     for name, fn in (("accuracy", accuracy), ("warping", warping), ("disparity", disparity),
-                     ("speed", speed)):
-        if args.only in (None, name):
+                     ("correlation", correlation), ("speed", speed)):
+        if args.only == name or (args.only is None and name != "correlation"):
             fn(args, rt)
 
 
