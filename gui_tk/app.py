@@ -840,13 +840,8 @@ class App:
     def result_image(self, job: Job, pair: int, proc: Process | None, *, b: bool = False):
         """Frame A (or B) of a job's pair, with the process's geometry and region of
         interest."""
-        if proc is None:
-            return None
-        try:
-            entries = proc.input.pairs()
-        except PairsError:
-            return None
-        if pair >= len(entries):
+        entries = _pairs_of(proc)
+        if entries is None or pair >= len(entries):
             return None
         if proc.kind == "stereo":  # the result is on the measurement plane (mm): no frame
             return None
@@ -865,12 +860,7 @@ class App:
     def frame_shape(self, proc: Process | None):
         """The size (h, w) of the first frame A of ``proc``'s input (before the region
         of interest), or None when there is none to read."""
-        if proc is None:
-            return None
-        try:
-            entries = proc.input.pairs()
-        except PairsError:
-            return None
+        entries = _pairs_of(proc)
         img = self.read_frame(entries[0].a) if entries else None
         return None if img is None else tuple(img.shape[:2])
 
@@ -995,6 +985,17 @@ class App:
         self.__dict__.clear()
         self.__dict__.update(keep)
         gc.collect()
+
+
+def _pairs_of(proc):
+    """The frame pairs of ``proc``'s input, or None (no process, or an input that does not
+    resolve)."""
+    if proc is None:
+        return None
+    try:
+        return proc.input.pairs()
+    except PairsError:
+        return None
 
 
 def _input_folders(proc) -> list[str]:
