@@ -88,7 +88,7 @@ class StereoTab(_Tab):
         entry(9, 2, "tolerance (px)", "tolerance", 6, "Residual disparity to reach, px")
         entry(10, 2, "pairs used", "disparity_pairs", 6, "A frames used for the correction, "
               "1..200")
-        self.surface = tk.BooleanVar(value=False)
+        self.surface = tk.BooleanVar(self, value=False)
         c = ttk.Checkbutton(b, text="fit a smooth sheet surface too", variable=self.surface,
                             command=self.apply)
         c.grid(row=10, column=0, columnspan=2, sticky="w")
