@@ -75,6 +75,15 @@ class WienerResult:
         The RMS length of the change made to the vectors, px.
     reliable : ndarray of bool
         The vectors that took part (the others are given back unchanged).
+    gain : ndarray or None
+        The gain of every DCT coefficient (ny, nx) (None where nothing was filtered):
+        with ``power`` and ``kept``, what the propagation of a random error through the
+        filter needs (:func:`pairs_cl.uncertainty.filter_variance_factor`).
+    power : ndarray or None
+        The coefficients' power averaged over their 3x3 neighbours (u and v together),
+        px^2: the measured spectrum the gain was made from.
+    kept : ndarray of bool or None
+        The vectors given back unchanged (no vector, or one that measures nothing).
     """
 
     u: np.ndarray
@@ -82,6 +91,9 @@ class WienerResult:
     noise: float
     removed: float
     reliable: np.ndarray
+    gain: np.ndarray | None = None
+    power: np.ndarray | None = None
+    kept: np.ndarray | None = None
 
 
 def _fill(values: np.ndarray, good: np.ndarray) -> np.ndarray:
@@ -208,4 +220,5 @@ def wiener_field(u, v, height=None, *, exclude=None, leave=None,
     ou = np.where(keep, u, ou)
     ov = np.where(keep, v, ov)
     d2 = ((ou - u) ** 2 + (ov - v) ** 2)[good]
-    return WienerResult(ou, ov, float(np.sqrt(noise)), float(np.sqrt(np.mean(d2))), good)
+    return WienerResult(ou, ov, float(np.sqrt(noise)), float(np.sqrt(np.mean(d2))), good,
+                        gain=gain, power=smooth, kept=keep)

@@ -58,6 +58,8 @@ class _Field:
     kind: str | None = None  # the predictor interpolation of its coefficients
     coefs: tuple[np.ndarray, np.ndarray] | None = None
     stats: np.ndarray | None = None  # the last pass's correlation statistics (uncertainty)
+    denoised: object | None = None  # the final filter's WienerResult (its gains: uncertainty)
+    unfiltered: tuple[np.ndarray, np.ndarray] | None = None  # (u, v) before the filter
 
     def coefficients(self, kind: str) -> tuple[np.ndarray, np.ndarray]:
         """The interpolation coefficients of (u, v) for ``kind`` (made once)."""
@@ -378,6 +380,7 @@ class Engine:
                 out = wiener_field(np.where(bad, ru, u), np.where(bad, rv, v), height,
                                    exclude=rejected | bad, leave=touching)
         keep = ~np.isfinite(out.u)
+        field.denoised, field.unfiltered = out, (field.u, field.v)
         field.u = np.where(keep, field.u, out.u)
         field.v = np.where(keep, field.v, out.v)
         return out.noise, out.removed

@@ -32,7 +32,8 @@ from .peak import TINY
 from .windows import Grid
 
 __all__ = ["STAT_FIELDS", "correlation_statistics_numpy", "StatisticsKernel",
-           "wieneke_sigma", "peak_curvature", "local_scatter", "vector_sigma"]
+           "wieneke_sigma", "peak_curvature", "local_scatter", "filter_variance_factor",
+           "vector_sigma"]
 
 #: the rows of a statistics array (9, n): C0, then C-, C+, S0, S1 along x and along y
 STAT_FIELDS = ("c0", "cm_x", "cp_x", "s0_x", "s1_x", "cm_y", "cp_y", "s0_y", "s1_y")
@@ -148,6 +149,12 @@ S0_SHARE = 0.4  # the floor of S1 in units of S0 (an exact match makes S1 too sm
 CURVATURE_EXPONENT = 0.5  # fixed, not fitted: σ in proportion to 1 / the peak's width
 SCATTER_SHARE = 1.40  # the weight of the field's local scatter
 SCATTER_SMOOTHING = 5  # vectors: the box the squared deviations are averaged over
+#: the calibration of the method with the final Wiener filter (``PIVConfig.denoise =
+#: 'wiener'``, the ``accurate`` preset as shipped) on top of the above, fitted the same
+#: way on the same conditions and seeds (bench/uncertainty_fit.py)
+THROUGH_GAIN = 1.10  # the weight of the unfiltered σ through the filter
+KEPT = 0.1  # the share of the unfiltered error variance the filter does not touch
+FILTERED_SCATTER = 1.6  # the weight of the filtered field's local scatter
 CALIBRATION_CONDITIONS = (
     "clean", "snr-10", "snr-5", "loss-25", "loss-40", "density-0.005", "density-0.01",
     "density-0.15", "diameter-1", "diameter-1.2", "diameter-5", "saturated-8bit", "gradient",
@@ -198,22 +205,82 @@ def _fill(sigma: np.ndarray) -> np.ndarray:
     return np.where(bad, np.where(np.isfinite(near), near, top), sigma)
 
 
+def _dct_squares(n: int) -> np.ndarray:
+    """(n, n): the squares of the orthonormal DCT-II basis, [k, i] = phi_k(i)^2."""
+    from scipy import fft
+
+    return fft.dct(np.eye(n), norm="ortho", axis=0) ** 2
+
+
+def filter_variance_factor(result, shaped: bool = True) -> np.ndarray:
+    """The share of a vector's random-error variance that the Wiener filter of
+    :func:`pairs_cl.denoise.wiener_field` lets through, per vector (ny, nx).
+
+    The filter is linear once its gains ``g_k`` are known: the filtered error at vector
+    i is sum_k g_k c_k phi_k(i) for the error's DCT coefficients c_k, whose variance is
+    sum_k g_k^2 S_k phi_k(i)^2 for an error spectrum S_k (the coefficients of a
+    stationary error are nearly uncorrelated), over sum_k S_k phi_k(i)^2 before.  S_k is
+    the measured power capped at the noise floor (``shaped``: a PIV error is correlated
+    over a window, so its spectrum falls at short wavelengths where the power shows it,
+    and is flat under the floor where the signal dominates), or flat (white).  1 where
+    the filter gave the vector back unchanged or did not run."""
+    ny, nx = result.u.shape
+    if result.gain is None:
+        return np.ones((ny, nx))
+    if shaped:
+        spectrum = np.minimum(result.power, result.noise**2)
+    else:
+        spectrum = np.ones((ny, nx))
+    py, px = _dct_squares(ny), _dct_squares(nx)
+    through = py.T @ (result.gain**2 * spectrum) @ px
+    total = py.T @ spectrum @ px
+    with np.errstate(invalid="ignore", divide="ignore"):
+        factor = np.clip(through / total, 0.0, 1.0)
+    factor[~np.isfinite(factor)] = 1.0
+    if result.kept is not None:
+        factor[result.kept] = 1.0
+    return factor
+
+
+def _unfiltered_sigma(stats, u, v, shp) -> tuple[np.ndarray, np.ndarray]:
+    """(σu, σv) of the unfiltered field (u, v): the window term and the local scatter
+    with GAIN, S0_SHARE and SCATTER_SHARE (NaN where the fit has no maximum)."""
+    out = []
+    for s0, s1, curv, comp in zip(wieneke_sigma(stats, 0), wieneke_sigma(stats, 1),
+                                   peak_curvature(stats), (u, v), strict=True):
+        window = np.fmax(s1, S0_SHARE * s0).reshape(shp)
+        g = np.minimum(1.0, np.abs(curv)).reshape(shp) ** CURVATURE_EXPONENT
+        out.append(np.hypot(GAIN * g * window, SCATTER_SHARE * local_scatter(comp)))
+    return out[0], out[1]
+
+
 def vector_sigma(field, config=None) -> tuple[np.ndarray, np.ndarray]:
     """(σu, σv) px of every vector of ``field`` (the engine's last field, with ``stats``
-    of its last pass):
+    of its last pass) without the final filter:
 
-        σ = sqrt((GAIN g max(σ_S1, S0_SHARE σ_S0))^2 + (SCATTER_SHARE scatter)^2),
+        σ_raw = sqrt((GAIN g max(σ_S1, S0_SHARE σ_S0))^2 + (SCATTER_SHARE scatter)^2),
         g = min(1, |curvature|)^CURVATURE_EXPONENT,
 
     σ_S0, σ_S1 from :func:`wieneke_sigma`, the curvature from :func:`peak_curvature`
-    and the scatter from :func:`local_scatter` (docs/uncertainty.md says why each)."""
+    and the scatter from :func:`local_scatter`; where the final Wiener filter ran
+    (``field.denoised``, its :class:`~pairs_cl.denoise.WienerResult`, and
+    ``field.unfiltered``, the field before it), σ_raw of the unfiltered field goes
+    through the filter and the filtered field's own scatter is added:
+
+        σ = sqrt((THROUGH_GAIN sqrt(KEPT + (1 - KEPT) r) σ_raw)^2
+                 + (FILTERED_SCATTER scatter_filtered)^2),
+
+    r the share of a random error's variance that the filter lets through
+    (:func:`filter_variance_factor`), KEPT the share of the error it does not touch
+    (a bias that varies slowly: peak locking); docs/uncertainty.md says why each."""
     shp = field.grid.shape
-    st = field.stats
-    out = []
-    for s0, s1, curv, comp in zip(wieneke_sigma(st, 0), wieneke_sigma(st, 1),
-                                   peak_curvature(st), (field.u, field.v), strict=True):
-        window = np.fmax(s1, S0_SHARE * s0).reshape(shp)
-        g = np.minimum(1.0, np.abs(curv)).reshape(shp) ** CURVATURE_EXPONENT
-        sigma = np.hypot(GAIN * g * window, SCATTER_SHARE * local_scatter(comp))
-        out.append(_fill(sigma))
-    return out[0], out[1]
+    result = getattr(field, "denoised", None)
+    raw_uv = getattr(field, "unfiltered", None)
+    if result is None or result.gain is None or raw_uv is None:
+        raw = _unfiltered_sigma(field.stats, field.u, field.v, shp)
+        return _fill(raw[0]), _fill(raw[1])
+    raw = _unfiltered_sigma(field.stats, raw_uv[0], raw_uv[1], shp)
+    through = THROUGH_GAIN * np.sqrt(KEPT + (1.0 - KEPT) * filter_variance_factor(result))
+    out = [np.hypot(through * r, FILTERED_SCATTER * local_scatter(comp))
+           for r, comp in zip(raw, (field.u, field.v), strict=True)]
+    return _fill(out[0]), _fill(out[1])

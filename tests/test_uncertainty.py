@@ -166,3 +166,114 @@ def test_numpy_backend_gives_the_same_uncertainty(runtime, pair):
     got = pairs_cl.Engine(cfg, runtime=runtime).process(pair.frame_a, pair.frame_b)
     for name in ("u_std", "v_std"):
         np.testing.assert_allclose(got[name].values, ref[name].values, rtol=1e-3, atol=1e-5)
+
+
+# -- the window term through the final Wiener filter --------------------------------------
+
+
+def _filtered_noise(gain, noise):
+    """The filter's linear part (fixed gains) applied to each realisation in ``noise``."""
+    from scipy import fft
+
+    return np.stack([fft.idctn(fft.dctn(n, norm="ortho") * gain, norm="ortho") for n in noise])
+
+
+def _correlated_noise(rng, shape, count, width):
+    """Realisations of a unit-variance noise correlated over ``width`` vectors (a PIV
+    error: the windows overlap)."""
+    from scipy import ndimage
+
+    out = np.stack([ndimage.gaussian_filter(rng.standard_normal(shape), width, mode="wrap")
+                    for _ in range(count)])
+    return out / out.std()
+
+
+@pytest.mark.parametrize("width", [0.0, 0.8])
+def test_filter_variance_factor_predicts_the_filtered_error_variance(width):
+    from pairs_cl.denoise import wiener_field
+    from pairs_cl.uncertainty import filter_variance_factor
+
+    rng = np.random.default_rng(7)
+    shape = (48, 64)
+    y, x = np.mgrid[0:shape[0], 0:shape[1]]
+    flow = 2.0 * np.sin(2 * np.pi * x / 40.0)  # a structure the filter keeps
+    draw = ((lambda n: rng.standard_normal((n, *shape))) if width == 0.0
+            else (lambda n: _correlated_noise(rng, shape, n, width)))
+    n0 = 0.1 * draw(2)
+    res = wiener_field(flow + n0[0], n0[1])
+    assert res.gain is not None and res.kept is not None and not res.kept.any()
+    # the same gains applied to many fresh realisations of the same kind of noise
+    var = _filtered_noise(res.gain, draw(400)).var(axis=0)
+    shaped = filter_variance_factor(res, shaped=True)
+    white = filter_variance_factor(res, shaped=False)
+    assert 0.0 < shaped.mean() < 0.9  # the filter does remove noise
+    inner = (slice(4, -4), slice(4, -4))
+    rel = np.median(shaped[inner] / var[inner])
+    rel_white = np.median(white[inner] / var[inner])
+    if width:
+        # a correlated error (overlapping windows): the measured spectrum capped at the
+        # floor gets it within 35 % (0.74 measured: the floor, measured at 32-64 px, is
+        # below the error's power at longer wavelengths), the white model is 5x too low
+        assert 0.65 < rel < 1.35, rel
+        assert rel_white < 0.4, rel_white  # control: the white model fails this bound
+    else:  # a white error: both are right
+        assert 0.8 < rel < 1.25 and 0.8 < rel_white < 1.25, (rel, rel_white)
+
+
+def test_without_the_filter_sigma_is_the_unfiltered_calibration(runtime, pair):
+    """``denoise = 'none'``: σ is exactly the formula of GAIN, S0_SHARE, SCATTER_SHARE;
+    with the filter, the same σ goes through the filter's factor (and is smaller)."""
+    from pairs_cl import uncertainty as unc
+
+    seen = []
+    real = unc.vector_sigma
+
+    def spy(field, config=None):
+        seen.append(field)
+        return real(field, config)
+
+    base = _with(pairs_cl.preset("accurate"))
+    out = {}
+    unc.vector_sigma = spy
+    try:
+        for den in ("none", "wiener"):
+            out[den] = pairs_cl.Engine(base.replace(denoise=den), runtime=runtime).process(
+                pair.frame_a, pair.frame_b)
+    finally:
+        unc.vector_sigma = real
+    plain, filt = seen
+    assert plain.denoised is None and filt.denoised is not None
+    shp = plain.grid.shape
+    for axis, (s0, s1, curv, comp) in enumerate(zip(
+            wieneke_sigma(plain.stats, 0), wieneke_sigma(plain.stats, 1),
+            unc.peak_curvature(plain.stats), (plain.u, plain.v), strict=True)):
+        window = np.fmax(s1, unc.S0_SHARE * s0).reshape(shp)
+        g = np.minimum(1.0, np.abs(curv)).reshape(shp) ** unc.CURVATURE_EXPONENT
+        want = np.hypot(unc.GAIN * g * window, unc.SCATTER_SHARE * unc.local_scatter(comp))
+        got = out["none"]["u_std" if axis == 0 else "v_std"].values
+        ok = np.isfinite(want)
+        np.testing.assert_allclose(got[ok], want[ok], rtol=1e-5)
+    # with the filter: the unfiltered σ of the unfiltered field through the filter
+    raw = unc._unfiltered_sigma(filt.stats, *filt.unfiltered, shp)
+    r = unc.filter_variance_factor(filt.denoised)
+    want = np.hypot(unc.THROUGH_GAIN * np.sqrt(unc.KEPT + (1 - unc.KEPT) * r) * raw[0],
+                    unc.FILTERED_SCATTER * unc.local_scatter(filt.u))
+    ok = np.isfinite(want)
+    np.testing.assert_allclose(out["wiener"].u_std.values[ok], want[ok], rtol=1e-5)
+    assert np.median(out["wiener"].u_std.values) < np.median(out["none"].u_std.values)
+
+
+def test_filter_variance_factor_is_one_without_filtering():
+    from pairs_cl.denoise import WienerResult
+    from pairs_cl.uncertainty import filter_variance_factor
+
+    u = np.zeros((8, 8))
+    none = WienerResult(u, u, float("nan"), 0.0, np.ones_like(u, bool))
+    assert np.array_equal(filter_variance_factor(none), np.ones_like(u))
+    kept = np.zeros_like(u, bool)
+    kept[2, 3] = True
+    half = WienerResult(u, u, 0.1, 0.0, ~kept, gain=np.full(u.shape, 0.5),
+                        power=np.ones_like(u), kept=kept)
+    f = filter_variance_factor(half)
+    np.testing.assert_allclose(f[~kept], 0.25)  # a flat gain g: g^2 everywhere
+    assert f[2, 3] == 1.0  # given back unchanged: all of its error stays
