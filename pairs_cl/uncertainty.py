@@ -152,9 +152,9 @@ SCATTER_SMOOTHING = 5  # vectors: the box the squared deviations are averaged ov
 #: the calibration of the method with the final Wiener filter (``PIVConfig.denoise =
 #: 'wiener'``, the ``accurate`` preset as shipped) on top of the above, fitted the same
 #: way on the same conditions and seeds (bench/uncertainty_fit.py)
-THROUGH_GAIN = 1.10  # the weight of the unfiltered σ through the filter
-KEPT = 0.1  # the share of the unfiltered error variance the filter does not touch
-FILTERED_SCATTER = 1.6  # the weight of the filtered field's local scatter
+THROUGH_GAIN = 0.90  # the weight of the unfiltered σ through the filter
+KEPT = 0.30  # the share of the unfiltered error variance the filter does not touch
+FILTERED_SCATTER = 0.60  # the weight of the filtered field's local scatter
 CALIBRATION_CONDITIONS = (
     "clean", "snr-10", "snr-5", "loss-25", "loss-40", "density-0.005", "density-0.01",
     "density-0.15", "diameter-1", "diameter-1.2", "diameter-5", "saturated-8bit", "gradient",
