@@ -205,11 +205,20 @@ def _fill(sigma: np.ndarray) -> np.ndarray:
     return np.where(bad, np.where(np.isfinite(near), near, top), sigma)
 
 
-def _dct_squares(n: int) -> np.ndarray:
-    """(n, n): the squares of the orthonormal DCT-II basis, [k, i] = phi_k(i)^2."""
-    from scipy import fft
-
-    return fft.dct(np.eye(n), norm="ortho", axis=0) ** 2
+def _through_squares(x: np.ndarray, axis: int) -> np.ndarray:
+    """``sum_k x_k phi_k(i)^2`` along ``axis`` for the orthonormal DCT-II basis phi_k:
+    phi_k(i)^2 = c_k^2 (1 + cos(pi k (2i + 1) / n)) / 2, the cosine sum an FFT of length
+    2n at the odd indices (numpy's FFT: no BLAS, whose threads fight the OpenCL
+    runtime's for the cores)."""
+    n = x.shape[axis]
+    shape = [1] * x.ndim
+    shape[axis] = n
+    c2 = np.full(n, 2.0 / n)
+    c2[0] = 1.0 / n
+    a = x * c2.reshape(shape)
+    spectrum = np.fft.ifft(a, n=2 * n, axis=axis) * (2 * n)
+    odd = np.take(spectrum.real, np.arange(1, 2 * n, 2), axis=axis)
+    return 0.5 * (a.sum(axis=axis, keepdims=True) + odd)
 
 
 def filter_variance_factor(result, shaped: bool = True) -> np.ndarray:
@@ -231,9 +240,11 @@ def filter_variance_factor(result, shaped: bool = True) -> np.ndarray:
         spectrum = np.minimum(result.power, result.noise**2)
     else:
         spectrum = np.ones((ny, nx))
-    py, px = _dct_squares(ny), _dct_squares(nx)
-    through = py.T @ (result.gain**2 * spectrum) @ px
-    total = py.T @ spectrum @ px
+    def both_axes(x):
+        return _through_squares(_through_squares(x, 0), 1)
+
+    through = both_axes(result.gain**2 * spectrum)
+    total = both_axes(spectrum)
     with np.errstate(invalid="ignore", divide="ignore"):
         factor = np.clip(through / total, 0.0, 1.0)
     factor[~np.isfinite(factor)] = 1.0
