@@ -68,11 +68,13 @@ def terms(name: str, size: int, seed: int, engine) -> dict:
     filtered = f.denoised is not None and f.denoised.gain is not None
     raw_u, raw_v = f.unfiltered if filtered else (f.u, f.v)
     r = uncertainty.filter_variance_factor(f.denoised) if filtered else np.ones(shp)
+    pl = (uncertainty.peak_locking(f.denoised, f.unfiltered, (f.u, f.v)) if filtered
+          else (np.zeros(shp), np.zeros(shp)))
     return {"e": np.abs(both(ds.u.values - tu, ds.v.values - tv)), "s0": both(*s0),
             "s1": both(*s1), "g": both(*g),
             "scat": both(uncertainty.local_scatter(f.u), uncertainty.local_scatter(f.v)),
             "raw_scat": both(uncertainty.local_scatter(raw_u), uncertainty.local_scatter(raw_v)),
-            "r": both(r, r)}
+            "r": both(r, r), "pl": both(*pl)}
 
 
 def _within(e, sigma) -> float:
@@ -88,11 +90,11 @@ def coverage(t: dict, gain: float, share: float, scatter: float) -> float:
 
 def coverage_filtered(t: dict, through: float, kept: float, scatter: float) -> float:
     """With the filter: (THROUGH_GAIN, KEPT, FILTERED_SCATTER) over the unfiltered σ of
-    the module's constants."""
+    the module's constants, the kept peak locking added at its own weight (1)."""
     window = np.fmax(t["s1"], uncertainty.S0_SHARE * t["s0"]) * t["g"]
     raw = np.hypot(uncertainty.GAIN * window, uncertainty.SCATTER_SHARE * t["raw_scat"])
-    sigma = np.hypot(through * np.sqrt(kept + (1.0 - kept) * t["r"]) * raw,
-                     scatter * t["scat"])
+    sigma = np.sqrt((through * raw) ** 2 * (kept + (1.0 - kept) * t["r"])
+                    + (scatter * t["scat"]) ** 2 + t["pl"] ** 2)
     return _within(t["e"], sigma)
 
 

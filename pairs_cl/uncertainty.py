@@ -152,9 +152,11 @@ SCATTER_SMOOTHING = 5  # vectors: the box the squared deviations are averaged ov
 #: the calibration of the method with the final Wiener filter (``PIVConfig.denoise =
 #: 'wiener'``, the ``accurate`` preset as shipped) on top of the above, fitted the same
 #: way on the same conditions and seeds (bench/uncertainty_fit.py)
-THROUGH_GAIN = 0.90  # the weight of the unfiltered σ through the filter
+THROUGH_GAIN = 0.80  # the weight of the unfiltered σ through the filter
 KEPT = 0.30  # the share of the unfiltered error variance the filter does not touch
-FILTERED_SCATTER = 0.60  # the weight of the filtered field's local scatter
+FILTERED_SCATTER = 1.40  # the weight of the filtered field's local scatter
+#: the peak-locking fit's least t-value (:func:`peak_locking`)
+LOCK_SIGNIFICANCE = 10.0
 CALIBRATION_CONDITIONS = (
     "clean", "snr-10", "snr-5", "loss-25", "loss-40", "density-0.005", "density-0.01",
     "density-0.15", "diameter-1", "diameter-1.2", "diameter-5", "saturated-8bit", "gradient",
@@ -253,6 +255,59 @@ def filter_variance_factor(result, shaped: bool = True) -> np.ndarray:
     return factor
 
 
+def _filter_linear(result, x: np.ndarray) -> np.ndarray:
+    """``x`` through the filter's linear part: DCT-II, times the gains, inverse (the
+    vectors the filter gave back unchanged keep ``x``)."""
+    from scipy import fft
+
+    out = fft.idctn(fft.dctn(x, norm="ortho") * result.gain, norm="ortho")
+    return np.where(result.kept, x, out) if result.kept is not None else out
+
+
+def peak_locking(result, unfiltered, filtered) -> tuple[np.ndarray, np.ndarray]:
+    """(σu, σv) px: the peak-locking bias that the filter keeps, per vector.
+
+    A displacement biased towards whole pixels errs by ``A s(u)``, ``s = -sin(2π u)``
+    (for 1 px particles ``A`` ≈ 0.034 px on the synthetic vortex, 0.0006 px for 2.5 px
+    ones).  The filter removes the short-wavelength part of that pattern, so what it took
+    away (``unfiltered - filtered``) holds ``A (s - F s)``: ``A`` is its regression on
+    ``s - F s`` (u and v together, over the vectors the filter changed; 0 where the
+    pattern is not there to see - a uniform flow -, where ``A`` < 0 - not a pull towards
+    whole pixels - or where it is less than :data:`LOCK_SIGNIFICANCE` times its
+    independent-sample standard error), and the bias left in the filtered field is
+    ``A F s``, its local RMS over 3x3 vectors the σ."""
+    from scipy import ndimage
+
+    zero = np.zeros(filtered[0].shape)
+    if result.gain is None:
+        return zero, zero
+    use = ~result.kept if result.kept is not None else np.ones(zero.shape, bool)
+    num = den = 0.0
+    kept, resid = [], []
+    for raw, flt in zip(unfiltered, filtered, strict=True):
+        s = -np.sin(2.0 * np.pi * np.nan_to_num(flt))
+        fs = _filter_linear(result, s)
+        w = (s - fs)[use]
+        d = np.nan_to_num((raw - flt)[use])
+        num += float(np.sum(d * w))
+        den += float(np.sum(w * w))
+        kept.append(fs)
+        resid.append((d, w))
+    if den <= 0.0:
+        return zero, zero
+    amp = num / den
+    n = sum(d.size for d, _ in resid)
+    noise = np.sqrt(sum(float(np.sum((d - amp * w) ** 2)) for d, w in resid) / max(n - 1, 1))
+    # peak locking pulls towards whole pixels (amp > 0); the residuals are correlated
+    # over ~10 vectors (the windows' overlap, the filter), so 3 standard errors of the
+    # fit are ~10 of the independent-sample one (measured: 1-1.6 px particles 10-31,
+    # the other conditions -6 to 8)
+    if amp <= 0.0 or amp < LOCK_SIGNIFICANCE * noise / np.sqrt(den):
+        return zero, zero
+    return tuple(np.sqrt(ndimage.uniform_filter((amp * fs) ** 2, 3, mode="nearest"))
+                 for fs in kept)
+
+
 def _unfiltered_sigma(stats, u, v, shp) -> tuple[np.ndarray, np.ndarray]:
     """(σu, σv) of the unfiltered field (u, v): the window term and the local scatter
     with GAIN, S0_SHARE and SCATTER_SHARE (NaN where the fit has no maximum)."""
@@ -276,14 +331,16 @@ def vector_sigma(field, config=None) -> tuple[np.ndarray, np.ndarray]:
     and the scatter from :func:`local_scatter`; where the final Wiener filter ran
     (``field.denoised``, its :class:`~pairs_cl.denoise.WienerResult`, and
     ``field.unfiltered``, the field before it), σ_raw of the unfiltered field goes
-    through the filter and the filtered field's own scatter is added:
+    through the filter, and the filtered field's own scatter and the peak locking the
+    filter keeps are added:
 
-        σ = sqrt((THROUGH_GAIN sqrt(KEPT + (1 - KEPT) r) σ_raw)^2
-                 + (FILTERED_SCATTER scatter_filtered)^2),
+        σ = sqrt((THROUGH_GAIN σ_raw)^2 (KEPT + (1 - KEPT) r)
+                 + (FILTERED_SCATTER scatter_filtered)^2 + σ_lock^2),
 
     r the share of a random error's variance that the filter lets through
     (:func:`filter_variance_factor`), KEPT the share of the error it does not touch
-    (a bias that varies slowly: peak locking); docs/uncertainty.md says why each."""
+    (bias that varies slowly) and σ_lock from :func:`peak_locking`;
+    docs/uncertainty.md says why each."""
     shp = field.grid.shape
     result = getattr(field, "denoised", None)
     raw_uv = getattr(field, "unfiltered", None)
@@ -291,7 +348,9 @@ def vector_sigma(field, config=None) -> tuple[np.ndarray, np.ndarray]:
         raw = _unfiltered_sigma(field.stats, field.u, field.v, shp)
         return _fill(raw[0]), _fill(raw[1])
     raw = _unfiltered_sigma(field.stats, raw_uv[0], raw_uv[1], shp)
-    through = THROUGH_GAIN * np.sqrt(KEPT + (1.0 - KEPT) * filter_variance_factor(result))
-    out = [np.hypot(through * r, FILTERED_SCATTER * local_scatter(comp))
-           for r, comp in zip(raw, (field.u, field.v), strict=True)]
+    share = KEPT + (1.0 - KEPT) * filter_variance_factor(result)
+    lock = peak_locking(result, raw_uv, (field.u, field.v))
+    out = [np.sqrt((THROUGH_GAIN * r) ** 2 * share
+                   + (FILTERED_SCATTER * local_scatter(comp)) ** 2 + pl**2)
+           for r, comp, pl in zip(raw, (field.u, field.v), lock, strict=True)]
     return _fill(out[0]), _fill(out[1])

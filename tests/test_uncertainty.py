@@ -151,10 +151,10 @@ def _coverage(name, size, runtime, seed=3, denoise="wiener"):
 #: 2x too large gives ~95 %, one 2x too small ~37 % (the control below)
 LO, HI = 0.633, 0.733
 #: with the final Wiener filter (the preset as shipped) the goal is not met: seed 3
-#: covers 58.7-77.3 % at 1024 px and 59.6-75.7 % at 512 px over the 21 conditions
+#: covers 60.8-73.3 % at 1024 px and 65.9-76.6 % at 512 px over the 21 conditions
 #: (docs/uncertainty.md), so these bounds guard what was reached, no more; the stale
 #: calibration (the unfiltered one on the filtered field) covers snr-5 80.4 % at 1024 px
-LO_FILTERED, HI_FILTERED = 0.58, 0.78
+LO_FILTERED, HI_FILTERED = 0.60, 0.78
 
 
 @pytest.mark.slow
@@ -272,8 +272,9 @@ def test_without_the_filter_sigma_is_the_unfiltered_calibration(runtime, pair):
     # with the filter: the unfiltered σ of the unfiltered field through the filter
     raw = unc._unfiltered_sigma(filt.stats, *filt.unfiltered, shp)
     r = unc.filter_variance_factor(filt.denoised)
-    want = np.hypot(unc.THROUGH_GAIN * np.sqrt(unc.KEPT + (1 - unc.KEPT) * r) * raw[0],
-                    unc.FILTERED_SCATTER * unc.local_scatter(filt.u))
+    lock = unc.peak_locking(filt.denoised, filt.unfiltered, (filt.u, filt.v))
+    want = np.sqrt((unc.THROUGH_GAIN * raw[0]) ** 2 * (unc.KEPT + (1 - unc.KEPT) * r)
+                   + (unc.FILTERED_SCATTER * unc.local_scatter(filt.u)) ** 2 + lock[0] ** 2)
     ok = np.isfinite(want)
     np.testing.assert_allclose(out["wiener"].u_std.values[ok], want[ok], rtol=1e-5)
     assert np.median(out["wiener"].u_std.values) < np.median(out["none"].u_std.values)
@@ -293,3 +294,47 @@ def test_filter_variance_factor_is_one_without_filtering():
     f = filter_variance_factor(half)
     np.testing.assert_allclose(f[~kept], 0.25)  # a flat gain g: g^2 everywhere
     assert f[2, 3] == 1.0  # given back unchanged: all of its error stays
+
+
+def test_no_peak_locking_term_without_the_pattern():
+    from pairs_cl.denoise import wiener_field
+    from pairs_cl.uncertainty import peak_locking
+
+    rng = np.random.default_rng(3)
+    y, x = np.mgrid[0:64, 0:64].astype(float)
+    tu, tv = 3.0 + 2.5 * np.sin(2 * np.pi * x / 90.0), 1.0 + 2.0 * np.cos(2 * np.pi * y / 70.0)
+    raw_u = tu + 0.08 * rng.standard_normal(tu.shape)
+    raw_v = tv + 0.08 * rng.standard_normal(tv.shape)
+    res = wiener_field(raw_u, raw_v)
+    su, sv = peak_locking(res, (raw_u, raw_v), (res.u, res.v))
+    assert not su.any() and not sv.any()
+
+
+@pytest.mark.slow
+def test_peak_locking_term_fires_on_small_particles_only(runtime):
+    """On the synthetic conditions (512 px, seed 3) the kept peak locking is found for
+    1 px particles (the bias, -0.034 sin(2π u) px, measured against the truth) and for
+    none of clean, snr-5, gradient (the fit's sign and significance tests)."""
+    from pairs_cl import uncertainty as unc
+
+    seen = []
+    real = unc.vector_sigma
+
+    def spy(field, config=None):
+        seen.append(field)
+        return real(field, config)
+
+    eng = pairs_cl.Engine(_with(pairs_cl.preset("accurate")), runtime=runtime)
+    got = {}
+    unc.vector_sigma = spy
+    try:
+        for name in ("diameter-1", "clean", "snr-5", "gradient"):
+            p = synthetic.condition_pair(name, (512, 512), seed=3)
+            eng.process(p.frame_a, p.frame_b)
+            f = seen[-1]
+            su, sv = unc.peak_locking(f.denoised, f.unfiltered, (f.u, f.v))
+            got[name] = float(np.sqrt(np.mean(su**2 + sv**2)))
+    finally:
+        unc.vector_sigma = real
+    assert got["diameter-1"] > 0.003, got
+    assert got["clean"] == got["snr-5"] == got["gradient"] == 0.0, got
