@@ -138,7 +138,7 @@ def main() -> None:
     fit = gather(args.conditions, args.seeds)
     if filtered:
         cover = coverage_filtered
-        grid = itertools.product(np.arange(0.7, 1.6, 0.05), (0.0, 0.05, 0.1, 0.15, 0.2, 0.3),
+        grid = itertools.product(np.arange(0.7, 1.6, 0.05), (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6),
                                  np.arange(0.0, 2.4, 0.1))
         names = ("THROUGH_GAIN", "KEPT", "FILTERED_SCATTER")
     else:
