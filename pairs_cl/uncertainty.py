@@ -32,7 +32,8 @@ from .peak import TINY
 from .windows import Grid
 
 __all__ = ["STAT_FIELDS", "correlation_statistics_numpy", "StatisticsKernel",
-           "wieneke_sigma", "peak_curvature", "local_scatter", "vector_sigma"]
+           "wieneke_sigma", "peak_curvature", "local_scatter", "filter_variance_factor",
+           "vector_sigma"]
 
 #: the rows of a statistics array (9, n): C0, then C-, C+, S0, S1 along x and along y
 STAT_FIELDS = ("c0", "cm_x", "cp_x", "s0_x", "s1_x", "cm_y", "cp_y", "s0_y", "s1_y")
@@ -148,6 +149,14 @@ S0_SHARE = 0.4  # the floor of S1 in units of S0 (an exact match makes S1 too sm
 CURVATURE_EXPONENT = 0.5  # fixed, not fitted: σ in proportion to 1 / the peak's width
 SCATTER_SHARE = 1.40  # the weight of the field's local scatter
 SCATTER_SMOOTHING = 5  # vectors: the box the squared deviations are averaged over
+#: the calibration of the method with the final Wiener filter (``PIVConfig.denoise =
+#: 'wiener'``, the ``accurate`` preset as shipped) on top of the above, fitted the same
+#: way on the same conditions and seeds (bench/uncertainty_fit.py)
+THROUGH_GAIN = 0.80  # the weight of the unfiltered σ through the filter
+KEPT = 0.30  # the share of the unfiltered error variance the filter does not touch
+FILTERED_SCATTER = 1.40  # the weight of the filtered field's local scatter
+#: the peak-locking fit's least t-value (:func:`peak_locking`)
+LOCK_SIGNIFICANCE = 10.0
 CALIBRATION_CONDITIONS = (
     "clean", "snr-10", "snr-5", "loss-25", "loss-40", "density-0.005", "density-0.01",
     "density-0.15", "diameter-1", "diameter-1.2", "diameter-5", "saturated-8bit", "gradient",
@@ -198,22 +207,150 @@ def _fill(sigma: np.ndarray) -> np.ndarray:
     return np.where(bad, np.where(np.isfinite(near), near, top), sigma)
 
 
+def _through_squares(x: np.ndarray, axis: int) -> np.ndarray:
+    """``sum_k x_k phi_k(i)^2`` along ``axis`` for the orthonormal DCT-II basis phi_k:
+    phi_k(i)^2 = c_k^2 (1 + cos(pi k (2i + 1) / n)) / 2, the cosine sum an FFT of length
+    2n at the odd indices (numpy's FFT: no BLAS, whose threads fight the OpenCL
+    runtime's for the cores)."""
+    n = x.shape[axis]
+    shape = [1] * x.ndim
+    shape[axis] = n
+    c2 = np.full(n, 2.0 / n)
+    c2[0] = 1.0 / n
+    a = x * c2.reshape(shape)
+    spectrum = np.fft.ifft(a, n=2 * n, axis=axis) * (2 * n)
+    odd = np.take(spectrum.real, np.arange(1, 2 * n, 2), axis=axis)
+    return 0.5 * (a.sum(axis=axis, keepdims=True) + odd)
+
+
+def filter_variance_factor(result, shaped: bool = True) -> np.ndarray:
+    """The share of a vector's random-error variance that the Wiener filter of
+    :func:`pairs_cl.denoise.wiener_field` lets through, per vector (ny, nx).
+
+    The filter is linear once its gains ``g_k`` are known: the filtered error at vector
+    i is sum_k g_k c_k phi_k(i) for the error's DCT coefficients c_k, whose variance is
+    sum_k g_k^2 S_k phi_k(i)^2 for an error spectrum S_k (the coefficients of a
+    stationary error are nearly uncorrelated), over sum_k S_k phi_k(i)^2 before.  S_k is
+    the measured power capped at the noise floor (``shaped``: a PIV error is correlated
+    over a window, so its spectrum falls at short wavelengths where the power shows it,
+    and is flat under the floor where the signal dominates), or flat (white).  1 where
+    the filter gave the vector back unchanged or did not run."""
+    ny, nx = result.u.shape
+    if result.gain is None:
+        return np.ones((ny, nx))
+    if shaped:
+        spectrum = np.minimum(result.power, result.noise**2)
+    else:
+        spectrum = np.ones((ny, nx))
+    def both_axes(x):
+        return _through_squares(_through_squares(x, 0), 1)
+
+    through = both_axes(result.gain**2 * spectrum)
+    total = both_axes(spectrum)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        factor = np.clip(through / total, 0.0, 1.0)
+    factor[~np.isfinite(factor)] = 1.0
+    if result.kept is not None:
+        factor[result.kept] = 1.0
+    return factor
+
+
+def _filter_linear(result, x: np.ndarray) -> np.ndarray:
+    """``x`` through the filter's linear part: DCT-II, times the gains, inverse (the
+    vectors the filter gave back unchanged keep ``x``)."""
+    from scipy import fft
+
+    out = fft.idctn(fft.dctn(x, norm="ortho") * result.gain, norm="ortho")
+    return np.where(result.kept, x, out) if result.kept is not None else out
+
+
+def peak_locking(result, unfiltered, filtered) -> tuple[np.ndarray, np.ndarray]:
+    """(σu, σv) px: the peak-locking bias that the filter keeps, per vector.
+
+    A displacement biased towards whole pixels errs by ``A s(u)``, ``s = -sin(2π u)``
+    (for 1 px particles ``A`` ≈ 0.034 px on the synthetic vortex, 0.0006 px for 2.5 px
+    ones).  The filter removes the short-wavelength part of that pattern, so what it took
+    away (``unfiltered - filtered``) holds ``A (s - F s)``: ``A`` is its regression on
+    ``s - F s`` (u and v together, over the vectors the filter changed; 0 where the
+    pattern is not there to see - a uniform flow -, where ``A`` < 0 - not a pull towards
+    whole pixels - or where it is less than :data:`LOCK_SIGNIFICANCE` times its
+    independent-sample standard error), and the bias left in the filtered field is
+    ``A F s``, its local RMS over 3x3 vectors the σ."""
+    from scipy import ndimage
+
+    zero = np.zeros(filtered[0].shape)
+    if result.gain is None:
+        return zero, zero
+    use = ~result.kept if result.kept is not None else np.ones(zero.shape, bool)
+    num = den = 0.0
+    kept, resid = [], []
+    for raw, flt in zip(unfiltered, filtered, strict=True):
+        s = -np.sin(2.0 * np.pi * np.nan_to_num(flt))
+        fs = _filter_linear(result, s)
+        w = (s - fs)[use]
+        d = np.nan_to_num((raw - flt)[use])
+        num += float(np.sum(d * w))
+        den += float(np.sum(w * w))
+        kept.append(fs)
+        resid.append((d, w))
+    if den <= 0.0:
+        return zero, zero
+    amp = num / den
+    n = sum(d.size for d, _ in resid)
+    noise = np.sqrt(sum(float(np.sum((d - amp * w) ** 2)) for d, w in resid) / max(n - 1, 1))
+    # peak locking pulls towards whole pixels (amp > 0); the residuals are correlated
+    # over ~10 vectors (the windows' overlap, the filter), so 3 standard errors of the
+    # fit are ~10 of the independent-sample one (measured: 1-1.6 px particles 10-31,
+    # the other conditions -6 to 8)
+    if amp <= 0.0 or amp < LOCK_SIGNIFICANCE * noise / np.sqrt(den):
+        return zero, zero
+    return tuple(np.sqrt(ndimage.uniform_filter((amp * fs) ** 2, 3, mode="nearest"))
+                 for fs in kept)
+
+
+def _unfiltered_sigma(stats, u, v, shp) -> tuple[np.ndarray, np.ndarray]:
+    """(σu, σv) of the unfiltered field (u, v): the window term and the local scatter
+    with GAIN, S0_SHARE and SCATTER_SHARE (NaN where the fit has no maximum)."""
+    out = []
+    for s0, s1, curv, comp in zip(wieneke_sigma(stats, 0), wieneke_sigma(stats, 1),
+                                   peak_curvature(stats), (u, v), strict=True):
+        window = np.fmax(s1, S0_SHARE * s0).reshape(shp)
+        g = np.minimum(1.0, np.abs(curv)).reshape(shp) ** CURVATURE_EXPONENT
+        out.append(np.hypot(GAIN * g * window, SCATTER_SHARE * local_scatter(comp)))
+    return out[0], out[1]
+
+
 def vector_sigma(field, config=None) -> tuple[np.ndarray, np.ndarray]:
     """(σu, σv) px of every vector of ``field`` (the engine's last field, with ``stats``
-    of its last pass):
+    of its last pass) without the final filter:
 
-        σ = sqrt((GAIN g max(σ_S1, S0_SHARE σ_S0))^2 + (SCATTER_SHARE scatter)^2),
+        σ_raw = sqrt((GAIN g max(σ_S1, S0_SHARE σ_S0))^2 + (SCATTER_SHARE scatter)^2),
         g = min(1, |curvature|)^CURVATURE_EXPONENT,
 
     σ_S0, σ_S1 from :func:`wieneke_sigma`, the curvature from :func:`peak_curvature`
-    and the scatter from :func:`local_scatter` (docs/uncertainty.md says why each)."""
+    and the scatter from :func:`local_scatter`; where the final Wiener filter ran
+    (``field.denoised``, its :class:`~pairs_cl.denoise.WienerResult`, and
+    ``field.unfiltered``, the field before it), σ_raw of the unfiltered field goes
+    through the filter, and the filtered field's own scatter and the peak locking the
+    filter keeps are added:
+
+        σ = sqrt((THROUGH_GAIN σ_raw)^2 (KEPT + (1 - KEPT) r)
+                 + (FILTERED_SCATTER scatter_filtered)^2 + σ_lock^2),
+
+    r the share of a random error's variance that the filter lets through
+    (:func:`filter_variance_factor`), KEPT the share of the error it does not touch
+    (bias that varies slowly) and σ_lock from :func:`peak_locking`;
+    docs/uncertainty.md says why each."""
     shp = field.grid.shape
-    st = field.stats
-    out = []
-    for s0, s1, curv, comp in zip(wieneke_sigma(st, 0), wieneke_sigma(st, 1),
-                                   peak_curvature(st), (field.u, field.v), strict=True):
-        window = np.fmax(s1, S0_SHARE * s0).reshape(shp)
-        g = np.minimum(1.0, np.abs(curv)).reshape(shp) ** CURVATURE_EXPONENT
-        sigma = np.hypot(GAIN * g * window, SCATTER_SHARE * local_scatter(comp))
-        out.append(_fill(sigma))
-    return out[0], out[1]
+    result = getattr(field, "denoised", None)
+    raw_uv = getattr(field, "unfiltered", None)
+    if result is None or result.gain is None or raw_uv is None:
+        raw = _unfiltered_sigma(field.stats, field.u, field.v, shp)
+        return _fill(raw[0]), _fill(raw[1])
+    raw = _unfiltered_sigma(field.stats, raw_uv[0], raw_uv[1], shp)
+    share = KEPT + (1.0 - KEPT) * filter_variance_factor(result)
+    lock = peak_locking(result, raw_uv, (field.u, field.v))
+    out = [np.sqrt((THROUGH_GAIN * r) ** 2 * share
+                   + (FILTERED_SCATTER * local_scatter(comp)) ** 2 + pl**2)
+           for r, comp, pl in zip(raw, (field.u, field.v), lock, strict=True)]
+    return _fill(out[0]), _fill(out[1])
