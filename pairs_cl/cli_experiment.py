@@ -367,6 +367,30 @@ def cmd_piv(args, config_from_args, single_via_daemon=None) -> int:
     return _sequence(args, seq, config, scaling, mask, backgrounds, out, plot)
 
 
+def _import_writer_in_background():
+    """Start importing what building and writing the result needs (xarray, h5netcdf, and
+    dask, which xarray imports when dask is installed: ~1.5 s of a fresh process) in a
+    thread, so that it overlaps the pair's OpenCL work, during which the main thread
+    mostly waits without the GIL.  An import failing there is left to fail, as it
+    would have, in the main thread."""
+    import threading
+
+    def work():
+        try:
+            import h5netcdf  # noqa: F401
+            import xarray  # noqa: F401
+            from xarray.backends.locks import get_dask_scheduler
+
+            get_dask_scheduler()  # imports dask and dask.distributed if installed
+            import dask.array  # noqa: F401  (xarray's check for dask arrays)
+        except Exception:  # noqa: BLE001 - the main thread's import reports it
+            pass
+
+    thread = threading.Thread(target=work, name="pairs-cl-import", daemon=True)
+    thread.start()
+    return thread
+
+
 def _single_pair(args, seq, config, scaling, mask, backgrounds, out: Path, plot) -> int:
     from .batch import provenance_attrs
     from .engine import Engine
@@ -374,6 +398,7 @@ def _single_pair(args, seq, config, scaling, mask, backgrounds, out: Path, plot)
     from .sequence import file_hash, read_frame
 
     pair = seq[0]
+    _import_writer_in_background()
     a, b = read_frame(pair.a), read_frame(pair.b)
     t0 = time.perf_counter()
     engine = Engine(config, backend=args.backend)

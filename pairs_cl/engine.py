@@ -26,9 +26,9 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import xarray as xr
 
 from .backend import BACKENDS, Backend, PlanCache, make_backend
 from .config import PIVConfig
@@ -37,7 +37,6 @@ from .images import check_pair, check_texture
 from .peak import Peaks
 from .plan import MethodPlan, PassSpec, resolve_plan
 from .predictor import grid_coefficients
-from .result import make_dataset
 from .validation import (
     FLAG_MASKED,
     FLAG_MEDIAN,
@@ -49,6 +48,9 @@ from .validation import (
     validate,
 )
 from .windows import Grid
+
+if TYPE_CHECKING:  # xarray (with pandas) is imported where the result is built
+    import xarray as xr
 
 __all__ = ["Engine", "piv", "BACKENDS"]
 
@@ -412,6 +414,8 @@ class Engine:
             v = np.where(blank, np.nan, v)
         offset = (pre.roi[1], pre.roi[0]) if pre.roi is not None else (0, 0)
         shp = field.grid.shape
+        from .result import make_dataset
+
         ds = make_dataset(
             field.grid, u, v, field.flags, field.peaks.ratio.reshape(shp),
             field.peaks.height.reshape(shp), self.config, offset=offset,

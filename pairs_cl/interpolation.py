@@ -63,7 +63,6 @@ import math
 
 import numpy as np
 from scipy import ndimage
-from scipy.signal import lfilter
 
 from .errors import ConfigError
 from .registry import (
@@ -240,6 +239,8 @@ def interpolate_numpy(coef: np.ndarray, py, px, kind: str) -> np.ndarray:
 
 def _spline_filter_axis(c: np.ndarray, z: float, axis: int) -> np.ndarray:
     """One pole of the B-spline prefilter along ``axis`` (no gain), mirror boundaries."""
+    from scipy.signal import lfilter  # deferred: importing scipy.signal costs ~1 s
+
     c = np.moveaxis(c, axis, 0)
     n = c.shape[0]
     if n == 1:
