@@ -13,7 +13,6 @@ flow is curved and grow where it is smooth, and along x and y separately (shape 
 from __future__ import annotations
 
 import numpy as np
-from scipy import ndimage
 
 from .config import AdaptiveConfig
 from .windows import Grid, window_profile
@@ -59,6 +58,8 @@ def choose_widths(u: np.ndarray, v: np.ndarray, grid: Grid, kind: str, config: A
                   *, max_curvature: np.ndarray | None = None):
     """Per-vector table indices (ix, iy) of the widths along x and y, from the field (u, v)
     on ``grid`` (the predictor of the adaptive pass)."""
+    from scipy import ndimage  # deferred: ~0.3-0.8 s to import
+
     m2 = second_moment(kind)
     out = []
     for axis, n, step in ((1, grid.window[1], grid.step[1]), (0, grid.window[0], grid.step[0])):

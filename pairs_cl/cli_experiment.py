@@ -368,21 +368,24 @@ def cmd_piv(args, config_from_args, single_via_daemon=None) -> int:
 
 
 def _import_writer_in_background():
-    """Start importing what building and writing the result needs (xarray, h5netcdf, and
-    dask, which xarray imports when dask is installed: ~1.5 s of a fresh process) in a
+    """Start importing what the pair's host steps and the result need (scipy.ndimage,
+    xarray, h5netcdf, and dask, which xarray imports when it is installed: ~2 s of a fresh
+    process on 2 busy cores) in a
     thread, so that it overlaps the pair's OpenCL work, during which the main thread
     mostly waits without the GIL.  An import failing there is left to fail, as it
     would have, in the main thread."""
+    import importlib
     import threading
 
     def work():
         try:
-            import h5netcdf  # noqa: F401
-            import xarray  # noqa: F401
+            # in the order the pair needs them: ndimage between passes, then the result
+            for name in ("scipy.ndimage", "xarray", "h5netcdf"):
+                importlib.import_module(name)
             from xarray.backends.locks import get_dask_scheduler
 
-            get_dask_scheduler()  # imports dask and dask.distributed if installed
-            import dask.array  # noqa: F401  (xarray's check for dask arrays)
+            get_dask_scheduler()  # to_netcdf's call: imports dask and dask.distributed
+            importlib.import_module("dask.array")  # xarray's check for dask arrays
         except Exception:  # noqa: BLE001 - the main thread's import reports it
             pass
 

@@ -62,7 +62,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import ndimage
 
 from .errors import ConfigError
 from .registry import (
@@ -285,6 +284,8 @@ _SCIPY_ORDER = {"bilinear": 1, "bspline2": 2, "bspline3": 3, "bspline4": 4, "bsp
 
 
 def coefficients64(values: np.ndarray, kind: str) -> np.ndarray:
+    from scipy import ndimage  # deferred: ~0.3-0.8 s to import
+
     k = interpolation_kind(kind)
     values = np.asarray(values, np.float64)
     if not k.prefiltered:
@@ -316,6 +317,8 @@ def deform_numpy(coef: np.ndarray, u: np.ndarray, v: np.ndarray, sign: float, ki
 
 def sample64(coef, py, px, kind: str) -> np.ndarray:
     """scipy where it has the kind (the oracle), :func:`interpolate_numpy` elsewhere."""
+    from scipy import ndimage  # deferred: ~0.3-0.8 s to import
+
     order = _SCIPY_ORDER.get(interpolation_kind(kind).name)
     if order is not None:
         return ndimage.map_coordinates(np.asarray(coef, np.float64), [py, px], order=order,

@@ -14,7 +14,6 @@ one vector is constant.
 from __future__ import annotations
 
 import numpy as np
-from scipy import ndimage
 
 from .interpolation import (
     LOCAL_X,
@@ -59,6 +58,8 @@ def _grid_coords(grid: Grid, x, y):
 
 def sample_field_numpy(grid: Grid, coef: np.ndarray, kind: str, x, y) -> np.ndarray:
     """Evaluate the interpolant of a grid field (given its coefficients) at points (x, y)."""
+    from scipy import ndimage  # deferred: ~0.3-0.8 s to import
+
     gy, gx = _grid_coords(grid, x, y)
     coef = np.asarray(coef, np.float64)
     if min(coef.shape) >= 2:

@@ -34,7 +34,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import ndimage
 
 from .config import (
     FLIPS,
@@ -148,6 +147,8 @@ def _cap(img: np.ndarray, k: float) -> np.ndarray:
 
 def _highpass(img: np.ndarray, sigma: float) -> np.ndarray:
     # odd reflection (2*edge - mirror) continues a linear gradient across the border, so a
+    from scipy import ndimage  # deferred: ~0.3-0.8 s to import
+
     # gradient is removed right up to the edges of the image
     truncate = 4.0
     pad = int(truncate * sigma + 0.5)

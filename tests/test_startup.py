@@ -13,7 +13,7 @@ import sys
 NEVER = ("scipy.signal", "scipy.stats", "scipy.interpolate", "scipy.optimize", "matplotlib",
          "zarr", "tqdm")
 # built or used only where the result is built / written, or for other commands
-NOT_AT_IMPORT = NEVER + ("xarray", "pandas", "dask", "distributed", "pyopencl")
+NOT_AT_IMPORT = NEVER + ("scipy.ndimage", "xarray", "pandas", "dask", "distributed", "pyopencl")
 
 _CODE = """
 import json, sys
