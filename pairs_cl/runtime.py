@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import DeviceError, DeviceMemoryError, KernelBuildError, NoDeviceError
+from .program_cache import default_program_cache
 
 __all__ = ["Runtime", "KernelBuildError", "DeviceNotFoundError", "kernel_source",
            "translate_device_error"]
@@ -161,6 +162,7 @@ class Runtime:
         self.is_cpu = bool(self.device.type & cl.device_type.CPU)
         self._programs: dict[_ProgramKey, object] = {}
         self._lock = threading.Lock()
+        self._program_cache = default_program_cache() if self.is_pocl else None
 
     def __repr__(self) -> str:
         return f"Runtime(device={self.device.name!r}, platform={self.device.platform.name!r})"
@@ -185,9 +187,32 @@ class Runtime:
                 return prog
             src = kernel_source(_HEADER) + "\n#line 1\n" + kernel_source(name)
             options = [f"-D{k}={v}" for k, v in key.defines] + ["-cl-fast-relaxed-math"]
-            prog = self._build(name, key.defines, src, options)
+            prog = self._build_cached(name, key.defines, src, options)
             self._programs[key] = prog
             return prog
+
+    def _build_cached(self, name, defines, src, options):
+        """:meth:`_build`, from the binary :mod:`pairs_cl.program_cache` kept where there is
+        one and the cache is on (PoCL only; see :mod:`pairs_cl.program_cache`)."""
+        cache = self._program_cache
+        if cache is None:
+            return self._build(name, defines, src, options)
+        key = cache.key(src, options, self.device)
+        binary = cache.load(key)
+        if binary is not None:
+            try:
+                return self.cl.Program(self.context, [self.device], [binary]).build(
+                    options=options)
+            except self.cl.Error:
+                pass  # stale or refused: built from source and replaced below
+        prog = self._build(name, defines, src, options)
+        try:
+            binaries = prog.get_info(self.cl.program_info.BINARIES)
+        except self.cl.Error:
+            return prog
+        if binaries and binaries[0]:
+            cache.store(key, bytes(binaries[0]))
+        return prog
 
     def build(self, name: str, source: str, defines: Mapping[str, object] | None = None):
         """Build an OpenCL program from ``source`` (not memoised; :meth:`program` builds

@@ -9,6 +9,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 # not needed by the engine's import, nor by a pair processed through it
 NEVER = ("scipy.signal", "scipy.stats", "scipy.interpolate", "scipy.optimize", "matplotlib",
          "zarr", "tqdm")
@@ -38,3 +40,41 @@ def test_engine_import_and_a_pair_stay_off_heavy_modules():
     assert out["n"] > 0 and out["finite"]  # the pair really ran
     assert out["import"] == [], f"import pairs_cl.engine imported {out['import']}"
     assert out["pair"] == [], f"one pair through the Engine imported {out['pair']}"
+
+
+# -- the opt-in binary cache of programs (pairs_cl.program_cache) ---------------------------
+def _median(rt):
+    return rt.program("median.cl", {"PAIRS_FP64": 1, "R": 1})
+
+
+def test_program_cache_is_off_unless_asked(monkeypatch):
+    from pairs_cl.runtime import Runtime
+
+    monkeypatch.delenv("PAIRS_CL_PROGRAM_CACHE", raising=False)
+    assert Runtime()._program_cache is None
+    monkeypatch.setenv("PAIRS_CL_PROGRAM_CACHE", "off")
+    assert Runtime()._program_cache is None
+
+
+def test_program_cache_builds_from_the_binary_and_survives_a_bad_one(monkeypatch, tmp_path):
+    from pairs_cl.runtime import Runtime
+
+    monkeypatch.setenv("PAIRS_CL_PROGRAM_CACHE", str(tmp_path))
+    first = Runtime()
+    if first._program_cache is None:  # not PoCL: the cache is not used there
+        pytest.skip("the program cache is used on PoCL only")
+    names = sorted(k.function_name for k in _median(first).all_kernels())
+    files = list(tmp_path.glob("*.bin"))
+    assert len(files) == 1 and files[0].stat().st_size > 0
+
+    second = Runtime()
+    monkeypatch.setattr(Runtime, "_build", lambda *a: (_ for _ in ()).throw(
+        AssertionError("built from source although the binary was there")))
+    assert sorted(k.function_name for k in _median(second).all_kernels()) == names
+    monkeypatch.undo()
+
+    monkeypatch.setenv("PAIRS_CL_PROGRAM_CACHE", str(tmp_path))
+    files[0].write_bytes(b"not a binary")  # refused -> rebuilt from source and replaced
+    third = Runtime()
+    assert sorted(k.function_name for k in _median(third).all_kernels()) == names
+    assert files[0].read_bytes() != b"not a binary"
