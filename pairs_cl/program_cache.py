@@ -12,10 +12,11 @@ and replaced.
 **Opt-in** (session 4): ``PAIRS_CL_PROGRAM_CACHE`` names the folder (``on``:
 ``~/.cache/pairs-cl/programs``); unset or ``off``, programs are built from source as
 before.  Measured on PoCL (2 busy cores, 1 MPx): the first ``accurate`` pair of a fresh
-process 1.50 -> 0.95-1.14 s, ``fast`` 0.46 -> 0.19 s, results bit-identical; but a run
-after the cache was first filled once took 9 s and another 1.6 s for their first pair
-(a one-off recompilation by PoCL of kernels of programs made from binaries, not yet
-explained), so it is not the default.  Files are written atomically
+process 1.50 -> 0.95-1.14 s, ``fast`` 0.46 -> 0.19 s, results bit-identical; but the
+run that fills the cache paid 1-8 s more for its first pair (probably PoCL compiling
+every kernel of a program into the binary it hands out: a one-off cost per program
+variant, and the image size is one of the defines, so per image size too; not
+verified), so it is not the default.  Files are written atomically
 (:func:`pairs_cl.fileio.atomic_write_bytes`), so concurrent processes never read a
 half-written binary.
 """
