@@ -12,11 +12,12 @@ and replaced.
 **Opt-in** (session 4): ``PAIRS_CL_PROGRAM_CACHE`` names the folder (``on``:
 ``~/.cache/pairs-cl/programs``); unset or ``off``, programs are built from source as
 before.  Measured on PoCL (2 busy cores, 1 MPx): the first ``accurate`` pair of a fresh
-process 1.50 -> 0.95-1.14 s, ``fast`` 0.46 -> 0.19 s, results bit-identical; but the
-run that fills the cache paid 1-8 s more for its first pair (probably PoCL compiling
-every kernel of a program into the binary it hands out: a one-off cost per program
-variant, and the image size is one of the defines, so per image size too; not
-verified), so it is not the default.  Files are written atomically
+process 1.50 -> 0.95-1.14 s, ``fast`` 0.46 -> 0.19 s, results bit-identical.  But the
+process that fills the cache pays for asking PoCL for the binaries (it compiles every
+kernel of the program into them, apparently): ``fast`` at a new image size (800 px, and
+the size is one of the defines, so each new size is new programs) 0.48 s for the first
+pair without the cache, 1.47 s filling it, 0.17 s from it; once 8 s for ``accurate``.
+Hence not the default: it pays where one image size is processed in many processes.  Files are written atomically
 (:func:`pairs_cl.fileio.atomic_write_bytes`), so concurrent processes never read a
 half-written binary.
 """
