@@ -17,9 +17,9 @@ process that fills the cache pays for asking PoCL for the binaries (it compiles 
 kernel of the program into them, apparently): ``fast`` at a new image size (800 px, and
 the size is one of the defines, so each new size is new programs) 0.48 s for the first
 pair without the cache, 1.47 s filling it, 0.17 s from it; once 8 s for ``accurate``.
-Hence not the default: it pays where one image size is processed in many processes.  Files are written atomically
-(:func:`pairs_cl.fileio.atomic_write_bytes`), so concurrent processes never read a
-half-written binary.
+Hence not the default: it pays where one image size is processed in many processes.
+Files are written atomically (:func:`pairs_cl.fileio.atomic_write_bytes`), so
+concurrent processes never read a half-written binary.
 """
 
 from __future__ import annotations
