@@ -1,8 +1,8 @@
 """Device binaries of the package's OpenCL programs, kept between processes.
 
 Building a program from source costs PoCL 40-130 ms per program even when its own
-kernel cache (``POCL_CACHE_DIR``) holds the result (it preprocesses and hashes the
-source first); creating the same program from the binary it gave back costs 15-25 ms.
+kernel cache (``POCL_CACHE_DIR``) holds the result (presumably it still preprocesses and
+hashes the source); creating the same program from the binary it gave back: 15-25 ms.
 A fresh ``accurate`` pair builds 11 programs, so :class:`~pairs_cl.runtime.Runtime`
 keeps each program's binary here, keyed by everything the binary depends on (source,
 options, platform, device and driver versions, pyopencl's version), and builds from
