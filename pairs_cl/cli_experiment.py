@@ -367,6 +367,33 @@ def cmd_piv(args, config_from_args, single_via_daemon=None) -> int:
     return _sequence(args, seq, config, scaling, mask, backgrounds, out, plot)
 
 
+def _import_writer_in_background():
+    """Start importing what the pair's host steps and the result need (scipy.ndimage,
+    xarray, h5netcdf, and dask, which xarray imports when it is installed: ~2 s of a fresh
+    process on 2 busy cores) in a
+    thread, so that it overlaps the pair's OpenCL work, during which the main thread
+    mostly waits without the GIL.  An import failing there is left to fail, as it
+    would have, in the main thread."""
+    import importlib
+    import threading
+
+    def work():
+        try:
+            # in the order the pair needs them: ndimage between passes, then the result
+            for name in ("scipy.ndimage", "xarray", "h5netcdf"):
+                importlib.import_module(name)
+            from xarray.backends.locks import get_dask_scheduler
+
+            get_dask_scheduler()  # to_netcdf's call: imports dask and dask.distributed
+            importlib.import_module("dask.array")  # xarray's check for dask arrays
+        except Exception:  # noqa: BLE001 - the main thread's import reports it
+            pass
+
+    thread = threading.Thread(target=work, name="pairs-cl-import", daemon=True)
+    thread.start()
+    return thread
+
+
 def _single_pair(args, seq, config, scaling, mask, backgrounds, out: Path, plot) -> int:
     from .batch import provenance_attrs
     from .engine import Engine
@@ -374,6 +401,7 @@ def _single_pair(args, seq, config, scaling, mask, backgrounds, out: Path, plot)
     from .sequence import file_hash, read_frame
 
     pair = seq[0]
+    _import_writer_in_background()
     a, b = read_frame(pair.a), read_frame(pair.b)
     t0 = time.perf_counter()
     engine = Engine(config, backend=args.backend)

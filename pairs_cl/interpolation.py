@@ -62,8 +62,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import ndimage
-from scipy.signal import lfilter
 
 from .errors import ConfigError
 from .registry import (
@@ -240,6 +238,8 @@ def interpolate_numpy(coef: np.ndarray, py, px, kind: str) -> np.ndarray:
 
 def _spline_filter_axis(c: np.ndarray, z: float, axis: int) -> np.ndarray:
     """One pole of the B-spline prefilter along ``axis`` (no gain), mirror boundaries."""
+    from scipy.signal import lfilter  # deferred: importing scipy.signal costs ~1 s
+
     c = np.moveaxis(c, axis, 0)
     n = c.shape[0]
     if n == 1:
@@ -284,6 +284,8 @@ _SCIPY_ORDER = {"bilinear": 1, "bspline2": 2, "bspline3": 3, "bspline4": 4, "bsp
 
 
 def coefficients64(values: np.ndarray, kind: str) -> np.ndarray:
+    from scipy import ndimage  # deferred: ~0.3-0.8 s to import
+
     k = interpolation_kind(kind)
     values = np.asarray(values, np.float64)
     if not k.prefiltered:
@@ -315,6 +317,8 @@ def deform_numpy(coef: np.ndarray, u: np.ndarray, v: np.ndarray, sign: float, ki
 
 def sample64(coef, py, px, kind: str) -> np.ndarray:
     """scipy where it has the kind (the oracle), :func:`interpolate_numpy` elsewhere."""
+    from scipy import ndimage  # deferred: ~0.3-0.8 s to import
+
     order = _SCIPY_ORDER.get(interpolation_kind(kind).name)
     if order is not None:
         return ndimage.map_coordinates(np.asarray(coef, np.float64), [py, px], order=order,
