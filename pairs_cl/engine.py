@@ -153,7 +153,6 @@ class Engine:
         self.backend_name = backend
         self._backend = make_backend(backend, runtime)
         self._plans = PlanCache(8)
-        self._last = None  # (frame a, frame b, spec) of the pass in progress
 
     def __repr__(self) -> str:
         return f"Engine(backend={self.backend_name!r}, passes={len(self.config.passes)})"
@@ -272,16 +271,17 @@ class Engine:
     # -- the method --------------------------------------------------------------
     def _run(self, plan: MethodPlan, pair: _Pair, masking: _Masking, progress,
              cancel) -> tuple[_Field, int]:
-        field, done = self._passes(plan, pair, masking, progress, cancel)
+        field, done, (img_a, img_b, spec) = self._passes(plan, pair, masking, progress,
+                                                         cancel)
         if plan.uncertainty != "none":
             # 7. the correlation statistics of the last pass's (deformed) windows
-            img_a, img_b, spec = self._last
             field.stats = self._backend.correlation_statistics(img_a, img_b, spec)
-        self._last = None
         return field, done
 
     def _passes(self, plan: MethodPlan, pair: _Pair, masking: _Masking, progress,
-                cancel) -> tuple[_Field, int]:
+                cancel) -> tuple[_Field, int, tuple]:
+        """The passes: the final field, the number run, and the (deformed frame A, frame
+        B, spec) its peaks came from."""
         field = None  # the previous pass's validated field
         for spec in plan.passes:
             _check_cancel(cancel, spec)
@@ -294,14 +294,13 @@ class Engine:
                                                   fluid=masking.fluid(self._backend, field))
             # 4-5. add the corrector, validate and replace
             new = self._validate(plan, spec, peaks, pred_u, pred_v, masking, widths)
-            self._last = (img_a, img_b, spec)  # the frames the field's peaks came from
             # 6. progress; stop once a repeated pass has converged
             if progress is not None:
                 progress(spec.position + 1, spec.total)
             if spec.converges and new.rms_change(field) < plan.convergence:
-                return _converged(new, spec, progress)
+                return (*_converged(new, spec, progress), (img_a, img_b, spec))
             field = new
-        return field, len(plan.passes)
+        return field, len(plan.passes), (img_a, img_b, spec)
 
     # -- the steps -----------------------------------------------------------------
     def _deform(self, pair: _Pair, field: _Field | None, spec: PassSpec):
