@@ -106,10 +106,6 @@ class CalViTab(_Tab):
         self.fit_button = ttk.Button(bar2, text="Calibrate", command=self.fit)
         self.fit_button.pack(side="left", padx=2)
         Tooltip(self.fit_button, "Fit the model of each camera (in a worker process)")
-        self.cancel_button = ttk.Button(bar2, text="Cancel", command=self.cancel,
-                                        state="disabled")
-        self.cancel_button.pack(side="left", padx=2)
-        Tooltip(self.cancel_button, "Stop the running detection or fit")
         bar4 = ttk.Frame(self)
         bar4.pack(fill="x", pady=(2, 0))
         ttk.Label(bar4, text="wall of pinhole + cylinder: axis point").pack(side="left")
@@ -145,6 +141,11 @@ class CalViTab(_Tab):
         b.pack(side="left", padx=6)
         Tooltip(b, "Write the camera model file of every camera (pairs-cl calibrate's "
                    "format; a stereo process reads it)")
+        self.cancel_button = ttk.Button(bar3, text="Cancel", command=self.cancel,
+                                        state="disabled")
+        # on this row: beside Detect and Calibrate it was cut off at 1280 px
+        self.cancel_button.pack(side="left", padx=6)
+        Tooltip(self.cancel_button, "Stop the running detection or fit")
         self.message.pack(fill="x")
         pane = ttk.PanedWindow(self, orient="horizontal")
         pane.pack(fill="both", expand=True)
