@@ -23,6 +23,7 @@ threads (each channel is used under a lock); callbacks run in the subscription's
 from __future__ import annotations
 
 import collections
+import dataclasses
 import logging
 import math
 import os
@@ -53,9 +54,9 @@ _JOB_END_EVENTS = ("job_done", "job_failed", "job_cancelled")
 
 def _scaling_spec(scaling: Any) -> dict:
     """A scaling as the protocol's map (a calibration path made absolute)."""
-    if hasattr(scaling, "px_per_mm"):  # a pairs_cl.units.Scaling
-        return {"px_per_mm": list(scaling.px_per_mm), "dt": scaling.dt,
-                "origin": list(scaling.origin), "y_axis": scaling.y_axis}
+    if hasattr(scaling, "px_per_mm"):  # a pairs_cl.units.Scaling (a dataclass)
+        return {k: list(v) if isinstance(v, tuple) else v
+                for k, v in dataclasses.asdict(scaling).items()}
     if not isinstance(scaling, Mapping):
         return scaling  # the daemon says what is wrong with it
     spec = dict(scaling)

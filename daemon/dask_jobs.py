@@ -32,6 +32,7 @@ from pairs_cl.config import PIVConfig
 
 from .errors import ContentError
 from .jobs import (
+    DONE,
     PENDING,
     Job,
     JobQueue,
@@ -39,6 +40,7 @@ from .jobs import (
     fail_job,
     fail_pair,
     finish_job,
+    job_scaling,
     pair_done,
     write_pair,
 )
@@ -115,11 +117,7 @@ def _run(job, jobs, factory, publish, stopping, client) -> None:
     backend = getattr(factory, "backend", "opencl")
     name = register_engine(client, config, backend=backend,
                            engine_factory=getattr(factory, "dask_factory", None))
-    scaling = None
-    if job.scaling:
-        from pairs_cl.units import from_json
-
-        scaling = from_json(job.scaling)
+    scaling = job_scaling(job)
     n_workers = max(1, len(client.scheduler_info().get("workers", {})))
     window = max(2, WINDOW_PER_WORKER * n_workers)
     passes = len(config.pass_schedule())
@@ -133,7 +131,7 @@ def _run(job, jobs, factory, publish, stopping, client) -> None:
     def progress(i: int, done_passes: int) -> None:
         publish("job_progress", {"job_id": job.job_id, "pair": i, "passes_done": done_passes,
                                  "passes_total": passes,
-                                 "pairs_done": job.progress.count("d"),
+                                 "pairs_done": job.progress.count(DONE),
                                  "pairs_total": job.pairs_total}, parent=job.parent)
 
     def feed() -> None:
@@ -164,18 +162,18 @@ def _run(job, jobs, factory, publish, stopping, client) -> None:
         for fut in ready:
             i = pending.pop(fut)
             try:
-                def result(fut=fut):
-                    ds = fut.result()
-                    return ds if scaling is None else scaling.apply(ds)
-
-                write_pair(job, jobs, i, result)
+                write_pair(job, jobs, i, lambda f=fut: _scaled(f.result(), scaling))
             except Exception as exc:
                 fail_pair(job, jobs, publish, i, exc, ename=_ename(exc))
                 continue
             progress(i, passes)
             pair_done(job, jobs, publish, i)
         feed()
-    done = job.progress.count("d")
+    done = job.progress.count(DONE)
     log.info("job %s on %s: %d pair(s) in %.1f s on %d worker(s)", job.job_id, job.dask,
              done, time.perf_counter() - t0, n_workers)
     finish_job(job, jobs, publish, stopping)
+
+
+def _scaled(ds, scaling):
+    return ds if scaling is None else scaling.apply(ds)

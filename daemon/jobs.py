@@ -420,6 +420,15 @@ def _load_pair(paths: list[str], roots) -> tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
+def job_scaling(job: Job):
+    """The job's physical scaling (:mod:`pairs_cl.units`), or None."""
+    if not job.scaling:
+        return None
+    from pairs_cl.units import from_json
+
+    return from_json(job.scaling)
+
+
 def _pair_processor(job: Job, jobs: JobQueue, engines: EngineCache):
     """``process(i, progress, cancel) -> Dataset`` for the pairs of ``job`` (a 2C pair, or
     a stereo pair of four images whose measurement plane is found first)."""
@@ -428,11 +437,7 @@ def _pair_processor(job: Job, jobs: JobQueue, engines: EngineCache):
         from .stereo_jobs import StereoPairs
 
         return StereoPairs(job, jobs, engine)
-    scaling = None
-    if job.scaling:
-        from pairs_cl.units import from_json
-
-        scaling = from_json(job.scaling)
+    scaling = job_scaling(job)
 
     def process(i, progress, cancel):
         a, b = _load_pair(job.pairs[i], jobs.roots)

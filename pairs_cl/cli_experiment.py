@@ -289,17 +289,6 @@ def scaling_spec_from_args(args) -> dict | None:
     return spec
 
 
-def _scaling_from_args(args):
-    """The :class:`~pairs_cl.units.Scaling` or ``PlaneCalibration`` of the options and the
-    configuration file, or None."""
-    spec = scaling_spec_from_args(args)
-    if spec is None:
-        return None
-    from .units import scaling_from_dict
-
-    return scaling_from_dict(spec)
-
-
 def _dt(args, scaling):
     return scaling.dt if scaling is not None else args.dt
 
@@ -324,7 +313,13 @@ def cmd_piv(args, config_from_args, single_via_daemon=None) -> int:
     from .sequence import sequence_from_args
 
     config = config_from_args(args)
-    scaling = _scaling_from_args(args)
+    scaling_spec = scaling_spec_from_args(args)  # the options and the [scaling] table
+    if scaling_spec is None:
+        scaling = None
+    else:
+        from .units import scaling_from_dict
+
+        scaling = scaling_from_dict(scaling_spec)  # checked here, before any work
     seq = sequence_from_args(args.inputs, pairing=args.pairing, first=args.first,
                              count=args.count, step=args.step)
     out = Path(args.output)
@@ -351,7 +346,7 @@ def cmd_piv(args, config_from_args, single_via_daemon=None) -> int:
             raise InputError("--daemon takes one pair of image files with a .nc output; "
                              "queue a sequence with 'pairs-cl submit'")
         args.frame_a, args.frame_b = str(seq[0].a.path), str(seq[0].b.path)
-        args.scaling_spec = scaling_spec_from_args(args)  # the daemon applies it
+        args.scaling_spec = scaling_spec  # the daemon applies it
         return single_via_daemon(args)
     mask = backgrounds = None
     if args.mask:

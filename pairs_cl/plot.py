@@ -202,7 +202,6 @@ def _draw_field(fig, ax, view: _View, q, label: str, cmap, options: PlotOptions)
     if norm is not None:
         cb.set_ticks(range(len(_STATES)))
         cb.set_ticklabels(_STATES)
-    return im
 
 
 def _draw_arrows(ax, view: _View, options: PlotOptions):
@@ -230,20 +229,17 @@ def _draw_arrows(ax, view: _View, options: PlotOptions):
     if ref > 0:
         ax.quiverkey(q, 0.88, 1.02, ref, f"{ref:g} {view.velocity_unit}", labelpos="W",
                      coordinates="axes", color="black", fontproperties={"size": 8})
-    return q, (sy, sx), scale
 
 
 def result_figure(ds: xr.Dataset, *, title: str | None = None,
-                  options: PlotOptions | None = None, max_arrows: int | None = None,
-                  figure: Figure | None = None, **option_values) -> Figure:
+                  options: PlotOptions | None = None, figure: Figure | None = None,
+                  **option_values) -> Figure:
     """A figure of one quantity (colour) with the vectors (arrows), drawn into ``figure``
     when given (a front end's canvas), else into a new Figure.  ``options`` (or their
     fields as keywords: ``quantity='vorticity'``, ``vmin=...``) say what to draw."""
     if options is None:
-        if max_arrows is not None:
-            option_values["max_arrows"] = max_arrows
         options = PlotOptions(**option_values)
-    elif option_values or max_arrows is not None:
+    elif option_values:
         raise TypeError("give options or their fields as keywords, not both")
     view = _view(ds, options.axes)
     h, w = frame_size(ds)

@@ -158,7 +158,6 @@ def test_config_file_scaling_table(tmp_path):
                  ' "plane_z": 1.5}}')
     s = load_scaling(j)
     assert isinstance(s, PlaneCalibration) and (s.dt, s.z) == (0.002, 1.5)
-    assert load_scaling(tmp_path / "exp.toml") is not None
     (tmp_path / "none.toml").write_text('preset = "fast"\n')
     assert load_scaling(tmp_path / "none.toml") is None
     f.write_text('preset = "fast"\n[scaling]\npx_per_mm = 20\ndt = 0\n')

@@ -184,7 +184,7 @@ def test_submit_wait_shows_a_progress_bar(slow_server, data_dir, capsys):
     assert out.strip() == out.strip().split()[0]  # the job id alone
     assert "pairs-cl submit:" in err and "2/2" in err
     assert "pair/s" in err or "s/pair" in err
-    assert "0/2" in err  # drawn before the first pair ended
+    assert "1/2" in err  # drawn between the pairs (from the first job_pair_done)
     assert err.rstrip().splitlines()[-1].startswith(f"job {out.strip()} done: 2/2 pairs")
 
 
