@@ -15,7 +15,7 @@ from .interpolation import deform_numpy, prefilter_numpy
 from .peak import Peaks, find_peaks_numpy
 from .plan import PassSpec, VelocityWindow
 from .predictor import predictor_at_vectors, sample_field_numpy
-from .uncertainty import correlation_statistics_numpy
+from .uncertainty import correlation_statistics_numpy, statistics_grid
 from .validation import median_stats_numpy
 from .windows import Grid
 
@@ -83,8 +83,9 @@ class NumpyBackend:
             a.config.weighting, a.window, a.config)[:2])
 
     def correlation_statistics(self, a, b, spec: PassSpec) -> np.ndarray:
-        weight = self._plans.get(("weight", spec.weighting), spec.weighting.array)
-        return correlation_statistics_numpy(a, b, spec.grid, weight)
+        grid, weight = self._plans.get(("stats", spec.grid, spec.weighting),
+                                       lambda: statistics_grid(spec))
+        return correlation_statistics_numpy(a, b, grid, weight)
 
     def read(self, image, shape):
         return np.asarray(image, np.float32).reshape(shape)

@@ -20,7 +20,7 @@ from .peak import PeakFinder, Peaks
 from .plan import PassSpec, VelocityWindow
 from .predictor import DensePredictor, PredictorRows, predictor_at_vectors, separable
 from .runtime import Runtime
-from .uncertainty import StatisticsKernel
+from .uncertainty import StatisticsKernel, statistics_grid
 from .validation import MedianStats
 from .windows import Grid
 
@@ -157,8 +157,8 @@ class OpenCLBackend:
 
     def correlation_statistics(self, a, b, spec: PassSpec) -> np.ndarray:
         """The statistics of ``uncertainty.cl``: one launch, 9 floats per window back."""
-        plan = self._plans.get(("stats", spec.grid, spec.weighting), lambda: StatisticsKernel(
-            self.rt, spec.grid, spec.weighting.array()))
+        plan = self._plans.get(("stats", spec.grid, spec.weighting),
+                               lambda: StatisticsKernel(self.rt, *statistics_grid(spec)))
         return plan(a, b)
 
     def read(self, image, shape):

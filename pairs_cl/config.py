@@ -74,6 +74,8 @@ VALIDATION_METHODS = tuple(registry.VALIDATION_METHODS)
 REPLACEMENTS = tuple(registry.REPLACEMENTS)
 #: Per-vector uncertainty estimates.
 UNCERTAINTY_METHODS = tuple(registry.UNCERTAINTY_METHODS)
+#: The final-field filters of :attr:`PIVConfig.denoise` (:mod:`pairs_cl.denoise`).
+DENOISERS = ("none", "wiener")
 #: Windows of the weighted-average step (the same family as the correlation's).
 VELOCITY_WINDOWS = WEIGHTINGS
 
@@ -665,8 +667,6 @@ class PIVConfig(_Serialisable):
                               "resolution needs the field of a previous pass)")
         _set(self, "final_iterations",
              check_int("PIVConfig", "final_iterations", self.final_iterations, lo=0))
-        from .denoise import DENOISERS
-
         _set(self, "denoise", check_choice("PIVConfig", "denoise", self.denoise, DENOISERS))
         if self.convergence is not None:
             _set(self, "convergence",
@@ -679,6 +679,14 @@ class PIVConfig(_Serialisable):
                 _set(self, name, cls.from_dict(v))
             elif not isinstance(v, cls):
                 raise _fail("PIVConfig", name, f"must be a {cls.__name__} or a dict", v)
+        last = out[-1].window
+        last = (last, last) if isinstance(last, int) else tuple(last)
+        if self.correlation.uncertainty != "none" and any(n % 8 for n in last):
+            # uncertainty.cl reads the window's rows as float8 vectors
+            raise ConfigError(f"CorrelationConfig.uncertainty {self.correlation.uncertainty!r} "
+                              f"needs a final window of a multiple of 8 px (the last pass "
+                              f"has {out[-1].window}); set uncertainty = 'none' or use a "
+                              f"window of 16, 24, 32, 48 ... px")
 
     def to_dict(self) -> dict[str, Any]:
         d = super().to_dict()

@@ -43,10 +43,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["WienerResult", "wiener_field", "DENOISERS"]
+from .config import DENOISERS  # the final-field filters of PIVConfig.denoise
 
-#: The final-field filters of :attr:`pairs_cl.config.PIVConfig.denoise`.
-DENOISERS = ("none", "wiener")
+__all__ = ["WienerResult", "wiener_field", "DENOISERS"]
 
 BAND = (0.25, 0.5)  # the noise band: DCT index / size (1 = the grid's Nyquist)
 #: The noise floor the correlation quality allows: QUALITY_GAIN sqrt(1 - h) / h px for a

@@ -380,7 +380,7 @@ class Engine:
 
         shp = field.grid.shape
         height = field.peaks.height.reshape(shp)
-        flags = field.flags if field.flags is not None else np.zeros(shp, np.uint8)
+        flags = field.flags  # always set: every field comes from _validate
         unmasked = (flags & FLAG_MASKED) == 0
         u = np.where(unmasked, field.u, np.nan)
         v = np.where(unmasked, field.v, np.nan)
@@ -406,6 +406,12 @@ class Engine:
         field.denoised, field.unfiltered = out, (field.u, field.v)
         field.u = np.where(keep, field.u, out.u)
         field.v = np.where(keep, field.v, out.v)
+        if field.shown is not None:
+            # a result that keeps what was measured (flag-only, or holes): its valid vectors
+            # are the filtered ones; outliers, masked vectors and holes stay as they are
+            hold = keep | rejected(flags) | ~unmasked
+            field.shown = tuple(np.where(hold | ~np.isfinite(s), s, f)
+                                for s, f in zip(field.shown, (field.u, field.v), strict=True))
         return out.noise, out.removed
 
     def _dataset(self, field: _Field, pre, masked: bool, elapsed: float, passes_run: int):

@@ -26,6 +26,8 @@ each final vector (see ``docs/uncertainty.md``).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from .peak import TINY
@@ -39,6 +41,21 @@ __all__ = ["STAT_FIELDS", "correlation_statistics_numpy", "StatisticsKernel",
 STAT_FIELDS = ("c0", "cm_x", "cp_x", "s0_x", "s1_x", "cm_y", "cp_y", "s0_y", "s1_y")
 
 _CHUNK = 1024  # windows per numpy block (bounded memory on large grids)
+
+
+def statistics_grid(spec) -> tuple[Grid, np.ndarray]:
+    """The grid and weight the statistics of a pass ``spec`` run on: its own, or for a
+    window zero-padded in a larger FFT plane (``spec.weighting.support``) the window
+    itself inside each plane (same centres), so that every sum and mean is the window's,
+    as in the correlation."""
+    grid, wspec = spec.grid, spec.weighting
+    sup = wspec.support
+    if sup is None or tuple(sup) == tuple(grid.window):
+        return grid, wspec.array()
+    (ph, pw), (sh, sw) = grid.window, sup
+    inner = dataclasses.replace(grid, window=tuple(sup), y0=grid.y0 + (ph - sh) // 2,
+                                x0=grid.x0 + (pw - sw) // 2)
+    return inner, dataclasses.replace(wspec, window=tuple(sup), support=None).array()
 
 
 def correlation_statistics_numpy(image_a, image_b, grid: Grid, weight: np.ndarray) -> np.ndarray:

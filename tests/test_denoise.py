@@ -115,3 +115,30 @@ def test_engine_filter_with_a_mask(runtime):
     err = {k: np.sqrt(np.mean(((d.u.values - tu) ** 2 + (d.v.values - tv) ** 2)[ok]))
            for k, d in (("filtered", ds), ("raw", raw))}
     assert err["filtered"] < 0.85 * err["raw"], err  # measured 0.049 against 0.068
+
+
+def test_flag_only_results_are_filtered_too(runtime):
+    # replacement 'none' keeps the outliers as measured; the filter must still reach the
+    # vectors that passed (it was computed and then dropped: the result equalled no filter)
+    from pairs_cl import synthetic
+    from pairs_cl.validation import rejected
+
+    p = synthetic.condition_pair("snr-5", (256, 256), seed=3)
+    base = pairs_cl.preset("fast")
+    cfg = base.replace(denoise="wiener",
+                       validation=base.validation.replace(replacement="none"))
+    ds = pairs_cl.Engine(cfg, runtime=runtime).process(p.frame_a, p.frame_b)
+    raw = pairs_cl.Engine(cfg.replace(denoise="none"), runtime=runtime).process(
+        p.frame_a, p.frame_b)
+    assert ds.attrs["denoise_change_px"] > 0
+    out = rejected(ds.flags.values)
+    assert not np.allclose(ds.u.values[~out], raw.u.values[~out])  # the filter shows
+    yy, xx = np.meshgrid(ds.y.values, ds.x.values, indexing="ij")
+    tu, tv = p.truth(xx, yy)
+    good = ~out & ~rejected(raw.flags.values) & (xx > 40) & (xx < 215) & (yy > 40) & (yy < 215)
+    err = {k: np.sqrt(np.mean(((d.u.values - tu) ** 2 + (d.v.values - tv) ** 2)[good]))
+           for k, d in (("filtered", ds), ("raw", raw))}
+    assert err["filtered"] < 0.8 * err["raw"], err
+    # the outliers the filtered field's median test found are kept as measured
+    both = out & rejected(raw.flags.values) & np.isfinite(raw.u.values)
+    np.testing.assert_array_equal(ds.u.values[both], raw.u.values[both])

@@ -42,6 +42,38 @@ def test_device_statistics_match_the_numpy_reference(runtime, pair):
     assert np.all(np.abs(got - ref) <= 1e-5 * scale)
 
 
+def test_a_padded_window_has_the_statistics_of_the_window_itself(runtime, pair):
+    # a 48 px window is correlated in a 64 px plane with its mean over the window only:
+    # the statistics run on the 48 px window at the same centres (both backends), and are
+    # those of a plain 48 px grid there; the whole plane's statistics differ (the control)
+    from pairs_cl.config import PassConfig
+    from pairs_cl.uncertainty import statistics_grid
+
+    base = _with(pairs_cl.preset("fast"))
+    cfg = base.replace(passes=(PassConfig(64, 32), PassConfig(48, 16)))
+    spec = resolve_plan(cfg, SHAPE).passes[-1]
+    assert spec.grid.window == (64, 64) and spec.weighting.support == (48, 48)
+    grid, weight = statistics_grid(spec)
+    assert grid.window == (48, 48)
+    np.testing.assert_allclose(grid.x, spec.grid.x)
+    np.testing.assert_allclose(grid.y, spec.grid.y)
+    out = []
+    for be in (make_backend("numpy"), make_backend("opencl", runtime)):
+        a, b = be.upload_pair(pair.frame_a, pair.frame_b)
+        out.append(be.correlation_statistics(a, b, spec))
+    ref, got = out
+    scale = np.abs(ref).max(axis=1, keepdims=True)
+    assert np.all(np.abs(got - ref) <= 1e-5 * scale)
+    direct = correlation_statistics_numpy(pair.frame_a, pair.frame_b, grid,
+                                          weighting_window(spec.weighting.kind, (48, 48)))
+    np.testing.assert_allclose(ref, direct, rtol=1e-5, atol=1e-6)
+    plane = correlation_statistics_numpy(pair.frame_a, pair.frame_b, spec.grid,
+                                         spec.weighting.array())
+    assert not np.allclose(plane, ref, rtol=1e-3)
+    with pytest.raises(ConfigError, match="multiple of 8"):
+        base.replace(passes=(PassConfig(64, 32), PassConfig(20, 10)))
+
+
 def _windows_stats(a, b, window=32):
     grid = make_grid(a.shape, (window, window), (window, window))
     return correlation_statistics_numpy(a, b, grid, weighting_window("tophat", grid.window))
