@@ -242,8 +242,12 @@ def dot_centre(
     image ``img``); the edge ellipse when the model fit fails. Returns ``(centre, std per
     coordinate, semi-axes)`` or None."""
     edge = _edge_fit(smooth, start, radius)
-    if edge is None:
-        return None
+    return None if edge is None else refined_centre(img, edge)
+
+
+def refined_centre(img: np.ndarray, edge) -> tuple[np.ndarray, float, tuple[float, float]]:
+    """:func:`dot_centre` from an edge fit already made (:func:`_edge_fit`'s result): the
+    2-D model fit on ``img`` started from it, or the edge ellipse when that fails."""
     c, sd, ax, q = edge
     fit = model_centre(img, c, q)
     if fit is None or np.linalg.norm(fit[0] - c) > 1.0:
@@ -261,14 +265,20 @@ def _signed_distance(p: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return r - r / rho
 
 
+def _blurred_step(d: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """A unit step at distance 0 blurred by a Gaussian of ``sigma`` px, and its
+    derivative along ``d``."""
+    t = d / sigma
+    return (0.5 * special.erfc(t / np.sqrt(2.0)),
+            -np.exp(-0.5 * t * t) / (np.sqrt(2.0 * np.pi) * sigma))
+
+
 def _model_columns(d: np.ndarray, sigma: float, harmonics: np.ndarray,
                    background: np.ndarray) -> np.ndarray:
     """Linear basis of the dot model at distances ``d``: the background plane, and per
     angular harmonic the blurred step ``S`` and the blurred ramp ``d S + sigma² S'`` (the
     exact blur of a light that changes linearly across the edge)."""
-    t = d / sigma
-    step = 0.5 * special.erfc(t / np.sqrt(2.0))
-    dstep = -np.exp(-0.5 * t * t) / (np.sqrt(2.0 * np.pi) * sigma)
+    step, dstep = _blurred_step(d, sigma)
     ramp = d * step + sigma * sigma * dstep
     return np.column_stack((background, harmonics * step[:, None], harmonics * ramp[:, None]))
 
@@ -348,9 +358,7 @@ def model_centre(
             bad = ndimage.binary_dilation(bad.reshape(shape2)).ravel()[flat]
             wts[bad] = 0.0
         # d f / d d = (height) S' + (slope) S; the ellipse enters only through d
-        t = d / p[5]
-        step_ = 0.5 * special.erfc(t / np.sqrt(2.0))
-        dstep = -np.exp(-0.5 * t * t) / (np.sqrt(2.0 * np.pi) * p[5])
+        step_, dstep = _blurred_step(d, p[5])
         dfdd = (four @ coef[3 : 3 + nf]) * dstep + (four @ coef[3 + nf :]) * step_
         jac = np.empty((len(z), 6))
         for k in range(5):

@@ -32,7 +32,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from ._centres import dot_centre
+from ._centres import _edge_fit, dot_centre, refined_centre
 from ._errors import CalibrationError, TargetNotFoundError
 
 __all__ = ["Detection", "detect"]
@@ -848,16 +848,13 @@ def _complete(edge_img: np.ndarray, start: tuple[float, float], area: float,
     dot cut by 2.8 px, whose visible edge fits a smaller ellipse inside, gave 0.83)."""
     if area < 0.6 * median or area < np.pi * 4.0**2:
         return False
-    from ._centres import _edge_fit
-
     fit = _edge_fit(edge_img, start, float(np.sqrt(area / np.pi)))
     if fit is None:
         return False
     _, _, ax, q = fit
-    best = dot_centre(edge_img, edge_img, start, float(np.sqrt(area / np.pi)))
-    if best is None:
-        return False
-    c = best[0]  # the model fit's centre: the edge ellipse's leans away from the cut
+    # the model fit's centre (from the same edge fit): the edge ellipse's leans away from
+    # the cut
+    c = refined_centre(edge_img, fit)[0]
     try:
         half = np.sqrt(np.diag(np.linalg.inv(q)))  # the ellipse's half extents in u, v
     except np.linalg.LinAlgError:
