@@ -37,7 +37,7 @@ def _load_models(paths: list[str], roots) -> list:
         fd = open_file(where, what=f"stereo.calibration[{k}]")
         try:
             loaded = calvi.load(fd_path(fd))
-        except (calvi.CalibrationError, ValueError) as exc:  # UnicodeDecodeError: binary
+        except ValueError as exc:  # CalibrationError, and UnicodeDecodeError: binary
             raise ContentError(f"stereo.calibration[{k}] {short_repr(p)}: {exc}") from None
         finally:
             os.close(fd)

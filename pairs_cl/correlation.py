@@ -112,8 +112,7 @@ def _support_defines(plane, support) -> dict:
     if support is None or tuple(support) == tuple(plane):
         return {}
     sy, sx = support_slices(plane, support)
-    return {"SUP_Y0": sy.start or 0, "SUP_Y1": plane[0] if sy.stop is None else sy.stop,
-            "SUP_X0": sx.start or 0, "SUP_X1": plane[1] if sx.stop is None else sx.stop}
+    return {"SUP_Y0": sy.start, "SUP_Y1": sy.stop, "SUP_X0": sx.start, "SUP_X1": sx.stop}
 
 
 def _twiddles(n: int) -> tuple[np.ndarray, np.ndarray]:

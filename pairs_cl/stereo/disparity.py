@@ -278,9 +278,14 @@ class DisparityCorrection:
     thickness: float                      # mm
     iterations: int
     history: list[dict] = field(default_factory=list)
-    #: the smooth surface fitted beside the plane (``surface=True``): six coefficients of
-    #: :func:`.geometry.surface_basis` in the corrected frame, else None
-    surface: tuple[float, ...] | None = None
+
+    @property
+    def surface(self) -> tuple[float, ...] | None:
+        """The smooth surface fitted beside the plane (``surface=True``): six coefficients
+        of :func:`.geometry.surface_basis` in the corrected frame (the setup's), else
+        None."""
+        s = self.setup.surface
+        return None if s is None else tuple(float(c) for c in s)
 
     def surface_deviation(self) -> float:
         """The largest distance (mm) of the fitted surface from the plane over the grid."""
@@ -340,7 +345,6 @@ def correct_disparity(setup: StereoSetup, frames: Sequence[Sequence[np.ndarray]]
         result = measure(setup)
         residual = result.systematic
         log_step(it, "plane", residual, result)
-    coef = None
     if surface:
         coef = np.zeros(6)
         residual = result.systematic_of(True)
@@ -353,7 +357,6 @@ def correct_disparity(setup: StereoSetup, frames: Sequence[Sequence[np.ndarray]]
             result = measure(setup)
             residual = result.systematic_of(True)
             log_step(it, "surface", residual, result)
-        coef = tuple(float(c) for c in coef)
     if not residual < tolerance:
         if not residual < max(1.0, 10 * tolerance):
             raise InputError(
@@ -364,4 +367,4 @@ def correct_disparity(setup: StereoSetup, frames: Sequence[Sequence[np.ndarray]]
         log.warning("disparity correction stopped after %d iterations at %.3f px (tolerance "
                     "%.3f px)", it, residual, tolerance)
     return DisparityCorrection(setup, setup.frame.plane(), residual, initial, result.rms,
-                               result.thickness, it, history, coef)
+                               result.thickness, it, history)

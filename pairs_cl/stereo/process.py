@@ -120,25 +120,19 @@ class StereoProcessor:
 
     def __init__(self, setup: StereoSetup, config: PIVConfig | str | None = None, *,
                  backend: str = "opencl", runtime=None, engine=None,
-                 predictor: str = "none", predictor_config: PIVConfig | str | None = None,
-                 dewarp_interpolation: str | None = None):
+                 predictor: str = "none", dewarp_interpolation: str | None = None):
         """``engine``: a 2C engine to use (its runtime dewarps too); else one is made of
         ``config`` on ``backend`` (sharing ``runtime`` when given). ``predictor``: one of
         :data:`PREDICTORS` (default ``none``, from the measurements in docs/stereo.md);
-        ``predictor_config``: the 2C method of the first pass that predicts the cameras'
-        displacements (default the same engine);
         ``dewarp_interpolation``: the image interpolation of the dewarping (an engine kind,
         :data:`pairs_cl.config.INTERPOLATIONS`); default that of the engine's last pass
         (``accurate``: B-spline 7, 3-4 % less error than B-spline 3; docs/stereo.md)."""
         from ..engine import Engine
-        from ..presets import preset
 
         if predictor not in PREDICTORS:
             raise InputError(f"stereo predictor must be one of {', '.join(PREDICTORS)}; "
                              f"got {predictor!r}")
         if engine is None:
-            if isinstance(config, str):
-                config = preset(config)
             if backend == "opencl" and runtime is None:
                 from ..runtime import Runtime
 
@@ -149,12 +143,6 @@ class StereoProcessor:
         self.engine = engine
         self.runtime = engine.runtime
         self.predictor = predictor
-        self.first_engine = engine
-        if predictor != "none" and predictor_config is not None:
-            if isinstance(predictor_config, str):
-                predictor_config = preset(predictor_config)
-            self.first_engine = Engine(predictor_config, backend=engine.backend_name,
-                                       runtime=self.runtime)
         if dewarp_interpolation is None:
             d = engine.config.deformation
             dewarp_interpolation = d.final_image_interpolation or d.image_interpolation
@@ -185,7 +173,7 @@ class StereoProcessor:
         results = []
         for c, (fa, fb) in enumerate(frames):
             da, db = self._dewarp(c, fa), self._dewarp(c, fb)
-            results.append(self.first_engine.process(da, db, mask=mask, progress=stepper(0, c),
+            results.append(self.engine.process(da, db, mask=mask, progress=stepper(0, c),
                                                      cancel=cancel))
         if self.predictor != "none":
             results = self._second_pass(frames, results, stepper, cancel)

@@ -15,6 +15,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .geometry import inplane_jacobian
+
 __all__ = ["reconstruct"]
 
 
@@ -39,11 +41,11 @@ def reconstruct(apparent: Sequence[tuple[np.ndarray, np.ndarray]],
         raise ValueError("reconstruct needs the displacements and mappings of >= 2 cameras")
     rows, rhs = [], []
     if inplane is None:
-        inplane = [np.asarray(j, float)[..., :2] for j in jacobians]
+        inplane = [inplane_jacobian(j, None) for j in jacobians]
     for (ax, ay), jac, jin in zip(apparent, jacobians, inplane, strict=True):
         jac = np.asarray(jac, float)
         a = np.stack([np.asarray(ax, float), np.asarray(ay, float)], axis=-1)
-        image_motion = np.einsum("...ij,...j->...i", np.asarray(jin, float), a)  # J^xy a (px)
+        image_motion = np.einsum("...ij,...j->...i", np.asarray(jin, float), a)  # jin a (px)
         rows.append(jac)
         rhs.append(image_motion)
     m = np.concatenate(rows, axis=-2)            # S + (2n, 3)
