@@ -222,9 +222,9 @@ def test_folder_watch_previews_pairs_an_acquisition_writes(app, tmp_path, frames
     (shots_dir / "heartbeat_watch.json").write_text(json.dumps(stats, indent=1))
     print(f"\nheartbeat lateness during the folder watch: {stats}")
     screenshot(root, display, shots_dir, "folder_watch")
-    # the guard (the goal is p99 < 100 ms): looser when the shared machine is saturated
-    # (the fake daemon runs in this process, competing with the Tk loop for the GIL)
-    assert stats["p99_ms"] < (250 if os.getloadavg()[0] < 7 else 600), stats
+    # the guard (the goal is p99 < 100 ms; measured 25 ms at load 2): one bound whatever
+    # the load, so that the stall it guards against is caught
+    assert stats["p99_ms"] < 250, stats
     vis.live.set(False)
     app.set_live(False)  # stops the watch as well
     assert app.watch is None and not vis.watch.get()

@@ -404,9 +404,9 @@ def test_live_preview_shows_pushed_pairs_with_counters(app, tmp_path, frames, se
     (shots_dir / "heartbeat_live.json").write_text(json.dumps(stats, indent=1))
     print(f"\nheartbeat lateness during live preview: {stats}")
     screenshot(root, display, shots_dir, "live_preview")
-    # the guard (the goal is p99 < 100 ms): looser when the shared machine is saturated
-    # (the fake daemon runs in this process, competing with the Tk loop for the GIL)
-    assert stats["p99_ms"] < (250 if os.getloadavg()[0] < 7 else 600), stats
+    # the guard (the goal is p99 < 100 ms; measured 25 ms at load 2): one bound whatever
+    # the load, so that the stall it guards against is caught
+    assert stats["p99_ms"] < 250, stats
     vis.live.set(False)
     app.set_live(False)
     assert app.live is None
@@ -456,7 +456,7 @@ def test_pairs_cl_gui_starts_a_daemon_maps_fast_and_leaves_nothing_behind(displa
         assert "Traceback" not in err, err
         # the daemon (nice 10) may be warming its kernels up when asked to stop: on a
         # saturated machine that can take a minute before it exits
-        deadline = time.monotonic() + (30 if os.getloadavg()[0] < 4 else 150)
+        deadline = time.monotonic() + 90
         while time.monotonic() < deadline:
             try:
                 os.kill(pid, 0)
