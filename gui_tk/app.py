@@ -126,6 +126,7 @@ class App:
         self._log_seen = 0
         self._jobs_shown: dict[int, tuple] = {}
         self._frames: dict = {}
+        self._shapes: dict = {}  # input spec (JSON) -> first frame's (h, w), or None
         self._pool = None
         self.live = None  # LiveFeed while the live preview is on
         self.watch = None  # FolderWatch while the folder-watch mode is on
@@ -387,7 +388,7 @@ class App:
         allow = sorted({str(Path.home())} | {str(Path(f).parent)
                                              for pr in self.ws.projects
                                              for p in pr.processes
-                                             for f in _input_folders(p)})
+                                             for f in sum(p.read_locations(), [])})
         try:
             conn = connect(daemon, start=start, allow_dirs=allow)
             rq = RunQueue(conn.client)
@@ -860,9 +861,20 @@ class App:
     def frame_shape(self, proc: Process | None):
         """The size (h, w) of the first frame A of ``proc``'s input (before the region
         of interest), or None when there is none to read."""
-        entries = _pairs_of(proc)
-        img = self.read_frame(entries[0].a) if entries else None
-        return None if img is None else tuple(img.shape[:2])
+        if proc is None:
+            return None
+        # once per input spec: every edit of the Process form asks (for the MTF and the
+        # plan), and listing the folder is on the Tk thread
+        import json
+
+        key = json.dumps(proc.input.to_dict(), sort_keys=True, default=str)
+        if key not in self._shapes:
+            entries = _pairs_of(proc)
+            img = self.read_frame(entries[0].a) if entries else None
+            self._shapes[key] = None if img is None else tuple(img.shape[:2])
+            while len(self._shapes) > 16:
+                self._shapes.pop(next(iter(self._shapes)))
+        return self._shapes[key]
 
     def daemon_backend(self) -> str:
         """The daemon's backend name as its ``info`` said (``opencl`` until it answers)."""
@@ -996,16 +1008,6 @@ def _pairs_of(proc):
         return proc.input.pairs()
     except PairsError:
         return None
-
-
-def _input_folders(proc) -> list[str]:
-    """The folders a process reads: its input, and a stereo process's camera 2 and
-    calibration file."""
-    out = [proc.input.folder] if proc.input.folder else []
-    if proc.kind == "stereo":
-        out += [f for f in (proc.options.get("input2", {}).get("folder"),
-                            proc.options.get("calibration")) if f]
-    return out
 
 
 def main(project=None, *, daemon=None) -> int:

@@ -27,14 +27,9 @@ def _allowed(project: Project) -> list[Path]:
     """The folders the in-process daemon may read and write: inputs and outputs."""
     dirs = set()
     for p in project.processes:
-        if p.input.folder:
-            dirs.add(Path(p.input.folder).absolute())
-        if p.kind == "stereo":  # camera 2's frames, the calibration file
-            cam2 = p.options.get("input2", {}).get("folder")
-            if cam2:
-                dirs.add(Path(cam2).absolute())
-            if p.options.get("calibration"):
-                dirs.add(Path(p.options["calibration"]).absolute().parent)
+        folders, files = p.read_locations()  # stereo: camera 2's frames, the calibration
+        dirs.update(Path(f).absolute() for f in folders)
+        dirs.update(Path(f).absolute().parent for f in files)
         out = Path(p.output.folder).absolute()
         out.mkdir(parents=True, exist_ok=True)
         dirs.add(out)

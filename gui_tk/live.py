@@ -103,10 +103,7 @@ class LiveFeed:
     @property
     def rate(self) -> float:
         """Results per second over the last few seconds."""
-        t = [x for x in self._times if x > time.monotonic() - 5.0]
-        if len(t) < 2:
-            return 0.0
-        return (len(t) - 1) / max(t[-1] - t[0], 1e-6)
+        return recent_rate(self._times, time.monotonic())
 
     def text(self) -> str:
         if self.state == "starting":
@@ -127,3 +124,12 @@ class LiveFeed:
             self._sub.close()
             self._sub = None
         self.state = "off"
+
+
+def recent_rate(times, now: float, window: float = 5.0) -> float:
+    """Events per second among ``times`` (ascending clock readings) of the last ``window``
+    seconds before ``now``."""
+    t = [x for x in times if x > now - window]
+    if len(t) < 2:
+        return 0.0
+    return (len(t) - 1) / max(t[-1] - t[0], 1e-6)

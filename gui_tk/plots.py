@@ -23,12 +23,13 @@ def _nice_ceil(x: float) -> float:
     return float(10 ** (k + 1))
 
 
-def _nice_floor(x: float) -> float:
-    """The largest of 1, 2, 2.5, 5 x 10^k that is <= x (1 for 0 or non-finite)."""
+def _nice_floor(x: float, steps=(10.0, 5.0, 2.5, 2.0, 1.0)) -> float:
+    """The largest of ``steps`` x 10^k (default 1, 2, 2.5, 5) that is <= x (1 for 0 or
+    non-finite)."""
     if not np.isfinite(x) or x <= 0:
         return 1.0
     k = np.floor(np.log10(x))
-    for m in (10.0, 5.0, 2.5, 2.0, 1.0):
+    for m in steps:
         if m * 10 ** k <= x * (1 + 1e-12):
             return float(m * 10 ** k)
     return float(10 ** k)

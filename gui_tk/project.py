@@ -127,6 +127,17 @@ class Process:
     def kind_name(self) -> str:
         return _KIND_NAMES[self.kind]
 
+    def read_locations(self) -> tuple[list[str], list[str]]:
+        """What the process reads: (folders, files) - its input folder and a stereo
+        process's camera 2 folder; a stereo process's calibration file."""
+        folders = [self.input.folder] if self.input.folder else []
+        files = []
+        if self.kind == "stereo":
+            cam2 = self.options.get("input2", {}).get("folder")
+            folders += [cam2] if cam2 else []
+            files += [self.options["calibration"]] if self.options.get("calibration") else []
+        return folders, files
+
     def piv_config(self) -> PIVConfig:
         return PIVConfig.from_dict(self.config)
 

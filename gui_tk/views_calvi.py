@@ -25,7 +25,7 @@ from .calvi_session import (
     detect_image,
     fit_cameras,
 )
-from .plots import ImagePreview
+from .plots import ImagePreview, _nice_floor
 from .views import Tooltip, _Tab
 
 __all__ = ["CalViTab"]
@@ -321,7 +321,7 @@ class CalViTab(_Tab):
                 rxy, r, inl = res
                 top = float(np.max(np.hypot(r[:, 0], r[:, 1]))) if len(r) else 0.0
                 size = img.shape[1] / 10  # the largest residual drawn this long (px)
-                scale = _nice_floor(size / top) if top > 0 else 1.0
+                scale = _nice_floor(size / top, steps=(5.0, 2.0, 1.0)) if top > 0 else 1.0
                 ax.quiver(rxy[:, 0], rxy[:, 1], r[:, 0] * scale, r[:, 1] * scale,
                           color=np.where(inl, "orange", "red"), angles="xy",
                           scale_units="xy", scale=1, width=0.005, zorder=5)
@@ -503,12 +503,3 @@ class CalViTab(_Tab):
         self.worker.close()
 
 
-def _nice_floor(x: float) -> float:
-    """The largest of 1, 2, 5 x 10^k not above ``x``."""
-    if not np.isfinite(x) or x <= 0:
-        return 1.0
-    k = np.floor(np.log10(x))
-    for m in (5.0, 2.0, 1.0):
-        if m * 10 ** k <= x:
-            return float(m * 10 ** k)
-    return float(10 ** k)

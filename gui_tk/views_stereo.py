@@ -180,11 +180,10 @@ class StereoTab(_Tab):
         except PairsError as exc:
             self.count.configure(text=str(exc), foreground="#b00020")
             return
-        bad = 0
+        bad = sum(bool(e.problem) for e in entries)  # all of them, not only those shown
         for e in entries[:500]:
             t.insert("", "end", values=(*(p.name for p in e.paths), e.problem or "ok"),
                      tags=("bad",) if e.problem else ())
-            bad += bool(e.problem)
         try:
             cal = calibration_path(self.project, proc)
             cal_text = f"calibration {cal}" + ("" if cal.is_file() else " (not written yet)")

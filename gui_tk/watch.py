@@ -28,6 +28,7 @@ from pathlib import Path
 from pairs_cl.errors import PairsError
 
 from .inputs import InputSpec
+from .live import recent_rate
 
 __all__ = ["FolderWatch"]
 
@@ -164,10 +165,7 @@ class FolderWatch:
     @property
     def rate(self) -> float:
         """Pairs pushed per second over the last few seconds."""
-        t = [x for x in self._times if x > self.clock() - 5.0]
-        if len(t) < 2:
-            return 0.0
-        return (len(t) - 1) / max(t[-1] - t[0], 1e-6)
+        return recent_rate(self._times, self.clock())
 
     def text(self) -> str:
         where = Path(self.spec.folder).name or self.spec.folder
