@@ -121,5 +121,21 @@ def main(argv=None) -> int:
     return 0
 
 
+def _exit_now(code: int) -> None:
+    """Leave at once once the server has stopped (its state is on disk, its connection file
+    removed): a worker thread still inside a kernel build (PoCL, a cold cache) would
+    otherwise hold the interpreter's exit for minutes, the daemon seen still running after
+    its shutdown."""
+    import logging as _logging
+
+    _logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    _exit_now(main())
