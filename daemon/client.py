@@ -334,6 +334,78 @@ class Client:
                 if exc.ename != "NotFound":
                     raise
 
+    # -- tasks: calibration, MTF ----------------------------------------------------------
+    def calibrate(self, images: Sequence[Mapping] | None = None, *,
+                  views: Sequence[Mapping] | None = None, options: Mapping | None = None,
+                  fit: bool = True, save: str | os.PathLike | None = None,
+                  timeout: float | None = None) -> str:
+        """Start a calibration task on the daemon; returns its task id.
+
+        ``images``: ``[{"path", "z", "camera", "origin"?, "x_axis"?, "y_axis"?,
+        "excluded"?}]`` (paths made absolute here) to detect, then (``fit``) fit; or
+        ``views``: ``[{"camera", "z", "name", "image_shape", "image_xy": (n, 2) array,
+        "world_xyz": (n, 3) array}]`` of detected points to fit.  ``options``: CalVi's
+        detection and model options.  ``save``: where the daemon writes the model file.
+        Follow it with :meth:`task_wait` / :meth:`task_result` (docs/protocol.md)."""
+        content: dict[str, Any] = {"options": dict(options or {}), "fit": bool(fit)}
+        buffers: list = []
+        if images is not None:
+            content["images"] = [{**dict(im), "path": os.path.abspath(os.fspath(im["path"]))}
+                                 if isinstance(im, Mapping) and isinstance(
+                                     im.get("path"), str | os.PathLike) else im
+                                 for im in images]
+        if views is not None:
+            content["views"] = [{**{k: v for k, v in dict(vw).items()
+                                    if k not in ("image_xy", "world_xyz")},
+                                 "image_xy": pack_array(np.asarray(vw["image_xy"], np.float64),
+                                                        buffers),
+                                 "world_xyz": pack_array(np.asarray(vw["world_xyz"],
+                                                                    np.float64), buffers)}
+                                for vw in views]
+        if save is not None:
+            content["save"] = os.path.abspath(os.fspath(save))
+        reply = self.request("calibrate", content, buffers=buffers, timeout=timeout)
+        return reply.content["task_id"]
+
+    def task_result(self, task_id: str, *, timeout: float | None = None) -> tuple:
+        """``(task summary, result content or None, buffers)`` of a task."""
+        reply = self.request("task_result", {"task_id": task_id}, timeout=timeout)
+        return reply.content["task"], reply.content.get("result"), reply.buffers
+
+    def task_cancel(self, task_id: str, *, timeout: float | None = None) -> str:
+        """Cancel a task (through the control channel); returns its state."""
+        return self.request("task_cancel", {"task_id": task_id}, timeout=timeout,
+                            channel="control").content["state"]
+
+    def task_wait(self, task_id: str, *, timeout: float | None = None, poll: float = 0.2,
+                  progress: Callable[[dict], Any] | None = None) -> tuple:
+        """Wait until the task has ended (polling its state; ``progress(task summary)``
+        whenever its count changes); returns :meth:`task_result`'s tuple."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        shown = None
+        while True:
+            task, result, buffers = self.task_result(task_id)
+            if progress is not None and (task["done"], task["step"]) != shown:
+                shown = (task["done"], task["step"])
+                progress(task)
+            if task["state"] != "running":
+                return task, result, buffers
+            if deadline is not None and time.monotonic() >= deadline:
+                raise DaemonTimeoutError(f"task {task_id} is still running after "
+                                         f"{timeout:g} s")
+            time.sleep(poll)
+
+    def mtf(self, config: PIVConfig | str | Mapping, *, shape: Sequence[int] | None = None,
+            backend: str | None = None, timeout: float | None = 60.0) -> dict:
+        """The MTF of a configured method and the engine's plan of it (``mtf_request``):
+        ``{"wavelengths": [...], "curves": [{"label", "mtf": [...]}], "plan": str}``."""
+        content: dict[str, Any] = {"config": _config_spec(config)}
+        if shape is not None:
+            content["shape"] = [int(shape[0]), int(shape[1])]
+        if backend is not None:
+            content["backend"] = backend
+        return self._content(self.request("mtf", content, timeout=timeout))
+
     # -- events -------------------------------------------------------------------------
     def subscribe(self, callback: Callable[[Message], Any], *, topics: Iterable[str] = ("",),
                   timeout: float = 5.0) -> Subscription:

@@ -47,8 +47,10 @@ from .protocol import (
     unpack_array,
 )
 from .stereo_jobs import check_stereo_spec
+from .tasks import TaskTable
 
-__all__ = ["DaemonState", "dispatch", "preview_item", "check_path", "SHELL", "CONTROL"]
+__all__ = ["DaemonState", "Deferred", "dispatch", "finish", "preview_item", "check_path",
+           "SHELL", "CONTROL"]
 
 log = logging.getLogger("pairs_cl.daemon.handlers")
 
@@ -75,12 +77,17 @@ class DaemonState:
     auth: bool = False
     curve: bool = False
     auth_failures: int = 0
+    thread_prefix: str = "pairs-cl-daemon"
+    tasks: TaskTable | None = None
 
     def __post_init__(self):
         self.state_dir = Path(self.state_dir)
         self.allowed_dirs = tuple(Path(d).resolve() for d in self.allowed_dirs)
         self.jobs.allow(self.allowed_dirs)
         self._lock = threading.Lock()
+        if self.tasks is None:
+            self.tasks = TaskTable(lambda *a, **k: self.publish(*a, **k),
+                                   thread_prefix=self.thread_prefix)
 
     def count_auth_failure(self) -> None:
         with self._lock:
@@ -362,12 +369,62 @@ def shutdown(state: DaemonState, msg: Message) -> Reply:
     log.info("shutdown requested (session %s)", msg.header.get("session"))
     state.stopping.set()
     state.jobs.cancel_running()
+    state.tasks.cancel_all()
     return {}
+
+
+# -- tasks: calibration; the MTF ------------------------------------------------------------
+class Deferred:
+    """A reply computed off the channel's thread: the server runs ``work()`` (which returns
+    the reply's content, or raises as a handler does) in a worker thread and sends the
+    reply when it ends; meanwhile the channel serves other requests."""
+
+    def __init__(self, work: Callable[[], Reply]):
+        self.work = work
+
+
+def calibrate(state: DaemonState, msg: Message) -> Reply:
+    from . import calvi_tasks
+
+    req = calvi_tasks.check_request(
+        msg.content, buffers=msg.buffers, limits=state.limits,
+        check_path=lambda p, what: check_path(p, state.allowed_dirs, what=what),
+        check_save=lambda p: calvi_tasks.check_save_path(p, state.allowed_dirs))
+    roots = state.jobs.roots
+    tasks = state.tasks
+
+    def work(task):
+        return calvi_tasks.run(req, task, tasks.progress, roots=roots, limits=state.limits)
+
+    task = tasks.start("calibrate", work, total=req.total, parent=msg.header)
+    return {"task_id": task.task_id, "images_total": req.total}
+
+
+def task_result(state: DaemonState, msg: Message) -> Reply:
+    task = state.tasks.get(_field(msg.content, "task_id", str))
+    out: dict[str, Any] = {"task": task.summary()}
+    if task.state == "done" and task.result is not None:
+        content, buffers = task.result
+        return {**out, "result": content}, list(buffers)
+    return out
+
+
+def task_cancel(state: DaemonState, msg: Message) -> Reply:
+    return {"state": state.tasks.cancel(_field(msg.content, "task_id", str))}
+
+
+def mtf(state: DaemonState, msg: Message) -> Reply:
+    from .mtf import check_mtf_request, mtf_reply
+
+    cfg, shape, backend = check_mtf_request(msg.content)
+    return Deferred(lambda: mtf_reply(cfg, shape, backend))
 
 
 def heartbeat(state: DaemonState, msg: Message) -> Reply:
     running = state.jobs.running
-    out = {"state": "busy" if running is not None else "idle", "queued": state.jobs.queued,
+    tasks = sum(1 for t in state.tasks.summaries() if t["state"] == "running")
+    out = {"state": "busy" if running is not None or tasks else "idle",
+           "queued": state.jobs.queued, "tasks_running": tasks,
            "auth_failures": state.auth_failures,
            "time": datetime.now(UTC).isoformat()}
     if running is not None:
@@ -385,14 +442,19 @@ SHELL: dict[str, Callable[[DaemonState, Message], Reply]] = {
     "resume_request": resume,
     "forget_request": forget,
     "shutdown_request": shutdown,
+    "calibrate_request": calibrate,
+    "task_result_request": task_result,
+    "task_cancel_request": task_cancel,
+    "mtf_request": mtf,
 }
 CONTROL: dict[str, Callable[[DaemonState, Message], Reply]] = {
     "heartbeat_request": heartbeat,
     "cancel_request": cancel,
     "shutdown_request": shutdown,
     "status_request": status,
+    "task_cancel_request": task_cancel,
 }
-_TAKES_BUFFERS = {"submit_request"}
+_TAKES_BUFFERS = {"submit_request", "calibrate_request"}
 
 
 def reply_type(msg_type: Any) -> str:
@@ -406,7 +468,8 @@ def dispatch(state: DaemonState, msg: Message,
     """Run the handler of ``msg`` from ``table``: (reply msg_type, content, buffers).
     Never raises for a bad request: errors become error replies."""
     rtype = reply_type(msg.msg_type)
-    try:
+
+    def call():
         handler = table.get(msg.msg_type)
         if handler is None:
             raise UnknownMessageType(
@@ -414,11 +477,23 @@ def dispatch(state: DaemonState, msg: Message,
                 f"{', '.join(sorted(table))}")
         if msg.buffers and msg.msg_type not in _TAKES_BUFFERS:
             raise ArrayError(f"{msg.msg_type} takes no buffers; got {len(msg.buffers)}")
-        out = handler(state, msg)
+        return handler(state, msg)
+
+    return finish(rtype, msg.msg_type, call)
+
+
+def finish(rtype: str, msg_type: Any, call: Callable[[], Any]):
+    """``(rtype, content, buffers)`` of ``call()`` (a handler's reply), its errors turned
+    into error replies; a :class:`Deferred` is returned as the content, for the server to
+    run and :func:`finish` again."""
+    try:
+        out = call()
+        if isinstance(out, Deferred):
+            return rtype, out, []
     except (DaemonError, PairsError) as exc:
         return rtype, error_content(error_name(exc), str(exc)), []
     except Exception as exc:
-        log.exception("internal error handling %s", msg.msg_type)
+        log.exception("internal error handling %s", msg_type)
         return rtype, error_content("InternalError",
                                     f"internal error in the daemon ({type(exc).__name__}: "
                                     f"{exc}); it is logged and the daemon goes on"), []

@@ -10,6 +10,9 @@ thread                  does
 ``iopub``               XPUB: publishes what the others queue; welcomes subscribers
 ``jobs``                runs batch jobs with its own engines
 ``preview``             runs the live preview with its own engine
+``task-*``              one per running task (a calibration: :mod:`.tasks`)
+``deferred-*``          deferred replies (``mtf_request``), two at most; the shell
+                        thread sends their replies when they end
 ======================  ==========================================================
 
 :class:`Server` is used in-process by the tests (``start`` / ``stop``) and by
@@ -47,6 +50,9 @@ __all__ = ["Server"]
 log = logging.getLogger("pairs_cl.daemon")
 _POLL_MS = 100
 _REQUEST_HWM = 16
+#: deferred replies (handlers.Deferred) computed at a time, and waiting at most
+_DEFERRED_WORKERS = 2
+_DEFERRED_PENDING = 8
 
 
 class _EventHandler(logging.Handler):
@@ -145,6 +151,8 @@ class Server:
         self.ctx: zmq.Context | None = None
         self.ports: dict[str, int] = {}
         self.state: DaemonState | None = None
+        self._deferred_pool = None
+        self._pending: dict[str, list] = {}
 
     # -- life cycle -------------------------------------------------------------------
     def start(self) -> Server:
@@ -168,7 +176,8 @@ class Server:
                                      allowed_dirs=tuple(self.allowed_dirs), publish=self.publish,
                                      stopping=self.stopping, session=self.session.session,
                                      backend=str(self.backend), auth=self.session.signed,
-                                     curve=self.curve, **kw)
+                                     curve=self.curve, thread_prefix=self.thread_prefix,
+                                     **kw)
             self.ctx = zmq.Context()
             if self.curve:
                 self._start_curve()
@@ -251,6 +260,9 @@ class Server:
         self.stopping.set()
         if self.state is not None:
             self.state.jobs.cancel_running()
+            self.state.tasks.cancel_all()
+        if self._deferred_pool is not None:
+            self._deferred_pool.shutdown(wait=False, cancel_futures=True)
         deadline = time.monotonic() + timeout
         for t in self._threads:
             if t.name.endswith("-iopub"):
@@ -422,9 +434,12 @@ class Server:
     def _serve(self, sock: zmq.Socket, table, channel: str) -> None:
         poller = zmq.Poller()
         poller.register(sock, zmq.POLLIN)
+        pending = self._pending.setdefault(channel, [])
         try:
             while not self.stopping.is_set():
-                if not poller.poll(_POLL_MS):
+                if pending:
+                    self._send_deferred(pending)
+                if not poller.poll(10 if pending else _POLL_MS):
                     continue
                 try:
                     frames = sock.recv_multipart(zmq.NOBLOCK, copy=False)
@@ -459,7 +474,38 @@ class Server:
             self._reply(sock, identities, rtype, error_content(error_name(exc), str(exc)), header)
             return
         rtype, content, buffers = handlers.dispatch(self.state, msg, table)
+        if isinstance(content, handlers.Deferred):
+            self._defer(sock, identities, rtype, msg, content, channel)
+            return
         self._reply(sock, identities, rtype, content, msg.header, buffers)
+
+    def _defer(self, sock, identities, rtype, msg, deferred, channel: str) -> None:
+        """Run a deferred reply's work in the pool; the channel's thread replies when it
+        ends (:meth:`_send_deferred`), serving other requests meanwhile."""
+        import concurrent.futures as cf
+
+        from .errors import LimitError
+
+        pending = self._pending.setdefault(channel, [])
+        if len(pending) >= _DEFERRED_PENDING:
+            exc = LimitError(f"{len(pending)} requests of this kind are in progress (the "
+                             "daemon's limit); try again when one has been answered")
+            self._reply(sock, identities, rtype, error_content(exc.ename, str(exc)),
+                        msg.header)
+            return
+        if self._deferred_pool is None:
+            self._deferred_pool = cf.ThreadPoolExecutor(
+                _DEFERRED_WORKERS, thread_name_prefix=f"{self.thread_prefix}-deferred")
+        fut = self._deferred_pool.submit(deferred.work)
+        pending.append((fut, sock, identities, rtype, msg.header))
+
+    def _send_deferred(self, pending: list) -> None:
+        for item in [p for p in pending if p[0].done()]:
+            pending.remove(item)
+            fut, sock, identities, rtype, header = item
+            rtype, content, buffers = handlers.finish(rtype, header.get("msg_type"),
+                                                      fut.result)
+            self._reply(sock, identities, rtype, content, header, buffers)
 
     def _reply(self, sock, identities, rtype, content, parent, buffers=()) -> None:
         try:
