@@ -2,8 +2,8 @@
 tabs, the run queue and the status bar.
 
 Threads: the connection to the daemon is made in a worker thread; the run queue's worker
-and the client's subscription thread put what they receive into queues; MTF curves are
-computed in a worker process.  Only the Tk thread touches widgets: :meth:`App._tick`,
+and the client's subscription thread put what they receive into queues; MTF curves come
+from the daemon (mtf_request).  Only the Tk thread touches widgets: :meth:`App._tick`,
 scheduled with ``root.after``, drains the queues (:meth:`App.post` hands it a callable).
 """
 
@@ -883,33 +883,41 @@ class App:
 
     def compute_mtf(self, config: dict, shape=None, backend: str = "opencl", *,
                     done) -> None:
-        """``done(((wavelengths, curves), plan text) or None, error)`` from a worker
-        process: the MTF and the engine's plan of the method (``MethodPlan.describe()``
-        for frames of ``shape``), neither of which the window's process computes."""
-        import concurrent.futures as cf
-        import multiprocessing as mp
-
-        from .form import mtf_and_plan
-
+        """``done(((wavelengths, curves), plan text) or None, error)`` from a thread of the
+        window: the MTF and the engine's plan of the method (``MethodPlan.describe()`` for
+        frames of ``shape``), which the daemon computes (``mtf_request``); the thread
+        waits for the connection first (bounded)."""
         if not self._ready:
             self._pending_mtf = ((config, shape, backend), done)
             return
-        if self._pool is None:
-            self._pool = cf.ProcessPoolExecutor(max_workers=1,
-                                                mp_context=mp.get_context("spawn"))
-        try:
-            fut = self._pool.submit(mtf_and_plan, config, shape or (1024, 1024), backend)
-        except RuntimeError as exc:  # shutting down
-            done(None, str(exc))
-            return
 
-        def finished(f):
+        def work():
+            import time
+
+            import numpy as np
+
+            deadline = time.monotonic() + 120.0
+            while self.__dict__.get("conn") is None and not self.__dict__.get("_closing"):
+                if time.monotonic() > deadline:
+                    done(None, "no daemon to compute the MTF")
+                    return
+                time.sleep(0.1)
+            conn = self.__dict__.get("conn")
+            if conn is None:
+                return
             try:
-                done(f.result(), "")
-            except Exception as exc:
+                got = conn.client.mtf(config, shape=shape or (1024, 1024), backend=backend,
+                                      timeout=60.0)
+            except PairsError as exc:
+                done(None, getattr(exc, "evalue", None) or str(exc))
+                return
+            except Exception as exc:  # the connection closed under it (window closing)
                 done(None, str(exc) or type(exc).__name__)
+                return
+            curves = {c["label"]: np.asarray(c["mtf"], float) for c in got["curves"]}
+            done(((np.asarray(got["wavelengths"], float), curves), got["plan"]), "")
 
-        fut.add_done_callback(finished)
+        threading.Thread(target=work, daemon=True, name="pairs-cl-gui-mtf").start()
 
     # -- errors, life -----------------------------------------------------------------------
     def error(self, text: str) -> None:

@@ -2,12 +2,13 @@
 detection of their marks, the user's clicks (origin, +X and +Y axis points, points left
 out), the fit of a camera model per camera, the residuals, the model file.
 
-Plain numpy/scipy through :mod:`pairs_cl.calvi`; no tkinter.  The heavy steps are plain
-functions of picklable arguments (:func:`detect_image`, :func:`fit_cameras`,
-:func:`run_calibration`) so that the window runs them in a worker *process* (see
-:class:`CalViWorker`): detection and fitting are Python loops around numpy that hold the
-GIL, so a thread would still delay the window's event loop; a process never does.  The
-same functions run a calibration process of a project from the run queue (and headless).
+No tkinter.  The heavy steps (detection, fit) run in the daemon, as calibration tasks
+(``calibrate_request``, docs/protocol.md): :meth:`CalViSession.detect_request` and
+:meth:`CalViSession.fit_request` say what to send, :meth:`CalViSession.apply_detections`
+and :meth:`CalViSession.apply_fit` take what comes back, so the window works the same
+against a local or a remote daemon.  :meth:`CalViSession.detect_all` and
+:meth:`CalViSession.calibrate` run the same steps (:mod:`pairs_cl.calvi.workflow`) here,
+for tests and scripts; the window never calls them.
 
 A calibration process stores :meth:`CalViSession.to_options` in its ``options``: the
 images (paths relative to the project folder), their camera, z and clicks, and the
@@ -16,7 +17,6 @@ detection and model options, so the file reruns the same calibration.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,151 +24,38 @@ from typing import Any
 
 import numpy as np
 
+from pairs_cl.calvi.workflow import (
+    ALTERNATES,
+    CYLINDER_KEYS,
+    DEFAULTS,
+    FIDUCIALS,
+    POSES,
+    TARGETS,
+    check_options,
+    filtered,
+    fit_cameras,
+    group_views,
+    point_keys,
+)
+from pairs_cl.calvi.workflow import check_point as _point
 from pairs_cl.errors import ConfigError, PairsError
 
-from .fields import positive_number
+__all__ = ["TargetImage", "CalViSession", "TARGETS", "FIDUCIALS", "ALTERNATES", "POSES",
+           "CLICKS", "CYLINDER_KEYS", "check_options", "detect_image", "fit_cameras",
+           "run_calibration", "calibration_file", "options_paths", "run_calibration_job",
+           "calibrate_on_daemon"]
 
-__all__ = ["TargetImage", "CalViSession", "CalViWorker", "TARGETS", "FIDUCIALS",
-           "ALTERNATES", "POSES", "CLICKS", "CYLINDER_KEYS", "detect_image", "fit_cameras",
-           "run_calibration", "calibration_file", "options_paths", "run_calibration_job"]
-
-TARGETS = ("dots", "chessboard")
-FIDUCIALS = ("auto", "big_dot", "missing_dot", "square", "triangle", "cross", "none")
-ALTERNATES = ("none", "rows", "columns", "staggered")  # 'none': a one-level plate
-POSES = ("known", "estimate")
 CLICKS = ("origin", "x_axis", "y_axis")
-DEFAULTS: dict[str, Any] = {"pitch": 10.0, "target": "dots", "model": "pinhole",
-                            "fiducial": "auto", "alternate": "none", "depth": None,
-                            "poses": "known", "outlier_threshold": None, "cylinder": None}
-#: the start values of the wall of a pinhole + cylinder model (calvi.refraction.Cylinder)
-CYLINDER_KEYS = ("axis_point", "axis_direction", "inner_radius", "outer_radius", "n_wall",
-                 "n_fluid")
 
 
-def _point(value, what: str):
-    if value is None:
-        return None
-    try:
-        u, v = (float(x) for x in value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{what} must be a pixel position u, v; got {value!r}") from None
-    if not (np.isfinite(u) and np.isfinite(v)):
-        raise ConfigError(f"{what} must be finite; got {value!r}")
-    return (u, v)
-
-
-def check_options(opts: dict[str, Any]) -> dict[str, Any]:
-    """The detection and fit options completed with the defaults; a ConfigError names the
-    first bad one."""
-    from pairs_cl.calvi import MODELS
-
-    unknown = sorted(set(opts) - set(DEFAULTS))
-    if unknown:
-        raise ConfigError(f"calibration has no option(s) {', '.join(unknown)}; known: "
-                          f"{', '.join(DEFAULTS)}")
-    out = {**DEFAULTS, **opts}
-    out["pitch"] = positive_number(out["pitch"], "target pitch", "mm")
-    for name, allowed in (("target", TARGETS), ("model", MODELS), ("fiducial", FIDUCIALS),
-                          ("alternate", ALTERNATES), ("poses", POSES)):
-        if out[name] is None and name == "alternate":
-            out[name] = "none"
-        if out[name] not in allowed:
-            raise ConfigError(f"calibration {name} must be one of {', '.join(allowed)}; got "
-                              f"{out[name]!r}")
-    for name, what in (("depth", "plate depth (mm between the two levels)"),
-                       ("outlier_threshold", "outlier threshold (px)")):
-        if out[name] in (None, ""):
-            out[name] = None
-        else:
-            out[name] = positive_number(out[name], what)
-    if out["alternate"] != "none" and out["depth"] is None:
-        raise ConfigError(f"a two-level plate ({out['alternate']}) needs its depth: the mm "
-                          "between the front and the back level")
-    if out["target"] == "chessboard" and out["alternate"] != "none":
-        raise ConfigError("a chessboard has one level: choose alternate 'none'")
-    out["cylinder"] = _check_cylinder(out["cylinder"])
-    return out
-
-
-def _check_cylinder(cyl):
-    """The wall's start values as a plain map (checked by calvi's Cylinder), or None."""
-    from pairs_cl.calvi import Cylinder
-
-    if cyl in (None, {}):
-        return None
-    if not isinstance(cyl, dict):
-        raise ConfigError(f"the cylinder must be a map of {', '.join(CYLINDER_KEYS)}; got "
-                          f"{cyl!r}")
-    unknown = sorted(set(cyl) - set(CYLINDER_KEYS))
-    missing = [k for k in CYLINDER_KEYS[:4] if cyl.get(k) in (None, "", [])]
-    if unknown or missing:
-        raise ConfigError(f"the cylinder's start values need {', '.join(CYLINDER_KEYS[:4])} "
-                          f"(and n_wall, n_fluid); "
-                          + (f"unknown {', '.join(unknown)}" if unknown
-                             else f"missing {', '.join(missing)}"))
-    out = {}
-    try:
-        for k in ("axis_point", "axis_direction"):
-            v = [float(x) for x in cyl[k]]
-            if len(v) != 3 or not np.all(np.isfinite(v)):
-                raise ValueError
-            out[k] = v
-        for k in CYLINDER_KEYS[2:]:
-            if cyl.get(k) not in (None, ""):
-                out[k] = float(cyl[k])
-    except (TypeError, ValueError):
-        raise ConfigError(f"cylinder {k.replace('_', ' ')} must be "
-                          + ("three numbers x, y, z (mm)" if k.startswith("axis")
-                             else "a number") + f"; got {cyl[k]!r}") from None
-    try:
-        Cylinder(**out)
-    except PairsError as exc:
-        raise ConfigError(f"cylinder: {exc}") from None
-    return out
-
-
-# -- the work (module functions: they run in a worker process) -----------------------------
 def detect_image(path: str, z: float, opts: dict, origin=None, x_axis=None, y_axis=None,
                  name: str = ""):
-    """The :class:`pairs_cl.calvi.Detection` of one target image."""
-    from pairs_cl.calvi import detect
+    """The :class:`pairs_cl.calvi.Detection` of one target image file, here (tests and
+    scripts; the window asks the daemon)."""
+    from pairs_cl.calvi.workflow import detect_image as detect_array
     from pairs_cl.images import read_image
 
-    img = np.asarray(read_image(path), np.float64)
-    if img.ndim == 3:
-        img = img.mean(axis=2)
-    kw: dict[str, Any] = {"pitch": opts["pitch"], "z": z, "target": opts["target"],
-                          "origin": origin, "x_axis": x_axis, "y_axis": y_axis, "name": name}
-    if opts["target"] == "dots":
-        if origin is None:
-            kw["fiducial"] = opts["fiducial"]
-        if opts["alternate"] != "none":
-            kw.update(depth=opts["depth"], alternate=opts["alternate"])
-    return detect(img, **kw)
-
-
-def fit_cameras(camera_views: list[list], image_sizes: list[tuple[int, int]], opts: dict):
-    """One :class:`pairs_cl.calvi.Calibration` per camera.  ``camera_views[c][v]``: camera
-    ``c``'s view of pose ``v`` (or None).  Known poses: each camera on its own (with its
-    image size); estimated poses: the plane constants shared by all cameras."""
-    from pairs_cl.calvi import calibrate, calibrate_cameras
-
-    kw: dict[str, Any] = {"model": opts["model"], "poses": opts["poses"],
-                          "outlier_threshold": opts["outlier_threshold"]}
-    if opts["model"] == "pinhole-cylinder":
-        from pairs_cl.calvi import Cylinder
-
-        if opts.get("cylinder") is None:
-            raise ConfigError("pinhole + cylinder needs the start values of the wall: its "
-                              "axis point and direction, inner and outer radius (mm)")
-        kw["cylinder"] = Cylinder(**opts["cylinder"])
-    if opts["poses"] == "estimate":
-        if len(set(image_sizes)) > 1:
-            raise ConfigError("estimated poses need the cameras' images of one size; got "
-                              + ", ".join(f"{w}x{h}" for w, h in image_sizes))
-        return tuple(calibrate_cameras(camera_views, image_size=image_sizes[0], **kw))
-    return tuple(calibrate([v for v in row if v is not None], image_size=size, **kw)
-                 for row, size in zip(camera_views, image_sizes, strict=True))
+    return detect_array(read_image(path), z, opts, origin, x_axis, y_axis, name)
 
 
 def calibration_file(proc) -> Path:
@@ -192,16 +79,6 @@ def run_calibration(options: dict, out: str, progress=None) -> str:
     session.calibrate()
     session.save(out)
     return session.summary()
-
-
-def _filtered(det, keep: np.ndarray):
-    """``det`` with only the points where ``keep`` is true."""
-    def sub(a):
-        return None if a is None else np.asarray(a)[keep]
-
-    return dataclasses.replace(det, image_xy=det.image_xy[keep], grid_ij=det.grid_ij[keep],
-                               world_xyz=det.world_xyz[keep], level=sub(det.level),
-                               centre_std=sub(det.centre_std), axes_px=sub(det.axes_px))
 
 
 # -- the presenter ---------------------------------------------------------------------------
@@ -234,9 +111,7 @@ class TargetImage:
         return f"{n} points" + (f", {len(self.excluded)} left out" if self.excluded else "")
 
     def keys(self) -> list[tuple[int, int, int]]:
-        det = self.detection
-        level = det.level if det.level is not None else np.zeros(len(det), int)
-        return [(int(i), int(j), int(lv)) for (i, j), lv in zip(det.grid_ij, level, strict=True)]
+        return point_keys(self.detection)
 
     def kept(self) -> np.ndarray:
         """Which detected points go into the fit."""
@@ -419,33 +294,63 @@ class CalViSession:
     def fit_args(self) -> tuple[list[list], list[tuple[int, int]]]:
         """``(camera_views, image_sizes)`` for :func:`fit_cameras`; the points left out
         removed.  Poses are the distinct z of the images, in increasing order."""
-        detected = [i for i in self.images if i.detection is not None and len(i.detection)]
-        if not detected:
-            raise ConfigError("no detected target: add target images and press Detect first")
-        cams = sorted({i.camera for i in detected})
-        missing = [c + 1 for c in self.cameras if c not in cams]
-        if missing:
-            raise ConfigError(f"camera {missing[0]} has no detected target: detect its images "
-                              "(or remove them)")
-        zs = sorted({i.z for i in detected})
-        views: list[list] = [[None] * len(zs) for _ in cams]
-        sizes = []
-        for c in cams:
-            shape = next(i.detection.image_shape for i in detected if i.camera == c)
-            sizes.append((int(shape[1]), int(shape[0])))
-        for item in detected:
-            row, col = cams.index(item.camera), zs.index(item.z)
-            if views[row][col] is not None:
-                raise ConfigError(f"camera {item.camera + 1} has two images at z {item.z:g} mm; "
-                                  "give each plane's image once")
+        items = []
+        for item in self.images:
+            item.fit_index = None
+            if item.detection is None or not len(item.detection):
+                continue
             keep = item.kept()
-            if keep.sum() < 6:
-                raise ConfigError(f"{item.name}: only {int(keep.sum())} points left; take some "
-                                  "back")
             item.fit_index = np.flatnonzero(keep)
-            views[row][col] = _filtered(item.detection, keep)
+            items.append((item.camera, item.z, item.name, filtered(item.detection, keep)))
+        try:
+            cams, views, sizes = group_views(items, self.cameras)
+        except ConfigError:
+            for item in self.images:
+                item.fit_index = None
+            raise
         self.fit_cameras = cams
         return views, sizes
+
+    # the daemon's calibration tasks ----------------------------------------------------
+    def detect_request(self) -> dict[str, Any]:
+        """What ``calibrate_request`` needs to detect every image (no fit)."""
+        if not self.images:
+            raise ConfigError("no target images: Add images... first")
+        return {"images": [{"path": os.path.abspath(item.path), "z": item.z,
+                            "camera": item.camera, "origin": item.origin,
+                            "x_axis": item.x_axis, "y_axis": item.y_axis}
+                           for item in self.images],
+                "options": dict(self.options), "fit": False}
+
+    def apply_detections(self, entries: list) -> list[str]:
+        """Take the detections of :meth:`detect_request` (one Detection or error text per
+        image, in order); returns the problems."""
+        problems = []
+        for k, (item, got) in enumerate(zip(self.images, entries, strict=True)):
+            if isinstance(got, str):
+                self.set_detection(k, None, got)
+                problems.append(f"image {k + 1} {item.name}: {got}")
+            else:
+                self.set_detection(k, got)
+        return problems
+
+    def fit_request(self) -> dict[str, Any]:
+        """What ``calibrate_request`` needs to fit the points kept (:meth:`fit_args`)."""
+        views, _ = self.fit_args()
+        out = []
+        for row, cam in zip(views, self.fit_cameras, strict=True):
+            for det in row:
+                if det is None:
+                    continue
+                item = next(i for i in self.images if i.camera == cam and i.name == det.name)
+                out.append({"camera": cam, "z": item.z, "name": det.name,
+                            "image_shape": [int(det.image_shape[0]), int(det.image_shape[1])],
+                            "image_xy": det.image_xy, "world_xyz": det.world_xyz})
+        return {"views": out, "options": dict(self.options)}
+
+    def apply_fit(self, calibrations) -> None:
+        """Take the calibrations of :meth:`fit_request` (one per camera of the fit)."""
+        self.set_fit(calibrations)
 
     def set_fit(self, calibrations) -> None:
         self.calibrations = tuple(calibrations)
@@ -576,41 +481,63 @@ def options_paths(options: dict[str, Any], base: Path, *, relative: bool) -> dic
     return out
 
 
-class CalViWorker:
-    """Runs the detection and the fit in one worker process (spawned on first use), so the
-    window's event loop never waits for them; results come back as futures."""
+def calibrate_on_daemon(client, request: dict, *, progress=None, cancelled=None,
+                        timeout: float = 3600.0) -> tuple:
+    """Run one calibration task on the daemon (in the caller's thread, never the Tk one):
+    ``(detections, calibrations, result)``, ``detections`` one Detection or error text
+    per image (None without images), ``calibrations`` the Calibration of every camera
+    fitted (None without the fit).  ``progress(task summary)``; ``cancelled()`` true:
+    the task is cancelled on the daemon and :class:`~pairs_cl.errors.CancelledError`
+    raised."""
+    import time
 
-    def __init__(self):
-        self._pool = None
+    from pairs_cl.daemon.calvi_tasks import unpack_calibrations, unpack_detection
+    from pairs_cl.daemon.errors import RemoteError
+    from pairs_cl.errors import CancelledError
 
-    def submit(self, fn, *args):
-        import concurrent.futures as cf
-        import multiprocessing as mp
-
-        if self._pool is None:
-            self._pool = cf.ProcessPoolExecutor(max_workers=1,
-                                                mp_context=mp.get_context("spawn"))
-        return self._pool.submit(fn, *args)
-
-    def cancel(self) -> None:
-        """Stop the running work now: the worker process is ended (a fit cannot be
-        interrupted otherwise); its futures fail, and the next submit starts a new one."""
-        pool, self._pool = self._pool, None
-        if pool is not None:
-            for proc in list(getattr(pool, "_processes", {}).values()):
-                proc.terminate()
-            pool.shutdown(wait=False, cancel_futures=True)
-
-    def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
-            self._pool = None
+    try:
+        task_id = client.calibrate(request.get("images"), views=request.get("views"),
+                                   options=request.get("options"),
+                                   fit=request.get("fit", True), save=request.get("save"),
+                                   timeout=30.0)
+    except RemoteError as exc:
+        raise ConfigError(exc.evalue) from None
+    deadline = time.monotonic() + timeout
+    shown = None
+    while True:
+        if cancelled is not None and cancelled():
+            try:
+                client.task_cancel(task_id, timeout=5.0)
+            except PairsError:
+                pass
+            raise CancelledError("cancelled")
+        task, result, buffers = client.task_result(task_id, timeout=30.0)
+        if progress is not None and (task["step"], task["done"]) != shown:
+            shown = (task["step"], task["done"])
+            progress(task)
+        if task["state"] != "running":
+            break
+        if time.monotonic() > deadline:
+            client.task_cancel(task_id, timeout=5.0)
+            raise ConfigError(f"the calibration took more than {timeout:g} s: cancelled")
+        time.sleep(0.1)
+    if task["state"] != "done":
+        err = task.get("error") or {"evalue": task["state"]}
+        raise ConfigError(err["evalue"])
+    dets = None
+    if "detections" in result:
+        dets = [d["error"] if "error" in d else unpack_detection(d, buffers)
+                for d in result["detections"]]
+    cals = None
+    if "calibration" in result:
+        cals = unpack_calibrations(result["calibration"], buffers)
+    return dets, cals, result
 
 
 def run_calibration_job(rq, job, proc) -> None:
-    """A calibration process from the queue: each image's detection, then the fit, in the
-    queue's CalVi worker process (the queue's worker thread waits for each; the job's
-    progress counts the images detected), the model file written."""
+    """A calibration process from the queue, on the daemon: each image's detection, the
+    fit, the model file written by the daemon (the queue's worker thread waits for the
+    task; the job's progress counts the images detected)."""
     try:
         out = calibration_file(proc)
         session = CalViSession()
@@ -619,29 +546,23 @@ def run_calibration_job(rq, job, proc) -> None:
         if not n:
             raise ConfigError(f"{proc.name}: no target images: add them in the CalVi tab")
         job.pairs_total = n  # images detected (then the fit)
-        worker = getattr(rq, "calvi_worker", None)
-        if worker is None:
-            worker = rq.calvi_worker = CalViWorker()
-        problems = []
-        for k in range(n):
-            try:
-                session.set_detection(k, worker.submit(detect_image,
-                                                       *session.detect_args(k)).result())
-            except PairsError as exc:
-                problems.append(f"image {k + 1} {session.images[k].name}: {exc}")
-            rq.events.put(("local_progress", job, k + 1))
-        if problems:
-            raise ConfigError("; ".join(problems))
-        views, sizes = session.fit_args()
-        session.set_fit(worker.submit(fit_cameras, views, sizes,
-                                      dict(session.options)).result())
-        out.parent.mkdir(parents=True, exist_ok=True)
-        session.save(out)
+        request = session.detect_request()
+        for item, spec in zip(session.images, request["images"], strict=True):
+            spec["excluded"] = sorted(list(k) for k in item.excluded)
+        request["fit"] = True
+        request["save"] = str(out)
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)  # a local daemon's folder
+        except OSError:
+            pass  # a remote daemon's folder: it makes it
+
+        def progress(task):
+            if task["step"] == "detect":
+                rq.events.put(("local_progress", job, task["done"]))
+
+        _, _, result = calibrate_on_daemon(rq.client, request, progress=progress)
     except (PairsError, OSError) as exc:
         rq.events.put(("failed", job, str(exc)))
         return
-    except Exception as exc:  # a dead worker process
-        rq.events.put(("failed", job, f"the calibration worker failed: {exc!r}"))
-        return
-    rq.events.put(("log", "INFO", f"{proc.name}: {session.summary()}"))
+    rq.events.put(("log", "INFO", f"{proc.name}: {result.get('summary', '')}"))
     rq.events.put(("local_done", job, out))

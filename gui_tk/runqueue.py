@@ -535,9 +535,6 @@ class RunQueue:
         self._stop.set()
         if self._worker is not threading.current_thread():
             self._worker.join(5.0)
-        worker = getattr(self, "calvi_worker", None)  # calibration processes' worker
-        if worker is not None:
-            worker.close()
         if self._sub is not None:
             self._sub.close()
             self._sub = None

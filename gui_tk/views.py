@@ -771,8 +771,8 @@ class ProcessTab(_Tab):
         self.request_mtf()
 
     def request_mtf(self):
-        """Recompute the MTF in a worker process (the GIL stays free for Tk); the newest
-        request wins."""
+        """Recompute the MTF (the daemon computes it, asked by a thread of the window);
+        the newest request wins."""
         self._mtf_token += 1
         token = self._mtf_token
         if not self.app.mtf_enabled:

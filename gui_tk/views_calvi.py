@@ -1,10 +1,13 @@
 """The CalVi tab: target images of one or more cameras and planes, the detected marks with
 their grid indices over the image, clicks (origin, +X / +Y axis dots, points left out),
 the model, the fit and its residuals, the model file.  A thin view over
-:class:`~.calvi_session.CalViSession`; detection and fit run in its worker process."""
+:class:`~.calvi_session.CalViSession`; detection and fit run in the daemon (calibration
+tasks, through the window's client): a thread of the window waits for them and hands what
+comes back to the Tk thread through the window's queue (``App.post``)."""
 
 from __future__ import annotations
 
+import threading
 import tkinter as tk
 from pathlib import Path
 from tkinter import filedialog, ttk
@@ -20,10 +23,8 @@ from .calvi_session import (
     POSES,
     TARGETS,
     CalViSession,
-    CalViWorker,
+    calibrate_on_daemon,
     calibration_file,
-    detect_image,
-    fit_cameras,
 )
 from .plots import ImagePreview, _nice_floor
 from .views import Tooltip, _Tab
@@ -44,7 +45,7 @@ class CalViTab(_Tab):
         self.session = CalViSession()
         self._loose = self.session  # the session of no process (the tab on its own)
         self._sessions: dict[int, CalViSession] = {}
-        self.worker = CalViWorker()
+        self._cancel = threading.Event()  # set: the task in progress is to be cancelled
         self.busy = False
         self._run = 0  # the number of the detection / fit in progress
         self.where = ttk.Label(self, foreground="#455a64")
@@ -102,10 +103,10 @@ class CalViTab(_Tab):
               "exceeds this are left out and the model refitted (empty: keep all)")
         self.detect_button = ttk.Button(bar2, text="Detect", command=self.detect)
         self.detect_button.pack(side="left", padx=2)
-        Tooltip(self.detect_button, "Find the marks of every image (in a worker process)")
+        Tooltip(self.detect_button, "Find the marks of every image (the daemon does it)")
         self.fit_button = ttk.Button(bar2, text="Calibrate", command=self.fit)
         self.fit_button.pack(side="left", padx=2)
-        Tooltip(self.fit_button, "Fit the model of each camera (in a worker process)")
+        Tooltip(self.fit_button, "Fit the model of each camera (the daemon does it)")
         bar4 = ttk.Frame(self)
         bar4.pack(fill="x", pady=(2, 0))
         ttk.Label(bar4, text="wall of pinhole + cylinder: axis point").pack(side="left")
@@ -366,15 +367,20 @@ class CalViTab(_Tab):
             self._store()
             self.refresh(select=k)
 
-    # -- work in the worker process --------------------------------------------------------
+    # -- work in the daemon ------------------------------------------------------------------
     def _begin(self, what: str) -> bool:
         if self.busy:
             self.say("busy: wait for the running step to end")
             return False
         if not self._apply_options():
             return False
+        if getattr(self.app, "conn", None) is None:
+            self.say("not connected to a daemon yet: the daemon detects and fits; wait for "
+                     "the status bar to say connected")
+            return False
         self.busy = True
         self._run += 1
+        self._cancel = threading.Event()
         self.detect_button.configure(state="disabled")
         self.fit_button.configure(state="disabled")
         self.cancel_button.configure(state="normal")
@@ -388,30 +394,38 @@ class CalViTab(_Tab):
         self.cancel_button.configure(state="disabled")
 
     def cancel(self):
-        """Stop the running detection or fit (its worker process is ended)."""
+        """Stop the running detection or fit: the daemon's task is cancelled (by the
+        thread that waits for it); what it still reports is ignored."""
         if not self.busy:
             return
-        self._run += 1  # what the cancelled work still reports is ignored
-        self.worker.cancel()
+        self._run += 1
+        self._cancel.set()
         self._end()
         self.say("cancelled", error=False)
         self.refresh()
 
-    def _later(self, future, done):
-        """``done(result, error)`` on the Tk thread when ``future`` ends (not when the work
-        was cancelled meanwhile)."""
-        run = self._run
+    def _on_daemon(self, request: dict, done, progress=None):
+        """Run ``request`` as a calibration task on the daemon in a thread of the window;
+        ``done((detections, calibrations, result) or None, error)`` on the Tk thread
+        (not when the work was cancelled meanwhile); ``progress(task)`` likewise."""
+        run, cancel, client = self._run, self._cancel, self.app.conn.client
+        post = self.app.post
 
-        def finished(f):
+        def on_progress(task):
+            if progress is not None:
+                post(lambda: progress(task) if run == self._run else None)
+
+        def work():
             try:
-                result, err = f.result(), ""
+                out, err = calibrate_on_daemon(client, request, progress=on_progress,
+                                               cancelled=cancel.is_set), ""
             except PairsError as exc:
-                result, err = None, str(exc)
-            except Exception as exc:  # a bug or a dead worker: say it, keep the window
-                result, err = None, f"internal error: {exc!r}"
-            self.app.post(lambda: done(result, err) if run == self._run else None)
+                out, err = None, str(exc)
+            except Exception as exc:  # a bug, or the connection gone: say it, keep going
+                out, err = None, f"internal error: {exc!r}"
+            post(lambda: done(out, err) if run == self._run else None)
 
-        future.add_done_callback(finished)
+        threading.Thread(target=work, daemon=True, name="pairs-cl-gui-calvi").start()
 
     def detect(self):
         session = self.session
@@ -421,19 +435,26 @@ class CalViTab(_Tab):
         if not self._begin("detecting"):
             return
         n = len(session.images)
-        left = [n]
-        problems: list[str] = []
-
-        def one(k, det, err):
-            if session is self.session and k < len(session.images):
-                session.set_detection(k, det, err)
-            if err:
-                problems.append(f"image {k + 1} {session.images[k].name}: {err}")
-            left[0] -= 1
-            if left[0]:
-                self.say(f"detecting: {n - left[0]}/{n} images", error=False)
-                return
+        try:
+            request = session.detect_request()
+        except PairsError as exc:
             self._end()
+            self.say(str(exc))
+            return
+
+        def progress(task):
+            if task["step"] == "detect" and task["done"] < n:
+                self.say(f"detecting: {task['done']}/{n} images", error=False)
+
+        def done(out, err):
+            self._end()
+            if session is not self.session:
+                return
+            if err:
+                self.say(err)
+                self.refresh()
+                return
+            problems = session.apply_detections(out[0])
             if problems:
                 self.say("; ".join(problems))
             else:
@@ -442,45 +463,33 @@ class CalViTab(_Tab):
                          "Calibrate", error=False)
             self.refresh()
 
-        for k in range(n):
-            try:
-                fut = self.worker.submit(detect_image, *session.detect_args(k))
-            except RuntimeError as exc:  # the pool is shut down (closing)
-                self._end()
-                self.say(str(exc))
-                return
-            self._later(fut, lambda det, err, k=k: one(k, det, err))
+        self._on_daemon(request, done, progress)
 
     def fit(self):
         session = self.session
-        try:
-            views, sizes = session.fit_args()
-        except PairsError as exc:
-            self.say(str(exc))
-            return
         if not self._begin("calibrating"):
             return
+        try:
+            request = session.fit_request()
+        except PairsError as exc:
+            self._end()
+            self.say(str(exc))
+            return
 
-        def done(cals, err):
+        def done(out, err):
             self._end()
             if session is not self.session:
                 return
             if err:
                 self.say(err)
             else:
-                session.set_fit(cals)
+                session.apply_fit(out[1])
                 text = session.summary()
                 self.say(f"reprojection RMS: {text}", error=False)
                 self.app.log("INFO", f"CalVi: {text}")
             self.refresh()
 
-        try:
-            fut = self.worker.submit(fit_cameras, views, sizes, dict(session.options))
-        except RuntimeError as exc:
-            self._end()
-            self.say(str(exc))
-            return
-        self._later(fut, done)
+        self._on_daemon(request, done)
 
     def save(self, path: str | None = None):
         if path is None:
@@ -500,6 +509,6 @@ class CalViTab(_Tab):
                      error=False)
 
     def close(self):
-        self.worker.close()
+        self._cancel.set()  # a task in progress is cancelled by its waiting thread
 
 

@@ -1,7 +1,8 @@
 """The CalVi tab on a real Tk (Xvfb): two Scheimpflug cameras' rendered target plates at
 three z, the origin and axis dots clicked on the image (events generated on the canvas),
-a point left out by a click, detection and a Soloff fit in the worker process, residuals,
-the model file; the calibration process then run from the queue."""
+a point left out by a click, detection and a Soloff fit by the daemon (calibration tasks
+through the window's client), residuals, the model file; the calibration process then run
+from the queue (on the daemon too)."""
 
 from __future__ import annotations
 
@@ -18,7 +19,24 @@ tk = pytest.importorskip("tkinter")
 
 
 @pytest.fixture
-def app(display, tmp_path, monkeypatch, server_for_app):
+def calls(monkeypatch):
+    """The calibration requests the daemon served (its handler, counted)."""
+    from pairs_cl.daemon import handlers
+
+    seen = []
+    real = handlers.SHELL["calibrate_request"]
+
+    def counted(state, msg):
+        seen.append(("views" if "views" in msg.content else "images",
+                     msg.content.get("fit", True), msg.content.get("save")))
+        return real(state, msg)
+
+    monkeypatch.setitem(handlers.SHELL, "calibrate_request", counted)
+    return seen
+
+
+@pytest.fixture
+def app(display, tmp_path, monkeypatch, server_for_app, calls):
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config"))
     a = open_window(tmp_path, server_for_app)
     yield a
@@ -48,7 +66,8 @@ def click(root, preview, xy):
 
 
 @pytest.mark.slow
-def test_two_cameras_clicked_detected_fitted_saved_and_run(app, tmp_path, display, shots_dir):
+def test_two_cameras_clicked_detected_fitted_saved_and_run(app, tmp_path, display, shots_dir,
+                                                           calls):
     from pairs_cl import calvi
     from pairs_cl.gui_tk.app import Heartbeat
 
@@ -83,6 +102,7 @@ def test_two_cameras_clicked_detected_fitted_saved_and_run(app, tmp_path, displa
     tab.detect()
     pump(root, until=lambda: not tab.busy, timeout=120)
     assert all(len(i.detection) == 81 for i in tab.session.images), tab.message.cget("text")
+    assert calls == [("images", False, None)]  # the daemon detected them
     # indices from the clicks: the dot at the clicked origin is (0, 0)
     det = tab.session.images[4].detection
     k0 = tab.session.nearest(4, items[4][3][0])
@@ -97,6 +117,7 @@ def test_two_cameras_clicked_detected_fitted_saved_and_run(app, tmp_path, displa
     tab.fit()
     pump(root, until=lambda: not tab.busy, timeout=120)
     hb.stop()
+    assert calls[-1] == ("views", True, None)  # the daemon fitted the points kept
     cals = tab.session.calibrations
     assert cals is not None and len(cals) == 2, tab.message.cget("text")
     assert max(c.rms for c in cals) < 0.06
@@ -117,8 +138,8 @@ def test_two_cameras_clicked_detected_fitted_saved_and_run(app, tmp_path, displa
     tab.preview.canvas.draw()  # what a redraw of the image with its marks costs here
     stats["image_draw_ms"] = (time.perf_counter() - t0) * 1000
     (shots_dir / "heartbeat_calvi.json").write_text(json.dumps(stats))
-    # detection and fit run in the worker process; what the loop still waits for is its
-    # own redraws of the image (one matplotlib draw: 0.18 s measured at load 7.4)
+    # detection and fit run in the daemon; what the loop still waits for is its own
+    # redraws of the image (one matplotlib draw: 0.18 s measured at load 7.4)
     assert stats["p50_ms"] < 50 and stats["max_ms"] < 1500, stats
     tab.save(str(tmp_path / "cams.json"))
     assert len(calvi.load(tmp_path / "cams.json")) == 2
@@ -128,11 +149,12 @@ def test_two_cameras_clicked_detected_fitted_saved_and_run(app, tmp_path, displa
     job = app.run_selected()
     pump(root, until=lambda: not job.active, timeout=180)
     assert job.state == "done", job.error
+    assert calls[-1] == ("images", True, str(calibration_file(proc)))  # the daemon wrote it
     models = calvi.load(calibration_file(proc))
     w = np.array([[0.0, 10.0, 0.5]])
     for cam, m in zip(the_rig.cameras, models, strict=True):
         assert np.max(np.abs(m.project(w) - cam.project(w))) < 0.1
-    # Cancel ends the worker process at once; late results are ignored; Detect works again
+    # Cancel cancels the daemon's task at once; late results are ignored; Detect works again
     tab.vars["fiducial"].set("none")  # a detection option: the detections are dropped
     tab.detect()
     assert tab.busy and str(tab.cancel_button.cget("state")) == "normal"

@@ -100,12 +100,13 @@ def test_not_a_piv_process():
 
 
 def test_the_plan_text_is_the_engine_s_describe_without_the_engine(tmp_path):
-    """The Process tab's plan: ``MethodPlan.describe()`` for the frame after the region of
-    interest, computed without loading the engine, a backend or pyopencl."""
+    """The Process tab's plan (``mtf_request``'s ``plan``, computed by the daemon):
+    ``MethodPlan.describe()`` for the frame after the region of interest, computed without
+    loading the engine, a backend or pyopencl."""
     import subprocess
     import sys
 
-    from pairs_cl.gui_tk.form import plan_text
+    from pairs_cl.daemon.mtf import plan_text
     from pairs_cl.plan import resolve_plan
 
     proc = Project.new("p").add_process("piv")
@@ -122,7 +123,7 @@ def test_the_plan_text_is_the_engine_s_describe_without_the_engine(tmp_path):
     small = plan_text(PIVConfig().to_dict(), (16, 16))
     assert small.startswith("cannot plan the method for 16x16 px frames:"), small
     code = ("import sys\n"
-            "from pairs_cl.gui_tk.form import plan_text\n"
+            "from pairs_cl.daemon.mtf import plan_text\n"
             "from pairs_cl.config import PIVConfig\n"
             "print(plan_text(PIVConfig().to_dict(), (256, 256)).splitlines()[0])\n"
             "bad = [m for m in sys.modules if m.split('.')[0] == 'pyopencl' or m in"

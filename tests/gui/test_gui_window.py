@@ -94,8 +94,24 @@ def _reachable(root):
     return out
 
 
+@pytest.fixture
+def mtf_calls(monkeypatch):
+    """The shapes of the daemon's mtf_request's served (its handler, counted)."""
+    from pairs_cl.daemon import handlers
+
+    seen = []
+    real = handlers.SHELL["mtf_request"]
+
+    def counted(state, msg):
+        seen.append(msg.content.get("shape"))
+        return real(state, msg)
+
+    monkeypatch.setitem(handlers.SHELL, "mtf_request", counted)
+    return seen
+
+
 @pytest.mark.slow
-def test_every_tab_at_1280x720_and_a_job_with_vectors(app, tmp_path, frames, display,
+def test_every_tab_at_1280x720_and_a_job_with_vectors(mtf_calls, app, tmp_path, frames, display,
                                                        shots_dir):
     root = app.root
     folder = write_pairs(tmp_path / "data" / "images", frames)
@@ -131,9 +147,10 @@ def test_every_tab_at_1280x720_and_a_job_with_vectors(app, tmp_path, frames, dis
     pt = app.tabs["Process"]
     pt.level.set("expert")
     pt.set_level()
-    pump(root, until=lambda: pt.mtf_shown == pt._mtf_token, timeout=60)  # worker process
+    pump(root, until=lambda: pt.mtf_shown == pt._mtf_token, timeout=60)  # by the daemon
     assert pt.mtf.ax.get_lines(), "no MTF curve drawn"
-    # the engine's plan for the input's 128x128 frames, from the worker process
+    assert mtf_calls and mtf_calls[-1] == [128, 128], mtf_calls  # the daemon's mtf_request
+    # the engine's plan for the input's 128x128 frames, from the daemon
     assert pt.plan_text().startswith("128x128 px on "), pt.plan_text()
     assert "pass 1/" in pt.plan_text()
     problems = {}
@@ -625,7 +642,8 @@ def test_a_killed_window_s_unsaved_project_is_recovered(display, tmp_path, serve
 
 def test_calvi_tab_detects_and_calibrates_rendered_targets(app, tmp_path, display, shots_dir):
     """Two rendered dot-target planes (z 0 and -10 mm) seen by a known pinhole camera:
-    the tab detects the dots (worker thread), fits a pinhole model and saves it."""
+    the daemon detects the dots and fits a pinhole model (calibration tasks), the tab
+    shows them and saves the model."""
     import numpy as np
     import tifffile
 
@@ -643,7 +661,7 @@ def test_calvi_tab_detects_and_calibrates_rendered_targets(app, tmp_path, displa
         img = render_dot_target(cam, shape=(240, 320), pitch=10.0, dot_diameter=3.0,
                                 i_range=range(-6, 7), j_range=range(-5, 6), z=z,
                                 blur_sigma=0.7, noise_sigma=0.005, supersample=6).image
-        path = tmp_path / f"target_{k}.tif"
+        path = tmp_path / "data" / f"target_{k}.tif"  # where the daemon may read
         tifffile.imwrite(path, img)
         tab.z.set(str(z))
         tab.add(path)
