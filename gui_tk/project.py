@@ -129,13 +129,17 @@ class Process:
 
     def read_locations(self) -> tuple[list[str], list[str]]:
         """What the process reads: (folders, files) - its input folder and a stereo
-        process's camera 2 folder; a stereo process's calibration file."""
+        process's camera 2 folder; a stereo process's calibration file; a calibration
+        process's target images (the daemon detects them: its allowed folders)."""
         folders = [self.input.folder] if self.input.folder else []
         files = []
         if self.kind == "stereo":
             cam2 = self.options.get("input2", {}).get("folder")
             folders += [cam2] if cam2 else []
             files += [self.options["calibration"]] if self.options.get("calibration") else []
+        if self.kind == "calibration":
+            files += [d["path"] for d in self.options.get("images", [])
+                      if isinstance(d, dict) and isinstance(d.get("path"), str)]
         return folders, files
 
     def piv_config(self) -> PIVConfig:

@@ -209,3 +209,55 @@ def test_pinhole_cylinder_from_the_wall_s_start_values():
                         "inner_radius": 3, "outer_radius": 2}, "cylinder:")):
         with pytest.raises(ConfigError, match=text):
             check_options({"cylinder": cyl})
+
+
+def test_the_presenter_through_the_daemon_as_here(targets, tmp_path):
+    """What the CalVi tab does: the detection and the fit as daemon tasks (a loopback
+    daemon allowed the targets' folder), the results taken by the presenter; the same
+    detections, the same fit as the steps run here, and the point left out not fitted."""
+    from _gui_helpers import start_server
+
+    from pairs_cl.daemon import Client
+    from pairs_cl.gui_tk.calvi_session import calibrate_on_daemon
+
+    the_rig, items = targets
+    srv = start_server(tmp_path, allowed=[items[0][0].parent])
+    try:
+        with Client(srv.connection_file, timeout=10.0) as c:
+            s = _session(items)
+            seen = []
+            dets, cals, _ = calibrate_on_daemon(c, s.detect_request(), progress=seen.append)
+            assert cals is None and s.apply_detections(dets) == []
+            assert [t["done"] for t in seen if t["step"] == "detect"][-1] == len(items)
+            s.toggle_point(4, s.images[4].detection.image_xy[10])  # leave one out
+            _, cals, _ = calibrate_on_daemon(c, s.fit_request())
+            s.apply_fit(cals)
+            # a cancelled task raises and is cancelled on the daemon
+            from pairs_cl.errors import CancelledError
+
+            with pytest.raises(CancelledError):
+                calibrate_on_daemon(c, s.detect_request(), cancelled=lambda: True)
+            assert srv.state.tasks.summaries()[-1]["state"] == "cancelled"
+            # a path the daemon may not read: one line, its path rule
+            bad = _session(items[:1])
+            bad.images[0].path = tmp_path / "elsewhere.tif"
+            with pytest.raises(ConfigError, match="outside the directories"):
+                calibrate_on_daemon(c, bad.detect_request())
+    finally:
+        srv.stop()
+    here = _session(items)
+    assert here.detect_all() == []
+    for a, b in zip(s.images, here.images, strict=True):
+        np.testing.assert_allclose(a.detection.image_xy, b.detection.image_xy, atol=1e-12)
+        np.testing.assert_array_equal(a.detection.grid_ij, b.detection.grid_ij)
+    here.toggle_point(4, here.images[4].detection.image_xy[10])
+    here.calibrate()
+    assert [c.rms for c in s.calibrations] == pytest.approx([c.rms for c in here.calibrations],
+                                                           abs=1e-9)
+    assert len(s.residuals(4)[0]) == 80 and s.point_residual(4, 10) is None
+    assert s.point_residual(4, 11) is not None
+    w = np.array([[x, y, z] for x in (-15, 0, 15) for y in (-15, 0, 15) for z in (-1, 0, 1)],
+                 float)
+    for cam, cal in zip(the_rig.cameras, s.calibrations, strict=True):
+        assert np.max(np.abs(cal.model.project(w) - cam.project(w))) < 0.1
+    assert "camera 2: Soloff" in s.report()

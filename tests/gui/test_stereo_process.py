@@ -136,7 +136,9 @@ def test_the_queue_refuses_what_the_daemon_cannot_run(frames, tmp_path, client):
     finally:
         rq.close()
     assert [j.state for j in jobs] == ["failed"] * 5
-    assert "image 1 c1 z0 gone:" in jobs[3].error and "gone.tif" in jobs[3].error
+    # the daemon detects the targets: its path rules name the image it may not read
+    assert "images[0].path" in jobs[3].error and "gone.tif" in jobs[3].error
+    assert "outside the directories this daemon may read" in jobs[3].error
     assert "no target images" in jobs[4].error
     assert "no calibration file" in jobs[0].error
     assert "the daemon may not read" in jobs[1].error and "--allow-dir" in jobs[1].error
