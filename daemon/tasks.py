@@ -87,6 +87,11 @@ class TaskTable:
         return sum(1 for t in self._tasks.values()
                    if t.thread is not None and t.thread.is_alive())
 
+    def threads_alive(self) -> int:
+        """Task threads still working (a cancelled task's until its step ends)."""
+        with self._lock:
+            return self._alive()
+
     def start(self, kind: str, work: Callable[[Task], tuple], *, total: int = 0,
               parent: dict | None = None) -> Task:
         """Run ``work(task) -> (content, buffers)`` in a new thread; returns the task."""

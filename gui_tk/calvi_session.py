@@ -38,7 +38,7 @@ from pairs_cl.calvi.workflow import (
     point_keys,
 )
 from pairs_cl.calvi.workflow import check_point as _point
-from pairs_cl.errors import ConfigError, PairsError
+from pairs_cl.errors import CancelledError, ConfigError, PairsError
 
 __all__ = ["TargetImage", "CalViSession", "TARGETS", "FIDUCIALS", "ALTERNATES", "POSES",
            "CLICKS", "CYLINDER_KEYS", "check_options", "detect_image", "fit_cameras",
@@ -493,7 +493,6 @@ def calibrate_on_daemon(client, request: dict, *, progress=None, cancelled=None,
 
     from pairs_cl.daemon.calvi_tasks import unpack_calibrations, unpack_detection
     from pairs_cl.daemon.errors import RemoteError
-    from pairs_cl.errors import CancelledError
 
     try:
         task_id = client.calibrate(request.get("images"), views=request.get("views"),
@@ -560,7 +559,11 @@ def run_calibration_job(rq, job, proc) -> None:
             if task["step"] == "detect":
                 rq.events.put(("local_progress", job, task["done"]))
 
-        _, _, result = calibrate_on_daemon(rq.client, request, progress=progress)
+        _, _, result = calibrate_on_daemon(rq.client, request, progress=progress,
+                                           cancelled=lambda: job.cancel_requested)
+    except CancelledError:
+        rq.events.put(("local_cancelled", job))
+        return
     except (PairsError, OSError) as exc:
         rq.events.put(("failed", job, str(exc)))
         return

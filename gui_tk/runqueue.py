@@ -66,6 +66,7 @@ class Job:
     finished: float | None = None
     written: list[int] = field(default_factory=list)  # pairs whose result exists
     copy_to: str | None = None  # results fetched and written here (daemon cannot write it)
+    cancel_requested: bool = False  # a calibration process: its daemon task is cancelled
 
     @property
     def active(self) -> bool:
@@ -292,6 +293,10 @@ class RunQueue:
                     time.time()
                 job.output_dir = str(out)
                 self._log("INFO", f"{job.process}: written to {out}")
+            elif kind == "local_cancelled":
+                job = item[1]
+                job.state, job.finished = "cancelled", time.time()
+                self._log("INFO", f"{job.process}: cancelled")
             elif kind == "local_progress":
                 job, done = item[1], item[2]
                 if job.started is None:
@@ -483,6 +488,9 @@ class RunQueue:
         self.events.put(("local_done", job, out))
 
     def cancel(self, job: Job) -> None:
+        if job.kind == "calibration" and job.active:
+            job.cancel_requested = True  # seen by the thread that waits for its task
+            return
         if job.job_id is None:
             return
         self._cmds.put(lambda: self._call(job, "cancel"))

@@ -125,6 +125,7 @@ def test_detect_only_then_fit_the_points_sent_back(client, targets, camera):
 
 def test_cancel_a_long_detection_while_the_daemon_answers(server, targets):
     many = [targets[k % 2] for k in range(40)]
+    tasks = server.state.tasks
     with Client(server.connection_file, timeout=5.0) as c:
         events = []
         sub = c.subscribe(events.append, topics=("task_",))
@@ -137,6 +138,12 @@ def test_cancel_a_long_detection_while_the_daemon_answers(server, targets):
             c.info()
             beats.append(time.perf_counter() - t0)
         assert hb["tasks_running"] == 1 and hb["state"] == "busy"
+        # the daemon's limit: two tasks at a time, a third is refused
+        other = c.calibrate(many, options=OPTIONS, fit=False)
+        with pytest.raises(RemoteError) as e:
+            c.calibrate(many, options=OPTIONS, fit=False)
+        assert e.value.ename == "LimitError" and "2 tasks are running" in e.value.evalue
+        assert c.task_cancel(other) == "cancelled"
         deadline = time.monotonic() + 60
         while c.task_result(tid)[0]["done"] < 1 and time.monotonic() < deadline:
             time.sleep(0.05)
@@ -144,9 +151,13 @@ def test_cancel_a_long_detection_while_the_daemon_answers(server, targets):
         task, res, _ = c.task_result(tid)
         assert task["state"] == "cancelled" and res is None
         assert task["done"] < len(many)  # control: it had not finished by itself
-        time.sleep(0.5)
-        assert c.task_result(tid)[0]["done"] < len(many)  # it stopped at the next image
-        assert any(m.msg_type == "task_cancelled" for m in events)
+        # its thread stops at the next image (one image takes a fraction of a second)
+        t0 = time.monotonic()
+        while tasks.threads_alive() and time.monotonic() - t0 < 10:
+            time.sleep(0.02)
+        assert tasks.threads_alive() == 0, "a cancelled task's thread is still working"
+        assert sum(m.msg_type == "task_cancelled" for m in events) == 2
+        assert not any(m.msg_type == "task_done" for m in events)
         sub.close()
         with pytest.raises(RemoteError) as e:
             c.task_cancel("nope")
@@ -154,6 +165,9 @@ def test_cancel_a_long_detection_while_the_daemon_answers(server, targets):
         # the daemon calibrates again after a cancel
         task, _, _ = c.task_wait(c.calibrate(targets, options=OPTIONS), timeout=120)
         assert task["state"] == "done"
+        with pytest.raises(RemoteError) as e:
+            c.task_cancel(task["task_id"])
+        assert e.value.ename == "JobStateError"
     assert max(beats) < 2.0, beats
 
 

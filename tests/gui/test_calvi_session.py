@@ -261,3 +261,48 @@ def test_the_presenter_through_the_daemon_as_here(targets, tmp_path):
     for cam, cal in zip(the_rig.cameras, s.calibrations, strict=True):
         assert np.max(np.abs(cal.model.project(w) - cam.project(w))) < 0.1
     assert "camera 2: Soloff" in s.report()
+
+
+def test_a_calibration_process_from_the_queue_is_cancelled_on_the_daemon(targets, tmp_path):
+    """The run queue's Cancel of a calibration process cancels its daemon task: the job
+    says cancelled, the daemon's task is cancelled and its thread ends; the model file is
+    not written."""
+    import time
+
+    from _gui_helpers import start_server
+
+    from pairs_cl.daemon import Client
+    from pairs_cl.gui_tk.calvi_session import calibration_file
+    from pairs_cl.gui_tk.project import Project
+    from pairs_cl.gui_tk.runqueue import RunQueue
+
+    _, items = targets
+    s = _session([items[k % 6] for k in range(40)])  # 40 images: long enough to cancel
+    proj = Project.new("calib")
+    proc = proj.add_process("calibration")
+    proc.options = s.to_options()
+    proc.output.folder = str(items[0][0].parent / "out")
+    srv = start_server(tmp_path, allowed=[items[0][0].parent])
+    try:
+        with Client(srv.connection_file, timeout=10.0) as c:
+            rq = RunQueue(c)
+            try:
+                job = rq.submit(proj, proc)
+                deadline = time.monotonic() + 60
+                while job.pairs_done < 1 and time.monotonic() < deadline:
+                    rq.poll()
+                    time.sleep(0.05)
+                assert job.state == "running" and 1 <= job.pairs_done < 40, job
+                rq.cancel(job)
+                assert rq.wait_idle(30)
+            finally:
+                rq.close()
+        assert job.state == "cancelled", (job.state, job.error)
+        assert [t["state"] for t in srv.state.tasks.summaries()] == ["cancelled"]
+        t0 = time.monotonic()
+        while srv.state.tasks.threads_alive() and time.monotonic() - t0 < 10:
+            time.sleep(0.05)
+        assert srv.state.tasks.threads_alive() == 0
+        assert not calibration_file(proc).exists()
+    finally:
+        srv.stop()
