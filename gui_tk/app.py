@@ -885,39 +885,58 @@ class App:
                     done) -> None:
         """``done(((wavelengths, curves), plan text) or None, error)`` from a thread of the
         window: the MTF and the engine's plan of the method (``MethodPlan.describe()`` for
-        frames of ``shape``), which the daemon computes (``mtf_request``); the thread
-        waits for the connection first (bounded)."""
+        frames of ``shape``), which the daemon computes (``mtf_request``).  The newest
+        request wins: one thread asks the daemon, for the latest request only (those it
+        replaces get ``done(None, "superseded")``); it waits for the connection first."""
         if not self._ready:
             self._pending_mtf = ((config, shape, backend), done)
             return
+        lock = self.__dict__.setdefault("_mtf_lock", threading.Lock())
+        with lock:
+            old = self.__dict__.get("_mtf_next")
+            self._mtf_next = (config, shape, backend, done)
+            thread = self.__dict__.get("_mtf_thread")
+            if thread is None or not thread.is_alive():
+                thread = self._mtf_thread = threading.Thread(
+                    target=self._mtf_work, args=(lock,), daemon=True, name="pairs-cl-gui-mtf")
+                thread.start()
+        if old is not None:
+            old[3](None, "superseded")
 
-        def work():
-            import time
+    def _mtf_work(self, lock) -> None:
+        """The MTF thread: the latest request of :meth:`compute_mtf`, until none is left."""
+        import time
 
-            import numpy as np
+        import numpy as np
 
-            deadline = time.monotonic() + 120.0
-            while self.__dict__.get("conn") is None and not self.__dict__.get("_closing"):
-                if time.monotonic() > deadline:
-                    done(None, "no daemon to compute the MTF")
+        deadline = time.monotonic() + 120.0
+        while self.__dict__.get("conn") is None and not self.__dict__.get("_closing"):
+            if time.monotonic() > deadline:
+                break
+            time.sleep(0.1)
+        while True:
+            with lock:
+                job = self.__dict__.get("_mtf_next")
+                self.__dict__["_mtf_next"] = None
+                if job is None:
+                    self.__dict__["_mtf_thread"] = None
                     return
-                time.sleep(0.1)
+            config, shape, backend, done = job
             conn = self.__dict__.get("conn")
             if conn is None:
-                return
+                done(None, "no daemon to compute the MTF")
+                continue
             try:
                 got = conn.client.mtf(config, shape=shape or (1024, 1024), backend=backend,
                                       timeout=60.0)
             except PairsError as exc:
                 done(None, getattr(exc, "evalue", None) or str(exc))
-                return
+                continue
             except Exception as exc:  # the connection closed under it (window closing)
                 done(None, str(exc) or type(exc).__name__)
-                return
+                continue
             curves = {c["label"]: np.asarray(c["mtf"], float) for c in got["curves"]}
             done(((np.asarray(got["wavelengths"], float), curves), got["plan"]), "")
-
-        threading.Thread(target=work, daemon=True, name="pairs-cl-gui-mtf").start()
 
     # -- errors, life -----------------------------------------------------------------------
     def error(self, text: str) -> None:

@@ -150,6 +150,12 @@ def test_every_tab_at_1280x720_and_a_job_with_vectors(mtf_calls, app, tmp_path, 
     pump(root, until=lambda: pt.mtf_shown == pt._mtf_token, timeout=60)  # by the daemon
     assert pt.mtf.ax.get_lines(), "no MTF curve drawn"
     assert mtf_calls and mtf_calls[-1] == [128, 128], mtf_calls  # the daemon's mtf_request
+    # edits in a row: the newest request wins, the daemon is not asked for each
+    before = len(mtf_calls)
+    for _ in range(5):
+        pt.request_mtf()
+    pump(root, until=lambda: pt.mtf_shown == pt._mtf_token, timeout=60)
+    assert 1 <= len(mtf_calls) - before <= 2, mtf_calls
     # the engine's plan for the input's 128x128 frames, from the daemon
     assert pt.plan_text().startswith("128x128 px on "), pt.plan_text()
     assert "pass 1/" in pt.plan_text()
