@@ -222,29 +222,26 @@ def run(req: CalibrationRequest, task, progress, *, roots, limits: Limits) -> tu
             return content, buffers
         if problems:
             raise ConfigError("; ".join(problems))
-        items, index = [], []
-        for k, (im, det) in enumerate(zip(req.images, dets, strict=True)):
+        items = []
+        for im, det in zip(req.images, dets, strict=True):
             keep = np.array([key not in im["excluded"] for key in point_keys(det)], bool)
             items.append((im["camera"], im["z"], im["name"], filtered(det, keep)))
-            index.append(k)
         cameras = [im["camera"] for im in req.images]
     else:
         from pairs_cl.calvi import Detection
 
-        items, index = [], []
-        for k, v in enumerate(req.views):
+        items = []
+        for v in req.views:
             n = len(v["image_xy"])
             det = Detection(v["image_xy"], np.zeros((n, 2), int), v["world_xyz"],
                             v["image_shape"], name=v["name"])
             items.append((v["camera"], v["z"], v["name"], det))
-            index.append(k)
         cameras = [v["camera"] for v in req.views]
     cams, views, sizes = group_views(items, cameras)
     progress(task, 0, len(cams), "fit")
     cals = fit_cameras(views, sizes, req.options)
     task.check()
-    # the request's item of each view of each camera (known poses: the camera's own zs)
-    content["calibration"] = pack_calibration(cals, cams, items, index, buffers)
+    content["calibration"] = pack_calibration(cals, cams, items, buffers)
     content["summary"] = summary(cals, cams)
     if req.save is not None:
         progress(task, len(cams), len(cams), "save")
@@ -311,19 +308,20 @@ def unpack_detection(d: Mapping, buffers: Sequence):
                      name=d.get("name", ""), level=arr("level"))
 
 
-def pack_calibration(cals, cams, items, index, buffers: list) -> dict[str, Any]:
+def pack_calibration(cals, cams, items, buffers: list) -> dict[str, Any]:
+    """The wire form of the fits; ``items``: ``(camera, z, name, detection)`` of the
+    request's images (or views), in order, so that each view names its ``item``."""
+    every_z = sorted({it[1] for it in items})
     fits = []
     for c, cal in zip(cams, cals, strict=True):
-        own = [k for (cam, *_), k in zip(items, index, strict=True) if cam == c]
-        own_z = sorted({items[index.index(k)][1] for k in own})
-        every_z = sorted({it[1] for it in items})
+        own_z = sorted({it[1] for it in items if it[0] == c})
+        # known poses: the camera's own planes; estimated: one view per pose of any camera
         zs = own_z if len(cal.views) == len(own_z) else every_z
         views = []
         for v, (view, wxyz, res, inl) in enumerate(zip(cal.views, cal.world_xyz, cal.residuals,
                                                       cal.inliers, strict=True)):
             z = zs[v] if v < len(zs) else None
-            src = next((k for (cam, zz, *_), k in zip(items, index, strict=True)
-                        if cam == c and zz == z), None)
+            src = next((k for k, it in enumerate(items) if it[0] == c and it[1] == z), None)
             views.append({"name": view.name, "z": z, "item": src,
                           "image_xy": pack_array(np.asarray(view.image_xy, np.float64), buffers),
                           "world_xyz": pack_array(np.asarray(view.world_xyz, np.float64),

@@ -79,8 +79,12 @@ def test_calibrate_rendered_targets_against_the_truth(client, targets, camera, d
     assert all(d.image_shape == (240, 320) for d in dets)
     cal = unpack_calibrations(res["calibration"], bufs)[0]
     assert cal.rms < 0.1  # measured 0.0145 px: 0.5 % noise
-    assert [len(v) for v in cal.views] == [len(d) for d in dets]
-    assert len(cal.residuals[0]) == len(dets[0]) and cal.view_rms.shape == (2,)
+    assert sorted(len(v) for v in cal.views) == sorted(len(d) for d in dets)
+    assert cal.view_rms.shape == (2,) and np.all(cal.view_rms < 0.1)  # RMS per plane
+    # views in increasing z, each naming its image: z -10 is images[1]
+    fit = res["calibration"]["fits"][0]
+    assert [(v["z"], v["item"]) for v in fit["views"]] == [(-10.0, 1), (0.0, 0)]
+    assert len(cal.residuals[0]) == len(dets[1]) and len(cal.residuals[1]) == len(dets[0])
     # the fitted model reprojects as the camera that rendered the targets
     worst = _worst_px(cal.model, camera)
     assert worst < 0.1, worst  # measured 0.004 px
