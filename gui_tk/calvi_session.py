@@ -24,28 +24,46 @@ from typing import Any
 
 import numpy as np
 
-from pairs_cl.calvi.workflow import (
-    ALTERNATES,
-    CYLINDER_KEYS,
-    DEFAULTS,
-    FIDUCIALS,
-    POSES,
-    TARGETS,
-    check_options,
-    filtered,
-    fit_cameras,
-    group_views,
-    point_keys,
-)
-from pairs_cl.calvi.workflow import check_point as _point
 from pairs_cl.errors import CancelledError, ConfigError, PairsError
 
-__all__ = ["TargetImage", "CalViSession", "TARGETS", "FIDUCIALS", "ALTERNATES", "POSES",
-           "CLICKS", "CYLINDER_KEYS", "check_options", "detect_image", "fit_cameras",
+__all__ = ["TargetImage", "CalViSession", "CLICKS", "check_options", "detect_image",
+           "fit_cameras",
            "run_calibration", "calibration_file", "options_paths", "run_calibration_job",
            "calibrate_on_daemon"]
 
 CLICKS = ("origin", "x_axis", "y_axis")
+#: names of pairs_cl.calvi.workflow offered here too, imported on first use: importing
+#: pairs_cl.calvi loads scipy.optimize and the detection, which the window's start-up
+#: does not need (the CalVi tab is built when first shown)
+_WORKFLOW = ("TARGETS", "FIDUCIALS", "ALTERNATES", "POSES", "CYLINDER_KEYS", "DEFAULTS")
+
+
+def _wf():
+    from pairs_cl.calvi import workflow
+
+    return workflow
+
+
+def __getattr__(name: str):
+    if name in _WORKFLOW:
+        return getattr(_wf(), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _point(value, what: str):
+    return _wf().check_point(value, what)
+
+
+def check_options(opts: dict[str, Any]) -> dict[str, Any]:
+    """The detection and fit options completed with the defaults
+    (:func:`pairs_cl.calvi.workflow.check_options`)."""
+    return _wf().check_options(opts)
+
+
+def fit_cameras(camera_views: list[list], image_sizes: list[tuple[int, int]], opts: dict):
+    """One Calibration per camera (:func:`pairs_cl.calvi.workflow.fit_cameras`), here
+    (tests and scripts; the window asks the daemon)."""
+    return _wf().fit_cameras(camera_views, image_sizes, opts)
 
 
 def detect_image(path: str, z: float, opts: dict, origin=None, x_axis=None, y_axis=None,
@@ -111,7 +129,7 @@ class TargetImage:
         return f"{n} points" + (f", {len(self.excluded)} left out" if self.excluded else "")
 
     def keys(self) -> list[tuple[int, int, int]]:
-        return point_keys(self.detection)
+        return _wf().point_keys(self.detection)
 
     def kept(self) -> np.ndarray:
         """Which detected points go into the fit."""
@@ -301,9 +319,10 @@ class CalViSession:
                 continue
             keep = item.kept()
             item.fit_index = np.flatnonzero(keep)
-            items.append((item.camera, item.z, item.name, filtered(item.detection, keep)))
+            items.append((item.camera, item.z, item.name,
+                          _wf().filtered(item.detection, keep)))
         try:
-            cams, views, sizes = group_views(items, self.cameras)
+            cams, views, sizes = _wf().group_views(items, self.cameras)
         except ConfigError:
             for item in self.images:
                 item.fit_index = None
@@ -359,7 +378,7 @@ class CalViSession:
     def calibrate(self):
         """Fit here (tests, the run queue); returns the first camera's calibration."""
         views, sizes = self.fit_args()
-        self.set_fit(fit_cameras(views, sizes, dict(self.options)))
+        self.set_fit(_wf().fit_cameras(views, sizes, dict(self.options)))
         return self.calibration
 
     def _cal_view(self, index: int):
@@ -445,7 +464,7 @@ class CalViSession:
 
     # the process file ---------------------------------------------------------------------
     def to_options(self, base: Path | None = None) -> dict[str, Any]:
-        return {**{k: self.options[k] for k in DEFAULTS},
+        return {**{k: self.options[k] for k in _wf().DEFAULTS},
                 "images": [i.to_dict(base) for i in self.images]}
 
     def load_options(self, options: dict[str, Any], base: Path | None = None) -> None:

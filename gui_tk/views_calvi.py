@@ -16,16 +16,7 @@ import numpy as np
 
 from pairs_cl.errors import ConfigError, PairsError
 
-from .calvi_session import (
-    ALTERNATES,
-    CLICKS,
-    FIDUCIALS,
-    POSES,
-    TARGETS,
-    CalViSession,
-    calibrate_on_daemon,
-    calibration_file,
-)
+from .calvi_session import CLICKS, CalViSession, calibrate_on_daemon, calibration_file
 from .plots import ImagePreview, _nice_floor
 from .views import Tooltip, _Tab
 
@@ -41,6 +32,7 @@ class CalViTab(_Tab):
     def __init__(self, parent, app):
         super().__init__(parent, app)
         from pairs_cl.calvi import MODELS
+        from pairs_cl.calvi.workflow import ALTERNATES, FIDUCIALS, POSES, TARGETS
 
         self.session = CalViSession()
         self._loose = self.session  # the session of no process (the tab on its own)

@@ -306,3 +306,23 @@ def test_a_calibration_process_from_the_queue_is_cancelled_on_the_daemon(targets
         assert not calibration_file(proc).exists()
     finally:
         srv.stop()
+
+
+def test_the_window_s_import_leaves_calvi_for_the_tab():
+    """Importing the window (and the CalVi presenter) loads neither pairs_cl.calvi nor
+    scipy.optimize: the CalVi tab is built when first shown and the daemon does the work
+    (a control: the presenter's options load it)."""
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "import pairs_cl.gui_tk.app, pairs_cl.gui_tk.calvi_session as cs\n"
+            "heavy = ('pairs_cl.calvi', 'scipy.optimize', 'pairs_cl.calvi.detect')\n"
+            "print('AT_IMPORT', [m for m in heavy if m in sys.modules])\n"
+            "cs.CalViSession()\n"
+            "print('AFTER', [m for m in heavy if m in sys.modules])\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "AT_IMPORT []" in r.stdout, r.stdout
+    assert "AFTER ['pairs_cl.calvi'" in r.stdout, r.stdout
