@@ -423,8 +423,8 @@ def mtf(state: DaemonState, msg: Message) -> Reply:
 def heartbeat(state: DaemonState, msg: Message) -> Reply:
     running = state.jobs.running
     tasks = sum(1 for t in state.tasks.summaries() if t["state"] == "running")
-    out = {"state": "busy" if running is not None or tasks else "idle",
-           "queued": state.jobs.queued, "tasks_running": tasks,
+    out = {"state": "busy" if running is not None else "idle", "queued": state.jobs.queued,
+           "tasks_running": tasks,
            "auth_failures": state.auth_failures,
            "time": datetime.now(UTC).isoformat()}
     if running is not None:
