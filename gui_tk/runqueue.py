@@ -8,7 +8,9 @@ the queue (the Tk window through ``root.after``, or ``pairs-cl run``'s loop) cal
 So nothing but the polling thread ever changes a job, and no thread touches a widget.
 
 A background process (the historical minimum) runs in the same worker thread, in numpy,
-since the daemon does not offer it.
+since the daemon does not offer it.  A calibration process is one calibration task of the
+daemon, which the worker thread waits for; Cancel sets the job's ``cancel_requested``,
+which that thread passes on to the daemon.
 """
 
 from __future__ import annotations
