@@ -274,3 +274,28 @@ def test_mtf_of_a_configuration(server):
         # control: the same map with a good window is answered
         bad["passes"][-1]["window"] = 32
         assert len(c.mtf(bad)["curves"]) >= 1
+
+
+def test_a_folder_swapped_for_a_symlink_after_the_check(client, targets, data_dir):
+    """The task opens each image through no symlink: a folder replaced by a link after
+    the request was checked fails the task with PathError, nothing read through it."""
+    import shutil
+
+    sub = data_dir / "sub"
+    sub.mkdir()
+    for t in targets:
+        shutil.copy(t["path"], sub)
+    late = [{"path": str(sub / "target_0.tif"), "z": 0.0}]
+    # 4 images first (a second of detection), then the one in the folder swapped meanwhile
+    tid = client.calibrate([targets[k % 2] for k in range(4)] + late, options=OPTIONS,
+                           fit=False)
+    (data_dir / "sub").rename(data_dir / "sub_real")
+    (data_dir / "sub").symlink_to(data_dir / "sub_real")
+    task, res, _ = client.task_wait(tid, timeout=120)
+    assert task["state"] == "failed", task
+    assert task["error"]["ename"] == "PathError" and "symlink" in task["error"]["evalue"]
+    # control: the same image by its real path is read
+    task, _, _ = client.task_wait(client.calibrate(
+        [{"path": str(data_dir / "sub_real" / "target_0.tif"), "z": 0.0}], options=OPTIONS,
+        fit=False), timeout=60)
+    assert task["state"] == "done", task
