@@ -2,8 +2,8 @@
 tabs, the run queue and the status bar.
 
 Threads: the connection to the daemon is made in a worker thread; the run queue's worker
-and the client's subscription thread put what they receive into queues; MTF curves are
-computed in a worker process.  Only the Tk thread touches widgets: :meth:`App._tick`,
+and the client's subscription thread put what they receive into queues; MTF curves come
+from the daemon (mtf_request).  Only the Tk thread touches widgets: :meth:`App._tick`,
 scheduled with ``root.after``, drains the queues (:meth:`App.post` hands it a callable).
 """
 
@@ -883,33 +883,60 @@ class App:
 
     def compute_mtf(self, config: dict, shape=None, backend: str = "opencl", *,
                     done) -> None:
-        """``done(((wavelengths, curves), plan text) or None, error)`` from a worker
-        process: the MTF and the engine's plan of the method (``MethodPlan.describe()``
-        for frames of ``shape``), neither of which the window's process computes."""
-        import concurrent.futures as cf
-        import multiprocessing as mp
-
-        from .form import mtf_and_plan
-
+        """``done(((wavelengths, curves), plan text) or None, error)`` from a thread of the
+        window: the MTF and the engine's plan of the method (``MethodPlan.describe()`` for
+        frames of ``shape``), which the daemon computes (``mtf_request``).  The newest
+        request wins: one thread asks the daemon, for the latest request only (those it
+        replaces get ``done(None, "superseded")``); it waits for the connection first."""
         if not self._ready:
             self._pending_mtf = ((config, shape, backend), done)
             return
-        if self._pool is None:
-            self._pool = cf.ProcessPoolExecutor(max_workers=1,
-                                                mp_context=mp.get_context("spawn"))
-        try:
-            fut = self._pool.submit(mtf_and_plan, config, shape or (1024, 1024), backend)
-        except RuntimeError as exc:  # shutting down
-            done(None, str(exc))
-            return
+        lock = self.__dict__.setdefault("_mtf_lock", threading.Lock())
+        with lock:
+            old = self.__dict__.get("_mtf_next")
+            self._mtf_next = (config, shape, backend, done)
+            thread = self.__dict__.get("_mtf_thread")
+            if thread is None or not thread.is_alive():
+                thread = self._mtf_thread = threading.Thread(
+                    target=self._mtf_work, args=(lock,), daemon=True, name="pairs-cl-gui-mtf")
+                thread.start()
+        if old is not None:
+            old[3](None, "superseded")
 
-        def finished(f):
+    def _mtf_work(self, lock) -> None:
+        """The MTF thread: the latest request of :meth:`compute_mtf`, until none is left."""
+        import time
+
+        import numpy as np
+
+        deadline = time.monotonic() + 120.0
+        while self.__dict__.get("conn") is None and not self.__dict__.get("_closing"):
+            if time.monotonic() > deadline:
+                break
+            time.sleep(0.1)
+        while True:
+            with lock:
+                job = self.__dict__.get("_mtf_next")
+                self.__dict__["_mtf_next"] = None
+                if job is None:
+                    self.__dict__["_mtf_thread"] = None
+                    return
+            config, shape, backend, done = job
+            conn = self.__dict__.get("conn")
+            if conn is None:
+                done(None, "no daemon to compute the MTF")
+                continue
             try:
-                done(f.result(), "")
-            except Exception as exc:
+                got = conn.client.mtf(config, shape=shape or (1024, 1024), backend=backend,
+                                      timeout=60.0)
+            except PairsError as exc:
+                done(None, getattr(exc, "evalue", None) or str(exc))
+                continue
+            except Exception as exc:  # the connection closed under it (window closing)
                 done(None, str(exc) or type(exc).__name__)
-
-        fut.add_done_callback(finished)
+                continue
+            curves = {c["label"]: np.asarray(c["mtf"], float) for c in got["curves"]}
+            done(((np.asarray(got["wavelengths"], float), curves), got["plan"]), "")
 
     # -- errors, life -----------------------------------------------------------------------
     def error(self, text: str) -> None:

@@ -8,7 +8,9 @@ the queue (the Tk window through ``root.after``, or ``pairs-cl run``'s loop) cal
 So nothing but the polling thread ever changes a job, and no thread touches a widget.
 
 A background process (the historical minimum) runs in the same worker thread, in numpy,
-since the daemon does not offer it.
+since the daemon does not offer it.  A calibration process is one calibration task of the
+daemon, which the worker thread waits for; Cancel sets the job's ``cancel_requested``,
+which that thread passes on to the daemon.
 """
 
 from __future__ import annotations
@@ -66,6 +68,7 @@ class Job:
     finished: float | None = None
     written: list[int] = field(default_factory=list)  # pairs whose result exists
     copy_to: str | None = None  # results fetched and written here (daemon cannot write it)
+    cancel_requested: bool = False  # a calibration process: its daemon task is cancelled
 
     @property
     def active(self) -> bool:
@@ -292,6 +295,10 @@ class RunQueue:
                     time.time()
                 job.output_dir = str(out)
                 self._log("INFO", f"{job.process}: written to {out}")
+            elif kind == "local_cancelled":
+                job = item[1]
+                job.state, job.finished = "cancelled", time.time()
+                self._log("INFO", f"{job.process}: cancelled")
             elif kind == "local_progress":
                 job, done = item[1], item[2]
                 if job.started is None:
@@ -483,6 +490,9 @@ class RunQueue:
         self.events.put(("local_done", job, out))
 
     def cancel(self, job: Job) -> None:
+        if job.kind == "calibration" and job.active:
+            job.cancel_requested = True  # seen by the thread that waits for its task
+            return
         if job.job_id is None:
             return
         self._cmds.put(lambda: self._call(job, "cancel"))
@@ -535,9 +545,6 @@ class RunQueue:
         self._stop.set()
         if self._worker is not threading.current_thread():
             self._worker.join(5.0)
-        worker = getattr(self, "calvi_worker", None)  # calibration processes' worker
-        if worker is not None:
-            worker.close()
         if self._sub is not None:
             self._sub.close()
             self._sub = None
