@@ -31,6 +31,8 @@ from .views_stereo import StereoTab
 __all__ = ["App", "Heartbeat", "main"]
 
 _TICK_MS = 40
+# connect() may take 90 s to start a daemon (its --wait-timeout 60 s + 30 s)
+_CONNECT_WAIT_S = 100.0
 _AUTOSAVE_MS = 30_000
 
 
@@ -391,6 +393,14 @@ class App:
                                              for f in sum(p.read_locations(), [])})
         try:
             conn = connect(daemon, start=start, allow_dirs=allow)
+        except (PairsError, OSError) as exc:
+            msg = str(exc)
+            self.post(lambda: self._connected(None, None, msg))
+            return
+        # known to shutdown() from here on, even if the queue below fails or the posted
+        # _connected never runs (the window closed first): a daemon we started is stopped
+        self._connection_made = (conn, None)
+        try:
             rq = RunQueue(conn.client)
         except (PairsError, OSError) as exc:
             msg = str(exc)
@@ -962,10 +972,17 @@ class App:
             self.set_watch(False)
         if self.live is not None:
             self.live.stop()
-        if self.conn is None and self._connector.is_alive():
-            # still connecting (starting a daemon, maybe): wait for it, bounded, so that a
-            # daemon this window started is not left behind
-            self._connector.join(timeout=60.0)
+        if self.conn is None:
+            # the connector may still be connecting (starting a daemon, maybe), or may have
+            # finished with its _connected still in the queue that the cancelled tick no
+            # longer drains: take what it made, so a daemon this window started is not left
+            # behind (waiting, bounded, for as long as connect() may take to start one)
+            if self._connector.is_alive():
+                try:
+                    self.root.withdraw()  # the window goes at once; the wait is unseen
+                except tk.TclError:
+                    pass
+                self._connector.join(timeout=_CONNECT_WAIT_S)
             self.conn, self.rq = self._connection_made
         if self.rq is not None:
             self.rq.close()

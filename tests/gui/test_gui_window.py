@@ -413,10 +413,6 @@ def test_live_preview_shows_pushed_pairs_with_counters(app, tmp_path, frames, se
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="open defect (closing note of 2026-12-22): in a "
-                   "whole-suite run the daemon the window started is sometimes not stopped "
-                   "when the window closes (the shutdown seen in its log is the test's own "
-                   "clean-up); passes when run alone")
 def test_pairs_cl_gui_starts_a_daemon_maps_fast_and_leaves_nothing_behind(display, tmp_path):
     """`pairs-cl gui` with an empty HOME and no USER: the window maps quickly, starts a
     local daemon (none answers), and Ctrl+Q closes both (the daemon was idle)."""
