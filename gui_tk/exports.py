@@ -14,6 +14,8 @@ from pathlib import Path
 
 from pairs_cl.errors import InputError
 
+from .vis import scaled as _scaled
+
 __all__ = ["EXPORTS", "export_pair", "export_job", "suffix_of"]
 
 #: what the Vis tab offers -> (pairs_cl.export format, suffix)
@@ -31,14 +33,6 @@ EXPORTS = {
 
 def suffix_of(label: str) -> str:
     return EXPORTS[label][1]
-
-
-def _scaled(ds, px_per_mm: float | None, dt_s: float | None):
-    if px_per_mm is None or dt_s is None:
-        return ds
-    from pairs_cl.units import Scaling, apply_scaling
-
-    return apply_scaling(ds, Scaling((float(px_per_mm), float(px_per_mm)), float(dt_s)))
 
 
 def export_pair(ds, path, label: str, *, px_per_mm: float | None = None,

@@ -1,5 +1,11 @@
 """Matplotlib figures embedded in Tk (``FigureCanvasTkAgg`` on explicit ``Figure`` objects,
-never pyplot's global state): the frame preview, the Vis plot, the MTF plot."""
+never pyplot's global state): the frame preview, the Vis plot, the MTF plot.
+
+The Vis plot draws what ``pairs-cl piv --plot`` draws, with the package's helpers
+(:mod:`pairs_cl.plot`: the quantity, its colour map and limits, the thinned arrows and
+their scale, the reference arrow, the flags' states, the physical axes), but keeps its
+artists and updates them in place for live redraws.
+"""
 
 from __future__ import annotations
 
@@ -7,20 +13,18 @@ import numpy as np
 from matplotlib.backends.backend_tkagg import FigureCanvasTkAgg
 from matplotlib.figure import Figure
 
+from pairs_cl.plot import (
+    PlotOptions,
+    arrow_layout,
+    colour_kwargs,
+    colour_limits,
+    label_flag_colourbar,
+    reference_arrow,
+)
+
 from .vis import Field
 
 __all__ = ["ImagePreview", "VisPlot", "MTFPlot"]
-
-
-def _nice_ceil(x: float) -> float:
-    """The smallest of 1, 2, 2.5, 5 x 10^k that is >= x (1 for 0 or non-finite)."""
-    if not np.isfinite(x) or x <= 0:
-        return 1.0
-    k = np.floor(np.log10(x))
-    for m in (1.0, 2.0, 2.5, 5.0, 10.0):
-        if m * 10 ** k >= x * (1 - 1e-12):
-            return float(m * 10 ** k)
-    return float(10 ** (k + 1))
 
 
 def _nice_floor(x: float, steps=(10.0, 5.0, 2.5, 2.0, 1.0)) -> float:
@@ -151,6 +155,9 @@ class VisPlot(_Embedded):
         self._grey = (0.0, 1.0)
         self._shown_cache = None
         self._background = None
+        self._layout = None
+        self._cmap = None
+        self.options = PlotOptions(max_arrows=self.ARROWS_PER_AXIS)
         self.blits = 0  # redraws by blitting (for the tests and the benchmark)
         self.rebuilds = 0  # full redraws
         self.title = ""
@@ -177,12 +184,16 @@ class VisPlot(_Embedded):
         self.draw()
 
     def show(self, f: Field, quantity: str = "vectors", *, image: np.ndarray | None = None,
-             flags: bool = True, title: str = "", outlines=()) -> None:
-        """``outlines``: the mask polygons (result coordinates, px) drawn in red."""
+             flags: bool = True, title: str = "", outlines=(),
+             options: PlotOptions | None = None) -> None:
+        """``outlines``: the mask polygons (result coordinates, px) drawn in red;
+        ``options``: the colour limits and the reference arrow (its quantity and axes are
+        ``quantity`` and ``f``'s)."""
         self.field = f
+        self.options = options or PlotOptions(max_arrows=self.ARROWS_PER_AXIS)
         self.outlines = tuple(tuple(map(tuple, p)) for p in outlines)
         key = (quantity, f.u.shape, image is not None, flags, f.length_unit, f.y_up,
-               self.outlines)
+               f.affine, self.outlines, self.options)
         if key == self._key and self._background is not None and \
                 self._update(f, quantity, image, flags):
             self.title = title  # shown by the window beside the plot; in the PNG export
@@ -222,9 +233,10 @@ class VisPlot(_Embedded):
         return tuple(map(float, new)) == tuple(map(float, old))
 
     def _bg_extent(self, image, f: Field):
+        """The frame's extent (left, right, bottom, top) in the picture's axes."""
         h, w = image.shape
-        s = f.scale
-        return (-0.5 / s, (w - 0.5) / s, (h - 0.5) / s, -0.5 / s)
+        (x0, x1), (y1, y0) = f.to_axes([-0.5, w - 0.5], [h - 0.5, -0.5])
+        return (float(x0), float(x1), float(y1), float(y0))
 
     def _rebuild(self, f: Field, quantity, image, flags):
         self.ax.clear()
@@ -238,115 +250,101 @@ class VisPlot(_Embedded):
             self._grey = (float(lo), float(max(hi, lo + 1e-6)))
             self._bg = self.ax.imshow(self._shown(image), extent=self._bg_extent(image, f),
                                       interpolation="none", animated=True)
+        opts = self.options
         if quantity == "vectors":
-            # matplotlib's quiver (arrows with heads) on the thinned grid, in data units:
-            # an arrow from (x, y) to (x + u*s, y + v*s) whatever the y axis' direction
-            self._scale = 1.0 / self._qscale(f)
+            # matplotlib's quiver (arrows with heads) on the package's thinned grid and
+            # scale (pairs_cl.plot.arrow_layout: the 95th percentile arrow 0.9 of the
+            # thinned spacing), in data units whatever the y axis' direction
+            X, Y = np.meshgrid(f.x, f.y)
+            self._layout = lay = arrow_layout(X, Y, f.u, f.v, opts.max_arrows)
+            self._scale = 1.0 / lay.scale
             X, Y, u, v = self._arrows(f)
             on_frame = image is not None  # bright on the dark frame, dark on white
-            # the shaft a tenth of the step between the arrows shown (as a fraction of the
-            # axes' width), the head three shafts wide and long: the longest arrows (0.8
-            # of a step) read as arrows, not as heads alone
+            # the shaft a tenth of the spacing of the arrows shown (as a fraction of the
+            # axes' width), the head three shafts wide and long
             span = abs(float(f.x[-1] - f.x[0])) + 1.0 if f.x.size > 1 else 1.0
-            step = float(np.median(np.diff(f.x))) * self._thin(f) if f.x.size > 1 else span
-            width = float(np.clip(0.1 * step / span, 0.0012, 0.006))
+            width = float(np.clip(0.1 * lay.spacing / span, 0.0012, 0.006))
             self._quiver = self.ax.quiver(
-                X, Y, u, v, angles="xy", scale_units="xy", scale=1.0 / self._scale,
+                X, Y, u, v, angles="xy", scale_units="xy", scale=lay.scale,
                 color="#00e5ff" if on_frame else "#0b5394", width=width, headwidth=3.0,
                 headlength=3.0, headaxislength=2.7, minlength=0.5, pivot="tail",
                 animated=True)
             ref = self.reference(f)
-            self._qkey = self.ax.quiverkey(
-                self._quiver, 0.80, 1.035, ref, f"{ref:g} {f.velocity_unit}",
-                labelpos="E", coordinates="axes", color=self._quiver.get_facecolor()[0],
-                fontproperties={"size": 8})
+            if ref > 0:
+                self._qkey = self.ax.quiverkey(
+                    self._quiver, 0.80, 1.035, ref, f"{ref:g} {f.velocity_unit}",
+                    labelpos="E", coordinates="axes", color=self._quiver.get_facecolor()[0],
+                    fontproperties={"size": 8})
             self.cax.set_visible(False)
         else:
-            values, unit = f.quantity(quantity)
-            cmap = "RdBu_r" if quantity in ("u", "v", "w", "vorticity") else "viridis"
-            lim = self._limits(values, quantity)
-            self._map = self.ax.imshow(values, cmap=cmap, extent=f.extent(), vmin=lim[0],
-                                       vmax=lim[1], alpha=0.85 if image is not None else 1.0,
-                                       interpolation="nearest", animated=True)
+            values, label, cmap = f.coloured(quantity)
+            self._cmap = cmap
+            self._map = self.ax.imshow(values, extent=f.extent(),
+                                       alpha=0.85 if image is not None else 1.0,
+                                       interpolation="nearest", animated=True,
+                                       **colour_kwargs(values, cmap, opts, rounded=True))
             self.cbar = self.fig.colorbar(self._map, cax=self.cax)
-            self.cbar.set_label(f"{quantity} ({unit})")
+            self.cbar.set_label(label)
+            if cmap is None:
+                label_flag_colourbar(self.cbar)
         if image is None:
             x0, x1, y1, y0 = f.extent()
         else:
             x0, x1, y1, y0 = self._bg_extent(image, f)
         self.ax.set_xlim(x0, x1)
-        # y downwards (image rows), or upwards for a stereo result (the plane's Y)
-        self.ax.set_ylim(*((y0, y1) if f.y_up else (y1, y0)))
+        # y downwards (image rows), or upwards (the physical Y, a stereo result's plane)
+        lo, hi = sorted((y0, y1))
+        self.ax.set_ylim(*((lo, hi) if f.y_up else (hi, lo)))
         self.ax.set_aspect("equal")
         self._outline_patches = []
         for poly in self.outlines:  # over the frame (animated: the frame is)
             from matplotlib.patches import Polygon
 
-            s = f.scale
+            xs, ys = f.to_axes(*np.asarray(poly, np.float64).T)
             self._outline_patches.append(self.ax.add_patch(Polygon(
-                [(x / s, y / s) for x, y in poly], closed=True, fc=(1, 0, 0, 0.15),
+                np.column_stack([xs, ys]), closed=True, fc=(1, 0, 0, 0.15),
                 ec="red", lw=1.2, hatch="//", animated=True)))
-        self.ax.set_xlabel(f"x ({f.length_unit})", fontsize=8)
-        self.ax.set_ylabel(f"y ({f.length_unit})", fontsize=8)
+        view = f.view  # the package's axis labels (a stereo result: its own)
+        self.ax.set_xlabel(view.xlabel if view is not None else f"x ({f.length_unit})",
+                           fontsize=8)
+        self.ax.set_ylabel(view.ylabel if view is not None else f"y ({f.length_unit})",
+                           fontsize=8)
         self.ax.tick_params(labelsize=7)
         self._marks = []
         self._draw_flags(f, flags)
 
-    @staticmethod
-    def _limits(values, quantity):
-        """Colour limits rounded up to 1, 2, 2.5 or 5 x 10^k (0 to max for magnitudes,
-        symmetric for signed quantities), so that the next pair seldom changes them."""
-        finite = values[np.isfinite(values)]
-        top = float(np.max(np.abs(finite))) if finite.size else 0.0
-        top = _nice_ceil(top)
-        if quantity in ("u", "v", "w", "vorticity"):
-            return -top, top
-        return 0.0, top
+    def _limits(self, values):
+        """The colour limits (pairs_cl.plot.colour_limits, rounded up to 1, 2, 2.5 or 5 x
+        10^k: from 0 for a magnitude, symmetric for signed quantities), so that the next
+        pair seldom changes them; the options' where given."""
+        return colour_limits(values, self._cmap, self.options, rounded=True)
 
-    #: more vectors than this are thinned for display (every k-th along x and y)
-    MAX_ARROWS = 2500
+    #: arrows along each axis at most (the grid thinned by a whole stride) ...
+    ARROWS_PER_AXIS = 50
+    #: ... so at most this many arrows
+    MAX_ARROWS = ARROWS_PER_AXIS ** 2
 
     def _arrows(self, f: Field):
-        """The thinned grid and its vectors (every k-th along x and y, at most
-        ``MAX_ARROWS``); invalid (NaN) vectors masked, so they draw nothing."""
-        k = self._thin(f)
-        X, Y = np.meshgrid(f.x[::k], f.y[::k])
-        u = np.ma.masked_invalid(f.u[::k, ::k])
-        v = np.ma.masked_invalid(f.v[::k, ::k])
+        """The thinned grid and its vectors (the layout's strides); invalid (NaN) vectors
+        masked, so they draw nothing."""
+        sy, sx = self._layout.sy, self._layout.sx
+        X, Y = np.meshgrid(f.x[::sx], f.y[::sy])
+        u = np.ma.masked_invalid(f.u[::sy, ::sx])
+        v = np.ma.masked_invalid(f.v[::sy, ::sx])
         return X, Y, u, v
 
-    @classmethod
-    def _thin(cls, f: Field) -> int:
-        return max(1, int(np.ceil(np.sqrt(f.u.size / cls.MAX_ARROWS))))
-
     def reference(self, f: Field) -> float:
-        """The reference arrow's length (velocity units): a round value near the 95th
-        percentile of |V|."""
-        step = float(np.median(np.diff(f.x))) * self._thin(f) if f.x.size > 1 else 1.0
-        vmax = 0.8 * step / self._scale
-        return _nice_floor(vmax)
+        """The reference arrow's length (velocity units; 0: none): the options', else a
+        round 1-2-5 value near the 95th percentile of |V| (pairs_cl.plot.reference_arrow)."""
+        return reference_arrow(self._layout, self.options)
 
     def scale_text(self) -> str:
         """What one grid step of vector length means (vectors mode)."""
         f = self.field
         if self._quiver is None or f is None or f.x.size < 2:
             return ""
-        step = float(np.median(np.diff(f.x)))
+        step = abs(float(np.median(np.diff(f.x))))
         return f"a vector one grid step long = {step / self._scale:.3g} {f.velocity_unit}"
-
-    @classmethod
-    def _mag_limits(cls, mag):
-        return cls._limits(mag, "|V|")
-
-    @classmethod
-    def _qscale(cls, f: Field) -> float:
-        mag = np.hypot(f.u, f.v)
-        vmax = float(np.nanpercentile(mag, 95)) if mag.size else 0.0
-        # the step between the arrows shown (the grid's, times the thinning)
-        step = float(np.median(np.diff(f.x))) * cls._thin(f) if f.x.size > 1 else 1.0
-        # the longest vectors (95th percentile) 0.8 of a grid step: neighbours never touch,
-        # so a uniform field reads as vectors, not as one line through the grid
-        return max(vmax, 1e-12) / (0.8 * step)
 
     def _draw_flags(self, f: Field, flags: bool):
         for m in self._marks:
@@ -371,8 +369,9 @@ class VisPlot(_Embedded):
             _X, _Y, u, v = self._arrows(f)
             self._quiver.set_UVC(u, v)
         elif self._map is not None:
-            values, _ = f.quantity(quantity)
-            if not self._fits(self._limits(values, quantity), self._map.get_clim()):
+            values = f.coloured(quantity)[0]
+            if self._cmap is not None and not self._fits(self._limits(values),
+                                                         self._map.get_clim()):
                 return False
             self._map.set_data(values)
         if self._bg is not None and image is not None:

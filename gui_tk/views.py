@@ -884,7 +884,7 @@ class VisTab(_Tab):
         bar.pack(fill="x")
         ttk.Label(bar, text="Job").pack(side="left")
         self.job = tk.StringVar()
-        self.job_box = ttk.Combobox(bar, textvariable=self.job, state="readonly", width=28)
+        self.job_box = ttk.Combobox(bar, textvariable=self.job, state="readonly", width=20)
         self.job_box.pack(side="left", padx=4)
         self.job_box.bind("<<ComboboxSelected>>", lambda _e: self.select_job())
         ttk.Button(bar, text="◀", width=3, command=lambda: self.step(-1)).pack(side="left")
@@ -900,6 +900,29 @@ class VisTab(_Tab):
                           state="readonly")
         cb.pack(side="left", padx=4)
         cb.bind("<<ComboboxSelected>>", lambda _e: self.redraw())
+        # the options of `pairs-cl piv --plot-*` (pairs_cl.plot.PlotOptions)
+        self.limits = tk.StringVar()
+        self.ref = tk.StringVar()
+        self.axes = tk.StringVar(value="auto")
+        for label, var, width, tip in (
+                ("limits", self.limits, 7, "Colour limits 'min max' of the colour map "
+                                           "(empty: rounded from the data), as "
+                                           "--plot-limits"),
+                ("ref", self.ref, 4, "Length of the reference arrow in the velocity's "
+                                     "units (empty: a round value; 0: none), as "
+                                     "--plot-reference")):
+            ttk.Label(bar, text=label).pack(side="left")
+            e = ttk.Entry(bar, textvariable=var, width=width)
+            e.pack(side="left", padx=2)
+            e.bind("<Return>", lambda _e: self.redraw())
+            e.bind("<FocusOut>", lambda _e: self.redraw())
+            Tooltip(e, tip)
+        cb = ttk.Combobox(bar, textvariable=self.axes, values=("auto", "px"), width=5,
+                          state="readonly")
+        cb.pack(side="left", padx=2)
+        cb.bind("<<ComboboxSelected>>", lambda _e: self.redraw())
+        Tooltip(cb, "Axes: auto (mm and m/s when the result or the Output tab has a scale "
+                    "and a time between frames) or px, as --plot-axes")
         self.with_image = tk.BooleanVar(value=True)
         self.frame_b = tk.BooleanVar(value=False)
         self.with_flags = tk.BooleanVar(value=True)
@@ -913,6 +936,7 @@ class VisTab(_Tab):
             c = ttk.Checkbutton(bar, text=text, variable=var, command=self.redraw)
             c.pack(side="left")
             Tooltip(c, tip)
+        self.bar = bar
         self.message.pack(fill="x")
         self.info = ttk.Label(self, text="", anchor="center")
         self.info.pack(fill="x")
@@ -1051,6 +1075,36 @@ class VisTab(_Tab):
         if self.current is not None and (self.current[0].key, self.current[1]) == (key, pair):
             self.redraw()
 
+    def plot_options(self):
+        """The :class:`pairs_cl.plot.PlotOptions` of the toolbar's limits and reference
+        arrow; raises its ConfigError (one line naming the option) on a bad value."""
+        from pairs_cl.errors import ConfigError
+        from pairs_cl.plot import PlotOptions
+
+        def number(text, what):
+            try:
+                return float(text)
+            except ValueError:
+                raise ConfigError(f"plot {what} must be a number; got {text!r}") from None
+
+        lim = self.limits.get().replace(",", " ").split()
+        if len(lim) not in (0, 2):
+            raise ConfigError(f"plot colour limits must be two numbers 'min max' (or "
+                              f"empty); got {self.limits.get()!r}")
+        vmin, vmax = (number(t, "colour limit") for t in lim) if lim else (None, None)
+        ref = number(self.ref.get(), "reference arrow") if self.ref.get().strip() else None
+        return PlotOptions(vmin=vmin, vmax=vmax, reference=ref, axes=self.axes.get(),
+                           max_arrows=self.plot.ARROWS_PER_AXIS)
+
+    def _field(self, ds, what, **scaling):
+        """(field, options) of a result, or None with the reason in the message line."""
+        try:
+            opts = self.plot_options()
+            return field_of(ds, axes=opts.axes, **scaling), opts
+        except (KeyError, ValueError) as exc:  # ConfigError is a ValueError
+            self.say(f"cannot show {what}: {exc}")
+            return None
+
     def redraw(self):
         if self.current is None:
             return
@@ -1060,11 +1114,10 @@ class VisTab(_Tab):
             return
         proc = self.app.find_process(job)
         out = proc.output if proc is not None else OutputSpec()
-        try:
-            f = field_of(ds, px_per_mm=out.px_per_mm, dt_s=out.dt_s)
-        except (KeyError, ValueError) as exc:
-            self.say(f"cannot show pair {pair}: {exc}")
+        made = self._field(ds, f"pair {pair}", px_per_mm=out.px_per_mm, dt_s=out.dt_s)
+        if made is None:
             return
+        f, opts = made
         image = self.app.result_image(job, pair, proc, b=self.frame_b.get()) \
             if self.with_image.get() else None
         title = (f"{job.process}, pair {pair}: {f.u.shape[1]}x{f.u.shape[0]} vectors, "
@@ -1078,7 +1131,7 @@ class VisTab(_Tab):
             if raw is not None:
                 outlines = mask_outlines(proc.config, raw)
         self.plot.show(f, self.quantity.get(), image=image, flags=self.with_flags.get(),
-                       title=title, outlines=outlines)
+                       title=title, outlines=outlines, options=opts)
         scale = self.plot.scale_text()
         self.info.configure(text=title + (f"; {scale}" if scale else ""))
         self.shown = (job.key, pair)
@@ -1086,16 +1139,15 @@ class VisTab(_Tab):
 
     def show_live(self, ds, feed) -> None:
         """The newest live-preview result (no frame under it: the daemon sends none)."""
-        try:
-            f = field_of(ds)
-        except (KeyError, ValueError) as exc:
-            self.say(f"cannot show the preview result: {exc}")
+        made = self._field(ds, "the preview result")
+        if made is None:
             return
+        f, opts = made
         title = f"live #{feed.last_seq}: {f.u.shape[1]}x{f.u.shape[0]} vectors"
         if self.quantity.get() not in f.quantities:
             self.quantity.set("vectors")
         self.plot.show(f, self.quantity.get(), image=None, flags=self.with_flags.get(),
-                       title=title)
+                       title=title, options=opts)
         self.info.configure(text=title)
 
     def _on_motion(self, event):

@@ -20,6 +20,14 @@ writes it; :class:`PlotOptions` says what to draw:
 
 In pixel axes a result of a region of interest keeps its full-frame coordinates, and the
 picture shows the whole frame with the measured region in place.
+
+The pieces are public so that a front end that redraws in place (the Tk window's Vis tab,
+``pairs_cl.gui_tk.plots``) draws the same picture: :func:`plot_view` (positions,
+components, units and labels in the picture's axes), :func:`quantity_of` (values, label and
+colour map of a quantity), :func:`colour_limits` / :func:`colour_kwargs`,
+:func:`arrow_layout` (thinning and arrow scale), :func:`reference_arrow`,
+:func:`flag_states` and :func:`label_flag_colourbar`.  This module imports matplotlib only
+to draw (numpy and xarray otherwise).
 """
 
 from __future__ import annotations
@@ -30,18 +38,20 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
-from matplotlib.figure import Figure
 
 from .errors import ConfigError
 
-__all__ = ["plot_result", "result_figure", "PlotOptions", "QUANTITIES", "AXES"]
+__all__ = ["plot_result", "result_figure", "PlotOptions", "QUANTITIES", "AXES", "PlotView",
+           "plot_view", "quantity_of", "colour_limits", "colour_kwargs", "arrow_layout",
+           "ArrowLayout", "reference_arrow", "flag_states", "label_flag_colourbar",
+           "nice_ceil", "STATES", "STATE_COLOURS"]
 
 QUANTITIES = ("magnitude", "u", "v", "vorticity", "flags")
 AXES = ("auto", "px", "physical")
 
 # the validation states the 'flags' picture tells apart (pairs_cl.validation's bits)
-_STATES = ("valid", "substituted", "replaced", "rejected", "masked")
-_STATE_COLOURS = ("#2a9d8f", "#8ab17d", "#f4a261", "#e63946", "#8d99ae")
+STATES = ("valid", "substituted", "replaced", "rejected", "masked")
+STATE_COLOURS = ("#2a9d8f", "#8ab17d", "#f4a261", "#e63946", "#8d99ae")
 
 
 @dataclass(frozen=True)
@@ -89,7 +99,7 @@ def frame_size(ds: xr.Dataset) -> tuple[int, int]:
 
 
 @dataclass
-class _View:
+class PlotView:
     """Where the vectors are and what they are, in the picture's axes."""
 
     x: np.ndarray  # (ny, nx) positions
@@ -104,7 +114,8 @@ class _View:
     rectilinear: bool
 
 
-def _view(ds: xr.Dataset, axes: str) -> _View:
+def plot_view(ds: xr.Dataset, axes: str = "auto") -> PlotView:
+    """The vectors of ``ds`` in the picture's axes (``axes``: see :class:`PlotOptions`)."""
     scaled = "U" in ds and "V" in ds and ("x_mm" in ds.coords or "X_mm" in ds.coords)
     if axes == "physical" and not scaled:
         raise ConfigError("plot axes 'physical' need a scaled result (give --scale/--dt or "
@@ -112,19 +123,20 @@ def _view(ds: xr.Dataset, axes: str) -> _View:
     physical = scaled and axes != "px"
     if not physical:
         xx, yy = np.meshgrid(ds.x.values, ds.y.values)
-        return _View(xx, yy, ds.u.values, ds.v.values, "px", "px", "x (px)",
+        return PlotView(xx, yy, ds.u.values, ds.v.values, "px", "px", "x (px)",
                      "y (px, downwards)", False, True)
     if "x_mm" in ds.coords:
         xx, yy = np.meshgrid(ds.x_mm.values, ds.y_mm.values)
         label = ds.y_mm.attrs.get("long_name", "Y (physical)")
-        return _View(xx, yy, ds.U.values, ds.V.values, "mm", "m/s", "X (mm)",
+        return PlotView(xx, yy, ds.U.values, ds.V.values, "mm", "m/s", "X (mm)",
                      f"{label} (mm)".replace("physical, ", ""), True, True)
-    return _View(ds.X_mm.values, ds.Y_mm.values, ds.U.values, ds.V.values, "mm", "m/s",
+    return PlotView(ds.X_mm.values, ds.Y_mm.values, ds.U.values, ds.V.values, "mm", "m/s",
                  "X on the target plane (mm)", "Y on the target plane (mm)", True, False)
 
 
-def _quantity(ds: xr.Dataset, view: _View, quantity: str):
-    """(values, colour-bar label, colour map) of the quantity."""
+def quantity_of(ds: xr.Dataset, view: PlotView, quantity: str):
+    """(values, colour-bar label, colour map) of one of :data:`QUANTITIES` (colour map None
+    for 'flags': :func:`colour_kwargs` gives its own)."""
     if quantity == "magnitude":
         return np.hypot(view.u, view.v), f"|V| ({view.velocity_unit})", "viridis"
     if quantity == "v":
@@ -139,16 +151,16 @@ def _quantity(ds: xr.Dataset, view: _View, quantity: str):
         unit = {"s-1": "1/s", "1": "px/px per frame interval"}.get(w.attrs["units"],
                                                                     w.attrs["units"])
         return w.values, f"vorticity ω_z ({unit}; > 0 counter-clockwise)", "RdBu_r"
-    return _flag_states(ds), "validation", None
-
-
-def _flag_states(ds: xr.Dataset) -> np.ndarray:
-    """The index into ``_STATES`` of each vector."""
-    from .validation import FLAG_MASKED, FLAG_REPLACED, FLAG_SUBSTITUTED, rejected
-
     if "flags" not in ds:
         raise ConfigError("plot quantity 'flags' needs a result with flags")
-    f = ds.flags.values
+    return flag_states(ds.flags.values), "validation", None
+
+
+def flag_states(f: np.ndarray) -> np.ndarray:
+    """The index into :data:`STATES` of each vector of the flags ``f``."""
+    from .validation import FLAG_MASKED, FLAG_REPLACED, FLAG_SUBSTITUTED, rejected
+
+    f = np.asarray(f)
     out = np.zeros(f.shape, np.int8)
     out[(f & FLAG_SUBSTITUTED) > 0] = 1
     out[rejected(f)] = 3
@@ -159,6 +171,18 @@ def _flag_states(ds: xr.Dataset) -> np.ndarray:
 
 def _stride(n: int, max_arrows: int) -> int:
     return max(1, int(math.ceil(n / max_arrows)))
+
+
+def nice_ceil(value: float) -> float:
+    """The smallest of 1, 2, 2.5, 5 times a power of ten that is >= ``value`` (1 for 0 or
+    a non-finite value)."""
+    if not value > 0 or not math.isfinite(value):
+        return 1.0
+    e = math.floor(math.log10(value))
+    for m in (1.0, 2.0, 2.5, 5.0, 10.0):
+        if m * 10**e >= value * (1 - 1e-12):
+            return float(m * 10**e)
+    return float(10 ** (e + 1))
 
 
 def _nice(value: float) -> float:
@@ -172,20 +196,52 @@ def _nice(value: float) -> float:
     return 10**e
 
 
-def _draw_field(fig, ax, view: _View, q, label: str, cmap, options: PlotOptions):
+def colour_limits(q: np.ndarray, cmap, options: PlotOptions, *, rounded: bool = False):
+    """(vmin, vmax) of the colour map of the values ``q`` (:func:`quantity_of`'s ``cmap``):
+    the options' limits where given; else the data's, centred on zero for a diverging map
+    ('RdBu_r'); ``rounded``: from 0 (a magnitude) or symmetric, up to a round value
+    (:func:`nice_ceil`), so that the next field of a sequence seldom changes them (a front
+    end redrawing in place).  (None, None) for the flags."""
+    if cmap is None:
+        return None, None
+    finite = np.asarray(q)[np.isfinite(q)]
+    diverging = cmap == "RdBu_r"
+    if rounded:
+        top = nice_ceil(float(np.max(np.abs(finite))) if finite.size else 0.0)
+        lo, hi = (-top, top) if diverging else (0.0, top)
+    elif diverging:
+        m = float(np.max(np.abs(finite))) if finite.size else 1.0
+        lo, hi = -m, m
+    else:
+        lo, hi = ((float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0))
+    lo = lo if options.vmin is None else float(options.vmin)
+    hi = hi if options.vmax is None else float(options.vmax)
+    if not lo < hi:  # one given limit beyond the data's other one, or a constant field
+        lo, hi = (lo, lo + abs(lo) + 1.0) if options.vmax is None else (hi - abs(hi) - 1.0,
+                                                                        hi)
+    return lo, hi
+
+
+def colour_kwargs(q: np.ndarray, cmap, options: PlotOptions, *, rounded: bool = False):
+    """The ``imshow`` / ``pcolormesh`` keywords of the colour map: ``cmap`` with its limits
+    (:func:`colour_limits`), or for the flags one colour per state of :data:`STATES`."""
     import matplotlib.colors as mcolors
 
-    norm = None
-    vmin, vmax = options.vmin, options.vmax
     if cmap is None:  # flags: one colour per state
-        cmap = mcolors.ListedColormap(_STATE_COLOURS)
-        norm = mcolors.BoundaryNorm(np.arange(len(_STATES) + 1) - 0.5, len(_STATES))
-        vmin = vmax = None
-    elif cmap == "RdBu_r" and vmin is None and vmax is None:
-        m = float(np.nanmax(np.abs(q))) if np.isfinite(q).any() else 1.0
-        vmin, vmax = -m, m  # diverging: centred on zero
-    kw = dict(cmap=cmap, norm=norm) if norm is not None else dict(cmap=cmap, vmin=vmin,
-                                                                  vmax=vmax)
+        return dict(cmap=mcolors.ListedColormap(STATE_COLOURS),
+                    norm=mcolors.BoundaryNorm(np.arange(len(STATES) + 1) - 0.5, len(STATES)))
+    vmin, vmax = colour_limits(q, cmap, options, rounded=rounded)
+    return dict(cmap=cmap, vmin=vmin, vmax=vmax)
+
+
+def label_flag_colourbar(cb) -> None:
+    """The state names on the flags picture's colour bar."""
+    cb.set_ticks(range(len(STATES)))
+    cb.set_ticklabels(STATES)
+
+
+def _draw_field(fig, ax, view: PlotView, q, label: str, cmap, options: PlotOptions):
+    kw = colour_kwargs(q, cmap, options)
     if view.rectilinear:
         xs, ys = view.x[0], view.y[:, 0]
         dx = xs[1] - xs[0] if xs.size > 1 else 1.0
@@ -199,16 +255,32 @@ def _draw_field(fig, ax, view: _View, q, label: str, cmap, options: PlotOptions)
         im = ax.pcolormesh(view.x, view.y, q, shading="nearest", **kw)
         ax.set_aspect("equal")
     cb = fig.colorbar(im, ax=ax, label=label, shrink=0.8)
-    if norm is not None:
-        cb.set_ticks(range(len(_STATES)))
-        cb.set_ticklabels(_STATES)
+    if cmap is None:
+        label_flag_colourbar(cb)
 
 
-def _draw_arrows(ax, view: _View, options: PlotOptions):
-    ny, nx = view.u.shape
-    sy, sx = _stride(ny, options.max_arrows), _stride(nx, options.max_arrows)
-    x, y = view.x[::sy, ::sx], view.y[::sy, ::sx]
-    u, v = view.u[::sy, ::sx], view.v[::sy, ::sx]
+@dataclass(frozen=True)
+class ArrowLayout:
+    """The arrows of a picture: every ``sy``-th row and ``sx``-th column of the grid, drawn
+    with quiver's ``scale`` (vector units per axes unit, ``scale_units='xy'``); ``longest``
+    is the 95th percentile of the thinned |V| (what the reference arrow is rounded from)."""
+
+    sy: int
+    sx: int
+    scale: float
+    longest: float
+    spacing: float  # of the thinned arrows, in axes units
+
+
+def arrow_layout(x: np.ndarray, y: np.ndarray, u: np.ndarray, v: np.ndarray,
+                 max_arrows: int) -> ArrowLayout:
+    """Thin the (ny, nx) grid ``x``, ``y`` to at most ``max_arrows`` along each axis (a
+    whole stride) and scale the arrows so that the 95th percentile of |V| is 0.9 of the
+    thinned spacing: neighbours never touch."""
+    ny, nx = np.shape(u)
+    sy, sx = _stride(ny, max_arrows), _stride(nx, max_arrows)
+    x, y = x[::sy, ::sx], y[::sy, ::sx]
+    u, v = np.asarray(u)[::sy, ::sx], np.asarray(v)[::sy, ::sx]
     # the thinned spacing in data units (the smaller of the two axes)
     gaps = []
     if x.shape[1] > 1:
@@ -222,18 +294,31 @@ def _draw_arrows(ax, view: _View, options: PlotOptions):
         longest = 1.0
     # quiver's scale: data units of the vector per data unit of the axes; the 95th
     # percentile arrow is 0.9 of the spacing (so neighbours never touch)
-    scale = longest / (0.9 * spacing)
+    return ArrowLayout(sy, sx, longest / (0.9 * spacing), longest, spacing)
+
+
+def reference_arrow(layout: ArrowLayout, options: PlotOptions) -> float:
+    """The reference arrow's length in the velocity's units: the options' (0: none), else
+    a round 1-2-5 value at most the longest arrows."""
+    return _nice(layout.longest) if options.reference is None else float(options.reference)
+
+
+def _draw_arrows(ax, view: PlotView, options: PlotOptions):
+    lay = arrow_layout(view.x, view.y, view.u, view.v, options.max_arrows)
+    sy, sx = lay.sy, lay.sx
+    x, y = view.x[::sy, ::sx], view.y[::sy, ::sx]
+    u, v = view.u[::sy, ::sx], view.v[::sy, ::sx]
     q = ax.quiver(x, y, u, v, color="white", edgecolor="black", linewidth=0.3,
-                  angles="xy", scale_units="xy", scale=scale, width=0.003)
-    ref = _nice(longest) if options.reference is None else float(options.reference)
+                  angles="xy", scale_units="xy", scale=lay.scale, width=0.003)
+    ref = reference_arrow(lay, options)
     if ref > 0:
         ax.quiverkey(q, 0.88, 1.02, ref, f"{ref:g} {view.velocity_unit}", labelpos="W",
                      coordinates="axes", color="black", fontproperties={"size": 8})
 
 
 def result_figure(ds: xr.Dataset, *, title: str | None = None,
-                  options: PlotOptions | None = None, figure: Figure | None = None,
-                  **option_values) -> Figure:
+                  options: PlotOptions | None = None, figure=None,
+                  **option_values):
     """A figure of one quantity (colour) with the vectors (arrows), drawn into ``figure``
     when given (a front end's canvas), else into a new Figure.  ``options`` (or their
     fields as keywords: ``quantity='vorticity'``, ``vmin=...``) say what to draw."""
@@ -241,11 +326,13 @@ def result_figure(ds: xr.Dataset, *, title: str | None = None,
         options = PlotOptions(**option_values)
     elif option_values:
         raise TypeError("give options or their fields as keywords, not both")
-    view = _view(ds, options.axes)
+    from matplotlib.figure import Figure
+
+    view = plot_view(ds, options.axes)
     h, w = frame_size(ds)
     fig = figure if figure is not None else Figure(figsize=(7, 7 * h / w + 0.6), dpi=110)
     ax = fig.subplots()
-    q, label, cmap = _quantity(ds, view, options.quantity)
+    q, label, cmap = quantity_of(ds, view, options.quantity)
     _draw_field(fig, ax, view, q, label, cmap, options)
     _draw_arrows(ax, view, options)
     if not view.physical:  # the whole frame, also for a region of interest

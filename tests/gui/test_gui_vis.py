@@ -27,24 +27,80 @@ def test_quantities_and_units_in_px():
     f = field_of(_ds())
     assert (f.length_unit, f.velocity_unit) == ("px", "px")
     vort, unit = f.quantity("vorticity")
-    assert unit == "1/Δt" and np.allclose(vort, 0.02)
+    # u = -w (y - yc), v = w (x - xc) with y down the rows is a clockwise rotation as
+    # displayed: the package's vorticity (right-handed, Y up) is -2w, as `pairs-cl piv
+    # --plot` shows it (the window's own dv/dx - du/dy in image axes said +2w before)
+    assert unit == "1/Δt" and np.allclose(vort, -0.02)
     mag, _ = f.quantity("|V|")
     assert np.allclose(mag, np.hypot(f.u, f.v))
     assert f.replaced.sum() == 1 and f.rejected.sum() == 1 and f.rejected[3, 4]
     assert f.invalid_share() == pytest.approx(2 / f.u.size)
     left, right, bottom, top = f.extent()
     assert (left, right, bottom, top) == (0, 112, 96, 0)  # y downwards: top is the small y
+    assert not f.y_up and f.to_axes(10.0, 20.0) == (10.0, 20.0)
 
 
-def test_physical_units():
-    # 10 px/mm, 1 ms: 1 px = 0.1 mm in 1 ms = 0.1 m/s
+def test_physical_units_of_the_output_tab_are_the_package_s_scaling():
+    # 10 px/mm, 1 ms: 1 px = 0.1 mm in 1 ms = 0.1 m/s; the physical Y up (pairs_cl.units)
     f = field_of(_ds(), px_per_mm=10.0, dt_s=1e-3)
     assert (f.length_unit, f.velocity_unit) == ("mm", "m/s")
     ds = _ds()
     assert np.allclose(f.u, ds.u.values * 0.1) and np.allclose(f.x, ds.x.values / 10)
+    assert np.allclose(f.v, -ds.v.values * 0.1) and np.allclose(f.y, -ds.y.values / 10)
+    assert f.y_up
     vort, unit = f.quantity("vorticity")
-    # 0.02 per pair / 1 ms = 20 1/s
-    assert unit == "1/s" and np.allclose(vort, 20.0)
+    # -0.02 per pair / 1 ms = -20 1/s (clockwise as displayed, as in px)
+    assert unit == "1/s" and np.allclose(vort, -20.0)
+    # the frame's pixels on the same axes (the image under the vectors, mask outlines)
+    assert np.allclose(f.to_axes(40.0, 24.0), (4.0, -2.4))
+    left, right, bottom, top = f.extent()
+    assert (left, right, bottom, top) == pytest.approx((0, 11.2, -9.6, 0))  # Y up
+
+
+def test_a_result_with_its_own_physical_units_is_shown_in_them():
+    from pairs_cl.units import Scaling, apply_scaling
+
+    ds = apply_scaling(_ds(), Scaling((10.0, 20.0), 2e-3, origin=(60.0, 50.0)))
+    f = field_of(ds)  # no scale on the Output tab: the result's own
+    assert (f.length_unit, f.velocity_unit) == ("mm", "m/s")
+    assert np.allclose(f.x, ds.x_mm.values) and np.allclose(f.y, ds.y_mm.values)
+    assert np.allclose(f.u, ds.U.values) and np.allclose(f.v, ds.V.values)
+    assert np.allclose(f.to_axes(ds.x.values[2], ds.y.values[3]),
+                       (ds.x_mm.values[2], ds.y_mm.values[3]))
+    px = field_of(ds, axes="px")  # control: the pixel view of the same result
+    assert px.length_unit == "px" and np.allclose(px.u, ds.u.values)
+    with pytest.raises(ValueError, match="quantity must be one of"):
+        f.quantity("speed")
+
+
+@pytest.mark.parametrize("quantity, package", [("|V|", "magnitude"), ("u", "u"), ("v", "v"),
+                                               ("vorticity", "vorticity"),
+                                               ("flags", "flags")])
+@pytest.mark.parametrize("scale", [None, (10.0, 1e-3)])
+def test_the_window_s_quantities_are_the_cli_plot_s(quantity, package, scale):
+    """Values, colour-bar label and colour limits as `pairs-cl piv --plot` draws them."""
+    from matplotlib.figure import Figure
+
+    from pairs_cl.plot import result_figure
+    from pairs_cl.units import Scaling, apply_scaling
+
+    ds = _ds()
+    if scale is not None:
+        ds = apply_scaling(ds, Scaling((scale[0], scale[0]), scale[1]))
+    f = field_of(ds)
+    values, label, _cmap = f.coloured(quantity)
+    fig = result_figure(ds, quantity=package, figure=Figure())
+    im = fig.axes[0].images[0]
+    np.testing.assert_allclose(values, im.get_array(), rtol=1e-6)
+    assert label == fig.axes[1].get_ylabel()
+
+
+def test_flags_are_the_package_s_states():
+    f = field_of(_ds())
+    states, _ = f.quantity("flags")
+    assert states[1, 2] == 2 and states[3, 4] == 3 and np.count_nonzero(states) == 2
+    no_flags = field_of(_ds().drop_vars("flags"))
+    assert "flags" not in no_flags.quantities and "flags" in f.quantities
 
 
 def test_probe():
@@ -54,3 +110,58 @@ def test_probe():
     assert "(replaced)" in text
     assert "(rejected)" in probe_text(f, 72, 56)
     assert probe_text(f, None, 3) == ""
+
+
+def test_the_vis_plot_draws_what_the_cli_plot_draws(display):
+    """On a real Tk: the arrows' thinning and scale, the reference arrow, given colour
+    limits, the axis labels and the physical Y up are the package's."""
+    import tkinter as tk
+
+    from matplotlib.figure import Figure
+    from matplotlib.quiver import Quiver, QuiverKey
+
+    from pairs_cl.gui_tk.plots import VisPlot
+    from pairs_cl.plot import PlotOptions, result_figure
+    from pairs_cl.units import Scaling, apply_scaling
+
+    ds = apply_scaling(_ds(), Scaling((10.0, 10.0), 1e-3))
+    root = tk.Tk()
+    try:
+        vp = VisPlot(root)
+        vp.widget.pack()
+        opts = PlotOptions(max_arrows=4, reference=0.05)
+        vp.show(field_of(ds), "vectors", options=opts)
+        root.update()
+        cli = result_figure(ds, options=opts, figure=Figure())
+        (q,) = [c for c in cli.axes[0].collections if isinstance(c, Quiver)]
+        assert vp._quiver.N == q.N == 4 * 3  # 7x6 grid, stride 2
+        assert vp._quiver.scale == pytest.approx(q.scale)
+        np.testing.assert_allclose(vp._quiver.U, q.U)
+        (key,) = [a for a in cli.axes[0].get_children() if isinstance(a, QuiverKey)]
+        assert vp._qkey.U == key.U == 0.05 and "m/s" in vp._qkey.text.get_text()
+        assert vp.ax.get_xlabel() == cli.axes[0].get_xlabel() == "X (mm)"
+        assert vp.ax.get_ylabel() == cli.axes[0].get_ylabel()
+        lo, hi = vp.ax.get_ylim()
+        assert lo < hi  # the physical Y points up
+        auto = PlotOptions(max_arrows=4)
+        vp.show(field_of(ds), "vectors", options=auto)
+        cli_auto = result_figure(ds, options=auto, figure=Figure())
+        (key,) = [a for a in cli_auto.axes[0].get_children() if isinstance(a, QuiverKey)]
+        assert vp._qkey.U == key.U  # the same round reference by default
+        limits = PlotOptions(vmin=-0.3, vmax=0.5)
+        vp.show(field_of(ds), "u", options=limits)
+        root.update()
+        assert vp._map.get_clim() == (-0.3, 0.5)
+        cli_u = result_figure(ds, options=PlotOptions(quantity="u", vmin=-0.3, vmax=0.5),
+                              figure=Figure())
+        assert cli_u.axes[0].images[0].get_clim() == (-0.3, 0.5)
+        assert vp.cbar.ax.get_ylabel() == cli_u.axes[1].get_ylabel() == "U (m/s)"
+        vp.show(field_of(ds), "flags")
+        root.update()
+        assert [t.get_text() for t in vp.cbar.ax.get_yticklabels()] == [
+            "valid", "substituted", "replaced", "rejected", "masked"]
+        vp.show(field_of(_ds()), "vectors")  # px: y downwards
+        lo, hi = vp.ax.get_ylim()
+        assert lo > hi
+    finally:
+        root.destroy()

@@ -123,8 +123,44 @@ def test_every_tab_at_1280x720_and_a_job_with_vectors(app, tmp_path, frames, dis
     vis.quantity.set("|V|")
     vis.redraw()
     assert vis.plot._map is not None and "px" in vis.plot.cbar.ax.get_ylabel()
-    vis.quantity.set("vectors")
+    # the --plot-* options of the CLI: colour limits, reference arrow, axes
+    vis.quantity.set("u")
+    vis.limits.set("-3 5")
     vis.redraw()
+    assert vis.plot._map.get_clim() == (-3.0, 5.0)
+    app.nb.select(vis)
+    screenshot(root, display, shots_dir, "vis_u_limits")
+    vis.limits.set("1 x")
+    vis.redraw()
+    assert vis.message.cget("text") == ("cannot show pair " + vis.pair.get() + ": plot "
+                                        "colour limit must be a number; got 'x'")
+    vis.limits.set("2 1")
+    vis.redraw()
+    assert "vmin < vmax" in vis.message.cget("text")
+    vis.limits.set("")
+    vis.quantity.set("flags")
+    vis.redraw()
+    assert "validation" in vis.plot.cbar.ax.get_ylabel()
+    vis.quantity.set("vectors")
+    vis.ref.set("0.5")
+    vis.redraw()
+    assert vis.plot._qkey.U == 0.5 and vis.message.cget("text") == ""
+    screenshot(root, display, shots_dir, "vis_vectors_ref")
+    vis.ref.set("")
+    vis.redraw()
+    # the Output tab's scale and time between frames: mm and m/s with the physical Y up,
+    # the frame under the vectors on the same axes (pairs_cl.units.apply_scaling)
+    piv.output.px_per_mm, piv.output.dt_s = 10.0, 1e-3
+    vis.redraw()
+    lo, hi = vis.plot.ax.get_ylim()
+    assert vis.plot.ax.get_xlabel() == "X (mm)" and lo < hi, (vis.plot.ax.get_xlabel(), lo)
+    assert vis.plot._bg.get_extent() == pytest.approx([-0.05, 12.75, -12.75, 0.05])
+    assert "m/s" in vis.info.cget("text")
+    screenshot(root, display, shots_dir, "vis_physical")
+    piv.output.px_per_mm = piv.output.dt_s = None
+    vis.redraw()
+    hidden = [str(w) for w in vis.bar.winfo_children() if not w.winfo_ismapped()]
+    assert not hidden, f"the Vis toolbar has no room for {hidden} at 1280x720"
     png = tmp_path / "vis.png"
     vis.export(str(png))
     assert png.stat().st_size > 10_000
