@@ -977,11 +977,10 @@ class App:
             # finished with its _connected still in the queue that the cancelled tick no
             # longer drains: take what it made, so a daemon this window started is not left
             # behind (waiting, bounded, for as long as connect() may take to start one)
+            # (the window is not withdrawn meanwhile: in the test suite a withdraw here was
+            # followed by a stray Ctrl+Q reaching a later window on the same display; the
+            # mechanism was not found, so the window simply stays until the wait ends)
             if self._connector.is_alive():
-                try:
-                    self.root.withdraw()  # the window goes at once; the wait is unseen
-                except tk.TclError:
-                    pass
                 self._connector.join(timeout=_CONNECT_WAIT_S)
             self.conn, self.rq = self._connection_made
         if self.rq is not None:

@@ -27,10 +27,29 @@ from typing import Any
 from pairs_cl.errors import ConfigError, InputError
 from pairs_cl.images import IMAGE_SUFFIXES
 
-__all__ = ["InputSpec", "PairEntry", "detect_pattern", "image_size"]
+__all__ = ["stored_path", "loaded_path", "InputSpec", "PairEntry", "detect_pattern", "image_size"]
 
 _PAIRINGS = ("pairs", "time-resolved")
 
+
+
+def stored_path(path: str, base: Path | None) -> str:
+    """``path`` as a project file stores it: relative to the project folder ``base`` with
+    ``/`` separators when it is absolute (kept as it is on another drive), else as given."""
+    if base is None or not path or not Path(path).is_absolute():
+        return path
+    try:
+        return Path(os.path.relpath(path, base)).as_posix()
+    except ValueError:  # another drive (Windows)
+        return path
+
+
+def loaded_path(path: str, base: Path | None) -> str:
+    """A path of a project file in memory: absolute (a relative one from the project
+    folder ``base``) and normalised; an empty one stays empty."""
+    if base is None or not path:
+        return path
+    return os.path.normpath(path if Path(path).is_absolute() else base / path)
 
 @dataclass
 class PairEntry:
@@ -90,15 +109,10 @@ class InputSpec:
             _check_template(self.template)
 
     def to_dict(self, base: Path | None = None) -> dict[str, Any]:
-        folder = self.folder
-        if base is not None and folder and Path(folder).is_absolute():
-            try:
-                folder = Path(os.path.relpath(folder, base)).as_posix()
-            except ValueError:
-                pass
-        return {"folder": folder, "mode": self.mode, "pattern_a": self.pattern_a,
-                "pattern_b": self.pattern_b, "template": self.template, "first": self.first,
-                "count": self.count, "step": self.step, "pairing": self.pairing}
+        return {"folder": stored_path(self.folder, base), "mode": self.mode,
+                "pattern_a": self.pattern_a, "pattern_b": self.pattern_b,
+                "template": self.template, "first": self.first, "count": self.count,
+                "step": self.step, "pairing": self.pairing}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], base: Path | None = None) -> InputSpec:
@@ -108,9 +122,8 @@ class InputSpec:
         if unknown:
             raise ConfigError(f"input has no field(s) {', '.join(unknown)}; known: "
                               f"{', '.join(sorted(known))}")
-        folder = data.get("folder", "")
-        if base is not None and folder and not Path(folder).is_absolute():
-            data["folder"] = os.path.normpath(base / folder)
+        if "folder" in data:
+            data["folder"] = loaded_path(data["folder"], base)
         return cls(**data)
 
     # -- the pairs ------------------------------------------------------------------------

@@ -39,7 +39,7 @@ from pairs_cl.fileio import atomic_write_text
 from pairs_cl.presets import preset
 
 from .fields import positive_number
-from .inputs import InputSpec
+from .inputs import InputSpec, loaded_path, stored_path
 
 __all__ = ["PROJECT_FORMAT", "PROJECT_VERSION", "PROCESS_KINDS", "Process", "Project",
            "OutputSpec", "Workspace"]
@@ -167,8 +167,8 @@ class Process:
         try:
             data["input"] = InputSpec.from_dict(data.get("input", {}), base)
             out = dict(data.get("output", {}))
-            if "folder" in out and base is not None:
-                out["folder"] = _absolute(out["folder"], base)
+            if "folder" in out and base is not None:  # empty: the project folder
+                out["folder"] = loaded_path(out["folder"] or ".", base)
             data["output"] = OutputSpec.from_dict(out)
             if isinstance(data.get("options"), dict):
                 data["options"] = _options_paths(str(data.get("kind")), data["options"], base,
@@ -197,26 +197,9 @@ def _options_paths(kind: str, options: dict, base: Path | None, *, relative: boo
     return options_paths(options, base, relative=relative)
 
 
-def _absolute(path: str, base: Path) -> str:
-    p = Path(path)
-    return os.path.normpath(p if p.is_absolute() else (base / p))
-
-
-def _relative(path: str, base: Path | None) -> str:
-    if base is None or not path:
-        return path
-    p = Path(path)
-    if not p.is_absolute():
-        return p.as_posix()
-    try:
-        return Path(os.path.relpath(p, base)).as_posix()
-    except ValueError:  # another drive (Windows)
-        return str(p)
-
-
 def _output_dict(out: OutputSpec, base: Path | None) -> dict[str, Any]:
     d = out.to_dict()
-    d["folder"] = _relative(out.folder, base)
+    d["folder"] = stored_path(out.folder, base)
     return d
 
 

@@ -19,14 +19,13 @@ to the project file's folder.
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from pairs_cl.errors import ConfigError, InputError, PairsError
 
-from .inputs import InputSpec
+from .inputs import InputSpec, loaded_path, stored_path
 
 __all__ = ["STEREO_DEFAULTS", "CAMERA2_FIELDS", "StereoEntry", "check_options",
            "options_paths", "camera2_spec", "stereo_pairs", "calibration_path",
@@ -89,19 +88,7 @@ def options_paths(opts: dict[str, Any], base: Path, *, relative: bool) -> dict[s
     """The options with camera 2's folder and the calibration file relative to (or made
     absolute from) the project folder ``base``."""
     out = dict(opts)
-
-    def conv(p: str) -> str:
-        if not p:
-            return p
-        q = Path(p)
-        if relative and q.is_absolute():
-            try:
-                return Path(os.path.relpath(q, base)).as_posix()
-            except ValueError:
-                return p
-        if not relative and not q.is_absolute():
-            return os.path.normpath(base / q)
-        return p
+    conv = (lambda p: stored_path(p, base)) if relative else (lambda p: loaded_path(p, base))
 
     if isinstance(out.get("input2"), dict):
         out["input2"] = {**out["input2"], "folder": conv(out["input2"].get("folder", ""))}

@@ -89,6 +89,27 @@ class _Tab(ttk.Frame):
         if error and text:
             self.app.log("ERROR", text)
 
+    # the folder of a tab of frames (``self.v["folder"]``, ``detect``, ``apply``)
+    def browse_folder(self) -> None:
+        """Ask for the folder of the frames, then detect their names' pattern."""
+        d = filedialog.askdirectory(parent=self, initialdir=self.v["folder"].get() or ".")
+        if d:
+            self.v["folder"].set(d)
+            self.detect()
+
+    def detect_folder(self, put) -> None:
+        """The frame-name pattern of the folder (:func:`inputs.detect_pattern`): each
+        found field to ``put(key, value)`` (None as ""), then ``apply()``; a folder without
+        one said in the tab."""
+        try:
+            found = detect_pattern(self.v["folder"].get().strip())
+        except PairsError as exc:
+            self.say(str(exc))
+            return
+        for k, val in found.items():
+            put(k, "" if val is None else str(val))
+        self.apply()
+
 
 # -- Input -------------------------------------------------------------------------------
 class InputTab(_Tab):
@@ -107,7 +128,7 @@ class InputTab(_Tab):
         e.grid(row=0, column=1, columnspan=5, sticky="we", padx=4)
         e.bind("<Return>", lambda _e: self.apply())
         Tooltip(e, "The folder holding the images (TIFF, PNG, BMP, JPEG).")
-        ttk.Button(top, text="Browse...", command=self.browse).grid(row=0, column=6)
+        ttk.Button(top, text="Browse...", command=self.browse_folder).grid(row=0, column=6)
         b = ttk.Button(top, text="Detect", command=self.detect)
         b.grid(row=0, column=7, padx=4)
         Tooltip(b, "Guess the frame A / frame B patterns or the numbered sequence from the "
@@ -213,24 +234,14 @@ class InputTab(_Tab):
         self.app.changed()
         self.refresh()
 
-    def browse(self):
-        d = filedialog.askdirectory(parent=self, initialdir=self.v["folder"].get() or ".")
-        if d:
-            self.v["folder"].set(d)
-            self.detect()
-
     def detect(self):
-        try:
-            found = detect_pattern(self.v["folder"].get().strip())
-        except PairsError as exc:
-            self.say(str(exc))
-            return
-        for k, val in found.items():
+        def put(k, val):
             if k == "mode":
                 self.mode.set(val)
             elif k in self.v:
-                self.v[k].set("" if val is None else str(val))
-        self.apply()
+                self.v[k].set(val)
+
+        self.detect_folder(put)
 
     def refresh(self):
         self.table.delete(*self.table.get_children())

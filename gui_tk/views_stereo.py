@@ -10,7 +10,6 @@ from tkinter import filedialog, ttk
 
 from pairs_cl.errors import ConfigError, PairsError
 
-from .inputs import detect_pattern
 from .stereo import CAMERA2_FIELDS, calibration_path, check_options, stereo_pairs
 from .views import Tooltip, _Tab
 
@@ -202,19 +201,9 @@ class StereoTab(_Tab):
             self.cal_source.set("file")
             self.apply()
 
-    def browse_folder(self):
-        d = filedialog.askdirectory(parent=self, initialdir=self.v["folder"].get() or ".")
-        if d:
-            self.v["folder"].set(d)
-            self.detect()
-
     def detect(self):
-        try:
-            found = detect_pattern(self.v["folder"].get().strip())
-        except PairsError as exc:
-            self.say(str(exc))
-            return
-        for k, val in found.items():
+        def put(k, val):
             if k in CAMERA2_FIELDS and k != "folder":
-                self.v[k].set("" if val is None else str(val))
-        self.apply()
+                self.v[k].set(val)
+
+        self.detect_folder(put)
