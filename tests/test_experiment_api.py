@@ -17,7 +17,12 @@ SURFACE = {
                        "load_camera", "SCALE_KEYS", "CALIBRATION_KEYS"],
     "pairs_cl.distributed": ["EnginePlugin", "process_sequence_distributed", "PLUGIN_NAME",
                              "register_engine", "process_arrays"],
-    "pairs_cl.plot": ["plot_result", "result_figure", "PlotOptions", "QUANTITIES", "AXES"],
+    "pairs_cl.plot": ["plot_result", "result_figure", "PlotOptions", "QUANTITIES", "AXES",
+                      # the pieces the GUI's in-place Vis plot draws with
+                      "PlotView", "plot_view", "quantity_of", "colour_limits",
+                      "colour_kwargs", "arrow_layout", "ArrowLayout", "reference_arrow",
+                      "flag_states", "label_flag_colourbar", "nice_ceil", "STATES",
+                      "STATE_COLOURS"],
     "pairs_cl.derived": ["velocity_gradient", "vorticity", "divergence", "shear_strain",
                          "strain_rate", "q_criterion", "swirling_strength", "add_derived",
                          "DERIVED"],
