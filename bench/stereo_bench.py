@@ -32,6 +32,7 @@ import argparse
 import math
 import os
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -282,6 +283,96 @@ def correlation(args, rt):
                   f"{rms[6]:.5f} / {rms[9]:.5f} | {rms[5]:.5f} / {rms[8]:.5f} |", flush=True)
 
 
+@dataclass(frozen=True)
+class SineW:
+    """An out-of-plane sinusoid ``w = amplitude sin(2 pi X / wavelength)`` (mm), no
+    in-plane motion: the w filter's response to a structure (its MTF)."""
+
+    wavelength: float
+    amplitude: float = 0.1
+
+    def __call__(self, x, y, z):
+        x = np.asarray(x, float)
+        return (np.zeros_like(x), np.zeros_like(x),
+                self.amplitude * np.sin(2 * np.pi * x / self.wavelength))
+
+
+def _per_seed(setup, ds, rec, tan):
+    """(in-plane RMS, w RMS, w / limit) of one recording, without and with the w filter."""
+    from pairs_cl.stereo.wfilter import filter_w
+
+    out = []
+    for filtered in (False, True):
+        if filtered:
+            w, _, _ = filter_w(ds.w.values, ds.flags.values)
+            ds = ds.assign(w=ds.w.copy(data=w.astype(ds.w.dtype)))
+        ip, ew, _ = stereo_errors(setup, ds, rec)
+        out.append((ip, ew, ew * tan / ip))
+    return out
+
+
+def seeds(args, rt):
+    """Per recording (seed), w / geometric limit without and with the w filter
+    (:mod:`pairs_cl.stereo.wfilter`): mean, spread (sample std) and the pooled ratio of
+    ``--seeds`` recordings per row; then the w filter's response to w sinusoids."""
+    fields = {"uniform": Uniform3C(0.2, 0.1, 0.1), "vortex": Vortex3C((0.0, 0.0), 8.0, 0.3, 0.2),
+              "shear": ShearW(0.01)}
+    cfg = _config(args)
+    print(f"\n## w / limit per seed ({args.size} px cameras, preset {_name(args)}, "
+          f"{args.seeds} seeds, load {os.getloadavg()[0]:.1f})\n")
+    print("| half-angle | field | w filter | in-plane RMS mm | w RMS mm | w / limit per seed | "
+          "mean | std | max | pooled |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for theta in (float(t) for t in args.thetas.split(",")):
+        rig = make_rig(theta, image_shape=(args.size, args.size))
+        setup = stereo.StereoSetup.from_models(rig.cameras, [rig.image_shape] * 2)
+        proc = StereoProcessor(setup, cfg, runtime=rt, w_filter=False)
+        tan = math.tan(math.radians(theta))
+        for k, (name, field) in enumerate(fields.items()):
+            rows = []
+            for i in range(args.seeds):
+                rec = make_recording(rig, field, LaserSheet(1.0), seed=10 + k + 100 * i)[0]
+                rows.append(_per_seed(setup, proc.process(rec.frames), rec, tan))
+            for j, label in enumerate(("off", "on")):
+                r = np.array([row[j] for row in rows])
+                ip, ew = np.sqrt(np.mean(r[:, 0] ** 2)), np.sqrt(np.mean(r[:, 1] ** 2))
+                print(f"| {theta:.0f} | {name} | {label} | {ip:.5f} | {ew:.5f} | "
+                      f"{' '.join(f'{x:.2f}' for x in r[:, 2])} | {r[:, 2].mean():.2f} | "
+                      f"{r[:, 2].std(ddof=1):.2f} | {r[:, 2].max():.2f} | {ew * tan / ip:.2f} |",
+                      flush=True)
+    theta = 30.0
+    rig = make_rig(theta, image_shape=(args.size, args.size))
+    setup = stereo.StereoSetup.from_models(rig.cameras, [rig.image_shape] * 2)
+    proc = StereoProcessor(setup, cfg, runtime=rt, w_filter=False)
+    print(f"\n## The w filter's response to w = 0.1 sin(2 pi X / wavelength) mm ({theta:.0f} "
+          f"deg, {args.size} px, preset {_name(args)}, 2 seeds; vector step "
+          f"{setup.grid.spacing * 8:.2f} mm at 8 px)\n")
+    print("| wavelength mm | amplitude found, filter off / on | w RMS error mm, off / on |")
+    print("|---|---|---|")
+    from pairs_cl.stereo.wfilter import filter_w
+
+    for lam in (3.2, 4.8, 6.4, 9.6, 16.0):
+        amp, err = [[], []], [[], []]
+        for i in range(2):
+            rec = make_recording(rig, SineW(lam), LaserSheet(1.0), seed=7 + 100 * i)[0]
+            ds = proc.process(rec.frames)
+            for j in range(2):
+                if j:
+                    w, _, _ = filter_w(ds.w.values, ds.flags.values)
+                    ds = ds.assign(w=ds.w.copy(data=w.astype(ds.w.dtype)))
+                inner = ds.isel(x=slice(TRIM, -TRIM), y=slice(TRIM, -TRIM))
+                xx, yy = np.meshgrid(inner.x.values, inner.y.values)
+                pts = setup.frame.to_world(np.column_stack((xx.ravel(), yy.ravel(),
+                                                            np.zeros(xx.size))))
+                basis = np.sin(2 * np.pi * pts[:, 0] / lam)
+                wv = inner.w.values.ravel()
+                ok = np.isfinite(wv)
+                amp[j].append(float(wv[ok] @ basis[ok] / (basis[ok] @ basis[ok])))
+                err[j].append(float(np.sqrt(np.mean((wv[ok] - 0.1 * basis[ok]) ** 2))))
+        print(f"| {lam:.1f} | {np.mean(amp[0]):.4f} / {np.mean(amp[1]):.4f} | "
+              f"{np.mean(err[0]):.5f} / {np.mean(err[1]):.5f} |", flush=True)
+
+
 def speed(args, rt):
     n = args.speed_size
     rig = make_rig(30.0, image_shape=(n, n), magnification=10.0 * n / 512)
@@ -337,8 +428,8 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=3, help="recordings per accuracy row (pooled)")
     ap.add_argument("--predictors", default="none",
                     help="stereo predictors to compare (pairs_cl.stereo.PREDICTORS)")
-    ap.add_argument("--only", choices=("accuracy", "warping", "disparity", "correlation",
-                                       "speed"))
+    ap.add_argument("--only", choices=("accuracy", "seeds", "warping", "disparity",
+                                       "correlation", "speed"))
     ap.add_argument("--thetas", default="20,30,45", help="half-angles of --only correlation")
     ap.add_argument("--no-intensity-change", action="store_true",
                     help="correlation: recordings without the out-of-plane brightness change")
@@ -347,9 +438,9 @@ def main() -> None:
     args = ap.parse_args()
     rt = Runtime()
     print(f"device: {rt.description}; load {os.getloadavg()[0]:.1f}")
-    for name, fn in (("accuracy", accuracy), ("warping", warping), ("disparity", disparity),
-                     ("correlation", correlation), ("speed", speed)):
-        if args.only == name or (args.only is None and name != "correlation"):
+    for name, fn in (("accuracy", accuracy), ("seeds", seeds), ("warping", warping),
+                     ("disparity", disparity), ("correlation", correlation), ("speed", speed)):
+        if args.only == name or (args.only is None and name not in ("correlation", "seeds")):
             fn(args, rt)
 
 

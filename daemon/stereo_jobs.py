@@ -1,6 +1,7 @@
 """Stereo jobs: each pair is four images (camera 1 A, B, camera 2 A, B), the cameras'
-calibration a CalVi file (or one per camera), the result a 3C netCDF per pair
-(``docs/protocol.md``, submit_request's ``stereo``).
+calibration a CalVi file (or one per camera), the result a 3C netCDF per pair (mm, and
+the velocities in m/s with the spec's ``dt``; ``docs/protocol.md``, submit_request's
+``stereo``).
 
 At the job's start the measurement plane is found once by the disparity correction
 (ensemble over the A frames of the first ``disparity_pairs`` pairs) and kept in the job's
@@ -24,7 +25,7 @@ __all__ = ["check_stereo_spec", "StereoPairs", "STEREO_DEFAULTS"]
 log = logging.getLogger("pairs_cl.daemon.stereo")
 
 STEREO_DEFAULTS = {"disparity": True, "tolerance": 0.1, "disparity_pairs": 20, "surface": False}
-_KEYS = {"calibration", *STEREO_DEFAULTS}
+_KEYS = {"calibration", "dt", *STEREO_DEFAULTS}
 
 
 def _load_models(paths: list[str], roots) -> list:
@@ -79,6 +80,13 @@ def check_stereo_spec(spec: Any, check_path, roots=None) -> dict:
     if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 200:
         raise ContentError(f"stereo.disparity_pairs must be an integer 1..200; got "
                            f"{short_repr(n)}")
+    if "dt" in spec:  # the time between frames: velocities (m/s) beside the displacements
+        dt = spec["dt"]
+        if isinstance(dt, bool) or not isinstance(dt, int | float) or not (
+                math.isfinite(dt) and dt > 0):
+            raise ContentError(f"stereo.dt must be a positive number of seconds; got "
+                               f"{short_repr(dt)}")
+        out["dt"] = float(dt)
     _load_models(out["calibration"], roots)  # a file that is not a calibration: said now
     return out
 
@@ -127,7 +135,7 @@ class StereoPairs:
                                      "sheet_surface": surf,
                                      "disparity_log": self.disparity,
                                      "thickness_mm": corr.thickness})
-        self.processor = StereoProcessor(setup, engine=engine)
+        self.processor = StereoProcessor(setup, engine=engine, dt=spec.get("dt"))
 
     def _images(self, i: int):
         paths = self.job.pairs[i]

@@ -551,3 +551,71 @@ def test_smooth_surface_fit_follows_a_bowed_sheet(small_rig, small_setup):
     e_plane, e_smooth = errors(plane.setup), errors(smooth.setup)
     for a, b in zip(e_smooth, e_plane, strict=True):
         assert a < 1.1 * b + 2e-4, (e_smooth, e_plane)
+
+
+class _SineW:
+    """w = 0.1 sin(2 pi X / wavelength) mm, no in-plane motion."""
+
+    def __init__(self, wavelength):
+        self.wavelength = wavelength
+
+    def __call__(self, x, y, z):
+        x = np.asarray(x, float)
+        return np.zeros_like(x), np.zeros_like(x), 0.1 * np.sin(2 * np.pi * x / self.wavelength)
+
+
+def test_the_w_filter_lowers_the_out_of_plane_error_and_keeps_w_structures(small_rig,
+                                                                            small_setup):
+    """With a final-field filter (``accurate``) w goes through the Wiener filter again with
+    its own noise floor (pairs_cl.stereo.wfilter): the vortex's w error falls (measured
+    0.0040 -> 0.0030 mm; 15-27 % over three seeds), u and v are the cameras' own, and a w
+    sinusoid of 4.8 mm (5.6 vectors) keeps its amplitude (0.0912 -> 0.0912 mm). Controls:
+    ``standard`` (no filter) leaves w alone; a Gaussian smoothing of w over 1 vector
+    lowers the vortex's error less (5 %) and halves the sinusoid (the amplitude check can
+    fail)."""
+    from scipy import ndimage
+
+    from pairs_cl.stereo.wfilter import filter_w
+
+    assert stereo.StereoProcessor(small_setup, "standard").w_filter is False
+    on = stereo.StereoProcessor(small_setup, "accurate")
+    assert on.w_filter is True
+    off = stereo.StereoProcessor(small_setup, "accurate", w_filter=False, engine=on.engine)
+    rec = make_recording(small_rig, Vortex3C((0.0, 0.0), 8.0, 0.3, 0.2), LaserSheet(1.0),
+                         seed=1)[0]
+    raw, filtered = off.process(rec.frames), on.process(rec.frames)
+    assert raw.attrs["w_filter"] == "none" and filtered.attrs["w_filter"] == "wiener"
+    np.testing.assert_array_equal(filtered.u.values, raw.u.values)
+    np.testing.assert_array_equal(filtered.v.values, raw.v.values)
+    w, noise, change = filter_w(raw.w.values, raw.flags.values)
+    np.testing.assert_allclose(filtered.w.values, w, atol=1e-7)
+    assert 0 < change < 3 * noise, (noise, change)
+
+    def w_error(ds, w, field):
+        inner = (slice(3, -3), slice(3, -3))
+        xx, yy = np.meshgrid(ds.x.values, ds.y.values)
+        pts = small_setup.frame.to_world(np.column_stack((xx.ravel(), yy.ravel(),
+                                                          np.zeros(xx.size))))
+        truth = field(pts[:, 0], pts[:, 1], pts[:, 2])[2].reshape(xx.shape)
+        return float(np.sqrt(np.nanmean((w[inner] - truth[inner]) ** 2)))
+
+    e_raw, e_on = w_error(raw, raw.w.values, rec.field), w_error(raw, w, rec.field)
+    assert e_on < 0.85 * e_raw, (e_raw, e_on)
+    smooth = 1.0   # vectors: plain smoothing gains less (measured 0.0038 mm) and blurs
+    assert w_error(raw, ndimage.gaussian_filter(raw.w.values, smooth), rec.field) > e_on
+
+    sine = _SineW(4.8)
+    rec = make_recording(small_rig, sine, LaserSheet(1.0), seed=1)[0]
+    raw = off.process(rec.frames)
+    xx, yy = np.meshgrid(raw.x.values[3:-3], raw.y.values[3:-3])
+    pts = small_setup.frame.to_world(np.column_stack((xx.ravel(), yy.ravel(), np.zeros(xx.size))))
+    basis = np.sin(2 * np.pi * pts[:, 0] / sine.wavelength)
+
+    def amplitude(w):
+        return float(w[3:-3, 3:-3].ravel() @ basis / (basis @ basis))
+
+    a_raw = amplitude(raw.w.values)
+    a_on = amplitude(filter_w(raw.w.values, raw.flags.values)[0])
+    assert a_raw > 0.085 and abs(a_on - a_raw) < 0.02 * a_raw, (a_raw, a_on)
+    # the control: the smoothing halves the sinusoid (measured 0.048 mm)
+    assert amplitude(ndimage.gaussian_filter(raw.w.values, smooth)) < 0.95 * a_raw

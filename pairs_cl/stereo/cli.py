@@ -80,8 +80,10 @@ def _cmd_stereo(args) -> int:
     from ..fileio import atomic_path
     from ..images import read_image
     from .disparity import correct_disparity
-    from .process import StereoProcessor, StereoSetup
+    from .process import StereoProcessor, StereoSetup, add_velocities
 
+    if args.dt is not None and not args.dt > 0:   # before any work
+        raise InputError(f"--dt must be a positive time in seconds; got {args.dt}")
     pairs1 = _pairs(args.cam1, "--cam1")
     pairs2 = _pairs(args.cam2, "--cam2")
     if len(pairs1) != len(pairs2):
@@ -131,12 +133,7 @@ def _cmd_stereo(args) -> int:
         say(f"pair {k + 1}/{len(pairs1)} done")
     ds = results[0] if len(results) == 1 else xr.concat(results, dim="t")
     if args.dt is not None:
-        if not args.dt > 0:
-            raise InputError(f"--dt must be a positive time in seconds; got {args.dt}")
-        for k in "uvw":
-            ds[k.upper()] = (ds[k] * (1e-3 / args.dt)).assign_attrs(
-                units="m s-1", long_name=f"velocity {k}")
-        ds.attrs["time_between_frames_s"] = args.dt
+        ds = add_velocities(ds, args.dt)
     if disparity is not None:
         ds.attrs["disparity"] = disparity.describe()
         ds.attrs["sheet_thickness_mm"] = disparity.thickness

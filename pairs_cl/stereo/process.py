@@ -9,6 +9,7 @@ plane, run the 2C engine on each camera's dewarped pair unchanged, reconstruct (
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
@@ -32,7 +33,8 @@ from .geometry import (
 )
 from .reconstruction import reconstruct
 
-__all__ = ["StereoSetup", "process_pair", "StereoProcessor", "dewarp_function", "PREDICTORS"]
+__all__ = ["StereoSetup", "process_pair", "StereoProcessor", "dewarp_function", "PREDICTORS",
+           "add_velocities", "check_dt"]
 
 #: How the second pass's images are dewarped (:class:`StereoProcessor`'s ``predictor``):
 #: ``none`` one pass on the plain dewarped images; ``match`` each camera's frames A and B
@@ -120,13 +122,23 @@ class StereoProcessor:
 
     def __init__(self, setup: StereoSetup, config: PIVConfig | str | None = None, *,
                  backend: str = "opencl", runtime=None, engine=None,
-                 predictor: str = "none", dewarp_interpolation: str | None = None):
+                 predictor: str = "none", dewarp_interpolation: str | None = None,
+                 w_filter: bool | None = None, dt: float | None = None,
+                 warping: bool = False):
         """``engine``: a 2C engine to use (its runtime dewarps too); else one is made of
         ``config`` on ``backend`` (sharing ``runtime`` when given). ``predictor``: one of
         :data:`PREDICTORS` (default ``none``, from the measurements in docs/stereo.md);
         ``dewarp_interpolation``: the image interpolation of the dewarping (an engine kind,
         :data:`pairs_cl.config.INTERPOLATIONS`); default that of the engine's last pass
-        (``accurate``: B-spline 7, 3-4 % less error than B-spline 3; docs/stereo.md)."""
+        (``accurate``: B-spline 7, 3-4 % less error than B-spline 3; docs/stereo.md);
+        ``w_filter``: w through the Wiener filter again with its own noise floor
+        (:mod:`.wfilter`); default on when the engine's config has a final-field filter
+        (``denoise``), as ``accurate`` has; ``dt``: the time between frames A and B (s):
+        the result gets the velocities U, V, W (m/s) too (:func:`add_velocities`);
+        ``warping``: the engine's deformation samples each camera's original images
+        through the mapping at every pass after the first (:mod:`.warping`, the paper's
+        warping approach) instead of deforming the dewarped ones (the default, from the
+        measurements in docs/stereo.md)."""
         from ..engine import Engine
 
         if predictor not in PREDICTORS:
@@ -139,16 +151,28 @@ class StereoProcessor:
                 runtime = Runtime()
             engine = Engine(config, backend=backend,
                             runtime=runtime if backend == "opencl" else None)
+        if warping:
+            from .warping import WarpingEngine
+
+            if backend != "opencl" or engine.runtime is None:
+                raise InputError("the stereo warping approach runs on the OpenCL backend")
+            engine = WarpingEngine(engine.config, runtime=engine.runtime)
         self.setup = setup
         self.engine = engine
         self.runtime = engine.runtime
         self.predictor = predictor
+        if warping and predictor != "none":
+            raise InputError("the stereo warping approach takes no stereo predictor; give "
+                             "one or the other")
+        self.warping = bool(warping)
         if dewarp_interpolation is None:
             d = engine.config.deformation
             dewarp_interpolation = d.final_image_interpolation or d.image_interpolation
         self.dewarp_interpolation = dewarp_interpolation
         self._dewarp = dewarp_function(setup, self.runtime, dewarp_interpolation)
         self._jacobians: dict = {}
+        self.w_filter = (engine.config.denoise != "none") if w_filter is None else bool(w_filter)
+        self.dt = check_dt(dt)
 
     def process(self, frames: Sequence[tuple[np.ndarray, np.ndarray]], *,
                 progress=None, cancel=None) -> xr.Dataset:
@@ -173,11 +197,41 @@ class StereoProcessor:
         results = []
         for c, (fa, fb) in enumerate(frames):
             da, db = self._dewarp(c, fa), self._dewarp(c, fb)
-            results.append(self.engine.process(da, db, mask=mask, progress=stepper(0, c),
-                                                     cancel=cancel))
+            if self.warping:
+                self.engine.bind(self._warp(c, fa, fb))
+            try:
+                results.append(self.engine.process(da, db, mask=mask, progress=stepper(0, c),
+                                                   cancel=cancel))
+            finally:
+                if self.warping:
+                    self.engine.bind(None)
         if self.predictor != "none":
             results = self._second_pass(frames, results, stepper, cancel)
-        return assemble(setup, results, jacobians=self._jacobians)
+        ds = assemble(setup, results, jacobians=self._jacobians)
+        if self.w_filter:
+            from .wfilter import filter_w
+
+            w, noise, change = filter_w(ds.w.values, ds.flags.values)
+            ds["w"] = ds.w.copy(data=w.astype(ds.w.dtype))
+            ds.attrs["w_filter_noise_mm"], ds.attrs["w_filter_change_mm"] = noise, change
+        ds.attrs["w_filter"] = "wiener" if self.w_filter else "none"
+        return ds if self.dt is None else add_velocities(ds, self.dt)
+
+    def _warp(self, camera: int, fa: np.ndarray, fb: np.ndarray):
+        """Camera ``camera``'s :data:`.warping.Warp`: its original frames sampled at the
+        grid moved by -/+ half a dense predictor (grid px)."""
+        setup = self.setup
+        s = setup.grid.spacing
+        model, cmap = setup.models[camera], setup.maps[camera]
+
+        def warp(u, v):
+            out = []
+            for frame, sign in ((fa, -0.5), (fb, 0.5)):
+                moved = shifted_map(model, setup.grid, cmap, sign * s * u, sign * s * v,
+                                    frame=setup.frame, surface=setup.surface)
+                out.append(self._dewarp(camera, frame, moved))
+            return out[0], out[1]
+        return warp
 
     def _second_pass(self, frames, first, stepper, cancel):
         """Each camera's frames dewarped again at the grid moved by -/+ half its offset
@@ -220,6 +274,29 @@ class StereoProcessor:
                 ds[comp] = ds[comp] + _sample_field(vx, vy, o, px, py).astype(ds[comp].dtype)
             results.append(ds)
         return results
+
+
+def check_dt(dt: float | None) -> float | None:
+    """The time between frames (s), or None; anything else than a positive finite number
+    is refused in one line."""
+    if dt is None:
+        return None
+    if isinstance(dt, bool) or not isinstance(dt, int | float) or not (
+            math.isfinite(dt) and dt > 0):
+        raise InputError(f"the time between frames must be a positive number of seconds; "
+                         f"got {dt!r}")
+    return float(dt)
+
+
+def add_velocities(ds: xr.Dataset, dt: float) -> xr.Dataset:
+    """``ds`` with the velocities ``U, V, W`` (m/s) of its displacements ``u, v, w`` (mm)
+    over the time ``dt`` (s) between frames A and B, and ``time_between_frames_s``."""
+    dt = check_dt(dt)
+    for k in "uvw":
+        ds[k.upper()] = (ds[k] * (1e-3 / dt)).assign_attrs(
+            units="m s-1", long_name=f"velocity {k}")
+    ds.attrs["time_between_frames_s"] = dt
+    return ds
 
 
 def _filled(values: np.ndarray) -> np.ndarray:

@@ -86,13 +86,18 @@ def test_a_job_with_a_kept_plane_does_not_correct_again(tmp_path, recording, mon
     sheet = {"rotation": np.eye(3).tolist(), "origin": [0.0, 0.0, 0.3]}
     job = jobs.add(config=preset("fast"), pairs=pairs[:1],
                    stereo={"calibration": [str(cal)], "disparity": True, "tolerance": 0.1,
-                           "disparity_pairs": 20, "sheet": sheet})
+                           "disparity_pairs": 20, "sheet": sheet, "dt": 0.002})
     taken = jobs.take(0.1)
     run_job(taken, jobs, EngineCache(engine_factory("opencl")), lambda *a, **k: None,
             threading.Event())
     assert job.state == "done", job.failures
     ds = read_result(job.result_path(0))
     assert _rms(ds, "w", TRUTH[2]) < 0.012
+    # stereo.dt: the velocities (m/s) beside the displacements (mm)
+    for k in "uvw":
+        np.testing.assert_allclose(ds[k.upper()].values, ds[k].values * 0.5, rtol=1e-6)
+        assert ds[k.upper()].attrs["units"] == "m s-1"
+    assert ds.attrs["time_between_frames_s"] == 0.002
 
 
 @pytest.fixture(scope="module")
@@ -145,6 +150,7 @@ def test_the_surface_option_is_fitted_kept_and_reused(tmp_path, bowed, monkeypat
         results[name] = job, read_result(job.result_path(0))
     assert seen == [False, True]
     assert results["plane"][0].stereo["sheet_surface"] is None
+    assert "U" not in results["plane"][1] and "dt" not in plain   # no dt: mm only
     assert results["plane"][1].attrs["sheet_surface"] == "none"
     job, first = results["surface"]
     kept = job.stereo["sheet_surface"]
@@ -182,6 +188,10 @@ def test_stereo_submissions_are_checked(tmp_path, recording):
          "unknown key"),
         (dict(pairs=pairs, stereo={"calibration": str(cal), "surface": "yes"}), "ContentError",
          "stereo.surface must be true or false"),
+        (dict(pairs=pairs, stereo={"calibration": str(cal), "dt": 0}), "ContentError",
+         "stereo.dt must be a positive number of seconds"),
+        (dict(pairs=pairs, stereo={"calibration": str(cal), "dt": "1ms"}), "ContentError",
+         "stereo.dt must be a positive number of seconds"),
         (dict(frames=[(np.zeros((16, 16), np.uint8),) * 2], stereo={"calibration": str(cal)}),
          "ContentError", "not arrays"),
     ]
