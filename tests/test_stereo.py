@@ -619,3 +619,54 @@ def test_the_w_filter_lowers_the_out_of_plane_error_and_keeps_w_structures(small
     assert a_raw > 0.085 and abs(a_on - a_raw) < 0.02 * a_raw, (a_raw, a_on)
     # the control: the smoothing halves the sinusoid (measured 0.048 mm)
     assert amplitude(ndimage.gaussian_filter(raw.w.values, smooth)) < 0.95 * a_raw
+
+
+def test_the_warping_approach_deforms_the_original_images_through_the_mapping(small_rig,
+                                                                             small_setup):
+    """``warping=True``: every pass after the first samples each camera's original frames
+    through the mapping at the grid moved by -/+ half the engine's predictor; it measures
+    the vortex as the dewarping does (measured, `standard`, 3 passes: u / v / w 0.0029 /
+    0.0035 / 0.0069 mm against 0.0030 / 0.0037 / 0.0071). Control: a warp that gives the
+    plain dewarped frames back (no deformation) makes the engine count the displacement
+    twice (0.31 mm)."""
+    rec = make_recording(small_rig, Vortex3C((0.0, 0.0), 8.0, 0.3, 0.2), LaserSheet(1.0),
+                         seed=3)[0]
+    plain = stereo.StereoProcessor(small_setup, "standard")
+    warping = stereo.StereoProcessor(small_setup, "standard", runtime=plain.runtime,
+                                     warping=True)
+    calls = []
+    make = warping._warp
+
+    def spy(c, fa, fb):
+        inner = make(c, fa, fb)
+
+        def warp(u, v):
+            calls.append((c, float(np.abs(u).max())))
+            return inner(u, v)
+        return warp
+
+    warping._warp = spy
+    e_plain = _errors_of(small_setup, plain.process(rec.frames), rec)
+    e_warp = _errors_of(small_setup, warping.process(rec.frames), rec)
+    passes = len(plain.engine.plan(small_setup.grid.shape).passes)
+    assert sorted({c for c, _ in calls}) == [0, 1] and len(calls) == 2 * (passes - 1)
+    assert all(m > 1.0 for _, m in calls)             # the predictor moved the samples
+    for k in range(3):
+        assert e_warp[k] < 1.2 * e_plain[k], (e_plain, e_warp)
+    assert e_warp[0] < 0.0045 and e_warp[2] < 0.0095, e_warp
+    # control: no deformation at all through the hook
+    warping._warp = lambda c, fa, fb: (lambda u, v: (small_setup.dewarp(c, fa),
+                                                     small_setup.dewarp(c, fb)))
+    e_none = _errors_of(small_setup, warping.process(rec.frames), rec)
+    assert e_none[0] > 5 * e_plain[0], (e_plain, e_none)
+    with pytest.raises(InputError, match="no stereo predictor"):
+        stereo.StereoProcessor(small_setup, "standard", warping=True, predictor="warp")
+
+
+def _errors_of(setup, ds, rec):
+    inner = ds.isel(x=slice(3, -3), y=slice(3, -3))
+    xx, yy = np.meshgrid(inner.x.values, inner.y.values)
+    pts = setup.frame.to_world(np.column_stack((xx.ravel(), yy.ravel(), np.zeros(xx.size))))
+    truth = np.column_stack(rec.field(pts[:, 0], pts[:, 1], pts[:, 2])) @ setup.frame.rotation
+    return [float(np.sqrt(np.nanmean((inner[k].values.ravel() - truth[:, i]) ** 2)))
+            for i, k in enumerate("uvw")]
