@@ -159,6 +159,7 @@ def warping(args, rt):
                 ("dewarp, the engine's last (default)", {}, True),
                 ("predictor match", dict(predictor="match"), True),
                 ("predictor warp", dict(predictor="warp"), True),
+                ("warping in the engine's loop", dict(warping=True), True),
                 ("control: no brightness change", {}, False)]
     fields = {"uniform (0.2, 0.1, 0.1) mm": Uniform3C(0.2, 0.1, 0.1),
               "vortex 0.3 mm, w jet 0.2 mm": Vortex3C((0.0, 0.0), 8.0, 0.3, 0.2)}

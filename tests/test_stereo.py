@@ -670,3 +670,27 @@ def _errors_of(setup, ds, rec):
     truth = np.column_stack(rec.field(pts[:, 0], pts[:, 1], pts[:, 2])) @ setup.frame.rotation
     return [float(np.sqrt(np.nanmean((inner[k].values.ravel() - truth[:, i]) ** 2)))
             for i, k in enumerate("uvw")]
+
+
+def test_the_warpings_moved_maps_equal_the_exact_projection(small_rig, small_setup):
+    """The warping's image positions of moved grid nodes (the camera's map, projected once
+    with a margin, interpolated bilinearly) against the exact projection of the moved
+    points (measured 3e-5 px), out to the grid's borders; the control: the unmoved map is
+    pixels off."""
+    from pairs_cl.stereo.dewarp import shifted_map
+    from pairs_cl.stereo.warping import MovedMaps
+
+    s = small_setup
+    rows, cols = s.grid.shape
+    xx = np.mgrid[0:rows, 0:cols][1]
+    du = 1.5 + 2.0 * np.sin(xx / 20.0)
+    dv = -0.7 * du
+    for c in range(2):
+        moved = MovedMaps(s.models[c], s.grid, s.maps[c], s.frame)(du, dv)
+        exact = shifted_map(s.models[c], s.grid, s.maps[c], du * s.grid.spacing,
+                            dv * s.grid.spacing, frame=s.frame)
+        seen = ~exact.outside
+        assert np.array_equal(moved.outside, exact.outside)
+        assert np.abs(moved.u - exact.u)[seen].max() < 1e-3
+        assert np.abs(moved.v - exact.v)[seen].max() < 1e-3
+        assert np.abs(s.maps[c].u - exact.u)[seen].max() > 1.0          # the control

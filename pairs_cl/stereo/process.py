@@ -165,6 +165,7 @@ class StereoProcessor:
             raise InputError("the stereo warping approach takes no stereo predictor; give "
                              "one or the other")
         self.warping = bool(warping)
+        self._moved = None          # the warping's moved maps, made at the first pair
         if dewarp_interpolation is None:
             d = engine.config.deformation
             dewarp_interpolation = d.final_image_interpolation or d.image_interpolation
@@ -220,17 +221,17 @@ class StereoProcessor:
     def _warp(self, camera: int, fa: np.ndarray, fb: np.ndarray):
         """Camera ``camera``'s :data:`.warping.Warp`: its original frames sampled at the
         grid moved by -/+ half a dense predictor (grid px)."""
-        setup = self.setup
-        s = setup.grid.spacing
-        model, cmap = setup.models[camera], setup.maps[camera]
+        if self._moved is None:
+            from .warping import MovedMaps
+
+            setup = self.setup
+            self._moved = [MovedMaps(m, setup.grid, c, setup.frame, setup.surface)
+                           for m, c in zip(setup.models, setup.maps, strict=True)]
+        moved = self._moved[camera]
 
         def warp(u, v):
-            out = []
-            for frame, sign in ((fa, -0.5), (fb, 0.5)):
-                moved = shifted_map(model, setup.grid, cmap, sign * s * u, sign * s * v,
-                                    frame=setup.frame, surface=setup.surface)
-                out.append(self._dewarp(camera, frame, moved))
-            return out[0], out[1]
+            return (self._dewarp(camera, fa, moved(-0.5 * u, -0.5 * v)),
+                    self._dewarp(camera, fb, moved(0.5 * u, 0.5 * v)))
         return warp
 
     def _second_pass(self, frames, first, stepper, cancel):
