@@ -445,15 +445,22 @@ def test_cli_refuses_bad_input_in_one_line_and_writes_nothing(small_rig, tmp_pat
                                       "one size"),
         "images not of the calibration's size": ((cal, names[1][:2], [str(small), str(small)]),
                                                  "calibration was made on"),
+        "a time between frames that is not positive": ((cal, names[1][:2], names[2][:2],
+                                                        "--dt", "0"), "--dt must be"),
     }
     for name, (args, words) in cases.items():
         code, lines = run(*args)
         assert code == 2, (name, code, lines)
         assert len(lines) == 1 and words in lines[0] and "Traceback" not in lines[0], (name, lines)
         assert not out.exists(), name
-    # control: the same calls with good input write the result
-    code, lines = run(cal, names[1][:2], names[2][:2])
+    # control: the same calls with good input write the result (the warping approach and
+    # the velocities too)
+    code, lines = run(cal, names[1][:2], names[2][:2], "--warping", "--dt", "0.002")
     assert code == 0 and out.exists(), lines
+    import xarray as xr
+
+    with xr.open_dataset(out, engine="h5netcdf") as ds:
+        np.testing.assert_allclose(ds.W.values, ds.w.values * 0.5, rtol=1e-6)
     out.unlink()
     code, lines = run(cal, names[1], names[2], "--disparity")
     assert code == 0 and out.exists(), lines

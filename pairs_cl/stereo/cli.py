@@ -42,6 +42,14 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="region of the measurement plane to process (mm)")
     p.add_argument("--dt", type=float, metavar="S",
                    help="time between the frames (s): adds velocities in m/s")
+    p.add_argument("--no-w-filter", action="store_true",
+                   help="leave w as reconstructed (by default, with a final-field filter as "
+                   "accurate has, w goes through the Wiener filter again with its own noise "
+                   "floor; docs/stereo.md)")
+    p.add_argument("--warping", action="store_true",
+                   help="the paper's warping approach: the 2C passes after the first deform "
+                   "the original images through the mapping (about 3x the time; default: "
+                   "dewarping, docs/stereo.md)")
     p.add_argument("--force", action="store_true",
                    help="replace an existing file that is not a pairs-cl result")
     from ..cli import _add_method_args
@@ -126,7 +134,9 @@ def _cmd_stereo(args) -> int:
                                       surface=args.surface)
         setup = disparity.setup
         say(disparity.describe())
-    proc = StereoProcessor(setup, config, backend=args.backend, runtime=runtime)
+    proc = StereoProcessor(setup, config, backend=args.backend, runtime=runtime,
+                           w_filter=False if args.no_w_filter else None,
+                           warping=args.warping)
     results = []
     for k in range(len(pairs1)):
         results.append(proc.process([frames[0][k], frames[1][k]]))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
@@ -282,7 +283,7 @@ def check_dt(dt: float | None) -> float | None:
     is refused in one line."""
     if dt is None:
         return None
-    if isinstance(dt, bool) or not isinstance(dt, int | float) or not (
+    if isinstance(dt, bool) or not isinstance(dt, numbers.Real) or not (
             math.isfinite(dt) and dt > 0):
         raise InputError(f"the time between frames must be a positive number of seconds; "
                          f"got {dt!r}")
