@@ -701,3 +701,32 @@ def test_the_warpings_moved_maps_equal_the_exact_projection(small_rig, small_set
         assert np.abs(moved.u - exact.u)[seen].max() < 1e-3
         assert np.abs(moved.v - exact.v)[seen].max() < 1e-3
         assert np.abs(s.maps[c].u - exact.u)[seen].max() > 1.0          # the control
+
+
+@pytest.mark.slow
+def test_out_of_plane_within_the_geometric_limit_with_accurate(small_rig, small_setup):
+    """The issue's acceptance for w, with ``accurate`` (its filter and the w filter):
+    w RMS <= 1.2 (in-plane RMS) / tan(theta), pooled over 4 recordings (one recording
+    scatters by ~0.1; docs/stereo.md has 8 per row at 512 px). Measured at 256 px: uniform
+    1.01, vortex 0.93; the control, the same results without the w filter: 1.19 and 1.16
+    (the excess the cameras' anti-correlated x errors make, docs/stereo.md)."""
+    from pairs_cl.stereo.wfilter import filter_w
+
+    proc = stereo.StereoProcessor(small_setup, "accurate", w_filter=False)
+    tan = np.tan(np.radians(30.0))
+    for field in (Uniform3C(0.15, -0.1, 0.1), Vortex3C((0.0, 0.0), 8.0, 0.3, 0.2)):
+        sq = {"off": [], "on": []}
+        for seed in (1, 2, 3, 4):
+            rec = make_recording(small_rig, field, LaserSheet(1.0), seed=seed)[0]
+            ds = proc.process(rec.frames)
+            w = filter_w(ds.w.values, ds.flags.values)[0]
+            for key, wk in (("off", ds.w.values), ("on", w)):
+                e = _errors_of(small_setup, ds.assign(w=ds.w.copy(data=wk.astype(np.float32))),
+                               rec)
+                sq[key].append(np.square(e))
+        ratio = {}
+        for key, s in sq.items():
+            m = np.mean(s, axis=0)                    # pooled (equal counts per recording)
+            ratio[key] = np.sqrt(m[2]) * tan / np.sqrt((m[0] + m[1]) / 2)
+        assert ratio["on"] <= 1.2, (field, ratio)
+        assert ratio["off"] > 1.1 * ratio["on"], (field, ratio)
