@@ -375,6 +375,8 @@ def seeds(args, rt):
 
 
 def speed(args, rt):
+    from pairs_cl.stereo.wfilter import filter_w
+
     n = args.speed_size
     rig = make_rig(30.0, image_shape=(n, n), magnification=10.0 * n / 512)
     setup = stereo.StereoSetup.from_models(rig.cameras, [rig.image_shape] * 2)
@@ -399,19 +401,24 @@ def speed(args, rt):
         cache: dict = {}
         assemble(setup, res, jacobians=cache)
         t0 = time.perf_counter()
-        assemble(setup, res, jacobians=cache)
+        ds = assemble(setup, res, jacobians=cache)
         t["reconstruction"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        if proc.w_filter:
+            filter_w(ds.w.values, ds.flags.values)
+        t["w filter"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         engine.process(*rec.frames[0])
         t["2C raw"] = time.perf_counter() - t0
         for k, v in t.items():
             best[k] = min(best.get(k, math.inf), v)
-    total = best["dewarp (device)"] + best["two 2C runs"] + best["reconstruction"]
+    total = (best["dewarp (device)"] + best["two 2C runs"] + best["reconstruction"]
+             + best["w filter"])
     print(f"\n## Speed (2 x {n}x{n} px cameras, grid {setup.grid.shape[1]}x{setup.grid.shape[0]}"
           f", preset {_name(args)}, best of {args.repeats}, load {os.getloadavg()[0]:.1f})\n")
     print("| stage | s |")
     print("|---|---|")
-    for k in ("dewarp (device)", "two 2C runs", "reconstruction"):
+    for k in ("dewarp (device)", "two 2C runs", "reconstruction", "w filter"):
         print(f"| {k} | {best[k]:.3f} |")
     print(f"| (reconstruction without the Jacobian cache) | "
           f"{best['reconstruction, Jacobians computed']:.3f} |")
