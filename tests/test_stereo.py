@@ -647,9 +647,9 @@ def test_the_warping_approach_deforms_the_original_images_through_the_mapping(sm
     def spy(c, fa, fb):
         inner = make(c, fa, fb)
 
-        def warp(u, v):
+        def warp(u, v, kind):
             calls.append((c, float(np.abs(u).max())))
-            return inner(u, v)
+            return inner(u, v, kind)
         return warp
 
     warping._warp = spy
@@ -662,8 +662,8 @@ def test_the_warping_approach_deforms_the_original_images_through_the_mapping(sm
         assert e_warp[k] < 1.2 * e_plain[k], (e_plain, e_warp)
     assert e_warp[0] < 0.0045 and e_warp[2] < 0.0095, e_warp
     # control: no deformation at all through the hook
-    warping._warp = lambda c, fa, fb: (lambda u, v: (small_setup.dewarp(c, fa),
-                                                     small_setup.dewarp(c, fb)))
+    warping._warp = lambda c, fa, fb: (lambda u, v, kind: (small_setup.dewarp(c, fa),
+                                                           small_setup.dewarp(c, fb)))
     e_none = _errors_of(small_setup, warping.process(rec.frames), rec)
     assert e_none[0] > 5 * e_plain[0], (e_plain, e_none)
     with pytest.raises(InputError, match="no stereo predictor"):

@@ -114,6 +114,8 @@ class Dewarper:
 
         self.rt = runtime
         self.cmap = cmap
+        self.kind = kind
+        self._in_place = None       # the in-place prefilter of :meth:`coefficients`
         h, w = cmap.image_shape
         self._prefilter = Prefilter(runtime, (h, w), kind)
         prog = interpolation_program(runtime, (h, w), interpolation_kind(kind).defines())
@@ -129,6 +131,26 @@ class Dewarper:
     def __call__(self, image: np.ndarray, cmap: CameraMap | None = None) -> np.ndarray:
         img = np.asarray(image)
         _check_image(img, self.cmap)
+        self.rt.write_as(self._image, img)
+        return self.sample(self._prefilter(self._image), cmap)
+
+    def coefficients(self, image: np.ndarray):
+        """A device buffer of its own holding ``image``'s interpolation coefficients, to be
+        sampled again and again (:meth:`sample`; the warping approach)."""
+        from ..interpolation import Prefilter
+
+        img = np.asarray(image)
+        _check_image(img, self.cmap)
+        if self._in_place is None:
+            self._in_place = Prefilter(self.rt, self.cmap.image_shape, self.kind,
+                                       in_place=True)
+        buf = self.rt.empty(4 * img.size)
+        self.rt.write_as(buf, img)
+        return self._in_place(buf)
+
+    def sample(self, coef, cmap: CameraMap | None = None) -> np.ndarray:
+        """The coefficients ``coef`` (a device buffer) sampled at the positions of ``cmap``
+        (default the camera's map)."""
         mx, my = self._mx, self._my
         if cmap is not None and cmap is not self.cmap:
             if cmap.u.shape != self.cmap.u.shape or cmap.image_shape != self.cmap.image_shape:
@@ -136,8 +158,6 @@ class Dewarper:
             mx = self.rt.to_device(cmap.u.astype(np.float32).ravel())
             my = self.rt.to_device(cmap.v.astype(np.float32).ravel())
         cmap = cmap or self.cmap
-        self.rt.write_as(self._image, img)
-        coef = self._prefilter(self._image)
         self._kernel(self.rt.queue, self._global, self._local, coef, mx, my,
                      self._out, np.int32(self._n))
         out = self.rt.read(self._out, cmap.u.shape)

@@ -167,6 +167,7 @@ class StereoProcessor:
                              "one or the other")
         self.warping = bool(warping)
         self._moved = None          # the warping's moved maps, made at the first pair
+        self._samplers: dict = {}   # and its device samplers per (camera, kind)
         if dewarp_interpolation is None:
             d = engine.config.deformation
             dewarp_interpolation = d.final_image_interpolation or d.image_interpolation
@@ -222,17 +223,27 @@ class StereoProcessor:
     def _warp(self, camera: int, fa: np.ndarray, fb: np.ndarray):
         """Camera ``camera``'s :data:`.warping.Warp`: its original frames sampled at the
         grid moved by -/+ half a dense predictor (grid px)."""
+        from .dewarp import Dewarper
+
+        setup = self.setup
         if self._moved is None:
             from .warping import MovedMaps
 
-            setup = self.setup
             self._moved = [MovedMaps(m, setup.grid, c, setup.frame, setup.surface)
                            for m, c in zip(setup.models, setup.maps, strict=True)]
-        moved = self._moved[camera]
+        moved, cmap = self._moved[camera], setup.maps[camera]
+        coefs: dict = {}    # per kind: the device sampler and both frames' coefficients
 
-        def warp(u, v):
-            return (self._dewarp(camera, fa, moved(-0.5 * u, -0.5 * v)),
-                    self._dewarp(camera, fb, moved(0.5 * u, 0.5 * v)))
+        def warp(u, v, kind):
+            if kind not in coefs:       # each frame prefiltered once per kind
+                key = (camera, kind)
+                if key not in self._samplers:
+                    self._samplers[key] = Dewarper(self.runtime, cmap, kind)
+                device = self._samplers[key]
+                coefs[kind] = device, device.coefficients(fa), device.coefficients(fb)
+            device, coef_a, coef_b = coefs[kind]
+            return (device.sample(coef_a, moved(-0.5 * u, -0.5 * v)),
+                    device.sample(coef_b, moved(0.5 * u, 0.5 * v)))
         return warp
 
     def _second_pass(self, frames, first, stepper, cancel):

@@ -7,9 +7,11 @@ interpolations in a row. Here the engine's ``_deform`` step is replaced: at a pa
 predictor ``(u, v)`` (grid px, the engine's own dense predictor of the previous pass's
 field), frame A is sampled at the camera's image positions of the grid nodes moved by
 ``-(u, v) / 2`` and frame B of ``+(u, v) / 2``, in one interpolation of the original
-image on the device (:class:`.dewarp.Dewarper`, the interpolation of the engine's last
-pass). The image positions of the moved nodes come from the camera's map of the grid
-(exactly projected once, with a margin), interpolated bilinearly (:class:`MovedMaps`:
+image on the device (:class:`.dewarp.Dewarper`, with the pass's image interpolation, as
+the engine's own deformation: ``accurate`` B-spline 3, then B-spline 7 at its last two
+passes; each frame is prefiltered once per kind). The image positions of the moved nodes
+come from the camera's map of the grid (exactly projected once, with a margin),
+interpolated bilinearly (:class:`MovedMaps`:
 the map is smooth on the scale of a grid pixel, so this equals the exact projection to
 3e-5 px, at a fifth of its cost: 36 against 170 ms for a 512 px camera). The
 first pass correlates the plainly dewarped frames; everything else (predictor, validation,
@@ -34,9 +36,10 @@ __all__ = ["WarpingEngine", "MovedMaps"]
 #: moves a node by half the displacement; beyond the margin the samples are outside).
 MARGIN = 16
 
-#: ``warp(u, v) -> (frame A, frame B)``: both frames sampled through the mapping at the
-#: grid moved by -/+ half the dense predictor (grid px, arrays of the grid's shape)
-Warp = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+#: ``warp(u, v, kind) -> (frame A, frame B)``: both frames sampled through the mapping at
+#: the grid moved by -/+ half the dense predictor (grid px, arrays of the grid's shape),
+#: with the pass's image interpolation ``kind``
+Warp = Callable[[np.ndarray, np.ndarray, str], tuple[np.ndarray, np.ndarray]]
 
 
 class WarpingEngine(Engine):
@@ -57,7 +60,7 @@ class WarpingEngine(Engine):
         cu, cv = field.coefficients(kind)
         u, v = self._backend.dense_predictor(field.grid, cu, cv, kind, shape)
         u, v = (self._host(x, shape) for x in (u, v))
-        a, b = self._warp(u, v)
+        a, b = self._warp(u, v, spec.image_interpolation)
         # (the pair's own frame buffers take them: after the first pass the engine needs
         # only the deformed frames)
         return self._backend.upload_pair(a, b)
