@@ -48,7 +48,7 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    "floor; docs/stereo.md)")
     p.add_argument("--warping", action="store_true",
                    help="the paper's warping approach: the 2C passes after the first deform "
-                   "the original images through the mapping (about 3x the time; default: "
+                   "the original images through the mapping (about 2.5x the time; default: "
                    "dewarping, docs/stereo.md)")
     p.add_argument("--force", action="store_true",
                    help="replace an existing file that is not a pairs-cl result")
