@@ -305,7 +305,8 @@ def _per_seed(setup, ds, rec, tan):
     out = []
     for filtered in (False, True):
         if filtered:
-            w, _, _ = filter_w(ds.w.values, ds.flags.values)
+            w, _, _ = filter_w(ds.w.values, ds.flags.values,
+                               ds.attrs.get("w_noise_propagated_mm"))
             ds = ds.assign(w=ds.w.copy(data=w.astype(ds.w.dtype)))
         ip, ew, _ = stereo_errors(setup, ds, rec)
         out.append((ip, ew, ew * tan / ip))
@@ -359,7 +360,8 @@ def seeds(args, rt):
             ds = proc.process(rec.frames)
             for j in range(2):
                 if j:
-                    w, _, _ = filter_w(ds.w.values, ds.flags.values)
+                    w, _, _ = filter_w(ds.w.values, ds.flags.values,
+                                       ds.attrs.get("w_noise_propagated_mm"))
                     ds = ds.assign(w=ds.w.copy(data=w.astype(ds.w.dtype)))
                 inner = ds.isel(x=slice(TRIM, -TRIM), y=slice(TRIM, -TRIM))
                 xx, yy = np.meshgrid(inner.x.values, inner.y.values)

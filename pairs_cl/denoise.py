@@ -133,7 +133,7 @@ def _trend(u: np.ndarray, v: np.ndarray, good: np.ndarray):
 
 
 def wiener_field(u, v, height=None, *, exclude=None, leave=None,
-                 reliable: float = 0.5) -> WienerResult:
+                 reliable: float = 0.5, ceiling: float | None = None) -> WienerResult:
     """Filter the field (u, v) on its grid (see the module docstring).
 
     Parameters
@@ -152,6 +152,10 @@ def wiener_field(u, v, height=None, *, exclude=None, leave=None,
         window reaches into a mask, which carry the mask's border error).
     reliable : float
         Vectors whose peak height is below this fraction of the median are left out.
+    ceiling : float, optional
+        An upper bound of the noise floor (in the units of ``noise``: u and v together),
+        known from elsewhere (the stereo w filter: the cameras' floors propagated through
+        the reconstruction), like the correlation quality's bound.
     """
     from scipy import fft, ndimage
 
@@ -208,6 +212,8 @@ def wiener_field(u, v, height=None, *, exclude=None, leave=None,
     if good_h is not None:  # what the correlation quality allows
         hm = float(np.clip(np.median(good_h), 1e-3, 1.0))
         noise = min(noise, (QUALITY_GAIN * np.sqrt(1.0 - hm) / hm) ** 2)
+    if ceiling is not None:
+        noise = min(noise, float(ceiling) ** 2)
     noise = float(noise)
     smooth = ndimage.uniform_filter(power, 3, mode="nearest")
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -49,6 +49,21 @@ def test_a_sinusoid_keeps_its_amplitude():
     assert amp == pytest.approx(0.5, abs=0.005)
 
 
+def test_a_known_ceiling_bounds_the_noise_floor():
+    # a field of real structures at all scales: its own estimate takes them for noise and
+    # smooths them away (the control); a ceiling known from elsewhere (the stereo w filter:
+    # the cameras' floors propagated) bounds the floor and leaves them
+    rng = np.random.default_rng(4)
+    u, v = rng.normal(0, 0.2, SHAPE), rng.normal(0, 0.2, SHAPE)
+    own = wiener_field(u, v)
+    assert own.noise > 0.2 and own.removed > 0.1, (own.noise, own.removed)
+    bounded = wiener_field(u, v, ceiling=0.01)
+    assert bounded.noise == pytest.approx(0.01) and bounded.removed < 0.01
+    # a ceiling above the floor changes nothing
+    loose = wiener_field(u, v, ceiling=10.0)
+    np.testing.assert_array_equal(loose.u, own.u)
+
+
 def test_the_correlation_quality_caps_the_noise():
     # a field with real structures at all scales, measured by perfect correlations
     # (peak height 1 - 1e-4): not noise, left alone; the same field with peak heights of a

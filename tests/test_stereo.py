@@ -594,7 +594,8 @@ def test_the_w_filter_lowers_the_out_of_plane_error_and_keeps_w_structures(small
     assert raw.attrs["w_filter"] == "none" and filtered.attrs["w_filter"] == "wiener"
     np.testing.assert_array_equal(filtered.u.values, raw.u.values)
     np.testing.assert_array_equal(filtered.v.values, raw.v.values)
-    w, noise, change = filter_w(raw.w.values, raw.flags.values)
+    ceiling = raw.attrs["w_noise_propagated_mm"]
+    w, noise, change = filter_w(raw.w.values, raw.flags.values, ceiling)
     np.testing.assert_allclose(filtered.w.values, w, atol=1e-7)
     assert 0 < change < 3 * noise, (noise, change)
 
@@ -622,7 +623,8 @@ def test_the_w_filter_lowers_the_out_of_plane_error_and_keeps_w_structures(small
         return float(w[3:-3, 3:-3].ravel() @ basis / (basis @ basis))
 
     a_raw = amplitude(raw.w.values)
-    a_on = amplitude(filter_w(raw.w.values, raw.flags.values)[0])
+    a_on = amplitude(filter_w(raw.w.values, raw.flags.values,
+                              raw.attrs["w_noise_propagated_mm"])[0])
     assert a_raw > 0.085 and abs(a_on - a_raw) < 0.02 * a_raw, (a_raw, a_on)
     # the control: the smoothing halves the sinusoid (measured 0.048 mm)
     assert amplitude(ndimage.gaussian_filter(raw.w.values, smooth)) < 0.95 * a_raw
@@ -719,7 +721,7 @@ def test_out_of_plane_within_the_geometric_limit_with_accurate(small_rig, small_
         for seed in (1, 2, 3, 4):
             rec = make_recording(small_rig, field, LaserSheet(1.0), seed=seed)[0]
             ds = proc.process(rec.frames)
-            w = filter_w(ds.w.values, ds.flags.values)[0]
+            w = filter_w(ds.w.values, ds.flags.values, ds.attrs["w_noise_propagated_mm"])[0]
             for key, wk in (("off", ds.w.values), ("on", w)):
                 e = _errors_of(small_setup, ds.assign(w=ds.w.copy(data=wk.astype(np.float32))),
                                rec)
@@ -730,3 +732,67 @@ def test_out_of_plane_within_the_geometric_limit_with_accurate(small_rig, small_
             ratio[key] = np.sqrt(m[2]) * tan / np.sqrt((m[0] + m[1]) / 2)
         assert ratio["on"] <= 1.2, (field, ratio)
         assert ratio["off"] > 1.1 * ratio["on"], (field, ratio)
+
+
+class _TurbulentW:
+    """w: 40 plane waves of random directions and phases, wavelengths 2.5-8 mm (the 2C
+    windows' and the filter's noise band's scales), RMS ``rms`` mm; no in-plane motion."""
+
+    def __init__(self, rms, seed=0):
+        r = np.random.default_rng(seed)
+        lam, ang, self.phase = (r.uniform(2.5, 8.0, 40), r.uniform(0, 2 * np.pi, 40),
+                                r.uniform(0, 2 * np.pi, 40))
+        self.k = np.stack([np.cos(ang), np.sin(ang)], 1) * (2 * np.pi / lam)[:, None]
+        self.amp = rms * np.sqrt(2 / 40)
+
+    def __call__(self, x, y, z):
+        x, y = np.asarray(x, float), np.asarray(y, float)
+        arg = np.outer(self.k[:, 0], x.ravel()) + np.outer(self.k[:, 1], y.ravel())
+        w = self.amp * np.cos(arg + self.phase[:, None]).sum(0).reshape(x.shape)
+        return np.zeros_like(x), np.zeros_like(x), w
+
+
+def test_the_w_filter_leaves_turbulent_w_alone(small_rig, small_setup):
+    """A w of real structures at the noise band's scales (turbulence): the floor w's own
+    spectrum gives takes them for noise; bounded by the cameras' floors propagated
+    through the reconstruction (``w_noise_propagated_mm``) the filter leaves them
+    (measured: w error 0.0064 -> 0.0067 mm with the bound, 0.0096 without it; at 512 px
+    +1 % and +20 %). The propagated
+    floor equals a Monte Carlo of the cameras' white noise through ``reconstruct``."""
+    from pairs_cl.stereo.process import assemble
+    from pairs_cl.stereo.reconstruction import reconstruct
+    from pairs_cl.stereo.wfilter import filter_w, propagated_floor
+
+    field = _TurbulentW(0.02)
+    rec = make_recording(small_rig, field, LaserSheet(1.0), seed=2)[0]
+    proc = stereo.StereoProcessor(small_setup, "accurate", w_filter=False)
+    ds = proc.process(rec.frames)
+    ceiling = ds.attrs["w_noise_propagated_mm"]
+    xx, yy = np.meshgrid(ds.x.values, ds.y.values)
+    truth = field(xx, yy, 0 * xx)[2]
+
+    def err(w):
+        return float(np.sqrt(np.nanmean((w - truth)[3:-3, 3:-3] ** 2)))
+
+    e_raw = err(ds.w.values)
+    w_bounded, floor, _ = filter_w(ds.w.values, ds.flags.values, ceiling)
+    w_own, own, _ = filter_w(ds.w.values, ds.flags.values)
+    assert own > 2 * ceiling and floor == pytest.approx(ceiling), (own, ceiling, floor)
+    assert err(w_bounded) < 1.06 * e_raw, (e_raw, err(w_bounded))
+    assert err(w_own) > 1.2 * e_raw, (e_raw, err(w_own))                  # the control
+    # the propagation, against white noise of the cameras' floors through reconstruct
+    res = [proc.engine.process(proc._dewarp(c, fa), proc._dewarp(c, fb))
+           for c, (fa, fb) in enumerate(rec.frames)]
+    cache: dict = {}
+    assemble(small_setup, res, jacobians=cache)
+    jac, inplane = next(iter(cache.values()))
+    floors = [r.attrs["denoise_noise_px"] for r in res]
+    assert propagated_floor(jac, inplane, floors, small_setup.grid.spacing) == pytest.approx(
+        ceiling)
+    rng = np.random.default_rng(0)
+    s = small_setup.grid.spacing
+    noise = [tuple(rng.normal(0, f / np.sqrt(2) * s, (64,) + ds.w.shape) for _ in range(2))
+             for f in floors]
+    wn = reconstruct(noise, [np.broadcast_to(j, (64,) + j.shape) for j in jac],
+                     [np.broadcast_to(j, (64,) + j.shape) for j in inplane])[2]
+    assert float(np.sqrt(np.mean(wn ** 2))) == pytest.approx(ceiling, rel=0.03)

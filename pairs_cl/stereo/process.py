@@ -211,10 +211,17 @@ class StereoProcessor:
         if self.predictor != "none":
             results = self._second_pass(frames, results, stepper, cancel)
         ds = assemble(setup, results, jacobians=self._jacobians)
-        if self.w_filter:
-            from .wfilter import filter_w
+        from .wfilter import filter_w, propagated_floor
 
-            w, noise, change = filter_w(ds.w.values, ds.flags.values)
+        # w's random error that the cameras' noise floors (measured by their filters) make
+        jac, inplane = next(iter(self._jacobians.values()))
+        ceiling = propagated_floor(jac, inplane,
+                                   [r.attrs.get("denoise_noise_px") for r in results],
+                                   setup.grid.spacing)
+        if ceiling is not None:
+            ds.attrs["w_noise_propagated_mm"] = ceiling
+        if self.w_filter:
+            w, noise, change = filter_w(ds.w.values, ds.flags.values, ceiling)
             ds["w"] = ds.w.copy(data=w.astype(ds.w.dtype))
             ds.attrs["w_filter_noise_mm"], ds.attrs["w_filter_change_mm"] = noise, change
         ds.attrs["w_filter"] = "wiener" if self.w_filter else "none"
