@@ -377,7 +377,7 @@ def seeds(args, rt):
 
 
 def speed(args, rt):
-    from pairs_cl.stereo.wfilter import filter_w
+    from pairs_cl.stereo.wfilter import filter_w, propagated_floor
 
     n = args.speed_size
     rig = make_rig(30.0, image_shape=(n, n), magnification=10.0 * n / 512)
@@ -407,7 +407,11 @@ def speed(args, rt):
         t["reconstruction"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         if proc.w_filter:
-            filter_w(ds.w.values, ds.flags.values)
+            jac, inplane = next(iter(cache.values()))
+            ceiling = propagated_floor(jac, inplane,
+                                       [r.attrs.get("denoise_noise_px") for r in res],
+                                       setup.grid.spacing)
+            filter_w(ds.w.values, ds.flags.values, ceiling)
         t["w filter"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         engine.process(*rec.frames[0])
