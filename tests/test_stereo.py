@@ -445,15 +445,22 @@ def test_cli_refuses_bad_input_in_one_line_and_writes_nothing(small_rig, tmp_pat
                                       "one size"),
         "images not of the calibration's size": ((cal, names[1][:2], [str(small), str(small)]),
                                                  "calibration was made on"),
+        "a time between frames that is not positive": ((cal, names[1][:2], names[2][:2],
+                                                        "--dt", "0"), "--dt must be"),
     }
     for name, (args, words) in cases.items():
         code, lines = run(*args)
         assert code == 2, (name, code, lines)
         assert len(lines) == 1 and words in lines[0] and "Traceback" not in lines[0], (name, lines)
         assert not out.exists(), name
-    # control: the same calls with good input write the result
-    code, lines = run(cal, names[1][:2], names[2][:2])
+    # control: the same calls with good input write the result (the warping approach and
+    # the velocities too)
+    code, lines = run(cal, names[1][:2], names[2][:2], "--warping", "--dt", "0.002")
     assert code == 0 and out.exists(), lines
+    import xarray as xr
+
+    with xr.open_dataset(out, engine="h5netcdf") as ds:
+        np.testing.assert_allclose(ds.W.values, ds.w.values * 0.5, rtol=1e-6)
     out.unlink()
     code, lines = run(cal, names[1], names[2], "--disparity")
     assert code == 0 and out.exists(), lines
@@ -551,3 +558,241 @@ def test_smooth_surface_fit_follows_a_bowed_sheet(small_rig, small_setup):
     e_plane, e_smooth = errors(plane.setup), errors(smooth.setup)
     for a, b in zip(e_smooth, e_plane, strict=True):
         assert a < 1.1 * b + 2e-4, (e_smooth, e_plane)
+
+
+class _SineW:
+    """w = 0.1 sin(2 pi X / wavelength) mm, no in-plane motion."""
+
+    def __init__(self, wavelength):
+        self.wavelength = wavelength
+
+    def __call__(self, x, y, z):
+        x = np.asarray(x, float)
+        return np.zeros_like(x), np.zeros_like(x), 0.1 * np.sin(2 * np.pi * x / self.wavelength)
+
+
+def test_the_w_filter_lowers_the_out_of_plane_error_and_keeps_w_structures(small_rig,
+                                                                            small_setup):
+    """With a final-field filter (``accurate``) w goes through the Wiener filter again with
+    its own noise floor (pairs_cl.stereo.wfilter): the vortex's w error falls (measured
+    0.0040 -> 0.0030 mm; 15-27 % over three seeds), u and v are the cameras' own, and a w
+    sinusoid of 4.8 mm (5.6 vectors) keeps its amplitude (0.0912 -> 0.0912 mm). Controls:
+    ``standard`` (no filter) leaves w alone; a Gaussian smoothing of w over 1 vector
+    lowers the vortex's error less (5 %) and halves the sinusoid (the amplitude check can
+    fail)."""
+    from scipy import ndimage
+
+    from pairs_cl.stereo.wfilter import filter_w
+
+    assert stereo.StereoProcessor(small_setup, "standard").w_filter is False
+    on = stereo.StereoProcessor(small_setup, "accurate")
+    assert on.w_filter is True
+    off = stereo.StereoProcessor(small_setup, "accurate", w_filter=False, engine=on.engine)
+    rec = make_recording(small_rig, Vortex3C((0.0, 0.0), 8.0, 0.3, 0.2), LaserSheet(1.0),
+                         seed=1)[0]
+    raw, filtered = off.process(rec.frames), on.process(rec.frames)
+    assert raw.attrs["w_filter"] == "none" and filtered.attrs["w_filter"] == "wiener"
+    np.testing.assert_array_equal(filtered.u.values, raw.u.values)
+    np.testing.assert_array_equal(filtered.v.values, raw.v.values)
+    ceiling = raw.attrs["w_noise_propagated_mm"]
+    w, noise, change = filter_w(raw.w.values, raw.flags.values, ceiling)
+    np.testing.assert_allclose(filtered.w.values, w, atol=1e-7)
+    assert 0 < change < 3 * noise, (noise, change)
+
+    def w_error(ds, w, field):
+        inner = (slice(3, -3), slice(3, -3))
+        xx, yy = np.meshgrid(ds.x.values, ds.y.values)
+        pts = small_setup.frame.to_world(np.column_stack((xx.ravel(), yy.ravel(),
+                                                          np.zeros(xx.size))))
+        truth = field(pts[:, 0], pts[:, 1], pts[:, 2])[2].reshape(xx.shape)
+        return float(np.sqrt(np.nanmean((w[inner] - truth[inner]) ** 2)))
+
+    e_raw, e_on = w_error(raw, raw.w.values, rec.field), w_error(raw, w, rec.field)
+    assert e_on < 0.85 * e_raw, (e_raw, e_on)
+    smooth = 1.0   # vectors: plain smoothing gains less (measured 0.0038 mm) and blurs
+    assert w_error(raw, ndimage.gaussian_filter(raw.w.values, smooth), rec.field) > e_on
+
+    sine = _SineW(4.8)
+    rec = make_recording(small_rig, sine, LaserSheet(1.0), seed=1)[0]
+    raw = off.process(rec.frames)
+    xx, yy = np.meshgrid(raw.x.values[3:-3], raw.y.values[3:-3])
+    pts = small_setup.frame.to_world(np.column_stack((xx.ravel(), yy.ravel(), np.zeros(xx.size))))
+    basis = np.sin(2 * np.pi * pts[:, 0] / sine.wavelength)
+
+    def amplitude(w):
+        return float(w[3:-3, 3:-3].ravel() @ basis / (basis @ basis))
+
+    a_raw = amplitude(raw.w.values)
+    a_on = amplitude(filter_w(raw.w.values, raw.flags.values,
+                              raw.attrs["w_noise_propagated_mm"])[0])
+    assert a_raw > 0.085 and abs(a_on - a_raw) < 0.02 * a_raw, (a_raw, a_on)
+    # the control: the smoothing halves the sinusoid (measured 0.048 mm)
+    assert amplitude(ndimage.gaussian_filter(raw.w.values, smooth)) < 0.95 * a_raw
+
+
+def test_the_warping_approach_deforms_the_original_images_through_the_mapping(small_rig,
+                                                                             small_setup):
+    """``warping=True``: every pass after the first samples each camera's original frames
+    through the mapping at the grid moved by -/+ half the engine's predictor; it measures
+    the vortex as the dewarping does (measured, `standard`, 3 passes: u / v / w 0.0029 /
+    0.0035 / 0.0069 mm against 0.0030 / 0.0037 / 0.0071). Control: a warp that gives the
+    plain dewarped frames back (no deformation) makes the engine count the displacement
+    twice (0.31 mm)."""
+    rec = make_recording(small_rig, Vortex3C((0.0, 0.0), 8.0, 0.3, 0.2), LaserSheet(1.0),
+                         seed=3)[0]
+    plain = stereo.StereoProcessor(small_setup, "standard")
+    warping = stereo.StereoProcessor(small_setup, "standard", runtime=plain.runtime,
+                                     warping=True)
+    calls = []
+    make = warping._warp
+
+    def spy(c, fa, fb):
+        inner = make(c, fa, fb)
+
+        def warp(u, v, kind):
+            calls.append((c, float(np.abs(u).max())))
+            return inner(u, v, kind)
+        return warp
+
+    warping._warp = spy
+    e_plain = _errors_of(small_setup, plain.process(rec.frames), rec)
+    e_warp = _errors_of(small_setup, warping.process(rec.frames), rec)
+    passes = len(plain.engine.plan(small_setup.grid.shape).passes)
+    assert sorted({c for c, _ in calls}) == [0, 1] and len(calls) == 2 * (passes - 1)
+    assert all(m > 1.0 for _, m in calls)             # the predictor moved the samples
+    for k in range(3):
+        assert e_warp[k] < 1.2 * e_plain[k], (e_plain, e_warp)
+    assert e_warp[0] < 0.0045 and e_warp[2] < 0.0095, e_warp
+    # control: no deformation at all through the hook
+    warping._warp = lambda c, fa, fb: (lambda u, v, kind: (small_setup.dewarp(c, fa),
+                                                           small_setup.dewarp(c, fb)))
+    e_none = _errors_of(small_setup, warping.process(rec.frames), rec)
+    assert e_none[0] > 5 * e_plain[0], (e_plain, e_none)
+    with pytest.raises(InputError, match="no stereo predictor"):
+        stereo.StereoProcessor(small_setup, "standard", warping=True, predictor="warp")
+
+
+def _errors_of(setup, ds, rec):
+    inner = ds.isel(x=slice(3, -3), y=slice(3, -3))
+    xx, yy = np.meshgrid(inner.x.values, inner.y.values)
+    pts = setup.frame.to_world(np.column_stack((xx.ravel(), yy.ravel(), np.zeros(xx.size))))
+    truth = np.column_stack(rec.field(pts[:, 0], pts[:, 1], pts[:, 2])) @ setup.frame.rotation
+    return [float(np.sqrt(np.nanmean((inner[k].values.ravel() - truth[:, i]) ** 2)))
+            for i, k in enumerate("uvw")]
+
+
+def test_the_warpings_moved_maps_equal_the_exact_projection(small_rig, small_setup):
+    """The warping's image positions of moved grid nodes (the camera's map, projected once
+    with a margin, interpolated bilinearly) against the exact projection of the moved
+    points (measured 3e-5 px), out to the grid's borders; the control: the unmoved map is
+    pixels off."""
+    from pairs_cl.stereo.dewarp import shifted_map
+    from pairs_cl.stereo.warping import MovedMaps
+
+    s = small_setup
+    rows, cols = s.grid.shape
+    xx = np.mgrid[0:rows, 0:cols][1]
+    du = 1.5 + 2.0 * np.sin(xx / 20.0)
+    dv = -0.7 * du
+    for c in range(2):
+        moved = MovedMaps(s.models[c], s.grid, s.maps[c], s.frame)(du, dv)
+        exact = shifted_map(s.models[c], s.grid, s.maps[c], du * s.grid.spacing,
+                            dv * s.grid.spacing, frame=s.frame)
+        seen = ~exact.outside
+        assert np.array_equal(moved.outside, exact.outside)
+        assert np.abs(moved.u - exact.u)[seen].max() < 1e-3
+        assert np.abs(moved.v - exact.v)[seen].max() < 1e-3
+        assert np.abs(s.maps[c].u - exact.u)[seen].max() > 1.0          # the control
+
+
+@pytest.mark.slow
+def test_out_of_plane_within_the_geometric_limit_with_accurate(small_rig, small_setup):
+    """The issue's acceptance for w, with ``accurate`` (its filter and the w filter):
+    w RMS <= 1.2 (in-plane RMS) / tan(theta), pooled over 4 recordings (one recording
+    scatters by ~0.1; docs/stereo.md has 8 per row at 512 px). Measured at 256 px: uniform
+    1.01, vortex 0.93; the control, the same results without the w filter: 1.19 and 1.16
+    (the excess the cameras' anti-correlated x errors make, docs/stereo.md)."""
+    from pairs_cl.stereo.wfilter import filter_w
+
+    proc = stereo.StereoProcessor(small_setup, "accurate", w_filter=False)
+    tan = np.tan(np.radians(30.0))
+    for field in (Uniform3C(0.15, -0.1, 0.1), Vortex3C((0.0, 0.0), 8.0, 0.3, 0.2)):
+        sq = {"off": [], "on": []}
+        for seed in (1, 2, 3, 4):
+            rec = make_recording(small_rig, field, LaserSheet(1.0), seed=seed)[0]
+            ds = proc.process(rec.frames)
+            w = filter_w(ds.w.values, ds.flags.values, ds.attrs["w_noise_propagated_mm"])[0]
+            for key, wk in (("off", ds.w.values), ("on", w)):
+                e = _errors_of(small_setup, ds.assign(w=ds.w.copy(data=wk.astype(np.float32))),
+                               rec)
+                sq[key].append(np.square(e))
+        ratio = {}
+        for key, s in sq.items():
+            m = np.mean(s, axis=0)                    # pooled (equal counts per recording)
+            ratio[key] = np.sqrt(m[2]) * tan / np.sqrt((m[0] + m[1]) / 2)
+        assert ratio["on"] <= 1.2, (field, ratio)
+        assert ratio["off"] > 1.1 * ratio["on"], (field, ratio)
+
+
+class _TurbulentW:
+    """w: 40 plane waves of random directions and phases, wavelengths 2.5-8 mm (the 2C
+    windows' and the filter's noise band's scales), RMS ``rms`` mm; no in-plane motion."""
+
+    def __init__(self, rms, seed=0):
+        r = np.random.default_rng(seed)
+        lam, ang, self.phase = (r.uniform(2.5, 8.0, 40), r.uniform(0, 2 * np.pi, 40),
+                                r.uniform(0, 2 * np.pi, 40))
+        self.k = np.stack([np.cos(ang), np.sin(ang)], 1) * (2 * np.pi / lam)[:, None]
+        self.amp = rms * np.sqrt(2 / 40)
+
+    def __call__(self, x, y, z):
+        x, y = np.asarray(x, float), np.asarray(y, float)
+        arg = np.outer(self.k[:, 0], x.ravel()) + np.outer(self.k[:, 1], y.ravel())
+        w = self.amp * np.cos(arg + self.phase[:, None]).sum(0).reshape(x.shape)
+        return np.zeros_like(x), np.zeros_like(x), w
+
+
+def test_the_w_filter_leaves_turbulent_w_alone(small_rig, small_setup):
+    """A w of real structures at the noise band's scales (turbulence): the floor w's own
+    spectrum gives takes them for noise; bounded by the cameras' floors propagated
+    through the reconstruction (``w_noise_propagated_mm``) the filter leaves them
+    (measured: w error 0.0064 -> 0.0067 mm with the bound, 0.0096 without it; at 512 px
+    +1 % and +20 %). The propagated
+    floor equals a Monte Carlo of the cameras' white noise through ``reconstruct``."""
+    from pairs_cl.stereo.process import assemble
+    from pairs_cl.stereo.reconstruction import reconstruct
+    from pairs_cl.stereo.wfilter import filter_w, propagated_floor
+
+    field = _TurbulentW(0.02)
+    rec = make_recording(small_rig, field, LaserSheet(1.0), seed=2)[0]
+    proc = stereo.StereoProcessor(small_setup, "accurate", w_filter=False)
+    ds = proc.process(rec.frames)
+    ceiling = ds.attrs["w_noise_propagated_mm"]
+    xx, yy = np.meshgrid(ds.x.values, ds.y.values)
+    truth = field(xx, yy, 0 * xx)[2]
+
+    def err(w):
+        return float(np.sqrt(np.nanmean((w - truth)[3:-3, 3:-3] ** 2)))
+
+    e_raw = err(ds.w.values)
+    w_bounded, floor, _ = filter_w(ds.w.values, ds.flags.values, ceiling)
+    w_own, own, _ = filter_w(ds.w.values, ds.flags.values)
+    assert own > 2 * ceiling and floor == pytest.approx(ceiling), (own, ceiling, floor)
+    assert err(w_bounded) < 1.06 * e_raw, (e_raw, err(w_bounded))
+    assert err(w_own) > 1.2 * e_raw, (e_raw, err(w_own))                  # the control
+    # the propagation, against white noise of the cameras' floors through reconstruct
+    res = [proc.engine.process(proc._dewarp(c, fa), proc._dewarp(c, fb))
+           for c, (fa, fb) in enumerate(rec.frames)]
+    cache: dict = {}
+    assemble(small_setup, res, jacobians=cache)
+    jac, inplane = next(iter(cache.values()))
+    floors = [r.attrs["denoise_noise_px"] for r in res]
+    assert propagated_floor(jac, inplane, floors, small_setup.grid.spacing) == pytest.approx(
+        ceiling)
+    rng = np.random.default_rng(0)
+    s = small_setup.grid.spacing
+    noise = [tuple(rng.normal(0, f / np.sqrt(2) * s, (64,) + ds.w.shape) for _ in range(2))
+             for f in floors]
+    wn = reconstruct(noise, [np.broadcast_to(j, (64,) + j.shape) for j in jac],
+                     [np.broadcast_to(j, (64,) + j.shape) for j in inplane])[2]
+    assert float(np.sqrt(np.mean(wn ** 2))) == pytest.approx(ceiling, rel=0.03)

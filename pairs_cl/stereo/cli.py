@@ -42,6 +42,14 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="region of the measurement plane to process (mm)")
     p.add_argument("--dt", type=float, metavar="S",
                    help="time between the frames (s): adds velocities in m/s")
+    p.add_argument("--no-w-filter", action="store_true",
+                   help="leave w as reconstructed (by default, with a final-field filter as "
+                   "accurate has, w goes through the Wiener filter again with its own noise "
+                   "floor; docs/stereo.md)")
+    p.add_argument("--warping", action="store_true",
+                   help="the paper's warping approach: the 2C passes after the first deform "
+                   "the original images through the mapping (about 2.5x the time; default: "
+                   "dewarping, docs/stereo.md)")
     p.add_argument("--force", action="store_true",
                    help="replace an existing file that is not a pairs-cl result")
     from ..cli import _add_method_args
@@ -80,8 +88,10 @@ def _cmd_stereo(args) -> int:
     from ..fileio import atomic_path
     from ..images import read_image
     from .disparity import correct_disparity
-    from .process import StereoProcessor, StereoSetup
+    from .process import StereoProcessor, StereoSetup, add_velocities
 
+    if args.dt is not None and not args.dt > 0:   # before any work
+        raise InputError(f"--dt must be a positive time in seconds; got {args.dt}")
     pairs1 = _pairs(args.cam1, "--cam1")
     pairs2 = _pairs(args.cam2, "--cam2")
     if len(pairs1) != len(pairs2):
@@ -124,19 +134,16 @@ def _cmd_stereo(args) -> int:
                                       surface=args.surface)
         setup = disparity.setup
         say(disparity.describe())
-    proc = StereoProcessor(setup, config, backend=args.backend, runtime=runtime)
+    proc = StereoProcessor(setup, config, backend=args.backend, runtime=runtime,
+                           w_filter=False if args.no_w_filter else None,
+                           warping=args.warping)
     results = []
     for k in range(len(pairs1)):
         results.append(proc.process([frames[0][k], frames[1][k]]))
         say(f"pair {k + 1}/{len(pairs1)} done")
     ds = results[0] if len(results) == 1 else xr.concat(results, dim="t")
     if args.dt is not None:
-        if not args.dt > 0:
-            raise InputError(f"--dt must be a positive time in seconds; got {args.dt}")
-        for k in "uvw":
-            ds[k.upper()] = (ds[k] * (1e-3 / args.dt)).assign_attrs(
-                units="m s-1", long_name=f"velocity {k}")
-        ds.attrs["time_between_frames_s"] = args.dt
+        ds = add_velocities(ds, args.dt)
     if disparity is not None:
         ds.attrs["disparity"] = disparity.describe()
         ds.attrs["sheet_thickness_mm"] = disparity.thickness
