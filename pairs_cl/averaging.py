@@ -19,7 +19,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import sparse
 
 from .windows import Grid, window_profile
 
@@ -67,6 +66,8 @@ def velocity_average_matrices(old: Grid, new: Grid, kind: str, radius: float,
     sums as :func:`velocity_average_numpy` of the dense predictor, in float64, without the
     dense field.  Returns ``(Py, Px)`` as scipy CSR matrices (duplicate entries summed).
     """
+    from scipy import sparse  # deferred: ~0.25 s to import, needed from the second pass
+
     from .predictor import axis_taps
 
     h, w = new.image_shape

@@ -362,64 +362,68 @@ def cmd_piv(args, config_from_args, single_via_daemon=None) -> int:
     return _sequence(args, seq, config, scaling, mask, backgrounds, out, plot)
 
 
-def _import_writer_in_background():
-    """Start importing what the pair's host steps and the result need (scipy.ndimage,
-    xarray, h5netcdf, and dask, which xarray imports when it is installed: ~2 s of a fresh
-    process on 2 busy cores) in a
-    thread, so that it overlaps the pair's OpenCL work, during which the main thread
-    mostly waits without the GIL.  An import failing there is left to fail, as it
+def _import_in_background(names) -> None:
+    """Start importing the modules ``names`` that the pair's host steps and the result
+    will need in a thread, so that they load while the main thread waits on the device
+    (its OpenCL calls release the GIL).  An import failing there is left to fail, as it
     would have, in the main thread."""
     import importlib
     import threading
 
     def work():
-        try:
-            # in the order the pair needs them: ndimage between passes, then the result
-            for name in ("scipy.ndimage", "xarray", "h5netcdf"):
+        for name in names:
+            try:
                 importlib.import_module(name)
-            from xarray.backends.locks import get_dask_scheduler
+            except Exception:  # noqa: BLE001 - the main thread's import reports it
+                return
 
-            get_dask_scheduler()  # to_netcdf's call: imports dask and dask.distributed
-            importlib.import_module("dask.array")  # xarray's check for dask arrays
-        except Exception:  # noqa: BLE001 - the main thread's import reports it
-            pass
-
-    thread = threading.Thread(target=work, name="pairs-cl-import", daemon=True)
-    thread.start()
-    return thread
+    threading.Thread(target=work, name="pairs-cl-import", daemon=True).start()
 
 
 def _single_pair(args, seq, config, scaling, mask, backgrounds, out: Path, plot) -> int:
+    """One pair to a netCDF file.  Without a scaling and a plot, xarray is never imported
+    (1-1.5 s of a fresh process, with the pandas and dask it imports): the engine's
+    :class:`~pairs_cl.result_data.ResultData` writes the file itself."""
     from .batch import provenance_attrs
     from .engine import Engine
     from .fileio import atomic_path
     from .sequence import file_hash, read_frame
 
     pair = seq[0]
-    _import_writer_in_background()
     a, b = read_frame(pair.a), read_frame(pair.b)
     t0 = time.perf_counter()
     engine = Engine(config, backend=args.backend)
-    ds = engine.process(a, b, mask=mask, backgrounds=backgrounds)
+    # the writer's modules load while the pair runs on the device (not earlier: the
+    # imports above hold the GIL too)
+    _import_in_background(("xarray", "h5netcdf") if scaling is not None or plot is not None
+                          else ("h5netcdf",))
+    data = engine.process_data(a, b, mask=mask, backgrounds=backgrounds)
+    result = data
     if scaling is not None:
-        ds = scaling.apply(ds)
-    ds.attrs.update({k: v for k, v in provenance_attrs(seq, config, scaling,
-                                                       _dt(args, scaling)).items()
-                     if k not in ds.attrs or k in ("dt_s", "scaling")})
-    ds.attrs.update({"Conventions": "CF-1.10", "frame_a": pair.a.name, "frame_b": pair.b.name,
-                     "hash_a": file_hash(pair.a.path), "hash_b": file_hash(pair.b.path)})
+        result = scaling.apply(data.to_dataset())
+    elif plot is not None:
+        result = data.to_dataset()
+    result.attrs.update({k: v for k, v in provenance_attrs(seq, config, scaling,
+                                                           _dt(args, scaling)).items()
+                         if k not in result.attrs or k in ("dt_s", "scaling")})
+    result.attrs.update({"Conventions": "CF-1.10", "frame_a": pair.a.name,
+                         "frame_b": pair.b.name, "hash_a": file_hash(pair.a.path),
+                         "hash_b": file_hash(pair.b.path)})
     with atomic_path(out) as tmp:
-        ds.to_netcdf(tmp, engine="h5netcdf")
+        if result is data:
+            data.write_netcdf(tmp)
+        else:
+            result.to_netcdf(tmp, engine="h5netcdf")
     if plot is not None:
         try:
-            _plot_atomically(ds, plot, f"{pair.a.path.name} -> {pair.b.path.name}",
+            _plot_atomically(result, plot, f"{pair.a.path.name} -> {pair.b.path.name}",
                              args.plot_options)
         except BaseException:
             out.unlink(missing_ok=True)  # no result behind an error exit
             raise
     if not args.quiet:
-        n_rep = int((ds.flags.values & 4).astype(bool).sum())
-        print(f"{ds.u.size} vectors ({n_rep} replaced) in {time.perf_counter() - t0:.2f} s "
+        n_rep = int((data["flags"] & 4).astype(bool).sum())
+        print(f"{data['u'].size} vectors ({n_rep} replaced) in {time.perf_counter() - t0:.2f} s "
               f"-> {out}")
     return 0
 

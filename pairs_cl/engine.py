@@ -37,6 +37,7 @@ from .images import check_pair, check_texture
 from .peak import Peaks
 from .plan import MethodPlan, PassSpec, resolve_plan
 from .predictor import grid_coefficients
+from .result_data import ResultData, make_result_data
 from .validation import (
     FLAG_MASKED,
     FLAG_MEDIAN,
@@ -220,8 +221,25 @@ class Engine:
         xarray.Dataset
             ``u``, ``v`` (px), ``flags``, ``peak_ratio``, ``peak_height`` on coords ``y``,
             ``x`` (px, window centres; with a region of interest, in the full frame's
-            pixels); the configuration in ``attrs['config']``.
+            pixels); the configuration in ``attrs['config']``.  :meth:`process_data`
+            gives the same result as plain arrays (no xarray).
         """
+        return self._process(frame_a, frame_b, mask, backgrounds, progress, cancel,
+                             stacklevel=3).to_dataset()
+
+    def process_data(self, frame_a, frame_b, *, mask=None, backgrounds=None,
+                     progress: Callable[[int, int], None] | None = None,
+                     cancel=None) -> ResultData:
+        """:meth:`process`'s result as plain arrays, before xarray sees it
+        (:class:`~pairs_cl.result_data.ResultData`: ``.to_dataset()`` is what
+        :meth:`process` returns, ``.write_netcdf(path)`` its file without importing
+        xarray; ``pairs-cl piv`` on one pair writes it so)."""
+        return self._process(frame_a, frame_b, mask, backgrounds, progress, cancel,
+                             stacklevel=3)
+
+    def _process(self, frame_a, frame_b, mask, backgrounds, progress, cancel, *,
+                 stacklevel: int) -> ResultData:
+        """The pair through the method; ``stacklevel`` of a warning: the caller's caller."""
         from . import preprocess
 
         t0 = time.perf_counter()
@@ -260,13 +278,14 @@ class Engine:
             raise
         elapsed = time.perf_counter() - t0
         log.debug("pair %s processed in %.3f s (%d passes)", plan.shape, elapsed, passes_run)
-        ds = self._dataset(result, pre, masked is not None, elapsed, passes_run)
+        data = self._result(result, pre, masked is not None, elapsed, passes_run,
+                            stacklevel)
         if noise is not None:
-            ds.attrs["denoise_noise_px"], ds.attrs["denoise_change_px"] = noise
+            data.attrs["denoise_noise_px"], data.attrs["denoise_change_px"] = noise
         # the whole frame (after rotation/flip) that a region of interest was cut from
-        ds.attrs["frame_height"], ds.attrs["frame_width"] = (
+        data.attrs["frame_height"], data.attrs["frame_width"] = (
             preprocess.output_shape(raw_shape, pre.replace(roi=None)))
-        return ds
+        return data
 
     # -- the method --------------------------------------------------------------
     def _run(self, plan: MethodPlan, pair: _Pair, masking: _Masking, progress,
@@ -414,7 +433,8 @@ class Engine:
                                 for s, f in zip(field.shown, (field.u, field.v), strict=True))
         return out.noise, out.removed
 
-    def _dataset(self, field: _Field, pre, masked: bool, elapsed: float, passes_run: int):
+    def _result(self, field: _Field, pre, masked: bool, elapsed: float, passes_run: int,
+                stacklevel: int) -> ResultData:
         u, v = field.shown if field.shown is not None else (field.u, field.v)
         if masked:
             blank = (field.flags & FLAG_MASKED) > 0
@@ -422,9 +442,7 @@ class Engine:
             v = np.where(blank, np.nan, v)
         offset = (pre.roi[1], pre.roi[0]) if pre.roi is not None else (0, 0)
         shp = field.grid.shape
-        from .result import make_dataset
-
-        ds = make_dataset(
+        data = make_result_data(
             field.grid, u, v, field.flags, field.peaks.ratio.reshape(shp),
             field.peaks.height.reshape(shp), self.config, offset=offset,
             backend=self.backend_name, device=self.device, seconds=elapsed,
@@ -437,24 +455,24 @@ class Engine:
                                          "xy", strict=True):
                 if masked:
                     sigma = np.where(blank, np.nan, sigma)
-                ds[name] = (("y", "x"), sigma.astype(np.float32), {
+                data[name] = (("y", "x"), sigma.astype(np.float32), {
                     "units": "px", "long_name": f"standard uncertainty of the displacement "
                     f"along {axis} (correlation statistics, docs/uncertainty.md)",
                     "comment": "calibrated on the accurate preset's method"})
         share = valid_fraction(field.flags)
-        ds.attrs["valid_fraction"] = share
-        ds.attrs["mostly_invalid"] = int(share < MOSTLY_INVALID)
+        data.attrs["valid_fraction"] = share
+        data.attrs["mostly_invalid"] = int(share < MOSTLY_INVALID)
         if share < MOSTLY_INVALID:
             warnings.warn(
                 f"only {100 * share:.0f} % of the vectors passed validation (flags "
                 f"'mostly_invalid'): the frames barely correlate; check the pair, the "
-                f"seeding or the window size", QualityWarning, stacklevel=3)
+                f"seeding or the window size", QualityWarning, stacklevel=stacklevel + 1)
         if field.widths is not None:
             for axis, w in zip("xy", field.widths, strict=True):
-                ds[f"window_width_{axis}"] = (
+                data[f"window_width_{axis}"] = (
                     ("y", "x"), w.reshape(shp).astype(np.float32),
                     {"units": "px", "long_name": f"adaptive window width along {axis}"})
-        return ds
+        return data
 
 
 def _check_cancel(cancel, spec: PassSpec) -> None:

@@ -284,13 +284,13 @@ _SCIPY_ORDER = {"bilinear": 1, "bspline2": 2, "bspline3": 3, "bspline4": 4, "bsp
 
 
 def coefficients64(values: np.ndarray, kind: str) -> np.ndarray:
-    from scipy import ndimage  # deferred: ~0.3-0.8 s to import
-
     k = interpolation_kind(kind)
     values = np.asarray(values, np.float64)
-    if not k.prefiltered:
+    if not k.prefiltered:  # no scipy for these: a fast pair's predictor (bilinear)
         return values.copy()
     if k.name in _SCIPY_ORDER:
+        from scipy import ndimage  # deferred: ~0.3-0.8 s to import
+
         return ndimage.spline_filter(values, order=k.order, mode="mirror")
     return spline_filter_numpy(values, k.order)
 
@@ -324,6 +324,43 @@ def sample64(coef, py, px, kind: str) -> np.ndarray:
         return ndimage.map_coordinates(np.asarray(coef, np.float64), [py, px], order=order,
                                        prefilter=False, mode="mirror")
     return interpolate_numpy(coef, py, px, kind)
+
+
+def bilinear_inside(coef, py, px) -> np.ndarray:
+    """``scipy.ndimage.map_coordinates(coef, [py, px], order=1, prefilter=False,
+    mode="mirror")`` (float64) for points inside the array (``0 <= py <= H - 1``,
+    ``0 <= px <= W - 1``), to the bit, without scipy: importing ``scipy.ndimage`` costs a
+    fresh process 0.4-1 s, more than a ``fast`` pair (whose predictor is bilinear).
+
+    The same operations in the same order as scipy's ``NI_GeometricTransform``: per
+    axis the weights ``w0 = 1 - (c - floor c)``, ``w1 = 1 - w0``; the sum from 0.0 over
+    the four neighbours, row-major, each ``(coefficient * wy) * wx``; the neighbour past
+    the last row or column is its mirror (weight 0 there).  ``tests/test_interpolation.py``
+    compares it bit for bit."""
+    coef = np.asarray(coef, np.float64)
+    py = np.asarray(py, np.float64)
+    px = np.asarray(px, np.float64)
+    h, w = coef.shape
+    if not (np.all(py >= 0) and np.all(py <= h - 1) and np.all(px >= 0)
+            and np.all(px <= w - 1)):
+        raise ValueError("bilinear_inside samples inside the array only")
+
+    def axis(c, n):
+        f = np.floor(c)
+        w0 = 1.0 - (c - f)
+        i0 = f.astype(np.intp)
+        # the neighbour after the last point (weight 0) mirrors to n - 2 (0 if n == 1)
+        i1 = np.where(i0 + 1 >= n, max(n - 2, 0), i0 + 1)
+        return (i0, i1), (w0, 1.0 - w0)
+
+    (y0, y1), (wy0, wy1) = axis(py, h)
+    (x0, x1), (wx0, wx1) = axis(px, w)
+    t = np.zeros(np.broadcast_shapes(py.shape, px.shape))
+    t += coef[y0, x0] * wy0 * wx0
+    t += coef[y0, x1] * wy0 * wx1
+    t += coef[y1, x0] * wy1 * wx0
+    t += coef[y1, x1] * wy1 * wx1
+    return t
 
 
 # -- OpenCL plans --------------------------------------------------------------------------

@@ -18,6 +18,7 @@ import numpy as np
 from .interpolation import (
     LOCAL_X,
     Deformer,
+    bilinear_inside,
     check_image_shape,
     coefficients64,
     interpolation_kind,
@@ -58,12 +59,14 @@ def _grid_coords(grid: Grid, x, y):
 
 def sample_field_numpy(grid: Grid, coef: np.ndarray, kind: str, x, y) -> np.ndarray:
     """Evaluate the interpolant of a grid field (given its coefficients) at points (x, y)."""
-    from scipy import ndimage  # deferred: ~0.3-0.8 s to import
-
-    gy, gx = _grid_coords(grid, x, y)
+    gy, gx = _grid_coords(grid, x, y)  # inside the grid
     coef = np.asarray(coef, np.float64)
     if min(coef.shape) >= 2:
+        if interpolation_kind(kind).name == "bilinear":  # scipy's result, without scipy
+            return bilinear_inside(coef, gy, gx)
         return sample64(coef, gy, gx, kind)
+    from scipy import ndimage  # deferred: ~0.3-1 s to import
+
     order = 1 if max(coef.shape) >= 2 else 0
     return ndimage.map_coordinates(coef, [gy, gx], order=order, prefilter=False, mode="mirror")
 

@@ -1,25 +1,36 @@
-"""Device binaries of the package's OpenCL programs, kept between processes.
+"""Device binaries of the package's OpenCL programs, kept between processes (on by default).
 
-Building a program from source costs PoCL 40-130 ms per program even when its own
-kernel cache (``POCL_CACHE_DIR``) holds the result (presumably it still preprocesses and
-hashes the source); creating the same program from the binary it gave back: 15-25 ms.
-A fresh ``accurate`` pair builds 11 programs, so :class:`~pairs_cl.runtime.Runtime`
-keeps each program's binary here, keyed by everything the binary depends on (source,
-options, platform, device and driver versions, pyopencl's version), and builds from
-it next time; a binary that is missing, unreadable or refused is rebuilt from source
-and replaced.
+Building a program from source costs PoCL 40-190 ms per program even when its own
+kernel cache (``POCL_CACHE_DIR``) holds the result (it still runs the compiler's front
+end on the source); creating the same program from the binary it gave back: 2-50 ms.
+A fresh ``fast`` pair builds 7 programs, an ``accurate`` one 11, so
+:class:`~pairs_cl.runtime.Runtime` keeps each program's binary here and builds from it
+next time.  Measured on PoCL (2 busy cores, 1 MPx, session 5): the builds of a fresh
+``fast`` pair 0.50-0.66 s from source, 0.1-0.2 s from the binaries; results bit-identical
+(``tests/test_startup.py``).
 
-**Opt-in** (session 4): ``PAIRS_CL_PROGRAM_CACHE`` names the folder (``on``:
-``~/.cache/pairs-cl/programs``); unset or ``off``, programs are built from source as
-before.  Measured on PoCL (2 busy cores, 1 MPx): the first ``accurate`` pair of a fresh
-process 1.50 -> 0.95-1.14 s, ``fast`` 0.46 -> 0.19 s, results bit-identical.  But the
-process that fills the cache pays for asking PoCL for the binaries (it compiles every
-kernel of the program into them, apparently): ``fast`` at a new image size (800 px, and
-the size is one of the defines, so each new size is new programs) 0.48 s for the first
-pair without the cache, 1.47 s filling it, 0.17 s from it; once 8 s for ``accurate``.
-Hence not the default: it pays where one image size is processed in many processes.
-Files are written atomically (:func:`pairs_cl.fileio.atomic_write_bytes`), so
-concurrent processes never read a half-written binary.
+Safety:
+
+* **the key** is everything the binary depends on: the source (with the shared header),
+  the build options, the platform's and the device's names and versions (PoCL's names
+  its LLVM and the CPU it compiles for), the driver version, pyopencl's version and the
+  environment that changes a build (``PYOPENCL_BUILD_OPTIONS``, ``POCL_*`` but the
+  cache folder).  Anything else is a new key, never a stale binary;
+* **a file** holds a magic, the SHA-256 of the binary and the binary: a truncated,
+  corrupt or foreign file is seen before the driver gets it, and (like a binary the
+  driver refuses) rebuilt from source and replaced, never an error.  Files are written
+  atomically (:func:`pairs_cl.fileio.atomic_write_bytes`), so concurrent processes never
+  read a half-written one; a folder that cannot be written is no error either;
+* **the fill cost**: asking PoCL for a program's binary compiles every kernel of it,
+  even those PoCL's cache lacks because they never ran (session 4 measured a new image
+  size, whose ``-D`` defines make new programs: ``fast`` 0.48 s without the cache, 1.47 s
+  filling it).  So a key's first build from source only leaves a marker (``KEY.seen``);
+  its binary is asked for at the second (by then PoCL's cache holds what ran, and asking
+  costs ~1 ms), and used from the third on.  A one-off image size costs nothing extra;
+* **the size**: past :data:`MAX_BYTES` of binaries the least recently used go.
+
+``PAIRS_CL_PROGRAM_CACHE``: unset or ``on``, ``~/.cache/pairs-cl/programs``; a folder;
+``off`` to build from source always.
 """
 
 from __future__ import annotations
@@ -28,27 +39,41 @@ import hashlib
 import os
 from pathlib import Path
 
-__all__ = ["ProgramCache", "default_program_cache"]
+__all__ = ["ProgramCache", "default_program_cache", "compiler_identity", "MAX_BYTES"]
 
 _ENV = "PAIRS_CL_PROGRAM_CACHE"
+_MAGIC = b"pairs-cl program binary 1\n"
+_DIGEST = 32  # bytes of SHA-256
+#: the binaries kept at most (bytes); past it the least recently used are removed
+MAX_BYTES = 256 * 2**20
+
+
+def compiler_identity(device) -> str:
+    """What identifies the compiler of ``device``'s programs (one string, made once per
+    runtime): platform, device, driver, pyopencl and the build environment."""
+    import pyopencl as cl
+
+    env = sorted((k, v) for k, v in os.environ.items()
+                 if (k.startswith("POCL_") and k != "POCL_CACHE_DIR")
+                 or k == "PYOPENCL_BUILD_OPTIONS")
+    parts = (device.platform.name, device.platform.version, device.name, device.version,
+             device.driver_version, cl.VERSION_TEXT, repr(env))
+    return "\0\1".join(parts)
 
 
 class ProgramCache:
     """Binaries of built programs under ``directory``, one file per key."""
 
-    def __init__(self, directory: str | os.PathLike):
+    def __init__(self, directory: str | os.PathLike, max_bytes: int = MAX_BYTES):
         self.directory = Path(directory)
+        self.max_bytes = int(max_bytes)
 
     @staticmethod
-    def key(source: str, options, device) -> str:
-        """The hex key of one program: the source, the options and what identifies the
-        compiler (platform, device, driver, pyopencl)."""
-        import pyopencl as cl
-
+    def key(source: str, options, compiler: str) -> str:
+        """The hex key of one program: its source and options, and the compiler
+        (:func:`compiler_identity`)."""
         h = hashlib.sha256()
-        for part in (source, "\0".join(options), device.platform.name,
-                     device.platform.version, device.name, device.version,
-                     device.driver_version, cl.VERSION_TEXT):
+        for part in (source, "\0".join(options), compiler):
             h.update(part.encode("utf-8", "surrogatepass"))
             h.update(b"\0\1")
         return h.hexdigest()
@@ -57,11 +82,39 @@ class ProgramCache:
         return self.directory / f"{key}.bin"
 
     def load(self, key: str) -> bytes | None:
+        """The binary kept under ``key``; None when there is none or the file is not
+        one this cache wrote whole (truncated, corrupt, foreign)."""
+        path = self._path(key)
         try:
-            data = self._path(key).read_bytes()
+            data = path.read_bytes()
         except OSError:
             return None
-        return data or None
+        head = len(_MAGIC) + _DIGEST
+        binary = data[head:]
+        if (len(data) <= head or not data.startswith(_MAGIC)
+                or hashlib.sha256(binary).digest() != data[len(_MAGIC):head]):
+            return None
+        try:
+            os.utime(path)  # the least recently used go first
+        except OSError:
+            pass
+        return binary
+
+    def wanted(self, key: str) -> bool:
+        """Whether to ask the driver for ``key``'s binary after a build from source: at
+        its second build (a marker records the first), or when a file was there but could
+        not be used."""
+        if self._path(key).exists():
+            return True
+        marker = self.directory / f"{key}.seen"
+        if marker.exists():
+            return True
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            marker.touch()
+        except OSError:
+            pass
+        return False
 
     def store(self, key: str, binary: bytes) -> None:
         """Keep ``binary`` under ``key``; a folder that cannot be written is no error
@@ -70,19 +123,39 @@ class ProgramCache:
 
         if not binary:
             return
+        data = _MAGIC + hashlib.sha256(binary).digest() + binary
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
-            atomic_write_bytes(self._path(key), binary)
+            atomic_write_bytes(self._path(key), data)
+            (self.directory / f"{key}.seen").unlink(missing_ok=True)
         except OSError:
-            pass
+            return
+        self._prune()
+
+    def _prune(self) -> None:
+        """Remove the least recently used binaries past :attr:`max_bytes`."""
+        try:
+            files = [(st.st_mtime, st.st_size, p) for p in self.directory.glob("*.bin")
+                     for st in (p.stat(),)]
+        except OSError:
+            return
+        total = sum(size for _, size, _ in files)
+        for _, size, path in sorted(files):
+            if total <= self.max_bytes:
+                break
+            try:
+                path.unlink()
+            except OSError:
+                continue
+            total -= size
 
 
 def default_program_cache() -> ProgramCache | None:
-    """The cache ``PAIRS_CL_PROGRAM_CACHE`` names: a folder, or ``on`` for
-    ``~/.cache/pairs-cl/programs``; None (no cache) when it is unset or ``off``."""
+    """The cache ``PAIRS_CL_PROGRAM_CACHE`` names: unset or ``on``,
+    ``~/.cache/pairs-cl/programs``; a folder; None (no cache) for ``off``."""
     spec = (os.environ.get(_ENV) or "").strip()
-    if spec.lower() in ("", "off", "0", "no", "false"):
+    if spec.lower() in ("off", "0", "no", "false"):
         return None
-    if spec.lower() in ("on", "1", "yes", "true"):
+    if spec.lower() in ("", "on", "1", "yes", "true"):
         return ProgramCache(Path.home() / ".cache" / "pairs-cl" / "programs")
     return ProgramCache(Path(spec).expanduser())

@@ -5,64 +5,23 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
 import xarray as xr
 
-from . import __version__
 from .config import PIVConfig
 from .fileio import atomic_path
-from .validation import FLAG_MEANINGS
+from .result_data import CONVENTIONS, make_result_data
 from .windows import Grid
 
 __all__ = ["make_dataset", "write_result", "write_netcdf", "read_result", "result_config",
            "CONVENTIONS"]
-
-CONVENTIONS = (
-    "image row = y downwards, column = x right, centre of pixel (0, 0) at (0.0, 0.0); "
-    "u along +x and v along +y, in px from frame A to frame B"
-)
 
 
 def make_dataset(grid: Grid, u, v, flags, peak_ratio, peak_height, config: PIVConfig, *,
                  offset=(0, 0), **attrs) -> xr.Dataset:
     """Assemble the result Dataset of a run on ``grid``; ``offset`` (x, y) px is added to
     the coordinates (the corner of a region of interest)."""
-    dims = ("y", "x")
-    ds = xr.Dataset(
-        {
-            "u": (dims, np.asarray(u, np.float32),
-                  {"units": "px", "long_name": "displacement along x"}),
-            "v": (dims, np.asarray(v, np.float32),
-                  {"units": "px", "long_name": "displacement along y"}),
-            "flags": (dims, np.asarray(flags, np.uint8), {
-                "long_name": "validation flags (bit mask)",
-                "flag_masks": np.array(list(FLAG_MEANINGS), np.uint8),
-                "flag_meanings": " ".join(FLAG_MEANINGS.values()),
-            }),
-            "peak_ratio": (dims, np.asarray(peak_ratio, np.float32), {
-                "units": "1", "long_name": "first to second correlation peak ratio"}),
-            "peak_height": (dims, np.asarray(peak_height, np.float32), {
-                "units": "1", "long_name": "normalised correlation peak height"}),
-        },
-        coords={
-            "x": ("x", grid.x.astype(np.float64) + offset[0],
-                  {"units": "px", "long_name": "x (column)"}),
-            "y": ("y", grid.y.astype(np.float64) + offset[1],
-                  {"units": "px", "long_name": "y (row, downwards)"}),
-        },
-        attrs={
-            "title": "pairs-cl 2C PIV result",
-            "pairs_cl_version": __version__,
-            "config": config.to_json(),
-            "conventions": CONVENTIONS,
-            "image_height": int(grid.image_shape[0]),
-            "image_width": int(grid.image_shape[1]),
-            "window": list(grid.window),
-            "step": list(grid.step),
-            **attrs,
-        },
-    )
-    return ds
+    return make_result_data(grid, u, v, flags, peak_ratio, peak_height, config,
+                            offset=offset, **attrs).to_dataset()
 
 
 def write_result(ds: xr.Dataset, path) -> Path:

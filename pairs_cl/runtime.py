@@ -163,6 +163,7 @@ class Runtime:
         self._programs: dict[_ProgramKey, object] = {}
         self._lock = threading.Lock()
         self._program_cache = default_program_cache() if self.is_pocl else None
+        self._compiler = None  # program_cache.compiler_identity, made at the first build
 
     def __repr__(self) -> str:
         return f"Runtime(device={self.device.name!r}, platform={self.device.platform.name!r})"
@@ -193,11 +194,16 @@ class Runtime:
 
     def _build_cached(self, name, defines, src, options):
         """:meth:`_build`, from the binary :mod:`pairs_cl.program_cache` kept where there is
-        one and the cache is on (PoCL only; see :mod:`pairs_cl.program_cache`)."""
+        one (PoCL only, unless ``PAIRS_CL_PROGRAM_CACHE=off``): a binary missing,
+        corrupt or refused is built from source, and kept from its second build on."""
         cache = self._program_cache
         if cache is None:
             return self._build(name, defines, src, options)
-        key = cache.key(src, options, self.device)
+        if self._compiler is None:
+            from .program_cache import compiler_identity
+
+            self._compiler = compiler_identity(self.device)
+        key = cache.key(src, options, self._compiler)
         binary = cache.load(key)
         if binary is not None:
             try:
@@ -205,7 +211,10 @@ class Runtime:
                     options=options)
             except self.cl.Error:
                 pass  # stale or refused: built from source and replaced below
+        fill = binary is not None or cache.wanted(key)
         prog = self._build(name, defines, src, options)
+        if not fill:
+            return prog
         try:
             binaries = prog.get_info(self.cl.program_info.BINARIES)
         except self.cl.Error:

@@ -250,3 +250,56 @@ def test_prefilter_in_place_replaces_the_image_by_its_coefficients(runtime, orde
     ref = prefilter_numpy(img, f"bspline{order}")
     np.testing.assert_allclose(runtime.read(buf, shape), ref, rtol=0,
                                atol=1e-6 * max(2.0, np.abs(ref).max()))
+
+
+# -- the predictor's bilinear sampling without scipy (interpolation.bilinear_inside) --------
+def _bilinear_cases(n_cases=600):
+    """Grids of 1-40 points a side (zeros, negatives, magnitudes 1e-3..1e3) and points
+    inside them: random, on the nodes, on half nodes, on the last row and column."""
+    rng = np.random.default_rng(5)
+    for case in range(n_cases):
+        h, w = (int(n) for n in rng.integers(1, 40, 2))
+        c = rng.standard_normal((h, w)) * 10 ** rng.uniform(-3, 3)
+        if case % 5 == 0:
+            c[rng.random((h, w)) < 0.3] = 0.0
+        py, px = rng.uniform(0, h - 1, 150), rng.uniform(0, w - 1, 150)
+        py[:50], px[50:100] = np.round(py[:50]), np.round(2 * px[50:100]) / 2
+        py[100:110], px[110:120], py[120], px[121] = h - 1, w - 1, 0, 0
+        yield c, py, px
+
+
+def test_bilinear_inside_is_scipys_map_coordinates_to_the_bit():
+    from scipy import ndimage
+
+    from pairs_cl.interpolation import bilinear_inside
+
+    for c, py, px in _bilinear_cases():
+        ref = ndimage.map_coordinates(c, [py, px], order=1, prefilter=False, mode="mirror")
+        got = bilinear_inside(c, py, px)
+        assert got.dtype == np.float64
+        assert np.array_equal(ref.view(np.int64), got.view(np.int64)), c.shape  # -0.0 too
+    yy, xx = np.meshgrid(np.linspace(0, 6, 9), np.linspace(0, 4, 7), indexing="ij")
+    c = np.random.default_rng(1).random((7, 5))
+    assert np.array_equal(bilinear_inside(c, yy, xx), ndimage.map_coordinates(
+        c, [yy, xx], order=1, prefilter=False, mode="mirror"))  # 2-D point arrays
+    with pytest.raises(ValueError, match="inside"):
+        bilinear_inside(c, np.array([-0.5]), np.array([1.0]))
+
+
+def test_a_bilinear_sum_in_another_order_is_seen():
+    # the control: the same weights summed as c * (wy * wx) differ in the last bits somewhere
+    from scipy import ndimage
+
+    differs = 0
+    for c, py, px in _bilinear_cases(200):
+        if min(c.shape) < 2:
+            continue
+        ref = ndimage.map_coordinates(c, [py, px], order=1, prefilter=False, mode="mirror")
+        y0 = np.minimum(np.floor(py).astype(int), c.shape[0] - 2)
+        x0 = np.minimum(np.floor(px).astype(int), c.shape[1] - 2)
+        ty, tx = py - y0, px - x0
+        other = ((c[y0, x0] * ((1 - ty) * (1 - tx)) + c[y0, x0 + 1] * ((1 - ty) * tx))
+                 + (c[y0 + 1, x0] * (ty * (1 - tx)) + c[y0 + 1, x0 + 1] * (ty * tx)))
+        assert np.allclose(other, ref, rtol=1e-12, atol=1e-12 * np.abs(c).max())
+        differs += int(not np.array_equal(other, ref))
+    assert differs > 0

@@ -8,7 +8,9 @@ modules a plain pair does not need off its path (numbers in bench/README.md,
 import json
 import subprocess
 import sys
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 # not needed by the engine's import, nor by a pair processed through it
@@ -42,39 +44,155 @@ def test_engine_import_and_a_pair_stay_off_heavy_modules():
     assert out["pair"] == [], f"one pair through the Engine imported {out['pair']}"
 
 
-# -- the opt-in binary cache of programs (pairs_cl.program_cache) ---------------------------
+# -- pairs-cl piv on one pair: no xarray (nor the pandas and dask it imports), no scipy --------
+CLI_NEVER = NEVER + ("scipy", "xarray", "pandas", "dask", "distributed", "netCDF4")
+
+_CLI = """
+import json, sys
+from pairs_cl.cli import main
+rc = main(["piv", {a!r}, {b!r}, "-o", {out!r}, "--preset", "fast", "-q"])
+print(json.dumps({{"rc": rc, "loaded": sorted(m for m in {never!r} if m in sys.modules)}}))
+"""
+
+
+def test_cli_pair_writes_its_result_without_xarray_or_scipy(tmp_path):
+    import tifffile
+
+    from pairs_cl import read_result, synthetic
+
+    p = synthetic.condition_pair("clean", (256, 256), seed=1)
+    a, b, out = tmp_path / "a.tif", tmp_path / "b.tif", tmp_path / "r.nc"
+    tifffile.imwrite(a, p.frame_a)
+    tifffile.imwrite(b, p.frame_b)
+    code = _CLI.format(a=str(a), b=str(b), out=str(out), never=CLI_NEVER)
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=180)
+    assert res.returncode == 0, res.stderr
+    got = json.loads(res.stdout.strip().splitlines()[-1])
+    assert got["rc"] == 0
+    assert got["loaded"] == [], f"pairs-cl piv (fast, one pair) imported {got['loaded']}"
+    ds = read_result(out)  # and the file is a whole result
+    assert ds.u.shape == (15, 15) and np.isfinite(ds.u.values).all()
+    assert ds.attrs["Conventions"] == "CF-1.10" and ds.attrs["hash_a"].startswith("sha256:")
+
+
+# -- the binary cache of programs (pairs_cl.program_cache) ------------------------------------
 def _median(rt):
     return rt.program("median.cl", {"PAIRS_FP64": 1, "R": 1})
 
 
-def test_program_cache_is_off_unless_asked(monkeypatch):
+def _kernels(prog):
+    return sorted(k.function_name for k in prog.all_kernels())
+
+
+def _no_source_builds(monkeypatch):
+    from pairs_cl.runtime import Runtime
+
+    monkeypatch.setattr(Runtime, "_build", lambda *a: (_ for _ in ()).throw(
+        AssertionError("built from source although the binary was there")))
+
+
+@pytest.fixture
+def cache_dir(monkeypatch, tmp_path):
+    from pairs_cl.runtime import Runtime
+
+    monkeypatch.setenv("PAIRS_CL_PROGRAM_CACHE", str(tmp_path))
+    if Runtime()._program_cache is None:  # not PoCL: the cache is not used there
+        pytest.skip("the program cache is used on PoCL only")
+    return tmp_path
+
+
+def test_program_cache_is_on_unless_off(monkeypatch, tmp_path):
     from pairs_cl.runtime import Runtime
 
     monkeypatch.delenv("PAIRS_CL_PROGRAM_CACHE", raising=False)
-    assert Runtime()._program_cache is None
+    rt = Runtime()
+    if not rt.is_pocl:
+        assert rt._program_cache is None
+        pytest.skip("the program cache is used on PoCL only")
+    assert rt._program_cache.directory == Path.home() / ".cache" / "pairs-cl" / "programs"
     monkeypatch.setenv("PAIRS_CL_PROGRAM_CACHE", "off")
     assert Runtime()._program_cache is None
+    monkeypatch.setenv("PAIRS_CL_PROGRAM_CACHE", str(tmp_path))
+    assert Runtime()._program_cache.directory == tmp_path
 
 
-def test_program_cache_builds_from_the_binary_and_survives_a_bad_one(monkeypatch, tmp_path):
+def test_a_binary_is_kept_from_the_second_build_and_used_from_the_third(cache_dir,
+                                                                         monkeypatch):
     from pairs_cl.runtime import Runtime
 
-    monkeypatch.setenv("PAIRS_CL_PROGRAM_CACHE", str(tmp_path))
-    first = Runtime()
-    if first._program_cache is None:  # not PoCL: the cache is not used there
-        pytest.skip("the program cache is used on PoCL only")
-    names = sorted(k.function_name for k in _median(first).all_kernels())
-    files = list(tmp_path.glob("*.bin"))
-    assert len(files) == 1 and files[0].stat().st_size > 0
+    names = _kernels(_median(Runtime()))  # 1st: a marker only (no fill cost)
+    assert [f.suffix for f in cache_dir.iterdir()] == [".seen"]
+    assert _kernels(_median(Runtime())) == names  # 2nd: the binary is kept
+    assert [f.suffix for f in cache_dir.iterdir()] == [".bin"]
+    _no_source_builds(monkeypatch)
+    assert _kernels(_median(Runtime())) == names  # 3rd: from it
 
-    second = Runtime()
-    monkeypatch.setattr(Runtime, "_build", lambda *a: (_ for _ in ()).throw(
-        AssertionError("built from source although the binary was there")))
-    assert sorted(k.function_name for k in _median(second).all_kernels()) == names
-    monkeypatch.undo()
 
-    monkeypatch.setenv("PAIRS_CL_PROGRAM_CACHE", str(tmp_path))
-    files[0].write_bytes(b"not a binary")  # refused -> rebuilt from source and replaced
-    third = Runtime()
-    assert sorted(k.function_name for k in _median(third).all_kernels()) == names
-    assert files[0].read_bytes() != b"not a binary"
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "refused", "empty"])
+def test_a_corrupt_or_refused_binary_is_rebuilt_and_replaced(cache_dir, damage):
+    from pairs_cl.program_cache import ProgramCache
+    from pairs_cl.runtime import Runtime
+
+    names = _kernels(_median(Runtime()))
+    _median(Runtime())
+    (path,) = cache_dir.glob("*.bin")
+    good = path.read_bytes()
+    key = path.stem
+    if damage == "garbage":
+        path.write_bytes(b"not a binary")
+    elif damage == "truncated":
+        path.write_bytes(good[: len(good) // 2])
+    elif damage == "empty":
+        path.write_bytes(b"")
+    else:  # a whole file of this cache whose binary the driver refuses
+        ProgramCache(cache_dir).store(key, b"\x00" * 4096)
+        assert ProgramCache(cache_dir).load(key) == b"\x00" * 4096
+    assert _kernels(_median(Runtime())) == names  # built from source, no error
+    assert ProgramCache(cache_dir).load(key) is not None  # and replaced by a good one
+    assert path.read_bytes() == good
+
+
+def test_results_from_binaries_are_bit_identical(cache_dir, monkeypatch):
+    from pairs_cl import preset, synthetic
+    from pairs_cl.engine import Engine
+    from pairs_cl.runtime import Runtime
+
+    p = synthetic.condition_pair("gradient", (256, 256), seed=4)
+
+    def run(rt):
+        data = Engine(preset("fast"), runtime=rt).process_data(p.frame_a, p.frame_b)
+        return {k: data[k].tobytes() for k in ("u", "v", "flags", "peak_ratio")}
+
+    monkeypatch.setenv("PAIRS_CL_PROGRAM_CACHE", "off")
+    from_source = run(Runtime())
+    monkeypatch.setenv("PAIRS_CL_PROGRAM_CACHE", str(cache_dir))
+    run(Runtime())
+    run(Runtime())  # the binaries kept
+    assert len(list(cache_dir.glob("*.bin"))) >= 5
+    _no_source_builds(monkeypatch)
+    assert run(Runtime()) == from_source
+
+
+def test_the_key_names_source_options_and_compiler(tmp_path):
+    from pairs_cl.program_cache import ProgramCache
+
+    k = ProgramCache.key
+    base = k("src", ["-DA=1"], "pocl 7")
+    assert len({base, k("src ", ["-DA=1"], "pocl 7"), k("src", ["-DA=2"], "pocl 7"),
+                k("src", ["-DA=1"], "pocl 8")}) == 4
+    assert k("src", ["-DA=1"], "pocl 7") == base
+
+
+def test_the_least_recently_used_binaries_go_past_the_size_limit(tmp_path):
+    import os
+
+    from pairs_cl.program_cache import ProgramCache
+
+    cache = ProgramCache(tmp_path, max_bytes=3300)  # three files of 1000 B and a header
+    for i, key in enumerate(("a", "b", "c")):
+        cache.store(key, bytes([i + 1]) * 1000)
+        os.utime(tmp_path / f"{key}.bin", (1000 + i, 1000 + i))
+    cache.load("a")  # used: now the most recent
+    cache.store("d", b"\x04" * 1000)
+    assert sorted(p.stem for p in tmp_path.glob("*.bin")) == ["a", "c", "d"]
