@@ -19,6 +19,7 @@ it at ``~/.cache/pairs-cl/pocl`` so that the cache survives between processes.
 
 from __future__ import annotations
 
+import functools
 import importlib.resources
 import os
 import threading
@@ -60,8 +61,10 @@ def _memory_error(nbytes: int, device: str, reason) -> DeviceMemoryError:
         f"(PAIRS_CL_DEVICE)")
 
 
+@functools.lru_cache(maxsize=64)
 def kernel_source(name: str) -> str:
-    """Return the text of kernel source ``name`` (e.g. ``"correlate.cl"``)."""
+    """Return the text of kernel source ``name`` (e.g. ``"correlate.cl"``); read once
+    per process (each program's key for the binary cache needs its source)."""
     root = importlib.resources.files("pairs_cl.kernels")
     try:
         return (root / name).read_text(encoding="utf-8")
