@@ -27,7 +27,8 @@ Safety:
   filling it).  So a key's first build from source only leaves a marker (``KEY.seen``);
   its binary is asked for at the second (by then PoCL's cache holds what ran, and asking
   costs ~1 ms), and used from the third on.  A one-off image size costs nothing extra;
-* **the size**: past :data:`MAX_BYTES` of binaries the least recently used go.
+* **the size**: past :data:`MAX_BYTES` of binaries the least recently used go, and
+  markers older than :data:`MARKER_DAYS` (a size processed once) with them.
 
 ``PAIRS_CL_PROGRAM_CACHE``: unset or ``on``, ``~/.cache/pairs-cl/programs``; a folder;
 ``off`` to build from source always.
@@ -37,6 +38,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import time
 from pathlib import Path
 
 __all__ = ["ProgramCache", "default_program_cache", "compiler_identity", "MAX_BYTES"]
@@ -46,6 +48,8 @@ _MAGIC = b"pairs-cl program binary 1\n"
 _DIGEST = 32  # bytes of SHA-256
 #: the binaries kept at most (bytes); past it the least recently used are removed
 MAX_BYTES = 256 * 2**20
+#: a key's first-build marker goes when no second build came within this many days
+MARKER_DAYS = 30
 
 
 def compiler_identity(device) -> str:
@@ -133,10 +137,15 @@ class ProgramCache:
         self._prune()
 
     def _prune(self) -> None:
-        """Remove the least recently used binaries past :attr:`max_bytes`."""
+        """Remove the least recently used binaries past :attr:`max_bytes`, and the
+        markers of keys not built again within :data:`MARKER_DAYS`."""
         try:
             files = [(st.st_mtime, st.st_size, p) for p in self.directory.glob("*.bin")
                      for st in (p.stat(),)]
+            old = time.time() - MARKER_DAYS * 86400
+            for marker in self.directory.glob("*.seen"):
+                if marker.stat().st_mtime < old:
+                    marker.unlink(missing_ok=True)
         except OSError:
             return
         total = sum(size for _, size, _ in files)

@@ -194,5 +194,9 @@ def test_the_least_recently_used_binaries_go_past_the_size_limit(tmp_path):
         cache.store(key, bytes([i + 1]) * 1000)
         os.utime(tmp_path / f"{key}.bin", (1000 + i, 1000 + i))
     cache.load("a")  # used: now the most recent
+    (tmp_path / "old.seen").touch()
+    os.utime(tmp_path / "old.seen", (1000, 1000))  # a key built once, long ago
+    (tmp_path / "new.seen").touch()
     cache.store("d", b"\x04" * 1000)
     assert sorted(p.stem for p in tmp_path.glob("*.bin")) == ["a", "c", "d"]
+    assert sorted(p.stem for p in tmp_path.glob("*.seen")) == ["new"]
