@@ -19,6 +19,7 @@ it at ``~/.cache/pairs-cl/pocl`` so that the cache survives between processes.
 
 from __future__ import annotations
 
+import functools
 import importlib.resources
 import os
 import threading
@@ -60,8 +61,10 @@ def _memory_error(nbytes: int, device: str, reason) -> DeviceMemoryError:
         f"(PAIRS_CL_DEVICE)")
 
 
+@functools.lru_cache(maxsize=64)
 def kernel_source(name: str) -> str:
-    """Return the text of kernel source ``name`` (e.g. ``"correlate.cl"``)."""
+    """Return the text of kernel source ``name`` (e.g. ``"correlate.cl"``); read once
+    per process (each program's key for the binary cache needs its source)."""
     root = importlib.resources.files("pairs_cl.kernels")
     try:
         return (root / name).read_text(encoding="utf-8")
@@ -163,6 +166,7 @@ class Runtime:
         self._programs: dict[_ProgramKey, object] = {}
         self._lock = threading.Lock()
         self._program_cache = default_program_cache() if self.is_pocl else None
+        self._compiler = None  # program_cache.compiler_identity, made at the first build
 
     def __repr__(self) -> str:
         return f"Runtime(device={self.device.name!r}, platform={self.device.platform.name!r})"
@@ -193,11 +197,16 @@ class Runtime:
 
     def _build_cached(self, name, defines, src, options):
         """:meth:`_build`, from the binary :mod:`pairs_cl.program_cache` kept where there is
-        one and the cache is on (PoCL only; see :mod:`pairs_cl.program_cache`)."""
+        one (PoCL only, unless ``PAIRS_CL_PROGRAM_CACHE=off``): a binary missing,
+        corrupt or refused is built from source, and kept from its second build on."""
         cache = self._program_cache
         if cache is None:
             return self._build(name, defines, src, options)
-        key = cache.key(src, options, self.device)
+        if self._compiler is None:
+            from .program_cache import compiler_identity
+
+            self._compiler = compiler_identity(self.device)
+        key = cache.key(src, options, self._compiler)
         binary = cache.load(key)
         if binary is not None:
             try:
@@ -205,7 +214,10 @@ class Runtime:
                     options=options)
             except self.cl.Error:
                 pass  # stale or refused: built from source and replaced below
+        fill = binary is not None or cache.wanted(key)
         prog = self._build(name, defines, src, options)
+        if not fill:
+            return prog
         try:
             binaries = prog.get_info(self.cl.program_info.BINARIES)
         except self.cl.Error:
