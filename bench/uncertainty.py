@@ -9,9 +9,8 @@ with the preset (default ``accurate``) and ``CorrelationConfig.uncertainty =
 all the seeds: the RMS error per component, the median σ, and the coverage - the share
 of components whose true error lies within ±1σ (68 % for a calibrated Gaussian
 uncertainty) - for σ, and, as the control that the bound means something, for 2σ and
-σ/2.  The calibration (:mod:`pairs_cl.uncertainty`) was fitted on seeds 1-2 of the
-conditions in ``CALIBRATION_CONDITIONS``: seeds >= 3 and the other seven conditions are
-out of sample (the table marks the fitted ones).
+σ/2.  The calibrations (:data:`pairs_cl.uncertainty.CALIBRATIONS`) were fitted on seed 1
+of every condition (``CALIBRATION_SEEDS``): other seeds are out of sample.
 
 ``--timing`` processes the clean pair ``--repeat`` times with and without the
 uncertainty, alternately, and prints the medians and the overhead (and the load), and the
@@ -29,10 +28,9 @@ import numpy as np
 
 import pairs_cl
 from pairs_cl import synthetic, uncertainty
-from pairs_cl.uncertainty import CALIBRATION_CONDITIONS, CALIBRATION_SEEDS
+from pairs_cl.uncertainty import CALIBRATION_SEEDS
 
 MARGIN = 40
-FITTED, FITTED_SEEDS = CALIBRATION_CONDITIONS, CALIBRATION_SEEDS
 
 
 def with_uncertainty(config, method: str = "statistics"):
@@ -71,9 +69,8 @@ def table(args) -> None:
         err = np.concatenate([p[0] for p in parts])
         sig = np.concatenate([p[1] for p in parts])
         cov = coverage(err, sig)
-        fitted = name in FITTED
         worst = max(worst, abs(cov - 0.6827))
-        label = name + (" (fitted on seeds 1-2)" if fitted else "")
+        label = name + (" (fitted seed)" if set(args.seeds) & set(CALIBRATION_SEEDS) else "")
         print(f"| {label} | {np.sqrt(np.mean(err**2)):.4f} | "
               f"{np.median(sig):.4f} | {100 * cov:.1f} % | {100 * coverage(err, sig, 2):.1f} % | "
               f"{100 * coverage(err, sig, 0.5):.1f} % |", flush=True)

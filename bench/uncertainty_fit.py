@@ -1,159 +1,140 @@
 """Refit the calibration of the per-vector uncertainty (pairs_cl.uncertainty) on a method.
 
-    python bench/uncertainty_fit.py [--preset accurate] [--denoise wiener|none]
-                                    [--sizes 512 1024] [--seeds 1 2] [--check-seeds 3]
-                                    [--cache DIR]
+    python bench/uncertainty_fields.py --cache DIR --preset accurate --sizes 512 1024 --seeds 1 2
+    python bench/uncertainty_fit.py --cache DIR [--preset accurate] [--sizes 512 1024]
+                                    [--seeds 1] [--check-seeds 2]
 
-Run it after a change of the method the calibration is for (the ``accurate`` preset):
-it processes every condition of ``CALIBRATION_CONDITIONS`` (seeds ``--seeds``, each size)
-with the uncertainty on, keeps per vector the true error and the terms of
-:func:`pairs_cl.uncertainty.vector_sigma` (the window term, the local scatter of the
-field before and after the final filter, the filter's variance factor), and
-grid-searches the three numbers for the smallest largest |coverage - 68.3 %| over the
-conditions and sizes: GAIN, S0_SHARE and SCATTER_SHARE with ``--denoise none`` (the
-method without its final filter), THROUGH_GAIN, KEPT and FILTERED_SCATTER with the
-filter (the preset as shipped; the unfiltered σ from the first three as they are in
-the module); then it prints the coverage of the best triple on every condition with
-``--check-seeds`` (out of sample). Put the numbers into ``pairs_cl/uncertainty.py``
-and rerun ``bench/uncertainty.py`` (docs/uncertainty.md).  ``--cache`` keeps each
-pair's terms in an .npz, so that a rerun (another grid) processes nothing again.
-~1 min per condition, size and seed at 1024 px on the loaded 2-core machine.
+Run it after a change of the method a calibration is for.  From the pairs kept by
+``bench/uncertainty_fields.py`` it computes the terms of
+:func:`pairs_cl.uncertainty.vector_sigma` (:func:`~pairs_cl.uncertainty.sigma_terms`:
+the window term, the curvature, the scatter before and after the final filter, the
+filter's variance factor, the peak-locking pattern, the peak width) for every condition
+of :data:`pairs_cl.synthetic.CONDITIONS` and size, and searches the weights (differential
+evolution) for the smallest largest |coverage - 68.3 %| over the conditions and sizes of
+``--seeds`` (a smooth coverage: a logistic step of 5 % in |error| / σ; the mean of the
+8th powers added); the peak-locking amplitude and width are fitted with them.  It prints
+the weights and the coverage of every condition for ``--seeds`` and ``--check-seeds``
+(out of sample).  Put the numbers into ``CALIBRATIONS`` and rerun ``bench/uncertainty.py``.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
 import pairs_cl
 from pairs_cl import synthetic, uncertainty
+from pairs_cl.denoise import WienerResult
+from pairs_cl.windows import make_grid
 
-MARGIN = 40
-
-
-def terms(name: str, size: int, seed: int, engine) -> dict:
-    """|error|, σ_S0, σ_S1, curvature factor, scatter (after and before the final
-    filter) and the filter's variance factor (1 without it) of the interior components."""
-    seen = {}
-    real = uncertainty.vector_sigma
-
-    def spy(field, config=None):
-        seen["field"] = field
-        return real(field, config)
-
-    uncertainty.vector_sigma = spy
-    try:
-        pair = synthetic.condition_pair(name, (size, size), seed=seed)
-        ds = engine.process(pair.frame_a, pair.frame_b)
-    finally:
-        uncertainty.vector_sigma = real
-    f = seen["field"]
-    yy, xx = np.meshgrid(ds.y.values, ds.x.values, indexing="ij")
-    tu, tv = pair.truth(xx, yy)
-    m = ((xx >= MARGIN) & (xx <= size - 1 - MARGIN) & (yy >= MARGIN)
-         & (yy <= size - 1 - MARGIN) & pair.fluid_at(xx, yy))
-    shp = f.grid.shape
-    s0 = uncertainty.wieneke_sigma(f.stats, 0)
-    s1 = uncertainty.wieneke_sigma(f.stats, 1)
-    kx, ky = uncertainty.peak_curvature(f.stats)
-    g = [np.minimum(1.0, np.abs(k)).reshape(shp) ** uncertainty.CURVATURE_EXPONENT
-         for k in (kx, ky)]
-
-    def both(a, b):
-        return np.concatenate([a.reshape(shp)[m], b.reshape(shp)[m]])
-
-    filtered = f.denoised is not None and f.denoised.gain is not None
-    raw_u, raw_v = f.unfiltered if filtered else (f.u, f.v)
-    r = uncertainty.filter_variance_factor(f.denoised) if filtered else np.ones(shp)
-    pl = (uncertainty.peak_locking(f.denoised, f.unfiltered, (f.u, f.v)) if filtered
-          else (np.zeros(shp), np.zeros(shp)))
-    return {"e": np.abs(both(ds.u.values - tu, ds.v.values - tv)), "s0": both(*s0),
-            "s1": both(*s1), "g": both(*g),
-            "scat": both(uncertainty.local_scatter(f.u), uncertainty.local_scatter(f.v)),
-            "raw_scat": both(uncertainty.local_scatter(raw_u), uncertainty.local_scatter(raw_v)),
-            "r": both(r, r), "pl": both(*pl)}
+TARGET = 0.6827
+KEYS = ("window", "kappa", "scatter", "r", "filtered_scatter", "pattern")
+#: the searched weights and their bounds
+BOUNDS = {"window": (0.2, 2.0), "scatter": (0.0, 2.5), "filtered_scatter": (0.0, 2.5),
+          "kept": (0.0, 1.0), "curvature_exponent": (0.0, 3.0),
+          "lock_amplitude": (0.0, 3.0), "lock_width": (0.0, 25.0)}
 
 
-def _within(e, sigma) -> float:
-    ok = np.isfinite(sigma)
-    return float(np.mean(e[ok] <= sigma[ok]))
+def field_of(z, preset: str, size: int):
+    """The engine's last field as :func:`vector_sigma` reads it, from a kept pair."""
+    last = pairs_cl.preset(preset).passes[-1]
+    grid = make_grid((size, size), last.window, last.step)
+    assert grid.shape == z["u"].shape, (grid.shape, z["u"].shape)
+    f = SimpleNamespace(grid=grid, stats=z["stats"], u=z["u"], v=z["v"], denoised=None,
+                        unfiltered=None)
+    if "gain" in z:
+        f.denoised = WienerResult(z["u"], z["v"], float(z["noise"]), 0.0, ~z["kept"],
+                                  z["gain"], z["power"], z["kept"])
+        f.unfiltered = (z["raw_u"], z["raw_v"])
+    return f
 
 
-def coverage(t: dict, gain: float, share: float, scatter: float) -> float:
-    """Without the filter: (GAIN, S0_SHARE, SCATTER_SHARE)."""
-    window = np.fmax(t["s1"], share * t["s0"]) * t["g"]
-    return _within(t["e"], np.hypot(gain * window, scatter * t["raw_scat"]))
+def terms(path: Path, preset: str, size: int, cal) -> dict:
+    """|error| and the terms of the interior fluid components of one kept pair."""
+    with np.load(path) as zf:
+        z = dict(zf)
+    t = uncertainty.sigma_terms(field_of(z, preset, size), cal)
+    m = z["inside"]
+    out = {k: np.concatenate([t[k][0][m], t[k][1][m]]) for k in KEYS}
+    out["width"] = np.full(out["window"].shape, t["width"])
+    out["e"] = np.abs(np.concatenate([(z["u"] - z["tu"])[m], (z["v"] - z["tv"])[m]]))
+    return out
 
 
-def coverage_filtered(t: dict, through: float, kept: float, scatter: float) -> float:
-    """With the filter: (THROUGH_GAIN, KEPT, FILTERED_SCATTER) over the unfiltered σ of
-    the module's constants, the kept peak locking added at its own weight (1)."""
-    window = np.fmax(t["s1"], uncertainty.S0_SHARE * t["s0"]) * t["g"]
-    raw = np.hypot(uncertainty.GAIN * window, uncertainty.SCATTER_SHARE * t["raw_scat"])
-    sigma = np.sqrt((through * raw) ** 2 * (kept + (1.0 - kept) * t["r"])
-                    + (scatter * t["scat"]) ** 2 + t["pl"] ** 2)
-    return _within(t["e"], sigma)
+def sigma(cal, t):
+    return uncertainty.combine(cal, *(t[k] for k in KEYS), t["width"][0])
+
+
+def coverage(cal, t) -> float:
+    s = sigma(cal, t)
+    ok = np.isfinite(s)
+    return float(np.mean(t["e"][ok] <= s[ok]))
+
+
+def smooth_coverage(cal, t) -> float:
+    s = sigma(cal, t)
+    ok = np.isfinite(s) & (s > 0)
+    x = (np.log(t["e"][ok] + 1e-12) - np.log(s[ok])) / 0.05
+    return float(np.mean(1.0 / (1.0 + np.exp(np.clip(x, -50, 50)))))
 
 
 def main() -> None:
+    from scipy import optimize
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cache", type=Path, required=True)
     ap.add_argument("--preset", default="accurate")
-    ap.add_argument("--denoise", choices=("wiener", "none"), default=None,
-                    help="the final filter (default: the preset's)")
-    ap.add_argument("--cache", type=Path, default=None)
     ap.add_argument("--sizes", type=int, nargs="+", default=[512, 1024])
-    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--check-seeds", type=int, nargs="+", default=[3])
-    ap.add_argument("--conditions", nargs="+", default=list(uncertainty.CALIBRATION_CONDITIONS))
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(uncertainty.CALIBRATION_SEEDS))
+    ap.add_argument("--check-seeds", type=int, nargs="+",
+                    default=list(uncertainty.CHECK_SEEDS))
+    ap.add_argument("--sample", type=int, default=3000, help="components per pair in the fit")
+    ap.add_argument("--iterations", type=int, default=120)
     args = ap.parse_args()
-    cfg = pairs_cl.preset(args.preset)
-    if args.denoise is not None:
-        cfg = cfg.replace(denoise=args.denoise)
-    eng = pairs_cl.Engine(cfg.replace(correlation=cfg.correlation.replace(
-        uncertainty="statistics")))
-    filtered = cfg.denoise != "none"
-    print(f"# preset {args.preset}, denoise {cfg.denoise}")
+    cal0 = uncertainty.calibration_for(pairs_cl.preset(args.preset))
+    filtered = pairs_cl.preset(args.preset).denoise != "none"
+    names = [n for n in BOUNDS if filtered or n not in ("filtered_scatter", "kept")]
+    rng = np.random.default_rng(0)
 
-    def cached(name, size, seed):
-        if args.cache is None:
-            return terms(name, size, seed, eng)
-        path = args.cache / f"{args.preset}-{cfg.denoise}-{name}-{size}-{seed}.npz"
-        if not path.exists():
-            args.cache.mkdir(parents=True, exist_ok=True)
-            np.savez(path, **terms(name, size, seed, eng))
-        with np.load(path) as z:
-            return dict(z)
-
-    def gather(names, seeds):
+    def gather(seeds, sample=None):
         data = {}
-        for size, name in itertools.product(args.sizes, names):
-            parts = [cached(name, size, s) for s in seeds]
-            data[(size, name)] = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-            print(f"# {name} at {size} px", flush=True)
+        for size, seed, name in itertools.product(args.sizes, seeds, synthetic.CONDITIONS):
+            t = terms(args.cache / f"{args.preset}-{size}-{name}-{seed}.npz", args.preset,
+                      size, cal0)
+            if sample and t["e"].size > sample:
+                idx = rng.permutation(t["e"].size)[:sample]
+                t = {k: v[idx] for k, v in t.items()}
+            data[(size, seed, name)] = t
         return data
 
-    fit = gather(args.conditions, args.seeds)
-    if filtered:
-        cover = coverage_filtered
-        grid = itertools.product(np.arange(0.7, 1.6, 0.05), (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6),
-                                 np.arange(0.0, 2.4, 0.1))
-        names = ("THROUGH_GAIN", "KEPT", "FILTERED_SCATTER")
-    else:
-        cover = coverage
-        grid = itertools.product(np.arange(0.5, 2.0, 0.05), (0.3, 0.4, 0.5, 0.6),
-                                 np.arange(0.0, 2.0, 0.05))
-        names = ("GAIN", "S0_SHARE", "SCATTER_SHARE")
-    worst, *best = min(
-        (max(abs(cover(t, *p) - 0.6827) for t in fit.values()), *p) for p in grid)
-    print(", ".join(f"{n} = {float(p):.2f}" for n, p in zip(names, best, strict=True))
-          + f": worst {100 * worst:.1f} points over the fitted conditions")
-    check = gather(list(synthetic.CONDITIONS), args.check_seeds)
-    for (size, name), t in check.items():
-        print(f"{size} px {name}{' (fitted)' if name in args.conditions else ''}: "
-              f"{100 * cover(t, *best):.1f} %")
+    fit = gather(args.seeds, args.sample)
+
+    def cal_of(p):
+        return dataclasses.replace(cal0, **dict(zip(names, (float(x) for x in p),
+                                                    strict=True)))
+
+    def objective(p):
+        cal = cal_of(p)
+        dev = np.abs(np.array([smooth_coverage(cal, t) for t in fit.values()]) - TARGET)
+        return float(np.mean(dev**8) ** 0.125 + 0.3 * dev.max())
+
+    res = optimize.differential_evolution(objective, [BOUNDS[n] for n in names],
+                                          maxiter=args.iterations, popsize=12, tol=1e-7,
+                                          seed=1, polish=False)
+    cal = cal_of(res.x)
+    print(cal)
+    for label, seeds in (("fitted", args.seeds), ("check", args.check_seeds)):
+        rows = {k: coverage(cal, t) for k, t in gather(seeds).items()}
+        worst = max(abs(c - TARGET) for c in rows.values())
+        print(f"# {label} seeds {seeds}: {100 * min(rows.values()):.1f}-"
+              f"{100 * max(rows.values()):.1f} %, worst {100 * worst:.1f} points")
+        for (size, seed, name), c in rows.items():
+            print(f"{size} px seed {seed} {name}: {100 * c:.1f} %")
 
 
 if __name__ == "__main__":

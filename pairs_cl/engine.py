@@ -431,8 +431,9 @@ class Engine:
             passes_run=passes_run,
         )
         if field.stats is not None:
-            from .uncertainty import vector_sigma
+            from .uncertainty import calibration_for, vector_sigma
 
+            method = calibration_for(self.config).method
             for name, sigma, axis in zip(("u_std", "v_std"), vector_sigma(field, self.config),
                                          "xy", strict=True):
                 if masked:
@@ -440,7 +441,7 @@ class Engine:
                 ds[name] = (("y", "x"), sigma.astype(np.float32), {
                     "units": "px", "long_name": f"standard uncertainty of the displacement "
                     f"along {axis} (correlation statistics, docs/uncertainty.md)",
-                    "comment": "calibrated on the accurate preset's method"})
+                    "comment": f"calibrated on the {method} preset's method"})
         share = valid_fraction(field.flags)
         ds.attrs["valid_fraction"] = share
         ds.attrs["mostly_invalid"] = int(share < MOSTLY_INVALID)

@@ -34,8 +34,9 @@ from .peak import TINY
 from .windows import Grid
 
 __all__ = ["STAT_FIELDS", "correlation_statistics_numpy", "StatisticsKernel",
-           "wieneke_sigma", "peak_curvature", "local_scatter", "filter_variance_factor",
-           "vector_sigma"]
+           "wieneke_sigma", "peak_curvature", "peak_width", "local_scatter",
+           "filter_variance_factor", "Calibration", "CALIBRATIONS", "calibration_for",
+           "locking_pattern", "lock_amplitude", "sigma_terms", "combine", "vector_sigma"]
 
 #: the rows of a statistics array (9, n): C0, then C-, C+, S0, S1 along x and along y
 STAT_FIELDS = ("c0", "cm_x", "cp_x", "s0_x", "s1_x", "cm_y", "cp_y", "s0_y", "s1_y")
@@ -157,32 +158,79 @@ def wieneke_sigma(stats: np.ndarray, lag: int = 0) -> tuple[np.ndarray, np.ndarr
     return out[0], out[1]
 
 
-#: the calibration of :func:`vector_sigma`, fitted (largest |coverage - 68.3 %| over the
-#: conditions and both sizes, a grid search) on seeds 1-2 at 512 and 1024 px of the
-#: ``accurate`` preset for the conditions in CALIBRATION_CONDITIONS; the other seven
-#: conditions and seeds >= 3 check it (docs/uncertainty.md, bench/uncertainty.py)
-GAIN = 1.10  # the window term's weight (the iteration amplifies its random error)
-S0_SHARE = 0.4  # the floor of S1 in units of S0 (an exact match makes S1 too small)
-CURVATURE_EXPONENT = 0.5  # fixed, not fitted: σ in proportion to 1 / the peak's width
-SCATTER_SHARE = 1.40  # the weight of the field's local scatter
 SCATTER_SMOOTHING = 5  # vectors: the box the squared deviations are averaged over
-#: the calibration of the method with the final Wiener filter (``PIVConfig.denoise =
-#: 'wiener'``, the ``accurate`` preset as shipped) on top of the above, fitted the same
-#: way on the same conditions and seeds (bench/uncertainty_fit.py)
-THROUGH_GAIN = 0.80  # the weight of the unfiltered σ through the filter
-KEPT = 0.30  # the share of the unfiltered error variance the filter does not touch
-FILTERED_SCATTER = 1.40  # the weight of the filtered field's local scatter
-#: the peak-locking fit's least t-value (:func:`peak_locking`)
-LOCK_SIGNIFICANCE = 10.0
-CALIBRATION_CONDITIONS = (
-    "clean", "snr-10", "snr-5", "loss-25", "loss-40", "density-0.005", "density-0.01",
-    "density-0.15", "diameter-1", "diameter-1.2", "diameter-5", "saturated-8bit", "gradient",
-    "specks")
-CALIBRATION_SEEDS = (1, 2)
 
+
+@dataclasses.dataclass(frozen=True)
+class Calibration:
+    """The constants of :func:`vector_sigma` for one method (docs/uncertainty.md).
+
+    ``window``: the weight of the window term g max(σ_S1, ``s0_share`` σ_S0), g =
+    min(1, |curvature|)^``curvature_exponent``; ``scatter``: the weight of the field's
+    local scatter (before the final filter); with the final Wiener filter ``kept`` (the
+    share of that variance the filter does not touch) and ``filtered_scatter`` (the
+    filtered field's own scatter); the peak locking (:func:`locking_sigma`):
+    ``lock_amplitude`` px exp(-``lock_width`` s^2) for the correlation peak's width s px,
+    of the pattern sin(2π u / ``lock_period``) averaged over a window of footprint
+    ``lock_footprint`` px.  ``method`` names the preset it was fitted on."""
+
+    method: str
+    window: float
+    scatter: float
+    curvature_exponent: float = 0.5
+    s0_share: float = 0.4
+    kept: float = 0.0
+    filtered_scatter: float = 0.0
+    lock_amplitude: float = 0.0
+    lock_width: float = 0.0
+    lock_period: float = 1.0
+    lock_footprint: float = 0.0
+
+
+#: the calibrations, fitted (differential evolution on the largest |coverage - 68.3 %|
+#: over the 21 synthetic conditions at 512 and 1024 px, seed 1; bench/uncertainty_fit.py)
+#: and checked on seed 2 (docs/uncertainty.md).  accurate's lock width (8.5 / px^2) and
+#: footprint (6 px) come from the regression of the unfiltered error on the pattern
+#: against the truth of seed 1's 1-1.6 px particles, the same at both sizes (the
+#: theory of an aliased Gaussian image: pi^2 = 9.9); the rest is fitted
+CALIBRATIONS = {
+    "accurate": Calibration(
+        method="accurate", window=0.386, scatter=1.472, curvature_exponent=2.526,
+        kept=0.164, filtered_scatter=1.261, lock_amplitude=1.256, lock_width=8.5,
+        lock_period=1.0, lock_footprint=6.0),
+    "fast": Calibration(
+        method="fast", window=1.418, scatter=0.486, curvature_exponent=2.581,
+        lock_amplitude=0.118, lock_width=0.422, lock_period=2.0, lock_footprint=0.0),
+}
+CALIBRATION_SEEDS = (1,)
+CHECK_SEEDS = (2,)
+
+
+def _method(config):
+    """What of a configuration the calibration depends on: everything but the
+    uncertainty option itself, the validation and the output."""
+    corr = config.correlation.replace(uncertainty="none")
+    return (config.passes, corr, config.deformation, config.final_iterations,
+            config.denoise)
+
+
+def calibration_for(config) -> Calibration:
+    """The calibration of the preset whose method ``config`` is (see :func:`_method`);
+    for any other method the nearest: ``accurate``'s where the last pass is iterated or
+    the field filtered, ``fast``'s otherwise (``Calibration.method`` says which)."""
+    if config is None:
+        return CALIBRATIONS["accurate"]
+    from .presets import preset
+
+    key = _method(config)
+    for name, cal in CALIBRATIONS.items():
+        if _method(preset(name)) == key:
+            return cal
+    near = "accurate" if (config.final_iterations or config.denoise != "none") else "fast"
+    return CALIBRATIONS[near]
 
 def peak_curvature(stats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """ln C- + ln C+ - 2 ln C0 along x and y: -1 / (2 s^2) for a Gaussian peak of standard
+    """ln C- + ln C+ - 2 ln C0 along x and y: -1 / s^2 for a Gaussian peak of standard
     deviation s px (values clipped at :data:`~pairs_cl.peak.TINY`)."""
     st = np.log(np.maximum(np.asarray(stats, np.float64), TINY))
     return st[1] + st[2] - 2.0 * st[0], st[5] + st[6] - 2.0 * st[0]
@@ -281,93 +329,117 @@ def _filter_linear(result, x: np.ndarray) -> np.ndarray:
     return np.where(result.kept, x, out) if result.kept is not None else out
 
 
-def peak_locking(result, unfiltered, filtered) -> tuple[np.ndarray, np.ndarray]:
-    """(σu, σv) px: the peak-locking bias that the filter keeps, per vector.
+def peak_width(stats: np.ndarray) -> float:
+    """The standard deviation s px of the field's correlation peak, from the median of
+    its curvature along x and y (:func:`peak_curvature`, -1 / s^2 for a Gaussian
+    peak): sqrt(2) times the particle image's (the image diameter d ~ 2 sqrt(2) s).
+    NaN where no window has a peak."""
+    k = np.concatenate(peak_curvature(stats))
+    k = k[np.isfinite(k) & (k < 0)]
+    return float(np.sqrt(-1.0 / np.median(k))) if k.size else float("nan")
 
-    A displacement biased towards whole pixels errs by ``A s(u)``, ``s = -sin(2π u)``
-    (for 1 px particles ``A`` ≈ 0.034 px on the synthetic vortex, 0.0006 px for 2.5 px
-    ones).  The filter removes the short-wavelength part of that pattern, so what it took
-    away (``unfiltered - filtered``) holds ``A (s - F s)``: ``A`` is its regression on
-    ``s - F s`` (u and v together, over the vectors the filter changed; 0 where the
-    pattern is not there to see - a uniform flow -, where ``A`` < 0 - not a pull towards
-    whole pixels - or where it is less than :data:`LOCK_SIGNIFICANCE` times its
-    independent-sample standard error), and the bias left in the filtered field is
-    ``A F s``, its local RMS over 3x3 vectors the σ."""
+
+def _rms3(x: np.ndarray) -> np.ndarray:
     from scipy import ndimage
 
-    zero = np.zeros(filtered[0].shape)
-    if result.gain is None:
-        return zero, zero
-    use = ~result.kept if result.kept is not None else np.ones(zero.shape, bool)
-    num = den = 0.0
-    kept, resid = [], []
-    for raw, flt in zip(unfiltered, filtered, strict=True):
-        s = -np.sin(2.0 * np.pi * np.nan_to_num(flt))
-        fs = _filter_linear(result, s)
-        w = (s - fs)[use]
-        d = np.nan_to_num((raw - flt)[use])
-        num += float(np.sum(d * w))
-        den += float(np.sum(w * w))
-        kept.append(fs)
-        resid.append((d, w))
-    if den <= 0.0:
-        return zero, zero
-    amp = num / den
-    n = sum(d.size for d, _ in resid)
-    noise = np.sqrt(sum(float(np.sum((d - amp * w) ** 2)) for d, w in resid) / max(n - 1, 1))
-    # peak locking pulls towards whole pixels (amp > 0); the residuals are correlated
-    # over ~10 vectors (the windows' overlap, the filter), so 3 standard errors of the
-    # fit are ~10 of the independent-sample one (measured: 1-1.6 px particles 10-31,
-    # the other conditions -6 to 8)
-    if amp <= 0.0 or amp < LOCK_SIGNIFICANCE * noise / np.sqrt(den):
-        return zero, zero
-    return tuple(np.sqrt(ndimage.uniform_filter((amp * fs) ** 2, 3, mode="nearest"))
-                 for fs in kept)
+    return np.sqrt(np.maximum(ndimage.uniform_filter(x * x, 3, mode="nearest"), 0.0))
 
 
-def _unfiltered_sigma(stats, u, v, shp) -> tuple[np.ndarray, np.ndarray]:
-    """(σu, σv) of the unfiltered field (u, v): the window term and the local scatter
-    with GAIN, S0_SHARE and SCATTER_SHARE (NaN where the fit has no maximum)."""
+def locking_pattern(cal: Calibration, components, step, result=None):
+    """The peak-locking pattern of each component (amplitude 1), its local RMS over 3x3
+    vectors: sin(2π u / ``lock_period``) attenuated by exp(-2π^2 f^2 |grad u|^2 / P^2)
+    for the window's footprint f = ``lock_footprint`` px (a window averages the pattern
+    over the displacements inside it; the gradient is the field's), through the final
+    filter's linear part where it ran (``result``)."""
+    per, foot = cal.lock_period, cal.lock_footprint
     out = []
-    for s0, s1, curv, comp in zip(wieneke_sigma(stats, 0), wieneke_sigma(stats, 1),
-                                   peak_curvature(stats), (u, v), strict=True):
-        window = np.fmax(s1, S0_SHARE * s0).reshape(shp)
-        g = np.minimum(1.0, np.abs(curv)).reshape(shp) ** CURVATURE_EXPONENT
-        out.append(np.hypot(GAIN * g * window, SCATTER_SHARE * local_scatter(comp)))
+    for comp in components:
+        c = np.nan_to_num(np.asarray(comp, np.float64))
+        if min(c.shape) > 1:
+            gy, gx = np.gradient(c, float(step[0]), float(step[1]))
+        else:
+            gy = gx = np.zeros_like(c)
+        pattern = np.sin(2.0 * np.pi * c / per) * np.exp(
+            -2.0 * (np.pi * foot / per) ** 2 * (gx * gx + gy * gy))
+        if result is not None and result.gain is not None:
+            pattern = _filter_linear(result, pattern)
+        out.append(_rms3(pattern))
     return out[0], out[1]
+
+
+def lock_amplitude(cal: Calibration, width: float) -> float:
+    """The peak-locking bias amplitude px for a correlation peak of width ``width`` px
+    (:func:`peak_width`): ``lock_amplitude`` exp(-``lock_width`` width^2) - the
+    aliasing of an under-sampled particle image falls as a Gaussian of its size."""
+    if cal.lock_amplitude <= 0.0 or not np.isfinite(width):
+        return 0.0
+    return float(cal.lock_amplitude * np.exp(-cal.lock_width * width * width))
+
+
+def sigma_terms(field, cal: Calibration) -> dict:
+    """The per-vector terms :func:`vector_sigma` combines with ``cal``'s weights, each a
+    pair (u, v) of (ny, nx) arrays: ``window`` max(σ_S1, s0_share σ_S0), ``kappa``
+    |curvature| of the peak, ``scatter`` (the unfiltered field's local scatter),
+    ``r`` (the filter's variance factor, 1 without it), ``filtered_scatter`` (zeros
+    without the filter), ``pattern`` (:func:`locking_pattern`), and ``width`` the
+    field's peak width (float)."""
+    shp = field.grid.shape
+    result = getattr(field, "denoised", None)
+    raw_uv = getattr(field, "unfiltered", None)
+    filtered = result is not None and result.gain is not None and raw_uv is not None
+    raw = raw_uv if filtered else (field.u, field.v)
+    s0, s1 = wieneke_sigma(field.stats, 0), wieneke_sigma(field.stats, 1)
+    kappa = peak_curvature(field.stats)
+    r = filter_variance_factor(result) if filtered else np.ones(shp)
+    zero = np.zeros(shp)
+    return {
+        "window": tuple(np.fmax(b, cal.s0_share * a).reshape(shp)
+                        for a, b in zip(s0, s1, strict=True)),
+        "kappa": tuple(np.abs(k).reshape(shp) for k in kappa),
+        "scatter": tuple(local_scatter(c) for c in raw),
+        "r": (r, r),
+        "filtered_scatter": (tuple(local_scatter(c) for c in (field.u, field.v))
+                             if filtered else (zero, zero)),
+        "pattern": locking_pattern(cal, (field.u, field.v), field.grid.step,
+                                   result if filtered else None),
+        "width": peak_width(field.stats),
+    }
+
+
+def combine(cal: Calibration, window, kappa, scatter, r, filtered_scatter, pattern, width):
+    """σ of one component from its :func:`sigma_terms` (arrays of any one shape):
+
+        σ² = share ((window_weight g window)² + (scatter_weight scatter)²)
+             + (filtered_scatter_weight filtered_scatter)² + (A pattern)²,
+
+    g = min(1, kappa)^curvature_exponent, share = kept + (1 - kept) r (1 without the
+    filter: r = 1), A from :func:`lock_amplitude`."""
+    g = np.minimum(1.0, kappa) ** cal.curvature_exponent
+    share = cal.kept + (1.0 - cal.kept) * r
+    amp = lock_amplitude(cal, width)
+    return np.sqrt(share * ((cal.window * g * window) ** 2 + (cal.scatter * scatter) ** 2)
+                   + (cal.filtered_scatter * filtered_scatter) ** 2 + (amp * pattern) ** 2)
 
 
 def vector_sigma(field, config=None) -> tuple[np.ndarray, np.ndarray]:
     """(σu, σv) px of every vector of ``field`` (the engine's last field, with ``stats``
-    of its last pass) without the final filter:
+    of its last pass), with the calibration of the method (:func:`calibration_for`):
 
-        σ_raw = sqrt((GAIN g max(σ_S1, S0_SHARE σ_S0))^2 + (SCATTER_SHARE scatter)^2),
-        g = min(1, |curvature|)^CURVATURE_EXPONENT,
+        σ² = share ((window g max(σ_S1, s0_share σ_S0))² + (scatter · local scatter)²)
+             + (filtered_scatter · the filtered field's local scatter)² + σ_lock²
 
-    σ_S0, σ_S1 from :func:`wieneke_sigma`, the curvature from :func:`peak_curvature`
-    and the scatter from :func:`local_scatter`; where the final Wiener filter ran
-    (``field.denoised``, its :class:`~pairs_cl.denoise.WienerResult`, and
-    ``field.unfiltered``, the field before it), σ_raw of the unfiltered field goes
-    through the filter, and the filtered field's own scatter and the peak locking the
-    filter keeps are added:
-
-        σ = sqrt((THROUGH_GAIN σ_raw)^2 (KEPT + (1 - KEPT) r)
-                 + (FILTERED_SCATTER scatter_filtered)^2 + σ_lock^2),
-
-    r the share of a random error's variance that the filter lets through
-    (:func:`filter_variance_factor`), KEPT the share of the error it does not touch
-    (bias that varies slowly) and σ_lock from :func:`peak_locking`;
-    docs/uncertainty.md says why each."""
-    shp = field.grid.shape
-    result = getattr(field, "denoised", None)
-    raw_uv = getattr(field, "unfiltered", None)
-    if result is None or result.gain is None or raw_uv is None:
-        raw = _unfiltered_sigma(field.stats, field.u, field.v, shp)
-        return _fill(raw[0]), _fill(raw[1])
-    raw = _unfiltered_sigma(field.stats, raw_uv[0], raw_uv[1], shp)
-    share = KEPT + (1.0 - KEPT) * filter_variance_factor(result)
-    lock = peak_locking(result, raw_uv, (field.u, field.v))
-    out = [np.sqrt((THROUGH_GAIN * r) ** 2 * share
-                   + (FILTERED_SCATTER * local_scatter(comp)) ** 2 + pl**2)
-           for r, comp, pl in zip(raw, (field.u, field.v), lock, strict=True)]
-    return _fill(out[0]), _fill(out[1])
+    σ_S0, σ_S1 from :func:`wieneke_sigma`, g = min(1, |curvature|)^curvature_exponent
+    (:func:`peak_curvature`), the scatter from :func:`local_scatter`, σ_lock from
+    :func:`locking_pattern` and :func:`lock_amplitude` (the bias amplitude from the
+    particle image size the correlation peak measures).  Where the final Wiener filter
+    ran (``field.denoised``, its :class:`~pairs_cl.denoise.WienerResult`, and
+    ``field.unfiltered``, the field before it), the window term and the scatter are the
+    unfiltered field's and ``share = kept + (1 - kept) r`` is the share of their
+    variance that goes through the filter (r from :func:`filter_variance_factor`), the
+    locking pattern goes through the filter too; without it share = 1 and the filtered
+    scatter is 0.  docs/uncertainty.md says why each; a vector whose fit has no maximum
+    takes the largest σ of its 3x3 neighbours."""
+    cal = calibration_for(config)
+    t = sigma_terms(field, cal)
+    keys = ("window", "kappa", "scatter", "r", "filtered_scatter", "pattern")
+    return tuple(_fill(combine(cal, *(t[k][i] for k in keys), t["width"])) for i in (0, 1))

@@ -164,15 +164,17 @@ def test_a_masked_vector_has_no_uncertainty(runtime):
 MARGIN = 40
 
 
-def _coverage(name, size, runtime, seed=3, denoise="wiener"):
+def _coverage(name, size, runtime, seed=3, preset="accurate", denoise=None):
     pair = synthetic.condition_pair(name, (size, size), seed=seed)
-    cfg = _with(pairs_cl.preset("accurate")).replace(denoise=denoise)
+    cfg = _with(pairs_cl.preset(preset))
+    if denoise is not None:
+        cfg = cfg.replace(denoise=denoise)
     eng = pairs_cl.Engine(cfg, runtime=runtime)
     ds = eng.process(pair.frame_a, pair.frame_b)
     yy, xx = np.meshgrid(ds.y.values, ds.x.values, indexing="ij")
     tu, tv = pair.truth(xx, yy)
     inside = ((xx >= MARGIN) & (xx <= size - 1 - MARGIN) & (yy >= MARGIN)
-              & (yy <= size - 1 - MARGIN))
+              & (yy <= size - 1 - MARGIN) & pair.fluid_at(xx, yy))
     err = np.abs(np.concatenate([(ds.u.values - tu)[inside], (ds.v.values - tv)[inside]]))
     sig = np.concatenate([ds.u_std.values[inside], ds.v_std.values[inside]])
     return lambda scale: float(np.mean(err <= scale * sig))
@@ -182,30 +184,18 @@ def _coverage(name, size, runtime, seed=3, denoise="wiener"):
 #: whose errors are correlated over a window: a sampling spread of ~1-2 points); a sigma
 #: 2x too large gives ~95 %, one 2x too small ~37 % (the control below)
 LO, HI = 0.633, 0.733
-#: with the final Wiener filter (the preset as shipped) the goal is not met: seed 3
-#: covers 60.8-73.3 % at 1024 px and 65.9-76.6 % at 512 px over the 21 conditions
-#: (docs/uncertainty.md), so these bounds guard what was reached, no more; the stale
-#: calibration (the unfiltered one on the filtered field) covers snr-5 80.4 % at 1024 px
-LO_FILTERED, HI_FILTERED = 0.60, 0.78
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["clean", "snr-5"])
-def test_coverage_without_the_filter_within_68_percent_and_a_scaled_sigma_fails(name,
-                                                                                 runtime):
-    cover = _coverage(name, 512, runtime, denoise="none")
-    assert LO <= cover(1.0) <= HI, (name, cover(1.0))
+@pytest.mark.parametrize("preset, name", [
+    ("accurate", "snr-5"), ("accurate", "loss-25"), ("accurate", "density-0.005"),
+    ("accurate", "diameter-1.6"), ("accurate", "density-0.01"), ("accurate", "specks"),
+    ("fast", "snr-10"), ("fast", "loss-10"), ("fast", "specks")])
+def test_coverage_within_68_percent_and_a_scaled_sigma_fails(preset, name, runtime):
+    cover = _coverage(name, 512, runtime, preset=preset)
+    assert LO <= cover(1.0) <= HI, (preset, name, cover(1.0))
     # control: the same bounds reject a sigma scaled by 2 or by 1/2
-    assert cover(2.0) > HI and cover(0.5) < LO, (name, cover(2.0), cover(0.5))
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("name", ["clean", "snr-5", "loss-25", "diameter-1.2"])
-def test_coverage_with_the_filter_and_a_scaled_sigma_fails(name, runtime):
-    cover = _coverage(name, 512, runtime)
-    assert LO_FILTERED <= cover(1.0) <= HI_FILTERED, (name, cover(1.0))
-    assert cover(2.0) > HI_FILTERED and cover(0.5) < LO_FILTERED, (
-        name, cover(2.0), cover(0.5))
+    assert cover(2.0) > HI and cover(0.5) < LO, (preset, name, cover(2.0), cover(0.5))
 
 
 def test_numpy_backend_gives_the_same_uncertainty(runtime, pair):
@@ -268,9 +258,10 @@ def test_filter_variance_factor_predicts_the_filtered_error_variance(width):
         assert 0.8 < rel < 1.25 and 0.8 < rel_white < 1.25, (rel, rel_white)
 
 
-def test_without_the_filter_sigma_is_the_unfiltered_calibration(runtime, pair):
-    """``denoise = 'none'``: σ is exactly the formula of GAIN, S0_SHARE, SCATTER_SHARE;
-    with the filter, the same σ goes through the filter's factor (and is smaller)."""
+def test_sigma_is_the_calibrated_sum_of_its_terms(runtime, pair):
+    """σ is exactly :func:`combine` of :func:`sigma_terms` with the method's calibration;
+    without the filter its share is 1 and there is no filtered scatter, with it the
+    unfiltered terms go through the filter's variance factor (a smaller σ)."""
     from pairs_cl import uncertainty as unc
 
     seen = []
@@ -291,25 +282,31 @@ def test_without_the_filter_sigma_is_the_unfiltered_calibration(runtime, pair):
         unc.vector_sigma = real
     plain, filt = seen
     assert plain.denoised is None and filt.denoised is not None
-    shp = plain.grid.shape
-    for axis, (s0, s1, curv, comp) in enumerate(zip(
-            wieneke_sigma(plain.stats, 0), wieneke_sigma(plain.stats, 1),
-            unc.peak_curvature(plain.stats), (plain.u, plain.v), strict=True)):
-        window = np.fmax(s1, unc.S0_SHARE * s0).reshape(shp)
-        g = np.minimum(1.0, np.abs(curv)).reshape(shp) ** unc.CURVATURE_EXPONENT
-        want = np.hypot(unc.GAIN * g * window, unc.SCATTER_SHARE * unc.local_scatter(comp))
-        got = out["none"]["u_std" if axis == 0 else "v_std"].values
-        ok = np.isfinite(want)
-        np.testing.assert_allclose(got[ok], want[ok], rtol=1e-5)
-    # with the filter: the unfiltered σ of the unfiltered field through the filter
-    raw = unc._unfiltered_sigma(filt.stats, *filt.unfiltered, shp)
-    r = unc.filter_variance_factor(filt.denoised)
-    lock = unc.peak_locking(filt.denoised, filt.unfiltered, (filt.u, filt.v))
-    want = np.sqrt((unc.THROUGH_GAIN * raw[0]) ** 2 * (unc.KEPT + (1 - unc.KEPT) * r)
-                   + (unc.FILTERED_SCATTER * unc.local_scatter(filt.u)) ** 2 + lock[0] ** 2)
-    ok = np.isfinite(want)
-    np.testing.assert_allclose(out["wiener"].u_std.values[ok], want[ok], rtol=1e-5)
+    cal = unc.calibration_for(base)
+    keys = ("window", "kappa", "scatter", "r", "filtered_scatter", "pattern")
+    for field, ds in ((plain, out["none"]), (filt, out["wiener"])):
+        t = unc.sigma_terms(field, cal)
+        for axis, name in enumerate(("u_std", "v_std")):
+            want = unc.combine(cal, *(t[k][axis] for k in keys), t["width"])
+            ok = np.isfinite(want)
+            np.testing.assert_allclose(ds[name].values[ok], want[ok], rtol=1e-5)
+    tp = unc.sigma_terms(plain, cal)
+    assert np.all(tp["r"][0] == 1.0) and not tp["filtered_scatter"][0].any()
     assert np.median(out["wiener"].u_std.values) < np.median(out["none"].u_std.values)
+
+
+def test_each_preset_method_has_its_calibration():
+    from pairs_cl import uncertainty as unc
+
+    for name in ("accurate", "fast"):
+        cfg = pairs_cl.preset(name)
+        assert unc.calibration_for(cfg).method == name
+        # the validation and the uncertainty option are not part of the method
+        tweaked = _with(cfg).replace(validation=cfg.validation.replace(threshold=2.5))
+        assert unc.calibration_for(tweaked).method == name
+    assert unc.calibration_for(pairs_cl.preset("standard")).method == "fast"
+    assert unc.calibration_for(None).method == "accurate"
+    assert unc.CALIBRATIONS["accurate"] != unc.CALIBRATIONS["fast"]
 
 
 def test_filter_variance_factor_is_one_without_filtering():
@@ -328,25 +325,46 @@ def test_filter_variance_factor_is_one_without_filtering():
     assert f[2, 3] == 1.0  # given back unchanged: all of its error stays
 
 
-def test_no_peak_locking_term_without_the_pattern():
-    from pairs_cl.denoise import wiener_field
-    from pairs_cl.uncertainty import peak_locking
+def test_peak_locking_amplitude_falls_with_the_particle_image_size():
+    """The bias amplitude from the measured peak width: ~0.04 px for 1 px particles
+    (peak width s ~ 0.64 px), nothing left for the 2.5 px particles of clean (s ~ 0.98 px)."""
+    from pairs_cl import uncertainty as unc
 
-    rng = np.random.default_rng(3)
-    y, x = np.mgrid[0:64, 0:64].astype(float)
-    tu, tv = 3.0 + 2.5 * np.sin(2 * np.pi * x / 90.0), 1.0 + 2.0 * np.cos(2 * np.pi * y / 70.0)
-    raw_u = tu + 0.08 * rng.standard_normal(tu.shape)
-    raw_v = tv + 0.08 * rng.standard_normal(tv.shape)
-    res = wiener_field(raw_u, raw_v)
-    su, sv = peak_locking(res, (raw_u, raw_v), (res.u, res.v))
-    assert not su.any() and not sv.any()
+    cal = unc.CALIBRATIONS["accurate"]
+    small, clean = unc.lock_amplitude(cal, 0.64), unc.lock_amplitude(cal, 0.98)
+    assert 0.01 < small < 0.1 and clean < 0.1 * small, (small, clean)
+    assert unc.lock_amplitude(cal, float("nan")) == 0.0
+
+
+def test_peak_width_measures_the_gaussian_peak():
+    from pairs_cl import uncertainty as unc
+
+    n = 50
+    stats = np.zeros((len(STAT_FIELDS), n), np.float32)
+    for s in (0.5, 1.2):
+        c0, c1 = 1.0, np.exp(-1.0 / (2 * s * s))
+        stats[0], stats[[1, 2, 5, 6]] = c0, c1
+        assert abs(unc.peak_width(stats) - s) < 1e-3 * s
+
+
+def test_locking_pattern_is_averaged_away_by_a_strong_gradient():
+    from pairs_cl import uncertainty as unc
+
+    cal = unc.CALIBRATIONS["accurate"]
+    y, x = np.mgrid[0:32, 0:32].astype(float)
+    uniform = np.full(x.shape, 0.25)  # sin(2π u) = 1: the full pattern
+    steep = 0.25 + 0.1 * x  # 0.1 px per vector of 8 px: attenuated
+    pu, _ = unc.locking_pattern(cal, (uniform, uniform), (8, 8))
+    ps, _ = unc.locking_pattern(cal, (steep, steep), (8, 8))
+    np.testing.assert_allclose(pu, 1.0, rtol=1e-9)
+    assert np.all(ps[4:-4, 4:-4] < 0.9)
 
 
 @pytest.mark.slow
-def test_peak_locking_term_fires_on_small_particles_only(runtime):
-    """On the synthetic conditions (512 px, seed 3) the kept peak locking is found for
-    1 px particles (the bias, -0.034 sin(2π u) px, measured against the truth) and for
-    none of clean, snr-5, gradient (the fit's sign and significance tests)."""
+def test_the_measured_peak_width_tells_small_particles(runtime):
+    """On the synthetic conditions (512 px, seed 3) the lock amplitude read from the
+    correlation peak is large for 1 px particles and negligible for clean, snr-5 and
+    the gradient."""
     from pairs_cl import uncertainty as unc
 
     seen = []
@@ -357,16 +375,15 @@ def test_peak_locking_term_fires_on_small_particles_only(runtime):
         return real(field, config)
 
     eng = pairs_cl.Engine(_with(pairs_cl.preset("accurate")), runtime=runtime)
+    cal = unc.CALIBRATIONS["accurate"]
     got = {}
     unc.vector_sigma = spy
     try:
         for name in ("diameter-1", "clean", "snr-5", "gradient"):
             p = synthetic.condition_pair(name, (512, 512), seed=3)
             eng.process(p.frame_a, p.frame_b)
-            f = seen[-1]
-            su, sv = unc.peak_locking(f.denoised, f.unfiltered, (f.u, f.v))
-            got[name] = float(np.sqrt(np.mean(su**2 + sv**2)))
+            got[name] = unc.lock_amplitude(cal, unc.peak_width(seen[-1].stats))
     finally:
         unc.vector_sigma = real
-    assert got["diameter-1"] > 0.003, got
-    assert got["clean"] == got["snr-5"] == got["gradient"] == 0.0, got
+    assert got["diameter-1"] > 0.02, got
+    assert max(got["clean"], got["snr-5"], got["gradient"]) < 0.002, got

@@ -1,0 +1,85 @@
+"""Keep what the per-vector uncertainty is made of, pair by pair, for a refit.
+
+    python bench/uncertainty_fields.py --cache DIR [--preset accurate] [--size 512]
+                                       [--seeds 1 2] [--conditions ...]
+
+For each condition of :data:`pairs_cl.synthetic.CONDITIONS`, size and seed it processes
+the pair with the preset and the uncertainty on and writes ``DIR/PRESET-SIZE-NAME-SEED.npz``:
+the last pass's correlation statistics, the final and (where the final filter ran) the
+unfiltered field, the filter's gains, power, floor and kept vectors, the peak heights and
+ratios, the truth at the vectors and the interior fluid mask (40 px from the border).
+``bench/uncertainty_fit.py --fields DIR`` fits the calibration on them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import time
+from pathlib import Path
+
+import numpy as np
+
+import pairs_cl
+from pairs_cl import synthetic, uncertainty
+
+MARGIN = 40
+
+
+def fields(name: str, size: int, seed: int, engine) -> dict:
+    seen = {}
+    real = uncertainty.vector_sigma
+
+    def spy(field, config=None):
+        seen["field"] = field
+        return real(field, config)
+
+    uncertainty.vector_sigma = spy
+    try:
+        pair = synthetic.condition_pair(name, (size, size), seed=seed)
+        ds = engine.process(pair.frame_a, pair.frame_b)
+    finally:
+        uncertainty.vector_sigma = real
+    f = seen["field"]
+    yy, xx = np.meshgrid(ds.y.values, ds.x.values, indexing="ij")
+    tu, tv = pair.truth(xx, yy)
+    inside = ((xx >= MARGIN) & (xx <= size - 1 - MARGIN) & (yy >= MARGIN)
+              & (yy <= size - 1 - MARGIN) & pair.fluid_at(xx, yy))
+    out = {"stats": f.stats, "u": f.u, "v": f.v, "tu": tu, "tv": tv, "inside": inside,
+           "ratio": f.peaks.ratio.reshape(f.grid.shape),
+           "height": f.peaks.height.reshape(f.grid.shape),
+           "u_std": ds.u_std.values, "v_std": ds.v_std.values}
+    d = getattr(f, "denoised", None)
+    if d is not None and d.gain is not None and f.unfiltered is not None:
+        out.update(raw_u=f.unfiltered[0], raw_v=f.unfiltered[1], gain=d.gain, power=d.power,
+                   noise=np.float64(d.noise),
+                   kept=d.kept if d.kept is not None else np.zeros(f.grid.shape, bool))
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cache", type=Path, required=True)
+    ap.add_argument("--preset", default="accurate")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[512])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--conditions", nargs="+", default=list(synthetic.CONDITIONS))
+    args = ap.parse_args()
+    cfg = pairs_cl.preset(args.preset)
+    eng = pairs_cl.Engine(cfg.replace(correlation=cfg.correlation.replace(
+        uncertainty="statistics")))
+    args.cache.mkdir(parents=True, exist_ok=True)
+    for size, seed, name in itertools.product(args.sizes, args.seeds, args.conditions):
+        path = args.cache / f"{args.preset}-{size}-{name}-{seed}.npz"
+        if path.exists():
+            continue
+        t = time.perf_counter()
+        data = fields(name, size, seed, eng)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez_compressed(tmp, **data)
+        tmp.replace(path)
+        print(f"{path.name} {time.perf_counter() - t:.1f} s", flush=True)
+
+
+if __name__ == "__main__":
+    main()
