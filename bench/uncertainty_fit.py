@@ -12,7 +12,10 @@ filter's variance factor, the peak-locking pattern, the peak width) for every co
 of :data:`pairs_cl.synthetic.CONDITIONS` and size, and searches the weights (differential
 evolution) for the smallest largest |coverage - 68.3 %| over the conditions and sizes of
 ``--seeds`` (a smooth coverage: a logistic step of 5 % in |error| / σ; the mean of the
-8th powers added); the peak-locking amplitude and width are fitted with them.  It prints
+8th powers added); the peak-locking amplitude and width are fitted with them, except
+those named by ``--fixed`` (accurate's lock width, 8.5 / px^2, is the regression of
+the unfiltered error on the pattern against the truth).  ~10 min per method on the
+loaded 2-core machine.  It prints
 the weights and the coverage of every condition for ``--seeds`` and ``--check-seeds``
 (out of sample).  Put the numbers into ``CALIBRATIONS`` and rerun ``bench/uncertainty.py``.
 """
@@ -95,10 +98,16 @@ def main() -> None:
                     default=list(uncertainty.CHECK_SEEDS))
     ap.add_argument("--sample", type=int, default=3000, help="components per pair in the fit")
     ap.add_argument("--iterations", type=int, default=120)
+    ap.add_argument("--fixed", nargs="*", default=None,
+                    help="weights kept at the module's values (default: accurate's lock "
+                    "width, from the truth regression; none for the other methods)")
     args = ap.parse_args()
     cal0 = uncertainty.calibration_for(pairs_cl.preset(args.preset))
     filtered = pairs_cl.preset(args.preset).denoise != "none"
-    names = [n for n in BOUNDS if filtered or n not in ("filtered_scatter", "kept")]
+    fixed = args.fixed if args.fixed is not None else (
+        ["lock_width"] if args.preset == "accurate" else [])
+    names = [n for n in BOUNDS if (filtered or n not in ("filtered_scatter", "kept"))
+             and n not in fixed]
     rng = np.random.default_rng(0)
 
     def gather(seeds, sample=None):

@@ -27,6 +27,7 @@ each final vector (see ``docs/uncertainty.md``).
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -236,6 +237,7 @@ def peak_curvature(stats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return st[1] + st[2] - 2.0 * st[0], st[5] + st[6] - 2.0 * st[0]
 
 
+@functools.lru_cache(maxsize=4)
 def _quadratic_centre_kernel(half: int = 2) -> np.ndarray:
     """The (2h+1)^2 stencil giving the centre value of a least-squares quadratic surface
     (a 2-D Savitzky-Golay filter)."""
@@ -329,12 +331,13 @@ def _filter_linear(result, x: np.ndarray) -> np.ndarray:
     return np.where(result.kept, x, out) if result.kept is not None else out
 
 
-def peak_width(stats: np.ndarray) -> float:
+def peak_width(stats: np.ndarray, curvature=None) -> float:
     """The standard deviation s px of the field's correlation peak, from the median of
     its curvature along x and y (:func:`peak_curvature`, -1 / s^2 for a Gaussian
     peak): sqrt(2) times the particle image's (the image diameter d ~ 2 sqrt(2) s).
-    NaN where no window has a peak."""
-    k = np.concatenate(peak_curvature(stats))
+    NaN where no window has a peak; ``curvature`` is :func:`peak_curvature` of ``stats``
+    where already computed."""
+    k = np.concatenate(curvature if curvature is not None else peak_curvature(stats))
     k = k[np.isfinite(k) & (k < 0)]
     return float(np.sqrt(-1.0 / np.median(k))) if k.size else float("nan")
 
@@ -402,7 +405,7 @@ def sigma_terms(field, cal: Calibration) -> dict:
                              if filtered else (zero, zero)),
         "pattern": locking_pattern(cal, (field.u, field.v), field.grid.step,
                                    result if filtered else None),
-        "width": peak_width(field.stats),
+        "width": peak_width(field.stats, kappa),
     }
 
 
