@@ -41,7 +41,7 @@ from pairs_cl.config import PIVConfig
 
 from .connection import channel_url, read_connection_file
 from .errors import DaemonError, DaemonTimeoutError, RemoteError
-from .protocol import Message, Session, pack_array, unpack_dataset
+from .protocol import Message, Session, pack_array, unpack_array, unpack_dataset
 
 __all__ = ["Client", "Subscription", "PreviewSession", "PreviewResult", "TERMINAL_STATES"]
 
@@ -405,6 +405,16 @@ class Client:
         if backend is not None:
             content["backend"] = backend
         return self._content(self.request("mtf", content, timeout=timeout))
+
+    def image(self, path: str | os.PathLike, *, max_size: int = 1024,
+              timeout: float | None = 30.0) -> tuple[np.ndarray, dict]:
+        """A preview of an image file the *daemon* reads (``image_request``, 1.5):
+        ``(float32 block-mean array, {"shape", "dtype", "factor", "min", "max"})``, the
+        array's longer side at most ``max_size`` px."""
+        reply = self.request("image", {"path": str(path), "max_size": int(max_size)},
+                             timeout=timeout)
+        info = {k: v for k, v in reply.content.items() if k not in ("status", "preview")}
+        return np.array(unpack_array(reply.content["preview"], reply.buffers)), info
 
     # -- events -------------------------------------------------------------------------
     def subscribe(self, callback: Callable[[Message], Any], *, topics: Iterable[str] = ("",),

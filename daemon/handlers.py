@@ -318,8 +318,8 @@ def status(state: DaemonState, msg: Message) -> Reply:
     job_id = _field(msg.content, "job_id", str, required=False)
     if job_id is not None:
         return {"job": state.jobs.summary(job_id)}
-    return {"jobs": state.jobs.summaries(), "preview": state.preview.stats(),
-            "auth_failures": state.auth_failures}
+    return {"jobs": state.jobs.summaries(), "tasks": state.tasks.summaries(),
+            "preview": state.preview.stats(), "auth_failures": state.auth_failures}
 
 
 def result(state: DaemonState, msg: Message) -> Reply:
@@ -420,6 +420,15 @@ def mtf(state: DaemonState, msg: Message) -> Reply:
     return Deferred(lambda: mtf_reply(cfg, shape, backend))
 
 
+def image(state: DaemonState, msg: Message) -> Reply:
+    from .images import check_image_request, preview_reply
+
+    path, max_size = check_image_request(
+        msg.content, lambda p: check_path(p, state.allowed_dirs, what="path"))
+    return Deferred(lambda: preview_reply(path, max_size, state.allowed_dirs,
+                                         limits=state.limits))
+
+
 def heartbeat(state: DaemonState, msg: Message) -> Reply:
     running = state.jobs.running
     tasks = sum(1 for t in state.tasks.summaries() if t["state"] == "running")
@@ -446,6 +455,7 @@ SHELL: dict[str, Callable[[DaemonState, Message], Reply]] = {
     "task_result_request": task_result,
     "task_cancel_request": task_cancel,
     "mtf_request": mtf,
+    "image_request": image,
 }
 CONTROL: dict[str, Callable[[DaemonState, Message], Reply]] = {
     "heartbeat_request": heartbeat,

@@ -129,6 +129,8 @@ class Job:
             "output_dir": self.output_dir, "failures": self.failures[-20:],
             "kind": "stereo" if self.stereo else "2c",
         }
+        if self.parent.get("session"):  # 1.5: who submitted (or last resumed) it
+            out["client"] = self.parent["session"]
         if self.dask:
             out["dask"] = self.dask
         if self.scaling:

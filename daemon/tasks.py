@@ -66,6 +66,8 @@ class Task:
         out = {"task_id": self.task_id, "kind": self.kind, "state": self.state,
                "step": self.step, "done": self.done, "total": self.total,
                "created": self.created, "finished": self.finished}
+        if self.parent.get("session"):  # 1.5: the client that started it
+            out["client"] = self.parent["session"]
         if self.error:
             out["error"] = self.error
         return out

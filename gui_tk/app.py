@@ -21,6 +21,7 @@ from pairs_cl.errors import ConfigError, PairsError
 
 from .connect import Connection, connect, terminate_local_daemon
 from .history import History
+from .owntasks import OwnTasks, others_work
 from .project import Process, Project, Workspace
 from .runqueue import Job, RunQueue
 from .settings import Settings
@@ -129,7 +130,7 @@ class App:
         self._jobs_shown: dict[int, tuple] = {}
         self._frames: dict = {}
         self._shapes: dict = {}  # input spec (JSON) -> first frame's (h, w), or None
-        self._pool = None
+        self.own_tasks = OwnTasks()  # the daemon tasks this window started (CalVi)
         self.live = None  # LiveFeed while the live preview is on
         self.watch = None  # FolderWatch while the folder-watch mode is on
         self._watch_pv: dict = {}
@@ -401,7 +402,7 @@ class App:
         # _connected never runs (the window closed first): a daemon we started is stopped
         self._connection_made = (conn, None)
         try:
-            rq = RunQueue(conn.client)
+            rq = RunQueue(conn.client, own_tasks=self.own_tasks)
         except (PairsError, OSError) as exc:
             msg = str(exc)
             self.post(lambda: self._connected(None, None, msg))
@@ -956,8 +957,9 @@ class App:
 
     def quit(self):
         """Close the window.  Jobs on the daemon go on (another client's, and ours too: they
-        can be followed with pairs-cl daemon status); a daemon this window started is
-        stopped only when it has nothing queued or running."""
+        can be followed with pairs-cl daemon status); the calibration tasks this window
+        started are cancelled; a daemon this window started is stopped only when nothing
+        else is queued or running on it."""
         if self._closing:
             return
         if any(p.modified and p.processes for p in self.ws.projects if p.path is not None):
@@ -966,21 +968,61 @@ class App:
                 return
         self.shutdown()
 
-    def _stop_own_daemon(self):
-        """Stop the daemon this window started when it is idle.  On a loaded machine the
-        daemon (started at a lower priority) may answer slowly: wait for it a while, and a
-        local daemon of ours that does not answer at all gets SIGTERM (what ``pairs-cl
-        daemon stop`` does), so that it is never left behind."""
+    def _cancel_own_tasks(self) -> None:
+        """Cancel the daemon tasks this window started and that still run (a CalVi
+        detection or fit; the daemon may be remote: nothing else would end them), and no
+        other; bounded in time."""
+        ids = self.own_tasks.ids()
+        if not ids:
+            return
+        problems = self.own_tasks.cancel_all(self.conn.client, timeout=5.0)
+        self._closing_note(f"closing: cancelled {len(ids) - len(problems)} calibration "
+                           f"task(s) of this window on the daemon"
+                           + (f"; not cancelled: {'; '.join(problems)}" if problems else ""))
+
+    def _closing_note(self, text: str) -> None:
+        """A line about what closing did: the Log tab, the status bar, and stderr (the
+        window is about to go)."""
+        import sys
+
+        self.__dict__.setdefault("closing_notes", []).append(text)
         try:
-            hb = self.conn.client.heartbeat(timeout=8.0)
+            self.log("INFO", text)
+            self.status(text)
+        except tk.TclError:
+            pass
+        print(f"pairs-cl gui: {text}", file=sys.stderr, flush=True)
+
+    def _stop_own_daemon(self):
+        """Stop the daemon this window started, unless work is still on it: another
+        client's job or task (who submitted what: the job and task summaries' ``client``,
+        protocol 1.5), or this window's own queued or running jobs (they go on; follow them
+        with pairs-cl daemon status); then it is left running, with a line saying why.  On
+        a loaded machine the daemon (started at a lower priority) may answer slowly: wait
+        for it a while, and a local daemon of ours that does not answer at all gets SIGTERM
+        (what ``pairs-cl daemon stop`` does), so that it is never left behind."""
+        client = self.conn.client
+        try:
+            hb = client.heartbeat(timeout=8.0)
+            st = client.request("status", {}, timeout=8.0, channel="control").content
         except PairsError:
             terminate_local_daemon(self.conn.connection_file)
             return
-        if hb.get("state") == "idle" and not hb.get("queued"):
-            try:
-                self.conn.client.shutdown(timeout=10.0)
-            except PairsError:
-                terminate_local_daemon(self.conn.connection_file)
+        others, mine = others_work(st, hb, client.session.session)
+        if others or mine:
+            whose = []
+            if others:
+                whose.append(f"another client's work is on it: {', '.join(others[:5])}"
+                             + (" ..." if len(others) > 5 else ""))
+            if mine:
+                whose.append(f"this window's {', '.join(mine[:5])} go on")
+            self._closing_note(f"left the daemon this window started running ("
+                               f"{'; '.join(whose)}); stop it with: pairs-cl daemon stop")
+            return
+        try:
+            client.shutdown(timeout=10.0)
+        except PairsError:
+            terminate_local_daemon(self.conn.connection_file)
 
     def shutdown(self):
         if getattr(self, "_shut", False):  # once (quit, then a caller's shutdown)
@@ -1010,14 +1052,14 @@ class App:
             if self._connector.is_alive():
                 self._connector.join(timeout=_CONNECT_WAIT_S)
             self.conn, self.rq = self._connection_made
+        if self.conn is not None:  # before the queue's worker and the client go
+            self._cancel_own_tasks()
         if self.rq is not None:
             self.rq.close()
         if self.conn is not None:
             if self.conn.started:
                 self._stop_own_daemon()
             self.conn.client.close()
-        if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
         for tab in self.tabs.values():  # worker processes of the tabs (CalVi)
             getattr(tab, "close", lambda: None)()
         if self.autosave_dir is not None:  # a clean exit: nothing to recover next time
@@ -1036,7 +1078,8 @@ class App:
         # collection in another thread
         import gc
 
-        keep = {"root": self.root, "_closing": True, "_shut": True}
+        keep = {"root": self.root, "_closing": True, "_shut": True,
+                "closing_notes": self.__dict__.get("closing_notes", [])}
         self.__dict__.clear()
         self.__dict__.update(keep)
         gc.collect()

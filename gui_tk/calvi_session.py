@@ -501,15 +501,14 @@ def options_paths(options: dict[str, Any], base: Path, *, relative: bool) -> dic
 
 
 def calibrate_on_daemon(client, request: dict, *, progress=None, cancelled=None,
-                        timeout: float = 3600.0) -> tuple:
+                        timeout: float = 3600.0, own=None) -> tuple:
     """Run one calibration task on the daemon (in the caller's thread, never the Tk one):
     ``(detections, calibrations, result)``, ``detections`` one Detection or error text
     per image (None without images), ``calibrations`` the Calibration of every camera
     fitted (None without the fit).  ``progress(task summary)``; ``cancelled()`` true:
     the task is cancelled on the daemon and :class:`~pairs_cl.errors.CancelledError`
-    raised."""
-    import time
-
+    raised.  ``own`` (an :class:`~pairs_cl.gui_tk.owntasks.OwnTasks`) holds the task's id
+    while it runs, so that closing the window cancels it."""
     from pairs_cl.daemon.calvi_tasks import unpack_calibrations, unpack_detection
     from pairs_cl.daemon.errors import RemoteError
 
@@ -520,6 +519,28 @@ def calibrate_on_daemon(client, request: dict, *, progress=None, cancelled=None,
                                    timeout=30.0)
     except RemoteError as exc:
         raise ConfigError(exc.evalue) from None
+    if own is not None:
+        own.add(task_id)
+    try:
+        task, result, buffers = _wait_task(client, task_id, progress, cancelled, timeout)
+    finally:
+        if own is not None:
+            own.discard(task_id)
+    dets = None
+    if "detections" in result:
+        dets = [d["error"] if "error" in d else unpack_detection(d, buffers)
+                for d in result["detections"]]
+    cals = None
+    if "calibration" in result:
+        cals = unpack_calibrations(result["calibration"], buffers)
+    return dets, cals, result
+
+
+def _wait_task(client, task_id, progress, cancelled, timeout) -> tuple:
+    """The polling of :func:`calibrate_on_daemon`: ``(task, result, buffers)`` of a task
+    that ended done."""
+    import time
+
     deadline = time.monotonic() + timeout
     shown = None
     while True:
@@ -542,14 +563,7 @@ def calibrate_on_daemon(client, request: dict, *, progress=None, cancelled=None,
     if task["state"] != "done":
         err = task.get("error") or {"evalue": task["state"]}
         raise ConfigError(err["evalue"])
-    dets = None
-    if "detections" in result:
-        dets = [d["error"] if "error" in d else unpack_detection(d, buffers)
-                for d in result["detections"]]
-    cals = None
-    if "calibration" in result:
-        cals = unpack_calibrations(result["calibration"], buffers)
-    return dets, cals, result
+    return task, result, buffers
 
 
 def run_calibration_job(rq, job, proc) -> None:
@@ -579,7 +593,8 @@ def run_calibration_job(rq, job, proc) -> None:
                 rq.events.put(("local_progress", job, task["done"]))
 
         _, _, result = calibrate_on_daemon(rq.client, request, progress=progress,
-                                           cancelled=lambda: job.cancel_requested)
+                                           cancelled=lambda: job.cancel_requested,
+                                           own=getattr(rq, "own_tasks", None))
     except CancelledError:
         rq.events.put(("local_cancelled", job))
         return

@@ -180,8 +180,12 @@ class RunQueue:
         Receive the daemon's events (job progress and log lines).
     """
 
-    def __init__(self, client: Client, *, subscribe: bool = True):
+    def __init__(self, client: Client, *, subscribe: bool = True, own_tasks=None):
+        from .owntasks import OwnTasks
+
         self.client = client
+        #: the calibration tasks its jobs run on the daemon (cancelled when the window closes)
+        self.own_tasks = own_tasks if own_tasks is not None else OwnTasks()
         self.events: queue.Queue = queue.Queue()
         self.jobs: list[Job] = []
         self.log: list[LogLine] = []

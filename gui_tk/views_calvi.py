@@ -410,7 +410,8 @@ class CalViTab(_Tab):
         def work():
             try:
                 out, err = calibrate_on_daemon(client, request, progress=on_progress,
-                                               cancelled=cancel.is_set), ""
+                                               cancelled=cancel.is_set,
+                                               own=self.app.own_tasks), ""
             except PairsError as exc:
                 out, err = None, str(exc)
             except Exception as exc:  # a bug, or the connection gone: say it, keep going
