@@ -35,6 +35,8 @@ _TICK_MS = 40
 # connect() may take 90 s to start a daemon (its --wait-timeout 60 s + 30 s)
 _CONNECT_WAIT_S = 100.0
 _AUTOSAVE_MS = 30_000
+# the longer side of a daemon's preview of a frame this machine cannot read (image_request)
+_REMOTE_PREVIEW_PX = 2048
 
 
 class Heartbeat:
@@ -832,22 +834,60 @@ class App:
 
     # -- images ---------------------------------------------------------------------------
     def read_frame(self, path):
-        """A frame for display (cached), or None when it cannot be read."""
-        from pairs_cl.images import read_image
-
+        """A frame for display (cached), or None when it cannot be read: read here when
+        this machine can (:meth:`read_local`), else asked of the daemon (``image_request``:
+        a remote daemon's paths are not this machine's)."""
         key = str(path)
         if key in self._frames:
             return self._frames[key]
         try:
-            img = read_image(path)
-        except PairsError:
-            img = None
+            img = self.read_local(path)
+        except (PairsError, OSError):
+            img = self._daemon_frame(path)
+            if img is None and self.conn is None:
+                return None  # not known yet: the daemon may read it once connected
         if img is not None and img.ndim == 3:
             img = img.mean(axis=2)
         self._frames[key] = img
-        while len(self._frames) > 16:
+        # at most 16 frames and 256 MB (a daemon's preview of a large frame is blown up)
+        while len(self._frames) > 16 or (len(self._frames) > 1 and sum(
+                getattr(v, "nbytes", 0) for v in self._frames.values()) > 256 * 2**20):
             self._frames.pop(next(iter(self._frames)))
         return img
+
+    @staticmethod
+    def read_local(path):
+        """The frame at ``path`` on this machine (``pairs_cl.images.read_image``); raises
+        when this machine cannot read it."""
+        from pairs_cl.images import read_image
+
+        return read_image(path)
+
+    def _daemon_frame(self, path):
+        """The daemon's preview of ``path`` (its longer side at most
+        :data:`_REMOTE_PREVIEW_PX`), blown up by pixel repetition to the frame's full size
+        so that every overlay keeps the frame's pixel coordinates; None (with a line in the
+        Log tab) when the daemon cannot read it either, or there is no daemon."""
+        import numpy as np
+
+        from pairs_cl.daemon import Client
+
+        if self.conn is None:
+            return None
+        try:
+            if self.__dict__.get("_image_client") is None:
+                # its own sockets: the window's client may be busy sending a job's frames
+                self._image_client = Client(self.conn.connection_file, timeout=10.0)
+            small, info = self._image_client.image(str(path), max_size=_REMOTE_PREVIEW_PX,
+                                                   timeout=10.0)
+        except (PairsError, OSError) as exc:
+            self.log("WARNING", f"preview of {path}: {getattr(exc, 'evalue', None) or exc}")
+            return None
+        k = int(info.get("factor", 1))
+        h, w = info["shape"][:2]
+        if k > 1:
+            small = np.repeat(np.repeat(small, k, axis=0), k, axis=1)[:h, :w]
+        return small
 
     def result_image(self, job: Job, pair: int, proc: Process | None, *, b: bool = False):
         """Frame A (or B) of a job's pair, with the process's geometry and region of
@@ -882,6 +922,8 @@ class App:
         if key not in self._shapes:
             entries = _pairs_of(proc)
             img = self.read_frame(entries[0].a) if entries else None
+            if img is None and self.conn is None:
+                return None  # the daemon may read it once connected
             self._shapes[key] = None if img is None else tuple(img.shape[:2])
             while len(self._shapes) > 16:
                 self._shapes.pop(next(iter(self._shapes)))
@@ -1056,6 +1098,8 @@ class App:
             self._cancel_own_tasks()
         if self.rq is not None:
             self.rq.close()
+        if self.__dict__.get("_image_client") is not None:
+            self._image_client.close()
         if self.conn is not None:
             if self.conn.started:
                 self._stop_own_daemon()
