@@ -191,9 +191,12 @@ class VisPlot(_Embedded):
         ``quantity`` and ``f``'s)."""
         self.field = f
         self.options = options or PlotOptions(max_arrows=self.ARROWS_PER_AXIS)
+        if f.mesh is not None:  # a curved grid in mm: the frame (px) and masks don't fit
+            image, outlines = None, ()
         self.outlines = tuple(tuple(map(tuple, p)) for p in outlines)
         key = (quantity, f.u.shape, image is not None, flags, f.length_unit, f.y_up,
-               f.affine, self.outlines, self.options)
+               f.affine, self.outlines, self.options,
+               None if f.mesh is None else tuple(float(np.sum(m)) for m in f.mesh))
         if key == self._key and self._background is not None and \
                 self._update(f, quantity, image, flags):
             self.title = title  # shown by the window beside the plot; in the PNG export
@@ -255,7 +258,7 @@ class VisPlot(_Embedded):
             # matplotlib's quiver (arrows with heads) on the package's thinned grid and
             # scale (pairs_cl.plot.arrow_layout: the 95th percentile arrow 0.9 of the
             # thinned spacing), in data units whatever the y axis' direction
-            X, Y = np.meshgrid(f.x, f.y)
+            X, Y = f.grid()
             self._layout = lay = arrow_layout(X, Y, f.u, f.v, opts.max_arrows)
             self._scale = 1.0 / lay.scale
             X, Y, u, v = self._arrows(f)
@@ -279,10 +282,15 @@ class VisPlot(_Embedded):
         else:
             values, label, cmap = f.coloured(quantity)
             self._cmap = cmap
-            self._map = self.ax.imshow(values, extent=f.extent(),
-                                       alpha=0.85 if image is not None else 1.0,
-                                       interpolation="nearest", animated=True,
-                                       **colour_kwargs(values, cmap, opts, rounded=True))
+            if f.mesh is not None:  # the curved grid: a cell around each vector
+                self._map = self.ax.pcolormesh(
+                    *f.mesh, values, shading="nearest", animated=True,
+                    **colour_kwargs(values, cmap, opts, rounded=True))
+            else:
+                self._map = self.ax.imshow(values, extent=f.extent(),
+                                           alpha=0.85 if image is not None else 1.0,
+                                           interpolation="nearest", animated=True,
+                                           **colour_kwargs(values, cmap, opts, rounded=True))
             self.cbar = self.fig.colorbar(self._map, cax=self.cax)
             self.cbar.set_label(label)
             if cmap is None:
@@ -328,7 +336,7 @@ class VisPlot(_Embedded):
         """The thinned grid and its vectors (the layout's strides); invalid (NaN) vectors
         masked, so they draw nothing."""
         sy, sx = self._layout.sy, self._layout.sx
-        X, Y = np.meshgrid(f.x[::sx], f.y[::sy])
+        X, Y = (g[::sy, ::sx] for g in f.grid())
         u = np.ma.masked_invalid(f.u[::sy, ::sx])
         v = np.ma.masked_invalid(f.v[::sy, ::sx])
         return X, Y, u, v
@@ -352,7 +360,7 @@ class VisPlot(_Embedded):
         self._marks = []
         if not flags:
             return
-        X, Y = np.meshgrid(f.x, f.y)
+        X, Y = f.grid()
         rep, rej = f.replaced, f.rejected
         if rep.any():
             self._marks.append(self.ax.scatter(X[rep], Y[rep], s=18, facecolors="none",
@@ -373,7 +381,10 @@ class VisPlot(_Embedded):
             if self._cmap is not None and not self._fits(self._limits(values),
                                                          self._map.get_clim()):
                 return False
-            self._map.set_data(values)
+            if hasattr(self._map, "set_data"):
+                self._map.set_data(values)
+            else:  # the curved grid's QuadMesh
+                self._map.set_array(values)
         if self._bg is not None and image is not None:
             self._bg.set_data(self._shown(image))
         self._draw_flags(f, flags)

@@ -13,7 +13,10 @@ and vorticity per time between frames.  Vorticity is the package's (right-handed
 > 0 counter-clockwise as displayed).  A scale without a time between frames gives x, y, u,
 v in mm (y downwards).  A stereo result (it has ``w``) is in mm on the measurement plane
 already: x, y in mm, u, v, w in mm, or m/s with a time between frames.  A plane
-calibration's curvilinear grid is shown in px.
+calibration's result (a single camera's CalVi scaling: 2-D ``X_mm``, ``Y_mm``, a curved
+grid on the target plane) is drawn on that grid (``Field.mesh``: pcolormesh and arrows at
+the vectors' physical positions, no frame under it: the frame is in px); one with
+non-finite positions (vectors off the plane) falls back to px.
 """
 
 from __future__ import annotations
@@ -69,6 +72,15 @@ class Field:
     y_up: bool = False  # the picture's y axis points up (physical Y, a stereo plane)
     ds: object = None  # the dataset the package's quantities are computed from
     view: object = None  # its pairs_cl.plot.PlotView (None: a stereo result)
+    #: a plane calibration's curved grid: (X, Y), 2-D (y, x), in length units; x and y
+    #: above are then its first row and column (for the labels and the scale text)
+    mesh: tuple | None = None
+
+    def grid(self) -> tuple[np.ndarray, np.ndarray]:
+        """The 2-D positions (X, Y) of the vectors in the picture's axes."""
+        if self.mesh is not None:
+            return self.mesh
+        return tuple(np.meshgrid(self.x, self.y))
 
     @property
     def quantities(self) -> tuple[str, ...]:
@@ -141,7 +153,16 @@ class Field:
         return float(np.mean(self.rejected | self.replaced)) if self.flags.size else 0.0
 
     def extent(self) -> tuple[float, float, float, float]:
-        """imshow extent (left, right, bottom, top) of the grid cells, row 0 at the top."""
+        """imshow extent (left, right, bottom, top) of the grid cells, row 0 at the top
+        (a curved grid: its bounding box, half a cell around)."""
+        if self.mesh is not None:
+            X, Y = self.mesh
+            ny, nx = X.shape
+            dx = (np.nanmax(X) - np.nanmin(X)) / max(nx - 1, 1) / 2 if nx > 1 else 0.5
+            dy = (np.nanmax(Y) - np.nanmin(Y)) / max(ny - 1, 1) / 2 if ny > 1 else 0.5
+            return (float(np.nanmin(X) - dx), float(np.nanmax(X) + dx),
+                    float(np.nanmax(Y) + dy), float(np.nanmin(Y) - dy))
+
         def edges(c):
             if c.size == 1:
                 return c[0] - 0.5, c[0] + 0.5
@@ -177,8 +198,16 @@ def field_of(ds, *, px_per_mm: float | None = None, dt_s: float | None = None,
 
     ds = scaled(ds, px_per_mm, dt_s)
     view = plot_view(ds, axes)
-    if not view.rectilinear:  # a plane calibration's mesh: the pixel grid
-        view = plot_view(ds, "px")
+    if not view.rectilinear:  # a plane calibration's curved grid on the target plane
+        X = np.asarray(view.x, np.float64)
+        Y = np.asarray(view.y, np.float64)
+        if np.isfinite(X).all() and np.isfinite(Y).all():
+            return Field(X[0], Y[:, 0], np.asarray(view.u, np.float64),
+                         np.asarray(view.v, np.float64), flags, view.length_unit,
+                         view.velocity_unit, y_up=bool(Y.shape[0] > 1 and
+                                                       np.mean(Y[-1] - Y[0]) < 0),
+                         ds=ds, view=view, mesh=(X, Y))
+        view = plot_view(ds, "px")  # positions off the plane: the pixel grid
     affine = (1.0, 0.0, 1.0, 0.0)
     if view.physical:
         affine = _affine(ds)
@@ -207,14 +236,20 @@ def probe_text(f: Field, xq: float | None, yq: float | None) -> str:
     """The values of the vector nearest to (xq, yq) (length units), as one line."""
     if xq is None or yq is None or not f.x.size or not f.y.size:
         return ""
-    j = int(np.argmin(np.abs(f.x - xq)))
-    i = int(np.argmin(np.abs(f.y - yq)))
+    if f.mesh is not None:  # the nearest vector on the curved grid
+        X, Y = f.mesh
+        i, j = np.unravel_index(int(np.nanargmin(np.hypot(X - xq, Y - yq))), X.shape)
+        xs, ys = X[i, j], Y[i, j]
+    else:
+        j = int(np.argmin(np.abs(f.x - xq)))
+        i = int(np.argmin(np.abs(f.y - yq)))
+        xs, ys = f.x[j], f.y[i]
     lu, vu = f.length_unit, f.velocity_unit
     flag = int(f.flags[i, j])
     state = ("masked" if flag & FLAG_MASKED else "replaced" if flag & FLAG_REPLACED
              else "no peak" if flag & FLAG_NO_PEAK else "rejected" if flag & _REJECTED
              else "valid")
-    return (f"x {f.x[j]:.4g} {lu}, y {f.y[i]:.4g} {lu}: u {f.u[i, j]:.4g} {vu}, "
+    return (f"x {xs:.4g} {lu}, y {ys:.4g} {lu}: u {f.u[i, j]:.4g} {vu}, "
             f"v {f.v[i, j]:.4g} {vu}, "
             + (f"w {f.w[i, j]:.4g} {vu}, " if f.w is not None else "")
             + f"|V| {np.hypot(f.u[i, j], f.v[i, j]):.4g} {vu} ({state})")

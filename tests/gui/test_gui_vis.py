@@ -165,3 +165,87 @@ def test_the_vis_plot_draws_what_the_cli_plot_draws(display):
         assert lo > hi
     finally:
         root.destroy()
+
+
+class _CurvedPlane:
+    """A stand-in camera model (what PlaneCalibration needs): the image back-projected onto
+    the plane by a rotation of 20 degrees, 0.1 mm/px, and a quadratic bend, Y up."""
+
+    def back_project(self, pts, z):
+        x, y = pts[:, 0], pts[:, 1]
+        c, s = np.cos(np.deg2rad(20)), np.sin(np.deg2rad(20))
+        X = 0.1 * (c * x - s * y) + 2e-4 * y ** 2
+        Y = -0.1 * (s * x + c * y)
+        return np.column_stack([X, Y, np.full_like(X, z)])
+
+    def to_dict(self):
+        return {"kind": "test"}
+
+
+def _plane_ds():
+    from pairs_cl.units import PlaneCalibration
+
+    return PlaneCalibration(_CurvedPlane(), 1e-3).apply(_ds())
+
+
+def test_a_plane_calibration_is_drawn_on_its_curved_grid(display, shots_dir):
+    """A single camera's CalVi scaling (2-D X_mm, Y_mm): the Vis tab draws the colour map
+    as a pcolormesh and the arrows at the vectors' physical positions (the package's),
+    in mm and m/s with Y up, not the pixel grid; the probe finds the nearest vector on
+    the curved grid."""
+    import tkinter as tk
+
+    from matplotlib.collections import QuadMesh
+
+    from pairs_cl.gui_tk.plots import VisPlot
+    from pairs_cl.plot import PlotOptions
+
+    ds = _plane_ds()
+    f = field_of(ds)
+    assert f.mesh is not None and (f.length_unit, f.velocity_unit) == ("mm", "m/s")
+    np.testing.assert_array_equal(f.mesh[0], ds.X_mm.values)
+    np.testing.assert_array_equal(f.mesh[1], ds.Y_mm.values)
+    np.testing.assert_array_equal(f.u, ds.U.values)
+    assert f.y_up
+    # the probe: the vector nearest to a point just off the physical position of (3, 4)
+    X, Y = ds.X_mm.values, ds.Y_mm.values
+    text = probe_text(f, X[3, 4] + 0.01, Y[3, 4] - 0.01)
+    assert text.startswith(f"x {X[3, 4]:.4g} mm, y {Y[3, 4]:.4g} mm") and "(rejected)" in text
+    root = tk.Tk()
+    try:
+        vp = VisPlot(root)
+        vp.widget.pack()
+        vp.show(f, "u", image=np.zeros((100, 120)), options=PlotOptions())
+        root.update()
+        assert isinstance(vp._map, QuadMesh) and vp._bg is None  # no px frame under mm
+        np.testing.assert_allclose(np.asarray(vp._map.get_array()).reshape(X.shape),
+                                   ds.U.values)
+        # the mesh's cell centres are the physical positions
+        corners = vp._map.get_coordinates()  # (ny+1, nx+1, 2) cell corners
+        centre = corners[3:5, 4:6].reshape(-1, 2).mean(axis=0)
+        assert np.hypot(centre[0] - X[3, 4], centre[1] - Y[3, 4]) < 0.2
+        assert vp.ax.get_xlabel() == "X on the target plane (mm)"
+        lo, hi = vp.ax.get_ylim()
+        assert lo < hi and lo <= np.min(Y) and hi >= np.max(Y)
+        # the next pair's values update the mesh in place
+        ds2 = ds.copy()
+        ds2["U"] = ds["U"] * 2
+        vp.show(field_of(ds2), "u", options=PlotOptions(vmin=-50, vmax=50))
+        vp.show(field_of(ds), "u", options=PlotOptions(vmin=-50, vmax=50))
+        vp.canvas.draw()  # the background the next pair is blitted over
+        root.update()
+        blits = vp.blits
+        vp.show(field_of(ds2), "u", options=PlotOptions(vmin=-50, vmax=50))
+        assert vp.blits == blits + 1
+        np.testing.assert_allclose(np.asarray(vp._map.get_array()).reshape(X.shape),
+                                   ds2.U.values)
+        vp.show(f, "vectors", options=PlotOptions(max_arrows=50))
+        root.update()
+        np.testing.assert_allclose(vp._quiver.X, X.ravel())
+        np.testing.assert_allclose(vp._quiver.Y, Y.ravel())
+        np.testing.assert_allclose(vp._quiver.U, ds.U.values.ravel())
+        vp.show(f, "|V|", options=PlotOptions())
+        root.update()
+        vp.export_png(shots_dir / "vis_plane_calibration.png")
+    finally:
+        root.destroy()
