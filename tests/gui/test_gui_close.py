@@ -312,3 +312,42 @@ def _swallow(fn):
         fn()
     except Exception:
         pass
+
+
+def test_a_started_daemon_running_another_clients_job_is_left_running(
+        display, tmp_path, image_dir, slow_server, monkeypatch):
+    """A real daemon, as if the window had started it: another client's job runs on it,
+    so closing the window leaves it running (and says so); with only finished work left
+    a second window's close stops it."""
+    from pairs_cl.daemon import Client
+    from pairs_cl.gui_tk import app as app_mod
+    from pairs_cl.gui_tk.connect import Connection
+    from pairs_cl.gui_tk.settings import Settings
+
+    def window():
+        own = Client(slow_server.connection_file, timeout=5.0)
+        monkeypatch.setattr(app_mod, "connect", lambda *_a, **_k: Connection(
+            own, slow_server.connection_file, True, "test daemon"))
+        a = app_mod.App(tk.Tk(), daemon=None, mtf=False,
+                        settings=Settings(tmp_path / "config" / "gui.json"))
+        a._on_shown()
+        from _gui_helpers import wait_until
+
+        wait_until(lambda: (a._tick(), a.conn)[1] is not None, timeout=20)
+        return a
+
+    pairs = [(image_dir / "run_000_a.tif", image_dir / "run_000_b.tif")] * 4
+    with Client(slow_server.connection_file, timeout=5.0) as other:
+        job = other.submit(pairs)
+        a = window()
+        a.shutdown()
+        assert other.heartbeat()["state"] in ("busy", "idle")  # still answers
+        assert any(f"job {job}" in n and "another client" in n for n in a.closing_notes)
+        other.cancel(job)
+        from _gui_helpers import wait_until
+
+        wait_until(lambda: other.status(job)["job"]["state"] == "cancelled", timeout=20)
+        b = window()
+        b.shutdown()
+        assert not b.closing_notes
+    wait_until(slow_server.stopping.is_set, timeout=20)  # the shutdown_request came
