@@ -21,6 +21,7 @@ from pairs_cl.errors import ConfigError, PairsError
 
 from .connect import Connection, connect, terminate_local_daemon
 from .history import History
+from .owntasks import OwnTasks, others_work
 from .project import Process, Project, Workspace
 from .runqueue import Job, RunQueue
 from .settings import Settings
@@ -34,6 +35,8 @@ _TICK_MS = 40
 # connect() may take 90 s to start a daemon (its --wait-timeout 60 s + 30 s)
 _CONNECT_WAIT_S = 100.0
 _AUTOSAVE_MS = 30_000
+# the longer side of a daemon's preview of a frame this machine cannot read (image_request)
+_REMOTE_PREVIEW_PX = 2048
 
 
 class Heartbeat:
@@ -129,7 +132,7 @@ class App:
         self._jobs_shown: dict[int, tuple] = {}
         self._frames: dict = {}
         self._shapes: dict = {}  # input spec (JSON) -> first frame's (h, w), or None
-        self._pool = None
+        self.own_tasks = OwnTasks()  # the daemon tasks this window started (CalVi)
         self.live = None  # LiveFeed while the live preview is on
         self.watch = None  # FolderWatch while the folder-watch mode is on
         self._watch_pv: dict = {}
@@ -401,7 +404,7 @@ class App:
         # _connected never runs (the window closed first): a daemon we started is stopped
         self._connection_made = (conn, None)
         try:
-            rq = RunQueue(conn.client)
+            rq = RunQueue(conn.client, own_tasks=self.own_tasks)
         except (PairsError, OSError) as exc:
             msg = str(exc)
             self.post(lambda: self._connected(None, None, msg))
@@ -831,22 +834,60 @@ class App:
 
     # -- images ---------------------------------------------------------------------------
     def read_frame(self, path):
-        """A frame for display (cached), or None when it cannot be read."""
-        from pairs_cl.images import read_image
-
+        """A frame for display (cached), or None when it cannot be read: read here when
+        this machine can (:meth:`read_local`), else asked of the daemon (``image_request``:
+        a remote daemon's paths are not this machine's)."""
         key = str(path)
         if key in self._frames:
             return self._frames[key]
         try:
-            img = read_image(path)
-        except PairsError:
-            img = None
+            img = self.read_local(path)
+        except (PairsError, OSError):
+            img = self._daemon_frame(path)
+            if img is None and self.conn is None:
+                return None  # not known yet: the daemon may read it once connected
         if img is not None and img.ndim == 3:
             img = img.mean(axis=2)
         self._frames[key] = img
-        while len(self._frames) > 16:
+        # at most 16 frames and 256 MB (a daemon's preview of a large frame is blown up)
+        while len(self._frames) > 16 or (len(self._frames) > 1 and sum(
+                getattr(v, "nbytes", 0) for v in self._frames.values()) > 256 * 2**20):
             self._frames.pop(next(iter(self._frames)))
         return img
+
+    @staticmethod
+    def read_local(path):
+        """The frame at ``path`` on this machine (``pairs_cl.images.read_image``); raises
+        when this machine cannot read it."""
+        from pairs_cl.images import read_image
+
+        return read_image(path)
+
+    def _daemon_frame(self, path):
+        """The daemon's preview of ``path`` (its longer side at most
+        :data:`_REMOTE_PREVIEW_PX`), blown up by pixel repetition to the frame's full size
+        so that every overlay keeps the frame's pixel coordinates; None (with a line in the
+        Log tab) when the daemon cannot read it either, or there is no daemon."""
+        import numpy as np
+
+        from pairs_cl.daemon import Client
+
+        if self.conn is None:
+            return None
+        try:
+            if self.__dict__.get("_image_client") is None:
+                # its own sockets: the window's client may be busy sending a job's frames
+                self._image_client = Client(self.conn.connection_file, timeout=10.0)
+            small, info = self._image_client.image(str(path), max_size=_REMOTE_PREVIEW_PX,
+                                                   timeout=10.0)
+        except (PairsError, OSError) as exc:
+            self.log("WARNING", f"preview of {path}: {getattr(exc, 'evalue', None) or exc}")
+            return None
+        k = int(info.get("factor", 1))
+        h, w = info["shape"][:2]
+        if k > 1:
+            small = np.repeat(np.repeat(small, k, axis=0), k, axis=1)[:h, :w]
+        return small
 
     def result_image(self, job: Job, pair: int, proc: Process | None, *, b: bool = False):
         """Frame A (or B) of a job's pair, with the process's geometry and region of
@@ -881,6 +922,8 @@ class App:
         if key not in self._shapes:
             entries = _pairs_of(proc)
             img = self.read_frame(entries[0].a) if entries else None
+            if img is None and self.conn is None:
+                return None  # the daemon may read it once connected
             self._shapes[key] = None if img is None else tuple(img.shape[:2])
             while len(self._shapes) > 16:
                 self._shapes.pop(next(iter(self._shapes)))
@@ -956,8 +999,9 @@ class App:
 
     def quit(self):
         """Close the window.  Jobs on the daemon go on (another client's, and ours too: they
-        can be followed with pairs-cl daemon status); a daemon this window started is
-        stopped only when it has nothing queued or running."""
+        can be followed with pairs-cl daemon status); the calibration tasks this window
+        started are cancelled; a daemon this window started is stopped only when nothing
+        else is queued or running on it."""
         if self._closing:
             return
         if any(p.modified and p.processes for p in self.ws.projects if p.path is not None):
@@ -966,21 +1010,61 @@ class App:
                 return
         self.shutdown()
 
-    def _stop_own_daemon(self):
-        """Stop the daemon this window started when it is idle.  On a loaded machine the
-        daemon (started at a lower priority) may answer slowly: wait for it a while, and a
-        local daemon of ours that does not answer at all gets SIGTERM (what ``pairs-cl
-        daemon stop`` does), so that it is never left behind."""
+    def _cancel_own_tasks(self) -> None:
+        """Cancel the daemon tasks this window started and that still run (a CalVi
+        detection or fit; the daemon may be remote: nothing else would end them), and no
+        other; bounded in time."""
+        ids = self.own_tasks.ids()
+        if not ids:
+            return
+        problems = self.own_tasks.cancel_all(self.conn.client, timeout=5.0)
+        self._closing_note(f"closing: cancelled {len(ids) - len(problems)} calibration "
+                           f"task(s) of this window on the daemon"
+                           + (f"; not cancelled: {'; '.join(problems)}" if problems else ""))
+
+    def _closing_note(self, text: str) -> None:
+        """A line about what closing did: the Log tab, the status bar, and stderr (the
+        window is about to go)."""
+        import sys
+
+        self.__dict__.setdefault("closing_notes", []).append(text)
         try:
-            hb = self.conn.client.heartbeat(timeout=8.0)
+            self.log("INFO", text)
+            self.status(text)
+        except tk.TclError:
+            pass
+        print(f"pairs-cl gui: {text}", file=sys.stderr, flush=True)
+
+    def _stop_own_daemon(self):
+        """Stop the daemon this window started, unless work is still on it: another
+        client's job or task (who submitted what: the job and task summaries' ``client``,
+        protocol 1.5), or this window's own queued or running jobs (they go on; follow them
+        with pairs-cl daemon status); then it is left running, with a line saying why.  On
+        a loaded machine the daemon (started at a lower priority) may answer slowly: wait
+        for it a while, and a local daemon of ours that does not answer at all gets SIGTERM
+        (what ``pairs-cl daemon stop`` does), so that it is never left behind."""
+        client = self.conn.client
+        try:
+            hb = client.heartbeat(timeout=8.0)
+            st = client.request("status", {}, timeout=8.0, channel="control").content
         except PairsError:
             terminate_local_daemon(self.conn.connection_file)
             return
-        if hb.get("state") == "idle" and not hb.get("queued"):
-            try:
-                self.conn.client.shutdown(timeout=10.0)
-            except PairsError:
-                terminate_local_daemon(self.conn.connection_file)
+        others, mine = others_work(st, hb, client.session.session)
+        if others or mine:
+            whose = []
+            if others:
+                whose.append(f"another client's work is on it: {', '.join(others[:5])}"
+                             + (" ..." if len(others) > 5 else ""))
+            if mine:
+                whose.append(f"this window's {', '.join(mine[:5])} go on")
+            self._closing_note(f"left the daemon this window started running ("
+                               f"{'; '.join(whose)}); stop it with: pairs-cl daemon stop")
+            return
+        try:
+            client.shutdown(timeout=10.0)
+        except PairsError:
+            terminate_local_daemon(self.conn.connection_file)
 
     def shutdown(self):
         if getattr(self, "_shut", False):  # once (quit, then a caller's shutdown)
@@ -1010,14 +1094,16 @@ class App:
             if self._connector.is_alive():
                 self._connector.join(timeout=_CONNECT_WAIT_S)
             self.conn, self.rq = self._connection_made
+        if self.conn is not None:  # before the queue's worker and the client go
+            self._cancel_own_tasks()
         if self.rq is not None:
             self.rq.close()
+        if self.__dict__.get("_image_client") is not None:
+            self._image_client.close()
         if self.conn is not None:
             if self.conn.started:
                 self._stop_own_daemon()
             self.conn.client.close()
-        if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
         for tab in self.tabs.values():  # worker processes of the tabs (CalVi)
             getattr(tab, "close", lambda: None)()
         if self.autosave_dir is not None:  # a clean exit: nothing to recover next time
@@ -1036,7 +1122,8 @@ class App:
         # collection in another thread
         import gc
 
-        keep = {"root": self.root, "_closing": True, "_shut": True}
+        keep = {"root": self.root, "_closing": True, "_shut": True,
+                "closing_notes": self.__dict__.get("closing_notes", [])}
         self.__dict__.clear()
         self.__dict__.update(keep)
         gc.collect()
