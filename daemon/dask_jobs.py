@@ -12,6 +12,13 @@ length, and a cancel takes effect within one poll (the tasks in flight are cance
 the cluster; the pairs written stay). A worker that dies loses nothing: Dask runs its
 task again elsewhere (``RETRIES``); a pair that fails on the cluster fails alone.
 
+A stereo job (``stereo``) runs the same way: the disparity correction runs once here, on
+the daemon's engine (or the plane is read back from the job's state when it is resumed),
+its corrected setup is shipped once per worker with the plugin (keyed by a hash of the
+configuration and the setup), and each pair's four frames (camera 1 A, B, camera 2 A, B)
+are a task on a worker's warm stereo processor; the results are written here, as the
+daemon's own 3C files.
+
 Why the daemon reads and writes rather than the workers: the daemon's path checks (and
 its result files, which ``result_request`` serves) stay where they are, and a cluster of
 machines that do not share the daemon's disks can still do the work; the cost is the
@@ -82,11 +89,12 @@ def _ename(exc: BaseException) -> str | None:
                                                                     "dask") else None
 
 
-def run_dask_job(job: Job, jobs: JobQueue, factory: Callable, publish: Callable[..., None],
+def run_dask_job(job: Job, jobs: JobQueue, engines, publish: Callable[..., None],
                  stopping: threading.Event) -> None:
     """Run one job to its end on the cluster at ``job.dask`` (see the module docstring).
-    ``factory`` is the daemon's engine factory: its ``backend`` is the workers' backend,
-    its ``dask_factory`` (if any) what the workers make their engines with."""
+    ``engines`` is the daemon's engine cache: its factory's ``backend`` is the workers'
+    backend, its ``dask_factory`` (if any) what the workers make their engines with; a
+    stereo job's disparity correction runs on its engine."""
     publish("job_started", {"job_id": job.job_id}, parent=job.parent)
     try:
         from distributed import Client
@@ -101,26 +109,66 @@ def run_dask_job(job: Job, jobs: JobQueue, factory: Callable, publish: Callable[
             f"{exc}"), "connect", ename="ClusterError")
         return
     try:
-        _run(job, jobs, factory, publish, stopping, client)
+        _run(job, jobs, engines, publish, stopping, client)
     except Exception as exc:
         fail_job(job, jobs, publish, exc, "on the cluster", ename=_ename(exc))
     finally:
         client.close()
 
 
-def _run(job, jobs, factory, publish, stopping, client) -> None:
-    from pairs_cl.distributed import process_arrays, register_engine
+class _Pairs2C:
+    """A 2C job's side of the loop: each pair's two frames, its result scaled."""
 
-    from .engines import check_frames
+    cameras = 1
+    stereo = None
 
+    def __init__(self, job, jobs):
+        self.job, self.roots, self.scaling = job, jobs.roots, job_scaling(job)
+
+    def frames(self, i):
+        from .engines import check_frames
+
+        a, b = _load_pair(self.job.pairs[i], self.roots)
+        check_frames(a, b, what=f"pair {i}")
+        return a, b
+
+    def finish(self, i, ds):
+        return ds if self.scaling is None else self.scaling.apply(ds)
+
+
+class _PairsStereo:
+    """A stereo job's side: the plane found here first, four frames per pair."""
+
+    cameras = 2
+
+    def __init__(self, job, jobs, engines, config):
+        from pairs_cl.distributed import StereoWork
+
+        from .stereo_jobs import StereoPairs
+
+        self.pairs = StereoPairs(job, jobs, engines.get(config))
+        self.stereo = StereoWork(self.pairs.setup, dt=self.pairs.dt)
+
+    def frames(self, i):
+        return tuple(self.pairs.images(i))
+
+    def finish(self, i, ds):
+        return self.pairs.finish(i, ds)
+
+
+def _run(job, jobs, engines, publish, stopping, client) -> None:
+    from pairs_cl.distributed import process_frames, register_engine
+
+    factory = engines.factory
     config = PIVConfig.from_dict(job.config)
+    work = _PairsStereo(job, jobs, engines, config) if job.stereo else _Pairs2C(job, jobs)
     backend = getattr(factory, "backend", "opencl")
     name = register_engine(client, config, backend=backend,
-                           engine_factory=getattr(factory, "dask_factory", None))
-    scaling = job_scaling(job)
+                           engine_factory=getattr(factory, "dask_factory", None),
+                           stereo=work.stereo)
     n_workers = max(1, len(client.scheduler_info().get("workers", {})))
     window = max(2, WINDOW_PER_WORKER * n_workers)
-    passes = len(config.pass_schedule())
+    passes = work.cameras * len(config.pass_schedule())
     todo = iter([i for i in range(job.pairs_total) if job.progress[i] == PENDING])
     pending: dict = {}  # future -> pair index
     t0 = time.perf_counter()
@@ -140,12 +188,11 @@ def _run(job, jobs, factory, publish, stopping, client) -> None:
             if i is None:
                 return
             try:  # read here, by the daemon's rules
-                a, b = _load_pair(job.pairs[i], jobs.roots)
-                check_frames(a, b, what=f"pair {i}")
+                frames = work.frames(i)
             except Exception as exc:
                 fail_pair(job, jobs, publish, i, exc)
                 continue
-            fut = client.submit(process_arrays, a, b, name, pure=False, retries=RETRIES,
+            fut = client.submit(process_frames, frames, name, pure=False, retries=RETRIES,
                                 key=f"pairs-cl-{job.job_id}-{i}")
             pending[fut] = i
             progress(i, 0)
@@ -162,7 +209,7 @@ def _run(job, jobs, factory, publish, stopping, client) -> None:
         for fut in ready:
             i = pending.pop(fut)
             try:
-                write_pair(job, jobs, i, lambda f=fut: _scaled(f.result(), scaling))
+                write_pair(job, jobs, i, lambda f=fut, i=i: work.finish(i, f.result()))
             except Exception as exc:
                 fail_pair(job, jobs, publish, i, exc, ename=_ename(exc))
                 continue
@@ -173,7 +220,3 @@ def _run(job, jobs, factory, publish, stopping, client) -> None:
     log.info("job %s on %s: %d pair(s) in %.1f s on %d worker(s)", job.job_id, job.dask,
              done, time.perf_counter() - t0, n_workers)
     finish_job(job, jobs, publish, stopping)
-
-
-def _scaled(ds, scaling):
-    return ds if scaling is None else scaling.apply(ds)

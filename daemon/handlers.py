@@ -240,8 +240,6 @@ def submit(state: DaemonState, msg: Message) -> Reply:
         raise ContentError("a stereo job's results are in mm already; scaling is for 2C jobs")
     dask = c.get("dask")
     if dask is not None:
-        if stereo is not None:
-            raise ContentError("a stereo job runs on the daemon's engine; dask is for 2C jobs")
         dask = check_dask_spec(dask)
     if stereo is not None:
         if frames is not None:

@@ -455,7 +455,7 @@ def run_job(job: Job, jobs: JobQueue, engines: EngineCache, publish: Publish,
     if job.dask:
         from .dask_jobs import run_dask_job
 
-        return run_dask_job(job, jobs, engines.factory, publish, stopping)
+        return run_dask_job(job, jobs, engines, publish, stopping)
     parent = job.parent
     publish("job_started", {"job_id": job.job_id}, parent=parent)
     try:

@@ -93,17 +93,18 @@ def check_stereo_spec(spec: Any, check_path, roots=None) -> dict:
 
 class StereoPairs:
     """The processor of a stereo job's pairs, made once per run of the job: ``(i,
-    progress, cancel) -> Dataset``. Finds (or reads back) the measurement plane first."""
+    progress, cancel) -> Dataset``. Finds (or reads back) the measurement plane first, on
+    ``engine``'s device; the stereo processor itself is made at the first pair (a job sent
+    to a Dask cluster makes its processors on the workers, from :attr:`setup`)."""
 
     def __init__(self, job, jobs, engine):
         from pairs_cl.stereo import StereoSetup, correct_disparity
         from pairs_cl.stereo.geometry import SheetFrame
-        from pairs_cl.stereo.process import StereoProcessor
 
-        self.job, self.roots = job, jobs.roots
+        self.job, self.roots, self.engine = job, jobs.roots, engine
         spec = job.stereo
         models = _load_models(spec["calibration"], self.roots)
-        first = self._images(0)
+        first = self.images(0)
         shapes = [first[0].shape, first[2].shape]
         for c, model in enumerate(models):
             size = getattr(model, "image_size", None)
@@ -121,7 +122,7 @@ class StereoPairs:
             n = min(spec["disparity_pairs"], job.pairs_total)
             frames: list[list] = [[], []]
             for i in range(n):
-                imgs = first if i == 0 else self._images(i)
+                imgs = first if i == 0 else self.images(i)
                 frames[0].append(imgs[0])
                 frames[1].append(imgs[2])
             corr = correct_disparity(setup, frames, tolerance=spec["tolerance"],
@@ -135,17 +136,31 @@ class StereoPairs:
                                      "sheet_surface": surf,
                                      "disparity_log": self.disparity,
                                      "thickness_mm": corr.thickness})
-        self.processor = StereoProcessor(setup, engine=engine, dt=spec.get("dt"))
+        #: the setup on the measurement plane (the one the disparity correction found)
+        self.setup = setup
+        #: the time between frames (s) the results' velocities are of, or None
+        self.dt = spec.get("dt")
+        self.processor = None
 
-    def _images(self, i: int):
+    def images(self, i: int):
+        """Pair ``i``'s four images (camera 1 A, B, camera 2 A, B), read by the daemon's
+        path rules."""
         paths = self.job.pairs[i]
         return [read_image_at(p, self.roots, what=f"pair {i} image {k}")
                 for k, p in enumerate(paths)]
 
-    def __call__(self, i: int, progress=None, cancel=None):
-        a1, b1, a2, b2 = self._images(i)
-        ds = self.processor.process([(a1, b1), (a2, b2)], progress=progress, cancel=cancel)
+    def finish(self, i: int, ds):
+        """Pair ``i``'s result with the job's attributes (the disparity, the sources)."""
         if self.disparity:
             ds.attrs["disparity"] = self.disparity
         ds.attrs["sources"] = " ".join(self.job.pairs[i])
         return ds
+
+    def __call__(self, i: int, progress=None, cancel=None):
+        if self.processor is None:
+            from pairs_cl.stereo.process import StereoProcessor
+
+            self.processor = StereoProcessor(self.setup, engine=self.engine, dt=self.dt)
+        a1, b1, a2, b2 = self.images(i)
+        ds = self.processor.process([(a1, b1), (a2, b2)], progress=progress, cancel=cancel)
+        return self.finish(i, ds)

@@ -11,19 +11,45 @@ into two places. A re-run skips the pairs done.
 
 The store must be on a file system all workers and the client see (NFS, Lustre...);
 ``dask.distributed.Client("tcp://scheduler:8786")`` points it at a real cluster.
+
+Stereo pairs (four frames: camera 1 A, B, camera 2 A, B) go through the same plugin:
+``register_engine(..., stereo=StereoWork(setup, ...))`` ships the job's corrected setup
+(the measurement plane the disparity correction found where the job is driven) once per
+worker, inside the plugin, whose name is keyed by a hash of the configuration and the
+setup; each worker makes one warm :class:`pairs_cl.stereo.process.StereoProcessor` on it
+and :func:`process_frames` runs a quadruplet there.
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from distributed import WorkerPlugin
 
 __all__ = ["EnginePlugin", "process_sequence_distributed", "PLUGIN_NAME", "register_engine",
-           "process_arrays"]
+           "process_arrays", "process_frames", "StereoWork"]
 
 PLUGIN_NAME = "pairs-cl-engine"
+
+
+@dataclass(frozen=True)
+class StereoWork:
+    """What a worker needs to process a job's stereo pairs: the setup (the corrected
+    measurement plane) and the :class:`~pairs_cl.stereo.process.StereoProcessor`'s options."""
+
+    setup: Any
+    dt: float | None = None
+    w_filter: bool | None = None
+    warping: bool = False
+
+    def processor(self, engine):
+        from .stereo.process import StereoProcessor
+
+        return StereoProcessor(self.setup, engine=engine, dt=self.dt, w_filter=self.w_filter,
+                               warping=self.warping)
 
 
 class EnginePlugin(WorkerPlugin):
@@ -38,24 +64,39 @@ class EnginePlugin(WorkerPlugin):
     engine_factory : callable, optional
         ``engine_factory(config, backend)`` returning an object with ``process(a, b,
         ...)``; default :class:`pairs_cl.engine.Engine`.
+    stereo : StereoWork, optional
+        Stereo pairs: the worker's processor is a stereo processor on its engine.
     """
 
     name = PLUGIN_NAME
 
-    def __init__(self, config_json: str, backend: str = "opencl", engine_factory=None):
+    def __init__(self, config_json: str, backend: str = "opencl", engine_factory=None,
+                 stereo: StereoWork | None = None):
         self.config_json = config_json
         self.backend = backend
         self.engine_factory = engine_factory
+        self.stereo = stereo
         self.engine = None
+        self.processor = None
         self.stores: dict = {}
 
     def setup(self, worker=None):  # the engine is made at the first pair: setup stays quick
-        self.engine = None
+        self.engine = self.processor = None
         self.stores = {}
 
     def teardown(self, worker=None):
-        self.engine = None
+        self.engine = self.processor = None
         self.stores = {}
+
+    def process(self, frames):
+        """The result of one pair's frames: (a, b), or a stereo pair's (a1, b1, a2, b2)."""
+        if self.stereo is None:
+            a, b = frames
+            return self.get_engine().process(a, b)
+        if self.processor is None:
+            self.processor = self.stereo.processor(self.get_engine())
+        a1, b1, a2, b2 = frames
+        return self.processor.process([(a1, b1), (a2, b2)])
 
     def get_engine(self):
         if self.engine is None:
@@ -80,27 +121,42 @@ class EnginePlugin(WorkerPlugin):
         return self.stores[path]
 
 
-def register_engine(client, config, *, backend: str = "opencl", engine_factory=None) -> str:
+def register_engine(client, config, *, backend: str = "opencl", engine_factory=None,
+                    stereo: StereoWork | None = None) -> str:
     """Give every worker of ``client`` a warm engine of ``config`` (an :class:`EnginePlugin`
     named after the configuration, so engines of several configurations coexist and a
     second job of the same one finds its engine warm); returns the plugin's name, for
-    :func:`process_arrays`."""
+    :func:`process_frames`. ``stereo``: the workers hold a stereo processor of that
+    setup (shipped once per worker with the plugin; the name hashes it too)."""
     import hashlib
 
     text = config.to_json()
-    name = f"{PLUGIN_NAME}-{backend}-{hashlib.sha1(text.encode()).hexdigest()[:12]}"
+    digest = hashlib.sha1(text.encode())
+    kind = ""
+    if stereo is not None:
+        import pickle
+
+        digest.update(pickle.dumps(stereo, protocol=5))
+        kind = "stereo-"
+    name = f"{PLUGIN_NAME}-{kind}{backend}-{digest.hexdigest()[:12]}"
     if engine_factory is not None:
         name += f"-{type(engine_factory).__name__}"
-    client.register_plugin(EnginePlugin(text, backend, engine_factory), name=name)
+    client.register_plugin(EnginePlugin(text, backend, engine_factory, stereo), name=name)
     return name
 
 
-def process_arrays(frame_a, frame_b, plugin_name: str):
-    """Task: the result of one pair of frames sent as arrays, on the worker's warm engine
+def process_frames(frames, plugin_name: str):
+    """Task: the result of one pair's frames sent as arrays ((a, b), or a stereo pair's
+    (a1, b1, a2, b2)), on the worker's warm engine or stereo processor
     (:func:`register_engine`)."""
     from distributed import get_worker
 
-    return get_worker().plugins[plugin_name].get_engine().process(frame_a, frame_b)
+    return get_worker().plugins[plugin_name].process(tuple(frames))
+
+
+def process_arrays(frame_a, frame_b, plugin_name: str):
+    """Task: :func:`process_frames` of a 2C pair."""
+    return process_frames((frame_a, frame_b), plugin_name)
 
 
 def _compute(plugin, pair, scaling_json: str, hashes: bool):

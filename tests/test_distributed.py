@@ -98,3 +98,49 @@ def test_a_killed_worker_loses_nothing(tmp_path, client):
     assert ds.done.values.tolist() == [1] * 8 and list(ds.pair.values) == list(range(8))
     # every pair in its slot, once: u is the mean of its own frame A (frames 0, 2, 4...)
     np.testing.assert_array_equal(ds.u.values[:, 0, 0], np.arange(0, 16, 2))
+
+
+def _stereo_recording(n_pairs=4, side=192):
+    from pairs_cl.stereo.synthetic import LaserSheet, Uniform3C, make_recording, make_rig
+
+    rig = make_rig(30.0, image_shape=(side, side))
+    recs = make_recording(rig, Uniform3C(0.15, -0.1, 0.12), LaserSheet(1.0, offset=0.3),
+                          seed=4, n_pairs=n_pairs)
+    return rig, [tuple(f for cam in r.frames for f in cam) for r in recs]  # (a1, b1, a2, b2)
+
+
+@pytest.mark.slow
+def test_stereo_pairs_on_the_cluster_equal_the_in_process_ones(client):
+    """A setup shipped once per worker (the plugin), each quadruplet a task: the 3C results
+    equal those of the in-process stereo processor; control: a second setup (another plane)
+    gets its own plugin and its own, different, results."""
+    from pairs_cl.distributed import StereoWork, process_frames, register_engine
+    from pairs_cl.stereo.geometry import SheetFrame
+    from pairs_cl.stereo.process import StereoProcessor, StereoSetup
+
+    rig, quads = _stereo_recording()
+    cfg = pairs_cl.preset("preview")
+    flat = StereoSetup.from_models(list(rig.cameras), [quads[0][0].shape] * 2)
+    raised = flat.moved_to(SheetFrame.from_plane(0.3, 0.0, 0.0))  # the sheet's plane
+    names = [register_engine(client, cfg, stereo=StereoWork(s, dt=1e-3))
+             for s in (raised, flat)]
+    assert names[0] != names[1] and all("stereo" in n for n in names)
+    futures = {(k, i): client.submit(process_frames, q, names[k], pure=False)
+               for k in (0, 1) for i, q in enumerate(quads)}
+    got = {key: f.result(timeout=TIMEOUT) for key, f in futures.items()}
+    pids = set(client.run(lambda: os.getpid()).values())  # the cluster's 2 workers
+    for k, setup in enumerate((raised, flat)):
+        proc = StereoProcessor(setup, cfg, dt=1e-3)
+        for i, (a1, b1, a2, b2) in enumerate(quads):
+            ref = proc.process([(a1, b1), (a2, b2)])
+            ds = got[k, i]
+            assert ds.attrs["sheet_frame"] == ref.attrs["sheet_frame"]
+            for var in ("u", "v", "w", "W", "residual"):
+                np.testing.assert_allclose(ds[var].values, ref[var].values, rtol=1e-5,
+                                           atol=1e-6, equal_nan=True, err_msg=var)
+            np.testing.assert_array_equal(ds.flags.values, ref.flags.values)
+    # control: the planes give results that differ far beyond the tolerance above
+    worst = max(float(np.nanmax(np.abs(got[0, 0][v].values - got[1, 0][v].values)))
+                for v in ("u", "v", "w"))
+    assert worst > 1e-3, worst
+    assert len(pids) == 2
