@@ -16,7 +16,8 @@ SURFACE = {
                        "load_scaling",
                        "load_camera", "SCALE_KEYS", "CALIBRATION_KEYS"],
     "pairs_cl.distributed": ["EnginePlugin", "process_sequence_distributed", "PLUGIN_NAME",
-                             "register_engine", "process_arrays"],
+                             "register_engine", "process_arrays", "process_frames",
+                             "StereoWork"],
     "pairs_cl.plot": ["plot_result", "result_figure", "PlotOptions", "QUANTITIES", "AXES",
                       # the pieces the GUI's in-place Vis plot draws with
                       "PlotView", "plot_view", "quantity_of", "colour_limits",

@@ -124,8 +124,78 @@ def test_a_bad_address_is_refused_at_submit(client, data_dir, spec):
     assert info.value.ename == "ContentError" and "scheduler's address" in str(info.value)
 
 
-def test_a_stereo_job_is_not_sent_to_a_cluster(client, data_dir):
-    with pytest.raises(RemoteError, match="dask is for 2C jobs"):
-        client.submit([[data_dir / "a0.tif", data_dir / "b0.tif"] * 2],
-                      stereo={"calibration": str(data_dir / "a0.tif")},
-                      dask="tcp://127.0.0.1:8786")
+@pytest.fixture(scope="module")
+def stereo_recording(tmp_path_factory):
+    """Three stereo pairs of 256 px cameras at +-30 degrees, the sheet 0.3 mm off the
+    target plane, as TIFFs with the cameras' calibration file."""
+    import tifffile
+
+    from pairs_cl import calvi
+    from pairs_cl.stereo.synthetic import LaserSheet, Uniform3C, make_recording, make_rig
+
+    d = tmp_path_factory.mktemp("stereo") / "data"
+    d.mkdir()
+    rig = make_rig(30.0, image_shape=(256, 256))
+    recs = make_recording(rig, Uniform3C(0.15, -0.1, 0.12), LaserSheet(1.0, offset=0.3),
+                          seed=4, n_pairs=3)
+    pairs = []
+    for k, r in enumerate(recs):
+        names = []
+        for c in (0, 1):
+            for f, frame in zip("ab", r.frames[c], strict=True):
+                p = d / f"cam{c + 1}_{k}{f}.tif"
+                tifffile.imwrite(p, frame)
+                names.append(str(p))
+        pairs.append(names)
+    cal = d / "cams.json"
+    calvi.save(list(rig.cameras), cal)
+    return d, pairs, cal
+
+
+@pytest.mark.slow
+def test_a_stereo_job_on_the_cluster_writes_what_the_daemon_would(tmp_path, cluster,
+                                                                   stereo_recording):
+    """The disparity correction in the daemon, the quadruplets on the workers: the 3C
+    files equal those of the same job on the daemon's own engine."""
+    from _daemon_helpers import KEY
+
+    from pairs_cl.daemon import Server
+    from pairs_cl.daemon.engines import engine_factory
+
+    d, pairs, cal = stereo_recording
+    srv = Server(tmp_path / "state", connection_file=tmp_path / "state.json", key=KEY,
+                 allowed_dirs=[d.parent], engine_factory=engine_factory("opencl")).start()
+    events = []
+    try:
+        with Client(srv.connection_file, timeout=60.0) as c:
+            sub = c.subscribe(lambda m: events.append((m.msg_type, dict(m.content))),
+                              topics=("job_",))
+            spec = {"calibration": str(cal), "dt": 1e-3}
+            job = c.submit(pairs, config="preview", stereo=spec, dask=cluster.scheduler_address)
+            summary = c.wait(job, timeout=TIMEOUT)
+            sub.close()
+            local = c.submit(pairs, config="preview", stereo=spec)
+            ref_summary = c.wait(local, timeout=TIMEOUT)
+            got = [c.result(job, i) for i in range(3)]
+            ref = [c.result(local, i) for i in range(3)]
+    finally:
+        srv.stop()
+    assert summary["state"] == "done" and summary["pairs_done"] == 3, summary
+    assert ref_summary["state"] == "done", ref_summary
+    assert summary["kind"] == "stereo" and summary["dask"] == cluster.scheduler_address
+    assert summary["disparity"] == ref_summary["disparity"]
+    assert "sheet plane" in summary["disparity"]
+    for ds, r in zip(got, ref, strict=True):
+        assert ds.attrs["sheet_frame"] == r.attrs["sheet_frame"]
+        assert ds.attrs["disparity"] == r.attrs["disparity"]
+        assert ds.attrs["sources"] == r.attrs["sources"]
+        for var in ("u", "v", "w", "W", "residual"):
+            np.testing.assert_allclose(ds[var].values, r[var].values, rtol=1e-5, atol=1e-6,
+                                       equal_nan=True, err_msg=var)
+        # control: the plane matters - the uncorrected target plane is far off
+        assert abs(float(np.nanmean(ds.w.values)) - 0.12) < 0.03
+    mine = [(t, e) for t, e in events if e.get("job_id") == job]
+    assert sorted(e["pair"] for t, e in mine if t == "job_pair_done") == [0, 1, 2]
+    ends = [e for t, e in mine if t == "job_progress" and e["passes_done"] == e["passes_total"]]
+    assert sorted(e["pair"] for e in ends) == [0, 1, 2]
+    assert mine[-1][0] == "job_done"
