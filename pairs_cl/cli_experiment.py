@@ -14,6 +14,7 @@ imported inside the commands.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 import tempfile
@@ -458,10 +459,21 @@ def _on_dask(args, seq, config, scaling, mask, backgrounds, out, show):
     if mask is not None or backgrounds is not None:
         raise InputError("--mask and --background are not sent to Dask workers yet; run "
                          "without --dask")
+    with dask_client(args) as client:
+        from .distributed import process_sequence_distributed
+
+        return process_sequence_distributed(seq, out, config=config, client=client,
+                                            backend=args.backend, scaling=scaling,
+                                            dt=_dt(args, scaling), progress=show)
+
+
+@contextlib.contextmanager
+def dask_client(args):
+    """The ``distributed.Client`` of ``--dask`` (a scheduler's address, or ``local:N``
+    worker processes here, closed after); a missing package or an unreachable scheduler
+    is an InputError in one line."""
     try:
         from distributed import Client, LocalCluster
-
-        from .distributed import process_sequence_distributed
     except ImportError:
         raise InputError("--dask needs the 'distributed' package: pip install "
                          "'pairs-cl[distributed]'") from None
@@ -482,12 +494,12 @@ def _on_dask(args, seq, config, scaling, mask, backgrounds, out, show):
                                host="127.0.0.1", dashboard_address=None, silence_logs=40)
         address = cluster
     try:
-        with Client(address, timeout=10) as client:
-            return process_sequence_distributed(seq, out, config=config, client=client,
-                                                backend=args.backend, scaling=scaling,
-                                                dt=_dt(args, scaling), progress=show)
-    except OSError as exc:
-        raise InputError(f"cannot reach the Dask scheduler {args.dask!r}: {exc}") from None
+        try:
+            client = Client(address, timeout=10)
+        except OSError as exc:
+            raise InputError(f"cannot reach the Dask scheduler {args.dask!r}: {exc}") from None
+        with client:
+            yield client
     finally:
         if cluster is not None:
             cluster.close()

@@ -144,3 +144,35 @@ def test_stereo_pairs_on_the_cluster_equal_the_in_process_ones(client):
                 for v in ("u", "v", "w"))
     assert worst > 1e-3, worst
     assert len(pids) == 2
+
+
+@pytest.mark.slow
+def test_pairs_cl_stereo_dask_writes_what_it_writes_in_process(tmp_path, client):
+    """``pairs-cl stereo --dask``: the disparity correction here, the pairs on the
+    workers, the same file as without ``--dask``; an unreachable scheduler: one line."""
+    from pairs_cl import calvi
+    from pairs_cl.cli import main
+
+    rig, quads = _stereo_recording(n_pairs=3, side=256)
+    cam = [[], []]
+    for k, q in enumerate(quads):
+        for j, frame in enumerate(q):
+            p = tmp_path / f"c{j // 2 + 1}_{k}{'ab'[j % 2]}.tif"
+            tifffile.imwrite(p, frame)
+            cam[j // 2].append(str(p))
+    cal = tmp_path / "cams.json"
+    calvi.save(list(rig.cameras), cal)
+    base = ["stereo", str(cal), "--cam1", *cam[0], "--cam2", *cam[1], "--preset", "preview",
+            "--dt", "1e-3", "-q", "-o"]
+    addr = client.scheduler.address
+    assert main([*base, str(tmp_path / "d.nc"), "--dask", addr]) == 0
+    assert main([*base, str(tmp_path / "l.nc")]) == 0
+    with xr.open_dataset(tmp_path / "d.nc") as d, xr.open_dataset(tmp_path / "l.nc") as ref:
+        assert d.sizes["t"] == 3 and d.attrs["disparity"] == ref.attrs["disparity"]
+        for var in ("u", "v", "w", "W", "residual"):
+            np.testing.assert_allclose(d[var].values, ref[var].values, rtol=1e-5, atol=1e-6,
+                                       equal_nan=True, err_msg=var)
+        # control: the pairs are not all alike, so an order mixed up would show
+        assert np.nanmax(np.abs(ref.u.values[0] - ref.u.values[1])) > 1e-4
+    assert main([*base, str(tmp_path / "x.nc"), "--dask", "tcp://127.0.0.1:9"]) == 2
+    assert not (tmp_path / "x.nc").exists()

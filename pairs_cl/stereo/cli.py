@@ -50,6 +50,10 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="the paper's warping approach: the 2C passes after the first deform "
                    "the original images through the mapping (about 2.5x the time; default: "
                    "dewarping, docs/stereo.md)")
+    p.add_argument("--dask", metavar="SCHEDULER",
+                   help="run the pairs on a Dask cluster (tcp://host:8786, or local:N for N "
+                   "worker processes here): the disparity correction runs here, each pair "
+                   "of both cameras is a task on a worker's warm stereo processor")
     p.add_argument("--force", action="store_true",
                    help="replace an existing file that is not a pairs-cl result")
     from ..cli import _add_method_args
@@ -134,13 +138,16 @@ def _cmd_stereo(args) -> int:
                                       surface=args.surface)
         setup = disparity.setup
         say(disparity.describe())
-    proc = StereoProcessor(setup, config, backend=args.backend, runtime=runtime,
-                           w_filter=False if args.no_w_filter else None,
-                           warping=args.warping)
-    results = []
-    for k in range(len(pairs1)):
-        results.append(proc.process([frames[0][k], frames[1][k]]))
-        say(f"pair {k + 1}/{len(pairs1)} done")
+    w_filter = False if args.no_w_filter else None
+    if args.dask:
+        results = _on_dask(args, setup, config, w_filter, frames, say)
+    else:
+        proc = StereoProcessor(setup, config, backend=args.backend, runtime=runtime,
+                               w_filter=w_filter, warping=args.warping)
+        results = []
+        for k in range(len(pairs1)):
+            results.append(proc.process([frames[0][k], frames[1][k]]))
+            say(f"pair {k + 1}/{len(pairs1)} done")
     ds = results[0] if len(results) == 1 else xr.concat(results, dim="t")
     if args.dt is not None:
         ds = add_velocities(ds, args.dt)
@@ -154,3 +161,31 @@ def _cmd_stereo(args) -> int:
     n_valid = int(np.isfinite(ds.w.values).sum())
     say(f"wrote {out} ({n_valid} vectors)")
     return 0
+
+
+def _on_dask(args, setup, config, w_filter, frames, say):
+    """The pairs' results, in order, from the workers of ``--dask`` (each holding one
+    stereo processor of ``setup``, shipped once with the plugin; a pair whose worker dies
+    runs again elsewhere)."""
+    from ..cli_experiment import dask_client
+
+    with dask_client(args) as client:
+        from distributed import as_completed
+
+        from ..distributed import StereoWork, process_frames, register_engine
+
+        name = register_engine(client, config, backend=args.backend,
+                               stereo=StereoWork(setup, w_filter=w_filter,
+                                                 warping=args.warping))
+        futures = [client.submit(process_frames, (*cam1, *cam2), name, pure=False, retries=2)
+                   for cam1, cam2 in zip(frames[0], frames[1], strict=True)]
+        order = {f.key: k for k, f in enumerate(futures)}
+        results: list = [None] * len(futures)
+        try:
+            for n, fut in enumerate(as_completed(futures), 1):
+                results[order[fut.key]] = fut.result()
+                say(f"pair {n}/{len(futures)} done")
+        except BaseException:
+            client.cancel(futures)
+            raise
+        return results
