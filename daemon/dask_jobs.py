@@ -157,7 +157,7 @@ class _PairsStereo:
 
 
 def _run(job, jobs, engines, publish, stopping, client) -> None:
-    from pairs_cl.distributed import process_frames, register_engine
+    from pairs_cl.distributed import register_engine, unregister_engine
 
     factory = engines.factory
     config = PIVConfig.from_dict(job.config)
@@ -166,6 +166,16 @@ def _run(job, jobs, engines, publish, stopping, client) -> None:
     name = register_engine(client, config, backend=backend,
                            engine_factory=getattr(factory, "dask_factory", None),
                            stereo=work.stereo)
+    try:
+        _pairs(job, jobs, publish, stopping, client, work, name, config)
+    finally:
+        if work.stereo is not None:  # the job's setup leaves the workers, their engines stay
+            unregister_engine(client, name)
+
+
+def _pairs(job, jobs, publish, stopping, client, work, name, config) -> None:
+    from pairs_cl.distributed import process_frames
+
     n_workers = max(1, len(client.scheduler_info().get("workers", {})))
     window = max(2, WINDOW_PER_WORKER * n_workers)
     passes = work.cameras * len(config.pass_schedule())

@@ -30,7 +30,7 @@ from typing import Any
 from distributed import WorkerPlugin
 
 __all__ = ["EnginePlugin", "process_sequence_distributed", "PLUGIN_NAME", "register_engine",
-           "process_arrays", "process_frames", "StereoWork"]
+           "process_arrays", "process_frames", "StereoWork", "unregister_engine"]
 
 PLUGIN_NAME = "pairs-cl-engine"
 
@@ -71,16 +71,24 @@ class EnginePlugin(WorkerPlugin):
     name = PLUGIN_NAME
 
     def __init__(self, config_json: str, backend: str = "opencl", engine_factory=None,
-                 stereo: StereoWork | None = None):
+                 stereo: StereoWork | None = None, *, base: str | None = None,
+                 idempotent: bool = False):
         self.config_json = config_json
         self.backend = backend
         self.engine_factory = engine_factory
         self.stereo = stereo
+        #: the plugin whose engine this one's stereo processor runs on (one warm engine
+        #: per configuration on a worker, whatever the jobs' setups)
+        self.base = base
+        #: registering it again under its name keeps the worker's (warm) one
+        self.idempotent = idempotent
+        self.worker = None
         self.engine = None
         self.processor = None
         self.stores: dict = {}
 
     def setup(self, worker=None):  # the engine is made at the first pair: setup stays quick
+        self.worker = worker
         self.engine = self.processor = None
         self.stores = {}
 
@@ -99,6 +107,8 @@ class EnginePlugin(WorkerPlugin):
         return self.processor.process([(a1, b1), (a2, b2)])
 
     def get_engine(self):
+        if self.base is not None:
+            return self.worker.plugins[self.base].get_engine()
         if self.engine is None:
             import json
 
@@ -124,25 +134,41 @@ class EnginePlugin(WorkerPlugin):
 def register_engine(client, config, *, backend: str = "opencl", engine_factory=None,
                     stereo: StereoWork | None = None) -> str:
     """Give every worker of ``client`` a warm engine of ``config`` (an :class:`EnginePlugin`
-    named after the configuration, so engines of several configurations coexist and a
-    second job of the same one finds its engine warm); returns the plugin's name, for
-    :func:`process_frames`. ``stereo``: the workers hold a stereo processor of that
-    setup (shipped once per worker with the plugin; the name hashes it too)."""
+    named after the configuration, so engines of several configurations coexist, and
+    registered once: a second job of the same one finds its engine warm); returns the
+    plugin's name, for :func:`process_frames`. ``stereo``: the workers also hold a stereo
+    processor of that setup on that engine (a plugin shipped once per worker, named after
+    the engine's and a hash of the setup; :func:`unregister_engine` drops it)."""
     import hashlib
+    import pickle
+
+    import cloudpickle
 
     text = config.to_json()
     digest = hashlib.sha1(text.encode())
-    kind = ""
-    if stereo is not None:
-        import pickle
-
-        digest.update(pickle.dumps(stereo, protocol=5))
-        kind = "stereo-"
-    name = f"{PLUGIN_NAME}-{kind}{backend}-{digest.hexdigest()[:12]}"
+    if engine_factory is not None:
+        digest.update(cloudpickle.dumps(engine_factory))
+    name = f"{PLUGIN_NAME}-{backend}-{digest.hexdigest()[:12]}"
     if engine_factory is not None:
         name += f"-{type(engine_factory).__name__}"
-    client.register_plugin(EnginePlugin(text, backend, engine_factory, stereo), name=name)
-    return name
+    client.register_plugin(EnginePlugin(text, backend, engine_factory, idempotent=True),
+                           name=name)
+    if stereo is None:
+        return name
+    setup_hash = hashlib.sha1(pickle.dumps(stereo, protocol=5)).hexdigest()[:12]
+    stereo_name = f"{name}-stereo-{setup_hash}"
+    client.register_plugin(EnginePlugin(text, backend, engine_factory, stereo, base=name,
+                                        idempotent=True), name=stereo_name)
+    return stereo_name
+
+
+def unregister_engine(client, name: str) -> None:
+    """Drop a stereo plugin of :func:`register_engine` from the cluster (its setup; the
+    workers' engines stay warm)."""
+    import contextlib
+
+    with contextlib.suppress(ValueError):  # not there (any more)
+        client.unregister_worker_plugin(name)
 
 
 def process_frames(frames, plugin_name: str):

@@ -176,3 +176,29 @@ def test_pairs_cl_stereo_dask_writes_what_it_writes_in_process(tmp_path, client)
         assert np.nanmax(np.abs(ref.u.values[0] - ref.u.values[1])) > 1e-4
     assert main([*base, str(tmp_path / "x.nc"), "--dask", "tcp://127.0.0.1:9"]) == 2
     assert not (tmp_path / "x.nc").exists()
+
+
+def test_an_engine_registered_again_stays_warm_and_stereo_plugins_share_it(client):
+    """register_engine twice: the workers keep their engine (one per configuration);
+    a stereo plugin runs on it, and unregister_engine drops the setup, not the engine;
+    control: another factory is another plugin, with its own engine."""
+    from pairs_cl.distributed import StereoWork, register_engine, unregister_engine
+
+    cfg = pairs_cl.preset("preview")
+    name = register_engine(client, cfg, engine_factory=Factory())
+
+    def engine_ids(dask_worker, name):
+        return id(dask_worker.plugins[name].get_engine())
+
+    before = client.run(engine_ids, name=name)
+    assert register_engine(client, cfg, engine_factory=Factory()) == name
+    assert client.run(engine_ids, name=name) == before
+    stereo = register_engine(client, cfg, engine_factory=Factory(), stereo=StereoWork("s"))
+    assert stereo.startswith(name) and client.run(engine_ids, name=stereo) == before
+    unregister_engine(client, stereo)
+    plugins = client.run_on_scheduler(lambda dask_scheduler: list(dask_scheduler.worker_plugins))
+    assert stereo not in plugins and name in plugins
+    assert client.run(engine_ids, name=name) == before
+    other = register_engine(client, cfg, engine_factory=Factory("marker"))
+    assert other != name and client.run(engine_ids, name=other) != before
+    unregister_engine(client, other)

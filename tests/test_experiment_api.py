@@ -17,7 +17,7 @@ SURFACE = {
                        "load_camera", "SCALE_KEYS", "CALIBRATION_KEYS"],
     "pairs_cl.distributed": ["EnginePlugin", "process_sequence_distributed", "PLUGIN_NAME",
                              "register_engine", "process_arrays", "process_frames",
-                             "StereoWork"],
+                             "StereoWork", "unregister_engine"],
     "pairs_cl.plot": ["plot_result", "result_figure", "PlotOptions", "QUANTITIES", "AXES",
                       # the pieces the GUI's in-place Vis plot draws with
                       "PlotView", "plot_view", "quantity_of", "colour_limits",

@@ -172,7 +172,7 @@ def _on_dask(args, setup, config, w_filter, frames, say):
     with dask_client(args) as client:
         from distributed import as_completed
 
-        from ..distributed import StereoWork, process_frames, register_engine
+        from ..distributed import StereoWork, process_frames, register_engine, unregister_engine
 
         name = register_engine(client, config, backend=args.backend,
                                stereo=StereoWork(setup, w_filter=w_filter,
@@ -188,4 +188,6 @@ def _on_dask(args, setup, config, w_filter, frames, say):
         except BaseException:
             client.cancel(futures)
             raise
+        finally:
+            unregister_engine(client, name)
         return results

@@ -178,12 +178,18 @@ def test_a_stereo_job_on_the_cluster_writes_what_the_daemon_would(tmp_path, clus
             ref_summary = c.wait(local, timeout=TIMEOUT)
             got = [c.result(job, i) for i in range(3)]
             ref = [c.result(local, i) for i in range(3)]
+        from distributed import Client as DaskClient
+
+        with DaskClient(cluster.scheduler_address, timeout=10) as dc:  # the setup left
+            plugins = dc.run_on_scheduler(lambda dask_scheduler: list(
+                dask_scheduler.worker_plugins))
     finally:
         srv.stop()
     assert summary["state"] == "done" and summary["pairs_done"] == 3, summary
     assert ref_summary["state"] == "done", ref_summary
     assert summary["kind"] == "stereo" and summary["dask"] == cluster.scheduler_address
     assert summary["disparity"] == ref_summary["disparity"]
+    assert not any("-stereo-" in p for p in plugins) and plugins, plugins
     assert "sheet plane" in summary["disparity"]
     for ds, r in zip(got, ref, strict=True):
         assert ds.attrs["sheet_frame"] == r.attrs["sheet_frame"]
