@@ -202,3 +202,53 @@ def test_an_engine_registered_again_stays_warm_and_stereo_plugins_share_it(clien
     other = register_engine(client, cfg, engine_factory=Factory("marker"))
     assert other != name and client.run(engine_ids, name=other) != before
     unregister_engine(client, other)
+
+
+class KillOnceEngine:
+    """The real engine, whose worker dies once mid-pair when the marker file is there."""
+
+    def __init__(self, config, backend, kill_marker):
+        from pairs_cl.engine import Engine
+
+        self._engine, self.kill_marker = Engine(config, backend=backend), kill_marker
+
+    def __getattr__(self, name):
+        return getattr(self._engine, name)
+
+    def process(self, a, b, **kw):
+        if os.path.exists(self.kill_marker):
+            os.unlink(self.kill_marker)
+            os._exit(1)
+        return self._engine.process(a, b, **kw)
+
+
+class KillOnceFactory:
+    def __init__(self, kill_marker):
+        self.kill_marker = kill_marker
+
+    def __call__(self, config, backend):
+        return KillOnceEngine(config, backend, self.kill_marker)
+
+
+@pytest.mark.slow
+def test_a_killed_worker_loses_no_stereo_pair(tmp_path, client):
+    """A worker dies in the middle of a stereo pair: its pair runs again elsewhere, and
+    every result is that pair's own (as in-process)."""
+    from pairs_cl.distributed import StereoWork, process_frames, register_engine
+    from pairs_cl.stereo.process import StereoProcessor, StereoSetup
+
+    rig, quads = _stereo_recording(n_pairs=4)
+    cfg = pairs_cl.preset("preview")
+    setup = StereoSetup.from_models(list(rig.cameras), [quads[0][0].shape] * 2)
+    marker = tmp_path / "kill-once"
+    marker.write_text("")
+    name = register_engine(client, cfg, engine_factory=KillOnceFactory(str(marker)),
+                           stereo=StereoWork(setup))
+    futures = [client.submit(process_frames, q, name, pure=False, retries=2) for q in quads]
+    got = [f.result(timeout=TIMEOUT) for f in futures]
+    assert not marker.exists()  # a worker died
+    proc = StereoProcessor(setup, cfg)
+    for ds, (a1, b1, a2, b2) in zip(got, quads, strict=True):
+        ref = proc.process([(a1, b1), (a2, b2)])
+        np.testing.assert_allclose(ds.w.values, ref.w.values, rtol=1e-5, atol=1e-6,
+                                   equal_nan=True)
