@@ -102,6 +102,71 @@ def test_a_cancelled_cluster_job_stops_and_keeps_what_it_wrote(tmp_path, data_di
             assert ds.u.shape[0] > 0
 
 
+class SlowEngine:
+    """The real engine, 0.4 s slower a call (a stereo pair: two calls)."""
+
+    def __init__(self, config, backend):
+        from pairs_cl.engine import Engine
+
+        self._engine = Engine(config, backend=backend)
+
+    def __getattr__(self, name):
+        return getattr(self._engine, name)
+
+    def process(self, a, b, **kw):
+        import time
+
+        time.sleep(0.4)
+        return self._engine.process(a, b, **kw)
+
+
+class SlowFactory:
+    def __call__(self, config, backend):
+        return SlowEngine(config, backend)
+
+
+@pytest.mark.slow
+def test_a_cancelled_stereo_job_on_the_cluster_stops(tmp_path, cluster, stereo_recording):
+    import sys
+
+    import cloudpickle
+    from _daemon_helpers import KEY
+
+    from pairs_cl.daemon import Server
+    from pairs_cl.daemon.engines import engine_factory
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])  # workers lack tests/
+    d, pairs, cal = stereo_recording
+    factory = engine_factory("opencl")
+    factory.dask_factory = SlowFactory()
+    srv = Server(tmp_path / "state", connection_file=tmp_path / "state.json", key=KEY,
+                 allowed_dirs=[d.parent], engine_factory=factory).start()
+    try:
+        with Client(srv.connection_file, timeout=60.0) as c:
+            job = c.submit((pairs * 7)[:20], config="preview",
+                           stereo={"calibration": str(cal), "disparity": False},
+                           dask=cluster.scheduler_address)
+            wait_until(lambda: c.status(job)["job"]["pairs_done"] >= 1, timeout=TIMEOUT)
+            c.cancel(job)
+            summary = c.wait(job, timeout=TIMEOUT)
+            from distributed import Client as DaskClient
+
+            with DaskClient(cluster.scheduler_address, timeout=10) as dc:
+                wait_until(lambda: not any(
+                    str(k).startswith(f"pairs-cl-{job}")
+                    for k in dc.run_on_scheduler(lambda dask_scheduler: list(
+                        dask_scheduler.tasks))), timeout=20)
+    finally:
+        srv.stop()
+    assert summary["state"] == "cancelled" and 1 <= summary["pairs_done"] < 20, summary
+    out = srv.state_dir / "jobs" / job / "results"
+    written = sorted(p.name for p in out.iterdir())
+    assert len(written) == summary["pairs_done"]
+    for name in written:  # complete 3C files only
+        with xr.open_dataset(out / name) as ds:
+            assert ds.w.shape[0] > 0
+
+
 def test_an_unreachable_scheduler_fails_the_job_in_one_line(tmp_path, data_dir, monkeypatch):
     monkeypatch.setattr(dask_jobs, "CONNECT_TIMEOUT", 1.0)
     srv = start_server(tmp_path)
