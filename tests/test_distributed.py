@@ -230,7 +230,6 @@ class KillOnceFactory:
         return KillOnceEngine(config, backend, self.kill_marker)
 
 
-@pytest.mark.slow
 def test_a_killed_worker_loses_no_stereo_pair(tmp_path, client):
     """A worker dies in the middle of a stereo pair: its pair runs again elsewhere, and
     every result is that pair's own (as in-process)."""

@@ -125,7 +125,6 @@ class SlowFactory:
         return SlowEngine(config, backend)
 
 
-@pytest.mark.slow
 def test_a_cancelled_stereo_job_on_the_cluster_stops(tmp_path, cluster, stereo_recording):
     import sys
 
@@ -217,7 +216,6 @@ def stereo_recording(tmp_path_factory):
     return d, pairs, cal
 
 
-@pytest.mark.slow
 def test_a_stereo_job_on_the_cluster_writes_what_the_daemon_would(tmp_path, cluster,
                                                                    stereo_recording):
     """The disparity correction in the daemon, the quadruplets on the workers: the 3C
