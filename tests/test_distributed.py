@@ -98,3 +98,156 @@ def test_a_killed_worker_loses_nothing(tmp_path, client):
     assert ds.done.values.tolist() == [1] * 8 and list(ds.pair.values) == list(range(8))
     # every pair in its slot, once: u is the mean of its own frame A (frames 0, 2, 4...)
     np.testing.assert_array_equal(ds.u.values[:, 0, 0], np.arange(0, 16, 2))
+
+
+def _stereo_recording(n_pairs=4, side=192):
+    from pairs_cl.stereo.synthetic import LaserSheet, Uniform3C, make_recording, make_rig
+
+    rig = make_rig(30.0, image_shape=(side, side))
+    recs = make_recording(rig, Uniform3C(0.15, -0.1, 0.12), LaserSheet(1.0, offset=0.3),
+                          seed=4, n_pairs=n_pairs)
+    return rig, [tuple(f for cam in r.frames for f in cam) for r in recs]  # (a1, b1, a2, b2)
+
+
+@pytest.mark.slow
+def test_stereo_pairs_on_the_cluster_equal_the_in_process_ones(client):
+    """A setup shipped once per worker (the plugin), each quadruplet a task: the 3C results
+    equal those of the in-process stereo processor; control: a second setup (another plane)
+    gets its own plugin and its own, different, results."""
+    from pairs_cl.distributed import StereoWork, process_frames, register_engine
+    from pairs_cl.stereo.geometry import SheetFrame
+    from pairs_cl.stereo.process import StereoProcessor, StereoSetup
+
+    rig, quads = _stereo_recording()
+    cfg = pairs_cl.preset("preview")
+    flat = StereoSetup.from_models(list(rig.cameras), [quads[0][0].shape] * 2)
+    raised = flat.moved_to(SheetFrame.from_plane(0.3, 0.0, 0.0))  # the sheet's plane
+    names = [register_engine(client, cfg, stereo=StereoWork(s, dt=1e-3))
+             for s in (raised, flat)]
+    assert names[0] != names[1] and all("stereo" in n for n in names)
+    futures = {(k, i): client.submit(process_frames, q, names[k], pure=False)
+               for k in (0, 1) for i, q in enumerate(quads)}
+    got = {key: f.result(timeout=TIMEOUT) for key, f in futures.items()}
+    pids = set(client.run(lambda: os.getpid()).values())  # the cluster's 2 workers
+    for k, setup in enumerate((raised, flat)):
+        proc = StereoProcessor(setup, cfg, dt=1e-3)
+        for i, (a1, b1, a2, b2) in enumerate(quads):
+            ref = proc.process([(a1, b1), (a2, b2)])
+            ds = got[k, i]
+            assert ds.attrs["sheet_frame"] == ref.attrs["sheet_frame"]
+            for var in ("u", "v", "w", "W", "residual"):
+                np.testing.assert_allclose(ds[var].values, ref[var].values, rtol=1e-5,
+                                           atol=1e-6, equal_nan=True, err_msg=var)
+            np.testing.assert_array_equal(ds.flags.values, ref.flags.values)
+    # control: the planes give results that differ far beyond the tolerance above
+    worst = max(float(np.nanmax(np.abs(got[0, 0][v].values - got[1, 0][v].values)))
+                for v in ("u", "v", "w"))
+    assert worst > 1e-3, worst
+    assert len(pids) == 2
+
+
+@pytest.mark.slow
+def test_pairs_cl_stereo_dask_writes_what_it_writes_in_process(tmp_path, client):
+    """``pairs-cl stereo --dask``: the disparity correction here, the pairs on the
+    workers, the same file as without ``--dask``; an unreachable scheduler: one line."""
+    from pairs_cl import calvi
+    from pairs_cl.cli import main
+
+    rig, quads = _stereo_recording(n_pairs=3, side=256)
+    cam = [[], []]
+    for k, q in enumerate(quads):
+        for j, frame in enumerate(q):
+            p = tmp_path / f"c{j // 2 + 1}_{k}{'ab'[j % 2]}.tif"
+            tifffile.imwrite(p, frame)
+            cam[j // 2].append(str(p))
+    cal = tmp_path / "cams.json"
+    calvi.save(list(rig.cameras), cal)
+    base = ["stereo", str(cal), "--cam1", *cam[0], "--cam2", *cam[1], "--preset", "preview",
+            "--dt", "1e-3", "-q", "-o"]
+    addr = client.scheduler.address
+    assert main([*base, str(tmp_path / "d.nc"), "--dask", addr]) == 0
+    assert main([*base, str(tmp_path / "l.nc")]) == 0
+    with xr.open_dataset(tmp_path / "d.nc") as d, xr.open_dataset(tmp_path / "l.nc") as ref:
+        assert d.sizes["t"] == 3 and d.attrs["disparity"] == ref.attrs["disparity"]
+        for var in ("u", "v", "w", "W", "residual"):
+            np.testing.assert_allclose(d[var].values, ref[var].values, rtol=1e-5, atol=1e-6,
+                                       equal_nan=True, err_msg=var)
+        # control: the pairs are not all alike, so an order mixed up would show
+        assert np.nanmax(np.abs(ref.u.values[0] - ref.u.values[1])) > 1e-4
+    assert main([*base, str(tmp_path / "x.nc"), "--dask", "tcp://127.0.0.1:9"]) == 2
+    assert not (tmp_path / "x.nc").exists()
+
+
+def test_an_engine_registered_again_stays_warm_and_stereo_plugins_share_it(client):
+    """register_engine twice: the workers keep their engine (one per configuration);
+    a stereo plugin runs on it, and unregister_engine drops the setup, not the engine;
+    control: another factory is another plugin, with its own engine."""
+    from pairs_cl.distributed import StereoWork, register_engine, unregister_engine
+
+    cfg = pairs_cl.preset("preview")
+    name = register_engine(client, cfg, engine_factory=Factory())
+
+    def engine_ids(dask_worker, name):
+        return id(dask_worker.plugins[name].get_engine())
+
+    before = client.run(engine_ids, name=name)
+    assert register_engine(client, cfg, engine_factory=Factory()) == name
+    assert client.run(engine_ids, name=name) == before
+    stereo = register_engine(client, cfg, engine_factory=Factory(), stereo=StereoWork("s"))
+    assert stereo.startswith(name) and client.run(engine_ids, name=stereo) == before
+    unregister_engine(client, stereo)
+    plugins = client.run_on_scheduler(lambda dask_scheduler: list(dask_scheduler.worker_plugins))
+    assert stereo not in plugins and name in plugins
+    assert client.run(engine_ids, name=name) == before
+    other = register_engine(client, cfg, engine_factory=Factory("marker"))
+    assert other != name and client.run(engine_ids, name=other) != before
+    unregister_engine(client, other)
+
+
+class KillOnceEngine:
+    """The real engine, whose worker dies once mid-pair when the marker file is there."""
+
+    def __init__(self, config, backend, kill_marker):
+        from pairs_cl.engine import Engine
+
+        self._engine, self.kill_marker = Engine(config, backend=backend), kill_marker
+
+    def __getattr__(self, name):
+        return getattr(self._engine, name)
+
+    def process(self, a, b, **kw):
+        if os.path.exists(self.kill_marker):
+            os.unlink(self.kill_marker)
+            os._exit(1)
+        return self._engine.process(a, b, **kw)
+
+
+class KillOnceFactory:
+    def __init__(self, kill_marker):
+        self.kill_marker = kill_marker
+
+    def __call__(self, config, backend):
+        return KillOnceEngine(config, backend, self.kill_marker)
+
+
+def test_a_killed_worker_loses_no_stereo_pair(tmp_path, client):
+    """A worker dies in the middle of a stereo pair: its pair runs again elsewhere, and
+    every result is that pair's own (as in-process)."""
+    from pairs_cl.distributed import StereoWork, process_frames, register_engine
+    from pairs_cl.stereo.process import StereoProcessor, StereoSetup
+
+    rig, quads = _stereo_recording(n_pairs=4)
+    cfg = pairs_cl.preset("preview")
+    setup = StereoSetup.from_models(list(rig.cameras), [quads[0][0].shape] * 2)
+    marker = tmp_path / "kill-once"
+    marker.write_text("")
+    name = register_engine(client, cfg, engine_factory=KillOnceFactory(str(marker)),
+                           stereo=StereoWork(setup))
+    futures = [client.submit(process_frames, q, name, pure=False, retries=2) for q in quads]
+    got = [f.result(timeout=TIMEOUT) for f in futures]
+    assert not marker.exists()  # a worker died
+    proc = StereoProcessor(setup, cfg)
+    for ds, (a1, b1, a2, b2) in zip(got, quads, strict=True):
+        ref = proc.process([(a1, b1), (a2, b2)])
+        np.testing.assert_allclose(ds.w.values, ref.w.values, rtol=1e-5, atol=1e-6,
+                                   equal_nan=True)
