@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from pairs_cl.checks import positive_number
 from pairs_cl.errors import ConfigError, PairsError
 
 __all__ = ["TARGETS", "FIDUCIALS", "ALTERNATES", "POSES", "CYLINDER_KEYS", "DEFAULTS",
@@ -31,17 +32,6 @@ DEFAULTS: dict[str, Any] = {"pitch": 10.0, "target": "dots", "model": "pinhole",
 #: the start values of the wall of a pinhole + cylinder model (calvi.refraction.Cylinder)
 CYLINDER_KEYS = ("axis_point", "axis_direction", "inner_radius", "outer_radius", "n_wall",
                  "n_fluid")
-
-
-def _positive(value: Any, what: str, unit: str = "") -> float:
-    label = f"{what} must be a positive number{f' ({unit})' if unit else ''}; got {value!r}"
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(label) from None
-    if not number > 0:  # also NaN
-        raise ConfigError(label)
-    return number
 
 
 def check_point(value, what: str):
@@ -69,7 +59,7 @@ def check_options(opts: dict[str, Any]) -> dict[str, Any]:
         raise ConfigError(f"calibration has no option(s) {', '.join(map(str, unknown))}; "
                           f"known: {', '.join(DEFAULTS)}")
     out = {**DEFAULTS, **opts}
-    out["pitch"] = _positive(out["pitch"], "target pitch", "mm")
+    out["pitch"] = positive_number(out["pitch"], "target pitch", "mm")
     for name, allowed in (("target", TARGETS), ("model", MODELS), ("fiducial", FIDUCIALS),
                           ("alternate", ALTERNATES), ("poses", POSES)):
         if out[name] is None and name == "alternate":
@@ -82,7 +72,7 @@ def check_options(opts: dict[str, Any]) -> dict[str, Any]:
         if out[name] in (None, ""):
             out[name] = None
         else:
-            out[name] = _positive(out[name], what)
+            out[name] = positive_number(out[name], what)
     if out["alternate"] != "none" and out["depth"] is None:
         raise ConfigError(f"a two-level plate ({out['alternate']}) needs its depth: the mm "
                           "between the front and the back level")

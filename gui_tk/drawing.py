@@ -13,10 +13,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from pairs_cl.checks import positive_number
 from pairs_cl.config import PIVConfig
 from pairs_cl.errors import ConfigError
-
-from .fields import positive_number
 
 __all__ = ["Ruler", "MaskEditor", "to_raw", "to_display"]
 

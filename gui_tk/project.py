@@ -33,12 +33,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pairs_cl.checks import positive_number
 from pairs_cl.config import PIVConfig
 from pairs_cl.errors import ConfigError
 from pairs_cl.fileio import atomic_write_text
 from pairs_cl.presets import preset
 
-from .fields import positive_number
 from .inputs import InputSpec, loaded_path, stored_path
 
 __all__ = ["PROJECT_FORMAT", "PROJECT_VERSION", "PROCESS_KINDS", "Process", "Project",

@@ -1,5 +1,5 @@
-"""Values typed into the front end's fields, checked where they enter a presenter (no
-tkinter here)."""
+"""Checks of single values given by people (a field of the front end, an option of a
+request), shared by the front end and calvi's workflow."""
 
 from __future__ import annotations
 
