@@ -66,3 +66,30 @@ def wait_until(pred, timeout: float = 5.0, step: float = 0.01):
 def frames_of(n, pair, dtype=np.uint16):
     a, b = pair
     return [(a.astype(dtype), b.astype(dtype)) for _ in range(n)]
+
+
+def write_stereo_recording(d, size: int, truth, n_pairs: int, *, seed: int = 4):
+    """``n_pairs`` stereo pairs of ``size`` px cameras at +-30 degrees moved by the uniform
+    3C displacement ``truth`` (mm), the sheet 0.3 mm off the target plane, written into the
+    folder ``d`` as TIFFs with the cameras' calibration file: ``(pairs, calibration)``,
+    each pair ``[a1, b1, a2, b2]``."""
+    import tifffile
+
+    from pairs_cl import calvi
+    from pairs_cl.stereo.synthetic import LaserSheet, Uniform3C, make_recording, make_rig
+
+    rig = make_rig(30.0, image_shape=(size, size))
+    recs = make_recording(rig, Uniform3C(*truth), LaserSheet(1.0, offset=0.3), seed=seed,
+                          n_pairs=n_pairs)
+    pairs = []
+    for k, r in enumerate(recs):
+        names = []
+        for c in (0, 1):
+            for f, frame in zip("ab", r.frames[c], strict=True):
+                p = d / f"cam{c + 1}_{k}{f}.tif"
+                tifffile.imwrite(p, frame)
+                names.append(str(p))
+        pairs.append(names)
+    cal = d / "cams.json"
+    calvi.save(list(rig.cameras), cal)
+    return pairs, cal

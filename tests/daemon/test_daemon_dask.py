@@ -8,7 +8,7 @@ import os
 import numpy as np
 import pytest
 import xarray as xr
-from _daemon_helpers import start_server, wait_until
+from _daemon_helpers import start_server, wait_until, write_stereo_recording
 
 pytest.importorskip("distributed")
 
@@ -192,27 +192,9 @@ def test_a_bad_address_is_refused_at_submit(client, data_dir, spec):
 def stereo_recording(tmp_path_factory):
     """Three stereo pairs of 256 px cameras at +-30 degrees, the sheet 0.3 mm off the
     target plane, as TIFFs with the cameras' calibration file."""
-    import tifffile
-
-    from pairs_cl import calvi
-    from pairs_cl.stereo.synthetic import LaserSheet, Uniform3C, make_recording, make_rig
-
     d = tmp_path_factory.mktemp("stereo") / "data"
     d.mkdir()
-    rig = make_rig(30.0, image_shape=(256, 256))
-    recs = make_recording(rig, Uniform3C(0.15, -0.1, 0.12), LaserSheet(1.0, offset=0.3),
-                          seed=4, n_pairs=3)
-    pairs = []
-    for k, r in enumerate(recs):
-        names = []
-        for c in (0, 1):
-            for f, frame in zip("ab", r.frames[c], strict=True):
-                p = d / f"cam{c + 1}_{k}{f}.tif"
-                tifffile.imwrite(p, frame)
-                names.append(str(p))
-        pairs.append(names)
-    cal = d / "cams.json"
-    calvi.save(list(rig.cameras), cal)
+    pairs, cal = write_stereo_recording(d, 256, (0.15, -0.1, 0.12), 3)
     return d, pairs, cal
 
 

@@ -8,7 +8,7 @@ import threading
 
 import numpy as np
 import pytest
-from _daemon_helpers import KEY, start_server
+from _daemon_helpers import KEY, start_server, write_stereo_recording
 
 from pairs_cl import calvi
 from pairs_cl.daemon import Client, Server
@@ -25,24 +25,9 @@ TRUTH = (0.15, -0.1, 0.12)   # mm
 def recording(tmp_path_factory):
     """Two stereo pairs of 384 px cameras at +-30 degrees, the sheet 0.3 mm off the target
     plane, written as TIFFs with the cameras' calibration file."""
-    import tifffile
-
     d = tmp_path_factory.mktemp("stereo") / "data"
     d.mkdir()
-    rig = make_rig(30.0, image_shape=(384, 384))
-    recs = make_recording(rig, Uniform3C(*TRUTH), LaserSheet(1.0, offset=0.3), seed=4,
-                          n_pairs=2)
-    pairs = []
-    for k, r in enumerate(recs):
-        names = []
-        for c in (0, 1):
-            for f, frame in zip("ab", r.frames[c], strict=True):
-                p = d / f"cam{c + 1}_{k}{f}.tif"
-                tifffile.imwrite(p, frame)
-                names.append(str(p))
-        pairs.append(names)
-    cal = d / "cams.json"
-    calvi.save(list(rig.cameras), cal)
+    pairs, cal = write_stereo_recording(d, 384, TRUTH, 2)
     return d, pairs, cal
 
 
