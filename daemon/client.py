@@ -416,6 +416,16 @@ class Client:
         info = {k: v for k, v in reply.content.items() if k not in ("status", "preview")}
         return np.array(unpack_array(reply.content["preview"], reply.buffers)), info
 
+    def list_dir(self, dir: str | os.PathLike, *, pattern: str | None = None,
+                 timeout: float | None = 30.0) -> list[dict]:
+        """The regular files of a directory the *daemon* reads (``list_request``, 1.5):
+        ``[{"name", "size", "mtime"}, ...]`` sorted by name (``pattern``: an fnmatch
+        filter on the name)."""
+        content = {"dir": str(dir)}
+        if pattern is not None:
+            content["pattern"] = pattern
+        return list(self.request("list", content, timeout=timeout).content["files"])
+
     # -- events -------------------------------------------------------------------------
     def subscribe(self, callback: Callable[[Message], Any], *, topics: Iterable[str] = ("",),
                   timeout: float = 5.0) -> Subscription:

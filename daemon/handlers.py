@@ -429,6 +429,13 @@ def image(state: DaemonState, msg: Message) -> Reply:
                                          limits=state.limits))
 
 
+def list_dir(state: DaemonState, msg: Message) -> Reply:
+    from .listing import check_list_request, list_reply
+
+    d, pattern = check_list_request(msg.content)
+    return Deferred(lambda: list_reply(d, pattern, state.allowed_dirs))
+
+
 def heartbeat(state: DaemonState, msg: Message) -> Reply:
     running = state.jobs.running
     tasks = sum(1 for t in state.tasks.summaries() if t["state"] == "running")
@@ -456,6 +463,7 @@ SHELL: dict[str, Callable[[DaemonState, Message], Reply]] = {
     "task_cancel_request": task_cancel,
     "mtf_request": mtf,
     "image_request": image,
+    "list_request": list_dir,
 }
 CONTROL: dict[str, Callable[[DaemonState, Message], Reply]] = {
     "heartbeat_request": heartbeat,
