@@ -836,7 +836,9 @@ class App:
     def read_frame(self, path):
         """A frame for display (cached), or None when it cannot be read: read here when
         this machine can (:meth:`read_local`), else asked of the daemon (``image_request``:
-        a remote daemon's paths are not this machine's)."""
+        a remote daemon's paths are not this machine's), waiting for its answer on the
+        calling thread; the tabs' previews use :meth:`frame_later` instead, which does
+        not."""
         key = str(path)
         if key in self._frames:
             return self._frames[key]
@@ -846,6 +848,66 @@ class App:
             img = self._daemon_frame(path)
             if img is None and self.conn is None:
                 return None  # not known yet: the daemon may read it once connected
+        return self._keep_frame(key, img)
+
+    #: False: :meth:`frame_later` waits for the daemon on the Tk thread (the control of
+    #: tests/gui/test_gui_remote_preview.py)
+    fetch_in_background = True
+
+    def frame_later(self, path, *, slot: str, then) -> tuple:
+        """``(frame, loading)``: the frame when it is cached or this machine reads it
+        (``loading`` False; None when no one can); else ``(None, True)`` and the daemon's
+        preview is fetched in a worker thread (:class:`~.fetch.LatestFetcher`), cached,
+        and ``then()`` called on the Tk thread, unless a newer request of the same
+        ``slot`` (a tab's preview) came meanwhile."""
+        key = str(path)
+        if key in self._frames:
+            return self._frames[key], False
+        try:
+            return self._keep_frame(key, self.read_local(path)), False
+        except (PairsError, OSError):
+            pass
+        if self.conn is None:
+            return None, False
+        if not self.fetch_in_background:
+            return self.read_frame(path), False
+
+        def done(img, error, current):
+            if error is not None:
+                self.log("WARNING", f"preview of {path}: "
+                                    f"{getattr(error, 'evalue', None) or error}")
+                img = None
+            self._keep_frame(key, img)
+            if current and not self._closing:
+                then()
+
+        self._fetcher().submit(slot, lambda client: self._fetch_frame(client, path), done)
+        return None, True
+
+    def list_later(self, folder, *, slot: str, then) -> None:
+        """The daemon's listing of ``folder`` (``list_request``) fetched in the worker
+        thread; ``then(listing, error)`` on the Tk thread (``listing``: name ->
+        ``{"size", "mtime"}``) unless a newer request of ``slot`` came meanwhile."""
+        def done(files, error, current):
+            if current and not self._closing:
+                then(None if error is not None else
+                     {f["name"]: f for f in files}, error)
+
+        self._fetcher().submit(slot, lambda client: client.list_dir(str(folder)), done)
+
+    def _fetcher(self):
+        from pairs_cl.daemon import Client
+
+        from .fetch import LatestFetcher
+
+        f = self.__dict__.get("_fetch")
+        if f is None:
+            cf = self.conn.connection_file
+            # its own sockets (in its own thread): the window's client may be busy
+            f = self._fetch = LatestFetcher(lambda: Client(cf, timeout=10.0), self.post)
+        return f
+
+    def _keep_frame(self, key, img):
         if img is not None and img.ndim == 3:
             img = img.mean(axis=2)
         self._frames[key] = img
@@ -864,12 +926,9 @@ class App:
         return read_image(path)
 
     def _daemon_frame(self, path):
-        """The daemon's preview of ``path`` (its longer side at most
-        :data:`_REMOTE_PREVIEW_PX`), blown up by pixel repetition to the frame's full size
-        so that every overlay keeps the frame's pixel coordinates; None (with a line in the
-        Log tab) when the daemon cannot read it either, or there is no daemon."""
-        import numpy as np
-
+        """The daemon's preview of ``path`` (:meth:`_fetch_frame`), asked on the calling
+        thread; None (with a line in the Log tab) when the daemon cannot read it either,
+        or there is no daemon."""
         from pairs_cl.daemon import Client
 
         if self.conn is None:
@@ -878,26 +937,39 @@ class App:
             if self.__dict__.get("_image_client") is None:
                 # its own sockets: the window's client may be busy sending a job's frames
                 self._image_client = Client(self.conn.connection_file, timeout=10.0)
-            small, info = self._image_client.image(str(path), max_size=_REMOTE_PREVIEW_PX,
-                                                   timeout=10.0)
+            return self._fetch_frame(self._image_client, path)
         except (PairsError, OSError) as exc:
             self.log("WARNING", f"preview of {path}: {getattr(exc, 'evalue', None) or exc}")
             return None
+
+    @staticmethod
+    def _fetch_frame(client, path):
+        """The daemon's preview of ``path`` (its longer side at most
+        :data:`_REMOTE_PREVIEW_PX`), blown up by pixel repetition to the frame's full size
+        so that every overlay keeps the frame's pixel coordinates (any thread)."""
+        import numpy as np
+
+        small, info = client.image(str(path), max_size=_REMOTE_PREVIEW_PX, timeout=10.0)
         k = int(info.get("factor", 1))
         h, w = info["shape"][:2]
         if k > 1:
             small = np.repeat(np.repeat(small, k, axis=0), k, axis=1)[:h, :w]
         return small
 
-    def result_image(self, job: Job, pair: int, proc: Process | None, *, b: bool = False):
+    def result_image(self, job: Job, pair: int, proc: Process | None, *, b: bool = False,
+                     then=None):
         """Frame A (or B) of a job's pair, with the process's geometry and region of
-        interest."""
+        interest; with ``then``, a frame that only the daemon reads is fetched in the
+        background (:meth:`frame_later`, slot ``vis``): None meanwhile, ``then()`` once it
+        is here."""
         entries = _pairs_of(proc)
         if entries is None or pair >= len(entries):
             return None
         if proc.kind == "stereo":  # the result is on the measurement plane (mm): no frame
             return None
-        img = self.read_frame(entries[pair].b if b else entries[pair].a)
+        path = entries[pair].b if b else entries[pair].a
+        img = self.read_frame(path) if then is None else \
+            self.frame_later(path, slot="vis", then=then)[0]
         if img is None or proc.kind != "piv":
             return img
         from pairs_cl.preprocess import PreprocessConfig, apply
@@ -909,9 +981,11 @@ class App:
         except PairsError:
             return img
 
-    def frame_shape(self, proc: Process | None):
+    def frame_shape(self, proc: Process | None, *, then=None, slot: str = "shape"):
         """The size (h, w) of the first frame A of ``proc``'s input (before the region
-        of interest), or None when there is none to read."""
+        of interest), or None when there is none to read; with ``then``, a frame that only
+        the daemon reads is fetched in the background (:meth:`frame_later` in ``slot``):
+        None meanwhile, ``then()`` once it is here."""
         if proc is None:
             return None
         # once per input spec: every edit of the Process form asks (for the MTF and the
@@ -921,9 +995,15 @@ class App:
         key = json.dumps(proc.input.to_dict(), sort_keys=True, default=str)
         if key not in self._shapes:
             entries = _pairs_of(proc)
-            img = self.read_frame(entries[0].a) if entries else None
-            if img is None and self.conn is None:
-                return None  # the daemon may read it once connected
+            loading = False
+            if not entries:
+                img = None
+            elif then is None:
+                img = self.read_frame(entries[0].a)
+            else:
+                img, loading = self.frame_later(entries[0].a, slot=slot, then=then)
+            if img is None and (self.conn is None or loading):
+                return None  # the daemon may read it once connected, or is reading it
             self._shapes[key] = None if img is None else tuple(img.shape[:2])
             while len(self._shapes) > 16:
                 self._shapes.pop(next(iter(self._shapes)))
@@ -1100,6 +1180,8 @@ class App:
             self.rq.close()
         if self.__dict__.get("_image_client") is not None:
             self._image_client.close()
+        if self.__dict__.get("_fetch") is not None:
+            self._fetch.close()
         if self.conn is not None:
             if self.conn.started:
                 self._stop_own_daemon()

@@ -283,10 +283,13 @@ class InputTab(_Tab):
             return
         e = self.entries[int(sel[0])]
         path = e.a if self.frame_ab.get() == "A" else e.b
-        img = self.app.read_frame(path)
+        # a frame this machine cannot read comes from the daemon in a worker thread:
+        # "loading" meanwhile, then this again (unless another frame was chosen since)
+        img, loading = self.app.frame_later(path, slot="input", then=self.show_selected)
         self.preview.show(img, contrast=self.contrast.get(),
                           title=f"pair {e.index}, frame {self.frame_ab.get()}: {path.name}"
-                          if img is not None else f"{path.name}: cannot be read")
+                          if img is not None else f"{path.name}: loading from the "
+                          "daemon…" if loading else f"{path.name}: cannot be read")
 
 
 # -- Output ------------------------------------------------------------------------------
@@ -387,13 +390,15 @@ class OutputTab(_Tab):
         self.show_image()
 
     def show_image(self):
-        img = None
+        img, loading = None, False
         if self.process is not None:
             try:
                 entries = self.process.input.pairs()
-                img = self.app.read_frame(entries[0].a) if entries else None
             except PairsError:
-                img = None
+                entries = None
+            if entries:  # one only the daemon reads: fetched in the background
+                img, loading = self.app.frame_later(entries[0].a, slot="output",
+                                                    then=self.show_image)
         self._raw_shape = None if img is None else tuple(img.shape[:2])
         self.masks = None
         if img is not None and self.process.kind == "piv":
@@ -405,7 +410,8 @@ class OutputTab(_Tab):
             img = apply(img, geo)
             self.masks = MaskEditor(self.process.config, self._raw_shape, *self._geometry)
         self.preview.show(img, title="drag or click to draw (the tool above)"
-                          if img is not None else "no input image")
+                          if img is not None else "loading the frame from the daemon…"
+                          if loading else "no input image")
         if img is not None:
             self.preview.show_roi(self.process.config.get("preprocess", {}).get("roi")
                                   if self.process.kind == "piv" else None)
@@ -791,7 +797,7 @@ class ProcessTab(_Tab):
             self.show_plan("(the MTF and the plan are off in this window)")
             return
         self.mtf.message("MTF: computing...")
-        shape = self.app.frame_shape(self.process)
+        shape = self.app.frame_shape(self.process, then=self.request_mtf, slot="plan")
         self.plan_shape = shape or (1024, 1024)
         self.show_plan("planning...")
         self.app.compute_mtf(self.process.config, self.plan_shape,
@@ -1129,8 +1135,8 @@ class VisTab(_Tab):
         if made is None:
             return
         f, opts = made
-        image = self.app.result_image(job, pair, proc, b=self.frame_b.get()) \
-            if self.with_image.get() else None
+        image = self.app.result_image(job, pair, proc, b=self.frame_b.get(),
+                                      then=self.redraw) if self.with_image.get() else None
         title = (f"{job.process}, pair {pair}: {f.u.shape[1]}x{f.u.shape[0]} vectors, "
                  f"{100 * f.invalid_share():.1f} % replaced/rejected")
         if self.quantity.get() not in f.quantities:  # w of a 2C result
@@ -1138,7 +1144,7 @@ class VisTab(_Tab):
         outlines = ()
         if proc is not None and proc.kind == "piv" and \
                 proc.config.get("preprocess", {}).get("mask_polygons"):
-            raw = self.app.frame_shape(proc)
+            raw = self.app.frame_shape(proc, then=self.redraw, slot="vis-shape")
             if raw is not None:
                 outlines = mask_outlines(proc.config, raw)
         self.plot.show(f, self.quantity.get(), image=image, flags=self.with_flags.get(),

@@ -285,9 +285,11 @@ class CalViTab(_Tab):
             self.preview.show(None, title="add target images (one per camera and plane)")
             return
         item = self.session.images[k]
-        img = self.app.read_frame(item.path)
+        img, loading = self.app.frame_later(item.path, slot="calvi",
+                                            then=self.show_selected)
         self.preview.show(img, title=f"camera {item.camera + 1}, {item.path.name}: "
-                                     f"{item.status}")
+                                     + ("loading from the daemon…" if loading
+                                        else item.status))
         if img is None:
             return
         ax = self.preview.ax

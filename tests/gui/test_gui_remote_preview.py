@@ -6,6 +6,8 @@ pixel coordinates.  A real Tk under Xvfb, a real daemon on loopback."""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from _gui_helpers import write_pairs
@@ -72,7 +74,10 @@ def test_input_preview_of_a_frame_only_the_daemon_reads(remote_app, tmp_path, fr
     pump(root, 0.3)
     inp.table.selection_set("1")
     inp.show_selected()
-    pump(root, 0.2)
+    # fetched in a worker thread: it arrives through the window's queue
+    pump(root, until=lambda: inp.preview.image is not None
+         and inp.preview.image.shape == (128, 128) and "run_001_a" in
+         inp.preview.ax.get_title())
     want = tifffile.imread(folder / "run_001_a.tif")
     assert str(folder / "run_001_a.tif") in app.local_reads  # tried here first
     assert str(folder / "run_001_a.tif") in image_calls  # then asked of the daemon
@@ -107,7 +112,7 @@ def test_calvi_target_image_only_the_daemon_reads(remote_app, tmp_path, image_ca
     tab.add(str(path), camera=1, z=0.0)
     tab.table.selection_set("0")
     tab.show_selected()
-    pump(root, 0.2)
+    pump(root, until=lambda: tab.preview.image is not None)
     assert str(path) in image_calls
     shown = tab.preview.image
     assert shown is not None and shown.shape == img.shape  # the frame's pixel grid
@@ -125,3 +130,121 @@ def test_a_path_neither_can_read_says_so(remote_app, tmp_path, image_calls):
     assert str(missing) in image_calls
     assert any("preview of" in line.text and "nope.tif" in line.text
                for line in app.rq.log), [line.text for line in app.rq.log]
+
+
+# -- a slow daemon: the window keeps running while the preview loads ---------------------
+SLOW_S = 1.5
+
+
+@pytest.fixture
+def slow_images(monkeypatch, image_calls):
+    """image_request answered SLOW_S late (off the daemon's shell thread, as a slow
+    network would)."""
+    from pairs_cl.daemon import handlers
+
+    real = handlers.SHELL["image_request"]
+
+    def slow(state, msg):
+        out = real(state, msg)
+        return handlers.Deferred(lambda: (time.sleep(SLOW_S), out.work())[1])
+
+    monkeypatch.setitem(handlers.SHELL, "image_request", slow)
+
+
+def _watch(root, inp):
+    """Tk's periodic after() beats and every preview drawn: [(t, title, image)]."""
+    beats, shown = [], []
+
+    def beat():
+        beats.append(time.monotonic())
+        root.after(20, beat)
+
+    real = inp.preview.show
+
+    def show(image, **kw):
+        t0 = time.monotonic()
+        real(image, **kw)
+        shown.append((t0, time.monotonic(), kw.get("title", ""), image))
+
+    inp.preview.show = show
+    root.after(20, beat)
+    return beats, shown
+
+
+def _gaps(beats, t0, t1):
+    """The longest time without a beat over [t0, t1] (from the last beat before t0 to
+    the first after t1)."""
+    before = [t for t in beats if t <= t0]
+    after = [t for t in beats if t >= t1]
+    ts = before[-1:] + [t for t in beats if t0 < t < t1] + after[:1]
+    return float(np.max(np.diff(ts))) if len(ts) > 1 else float("inf")
+
+
+def _open_remote_input(app, tmp_path, frames):
+    folder = write_pairs(tmp_path / "data" / "images", frames)
+    proj = app.new_project("remote")
+    proj.processes[0].input.folder = str(folder)
+    app.set_project(proj)
+    inp = app.tabs["Input"]
+    app.nb.select(inp)
+    return folder, inp
+
+
+def test_slow_daemon_preview_keeps_the_window_running(remote_app, slow_images, tmp_path,
+                                                      frames, display, shots_dir):
+    """The daemon takes 1.5 s a preview; meanwhile Tk's after() beats keep coming (< 100 ms
+    apart), the preview says "loading", and the frame appears afterwards.  Selecting pair 1
+    while pair 0's frame is on its way supersedes it: pair 0's frame is never drawn over
+    pair 1's."""
+    import tifffile
+
+    app, root = remote_app, remote_app.root
+    folder, inp = _open_remote_input(app, tmp_path, frames)
+    beats, shown = _watch(root, inp)
+    pump(root, 0.3)  # the refresh asked for pair 0's frame A: on its way
+    t_select = time.monotonic()
+    root.after(0, lambda: inp.table.selection_set("1"))  # through Tk's own event
+    want = tifffile.imread(folder / "run_001_a.tif").astype(np.float32)
+    pump(root, until=lambda: inp.preview.image is not None
+         and np.array_equal(inp.preview.image, want), timeout=20)
+    pump(root, 0.3)
+    t_end = time.monotonic()
+    screenshot(root, display, shots_dir, "input_remote_slow_preview_loaded")
+    loading = [s for s in shown if "loading" in s[2]]
+    assert loading and all(s[3] is None for s in loading)
+    final = next(s for s in shown if s[3] is not None)
+    assert final[0] - t_select > SLOW_S * 0.9  # it did wait for the slow daemon
+    # while it loaded (after the last "loading" was drawn, before the frame was drawn):
+    # the Tk loop never stalled 100 ms
+    last_loading = max(s[1] for s in loading if s[0] < final[0])
+    gap = _gaps(beats, last_loading, final[0])
+    whole = _gaps(beats, t_select, t_end)
+    print(f"slow daemon ({SLOW_S} s): largest after() gap while loading {gap * 1e3:.0f} ms, "
+          f"over the whole selection (drawing included) {whole * 1e3:.0f} ms")
+    assert gap < 0.1, gap
+    # pair 0's frame (superseded) was never drawn; only pair 1's
+    drawn = [s for s in shown if s[3] is not None]
+    assert all(np.array_equal(s[3], want) for s in drawn), [s[2] for s in drawn]
+    assert "run_001_a" in inp.preview.ax.get_title()
+    # it was fetched all the same and kept: showing pair 0 again is immediate
+    assert str(folder / "run_000_a.tif") in app._frames
+
+
+def test_control_the_synchronous_path_stalls_the_window(remote_app, slow_images,
+                                                        tmp_path, frames, monkeypatch):
+    """The same with the preview asked on the Tk thread (the 1.5 path): the after() beats
+    stop for the daemon's 1.5 s, far over the 100 ms bound."""
+    from pairs_cl.gui_tk.app import App
+
+    monkeypatch.setattr(App, "fetch_in_background", False)
+    app, root = remote_app, remote_app.root
+    folder, inp = _open_remote_input(app, tmp_path, frames)
+    beats, shown = _watch(root, inp)
+    pump(root, 0.3)
+    t_select = time.monotonic()
+    root.after(0, lambda: inp.table.selection_set("1"))
+    pump(root, until=lambda: "run_001_a" in inp.preview.ax.get_title(), timeout=20)
+    pump(root, 0.2)
+    whole = _gaps(beats, t_select, time.monotonic())
+    print(f"synchronous: largest after() gap {whole * 1e3:.0f} ms")
+    assert whole > 0.1 and whole > SLOW_S * 0.9
