@@ -9,6 +9,7 @@ scheduled with ``root.after``, drains the queues (:meth:`App.post` hands it a ca
 
 from __future__ import annotations
 
+import os
 import queue
 import threading
 import time
@@ -17,7 +18,7 @@ import traceback
 from pathlib import Path
 from tkinter import filedialog, messagebox, simpledialog, ttk
 
-from pairs_cl.errors import ConfigError, PairsError
+from pairs_cl.errors import ConfigError, InputError, PairsError
 
 from .connect import Connection, connect, terminate_local_daemon
 from .history import History
@@ -132,6 +133,8 @@ class App:
         self._jobs_shown: dict[int, tuple] = {}
         self._frames: dict = {}
         self._shapes: dict = {}  # input spec (JSON) -> first frame's (h, w), or None
+        self._listed: dict = {}  # (slot, folders) -> (listings, error): a fetch's answer
+        self._known_listings: dict = {}  # folder -> the daemon's last listing of it
         self.own_tasks = OwnTasks()  # the daemon tasks this window started (CalVi)
         self.live = None  # LiveFeed while the live preview is on
         self.watch = None  # FolderWatch while the folder-watch mode is on
@@ -422,6 +425,12 @@ class App:
         self.conn, self.rq = conn, rq
         self.status(f"connected to the {conn.description}")
         self.log("INFO", f"connected to the {conn.description}")
+        for name in ("Input", "Stereo"):  # a folder only the daemon can list: now it can
+            tab = self.tabs.get(name)
+            proc = getattr(tab, "process", None)
+            if proc is not None and proc.input.folder and \
+                    not self.folder_here(proc.input.folder):
+                tab.refresh()
 
     def _tick(self):
         try:
@@ -895,6 +904,75 @@ class App:
 
         self._fetcher().submit(slot, lambda client: client.list_dir(str(folder)), done)
 
+    @staticmethod
+    def folder_here(folder) -> bool:
+        """Whether this machine can list ``folder`` itself (else its daemon may:
+        :meth:`remote_listings`)."""
+        try:
+            p = Path(folder).expanduser()
+            return p.is_dir() and os.access(p, os.R_OK | os.X_OK)
+        except (OSError, ValueError):
+            return False
+
+    #: False: the tabs list only this machine's folders (the control of the tests)
+    remote_listing = True
+
+    def remote_listings(self, folders, *, slot: str, then) -> tuple:
+        """``(listings, loading)`` of those ``folders`` that this machine cannot list
+        (:meth:`folder_here`), as the daemon lists them (``list_request``, in the worker
+        thread): ``listings`` maps each such folder to its files (name -> ``{"size",
+        "mtime"}``); ``{}`` when every folder is here, or there is no daemon (this
+        machine's rules then apply, with their own errors).  While the daemon is asked,
+        ``(None, True)``, and ``then()`` on the Tk thread once it answers (unless a newer
+        request of ``slot`` came meanwhile); that call gets the answer (once: a later
+        call asks again).  InputError when the daemon cannot list one."""
+        away = tuple(sorted({str(Path(f).expanduser()) for f in folders
+                             if f and not self.folder_here(f)}))
+        if not away or self.conn is None or not self.remote_listing:
+            return {}, False
+        key = (slot, away)
+        if key in self._listed:
+            listings, error = self._listed.pop(key)
+            if error is not None:
+                raise InputError(f"the daemon cannot list {', '.join(map(repr, away))}: "
+                                 f"{getattr(error, 'evalue', None) or error}")
+            return listings, False
+
+        def work(client):
+            return {f: {e["name"]: e for e in client.list_dir(f, timeout=30.0)} for f in away}
+
+        def done(listings, error, current):
+            if listings:
+                self._known_listings.update(listings)
+                while len(self._known_listings) > 16:
+                    self._known_listings.pop(next(iter(self._known_listings)))
+            if current and not self._closing:
+                self._listed[key] = (listings, error)
+                while len(self._listed) > 8:
+                    self._listed.pop(next(iter(self._listed)))
+                then()
+
+        self._fetcher().submit(slot, work, done)
+        return None, True
+
+    def known_listing(self, spec):
+        """The daemon's last listing of ``spec``'s folder when this machine cannot list
+        it (None: list it here)."""
+        key = spec.folder_key()
+        if not key or self.folder_here(key):
+            return None
+        return self._known_listings.get(key)
+
+    def _pairs(self, proc):
+        """The frame pairs of ``proc``'s input (a folder only the daemon lists: from its
+        last listing), or None."""
+        if proc is None:
+            return None
+        try:
+            return proc.input.pairs(listing=self.known_listing(proc.input))
+        except PairsError:
+            return None
+
     def _fetcher(self):
         from pairs_cl.daemon import Client
 
@@ -962,7 +1040,7 @@ class App:
         interest; with ``then``, a frame that only the daemon reads is fetched in the
         background (:meth:`frame_later`, slot ``vis``): None meanwhile, ``then()`` once it
         is here."""
-        entries = _pairs_of(proc)
+        entries = self._pairs(proc)
         if entries is None or pair >= len(entries):
             return None
         if proc.kind == "stereo":  # the result is on the measurement plane (mm): no frame
@@ -994,7 +1072,7 @@ class App:
 
         key = json.dumps(proc.input.to_dict(), sort_keys=True, default=str)
         if key not in self._shapes:
-            entries = _pairs_of(proc)
+            entries = self._pairs(proc)
             loading = False
             if not entries:
                 img = None
@@ -1209,17 +1287,6 @@ class App:
         self.__dict__.clear()
         self.__dict__.update(keep)
         gc.collect()
-
-
-def _pairs_of(proc):
-    """The frame pairs of ``proc``'s input, or None (no process, or an input that does not
-    resolve)."""
-    if proc is None:
-        return None
-    try:
-        return proc.input.pairs()
-    except PairsError:
-        return None
 
 
 def main(project=None, *, daemon=None) -> int:

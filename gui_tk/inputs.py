@@ -127,12 +127,16 @@ class InputSpec:
         return cls(**data)
 
     # -- the pairs ------------------------------------------------------------------------
-    def _folder(self) -> Path:
+    def folder_key(self) -> str:
+        """The folder as a key of the listings (``pairs(listing=...)``)."""
+        return str(Path(self.folder).expanduser()) if self.folder else ""
+
+    def _folder(self, listed: bool = False) -> Path:
         if not self.folder:
             raise InputError("no input folder chosen: choose the folder holding the images "
                              "(Input tab)")
         folder = Path(self.folder).expanduser()
-        if not folder.is_dir():
+        if not listed and not folder.is_dir():
             raise InputError(f"input folder {str(folder)!r} does not exist or is not a folder")
         return folder
 
@@ -140,14 +144,24 @@ class InputSpec:
         items = items[self.first::self.step] if self.mode == "pattern" else items
         return items[:self.count] if self.count is not None else items
 
-    def pairs(self, *, check: bool = False) -> list[PairEntry]:
+    def pairs(self, *, check: bool = False, listing=None) -> list[PairEntry]:
         """The pairs this input names, each with its problem (``""`` when fine).
+
+        ``listing``: the folder's regular files as another machine lists them (a remote
+        daemon's ``list_request``: name -> ``{"size", "mtime"}``) instead of this machine's
+        file system; a file is then missing when it is not listed, and (``check``)
+        unreadable when it is empty (its header is not read: no frame size).
 
         Raises :class:`~pairs_cl.errors.InputError` when no pair can be made at all (no
         folder, a folder without images, a pattern that matches nothing)."""
-        folder = self._folder()
+        folder = self._folder(listed=listing is not None)
+
+        def here(p: Path) -> bool:
+            return p.name in listing if listing is not None else p.is_file()
+
         if self.mode == "pattern":
-            names = sorted(f.name for f in folder.iterdir() if f.is_file())
+            names = sorted(listing) if listing is not None else \
+                sorted(f.name for f in folder.iterdir() if f.is_file())
             a = [n for n in names if fnmatch.fnmatchcase(n, self.pattern_a)]
             b = [n for n in names if fnmatch.fnmatchcase(n, self.pattern_b)]
             images = [n for n in names if n.lower().endswith(IMAGE_SUFFIXES)]
@@ -170,7 +184,7 @@ class InputSpec:
             if count is None:  # as many as exist, from first on
                 count = 0
                 k = self.first
-                while (folder / self.template.format(k)).exists():
+                while here(folder / self.template.format(k)):
                     count += 1
                     k += self.step
                 if count == 0:
@@ -195,8 +209,11 @@ class InputSpec:
         for e in entries:
             problems = []
             for label, p in (("frame A", e.a), ("frame B", e.b)):
-                if not p.is_file():
+                if not here(p):
                     problems.append(f"{label} {p.name} missing")
+                elif check and listing is not None:
+                    if not listing[p.name].get("size"):
+                        problems.append(f"{label} {p.name} unreadable: an empty file")
                 elif check:
                     if p not in shapes:
                         try:
@@ -206,7 +223,7 @@ class InputSpec:
                             problems.append(f"{label} unreadable: {exc}")
                     elif shapes[p] is None:
                         problems.append(f"{label} {p.name} unreadable")
-            if check and not problems:
+            if check and not problems and listing is None:
                 sa, sb = shapes.get(e.a), shapes.get(e.b)
                 if sa != sb:
                     problems.append(f"frames of different sizes {sa} and {sb}")

@@ -114,11 +114,14 @@ class StereoEntry:
         return not self.problem
 
 
-def stereo_pairs(proc, *, check: bool = True) -> list[StereoEntry]:
+def stereo_pairs(proc, *, check: bool = True, listings=None) -> list[StereoEntry]:
     """The quadruplets of a stereo process; InputError when the cameras' pair counts
-    differ.  With ``check`` each frame is opened (missing, unreadable, A/B sizes)."""
-    one = proc.input.pairs(check=check)
-    two = camera2_spec(proc).pairs(check=check)
+    differ.  With ``check`` each frame is opened (missing, unreadable, A/B sizes).
+    ``listings``: folder (``InputSpec.folder_key``) -> another machine's listing of it
+    (``InputSpec.pairs(listing=...)``), for the folders this machine cannot list."""
+    listings = listings or {}
+    specs = (proc.input, camera2_spec(proc))
+    one, two = (s.pairs(check=check, listing=listings.get(s.folder_key())) for s in specs)
     if len(one) != len(two):
         raise InputError(f"camera 1 has {len(one)} pairs but camera 2 has {len(two)}: the "
                          "cameras' frames must pair up (Stereo tab)")

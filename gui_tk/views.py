@@ -248,8 +248,17 @@ class InputTab(_Tab):
         self.entries = []
         if self.process is None:
             return
+        spec = self.process.input
         try:
-            self.entries = self.process.input.pairs(check=True)
+            # a folder this machine cannot list (a remote daemon's): the daemon lists it,
+            # in a worker thread; this runs again when it has
+            listings, loading = self.app.remote_listings([spec.folder], slot="input-list",
+                                                         then=self.refresh)
+            if loading:
+                self.count_label.configure(text="listing the folder on the daemon…")
+                self.preview.show(None, title="listing the folder on the daemon…")
+                return
+            self.entries = spec.pairs(check=True, listing=listings.get(spec.folder_key()))
         except PairsError as exc:
             self.count_label.configure(text="no pairs")
             self.preview.show(None, title="no image")
@@ -393,7 +402,8 @@ class OutputTab(_Tab):
         img, loading = None, False
         if self.process is not None:
             try:
-                entries = self.process.input.pairs()
+                entries = self.process.input.pairs(
+                    listing=self.app.known_listing(self.process.input))
             except PairsError:
                 entries = None
             if entries:  # one only the daemon reads: fetched in the background

@@ -10,7 +10,13 @@ from tkinter import filedialog, ttk
 
 from pairs_cl.errors import ConfigError, PairsError
 
-from .stereo import CAMERA2_FIELDS, calibration_path, check_options, stereo_pairs
+from .stereo import (
+    CAMERA2_FIELDS,
+    calibration_path,
+    camera2_spec,
+    check_options,
+    stereo_pairs,
+)
 from .views import Tooltip, _Tab
 
 __all__ = ["StereoTab"]
@@ -175,7 +181,16 @@ class StereoTab(_Tab):
         if proc is None or proc.kind != "stereo":
             return
         try:
-            entries = stereo_pairs(proc, check=True)
+            # folders this machine cannot list (a remote daemon's): the daemon lists them,
+            # in a worker thread; this runs again when it has
+            listings, loading = self.app.remote_listings(
+                [proc.input.folder, camera2_spec(proc).folder], slot="stereo-list",
+                then=self.refresh)
+            if loading:
+                self.count.configure(text="listing the folders on the daemon…",
+                                     foreground="")
+                return
+            entries = stereo_pairs(proc, check=True, listings=listings)
         except PairsError as exc:
             self.count.configure(text=str(exc), foreground="#b00020")
             return

@@ -248,3 +248,141 @@ def test_control_the_synchronous_path_stalls_the_window(remote_app, slow_images,
     whole = _gaps(beats, t_select, time.monotonic())
     print(f"synchronous: largest after() gap {whole * 1e3:.0f} ms")
     assert whole > 0.1 and whole > SLOW_S * 0.9
+
+
+# -- pair lists of folders only the daemon can list (list_request) ------------------------
+@pytest.fixture
+def list_calls(monkeypatch):
+    from pairs_cl.daemon import handlers
+
+    seen = []
+    real = handlers.SHELL["list_request"]
+
+    def counted(state, msg):
+        seen.append(msg.content.get("dir"))
+        return real(state, msg)
+
+    monkeypatch.setitem(handlers.SHELL, "list_request", counted)
+    return seen
+
+
+@pytest.fixture
+def folders_away(monkeypatch, tmp_path):
+    """This machine's file system holds no tmp_path/data folder (as a remote daemon's):
+    App.folder_here says so and InputSpec cannot list it here."""
+    from pairs_cl.errors import InputError
+    from pairs_cl.gui_tk.app import App
+    from pairs_cl.gui_tk.inputs import InputSpec
+
+    data = str(tmp_path / "data")
+    real_here, real_folder = App.folder_here, InputSpec._folder
+
+    def here(folder):
+        return not str(folder).startswith(data) and real_here(folder)
+
+    def folder(self, listed=False):
+        if not listed and str(self.folder).startswith(data):
+            raise InputError(f"input folder {self.folder!r} does not exist or is not a folder")
+        return real_folder(self, listed)
+
+    monkeypatch.setattr(App, "folder_here", staticmethod(here))
+    monkeypatch.setattr(InputSpec, "_folder", folder)
+
+
+def _remote_input_with_problems(tmp_path, frames):
+    """3 pairs, pair 1's frame B empty, a frame A of pair 3 without its B, a symlink."""
+    folder = write_pairs(tmp_path / "data" / "images", frames, n=3)
+    (folder / "run_001_b.tif").write_bytes(b"")
+    (folder / "run_003_a.tif").write_bytes((folder / "run_000_a.tif").read_bytes())
+    (folder / "run_009_b.tif").symlink_to(folder / "run_000_b.tif")  # not listed
+    return folder
+
+
+def test_input_pairs_of_a_folder_only_the_daemon_lists(remote_app, folders_away, list_calls,
+                                                       image_calls, tmp_path, frames,
+                                                       display, shots_dir):
+    import tifffile
+
+    app, root = remote_app, remote_app.root
+    folder = _remote_input_with_problems(tmp_path, frames)
+    proj = app.new_project("remote")
+    proj.processes[0].input.folder = str(folder)
+    app.set_project(proj)
+    inp = app.tabs["Input"]
+    app.nb.select(inp)
+    pump(root, until=lambda: len(inp.entries) == 4)
+    assert str(folder) in list_calls
+    problems = {e.index: e.problem for e in inp.entries}
+    assert problems[0] == "" and problems[2] == ""
+    assert "run_001_b.tif unreadable: an empty file" in problems[1]
+    assert "frame B <no frame B #3> missing" in problems[3]
+    assert "4 pairs, 2 with problems" in inp.count_label.cget("text")
+    # the first pair's frame comes from the daemon too, in the background
+    want = tifffile.imread(folder / "run_000_a.tif").astype(np.float32)
+    pump(root, until=lambda: inp.preview.image is not None
+         and np.array_equal(inp.preview.image, want))
+    assert str(folder / "run_000_a.tif") in image_calls
+    screenshot(root, display, shots_dir, "input_remote_pair_list")
+    # the Output tab's frame (from the daemon's last listing) and the plan's frame size
+    out = app.tabs["Output"]
+    app.nb.select(out)
+    out.show_image()
+    pump(root, until=lambda: out.preview.image is not None)
+    assert app.frame_shape(proj.processes[0]) == (128, 128)
+
+
+def test_control_without_the_daemon_listing_the_pairs_are_not_found(
+        remote_app, folders_away, list_calls, tmp_path, frames, monkeypatch):
+    from pairs_cl.gui_tk.app import App
+
+    monkeypatch.setattr(App, "remote_listing", False)
+    app, root = remote_app, remote_app.root
+    folder = _remote_input_with_problems(tmp_path, frames)
+    proj = app.new_project("remote")
+    proj.processes[0].input.folder = str(folder)
+    app.set_project(proj)
+    inp = app.tabs["Input"]
+    app.nb.select(inp)
+    pump(root, 0.5)
+    assert inp.entries == [] and list_calls == []
+    assert "does not exist" in inp.message.cget("text")
+
+
+def test_a_folder_the_daemon_cannot_list_says_so(remote_app, folders_away, list_calls,
+                                                 tmp_path):
+    app, root = remote_app, remote_app.root
+    proj = app.new_project("remote")
+    proj.processes[0].input.folder = str(tmp_path / "data" / "nope")
+    app.set_project(proj)
+    inp = app.tabs["Input"]
+    app.nb.select(inp)
+    pump(root, until=lambda: "cannot list" in inp.message.cget("text"))
+    assert "PathError" in inp.message.cget("text") or "does not exist" in \
+        inp.message.cget("text")
+
+
+def test_stereo_pairs_of_folders_only_the_daemon_lists(remote_app, folders_away, list_calls,
+                                                       tmp_path, frames, display, shots_dir):
+    from pairs_cl.gui_tk.stereo import check_options
+
+    app, root = remote_app, remote_app.root
+    cam1 = write_pairs(tmp_path / "data" / "cam1", frames)
+    cam2 = write_pairs(tmp_path / "data" / "cam2", frames)
+    (cam2 / "run_001_b.tif").unlink()
+    proj = app.new_project("stereo")
+    st = proj.add_process("stereo")
+    st.input.folder = str(cam1)
+    st.options = check_options({"input2": {"folder": str(cam2)}})
+    app.set_project(proj)
+    app.process = st
+    app._refresh_trees()
+    app._load_tabs()
+    tab = app.tabs["Stereo"]
+    app.nb.select(tab)
+    pump(root, until=lambda: "stereo pairs" in tab.count.cget("text"))
+    assert {str(cam1), str(cam2)} <= set(list_calls)
+    text = tab.count.cget("text")
+    assert "2 stereo pairs, 1 cannot be read" in text, text
+    rows = [tab.table.item(i, "values") for i in tab.table.get_children()]
+    assert rows[0][-1] == "ok" and "camera 2" in rows[1][-1] and "missing" in rows[1][-1]
+    screenshot(root, display, shots_dir, "stereo_remote_pair_list")
