@@ -9,7 +9,6 @@ scheduled with ``root.after``, drains the queues (:meth:`App.post` hands it a ca
 
 from __future__ import annotations
 
-import os
 import queue
 import threading
 import time
@@ -908,11 +907,9 @@ class App:
     def folder_here(folder) -> bool:
         """Whether this machine can list ``folder`` itself (else its daemon may:
         :meth:`remote_listings`)."""
-        try:
-            p = Path(folder).expanduser()
-            return p.is_dir() and os.access(p, os.R_OK | os.X_OK)
-        except (OSError, ValueError):
-            return False
+        from . import inputs
+
+        return inputs.folder_here(folder)
 
     #: False: the tabs list only this machine's folders (the control of the tests)
     remote_listing = True

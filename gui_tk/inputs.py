@@ -27,10 +27,21 @@ from typing import Any
 from pairs_cl.errors import ConfigError, InputError
 from pairs_cl.images import IMAGE_SUFFIXES
 
-__all__ = ["stored_path", "loaded_path", "InputSpec", "PairEntry", "detect_pattern", "image_size"]
+__all__ = ["folder_here", "stored_path", "loaded_path", "InputSpec", "PairEntry",
+           "detect_pattern", "image_size"]
 
 _PAIRINGS = ("pairs", "time-resolved")
 
+
+
+def folder_here(folder: str | os.PathLike) -> bool:
+    """Whether this machine can list ``folder`` itself (a remote daemon's folder it
+    cannot: its listing then comes from the daemon, ``list_request``)."""
+    try:
+        p = Path(folder).expanduser()
+        return p.is_dir() and os.access(p, os.R_OK | os.X_OK)
+    except (OSError, ValueError):
+        return False
 
 
 def stored_path(path: str, base: Path | None) -> str:

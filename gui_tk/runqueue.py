@@ -421,9 +421,19 @@ class RunQueue:
             self._cmds.put(lambda: submit_stereo(self, job, snapshot, cal))
         return job
 
+    def daemon_listing(self, spec):
+        """The daemon's listing of ``spec``'s folder (``list_request``) when this machine
+        cannot list it (a remote daemon's folder), else None (in the worker thread)."""
+        from . import inputs
+
+        key = spec.folder_key()
+        if not key or inputs.folder_here(key):
+            return None
+        return {f["name"]: f for f in self.client.list_dir(key, timeout=30.0)}
+
     def _submit_piv(self, job: Job, proc: Process, bg_proc: Process | None) -> None:
         try:
-            entries = proc.input.pairs(check=True)
+            entries = proc.input.pairs(check=True, listing=self.daemon_listing(proc.input))
             bad = [e for e in entries if not e.ok]
             if bad:
                 raise InputError(f"{len(bad)} of {len(entries)} pairs cannot be read, e.g. pair "

@@ -269,13 +269,13 @@ def list_calls(monkeypatch):
 @pytest.fixture
 def folders_away(monkeypatch, tmp_path):
     """This machine's file system holds no tmp_path/data folder (as a remote daemon's):
-    App.folder_here says so and InputSpec cannot list it here."""
+    inputs.folder_here says so and InputSpec cannot list it here."""
     from pairs_cl.errors import InputError
-    from pairs_cl.gui_tk.app import App
+    from pairs_cl.gui_tk import inputs
     from pairs_cl.gui_tk.inputs import InputSpec
 
     data = str(tmp_path / "data")
-    real_here, real_folder = App.folder_here, InputSpec._folder
+    real_here, real_folder = inputs.folder_here, InputSpec._folder
 
     def here(folder):
         return not str(folder).startswith(data) and real_here(folder)
@@ -285,7 +285,7 @@ def folders_away(monkeypatch, tmp_path):
             raise InputError(f"input folder {self.folder!r} does not exist or is not a folder")
         return real_folder(self, listed)
 
-    monkeypatch.setattr(App, "folder_here", staticmethod(here))
+    monkeypatch.setattr(inputs, "folder_here", here)
     monkeypatch.setattr(InputSpec, "_folder", folder)
 
 

@@ -273,3 +273,38 @@ def test_a_mask_drawn_in_the_gui_is_used_by_the_engine(tmp_path, frames, monkeyp
     assert abs(np.nanmean(u[1:-1, left][:, 1:]) - 2.0) < 0.1
     x0, u0 = results[False]
     assert np.isfinite(u0[:, right]).all()
+
+
+@pytest.fixture
+def folder_away(monkeypatch, tmp_path):
+    """This machine cannot list tmp_path/data (a remote daemon's folder)."""
+    from pairs_cl.errors import InputError
+    from pairs_cl.gui_tk import inputs
+
+    data = str(tmp_path / "data")
+    real_folder = inputs.InputSpec._folder
+
+    def folder(self, listed=False):
+        if not listed and str(self.folder).startswith(data):
+            raise InputError(f"input folder {self.folder!r} does not exist or is not a folder")
+        return real_folder(self, listed)
+
+    monkeypatch.setattr(inputs, "folder_here", lambda f: not str(f).startswith(data))
+    monkeypatch.setattr(inputs.InputSpec, "_folder", folder)
+
+
+def test_a_folder_only_the_daemon_lists_runs_by_path(tmp_path, rq, image_dir, folder_away):
+    proj, piv = _project(tmp_path, image_dir)
+    job = rq.submit(proj, piv)
+    assert rq.wait_idle(20)
+    assert job.state == "done", (job.error, rq.log)
+    assert (job.pairs_done, job.pairs_total) == (2, 2)
+
+
+def test_control_without_the_daemon_listing_it_fails(tmp_path, rq, image_dir, folder_away,
+                                                      monkeypatch):
+    monkeypatch.setattr(RunQueue, "daemon_listing", lambda self, spec: None)
+    proj, piv = _project(tmp_path, image_dir)
+    job = rq.submit(proj, piv)
+    assert rq.wait_idle(20)
+    assert job.state == "failed" and "does not exist" in (job.error or ""), job.error
