@@ -284,17 +284,22 @@ def image_size(path: Path) -> tuple[int, int]:
 _NUM = re.compile(r"(\d+)")
 
 
-def detect_pattern(folder: str | os.PathLike) -> dict[str, Any]:
+def detect_pattern(folder: str | os.PathLike, listing=None) -> dict[str, Any]:
     """Guess the input of a folder from its file names: ``{"mode": ..., ...}`` fields of
     :class:`InputSpec`, or an InputError when it holds no images.
 
     Names that differ only by an ``a``/``b`` (or ``1``/``2``) before the suffix give the
-    pattern mode; one numbered series gives the sequence mode."""
+    pattern mode; one numbered series gives the sequence mode.  ``listing``: the folder's
+    regular files as another machine (a remote daemon) lists them, instead of this
+    machine's file system (as :meth:`InputSpec.pairs`)."""
     folder = Path(folder).expanduser()
-    if not folder.is_dir():
+    if listing is not None:
+        names = sorted(n for n in listing if n.lower().endswith(IMAGE_SUFFIXES))
+    elif not folder_here(folder):
         raise InputError(f"input folder {str(folder)!r} does not exist or is not a folder")
-    names = sorted(f.name for f in folder.iterdir()
-                   if f.is_file() and f.name.lower().endswith(IMAGE_SUFFIXES))
+    else:
+        names = sorted(f.name for f in folder.iterdir()
+                       if f.is_file() and f.name.lower().endswith(IMAGE_SUFFIXES))
     if not names:
         raise InputError(f"input folder {str(folder)!r} holds no images "
                          f"({', '.join(IMAGE_SUFFIXES)})")

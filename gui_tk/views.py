@@ -101,8 +101,16 @@ class _Tab(ttk.Frame):
         """The frame-name pattern of the folder (:func:`inputs.detect_pattern`): each
         found field to ``put(key, value)`` (None as ""), then ``apply()``; a folder without
         one said in the tab."""
+        folder = self.v["folder"].get().strip()
         try:
-            found = detect_pattern(self.v["folder"].get().strip())
+            # a folder only the daemon can list: listed in the worker thread, then again
+            listings, loading = self.app.remote_listings(
+                [folder], slot=f"detect-{id(self)}", then=lambda: self.detect_folder(put))
+            if loading:
+                self.say("listing the folder on the daemon…", error=False)
+                return
+            found = detect_pattern(folder, listing=listings.get(
+                str(Path(folder).expanduser()) if folder else ""))
         except PairsError as exc:
             self.say(str(exc))
             return

@@ -386,3 +386,34 @@ def test_stereo_pairs_of_folders_only_the_daemon_lists(remote_app, folders_away,
     rows = [tab.table.item(i, "values") for i in tab.table.get_children()]
     assert rows[0][-1] == "ok" and "camera 2" in rows[1][-1] and "missing" in rows[1][-1]
     screenshot(root, display, shots_dir, "stereo_remote_pair_list")
+
+
+@pytest.mark.parametrize("remote", [True, False])
+def test_detect_on_a_folder_only_the_daemon_lists(remote_app, folders_away, list_calls,
+                                                  tmp_path, frames, monkeypatch, remote):
+    """Detect guesses the A/B patterns from the daemon's listing; control: without it the
+    folder "does not exist"."""
+    from pairs_cl.gui_tk.app import App
+
+    monkeypatch.setattr(App, "remote_listing", remote)
+    app, root = remote_app, remote_app.root
+    folder = write_pairs(tmp_path / "data" / "images", frames)
+    for i in range(2):  # 1/2 names: not the folder's a/b pattern
+        (folder / f"run_{i:03d}_a.tif").rename(folder / f"cam_{i:03d}_1.tif")
+        (folder / f"run_{i:03d}_b.tif").rename(folder / f"cam_{i:03d}_2.tif")
+    proj = app.new_project("remote")
+    app.set_project(proj)
+    inp = app.tabs["Input"]
+    app.nb.select(inp)
+    pump(root, 0.2)
+    inp.v["folder"].set(str(folder))
+    inp.detect()
+    if remote:
+        pump(root, until=lambda: inp.v["pattern_a"].get() == "*_1.tif")
+        assert inp.v["pattern_b"].get() == "*_2.tif"
+        pump(root, until=lambda: len(inp.entries) == 2)
+        assert all(e.ok for e in inp.entries)
+    else:
+        pump(root, 0.5)
+        assert "does not exist" in inp.message.cget("text") and list_calls == []
+        assert inp.v["pattern_a"].get() == "*_a.tif"
