@@ -15,6 +15,7 @@ which that thread passes on to the daemon.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import queue
 import re
@@ -139,6 +140,18 @@ def _event_time(msg) -> float:
 
 def slug(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("_") or "process"
+
+
+def daemon_listing(client, spec):
+    """The daemon's listing of ``spec``'s folder (``list_request``: name -> ``{"size",
+    "mtime"}``) when this machine cannot list it (a remote daemon's folder), else None (in
+    the queue's worker thread)."""
+    from . import inputs
+
+    key = spec.folder_key()
+    if not key or inputs.folder_here(key):
+        return None
+    return {f["name"]: f for f in client.list_dir(key, timeout=30.0)}
 
 
 def run_folder(output: Path, process: str) -> Path:
@@ -422,14 +435,8 @@ class RunQueue:
         return job
 
     def daemon_listing(self, spec):
-        """The daemon's listing of ``spec``'s folder (``list_request``) when this machine
-        cannot list it (a remote daemon's folder), else None (in the worker thread)."""
-        from . import inputs
-
-        key = spec.folder_key()
-        if not key or inputs.folder_here(key):
-            return None
-        return {f["name"]: f for f in self.client.list_dir(key, timeout=30.0)}
+        """:func:`daemon_listing` with this queue's client."""
+        return daemon_listing(self.client, spec)
 
     def _submit_piv(self, job: Job, proc: Process, bg_proc: Process | None) -> None:
         try:
@@ -449,7 +456,9 @@ class RunQueue:
             out_ok = _within(out.parent, allowed) if allowed else False
             kw: dict[str, Any] = {"config": proc.config, "name": f"{job.project}/{proc.name}"}
             if out_ok:
-                out.mkdir(parents=True, exist_ok=True)
+                # the daemon makes it too: a remote daemon's folder may not be makeable here
+                with contextlib.suppress(OSError):
+                    out.mkdir(parents=True, exist_ok=True)
                 kw["output_dir"] = out
             else:
                 job.copy_to = str(out)

@@ -18,6 +18,7 @@ to the project file's folder.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -153,18 +154,23 @@ def calibration_path(project, proc) -> Path:
 def submit_stereo(rq, job, proc, cal: Path) -> None:
     """Submit a stereo process as the daemon's stereo job (in the queue's worker thread);
     the outcome goes to ``rq.events`` as the queue's other submissions do."""
-    from .runqueue import _within, run_folder
+    from . import inputs
+    from .runqueue import _within, daemon_listing, run_folder
 
     try:
         opts = check_options(proc.options)
-        entries = stereo_pairs(proc, check=True)
+        # folders only the daemon can list (a remote daemon's): from its listings
+        listings = {s.folder_key(): lst for s in (proc.input, camera2_spec(proc))
+                    if (lst := daemon_listing(rq.client, s)) is not None}
+        entries = stereo_pairs(proc, check=True, listings=listings)
         if not entries:
             raise InputError(f"{proc.name}: no pairs (check the inputs of both cameras)")
         bad = [e for e in entries if not e.ok]
         if bad:
             raise InputError(f"{len(bad)} of {len(entries)} stereo pairs cannot be read, e.g. "
                              f"pair {bad[0].index}: {bad[0].problem}")
-        if not cal.is_file():
+        if not (cal.is_file() if inputs.folder_here(cal.parent) else
+                rq.client.list_dir(str(cal.parent), pattern=cal.name, timeout=30.0)):
             raise InputError(f"no calibration file {str(cal)!r}: run the calibration process "
                              "(or choose the file) first")
         allowed = rq.info().get("allowed_dirs", [])
@@ -176,7 +182,9 @@ def submit_stereo(rq, job, proc, cal: Path) -> None:
         out = run_folder(Path(proc.output.folder), proc.name)
         kw: dict[str, Any] = {"config": proc.config, "name": f"{job.project}/{proc.name}"}
         if _within(out.parent, allowed):
-            out.mkdir(parents=True, exist_ok=True)
+            # the daemon makes it too: a remote daemon's folder may not be makeable here
+            with contextlib.suppress(OSError):
+                out.mkdir(parents=True, exist_ok=True)
             kw["output_dir"] = out
         else:
             job.copy_to = str(out)

@@ -229,3 +229,63 @@ def test_stereo_process_in_the_window_through_a_real_daemon(tmp_path, display, s
     finally:
         app.shutdown()
         srv.stop()
+
+
+@pytest.mark.parametrize("listed", [True, False])
+def test_folders_only_the_daemon_lists_are_submitted_from_its_listing(frames, tmp_path,
+                                                                      monkeypatch, listed):
+    """Both cameras' folders and the calibration file's folder not on this machine (a
+    remote daemon's): the quadruplets and the calibration come from the daemon's listings
+    (``list_request``; a real daemon's listing tested in tests/daemon); control: with an
+    empty listing nothing is found and nothing submitted."""
+    import os
+    import queue
+    from types import SimpleNamespace
+
+    from pairs_cl.errors import InputError
+    from pairs_cl.gui_tk import inputs
+    from pairs_cl.gui_tk.stereo import submit_stereo
+
+    d, (cam1, cam2) = frames
+    cal = d / "cams_remote.json"
+    cal.write_text("{}")
+    away = str(d)
+    real_folder = inputs.InputSpec._folder
+
+    def folder(self, listed=False):
+        if not listed and str(self.folder).startswith(away):
+            raise InputError(f"input folder {self.folder!r} does not exist or is not a folder")
+        return real_folder(self, listed)
+
+    monkeypatch.setattr(inputs, "folder_here", lambda f: not str(f).startswith(away))
+    monkeypatch.setattr(inputs.InputSpec, "_folder", folder)
+    asked, sent = [], []
+
+    def list_dir(path, pattern=None, timeout=None):
+        asked.append((path, pattern))
+        if not listed:
+            return []
+        import fnmatch
+        return [{"name": n, "size": os.path.getsize(os.path.join(path, n)), "mtime": 0.0}
+                for n in sorted(os.listdir(path)) if pattern is None
+                or fnmatch.fnmatchcase(n, pattern)]
+
+    def submit(pairs, **kw):
+        sent.append(pairs)
+        return "job-1"
+
+    rq = SimpleNamespace(info=lambda: {"allowed_dirs": [str(d), str(tmp_path)]},
+                         client=SimpleNamespace(submit=submit, list_dir=list_dir),
+                         events=queue.Queue())
+    st = _stereo(Project.new("st"), cam1, cam2, calibration=str(cal))
+    st.output.folder = str(tmp_path / "out")
+    submit_stereo(rq, SimpleNamespace(project="st", copy_to=None), st, cal)
+    ev = rq.events.get_nowait()
+    assert {p for p, _ in asked} >= {str(cam1), str(cam2)}
+    if listed:
+        assert ev[0] == "submitted", ev
+        assert (str(d), "cams_remote.json") in asked
+        assert sent[0] == [[str(c / f"run_{i:03d}_{ab}.tif") for c in (cam1, cam2)
+                            for ab in "ab"] for i in range(2)]
+    else:
+        assert ev[0] == "failed" and sent == [], ev
