@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from pairs_cl.daemon.client import TERMINAL_STATES, Client
-from pairs_cl.daemon.errors import DaemonError, DaemonTimeoutError
+from pairs_cl.daemon.errors import DaemonError, DaemonTimeoutError, RemoteError
 from pairs_cl.errors import InputError, PairsError
 
 from .project import Process, Project
@@ -154,11 +154,25 @@ def daemon_listing(client, spec):
     return {f["name"]: f for f in client.list_dir(key, timeout=30.0)}
 
 
-def run_folder(output: Path, process: str) -> Path:
-    """``output/<process>/run_NNN``, the next number not used yet (runs never overwrite)."""
+def run_folder(output: Path, process: str, client=None) -> Path:
+    """``output/<process>/run_NNN``, the next number not used yet (runs never overwrite).
+    With ``client``, an output folder this machine cannot list (a remote daemon's) is
+    looked up on the daemon: a ``run_NNN`` it can list is taken."""
+    from . import inputs
+
     base = Path(output) / slug(process)
+    exists = Path.exists
+    if client is not None and not inputs.folder_here(output):
+        def exists(p):
+            try:
+                client.list_dir(str(p), pattern="\0", timeout=30.0)  # matches no name
+            except RemoteError as exc:
+                if exc.ename == "PathError":
+                    return False  # no such directory there (or not one it may list)
+                raise
+            return True
     n = 1
-    while (base / f"run_{n:03d}").exists():
+    while exists(base / f"run_{n:03d}"):
         n += 1
     return base / f"run_{n:03d}"
 
@@ -445,7 +459,7 @@ class RunQueue:
             if bad:
                 raise InputError(f"{len(bad)} of {len(entries)} pairs cannot be read, e.g. pair "
                                  f"{bad[0].index}: {bad[0].problem}; fix the input (Input tab)")
-            out = run_folder(Path(proc.output.folder), proc.name)
+            out = run_folder(Path(proc.output.folder), proc.name, self.client)
             info = self.info()
             allowed = info.get("allowed_dirs", [])
             background = None

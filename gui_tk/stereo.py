@@ -179,7 +179,7 @@ def submit_stereo(rq, job, proc, cal: Path) -> None:
                 raise InputError(f"the daemon may not read {str(p)!r}: a stereo job sends "
                                  f"paths, not images; start the daemon with --allow-dir "
                                  f"{Path(p).parent}")
-        out = run_folder(Path(proc.output.folder), proc.name)
+        out = run_folder(Path(proc.output.folder), proc.name, rq.client)
         kw: dict[str, Any] = {"config": proc.config, "name": f"{job.project}/{proc.name}"}
         if _within(out.parent, allowed):
             # the daemon makes it too: a remote daemon's folder may not be makeable here

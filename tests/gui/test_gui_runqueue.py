@@ -308,3 +308,33 @@ def test_control_without_the_daemon_listing_it_fails(tmp_path, rq, image_dir, fo
     job = rq.submit(proj, piv)
     assert rq.wait_idle(20)
     assert job.state == "failed" and "does not exist" in (job.error or ""), job.error
+
+
+def test_run_numbers_of_an_output_folder_only_the_daemon_lists(tmp_path, rq, image_dir,
+                                                               folder_away, monkeypatch):
+    """The daemon-side output folder already holds run_001 and run_002 (this machine
+    "cannot see them"): the next run is run_003, looked up on the daemon (list_request),
+    not an overwrite of run_001."""
+    from pairs_cl.daemon import handlers
+    from pairs_cl.gui_tk.runqueue import run_folder
+
+    asked = []
+    real = handlers.SHELL["list_request"]
+    monkeypatch.setitem(handlers.SHELL, "list_request",
+                        lambda state, msg: asked.append(msg.content["dir"]) or real(state, msg))
+    out = tmp_path / "data" / "results"
+    for n in (1, 2):
+        (out / "PIV" / f"run_{n:03d}").mkdir(parents=True)
+    assert run_folder(out, "PIV", rq.client) == out / "PIV" / "run_003"
+    assert asked == [str(out / "PIV" / f"run_{n:03d}") for n in (1, 2, 3)]
+    assert run_folder(out / "elsewhere", "PIV", rq.client) == out / "elsewhere" / "PIV" / \
+        "run_001"
+    from pairs_cl.gui_tk import inputs
+
+    assert not inputs.folder_here(out)  # the window "cannot see" them
+    proj, piv = _project(tmp_path, image_dir, out)
+    job = rq.submit(proj, piv)
+    assert rq.wait_idle(20)
+    assert job.state == "done", (job.error, rq.log)
+    assert job.output_dir == str(out / "PIV" / "run_003")
+    assert sorted(p.name for p in (out / "PIV" / "run_001").iterdir()) == []
