@@ -103,8 +103,14 @@ def test_the_surface_option_goes_into_the_stereo_job(frames, tmp_path):
         sent.append(kw["stereo"])
         return "job-1"
 
+    def list_dir(path, **kw):  # the output folder does not exist yet (on the daemon)
+        from pairs_cl.daemon import RemoteError
+
+        raise RemoteError("PathError", f"dir {path!r} does not exist")
+
     rq = SimpleNamespace(info=lambda: {"allowed_dirs": [str(d), str(tmp_path)]},
-                         client=SimpleNamespace(submit=submit), events=queue.Queue())
+                         client=SimpleNamespace(submit=submit, list_dir=list_dir),
+                         events=queue.Queue())
     proj = Project.new("st")
     for surface in (False, True):
         st = _stereo(proj, cam1, cam2, calibration=str(cal), surface=surface)
