@@ -204,6 +204,10 @@ def test_slow_daemon_preview_keeps_the_window_running(remote_app, slow_images, t
     pump(root, 0.3)  # the refresh asked for pair 0's frame A: on its way
     t_select = time.monotonic()
     root.after(0, lambda: inp.table.selection_set("1"))  # through Tk's own event
+    pump(root, until=lambda: any("run_001_a.tif: loading" in s[2] for s in shown))
+    screenshot(root, display, shots_dir, "input_remote_slow_preview_loading")
+    pump(root, 0.1)
+    t_shot = time.monotonic()  # the screenshot itself holds the Tk thread: not counted
     want = tifffile.imread(folder / "run_001_a.tif").astype(np.float32)
     pump(root, until=lambda: inp.preview.image is not None
          and np.array_equal(inp.preview.image, want), timeout=20)
@@ -217,10 +221,11 @@ def test_slow_daemon_preview_keeps_the_window_running(remote_app, slow_images, t
     # while it loaded (after the last "loading" was drawn, before the frame was drawn):
     # the Tk loop never stalled 100 ms
     last_loading = max(s[1] for s in loading if s[0] < final[0])
-    gap = _gaps(beats, last_loading, final[0])
-    whole = _gaps(beats, t_select, t_end)
+    gap = _gaps(beats, max(last_loading, t_shot), final[0])
+    assert final[0] - max(last_loading, t_shot) > 1.0  # most of the wait is measured
+    whole = _gaps(beats, t_shot, t_end)
     print(f"slow daemon ({SLOW_S} s): largest after() gap while loading {gap * 1e3:.0f} ms, "
-          f"over the whole selection (drawing included) {whole * 1e3:.0f} ms")
+          f"to the end (drawing included) {whole * 1e3:.0f} ms")
     assert gap < 0.1, gap
     # pair 0's frame (superseded) was never drawn; only pair 1's
     drawn = [s for s in shown if s[3] is not None]
