@@ -879,8 +879,13 @@ class App:
             return None, False
         if not self.fetch_in_background:
             return self.read_frame(path), False
+        wanted = self.__dict__.setdefault("_frame_wanted", {})
+        if wanted.get(slot) == key:
+            return None, True  # already on its way for this view: no second request
 
         def done(img, error, current):
+            if current:
+                wanted.pop(slot, None)
             if error is not None:
                 self.log("WARNING", f"preview of {path}: "
                                     f"{getattr(error, 'evalue', None) or error}")
@@ -889,6 +894,7 @@ class App:
             if current and not self._closing:
                 then()
 
+        wanted[slot] = key
         self._fetcher().submit(slot, lambda client: self._fetch_frame(client, path), done)
         return None, True
 
