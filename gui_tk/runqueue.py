@@ -15,6 +15,7 @@ which that thread passes on to the daemon.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import queue
 import re
@@ -28,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from pairs_cl.daemon.client import TERMINAL_STATES, Client
-from pairs_cl.daemon.errors import DaemonError, DaemonTimeoutError
+from pairs_cl.daemon.errors import DaemonError, DaemonTimeoutError, RemoteError
 from pairs_cl.errors import InputError, PairsError
 
 from .project import Process, Project
@@ -141,11 +142,37 @@ def slug(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("_") or "process"
 
 
-def run_folder(output: Path, process: str) -> Path:
-    """``output/<process>/run_NNN``, the next number not used yet (runs never overwrite)."""
+def daemon_listing(client, spec):
+    """The daemon's listing of ``spec``'s folder (``list_request``: name -> ``{"size",
+    "mtime"}``) when this machine cannot list it (a remote daemon's folder), else None (in
+    the queue's worker thread)."""
+    from . import inputs
+
+    key = spec.folder_key()
+    if not key or inputs.folder_here(key):
+        return None
+    return {f["name"]: f for f in client.list_dir(key, timeout=30.0)}
+
+
+def run_folder(output: Path, process: str, client=None) -> Path:
+    """``output/<process>/run_NNN``, the next number not used yet (runs never overwrite).
+    With ``client``, an output folder this machine cannot list (a remote daemon's) is
+    looked up on the daemon: a ``run_NNN`` it can list is taken."""
+    from . import inputs
+
     base = Path(output) / slug(process)
+    exists = Path.exists
+    if client is not None and not inputs.folder_here(output):
+        def exists(p):
+            try:
+                client.list_dir(str(p), pattern="\0", timeout=30.0)  # matches no name
+            except RemoteError as exc:
+                if exc.ename == "PathError":
+                    return False  # no such directory there (or not one it may list)
+                raise
+            return True
     n = 1
-    while (base / f"run_{n:03d}").exists():
+    while exists(base / f"run_{n:03d}"):
         n += 1
     return base / f"run_{n:03d}"
 
@@ -421,14 +448,18 @@ class RunQueue:
             self._cmds.put(lambda: submit_stereo(self, job, snapshot, cal))
         return job
 
+    def daemon_listing(self, spec):
+        """:func:`daemon_listing` with this queue's client."""
+        return daemon_listing(self.client, spec)
+
     def _submit_piv(self, job: Job, proc: Process, bg_proc: Process | None) -> None:
         try:
-            entries = proc.input.pairs(check=True)
+            entries = proc.input.pairs(check=True, listing=self.daemon_listing(proc.input))
             bad = [e for e in entries if not e.ok]
             if bad:
                 raise InputError(f"{len(bad)} of {len(entries)} pairs cannot be read, e.g. pair "
                                  f"{bad[0].index}: {bad[0].problem}; fix the input (Input tab)")
-            out = run_folder(Path(proc.output.folder), proc.name)
+            out = run_folder(Path(proc.output.folder), proc.name, self.client)
             info = self.info()
             allowed = info.get("allowed_dirs", [])
             background = None
@@ -439,7 +470,9 @@ class RunQueue:
             out_ok = _within(out.parent, allowed) if allowed else False
             kw: dict[str, Any] = {"config": proc.config, "name": f"{job.project}/{proc.name}"}
             if out_ok:
-                out.mkdir(parents=True, exist_ok=True)
+                # the daemon makes it too: a remote daemon's folder may not be makeable here
+                with contextlib.suppress(OSError):
+                    out.mkdir(parents=True, exist_ok=True)
                 kw["output_dir"] = out
             else:
                 job.copy_to = str(out)

@@ -273,3 +273,68 @@ def test_a_mask_drawn_in_the_gui_is_used_by_the_engine(tmp_path, frames, monkeyp
     assert abs(np.nanmean(u[1:-1, left][:, 1:]) - 2.0) < 0.1
     x0, u0 = results[False]
     assert np.isfinite(u0[:, right]).all()
+
+
+@pytest.fixture
+def folder_away(monkeypatch, tmp_path):
+    """This machine cannot list tmp_path/data (a remote daemon's folder)."""
+    from pairs_cl.errors import InputError
+    from pairs_cl.gui_tk import inputs
+
+    data = str(tmp_path / "data")
+    real_folder = inputs.InputSpec._folder
+
+    def folder(self, listed=False):
+        if not listed and str(self.folder).startswith(data):
+            raise InputError(f"input folder {self.folder!r} does not exist or is not a folder")
+        return real_folder(self, listed)
+
+    monkeypatch.setattr(inputs, "folder_here", lambda f: not str(f).startswith(data))
+    monkeypatch.setattr(inputs.InputSpec, "_folder", folder)
+
+
+def test_a_folder_only_the_daemon_lists_runs_by_path(tmp_path, rq, image_dir, folder_away):
+    proj, piv = _project(tmp_path, image_dir)
+    job = rq.submit(proj, piv)
+    assert rq.wait_idle(20)
+    assert job.state == "done", (job.error, rq.log)
+    assert (job.pairs_done, job.pairs_total) == (2, 2)
+
+
+def test_control_without_the_daemon_listing_it_fails(tmp_path, rq, image_dir, folder_away,
+                                                      monkeypatch):
+    monkeypatch.setattr(RunQueue, "daemon_listing", lambda self, spec: None)
+    proj, piv = _project(tmp_path, image_dir)
+    job = rq.submit(proj, piv)
+    assert rq.wait_idle(20)
+    assert job.state == "failed" and "does not exist" in (job.error or ""), job.error
+
+
+def test_run_numbers_of_an_output_folder_only_the_daemon_lists(tmp_path, rq, image_dir,
+                                                               folder_away, monkeypatch):
+    """The daemon-side output folder already holds run_001 and run_002 (this machine
+    "cannot see them"): the next run is run_003, looked up on the daemon (list_request),
+    not an overwrite of run_001."""
+    from pairs_cl.daemon import handlers
+    from pairs_cl.gui_tk.runqueue import run_folder
+
+    asked = []
+    real = handlers.SHELL["list_request"]
+    monkeypatch.setitem(handlers.SHELL, "list_request",
+                        lambda state, msg: asked.append(msg.content["dir"]) or real(state, msg))
+    out = tmp_path / "data" / "results"
+    for n in (1, 2):
+        (out / "PIV" / f"run_{n:03d}").mkdir(parents=True)
+    assert run_folder(out, "PIV", rq.client) == out / "PIV" / "run_003"
+    assert asked == [str(out / "PIV" / f"run_{n:03d}") for n in (1, 2, 3)]
+    assert run_folder(out / "elsewhere", "PIV", rq.client) == out / "elsewhere" / "PIV" / \
+        "run_001"
+    from pairs_cl.gui_tk import inputs
+
+    assert not inputs.folder_here(out)  # the window "cannot see" them
+    proj, piv = _project(tmp_path, image_dir, out)
+    job = rq.submit(proj, piv)
+    assert rq.wait_idle(20)
+    assert job.state == "done", (job.error, rq.log)
+    assert job.output_dir == str(out / "PIV" / "run_003")
+    assert sorted(p.name for p in (out / "PIV" / "run_001").iterdir()) == []
