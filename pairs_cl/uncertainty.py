@@ -441,8 +441,12 @@ def vector_sigma(field, config=None) -> tuple[np.ndarray, np.ndarray]:
     variance that goes through the filter (r from :func:`filter_variance_factor`), the
     locking pattern goes through the filter too; without it share = 1 and the filtered
     scatter is 0.  docs/uncertainty.md says why each; a vector whose fit has no maximum
-    takes the largest σ of its 3x3 neighbours."""
+    takes the largest σ of its 3x3 neighbours, as does one whose window had no texture
+    (a blank part of the frame, C0 = 0: its statistics are infinite; computed without
+    numpy's 'invalid value' warnings, which would tell the user nothing)."""
     cal = calibration_for(config)
-    t = sigma_terms(field, cal)
     keys = ("window", "kappa", "scatter", "r", "filtered_scatter", "pattern")
-    return tuple(_fill(combine(cal, *(t[k][i] for k in keys), t["width"])) for i in (0, 1))
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        t = sigma_terms(field, cal)
+        return tuple(_fill(combine(cal, *(t[k][i] for k in keys), t["width"]))
+                     for i in (0, 1))

@@ -1,0 +1,149 @@
+"""Every preset and OpenPIV on the real recordings shipped in the ``openpiv`` wheel.
+
+    python bench/real_samples.py [--pairs exp1_001 2image_0 ...] [--all]
+                                 [--configs fast accurate ...] [--no-openpiv]
+
+The pairs come from ``tests/_samples.py`` (fetched from PyPI once, cached, never
+committed; its docstring says what each pair is).  By default one pair of each folder of
+the wheel (:data:`DEFAULT_PAIRS`); ``--all`` runs every distinct pair.  For each pair and
+configuration (every shipped preset, and OpenPIV's ``windef`` multipass with the settings
+of ``bench/peer_openpiv.py``, run in this process when ``openpiv`` imports) a cell gives:
+
+* the share of vectors failing the independent normalized median test
+  (``_samples.median_outliers``: Westerweel & Scarano 2005, eps 0.1 px, threshold 2, 3x3;
+  a NaN vector fails);
+* the valid fraction the engine reports (``valid_fraction``: vectors neither replaced nor
+  invalid; OpenPIV: the share its validation did not flag);
+* the wall time of the processing call (the engine built and its kernels compiled before);
+* anything odd: ``W`` a warning (``Q`` a :class:`~pairs_cl.errors.QualityWarning`), ``N``
+  NaN vectors, ``E`` an error (the message is printed under the table).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+import pairs_cl
+from pairs_cl.errors import QualityWarning
+
+_HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(_HERE.parent / "tests"))
+sys.path.insert(0, str(_HERE))
+
+import _samples  # noqa: E402
+
+DEFAULT_PAIRS = ("exp1_001", "2image_0", "pair_4", "Camera1-0101", "Pattern_1")
+
+
+def openpiv_run(a, b):
+    """(u, v, None) of OpenPIV's windef (bench/peer_openpiv.py's settings, scipy backend;
+    it returns no flags of its last pass, so no valid fraction), or None when openpiv does
+    not import."""
+    try:
+        import peer_openpiv
+    except ImportError:
+        return None
+    s = peer_openpiv.settings("scipy")
+    with contextlib.redirect_stdout(io.StringIO()):  # its "Found 0 bad peak(s)" lines
+        _, _, u, v = peer_openpiv.process(a.astype(np.float32), b.astype(np.float32), s)
+    return np.asarray(u, float), np.asarray(v, float), None
+
+
+def engine_run(engine, a, b):
+    ds = engine.process(a, b)
+    return ds.u.values, ds.v.values, float(ds.attrs.get("valid_fraction", np.nan))
+
+
+def cell(fn, *args):
+    """(text, error message or '') of one run."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        t0 = time.perf_counter()
+        try:
+            out = fn(*args)
+        except Exception as exc:  # a benchmark reports, never stops
+            return "E", f"{type(exc).__name__}: {exc}"
+        dt = time.perf_counter() - t0
+    if out is None:
+        return None, ""
+    u, v, valid = out
+    odd = ""
+    if any(issubclass(w.category, QualityWarning) for w in caught):
+        odd += "Q"
+    elif caught:
+        odd += "W"
+    nan = int(np.sum(~(np.isfinite(u) & np.isfinite(v))))
+    if nan:
+        odd += f"N{nan}"
+    share = float(np.mean(_samples.median_outliers(u, v)))
+    vf = "" if valid is None or np.isnan(valid) else f", {100 * valid:.0f} % valid"
+    msgs = "; ".join(sorted({str(w.message).splitlines()[0][:120] for w in caught}))
+    return f"{100 * share:.2f} %{vf}, {dt:.1f} s{' ' + odd if odd else ''}", msgs
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--pairs", nargs="+", default=list(DEFAULT_PAIRS),
+                    help="of: " + ", ".join(_samples.PAIRS))
+    ap.add_argument("--all", action="store_true", help="every distinct pair")
+    ap.add_argument("--configs", nargs="+", default=list(pairs_cl.preset_names()))
+    ap.add_argument("--no-openpiv", action="store_true")
+    args = ap.parse_args()
+    pairs = list(_samples.DISTINCT) if args.all else args.pairs
+    try:
+        import openpiv
+        peer = f"OpenPIV {openpiv.__version__}"
+    except ImportError:
+        peer = None
+        print("# openpiv is not importable here: its column is left out")
+    if args.no_openpiv:
+        peer = None
+    engines = {c: pairs_cl.Engine(pairs_cl.preset(c)) for c in args.configs}
+    warm, _ = _samples.openpiv_pair("exp1_001")
+    if warm is not None:  # kernels compiled before anything is timed
+        for e in engines.values():
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                e.process(*warm)
+    cols = [f"`{c}`" for c in args.configs] + ([peer] if peer else [])
+    print(f"# real pairs of the openpiv {_samples.OPENPIV_VERSION} wheel; "
+          f"load average {os.getloadavg()[0]:.1f}")
+    print("| pair | size | " + " | ".join(cols) + " |")
+    print("|---" * (len(cols) + 2) + "|")
+    notes = []
+    t_all = time.perf_counter()
+    for name in pairs:
+        pair, why = _samples.openpiv_pair(name)
+        if pair is None:
+            print(f"# {name} skipped: {why}")
+            continue
+        a, b = pair
+        cells = []
+        for c, e in engines.items():
+            text, msg = cell(engine_run, e, a, b)
+            cells.append(text)
+            if msg:
+                notes.append(f"{name} / {c}: {msg}")
+        if peer:
+            text, msg = cell(openpiv_run, a, b)
+            cells.append(text or "n/a")
+            if msg:
+                notes.append(f"{name} / {peer}: {msg}")
+        size = f"{a.shape[1]}x{a.shape[0]} {a.dtype}"
+        print(f"| {name} | {size} | " + " | ".join(cells) + " |", flush=True)
+    for n in notes:
+        print("# " + n)
+    print(f"# {time.perf_counter() - t_all:.0f} s, load average {os.getloadavg()[0]:.1f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,89 @@
+"""The default method on real recordings (issue 13): the sample pairs of the ``openpiv``
+wheel (``tests/_samples.py`` fetches it from PyPI once and caches it; these tests skip,
+with the reason, only when it cannot be fetched).
+
+Each test runs a 384x512 px crop of a recording (the crop keeps the run short) through
+the shipped ``accurate`` preset and counts the vectors failing the independent normalized
+median test (``_samples.median_outliers``); the bound sits above ``accurate`` and below
+two controls that fail it: ``accurate`` without its validation and ``fast`` without its
+validation (the single-pass-like cheap method).  Measured here (PoCL, 2 cores), outliers
+of 2745 vectors (713 for ``fast``): see each test.  ``bench/real_samples.py`` runs the
+whole frames, every preset and OpenPIV (docs/presets.md, "Real recordings").
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+from _samples import PAIRS, median_outliers, openpiv_pair
+
+import pairs_cl
+from pairs_cl.errors import QualityWarning
+from pairs_cl.mtf import without_validation
+
+
+@pytest.fixture(scope="module")
+def engines(runtime):
+    acc = pairs_cl.preset("accurate")
+    return {"accurate": pairs_cl.Engine(acc, runtime=runtime),
+            "accurate-noval": pairs_cl.Engine(without_validation(acc), runtime=runtime),
+            "fast-noval": pairs_cl.Engine(without_validation(pairs_cl.preset("fast")),
+                                          runtime=runtime)}
+
+
+def _crop(name, rows, cols):
+    pair, why = openpiv_pair(name)
+    if pair is None:
+        pytest.skip(f"OpenPIV's sample pair {name} is not available: {why}")
+    return tuple(f[rows, cols] for f in pair)
+
+
+def _shares(engines, a, b):
+    out = {}
+    for k, e in engines.items():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", QualityWarning)
+            ds = e.process(a, b)
+        out[k] = float(np.mean(median_outliers(ds.u.values, ds.v.values)))
+    return out
+
+
+def test_every_listed_pair_is_in_the_wheel():
+    # the names the bench and these tests use (the members read on demand)
+    assert len(PAIRS) == 24 and PAIRS["pair_4"][0].endswith(".jpg")
+
+
+# (pair, crop rows, crop cols, bound): measured accurate / accurate-noval / fast-noval:
+#   Camera1-0101 (a stirred tank's seeded upper left, 8-bit, uneven light): 0 / 2 / 10
+#   outliers (0 % / 0.07 % / 1.4 %); Pattern_1 (a tank's seeded inside): 0 / 2 / 2
+#   (0 % / 0.07 % / 0.28 %); 2image_0 (faint dense seeding, dark left edge): 8 / 41 / 77
+#   (0.29 % / 1.5 % / 10.8 %).  One outlier of 2745 is 0.036 %.
+CASES = [("Camera1-0101", slice(0, 384), slice(0, 512), 0.0005),
+         ("Pattern_1", slice(224, 608), slice(0, 512), 0.0005),
+         ("2image_0", slice(0, 384), slice(0, 512), 0.005)]
+
+
+@pytest.mark.parametrize("name,rows,cols,bound", CASES, ids=[c[0] for c in CASES])
+def test_real_recording_outliers(engines, name, rows, cols, bound):
+    a, b = _crop(name, rows, cols)
+    share = _shares(engines, a, b)
+    assert share["accurate"] <= bound < min(share["accurate-noval"], share["fast-noval"]), share
+
+
+def test_mostly_empty_jpeg(engines):
+    # pair_4 (JPEG, sparse particles over the left half, the right half black): the crop
+    # straddles the seeded part and the black part. The blank windows' statistics are
+    # infinite; the per-vector uncertainty used to leak numpy's 'invalid value' warnings
+    # (RuntimeWarning) from them; now silent and finite. Measured outliers: accurate 8.6 %,
+    # accurate-noval 32 %, fast-noval 48 % (the sparse JPEG seeding is hard for every
+    # method; OpenPIV 0.26.1 returns NaN everywhere on the whole frame)
+    a, b = _crop("pair_4", slice(0, 384), slice(384, 896))
+    assert a.dtype == np.uint8 and (a[:, 320:] == 0).mean() > 0.9  # the black part
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        warnings.simplefilter("ignore", QualityWarning)
+        ds = engines["accurate"].process(a, b)
+    assert np.isfinite(ds.u_std.values).all() and np.isfinite(ds.u.values).all()
+    a, b = _crop("pair_4", slice(0, 384), slice(0, 512))
+    share = _shares(engines, a, b)
+    assert share["accurate"] <= 0.10 < min(share["accurate-noval"], share["fast-noval"]), share
