@@ -33,6 +33,7 @@ of the neighbours' own residuals ``|Ui - Um|``.  Used by ``bench/robustness.py``
 
 from __future__ import annotations
 
+import functools
 import os
 import subprocess
 import sys
@@ -88,6 +89,12 @@ def fetch_wheel(*, timeout: float = 180.0) -> tuple[Path | None, str]:
     cached = sorted(folder.glob(f"openpiv-{OPENPIV_VERSION}-*.whl"))
     if cached:
         return cached[0], ""
+    return _download(folder, timeout)
+
+
+@functools.cache
+def _download(folder: Path, timeout: float) -> tuple[Path | None, str]:
+    # once per process and folder: a session without PyPI asks (and waits) once
     with tempfile.TemporaryDirectory(prefix="pairs-cl-openpiv-") as tmp:
         cmd = [sys.executable, "-m", "pip", "download", "--no-deps", "--quiet",
                "--disable-pip-version-check", f"openpiv=={OPENPIV_VERSION}", "-d", tmp]
