@@ -9,7 +9,7 @@ the predictor over a window like the correlation's keeps the iteration from ampl
 small-scale noise (Astarita 2007).
 
 :func:`velocity_average_numpy` is the reference; the engine uses
-:func:`velocity_average_matrices` (two small sparse matrices, no dense field) for the
+:func:`velocity_average_matrices` (two small matrices, no dense field) for the
 separable predictors and :class:`VelocityAverager` (``velocity_average.cl``, on the dense
 field) for the simplex one.
 """
@@ -23,7 +23,7 @@ import numpy as np
 from .windows import Grid, window_profile
 
 __all__ = ["velocity_weights", "velocity_average_numpy", "velocity_average_matrices",
-           "VelocityAverager"]
+           "apply_rows", "VelocityAverager"]
 
 
 def velocity_weights(centre0: float, radius: float, kind: str, sigma: float = 0.2):
@@ -64,10 +64,10 @@ def velocity_average_matrices(old: Grid, new: Grid, kind: str, radius: float,
     so the averaged predictor is ``Py @ C @ Px.T`` with ``Py = Ay @ Ry`` (ny_new, ny_old)
     and ``Px = Ax @ Rx`` (nx_new, nx_old), ``A`` the normalised window weights: the same
     sums as :func:`velocity_average_numpy` of the dense predictor, in float64, without the
-    dense field.  Returns ``(Py, Px)`` as scipy CSR matrices (duplicate entries summed).
+    dense field.  Returns ``(Py, Px)`` as dense float64 arrays (duplicate entries summed);
+    apply them with :func:`apply_rows` (no scipy.sparse: its import alone costs a fresh
+    process 0.25-0.4 s, and the matrices are small).
     """
-    from scipy import sparse  # deferred: ~0.25 s to import, needed from the second pass
-
     from .predictor import axis_taps
 
     h, w = new.image_shape
@@ -80,15 +80,21 @@ def velocity_average_matrices(old: Grid, new: Grid, kind: str, radius: float,
         idx, tw = axis_taps(kind, np.clip(pix, 0, size - 1).ravel(), origin_old, step_old,
                             n_old)  # (n_new * k, ntap)
         rows = np.repeat(np.arange(n_new), wts.size)[:, None] + np.zeros_like(idx)
-        # sparse (a few grid points per row): its products run in scipy's own loops, not in
-        # a threaded BLAS, whose threads would wait for the cores PoCL's workers hold
-        # (a 125 x 125 dense product took 5 ms there instead of 0.15 ms)
         vals = (wm.ravel()[:, None] * tw).ravel()
-        return sparse.csr_matrix((vals, (rows.ravel(), idx.ravel())), shape=(n_new, n_old))
+        m = np.zeros((n_new, n_old))
+        np.add.at(m, (rows.ravel(), idx.ravel()), vals)
+        return m
 
     py = axis(new.y[0], new.step[0], new.ny, h, old.y[0], old.step[0], old.ny)
     px = axis(new.x[0], new.step[1], new.nx, w, old.x[0], old.step[1], old.nx)
     return py, px
+
+
+def apply_rows(py: np.ndarray, c: np.ndarray, px: np.ndarray) -> np.ndarray:
+    """``Py @ C @ Px.T`` in numpy's own loops (einsum), not a threaded BLAS, whose threads
+    would wait for the cores PoCL's workers hold (a 125 x 125 product took 5 ms there
+    instead of 0.15 ms)."""
+    return np.einsum("ij,kj->ik", np.einsum("ij,jk->ik", py, c), px)
 
 
 LOCAL_SIZE = 64  # fixed work-group size (a new size would trigger a PoCL recompile)

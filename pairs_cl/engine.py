@@ -36,7 +36,7 @@ from .errors import CancelledError, ConfigError, InputError, QualityWarning
 from .images import check_pair, check_texture
 from .peak import Peaks
 from .plan import MethodPlan, PassSpec, resolve_plan
-from .predictor import grid_coefficients
+from .predictor import grid_coefficients_pair
 from .result_data import ResultData, make_result_data
 from .validation import (
     FLAG_MASKED,
@@ -78,8 +78,7 @@ class _Field:
     def coefficients(self, kind: str) -> tuple[np.ndarray, np.ndarray]:
         """The interpolation coefficients of (u, v) for ``kind`` (made once)."""
         if self.kind != kind:
-            self.kind, self.coefs = kind, (grid_coefficients(self.u, kind),
-                                           grid_coefficients(self.v, kind))
+            self.kind, self.coefs = kind, grid_coefficients_pair(self.u, self.v, kind)
         return self.coefs
 
     def rms_change(self, other: _Field) -> float:

@@ -238,9 +238,7 @@ def interpolate_numpy(coef: np.ndarray, py, px, kind: str) -> np.ndarray:
 
 def _spline_filter_axis(c: np.ndarray, z: float, axis: int) -> np.ndarray:
     """One pole of the B-spline prefilter along ``axis`` (no gain), mirror boundaries."""
-    from scipy.signal import lfilter  # deferred: importing scipy.signal costs ~1 s
-
-    c = np.moveaxis(c, axis, 0)
+    c = np.ascontiguousarray(np.moveaxis(c, axis, 0))
     n = c.shape[0]
     if n == 1:
         return np.moveaxis(c, 0, axis)
@@ -255,24 +253,33 @@ def _spline_filter_axis(c: np.ndarray, z: float, axis: int) -> np.ndarray:
     c0 = np.tensordot(zk, c[idx], axes=(0, 0))
     if terms == period:
         c0 = c0 / (1.0 - z**period)
-    cp = np.empty_like(c)
-    cp[0] = c0
-    cp[1:] = lfilter([1.0], [1.0, -z], c[1:], axis=0, zi=(z * c0)[None])[0]
+    cp = _first_order(c, z, c0)
     # anticausal: c-[n-1] = z / (z^2 - 1) (c+[n-1] + z c+[n-2]); c-[i] = z (c-[i+1] - c+[i])
     e0 = z / (z * z - 1.0) * (cp[n - 1] + z * cp[n - 2])
-    r = cp[::-1]
-    out = np.empty_like(c)
-    out[0] = e0
-    out[1:] = lfilter([-z], [1.0, -z], r[1:], axis=0, zi=(z * e0)[None])[0]
+    out = _first_order(-z * cp[::-1], z, e0)
     return np.moveaxis(out[::-1], 0, axis)
 
 
-def spline_filter_numpy(values: np.ndarray, order: int) -> np.ndarray:
+def _first_order(x: np.ndarray, z: float, y0: np.ndarray) -> np.ndarray:
+    """``y[0] = y0, y[i] = x[i] + z y[i-1]`` along axis 0 (C-contiguous ``x``), row by
+    row in place (no scipy.signal's lfilter: importing it costs ~1 s)."""
+    y = np.empty_like(x)
+    y[0] = y0
+    mul, add = np.multiply, np.add
+    for i in range(1, x.shape[0]):
+        row = y[i]
+        mul(y[i - 1], z, out=row)
+        add(row, x[i], out=row)
+    return y
+
+
+def spline_filter_numpy(values: np.ndarray, order: int, axes=None) -> np.ndarray:
     """B-spline coefficients (float64) of degree ``order`` (2 to 7) of a 2-D array, mirror
-    boundaries, from the poles (own code; scipy's spline_filter covers degrees 2 to 5)."""
+    boundaries, from the poles (own code; scipy's spline_filter covers degrees 2 to 5);
+    along ``axes`` only where given (a stack of fields filtered at once)."""
     poles = spline_poles(order)
     c = np.asarray(values, np.float64)
-    for axis in range(c.ndim):
+    for axis in range(c.ndim) if axes is None else axes:
         c = c * _spline_gain(poles)
         for z in poles:
             c = _spline_filter_axis(c, z, axis)

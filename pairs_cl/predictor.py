@@ -21,29 +21,46 @@ from .interpolation import (
     bilinear_inside,
     check_image_shape,
     coefficients64,
+    interpolate_numpy,
     interpolation_kind,
     interpolation_program,
     interpolation_weights,
     mirror,
     round_up,
-    sample64,
+    spline_filter_numpy,
 )
 from .registry import KIND_CONSTANT
 from .windows import Grid
 
-__all__ = ["grid_coefficients", "sample_field_numpy", "dense_predictor_numpy", "separable",
-           "axis_taps", "predictor_at_vectors", "PredictorRows", "DensePredictor"]
+__all__ = ["grid_coefficients", "grid_coefficients_pair", "sample_field_numpy",
+           "dense_predictor_numpy", "separable", "axis_taps", "predictor_at_vectors",
+           "PredictorRows", "DensePredictor"]
 
 
 def grid_coefficients(values: np.ndarray, kind: str) -> np.ndarray:
     """Interpolation coefficients (float64) of a grid field: those of
     :func:`pairs_cl.interpolation.prefilter_numpy` (B-spline coefficients for the B-spline
-    kinds, the values themselves for the others and for grids of one row or column)."""
-    interpolation_kind(kind)
+    kinds, the values themselves for the others and for grids of one row or column), from
+    :func:`pairs_cl.interpolation.spline_filter_numpy` (~1e-16 of scipy's spline_filter,
+    without importing scipy.ndimage: 0.4-0.9 s of a fresh process's first pair)."""
+    k = interpolation_kind(kind)
     values = np.asarray(values, np.float64)
     if min(values.shape) >= 2:
+        if k.prefiltered:
+            return spline_filter_numpy(values, k.order)
         return coefficients64(values, kind)
     return values
+
+
+def grid_coefficients_pair(u: np.ndarray, v: np.ndarray, kind: str):
+    """:func:`grid_coefficients` of both components, the B-spline prefilter of the two
+    run at once (half the row steps of its recursions)."""
+    k = interpolation_kind(kind)
+    u = np.asarray(u, np.float64)
+    if not k.prefiltered or min(u.shape) < 2:
+        return grid_coefficients(u, kind), grid_coefficients(v, kind)
+    c = spline_filter_numpy(np.stack([u, np.asarray(v, np.float64)]), k.order, axes=(1, 2))
+    return c[0], c[1]
 
 
 def _axis_coord(coords, origin: float, step: float, n: int):
@@ -64,7 +81,9 @@ def sample_field_numpy(grid: Grid, coef: np.ndarray, kind: str, x, y) -> np.ndar
     if min(coef.shape) >= 2:
         if interpolation_kind(kind).name == "bilinear":  # scipy's result, without scipy
             return bilinear_inside(coef, gy, gx)
-        return sample64(coef, gy, gx, kind)
+        # own code rather than scipy's map_coordinates (the same sums to ~1e-15): no
+        # scipy.ndimage import (0.4-0.9 s) for a point predictor's first pair
+        return interpolate_numpy(coef, gy, gx, kind)
     from scipy import ndimage  # deferred: ~0.3-1 s to import
 
     order = 1 if max(coef.shape) >= 2 else 0
@@ -231,11 +250,11 @@ def predictor_at_vectors(old: Grid, cu, cv, kind: str, new: Grid, velocity, shap
                          dense, average):
     """The predictor at the vectors of ``new`` of a field on ``old`` (coefficients cu, cv):
     the interpolant itself (``velocity.radius`` 0), or the dense predictor averaged over
-    the velocity window (the weighted-average step) - two small sparse matrices on the
+    the velocity window (the weighted-average step) - two small matrices on the
     host for the separable predictors (:func:`pairs_cl.averaging.velocity_average_matrices`,
     kept in the backend's ``plans``), the backend's ``average(dense(old, cu, cv, kind,
     shape), new, velocity)`` for the others.  Returns float64 arrays (ny, nx)."""
-    from .averaging import velocity_average_matrices
+    from .averaging import apply_rows, velocity_average_matrices
 
     if velocity.radius == 0:
         yy, xx = np.meshgrid(new.y, new.x, indexing="ij")
@@ -244,5 +263,5 @@ def predictor_at_vectors(old: Grid, cu, cv, kind: str, new: Grid, velocity, shap
     if separable(kind, old.shape):
         py, px = plans.get(("vavg", old, new, kind, velocity), lambda: velocity_average_matrices(
             old, new, kind, velocity.radius, velocity.kind, velocity.sigma))
-        return (px @ (py @ cu).T).T, (px @ (py @ cv).T).T
+        return apply_rows(py, cu, px), apply_rows(py, cv, px)
     return average(dense(old, cu, cv, kind, shape), new, velocity)

@@ -108,3 +108,31 @@ def test_coefficient_shape_checked(runtime):
     plan = DensePredictor(runtime, SHAPE, "bilinear")
     with pytest.raises(ValueError, match="grid's shape"):
         plan(grid, np.zeros((2, 2)), np.zeros((2, 2)))
+
+
+# -- the host steps without scipy, against scipy (the oracle where it has the kind) --------
+@pytest.mark.parametrize("order", [2, 3, 4, 5])
+@pytest.mark.parametrize("shape", [(2, 2), (3, 7), (31, 33), (125, 125)])
+def test_grid_coefficients_and_samples_equal_scipy(order, shape):
+    from scipy import ndimage
+
+    from pairs_cl.predictor import grid_coefficients_pair, sample_field_numpy
+
+    kind = f"bspline{order}"
+    rng = np.random.default_rng(order)
+    u, v = rng.standard_normal(shape), rng.standard_normal(shape)
+    cu, cv = grid_coefficients_pair(u, v, kind)
+    for c, f in ((cu, u), (cv, v)):
+        ref = ndimage.spline_filter(f, order=order, mode="mirror")
+        # scipy truncates its causal start (~1e-12 for the degree 4-5 poles); ours is exact
+        np.testing.assert_allclose(c, ref, rtol=0, atol=3e-12 * np.abs(ref).max())
+    grid = make_grid((shape[0] * 8 + 8, shape[1] * 8 + 8), (16, 16), (8, 8))
+    assert grid.shape == shape
+    h, w = grid.image_shape  # points on, between and beyond the nodes (clamped)
+    yy, xx = np.meshgrid(np.linspace(-3, h + 3, 61), np.linspace(-2.5, w + 2.5, 67),
+                         indexing="ij")
+    got = sample_field_numpy(grid, cu, kind, xx, yy)
+    gy = np.clip((yy - grid.y[0]) / grid.step[0], 0, shape[0] - 1)
+    gx = np.clip((xx - grid.x[0]) / grid.step[1], 0, shape[1] - 1)
+    ref = ndimage.map_coordinates(cu, [gy, gx], order=order, prefilter=False, mode="mirror")
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 * np.abs(cu).max())

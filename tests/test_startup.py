@@ -200,3 +200,27 @@ def test_the_least_recently_used_binaries_go_past_the_size_limit(tmp_path):
     cache.store("d", b"\x04" * 1000)
     assert sorted(p.stem for p in tmp_path.glob("*.bin")) == ["a", "c", "d"]
     assert sorted(p.stem for p in tmp_path.glob("*.seen")) == ["new"]
+
+
+# -- the B-spline presets without uncertainty / Wiener filter: no scipy in the pair --------
+_HOST = """
+import json, sys
+from pairs_cl import preset, synthetic
+from pairs_cl.engine import Engine
+p = synthetic.condition_pair("clean", (256, 256), seed=1)
+before = {{m for m in sys.modules if m.startswith("scipy.")}}  # synthetic: scipy.special
+Engine(preset({name!r})).process_data(p.frame_a, p.frame_b)
+print(json.dumps(sorted(m for m in ("scipy.ndimage", "scipy.fft", "scipy.sparse",
+                                    "scipy.signal") if m in sys.modules and m not in before)))
+"""
+
+
+@pytest.mark.parametrize("name,expected", [
+    ("standard", []), ("high-resolution", []),
+    # the control: accurate's per-vector uncertainty and Wiener filter still use scipy
+    ("accurate", ["scipy.fft", "scipy.ndimage"])])
+def test_the_bspline_predictors_and_velocity_average_import_no_scipy(name, expected):
+    res = subprocess.run([sys.executable, "-c", _HOST.format(name=name)],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout.strip().splitlines()[-1]) == expected
