@@ -23,7 +23,7 @@ import numpy as np
 from .windows import Grid, window_profile
 
 __all__ = ["velocity_weights", "velocity_average_numpy", "velocity_average_matrices",
-           "apply_rows", "VelocityAverager"]
+           "apply_rows", "RowTaps", "VelocityAverager"]
 
 
 def velocity_weights(centre0: float, radius: float, kind: str, sigma: float = 0.2):
@@ -64,9 +64,8 @@ def velocity_average_matrices(old: Grid, new: Grid, kind: str, radius: float,
     so the averaged predictor is ``Py @ C @ Px.T`` with ``Py = Ay @ Ry`` (ny_new, ny_old)
     and ``Px = Ax @ Rx`` (nx_new, nx_old), ``A`` the normalised window weights: the same
     sums as :func:`velocity_average_numpy` of the dense predictor, in float64, without the
-    dense field.  Returns ``(Py, Px)`` as dense float64 arrays (duplicate entries summed);
-    apply them with :func:`apply_rows` (no scipy.sparse: its import alone costs a fresh
-    process 0.25-0.4 s, and the matrices are small).
+    dense field.  Returns ``(Py, Px)`` as :class:`RowTaps` (duplicate entries summed; no
+    scipy.sparse: its import alone costs a fresh process 0.25-0.4 s).
     """
     from .predictor import axis_taps
 
@@ -83,18 +82,42 @@ def velocity_average_matrices(old: Grid, new: Grid, kind: str, radius: float,
         vals = (wm.ravel()[:, None] * tw).ravel()
         m = np.zeros((n_new, n_old))
         np.add.at(m, (rows.ravel(), idx.ravel()), vals)
-        return m
+        return RowTaps(m)
 
     py = axis(new.y[0], new.step[0], new.ny, h, old.y[0], old.step[0], old.ny)
     px = axis(new.x[0], new.step[1], new.nx, w, old.x[0], old.step[1], old.nx)
     return py, px
 
 
-def apply_rows(py: np.ndarray, c: np.ndarray, px: np.ndarray) -> np.ndarray:
-    """``Py @ C @ Px.T`` in numpy's own loops (einsum), not a threaded BLAS, whose threads
-    would wait for the cores PoCL's workers hold (a 125 x 125 product took 5 ms there
-    instead of 0.15 ms)."""
-    return np.einsum("ij,kj->ik", np.einsum("ij,jk->ik", py, c), px)
+class RowTaps:
+    """A matrix with a few non-zero entries per row (the grid points a row's window
+    reaches), kept as ``(index, weight)`` per row: ``M @ X`` is a sum over the taps, in
+    numpy's own loops rather than a threaded BLAS, whose threads would wait for the cores
+    PoCL's workers hold (a 125 x 125 dense product took 5 ms there instead of 0.15 ms)."""
+
+    def __init__(self, dense: np.ndarray):
+        nz = dense != 0
+        k = max(int(nz.sum(axis=1).max(initial=0)), 1)
+        self.index = np.argsort(~nz, axis=1, kind="stable")[:, :k]  # non-zeros first
+        self.weight = np.take_along_axis(dense, self.index, axis=1)
+        self.shape = dense.shape
+
+    def toarray(self) -> np.ndarray:
+        out = np.zeros(self.shape)
+        np.put_along_axis(out, self.index, self.weight, axis=1)
+        return out
+
+    def __matmul__(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, np.float64)
+        out = self.weight[:, 0, None] * x[self.index[:, 0]]
+        for t in range(1, self.index.shape[1]):
+            out += self.weight[:, t, None] * x[self.index[:, t]]
+        return out
+
+
+def apply_rows(py: RowTaps, c: np.ndarray, px: RowTaps) -> np.ndarray:
+    """``Py @ C @ Px.T``."""
+    return (px @ (py @ c).T).T
 
 
 LOCAL_SIZE = 64  # fixed work-group size (a new size would trigger a PoCL recompile)
