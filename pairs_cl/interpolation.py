@@ -250,7 +250,7 @@ def _spline_filter_axis(c: np.ndarray, z: float, axis: int) -> np.ndarray:
     terms = min(period, kmax)
     idx = mirror(np.arange(terms), n)
     zk = z ** np.arange(terms, dtype=np.float64)
-    c0 = np.tensordot(zk, c[idx], axes=(0, 0))
+    c0 = np.einsum("k,k...->...", zk, c[idx])  # not tensordot: no BLAS threads (docs/opencl.md)
     if terms == period:
         c0 = c0 / (1.0 - z**period)
     cp = _first_order(c, z, c0)
