@@ -116,7 +116,7 @@ def check_request(content: Mapping, *, buffers: Sequence, limits: Limits,
                 one["excluded"] = {tuple(int(x) for x in e) for e in excl}
                 if any(len(e) != 3 for e in one["excluded"]):
                     raise ValueError
-            except (TypeError, ValueError):
+            except (TypeError, ValueError, OverflowError):
                 raise ContentError(f"{where}.excluded must be a list of [i, j, level]; got "
                                    f"{short_repr(excl)}") from None
             one["name"] = f"c{one['camera'] + 1} z{one['z']:g} {Path(one['path']).stem}"
@@ -178,7 +178,8 @@ def check_save_path(path: Any, allowed: tuple[Path, ...]) -> str:
 # -- the work (in the task's thread) ----------------------------------------------------------
 def _read(path: str, roots, limits: Limits, where: str) -> np.ndarray:
     try:
-        img = read_image_at(path, roots, what=f"{where} {short_repr(path, 300)}")
+        img = read_image_at(path, roots, what=f"{where} {short_repr(path, 300)}",
+                            max_bytes=limits.max_array_bytes)
     except InputError as exc:
         raise ContentError(f"{where}: {exc}") from None
     if img.nbytes > limits.max_array_bytes:
@@ -245,6 +246,7 @@ def run(req: CalibrationRequest, task, progress, *, roots, limits: Limits) -> tu
     content["summary"] = summary(cals, cams)
     if req.save is not None:
         progress(task, len(cams), len(cams), "save")
+        task.check()  # a cancel that came during the fit writes no file
         content["saved"] = save_atomic(cals, req.save, roots)
     return content, buffers
 

@@ -170,7 +170,11 @@ def _run(job, jobs, engines, publish, stopping, client) -> None:
         _pairs(job, jobs, publish, stopping, client, work, name, config)
     finally:
         if work.stereo is not None:  # the job's setup leaves the workers, their engines stay
-            unregister_engine(client, name)
+            try:
+                unregister_engine(client, name)
+            except Exception as exc:  # noqa: BLE001 - a gone scheduler must not fail the job
+                log.warning("job %s: the stereo setup was not removed from the cluster: %s",
+                            job.job_id, exc)
 
 
 def _pairs(job, jobs, publish, stopping, client, work, name, config) -> None:

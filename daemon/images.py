@@ -25,7 +25,7 @@ from pairs_cl.errors import PairsError
 from pairs_cl.images import decode_image
 
 from .errors import ContentError, LimitError, PathError
-from .paths import check_inside, open_file
+from .paths import check_decoded_size, check_inside, open_file
 from .protocol import Limits, pack_array, short_repr
 
 __all__ = ["MAX_SIZE", "DEFAULT_SIZE", "check_image_request", "downsample", "preview_reply"]
@@ -75,6 +75,8 @@ def preview_reply(path: str, max_size: int, roots: Iterable[Path], *,
             raise LimitError(f"path {short_repr(str(p), 300)} is {size} bytes, over the "
                              f"limit of {limits.max_array_bytes} (max_array_bytes)")
         data = f.read(limits.max_array_bytes + 1)
+    check_decoded_size(data, p.suffix, limits.max_array_bytes,
+                       f"path {short_repr(str(p), 300)}")
     try:
         img = decode_image(data, p.suffix, short_repr(str(p), 300))
     except PairsError as exc:

@@ -46,13 +46,15 @@ def check_list_request(content: Mapping) -> tuple[str, str | None]:
 
 def list_reply(d: str, pattern: str | None, roots: Iterable[Path], *,
                max_entries: int = MAX_ENTRIES) -> dict:
-    """``{"dir", "files": [{"name", "size", "mtime"}, ...]}`` sorted by name."""
+    """``{"dir", "files": [{"name", "size", "mtime"}, ...], "skipped"}``, the files sorted by
+    name; ``skipped`` counts the regular files whose names are not UTF-8 (left out)."""
     roots = tuple(roots)
     if not roots:
         raise PathError(f"dir {short_repr(d, 300)}: this daemon reads no paths; start it "
                         "with --allow-dir DIR")
     p = check_inside(d, roots, what="dir")
     files = []
+    skipped = 0
     try:
         fd = open_dir(p, what="dir")
     except PathError:
@@ -72,10 +74,16 @@ def list_reply(d: str, pattern: str | None, roots: Iterable[Path], *,
                     st = entry.stat(follow_symlinks=False)
                 except OSError:
                     continue  # removed meanwhile
-                if stat.S_ISREG(st.st_mode):
-                    files.append({"name": entry.name, "size": int(st.st_size),
-                                  "mtime": float(st.st_mtime)})
+                if not stat.S_ISREG(st.st_mode):
+                    continue
+                try:
+                    entry.name.encode("utf-8")
+                except UnicodeEncodeError:  # not UTF-8 on disk: no client could name it
+                    skipped += 1
+                    continue
+                files.append({"name": entry.name, "size": int(st.st_size),
+                              "mtime": float(st.st_mtime)})
     finally:
         os.close(fd)
     files.sort(key=lambda f: f["name"])
-    return {"dir": str(p), "files": files}
+    return {"dir": str(p), "files": files, "skipped": skipped}

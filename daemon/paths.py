@@ -27,7 +27,7 @@ import numpy as np
 
 from pairs_cl.images import decode_image
 
-from .errors import PathError
+from .errors import LimitError, PathError
 from .protocol import short_repr
 
 __all__ = ["open_dir", "open_file", "held_dir", "fd_path", "read_bytes", "read_image_at",
@@ -117,17 +117,65 @@ def fd_path(fd: int) -> Path:
     return Path(f"/proc/self/fd/{fd}")
 
 
-def read_bytes(path: str | os.PathLike, *, what: str = "file") -> bytes:
-    """The bytes of the regular file ``path``, opened without following symlinks."""
+def read_bytes(path: str | os.PathLike, *, what: str = "file",
+               max_bytes: int | None = None) -> bytes:
+    """The bytes of the regular file ``path``, opened without following symlinks; with
+    ``max_bytes``, a file larger than that is :class:`LimitError` before it is read."""
     fd = open_file(path, what=what)
     with os.fdopen(fd, "rb") as f:
+        if max_bytes is not None:
+            size = os.fstat(f.fileno()).st_size
+            if size > max_bytes:
+                raise LimitError(f"{what} {short_repr(str(path), 300)} is {size} bytes, over "
+                                 f"the limit of {max_bytes} (max_array_bytes)")
+            return f.read(max_bytes + 1)
         return f.read()
 
 
+def decoded_nbytes(data: bytes, suffix: str) -> int | None:
+    """The bytes the image file ``data`` of type ``suffix`` decodes to, from its header
+    (TIFF: every page of its first series; ``.npy``; other formats through imageio's
+    properties), or None where the header cannot tell (the decoder then says why)."""
+    import io
+
+    suffix = suffix.lower()
+    try:
+        if suffix in (".tif", ".tiff"):
+            import tifffile
+
+            with tifffile.TiffFile(io.BytesIO(data)) as tf:
+                series = tf.series[0]
+                return int(np.prod(series.shape, dtype=np.int64)) * series.dtype.itemsize
+        if suffix == ".npy":
+            f = io.BytesIO(data)
+            version = np.lib.format.read_magic(f)
+            shape, _, dtype = np.lib.format._read_array_header(f, version)
+            return int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+        import imageio.v3 as iio
+
+        props = iio.improps(data, extension=suffix)
+        return int(np.prod(props.shape, dtype=np.int64)) * np.dtype(props.dtype).itemsize
+    except Exception:  # noqa: BLE001 - not decodable: decode_image gives the message
+        return None
+
+
 def read_image_at(path: str | os.PathLike, roots: Iterable[Path] | None, *,
-                  what: str = "image") -> np.ndarray:
+                  what: str = "image", max_bytes: int | None = None) -> np.ndarray:
     """Read an image (as ``pairs_cl.images.read_image``: TIFF, PNG, BMP, JPEG, and ``.npy``)
     from its bytes, read through :func:`open_file` after checking ``path`` against
-    ``roots`` (None: no root check)."""
+    ``roots`` (None: no root check).  With ``max_bytes``, a file or a decoded image larger
+    than that (told by the file's header, before decoding) is :class:`LimitError`."""
     p = check_inside(path, roots, what=what) if roots is not None else Path(path)
-    return decode_image(read_bytes(p, what=what), p.suffix, short_repr(str(p), 300))
+    data = read_bytes(p, what=what, max_bytes=max_bytes)
+    if max_bytes is not None:
+        check_decoded_size(data, p.suffix, max_bytes, f"{what} {short_repr(str(p), 300)}")
+    return decode_image(data, p.suffix, short_repr(str(p), 300))
+
+
+def check_decoded_size(data: bytes, suffix: str, max_bytes: int, what: str) -> None:
+    """:class:`LimitError` when the image file ``data`` decodes to more than ``max_bytes``
+    (:func:`decoded_nbytes`)."""
+    n = decoded_nbytes(data, suffix)
+    if n is not None and n > max_bytes:
+        raise LimitError(f"{what} decodes to {n} bytes, over the limit of {max_bytes} "
+                         "(max_array_bytes)")

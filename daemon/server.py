@@ -503,9 +503,18 @@ class Server:
         for item in [p for p in pending if p[0].done()]:
             pending.remove(item)
             fut, sock, identities, rtype, header = item
-            rtype, content, buffers = handlers.finish(rtype, header.get("msg_type"),
-                                                      fut.result)
-            self._reply(sock, identities, rtype, content, header, buffers)
+            try:
+                rtype, content, buffers = handlers.finish(rtype, header.get("msg_type"),
+                                                          fut.result)
+                self._reply(sock, identities, rtype, content, header, buffers)
+            except Exception as exc:  # never let one reply stop the channel
+                log.exception("deferred reply %s failed", rtype)
+                try:
+                    self._reply(sock, identities, rtype,
+                                error_content("InternalError", f"the reply could not be "
+                                              f"sent: {short_text(str(exc))}"), header)
+                except Exception:  # noqa: BLE001 - logged above; the channel goes on
+                    pass
 
     def _reply(self, sock, identities, rtype, content, parent, buffers=()) -> None:
         try:

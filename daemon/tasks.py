@@ -112,7 +112,9 @@ class TaskTable:
         return task
 
     def _trim(self) -> None:
-        finished = [k for k, t in self._tasks.items() if t.state != "running"]
+        # a cancelled task whose thread is still in a fit stays: _alive() counts it
+        finished = [k for k, t in self._tasks.items() if t.state != "running"
+                    and not (t.thread is not None and t.thread.is_alive())]
         for k in finished[:max(0, len(finished) - self.kept)]:
             del self._tasks[k]
 

@@ -241,14 +241,19 @@ def test_mtf_of_a_configuration(server):
     with Client(server.connection_file, timeout=5.0) as c, \
             Client(server.connection_file, timeout=5.0) as other:
         got = {}
-        t = threading.Thread(target=lambda: got.update(c.mtf("fast", shape=[512, 384])))
+
+        def mtf():
+            got.update(c.mtf("fast", shape=[512, 384]))
+            got["t_end"] = time.perf_counter()  # when the MTF's reply came
+
+        t = threading.Thread(target=mtf)
         t0 = time.perf_counter()
         t.start()
         time.sleep(0.05)
         other.info()  # the shell answers while the MTF is computed
-        info_s = time.perf_counter() - t0
+        info_end = time.perf_counter()
         t.join(60)
-        mtf_s = time.perf_counter() - t0
+        info_s, mtf_s = info_end - t0, got["t_end"] - t0
     assert got, "no MTF reply"
     lam = np.asarray(got["wavelengths"])
     assert len(lam) == 30 and lam[0] == pytest.approx(4) and lam[-1] == pytest.approx(256)

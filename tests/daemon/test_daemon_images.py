@@ -89,6 +89,32 @@ def test_file_over_the_size_limit(tmp_path, data_dir, tiff16):
         srv.stop()
 
 
+def test_a_compressed_file_that_decodes_over_the_limit(tmp_path, data_dir):
+    """A small file on disk (zlib) whose pixels are over max_array_bytes: LimitError from
+    its header, before decoding; the same image within the limit is previewed (control)."""
+    import tifffile
+    from _daemon_helpers import start_server
+
+    from pairs_cl.daemon.protocol import Limits
+
+    p = data_dir / "zeros.tif"
+    tifffile.imwrite(p, np.zeros((600, 600), np.uint16), compression="zlib")
+    assert p.stat().st_size < 100_000  # 720 kB of pixels in a few kB
+    for limit, ok in ((100_000, False), (1_000_000, True)):
+        srv = start_server(tmp_path, name=f"lim{limit}", limits=Limits(max_array_bytes=limit))
+        try:
+            with Client(srv.connection_file, timeout=5.0) as c:
+                if ok:
+                    assert c.image(p)[1]["shape"] == [600, 600]
+                    continue
+                with pytest.raises(RemoteError) as e:
+                    c.image(p)
+                assert e.value.ename == "LimitError" and "decodes to 720000 bytes" in \
+                    e.value.evalue
+        finally:
+            srv.stop()
+
+
 def test_a_16bit_megapixel_preview_is_quick(client, data_dir):
     """Latency of a 1 MPx 16-bit preview over loopback (printed; a loose bound)."""
     import tifffile

@@ -27,6 +27,18 @@ def test_lists_regular_files_with_sizes(client, data_dir):
     assert by["a0.tif"]["mtime"] == pytest.approx(st.st_mtime, abs=1e-3)
 
 
+def test_a_name_that_is_not_utf8_is_left_out_and_counted(client, data_dir):
+    """A file named by bytes that are not UTF-8 (a Windows zip's caf\xe9.tif) cannot be
+    sent: it is left out and counted, and the daemon's shell answers the next request."""
+    bad = os.path.join(os.fsencode(data_dir), b"caf\xe9.tif")
+    with open(bad, "wb") as f:
+        f.write(b"x")
+    reply = client.request("list", {"dir": str(data_dir)}).content
+    assert reply["skipped"] == 1
+    assert [f["name"] for f in reply["files"]] == ["a0.tif", "a1.tif", "b0.tif", "b1.tif"]
+    assert client.list_dir(data_dir)  # the shell still answers
+
+
 def test_pattern(client, data_dir):
     assert [f["name"] for f in client.list_dir(data_dir, pattern="a*.tif")] == ["a0.tif",
                                                                                 "a1.tif"]
