@@ -500,7 +500,7 @@ def dask_client(args):
     try:
         try:
             client = Client(address, timeout=10)
-        except OSError as exc:
+        except (OSError, ValueError, TypeError) as exc:
             raise InputError(f"cannot reach the Dask scheduler {args.dask!r}: {exc}") from None
         with client:
             yield client

@@ -23,6 +23,7 @@ and :func:`process_frames` runs a quadruplet there.
 from __future__ import annotations
 
 import time
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -156,7 +157,9 @@ def register_engine(client, config, *, backend: str = "opencl", engine_factory=N
     if stereo is None:
         return name
     setup_hash = hashlib.sha1(pickle.dumps(stereo, protocol=5)).hexdigest()[:12]
-    stereo_name = f"{name}-stereo-{setup_hash}"
+    # one plugin per job (a nonce): two jobs of the same setup on one scheduler must not
+    # share a plugin that the first to finish unregisters under the other
+    stereo_name = f"{name}-stereo-{setup_hash}-{uuid.uuid4().hex[:8]}"
     client.register_plugin(EnginePlugin(text, backend, engine_factory, stereo, base=name,
                                         idempotent=True), name=stereo_name)
     return stereo_name

@@ -174,7 +174,8 @@ def test_pairs_cl_stereo_dask_writes_what_it_writes_in_process(tmp_path, client)
                                        equal_nan=True, err_msg=var)
         # control: the pairs are not all alike, so an order mixed up would show
         assert np.nanmax(np.abs(ref.u.values[0] - ref.u.values[1])) > 1e-4
-    assert main([*base, str(tmp_path / "x.nc"), "--dask", "tcp://127.0.0.1:9"]) == 2
+    for bad in ("tcp://127.0.0.1:9", "tcp://127.0.0.1:87b6", "tcp://"):  # one line each
+        assert main([*base, str(tmp_path / "x.nc"), "--dask", bad]) == 2, bad
     assert not (tmp_path / "x.nc").exists()
 
 
@@ -195,9 +196,15 @@ def test_an_engine_registered_again_stays_warm_and_stereo_plugins_share_it(clien
     assert client.run(engine_ids, name=name) == before
     stereo = register_engine(client, cfg, engine_factory=Factory(), stereo=StereoWork("s"))
     assert stereo.startswith(name) and client.run(engine_ids, name=stereo) == before
+    # two jobs of the same setup: each has its own plugin, so the first to finish
+    # leaves the other's in place
+    twin = register_engine(client, cfg, engine_factory=Factory(), stereo=StereoWork("s"))
+    assert twin != stereo
     unregister_engine(client, stereo)
     plugins = client.run_on_scheduler(lambda dask_scheduler: list(dask_scheduler.worker_plugins))
-    assert stereo not in plugins and name in plugins
+    assert stereo not in plugins and name in plugins and twin in plugins
+    assert client.run(engine_ids, name=twin) == before
+    unregister_engine(client, twin)
     assert client.run(engine_ids, name=name) == before
     other = register_engine(client, cfg, engine_factory=Factory("marker"))
     assert other != name and client.run(engine_ids, name=other) != before

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 from pathlib import Path
 
 from ..errors import InputError
@@ -94,7 +95,7 @@ def _cmd_stereo(args) -> int:
     from .disparity import correct_disparity
     from .process import StereoProcessor, StereoSetup, add_velocities
 
-    if args.dt is not None and not args.dt > 0:   # before any work
+    if args.dt is not None and not (math.isfinite(args.dt) and args.dt > 0):  # before any work
         raise InputError(f"--dt must be a positive time in seconds; got {args.dt}")
     pairs1 = _pairs(args.cam1, "--cam1")
     pairs2 = _pairs(args.cam2, "--cam2")

@@ -88,11 +88,13 @@ class MovedMaps:
 
     def __call__(self, dx: np.ndarray, dy: np.ndarray) -> CameraMap:
         ny, nx = self._map[0].shape
+        # a node moved beyond the precomputed margin is outside, not clamped to its edge
+        beyond = ~((np.abs(dx) <= MARGIN) & (np.abs(dy) <= MARGIN))
         cy = np.clip(self._nodes[0] + dy, 0, ny - 1)
         cx = np.clip(self._nodes[1] + dx, 0, nx - 1)
         u, v = (ndimage.map_coordinates(m, [cy, cx], order=1, mode="nearest")
                 for m in self._map)
         cmap = self.cmap
         h, w = cmap.image_shape
-        outside = cmap.outside | (u < 1) | (u > w - 2) | (v < 1) | (v > h - 2)
+        outside = cmap.outside | beyond | (u < 1) | (u > w - 2) | (v < 1) | (v > h - 2)
         return CameraMap(u, v, cmap.jacobian, outside, cmap.image_shape)
