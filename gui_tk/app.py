@@ -869,6 +869,10 @@ class App:
         and ``then()`` called on the Tk thread, unless a newer request of the same
         ``slot`` (a tab's preview) came meanwhile."""
         key = str(path)
+        retry = self.__dict__.setdefault("_frame_retry", {})
+        if key in retry and time.monotonic() > retry[key]:  # a timeout's None expires
+            retry.pop(key)
+            self._frames.pop(key, None)
         if key in self._frames:
             return self._frames[key], False
         try:
@@ -890,6 +894,11 @@ class App:
                 self.log("WARNING", f"preview of {path}: "
                                     f"{getattr(error, 'evalue', None) or error}")
                 img = None
+                # what the daemon refuses stays unreadable; a timeout or a lost
+                # connection is asked again after 10 s (not at once: no retry loop)
+                if getattr(error, "ename", None) not in ("PathError", "ContentError",
+                                                         "LimitError", "NotFound"):
+                    retry[key] = time.monotonic() + 10.0
             self._keep_frame(key, img)
             if current and not self._closing:
                 then()
@@ -1207,10 +1216,18 @@ class App:
         client = self.conn.client
         try:
             hb = client.heartbeat(timeout=8.0)
-            st = client.request("status", {}, timeout=8.0, channel="control").content
-        except PairsError:
+        except PairsError:  # not answering at all: it is never left behind
             terminate_local_daemon(self.conn.connection_file)
             return
+        try:
+            st = client.request("status", {}, timeout=8.0, channel="control").content
+        except PairsError as exc:  # it answers but cannot say whose work is on it
+            if hb.get("state") != "idle" or hb.get("queued") or hb.get("tasks_running"):
+                self._closing_note(f"left the daemon this window started running (it is "
+                                   f"busy and did not say whose work: {exc}); stop it with: "
+                                   "pairs-cl daemon stop")
+                return
+            st = {}
         others, mine = others_work(st, hb, client.session.session)
         if others or mine:
             whose = []

@@ -521,10 +521,24 @@ def calibrate_on_daemon(client, request: dict, *, progress=None, cancelled=None,
         raise ConfigError(exc.evalue) from None
     if own is not None:
         own.add(task_id)
+    ended = False
     try:
         task, result, buffers = _wait_task(client, task_id, progress, cancelled, timeout)
+        ended = True
+    except CancelledError:
+        ended = True  # cancelled on the daemon by _wait_task
+        raise
+    except Exception:
+        # any other failure (a slow reply, a broken one): the task must not run on,
+        # unseen, after the tab or the queue has given up on it
+        try:
+            client.task_cancel(task_id, timeout=5.0)
+            ended = True
+        except PairsError:
+            pass  # left in own: closing the window tries again
+        raise
     finally:
-        if own is not None:
+        if own is not None and ended:
             own.discard(task_id)
     dets = None
     if "detections" in result:
@@ -600,6 +614,9 @@ def run_calibration_job(rq, job, proc) -> None:
         return
     except (PairsError, OSError) as exc:
         rq.events.put(("failed", job, str(exc)))
+        return
+    except Exception as exc:  # noqa: BLE001 - a broken reply: the job fails, visibly
+        rq.events.put(("failed", job, f"internal error: {exc!r}"))
         return
     rq.events.put(("log", "INFO", f"{proc.name}: {result.get('summary', '')}"))
     rq.events.put(("local_done", job, out))

@@ -326,3 +326,34 @@ def test_the_window_s_import_leaves_calvi_for_the_tab():
     assert r.returncode == 0, r.stderr
     assert "AT_IMPORT []" in r.stdout, r.stdout
     assert "AFTER ['pairs_cl.calvi'" in r.stdout, r.stdout
+
+
+@pytest.mark.parametrize("cancel_answers", [True, False])
+def test_a_task_whose_result_times_out_is_cancelled_not_left_running(cancel_answers):
+    """task_result times out (a loaded daemon): the task is cancelled on the daemon and
+    leaves the window's own tasks; when the cancel does not answer either, it stays there
+    so that closing the window tries again."""
+    from pairs_cl.daemon.errors import DaemonTimeoutError
+    from pairs_cl.gui_tk.calvi_session import calibrate_on_daemon
+    from pairs_cl.gui_tk.owntasks import OwnTasks
+
+    calls = []
+
+    class Slow:
+        def calibrate(self, *a, **k):
+            return "t1"
+
+        def task_result(self, task_id, *, timeout=None):
+            raise DaemonTimeoutError("no reply to task_result_request")
+
+        def task_cancel(self, task_id, *, timeout=None):
+            calls.append(task_id)
+            if not cancel_answers:
+                raise DaemonTimeoutError("no reply to task_cancel_request")
+            return "cancelled"
+
+    own = OwnTasks()
+    with pytest.raises(DaemonTimeoutError):
+        calibrate_on_daemon(Slow(), {"images": []}, own=own)
+    assert calls == ["t1"]
+    assert own.ids() == ([] if cancel_answers else ["t1"])

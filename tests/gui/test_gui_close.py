@@ -351,3 +351,31 @@ def test_a_started_daemon_running_another_clients_job_is_left_running(
         b.shutdown()
         assert not b.closing_notes
     wait_until(slow_server.stopping.is_set, timeout=20)  # the shutdown_request came
+
+
+@pytest.mark.parametrize("busy", [True, False])
+def test_a_daemon_that_answers_but_not_its_status_is_never_terminated_while_busy(
+        window, monkeypatch, busy):
+    """The heartbeat answers, the status does not: a busy daemon (another client's job,
+    nobody can tell) is left running, never SIGTERMed; an idle one is shut down as usual
+    (the control: no work, so it goes)."""
+    from pairs_cl.daemon.errors import DaemonTimeoutError
+    from pairs_cl.gui_tk import app as app_mod
+
+    a, client = _connected(window, started=True)
+    if busy:
+        client.jobs = [{"job_id": "j1", "state": "running", "client": "other-session"}]
+
+    def no_status(*_a, **_k):
+        raise DaemonTimeoutError("no reply to status_request")
+
+    client.request = no_status
+    killed = []
+    monkeypatch.setattr(app_mod, "terminate_local_daemon", lambda f: killed.append(f))
+    a.shutdown()
+    assert not killed
+    if busy:
+        assert "shutdown" not in client.calls
+        assert any("did not say whose work" in n for n in a.closing_notes), a.closing_notes
+    else:
+        assert "shutdown" in client.calls
