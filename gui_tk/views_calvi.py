@@ -239,7 +239,17 @@ class CalViTab(_Tab):
         for p in paths:
             self.add(p)
 
+    def _refuse_while_busy(self) -> bool:
+        """True (and a line saying so) while a step runs: its result belongs to the images,
+        clicks and points it was given, so they do not change under it."""
+        if self.busy:
+            self.say("busy: wait for the running step to end (or Cancel it) before changing "
+                     "the images, clicks or points")
+        return self.busy
+
     def add(self, path, *, camera=None, z=None):
+        if self._refuse_while_busy():
+            return
         try:
             cam = int(self.camera.get() if camera is None else camera) - 1
             self.session.add(path, self.z.get() if z is None else z, cam)
@@ -251,6 +261,8 @@ class CalViTab(_Tab):
         self.refresh(select=len(self.session.images) - 1)
 
     def remove(self):
+        if self._refuse_while_busy():
+            return
         k = self.selected()
         if k is not None:
             self.session.remove(k)
@@ -340,6 +352,8 @@ class CalViTab(_Tab):
         self.click_at(k, self.click.get(), (event.xdata, event.ydata))
 
     def click_at(self, k: int, what: str, xy):
+        if self._refuse_while_busy():
+            return
         if what == "outlier":
             self.say(self.session.toggle_point(k, xy), error=False)
         else:

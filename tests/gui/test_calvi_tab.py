@@ -170,3 +170,27 @@ def test_two_cameras_clicked_detected_fitted_saved_and_run(app, tmp_path, displa
     tab.detect()
     assert "pitch must be a positive number" in tab.message.cget("text")
     assert proj.modified
+
+
+def test_images_clicks_and_points_do_not_change_under_a_running_step(app, tmp_path):
+    """While a detection or fit runs its result belongs to what it was given: add, remove
+    and clicks are refused with a line; control: once the step has ended they work."""
+    items = write_targets(tmp_path / "data" / "targets", rig())[:2]
+    app.new_project("calib")
+    app.add_process("calibration")
+    app.nb.select(app.tabs["CalVi"])
+    tab = app.tabs["CalVi"].tab  # the built tab itself (its busy flag is set below)
+    tab.add(items[0][0], camera=1, z=items[0][2])
+    before = [i.path for i in tab.session.images]
+    tab.busy = True  # a step is running
+    tab.add(items[1][0], camera=1, z=items[1][2])
+    tab.table.selection_set(tab.table.get_children()[0])
+    tab.remove()
+    tab.click_at(0, "origin", (10.0, 12.0))
+    assert [i.path for i in tab.session.images] == before
+    assert tab.session.images[0].origin is None
+    assert "busy" in tab.message.cget("text")
+    tab.busy = False  # control: the step has ended
+    tab.click_at(0, "origin", (10.0, 12.0))
+    tab.add(items[1][0], camera=1, z=items[1][2])
+    assert len(tab.session.images) == 2 and tab.session.images[0].origin is not None
