@@ -1137,29 +1137,48 @@ class App:
             if time.monotonic() > deadline:
                 break
             time.sleep(0.1)
-        while True:
-            with lock:
-                job = self.__dict__.get("_mtf_next")
-                self.__dict__["_mtf_next"] = None
-                if job is None:
-                    self.__dict__["_mtf_thread"] = None
-                    return
-            config, shape, backend, done = job
-            conn = self.__dict__.get("conn")
-            if conn is None:
-                done(None, "no daemon to compute the MTF")
-                continue
-            try:
-                got = conn.client.mtf(config, shape=shape or (1024, 1024), backend=backend,
-                                      timeout=60.0)
-            except PairsError as exc:
-                done(None, getattr(exc, "evalue", None) or str(exc))
-                continue
-            except Exception as exc:  # the connection closed under it (window closing)
-                done(None, str(exc) or type(exc).__name__)
-                continue
-            curves = {c["label"]: np.asarray(c["mtf"], float) for c in got["curves"]}
-            done(((np.asarray(got["wavelengths"], float), curves), got["plan"]), "")
+        client = None
+        try:
+            while True:
+                with lock:
+                    job = self.__dict__.get("_mtf_next")
+                    self.__dict__["_mtf_next"] = None
+                    if job is None:
+                        self.__dict__["_mtf_thread"] = None
+                        return
+                config, shape, backend, done = job
+                conn = self.__dict__.get("conn")
+                if conn is None:
+                    done(None, "no daemon to compute the MTF")
+                    continue
+                try:
+                    if client is None:  # the thread's own: shutdown closes the window's
+                        client = self.worker_client(conn)
+                    got = client.mtf(config, shape=shape or (1024, 1024), backend=backend,
+                                     timeout=60.0)
+                    curves = {c["label"]: np.asarray(c["mtf"], float) for c in got["curves"]}
+                    out = ((np.asarray(got["wavelengths"], float), curves), got["plan"])
+                except PairsError as exc:
+                    done(None, getattr(exc, "evalue", None) or str(exc))
+                    continue
+                except Exception as exc:  # a broken reply, the daemon gone
+                    done(None, str(exc) or type(exc).__name__)
+                    continue
+                done(out, "")
+        finally:
+            if client is not None:
+                client.close()
+
+    @staticmethod
+    def worker_client(conn):
+        """A client of its own for a worker thread of the window (a ZeroMQ socket belongs
+        to one thread; the window's client is closed at shutdown), under the window's
+        session, so that the daemon counts its work as this window's."""
+        from pairs_cl.daemon import Client
+
+        client = Client(conn.connection_file, timeout=10.0)
+        client.session.session = conn.client.session.session
+        return client
 
     # -- errors, life -----------------------------------------------------------------------
     def error(self, text: str) -> None:

@@ -416,7 +416,7 @@ class CalViTab(_Tab):
         """Run ``request`` as a calibration task on the daemon in a thread of the window;
         ``done((detections, calibrations, result) or None, error)`` on the Tk thread
         (not when the work was cancelled meanwhile); ``progress(task)`` likewise."""
-        run, cancel, client = self._run, self._cancel, self.app.conn.client
+        run, cancel, conn = self._run, self._cancel, self.app.conn
         post = self.app.post
 
         def on_progress(task):
@@ -424,7 +424,9 @@ class CalViTab(_Tab):
                 post(lambda: progress(task) if run == self._run else None)
 
         def work():
+            client = None
             try:
+                client = self.app.worker_client(conn)  # the thread's own socket
                 out, err = calibrate_on_daemon(client, request, progress=on_progress,
                                                cancelled=cancel.is_set,
                                                own=self.app.own_tasks), ""
@@ -432,6 +434,9 @@ class CalViTab(_Tab):
                 out, err = None, str(exc)
             except Exception as exc:  # a bug, or the connection gone: say it, keep going
                 out, err = None, f"internal error: {exc!r}"
+            finally:
+                if client is not None:
+                    client.close()
             post(lambda: done(out, err) if run == self._run else None)
 
         threading.Thread(target=work, daemon=True, name="pairs-cl-gui-calvi").start()
