@@ -38,3 +38,19 @@ def wait_until(pred, timeout=10.0, step=0.02):
             return v
         time.sleep(step)
     raise AssertionError(f"condition not met within {timeout} s")
+
+
+def count_requests(monkeypatch, msg_type: str, record) -> list:
+    """The daemon's handler of ``msg_type`` (e.g. ``"mtf_request"``) counted: the list it
+    returns gets ``record(msg.content)`` of every request served (in-process daemons)."""
+    from pairs_cl.daemon import handlers
+
+    seen = []
+    real = handlers.SHELL[msg_type]
+
+    def counted(state, msg):
+        seen.append(record(msg.content))
+        return real(state, msg)
+
+    monkeypatch.setitem(handlers.SHELL, msg_type, counted)
+    return seen

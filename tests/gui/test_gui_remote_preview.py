@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 import pytest
-from _gui_helpers import write_pairs
+from _gui_helpers import count_requests, write_pairs
 from test_gui_window import open_window, pump, screenshot
 
 tk = pytest.importorskip("tkinter")
@@ -18,17 +18,7 @@ tk = pytest.importorskip("tkinter")
 
 @pytest.fixture
 def image_calls(monkeypatch):
-    from pairs_cl.daemon import handlers
-
-    seen = []
-    real = handlers.SHELL["image_request"]
-
-    def counted(state, msg):
-        seen.append(msg.content.get("path"))
-        return real(state, msg)
-
-    monkeypatch.setitem(handlers.SHELL, "image_request", counted)
-    return seen
+    return count_requests(monkeypatch, "image_request", lambda c: c.get("path"))
 
 
 @pytest.fixture
@@ -258,17 +248,7 @@ def test_control_the_synchronous_path_stalls_the_window(remote_app, slow_images,
 # -- pair lists of folders only the daemon can list (list_request) ------------------------
 @pytest.fixture
 def list_calls(monkeypatch):
-    from pairs_cl.daemon import handlers
-
-    seen = []
-    real = handlers.SHELL["list_request"]
-
-    def counted(state, msg):
-        seen.append(msg.content.get("dir"))
-        return real(state, msg)
-
-    monkeypatch.setitem(handlers.SHELL, "list_request", counted)
-    return seen
+    return count_requests(monkeypatch, "list_request", lambda c: c.get("dir"))
 
 
 @pytest.fixture

@@ -8,7 +8,7 @@ import subprocess
 import time
 
 import pytest
-from _gui_helpers import start_server, write_pairs
+from _gui_helpers import count_requests, start_server, write_pairs
 
 tk = pytest.importorskip("tkinter")
 
@@ -97,17 +97,7 @@ def _reachable(root):
 @pytest.fixture
 def mtf_calls(monkeypatch):
     """The shapes of the daemon's mtf_request's served (its handler, counted)."""
-    from pairs_cl.daemon import handlers
-
-    seen = []
-    real = handlers.SHELL["mtf_request"]
-
-    def counted(state, msg):
-        seen.append(msg.content.get("shape"))
-        return real(state, msg)
-
-    monkeypatch.setitem(handlers.SHELL, "mtf_request", counted)
-    return seen
+    return count_requests(monkeypatch, "mtf_request", lambda c: c.get("shape"))
 
 
 @pytest.mark.slow
