@@ -137,8 +137,17 @@ class ProgramCache:
         self._prune()
 
     def _prune(self) -> None:
-        """Remove the least recently used binaries past :attr:`max_bytes`, and the
-        markers of keys not built again within :data:`MARKER_DAYS`."""
+        """Remove the least recently used binaries past :attr:`max_bytes`, the markers of
+        keys not built again within :data:`MARKER_DAYS`, and the temporary files of writes
+        a killed process left behind (older than an hour: another process may be
+        writing one now)."""
+        from .fileio import remove_partials
+
+        hour_ago = time.time() - 3600
+        try:
+            remove_partials(self.directory, keep=lambda q: q.stat().st_mtime > hour_ago)
+        except OSError:
+            pass
         try:
             files = [(st.st_mtime, st.st_size, p) for p in self.directory.glob("*.bin")
                      for st in (p.stat(),)]

@@ -202,6 +202,22 @@ def test_the_least_recently_used_binaries_go_past_the_size_limit(tmp_path):
     assert sorted(p.stem for p in tmp_path.glob("*.seen")) == ["new"]
 
 
+def test_a_killed_writers_temporary_file_is_removed_a_fresh_one_is_not(tmp_path):
+    """A process killed mid-write left ``.KEY.bin.XXXXXXXX.part``: the next store removes
+    it once it is over an hour old; one being written now (fresh) stays."""
+    import os
+
+    from pairs_cl.program_cache import ProgramCache
+
+    stale, fresh = tmp_path / ".a.bin.0badc0de.part", tmp_path / ".b.bin.12345678.part"
+    for p in (stale, fresh):
+        p.write_bytes(b"x" * 100)
+    os.utime(stale, (1000, 1000))
+    ProgramCache(tmp_path).store("c", b"\x01" * 100)
+    assert not stale.exists() and fresh.exists()
+    assert (tmp_path / "c.bin").exists()
+
+
 # -- the B-spline presets without uncertainty / Wiener filter: no scipy in the pair --------
 _HOST = """
 import json, sys
