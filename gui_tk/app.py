@@ -1134,8 +1134,11 @@ class App:
 
         deadline = time.monotonic() + 120.0
         while self.__dict__.get("conn") is None and not self.__dict__.get("_closing"):
-            if time.monotonic() > deadline:
-                break
+            connector = self.__dict__.get("_connector")
+            failed = (connector is not None and not connector.is_alive()
+                      and (self.__dict__.get("_connection_made") or (None, None))[1] is None)
+            if time.monotonic() > deadline or failed:
+                break  # no daemon will come: say so at once, not "computing..." for 2 min
             time.sleep(0.1)
         client = None
         try:

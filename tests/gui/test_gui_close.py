@@ -379,3 +379,34 @@ def test_a_daemon_that_answers_but_not_its_status_is_never_terminated_while_busy
         assert any("did not say whose work" in n for n in a.closing_notes), a.closing_notes
     else:
         assert "shutdown" in client.calls
+
+
+def test_the_mtf_says_at_once_when_no_daemon_will_come(display, tmp_path, monkeypatch):
+    """The connection failed: the MTF request ends with 'no daemon' within seconds, not
+    after its 120 s wait ("computing..." meanwhile)."""
+    import threading
+    import time
+
+    from pairs_cl.daemon.errors import DaemonError
+    from pairs_cl.gui_tk import app as app_mod
+    from pairs_cl.gui_tk.settings import Settings
+
+    def no_daemon(daemon, *, start=True, allow_dirs=()):
+        raise DaemonError("no daemon answers at tcp://127.0.0.1:9")
+
+    monkeypatch.setattr(app_mod, "connect", no_daemon)
+    root = tk.Tk()
+    a = app_mod.App(root, daemon=None, mtf=False,
+                    settings=Settings(tmp_path / "config" / "gui.json"))
+    try:
+        a._on_shown()
+        a._connector.join(30)
+        got = threading.Event()
+        out = []
+        a._ready = True
+        t0 = time.monotonic()
+        a.compute_mtf({}, done=lambda res, err: (out.append(err), got.set()))
+        assert got.wait(20), "the MTF request never ended"
+        assert time.monotonic() - t0 < 10 and "no daemon" in out[0], out
+    finally:
+        a.shutdown()
