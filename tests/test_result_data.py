@@ -101,6 +101,8 @@ def test_its_file_is_xarrays_file(results, name, tmp_path):
     data = results[name][0].copy()
     data.attrs["a_list"] = [1, 2]  # attribute kinds the CLI adds: lists, floats, strings
     data.attrs["dt_s"] = 0.001
+    data.attrs.update({"scaling": "", "Conventions": "CF-1.10", "frame_a": "a_0001.tif",
+                       "hash_a": "sha256:" + "0" * 64, "note": "µm, 30°"})  # empty, non-ASCII
     ours, theirs = tmp_path / "ours.nc", tmp_path / "theirs.nc"
     data.write_netcdf(ours)
     data.to_dataset().to_netcdf(theirs, engine="h5netcdf")
