@@ -148,8 +148,10 @@ def decoded_nbytes(data: bytes, suffix: str) -> int | None:
                 return int(np.prod(series.shape, dtype=np.int64)) * series.dtype.itemsize
         if suffix == ".npy":
             f = io.BytesIO(data)
-            version = np.lib.format.read_magic(f)
-            shape, _, dtype = np.lib.format._read_array_header(f, version)
+            fmt = np.lib.format
+            read_header = (fmt.read_array_header_1_0 if fmt.read_magic(f) == (1, 0)
+                           else fmt.read_array_header_2_0)
+            shape, _, dtype = read_header(f)
             return int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
         import imageio.v3 as iio
 

@@ -36,6 +36,17 @@ def _pairs(data_dir, n):
 
 
 @pytest.mark.slow
+
+def _wait_no_task_left(cluster, job: str) -> None:
+    """Wait (20 s at most) until the cluster's scheduler holds no task of ``job``."""
+    from distributed import Client as DaskClient
+
+    with DaskClient(cluster.scheduler_address, timeout=10) as dc:
+        wait_until(lambda: not any(
+            str(k).startswith(f"pairs-cl-{job}")
+            for k in dc.run_on_scheduler(lambda dask_scheduler: list(dask_scheduler.tasks))),
+            timeout=20)
+
 def test_a_job_on_the_cluster_writes_what_the_daemon_would(tmp_path, data_dir, cluster, pair):
     srv = start_server(tmp_path)
     events = []
@@ -84,13 +95,7 @@ def test_a_cancelled_cluster_job_stops_and_keeps_what_it_wrote(tmp_path, data_di
             c.cancel(job)
             summary = c.wait(job, timeout=TIMEOUT)
             # the cluster is told: nothing of the job is left running there
-            from distributed import Client as DaskClient
-
-            with DaskClient(cluster.scheduler_address, timeout=10) as dc:
-                wait_until(lambda: not any(
-                    str(k).startswith(f"pairs-cl-{job}")
-                    for k in dc.run_on_scheduler(lambda dask_scheduler: list(
-                        dask_scheduler.tasks))), timeout=20)
+            _wait_no_task_left(cluster, job)
     finally:
         srv.stop()
     assert summary["state"] == "cancelled" and 1 <= summary["pairs_done"] < 20
@@ -148,13 +153,7 @@ def test_a_cancelled_stereo_job_on_the_cluster_stops(tmp_path, cluster, stereo_r
             wait_until(lambda: c.status(job)["job"]["pairs_done"] >= 1, timeout=TIMEOUT)
             c.cancel(job)
             summary = c.wait(job, timeout=TIMEOUT)
-            from distributed import Client as DaskClient
-
-            with DaskClient(cluster.scheduler_address, timeout=10) as dc:
-                wait_until(lambda: not any(
-                    str(k).startswith(f"pairs-cl-{job}")
-                    for k in dc.run_on_scheduler(lambda dask_scheduler: list(
-                        dask_scheduler.tasks))), timeout=20)
+            _wait_no_task_left(cluster, job)
     finally:
         srv.stop()
     assert summary["state"] == "cancelled" and 1 <= summary["pairs_done"] < 20, summary
