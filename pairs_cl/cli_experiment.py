@@ -471,6 +471,24 @@ def _on_dask(args, seq, config, scaling, mask, backgrounds, out, show):
                                             dt=_dt(args, scaling), progress=show)
 
 
+def _check_address(address: str) -> None:
+    """An InputError for a scheduler address distributed cannot parse (its Client, given
+    one, fails after setting the process's dask scheduler to distributed, and later
+    computations in the process then fail for want of a client)."""
+    from distributed.comm import parse_address
+    from distributed.comm.addressing import parse_host_port
+    from distributed.comm.registry import get_backend
+
+    try:
+        scheme, loc = parse_address(address)
+        get_backend(scheme)
+        if scheme in ("tcp", "tls"):
+            parse_host_port(loc)
+    except (ValueError, TypeError) as exc:
+        raise InputError(f"--dask {address!r} is not a scheduler's address "
+                         f"(tcp://HOST:PORT): {exc}") from None
+
+
 @contextlib.contextmanager
 def dask_client(args):
     """The ``distributed.Client`` of ``--dask`` (a scheduler's address, or ``local:N``
@@ -498,6 +516,8 @@ def dask_client(args):
                                host="127.0.0.1", dashboard_address=None, silence_logs=40)
         address = cluster
     try:
+        if cluster is None:
+            _check_address(address)  # before Client: a malformed one leaks its config
         try:
             client = Client(address, timeout=10)
         except (OSError, ValueError, TypeError) as exc:
