@@ -8,6 +8,7 @@ callable ``func(args) -> exit status``.  User mistakes print one line on stderr 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import subprocess
@@ -72,8 +73,10 @@ def register(subparsers) -> None:
 
     s = subparsers.add_parser("submit", help="queue image pairs on a running daemon",
                               description="Queue a batch job: IMAGES are frame A and frame B "
-                                          "of each pair in turn (a0 b0 a1 b1 ...).")
-    s.add_argument("images", nargs="+", metavar="IMAGE")
+                                          "of each pair in turn (a0 b0 a1 b1 ...); a stereo "
+                                          "job takes --stereo CALIBRATION and each camera's "
+                                          "frames with --cam1 and --cam2 instead.")
+    s.add_argument("images", nargs="*", metavar="IMAGE")
     add_config_arguments(s, None)  # neither: the daemon's configuration
     s.add_argument("--daemon", metavar="CONNECTION", default=None,
                    help=f"the daemon's connection file (default {default_connection_file()})")
@@ -84,6 +87,7 @@ def register(subparsers) -> None:
     s.add_argument("--dask", metavar="SCHEDULER", default=None,
                    help="the daemon sends the pairs to this Dask cluster (tcp://HOST:8786) "
                         "instead of computing them itself")
+    _add_stereo_arguments(s)
     s.add_argument("--name", default=None, help="a name for the job")
     s.add_argument("--wait", action="store_true", help="wait for the job to end")
     s.add_argument("--timeout", type=float, default=None, metavar="S",
@@ -92,6 +96,89 @@ def register(subparsers) -> None:
                    help="with --wait: no progress bar and no summary line (the job id and "
                         "errors are still printed)")
     s.set_defaults(func=_guarded("submit", _cmd_submit))
+
+
+def _add_stereo_arguments(s) -> None:
+    """``submit``'s stereo options: those of ``pairs-cl stereo`` (docs/protocol.md's STEREO)."""
+    g = s.add_argument_group("stereo job", "as pairs-cl stereo computes it, one 3C file per pair")
+    g.add_argument("--stereo", nargs="+", metavar="CALIBRATION", default=None,
+                   help="CalVi camera file(s): one file holding both cameras, or one per "
+                        "camera, in camera order")
+    g.add_argument("--cam1", nargs="+", metavar="IMAGE", default=None,
+                   help="camera 1's frames: A B [A B ...]")
+    g.add_argument("--cam2", nargs="+", metavar="IMAGE", default=None,
+                   help="camera 2's frames, the same pairs in the same order")
+    g.add_argument("--no-disparity", action="store_true",
+                   help="skip the disparity correction (the sheet is on the target plane)")
+    g.add_argument("--surface", action="store_true",
+                   help="disparity correction: also fit a smooth (quadratic) sheet surface")
+    g.add_argument("--tolerance", type=float, default=None, metavar="PX",
+                   help="disparity correction: stop below this residual disparity (0.1)")
+    g.add_argument("--disparity-pairs", type=int, default=None, metavar="N",
+                   help="disparity correction: the A frames of the first N pairs (20)")
+    g.add_argument("--spacing", type=float, default=None, metavar="MM",
+                   help="grid spacing of the dewarped images (default: the cameras' own)")
+    g.add_argument("--region", type=float, nargs=4, default=None,
+                   metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
+                   help="region of the measurement plane to process (mm)")
+    g.add_argument("--no-w-filter", action="store_true",
+                   help="leave w as reconstructed (no second Wiener filter of w)")
+    g.add_argument("--warping", action="store_true",
+                   help="the paper's warping approach (about 2.5x the time)")
+
+
+_STEREO_ONLY = ("cam1", "cam2", "no_disparity", "surface", "tolerance", "disparity_pairs",
+                "spacing", "region", "no_w_filter", "warping")
+
+
+def stereo_spec_from_args(args) -> dict | None:
+    """The submit_request's ``stereo`` map of ``--stereo ...`` (None for a 2C job), with only
+    the keys that differ from the daemon's defaults (an older daemon refuses newer keys).
+    Raises :class:`PathError` for a mistake of the command line."""
+    given = [k for k in _STEREO_ONLY if getattr(args, k, None) not in (None, False)]
+    if args.stereo is None:
+        if given:
+            flag = "--" + given[0].replace("_", "-")
+            raise PathError(f"{flag} is a stereo option: give --stereo CALIBRATION with "
+                            f"--cam1 and --cam2")
+        return None
+    if len(args.stereo) > 2:
+        raise PathError(f"--stereo takes one calibration file holding both cameras or two, "
+                        f"one per camera; {len(args.stereo)} given")
+    if args.images:
+        raise PathError("a stereo job takes its frames with --cam1 and --cam2, not as IMAGE "
+                        f"arguments ({args.images[0]!r} given)")
+    if not args.cam1 or not args.cam2:
+        raise PathError("a stereo job needs both cameras' frames: --cam1 A B [A B ...] and "
+                        "--cam2 A B [A B ...]")
+    planar = [f for f, k in (("--scale", "scale"), ("--calibration", "calibration"),
+                             ("--origin", "origin"), ("--y-axis", "y_axis"),
+                             ("--plane-z", "plane_z")) if getattr(args, k, None) is not None]
+    if planar:
+        raise PathError(f"a stereo job's results are in mm already: {planar[0]} is for 2C jobs "
+                        "(--dt gives the velocities in m/s)")
+    if getattr(args, "config", None):
+        from pairs_cl.units import scaling_table
+
+        if scaling_table(args.config):
+            raise PathError(f"a stereo job's results are in mm already: the [scaling] table of "
+                            f"{args.config} is for 2C jobs")
+    if args.dt is not None and not (math.isfinite(args.dt) and args.dt > 0):
+        raise PathError(f"--dt must be a positive time in seconds; got {args.dt}")
+    spec: dict = {"calibration": [str(Path(p).expanduser().absolute()) for p in args.stereo]}
+    if args.no_disparity:
+        spec["disparity"] = False
+    for key in ("surface", "warping"):
+        if getattr(args, key):
+            spec[key] = True
+    if args.no_w_filter:
+        spec["w_filter"] = False
+    for key in ("tolerance", "disparity_pairs", "spacing", "dt"):  # --dt: stereo.dt
+        if getattr(args, key) is not None:
+            spec[key] = getattr(args, key)
+    if args.region is not None:
+        spec["region"] = list(args.region)
+    return spec  # the daemon checks the values and the files, and says what is wrong
 
 
 def _connection(args) -> Path:
@@ -259,23 +346,24 @@ def _cmd_stop(args) -> int:
 def _cmd_submit(args) -> int:
     from .client import Client
 
-    images = [Path(p).expanduser() for p in args.images]
-    if len(images) % 2:
-        return _fail("submit", PathError(f"{len(images)} images given; give frame A and frame "
-                                         "B of each pair (an even number)"))
-    missing = [str(p) for p in images if not p.is_file()]
-    if missing:
-        return _fail("submit", PathError(f"no image file {missing[0]!r}"
-                                         + (f" (and {len(missing) - 1} more)"
-                                            if len(missing) > 1 else "")))
-    pairs = [(str(images[i].absolute()), str(images[i + 1].absolute()))
-             for i in range(0, len(images), 2)]
+    stereo = stereo_spec_from_args(args)
+    if stereo is None:
+        if not args.images:
+            return _fail("submit", PathError("no images given: frame A and frame B of each "
+                                             "pair (or --stereo with --cam1 and --cam2)"))
+        pairs = _pairs_of(args.images, "IMAGE")
+    else:
+        cams = [_pairs_of(args.cam1, "--cam1"), _pairs_of(args.cam2, "--cam2")]
+        if len(cams[0]) != len(cams[1]):
+            return _fail("submit", PathError(f"camera 1 has {len(cams[0])} pairs and camera 2 "
+                                             f"{len(cams[1])}; give the same pairs of both"))
+        pairs = [(*p1, *p2) for p1, p2 in zip(*cams, strict=True)]
     config = config_from_args(args)  # checked here: a bad name or file is one line
     config = None if config is None else config.to_dict()
-    scaling = scaling_spec_from_args(args)  # the daemon reads and checks it
+    scaling = None if stereo is not None else scaling_spec_from_args(args)  # the daemon checks
     with Client(_connection(args), timeout=30.0) as c:
         job = c.submit(pairs, config=config, output_dir=args.out, name=args.name,
-                       scaling=scaling, dask=args.dask)
+                       scaling=scaling, dask=args.dask, stereo=stereo)
         print(job, flush=True)
         if not args.wait:
             return 0
@@ -293,6 +381,21 @@ def _cmd_submit(args) -> int:
     for f in summary.get("failures", []):
         print(f"  pair {f['pair']}: {f['ename']}: {f['evalue']}", file=sys.stderr)
     return 0 if summary["state"] == "done" and not summary["pairs_failed"] else 1
+
+
+def _pairs_of(paths: list[str], what: str) -> list[tuple[str, str]]:
+    """``a0 b0 a1 b1 ...`` as absolute (A, B) pairs; a missing file or an odd count is a
+    :class:`PathError` naming ``what``."""
+    images = [Path(p).expanduser() for p in paths]
+    if len(images) % 2:
+        raise PathError(f"{what}: {len(images)} images given; give frame A and frame B of each "
+                        "pair (an even number)")
+    missing = [str(p) for p in images if not p.is_file()]
+    if missing:
+        raise PathError(f"no image file {missing[0]!r}" + (
+            f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""))
+    return [(str(images[i].absolute()), str(images[i + 1].absolute()))
+            for i in range(0, len(images), 2)]
 
 
 class _ProgressBar:

@@ -147,7 +147,8 @@ class _PairsStereo:
         from .stereo_jobs import StereoPairs
 
         self.pairs = StereoPairs(job, jobs, engines.get(config))
-        self.stereo = StereoWork(self.pairs.setup, dt=self.pairs.dt)
+        self.stereo = StereoWork(self.pairs.setup, dt=self.pairs.dt,
+                                 w_filter=self.pairs.w_filter, warping=self.pairs.warping)
 
     def frames(self, i):
         return tuple(self.pairs.images(i))

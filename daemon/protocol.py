@@ -54,7 +54,7 @@ __all__ = [
     "REPLAY_HISTORY",
 ]
 
-PROTOCOL_VERSION = "1.5"
+PROTOCOL_VERSION = "1.6"
 DELIMITER = b"<PAIRS|MSG>"
 #: dtypes an array may have on the wire (always little-endian, C order).
 DTYPES = ("bool", "uint8", "int8", "uint16", "int16", "uint32", "int32", "uint64", "int64",

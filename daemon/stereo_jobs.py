@@ -24,8 +24,12 @@ __all__ = ["check_stereo_spec", "StereoPairs", "STEREO_DEFAULTS"]
 
 log = logging.getLogger("pairs_cl.daemon.stereo")
 
-STEREO_DEFAULTS = {"disparity": True, "tolerance": 0.1, "disparity_pairs": 20, "surface": False}
-_KEYS = {"calibration", "dt", *STEREO_DEFAULTS}
+STEREO_DEFAULTS = {"disparity": True, "tolerance": 0.1, "disparity_pairs": 20, "surface": False,
+                   "warping": False}
+#: keys without a default: absent means the processor's own choice (``w_filter``: as the
+#: configuration's final filter; ``spacing``, ``region``: the cameras' own grid)
+_OPTIONAL = {"dt", "w_filter", "spacing", "region"}
+_KEYS = {"calibration", *_OPTIONAL, *STEREO_DEFAULTS}
 
 
 def _load_models(paths: list[str], roots) -> list:
@@ -67,8 +71,10 @@ def check_stereo_spec(spec: Any, check_path, roots=None) -> dict:
     out = {**STEREO_DEFAULTS, **{k: spec[k] for k in STEREO_DEFAULTS if k in spec}}
     out["calibration"] = [check_path(p, what=f"stereo.calibration[{k}]")
                           for k, p in enumerate(cal)]
-    for key in ("disparity", "surface"):
-        if not isinstance(out[key], bool):
+    if "w_filter" in spec:
+        out["w_filter"] = spec["w_filter"]
+    for key in ("disparity", "surface", "warping", "w_filter"):
+        if key in out and not isinstance(out[key], bool):
             raise ContentError(f"stereo.{key} must be true or false; got "
                                f"{short_repr(out[key])}")
     tol = out["tolerance"]
@@ -87,8 +93,27 @@ def check_stereo_spec(spec: Any, check_path, roots=None) -> dict:
             raise ContentError(f"stereo.dt must be a positive number of seconds; got "
                                f"{short_repr(dt)}")
         out["dt"] = float(dt)
+    if "spacing" in spec:  # the common grid's spacing on the measurement plane
+        sp = spec["spacing"]
+        if isinstance(sp, bool) or not isinstance(sp, int | float) or not (
+                math.isfinite(sp) and sp > 0):
+            raise ContentError(f"stereo.spacing must be a positive number of mm; got "
+                               f"{short_repr(sp)}")
+        out["spacing"] = float(sp)
+    if "region" in spec:  # the part of the measurement plane processed
+        out["region"] = _check_region(spec["region"])
     _load_models(out["calibration"], roots)  # a file that is not a calibration: said now
     return out
+
+
+def _check_region(region: Any) -> list[float]:
+    ok = (isinstance(region, list | tuple) and len(region) == 4
+          and all(not isinstance(v, bool) and isinstance(v, int | float) and math.isfinite(v)
+                  for v in region))
+    if not ok or not (region[0] < region[1] and region[2] < region[3]):
+        raise ContentError(f"stereo.region must be [xmin, xmax, ymin, ymax] in mm with xmin < "
+                           f"xmax and ymin < ymax; got {short_repr(region)}")
+    return [float(v) for v in region]
 
 
 class StereoPairs:
@@ -112,7 +137,9 @@ class StereoPairs:
             if size is not None and tuple(size) != (w, h):
                 raise PathError(f"camera {c + 1}'s images are {w}x{h} px but its calibration "
                                 f"was made on {size[0]}x{size[1]} px images")
-        setup = StereoSetup.from_models(models, shapes)
+        region = spec.get("region")
+        setup = StereoSetup.from_models(models, shapes, spacing=spec.get("spacing"),
+                                        region=None if region is None else tuple(region))
         self.disparity = spec.get("disparity_log", "")
         if "sheet" in spec:
             sheet = spec["sheet"]
@@ -140,6 +167,10 @@ class StereoPairs:
         self.setup = setup
         #: the time between frames (s) the results' velocities are of, or None
         self.dt = spec.get("dt")
+        #: the processor's options: w through its own filter (None: as the configuration's
+        #: final filter), the warping approach
+        self.w_filter = spec.get("w_filter")
+        self.warping = bool(spec.get("warping", False))
         self.processor = None
 
     def images(self, i: int):
@@ -160,7 +191,8 @@ class StereoPairs:
         if self.processor is None:
             from pairs_cl.stereo.process import StereoProcessor
 
-            self.processor = StereoProcessor(self.setup, engine=self.engine, dt=self.dt)
+            self.processor = StereoProcessor(self.setup, engine=self.engine, dt=self.dt,
+                                             w_filter=self.w_filter, warping=self.warping)
         a1, b1, a2, b2 = self.images(i)
         ds = self.processor.process([(a1, b1), (a2, b2)], progress=progress, cancel=cancel)
         return self.finish(i, ds)

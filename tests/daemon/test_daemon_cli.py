@@ -209,3 +209,61 @@ def test_wait_reports_done_and_failed_pairs(slow_server, data_dir):
     assert all(a[2] == 3 for a in seen)
     processed = [d + f for d, f, _ in seen]
     assert processed == sorted(processed) and len(set(processed)) == len(processed)
+
+
+def test_submit_a_stereo_job(server, data_dir, capsys):
+    """``submit --stereo CAL --cam1 ... --cam2 ...``: four paths per pair in camera order,
+    and only the options given travel (an older daemon refuses keys it does not know)."""
+    from _daemon_helpers import write_stereo_recording
+
+    pairs, cal = write_stereo_recording(data_dir, 128, (0.1, 0.0, 0.05), 2)
+    cam1 = [p for pair in pairs for p in pair[:2]]
+    cam2 = [p for pair in pairs for p in pair[2:]]
+    base = ["submit", "--stereo", str(cal), "--cam1", *cam1, "--cam2", *cam2,
+            "--daemon", str(server.connection_file), "--preset", "fast"]
+    code, out, err = run(base, capsys)
+    assert code == 0, err
+    job = server.state.jobs.get(out.strip())
+    assert job.pairs == [list(p) for p in pairs]
+    assert job.stereo["calibration"] == [str(cal)] and "w_filter" not in job.stereo
+    code, out, err = run(base + ["--no-w-filter", "--warping", "--spacing", "0.2", "--region",
+                                 "-3", "3", "-2", "2", "--dt", "0.001", "--surface",
+                                 "--no-disparity", "--tolerance", "0.05",
+                                 "--disparity-pairs", "5"], capsys)
+    assert code == 0, err
+    spec = server.state.jobs.get(out.strip()).stereo
+    assert {k: spec[k] for k in ("w_filter", "warping", "spacing", "region", "dt", "surface",
+                                 "disparity", "tolerance", "disparity_pairs")} == {
+        "w_filter": False, "warping": True, "spacing": 0.2, "region": [-3.0, 3.0, -2.0, 2.0],
+        "dt": 0.001, "surface": True, "disparity": False, "tolerance": 0.05,
+        "disparity_pairs": 5}
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--cam1", "{d}/a0.tif", "{d}/b0.tif"], "--cam1 is a stereo option"),
+    (["--warping", "{d}/a0.tif", "{d}/b0.tif"], "--warping is a stereo option"),
+    (["{d}/a0.tif", "{d}/b0.tif", "--stereo", "{d}/cams.json"], "not as IMAGE arguments"),
+    (["--stereo", "{d}/cams.json", "{d}/a0.tif", "{d}/b0.tif"], "3 given"),
+    (["--stereo", "{d}/cams.json", "--cam1", "{d}/a0.tif", "{d}/b0.tif"], "both cameras"),
+    (["--stereo", "{d}/cams.json", "--cam1", "{d}/a0.tif", "{d}/b0.tif", "--cam2",
+      "{d}/a1.tif"], "--cam2: 1 images given"),
+    (["--stereo", "{d}/cams.json", "--cam1", "{d}/a0.tif", "{d}/b0.tif", "--cam2",
+      "{d}/a1.tif", "{d}/b1.tif", "{d}/a0.tif", "{d}/b0.tif"], "camera 1 has 1 pairs"),
+    (["--stereo", "{d}/cams.json", "--cam1", "{d}/a0.tif", "{d}/b0.tif", "--cam2",
+      "{d}/a1.tif", "{d}/b1.tif", "--scale", "10"], "--scale is for 2C jobs"),
+    (["--stereo", "{d}/cams.json", "--cam1", "{d}/a0.tif", "{d}/b0.tif", "--cam2",
+      "{d}/a1.tif", "{d}/b1.tif", "--dt", "0"], "--dt must be a positive time"),
+    (["--stereo", "{d}/a0.tif", "--cam1", "{d}/a0.tif", "{d}/b0.tif", "--cam2",
+      "{d}/a1.tif", "{d}/b1.tif"], "stereo.calibration[0]"),
+    (["--stereo", "{d}/cams.json", "--cam1", "{d}/a0.tif", "{d}/b0.tif", "--cam2",
+      "{d}/a1.tif", "{d}/b1.tif", "--region", "1", "0", "0", "1"], "xmin < xmax"),
+    ([], "no images given"),
+])
+def test_submit_stereo_mistakes_are_one_line_and_status_2(server, data_dir, capsys, argv,
+                                                          match):
+    (data_dir / "cams.json").write_text("{}")
+    argv = [a.format(d=data_dir) for a in argv]
+    code, out, err = run(["submit", *argv, "--daemon", str(server.connection_file)], capsys)
+    assert code == 2, (out, err)
+    assert err.count("\n") == 1 and err.startswith("pairs-cl submit: error:") and match in err
+    assert out == "" and server.state.jobs.summaries() == []    # nothing was queued

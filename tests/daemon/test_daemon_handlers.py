@@ -63,7 +63,7 @@ def err(state, m, ename, match=None, table=SHELL):
 
 def test_info(state):
     c = ok(state, msg("info_request"))
-    assert c["protocol_version"] == "1.5" and "preview" in c["presets"]
+    assert c["protocol_version"] == "1.6" and "preview" in c["presets"]
     assert c["allowed_dirs"] == [str(state.allowed_dirs[0])]
     assert c["config"] == preset("accurate").to_dict()
 

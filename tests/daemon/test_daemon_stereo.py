@@ -4,6 +4,7 @@ kept in the job's state."""
 
 from __future__ import annotations
 
+import re
 import threading
 
 import numpy as np
@@ -189,3 +190,66 @@ def test_stereo_submissions_are_checked(tmp_path, recording):
             assert c.status()["jobs"] == []
     finally:
         srv.stop()
+
+
+def test_the_stereo_options_of_1_6_are_checked(tmp_path, recording):
+    """``w_filter``, ``warping``, ``spacing``, ``region``: checked at submit, absent ones left
+    to the processor (no ``w_filter`` key: as the configuration's final filter)."""
+    from pairs_cl.daemon.stereo_jobs import check_stereo_spec
+
+    d, pairs, cal = recording
+    ok = check_stereo_spec({"calibration": str(cal), "w_filter": False, "warping": True,
+                            "spacing": 0.1, "region": [-5, 5.5, -4, 4]}, lambda p, what: p)
+    assert ok["w_filter"] is False and ok["warping"] is True
+    assert ok["spacing"] == 0.1 and ok["region"] == [-5.0, 5.5, -4.0, 4.0]
+    plain = check_stereo_spec({"calibration": str(cal)}, lambda p, what: p)
+    assert "w_filter" not in plain and plain["warping"] is False and "region" not in plain
+    for bad, text in [({"w_filter": 1}, "stereo.w_filter must be true or false"),
+                      ({"warping": "no"}, "stereo.warping must be true or false"),
+                      ({"spacing": 0}, "stereo.spacing must be a positive number of mm"),
+                      ({"spacing": float("nan")}, "stereo.spacing must be a positive"),
+                      ({"region": [0, 1, 2]}, "stereo.region must be [xmin, xmax"),
+                      ({"region": [1, 0, 0, 1]}, "xmin < xmax"),
+                      ({"region": [0, 1, 0, float("inf")]}, "stereo.region must be")]:
+        from pairs_cl.daemon.errors import ContentError
+
+        with pytest.raises(ContentError, match=re.escape(text)):
+            check_stereo_spec({"calibration": str(cal), **bad}, lambda p, what: p)
+
+
+def test_a_job_s_grid_and_w_filter_follow_its_spec(tmp_path, recording, monkeypatch):
+    """``spacing`` and ``region`` make the common grid (the result's x, y), ``w_filter``
+    and ``warping`` reach the stereo processor. Control: the job without them has the
+    cameras' own grid, larger than the region."""
+    import pairs_cl.stereo.process as process
+
+    d, pairs, cal = recording
+    seen = []
+    real = process.StereoProcessor.__init__
+
+    def spy(self, *a, **k):
+        seen.append({key: k.get(key) for key in ("w_filter", "warping")})
+        real(self, *a, **k)
+
+    monkeypatch.setattr(process.StereoProcessor, "__init__", spy)
+    sheet = {"rotation": np.eye(3).tolist(), "origin": [0.0, 0.0, 0.3]}
+    base = {"calibration": [str(cal)], "disparity": True, "tolerance": 0.1,
+            "disparity_pairs": 20, "sheet": sheet}
+    cache = EngineCache(engine_factory("opencl"))
+    out = {}
+    for name, extra in (("plain", {}),
+                        ("options", {"spacing": 0.1, "region": [-12.0, 12.0, -9.0, 9.0],
+                                     "w_filter": True})):
+        jobs = JobQueue(tmp_path / name, allowed_dirs=[d])
+        job = jobs.add(config=preset("fast"), pairs=pairs[:1], stereo={**base, **extra})
+        run_job(jobs.take(0.1), jobs, cache, lambda *a, **k: None, threading.Event())
+        assert job.state == "done", job.failures
+        out[name] = read_result(job.result_path(0))
+    assert seen == [{"w_filter": None, "warping": False}, {"w_filter": True, "warping": False}]
+    ds = out["options"]
+    assert float(ds.x.min()) >= -12.0 - 1e-9 and float(ds.x.max()) <= 12.0 + 1e-9
+    assert float(ds.y.min()) >= -9.0 - 1e-9 and float(ds.y.max()) <= 9.0 + 1e-9
+    assert float(ds.x[1] - ds.x[0]) == pytest.approx(0.1 * 16, rel=1e-6)  # fast: 16 px steps
+    plain = out["plain"]
+    assert float(plain.x.max() - plain.x.min()) > 30.0    # the control: the whole view
+    assert _rms(ds, "w", TRUTH[2]) < 0.012
