@@ -1,5 +1,6 @@
 """Stereo PIV processes: the presenter (no tkinter) of the Stereo tab and the submission of
-a stereo process to the daemon as its stereo job type (docs/protocol.md, 1.2; `surface` 1.3).
+a stereo process to the daemon as its stereo job type (docs/protocol.md, 1.2; `surface` 1.3;
+`w_filter`, `warping` 1.6).
 
 A stereo process is a ``Process`` of kind ``stereo``: its ``input`` is camera 1's frames
 (edited in the Input tab), its ``config`` the 2C PIV configuration of each camera's run
@@ -9,7 +10,10 @@ A stereo process is a ``Process`` of kind ``stereo``: its ``input`` is camera 1'
      "calibration": "cams.json",          a CalVi file holding both cameras, or
      "calibration_process": "Calibration", the calibration process of the project writing it
      "disparity": true, "tolerance": 0.1, "disparity_pairs": 20,
-     "surface": false}                    fit a smooth (quadratic) sheet surface too
+     "surface": false,                    fit a smooth (quadratic) sheet surface too
+     "w_filter": true,                    w through its own Wiener filter where the 2C
+                                          configuration has a final filter (accurate)
+     "warping": false}                    the paper's warping approach (about 2.5x the time)
 
 Camera 2 shares camera 1's first / count / step and pairing, so pair k of the job is
 camera 1's pair k and camera 2's pair k: ``[a1, b1, a2, b2]``.  Paths are stored relative
@@ -37,7 +41,8 @@ STEREO_DEFAULTS: dict[str, Any] = {
     "input2": {"folder": "", "mode": "pattern", "pattern_a": "*_a.tif",
                "pattern_b": "*_b.tif", "template": "img_{:05d}.tif"},
     "calibration": "", "calibration_process": None,
-    "disparity": True, "tolerance": 0.1, "disparity_pairs": 20, "surface": False}
+    "disparity": True, "tolerance": 0.1, "disparity_pairs": 20, "surface": False,
+    "w_filter": True, "warping": False}
 
 
 def check_options(opts: dict[str, Any] | None) -> dict[str, Any]:
@@ -63,7 +68,7 @@ def check_options(opts: dict[str, Any] | None) -> dict[str, Any]:
     if cp is not None and (not isinstance(cp, str) or not cp.strip()):
         raise ConfigError(f"stereo calibration_process must name a calibration process; got "
                           f"{cp!r}")
-    for key in ("disparity", "surface"):
+    for key in ("disparity", "surface", "w_filter", "warping"):
         if not isinstance(out[key], bool):
             raise ConfigError(f"stereo {key} must be true or false; got {out[key]!r}")
     try:
@@ -192,6 +197,10 @@ def submit_stereo(rq, job, proc, cal: Path) -> None:
                   "tolerance": opts["tolerance"], "disparity_pairs": opts["disparity_pairs"]}
         if opts["surface"]:  # sent only when asked: a plane-only job stays protocol 1.2's
             stereo["surface"] = True
+        if not opts["w_filter"]:  # 1.6's keys, likewise only when not the default
+            stereo["w_filter"] = False
+        if opts["warping"]:
+            stereo["warping"] = True
         job_id = rq.client.submit([[str(p) for p in e.paths] for e in entries],
                                   stereo=stereo, timeout=60.0, **kw)
     except (PairsError, OSError) as exc:

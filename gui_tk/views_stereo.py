@@ -99,7 +99,22 @@ class StereoTab(_Tab):
         c.grid(row=10, column=0, columnspan=2, sticky="w")
         Tooltip(c, "After the plane, fit a quadratic surface of the sheet (a curved sheet) "
                    "and dewarp on it (docs/stereo.md)")
-        ttk.Button(b, text="Apply", command=self.apply).grid(row=11, column=0, sticky="w")
+        ttk.Label(b, text="Reconstruction", font=("TkDefaultFont", 9, "bold")).grid(
+            row=11, column=0, sticky="w", pady=(6, 0))
+        self.w_filter = tk.BooleanVar(self, value=True)
+        c = ttk.Checkbutton(b, text="filter w on its own noise floor", variable=self.w_filter,
+                            command=self.apply)
+        c.grid(row=12, column=0, columnspan=2, sticky="w")
+        Tooltip(c, "With a final-field filter in the 2C configuration (accurate), w goes "
+                   "through the Wiener filter again with its own noise floor (docs/stereo.md)")
+        self.warping = tk.BooleanVar(self, value=False)
+        c = ttk.Checkbutton(b, text="warping approach (about 2.5x the time)",
+                            variable=self.warping, command=self.apply)
+        c.grid(row=12, column=2, columnspan=3, sticky="w")
+        Tooltip(c, "The passes after the first deform each camera's original images through "
+                   "the mapping instead of the dewarped ones (the paper's warping; OpenCL "
+                   "daemon only)")
+        ttk.Button(b, text="Apply", command=self.apply).grid(row=13, column=0, sticky="w")
         b.columnconfigure(1, weight=1)
         self.message.pack(fill="x")
         self.count = ttk.Label(self)
@@ -144,6 +159,8 @@ class StereoTab(_Tab):
         self.cal_source.set("process" if opts["calibration_process"] else "file")
         self.disparity.set(opts["disparity"])
         self.surface.set(opts["surface"])
+        self.w_filter.set(opts["w_filter"])
+        self.warping.set(opts["warping"])
         self.v["tolerance"].set(f"{opts['tolerance']:g}")
         self.v["disparity_pairs"].set(str(opts["disparity_pairs"]))
         self.refresh()
@@ -158,6 +175,8 @@ class StereoTab(_Tab):
                "calibration_process": (self.cal_process.get() or None) if use_process else None,
                "disparity": bool(self.disparity.get()),
                "surface": bool(self.surface.get()),
+               "w_filter": bool(self.w_filter.get()),
+               "warping": bool(self.warping.get()),
                "tolerance": self.v["tolerance"].get().strip(),
                "disparity_pairs": self.v["disparity_pairs"].get().strip()}
         try:

@@ -33,6 +33,8 @@ def test_options_are_checked_with_a_readable_line():
                       ({"disparity_pairs": 0}, "disparity pairs must be a whole number"),
                       ({"disparity": "yes"}, "true or false"),
                       ({"surface": 1}, "stereo surface must be true or false"),
+                      ({"w_filter": "no"}, "stereo w_filter must be true or false"),
+                      ({"warping": 0}, "stereo warping must be true or false"),
                       ({"thickness": 1}, "no option"),
                       ({"input2": {"first": 2}}, "shares first / count / step"),
                       ({"input2": {"mode": "sequence", "template": "x.tif"}}, "template")):
@@ -119,6 +121,13 @@ def test_the_surface_option_goes_into_the_stereo_job(frames, tmp_path):
         assert rq.events.get_nowait()[0] == "submitted"
     assert [s.get("surface") for s in sent] == [None, True]
     assert "surface" not in sent[0] and sent[0]["disparity"] is True
+    # protocol 1.6's w_filter and warping: sent only when not the default
+    assert "w_filter" not in sent[0] and "warping" not in sent[0]
+    st = _stereo(proj, cam1, cam2, calibration=str(cal), w_filter=False, warping=True)
+    st.output.folder = str(tmp_path / "out")
+    submit_stereo(rq, SimpleNamespace(project="st", copy_to=None), st, cal)
+    assert rq.events.get_nowait()[0] == "submitted"
+    assert sent[-1]["w_filter"] is False and sent[-1]["warping"] is True
 
 
 def test_the_queue_refuses_what_the_daemon_cannot_run(frames, tmp_path, client):
@@ -209,6 +218,14 @@ def test_stereo_process_in_the_window_through_a_real_daemon(tmp_path, display, s
         assert "1 stereo pairs" in tab.count.cget("text")
         assert "(not written yet)" in tab.count.cget("text")
         assert tab.cal_process.get() == "Calibration"
+        assert tab.w_filter.get() is True and tab.warping.get() is False
+        tab.warping.set(True)   # the checkboxes are the process's options (protocol 1.6)
+        tab.w_filter.set(False)
+        assert tab.apply() is True
+        assert st.options["warping"] is True and st.options["w_filter"] is False
+        tab.warping.set(False)
+        tab.w_filter.set(True)
+        assert tab.apply() is True and st.options["warping"] is False
         assert _reachable(root) == []
         screenshot(root, display, shots_dir, "tab_stereo")
         jobs = app.run_all()
