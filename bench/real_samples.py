@@ -44,6 +44,18 @@ import _samples  # noqa: E402
 DEFAULT_PAIRS = ("exp1_001", "2image_0", "pair_4", "Camera1-0101", "Pattern_1")
 
 
+def _variants() -> dict:
+    """Configurations beside the presets, by name (``--configs`` takes them too)."""
+    acc = pairs_cl.preset("accurate")
+    # accurate without the 'no signal' test (pairs_cl.texture): the method before it
+    return {"accurate-no-texture": acc.replace(validation=acc.validation.replace(
+        signal_min=None))}
+
+
+def configuration(name: str):
+    return _variants()[name] if name in _variants() else pairs_cl.preset(name)
+
+
 def openpiv_run(a, b):
     """(u, v, None) of OpenPIV's windef (bench/peer_openpiv.py's settings, scipy backend;
     it returns no flags of its last pass, so no valid fraction), or None when openpiv does
@@ -95,7 +107,8 @@ def main() -> None:
     ap.add_argument("--pairs", nargs="+", default=list(DEFAULT_PAIRS),
                     help="of: " + ", ".join(_samples.PAIRS))
     ap.add_argument("--all", action="store_true", help="every distinct pair")
-    ap.add_argument("--configs", nargs="+", default=list(pairs_cl.preset_names()))
+    ap.add_argument("--configs", nargs="+", default=list(pairs_cl.preset_names()),
+                    help="presets or " + ", ".join(_variants()))
     ap.add_argument("--no-openpiv", action="store_true")
     args = ap.parse_args()
     pairs = list(_samples.DISTINCT) if args.all else args.pairs
@@ -107,7 +120,7 @@ def main() -> None:
         print("# openpiv is not importable here: its column is left out")
     if args.no_openpiv:
         peer = None
-    engines = {c: pairs_cl.Engine(pairs_cl.preset(c)) for c in args.configs}
+    engines = {c: pairs_cl.Engine(configuration(c)) for c in args.configs}
     warm, _ = _samples.openpiv_pair("exp1_001")
     if warm is not None:  # kernels compiled before anything is timed
         for e in engines.values():

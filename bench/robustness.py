@@ -75,11 +75,19 @@ def _unfiltered() -> PIVConfig:
     return pairs_cl.preset("accurate").replace(denoise="none")
 
 
+def _no_texture() -> PIVConfig:
+    # the shipped accurate preset without its 'no signal' test (pairs_cl.texture)
+    acc = pairs_cl.preset("accurate")
+    return acc.replace(validation=acc.validation.replace(signal_min=None))
+
+
 #: Configurations beside the presets (name -> factory), for the comparison and tuning:
 #: ``accurate-before`` is the accurate preset before issue 13 (Blackman, 4 passes);
-#: ``accurate-unfiltered`` the shipped one without its final noise-adaptive filter.
+#: ``accurate-unfiltered`` the shipped one without its final noise-adaptive filter;
+#: ``accurate-no-texture`` the shipped one without its 'no signal' test.
 VARIANTS: dict[str, Callable[[], PIVConfig]] = {"accurate-before": _before,
                                                 "accurate-unfiltered": _unfiltered,
+                                                "accurate-no-texture": _no_texture,
                                                 "peer-like": _peer_like}
 
 

@@ -104,6 +104,10 @@ FIELDS: tuple[Field, ...] = (
           "Reject vectors whose first-to-second peak ratio is below this (e.g. 1.2)."),
     Field(("validation", "peak_height_min"), "Min peak height", "optfloat", "expert",
           "Reject vectors whose normalised correlation peak is below this (e.g. 0.1)."),
+    Field(("validation", "signal_min"), "Min image texture", "optfloat", "expert",
+          "Windows whose image texture is below this many times the camera noise's (1 "
+          "is pure noise; accurate: 1.25) hold no signal: flagged no_signal, filled from "
+          "valid neighbours."),
     Field(("validation", "substitute_peaks"), "Substitute peaks", "int", "expert",
           "Try the 2nd (and 3rd) correlation peak before replacing an outlier: 0, 1 or 2."),
     Field(("validation", "replacement"), "Replacement", "choice", "expert",

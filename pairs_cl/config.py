@@ -338,6 +338,13 @@ class ValidationConfig(_Serialisable):
         Vectors whose first-to-second peak ratio is below this are rejected (e.g. 1.2).
     peak_height_min : float, optional
         Vectors whose normalised correlation peak is below this are rejected (e.g. 0.1).
+    signal_min : float, optional
+        The 'no signal' test (:mod:`pairs_cl.texture`): a window whose image texture
+        (the RMS of a band-pass at the particle-image scale over the frame's own camera
+        noise, estimated from the frame; ~1 on pure noise) is below this in frame A or B
+        holds no usable signal: its vector is flagged ``no_signal``, left out of the
+        median test's neighbourhoods and filled from valid neighbours (e.g. 1.25, as in
+        ``accurate``; None: no test).
     substitute_peaks : int
         0, 1 or 2: before replacing an outlier, try its second (and third) correlation peak
         and keep the first that passes the median test.
@@ -356,6 +363,7 @@ class ValidationConfig(_Serialisable):
     radius: int = 1
     peak_ratio_min: float | None = None
     peak_height_min: float | None = None
+    signal_min: float | None = None
     substitute_peaks: int = 0
     replacement: str = "average"
 
@@ -373,6 +381,9 @@ class ValidationConfig(_Serialisable):
         if self.peak_height_min is not None:
             _set(self, "peak_height_min",
                  check_number(o, "peak_height_min", self.peak_height_min, lo=0.0, hi=1.0))
+        if self.signal_min is not None:
+            _set(self, "signal_min",
+                 check_number(o, "signal_min", self.signal_min, lo=0.0, lo_open=True))
         _set(self, "substitute_peaks",
              check_int(o, "substitute_peaks", self.substitute_peaks, lo=0))
         if self.substitute_peaks > 2:

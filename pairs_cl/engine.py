@@ -41,8 +41,10 @@ from .result_data import ResultData, make_result_data
 from .validation import (
     FLAG_MASKED,
     FLAG_MEDIAN,
+    FLAG_NO_SIGNAL,
     FLAG_SUBSTITUTED,
     MOSTLY_INVALID,
+    mark_no_signal,
     rejected,
     replace_outliers,
     valid_fraction,
@@ -97,9 +99,17 @@ class _Pair:
 
 @dataclass
 class _Masking:
-    """The frames' mask (True = not fluid) and what each pass makes of it."""
+    """The frames' mask (True = not fluid) and what each pass makes of it, and the
+    frames' texture (:class:`~pairs_cl.texture.SignalMap`) for the 'no signal' test."""
 
     masked: np.ndarray | None
+    signal: object | None = None
+
+    def no_signal(self, grid: Grid, signal_min: float | None):
+        """The windows without an image signal (None without the test)."""
+        if self.signal is None or signal_min is None:
+            return None
+        return self.signal.no_signal(grid, signal_min)
 
     def fluid(self, be: Backend, previous: _Field | None):
         """The fluid-weight image: the mask grown by half the largest predicted
@@ -263,10 +273,15 @@ class Engine:
             raise ConfigError("direct correlation does not take a mask yet; use the FFT "
                               "correlation (PassConfig.direct = false) for masked images")
         plan = self.plan(a.shape)
+        signal = None
+        if plan.validation.signal_min is not None:
+            from .texture import SignalMap
+
+            signal = SignalMap(a, b)
         try:
             pair = _Pair(*self._backend.upload_pair(a, b))
             del a, b  # the device holds them now (a 16 MPx pair is 128 MB of host memory)
-            masking = _Masking(masked)
+            masking = _Masking(masked, signal)
             result, passes_run = self._run(plan, pair, masking, progress, cancel)
             noise = self._denoise(plan, result, masking)
         except Exception as exc:
@@ -291,6 +306,8 @@ class Engine:
              cancel) -> tuple[_Field, int]:
         field, done, (img_a, img_b, spec) = self._passes(plan, pair, masking, progress,
                                                          cancel)
+        if masking.signal is not None:
+            self._mark_no_signal(plan, field, masking)
         if plan.uncertainty != "none":
             # 7. the correlation statistics of the last pass's (deformed) windows
             field.stats = self._backend.correlation_statistics(img_a, img_b, spec)
@@ -383,6 +400,26 @@ class Engine:
                 u, v = np.zeros(shp), np.zeros(shp)
         return _Field(spec.grid, u, v, flags, peaks, widths, shown=shown)
 
+    @staticmethod
+    def _mark_no_signal(plan: MethodPlan, field: _Field, masking: _Masking) -> None:
+        """The final field's windows without an image signal flagged and filled from the
+        valid vectors (``ValidationConfig.signal_min``, :mod:`pairs_cl.texture`), in place.
+        Done once, on the final field: the passes' predictors keep what those windows
+        measured (filled in every pass instead, the error of the fluid beside a wall
+        with a static reflection line grew: ``wall-glare`` 0.0123 -> 0.0170 px)."""
+        vcfg = plan.validation
+        ns = masking.no_signal(field.grid, vcfg.signal_min)
+        field.u, field.v, field.flags = mark_no_signal(field.u, field.v, field.flags, ns, vcfg)
+        if not (np.isfinite(field.u).all() and np.isfinite(field.v).all()):
+            # replacement 'none' (or nothing valid left): the result keeps NaN there
+            shown = field.shown if field.shown is not None else (field.u, field.v)
+            field.shown = tuple(np.where(ns, np.nan, s) for s in shown)
+            holes = rejected(field.flags) | ((field.flags & FLAG_MASKED) > 0)
+            field.u, field.v = replace_outliers(field.u, field.v, holes)
+            if not np.isfinite(field.u + field.v).all():
+                field.u, field.v = np.zeros(field.grid.shape), np.zeros(field.grid.shape)
+        field.kind = field.coefs = None  # its interpolation coefficients are stale
+
     def _denoise(self, plan: MethodPlan, field: _Field,
                  masking: _Masking) -> tuple[float, float] | None:
         """The final field through the configured filter, in place; (noise floor, RMS
@@ -413,7 +450,8 @@ class Engine:
             ru, rv, rflags = validate(np.where(unmasked, out.u, 0.0),
                                       np.where(unmasked, out.v, 0.0), np.zeros(shp, bool),
                                       again, masked=~unmasked,
-                                      median_stats=self._backend.median_stats(shp, vcfg.radius))
+                                      median_stats=self._backend.median_stats(shp, vcfg.radius),
+                                      no_signal=(flags & FLAG_NO_SIGNAL) > 0)
             bad = (rflags & FLAG_MEDIAN) > 0
             if bad.any():
                 flags = flags | np.where(bad, rflags, 0).astype(flags.dtype)

@@ -63,6 +63,8 @@ def _accurate() -> PIVConfig:
     # the resolution (MTF 0.96 at 48 px, 0.73 at 32 px); B-spline 7 in the last two passes
     # removes the interpolation bias; a stricter median test (1.5) with second-peak
     # substitution and distance-weighted replacement catches the outliers of real images;
+    # windows whose image is at the camera-noise floor (texture < 1.25 of pure noise's,
+    # pairs_cl.texture) are flagged 'no_signal' and filled from their valid neighbours;
     # u_std, v_std (docs/uncertainty.md: calibrated on this preset, ~4 % of its time)
     # the final field goes through the noise-adaptive Wiener filter (pairs_cl.denoise):
     # it measures the field's noise floor and removes the noise's share, wavenumber by
@@ -71,7 +73,8 @@ def _accurate() -> PIVConfig:
         passes=(PassConfig(64, 32), PassConfig(32, 16), PassConfig(32, 8), PassConfig(32, 8)),
         correlation=CorrelationConfig(weighting="gaussian", gaussian_sigma=0.3,
                                       uncertainty="statistics"),
-        validation=ValidationConfig(threshold=1.5, substitute_peaks=1, replacement="weighted"),
+        validation=ValidationConfig(threshold=1.5, substitute_peaks=1, replacement="weighted",
+                                    signal_min=1.25),
         deformation=DeformationConfig("bspline3", "bspline3", velocity_radius=3,
                                       final_image_interpolation="bspline7", final_passes=2),
         final_iterations=4,

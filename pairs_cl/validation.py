@@ -1,6 +1,7 @@
 """Vector validation: median tests, peak tests, second-peak substitution, replacement.
 
-Tests, in order: vectors without a peak; the peak-ratio and peak-height tests (if set);
+Tests, in order: vectors without a peak or without an image signal (windows at the
+camera-noise floor, :mod:`pairs_cl.texture`; left out of every neighbourhood); the peak-ratio and peak-height tests (if set);
 the median test over the (2r+1)^2 neighbourhood (r = ``radius``) of the vectors still
 valid - normalized (Westerweel & Scarano 2005: ``|u - med| / (median residual + eps)``
 per component, the norm of both compared with ``threshold``) or classic (``|u - med|``
@@ -12,7 +13,8 @@ neighbourhood medians: :class:`MedianStats` runs those on the device (``median.c
 the numpy functions here are its reference.
 
 Flags (bit mask, per vector): 1 no peak, 2 median test, 4 replaced, 8 peak ratio,
-16 peak height, 32 substituted by another correlation peak, 64 masked.
+16 peak height, 32 substituted by another correlation peak, 64 masked, 128 no signal (the
+window's image texture at the noise floor: ``ValidationConfig.signal_min``).
 """
 
 from __future__ import annotations
@@ -29,9 +31,11 @@ __all__ = [
     "FLAG_PEAK_HEIGHT",
     "FLAG_SUBSTITUTED",
     "FLAG_MASKED",
+    "FLAG_NO_SIGNAL",
     "FLAG_MEANINGS",
     "normalized_median_residual",
     "validate",
+    "mark_no_signal",
     "replace_outliers",
     "rejected",
     "valid_fraction",
@@ -47,9 +51,10 @@ FLAG_PEAK_RATIO = np.uint8(8)  # first-to-second peak ratio below the minimum
 FLAG_PEAK_HEIGHT = np.uint8(16)  # correlation peak below the minimum height
 FLAG_SUBSTITUTED = np.uint8(32)  # value taken from the second or third correlation peak
 FLAG_MASKED = np.uint8(64)  # window (mostly) masked: no vector
+FLAG_NO_SIGNAL = np.uint8(128)  # the window's image is at the noise floor: nothing to measure
 FLAG_MEANINGS = {1: "no_peak", 2: "median_test", 4: "replaced", 8: "peak_ratio",
-                 16: "peak_height", 32: "substituted", 64: "masked"}
-_REJECTING = FLAG_NO_PEAK | FLAG_MEDIAN | FLAG_PEAK_RATIO | FLAG_PEAK_HEIGHT
+                 16: "peak_height", 32: "substituted", 64: "masked", 128: "no_signal"}
+_REJECTING = FLAG_NO_PEAK | FLAG_MEDIAN | FLAG_PEAK_RATIO | FLAG_PEAK_HEIGHT | FLAG_NO_SIGNAL
 #: A field whose share of valid vectors (outside masked windows) is below this is flagged
 #: as mostly invalid (the result's ``mostly_invalid`` attribute and a warning).
 MOSTLY_INVALID = 0.5
@@ -57,9 +62,10 @@ MOSTLY_INVALID = 0.5
 
 def rejected(flags) -> np.ndarray:
     """The vectors that failed a test and were not rescued by another correlation peak
-    (whether replaced or not)."""
+    (whether replaced or not); a window without signal is never rescued."""
     flags = np.asarray(flags)
-    return ((flags & _REJECTING) != 0) & ((flags & FLAG_SUBSTITUTED) == 0)
+    return (((flags & _REJECTING) != 0) & ((flags & FLAG_SUBSTITUTED) == 0)
+            | ((flags & FLAG_NO_SIGNAL) != 0))
 
 
 def valid_fraction(flags) -> float:
@@ -223,7 +229,7 @@ def replace_outliers(u, v, bad, *, weighted: bool = False):
 
 
 def validate(u, v, no_peak, config: ValidationConfig, *, ratio=None, height=None,
-             alternatives=(), masked=None, median_stats=None):
+             alternatives=(), masked=None, median_stats=None, no_signal=None):
     """Validate a vector field; returns ``(u, v, flags)`` with outliers replaced (with
     ``config.replacement == 'none'`` kept as measured, NaN where there was no peak; see
     :func:`rejected` for the vectors that failed).
@@ -247,6 +253,11 @@ def validate(u, v, no_peak, config: ValidationConfig, *, ratio=None, height=None
     median_stats : callable, optional
         What computes the median test's neighbourhood statistics: a :class:`MedianStats`
         plan, or by default the numpy reference.
+    no_signal : ndarray of bool (ny, nx), optional
+        Windows without an image signal (:meth:`pairs_cl.texture.SignalMap.no_signal`):
+        flagged, left out of the tests' neighbourhoods, never substituted, and filled
+        from their valid neighbours (NaN with ``replacement = 'none'``, as a vector
+        without a peak).
     """
     u = np.asarray(u, float)
     v = np.asarray(v, float)
@@ -255,6 +266,10 @@ def validate(u, v, no_peak, config: ValidationConfig, *, ratio=None, height=None
     flags = np.zeros(u.shape, np.uint8)
     flags[no_peak] |= FLAG_NO_PEAK
     flags[masked] |= FLAG_MASKED
+    if no_signal is not None:
+        no_signal = np.asarray(no_signal, bool) & ~masked
+        flags[no_signal] |= FLAG_NO_SIGNAL
+        no_peak = no_peak | no_signal
     bad = no_peak.copy()
     if config.peak_ratio_min is not None and ratio is not None:
         low = (np.asarray(ratio) < config.peak_ratio_min) & ~bad & ~masked
@@ -287,4 +302,23 @@ def validate(u, v, no_peak, config: ValidationConfig, *, ratio=None, height=None
     elif holes.any():
         u, v = replace_outliers(u, v, holes, weighted=config.replacement == "weighted")
         flags[bad & np.isfinite(u) & np.isfinite(v)] |= FLAG_REPLACED
+    return u, v, flags
+
+
+def mark_no_signal(u, v, flags, no_signal, config: ValidationConfig):
+    """The final field ``(u, v, flags)`` with its windows without an image signal
+    (``no_signal``, bool) flagged :data:`FLAG_NO_SIGNAL` and, with every other rejected
+    vector, filled again from the valid vectors only (so no vector is filled from a
+    window that measured nothing); with ``replacement = 'none'`` they become NaN.
+    Returns new ``(u, v, flags)``."""
+    flags = np.array(flags, np.uint8)
+    masked = (flags & FLAG_MASKED) > 0
+    ns = np.asarray(no_signal, bool) & ~masked
+    flags[ns] |= FLAG_NO_SIGNAL
+    if config.replacement == "none":
+        return np.where(ns, np.nan, u), np.where(ns, np.nan, v), flags
+    # a window without signal is filled even if another of its peaks had passed
+    u, v = replace_outliers(u, v, rejected(flags) | ns | masked,
+                            weighted=config.replacement == "weighted")
+    flags[ns & np.isfinite(u) & np.isfinite(v)] |= FLAG_REPLACED
     return u, v, flags

@@ -6,7 +6,8 @@ Each test runs a 384x512 px crop of a recording (the crop keeps the run short) t
 the shipped ``accurate`` preset and counts the vectors failing the independent normalized
 median test (``_samples.median_outliers``); the bound sits above ``accurate`` and below
 two controls that fail it: ``accurate`` without its validation and ``fast`` without its
-validation (the single-pass-like cheap method).  Measured here (PoCL, 2 cores), outliers
+validation (the single-pass-like cheap method); the crops with windows without particle
+images are bounded against ``accurate`` without its 'no signal' test.  Measured here (PoCL, 2 cores), outliers
 of 2745 vectors (713 for ``fast``): see each test.  ``bench/real_samples.py`` runs the
 whole frames, every preset and OpenPIV (docs/presets.md, "Real recordings").
 """
@@ -20,12 +21,15 @@ from _samples import PAIRS, median_outliers, openpiv_pair
 import pairs_cl
 from pairs_cl.errors import QualityWarning
 from pairs_cl.mtf import without_validation
+from pairs_cl.validation import FLAG_NO_SIGNAL, FLAG_REPLACED
 
 
 @pytest.fixture(scope="module")
 def engines(runtime):
     acc = pairs_cl.preset("accurate")
+    no_texture = acc.replace(validation=acc.validation.replace(signal_min=None))
     return {"accurate": pairs_cl.Engine(acc, runtime=runtime),
+            "accurate-no-texture": pairs_cl.Engine(no_texture, runtime=runtime),
             "accurate-noval": pairs_cl.Engine(without_validation(acc), runtime=runtime),
             "fast-noval": pairs_cl.Engine(without_validation(pairs_cl.preset("fast")),
                                           runtime=runtime)}
@@ -38,9 +42,10 @@ def _crop(name, rows, cols):
     return tuple(f[rows, cols] for f in pair)
 
 
-def _shares(engines, a, b):
+def _shares(engines, a, b, keys=("accurate", "accurate-noval", "fast-noval")):
     out = {}
-    for k, e in engines.items():
+    for k in keys:
+        e = engines[k]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", QualityWarning)
             ds = e.process(a, b)
@@ -57,7 +62,7 @@ def test_every_listed_pair_is_in_the_wheel():
 #   Camera1-0101 (a stirred tank's seeded upper left, 8-bit, uneven light): 0 / 2 / 10
 #   outliers (0 % / 0.07 % / 1.4 %); Pattern_1 (a tank's seeded inside): 0 / 2 / 2
 #   (0 % / 0.07 % / 0.28 %); 2image_0 (faint dense seeding, dark left edge): 8 / 41 / 77
-#   (0.29 % / 1.5 % / 10.8 %).  One outlier of 2745 is 0.036 %.
+#   (0.29 % / 1.5 % / 10.8 %; 5 since the 'no signal' test).  One outlier of 2745 is 0.036 %.
 CASES = [("Camera1-0101", slice(0, 384), slice(0, 512), 0.0005),
          ("Pattern_1", slice(224, 608), slice(0, 512), 0.0005),
          ("2image_0", slice(0, 384), slice(0, 512), 0.005)]
@@ -70,11 +75,35 @@ def test_real_recording_outliers(engines, name, rows, cols, bound):
     assert share["accurate"] <= bound < min(share["accurate-noval"], share["fast-noval"]), share
 
 
+# The 'no signal' test (pairs_cl.texture, flag 128): crops where windows hold no particle
+# image, each with its bound between accurate and accurate without the test (the control),
+# measured outliers of 2745 (accurate / accurate-no-texture): 2image_0's lower right
+# corner behind the wall (unseeded; 561 windows flagged): 6 / 46 (0.22 % / 1.68 %);
+# pair_4 straddling its black right half (1955 flagged): 81 / 171 (2.95 % / 6.23 %)
+NO_SIGNAL_CASES = [("2image_0", slice(628, 1012), slice(496, 1008), 0.004, 400),
+                   ("pair_4", slice(0, 384), slice(384, 896), 0.045, 1500)]
+
+
+@pytest.mark.parametrize("name,rows,cols,bound,flagged", NO_SIGNAL_CASES,
+                         ids=[c[0] for c in NO_SIGNAL_CASES])
+def test_windows_without_signal(engines, name, rows, cols, bound, flagged):
+    a, b = _crop(name, rows, cols)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QualityWarning)
+        ds = engines["accurate"].process(a, b)
+    ns = (ds.flags.values & FLAG_NO_SIGNAL) > 0
+    assert ns.sum() >= flagged and np.all(ds.flags.values[ns] & FLAG_REPLACED)
+    assert np.isfinite(ds.u.values).all() and np.isfinite(ds.v.values).all()
+    share = float(np.mean(median_outliers(ds.u.values, ds.v.values)))
+    control = _shares(engines, a, b, keys=("accurate-no-texture",))["accurate-no-texture"]
+    assert share <= bound < control, (share, control)
+
+
 def test_mostly_empty_jpeg(engines):
     # pair_4 (JPEG, sparse particles over the left half, the right half black): the crop
     # straddles the seeded part and the black part. The blank windows' statistics are
     # infinite; the per-vector uncertainty used to leak numpy's 'invalid value' warnings
-    # (RuntimeWarning) from them; now silent and finite. Measured outliers: accurate 8.6 %,
+    # (RuntimeWarning) from them; now silent and finite. Measured outliers: accurate 8.6 % (8.2 % with the 'no signal' test),
     # accurate-noval 32 %, fast-noval 48 % (the sparse JPEG seeding is hard for every
     # method; OpenPIV 0.26.1 returns NaN everywhere on the whole frame)
     a, b = _crop("pair_4", slice(0, 384), slice(384, 896))
