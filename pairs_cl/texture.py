@@ -12,12 +12,14 @@ tells them from the frames themselves, with one threshold for every recording:
   towards fewer flags).  An integer frame's floor is at least its quantisation noise,
   1/sqrt(12) grey level;
 * the **texture** of each window: the RMS over the window of a band-pass at the scale
-  of particle images, on the 2x2 blocks of the frame: each block's mean less the mean of
-  the 10x10 px around it (a smooth background, glare or uneven light has none of it),
-  divided by ``g n``, ``g`` = :data:`BAND_GAIN` the band-pass's gain on white noise.  A window of pure noise has texture ~1 (its spread
-  over a 32 px window is a few %), a seeded window far more: at least 1.5 on every
-  synthetic condition of :mod:`pairs_cl.synthetic` (SNR 5 included), 3.8 on the dense
-  real pair exp1_001.
+  of particle images, on the 2x2 blocks of the frame (each block's mean less the mean of
+  the 10x10 px around it: a smooth background, glare or uneven light has none of it),
+  divided by ``g n``, ``g`` = :data:`BAND_GAIN` the band-pass's gain on white noise.
+  Pure noise gives 0.97 +- 0.04 (32 px windows, at most 1.13 of 15 000), a seeded window
+  far more: at least 1.36 on every synthetic condition of :mod:`pairs_cl.synthetic` (SNR
+  5 the lowest; at 0.005 particles/px the windows with 0-1 particles go down to 0.84),
+  3.3 on the real pair exp1_001 (1st percentile), 0.3-0.5 in the unseeded corner of
+  OpenPIV's 2image pairs against 2.5-3.5 in their flow.
 
 A window is *without signal* when the texture of frame A or frame B is below
 ``ValidationConfig.signal_min`` (1.3 in ``accurate``; docs/presets.md gives the

@@ -1,14 +1,16 @@
 """Vector validation: median tests, peak tests, second-peak substitution, replacement.
 
-Tests, in order: vectors without a peak or without an image signal (windows at the
-camera-noise floor, :mod:`pairs_cl.texture`; left out of every neighbourhood); the peak-ratio and peak-height tests (if set);
+Tests, in order: vectors without a peak; the peak-ratio and peak-height tests (if set);
 the median test over the (2r+1)^2 neighbourhood (r = ``radius``) of the vectors still
 valid - normalized (Westerweel & Scarano 2005: ``|u - med| / (median residual + eps)``
 per component, the norm of both compared with ``threshold``) or classic (``|u - med|``
 in px).  Rejected vectors may take their second or third correlation peak if that one
 passes the median test against the same neighbourhood; the rest are replaced by the mean
 (or inverse-distance weighted mean) of their valid 3x3 neighbours, sweeping outwards until
-every hole is filled.  The grid is small, so this stage runs on the host, but for the
+every hole is filled.  Windows without an image signal (at the camera-noise floor,
+:mod:`pairs_cl.texture`) are left out of the neighbourhoods and filled from valid vectors
+only (``no_signal`` of :func:`validate`; the engine marks them on its final field with
+:func:`mark_no_signal`).  The grid is small, so this stage runs on the host, but for the
 neighbourhood medians: :class:`MedianStats` runs those on the device (``median.cl``) and
 the numpy functions here are its reference.
 

@@ -7,9 +7,10 @@ the shipped ``accurate`` preset and counts the vectors failing the independent n
 median test (``_samples.median_outliers``); the bound sits above ``accurate`` and below
 two controls that fail it: ``accurate`` without its validation and ``fast`` without its
 validation (the single-pass-like cheap method); the crops with windows without particle
-images are bounded against ``accurate`` without its 'no signal' test.  Measured here (PoCL, 2 cores), outliers
-of 2745 vectors (713 for ``fast``): see each test.  ``bench/real_samples.py`` runs the
-whole frames, every preset and OpenPIV (docs/presets.md, "Real recordings").
+images are bounded against ``accurate`` without its 'no signal' test.  Measured here
+(PoCL, 2 cores), outliers of 2745 vectors (713 for ``fast``): see each test.
+``bench/real_samples.py`` runs the whole frames, every preset and OpenPIV (docs/presets.md,
+"Real recordings").
 """
 
 import warnings
@@ -103,9 +104,10 @@ def test_mostly_empty_jpeg(engines):
     # pair_4 (JPEG, sparse particles over the left half, the right half black): the crop
     # straddles the seeded part and the black part. The blank windows' statistics are
     # infinite; the per-vector uncertainty used to leak numpy's 'invalid value' warnings
-    # (RuntimeWarning) from them; now silent and finite. Measured outliers: accurate 8.6 % (8.2 % with the 'no signal' test),
-    # accurate-noval 32 %, fast-noval 48 % (the sparse JPEG seeding is hard for every
-    # method; OpenPIV 0.26.1 returns NaN everywhere on the whole frame)
+    # (RuntimeWarning) from them; now silent and finite. Measured outliers: accurate 8.6 %
+    # (8.2 % with the 'no signal' test), accurate-noval 32 %, fast-noval 48 % (the sparse
+    # JPEG seeding is hard for every method; OpenPIV 0.26.1 returns NaN everywhere on the
+    # whole frame)
     a, b = _crop("pair_4", slice(0, 384), slice(384, 896))
     assert a.dtype == np.uint8 and (a[:, 320:] == 0).mean() > 0.9  # the black part
     with warnings.catch_warnings():
