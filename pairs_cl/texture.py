@@ -23,9 +23,9 @@ tells them from the frames themselves, with one threshold for every recording:
 
 A window is *without signal* when the texture of frame A or frame B is below
 ``ValidationConfig.signal_min`` (1.3 in ``accurate``; docs/presets.md gives the
-measurements).  The work is, per frame, one pass over its 2x2 blocks and two summed-area tables of a
-quarter of its size on the host (numpy, ~1 % of ``accurate`` at 1 MPx); the window sums
-of any grid of any pass come from the tables' four corners.
+measurements).  The work is, per frame, a few passes over its 2x2 blocks on the host (numpy, sums of
+slices and running sums); the window sums of any grid come from running sums of the
+blocks' energy along the rows, taken at the grid's columns.
 """
 
 from __future__ import annotations
@@ -55,32 +55,34 @@ def binned(frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def noise_floor(frame: np.ndarray, hh: np.ndarray | None = None) -> float:
     """The camera-noise std of ``frame`` in grey levels (see the module's docstring);
-    ``hh`` its Haar coefficients if :func:`binned` made them already."""
+    ``hh`` its Haar coefficients if :func:`binned` made them already.  The median is
+    taken over every other coefficient of every other row (a regular subsample: a
+    quarter of the work for ~0.2 % of spread at 1 MPx)."""
     if hh is None:
         hh = binned(frame)[1]
-    n = float(np.median(np.abs(hh))) / _MAD
+    flat = np.abs(hh[::2, ::2]).ravel()
+    n = float(np.partition(flat, flat.size // 2)[flat.size // 2]) / _MAD if flat.size else 0.0
     integer = np.issubdtype(np.asarray(frame).dtype, np.integer)
     return max(n, 1.0 / np.sqrt(12.0)) if integer else max(n, 1e-12)
 
 
-def _table(q: np.ndarray) -> np.ndarray:
-    """Summed-area table of ``q`` with a zero first row and column (float64)."""
-    t = np.zeros((q.shape[0] + 1, q.shape[1] + 1))
-    np.cumsum(q, axis=0, dtype=np.float64, out=t[1:, 1:])
-    np.cumsum(t[1:, 1:], axis=1, out=t[1:, 1:])
-    return t
-
-
 def band_pass(blocks: np.ndarray) -> np.ndarray:
     """The band-pass of the 2x2 block sums ``blocks`` (:func:`binned`): each block's mean
-    less the mean of the 5x5 blocks (10x10 px) around it (float64; beyond the edges the
-    blocks continue by odd reflection, so a ramp of light stays without texture there)."""
-    r = _OUTER // 2
-    t = _table(np.pad(np.asarray(blocks, np.float64), r, mode="reflect", reflect_type="odd"))
+    less the mean of the 5x5 blocks (10x10 px) around it (float32; beyond the edges the
+    blocks continue by odd reflection, so a ramp of light stays without texture there).
+    The 5x5 sums are sums of slices: exact in float32 for integer frames up to 16 bits."""
+    r, k = _OUTER // 2, _OUTER
+    pad = np.pad(np.asarray(blocks, np.float32), r, mode="reflect", reflect_type="odd")
     h, w = np.shape(blocks)
-    k = _OUTER
-    outer = t[k:k + h, k:k + w] - t[:h, k:k + w] - t[k:k + h, :w] + t[:h, :w]
-    return blocks * 0.25 - outer * (1.0 / (4 * k * k))
+    rows = pad[:, 0:w].copy()
+    for j in range(1, k):
+        rows += pad[:, j:j + w]
+    outer = rows[0:h].copy()
+    for i in range(1, k):
+        outer += rows[i:i + h]
+    outer *= -1.0 / (4 * k * k)
+    outer += 0.25 * np.asarray(blocks, np.float32)
+    return outer
 
 
 class SignalMap:
@@ -93,32 +95,38 @@ class SignalMap:
 
     def __init__(self, frame_a: np.ndarray, frame_b: np.ndarray):
         self.shape = tuple(np.shape(frame_a))
-        noise, self._tables = [], []
+        noise, self._energy = [], []
         for f in (frame_a, frame_b):
             blocks, hh = binned(f)
             n = noise_floor(f, hh)
             p = band_pass(blocks)
-            p *= 1.0 / (BAND_GAIN * n)
+            p *= np.float32(1.0 / (BAND_GAIN * n))
             np.square(p, out=p)
             noise.append(n)
-            self._tables.append(_table(p))
+            self._energy.append(p)  # (band-pass / noise)^2 per 2x2 block
         self.noise = tuple(noise)
 
     def texture(self, grid: Grid) -> np.ndarray:
         """(ny, nx): each window's RMS band-pass over the noise (min of A and B), from
-        the 2x2 blocks inside the window."""
+        the 2x2 blocks inside the window (row sums by a running sum along each block row,
+        taken at the grid's columns, then a running sum of those down the columns)."""
         wh, ww = grid.window
-        oy, ox = grid.origins()
-        h, w = self._tables[0].shape[0] - 1, self._tables[0].shape[1] - 1
+        h, w = self._energy[0].shape
+        oy = grid.y0 + grid.step[0] * np.arange(grid.ny)
+        ox = grid.x0 + grid.step[1] * np.arange(grid.nx)
         y0, y1 = np.clip((oy + 1) // 2, 0, h), np.clip((oy + wh) // 2, 0, h)
         x0, x1 = np.clip((ox + 1) // 2, 0, w), np.clip((ox + ww) // 2, 0, w)
-        count = np.maximum((y1 - y0) * (x1 - x0), 1)
+        count = np.maximum((y1 - y0)[:, None] * (x1 - x0)[None, :], 1)
         out = None
-        for t in self._tables:
-            s = t[y1, x1] - t[y0, x1] - t[y1, x0] + t[y0, x0]
+        for q in self._energy:
+            c = np.zeros((h, w + 1))
+            np.cumsum(q, axis=1, dtype=np.float64, out=c[:, 1:])
+            cols = np.zeros((h + 1, grid.nx))
+            np.cumsum(c[:, x1] - c[:, x0], axis=0, out=cols[1:])
+            s = cols[y1] - cols[y0]
             r = np.sqrt(np.maximum(s, 0.0) / count)
             out = r if out is None else np.minimum(out, r)
-        return out.reshape(grid.shape)
+        return out
 
     def no_signal(self, grid: Grid, signal_min: float) -> np.ndarray:
         """(ny, nx) bool: the windows of ``grid`` whose texture is below ``signal_min``."""
