@@ -12,8 +12,11 @@ from pairs_cl.errors import ConfigError, QualityWarning
 from pairs_cl.texture import SignalMap, noise_floor
 from pairs_cl.validation import (
     FLAG_MEANINGS,
+    FLAG_MEDIAN,
     FLAG_NO_SIGNAL,
     FLAG_REPLACED,
+    FLAG_SUBSTITUTED,
+    mark_no_signal,
     rejected,
     validate,
 )
@@ -139,3 +142,27 @@ def test_flag_meaning_and_config():
     for bad in (0, -1, "x"):
         with pytest.raises(ConfigError, match="signal_min"):
             ValidationConfig(signal_min=bad)
+
+
+def test_mark_no_signal_fills_from_valid_vectors_only():
+    # the final field: a block without signal (one of its vectors had been substituted by
+    # a second peak in the pass, one replaced from junk neighbours) is filled from the
+    # valid vectors around it, never from itself; 'none' leaves NaN
+    u = np.full((7, 7), 2.0)
+    v = np.full((7, 7), -1.0)
+    u[2:5, 2:5] = 30.0
+    flags = np.zeros((7, 7), np.uint8)
+    flags[3, 3] = FLAG_SUBSTITUTED
+    flags[2, 2] = FLAG_MEDIAN | FLAG_REPLACED
+    ns = np.zeros((7, 7), bool)
+    ns[2:5, 2:5] = True
+    cfg = ValidationConfig(replacement="weighted")
+    uu, vv, ff = mark_no_signal(u, v, flags, ns, cfg)
+    assert np.allclose(uu, 2.0) and np.allclose(vv, -1.0)
+    assert np.all(ff[ns] & FLAG_NO_SIGNAL) and np.all(ff[ns] & FLAG_REPLACED)
+    assert np.all(ff[~ns] == 0) and rejected(ff)[3, 3]
+    uu, vv, ff = mark_no_signal(u, v, flags, ns, cfg.replace(replacement="none"))
+    assert np.all(np.isnan(uu[ns])) and np.all(uu[~ns] == 2.0)
+    # the control: without the mark, the block keeps its 30 px
+    uu, _, _ = mark_no_signal(u, v, flags, np.zeros((7, 7), bool), cfg)
+    assert uu[3, 3] == 30.0
