@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import DENOISERS  # the final-field filters of PIVConfig.denoise
+from .gridfilters import box_mean, dctn_ortho, erode_cross, gaussian_nearest, idctn_ortho
 
 __all__ = ["WienerResult", "wiener_field", "DENOISERS"]
 
@@ -102,20 +103,20 @@ def _fill(values: np.ndarray, good: np.ndarray) -> np.ndarray:
     which the global gain would take for signal); what none reaches, from the nearest."""
     if good.all():
         return values
-    from scipy import ndimage
-
     out = np.where(good, values, 0.0)
     todo = ~good
     w = good.astype(np.float64)
     sigma = 1.0
     while todo.any() and sigma <= max(values.shape):
-        num = ndimage.gaussian_filter(out * w, sigma, mode="nearest")
-        den = ndimage.gaussian_filter(w, sigma, mode="nearest")
+        num = gaussian_nearest(out * w, sigma)
+        den = gaussian_nearest(w, sigma)
         reach = todo & (den > 1e-3)
         out[reach] = num[reach] / den[reach]
         todo &= ~reach
         sigma *= 2.0
-    if todo.any():
+    if todo.any():  # (rare: a few measured vectors far apart)
+        from scipy import ndimage
+
         idx = ndimage.distance_transform_edt(todo, return_distances=False, return_indices=True)
         out = out[tuple(idx)]
     return out
@@ -157,8 +158,6 @@ def wiener_field(u, v, height=None, *, exclude=None, leave=None,
         known from elsewhere (the stereo w filter: the cameras' floors propagated through
         the reconstruction), like the correlation quality's bound.
     """
-    from scipy import fft, ndimage
-
     u = np.asarray(u, np.float64)
     v = np.asarray(v, np.float64)
     finite = np.isfinite(u) & np.isfinite(v)
@@ -185,8 +184,8 @@ def wiener_field(u, v, height=None, *, exclude=None, leave=None,
     # would bias the edge vectors of a sheared flow
     trend_u, trend_v = _trend(uf, vf, good)
     uf, vf = uf - trend_u, vf - trend_v
-    cu = fft.dctn(uf, norm="ortho")
-    cv = fft.dctn(vf, norm="ortho")
+    cu = dctn_ortho(uf)
+    cv = dctn_ortho(vf)
     power = cu * cu + cv * cv
     ky, kx = np.meshgrid(np.arange(ny) / ny, np.arange(nx) / nx, indexing="ij")
     k = np.hypot(ky, kx)
@@ -201,11 +200,11 @@ def wiener_field(u, v, height=None, *, exclude=None, leave=None,
     # (the band-pass is a Gaussian in wavenumber, centred in the band: a sharp one rings
     # far from a wall's jump)
     taper = np.exp(-0.5 * ((k - 0.5 * (BAND[0] + BAND[1])) / 0.08) ** 2)
-    bu = fft.idctn(taper * cu, norm="ortho")
-    bv = fft.idctn(taper * cv, norm="ortho")
-    local = ndimage.uniform_filter(bu * bu + bv * bv, 5, mode="nearest")
+    bu = idctn_ortho(taper * cu)
+    bv = idctn_ortho(taper * cv)
+    local = box_mean(bu * bu + bv * bv, 5)
     # (over the vectors at least 3 from an unmeasured one: a filled hole is no noise)
-    far = ndimage.binary_erosion(~keep, iterations=3, border_value=1) & good
+    far = erode_cross(~keep, 3, border_value=1) & good
     spatial = np.median(local[far if far.sum() >= 16 else good]) * (ny * nx) / np.sum(
         taper * taper)
     noise = min(spectral, spatial)
@@ -215,13 +214,13 @@ def wiener_field(u, v, height=None, *, exclude=None, leave=None,
     if ceiling is not None:
         noise = min(noise, float(ceiling) ** 2)
     noise = float(noise)
-    smooth = ndimage.uniform_filter(power, 3, mode="nearest")
+    smooth = box_mean(power, 3)
     with np.errstate(divide="ignore", invalid="ignore"):
         gain = np.clip(1.0 - SUBTRACT * noise / smooth, 0.0, 1.0)
     gain[~np.isfinite(gain)] = 0.0
     gain[0, 0] = 1.0
-    ou = fft.idctn(cu * gain, norm="ortho") + trend_u
-    ov = fft.idctn(cv * gain, norm="ortho") + trend_v
+    ou = idctn_ortho(cu * gain) + trend_u
+    ov = idctn_ortho(cv * gain) + trend_v
     ou = np.where(keep, u, ou)
     ov = np.where(keep, v, ov)
     d2 = ((ou - u) ** 2 + (ov - v) ** 2)[good]

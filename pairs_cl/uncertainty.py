@@ -31,6 +31,7 @@ import functools
 
 import numpy as np
 
+from .gridfilters import box_mean, correlate_nearest, dctn_ortho, idctn_ortho, maximum_nearest
 from .peak import TINY
 from .windows import Grid
 
@@ -254,11 +255,9 @@ def local_scatter(f: np.ndarray, smoothing: int = SCATTER_SMOOTHING) -> np.ndarr
     vector is not), its square averaged over ``smoothing`` x ``smoothing`` vectors and
     scaled by 1 / (1 - k0) for the fit's own share of the deviation; px, the shape of
     ``f``."""
-    from scipy import ndimage
-
     k = _quadratic_centre_kernel(2)
-    dev = f - ndimage.correlate(f, k, mode="nearest")
-    return np.sqrt(ndimage.uniform_filter(dev**2, smoothing, mode="nearest") / (1.0 - k[2, 2]))
+    dev = f - correlate_nearest(f, k)
+    return np.sqrt(box_mean(dev**2, smoothing) / (1.0 - k[2, 2]))
 
 
 def _fill(sigma: np.ndarray) -> np.ndarray:
@@ -267,10 +266,8 @@ def _fill(sigma: np.ndarray) -> np.ndarray:
     bad = ~np.isfinite(sigma)
     if not bad.any():
         return sigma
-    from scipy import ndimage
-
     top = np.nanmax(sigma) if (~bad).any() else np.nan
-    near = ndimage.maximum_filter(np.where(bad, -np.inf, sigma), 3, mode="nearest")
+    near = maximum_nearest(np.where(bad, -np.inf, sigma), 3)
     return np.where(bad, np.where(np.isfinite(near), near, top), sigma)
 
 
@@ -325,9 +322,7 @@ def filter_variance_factor(result, shaped: bool = True) -> np.ndarray:
 def _filter_linear(result, x: np.ndarray) -> np.ndarray:
     """``x`` through the filter's linear part: DCT-II, times the gains, inverse (the
     vectors the filter gave back unchanged keep ``x``)."""
-    from scipy import fft
-
-    out = fft.idctn(fft.dctn(x, norm="ortho") * result.gain, norm="ortho")
+    out = idctn_ortho(dctn_ortho(x) * result.gain)
     return np.where(result.kept, x, out) if result.kept is not None else out
 
 
@@ -343,9 +338,7 @@ def peak_width(stats: np.ndarray, curvature=None) -> float:
 
 
 def _rms3(x: np.ndarray) -> np.ndarray:
-    from scipy import ndimage
-
-    return np.sqrt(np.maximum(ndimage.uniform_filter(x * x, 3, mode="nearest"), 0.0))
+    return np.sqrt(np.maximum(box_mean(x * x, 3), 0.0))
 
 
 def locking_pattern(cal: Calibration, components, step, result=None):

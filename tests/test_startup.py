@@ -50,12 +50,13 @@ CLI_NEVER = NEVER + ("scipy", "xarray", "pandas", "dask", "distributed", "netCDF
 _CLI = """
 import json, sys
 from pairs_cl.cli import main
-rc = main(["piv", {a!r}, {b!r}, "-o", {out!r}, "--preset", "fast", "-q"])
+rc = main(["piv", {a!r}, {b!r}, "-o", {out!r}, "--preset", {name!r}, "-q"])
 print(json.dumps({{"rc": rc, "loaded": sorted(m for m in {never!r} if m in sys.modules)}}))
 """
 
 
-def test_cli_pair_writes_its_result_without_xarray_or_scipy(tmp_path):
+@pytest.mark.parametrize("name,shape", [("fast", (15, 15)), ("accurate", (29, 29))])
+def test_cli_pair_writes_its_result_without_xarray_or_scipy(tmp_path, name, shape):
     import tifffile
 
     from pairs_cl import read_result, synthetic
@@ -64,15 +65,15 @@ def test_cli_pair_writes_its_result_without_xarray_or_scipy(tmp_path):
     a, b, out = tmp_path / "a.tif", tmp_path / "b.tif", tmp_path / "r.nc"
     tifffile.imwrite(a, p.frame_a)
     tifffile.imwrite(b, p.frame_b)
-    code = _CLI.format(a=str(a), b=str(b), out=str(out), never=CLI_NEVER)
+    code = _CLI.format(a=str(a), b=str(b), out=str(out), name=name, never=CLI_NEVER)
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=180)
     assert res.returncode == 0, res.stderr
     got = json.loads(res.stdout.strip().splitlines()[-1])
     assert got["rc"] == 0
-    assert got["loaded"] == [], f"pairs-cl piv (fast, one pair) imported {got['loaded']}"
+    assert got["loaded"] == [], f"pairs-cl piv ({name}, one pair) imported {got['loaded']}"
     ds = read_result(out)  # and the file is a whole result
-    assert ds.u.shape == (15, 15) and np.isfinite(ds.u.values).all()
+    assert ds.u.shape == shape and np.isfinite(ds.u.values).all()
     assert ds.attrs["Conventions"] == "CF-1.10" and ds.attrs["hash_a"].startswith("sha256:")
 
 
@@ -218,7 +219,7 @@ def test_a_killed_writers_temporary_file_is_removed_a_fresh_one_is_not(tmp_path)
     assert (tmp_path / "c.bin").exists()
 
 
-# -- the B-spline presets without uncertainty / Wiener filter: no scipy in the pair --------
+# -- the B-spline presets, the uncertainty and the Wiener filter: no scipy in the pair -----
 _HOST = """
 import json, sys
 from pairs_cl import preset, synthetic
@@ -233,8 +234,10 @@ print(json.dumps(sorted(m for m in ("scipy.ndimage", "scipy.fft", "scipy.sparse"
 
 @pytest.mark.parametrize("name,expected", [
     ("standard", []), ("high-resolution", []),
-    # the control: accurate's per-vector uncertainty and Wiener filter still use scipy
-    ("accurate", ["scipy.fft", "scipy.ndimage"])])
+    # accurate's per-vector uncertainty and Wiener filter: pairs_cl.gridfilters
+    ("accurate", []),
+    # the control: the adaptive windows' sizing still uses scipy.ndimage
+    ("adaptive", ["scipy.ndimage"])])
 def test_the_bspline_predictors_and_velocity_average_import_no_scipy(name, expected):
     res = subprocess.run([sys.executable, "-c", _HOST.format(name=name)],
                          capture_output=True, text=True, timeout=300)

@@ -1,0 +1,223 @@
+"""Small filters of a vector field's grid in numpy alone, for the final filter
+(:mod:`pairs_cl.denoise`) and the per-vector uncertainty (:mod:`pairs_cl.uncertainty`).
+
+Importing any submodule of scipy costs a fresh process 0.3-1 s (``scipy.ndimage`` alone
+0.45-0.63 s on 2 busy cores), more than the ``accurate`` preset's whole computation on a
+1 MPx pair's grid of ~125 x 125 vectors, where these filters take milliseconds.  Each
+function here gives what the scipy function it names gives, tested against it
+(``tests/test_gridfilters.py``):
+
+* :func:`box_mean` = ``ndimage.uniform_filter(x, size, mode="nearest")``, to the bit: the
+  same running sum, in the same order;
+* :func:`correlate_nearest` = ``ndimage.correlate(x, k, mode="nearest")``, to the bit:
+  the same products summed in the same order (weights under DBL_EPSILON left out, as
+  scipy does);
+* :func:`gaussian_nearest` = ``ndimage.gaussian_filter(x, sigma, mode="nearest")``
+  (``truncate=4``), to the bit: the same weights, folded the way scipy folds a
+  symmetric kernel;
+* :func:`maximum_nearest` = ``ndimage.maximum_filter(x, size, mode="nearest")``, exact
+  (for arrays without NaN);
+* :func:`erode_cross` = ``ndimage.binary_erosion(m, iterations=n,
+  border_value=b)`` with the default (cross) structure, exact;
+* :func:`dctn_ortho`, :func:`idctn_ortho` = ``scipy.fft.dctn`` / ``idctn`` (type 2,
+  ``norm="ortho"``) through numpy's FFT of twice the length: within ~1e-15 of the
+  largest coefficient (the rounding of another FFT).
+
+The arrays are 2-D (the grid); the boundary is scipy's ``nearest`` (the edge value
+repeated) where there is one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["box_mean", "correlate_nearest", "gaussian_nearest", "maximum_nearest",
+           "erode_cross", "dctn_ortho", "idctn_ortho"]
+
+_EPS = np.finfo(np.float64).eps
+
+
+def _lines(x: np.ndarray, axis: int) -> np.ndarray:
+    """``x`` as float64 with ``axis`` first (a copy)."""
+    return np.moveaxis(np.array(x, dtype=np.float64), axis, 0)
+
+
+def _box_1d(x: np.ndarray, size: int, axis: int) -> np.ndarray:
+    """scipy's ``uniform_filter1d`` (origin 0, mode nearest): the mean of the ``size``
+    values from ``i - size // 2``, as scipy's running sum (``t`` the first window's sum,
+    then ``t += new - old``; each output ``t / size``), every line at once."""
+    lines = _lines(x, axis)
+    n = lines.shape[0]
+    before, after = size // 2, size - 1 - size // 2
+    pad = np.concatenate([np.repeat(lines[:1], before, axis=0), lines,
+                          np.repeat(lines[-1:], after, axis=0)], axis=0)
+    out = np.empty_like(lines)
+    t = pad[0].copy()
+    for j in range(1, size):
+        t += pad[j]
+    out[0] = t / size
+    for i in range(1, n):
+        t += pad[i + size - 1] - pad[i - 1]
+        out[i] = t / size
+    return np.moveaxis(out, 0, axis)
+
+
+def box_mean(x, size: int) -> np.ndarray:
+    """The mean over ``size`` x ``size`` neighbours, edge values repeated:
+    ``scipy.ndimage.uniform_filter(x, size, mode="nearest")`` to the bit."""
+    size = int(size)
+    if size < 1:
+        raise ValueError(f"box_mean: size must be at least 1, not {size}")
+    out = np.asarray(x, np.float64)
+    if size == 1:
+        return out.copy()
+    for axis in range(out.ndim):
+        out = _box_1d(out, size, axis)
+    return out
+
+
+def _pad_nearest(x: np.ndarray, before, after) -> np.ndarray:
+    return np.pad(x, list(zip(before, after, strict=True)), mode="edge")
+
+
+def correlate_nearest(x, weights) -> np.ndarray:
+    """``sum_(a, b) w[a, b] x[i + a - ca, j + b - cb]`` for the centre (ca, cb) =
+    (shape // 2) of ``weights``, edge values repeated:
+    ``scipy.ndimage.correlate(x, weights, mode="nearest")`` to the bit (the products
+    summed in the weights' C order, those with ``|w| <= DBL_EPSILON`` left out)."""
+    x = np.asarray(x, np.float64)
+    w = np.asarray(weights, np.float64)
+    if w.ndim != x.ndim:
+        raise ValueError(f"correlate_nearest: weights of {w.ndim} dimensions for an array "
+                         f"of {x.ndim}")
+    centre = [s // 2 for s in w.shape]
+    pad = _pad_nearest(x, centre, [s - 1 - c for s, c in zip(w.shape, centre, strict=True)])
+    out = np.zeros_like(x)
+    for idx in np.ndindex(*w.shape):
+        if abs(w[idx]) > _EPS:
+            out += pad[tuple(slice(i, i + n) for i, n in zip(idx, x.shape, strict=True))] * w[idx]
+    return out
+
+
+def _gaussian_weights(sigma: float, radius: int) -> np.ndarray:
+    """scipy's ``_gaussian_kernel1d(sigma, 0, radius)``."""
+    x = np.arange(-radius, radius + 1)
+    phi = np.exp(-0.5 / (sigma * sigma) * x**2)
+    return phi / phi.sum()
+
+
+def _symmetric_1d(x: np.ndarray, fw: np.ndarray, axis: int) -> np.ndarray:
+    """scipy's ``correlate1d`` of a symmetric kernel ``fw`` (odd length, centre r):
+    ``x[i] fw[r] + sum_(j = -r .. -1) (x[i + j] + x[i - j]) fw[r + j]``, edge values
+    repeated."""
+    lines = _lines(x, axis)
+    n = lines.shape[0]
+    r = len(fw) // 2
+    pad = np.concatenate([np.repeat(lines[:1], r, axis=0), lines,
+                          np.repeat(lines[-1:], r, axis=0)], axis=0)
+    out = lines * fw[r]
+    for j in range(-r, 0):
+        out += (pad[r + j: r + j + n] + pad[r - j: r - j + n]) * fw[r + j]
+    return np.moveaxis(out, 0, axis)
+
+
+def gaussian_nearest(x, sigma: float, truncate: float = 4.0) -> np.ndarray:
+    """The Gaussian filter of standard deviation ``sigma`` (grid steps, radius
+    ``int(truncate sigma + 0.5)``), edge values repeated:
+    ``scipy.ndimage.gaussian_filter(x, sigma, mode="nearest", truncate=truncate)`` to
+    the bit."""
+    out = np.asarray(x, np.float64)
+    sigma = float(sigma)
+    if sigma <= 1e-15:
+        return out.copy()
+    fw = _gaussian_weights(sigma, int(truncate * sigma + 0.5))[::-1]
+    if np.any(np.abs(fw - fw[::-1]) > _EPS):  # scipy's test (never so for a Gaussian)
+        raise AssertionError("gaussian_nearest: asymmetric weights")
+    for axis in range(out.ndim):
+        out = _symmetric_1d(out, fw, axis)
+    return out
+
+
+def maximum_nearest(x, size: int = 3) -> np.ndarray:
+    """The largest of the ``size`` x ``size`` neighbours (from ``i - size // 2``), edge
+    values repeated: ``scipy.ndimage.maximum_filter(x, size, mode="nearest")``."""
+    x = np.asarray(x)
+    size = int(size)
+    before = [size // 2] * x.ndim
+    pad = _pad_nearest(x, before, [size - 1 - size // 2] * x.ndim)
+    out = None
+    for idx in np.ndindex(*([size] * x.ndim)):
+        part = pad[tuple(slice(i, i + n) for i, n in zip(idx, x.shape, strict=True))]
+        out = part.copy() if out is None else np.maximum(out, part)
+    return out
+
+
+def erode_cross(mask, iterations: int = 1, border_value: int = 0) -> np.ndarray:
+    """``mask`` eroded ``iterations`` times by the cross (a point and its 4 (2-D)
+    neighbours), the outside taken as ``border_value``:
+    ``scipy.ndimage.binary_erosion(mask, iterations=iterations,
+    border_value=border_value)``."""
+    out = np.asarray(mask, bool).copy()
+    border = bool(border_value)
+    n = int(iterations)
+    done = 0
+    while n < 1 or done < n:  # under 1: until it changes no more (scipy's rule)
+        done += 1
+        pad = np.pad(out, 1, constant_values=border)
+        core = tuple(slice(1, -1) for _ in range(out.ndim))
+        eroded = pad[core].copy()
+        for axis in range(out.ndim):
+            for shift in (0, 2):
+                idx = list(core)
+                idx[axis] = slice(shift, shift + out.shape[axis])
+                eroded &= pad[tuple(idx)]
+        if np.array_equal(eroded, out):
+            break
+        out = eroded
+    return out
+
+
+def _dct_1d(x: np.ndarray, axis: int) -> np.ndarray:
+    """The orthonormal DCT-II along ``axis``: X_k = c_k sum_n x_n cos(pi k (2n + 1) /
+    2N), c_0 = sqrt(1 / N), c_k = sqrt(2 / N); the real part of
+    exp(-i pi k / 2N) FFT(x, 2N)_k."""
+    n = x.shape[axis]
+    shape = [1] * x.ndim
+    shape[axis] = n
+    k = np.arange(n)
+    c = np.full(n, np.sqrt(2.0 / n))
+    c[0] = np.sqrt(1.0 / n)
+    spectrum = np.fft.fft(x, n=2 * n, axis=axis)
+    spectrum = np.take(spectrum, k, axis=axis)
+    twiddle = np.exp(-0.5j * np.pi * k / n)
+    return (spectrum * twiddle.reshape(shape)).real * c.reshape(shape)
+
+
+def _idct_1d(x: np.ndarray, axis: int) -> np.ndarray:
+    """The inverse of :func:`_dct_1d` (the orthonormal DCT-III): x_n = sum_k c_k X_k
+    cos(pi k (2n + 1) / 2N), the real part of 2N IFFT(c_k X_k exp(i pi k / 2N), 2N)_n."""
+    n = x.shape[axis]
+    shape = [1] * x.ndim
+    shape[axis] = n
+    k = np.arange(n)
+    c = np.full(n, np.sqrt(2.0 / n))
+    c[0] = np.sqrt(1.0 / n)
+    z = x * (c * np.exp(0.5j * np.pi * k / n)).reshape(shape)
+    full = np.fft.ifft(z, n=2 * n, axis=axis) * (2 * n)
+    return np.take(full.real, k, axis=axis)
+
+
+def dctn_ortho(x) -> np.ndarray:
+    """``scipy.fft.dctn(x, norm="ortho")`` (type 2, every axis)."""
+    out = np.asarray(x, np.float64)
+    for axis in range(out.ndim):
+        out = _dct_1d(out, axis)
+    return out
+
+
+def idctn_ortho(x) -> np.ndarray:
+    """``scipy.fft.idctn(x, norm="ortho")`` (the inverse of :func:`dctn_ortho`)."""
+    out = np.asarray(x, np.float64)
+    for axis in range(out.ndim):
+        out = _idct_1d(out, axis)
+    return out
