@@ -44,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import DENOISERS  # the final-field filters of PIVConfig.denoise
-from .gridfilters import box_mean, dctn_ortho, erode_cross, gaussian_nearest, idctn_ortho
+from .gridfilters import box_mean, dctn_ortho, erode_cross, gaussian_nearest, idctn_ortho, median
 
 __all__ = ["WienerResult", "wiener_field", "DENOISERS"]
 
@@ -168,7 +168,7 @@ def wiener_field(u, v, height=None, *, exclude=None, leave=None,
         h = np.asarray(height, np.float64)
         good &= np.isfinite(h)
         if good.any():
-            good &= h >= reliable * np.median(h[good])
+            good &= h >= reliable * median(h[good])
     keep = ~good  # given back unchanged: no vector, or one that measures nothing
     if exclude is not None:
         good &= ~np.asarray(exclude, bool)
@@ -196,7 +196,7 @@ def wiener_field(u, v, height=None, *, exclude=None, leave=None,
     # band's coefficients (not moved by a structure of few wavenumbers: a sinusoid) and
     # the median over the field of the band-passed field's local energy (not moved by a
     # structure of few vectors: a wall, a reflection); the smaller is the floor
-    spectral = np.median(power[band]) / np.log(2.0)
+    spectral = median(power[band]) / np.log(2.0)
     # (the band-pass is a Gaussian in wavenumber, centred in the band: a sharp one rings
     # far from a wall's jump)
     taper = np.exp(-0.5 * ((k - 0.5 * (BAND[0] + BAND[1])) / 0.08) ** 2)
@@ -205,11 +205,11 @@ def wiener_field(u, v, height=None, *, exclude=None, leave=None,
     local = box_mean(bu * bu + bv * bv, 5)
     # (over the vectors at least 3 from an unmeasured one: a filled hole is no noise)
     far = erode_cross(~keep, 3, border_value=1) & good
-    spatial = np.median(local[far if far.sum() >= 16 else good]) * (ny * nx) / np.sum(
+    spatial = median(local[far if far.sum() >= 16 else good]) * (ny * nx) / np.sum(
         taper * taper)
     noise = min(spectral, spatial)
     if good_h is not None:  # what the correlation quality allows
-        hm = float(np.clip(np.median(good_h), 1e-3, 1.0))
+        hm = float(np.clip(median(good_h), 1e-3, 1.0))
         noise = min(noise, (QUALITY_GAIN * np.sqrt(1.0 - hm) / hm) ** 2)
     if ceiling is not None:
         noise = min(noise, float(ceiling) ** 2)

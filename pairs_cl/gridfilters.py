@@ -21,7 +21,10 @@ function here gives what the scipy function it names gives, tested against it
   border_value=b)`` with the default (cross) structure, exact;
 * :func:`dctn_ortho`, :func:`idctn_ortho` = ``scipy.fft.dctn`` / ``idctn`` (type 2,
   ``norm="ortho"``) through numpy's FFT of twice the length: within ~1e-15 of the
-  largest coefficient (the rounding of another FFT).
+  largest coefficient (the rounding of another FFT);
+* :func:`median` = ``numpy.median(x)`` (of all the values), to the bit, without the
+  ``numpy.ma`` import that ``numpy.median``'s NaN check makes (15-25 ms of a fresh
+  process).
 
 The arrays are 2-D (the grid); the boundary is scipy's ``nearest`` (the edge value
 repeated) where there is one.
@@ -32,7 +35,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["box_mean", "correlate_nearest", "gaussian_nearest", "maximum_nearest",
-           "erode_cross", "dctn_ortho", "idctn_ortho"]
+           "erode_cross", "dctn_ortho", "idctn_ortho", "median"]
 
 _EPS = np.finfo(np.float64).eps
 
@@ -220,4 +223,24 @@ def idctn_ortho(x) -> np.ndarray:
     out = np.asarray(x, np.float64)
     for axis in range(out.ndim):
         out = _idct_1d(out, axis)
+    return out
+
+
+def median(x):
+    """``numpy.median(x)`` of all the values, by numpy's own steps (a partition at the
+    middle and at the last place, the mean of the one or two middle values; NaN where
+    there is one) without its ``numpy.ma`` import."""
+    a = np.asarray(x)
+    size = a.size
+    if size == 0:
+        return np.median(a)  # numpy's warning and NaN
+    kth = [size // 2 - 1, size // 2] if size % 2 == 0 else [(size - 1) // 2]
+    inexact = np.issubdtype(a.dtype, np.inexact)
+    if inexact:
+        kth.append(-1)
+    part = np.partition(a, kth, axis=None)
+    half = size // 2
+    out = np.mean(part[half: half + 1] if size % 2 else part[half - 1: half + 1], axis=0)
+    if inexact and np.isnan(part[-1]):
+        return part[-1]
     return out

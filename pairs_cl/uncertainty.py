@@ -31,7 +31,14 @@ import functools
 
 import numpy as np
 
-from .gridfilters import box_mean, correlate_nearest, dctn_ortho, idctn_ortho, maximum_nearest
+from .gridfilters import (
+    box_mean,
+    correlate_nearest,
+    dctn_ortho,
+    idctn_ortho,
+    maximum_nearest,
+    median,
+)
 from .peak import TINY
 from .windows import Grid
 
@@ -334,7 +341,7 @@ def peak_width(stats: np.ndarray, curvature=None) -> float:
     where already computed."""
     k = np.concatenate(curvature if curvature is not None else peak_curvature(stats))
     k = k[np.isfinite(k) & (k < 0)]
-    return float(np.sqrt(-1.0 / np.median(k))) if k.size else float("nan")
+    return float(np.sqrt(-1.0 / median(k))) if k.size else float("nan")
 
 
 def _rms3(x: np.ndarray) -> np.ndarray:

@@ -138,3 +138,35 @@ def test_dctn_ortho_matches_scipy(shape):
         assert np.abs(sfft.dctn(x) - ref).max() > 1e-3 * scale
         assert np.abs(sfft.dctn(x, type=1 if min(shape) > 1 else 3, norm="ortho")
                       - ref).max() > 1e-3 * scale
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32, np.int64])
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 7, 10, 101, 1000])
+def test_median_is_numpy_median_to_the_bit(dtype, n):
+    rng = np.random.default_rng(n)
+    for values in (rng.standard_normal(n) * 1e3, rng.integers(0, 4, n)):  # ties too
+        x = values.astype(dtype)
+        for arr in (x, x.reshape(-1, 1) if n > 1 else x):
+            got, ref = g.median(arr), np.median(arr)
+            assert got == ref and type(got) is type(ref)
+            assert np.asarray(got).dtype == np.asarray(ref).dtype
+
+
+def test_median_nan_and_empty_as_numpy():
+    x = np.array([3.0, np.nan, 1.0, 2.0])
+    assert np.isnan(g.median(x)) and np.isnan(np.median(x))
+    assert g.median(np.array([2.0, 1.0])) == 1.5  # the control: the mean of the middle two
+    with pytest.warns(RuntimeWarning):
+        assert np.isnan(g.median(np.array([])))
+
+
+def test_median_imports_no_numpy_ma():
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np; from pairs_cl.gridfilters import median; "
+            "median(np.arange(5.0)); a = 'numpy.ma' in sys.modules; "
+            "np.median(np.arange(5.0)); print(a, 'numpy.ma' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60, check=True).stdout.split()
+    assert out == ["False", "True"]  # numpy's own median is the control
