@@ -17,9 +17,17 @@ program-binary cache its default; three untimed runs per preset and tree warm bo
 (``pairs_cl/program_cache.py`` keeps a binary from a program's second build).  Medians
 and bests over ``--rounds``; the 1-min load average is printed beside.
 
+Bytecode: where ``PYTHONDONTWRITEBYTECODE`` is set (it is on the development machine),
+every fresh process compiles the package's sources again: 0.1-0.15 s of a fresh
+``accurate`` pair on 2 busy cores.  An installed package has its ``.pyc`` files (pip
+compiles them at install), so ``--bytecode`` runs the processes as a user's would: with
+the bytecode written by the warm-up runs, under a folder of the run's own
+(``PYTHONPYCACHEPREFIX``: the source tree stays clean).
+
     python bench/startup.py --rounds 5
     python bench/startup.py --tree /tmp/old-checkout --tree . --rounds 5
     python bench/startup.py --floor --rounds 5
+    python bench/startup.py --bytecode --presets accurate --rounds 7
 """
 
 from __future__ import annotations
@@ -97,10 +105,17 @@ print(json.dumps(steps))
 """
 
 
+#: set by --bytecode: the folder the fresh processes keep their bytecode in
+_PYCACHE: Path | None = None
+
+
 def _env(tree: Path) -> dict:
     env = dict(os.environ)
     env.setdefault("POCL_CACHE_DIR", str(Path.home() / ".cache" / "pairs-cl" / "pocl"))
     env["PYTHONPATH"] = str(tree)
+    if _PYCACHE is not None:  # as an installed package: its sources compiled once
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
+        env["PYTHONPYCACHEPREFIX"] = str(_PYCACHE)
     return env
 
 
@@ -134,6 +149,11 @@ def _pair(size: int, tmp: Path) -> tuple[Path, Path]:
     return a, b
 
 
+def _bytecode_default() -> str:
+    return ("compiled in every process (PYTHONDONTWRITEBYTECODE)"
+            if os.environ.get("PYTHONDONTWRITEBYTECODE") else "as the environment has it")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--tree", type=Path, action="append",
@@ -142,10 +162,15 @@ def main(argv=None) -> int:
     p.add_argument("--rounds", type=int, default=5)
     p.add_argument("--size", type=int, default=1024)
     p.add_argument("--floor", action="store_true", help="the floor, step by step")
+    p.add_argument("--bytecode", action="store_true",
+                   help="keep the compiled bytecode between the processes, as an installed "
+                        "package has it (see the module docstring)")
     args = p.parse_args(argv)
     trees = [t.resolve() for t in (args.tree or [HERE.parent])]
     sys.path.insert(0, str(HERE.parent))
     tmp = Path(tempfile.mkdtemp(prefix="pairs-startup-"))
+    global _PYCACHE
+    _PYCACHE = tmp / "pycache" if args.bytecode else None
     a, b = _pair(args.size, tmp)
     out = tmp / "r.nc"
     for tree in trees:
@@ -165,8 +190,8 @@ def main(argv=None) -> int:
                     for k, v in cli(tree, preset, a, b, out).items():
                         rows.setdefault((str(tree), preset), {}).setdefault(k, []).append(v)
     print(f"{args.size}x{args.size}, {args.rounds} fresh processes each, 1-min load "
-          f"{min(loads):.1f}-{max(loads):.1f} ({os.cpu_count()} cores); "
-          f"median (best), s\n")
+          f"{min(loads):.1f}-{max(loads):.1f} ({os.cpu_count()} cores); bytecode "
+          f"{'kept' if args.bytecode else _bytecode_default()}; median (best), s\n")
     if args.floor:
         for (tree, preset), r in rows.items():
             print(f"{Path(tree).name}, {preset}:\n\n| step | median (best), s |\n|---|---|")
