@@ -20,7 +20,7 @@ function here gives what the scipy function it names gives, tested against it
 * :func:`erode_cross` = ``ndimage.binary_erosion(m, iterations=n,
   border_value=b)`` with the default (cross) structure, exact;
 * :func:`dctn_ortho`, :func:`idctn_ortho` = ``scipy.fft.dctn`` / ``idctn`` (type 2,
-  ``norm="ortho"``) through numpy's FFT of twice the length: within ~1e-15 of the
+  ``norm="ortho"``) through numpy's real FFT of twice the length: within ~1e-15 of the
   largest coefficient (the rounding of another FFT);
 * :func:`median` = ``numpy.median(x)`` (of all the values), to the bit, without the
   ``numpy.ma`` import that ``numpy.median``'s NaN check makes (15-25 ms of a fresh
@@ -31,6 +31,8 @@ repeated) where there is one.
 """
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 
@@ -47,21 +49,22 @@ def _lines(x: np.ndarray, axis: int) -> np.ndarray:
 
 def _box_1d(x: np.ndarray, size: int, axis: int) -> np.ndarray:
     """scipy's ``uniform_filter1d`` (origin 0, mode nearest): the mean of the ``size``
-    values from ``i - size // 2``, as scipy's running sum (``t`` the first window's sum,
-    then ``t += new - old``; each output ``t / size``), every line at once."""
+    values from ``i - size // 2``, as scipy's running sum (``t`` the first window's sum
+    from 0.0, then ``t += new - old``; each output ``t / size``), every line at once: the
+    differences ``new - old`` are the same numbers whole-array, and ``cumsum`` adds them
+    one after the other, as scipy's loop does."""
     lines = _lines(x, axis)
-    n = lines.shape[0]
     before, after = size // 2, size - 1 - size // 2
     pad = np.concatenate([np.repeat(lines[:1], before, axis=0), lines,
                           np.repeat(lines[-1:], after, axis=0)], axis=0)
-    out = np.empty_like(lines)
+    steps = np.empty_like(lines)
     t = pad[0].copy()
     for j in range(1, size):
         t += pad[j]
-    out[0] = t / size
-    for i in range(1, n):
-        t += pad[i + size - 1] - pad[i - 1]
-        out[i] = t / size
+    steps[0] = t
+    np.subtract(pad[size:], pad[:-size], out=steps[1:])
+    out = np.cumsum(steps, axis=0)
+    out /= size
     return np.moveaxis(out, 0, axis)
 
 
@@ -180,34 +183,51 @@ def erode_cross(mask, iterations: int = 1, border_value: int = 0) -> np.ndarray:
     return out
 
 
-def _dct_1d(x: np.ndarray, axis: int) -> np.ndarray:
-    """The orthonormal DCT-II along ``axis``: X_k = c_k sum_n x_n cos(pi k (2n + 1) /
-    2N), c_0 = sqrt(1 / N), c_k = sqrt(2 / N); the real part of
-    exp(-i pi k / 2N) FFT(x, 2N)_k."""
-    n = x.shape[axis]
-    shape = [1] * x.ndim
-    shape[axis] = n
+@functools.lru_cache(maxsize=16)
+def _dct_factors(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The orthonormal DCT's scale c_k (sqrt(1/N), then sqrt(2/N)) times exp(-i pi k /
+    2N) (forward), and times exp(+i pi k / 2N) with the zero-frequency term doubled
+    (inverse, for ``irfft``)."""
     k = np.arange(n)
     c = np.full(n, np.sqrt(2.0 / n))
     c[0] = np.sqrt(1.0 / n)
-    spectrum = np.fft.fft(x, n=2 * n, axis=axis)
-    spectrum = np.take(spectrum, k, axis=axis)
-    twiddle = np.exp(-0.5j * np.pi * k / n)
-    return (spectrum * twiddle.reshape(shape)).real * c.reshape(shape)
+    forward = c * np.exp(-0.5j * np.pi * k / n)
+    inverse = c * np.exp(0.5j * np.pi * k / n)
+    inverse[0] *= 2.0
+    forward.flags.writeable = inverse.flags.writeable = False
+    return forward, inverse
+
+
+def _shape_along(n: int, ndim: int, axis: int) -> list[int]:
+    shape = [1] * ndim
+    shape[axis] = n
+    return shape
+
+
+def _dct_1d(x: np.ndarray, axis: int) -> np.ndarray:
+    """The orthonormal DCT-II along ``axis``: X_k = c_k sum_n x_n cos(pi k (2n + 1) /
+    2N), c_0 = sqrt(1 / N), c_k = sqrt(2 / N); the real part of
+    c_k exp(-i pi k / 2N) RFFT(x, 2N)_k."""
+    n = x.shape[axis]
+    forward, _ = _dct_factors(n)
+    spectrum = np.fft.rfft(x, n=2 * n, axis=axis)
+    index = [slice(None)] * x.ndim
+    index[axis] = slice(0, n)
+    return (spectrum[tuple(index)] * forward.reshape(_shape_along(n, x.ndim, axis))).real
 
 
 def _idct_1d(x: np.ndarray, axis: int) -> np.ndarray:
     """The inverse of :func:`_dct_1d` (the orthonormal DCT-III): x_n = sum_k c_k X_k
-    cos(pi k (2n + 1) / 2N), the real part of 2N IFFT(c_k X_k exp(i pi k / 2N), 2N)_n."""
+    cos(pi k (2n + 1) / 2N) = Re sum_k z_k exp(i pi k n / N) for z_k = c_k X_k
+    exp(i pi k / 2N): N IRFFT(z, 2N)_n with z_0 doubled (``irfft`` counts the terms
+    1..N-1 twice, their conjugates', and the zero-frequency term once)."""
     n = x.shape[axis]
-    shape = [1] * x.ndim
-    shape[axis] = n
-    k = np.arange(n)
-    c = np.full(n, np.sqrt(2.0 / n))
-    c[0] = np.sqrt(1.0 / n)
-    z = x * (c * np.exp(0.5j * np.pi * k / n)).reshape(shape)
-    full = np.fft.ifft(z, n=2 * n, axis=axis) * (2 * n)
-    return np.take(full.real, k, axis=axis)
+    _, inverse = _dct_factors(n)
+    z = x * inverse.reshape(_shape_along(n, x.ndim, axis))
+    full = np.fft.irfft(z, n=2 * n, axis=axis)
+    index = [slice(None)] * x.ndim
+    index[axis] = slice(0, n)
+    return full[tuple(index)] * n
 
 
 def dctn_ortho(x) -> np.ndarray:
