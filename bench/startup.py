@@ -5,8 +5,9 @@ checkout) so that a before/after comparison sees the same load:
 
 * **the command** ``pairs-cl piv A B -o R.nc --force --preset P -q`` (``pairs_cl.cli.main``
   in a fresh interpreter): process start to the first result (the engine's return), to
-  the result written (``main`` returned), and the whole wall time of the process (its
-  exit included);
+  the result written (``main`` returned), the whole wall time of the process (its exit
+  included), and the CPU time it used (user + system, all its threads: the work done,
+  which the machine's load changes less than the wall time);
 * **the floor** (``--floor``): the same work in one fresh process, step by step, each
   step timed on its own (interpreter start, numpy, the package, pyopencl, the OpenCL
   context, the frames read, the first pair (program builds), a later pair, h5netcdf, the
@@ -120,14 +121,19 @@ def _env(tree: Path) -> dict:
 
 
 def cli(tree: Path, preset: str, a: Path, b: Path, out: Path) -> dict:
+    import resource
+
     args = ["piv", str(a), str(b), "-o", str(out), "--force", "--preset", preset, "-q"]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     res = subprocess.run([sys.executable, "-c", _CLI, repr(time.time()), *args],
                          env=_env(tree), cwd=tree, capture_output=True, text=True,
                          timeout=300, check=True)
     wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     marks = json.loads(res.stdout.strip().splitlines()[-1])
-    return {**marks, "wall": wall}
+    return {**marks, "wall": wall, "cpu": cpu}
 
 
 def floor(tree: Path, preset: str, a: Path, b: Path, out: Path) -> list:
@@ -202,11 +208,11 @@ def main(argv=None) -> int:
             print(f"| sum of the medians | {total:.2f} |\n")
         return 0
     print("| tree | preset | process start to first result | to the result written | "
-          "`pairs-cl piv` wall (exit included) |")
-    print("|---|---|---|---|---|")
+          "`pairs-cl piv` wall (exit included) | CPU time (all threads) |")
+    print("|---|---|---|---|---|---|")
     for (tree, preset), r in rows.items():
         cells = " | ".join(f"{statistics.median(r[k]):.2f} ({min(r[k]):.2f})"
-                           for k in ("to_result", "to_written", "wall"))
+                           for k in ("to_result", "to_written", "wall", "cpu"))
         print(f"| {Path(tree).name} | {preset} | {cells} |")
     return 0
 
