@@ -97,28 +97,30 @@ class WienerResult:
 
 
 def _fill(values: np.ndarray, good: np.ndarray) -> np.ndarray:
-    """``values`` with the entries where ``good`` is False filled smoothly from the good
-    ones: normalised convolution with Gaussians of 1, 2, 4, ... grid steps, the smallest
-    that reaches each entry (a jump at a hole's edge would put power at every wavenumber,
-    which the global gain would take for signal); what none reaches, from the nearest."""
+    """``values`` (fields stacked on the first axis, one ``good`` for all) with the
+    entries where ``good`` is False filled smoothly from the good ones: normalised
+    convolution with Gaussians of 1, 2, 4, ... grid steps, the smallest that reaches
+    each entry (a jump at a hole's edge would put power at every wavenumber, which the
+    global gain would take for signal); what none reaches, from the nearest.  (The
+    fields share the weights, so they are filtered together: each comes out as alone.)"""
     if good.all():
         return values
     out = np.where(good, values, 0.0)
     todo = ~good
     w = good.astype(np.float64)
     sigma = 1.0
-    while todo.any() and sigma <= max(values.shape):
-        num = gaussian_nearest(out * w, sigma)
-        den = gaussian_nearest(w, sigma)
+    while todo.any() and sigma <= max(good.shape):
+        smooth = gaussian_nearest(np.concatenate([out * w, w[None]]), sigma, axes=(1, 2))
+        num, den = smooth[:-1], smooth[-1]
         reach = todo & (den > 1e-3)
-        out[reach] = num[reach] / den[reach]
+        out[:, reach] = num[:, reach] / den[reach]
         todo &= ~reach
         sigma *= 2.0
     if todo.any():  # (rare: a few measured vectors far apart)
         from scipy import ndimage
 
         idx = ndimage.distance_transform_edt(todo, return_distances=False, return_indices=True)
-        out = out[tuple(idx)]
+        out = out[(slice(None), *idx)]
     return out
 
 
@@ -178,7 +180,7 @@ def wiener_field(u, v, height=None, *, exclude=None, leave=None,
         return WienerResult(u.copy(), v.copy(), float("nan"), 0.0, good)
     # the unmeasured vectors filled smoothly from the measured ones; the replaced ones
     # keep the validation's replacement (an average of their neighbours)
-    uf, vf = _fill(u, ~keep), _fill(v, ~keep)
+    uf, vf = _fill(np.stack([u, v]), ~keep)
     # a quadratic trend (least squares over the measured vectors) is taken out first and
     # put back after: the DCT's even extension flattens a gradient at the border, which
     # would bias the edge vectors of a sheared flow

@@ -13,7 +13,7 @@ function here gives what the scipy function it names gives, tested against it
   the same products summed in the same order (weights under DBL_EPSILON left out, as
   scipy does);
 * :func:`gaussian_nearest` = ``ndimage.gaussian_filter(x, sigma, mode="nearest")``
-  (``truncate=4``), to the bit: the same weights, folded the way scipy folds a
+  (``truncate=4``, ``axes``), to the bit: the same weights, folded the way scipy folds a
   symmetric kernel;
 * :func:`maximum_nearest` = ``ndimage.maximum_filter(x, size, mode="nearest")``, exact
   (for arrays without NaN);
@@ -114,24 +114,28 @@ def _gaussian_weights(sigma: float, radius: int) -> np.ndarray:
 
 def _symmetric_1d(x: np.ndarray, fw: np.ndarray, axis: int) -> np.ndarray:
     """scipy's ``correlate1d`` of a symmetric kernel ``fw`` (odd length, centre r):
-    ``x[i] fw[r] + sum_(j = -r .. -1) (x[i + j] + x[i - j]) fw[r + j]``, edge values
-    repeated."""
+    ``x[i] fw[r] + sum_(j = -r .. -1) (x[i + j] + x[i - j]) fw[r + j]``, the terms
+    added in that order, edge values repeated."""
     lines = _lines(x, axis)
     n = lines.shape[0]
     r = len(fw) // 2
     pad = np.concatenate([np.repeat(lines[:1], r, axis=0), lines,
                           np.repeat(lines[-1:], r, axis=0)], axis=0)
     out = lines * fw[r]
+    term = np.empty_like(out)
     for j in range(-r, 0):
-        out += (pad[r + j: r + j + n] + pad[r - j: r - j + n]) * fw[r + j]
+        np.add(pad[r + j: r + j + n], pad[r - j: r - j + n], out=term)
+        term *= fw[r + j]
+        out += term
     return np.moveaxis(out, 0, axis)
 
 
-def gaussian_nearest(x, sigma: float, truncate: float = 4.0) -> np.ndarray:
+def gaussian_nearest(x, sigma: float, truncate: float = 4.0, axes=None) -> np.ndarray:
     """The Gaussian filter of standard deviation ``sigma`` (grid steps, radius
-    ``int(truncate sigma + 0.5)``), edge values repeated:
-    ``scipy.ndimage.gaussian_filter(x, sigma, mode="nearest", truncate=truncate)`` to
-    the bit."""
+    ``int(truncate sigma + 0.5)``) along ``axes`` (all by default), edge values
+    repeated: ``scipy.ndimage.gaussian_filter(x, sigma, mode="nearest",
+    truncate=truncate, axes=axes)`` to the bit.  (Several fields stacked along an axis
+    left out of ``axes`` are filtered at once, each as on its own.)"""
     out = np.asarray(x, np.float64)
     sigma = float(sigma)
     if sigma <= 1e-15:
@@ -139,7 +143,7 @@ def gaussian_nearest(x, sigma: float, truncate: float = 4.0) -> np.ndarray:
     fw = _gaussian_weights(sigma, int(truncate * sigma + 0.5))[::-1]
     if np.any(np.abs(fw - fw[::-1]) > _EPS):  # scipy's test (never so for a Gaussian)
         raise AssertionError("gaussian_nearest: asymmetric weights")
-    for axis in range(out.ndim):
+    for axis in range(out.ndim) if axes is None else axes:
         out = _symmetric_1d(out, fw, axis)
     return out
 

@@ -170,3 +170,58 @@ def test_median_imports_no_numpy_ma():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=60, check=True).stdout.split()
     assert out == ["False", "True"]  # numpy's own median is the control
+
+
+def test_gaussian_nearest_of_stacked_fields_is_each_field_filtered():
+    """The Wiener filter's fill filters its numerator and denominator stacked."""
+    x = np.stack([_field((20, 23), 11), _field((20, 23), 12)])
+    for sigma in (1.0, 8.0, 32.0):
+        got = g.gaussian_nearest(x, sigma, axes=(1, 2))
+        assert np.array_equal(got, ndimage.gaussian_filter(x, sigma, mode="nearest",
+                                                           axes=(1, 2)))
+        for i in range(2):
+            assert np.array_equal(got[i], ndimage.gaussian_filter(x[i], sigma,
+                                                                  mode="nearest"))
+        # the control: filtering the stacking axis too mixes the fields
+        assert not np.array_equal(g.gaussian_nearest(x, sigma)[0], got[0])
+
+
+def _fill_scipy(values, good):
+    """The Wiener filter's fill as it was, one field at a time with scipy."""
+    if good.all():
+        return values
+    out = np.where(good, values, 0.0)
+    todo = ~good
+    w = good.astype(np.float64)
+    sigma = 1.0
+    while todo.any() and sigma <= max(values.shape):
+        num = ndimage.gaussian_filter(out * w, sigma, mode="nearest")
+        den = ndimage.gaussian_filter(w, sigma, mode="nearest")
+        reach = todo & (den > 1e-3)
+        out[reach] = num[reach] / den[reach]
+        todo &= ~reach
+        sigma *= 2.0
+    if todo.any():
+        idx = ndimage.distance_transform_edt(todo, return_distances=False, return_indices=True)
+        out = out[tuple(idx)]
+    return out
+
+
+@pytest.mark.parametrize("case", ["wall", "holes", "sparse"])
+def test_the_wiener_fill_of_u_and_v_together_is_scipys_of_each(case):
+    from pairs_cl.denoise import _fill
+
+    rng = np.random.default_rng(13)
+    u, v = rng.standard_normal((2, 40, 37))
+    good = np.ones((40, 37), bool)
+    if case == "wall":
+        good[30:] = False
+    elif case == "holes":
+        good &= rng.random(good.shape) > 0.3
+    else:  # three vectors: the Gaussians do not reach, the nearest one fills
+        good[:] = False
+        good[2, 3] = good[20, 30] = good[39, 0] = True
+    uf, vf = _fill(np.stack([u, v]), good)
+    assert np.array_equal(uf, _fill_scipy(u, good))
+    assert np.array_equal(vf, _fill_scipy(v, good))
+    assert not np.array_equal(uf, _fill_scipy(v, good))  # the control: the fields apart
