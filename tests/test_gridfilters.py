@@ -212,15 +212,21 @@ def test_the_wiener_fill_of_u_and_v_together_is_scipys_of_each(case):
     from pairs_cl.denoise import _fill
 
     rng = np.random.default_rng(13)
-    u, v = rng.standard_normal((2, 40, 37))
-    good = np.ones((40, 37), bool)
+    shape = (100, 97) if case == "sparse" else (40, 37)
+    u, v = rng.standard_normal((2, *shape))
+    good = np.ones(shape, bool)
     if case == "wall":
         good[30:] = False
     elif case == "holes":
         good &= rng.random(good.shape) > 0.3
-    else:  # three vectors: the Gaussians do not reach, the nearest one fills
+    else:  # two vectors: the Gaussians do not reach the far corner, the nearest one fills
         good[:] = False
-        good[2, 3] = good[20, 30] = good[39, 0] = True
+        good[2, 3] = good[10, 8] = True
+        w, todo, sigma = good.astype(float), ~good, 1.0
+        while sigma <= max(shape):
+            todo &= ~(ndimage.gaussian_filter(w, sigma, mode="nearest") > 1e-3)
+            sigma *= 2
+        assert todo.any()  # the nearest-vector fill is reached
     uf, vf = _fill(np.stack([u, v]), good)
     assert np.array_equal(uf, _fill_scipy(u, good))
     assert np.array_equal(vf, _fill_scipy(v, good))
