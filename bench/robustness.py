@@ -75,11 +75,19 @@ def _unfiltered() -> PIVConfig:
     return pairs_cl.preset("accurate").replace(denoise="none")
 
 
+def _unsmoothed() -> PIVConfig:
+    # the shipped accurate preset without its sparse-seeding smoothing (pairs_cl.seeding)
+    c = pairs_cl.preset("accurate")
+    return c.replace(deformation=c.deformation.replace(sparse_smoothing=0.0))
+
+
 #: Configurations beside the presets (name -> factory), for the comparison and tuning:
 #: ``accurate-before`` is the accurate preset before issue 13 (Blackman, 4 passes);
-#: ``accurate-unfiltered`` the shipped one without its final noise-adaptive filter.
+#: ``accurate-unfiltered`` the shipped one without its final noise-adaptive filter,
+#: ``accurate-unsmoothed`` without its sparse-seeding smoothing.
 VARIANTS: dict[str, Callable[[], PIVConfig]] = {"accurate-before": _before,
                                                 "accurate-unfiltered": _unfiltered,
+                                                "accurate-unsmoothed": _unsmoothed,
                                                 "peer-like": _peer_like}
 
 

@@ -420,6 +420,14 @@ class DeformationConfig(_Serialisable):
         early passes and a high-order B-spline at the end).
     final_passes : int
         How many of the last passes use ``final_image_interpolation``.
+    sparse_smoothing : float
+        Where the seeding is sparse (fewer than two particle images per vector cell,
+        counted in the frames), the field the next pass deforms the frames by is smoothed
+        by a Gaussian of ``sparse_smoothing * sqrt(s^2 - step^2 / 2)`` px, ``s`` the
+        local spacing of the particle images (:mod:`pairs_cl.seeding`): between the
+        particles the field is not measured, and without it keeps the earlier passes'
+        errors.  0 (the default) turns it off; the result of the last pass is not
+        smoothed.
     """
 
     image_interpolation: str = "bspline3"
@@ -428,6 +436,7 @@ class DeformationConfig(_Serialisable):
     velocity_radius: int = 0
     final_image_interpolation: str | None = None
     final_passes: int = 0
+    sparse_smoothing: float = 0.0
 
     def __post_init__(self):
         o = "DeformationConfig"
@@ -447,6 +456,8 @@ class DeformationConfig(_Serialisable):
         if self.final_passes and self.final_image_interpolation is None:
             raise _fail(o, "final_passes", "needs final_image_interpolation to be set",
                         self.final_passes)
+        _set(self, "sparse_smoothing",
+             check_number(o, "sparse_smoothing", self.sparse_smoothing, lo=0.0, hi=4.0))
 
     def image_interpolation_of(self, index: int, n_passes: int) -> str:
         """The image interpolation that pass ``index`` (of ``n_passes``) uses."""

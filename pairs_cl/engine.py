@@ -10,6 +10,8 @@ runs it on a :class:`~pairs_cl.backend.Backend`.  Each pass (:meth:`Engine._run`
 4. add the corrector to the predictor;
 5. validate and replace;
 6. report progress, and stop once a repeated pass has converged;
+   with ``DeformationConfig.sparse_smoothing``, the field the next pass starts from is
+   smoothed where the frames hold few particle images (:mod:`pairs_cl.seeding`);
 7. with ``CorrelationConfig.uncertainty``, the correlation statistics of the last pass's
    windows (:mod:`pairs_cl.uncertainty`), turned into ``u_std``, ``v_std``;
 8. with ``PIVConfig.denoise = 'wiener'``, the final field goes through the
@@ -88,11 +90,13 @@ class _Field:
 @dataclass
 class _Pair:
     """One pair on the backend: the frames and, per image interpolation, their
-    coefficients (made at the first pass that needs them)."""
+    coefficients (made at the first pass that needs them); with the sparse smoothing,
+    the particle images counted in the frames (:class:`pairs_cl.seeding.SeedingMap`)."""
 
     a: object
     b: object
     coefs: dict = field(default_factory=dict)
+    seeding: object | None = None
 
 
 @dataclass
@@ -263,8 +267,13 @@ class Engine:
             raise ConfigError("direct correlation does not take a mask yet; use the FFT "
                               "correlation (PassConfig.direct = false) for masked images")
         plan = self.plan(a.shape)
+        seeding = None
+        if plan.sparse_smoothing > 0:
+            from .seeding import seeding_map
+
+            seeding = seeding_map(a, b)
         try:
-            pair = _Pair(*self._backend.upload_pair(a, b))
+            pair = _Pair(*self._backend.upload_pair(a, b), seeding=seeding)
             del a, b  # the device holds them now (a 16 MPx pair is 128 MB of host memory)
             masking = _Masking(masked)
             result, passes_run = self._run(plan, pair, masking, progress, cancel)
@@ -301,15 +310,16 @@ class Engine:
         """The passes: the final field, the number run, and the (deformed frame A, frame
         B, spec) its peaks came from."""
         field = None  # the previous pass's validated field
+        start = None  # what this pass starts from: that field, smoothed where sparse
         for spec in plan.passes:
             _check_cancel(cancel, spec)
             # 1. both frames deformed by half the predictor
-            img_a, img_b = self._deform(pair, field, spec)
+            img_a, img_b = self._deform(pair, start, spec)
             # 2. the predictor at the new vectors (and an adaptive pass's window widths)
-            pred_u, pred_v, widths = self._predictor(field, spec)
+            pred_u, pred_v, widths = self._predictor(start, spec)
             # 3. correlate and find the peaks
             peaks = self._backend.correlate_peaks(img_a, img_b, spec, widths=widths,
-                                                  fluid=masking.fluid(self._backend, field))
+                                                  fluid=masking.fluid(self._backend, start))
             # 4-5. add the corrector, validate and replace
             new = self._validate(plan, spec, peaks, pred_u, pred_v, masking, widths)
             # 6. progress; stop once a repeated pass has converged
@@ -318,6 +328,8 @@ class Engine:
             if spec.converges and new.rms_change(field) < plan.convergence:
                 return (*_converged(new, spec, progress), (img_a, img_b, spec))
             field = new
+            if spec.position + 1 < spec.total:
+                start = _sparse_smoothed(new, plan, pair)
         return field, len(plan.passes), (img_a, img_b, spec)
 
     # -- the steps -----------------------------------------------------------------
@@ -473,6 +485,25 @@ class Engine:
                     ("y", "x"), w.reshape(shp).astype(np.float32),
                     {"units": "px", "long_name": f"adaptive window width along {axis}"})
         return data
+
+
+def _sparse_smoothed(field: _Field, plan: MethodPlan, pair: _Pair) -> _Field:
+    """The field the next pass starts from: ``field`` smoothed where the frames hold few
+    particle images (:mod:`pairs_cl.seeding`); ``field`` itself without the smoothing or
+    where the seeding is dense enough everywhere."""
+    if pair.seeding is None:
+        return field
+    from .seeding import regularise
+
+    grid = field.grid
+    sigma = pair.seeding.sigma(grid, plan.sparse_smoothing, cap=0.5 * min(grid.window))
+    if not np.any(sigma > 0):
+        return field
+    # the vectors the validation rejected (replaced from their neighbours) and the masked
+    # ones give nothing to the smoothing
+    trusted = ~rejected(field.flags) & ((field.flags & FLAG_MASKED) == 0)
+    u, v = regularise(field.u, field.v, sigma, grid.step, trusted=trusted)
+    return _Field(grid, u, v, field.flags, field.peaks, field.widths)
 
 
 def _check_cancel(cancel, spec: PassSpec) -> None:

@@ -155,6 +155,7 @@ class MethodPlan:
     mask_threshold: float
     convergence: float | None
     uncertainty: str = "none"
+    sparse_smoothing: float = 0.0  # DeformationConfig.sparse_smoothing (pairs_cl.seeding)
 
     @cached_property
     def last_grid(self) -> Grid:
@@ -170,7 +171,10 @@ class MethodPlan:
                 + (f", stop when the RMS change < {self.convergence:g} px"
                    if self.convergence is not None else "")
                 + (f", uncertainty by {self.uncertainty}" if self.uncertainty != "none"
-                   else ""))
+                   else "")
+                + (f", predictor smoothed where the seeding is sparse (x"
+                   f"{self.sparse_smoothing:g} the particle spacing)"
+                   if self.sparse_smoothing > 0 else ""))
         return "\n".join([head] + ["  " + p.describe() for p in self.passes])
 
 
@@ -215,4 +219,4 @@ def resolve_plan(config: PIVConfig, shape, backend: str = "opencl") -> MethodPla
         ))
     return MethodPlan(shape, backend, tuple(specs), cfg.validation,
                       cfg.correlation.mask_threshold, cfg.convergence,
-                      cfg.correlation.uncertainty)
+                      cfg.correlation.uncertainty, cfg.deformation.sparse_smoothing)

@@ -66,14 +66,19 @@ def _accurate() -> PIVConfig:
     # u_std, v_std (docs/uncertainty.md: calibrated on this preset, ~4 % of its time)
     # the final field goes through the noise-adaptive Wiener filter (pairs_cl.denoise):
     # it measures the field's noise floor and removes the noise's share, wavenumber by
-    # wavenumber - nothing on clean images (MTF unchanged), half the error on noisy ones
+    # wavenumber - nothing on clean images (MTF unchanged), half the error on noisy ones;
+    # where the frames hold fewer particle images than there are vectors, the field each
+    # pass starts from is smoothed over ~0.6 of the local particle spacing
+    # (pairs_cl.seeding): between sparse particles the field is not measured, and it kept
+    # the 64 px pass's errors (vortex core at 0.005 particles/px: 0.35 -> 0.07-0.09 px)
     return PIVConfig(
         passes=(PassConfig(64, 32), PassConfig(32, 16), PassConfig(32, 8), PassConfig(32, 8)),
         correlation=CorrelationConfig(weighting="gaussian", gaussian_sigma=0.3,
                                       uncertainty="statistics"),
         validation=ValidationConfig(threshold=1.5, substitute_peaks=1, replacement="weighted"),
         deformation=DeformationConfig("bspline3", "bspline3", velocity_radius=3,
-                                      final_image_interpolation="bspline7", final_passes=2),
+                                      final_image_interpolation="bspline7", final_passes=2,
+                                      sparse_smoothing=0.6),
         final_iterations=4,
         denoise="wiener",
     )

@@ -41,11 +41,13 @@ def engines(runtime):
 # (condition, bound px): measured shipped / unfiltered / before (seed 5; seed 6 in []):
 #   clean 0.0088 [0.0083] / 0.0134 / 0.0196; snr-5 0.0771 [0.0739] / 0.146 / 0.167;
 #   loss-25 0.0668 [0.0606] / 0.125 / 0.150; diameter-1.2 0.0295 [0.0302] / 0.0539 /
-#   0.0620; density-0.01 0.0172 / 0.0255 / 0.0319.
+#   0.0620; density-0.01 0.0113 [0.0188] / 0.0157 / 0.0319 (the sparse-seeding smoothing,
+#   pairs_cl.seeding, is on in the unfiltered control too; without either, 0.0255; the
+#   smoothing alone: test_sparse_vortex_core).
 # Each bound is ~20 % above the shipped method (the filtered RMS varies more from seed to
 # seed than the unfiltered one: up to 10 %) and well below both controls.
 BOUNDS = [("clean", 0.0106), ("snr-5", 0.095), ("loss-25", 0.082), ("diameter-1.2", 0.037),
-          ("density-0.01", 0.0215)]
+          ("density-0.01", 0.0135)]
 
 
 @pytest.mark.parametrize("name,bound", BOUNDS)
@@ -74,6 +76,36 @@ def test_resolution_goal(runtime):
                                                            velocity_radius=16))
     assert measured_response(wide, 48.0, amplitude=0.5, shape=(256, 1024), seed=3,
                              runtime=runtime) < 0.9
+
+
+# -- sparse seeding: the field between the particles ---------------------------------------
+
+
+def test_sparse_vortex_core(runtime):
+    # 0.005 particles/px (~5 particle images per 32 px window): where the vectors outnumber
+    # the particle images the correlation does not see the field between them, and the
+    # iteration kept there the 64 px pass's errors in the vortex core (blobs of ~1 px
+    # over 5x5 vectors that pass the median test); the sparse-seeding smoothing of the
+    # predictor (pairs_cl.seeding) removes them.  Measured at 512 px, seed 2, core (within
+    # 60 px of the centre) / whole field: 0.048 / 0.023 px shipped; the control without
+    # the smoothing 0.155 / 0.068 (seed 1: 0.021 / 0.018 against 0.058 / 0.040; at
+    # 1024 px 0.07-0.09 against 0.35 in the core)
+    shape = (512, 512)
+    pair = synthetic.condition_pair("density-0.005", shape, seed=2)
+    accurate = pairs_cl.preset("accurate")
+    unsmoothed = accurate.replace(deformation=accurate.deformation.replace(
+        sparse_smoothing=0.0))
+    err = {}
+    for name, cfg in (("accurate", accurate), ("unsmoothed", unsmoothed)):
+        ds = pairs_cl.Engine(cfg, runtime=runtime).process(pair.frame_a, pair.frame_b)
+        yy, xx = np.meshgrid(ds.y.values, ds.x.values, indexing="ij")
+        tu, tv = pair.truth(xx, yy)
+        e2 = (ds.u.values - tu) ** 2 + (ds.v.values - tv) ** 2
+        core = np.hypot(xx - 255.5, yy - 255.5) < 60
+        inside = (xx >= MARGIN) & (xx <= 511 - MARGIN) & (yy >= MARGIN) & (yy <= 511 - MARGIN)
+        err[name] = (float(np.sqrt(e2[core].mean())), float(np.sqrt(e2[inside].mean())))
+    assert err["accurate"][0] <= 0.075 < err["unsmoothed"][0], err
+    assert err["accurate"][1] <= 0.035 < err["unsmoothed"][1], err
 
 
 # -- the independent outlier count ----------------------------------------------------------

@@ -1,0 +1,261 @@
+"""Seeding density counted in the frames, and the predictor smoothing sparse seeding needs.
+
+Why (issue 13): a window deformed by the predictor measures the predictor's error only
+where its particle images are: the correlation aligns the particles, whatever the field
+does between them.  Where the vectors outnumber the particle images (a grid step of 8 px
+against ~14 px between particles at 0.005 particles/px), part of the field is not
+measured at all, and the iteration keeps there what the earlier, coarser passes left:
+measured on a vortex at 0.005 particles/px, the final error is 0.07 px at the particles
+and 0.30 px at the vectors, in blobs of ~1 px over 5x5 vectors that no median test sees
+(each vector agrees with its neighbours, and the images agree with all of them).
+
+The cure is the smoothest field the particles allow: between passes, the field that the
+next pass deforms the frames by (and takes its predictor from) is smoothed by a Gaussian
+whose width follows the local spacing of the particle images,
+
+    sigma = factor * sqrt(max(0, s^2 - step^2)),   s = 1 / sqrt(density),
+
+at most half the pass's window: nothing changes where there is at least one particle
+image per vector cell (``step`` the grid step of the pass, px), and the smoothing reaches
+over the gaps where there are fewer.  The result of the last pass is not smoothed.  The
+smoothing is robust (:func:`regularise`): the vectors the validation rejected, and those
+that stand far out of the smoothed field, give nothing to their neighbours.
+
+:func:`particle_peaks` finds the particle images (local maxima of the frame smoothed by a
+3x3 binomial, standing out of their cell's median by 3.5 noise standard deviations, the
+noise measured from the frame's pixel differences); :func:`seeding_map` counts them in
+cells of both frames; :meth:`SeedingMap.sigma` gives the smoothing at a grid's vectors and
+:func:`smooth_field` applies it.  Counts are close to the truth up to ~0.02 particles/px
+(0.95 / 0.89 / 0.79 of 0.005 / 0.01 / 0.02) and saturate near 0.03 above, where
+overlapping images merge: there the smoothing is zero anyway.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .windows import Grid
+
+__all__ = ["CELL", "particle_peaks", "SeedingMap", "seeding_map", "smoothing_sigma",
+           "smooth_field", "regularise"]
+
+#: Cell size of the count, px.
+CELL = 16
+#: A particle image stands out of its cell's median by this many noise std (after the
+#: 3x3 binomial): the noise alone gives ~2.4e-4 false peaks per px (5 % of 0.005
+#: particles/px); at SNR 5 (0.05 particles/px) ~35 % of the images are counted, still
+#: over one per 8x8 px vector cell.
+THRESHOLD = 3.5
+#: Without measurable noise (rendered frames), the least height of a particle image, as a
+#: share of the frame's range.
+FLOOR = 0.02
+#: The density is averaged over this many cells around a vector (+-, along each axis): a
+#: 80 px square holds ~30 particle images at 0.005 particles/px (counting noise ~18 %).
+REACH = 2
+#: The smoothing's width levels, in grid steps (a field is smoothed at each level once
+#: and blended between the two levels around each vector's width).
+LEVELS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0)
+
+
+def _binomial(f: np.ndarray) -> np.ndarray:
+    """The 3x3 binomial ([1 2 1]/4 along each axis) of ``f``, edges replicated."""
+    g = np.pad(f, 1, mode="edge")
+    g = 0.25 * (g[:-2] + g[2:]) + 0.5 * g[1:-1]
+    return 0.25 * (g[:, :-2] + g[:, 2:]) + 0.5 * g[:, 1:-1]
+
+
+def _noise_std(f: np.ndarray) -> float:
+    """The frame's noise standard deviation from its horizontal pixel differences
+    (median absolute deviation, robust while most differences are background)."""
+    d = np.diff(f[::2], axis=1)
+    if d.size == 0:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
+
+
+def _cell_median(s: np.ndarray, cell: int) -> np.ndarray:
+    """Median of ``s`` over each cell of ``cell`` px (partial cells at the far edges take
+    the median of their own pixels), as a (ceil(h/cell), ceil(w/cell)) array."""
+    h, w = s.shape
+    ny, nx = -(-h // cell), -(-w // cell)
+    pad = np.pad(s, ((0, ny * cell - h), (0, nx * cell - w)), constant_values=np.nan)
+    blocks = pad.reshape(ny, cell, nx, cell).transpose(0, 2, 1, 3).reshape(ny, nx, -1)
+    full = not (ny * cell - h or nx * cell - w)
+    if full:
+        k = blocks.shape[2] // 2
+        return np.partition(blocks, k, axis=2)[:, :, k]
+    return np.nanmedian(blocks, axis=2)
+
+
+def particle_peaks(frame, *, cell: int = CELL) -> np.ndarray:
+    """A bool image: True at the peak pixel of every particle image of ``frame``."""
+    f = np.asarray(frame, np.float32)
+    if f.shape[0] < 3 or f.shape[1] < 3:
+        return np.zeros(f.shape, bool)
+    s = _binomial(f)
+    # the binomial keeps 0.375 of white noise's variance along each axis: std x 0.375
+    noise = 0.375 * _noise_std(f)
+    med = _cell_median(s, cell)
+    bg = np.repeat(np.repeat(med, cell, 0), cell, 1)[: f.shape[0], : f.shape[1]]
+    rng = float(s.max() - np.median(med))
+    height = max(THRESHOLD * noise, FLOOR * rng, 1e-12)
+    c = s[1:-1, 1:-1]
+    peak = ((c >= s[:-2, 1:-1]) & (c > s[2:, 1:-1]) & (c >= s[1:-1, :-2]) & (c > s[1:-1, 2:])
+            & (c >= s[:-2, :-2]) & (c > s[2:, 2:]) & (c >= s[:-2, 2:]) & (c > s[2:, :-2])
+            & (c - bg[1:-1, 1:-1] > height))
+    out = np.zeros(f.shape, bool)
+    out[1:-1, 1:-1] = peak
+    return out
+
+
+def _cell_sums(mask: np.ndarray, cell: int) -> np.ndarray:
+    h, w = mask.shape
+    ny, nx = -(-h // cell), -(-w // cell)
+    pad = np.pad(mask, ((0, ny * cell - h), (0, nx * cell - w)))
+    return pad.reshape(ny, cell, nx, cell).sum(axis=(1, 3), dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class SeedingMap:
+    """Particle images per px, counted in cells of ``cell`` px of both frames (the mean
+    of the two counts) and averaged over +-``reach`` cells; ``density[i, j]`` belongs to
+    the cell of rows ``i*cell ..`` and columns ``j*cell ..``."""
+
+    density: np.ndarray
+    cell: int
+
+    def at(self, grid: Grid) -> np.ndarray:
+        """The density at the vectors of ``grid`` (its cell's), (ny, nx)."""
+        iy = np.clip(np.rint(grid.y).astype(int) // self.cell, 0, self.density.shape[0] - 1)
+        ix = np.clip(np.rint(grid.x).astype(int) // self.cell, 0, self.density.shape[1] - 1)
+        return self.density[np.ix_(iy, ix)]
+
+    def sigma(self, grid: Grid, factor: float, *, cap: float) -> np.ndarray:
+        """The smoothing width at the vectors of ``grid`` (px, (ny, nx)):
+        :func:`smoothing_sigma` of the density there, at most ``cap``."""
+        return smoothing_sigma(self.at(grid), grid.step, factor, cap=cap)
+
+    @property
+    def mean(self) -> float:
+        return float(self.density.mean())
+
+
+def seeding_map(frame_a, frame_b, *, cell: int = CELL, reach: int = REACH) -> SeedingMap:
+    """The :class:`SeedingMap` of a pair (particle images counted in both frames)."""
+    counts = 0.5 * (_cell_sums(particle_peaks(frame_a, cell=cell), cell)
+                    + _cell_sums(particle_peaks(frame_b, cell=cell), cell))
+    area = np.ones(np.shape(frame_a), bool)
+    cells = _cell_sums(area, cell)  # px per cell (the far edges' cells are partial)
+    k = 2 * reach + 1
+    num = _box(counts, k)
+    den = _box(cells, k)
+    return SeedingMap(num / den, cell)
+
+
+def _box(a: np.ndarray, k: int) -> np.ndarray:
+    """Sum of ``a`` over the k x k cells around each cell (zero outside)."""
+    r = k // 2
+    p = np.pad(a, r)
+    c = np.cumsum(np.cumsum(p, 0), 1)
+    c = np.pad(c, ((1, 0), (1, 0)))
+    h, w = a.shape
+    return c[k:k + h, k:k + w] - c[:h, k:k + w] - c[k:k + h, :w] + c[:h, :w]
+
+
+#: The smoothing starts below 1 / CELL_SHARE particle images per vector cell.
+CELL_SHARE = 1.0
+
+
+def smoothing_sigma(density, step, factor: float, *, cap: float) -> np.ndarray:
+    """``factor * sqrt(max(0, 1/density - CELL_SHARE * step_y * step_x))`` px, at most
+    ``cap`` (and ``cap`` where no particle image was counted)."""
+    d = np.asarray(density, np.float64)
+    cell = CELL_SHARE * float(step[0]) * float(step[1])
+    with np.errstate(divide="ignore"):
+        spacing2 = np.where(d > 0, 1.0 / np.maximum(d, 1e-300), np.inf)
+    sig = factor * np.sqrt(np.maximum(spacing2 - cell, 0.0))
+    return np.minimum(sig, cap)
+
+
+def _centre_weight(sigma: float, truncate: float) -> float:
+    """The centre weight of scipy's normalised 2-D Gaussian kernel of ``sigma``."""
+    r = int(truncate * sigma + 0.5)
+    x = np.arange(-r, r + 1)
+    g = np.exp(-0.5 * (x / sigma) ** 2)
+    return float((1.0 / g.sum()) ** 2)
+
+
+def smooth_field(u: np.ndarray, v: np.ndarray, sigma, step, *,
+                 weight: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(u, v) on a grid of ``step`` (dy, dx) px smoothed by a Gaussian of ``sigma`` px
+    (a number or one per vector: each vector blends the two nearest :data:`LEVELS`).
+
+    A normalised convolution: a vector of ``weight`` 0 gives nothing to its neighbours
+    but still its own share to itself (it is smoothed as any vector, from the vectors of
+    weight 1 around it); at the border the Gaussian is renormalised over the vectors
+    there are.  A vector of ``sigma`` 0 keeps its value."""
+    from scipy import ndimage  # deferred: only the methods that smooth pay its import
+
+    u = np.asarray(u, np.float64)
+    v = np.asarray(v, np.float64)
+    sig = np.broadcast_to(np.asarray(sigma, np.float64), u.shape)
+    wgt = np.ones(u.shape) if weight is None else np.asarray(weight, np.float64)
+    # sigma in grid steps (a rectangular step: the mean of the two)
+    s_steps = sig / (0.5 * (float(step[0]) + float(step[1])))
+    levels = np.asarray(LEVELS)
+    s_steps = np.minimum(s_steps, levels[-1])
+    if not np.any(s_steps > 0):
+        return u.copy(), v.copy()
+    hi = np.clip(np.searchsorted(levels, s_steps, side="left"), 1, levels.size - 1)
+    lo = hi - 1
+    t = (s_steps - levels[lo]) / (levels[hi] - levels[lo])
+    out_u, out_v = np.zeros_like(u), np.zeros_like(v)
+    own = 1.0 - wgt  # the share a vector left out gives itself
+    for j in np.unique(np.concatenate([lo.ravel(), hi.ravel()])):
+        share = np.where(lo == j, 1.0 - t, 0.0) + np.where(hi == j, t, 0.0)
+        if not share.any():
+            continue
+        if levels[j] == 0:
+            su, sv = u, v
+        else:
+            s = float(levels[j])
+            g0 = _centre_weight(s, _TRUNCATE) * own
+            n = ndimage.gaussian_filter(wgt, s, mode="constant", truncate=_TRUNCATE) + g0
+            su = (ndimage.gaussian_filter(u * wgt, s, mode="constant", truncate=_TRUNCATE)
+                  + g0 * u) / n
+            sv = (ndimage.gaussian_filter(v * wgt, s, mode="constant", truncate=_TRUNCATE)
+                  + g0 * v) / n
+        out_u += share * su
+        out_v += share * sv
+    return out_u, out_v
+
+
+_TRUNCATE = 3.0
+
+
+#: A vector farther than this many times the median distance from the smoothed field (and
+#: at least :data:`OUTLIER_MIN` px) gives nothing to its neighbours' smoothing.
+OUTLIER_FACTOR = 5.0
+OUTLIER_MIN = 0.5
+
+
+def regularise(u: np.ndarray, v: np.ndarray, sigma, step, *,
+               trusted: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The field smoothed for the next pass, robustly: :func:`smooth_field` of the
+    ``trusted`` vectors, then again with the vectors that stand out of that smooth field
+    left out too (a cluster of wrong vectors that passed the median test by agreeing with
+    each other would otherwise spread over the smoothing's reach; the next pass measures
+    them again)."""
+    sig = np.broadcast_to(np.asarray(sigma, np.float64), np.shape(u))
+    w = np.ones(np.shape(u)) if trusted is None else np.asarray(trusted, np.float64)
+    su, sv = smooth_field(u, v, sig, step, weight=w)
+    r = np.hypot(u - su, v - sv)
+    judged = (sig > 0) & (w > 0)
+    if judged.any():
+        scale = float(np.median(r[judged]))
+        out = judged & (r > max(OUTLIER_FACTOR * scale, OUTLIER_MIN))
+        if out.any():
+            su, sv = smooth_field(u, v, sig, step, weight=np.where(out, 0.0, w))
+    return su, sv

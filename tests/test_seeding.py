@@ -1,0 +1,127 @@
+"""The particle-image count and the sparse-seeding smoothing (pairs_cl.seeding)."""
+
+import numpy as np
+import pytest
+
+from pairs_cl import seeding, synthetic
+from pairs_cl.windows import make_grid
+
+
+def _frame(shape, xs, ys, *, noise=0.0, seed=0, diameter=2.5):
+    img = synthetic.render_particles(shape, xs, ys, 0.6, diameter) + 0.02
+    if noise:
+        img = img + noise * np.random.default_rng(seed).standard_normal(shape)
+    return img.astype(np.float32)
+
+
+def test_isolated_particles_are_counted_one_by_one():
+    # 40 particles on a lattice 12 px apart (no two images touch), with camera noise:
+    # each image is one peak within 1 px of it; the noise adds ~2.4e-4 false peaks per px
+    # (~2 in 140x70 px: measured 0, 4, 4, 2, 7 for seeds 0-4)
+    ys, xs = np.mgrid[10:130:12, 10:58:12].reshape(2, -1).astype(float)
+    xs, ys = xs + 0.3, ys - 0.2
+    peaks = seeding.particle_peaks(_frame((140, 70), xs, ys, noise=0.005, seed=0))
+    py, px = np.nonzero(peaks)
+    assert xs.size <= peaks.sum() <= xs.size + 3
+    assert np.all(np.min(np.hypot(px[:, None] - xs, py[:, None] - ys), axis=0) < 1.0)
+    clean = seeding.particle_peaks(_frame((140, 70), xs, ys))  # no noise: the floor
+    assert clean.sum() == xs.size
+
+
+def test_noise_alone_has_no_particle_images():
+    # Gaussian noise on a background: ~2.4e-4 false peaks per px at the 3.5-sigma
+    # threshold (~16 in 256x256 px); the control: the same frame with 50 particles counts
+    # them
+    rng = np.random.default_rng(1)
+    flat = (0.02 + 0.005 * rng.standard_normal((256, 256))).astype(np.float32)
+    assert seeding.particle_peaks(flat).sum() <= 30
+    xs, ys = rng.uniform(5, 250, 50), rng.uniform(5, 250, 50)
+    assert seeding.particle_peaks(flat + _frame((256, 256), xs, ys) - 0.02).sum() >= 45
+
+
+@pytest.mark.parametrize("name,low,high", [("density-0.005", 0.85, 1.1),
+                                           ("density-0.01", 0.8, 1.05)])
+def test_sparse_seeding_is_counted(name, low, high):
+    # measured 0.95 (0.005) and 0.89 (0.01) of the true density at 512 px, seed 1: the
+    # misses are images that overlap
+    pair = synthetic.condition_pair(name, (512, 512), seed=1)
+    m = seeding.seeding_map(pair.frame_a, pair.frame_b)
+    assert low * pair.spec.density <= m.mean <= high * pair.spec.density, m.mean
+
+
+def test_dense_seeding_gets_no_smoothing():
+    # 0.05 particles/px (the clean condition) and over: the count saturates near 0.03
+    # where images merge, over one per 8x8 px vector cell, so no smoothing (at SNR 5, where
+    # a third of the images are counted, below 1 px at under 1 % of the vectors); at
+    # 0.005 particles/px it is ~7 px nearly everywhere
+    grid = make_grid((512, 512), (32, 32), (8, 8))
+    for name in ("clean", "density-0.15", "snr-5", "diameter-1.2"):
+        dense = synthetic.condition_pair(name, (512, 512), seed=1)
+        sig = seeding.seeding_map(dense.frame_a, dense.frame_b).sigma(grid, 0.6, cap=16.0)
+        assert np.mean(sig > 0) < 0.02 and sig.max() < 1.0, (name, np.mean(sig > 0), sig.max())
+    sparse = synthetic.condition_pair("density-0.005", (512, 512), seed=1)
+    sig = seeding.seeding_map(sparse.frame_a, sparse.frame_b).sigma(grid, 0.6, cap=16.0)
+    assert 5.0 < np.median(sig) < 9.0 and np.mean(sig > 0) > 0.95, np.median(sig)
+
+
+def test_smoothing_sigma_rule():
+    step = (8, 8)
+    # one particle image per vector cell: the threshold
+    assert seeding.smoothing_sigma(1.0 / 64, step, 0.5, cap=16.0) == 0.0
+    assert seeding.smoothing_sigma(0.1, step, 0.5, cap=16.0) == 0.0
+    # 0.005 per px: spacing^2 = 200 px^2 -> 0.5 * sqrt(200 - 64)
+    assert seeding.smoothing_sigma(0.005, step, 0.5, cap=16.0) == pytest.approx(
+        0.5 * np.sqrt(136.0))
+    # no particle image counted, or very few: the cap
+    assert seeding.smoothing_sigma(0.0, step, 0.5, cap=16.0) == 16.0
+    assert seeding.smoothing_sigma(1e-6, step, 0.5, cap=16.0) == 16.0
+
+
+def test_smooth_field_keeps_constant_and_linear_fields():
+    y, x = np.mgrid[0:20, 0:24].astype(float)
+    u, v = np.full(x.shape, 1.5), 0.1 * x - 0.05 * y
+    su, sv = seeding.smooth_field(u, v, 8.0, (8, 8))
+    assert np.allclose(su, 1.5)  # renormalised at the border too
+    inner = (slice(4, -4), slice(4, -4))  # 3 sigma of 1 step from the border
+    assert np.allclose(sv[inner], v[inner], atol=1e-9)
+    # sigma 0 leaves every vector as it is; a per-vector sigma blends the levels
+    assert np.array_equal(seeding.smooth_field(u, v, 0.0, (8, 8))[1], v)
+    bump = np.zeros(x.shape)
+    bump[10, 12] = 1.0
+    sig = np.where(x < 12, 0.0, 8.0)
+    out = seeding.smooth_field(bump, bump, sig, (8, 8))[0]
+    assert out[10, 11] == 0.0 and 0 < out[10, 12] < 0.5 and out[10, 13] > 0
+
+
+def test_untrusted_vectors_give_nothing():
+    u = np.zeros((15, 15))
+    u[7, 7] = 5.0
+    w = np.ones(u.shape)
+    w[7, 7] = 0.0
+    su, _ = seeding.smooth_field(u, u, 8.0, (8, 8), weight=w)
+    assert np.allclose(np.delete(su.ravel(), 7 * 15 + 7), 0.0)
+    # the vector itself keeps the share of itself it had: 5 g0 / (g0 + neighbours' weight)
+    plain, _ = seeding.smooth_field(u, u, 8.0, (8, 8))
+    assert su[7, 7] == pytest.approx(plain[7, 7]) and 0 < su[7, 7] < 5.0
+
+
+def test_regularise_does_not_spread_a_cluster_of_wrong_vectors():
+    # two neighbouring vectors 8 px off that the median test let through (they agree with
+    # each other): the robust smoothing keeps them out of their neighbours' values (each
+    # keeps its own share of itself: the next pass measures them again); the control, the
+    # plain smoothing, spreads ~1 px over their neighbours
+    y, x = np.mgrid[0:20, 0:20].astype(float)
+    u, v = 0.02 * x, 0.01 * y
+    bad_u = u.copy()
+    bad_u[9, 9:11] += 8.0
+    cluster = np.zeros(u.shape, bool)
+    cluster[9, 9:11] = True
+    inner = np.zeros(u.shape, bool)
+    inner[3:-3, 3:-3] = True  # a linear field is bent at the border by the renormalisation
+    su, sv = seeding.regularise(bad_u, v, 8.0, (8, 8))
+    # (left out, the field's 0.02 px per vector is averaged lopsidedly: ~0.01 px)
+    assert np.max(np.abs(su - u)[inner & ~cluster]) < 0.02, np.abs(su - u)[8:11, 8:12]
+    assert np.all((su - u)[cluster] < 8.0 * 0.5)
+    assert np.max(np.abs(sv - v)[inner]) < 0.01
+    plain, _ = seeding.smooth_field(bad_u, v, 8.0, (8, 8))
+    assert np.max(np.abs(plain - u)[inner & ~cluster]) > 1.0
