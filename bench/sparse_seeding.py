@@ -82,7 +82,7 @@ def main() -> None:
             print(f"({name} skipped: {why})")
             continue
         a, b = got
-        counted = seeding.seeding_map(a, b)
+        counted = seeding.seeding_map(a)
         cells = []
         for e in engines.values():
             ds = e.process(a, b)
@@ -104,7 +104,7 @@ def main() -> None:
                 times[c].append(time.perf_counter() - t)
         t0 = time.perf_counter()
         for _ in range(5):
-            seeding.seeding_map(pair.frame_a, pair.frame_b)
+            seeding.seeding_map(pair.frame_a)
         count = (time.perf_counter() - t0) / 5
         print("# 1 MPx, median of 5: " + ", ".join(f"{c} {np.median(t):.3f} s"
                                                   for c, t in times.items())

@@ -22,9 +22,9 @@ smoothing is robust (:func:`regularise`): the vectors the validation rejected, a
 that stand far out of the smoothed field, give nothing to their neighbours.
 
 :func:`particle_peaks` finds the particle images (local maxima of the frame smoothed by a
-3x3 binomial, standing out of their cell's median by 3.5 noise standard deviations, the
+3x3 binomial, standing out of their cell's median by 3 noise standard deviations, the
 noise measured from the frame's pixel differences); :func:`seeding_map` counts them in
-cells of both frames; :meth:`SeedingMap.sigma` gives the smoothing at a grid's vectors and
+cells of a pair's first frame; :meth:`SeedingMap.sigma` gives the smoothing at a grid's vectors and
 :func:`smooth_field` applies it.  Counts are close to the truth up to ~0.02 particles/px
 (0.95 / 0.89 / 0.79 of 0.005 / 0.01 / 0.02) and saturate near 0.03 above, where
 overlapping images merge: there the smoothing is zero anyway.
@@ -44,10 +44,10 @@ __all__ = ["CELL", "particle_peaks", "SeedingMap", "seeding_map", "smoothing_sig
 #: Cell size of the count, px.
 CELL = 16
 #: A particle image stands out of its cell's median by this many noise std (after the
-#: 3x3 binomial): the noise alone gives ~2.4e-4 false peaks per px (5 % of 0.005
-#: particles/px); at SNR 5 (0.05 particles/px) ~35 % of the images are counted, still
-#: over one per 8x8 px vector cell.
-THRESHOLD = 3.5
+#: 3x3 binomial), and by :data:`FLOOR` of the frame's range: where the noise sets it,
+#: the noise alone gives ~1e-3 false peaks per px (more counted: less smoothing); at
+#: SNR 5 (0.05 particles/px) ~40 % of the images are counted, over one per 8x8 px cell.
+THRESHOLD = 3.0
 #: Without measurable noise (rendered frames), the least height of a particle image, as a
 #: share of the frame's range.
 FLOOR = 0.02
@@ -56,71 +56,101 @@ FLOOR = 0.02
 REACH = 2
 #: The smoothing's width levels, in grid steps (a field is smoothed at each level once
 #: and blended between the two levels around each vector's width).
-LEVELS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0)
+LEVELS = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0)
 
 
-def _binomial(f: np.ndarray) -> np.ndarray:
-    """The 3x3 binomial ([1 2 1]/4 along each axis) of ``f``, edges replicated."""
-    g = np.pad(f, 1, mode="edge")
-    g = 0.25 * (g[:-2] + g[2:]) + 0.5 * g[1:-1]
-    return 0.25 * (g[:, :-2] + g[:, 2:]) + 0.5 * g[:, 1:-1]
+def _binomial16(f: np.ndarray) -> np.ndarray:
+    """16 x the 3x3 binomial ([1 2 1] along each axis) of ``f`` at the pixels one away
+    from the edges: (h - 2, w - 2), element [i, j] belongs to pixel (i + 1, j + 1)."""
+    g = f[:-2] + f[2:]
+    g += 2.0 * f[1:-1]
+    s = g[:, :-2] + g[:, 2:]
+    s += 2.0 * g[:, 1:-1]
+    return s
 
 
 def _noise_std(f: np.ndarray) -> float:
-    """The frame's noise standard deviation from its horizontal pixel differences
-    (median absolute deviation, robust while most differences are background)."""
-    d = np.diff(f[::2], axis=1)
+    """The frame's noise standard deviation from its horizontal pixel differences on every
+    16th row (median absolute deviation, robust while most differences are background)."""
+    d = np.diff(f[::16], axis=1)
     if d.size == 0:
         return 0.0
     return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
 
 
-def _cell_median(s: np.ndarray, cell: int) -> np.ndarray:
-    """Median of ``s`` over each cell of ``cell`` px (partial cells at the far edges take
-    the median of their own pixels), as a (ceil(h/cell), ceil(w/cell)) array."""
-    h, w = s.shape
+def _cell_median(f: np.ndarray, cell: int) -> np.ndarray:
+    """Median of ``f`` over each cell of ``cell`` px, from every other row of the cell
+    (partial cells at the far edges take the median of their own pixels), as a
+    (ceil(h/cell), ceil(w/cell)) array."""
+    h, w = f.shape
     ny, nx = -(-h // cell), -(-w // cell)
-    pad = np.pad(s, ((0, ny * cell - h), (0, nx * cell - w)), constant_values=np.nan)
-    blocks = pad.reshape(ny, cell, nx, cell).transpose(0, 2, 1, 3).reshape(ny, nx, -1)
-    full = not (ny * cell - h or nx * cell - w)
-    if full:
+    if ny * cell == h and nx * cell == w:
+        blocks = f[::2].reshape(ny, cell // 2, nx, cell).transpose(0, 2, 1, 3).reshape(
+            ny, nx, -1)
         k = blocks.shape[2] // 2
         return np.partition(blocks, k, axis=2)[:, :, k]
+    pad = np.pad(f.astype(np.float64), ((0, ny * cell - h), (0, nx * cell - w)),
+                 constant_values=np.nan)
+    blocks = pad.reshape(ny, cell, nx, cell).transpose(0, 2, 1, 3).reshape(ny, nx, -1)
     return np.nanmedian(blocks, axis=2)
 
 
-def particle_peaks(frame, *, cell: int = CELL) -> np.ndarray:
-    """A bool image: True at the peak pixel of every particle image of ``frame``."""
+def _peak_positions(frame, cell: int) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, columns) of the peak pixels of the particle images of ``frame``."""
     f = np.asarray(frame, np.float32)
-    if f.shape[0] < 3 or f.shape[1] < 3:
-        return np.zeros(f.shape, bool)
-    s = _binomial(f)
+    h, w = f.shape
+    if h < 5 or w < 5 or cell % 2:
+        return np.zeros(0, int), np.zeros(0, int)
+    s = _binomial16(f)  # pixel (i + 1, j + 1)
     # the binomial keeps 0.375 of white noise's variance along each axis: std x 0.375
-    noise = 0.375 * _noise_std(f)
-    med = _cell_median(s, cell)
-    bg = np.repeat(np.repeat(med, cell, 0), cell, 1)[: f.shape[0], : f.shape[1]]
-    rng = float(s.max() - np.median(med))
-    height = max(THRESHOLD * noise, FLOOR * rng, 1e-12)
-    c = s[1:-1, 1:-1]
-    peak = ((c >= s[:-2, 1:-1]) & (c > s[2:, 1:-1]) & (c >= s[1:-1, :-2]) & (c > s[1:-1, 2:])
-            & (c >= s[:-2, :-2]) & (c > s[2:, 2:]) & (c >= s[:-2, 2:]) & (c > s[2:, :-2])
-            & (c - bg[1:-1, 1:-1] > height))
-    out = np.zeros(f.shape, bool)
-    out[1:-1, 1:-1] = peak
+    noise = 16.0 * 0.375 * _noise_std(f)
+    med = 16.0 * _cell_median(f, cell)
+    height = max(THRESHOLD * noise, FLOOR * float(s.max() - np.median(med)), 1e-12)
+    # candidates: over the lowest cell median by the height and a maximum along their row
+    # (whole-image operations; few pixels remain), then their cell's median and the other
+    # six neighbours (ties: the first in raster order wins)
+    c = s[1:-1, 1:-1]  # pixel (i + 2, j + 2)
+    cand = c > float(med.min()) + height
+    cand &= c >= s[1:-1, :-2]
+    cand &= c > s[1:-1, 2:]
+    ys, xs = np.nonzero(cand)
+    ys, xs = ys + 1, xs + 1  # indices into s
+    val = s[ys, xs]
+    keep = val - med[(ys + 1) // cell, (xs + 1) // cell] > height
+    ys, xs, val = ys[keep], xs[keep], val[keep]
+    for dy, dx in _NEIGHBOURS:
+        if dy == 0:
+            continue
+        nb = s[ys + dy, xs + dx]
+        ok = (val >= nb) if dy < 0 else (val > nb)
+        ys, xs, val = ys[ok], xs[ok], val[ok]
+    return ys + 1, xs + 1
+
+
+_NEIGHBOURS = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
+
+
+def particle_peaks(frame, *, cell: int = CELL) -> np.ndarray:
+    """A bool image: True at the peak pixel of every particle image of ``frame`` (none in
+    the two outermost rows and columns)."""
+    out = np.zeros(np.shape(frame), bool)
+    ys, xs = _peak_positions(frame, cell)
+    out[ys, xs] = True
     return out
 
 
-def _cell_sums(mask: np.ndarray, cell: int) -> np.ndarray:
-    h, w = mask.shape
+def _cell_counts(frame, cell: int) -> np.ndarray:
+    h, w = np.shape(frame)
     ny, nx = -(-h // cell), -(-w // cell)
-    pad = np.pad(mask, ((0, ny * cell - h), (0, nx * cell - w)))
-    return pad.reshape(ny, cell, nx, cell).sum(axis=(1, 3), dtype=np.float64)
+    ys, xs = _peak_positions(frame, cell)
+    idx = (ys // cell) * nx + xs // cell
+    return np.bincount(idx, minlength=ny * nx).reshape(ny, nx).astype(np.float64)
 
 
 @dataclass(frozen=True)
 class SeedingMap:
-    """Particle images per px, counted in cells of ``cell`` px of both frames (the mean
-    of the two counts) and averaged over +-``reach`` cells; ``density[i, j]`` belongs to
+    """Particle images per px, counted in cells of ``cell`` px of a frame and averaged
+    over +-``reach`` cells; ``density[i, j]`` belongs to
     the cell of rows ``i*cell ..`` and columns ``j*cell ..``."""
 
     density: np.ndarray
@@ -142,16 +172,26 @@ class SeedingMap:
         return float(self.density.mean())
 
 
-def seeding_map(frame_a, frame_b, *, cell: int = CELL, reach: int = REACH) -> SeedingMap:
-    """The :class:`SeedingMap` of a pair (particle images counted in both frames)."""
-    counts = 0.5 * (_cell_sums(particle_peaks(frame_a, cell=cell), cell)
-                    + _cell_sums(particle_peaks(frame_b, cell=cell), cell))
-    area = np.ones(np.shape(frame_a), bool)
-    cells = _cell_sums(area, cell)  # px per cell (the far edges' cells are partial)
+def seeding_map(frame, *, cell: int = CELL, reach: int = REACH) -> SeedingMap:
+    """The :class:`SeedingMap` of a frame (of a pair's first frame: the second holds the
+    same particles, moved, so its count adds little)."""
+    h, w = np.shape(frame)
+    return _density(_cell_counts(frame, cell), h, w, cell, reach)
+
+
+def _density(counts: np.ndarray, h: int, w: int, cell: int, reach: int) -> SeedingMap:
+    # px per cell where a peak can be (not in the two outermost rows and columns)
+    rows = _band(h, cell, counts.shape[0])
+    cols = _band(w, cell, counts.shape[1])
+    cells = np.outer(rows, cols).astype(np.float64)
     k = 2 * reach + 1
-    num = _box(counts, k)
-    den = _box(cells, k)
-    return SeedingMap(num / den, cell)
+    return SeedingMap(_box(counts, k) / _box(cells, k), cell)
+
+
+def _band(n: int, cell: int, count: int) -> np.ndarray:
+    """How many of the rows 2 .. n-3 each band of ``cell`` rows holds."""
+    lo = cell * np.arange(count)
+    return np.clip(np.minimum(lo + cell, n - 2) - np.maximum(lo, 2), 0, None)
 
 
 def _box(a: np.ndarray, k: int) -> np.ndarray:
@@ -213,7 +253,8 @@ def smooth_field(u: np.ndarray, v: np.ndarray, sigma, step, *,
     t = (s_steps - levels[lo]) / (levels[hi] - levels[lo])
     out_u, out_v = np.zeros_like(u), np.zeros_like(v)
     own = 1.0 - wgt  # the share a vector left out gives itself
-    for j in np.unique(np.concatenate([lo.ravel(), hi.ravel()])):
+    stack = (wgt, u * wgt, v * wgt)
+    for j in range(levels.size):
         share = np.where(lo == j, 1.0 - t, 0.0) + np.where(hi == j, t, 0.0)
         if not share.any():
             continue
@@ -222,11 +263,11 @@ def smooth_field(u: np.ndarray, v: np.ndarray, sigma, step, *,
         else:
             s = float(levels[j])
             g0 = _centre_weight(s, _TRUNCATE) * own
-            n = ndimage.gaussian_filter(wgt, s, mode="constant", truncate=_TRUNCATE) + g0
-            su = (ndimage.gaussian_filter(u * wgt, s, mode="constant", truncate=_TRUNCATE)
-                  + g0 * u) / n
-            sv = (ndimage.gaussian_filter(v * wgt, s, mode="constant", truncate=_TRUNCATE)
-                  + g0 * v) / n
+            n, nu, nv = (ndimage.gaussian_filter(c, s, mode="constant", truncate=_TRUNCATE)
+                         for c in stack)
+            n = n + g0
+            su = (nu + g0 * u) / n
+            sv = (nv + g0 * v) / n
         out_u += share * su
         out_v += share * sv
     return out_u, out_v

@@ -16,25 +16,25 @@ def _frame(shape, xs, ys, *, noise=0.0, seed=0, diameter=2.5):
 
 def test_isolated_particles_are_counted_one_by_one():
     # 40 particles on a lattice 12 px apart (no two images touch), with camera noise:
-    # each image is one peak within 1 px of it; the noise adds ~2.4e-4 false peaks per px
-    # (~2 in 140x70 px: measured 0, 4, 4, 2, 7 for seeds 0-4)
+    # each image is one peak within 1 px of it; the noise adds a few (~1e-3 per px where
+    # it sets the threshold: measured 1 here)
     ys, xs = np.mgrid[10:130:12, 10:58:12].reshape(2, -1).astype(float)
     xs, ys = xs + 0.3, ys - 0.2
     peaks = seeding.particle_peaks(_frame((140, 70), xs, ys, noise=0.005, seed=0))
     py, px = np.nonzero(peaks)
-    assert xs.size <= peaks.sum() <= xs.size + 3
+    assert xs.size <= peaks.sum() <= xs.size + 5
     assert np.all(np.min(np.hypot(px[:, None] - xs, py[:, None] - ys), axis=0) < 1.0)
     clean = seeding.particle_peaks(_frame((140, 70), xs, ys))  # no noise: the floor
     assert clean.sum() == xs.size
 
 
 def test_noise_alone_has_no_particle_images():
-    # Gaussian noise on a background: ~2.4e-4 false peaks per px at the 3.5-sigma
-    # threshold (~16 in 256x256 px); the control: the same frame with 50 particles counts
-    # them
+    # Gaussian noise on a background, nothing else: ~1e-3 false peaks per px at the
+    # 3-sigma threshold (~70 in 256x256 px; a particle image's height sets a higher one);
+    # the control: the same frame with 50 particles counts them
     rng = np.random.default_rng(1)
     flat = (0.02 + 0.005 * rng.standard_normal((256, 256))).astype(np.float32)
-    assert seeding.particle_peaks(flat).sum() <= 30
+    assert seeding.particle_peaks(flat).sum() <= 110
     xs, ys = rng.uniform(5, 250, 50), rng.uniform(5, 250, 50)
     assert seeding.particle_peaks(flat + _frame((256, 256), xs, ys) - 0.02).sum() >= 45
 
@@ -45,22 +45,21 @@ def test_sparse_seeding_is_counted(name, low, high):
     # measured 0.95 (0.005) and 0.89 (0.01) of the true density at 512 px, seed 1: the
     # misses are images that overlap
     pair = synthetic.condition_pair(name, (512, 512), seed=1)
-    m = seeding.seeding_map(pair.frame_a, pair.frame_b)
+    m = seeding.seeding_map(pair.frame_a)
     assert low * pair.spec.density <= m.mean <= high * pair.spec.density, m.mean
 
 
 def test_dense_seeding_gets_no_smoothing():
     # 0.05 particles/px (the clean condition) and over: the count saturates near 0.03
-    # where images merge, over one per 8x8 px vector cell, so no smoothing (at SNR 5, where
-    # a third of the images are counted, below 1 px at under 1 % of the vectors); at
-    # 0.005 particles/px it is ~7 px nearly everywhere
+    # where images merge (0.021 at SNR 5), over one per 8x8 px vector cell, so no
+    # smoothing; at 0.005 particles/px it is ~7 px nearly everywhere
     grid = make_grid((512, 512), (32, 32), (8, 8))
     for name in ("clean", "density-0.15", "snr-5", "diameter-1.2"):
         dense = synthetic.condition_pair(name, (512, 512), seed=1)
-        sig = seeding.seeding_map(dense.frame_a, dense.frame_b).sigma(grid, 0.6, cap=16.0)
-        assert np.mean(sig > 0) < 0.02 and sig.max() < 1.0, (name, np.mean(sig > 0), sig.max())
+        sig = seeding.seeding_map(dense.frame_a).sigma(grid, 0.6, cap=16.0)
+        assert not sig.any(), (name, np.mean(sig > 0), sig.max())
     sparse = synthetic.condition_pair("density-0.005", (512, 512), seed=1)
-    sig = seeding.seeding_map(sparse.frame_a, sparse.frame_b).sigma(grid, 0.6, cap=16.0)
+    sig = seeding.seeding_map(sparse.frame_a).sigma(grid, 0.6, cap=16.0)
     assert 5.0 < np.median(sig) < 9.0 and np.mean(sig > 0) > 0.95, np.median(sig)
 
 
