@@ -89,6 +89,9 @@ FIELDS: tuple[Field, ...] = (
           INTERPOLATIONS),
     Field(("deformation", "final_passes"), "Final passes", "int", "expert",
           "How many of the last passes use the final image interpolation."),
+    Field(("deformation", "sparse_smoothing"), "Sparse smoothing", "float", "expert",
+          "Where the frames hold fewer particle images than vectors, the field each pass "
+          "starts from is smoothed over this share of the particle spacing; 0: off."),
     Field(("correlation", "gaussian_sigma"), "Gaussian sigma", "float", "expert",
           "Width of the 'gaussian' windows as a fraction of their size."),
     Field(("correlation", "mask_threshold"), "Mask threshold", "float", "expert",
