@@ -54,11 +54,13 @@ def test_every_listed_pair_is_in_the_wheel():
 
 
 # (pair, crop rows, crop cols, bound): measured accurate / accurate-noval / fast-noval:
-#   Camera1-0101 (a stirred tank's seeded upper left, 8-bit, uneven light): 0 / 2 / 10
-#   outliers (0 % / 0.07 % / 1.4 %); Pattern_1 (a tank's seeded inside): 0 / 2 / 2
-#   (0 % / 0.07 % / 0.28 %); 2image_0 (faint dense seeding, dark left edge): 8 / 41 / 77
-#   (0.29 % / 1.5 % / 10.8 %).  One outlier of 2745 is 0.036 %.
-CASES = [("Camera1-0101", slice(0, 384), slice(0, 512), 0.0005),
+#   Camera1-0101 (a stirred tank's seeded upper left, 8-bit, uneven light): 0 / 1 / 10
+#   outliers (0 % / 0.036 % / 1.4 %; the crop is sparsely seeded, 0.008 counted images/px:
+#   the sparse-seeding smoothing took accurate-noval from 2 to 1, so the bound allows
+#   none); Pattern_1 (a tank's seeded inside): 0 / 2 / 2 (0 % / 0.07 % / 0.28 %);
+#   2image_0 (faint dense seeding, dark left edge): 8 / 40 / 77 (0.29 % / 1.46 % /
+#   10.8 %).  One outlier of 2745 is 0.036 %.
+CASES = [("Camera1-0101", slice(0, 384), slice(0, 512), 0.0003),
          ("Pattern_1", slice(224, 608), slice(0, 512), 0.0005),
          ("2image_0", slice(0, 384), slice(0, 512), 0.005)]
 
