@@ -9,7 +9,7 @@ sparse-seeding smoothing (``DeformationConfig.sparse_smoothing``, pairs_cl.seedi
 * synthetic rows (``pairs_cl.synthetic.CONDITIONS``, a Lamb-Oseen vortex of 8 px peak on a
   60 px core at the centre): RMS of the error vectors' length against the exact field,
   over the vectors within 60 px of the vortex centre ("core") and over those at least
-  40 px from the border ("whole", as bench/robustness.py);
+  40 px from the border ("whole", as bench/robustness.py), in the fluid;
 * ``--real``: the share of vectors failing the independent normalized median test
   (``tests/_samples.median_outliers``) on OpenPIV's sample pairs, and the share among the
   vectors whose window holds particle images (counted, ``pairs_cl.seeding``);
@@ -47,7 +47,9 @@ def errors(ds, pair, shape):
     e2 = (ds.u.values - tu) ** 2 + (ds.v.values - tv) ** 2
     h, w = shape
     core = np.hypot(xx - (w - 1) / 2.0, yy - (h - 1) / 2.0) < CORE
-    whole = (xx >= MARGIN) & (xx <= w - 1 - MARGIN) & (yy >= MARGIN) & (yy <= h - 1 - MARGIN)
+    whole = ((xx >= MARGIN) & (xx <= w - 1 - MARGIN) & (yy >= MARGIN) & (yy <= h - 1 - MARGIN)
+             & pair.fluid_at(xx, yy))
+    core &= pair.fluid_at(xx, yy)
     return float(np.sqrt(e2[core].mean())), float(np.sqrt(e2[whole].mean()))
 
 
