@@ -107,19 +107,21 @@ def _peak_positions(frame, cell: int) -> tuple[np.ndarray, np.ndarray]:
     med = 16.0 * _cell_median(f, cell)
     height = max(THRESHOLD * noise, FLOOR * float(s.max() - np.median(med)), 1e-12)
     # candidates: over the lowest cell median by the height and a maximum along their row
-    # (whole-image operations; few pixels remain), then their cell's median and the other
-    # six neighbours (ties: the first in raster order wins)
+    # and column (whole-image operations; few pixels remain), then their cell's median and
+    # the four diagonal neighbours (ties: the first in raster order wins)
     c = s[1:-1, 1:-1]  # pixel (i + 2, j + 2)
     cand = c > float(med.min()) + height
     cand &= c >= s[1:-1, :-2]
     cand &= c > s[1:-1, 2:]
+    cand &= c >= s[:-2, 1:-1]
+    cand &= c > s[2:, 1:-1]
     ys, xs = np.nonzero(cand)
     ys, xs = ys + 1, xs + 1  # indices into s
     val = s[ys, xs]
     keep = val - med[(ys + 1) // cell, (xs + 1) // cell] > height
     ys, xs, val = ys[keep], xs[keep], val[keep]
     for dy, dx in _NEIGHBOURS:
-        if dy == 0:
+        if dy == 0 or dx == 0:
             continue
         nb = s[ys + dy, xs + dx]
         ok = (val >= nb) if dy < 0 else (val > nb)
@@ -254,10 +256,8 @@ def smooth_field(u: np.ndarray, v: np.ndarray, sigma, step, *,
     out_u, out_v = np.zeros_like(u), np.zeros_like(v)
     own = 1.0 - wgt  # the share a vector left out gives itself
     stack = (wgt, u * wgt, v * wgt)
-    for j in range(levels.size):
+    for j in range(int(lo.min()), int(hi.max()) + 1):
         share = np.where(lo == j, 1.0 - t, 0.0) + np.where(hi == j, t, 0.0)
-        if not share.any():
-            continue
         if levels[j] == 0:
             su, sv = u, v
         else:
