@@ -27,6 +27,10 @@ def test_accurate_and_fast_presets_are_what_the_docs_say():
     assert acc.correlation.uncertainty == "statistics"  # u_std, v_std (docs/uncertainty.md)
     v = acc.validation
     assert (v.threshold, v.substitute_peaks, v.replacement) == (1.5, 1, "weighted")
+    # the field between sparse particles smoothed (docs/presets.md, "Sparse seeding")
+    assert acc.deformation.sparse_smoothing == 0.6
+    assert all(preset(n).deformation.sparse_smoothing == 0.0 for n in preset_names()
+               if n != "accurate")
     fast = preset("fast")
     assert [p.window[0] for p in fast.passes] == [64, 32]
     assert fast.deformation.image_interpolation == "bilinear"
@@ -39,6 +43,8 @@ def test_accurate_and_fast_presets_are_what_the_docs_say():
     (lambda: CorrelationConfig(weighting="hamming"), ["weighting", "'blackman'", "hamming"]),
     (lambda: ValidationConfig(threshold=-1), ["threshold", "-1"]),
     (lambda: DeformationConfig(image_interpolation="cubic"), ["image_interpolation", "cubic"]),
+    (lambda: DeformationConfig(sparse_smoothing=-0.5), ["sparse_smoothing", ">= 0", "-0.5"]),
+    (lambda: DeformationConfig(sparse_smoothing="lots"), ["sparse_smoothing", "lots"]),
     (lambda: PIVConfig(passes=()), ["passes", "at least one"]),
     (lambda: PIVConfig.from_dict({"passes": [{"window": 32, "stpe": 8}]}), ["stpe", "passes[0]"]),
     (lambda: PIVConfig.from_dict({"schema_version": 99}), ["schema_version", "99"]),
