@@ -271,7 +271,7 @@ class Engine:
         if plan.sparse_smoothing > 0:
             from .seeding import seeding_map
 
-            seeding = seeding_map(a)  # frame B holds the same particles
+            seeding = seeding_map(a, masked=masked)  # frame B holds the same particles
         try:
             pair = _Pair(*self._backend.upload_pair(a, b), seeding=seeding)
             del a, b  # the device holds them now (a 16 MPx pair is 128 MB of host memory)

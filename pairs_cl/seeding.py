@@ -141,10 +141,13 @@ def particle_peaks(frame, *, cell: int = CELL) -> np.ndarray:
     return out
 
 
-def _cell_counts(frame, cell: int) -> np.ndarray:
+def _cell_counts(frame, cell: int, masked: np.ndarray | None = None) -> np.ndarray:
     h, w = np.shape(frame)
     ny, nx = -(-h // cell), -(-w // cell)
     ys, xs = _peak_positions(frame, cell)
+    if masked is not None:
+        fluid = ~masked[ys, xs]
+        ys, xs = ys[fluid], xs[fluid]
     idx = (ys // cell) * nx + xs // cell
     return np.bincount(idx, minlength=ny * nx).reshape(ny, nx).astype(np.float64)
 
@@ -152,8 +155,8 @@ def _cell_counts(frame, cell: int) -> np.ndarray:
 @dataclass(frozen=True)
 class SeedingMap:
     """Particle images per px, counted in cells of ``cell`` px of a frame and averaged
-    over +-``reach`` cells; ``density[i, j]`` belongs to
-    the cell of rows ``i*cell ..`` and columns ``j*cell ..``."""
+    over +-``reach`` cells; ``density[i, j]`` belongs to the cell of rows ``i*cell ..``
+    and columns ``j*cell ..`` (inf where the cells around are all masked)."""
 
     density: np.ndarray
     cell: int
@@ -171,23 +174,38 @@ class SeedingMap:
 
     @property
     def mean(self) -> float:
-        return float(self.density.mean())
+        d = self.density[np.isfinite(self.density)]
+        return float(d.mean()) if d.size else float("inf")
 
 
-def seeding_map(frame, *, cell: int = CELL, reach: int = REACH) -> SeedingMap:
+def seeding_map(frame, *, masked: np.ndarray | None = None, cell: int = CELL,
+                reach: int = REACH) -> SeedingMap:
     """The :class:`SeedingMap` of a frame (of a pair's first frame: the second holds the
-    same particles, moved, so its count adds little)."""
+    same particles, moved, so its count adds little); ``masked`` (True = not fluid, the
+    frame's shape): its pixels are neither counted nor part of any cell's area, so a
+    wall or a body does not thin the seeding counted beside it."""
     h, w = np.shape(frame)
-    return _density(_cell_counts(frame, cell), h, w, cell, reach)
-
-
-def _density(counts: np.ndarray, h: int, w: int, cell: int, reach: int) -> SeedingMap:
+    counts = _cell_counts(frame, cell, masked)
     # px per cell where a peak can be (not in the two outermost rows and columns)
     rows = _band(h, cell, counts.shape[0])
     cols = _band(w, cell, counts.shape[1])
     cells = np.outer(rows, cols).astype(np.float64)
+    if masked is not None:
+        inner = np.zeros((h, w), bool)
+        inner[2:-2, 2:-2] = True
+        cells -= _pixel_sums(masked & inner, cell)
     k = 2 * reach + 1
-    return SeedingMap(_box(counts, k) / _box(cells, k), cell)
+    num, den = _box(counts, k), _box(cells, k)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return SeedingMap(np.where(den > 0, num / np.maximum(den, 1e-300), np.inf), cell)
+
+
+def _pixel_sums(mask: np.ndarray, cell: int) -> np.ndarray:
+    """How many pixels of ``mask`` each cell holds."""
+    h, w = mask.shape
+    ny, nx = -(-h // cell), -(-w // cell)
+    pad = np.pad(mask, ((0, ny * cell - h), (0, nx * cell - w)))
+    return pad.reshape(ny, cell, nx, cell).sum(axis=(1, 3), dtype=np.float64)
 
 
 def _band(n: int, cell: int, count: int) -> np.ndarray:

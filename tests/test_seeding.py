@@ -124,3 +124,24 @@ def test_regularise_does_not_spread_a_cluster_of_wrong_vectors():
     assert np.max(np.abs(sv - v)[inner]) < 0.01
     plain, _ = seeding.smooth_field(bad_u, v, 8.0, (8, 8))
     assert np.max(np.abs(plain - u)[inner & ~cluster]) > 1.0
+
+
+def test_a_mask_does_not_thin_the_seeding_beside_it():
+    # 0.01 particles/px over the top half, a solid (no particles) below: beside the solid
+    # the counted density is halved without the mask (its cells average in the empty
+    # ones) and the fluid's with it; the masked cells have no density of their own (inf:
+    # no smoothing)
+    rng = np.random.default_rng(4)
+    n = int(0.01 * 256 * 512)
+    xs, ys = rng.uniform(2, 509, n), rng.uniform(2, 253, n)
+    frame = _frame((512, 512), xs, ys, noise=0.005, seed=4)
+    masked = np.zeros(frame.shape, bool)
+    masked[256:] = True
+    near = slice(14, 16)  # the two rows of cells just above the solid (rows 224-255)
+    plain = seeding.seeding_map(frame).density[near, 3:-3].mean()
+    with_mask = seeding.seeding_map(frame, masked=masked)
+    assert 0.4 * 0.01 < plain < 0.8 * 0.01, plain
+    assert 0.85 * 0.01 < with_mask.density[near, 3:-3].mean() < 1.1 * 0.01
+    assert np.isinf(with_mask.density[20:]).all()
+    grid = make_grid((512, 512), (32, 32), (8, 8))
+    assert not with_mask.sigma(grid, 0.6, cap=16.0)[grid.y > 300].any()
