@@ -15,8 +15,9 @@ accurate         64/32 -> 32/16 -> 32/8 -> 32/8 + 4 iterations,      final resul
                  Gaussian weighting (sigma 0.3), predictor           real images
                  averaged over +-3 px, B-spline 7 at the end,
                  median test 1.5, second-peak substitution,
-                 per-vector uncertainty (u_std, v_std)
-                 noise-adaptive Wiener filter of the final field
+                 per-vector uncertainty (u_std, v_std),
+                 noise-adaptive Wiener filter of the final field,
+                 the field between sparse particles smoothed
 high-resolution  the Blackman 4 passes + 4 more 32/8 iterations,     small structures, low bias
                  B-spline 7 in the last two, point predictor
 adaptive         the Blackman 4 passes (accurate before issue 13)    flows with both large and
