@@ -81,13 +81,21 @@ def _no_texture() -> PIVConfig:
     return acc.replace(validation=acc.validation.replace(signal_min=None))
 
 
+def _unsmoothed() -> PIVConfig:
+    # the shipped accurate preset without its sparse-seeding smoothing (pairs_cl.seeding)
+    c = pairs_cl.preset("accurate")
+    return c.replace(deformation=c.deformation.replace(sparse_smoothing=0.0))
+
+
 #: Configurations beside the presets (name -> factory), for the comparison and tuning:
 #: ``accurate-before`` is the accurate preset before issue 13 (Blackman, 4 passes);
 #: ``accurate-unfiltered`` the shipped one without its final noise-adaptive filter;
-#: ``accurate-no-texture`` the shipped one without its 'no signal' test.
+#: ``accurate-no-texture`` without its 'no signal' test; ``accurate-unsmoothed`` without
+#: its sparse-seeding smoothing.
 VARIANTS: dict[str, Callable[[], PIVConfig]] = {"accurate-before": _before,
                                                 "accurate-unfiltered": _unfiltered,
                                                 "accurate-no-texture": _no_texture,
+                                                "accurate-unsmoothed": _unsmoothed,
                                                 "peer-like": _peer_like}
 
 

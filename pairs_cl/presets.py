@@ -15,8 +15,9 @@ accurate         64/32 -> 32/16 -> 32/8 -> 32/8 + 4 iterations,      final resul
                  Gaussian weighting (sigma 0.3), predictor           real images
                  averaged over +-3 px, B-spline 7 at the end,
                  median test 1.5, second-peak substitution,
-                 per-vector uncertainty (u_std, v_std)
-                 noise-adaptive Wiener filter of the final field
+                 per-vector uncertainty (u_std, v_std),
+                 noise-adaptive Wiener filter of the final field,
+                 the field between sparse particles smoothed
 high-resolution  the Blackman 4 passes + 4 more 32/8 iterations,     small structures, low bias
                  B-spline 7 in the last two, point predictor
 adaptive         the Blackman 4 passes (accurate before issue 13)    flows with both large and
@@ -68,7 +69,11 @@ def _accurate() -> PIVConfig:
     # u_std, v_std (docs/uncertainty.md: calibrated on this preset, ~4 % of its time)
     # the final field goes through the noise-adaptive Wiener filter (pairs_cl.denoise):
     # it measures the field's noise floor and removes the noise's share, wavenumber by
-    # wavenumber - nothing on clean images (MTF unchanged), half the error on noisy ones
+    # wavenumber - nothing on clean images (MTF unchanged), half the error on noisy ones;
+    # where the frames hold fewer particle images than there are vectors, the field each
+    # pass starts from is smoothed over ~0.6 of the local particle spacing
+    # (pairs_cl.seeding): between sparse particles the field is not measured, and it kept
+    # the 64 px pass's errors (vortex core at 0.005 particles/px: 0.35 -> 0.07-0.09 px)
     return PIVConfig(
         passes=(PassConfig(64, 32), PassConfig(32, 16), PassConfig(32, 8), PassConfig(32, 8)),
         correlation=CorrelationConfig(weighting="gaussian", gaussian_sigma=0.3,
@@ -76,7 +81,8 @@ def _accurate() -> PIVConfig:
         validation=ValidationConfig(threshold=1.5, substitute_peaks=1, replacement="weighted",
                                     signal_min=1.25),
         deformation=DeformationConfig("bspline3", "bspline3", velocity_radius=3,
-                                      final_image_interpolation="bspline7", final_passes=2),
+                                      final_image_interpolation="bspline7", final_passes=2,
+                                      sparse_smoothing=0.6),
         final_iterations=4,
         denoise="wiener",
     )

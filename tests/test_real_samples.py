@@ -60,11 +60,13 @@ def test_every_listed_pair_is_in_the_wheel():
 
 
 # (pair, crop rows, crop cols, bound): measured accurate / accurate-noval / fast-noval:
-#   Camera1-0101 (a stirred tank's seeded upper left, 8-bit, uneven light): 0 / 2 / 10
-#   outliers (0 % / 0.07 % / 1.4 %); Pattern_1 (a tank's seeded inside): 0 / 2 / 2
-#   (0 % / 0.07 % / 0.28 %); 2image_0 (faint dense seeding, dark left edge): 8 / 41 / 77
-#   (0.29 % / 1.5 % / 10.8 %; 5 since the 'no signal' test).  One outlier of 2745 is 0.036 %.
-CASES = [("Camera1-0101", slice(0, 384), slice(0, 512), 0.0005),
+#   Camera1-0101 (a stirred tank's seeded upper left, 8-bit, uneven light): 0 / 1 / 10
+#   outliers (0 % / 0.036 % / 1.4 %; the crop is sparsely seeded, 0.008 counted images/px:
+#   the sparse-seeding smoothing took accurate-noval from 2 to 1, so the bound allows
+#   none); Pattern_1 (a tank's seeded inside): 0 / 2 / 2 (0 % / 0.07 % / 0.28 %);
+#   2image_0 (faint dense seeding, dark left edge): 8 / 40 / 77 (0.29 % / 1.46 % /
+#   10.8 %; 5 since the 'no signal' test).  One outlier of 2745 is 0.036 %.
+CASES = [("Camera1-0101", slice(0, 384), slice(0, 512), 0.0003),
          ("Pattern_1", slice(224, 608), slice(0, 512), 0.0005),
          ("2image_0", slice(0, 384), slice(0, 512), 0.005)]
 
@@ -80,9 +82,10 @@ def test_real_recording_outliers(engines, name, rows, cols, bound):
 # image, each with its bound between accurate and accurate without the test (the control),
 # measured outliers of 2745 (accurate / accurate-no-texture): 2image_0's lower right
 # corner behind the wall (unseeded; 561 windows flagged): 6 / 46 (0.22 % / 1.68 %);
-# pair_4 straddling its black right half (1955 flagged): 81 / 171 (2.95 % / 6.23 %)
+# pair_4 straddling its black right half (1955 flagged): 81 / 171 (2.95 % / 6.23 %), 67 /
+# 114 (2.44 % / 4.15 %) since the sparse-seeding smoothing
 NO_SIGNAL_CASES = [("2image_0", slice(628, 1012), slice(496, 1008), 0.004, 400),
-                   ("pair_4", slice(0, 384), slice(384, 896), 0.045, 1500)]
+                   ("pair_4", slice(0, 384), slice(384, 896), 0.033, 1500)]
 
 
 @pytest.mark.parametrize("name,rows,cols,bound,flagged", NO_SIGNAL_CASES,
