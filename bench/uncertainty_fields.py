@@ -8,7 +8,8 @@ the pair with the preset and the uncertainty on and writes ``DIR/PRESET-SIZE-NAM
 the last pass's correlation statistics, the final and (where the final filter ran) the
 unfiltered field, the filter's gains, power, floor and kept vectors, the peak heights and
 ratios, the truth at the vectors and the interior fluid mask (40 px from the border).
-``bench/uncertainty_fit.py --fields DIR`` fits the calibration on them.
+``bench/uncertainty_fit.py`` makes them itself (:func:`keep_all`) and fits the
+calibration on them.
 """
 
 from __future__ import annotations
@@ -57,6 +58,27 @@ def fields(name: str, size: int, seed: int, engine) -> dict:
     return out
 
 
+def keep_all(cache: Path, preset: str, sizes, seeds, conditions) -> int:
+    """Keep every (size, seed, condition) pair not yet under ``cache``; the number made."""
+    cfg = pairs_cl.preset(preset)
+    eng = pairs_cl.Engine(cfg.replace(correlation=cfg.correlation.replace(
+        uncertainty="statistics")))
+    cache.mkdir(parents=True, exist_ok=True)
+    made = 0
+    for size, seed, name in itertools.product(sizes, seeds, conditions):
+        path = cache / f"{preset}-{size}-{name}-{seed}.npz"
+        if path.exists():
+            continue
+        t = time.perf_counter()
+        data = fields(name, size, seed, eng)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez_compressed(tmp, **data)
+        tmp.replace(path)
+        made += 1
+        print(f"{path.name} {time.perf_counter() - t:.1f} s", flush=True)
+    return made
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cache", type=Path, required=True)
@@ -65,20 +87,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--conditions", nargs="+", default=list(synthetic.CONDITIONS))
     args = ap.parse_args()
-    cfg = pairs_cl.preset(args.preset)
-    eng = pairs_cl.Engine(cfg.replace(correlation=cfg.correlation.replace(
-        uncertainty="statistics")))
-    args.cache.mkdir(parents=True, exist_ok=True)
-    for size, seed, name in itertools.product(args.sizes, args.seeds, args.conditions):
-        path = args.cache / f"{args.preset}-{size}-{name}-{seed}.npz"
-        if path.exists():
-            continue
-        t = time.perf_counter()
-        data = fields(name, size, seed, eng)
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez_compressed(tmp, **data)
-        tmp.replace(path)
-        print(f"{path.name} {time.perf_counter() - t:.1f} s", flush=True)
+    keep_all(args.cache, args.preset, args.sizes, args.seeds, args.conditions)
 
 
 if __name__ == "__main__":

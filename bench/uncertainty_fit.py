@@ -1,30 +1,47 @@
 """Refit the calibration of the per-vector uncertainty (pairs_cl.uncertainty) on a method.
 
-    python bench/uncertainty_fields.py --cache DIR --preset accurate --sizes 512 1024 --seeds 1 2
-    python bench/uncertainty_fit.py --cache DIR [--preset accurate] [--sizes 512 1024]
-                                    [--seeds 1] [--check-seeds 2]
+One command, after any change of the method a calibration is for (its displacement, its
+filter, its validation between passes):
 
-Run it after a change of the method a calibration is for.  From the pairs kept by
-``bench/uncertainty_fields.py`` it computes the terms of
-:func:`pairs_cl.uncertainty.vector_sigma` (:func:`~pairs_cl.uncertainty.sigma_terms`:
-the window term, the curvature, the scatter before and after the final filter, the
-filter's variance factor, the peak-locking pattern, the peak width) for every condition
-of :data:`pairs_cl.synthetic.CONDITIONS` and size, and searches the weights (differential
-evolution) for the smallest largest |coverage - 68.3 %| over the conditions and sizes of
-``--seeds`` (a smooth coverage: a logistic step of 5 % in |error| / σ; the mean of the
-8th powers added); the peak-locking amplitude and width are fitted with them, except
-those named by ``--fixed`` (accurate's lock width, 8.5 / px^2, is the regression of
-the unfiltered error on the pattern against the truth).  ~10 min per method on the
-loaded 2-core machine.  It prints
-the weights and the coverage of every condition for ``--seeds`` and ``--check-seeds``
-(out of sample).  Put the numbers into ``CALIBRATIONS`` and rerun ``bench/uncertainty.py``.
+    python bench/uncertainty_fit.py [--preset accurate] [--write]
+
+1. It keeps, under ``--cache`` (default ``~/.cache/pairs-cl/uncertainty-fields``), what
+   :func:`pairs_cl.uncertainty.vector_sigma` is made of for every condition of
+   :data:`pairs_cl.synthetic.CONDITIONS`, size (``--sizes``, 512 and 1024 px) and seed
+   (the fitted ``--seeds``, the ``--check-seeds`` and the ``--held-out`` seeds), one pair
+   per file (``bench/uncertainty_fields.py``).  The folder is keyed by a fingerprint of
+   the package's source, kernels and the preset's configuration: after a merge the pairs
+   are made again, never read stale.
+2. It computes the terms of :func:`~pairs_cl.uncertainty.sigma_terms` (the window term,
+   the curvature, the scatter before and after the final filter, the filter's variance
+   factor, the peak-locking pattern, the peak width) and searches the weights
+   (differential evolution, started from the shipped constants) for the smallest worst
+   |coverage - 68.3 %| over the conditions and sizes of ``--seeds``: the objective is the
+   largest deviation (times 0.3) plus the 8-norm of the deviations, on a smooth coverage
+   (a logistic step of 5 % in |error| / σ).  The peak-locking width named by ``--fixed``
+   is kept (accurate's 8.5 / px^2 is the regression of the unfiltered error on the
+   pattern against the truth).
+3. It prints the shipped and the refitted constants' coverage side by side, per
+   condition, size and seed class (fitted, check, held out), and the refitted
+   ``Calibration(...)``; ``--write`` puts it into ``CALIBRATIONS`` in
+   ``pairs_cl/uncertainty.py`` (the one place the constants live), where the tests read it.
+
+Runtime on the shared 2-core machine at load 2-4: the 126 pairs of ``accurate`` (two
+sizes, three seeds) ~2-4 min, the search ~4-8 min (``--iterations``), ~10 min in all;
+``fast`` about the same.  Then run ``bench/uncertainty.py`` and the slow tests of
+``tests/test_uncertainty.py``, and copy the table into ``docs/uncertainty.md``.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import itertools
+import re
+import shutil
+import textwrap
+import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -41,6 +58,9 @@ KEYS = ("window", "kappa", "scatter", "r", "filtered_scatter", "pattern")
 BOUNDS = {"window": (0.2, 2.0), "scatter": (0.0, 2.5), "filtered_scatter": (0.0, 2.5),
           "kept": (0.0, 1.0), "curvature_exponent": (0.0, 3.0),
           "lock_amplitude": (0.0, 3.0), "lock_width": (0.0, 25.0)}
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_CACHE = Path.home() / ".cache" / "pairs-cl" / "uncertainty-fields"
+HELD_OUT_SEEDS = (3,)
 
 
 def field_of(z, preset: str, size: int):
@@ -86,22 +106,77 @@ def smooth_coverage(cal, t) -> float:
     return float(np.mean(1.0 / (1.0 + np.exp(np.clip(x, -50, 50)))))
 
 
+def fingerprint(preset: str) -> str:
+    """A hash of what the kept pairs depend on: the package's Python source and kernels
+    and the preset's configuration (not pairs_cl/uncertainty.py, where the constants
+    live: the pairs keep the statistics and fields, not σ, and ``--write`` must not
+    make them stale)."""
+    h = hashlib.sha256(repr(pairs_cl.preset(preset)).encode())
+    sources = [*(ROOT / "pairs_cl").rglob("*.py"), *(ROOT / "kernels").rglob("*.cl")]
+    for path in sorted(p for p in sources if p.name != "uncertainty.py"):
+        h.update(path.relative_to(ROOT).as_posix().encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def make_fields(cache: Path, preset: str, sizes, seeds) -> Path:
+    """The folder of kept pairs for the current source (made where missing)."""
+    from uncertainty_fields import keep_all
+
+    folder = cache / f"{preset}-{fingerprint(preset)}"
+    for old in cache.glob(f"{preset}-*"):  # pairs of an older source: never read again
+        if old.is_dir() and old != folder:
+            shutil.rmtree(old, ignore_errors=True)
+    t = time.perf_counter()
+    made = keep_all(folder, preset, sizes, seeds, list(synthetic.CONDITIONS))
+    print(f"# {made} pairs made in {time.perf_counter() - t:.0f} s under {folder}", flush=True)
+    return folder
+
+
+def write_calibration(cal) -> None:
+    """Replace the ``"METHOD": Calibration(...)`` entry of ``CALIBRATIONS`` in
+    pairs_cl/uncertainty.py with ``cal``."""
+    path = ROOT / "pairs_cl" / "uncertainty.py"
+    text = path.read_text()
+    items = [f"{f.name}={_short(getattr(cal, f.name))}" for f in dataclasses.fields(cal)]
+    lines = textwrap.wrap(", ".join(items), 84, break_long_words=False)
+    entry = f'    "{cal.method}": Calibration(\n' + "".join(
+        f"        {line}\n" for line in lines)[:-1] + "),\n"
+    pattern = re.compile(rf'    "{re.escape(cal.method)}": Calibration\((?:[^()]|\([^()]*\))*\),\n')
+    if len(pattern.findall(text)) != 1:
+        raise SystemExit(f"pairs_cl/uncertainty.py: no single CALIBRATIONS entry for "
+                         f"{cal.method!r}; paste the line above by hand")
+    path.write_text(pattern.sub(lambda _: entry, text))
+    print(f"# written into {path}")
+
+
+def _short(x):
+    """A constant as the module writes it: four significant digits."""
+    return f'"{x}"' if isinstance(x, str) else repr(float(f"{float(x):.4g}"))
+
+
 def main() -> None:
     from scipy import optimize
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cache", type=Path, required=True)
+    ap.add_argument("--cache", type=Path, default=DEFAULT_CACHE)
     ap.add_argument("--preset", default="accurate")
     ap.add_argument("--sizes", type=int, nargs="+", default=[512, 1024])
     ap.add_argument("--seeds", type=int, nargs="+", default=list(uncertainty.CALIBRATION_SEEDS))
     ap.add_argument("--check-seeds", type=int, nargs="+",
                     default=list(uncertainty.CHECK_SEEDS))
+    ap.add_argument("--held-out", type=int, nargs="*", default=list(HELD_OUT_SEEDS))
     ap.add_argument("--sample", type=int, default=3000, help="components per pair in the fit")
     ap.add_argument("--iterations", type=int, default=120)
     ap.add_argument("--fixed", nargs="*", default=None,
                     help="weights kept at the module's values (default: accurate's lock "
                     "width, from the truth regression; none for the other methods)")
+    ap.add_argument("--write", action="store_true",
+                    help="put the refitted constants into pairs_cl/uncertainty.py")
     args = ap.parse_args()
+    t_start = time.perf_counter()
+    folder = make_fields(args.cache, args.preset, args.sizes,
+                         sorted({*args.seeds, *args.check_seeds, *args.held_out}))
     cal0 = uncertainty.calibration_for(pairs_cl.preset(args.preset))
     filtered = pairs_cl.preset(args.preset).denoise != "none"
     fixed = args.fixed if args.fixed is not None else (
@@ -113,7 +188,7 @@ def main() -> None:
     def gather(seeds, sample=None):
         data = {}
         for size, seed, name in itertools.product(args.sizes, seeds, synthetic.CONDITIONS):
-            t = terms(args.cache / f"{args.preset}-{size}-{name}-{seed}.npz", args.preset,
+            t = terms(folder / f"{args.preset}-{size}-{name}-{seed}.npz", args.preset,
                       size, cal0)
             if sample and t["e"].size > sample:
                 idx = rng.permutation(t["e"].size)[:sample]
@@ -132,18 +207,40 @@ def main() -> None:
         dev = np.abs(np.array([smooth_coverage(cal, t) for t in fit.values()]) - TARGET)
         return float(np.mean(dev**8) ** 0.125 + 0.3 * dev.max())
 
+    x0 = [float(np.clip(getattr(cal0, n), *BOUNDS[n])) for n in names]
+    t = time.perf_counter()
     res = optimize.differential_evolution(objective, [BOUNDS[n] for n in names],
                                           maxiter=args.iterations, popsize=12, tol=1e-7,
-                                          seed=1, polish=False)
+                                          seed=1, polish=False, x0=x0)
     cal = cal_of(res.x)
+    print(f"# search: {time.perf_counter() - t:.0f} s, objective {objective(x0):.4f} "
+          f"(shipped) -> {res.fun:.4f}")
+    classes = (("fitted", args.seeds), ("check", args.check_seeds),
+               ("held out", args.held_out))
+    table = {}
+    for label, seeds in classes:
+        if not seeds:
+            continue
+        for key, t in gather(seeds).items():
+            table[key] = (label, coverage(cal0, t), coverage(cal, t))
+    print("| condition | size | seed | shipped | refitted |\n|---|---|---|---|---|")
+    for (size, seed, name), (label, before, after) in sorted(
+            table.items(), key=lambda kv: (kv[0][2], kv[0][0], kv[0][1])):
+        print(f"| {name} | {size} | {seed} ({label}) | {100 * before:.1f} % | "
+              f"{100 * after:.1f} % |")
+    for label, _ in classes:
+        for size in args.sizes:
+            rows = [v for (s, _, _), v in table.items() if v[0] == label and s == size]
+            if not rows:
+                continue
+            for i, which in ((1, "shipped"), (2, "refitted")):
+                c = [r[i] for r in rows]
+                print(f"# {label}, {size} px, {which}: {100 * min(c):.1f}-{100 * max(c):.1f} %,"
+                      f" worst {100 * max(abs(x - TARGET) for x in c):.1f} points")
     print(cal)
-    for label, seeds in (("fitted", args.seeds), ("check", args.check_seeds)):
-        rows = {k: coverage(cal, t) for k, t in gather(seeds).items()}
-        worst = max(abs(c - TARGET) for c in rows.values())
-        print(f"# {label} seeds {seeds}: {100 * min(rows.values()):.1f}-"
-              f"{100 * max(rows.values()):.1f} %, worst {100 * worst:.1f} points")
-        for (size, seed, name), c in rows.items():
-            print(f"{size} px seed {seed} {name}: {100 * c:.1f} %")
+    if args.write:
+        write_calibration(cal)
+    print(f"# {time.perf_counter() - t_start:.0f} s in all")
 
 
 if __name__ == "__main__":

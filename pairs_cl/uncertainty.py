@@ -128,13 +128,15 @@ class StatisticsKernel:
         return rt.read(self._out, (len(STAT_FIELDS), self.grid.size))
 
 
-def _fit3(cm, c0, cp):
+def _fit3(cm, c0, cp, l0=None):
     """The 3-point Gaussian offset (a parabola's where a value is not positive, as the
-    peak fit of :mod:`pairs_cl.peak`); NaN where neither has a maximum."""
+    peak fit of :mod:`pairs_cl.peak`); NaN where neither has a maximum.  ``l0`` is
+    ln ``c0`` where already computed (the statistics fit eight shifted pairs about one
+    C0)."""
     with np.errstate(invalid="ignore", divide="ignore"):
         ok = (cm > TINY) & (c0 > TINY) & (cp > TINY)
         lm = np.log(np.where(ok, cm, 1.0))
-        l0 = np.log(np.where(ok, c0, 1.0))
+        l0 = np.log(np.where(ok, c0, 1.0)) if l0 is None else l0
         lp = np.log(np.where(ok, cp, 1.0))
         den_g = 2.0 * (lm + lp - 2.0 * l0)
         den_p = 2.0 * (cm + cp - 2.0 * c0)
@@ -148,15 +150,26 @@ def wieneke_sigma(stats: np.ndarray, lag: int = 0) -> tuple[np.ndarray, np.ndarr
     (S0 for ``lag`` 0, S1 for 1) moved from C- to C+ and back through the 3-point
     Gaussian fit (a parabola where a value is not positive), half the spread of the two
     positions (Wieneke 2015); NaN where the fit has no maximum."""
+    both = _wieneke_both(stats)
+    return both[lag, 0], both[lag, 1]
+
+
+def _wieneke_both(stats: np.ndarray) -> np.ndarray:
+    """:func:`wieneke_sigma` for both lags, (2 lags, 2 axes, n).  One small 3-point fit
+    per row, not one over the stacked rows: arrays of a few hundred KB are several times
+    slower per element here (fresh pages from the allocator), measured 1.1 against
+    3.4 ms at 63^2 windows and 5.9 against 25 ms at 125^2."""
     st = np.asarray(stats, np.float64)
     c0 = st[0]
-    out = []
-    for cm, cp, s0, s1 in (st[1:5], st[5:9]):
-        s = s1 if lag else s0
-        hi = _fit3(cm - s / 2, c0, cp + s / 2)
-        lo = _fit3(cm + s / 2, c0, cp - s / 2)
-        out.append(0.5 * np.abs(hi - lo))
-    return out[0], out[1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        l0 = np.log(np.where(c0 > TINY, c0, 1.0))  # used only where c0 > TINY
+    out = np.empty((2, 2, st.shape[1]))
+    for axis, (cm, cp, s0, s1) in enumerate((st[1:5], st[5:9])):
+        for lag, s in enumerate((s0, s1)):
+            hi = _fit3(cm - s / 2, c0, cp + s / 2, l0)
+            lo = _fit3(cm + s / 2, c0, cp - s / 2, l0)
+            out[lag, axis] = 0.5 * np.abs(hi - lo)
+    return out
 
 
 SCATTER_SMOOTHING = 5  # vectors: the box the squared deviations are averaged over
@@ -221,14 +234,28 @@ def calibration_for(config) -> Calibration:
     the field filtered, ``fast``'s otherwise (``Calibration.method`` says which)."""
     if config is None:
         return CALIBRATIONS["accurate"]
+    return _calibration_of(config)
+
+
+@functools.lru_cache(maxsize=1)
+def _preset_methods() -> tuple:
+    """(name, :func:`_method`) of every calibrated preset, built once (a preset's
+    configuration takes ~1 ms to make: per pair, that was a tenth of ``fast``'s host
+    arithmetic)."""
     from .presets import preset
 
+    return tuple((name, _method(preset(name))) for name in CALIBRATIONS)
+
+
+@functools.lru_cache(maxsize=32)
+def _calibration_of(config) -> Calibration:
     key = _method(config)
-    for name, cal in CALIBRATIONS.items():
-        if _method(preset(name)) == key:
-            return cal
+    for name, method in _preset_methods():
+        if method == key:
+            return CALIBRATIONS[name]
     near = "accurate" if (config.final_iterations or config.denoise != "none") else "fast"
     return CALIBRATIONS[near]
+
 
 def peak_curvature(stats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """ln C- + ln C+ - 2 ln C0 along x and y: -1 / s^2 for a Gaussian peak of standard
@@ -358,12 +385,10 @@ def locking_pattern(cal: Calibration, components, step, result=None):
     out = []
     for comp in components:
         c = np.nan_to_num(np.asarray(comp, np.float64))
-        if min(c.shape) > 1:
+        pattern = np.sin(2.0 * np.pi * c / per)
+        if foot > 0.0 and min(c.shape) > 1:
             gy, gx = np.gradient(c, float(step[0]), float(step[1]))
-        else:
-            gy = gx = np.zeros_like(c)
-        pattern = np.sin(2.0 * np.pi * c / per) * np.exp(
-            -2.0 * (np.pi * foot / per) ** 2 * (gx * gx + gy * gy))
+            pattern *= np.exp(-2.0 * (np.pi * foot / per) ** 2 * (gx * gx + gy * gy))
         if result is not None and result.gain is not None:
             pattern = _filter_linear(result, pattern)
         out.append(_rms3(pattern))
@@ -391,7 +416,7 @@ def sigma_terms(field, cal: Calibration) -> dict:
     raw_uv = getattr(field, "unfiltered", None)
     filtered = result is not None and result.gain is not None and raw_uv is not None
     raw = raw_uv if filtered else (field.u, field.v)
-    s0, s1 = wieneke_sigma(field.stats, 0), wieneke_sigma(field.stats, 1)
+    s0, s1 = _wieneke_both(field.stats)
     kappa = peak_curvature(field.stats)
     r = filter_variance_factor(result) if filtered else np.ones(shp)
     zero = np.zeros(shp)
