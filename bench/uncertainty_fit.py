@@ -53,11 +53,14 @@ from pairs_cl.denoise import WienerResult
 from pairs_cl.windows import make_grid
 
 TARGET = 0.6827
-KEYS = ("window", "kappa", "scatter", "r", "filtered_scatter", "pattern")
+KEYS = uncertainty.TERM_KEYS
 #: the searched weights and their bounds
 BOUNDS = {"window": (0.2, 2.0), "scatter": (0.0, 2.5), "filtered_scatter": (0.0, 2.5),
           "kept": (0.0, 1.0), "curvature_exponent": (0.0, 3.0),
-          "lock_amplitude": (0.0, 3.0), "lock_width": (0.0, 25.0)}
+          "lock_amplitude": (0.0, 3.0), "lock_width": (0.0, 25.0),
+          "kept_per_doubling": (-0.2, 0.3)}
+#: weights that only a filtered method has
+FILTER_ONLY = ("filtered_scatter", "kept", "kept_per_doubling")
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_CACHE = Path.home() / ".cache" / "pairs-cl" / "uncertainty-fields"
 HELD_OUT_SEEDS = (3,)
@@ -85,12 +88,13 @@ def terms(path: Path, preset: str, size: int, cal) -> dict:
     m = z["inside"]
     out = {k: np.concatenate([t[k][0][m], t[k][1][m]]) for k in KEYS}
     out["width"] = np.full(out["window"].shape, t["width"])
+    out["vectors"] = np.full(out["window"].shape, t["vectors"])
     out["e"] = np.abs(np.concatenate([(z["u"] - z["tu"])[m], (z["v"] - z["tv"])[m]]))
     return out
 
 
 def sigma(cal, t):
-    return uncertainty.combine(cal, *(t[k] for k in KEYS), t["width"][0])
+    return uncertainty.combine(cal, *(t[k] for k in KEYS), t["width"][0], t["vectors"][0])
 
 
 def coverage(cal, t) -> float:
@@ -167,10 +171,13 @@ def main() -> None:
                     default=list(uncertainty.CHECK_SEEDS))
     ap.add_argument("--held-out", type=int, nargs="*", default=list(HELD_OUT_SEEDS))
     ap.add_argument("--sample", type=int, default=3000, help="components per pair in the fit")
-    ap.add_argument("--iterations", type=int, default=120)
+    ap.add_argument("--iterations", type=int, default=120,
+                    help="of the search; 0: no search, the shipped constants' table")
     ap.add_argument("--fixed", nargs="*", default=None,
                     help="weights kept at the module's values (default: accurate's lock "
                     "width, from the truth regression; none for the other methods)")
+    ap.add_argument("--start", nargs="*", default=[], metavar="NAME=VALUE",
+                    help="start the search here instead of at the shipped constants")
     ap.add_argument("--write", action="store_true",
                     help="put the refitted constants into pairs_cl/uncertainty.py")
     args = ap.parse_args()
@@ -181,8 +188,9 @@ def main() -> None:
     filtered = pairs_cl.preset(args.preset).denoise != "none"
     fixed = args.fixed if args.fixed is not None else (
         ["lock_width"] if args.preset == "accurate" else [])
-    names = [n for n in BOUNDS if (filtered or n not in ("filtered_scatter", "kept"))
-             and n not in fixed]
+    names = [n for n in BOUNDS if (filtered or n not in FILTER_ONLY) and n not in fixed]
+    start = dataclasses.replace(cal0, **{k: float(v) for k, v in
+                                         (item.split("=", 1) for item in args.start)})
     rng = np.random.default_rng(0)
 
     def gather(seeds, sample=None):
@@ -199,7 +207,7 @@ def main() -> None:
     fit = gather(args.seeds, args.sample)
 
     def cal_of(p):
-        return dataclasses.replace(cal0, **dict(zip(names, (float(x) for x in p),
+        return dataclasses.replace(start, **dict(zip(names, (float(x) for x in p),
                                                     strict=True)))
 
     def objective(p):
@@ -207,14 +215,18 @@ def main() -> None:
         dev = np.abs(np.array([smooth_coverage(cal, t) for t in fit.values()]) - TARGET)
         return float(np.mean(dev**8) ** 0.125 + 0.3 * dev.max())
 
-    x0 = [float(np.clip(getattr(cal0, n), *BOUNDS[n])) for n in names]
+    x0 = [float(np.clip(getattr(start, n), *BOUNDS[n])) for n in names]
     t = time.perf_counter()
-    res = optimize.differential_evolution(objective, [BOUNDS[n] for n in names],
-                                          maxiter=args.iterations, popsize=12, tol=1e-7,
-                                          seed=1, polish=False, x0=x0)
+    if args.iterations > 0:
+        res = optimize.differential_evolution(objective, [BOUNDS[n] for n in names],
+                                              maxiter=args.iterations, popsize=12,
+                                              tol=1e-7, seed=1, polish=False, x0=x0)
+    else:  # --iterations 0: the table of the start (the shipped constants) only
+        res = SimpleNamespace(x=x0, fun=objective(x0))
     cal = cal_of(res.x)
-    print(f"# search: {time.perf_counter() - t:.0f} s, objective {objective(x0):.4f} "
-          f"(shipped) -> {res.fun:.4f}")
+    shipped = [float(np.clip(getattr(cal0, n), *BOUNDS[n])) for n in names]
+    print(f"# search: {time.perf_counter() - t:.0f} s, objective {objective(shipped):.4f} "
+          f"(shipped), {objective(x0):.4f} (start) -> {res.fun:.4f}")
     classes = (("fitted", args.seeds), ("check", args.check_seeds),
                ("held out", args.held_out))
     table = {}

@@ -37,7 +37,8 @@ from .windows import Grid
 __all__ = ["STAT_FIELDS", "correlation_statistics_numpy", "StatisticsKernel",
            "wieneke_sigma", "peak_curvature", "peak_width", "local_scatter",
            "filter_variance_factor", "Calibration", "CALIBRATIONS", "calibration_for",
-           "locking_pattern", "lock_amplitude", "sigma_terms", "combine", "vector_sigma"]
+           "locking_pattern", "lock_amplitude", "kept_share", "KEPT_REFERENCE_VECTORS",
+           "TERM_KEYS", "sigma_terms", "combine", "vector_sigma"]
 
 #: the rows of a statistics array (9, n): C0, then C-, C+, S0, S1 along x and along y
 STAT_FIELDS = ("c0", "cm_x", "cp_x", "s0_x", "s1_x", "cm_y", "cp_y", "s0_y", "s1_y")
@@ -186,7 +187,10 @@ class Calibration:
     filtered field's own scatter); the peak locking (:func:`locking_sigma`):
     ``lock_amplitude`` px exp(-``lock_width`` s^2) for the correlation peak's width s px,
     of the pattern sin(2π u / ``lock_period``) averaged over a window of footprint
-    ``lock_footprint`` px.  ``method`` names the preset it was fitted on."""
+    ``lock_footprint`` px; the kept share grows by
+    ``kept_per_doubling`` per doubling of the field's number of vectors over
+    :data:`KEPT_REFERENCE_VECTORS` (the filter keeps more long-wavelength error on a
+    larger field: :func:`kept_share`).  ``method`` names the preset it was fitted on."""
 
     method: str
     window: float
@@ -199,19 +203,23 @@ class Calibration:
     lock_width: float = 0.0
     lock_period: float = 1.0
     lock_footprint: float = 0.0
+    kept_per_doubling: float = 0.0
 
 
 #: the calibrations, fitted (differential evolution on the largest |coverage - 68.3 %|
 #: over the 21 synthetic conditions at 512 and 1024 px, seed 1; bench/uncertainty_fit.py)
-#: and checked on seed 2 (docs/uncertainty.md).  accurate's lock width (8.5 / px^2) and
-#: footprint (6 px) come from the regression of the unfiltered error on the pattern
+#: and checked on seed 2 and the held-out seed 3 (docs/uncertainty.md); the one command
+#: that refits them after a change of the method: ``python bench/uncertainty_fit.py
+#: --preset NAME --write`` (~5-10 min).  accurate's kept share grows with the field's
+#: number of vectors (kept_per_doubling, :func:`kept_share`).  accurate's lock width
+#: (8.5 / px^2) and footprint (6 px) come from the regression of the unfiltered error on the pattern
 #: against the truth of seed 1's 1-1.6 px particles, the same at both sizes (the
 #: theory of an aliased Gaussian image: pi^2 = 9.9); the rest is fitted
 CALIBRATIONS = {
     "accurate": Calibration(
-        method="accurate", window=0.386, scatter=1.472, curvature_exponent=2.526,
-        kept=0.164, filtered_scatter=1.261, lock_amplitude=1.256, lock_width=8.5,
-        lock_period=1.0, lock_footprint=6.0),
+        method="accurate", window=0.4393, scatter=1.678, curvature_exponent=1.993,
+        s0_share=0.4, kept=0.04535, filtered_scatter=0.9546, lock_amplitude=1.182,
+        lock_width=8.5, lock_period=1.0, lock_footprint=6.0, kept_per_doubling=0.04218),
     "fast": Calibration(
         method="fast", window=1.418, scatter=0.486, curvature_exponent=2.581,
         lock_amplitude=0.118, lock_width=0.422, lock_period=2.0, lock_footprint=0.0),
@@ -404,13 +412,29 @@ def lock_amplitude(cal: Calibration, width: float) -> float:
     return float(cal.lock_amplitude * np.exp(-cal.lock_width * width * width))
 
 
+#: the number of vectors the kept share is referred to: the 512 px field of the
+#: calibration (61 x 61 vectors of 32 px windows every 8 px)
+KEPT_REFERENCE_VECTORS = 61 * 61
+
+
+def kept_share(cal: Calibration, vectors: int) -> float:
+    """The share of the unfiltered terms' variance the filter keeps whatever its gains:
+    ``kept`` + ``kept_per_doubling`` log2(vectors / KEPT_REFERENCE_VECTORS), within
+    [0, 1].  The error the filter keeps is the long-wavelength part that the field's
+    power cannot show (the flow's dominates there); a larger field has more of it
+    (measured: 0.34 of the unfiltered error variance at 125^2 vectors against a
+    variance factor of 0.22, 0.39 against 0.32 at 61^2, clean)."""
+    doubling = np.log2(max(int(vectors), 1) / KEPT_REFERENCE_VECTORS)
+    return float(np.clip(cal.kept + cal.kept_per_doubling * doubling, 0.0, 1.0))
+
+
 def sigma_terms(field, cal: Calibration) -> dict:
     """The per-vector terms :func:`vector_sigma` combines with ``cal``'s weights, each a
     pair (u, v) of (ny, nx) arrays: ``window`` max(σ_S1, s0_share σ_S0), ``kappa``
     |curvature| of the peak, ``scatter`` (the unfiltered field's local scatter),
     ``r`` (the filter's variance factor, 1 without it), ``filtered_scatter`` (zeros
-    without the filter), ``pattern`` (:func:`locking_pattern`), and ``width`` the
-    field's peak width (float)."""
+    without the filter), ``pattern`` (:func:`locking_pattern`), ``width`` the field's
+    peak width (float) and ``vectors`` the field's number of vectors (int)."""
     shp = field.grid.shape
     result = getattr(field, "denoised", None)
     raw_uv = getattr(field, "unfiltered", None)
@@ -431,19 +455,27 @@ def sigma_terms(field, cal: Calibration) -> dict:
         "pattern": locking_pattern(cal, (field.u, field.v), field.grid.step,
                                    result if filtered else None),
         "width": peak_width(field.stats, kappa),
+        "vectors": int(np.prod(shp)),
     }
 
 
-def combine(cal: Calibration, window, kappa, scatter, r, filtered_scatter, pattern, width):
-    """σ of one component from its :func:`sigma_terms` (arrays of any one shape):
+#: the per-component terms of :func:`sigma_terms`, in :func:`combine`'s order
+TERM_KEYS = ("window", "kappa", "scatter", "r", "filtered_scatter", "pattern")
+
+
+def combine(cal: Calibration, window, kappa, scatter, r, filtered_scatter, pattern,
+            width, vectors):
+    """σ of one component from its :func:`sigma_terms` (arrays of any one shape; the
+    :data:`TERM_KEYS`, then ``width`` and ``vectors``):
 
         σ² = share ((window_weight g window)² + (scatter_weight scatter)²)
              + (filtered_scatter_weight filtered_scatter)² + (A pattern)²,
 
-    g = min(1, kappa)^curvature_exponent, share = kept + (1 - kept) r (1 without the
-    filter: r = 1), A from :func:`lock_amplitude`."""
+    g = min(1, kappa)^curvature_exponent, share = k + (1 - k) r with k from
+    :func:`kept_share` (1 without the filter: r = 1), A from :func:`lock_amplitude`."""
     g = np.minimum(1.0, kappa) ** cal.curvature_exponent
-    share = cal.kept + (1.0 - cal.kept) * r
+    kept = kept_share(cal, vectors)
+    share = kept + (1.0 - kept) * r
     amp = lock_amplitude(cal, width)
     return np.sqrt(share * ((cal.window * g * window) ** 2 + (cal.scatter * scatter) ** 2)
                    + (cal.filtered_scatter * filtered_scatter) ** 2 + (amp * pattern) ** 2)
@@ -470,8 +502,7 @@ def vector_sigma(field, config=None) -> tuple[np.ndarray, np.ndarray]:
     (a blank part of the frame, C0 = 0: its statistics are infinite; computed without
     numpy's 'invalid value' warnings, which would tell the user nothing)."""
     cal = calibration_for(config)
-    keys = ("window", "kappa", "scatter", "r", "filtered_scatter", "pattern")
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         t = sigma_terms(field, cal)
-        return tuple(_fill(combine(cal, *(t[k][i] for k in keys), t["width"]))
-                     for i in (0, 1))
+        return tuple(_fill(combine(cal, *(t[k][i] for k in TERM_KEYS), t["width"],
+                                   t["vectors"])) for i in (0, 1))

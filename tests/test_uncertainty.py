@@ -283,11 +283,11 @@ def test_sigma_is_the_calibrated_sum_of_its_terms(runtime, pair):
     plain, filt = seen
     assert plain.denoised is None and filt.denoised is not None
     cal = unc.calibration_for(base)
-    keys = ("window", "kappa", "scatter", "r", "filtered_scatter", "pattern")
     for field, ds in ((plain, out["none"]), (filt, out["wiener"])):
         t = unc.sigma_terms(field, cal)
         for axis, name in enumerate(("u_std", "v_std")):
-            want = unc.combine(cal, *(t[k][axis] for k in keys), t["width"])
+            want = unc.combine(cal, *(t[k][axis] for k in unc.TERM_KEYS), t["width"],
+                               t["vectors"])
             ok = np.isfinite(want)
             np.testing.assert_allclose(ds[name].values[ok], want[ok], rtol=1e-5)
     tp = unc.sigma_terms(plain, cal)
@@ -334,6 +334,26 @@ def test_peak_locking_amplitude_falls_with_the_particle_image_size():
     small, clean = unc.lock_amplitude(cal, 0.64), unc.lock_amplitude(cal, 0.98)
     assert 0.01 < small < 0.1 and clean < 0.1 * small, (small, clean)
     assert unc.lock_amplitude(cal, float("nan")) == 0.0
+
+
+def test_kept_share_grows_with_the_number_of_vectors_within_0_and_1():
+    """The share the filter keeps: ``kept`` at the reference field (61^2 vectors),
+    ``kept_per_doubling`` more per doubling of the vectors, never outside [0, 1]."""
+    import dataclasses
+
+    from pairs_cl import uncertainty as unc
+
+    cal = dataclasses.replace(unc.CALIBRATIONS["accurate"], kept=0.1, kept_per_doubling=0.05)
+    ref = unc.KEPT_REFERENCE_VECTORS
+    assert unc.kept_share(cal, ref) == pytest.approx(0.1)
+    assert unc.kept_share(cal, 4 * ref) == pytest.approx(0.2)
+    assert unc.kept_share(cal, ref // 8) == 0.0  # 0.1 - 3 x 0.05: clipped at 0
+    assert unc.kept_share(dataclasses.replace(cal, kept=0.99), 64 * ref) == 1.0
+    assert unc.kept_share(cal, 0) == 0.0  # no vectors: no error of the NaN log
+    # the shipped accurate calibration keeps more of a 1024 px field's error than of a
+    # 512 px field's (the measured size effect), fast's has no filter (share 1)
+    acc = unc.CALIBRATIONS["accurate"]
+    assert unc.kept_share(acc, 125 * 125) > unc.kept_share(acc, ref)
 
 
 def test_peak_width_measures_the_gaussian_peak():
