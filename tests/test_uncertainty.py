@@ -198,6 +198,19 @@ def test_coverage_within_68_percent_and_a_scaled_sigma_fails(preset, name, runti
     assert cover(2.0) > HI and cover(0.5) < LO, (preset, name, cover(2.0), cover(0.5))
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["clean", "density-0.01", "diameter-1.2"])
+def test_coverage_at_1024_px_within_68_percent(name, runtime):
+    """The size effect: before the kept share grew with the field's vectors these were
+    64.0-64.3 % at 1024 px against 68.4-74.1 % at 512 px (seed 3, never fitted); now
+    65.1-67.6 % (docs/uncertainty.md).  The same bounds and controls as at 512 px (a
+    guard of the calibration at the second size, not a test of the new term alone: the
+    old values were just inside the bounds)."""
+    cover = _coverage(name, 1024, runtime)
+    assert LO <= cover(1.0) <= HI, (name, cover(1.0))
+    assert cover(2.0) > HI and cover(0.5) < LO, (name, cover(2.0), cover(0.5))
+
+
 def test_numpy_backend_gives_the_same_uncertainty(runtime, pair):
     cfg = _with(pairs_cl.preset("fast"))
     ref = pairs_cl.Engine(cfg, backend="numpy").process(pair.frame_a, pair.frame_b)
