@@ -11,7 +11,7 @@ filter, its validation between passes):
    (the fitted ``--seeds``, the ``--check-seeds`` and the ``--held-out`` seeds), one pair
    per file (``bench/uncertainty_fields.py``).  The folder is keyed by a fingerprint of
    the package's source, kernels and the preset's configuration: after a merge the pairs
-   are made again, never read stale.
+   are made again, never read stale (other fingerprints' folders go once a day old).
 2. It computes the terms of :func:`~pairs_cl.uncertainty.sigma_terms` (the window term,
    the curvature, the scatter before and after the final filter, the filter's variance
    factor, the peak-locking pattern, the peak width) and searches the weights
@@ -128,8 +128,10 @@ def make_fields(cache: Path, preset: str, sizes, seeds) -> Path:
     from uncertainty_fields import keep_all
 
     folder = cache / f"{preset}-{fingerprint(preset)}"
-    for old in cache.glob(f"{preset}-*"):  # pairs of an older source: never read again
-        if old.is_dir() and old != folder:
+    # pairs of another source are never read again; removed once a day old (not at once:
+    # another checkout may be fitting on them now)
+    for old in cache.glob(f"{preset}-*"):
+        if old.is_dir() and old != folder and time.time() - old.stat().st_mtime > 86400:
             shutil.rmtree(old, ignore_errors=True)
     t = time.perf_counter()
     made = keep_all(folder, preset, sizes, seeds, list(synthetic.CONDITIONS))

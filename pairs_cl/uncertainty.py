@@ -38,6 +38,7 @@ __all__ = ["STAT_FIELDS", "correlation_statistics_numpy", "StatisticsKernel",
            "wieneke_sigma", "peak_curvature", "peak_width", "local_scatter",
            "filter_variance_factor", "Calibration", "CALIBRATIONS", "calibration_for",
            "locking_pattern", "lock_amplitude", "kept_share", "KEPT_REFERENCE_VECTORS",
+           "KEPT_LARGEST_VECTORS",
            "TERM_KEYS", "sigma_terms", "combine", "vector_sigma"]
 
 #: the rows of a statistics array (9, n): C0, then C-, C+, S0, S1 along x and along y
@@ -412,19 +413,24 @@ def lock_amplitude(cal: Calibration, width: float) -> float:
     return float(cal.lock_amplitude * np.exp(-cal.lock_width * width * width))
 
 
-#: the number of vectors the kept share is referred to: the 512 px field of the
-#: calibration (61 x 61 vectors of 32 px windows every 8 px)
+#: the numbers of vectors the kept share was fitted between: the 512 px and the 1024 px
+#: fields of the calibration (61 x 61 and 125 x 125 vectors of 32 px windows every 8 px)
 KEPT_REFERENCE_VECTORS = 61 * 61
+KEPT_LARGEST_VECTORS = 125 * 125
 
 
 def kept_share(cal: Calibration, vectors: int) -> float:
     """The share of the unfiltered terms' variance the filter keeps whatever its gains:
-    ``kept`` + ``kept_per_doubling`` log2(vectors / KEPT_REFERENCE_VECTORS), within
-    [0, 1].  The error the filter keeps is the long-wavelength part that the field's
-    power cannot show (the flow's dominates there); a larger field has more of it
-    (measured: 0.34 of the unfiltered error variance at 125^2 vectors against a
-    variance factor of 0.22, 0.39 against 0.32 at 61^2, clean)."""
-    doubling = np.log2(max(int(vectors), 1) / KEPT_REFERENCE_VECTORS)
+    ``kept`` + ``kept_per_doubling`` log2(n / KEPT_REFERENCE_VECTORS), n the field's
+    number of vectors taken within the fitted range (:data:`KEPT_REFERENCE_VECTORS` to
+    :data:`KEPT_LARGEST_VECTORS`: extrapolated to 2048 px the term made noise and loss
+    77 % covered; held at the range's end, 72 %), the share within [0, 1].  The error
+    the filter keeps is the long-wavelength part that the field's power cannot show (the
+    flow's dominates there); a larger field has more of it (measured: 0.34 of the
+    unfiltered error variance at 125^2 vectors against a variance factor of 0.22, 0.39
+    against 0.32 at 61^2, clean)."""
+    n = min(max(int(vectors), KEPT_REFERENCE_VECTORS), KEPT_LARGEST_VECTORS)
+    doubling = np.log2(n / KEPT_REFERENCE_VECTORS)
     return float(np.clip(cal.kept + cal.kept_per_doubling * doubling, 0.0, 1.0))
 
 

@@ -351,18 +351,22 @@ def test_peak_locking_amplitude_falls_with_the_particle_image_size():
 
 def test_kept_share_grows_with_the_number_of_vectors_within_0_and_1():
     """The share the filter keeps: ``kept`` at the reference field (61^2 vectors),
-    ``kept_per_doubling`` more per doubling of the vectors, never outside [0, 1]."""
+    ``kept_per_doubling`` more per doubling of the vectors, held at the fitted range's
+    ends (61^2 to 125^2 vectors), never outside [0, 1]."""
     import dataclasses
 
     from pairs_cl import uncertainty as unc
 
     cal = dataclasses.replace(unc.CALIBRATIONS["accurate"], kept=0.1, kept_per_doubling=0.05)
-    ref = unc.KEPT_REFERENCE_VECTORS
+    ref, top = unc.KEPT_REFERENCE_VECTORS, unc.KEPT_LARGEST_VECTORS
     assert unc.kept_share(cal, ref) == pytest.approx(0.1)
-    assert unc.kept_share(cal, 4 * ref) == pytest.approx(0.2)
-    assert unc.kept_share(cal, ref // 8) == 0.0  # 0.1 - 3 x 0.05: clipped at 0
-    assert unc.kept_share(dataclasses.replace(cal, kept=0.99), 64 * ref) == 1.0
-    assert unc.kept_share(cal, 0) == 0.0  # no vectors: no error of the NaN log
+    assert unc.kept_share(cal, 2 * ref) == pytest.approx(0.15)
+    assert unc.kept_share(cal, top) == pytest.approx(0.1 + 0.05 * np.log2(top / ref))
+    # outside the fitted range: the range's end, not an extrapolation
+    assert unc.kept_share(cal, 16 * top) == unc.kept_share(cal, top)
+    assert unc.kept_share(cal, ref // 8) == unc.kept_share(cal, 0) == pytest.approx(0.1)
+    assert unc.kept_share(dataclasses.replace(cal, kept=0.99), top) == 1.0
+    assert unc.kept_share(dataclasses.replace(cal, kept=-0.5), ref) == 0.0
     # the shipped accurate calibration keeps more of a 1024 px field's error than of a
     # 512 px field's (the measured size effect), fast's has no filter (share 1)
     acc = unc.CALIBRATIONS["accurate"]
