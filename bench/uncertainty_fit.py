@@ -143,7 +143,13 @@ def write_calibration(cal) -> None:
     """Replace the ``"METHOD": Calibration(...)`` entry of ``CALIBRATIONS`` in
     pairs_cl/uncertainty.py with ``cal``."""
     path = ROOT / "pairs_cl" / "uncertainty.py"
-    text = path.read_text()
+    path.write_text(with_calibration(path.read_text(), cal))
+    print(f"# written into {path}")
+
+
+def with_calibration(text: str, cal) -> str:
+    """``text`` (pairs_cl/uncertainty.py's) with its ``cal.method`` entry of
+    ``CALIBRATIONS`` replaced by ``cal``, wrapped for the line length."""
     items = [f"{f.name}={_short(getattr(cal, f.name))}" for f in dataclasses.fields(cal)]
     lines = textwrap.wrap(", ".join(items), 84, break_long_words=False)
     entry = f'    "{cal.method}": Calibration(\n' + "".join(
@@ -152,8 +158,7 @@ def write_calibration(cal) -> None:
     if len(pattern.findall(text)) != 1:
         raise SystemExit(f"pairs_cl/uncertainty.py: no single CALIBRATIONS entry for "
                          f"{cal.method!r}; paste the line above by hand")
-    path.write_text(pattern.sub(lambda _: entry, text))
-    print(f"# written into {path}")
+    return pattern.sub(lambda _: entry, text)
 
 
 def _short(x):

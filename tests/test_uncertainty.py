@@ -424,3 +424,38 @@ def test_the_measured_peak_width_tells_small_particles(runtime):
         unc.vector_sigma = real
     assert got["diameter-1"] > 0.02, got
     assert max(got["clean"], got["snr-5"], got["gradient"]) < 0.002, got
+
+
+def test_the_refit_script_writes_each_calibration_back_in_place():
+    """bench/uncertainty_fit.py --write replaces one method's entry of CALIBRATIONS and
+    nothing else; what it writes reads back as the calibration it was given (4
+    significant digits)."""
+    import dataclasses
+    import importlib.util
+    import re
+    import sys
+    from pathlib import Path
+
+    from pairs_cl import uncertainty as unc
+
+    bench = Path(__file__).resolve().parent.parent / "bench"
+    sys.path.insert(0, str(bench))
+    try:
+        spec = importlib.util.spec_from_file_location("uncertainty_fit",
+                                                      bench / "uncertainty_fit.py")
+        fit = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(fit)
+    finally:
+        sys.path.remove(str(bench))
+    text = Path(unc.__file__).read_text()
+    for name, cal in unc.CALIBRATIONS.items():
+        new = dataclasses.replace(cal, window=0.123456, kept_per_doubling=0.5)
+        out = fit.with_calibration(text, new)
+        entry = re.search(rf'    "{name}": (Calibration\((?:[^()]|\([^()]*\))*\)),\n', out)
+        back = eval(entry.group(1), {"Calibration": unc.Calibration})  # noqa: S307
+        assert back == dataclasses.replace(new, window=0.1235)
+        # the other entries and the rest of the module are untouched
+        assert out.replace(entry.group(0), "") == text.replace(
+            re.search(rf'    "{name}": Calibration\((?:[^()]|\([^()]*\))*\),\n',
+                      text).group(0), "")
+        assert max(len(line) for line in out.splitlines()) <= 100
