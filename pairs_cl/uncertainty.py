@@ -45,7 +45,9 @@ from .windows import Grid
 __all__ = ["STAT_FIELDS", "correlation_statistics_numpy", "StatisticsKernel",
            "wieneke_sigma", "peak_curvature", "peak_width", "local_scatter",
            "filter_variance_factor", "Calibration", "CALIBRATIONS", "calibration_for",
-           "locking_pattern", "lock_amplitude", "sigma_terms", "combine", "vector_sigma"]
+           "locking_pattern", "lock_amplitude", "kept_share", "KEPT_REFERENCE_VECTORS",
+           "KEPT_LARGEST_VECTORS",
+           "TERM_KEYS", "sigma_terms", "combine", "vector_sigma"]
 
 #: the rows of a statistics array (9, n): C0, then C-, C+, S0, S1 along x and along y
 STAT_FIELDS = ("c0", "cm_x", "cp_x", "s0_x", "s1_x", "cm_y", "cp_y", "s0_y", "s1_y")
@@ -136,13 +138,15 @@ class StatisticsKernel:
         return rt.read(self._out, (len(STAT_FIELDS), self.grid.size))
 
 
-def _fit3(cm, c0, cp):
+def _fit3(cm, c0, cp, l0=None):
     """The 3-point Gaussian offset (a parabola's where a value is not positive, as the
-    peak fit of :mod:`pairs_cl.peak`); NaN where neither has a maximum."""
+    peak fit of :mod:`pairs_cl.peak`); NaN where neither has a maximum.  ``l0`` is
+    ln ``c0`` where already computed (the statistics fit eight shifted pairs about one
+    C0)."""
     with np.errstate(invalid="ignore", divide="ignore"):
         ok = (cm > TINY) & (c0 > TINY) & (cp > TINY)
         lm = np.log(np.where(ok, cm, 1.0))
-        l0 = np.log(np.where(ok, c0, 1.0))
+        l0 = np.log(np.where(ok, c0, 1.0)) if l0 is None else l0
         lp = np.log(np.where(ok, cp, 1.0))
         den_g = 2.0 * (lm + lp - 2.0 * l0)
         den_p = 2.0 * (cm + cp - 2.0 * c0)
@@ -156,15 +160,26 @@ def wieneke_sigma(stats: np.ndarray, lag: int = 0) -> tuple[np.ndarray, np.ndarr
     (S0 for ``lag`` 0, S1 for 1) moved from C- to C+ and back through the 3-point
     Gaussian fit (a parabola where a value is not positive), half the spread of the two
     positions (Wieneke 2015); NaN where the fit has no maximum."""
+    both = _wieneke_both(stats)
+    return both[lag, 0], both[lag, 1]
+
+
+def _wieneke_both(stats: np.ndarray) -> np.ndarray:
+    """:func:`wieneke_sigma` for both lags, (2 lags, 2 axes, n).  One small 3-point fit
+    per row, not one over the stacked rows: arrays of a few hundred KB are several times
+    slower per element here (fresh pages from the allocator), measured 1.1 against
+    3.4 ms at 63^2 windows and 5.9 against 25 ms at 125^2."""
     st = np.asarray(stats, np.float64)
     c0 = st[0]
-    out = []
-    for cm, cp, s0, s1 in (st[1:5], st[5:9]):
-        s = s1 if lag else s0
-        hi = _fit3(cm - s / 2, c0, cp + s / 2)
-        lo = _fit3(cm + s / 2, c0, cp - s / 2)
-        out.append(0.5 * np.abs(hi - lo))
-    return out[0], out[1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        l0 = np.log(np.where(c0 > TINY, c0, 1.0))  # used only where c0 > TINY
+    out = np.empty((2, 2, st.shape[1]))
+    for axis, (cm, cp, s0, s1) in enumerate((st[1:5], st[5:9])):
+        for lag, s in enumerate((s0, s1)):
+            hi = _fit3(cm - s / 2, c0, cp + s / 2, l0)
+            lo = _fit3(cm + s / 2, c0, cp - s / 2, l0)
+            out[lag, axis] = 0.5 * np.abs(hi - lo)
+    return out
 
 
 SCATTER_SMOOTHING = 5  # vectors: the box the squared deviations are averaged over
@@ -181,7 +196,10 @@ class Calibration:
     filtered field's own scatter); the peak locking (:func:`locking_sigma`):
     ``lock_amplitude`` px exp(-``lock_width`` s^2) for the correlation peak's width s px,
     of the pattern sin(2π u / ``lock_period``) averaged over a window of footprint
-    ``lock_footprint`` px.  ``method`` names the preset it was fitted on."""
+    ``lock_footprint`` px; the kept share grows by
+    ``kept_per_doubling`` per doubling of the field's number of vectors over
+    :data:`KEPT_REFERENCE_VECTORS` (the filter keeps more long-wavelength error on a
+    larger field: :func:`kept_share`).  ``method`` names the preset it was fitted on."""
 
     method: str
     window: float
@@ -194,19 +212,23 @@ class Calibration:
     lock_width: float = 0.0
     lock_period: float = 1.0
     lock_footprint: float = 0.0
+    kept_per_doubling: float = 0.0
 
 
 #: the calibrations, fitted (differential evolution on the largest |coverage - 68.3 %|
 #: over the 21 synthetic conditions at 512 and 1024 px, seed 1; bench/uncertainty_fit.py)
-#: and checked on seed 2 (docs/uncertainty.md).  accurate's lock width (8.5 / px^2) and
-#: footprint (6 px) come from the regression of the unfiltered error on the pattern
+#: and checked on seed 2 and the held-out seed 3 (docs/uncertainty.md); the one command
+#: that refits them after a change of the method: ``python bench/uncertainty_fit.py
+#: --preset NAME --write`` (~5-10 min).  accurate's kept share grows with the field's
+#: number of vectors (kept_per_doubling, :func:`kept_share`).  accurate's lock width
+#: (8.5 / px^2) and footprint (6 px) come from the regression of the unfiltered error on the pattern
 #: against the truth of seed 1's 1-1.6 px particles, the same at both sizes (the
 #: theory of an aliased Gaussian image: pi^2 = 9.9); the rest is fitted
 CALIBRATIONS = {
     "accurate": Calibration(
-        method="accurate", window=0.386, scatter=1.472, curvature_exponent=2.526,
-        kept=0.164, filtered_scatter=1.261, lock_amplitude=1.256, lock_width=8.5,
-        lock_period=1.0, lock_footprint=6.0),
+        method="accurate", window=0.4393, scatter=1.678, curvature_exponent=1.993,
+        s0_share=0.4, kept=0.04535, filtered_scatter=0.9546, lock_amplitude=1.182,
+        lock_width=8.5, lock_period=1.0, lock_footprint=6.0, kept_per_doubling=0.04218),
     "fast": Calibration(
         method="fast", window=1.418, scatter=0.486, curvature_exponent=2.581,
         lock_amplitude=0.118, lock_width=0.422, lock_period=2.0, lock_footprint=0.0),
@@ -229,14 +251,28 @@ def calibration_for(config) -> Calibration:
     the field filtered, ``fast``'s otherwise (``Calibration.method`` says which)."""
     if config is None:
         return CALIBRATIONS["accurate"]
+    return _calibration_of(config)
+
+
+@functools.lru_cache(maxsize=1)
+def _preset_methods() -> tuple:
+    """(name, :func:`_method`) of every calibrated preset, built once (a preset's
+    configuration takes ~1 ms to make: per pair, that was a tenth of ``fast``'s host
+    arithmetic)."""
     from .presets import preset
 
+    return tuple((name, _method(preset(name))) for name in CALIBRATIONS)
+
+
+@functools.lru_cache(maxsize=32)
+def _calibration_of(config) -> Calibration:
     key = _method(config)
-    for name, cal in CALIBRATIONS.items():
-        if _method(preset(name)) == key:
-            return cal
+    for name, method in _preset_methods():
+        if method == key:
+            return CALIBRATIONS[name]
     near = "accurate" if (config.final_iterations or config.denoise != "none") else "fast"
     return CALIBRATIONS[near]
+
 
 def peak_curvature(stats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """ln C- + ln C+ - 2 ln C0 along x and y: -1 / s^2 for a Gaussian peak of standard
@@ -358,12 +394,10 @@ def locking_pattern(cal: Calibration, components, step, result=None):
     out = []
     for comp in components:
         c = np.nan_to_num(np.asarray(comp, np.float64))
-        if min(c.shape) > 1:
+        pattern = np.sin(2.0 * np.pi * c / per)
+        if foot > 0.0 and min(c.shape) > 1:
             gy, gx = np.gradient(c, float(step[0]), float(step[1]))
-        else:
-            gy = gx = np.zeros_like(c)
-        pattern = np.sin(2.0 * np.pi * c / per) * np.exp(
-            -2.0 * (np.pi * foot / per) ** 2 * (gx * gx + gy * gy))
+            pattern *= np.exp(-2.0 * (np.pi * foot / per) ** 2 * (gx * gx + gy * gy))
         if result is not None and result.gain is not None:
             pattern = _filter_linear(result, pattern)
         out.append(_rms3(pattern))
@@ -379,19 +413,40 @@ def lock_amplitude(cal: Calibration, width: float) -> float:
     return float(cal.lock_amplitude * np.exp(-cal.lock_width * width * width))
 
 
+#: the numbers of vectors the kept share was fitted between: the 512 px and the 1024 px
+#: fields of the calibration (61 x 61 and 125 x 125 vectors of 32 px windows every 8 px)
+KEPT_REFERENCE_VECTORS = 61 * 61
+KEPT_LARGEST_VECTORS = 125 * 125
+
+
+def kept_share(cal: Calibration, vectors: int) -> float:
+    """The share of the unfiltered terms' variance the filter keeps whatever its gains:
+    ``kept`` + ``kept_per_doubling`` log2(n / KEPT_REFERENCE_VECTORS), n the field's
+    number of vectors taken within the fitted range (:data:`KEPT_REFERENCE_VECTORS` to
+    :data:`KEPT_LARGEST_VECTORS`: extrapolated to 2048 px the term made noise and loss
+    77 % covered; held at the range's end, 72 %), the share within [0, 1].  The error
+    the filter keeps is the long-wavelength part that the field's power cannot show (the
+    flow's dominates there); a larger field has more of it (measured: 0.34 of the
+    unfiltered error variance at 125^2 vectors against a variance factor of 0.22, 0.39
+    against 0.32 at 61^2, clean)."""
+    n = min(max(int(vectors), KEPT_REFERENCE_VECTORS), KEPT_LARGEST_VECTORS)
+    doubling = np.log2(n / KEPT_REFERENCE_VECTORS)
+    return float(np.clip(cal.kept + cal.kept_per_doubling * doubling, 0.0, 1.0))
+
+
 def sigma_terms(field, cal: Calibration) -> dict:
     """The per-vector terms :func:`vector_sigma` combines with ``cal``'s weights, each a
     pair (u, v) of (ny, nx) arrays: ``window`` max(σ_S1, s0_share σ_S0), ``kappa``
     |curvature| of the peak, ``scatter`` (the unfiltered field's local scatter),
     ``r`` (the filter's variance factor, 1 without it), ``filtered_scatter`` (zeros
-    without the filter), ``pattern`` (:func:`locking_pattern`), and ``width`` the
-    field's peak width (float)."""
+    without the filter), ``pattern`` (:func:`locking_pattern`), ``width`` the field's
+    peak width (float) and ``vectors`` the field's number of vectors (int)."""
     shp = field.grid.shape
     result = getattr(field, "denoised", None)
     raw_uv = getattr(field, "unfiltered", None)
     filtered = result is not None and result.gain is not None and raw_uv is not None
     raw = raw_uv if filtered else (field.u, field.v)
-    s0, s1 = wieneke_sigma(field.stats, 0), wieneke_sigma(field.stats, 1)
+    s0, s1 = _wieneke_both(field.stats)
     kappa = peak_curvature(field.stats)
     r = filter_variance_factor(result) if filtered else np.ones(shp)
     zero = np.zeros(shp)
@@ -406,19 +461,27 @@ def sigma_terms(field, cal: Calibration) -> dict:
         "pattern": locking_pattern(cal, (field.u, field.v), field.grid.step,
                                    result if filtered else None),
         "width": peak_width(field.stats, kappa),
+        "vectors": int(np.prod(shp)),
     }
 
 
-def combine(cal: Calibration, window, kappa, scatter, r, filtered_scatter, pattern, width):
-    """σ of one component from its :func:`sigma_terms` (arrays of any one shape):
+#: the per-component terms of :func:`sigma_terms`, in :func:`combine`'s order
+TERM_KEYS = ("window", "kappa", "scatter", "r", "filtered_scatter", "pattern")
+
+
+def combine(cal: Calibration, window, kappa, scatter, r, filtered_scatter, pattern,
+            width, vectors):
+    """σ of one component from its :func:`sigma_terms` (arrays of any one shape; the
+    :data:`TERM_KEYS`, then ``width`` and ``vectors``):
 
         σ² = share ((window_weight g window)² + (scatter_weight scatter)²)
              + (filtered_scatter_weight filtered_scatter)² + (A pattern)²,
 
-    g = min(1, kappa)^curvature_exponent, share = kept + (1 - kept) r (1 without the
-    filter: r = 1), A from :func:`lock_amplitude`."""
+    g = min(1, kappa)^curvature_exponent, share = k + (1 - k) r with k from
+    :func:`kept_share` (1 without the filter: r = 1), A from :func:`lock_amplitude`."""
     g = np.minimum(1.0, kappa) ** cal.curvature_exponent
-    share = cal.kept + (1.0 - cal.kept) * r
+    kept = kept_share(cal, vectors)
+    share = kept + (1.0 - kept) * r
     amp = lock_amplitude(cal, width)
     return np.sqrt(share * ((cal.window * g * window) ** 2 + (cal.scatter * scatter) ** 2)
                    + (cal.filtered_scatter * filtered_scatter) ** 2 + (amp * pattern) ** 2)
@@ -445,8 +508,7 @@ def vector_sigma(field, config=None) -> tuple[np.ndarray, np.ndarray]:
     (a blank part of the frame, C0 = 0: its statistics are infinite; computed without
     numpy's 'invalid value' warnings, which would tell the user nothing)."""
     cal = calibration_for(config)
-    keys = ("window", "kappa", "scatter", "r", "filtered_scatter", "pattern")
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         t = sigma_terms(field, cal)
-        return tuple(_fill(combine(cal, *(t[k][i] for k in keys), t["width"]))
-                     for i in (0, 1))
+        return tuple(_fill(combine(cal, *(t[k][i] for k in TERM_KEYS), t["width"],
+                                   t["vectors"])) for i in (0, 1))

@@ -208,6 +208,19 @@ def test_coverage_within_68_percent_and_a_scaled_sigma_fails(preset, name, runti
     assert cover(2.0) > HI and cover(0.5) < LO, (preset, name, cover(2.0), cover(0.5))
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["clean", "density-0.01", "diameter-1.2"])
+def test_coverage_at_1024_px_within_68_percent(name, runtime):
+    """The size effect: before the kept share grew with the field's vectors these were
+    64.0-64.3 % at 1024 px against 68.4-74.1 % at 512 px (seed 3, never fitted); now
+    65.1-67.6 % (docs/uncertainty.md).  The same bounds and controls as at 512 px (a
+    guard of the calibration at the second size, not a test of the new term alone: the
+    old values were just inside the bounds)."""
+    cover = _coverage(name, 1024, runtime)
+    assert LO <= cover(1.0) <= HI, (name, cover(1.0))
+    assert cover(2.0) > HI and cover(0.5) < LO, (name, cover(2.0), cover(0.5))
+
+
 def test_numpy_backend_gives_the_same_uncertainty(runtime, pair):
     cfg = _with(pairs_cl.preset("fast"))
     ref = pairs_cl.Engine(cfg, backend="numpy").process(pair.frame_a, pair.frame_b)
@@ -293,11 +306,11 @@ def test_sigma_is_the_calibrated_sum_of_its_terms(runtime, pair):
     plain, filt = seen
     assert plain.denoised is None and filt.denoised is not None
     cal = unc.calibration_for(base)
-    keys = ("window", "kappa", "scatter", "r", "filtered_scatter", "pattern")
     for field, ds in ((plain, out["none"]), (filt, out["wiener"])):
         t = unc.sigma_terms(field, cal)
         for axis, name in enumerate(("u_std", "v_std")):
-            want = unc.combine(cal, *(t[k][axis] for k in keys), t["width"])
+            want = unc.combine(cal, *(t[k][axis] for k in unc.TERM_KEYS), t["width"],
+                               t["vectors"])
             ok = np.isfinite(want)
             np.testing.assert_allclose(ds[name].values[ok], want[ok], rtol=1e-5)
     tp = unc.sigma_terms(plain, cal)
@@ -344,6 +357,30 @@ def test_peak_locking_amplitude_falls_with_the_particle_image_size():
     small, clean = unc.lock_amplitude(cal, 0.64), unc.lock_amplitude(cal, 0.98)
     assert 0.01 < small < 0.1 and clean < 0.1 * small, (small, clean)
     assert unc.lock_amplitude(cal, float("nan")) == 0.0
+
+
+def test_kept_share_grows_with_the_number_of_vectors_within_0_and_1():
+    """The share the filter keeps: ``kept`` at the reference field (61^2 vectors),
+    ``kept_per_doubling`` more per doubling of the vectors, held at the fitted range's
+    ends (61^2 to 125^2 vectors), never outside [0, 1]."""
+    import dataclasses
+
+    from pairs_cl import uncertainty as unc
+
+    cal = dataclasses.replace(unc.CALIBRATIONS["accurate"], kept=0.1, kept_per_doubling=0.05)
+    ref, top = unc.KEPT_REFERENCE_VECTORS, unc.KEPT_LARGEST_VECTORS
+    assert unc.kept_share(cal, ref) == pytest.approx(0.1)
+    assert unc.kept_share(cal, 2 * ref) == pytest.approx(0.15)
+    assert unc.kept_share(cal, top) == pytest.approx(0.1 + 0.05 * np.log2(top / ref))
+    # outside the fitted range: the range's end, not an extrapolation
+    assert unc.kept_share(cal, 16 * top) == unc.kept_share(cal, top)
+    assert unc.kept_share(cal, ref // 8) == unc.kept_share(cal, 0) == pytest.approx(0.1)
+    assert unc.kept_share(dataclasses.replace(cal, kept=0.99), top) == 1.0
+    assert unc.kept_share(dataclasses.replace(cal, kept=-0.5), ref) == 0.0
+    # the shipped accurate calibration keeps more of a 1024 px field's error than of a
+    # 512 px field's (the measured size effect), fast's has no filter (share 1)
+    acc = unc.CALIBRATIONS["accurate"]
+    assert unc.kept_share(acc, 125 * 125) > unc.kept_share(acc, ref)
 
 
 def test_peak_width_measures_the_gaussian_peak():
@@ -397,3 +434,38 @@ def test_the_measured_peak_width_tells_small_particles(runtime):
         unc.vector_sigma = real
     assert got["diameter-1"] > 0.02, got
     assert max(got["clean"], got["snr-5"], got["gradient"]) < 0.002, got
+
+
+def test_the_refit_script_writes_each_calibration_back_in_place():
+    """bench/uncertainty_fit.py --write replaces one method's entry of CALIBRATIONS and
+    nothing else; what it writes reads back as the calibration it was given (4
+    significant digits)."""
+    import dataclasses
+    import importlib.util
+    import re
+    import sys
+    from pathlib import Path
+
+    from pairs_cl import uncertainty as unc
+
+    bench = Path(__file__).resolve().parent.parent / "bench"
+    sys.path.insert(0, str(bench))
+    try:
+        spec = importlib.util.spec_from_file_location("uncertainty_fit",
+                                                      bench / "uncertainty_fit.py")
+        fit = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(fit)
+    finally:
+        sys.path.remove(str(bench))
+    text = Path(unc.__file__).read_text()
+    for name, cal in unc.CALIBRATIONS.items():
+        new = dataclasses.replace(cal, window=0.123456, kept_per_doubling=0.5)
+        out = fit.with_calibration(text, new)
+        entry = re.search(rf'    "{name}": (Calibration\((?:[^()]|\([^()]*\))*\)),\n', out)
+        back = eval(entry.group(1), {"Calibration": unc.Calibration})  # noqa: S307
+        assert back == dataclasses.replace(new, window=0.1235)
+        # the other entries and the rest of the module are untouched
+        assert out.replace(entry.group(0), "") == text.replace(
+            re.search(rf'    "{name}": Calibration\((?:[^()]|\([^()]*\))*\),\n',
+                      text).group(0), "")
+        assert max(len(line) for line in out.splitlines()) <= 100
