@@ -108,6 +108,9 @@ FIELDS: tuple[Field, ...] = (
           "Windows whose image texture is below this many times the camera noise's (1 "
           "is pure noise; accurate: 1.25) hold no signal: flagged no_signal, filled from "
           "valid neighbours."),
+    Field(("validation", "final_sweeps"), "Final sweeps", "int", "expert",
+          "Sweeps of the median test over the final, filtered field: the vectors that "
+          "fail it take their neighbours' median (accurate: 10; 0: none)."),
     Field(("validation", "substitute_peaks"), "Substitute peaks", "int", "expert",
           "Try the 2nd (and 3rd) correlation peak before replacing an outlier: 0, 1 or 2."),
     Field(("validation", "replacement"), "Replacement", "choice", "expert",

@@ -345,6 +345,13 @@ class ValidationConfig(_Serialisable):
         holds no usable signal: its vector is flagged ``no_signal``, left out of the
         median test's neighbourhoods and filled from valid neighbours (e.g. 1.25, as in
         ``accurate``; None: no test).
+    final_sweeps : int
+        Sweeps of the median test over the final field, after the filter
+        (``PIVConfig.denoise``) and the replacements: each sweep replaces the vectors that
+        fail the test (this ``method``, ``threshold``, ``eps``, ``radius``) by the median of
+        their neighbours; it stops early once none fails (e.g. 10, as in ``accurate``; 0:
+        none).  A result that keeps its outliers (``replacement = 'none'``) is left as it
+        is.
     substitute_peaks : int
         0, 1 or 2: before replacing an outlier, try its second (and third) correlation peak
         and keep the first that passes the median test.
@@ -364,6 +371,7 @@ class ValidationConfig(_Serialisable):
     peak_ratio_min: float | None = None
     peak_height_min: float | None = None
     signal_min: float | None = None
+    final_sweeps: int = 0
     substitute_peaks: int = 0
     replacement: str = "average"
 
@@ -384,6 +392,7 @@ class ValidationConfig(_Serialisable):
         if self.signal_min is not None:
             _set(self, "signal_min",
                  check_number(o, "signal_min", self.signal_min, lo=0.0, lo_open=True))
+        _set(self, "final_sweeps", check_int(o, "final_sweeps", self.final_sweeps, lo=0))
         _set(self, "substitute_peaks",
              check_int(o, "substitute_peaks", self.substitute_peaks, lo=0))
         if self.substitute_peaks > 2:

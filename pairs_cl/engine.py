@@ -47,6 +47,7 @@ from .validation import (
     mark_no_signal,
     rejected,
     replace_outliers,
+    sweep_final,
     valid_fraction,
     validate,
 )
@@ -284,6 +285,7 @@ class Engine:
             masking = _Masking(masked, signal)
             result, passes_run = self._run(plan, pair, masking, progress, cancel)
             noise = self._denoise(plan, result, masking)
+            self._sweep_final(plan, result)
         except Exception as exc:
             if type(exc).__module__.startswith("pyopencl"):
                 from .runtime import translate_device_error
@@ -418,6 +420,18 @@ class Engine:
             field.u, field.v = replace_outliers(field.u, field.v, holes)
             if not np.isfinite(field.u + field.v).all():
                 field.u, field.v = np.zeros(field.grid.shape), np.zeros(field.grid.shape)
+        field.kind = field.coefs = None  # its interpolation coefficients are stale
+
+    def _sweep_final(self, plan: MethodPlan, field: _Field) -> None:
+        """The final (filtered) field swept with the median test, in place
+        (``ValidationConfig.final_sweeps``, :func:`pairs_cl.validation.sweep_final`); a
+        result that keeps what was measured (``field.shown``) is left as it is."""
+        vcfg = plan.validation
+        if vcfg.final_sweeps <= 0 or vcfg.method == "none" or field.shown is not None:
+            return
+        field.u, field.v, field.flags = sweep_final(
+            field.u, field.v, field.flags, vcfg,
+            median_stats=self._backend.median_stats(field.grid.shape, vcfg.radius))
         field.kind = field.coefs = None  # its interpolation coefficients are stale
 
     def _denoise(self, plan: MethodPlan, field: _Field,

@@ -10,9 +10,11 @@ passes the median test against the same neighbourhood; the rest are replaced by 
 every hole is filled.  Windows without an image signal (at the camera-noise floor,
 :mod:`pairs_cl.texture`) are left out of the neighbourhoods and filled from valid vectors
 only (``no_signal`` of :func:`validate`; the engine marks them on its final field with
-:func:`mark_no_signal`).  The grid is small, so this stage runs on the host, but for the
-neighbourhood medians: :class:`MedianStats` runs those on the device (``median.cl``) and
-the numpy functions here are its reference.
+:func:`mark_no_signal`).  The final field, once filtered, can be swept with the same
+median test again (:func:`sweep_final`, ``ValidationConfig.final_sweeps``): the vectors
+that fail it take their neighbours' median.  The grid is small, so this stage runs on
+the host, but for the neighbourhood medians: :class:`MedianStats` runs those on the
+device (``median.cl``) and the numpy functions here are its reference.
 
 Flags (bit mask, per vector): 1 no peak, 2 median test, 4 replaced, 8 peak ratio,
 16 peak height, 32 substituted by another correlation peak, 64 masked, 128 no signal (the
@@ -38,6 +40,7 @@ __all__ = [
     "normalized_median_residual",
     "validate",
     "mark_no_signal",
+    "sweep_final",
     "replace_outliers",
     "rejected",
     "valid_fraction",
@@ -323,4 +326,53 @@ def mark_no_signal(u, v, flags, no_signal, config: ValidationConfig):
     u, v = replace_outliers(u, v, rejected(flags) | ns | masked,
                             weighted=config.replacement == "weighted")
     flags[ns & np.isfinite(u) & np.isfinite(v)] |= FLAG_REPLACED
+    return u, v, flags
+
+
+def sweep_final(u, v, flags, config: ValidationConfig, *, median_stats=None):
+    """The final field ``(u, v, flags)`` swept ``config.final_sweeps`` times with the
+    median test (``config``'s method, threshold, eps and radius); the sweeps stop once no
+    vector fails.  In each sweep:
+
+    * a measured vector (neither masked nor without signal) that fails the test against
+      its measured neighbours takes their median and is flagged
+      :data:`FLAG_MEDIAN` | :data:`FLAG_REPLACED`;
+    * a window without signal (:data:`FLAG_NO_SIGNAL`: its vector is a fill) that fails
+      it against its neighbours, measured or filled, takes their median; its flags stay.
+
+    Masked vectors are neither judged nor anyone's neighbours; a fill is never a
+    measured vector's neighbour.
+
+    Why: a replaced vector is the mean of its valid neighbours and the filter
+    (:mod:`pairs_cl.denoise`) then moves every vector, so a field validated before both
+    can hold vectors that fail the same test after them (clusters of outliers on real
+    recordings: docs/presets.md, "The final sweeps").  Returns new ``(u, v, flags)``;
+    with ``replacement = 'none'``, no sweeps or no median test, the field as it is.
+    """
+    flags = np.array(flags, np.uint8)
+    u = np.array(u, float)
+    v = np.array(v, float)
+    if config.final_sweeps <= 0 or config.method == "none" or config.replacement == "none":
+        return u, v, flags
+    finite = np.isfinite(u) & np.isfinite(v) & ((flags & FLAG_MASKED) == 0)
+    filled = finite & ((flags & FLAG_NO_SIGNAL) != 0)
+    live = finite & ~filled
+    stats_of = median_stats or median_stats_numpy
+    for _ in range(config.final_sweeps):
+        moved = np.zeros(u.shape, bool)
+        for judged, neighbours in ((live, live), (filled, finite)):
+            if not judged.any():
+                continue
+            stats = stats_of(np.where(finite, u, 0.0), np.where(finite, v, 0.0),
+                             config.radius, neighbours)
+            (mu, _), (mv, _) = stats
+            with np.errstate(invalid="ignore"):
+                r = _residual(u, v, stats, config.method, config.eps)
+            bad = judged & (r > config.threshold) & np.isfinite(mu) & np.isfinite(mv)
+            u = np.where(bad, mu, u)
+            v = np.where(bad, mv, v)
+            flags[bad & live] |= FLAG_MEDIAN | FLAG_REPLACED
+            moved |= bad
+        if not moved.any():
+            break
     return u, v, flags

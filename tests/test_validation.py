@@ -10,6 +10,7 @@ from pairs_cl.validation import (
     FLAG_MASKED,
     FLAG_MEDIAN,
     FLAG_NO_PEAK,
+    FLAG_NO_SIGNAL,
     FLAG_PEAK_HEIGHT,
     FLAG_PEAK_RATIO,
     FLAG_REPLACED,
@@ -20,6 +21,7 @@ from pairs_cl.validation import (
     normalized_median_residual,
     rejected,
     replace_outliers,
+    sweep_final,
     valid_fraction,
     validate,
 )
@@ -244,3 +246,110 @@ def test_replacement_leaves_the_valid_component_of_a_half_missing_vector():
     ru, rv = replace_outliers(u, v, np.zeros(u.shape, bool))
     assert np.isfinite(ru[5, 5])
     assert rv[5, 5] == v[5, 5]
+
+
+SWEEPS = ValidationConfig(threshold=1.5, replacement="weighted", final_sweeps=10)
+
+
+def test_final_sweeps_leave_no_vector_failing_the_test():
+    # a field with planted outliers in clusters (3x3 blocks: the centre, among its own
+    # kind, passes the first sweep) that no earlier validation caught
+    u, v, tu, tv = smooth_field(noise=0.01)
+    pu, pv = u.copy(), v.copy()
+    planted = np.zeros(u.shape, bool)
+    for y, x in [(5, 5), (20, 30), (40, 12), (50, 60), (31, 45)]:
+        planted[y:y + 3, x:x + 3] = True
+    pu[planted] += 3.0
+    pv[planted] -= 2.0
+    flags = np.zeros(u.shape, np.uint8)
+    su, sv, sf = sweep_final(pu, pv, flags, SWEEPS)
+    r = normalized_median_residual(su, sv, eps=SWEEPS.eps)
+    assert np.all(r <= SWEEPS.threshold), np.sum(r > SWEEPS.threshold)
+    assert np.all((sf[planted] & (FLAG_MEDIAN | FLAG_REPLACED)) == FLAG_MEDIAN | FLAG_REPLACED)
+    # their neighbours' median, biased by the cluster's own members within the field's
+    # change over two vector steps (0.27 px a step here), against the planted 3.6 px
+    assert np.hypot(su - tu, sv - tv)[planted].max() < 0.6
+    assert np.sum(sf > 0) <= planted.sum() + 0.005 * u.size  # few others touched
+    # the control: one sweep leaves the clusters' centres failing
+    one = sweep_final(pu, pv, flags, SWEEPS.replace(final_sweeps=1))
+    assert np.any(normalized_median_residual(one[0], one[1]) > SWEEPS.threshold)
+    # and none, the field as it was
+    none = sweep_final(pu, pv, flags, SWEEPS.replace(final_sweeps=0))
+    np.testing.assert_array_equal(none[0], pu)
+    np.testing.assert_array_equal(none[2], flags)
+
+
+def test_final_sweeps_and_masked_fills_and_flag_only_fields():
+    u, v, _, _ = smooth_field(noise=0.01)
+    flags = np.zeros(u.shape, np.uint8)
+    flags[10:14, 10:14] = FLAG_MASKED
+    flags[30:34, 30:34] = FLAG_NO_SIGNAL | FLAG_REPLACED  # fills: windows without signal
+    pu = u.copy()
+    pu[10:14, 10:14] = 50.0  # a masked vector holds anything
+    pu[30:34, 30:34] = u[30:34, 30:34]
+    pu[31, 31] = u[31, 31] - 5.0  # a fill out of line with the fills and vectors around
+    pu[20, 20] = u[20, 20] + 4.0
+    su, sv, sf = sweep_final(pu, v, flags, SWEEPS)
+    np.testing.assert_array_equal(su[10:14, 10:14], 50.0)
+    np.testing.assert_array_equal(sf[10:14, 10:14], FLAG_MASKED)
+    # the fill takes its neighbours' median, its flags as they were
+    assert abs(su[31, 31] - u[31, 31]) < 0.35
+    np.testing.assert_array_equal(sf[30:34, 30:34], FLAG_NO_SIGNAL | FLAG_REPLACED)
+    # masked values are never a neighbour's: nothing near the block moves towards 50
+    # (beside a block the neighbourhood is one-sided, as in validate(): a vector there
+    # may take the one-sided median, within the field's change over a vector step)
+    out = np.ones(u.shape, bool)
+    out[10:14, 10:14] = False
+    assert np.abs(su - u)[out].max() < 0.35
+    assert abs(su[20, 20] - u[20, 20]) < 0.1 and sf[20, 20] == FLAG_MEDIAN | FLAG_REPLACED
+    # a fill is never a measured vector's neighbour: a measured vector amid wild fills
+    # (all its neighbours) is left as it is
+    wild, wflags = pu.copy(), flags.copy()
+    wild[30:34, 30:34] = -50.0
+    wild[31, 31], wflags[31, 31] = u[31, 31], 0
+    wu = sweep_final(wild, v, wflags, SWEEPS)[0]
+    assert wu[31, 31] == u[31, 31]
+    keep = sweep_final(pu, v, flags, SWEEPS.replace(replacement="none"))
+    np.testing.assert_array_equal(keep[0], pu)
+
+
+def test_final_sweeps_with_the_median_kernel_give_the_numpy_result(runtime):
+    u, v, _, _ = smooth_field()
+    pu, pv, _ = plant(u, v, 0.05)
+    flags = np.zeros(u.shape, np.uint8)
+    ref = sweep_final(pu, pv, flags, SWEEPS)
+    got = sweep_final(pu, pv, flags, SWEEPS, median_stats=MedianStats(runtime, u.shape, 1))
+    np.testing.assert_array_equal(got[2], ref[2])
+    np.testing.assert_allclose(got[0], ref[0], atol=1e-12)
+    np.testing.assert_allclose(got[1], ref[1], atol=1e-12)
+
+
+@pytest.mark.parametrize("bad", [-1, 2.5, True])
+def test_final_sweeps_must_be_a_count(bad):
+    from pairs_cl.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="final_sweeps"):
+        ValidationConfig(final_sweeps=bad)
+
+
+def test_final_sweeps_leave_a_synthetic_field_alone(runtime):
+    # accurate's final field on a synthetic pair holds no vector failing its own median
+    # test after the filter: the sweeps change nothing (measured at 1024 px: nothing on 10
+    # of 11 conditions, 44 vectors beside the wall of 'wall-glare', RMS unchanged:
+    # docs/presets.md).  The control: with a threshold of 0.3 the sweeps do change it.
+    import pairs_cl
+    from pairs_cl import synthetic
+
+    acc = pairs_cl.preset("accurate")
+    p = synthetic.condition_pair("snr-10", (384, 384), seed=1)
+    fields = {}
+    strict = acc.replace(validation=acc.validation.replace(threshold=0.3))
+    for key, cfg in (("on", acc), ("strict", strict)):
+        for sweeps in (True, False):
+            c = cfg if sweeps else cfg.replace(validation=cfg.validation.replace(
+                final_sweeps=0))
+            ds = pairs_cl.Engine(c, runtime=runtime).process(p.frame_a, p.frame_b)
+            fields[key, sweeps] = ds.u.values, ds.v.values
+    np.testing.assert_array_equal(fields["on", True][0], fields["on", False][0])
+    np.testing.assert_array_equal(fields["on", True][1], fields["on", False][1])
+    assert np.any(fields["strict", True][0] != fields["strict", False][0])
