@@ -50,6 +50,7 @@ from .validation import (
     sweep_final,
     valid_fraction,
     validate,
+    weak_correlation,
 )
 from .windows import Grid
 
@@ -424,14 +425,17 @@ class Engine:
 
     def _sweep_final(self, plan: MethodPlan, field: _Field) -> None:
         """The final (filtered) field swept with the median test, in place
-        (``ValidationConfig.final_sweeps``, :func:`pairs_cl.validation.sweep_final`); a
-        result that keeps what was measured (``field.shown``) is left as it is."""
+        (``ValidationConfig.final_sweeps``, :func:`pairs_cl.validation.sweep_final`): the
+        vectors of weak correlation and the fills are judged; a result that keeps what
+        was measured (``field.shown``) is left as it is."""
         vcfg = plan.validation
         if vcfg.final_sweeps <= 0 or vcfg.method == "none" or field.shown is not None:
             return
+        shp = field.grid.shape
+        weak = weak_correlation(field.peaks.ratio.reshape(shp), field.peaks.height.reshape(shp))
         field.u, field.v, field.flags = sweep_final(
-            field.u, field.v, field.flags, vcfg,
-            median_stats=self._backend.median_stats(field.grid.shape, vcfg.radius))
+            field.u, field.v, field.flags, vcfg, suspect=weak,
+            median_stats=self._backend.median_stats(shp, vcfg.radius))
         field.kind = field.coefs = None  # its interpolation coefficients are stale
 
     def _denoise(self, plan: MethodPlan, field: _Field,

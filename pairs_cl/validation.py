@@ -41,6 +41,7 @@ __all__ = [
     "validate",
     "mark_no_signal",
     "sweep_final",
+    "weak_correlation",
     "replace_outliers",
     "rejected",
     "valid_fraction",
@@ -329,13 +330,34 @@ def mark_no_signal(u, v, flags, no_signal, config: ValidationConfig):
     return u, v, flags
 
 
-def sweep_final(u, v, flags, config: ValidationConfig, *, median_stats=None):
+#: The final sweeps judge the measured vectors whose correlation is weak: peak ratio below
+#: SWEEP_RATIO or peak height below SWEEP_HEIGHT times the field's median
+#: (docs/presets.md, "The final sweeps": judging every vector smooths real 32 px
+#: structures away, judging the replaced ones too costs 4 % on them).
+SWEEP_RATIO = 2.0
+SWEEP_HEIGHT = 0.5
+
+
+def weak_correlation(ratio, height) -> np.ndarray:
+    """Bool: the vectors whose correlation peak is weak (peak ratio below
+    :data:`SWEEP_RATIO` or height below :data:`SWEEP_HEIGHT` times the median height of
+    the finite ones), the ones :func:`sweep_final` judges."""
+    ratio = np.asarray(ratio, float)
+    height = np.asarray(height, float)
+    ok = np.isfinite(height)
+    hmed = float(np.median(height[ok])) if ok.any() else 0.0
+    with np.errstate(invalid="ignore"):
+        return ~(ratio >= SWEEP_RATIO) | ~(height >= SWEEP_HEIGHT * hmed)
+
+
+def sweep_final(u, v, flags, config: ValidationConfig, *, median_stats=None, suspect=None):
     """The final field ``(u, v, flags)`` swept ``config.final_sweeps`` times with the
     median test (``config``'s method, threshold, eps and radius); the sweeps stop once no
     vector fails.  In each sweep:
 
-    * a measured vector (neither masked nor without signal) that fails the test against
-      its measured neighbours takes their median and is flagged
+    * a measured vector (neither masked nor without signal; with ``suspect``, bool, only
+      where it is true: the engine passes :func:`weak_correlation`) that fails the test
+      against its measured neighbours takes their median and is flagged
       :data:`FLAG_MEDIAN` | :data:`FLAG_REPLACED`;
     * a window without signal (:data:`FLAG_NO_SIGNAL`: its vector is a fill) that fails
       it against its neighbours, measured or filled, takes their median; its flags stay.
@@ -357,10 +379,11 @@ def sweep_final(u, v, flags, config: ValidationConfig, *, median_stats=None):
     finite = np.isfinite(u) & np.isfinite(v) & ((flags & FLAG_MASKED) == 0)
     filled = finite & ((flags & FLAG_NO_SIGNAL) != 0)
     live = finite & ~filled
+    judged_live = live if suspect is None else live & np.asarray(suspect, bool)
     stats_of = median_stats or median_stats_numpy
     for _ in range(config.final_sweeps):
         moved = np.zeros(u.shape, bool)
-        for judged, neighbours in ((live, live), (filled, finite)):
+        for judged, neighbours in ((judged_live, live), (filled, finite)):
             if not judged.any():
                 continue
             stats = stats_of(np.where(finite, u, 0.0), np.where(finite, v, 0.0),

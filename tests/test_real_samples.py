@@ -67,7 +67,7 @@ def test_every_listed_pair_is_in_the_wheel():
 #   Camera1-0101 (a stirred tank's seeded upper left, 8-bit, uneven light): 0 / 2 / 10
 #   outliers (0 % / 0.07 % / 1.4 %); Pattern_1 (a tank's seeded inside): 0 / 2 / 2
 #   (0 % / 0.07 % / 0.28 %); 2image_0 (faint dense seeding, dark left edge): 8 / 41 / 77
-#   (0.29 % / 1.5 % / 10.8 %; 5 since the 'no signal' test, 0 since the final sweeps).
+#   (0.29 % / 1.5 % / 10.8 %; 5 since the 'no signal' test, 1 since the final sweeps).
 #   One outlier of 2745 is 0.036 %.
 CASES = [("Camera1-0101", slice(0, 384), slice(0, 512), 0.0005),
          ("Pattern_1", slice(224, 608), slice(0, 512), 0.0005),
@@ -85,12 +85,11 @@ def test_real_recording_outliers(engines, name, rows, cols, bound):
 # image, each with its bound between accurate and accurate without the test (the control),
 # measured outliers of 2745 (accurate / accurate-no-texture, which is also without the
 # final sweeps: the method before both): 2image_0's lower right corner behind the wall
-# (unseeded; 561 windows flagged): 3 / 46 (0.11 % / 1.68 %; 6 without the sweeps);
-# pair_4 straddling its black right half (1955 flagged): 8 / 171 (0.29 % / 6.23 %; 81
-# without the sweeps).  With the sweeps but without the test, 0 and 1: the test's worth
-# is now the flag (these vectors are fills), not the count.
+# (unseeded; 561 windows flagged): 4 / 46 (0.15 % / 1.68 %; 6 without the sweeps);
+# pair_4 straddling its black right half (1955 flagged): 37 / 171 (1.35 % / 6.23 %; 81
+# without the sweeps).  With the sweeps but without the test: 2 and 57.
 NO_SIGNAL_CASES = [("2image_0", slice(628, 1012), slice(496, 1008), 0.004, 400),
-                   ("pair_4", slice(0, 384), slice(384, 896), 0.01, 1500)]
+                   ("pair_4", slice(0, 384), slice(384, 896), 0.02, 1500)]
 
 
 @pytest.mark.parametrize("name,rows,cols,bound,flagged", NO_SIGNAL_CASES,
@@ -108,13 +107,14 @@ def test_windows_without_signal(engines, name, rows, cols, bound, flagged):
     assert share <= bound < control, (share, control)
 
 
-# The final sweeps of the median test (ValidationConfig.final_sweeps): crops where the
-# filtered field held vectors failing the test, each with its bound between accurate and
-# accurate without the sweeps (the control); measured outliers of 2745 (accurate /
-# accurate-no-sweeps): Camera1-0101's impeller blades and shaft: 0 / 64 (0 % / 2.3 %);
-# 2image_0's faint flow left of the body: 0 / 13 (0 % / 0.47 %)
-SWEEP_CASES = [("Camera1-0101", slice(600, 984), slice(1208, 1720), 0.003),
-               ("2image_0", slice(200, 584), slice(0, 512), 0.002)]
+# The final sweeps of the median test (ValidationConfig.final_sweeps, judging the vectors
+# of weak correlation and the fills): crops where the filtered field held such vectors
+# failing the test, each with its bound between accurate and accurate without the sweeps
+# (the control); measured outliers of 2745 (accurate / accurate-no-sweeps):
+# Camera1-0101's impeller blades and shaft: 28 / 64 (1.0 % / 2.3 %); pair_4's sparse
+# seeded half: 96 / 225 (3.5 % / 8.2 %)
+SWEEP_CASES = [("Camera1-0101", slice(600, 984), slice(1208, 1720), 0.015),
+               ("pair_4", slice(0, 384), slice(0, 512), 0.05)]
 
 
 @pytest.mark.parametrize("name,rows,cols,bound", SWEEP_CASES, ids=[c[0] for c in SWEEP_CASES])
@@ -129,7 +129,7 @@ def test_mostly_empty_jpeg(engines):
     # straddles the seeded part and the black part. The blank windows' statistics are
     # infinite; the per-vector uncertainty used to leak numpy's 'invalid value' warnings
     # (RuntimeWarning) from them; now silent and finite. Measured outliers: accurate 8.6 %
-    # (8.2 % with the 'no signal' test, 0.22 % with the final sweeps: 6 of 2745),
+    # (8.2 % with the 'no signal' test, 3.5 % with the final sweeps: 96 of 2745),
     # accurate-noval 32 %, fast-noval 48 % (the sparse
     # JPEG seeding is hard for every method; OpenPIV 0.26.1 returns NaN everywhere on the
     # whole frame)
@@ -142,4 +142,4 @@ def test_mostly_empty_jpeg(engines):
     assert np.isfinite(ds.u_std.values).all() and np.isfinite(ds.u.values).all()
     a, b = _crop("pair_4", slice(0, 384), slice(0, 512))
     share = _shares(engines, a, b)
-    assert share["accurate"] <= 0.02 < min(share["accurate-noval"], share["fast-noval"]), share
+    assert share["accurate"] <= 0.05 < min(share["accurate-noval"], share["fast-noval"]), share

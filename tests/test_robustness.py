@@ -34,7 +34,11 @@ def rms_error(ds, pair):
 def engines(runtime):
     accurate = pairs_cl.preset("accurate")
     return {"accurate": pairs_cl.Engine(accurate, runtime=runtime),
-            "unfiltered": pairs_cl.Engine(accurate.replace(denoise="none"), runtime=runtime),
+            # without the filter and the final sweeps that follow it (with the sweeps, the
+            # unfiltered field on exp1_001 has 0 outliers too)
+            "unfiltered": pairs_cl.Engine(accurate.replace(
+                denoise="none", validation=accurate.validation.replace(final_sweeps=0)),
+                runtime=runtime),
             "before": pairs_cl.Engine(presets._accurate_blackman(), runtime=runtime)}
 
 
@@ -157,3 +161,25 @@ def test_filter_keeps_small_scales_that_are_no_noise(engines, noise, monkeypatch
         monkeypatch.setattr(denoise, "QUALITY_GAIN", 100.0)
         capless = rms_error(engines["accurate"].process(pair.frame_a, pair.frame_b), pair)
         assert capless > 1.5 * err["unfiltered"], (capless, err)
+
+
+def test_final_sweeps_keep_small_scales(runtime, monkeypatch):
+    # the final sweeps judge only the vectors of weak correlation (and the fills): on 32 px
+    # structures of 1 px RMS, sharper than the median test's idea of smooth, they change
+    # nothing measurable (0.0548 px with and without, measured here); the control, judging
+    # every vector, smooths them: 0.0731 px, which fails
+    from pairs_cl import engine as engine_module
+
+    spec = synthetic.ParticleImageSpec(noise=0.005, background=0.02)
+    pair = synthetic.make_pair(SHAPE, _Turbulence(), spec, seed=2)
+    acc = pairs_cl.preset("accurate")
+    off = acc.replace(validation=acc.validation.replace(final_sweeps=0))
+    err = {k: rms_error(pairs_cl.Engine(c, runtime=runtime).process(pair.frame_a,
+                                                                     pair.frame_b), pair)
+           for k, c in (("on", acc), ("off", off))}
+    assert err["on"] <= 1.005 * err["off"], err
+    monkeypatch.setattr(engine_module, "weak_correlation",
+                        lambda ratio, height: np.ones(np.shape(ratio), bool))
+    every = rms_error(pairs_cl.Engine(acc, runtime=runtime).process(pair.frame_a,
+                                                                    pair.frame_b), pair)
+    assert every > 1.2 * err["off"], (every, err)

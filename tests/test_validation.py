@@ -24,6 +24,7 @@ from pairs_cl.validation import (
     sweep_final,
     valid_fraction,
     validate,
+    weak_correlation,
 )
 
 
@@ -332,24 +333,46 @@ def test_final_sweeps_must_be_a_count(bad):
         ValidationConfig(final_sweeps=bad)
 
 
-def test_final_sweeps_leave_a_synthetic_field_alone(runtime):
-    # accurate's final field on a synthetic pair holds no vector failing its own median
-    # test after the filter: the sweeps change nothing (measured at 1024 px: nothing on 10
-    # of 11 conditions, 44 vectors beside the wall of 'wall-glare', RMS unchanged:
-    # docs/presets.md).  The control: with a threshold of 0.3 the sweeps do change it.
+def test_final_sweeps_leave_a_synthetic_field_alone(runtime, monkeypatch):
+    # accurate's final field on a synthetic pair holds no vector of weak correlation that
+    # fails its own median test after the filter: the sweeps change nothing (measured at
+    # 1024 px: nothing on 10 of 11 conditions, 41 vectors beside the wall of 'wall-glare',
+    # RMS unchanged: docs/presets.md).  The control: judging every vector with a threshold
+    # of 0.3, the sweeps do change it.
     import pairs_cl
+    from pairs_cl import engine as engine_module
     from pairs_cl import synthetic
 
     acc = pairs_cl.preset("accurate")
     p = synthetic.condition_pair("snr-10", (384, 384), seed=1)
-    fields = {}
+
+    def run(cfg, sweeps):
+        c = cfg if sweeps else cfg.replace(validation=cfg.validation.replace(final_sweeps=0))
+        ds = pairs_cl.Engine(c, runtime=runtime).process(p.frame_a, p.frame_b)
+        return ds.u.values, ds.v.values
+
+    on, off = run(acc, True), run(acc, False)
+    np.testing.assert_array_equal(on[0], off[0])
+    np.testing.assert_array_equal(on[1], off[1])
+    monkeypatch.setattr(engine_module, "weak_correlation",
+                        lambda ratio, height: np.ones(np.shape(ratio), bool))
     strict = acc.replace(validation=acc.validation.replace(threshold=0.3))
-    for key, cfg in (("on", acc), ("strict", strict)):
-        for sweeps in (True, False):
-            c = cfg if sweeps else cfg.replace(validation=cfg.validation.replace(
-                final_sweeps=0))
-            ds = pairs_cl.Engine(c, runtime=runtime).process(p.frame_a, p.frame_b)
-            fields[key, sweeps] = ds.u.values, ds.v.values
-    np.testing.assert_array_equal(fields["on", True][0], fields["on", False][0])
-    np.testing.assert_array_equal(fields["on", True][1], fields["on", False][1])
-    assert np.any(fields["strict", True][0] != fields["strict", False][0])
+    assert np.any(run(strict, True)[0] != run(strict, False)[0])
+
+
+def test_final_sweeps_judge_only_the_suspects():
+    u, v, _, _ = smooth_field(noise=0.01)
+    pu = u.copy()
+    pu[20, 20] += 4.0
+    pu[40, 40] += 4.0
+    suspect = np.zeros(u.shape, bool)
+    suspect[20, 20] = True
+    su, _, sf = sweep_final(pu, v, np.zeros(u.shape, np.uint8), SWEEPS, suspect=suspect)
+    assert abs(su[20, 20] - u[20, 20]) < 0.1 and su[40, 40] == pu[40, 40]
+    assert sf[40, 40] == 0
+
+
+def test_weak_correlation():
+    ratio = np.array([1.0, 1.9, 2.0, 5.0, 5.0, np.nan])
+    height = np.array([0.9, 0.9, 0.9, 0.9, 0.4, 0.9])  # median 0.9: half is 0.45
+    assert weak_correlation(ratio, height).tolist() == [True, True, False, False, True, True]
