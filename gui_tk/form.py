@@ -109,8 +109,8 @@ FIELDS: tuple[Field, ...] = (
           "is pure noise; accurate: 1.25) hold no signal: flagged no_signal, filled from "
           "valid neighbours."),
     Field(("validation", "final_sweeps"), "Final sweeps", "int", "expert",
-          "Sweeps of the median test over the final, filtered field: the vectors that "
-          "fail it take their neighbours' median (accurate: 10; 0: none)."),
+          "Sweeps of the median test over the final, filtered field: weak-correlation "
+          "vectors and fills that fail it take their neighbours' median (accurate: 10)."),
     Field(("validation", "substitute_peaks"), "Substitute peaks", "int", "expert",
           "Try the 2nd (and 3rd) correlation peak before replacing an outlier: 0, 1 or 2."),
     Field(("validation", "replacement"), "Replacement", "choice", "expert",

@@ -347,11 +347,12 @@ class ValidationConfig(_Serialisable):
         ``accurate``; None: no test).
     final_sweeps : int
         Sweeps of the median test over the final field, after the filter
-        (``PIVConfig.denoise``) and the replacements: each sweep replaces the vectors that
-        fail the test (this ``method``, ``threshold``, ``eps``, ``radius``) by the median of
-        their neighbours; it stops early once none fails (e.g. 10, as in ``accurate``; 0:
-        none).  A result that keeps its outliers (``replacement = 'none'``) is left as it
-        is.
+        (``PIVConfig.denoise``) and the replacements: each sweep replaces the vectors of
+        weak correlation (peak ratio < 2 or height < half the median) and the fills of
+        windows without signal that fail the test (this ``method``, ``threshold``, ``eps``,
+        ``radius``) by the median of their neighbours; it stops early once none fails (e.g.
+        10, as in ``accurate``; 0: none).  A result that keeps its outliers
+        (``replacement = 'none'``) is left as it is.
     substitute_peaks : int
         0, 1 or 2: before replacing an outlier, try its second (and third) correlation peak
         and keep the first that passes the median test.

@@ -65,8 +65,9 @@ def _accurate() -> PIVConfig:
     # substitution and distance-weighted replacement catches the outliers of real images;
     # windows whose image is at the camera-noise floor (texture < 1.25 of pure noise's,
     # pairs_cl.texture) are flagged 'no_signal' and filled from their valid neighbours;
-    # after the filter, the final field is swept with the same median test (up to 10
-    # times, failures take their neighbours' median: docs/presets.md, "The final sweeps");
+    # after the filter, the final field's vectors of weak correlation and its fills are
+    # swept with the same median test (up to 10 times, failures take their neighbours'
+    # median: docs/presets.md, "The final sweeps");
     # u_std, v_std (docs/uncertainty.md: calibrated on this preset, ~4 % of its time)
     # the final field goes through the noise-adaptive Wiener filter (pairs_cl.denoise):
     # it measures the field's noise floor and removes the noise's share, wavenumber by

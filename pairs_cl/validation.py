@@ -11,8 +11,9 @@ every hole is filled.  Windows without an image signal (at the camera-noise floo
 :mod:`pairs_cl.texture`) are left out of the neighbourhoods and filled from valid vectors
 only (``no_signal`` of :func:`validate`; the engine marks them on its final field with
 :func:`mark_no_signal`).  The final field, once filtered, can be swept with the same
-median test again (:func:`sweep_final`, ``ValidationConfig.final_sweeps``): the vectors
-that fail it take their neighbours' median.  The grid is small, so this stage runs on
+median test again (:func:`sweep_final`, ``ValidationConfig.final_sweeps``): its vectors
+of weak correlation (:func:`weak_correlation`) and its fills that fail it take their
+neighbours' median.  The grid is small, so this stage runs on
 the host, but for the neighbourhood medians: :class:`MedianStats` runs those on the
 device (``median.cl``) and the numpy functions here are its reference.
 
