@@ -50,6 +50,8 @@ def fields(name: str, size: int, seed: int, engine) -> dict:
            "ratio": f.peaks.ratio.reshape(f.grid.shape),
            "height": f.peaks.height.reshape(f.grid.shape),
            "u_std": ds.u_std.values, "v_std": ds.v_std.values}
+    if getattr(f, "seeding", None) is not None:
+        out["smoothing"] = f.seeding
     d = getattr(f, "denoised", None)
     if d is not None and d.gain is not None and f.unfiltered is not None:
         out.update(raw_u=f.unfiltered[0], raw_v=f.unfiltered[1], gain=d.gain, power=d.power,

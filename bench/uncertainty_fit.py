@@ -14,13 +14,16 @@ filter, its validation between passes):
    are made again, never read stale (other fingerprints' folders go once a day old).
 2. It computes the terms of :func:`~pairs_cl.uncertainty.sigma_terms` (the window term,
    the curvature, the scatter before and after the final filter, the filter's variance
-   factor, the peak-locking pattern, the peak width) and searches the weights
+   factor, the peak-locking pattern, the peak width, the sparse-seeding term from the
+   smoothing the engine applied) and searches the weights
    (differential evolution, started from the shipped constants) for the smallest worst
    |coverage - 68.3 %| over the conditions and sizes of ``--seeds``: the objective is the
    largest deviation (times 0.3) plus the 8-norm of the deviations, on a smooth coverage
-   (a logistic step of 5 % in |error| / σ).  The peak-locking width named by ``--fixed``
-   is kept (accurate's 8.5 / px^2 is the regression of the unfiltered error on the
-   pattern against the truth).
+   (a logistic step of 5 % in |error| / σ).  The weights named by ``--fixed`` are kept
+   (accurate's: its peak-locking width, 8.5 / px^2, the regression of the unfiltered
+   error on the pattern against the truth, and its sparse exponent 1).  The default
+   ``--seeds`` are :data:`~pairs_cl.uncertainty.CALIBRATION_SEEDS` (1 and 2), seed 3 is
+   held out.
 3. It prints the shipped and the refitted constants' coverage side by side, per
    condition, size and seed class (fitted, check, held out), and the refitted
    ``Calibration(...)``; ``--write`` puts it into ``CALIBRATIONS`` in
@@ -58,8 +61,10 @@ KEYS = uncertainty.TERM_KEYS
 BOUNDS = {"window": (0.2, 2.0), "scatter": (0.0, 2.5), "filtered_scatter": (0.0, 2.5),
           "kept": (0.0, 1.0), "curvature_exponent": (0.0, 3.0),
           "lock_amplitude": (0.0, 3.0), "lock_width": (0.0, 25.0),
-          "kept_per_doubling": (-0.2, 0.3)}
-#: weights that only a filtered method has
+          "kept_per_doubling": (-0.2, 0.3), "sparse": (0.0, 5.0),
+          "sparse_exponent": (0.25, 2.0)}
+#: weights that only a filtered method has (and ``sparse`` only a method with the
+#: sparse-seeding smoothing)
 FILTER_ONLY = ("filtered_scatter", "kept", "kept_per_doubling")
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_CACHE = Path.home() / ".cache" / "pairs-cl" / "uncertainty-fields"
@@ -72,7 +77,7 @@ def field_of(z, preset: str, size: int):
     grid = make_grid((size, size), last.window, last.step)
     assert grid.shape == z["u"].shape, (grid.shape, z["u"].shape)
     f = SimpleNamespace(grid=grid, stats=z["stats"], u=z["u"], v=z["v"], denoised=None,
-                        unfiltered=None)
+                        unfiltered=None, seeding=z.get("smoothing"))
     if "gain" in z:
         f.denoised = WienerResult(z["u"], z["v"], float(z["noise"]), 0.0, ~z["kept"],
                                   z["gain"], z["power"], z["kept"])
@@ -174,7 +179,7 @@ def main() -> None:
     ap.add_argument("--preset", default="accurate")
     ap.add_argument("--sizes", type=int, nargs="+", default=[512, 1024])
     ap.add_argument("--seeds", type=int, nargs="+", default=list(uncertainty.CALIBRATION_SEEDS))
-    ap.add_argument("--check-seeds", type=int, nargs="+",
+    ap.add_argument("--check-seeds", type=int, nargs="*",
                     default=list(uncertainty.CHECK_SEEDS))
     ap.add_argument("--held-out", type=int, nargs="*", default=list(HELD_OUT_SEEDS))
     ap.add_argument("--sample", type=int, default=3000, help="components per pair in the fit")
@@ -182,7 +187,8 @@ def main() -> None:
                     help="of the search; 0: no search, the shipped constants' table")
     ap.add_argument("--fixed", nargs="*", default=None,
                     help="weights kept at the module's values (default: accurate's lock "
-                    "width, from the truth regression; none for the other methods)")
+                    "width, from the truth regression, and its sparse exponent 1; none for "
+                    "the other methods)")
     ap.add_argument("--start", nargs="*", default=[], metavar="NAME=VALUE",
                     help="start the search here instead of at the shipped constants")
     ap.add_argument("--write", action="store_true",
@@ -194,8 +200,10 @@ def main() -> None:
     cal0 = uncertainty.calibration_for(pairs_cl.preset(args.preset))
     filtered = pairs_cl.preset(args.preset).denoise != "none"
     fixed = args.fixed if args.fixed is not None else (
-        ["lock_width"] if args.preset == "accurate" else [])
-    names = [n for n in BOUNDS if (filtered or n not in FILTER_ONLY) and n not in fixed]
+        ["lock_width", "sparse_exponent"] if args.preset == "accurate" else [])
+    sparse = pairs_cl.preset(args.preset).deformation.sparse_smoothing > 0
+    names = [n for n in BOUNDS if (filtered or n not in FILTER_ONLY)
+             and (sparse or not n.startswith("sparse")) and n not in fixed]
     start = dataclasses.replace(cal0, **{k: float(v) for k, v in
                                          (item.split("=", 1) for item in args.start)})
     rng = np.random.default_rng(0)

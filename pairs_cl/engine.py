@@ -78,6 +78,8 @@ class _Field:
     stats: np.ndarray | None = None  # the last pass's correlation statistics (uncertainty)
     denoised: object | None = None  # the final filter's WienerResult (its gains: uncertainty)
     unfiltered: tuple[np.ndarray, np.ndarray] | None = None  # (u, v) before the filter
+    # the sparse-seeding smoothing width (px) at these vectors (uncertainty), None without
+    seeding: np.ndarray | None = None
 
     def coefficients(self, kind: str) -> tuple[np.ndarray, np.ndarray]:
         """The interpolation coefficients of (u, v) for ``kind`` (made once)."""
@@ -320,6 +322,9 @@ class Engine:
         if plan.uncertainty != "none":
             # 7. the correlation statistics of the last pass's (deformed) windows
             field.stats = self._backend.correlation_statistics(img_a, img_b, spec)
+            if pair.seeding is not None:
+                # the smoothing the last pass's predictor had here (0 where dense)
+                field.seeding = _smoothing_width(field.grid, plan, pair)
         return field, done
 
     def _passes(self, plan: MethodPlan, pair: _Pair, masking: _Masking, progress,
@@ -534,7 +539,7 @@ def _sparse_smoothed(field: _Field, plan: MethodPlan, pair: _Pair) -> _Field:
     from .seeding import regularise
 
     grid = field.grid
-    sigma = pair.seeding.sigma(grid, plan.sparse_smoothing, cap=0.5 * min(grid.window))
+    sigma = _smoothing_width(grid, plan, pair)
     if not np.any(sigma > 0):
         return field
     # the vectors the validation rejected (replaced from their neighbours) and the masked
@@ -542,6 +547,11 @@ def _sparse_smoothed(field: _Field, plan: MethodPlan, pair: _Pair) -> _Field:
     trusted = ~rejected(field.flags) & ((field.flags & FLAG_MASKED) == 0)
     u, v = regularise(field.u, field.v, sigma, grid.step, trusted=trusted)
     return _Field(grid, u, v, field.flags, field.peaks, field.widths)
+
+
+def _smoothing_width(grid: Grid, plan: MethodPlan, pair: _Pair) -> np.ndarray:
+    """The sparse-seeding smoothing width (px) at the vectors of ``grid``."""
+    return pair.seeding.sigma(grid, plan.sparse_smoothing, cap=0.5 * min(grid.window))
 
 
 def _check_cancel(cancel, spec: PassSpec) -> None:

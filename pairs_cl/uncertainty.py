@@ -43,7 +43,7 @@ from .peak import TINY
 from .windows import Grid
 
 __all__ = ["STAT_FIELDS", "correlation_statistics_numpy", "StatisticsKernel",
-           "wieneke_sigma", "peak_curvature", "peak_width", "local_scatter",
+           "wieneke_sigma", "peak_curvature", "sparse_term", "peak_width", "local_scatter",
            "filter_variance_factor", "Calibration", "CALIBRATIONS", "calibration_for",
            "locking_pattern", "lock_amplitude", "kept_share", "KEPT_REFERENCE_VECTORS",
            "KEPT_LARGEST_VECTORS",
@@ -199,7 +199,9 @@ class Calibration:
     ``lock_footprint`` px; the kept share grows by
     ``kept_per_doubling`` per doubling of the field's number of vectors over
     :data:`KEPT_REFERENCE_VECTORS` (the filter keeps more long-wavelength error on a
-    larger field: :func:`kept_share`).  ``method`` names the preset it was fitted on."""
+    larger field: :func:`kept_share`); ``sparse``: the weight of the sparse-seeding term
+    (:func:`sparse_term`, its smoothing ratio to the power ``sparse_exponent``).
+    ``method`` names the preset it was fitted on."""
 
     method: str
     window: float
@@ -213,28 +215,34 @@ class Calibration:
     lock_period: float = 1.0
     lock_footprint: float = 0.0
     kept_per_doubling: float = 0.0
+    sparse: float = 0.0
+    sparse_exponent: float = 1.0
 
 
 #: the calibrations, fitted (differential evolution on the largest |coverage - 68.3 %|
-#: over the 21 synthetic conditions at 512 and 1024 px, seed 1; bench/uncertainty_fit.py)
-#: and checked on seed 2 and the held-out seed 3 (docs/uncertainty.md); the one command
+#: over the 21 synthetic conditions at 512 and 1024 px; bench/uncertainty_fit.py):
+#: accurate's on seeds 1 and 2 and checked on the held-out seed 3 (since its sparse term;
+#: before, seed 1 fitted, 2 the check), fast's on seed 1 and checked on 2 and 3
+#: (docs/uncertainty.md); the one command
 #: that refits them after a change of the method: ``python bench/uncertainty_fit.py
-#: --preset NAME --write`` (~5-10 min).  accurate's kept share grows with the field's
+#: --preset NAME --write`` (~4-6 min).  accurate's kept share grows with the field's
 #: number of vectors (kept_per_doubling, :func:`kept_share`).  accurate's lock width
 #: (8.5 / px^2) and footprint (6 px) come from the regression of the unfiltered error on the pattern
 #: against the truth of seed 1's 1-1.6 px particles, the same at both sizes (the
-#: theory of an aliased Gaussian image: pi^2 = 9.9); the rest is fitted
+#: theory of an aliased Gaussian image: pi^2 = 9.9), its sparse exponent is 1 (the
+#: smoothing's reach in grid steps; fitted, 0.59 was no better); the rest is fitted
 CALIBRATIONS = {
     "accurate": Calibration(
-        method="accurate", window=0.4393, scatter=1.678, curvature_exponent=1.993,
-        s0_share=0.4, kept=0.04535, filtered_scatter=0.9546, lock_amplitude=1.182,
-        lock_width=8.5, lock_period=1.0, lock_footprint=6.0, kept_per_doubling=0.04218),
+        method="accurate", window=0.3602, scatter=1.586, curvature_exponent=2.077,
+        s0_share=0.4, kept=0.09528, filtered_scatter=0.9758, lock_amplitude=1.228,
+        lock_width=8.5, lock_period=1.0, lock_footprint=6.0, kept_per_doubling=0.04024,
+        sparse=1.791, sparse_exponent=1.0),
     "fast": Calibration(
         method="fast", window=1.418, scatter=0.486, curvature_exponent=2.581,
         lock_amplitude=0.118, lock_width=0.422, lock_period=2.0, lock_footprint=0.0),
 }
-CALIBRATION_SEEDS = (1,)
-CHECK_SEEDS = (2,)
+CALIBRATION_SEEDS = (1, 2)
+CHECK_SEEDS = ()
 
 
 def _method(config):
@@ -434,12 +442,34 @@ def kept_share(cal: Calibration, vectors: int) -> float:
     return float(np.clip(cal.kept + cal.kept_per_doubling * doubling, 0.0, 1.0))
 
 
+def sparse_term(smoothing, step, scatter: np.ndarray, exponent: float = 1.0) -> np.ndarray:
+    """The sparse-seeding term of one component: (``smoothing`` / step)^``exponent`` times
+    the unfiltered field's local ``scatter`` (px), zeros where the predictor was not
+    smoothed (``smoothing`` None, or 0 where the frames hold at least one particle image
+    per vector cell).
+
+    ``smoothing`` is the width (px, per vector) of the Gaussian the sparse-seeding
+    smoothing (:mod:`pairs_cl.seeding`) applied to the last pass's predictor: the engine
+    keeps it from the particle images it counted in frame A.  Where the vectors outnumber
+    the particle images, the last pass measures the field only at the particles; between
+    them the vector keeps the smoothed predictor's error, which no correlation statistic
+    sees (the windows are well matched where they hold particles).  That error grows with
+    the reach of the smoothing over the grid step and with how much the field changes
+    from vector to vector (its local scatter: the flow's own structure and the error the
+    coarser passes left)."""
+    if smoothing is None:
+        return np.zeros_like(scatter)
+    mean_step = 0.5 * (float(step[0]) + float(step[1]))
+    return (np.asarray(smoothing, np.float64) / mean_step) ** exponent * scatter
+
+
 def sigma_terms(field, cal: Calibration) -> dict:
     """The per-vector terms :func:`vector_sigma` combines with ``cal``'s weights, each a
     pair (u, v) of (ny, nx) arrays: ``window`` max(σ_S1, s0_share σ_S0), ``kappa``
     |curvature| of the peak, ``scatter`` (the unfiltered field's local scatter),
     ``r`` (the filter's variance factor, 1 without it), ``filtered_scatter`` (zeros
-    without the filter), ``pattern`` (:func:`locking_pattern`), ``width`` the field's
+    without the filter), ``pattern`` (:func:`locking_pattern`), ``sparse``
+    (:func:`sparse_term`, zeros without the sparse-seeding smoothing), ``width`` the field's
     peak width (float) and ``vectors`` the field's number of vectors (int)."""
     shp = field.grid.shape
     result = getattr(field, "denoised", None)
@@ -450,32 +480,37 @@ def sigma_terms(field, cal: Calibration) -> dict:
     kappa = peak_curvature(field.stats)
     r = filter_variance_factor(result) if filtered else np.ones(shp)
     zero = np.zeros(shp)
+    scatter = tuple(local_scatter(c) for c in raw)
+    smoothing = getattr(field, "seeding", None)
     return {
         "window": tuple(np.fmax(b, cal.s0_share * a).reshape(shp)
                         for a, b in zip(s0, s1, strict=True)),
         "kappa": tuple(np.abs(k).reshape(shp) for k in kappa),
-        "scatter": tuple(local_scatter(c) for c in raw),
+        "scatter": scatter,
         "r": (r, r),
         "filtered_scatter": (tuple(local_scatter(c) for c in (field.u, field.v))
                              if filtered else (zero, zero)),
         "pattern": locking_pattern(cal, (field.u, field.v), field.grid.step,
                                    result if filtered else None),
+        "sparse": tuple(sparse_term(smoothing, field.grid.step, c, cal.sparse_exponent)
+                        for c in scatter),
         "width": peak_width(field.stats, kappa),
         "vectors": int(np.prod(shp)),
     }
 
 
 #: the per-component terms of :func:`sigma_terms`, in :func:`combine`'s order
-TERM_KEYS = ("window", "kappa", "scatter", "r", "filtered_scatter", "pattern")
+TERM_KEYS = ("window", "kappa", "scatter", "r", "filtered_scatter", "pattern", "sparse")
 
 
 def combine(cal: Calibration, window, kappa, scatter, r, filtered_scatter, pattern,
-            width, vectors):
+            sparse, width, vectors):
     """σ of one component from its :func:`sigma_terms` (arrays of any one shape; the
     :data:`TERM_KEYS`, then ``width`` and ``vectors``):
 
         σ² = share ((window_weight g window)² + (scatter_weight scatter)²)
-             + (filtered_scatter_weight filtered_scatter)² + (A pattern)²,
+             + (filtered_scatter_weight filtered_scatter)² + (A pattern)²
+             + (sparse_weight sparse)²,
 
     g = min(1, kappa)^curvature_exponent, share = k + (1 - k) r with k from
     :func:`kept_share` (1 without the filter: r = 1), A from :func:`lock_amplitude`."""
@@ -484,7 +519,8 @@ def combine(cal: Calibration, window, kappa, scatter, r, filtered_scatter, patte
     share = kept + (1.0 - kept) * r
     amp = lock_amplitude(cal, width)
     return np.sqrt(share * ((cal.window * g * window) ** 2 + (cal.scatter * scatter) ** 2)
-                   + (cal.filtered_scatter * filtered_scatter) ** 2 + (amp * pattern) ** 2)
+                   + (cal.filtered_scatter * filtered_scatter) ** 2 + (amp * pattern) ** 2
+                   + (cal.sparse * sparse) ** 2)
 
 
 def vector_sigma(field, config=None) -> tuple[np.ndarray, np.ndarray]:
@@ -493,11 +529,14 @@ def vector_sigma(field, config=None) -> tuple[np.ndarray, np.ndarray]:
 
         σ² = share ((window g max(σ_S1, s0_share σ_S0))² + (scatter · local scatter)²)
              + (filtered_scatter · the filtered field's local scatter)² + σ_lock²
+             + (sparse · (smoothing / step)^sparse_exponent · local scatter)²
 
     σ_S0, σ_S1 from :func:`wieneke_sigma`, g = min(1, |curvature|)^curvature_exponent
     (:func:`peak_curvature`), the scatter from :func:`local_scatter`, σ_lock from
     :func:`locking_pattern` and :func:`lock_amplitude` (the bias amplitude from the
-    particle image size the correlation peak measures).  Where the final Wiener filter
+    particle image size the correlation peak measures), the last from
+    :func:`sparse_term` (where the sparse-seeding smoothing acted, ``field.seeding`` its
+    width px per vector).  Where the final Wiener filter
     ran (``field.denoised``, its :class:`~pairs_cl.denoise.WienerResult`, and
     ``field.unfiltered``, the field before it), the window term and the scatter are the
     unfiltered field's and ``share = kept + (1 - kept) r`` is the share of their

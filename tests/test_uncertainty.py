@@ -188,18 +188,15 @@ LO, HI = 0.633, 0.733
 
 #: the sparse-seeding smoothing (pairs_cl.seeding, on in accurate since 2026-12-22) cut the
 #: error at 0.005 / 0.01 particles/px 2.7-2.9x and the calibrated sigma more (its scatter
-#: terms see a smoother field): measured 49.4 % / 53.5 % within +-1 sigma here (seed 3)
-#: against 63-73 % before; the calibration (CALIBRATIONS, bench/uncertainty_fit.py) is to
-#: be refitted
-_SPARSE = pytest.mark.xfail(strict=True, reason="accurate's calibration predates the "
-                            "sparse-seeding smoothing: coverage ~50 % at <= 0.01 ppp")
+#: terms see a smoother field): 46 / 54 % within +-1 sigma here (seed 3) until the sparse
+#: term (pairs_cl.uncertainty.sparse_term, from the smoothing the engine applied) was
+#: added and the calibration refitted
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("preset, name", [
     ("accurate", "snr-5"), ("accurate", "loss-25"),
-    pytest.param("accurate", "density-0.005", marks=_SPARSE),
-    ("accurate", "diameter-1.6"), pytest.param("accurate", "density-0.01", marks=_SPARSE),
+    ("accurate", "density-0.005"), ("accurate", "diameter-1.6"), ("accurate", "density-0.01"),
     ("accurate", "specks"), ("fast", "snr-10"), ("fast", "loss-10"), ("fast", "specks")])
 def test_coverage_within_68_percent_and_a_scaled_sigma_fails(preset, name, runtime):
     cover = _coverage(name, 512, runtime, preset=preset)
@@ -381,6 +378,63 @@ def test_kept_share_grows_with_the_number_of_vectors_within_0_and_1():
     # 512 px field's (the measured size effect), fast's has no filter (share 1)
     acc = unc.CALIBRATIONS["accurate"]
     assert unc.kept_share(acc, 125 * 125) > unc.kept_share(acc, ref)
+
+
+def test_sparse_term_is_the_smoothing_over_the_step_times_the_scatter():
+    """The sparse-seeding term: (smoothing / mean grid step)^p times the scatter, zero
+    where the predictor was not smoothed and everywhere without the smoothing."""
+    from pairs_cl import uncertainty as unc
+
+    scatter = np.full((3, 4), 0.02)
+    smoothing = np.array([[0.0, 4.0, 8.0, 16.0]] * 3)
+    assert not unc.sparse_term(None, (8, 8), scatter).any()
+    t = unc.sparse_term(smoothing, (8, 8), scatter)
+    np.testing.assert_allclose(t[0], [0.0, 0.01, 0.02, 0.04])
+    np.testing.assert_allclose(unc.sparse_term(smoothing, (4, 12), scatter, 2.0)[0],
+                               [0.0, 0.005, 0.02, 0.08])
+    # in sigma: the term's weight adds (weight x term)^2 to the variance, nothing at 0
+    cal = unc.CALIBRATIONS["accurate"]
+    ones, zeros = np.ones(4), np.zeros(4)
+    args = (0.01 * ones, ones, 0.01 * ones, ones, zeros, zeros)
+    base = unc.combine(cal, *args, zeros, 1.0, 61 * 61)
+    more = unc.combine(cal, *args, np.array([0.0, 0.01, 0.02, 0.04]), 1.0, 61 * 61)
+    assert more[0] == base[0] and cal.sparse > 0
+    np.testing.assert_allclose(more**2 - base**2,
+                               (cal.sparse * np.array([0.0, 0.01, 0.02, 0.04]))**2)
+
+
+def test_the_engine_keeps_the_smoothing_for_the_uncertainty(runtime):
+    """The smoothing width the engine hands to the uncertainty (the last pass's grid):
+    ~7 px at 0.005 particles/px (a spacing s ~ 14 px against an 8 px step:
+    0.6 sqrt(14^2 - 8^2)), nothing on the clean 0.05 particles/px pair, and None for a
+    method without the smoothing (fast)."""
+    from pairs_cl import uncertainty as unc
+
+    seen = []
+    real = unc.vector_sigma
+
+    def spy(field, config=None):
+        seen.append(field)
+        return real(field, config)
+
+    unc.vector_sigma = spy
+    try:
+        for preset, name in (("accurate", "density-0.005"), ("accurate", "clean"),
+                             ("fast", "density-0.005")):
+            p = synthetic.condition_pair(name, (256, 256), seed=4)
+            pairs_cl.Engine(_with(pairs_cl.preset(preset)), runtime=runtime).process(
+                p.frame_a, p.frame_b)
+    finally:
+        unc.vector_sigma = real
+    sparse, dense, fast = seen
+    step = sparse.grid.step
+    assert sparse.seeding.shape == sparse.grid.shape
+    inner = sparse.seeding[3:-3, 3:-3]
+    assert 0.5 * step[0] < np.median(inner) < 1.2 * step[0], np.median(inner)
+    assert dense.seeding is not None and not dense.seeding.any()
+    assert fast.seeding is None
+    t = unc.sigma_terms(sparse, unc.calibration_for(pairs_cl.preset("accurate")))
+    assert np.median(t["sparse"][0]) > 0
 
 
 def test_peak_width_measures_the_gaussian_peak():
