@@ -13,7 +13,8 @@ runs it on a :class:`~pairs_cl.backend.Backend`.  Each pass (:meth:`Engine._run`
    with ``DeformationConfig.sparse_smoothing``, the field the next pass starts from is
    smoothed where the frames hold few particle images (:mod:`pairs_cl.seeding`);
 7. with ``CorrelationConfig.uncertainty``, the correlation statistics of the last pass's
-   windows (:mod:`pairs_cl.uncertainty`), turned into ``u_std``, ``v_std``;
+   windows (:mod:`pairs_cl.uncertainty`), turned into ``u_std``, ``v_std`` (with the
+   sparse-seeding smoothing's width at the last pass's vectors, for its sparse term);
 8. with ``PIVConfig.denoise = 'wiener'``, the final field goes through the
    noise-adaptive filter of :mod:`pairs_cl.denoise`.
 

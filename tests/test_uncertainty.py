@@ -209,10 +209,10 @@ def test_coverage_within_68_percent_and_a_scaled_sigma_fails(preset, name, runti
 @pytest.mark.parametrize("name", ["clean", "density-0.01", "diameter-1.2"])
 def test_coverage_at_1024_px_within_68_percent(name, runtime):
     """The size effect: before the kept share grew with the field's vectors these were
-    64.0-64.3 % at 1024 px against 68.4-74.1 % at 512 px (seed 3, never fitted); now
-    65.1-67.6 % (docs/uncertainty.md).  The same bounds and controls as at 512 px (a
-    guard of the calibration at the second size, not a test of the new term alone: the
-    old values were just inside the bounds)."""
+    64.0-64.3 % at 1024 px against 68.4-74.1 % at 512 px (seed 3, never fitted); then
+    65.1-67.6 %, with the sparse term 64.3-67.2 % (docs/uncertainty.md).  The same
+    bounds and controls as at 512 px (a guard of the calibration at the second size,
+    not a test of the new term alone: the old values were just inside the bounds)."""
     cover = _coverage(name, 1024, runtime)
     assert LO <= cover(1.0) <= HI, (name, cover(1.0))
     assert cover(2.0) > HI and cover(0.5) < LO, (name, cover(2.0), cover(0.5))
