@@ -77,33 +77,28 @@ def check_stereo_spec(spec: Any, check_path, roots=None) -> dict:
         if key in out and not isinstance(out[key], bool):
             raise ContentError(f"stereo.{key} must be true or false; got "
                                f"{short_repr(out[key])}")
-    tol = out["tolerance"]
-    if isinstance(tol, bool) or not isinstance(tol, int | float) or not (
-            math.isfinite(tol) and tol > 0):
-        raise ContentError(f"stereo.tolerance must be a positive number of px; got "
-                           f"{short_repr(tol)}")
+    out["tolerance"] = _positive(out["tolerance"], "tolerance", "px")
     n = out["disparity_pairs"]
     if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 200:
         raise ContentError(f"stereo.disparity_pairs must be an integer 1..200; got "
                            f"{short_repr(n)}")
     if "dt" in spec:  # the time between frames: velocities (m/s) beside the displacements
-        dt = spec["dt"]
-        if isinstance(dt, bool) or not isinstance(dt, int | float) or not (
-                math.isfinite(dt) and dt > 0):
-            raise ContentError(f"stereo.dt must be a positive number of seconds; got "
-                               f"{short_repr(dt)}")
-        out["dt"] = float(dt)
+        out["dt"] = _positive(spec["dt"], "dt", "seconds")
     if "spacing" in spec:  # the common grid's spacing on the measurement plane
-        sp = spec["spacing"]
-        if isinstance(sp, bool) or not isinstance(sp, int | float) or not (
-                math.isfinite(sp) and sp > 0):
-            raise ContentError(f"stereo.spacing must be a positive number of mm; got "
-                               f"{short_repr(sp)}")
-        out["spacing"] = float(sp)
+        out["spacing"] = _positive(spec["spacing"], "spacing", "mm")
     if "region" in spec:  # the part of the measurement plane processed
         out["region"] = _check_region(spec["region"])
     _load_models(out["calibration"], roots)  # a file that is not a calibration: said now
     return out
+
+
+def _positive(value: Any, key: str, unit: str) -> float:
+    """``stereo.<key>`` as a positive finite float, else a ContentError naming it."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (
+            math.isfinite(value) and value > 0):
+        raise ContentError(f"stereo.{key} must be a positive number of {unit}; got "
+                           f"{short_repr(value)}")
+    return float(value)
 
 
 def _check_region(region: Any) -> list[float]:
