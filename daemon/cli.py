@@ -135,7 +135,8 @@ def stereo_spec_from_args(args) -> dict | None:
     """The submit_request's ``stereo`` map of ``--stereo ...`` (None for a 2C job), with only
     the keys that differ from the daemon's defaults (an older daemon refuses newer keys).
     Raises :class:`PathError` for a mistake of the command line."""
-    given = [k for k in _STEREO_ONLY if getattr(args, k, None) not in (None, False)]
+    given = [k for k in _STEREO_ONLY
+             if getattr(args, k, None) is not None and getattr(args, k) is not False]
     if args.stereo is None:
         if given:
             flag = "--" + given[0].replace("_", "-")
@@ -361,6 +362,12 @@ def _cmd_submit(args) -> int:
     config = config_from_args(args)  # checked here: a bad name or file is one line
     config = None if config is None else config.to_dict()
     scaling = None if stereo is not None else scaling_spec_from_args(args)  # the daemon checks
+    if stereo is None and scaling is None:
+        alone = [f for f, k in (("--dt", "dt"), ("--origin", "origin"), ("--y-axis", "y_axis"),
+                                ("--plane-z", "plane_z")) if getattr(args, k, None) is not None]
+        if alone:
+            return _fail("submit", PathError(f"{alone[0]} needs --scale or --calibration (the "
+                                             "physical units of a 2C job), or --stereo"))
     with Client(_connection(args), timeout=30.0) as c:
         job = c.submit(pairs, config=config, output_dir=args.out, name=args.name,
                        scaling=scaling, dask=args.dask, stereo=stereo)
@@ -378,6 +385,9 @@ def _cmd_submit(args) -> int:
         print(f"job {job} {summary['state']}: {summary['pairs_done']}/"
               f"{summary['pairs_total']} pairs written to {summary['output_dir']}",
               file=sys.stderr)
+    if summary.get("error"):  # why the job itself failed (e.g. its stereo plane)
+        e = summary["error"]
+        print(f"  {e.get('ename', 'Error')}: {e.get('evalue', '')}", file=sys.stderr)
     for f in summary.get("failures", []):
         print(f"  pair {f['pair']}: {f['ename']}: {f['evalue']}", file=sys.stderr)
     return 0 if summary["state"] == "done" and not summary["pairs_failed"] else 1

@@ -248,6 +248,9 @@ def submit(state: DaemonState, msg: Message) -> Reply:
         stereo = check_stereo_spec(
             stereo, lambda p, what: check_path(p, state.allowed_dirs, what=what),
             state.jobs.roots)
+        if stereo["warping"] and state.backend != "opencl":
+            raise ContentError(f"stereo.warping runs on the OpenCL backend; this daemon's is "
+                               f"{state.backend or 'not OpenCL'}")
     scaling = c.get("scaling")
     if scaling is not None:
         scaling = check_scaling(state, scaling)

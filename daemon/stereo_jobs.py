@@ -88,8 +88,50 @@ def check_stereo_spec(spec: Any, check_path, roots=None) -> dict:
         out["spacing"] = _positive(spec["spacing"], "spacing", "mm")
     if "region" in spec:  # the part of the measurement plane processed
         out["region"] = _check_region(spec["region"])
-    _load_models(out["calibration"], roots)  # a file that is not a calibration: said now
+    models = _load_models(out["calibration"], roots)  # not a calibration: said now
+    _check_grid(models, out)
     return out
+
+
+#: the most nodes a job's common grid may have, in units of its larger camera's pixels:
+#: a finer grid only oversamples the images (and its maps take ~400 B a node)
+MAX_GRID_PER_PIXEL = 4.0
+
+
+def _check_grid(models, spec: dict) -> None:
+    """The common grid of ``spec``'s ``spacing`` and ``region``, checked at submit where the
+    calibration says its cameras' image size: a region outside the common view, or a
+    grid far finer than the cameras' pixels, is a ContentError now rather than a failed
+    job (or an exhausted daemon) later."""
+    if "spacing" not in spec and "region" not in spec:
+        return
+    sizes = [getattr(m, "image_size", None) for m in models]
+    if any(size is None for size in sizes):
+        return  # checked against the images when the job starts
+    from pairs_cl.errors import InputError
+    from pairs_cl.stereo.geometry import common_grid
+
+    region = spec.get("region")
+    try:
+        grid = common_grid(models, [tuple(size) for size in sizes], spacing=spec.get("spacing"),
+                           region=None if region is None else tuple(region))
+    except InputError as exc:
+        raise ContentError(f"stereo: {exc}") from None
+    nodes = grid.shape[0] * grid.shape[1]
+    pixels = max(int(w) * int(h) for w, h in sizes)
+    if nodes > MAX_GRID_PER_PIXEL * pixels:
+        raise ContentError(f"stereo.spacing {spec.get('spacing', 'default')} mm makes a "
+                           f"common grid of {grid.shape[1]}x{grid.shape[0]} nodes, over "
+                           f"{MAX_GRID_PER_PIXEL:g}x the cameras' {pixels} px; give a "
+                           f"coarser spacing (the cameras' own is about "
+                           f"{_own_spacing(models, sizes, region):.4g} mm)")
+
+
+def _own_spacing(models, sizes, region) -> float:
+    from pairs_cl.stereo.geometry import common_grid
+
+    return common_grid(models, [tuple(size) for size in sizes],
+                       region=None if region is None else tuple(region)).spacing
 
 
 def _positive(value: Any, key: str, unit: str) -> float:

@@ -226,7 +226,9 @@ def test_submit_a_stereo_job(server, data_dir, capsys):
     job = server.state.jobs.get(out.strip())
     assert job.pairs == [list(p) for p in pairs]
     assert job.stereo["calibration"] == [str(cal)] and "w_filter" not in job.stereo
-    code, out, err = run(base + ["--no-w-filter", "--warping", "--spacing", "0.2", "--region",
+    code, out, err = run(base + ["--warping"], capsys)   # this daemon's engine is not OpenCL
+    assert code == 2 and "stereo.warping runs on the OpenCL backend" in err, err
+    code, out, err = run(base + ["--no-w-filter", "--spacing", "0.2", "--region",
                                  "-3", "3", "-2", "2", "--dt", "0.001", "--surface",
                                  "--no-disparity", "--tolerance", "0.05",
                                  "--disparity-pairs", "5"], capsys)
@@ -234,7 +236,7 @@ def test_submit_a_stereo_job(server, data_dir, capsys):
     spec = server.state.jobs.get(out.strip()).stereo
     assert {k: spec[k] for k in ("w_filter", "warping", "spacing", "region", "dt", "surface",
                                  "disparity", "tolerance", "disparity_pairs")} == {
-        "w_filter": False, "warping": True, "spacing": 0.2, "region": [-3.0, 3.0, -2.0, 2.0],
+        "w_filter": False, "warping": False, "spacing": 0.2, "region": [-3.0, 3.0, -2.0, 2.0],
         "dt": 0.001, "surface": True, "disparity": False, "tolerance": 0.05,
         "disparity_pairs": 5}
 
@@ -258,6 +260,8 @@ def test_submit_a_stereo_job(server, data_dir, capsys):
     (["--stereo", "{d}/cams.json", "--cam1", "{d}/a0.tif", "{d}/b0.tif", "--cam2",
       "{d}/a1.tif", "{d}/b1.tif", "--region", "1", "0", "0", "1"], "xmin < xmax"),
     ([], "no images given"),
+    (["{d}/a0.tif", "{d}/b0.tif", "--spacing", "0"], "--spacing is a stereo option"),
+    (["{d}/a0.tif", "{d}/b0.tif", "--dt", "0.001"], "--dt needs --scale or --calibration"),
 ])
 def test_submit_stereo_mistakes_are_one_line_and_status_2(server, data_dir, capsys, argv,
                                                           match):
@@ -267,3 +271,47 @@ def test_submit_stereo_mistakes_are_one_line_and_status_2(server, data_dir, caps
     assert code == 2, (out, err)
     assert err.count("\n") == 1 and err.startswith("pairs-cl submit: error:") and match in err
     assert out == "" and server.state.jobs.summaries() == []    # nothing was queued
+
+
+@pytest.mark.parametrize("extra, match", [
+    (["--spacing", "1e-5"], "makes a common grid of"),
+    (["--region", "100", "200", "-1", "1"], "is not seen by every camera"),
+    (["--spacing", "20"], "is too small"),
+])
+def test_submit_stereo_grid_checked_at_submit(server, data_dir, capsys, extra, match):
+    """A spacing far finer than the cameras' pixels (its maps would exhaust the daemon), a
+    region outside the common view and a grid of one node are refused at submit, not
+    found when the job starts."""
+    from _daemon_helpers import write_stereo_recording
+
+    pairs, cal = write_stereo_recording(data_dir, 128, (0.1, 0.0, 0.05), 1)
+    code, out, err = run(["submit", "--stereo", str(cal), "--cam1", *pairs[0][:2], "--cam2",
+                          *pairs[0][2:], "--daemon", str(server.connection_file), *extra],
+                         capsys)
+    assert code == 2 and match in err and err.count("\n") == 1, err
+    assert server.state.jobs.summaries() == []
+    code, out, err = run(["submit", "--stereo", str(cal), "--cam1", *pairs[0][:2], "--cam2",
+                          *pairs[0][2:], "--daemon", str(server.connection_file),
+                          "--spacing", "0.2"], capsys)   # the control: a sane spacing
+    assert code == 0, err
+
+
+def test_submit_wait_says_why_a_job_failed(monkeypatch, data_dir, tmp_path, capsys):
+    """A job that fails as a whole (e.g. its stereo plane cannot be found) prints its error
+    with --wait, also with -q."""
+    from pairs_cl.daemon import client as client_mod
+
+    def fake_wait(self, job, **kw):
+        return {"state": "failed", "pairs_done": 0, "pairs_total": 1, "pairs_failed": 0,
+                "output_dir": str(tmp_path), "failures": [],
+                "error": {"ename": "InputError", "evalue": "the common grid is too small"}}
+
+    monkeypatch.setattr(client_mod.Client, "__init__", lambda self, *a, **k: None)
+    monkeypatch.setattr(client_mod.Client, "__enter__", lambda self: self)
+    monkeypatch.setattr(client_mod.Client, "__exit__", lambda self, *a: None)
+    monkeypatch.setattr(client_mod.Client, "submit", lambda self, *a, **k: "job-1")
+    monkeypatch.setattr(client_mod.Client, "wait", fake_wait)
+    for quiet in ([], ["-q"]):
+        code, out, err = run(["submit", str(data_dir / "a0.tif"), str(data_dir / "b0.tif"),
+                              "--wait", *quiet], capsys)
+        assert code == 1 and "InputError: the common grid is too small" in err, err

@@ -239,13 +239,13 @@ def test_a_job_s_grid_and_w_filter_follow_its_spec(tmp_path, recording, monkeypa
     out = {}
     for name, extra in (("plain", {}),
                         ("options", {"spacing": 0.1, "region": [-12.0, 12.0, -9.0, 9.0],
-                                     "w_filter": True})):
+                                     "w_filter": True, "warping": True})):
         jobs = JobQueue(tmp_path / name, allowed_dirs=[d])
         job = jobs.add(config=preset("fast"), pairs=pairs[:1], stereo={**base, **extra})
         run_job(jobs.take(0.1), jobs, cache, lambda *a, **k: None, threading.Event())
         assert job.state == "done", job.failures
         out[name] = read_result(job.result_path(0))
-    assert seen == [{"w_filter": None, "warping": False}, {"w_filter": True, "warping": False}]
+    assert seen == [{"w_filter": None, "warping": False}, {"w_filter": True, "warping": True}]
     ds = out["options"]
     assert float(ds.x.min()) >= -12.0 - 1e-9 and float(ds.x.max()) <= 12.0 + 1e-9
     assert float(ds.y.min()) >= -9.0 - 1e-9 and float(ds.y.max()) <= 9.0 + 1e-9
@@ -253,3 +253,23 @@ def test_a_job_s_grid_and_w_filter_follow_its_spec(tmp_path, recording, monkeypa
     plain = out["plain"]
     assert float(plain.x.max() - plain.x.min()) > 30.0    # the control: the whole view
     assert _rms(ds, "w", TRUTH[2]) < 0.012
+
+
+def test_a_stereo_job_for_a_cluster_ships_its_options(tmp_path, recording):
+    """The Dask side of a stereo job (daemon/dask_jobs.py) hands the spec's ``w_filter`` and
+    ``warping`` to the workers' processors (``StereoWork``), as the daemon's own run does."""
+    from pairs_cl.config import PIVConfig
+    from pairs_cl.daemon.dask_jobs import _PairsStereo
+
+    d, pairs, cal = recording
+    sheet = {"rotation": np.eye(3).tolist(), "origin": [0.0, 0.0, 0.3]}
+    jobs = JobQueue(tmp_path, allowed_dirs=[d])
+    cache = EngineCache(engine_factory("numpy"))
+    for extra, want in (({}, (None, False)), ({"w_filter": False, "warping": True},
+                                              (False, True))):
+        job = jobs.add(config=preset("fast"), pairs=pairs[:1],
+                       stereo={"calibration": [str(cal)], "disparity": True,
+                               "tolerance": 0.1, "disparity_pairs": 20, "sheet": sheet,
+                               **extra})
+        work = _PairsStereo(job, jobs, cache, PIVConfig.from_dict(job.config))
+        assert (work.stereo.w_filter, work.stereo.warping) == want
