@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .lattice import lattice_median, quantum
 from .windows import Grid
 
 __all__ = ["CELL", "particle_peaks", "SeedingMap", "seeding_map", "smoothing_sigma",
@@ -69,13 +70,18 @@ def _binomial16(f: np.ndarray) -> np.ndarray:
     return s
 
 
-def _noise_std(f: np.ndarray) -> float:
+def _noise_std(f: np.ndarray, q: float = 0.0) -> float:
     """The frame's noise standard deviation from its horizontal pixel differences on every
-    16th row (median absolute deviation, robust while most differences are background)."""
+    16th row (median absolute deviation, robust while most differences are background);
+    ``q`` the frame's quantum (:func:`pairs_cl.lattice.quantum`): the differences are
+    multiples of it, and the median of their deviations is interpolated within its bin
+    (the plain one jumped by 1.05 q: 1.05 / 2.10 / 3.15 grey levels for noise of 1.7, 2.3
+    and 3.3, so that the count's threshold followed the camera's gain)."""
     d = np.diff(f[::16], axis=1)
     if d.size == 0:
         return 0.0
-    return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
+    dev = np.abs(d - np.median(d))  # the median of lattice values: a lattice value
+    return float(1.4826 * lattice_median(dev, q) / np.sqrt(2.0))
 
 
 def _cell_median(f: np.ndarray, cell: int) -> np.ndarray:
@@ -103,7 +109,7 @@ def _peak_positions(frame, cell: int) -> tuple[np.ndarray, np.ndarray]:
         return np.zeros(0, int), np.zeros(0, int)
     s = _binomial16(f)  # pixel (i + 1, j + 1)
     # the binomial keeps 0.375 of white noise's variance along each axis: std x 0.375
-    noise = 16.0 * 0.375 * _noise_std(f)
+    noise = 16.0 * 0.375 * _noise_std(f, quantum(frame))
     med = 16.0 * _cell_median(f, cell)
     height = max(THRESHOLD * noise, FLOOR * float(s.max() - np.median(med)), 1e-12)
     # candidates: over the lowest cell median by the height and a maximum along their row

@@ -9,8 +9,11 @@ tells them from the frames themselves, with one threshold for every recording:
   wavelet coefficient over 0.6745 (Donoho & Johnstone 1994), ``HH = (x00 - x01 - x10 +
   x11) / 2`` on the 2x2 blocks.  Background pixels are the majority of a PIV image, so
   the median is the camera noise's (particle images raise it a little: the estimate errs
-  towards fewer flags).  An integer frame's floor is at least its quantisation noise,
-  1/sqrt(12) grey level;
+  towards fewer flags).  The median is that of values on the frame's lattice of grey
+  levels, interpolated within its bin (:mod:`pairs_cl.lattice`: the plain median jumped by
+  0.74 grey level, so that a camera's gain moved the floor by +-12 % and the flags of
+  one SNR-4 recording from 0.3 % to 53 % of its windows); the floor is at least the
+  quantisation noise, 1/sqrt(12) of the quantum (grey level);
 * the **texture** of each window: the RMS over the window of a band-pass at the scale
   of particle images, on the 2x2 blocks of the frame (each block's mean less the mean of
   the 10x10 px around it: a smooth background, glare or uneven light has none of it),
@@ -32,6 +35,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .lattice import lattice_median, quantum
 from .windows import Grid
 
 __all__ = ["SignalMap", "binned", "band_pass", "noise_floor", "BAND_GAIN"]
@@ -61,9 +65,12 @@ def noise_floor(frame: np.ndarray, hh: np.ndarray | None = None) -> float:
     if hh is None:
         hh = binned(frame)[1]
     flat = np.abs(hh[::2, ::2]).ravel()
-    n = float(np.partition(flat, flat.size // 2)[flat.size // 2]) / _MAD if flat.size else 0.0
-    integer = np.issubdtype(np.asarray(frame).dtype, np.integer)
-    return max(n, 1.0 / np.sqrt(12.0)) if integer else max(n, 1e-12)
+    # the coefficients of a frame on a lattice of q (integer grey levels: q = 1) are
+    # multiples of q/2: their median is interpolated within its bin (pairs_cl.lattice),
+    # else it would jump by 0.74 q between lattice values
+    q = quantum(frame)
+    n = lattice_median(flat, 0.5 * q) / _MAD if flat.size else 0.0
+    return max(n, q / np.sqrt(12.0), 1e-12)
 
 
 def band_pass(blocks: np.ndarray) -> np.ndarray:
