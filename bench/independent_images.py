@@ -127,8 +127,15 @@ ROWS: dict[str, tuple[str, Callable[[ir.Scene], ir.Scene]]] = {
     "uniform-d1": ("uniform (3.3, -1.7), d 1.0 px (lognormal 0.15): peak locking",
                    _both(_flow(lambda sh: ir.Uniform(3.3, -1.7)),
                          _seed(diameter=1.0, log_spread=0.15))),
-    "glow-band": ("glow (10x the background) and a reflection band near saturation",
+    "glow": ("an off-centre glow of 2000 photons/px (shot noise 5x the background's)",
+             _bg(glow=2000.0)),
+    "band": ("a stationary reflection band (4 px, 0.9 of full scale) across the flow",
+             _bg(band=12000.0)),
+    "glow-band": ("glow (400 photons/px) and the reflection band",
                   _bg(glow=400.0, band=12000.0)),
+    "8bit-saturated": ("8-bit, gain 0.12 DN/e-: an in-focus median particle's peak at "
+                       "1.1x full scale (0.6 % of the pixels saturated)",
+                       _cam(bits=8, gain=0.12, pedestal=4.0)),
     "hot-pixels": ("hot pixels 0.002 per px (300-1000 e-, same in A and B)",
                    _bg(hot_pixels=0.002, hot_level=1000.0)),
 }
