@@ -109,7 +109,7 @@ FIELDS: tuple[Field, ...] = (
           "Reject vectors whose normalised correlation peak is below this (e.g. 0.1)."),
     Field(("validation", "signal_min"), "Min image texture", "optfloat", "expert",
           "Windows whose image texture is below this many times the camera noise's (1 "
-          "is pure noise; accurate: 1.25) hold no signal: flagged no_signal, filled from "
+          "is pure noise; accurate: 1.15) hold no signal: flagged no_signal, filled from "
           "valid neighbours."),
     Field(("validation", "final_sweeps"), "Final sweeps", "int", "expert",
           "Sweeps of the median test over the final, filtered field: weak-correlation "

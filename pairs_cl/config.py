@@ -343,7 +343,7 @@ class ValidationConfig(_Serialisable):
         (the RMS of a band-pass at the particle-image scale over the frame's own camera
         noise, estimated from the frame; ~1 on pure noise) is below this in frame A or B
         holds no usable signal: its vector is flagged ``no_signal``, left out of the
-        median test's neighbourhoods and filled from valid neighbours (e.g. 1.25, as in
+        median test's neighbourhoods and filled from valid neighbours (e.g. 1.15, as in
         ``accurate``; None: no test).
     final_sweeps : int
         Sweeps of the median test over the final field, after the filter

@@ -64,7 +64,7 @@ def _accurate() -> PIVConfig:
     # the resolution (MTF 0.96 at 48 px, 0.73 at 32 px); B-spline 7 in the last two passes
     # removes the interpolation bias; a stricter median test (1.5) with second-peak
     # substitution and distance-weighted replacement catches the outliers of real images;
-    # windows whose image is at the camera-noise floor (texture < 1.25 of pure noise's,
+    # windows whose image is at the camera-noise floor (texture < 1.15 of pure noise's,
     # pairs_cl.texture) are flagged 'no_signal' and filled from their valid neighbours;
     # after the filter, the final field's vectors of weak correlation and its fills are
     # swept with the same median test (up to 10 times, failures take their neighbours'
@@ -82,7 +82,7 @@ def _accurate() -> PIVConfig:
         correlation=CorrelationConfig(weighting="gaussian", gaussian_sigma=0.3,
                                       uncertainty="statistics"),
         validation=ValidationConfig(threshold=1.5, substitute_peaks=1, replacement="weighted",
-                                    signal_min=1.25, final_sweeps=10),
+                                    signal_min=1.15, final_sweeps=10),
         deformation=DeformationConfig("bspline3", "bspline3", velocity_radius=3,
                                       final_image_interpolation="bspline7", final_passes=2,
                                       sparse_smoothing=0.6),

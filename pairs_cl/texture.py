@@ -25,7 +25,7 @@ tells them from the frames themselves, with one threshold for every recording:
   OpenPIV's 2image pairs against 2.5-3.5 in their flow.
 
 A window is *without signal* when the texture of frame A or frame B is below
-``ValidationConfig.signal_min`` (1.3 in ``accurate``; docs/presets.md gives the
+``ValidationConfig.signal_min`` (1.15 in ``accurate``; docs/presets.md gives the
 measurements).  The work is, per frame, a few passes over its 2x2 blocks on the host (numpy, sums of
 slices and running sums); the window sums of any grid come from running sums of the
 blocks' energy along the rows, taken at the grid's columns.

@@ -38,8 +38,14 @@ def _photons(snr):
 
 @pytest.fixture(scope="module")
 def engines(runtime):
-    return {name: pairs_cl.Engine(pairs_cl.preset(name), runtime=runtime)
-            for name in ("accurate", "fast")}
+    out = {name: pairs_cl.Engine(pairs_cl.preset(name), runtime=runtime)
+           for name in ("accurate", "fast")}
+    # the 'no signal' threshold at this low-light scene's median texture (1.25-1.27), where
+    # an error of the noise floor moves the most flags (the preset's 1.15 leaves 0-11 %)
+    acc = pairs_cl.preset("accurate")
+    out["signal-1.25"] = pairs_cl.Engine(
+        acc.replace(validation=acc.validation.replace(signal_min=1.25)), runtime=runtime)
+    return out
 
 
 def _errors(engine, pair, scale=1.0):
@@ -111,14 +117,14 @@ def test_no_signal_test_ignores_the_gain(engines, monkeypatch):
     # windows' texture (pairs_cl.texture) is measured against each frame's noise floor:
     # with the floor from the interpolated median of the quantised Haar coefficients
     # (pairs_cl.lattice) the median textures agree to 1-2 % (measured 1.27 / 1.25 at
-    # seed 2) and accurate's no_signal shares to 3-5 points (seeds 1-4: 37/32, 34/37,
-    # 59/56, 39/36 %); bounds 4 % and 10 points.  Float DN / 4095 is exactly the gain 0.5
-    # frame to the method
+    # seed 2) and the no_signal shares at a threshold of 1.25 to 3-5 points (seeds 1-4:
+    # 37/32, 34/37, 59/56, 39/36 %); bounds 4 % and 10 points.  Float DN / 4095 is
+    # exactly the gain 0.5 frame to the method
     lo, hi, fl = _low_light(0.5, 100.0), _low_light(2.0, 1000.0), _low_light(0.5, 100.0, "float")
     t_lo, t_hi = _median_texture(lo), _median_texture(hi)
     assert abs(t_lo / t_hi - 1.0) < 0.04
     assert _median_texture(fl) == pytest.approx(t_lo, rel=1e-4)
-    ns_lo, ns_hi = _errors(engines["accurate"], lo)[2], _errors(engines["accurate"], hi)[2]
+    ns_lo, ns_hi = _errors(engines["signal-1.25"], lo)[2], _errors(engines["signal-1.25"], hi)[2]
     assert abs(ns_lo - ns_hi) < 0.10
     # control: the plain median of the lattice values (the floor before pairs_cl.lattice)
     # puts the gain-0.5 floor at 1.48 DN (true 1.69) and the gain-2 one at 7.41 DN (6.64):
@@ -126,5 +132,5 @@ def test_no_signal_test_ignores_the_gain(engines, monkeypatch):
     monkeypatch.setattr(texture, "lattice_median", lambda a, step: float(np.median(a)))
     t_lo, t_hi = _median_texture(lo), _median_texture(hi)
     assert abs(t_lo / t_hi - 1.0) > 0.10
-    ns_lo, ns_hi = _errors(engines["accurate"], lo)[2], _errors(engines["accurate"], hi)[2]
+    ns_lo, ns_hi = _errors(engines["signal-1.25"], lo)[2], _errors(engines["signal-1.25"], hi)[2]
     assert abs(ns_lo - ns_hi) > 0.15

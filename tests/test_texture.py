@@ -45,7 +45,8 @@ def test_noise_floor_with_particles_errs_high():
 def test_pure_noise_texture_is_one():
     a, b = _noise((512, 512), 900.0, 25.0, 2), _noise((512, 512), 900.0, 25.0, 3)
     t = SignalMap(a, b).texture(make_grid(a.shape, (32, 32), (8, 8)))
-    assert 0.9 < np.mean(t) < 1.05 and t.max() < 1.2  # accurate's 1.25 is above all
+    # accurate's 1.15 is above every window (measured mean 0.970, max 1.085)
+    assert 0.9 < np.mean(t) < 1.05 and t.max() < 1.12
 
 
 def test_smooth_light_is_no_texture():
@@ -77,9 +78,9 @@ def test_noise_patch_flagged_seeded_not():
     inside = (oy >= 64) & (oy + 32 <= 160) & (ox >= 64) & (ox + 32 <= 160)
     outside = (oy >= 160) | (oy + 32 <= 64) | (ox >= 160) | (ox + 32 <= 64)
     t = SignalMap(a, b).texture(g)
-    assert np.all(t[inside] < 1.25) and np.all(t[outside] > 1.25)
+    assert np.all(t[inside] < 1.15) and np.all(t[outside] > 1.15)
     # the control: the seeded frames as rendered have no window at the noise floor
-    assert SignalMap(p.frame_a, p.frame_b).texture(g).min() > 1.25
+    assert SignalMap(p.frame_a, p.frame_b).texture(g).min() > 1.15
 
 
 @pytest.mark.parametrize("backend", ["opencl", "numpy"])
@@ -137,7 +138,7 @@ def test_validate_no_signal_left_out_of_neighbourhoods():
 
 def test_flag_meaning_and_config():
     assert FLAG_MEANINGS[int(FLAG_NO_SIGNAL)] == "no_signal"
-    assert pairs_cl.preset("accurate").validation.signal_min == 1.25
+    assert pairs_cl.preset("accurate").validation.signal_min == 1.15
     assert ValidationConfig(signal_min=2).signal_min == 2.0
     for bad in (0, -1, "x"):
         with pytest.raises(ConfigError, match="signal_min"):
