@@ -25,14 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pairs_cl.validation import (
-    FLAG_MASKED,
-    FLAG_MEDIAN,
-    FLAG_NO_PEAK,
-    FLAG_PEAK_HEIGHT,
-    FLAG_PEAK_RATIO,
-    FLAG_REPLACED,
-)
+from pairs_cl.validation import FLAG_MASKED, FLAG_NO_PEAK, FLAG_REPLACED, rejected
 
 __all__ = ["QUANTITIES", "Field", "field_of", "probe_text", "scaled"]
 
@@ -40,8 +33,6 @@ QUANTITIES = ("vectors", "|V|", "u", "v", "w", "vorticity", "flags")
 #: the Vis tab's names -> pairs_cl.plot's quantities
 _PACKAGE = {"|V|": "magnitude", "u": "u", "v": "v", "vorticity": "vorticity",
             "flags": "flags"}
-
-_REJECTED = int(FLAG_NO_PEAK | FLAG_MEDIAN | FLAG_PEAK_RATIO | FLAG_PEAK_HEIGHT)
 
 
 def scaled(ds, px_per_mm: float | None, dt_s: float | None):
@@ -138,8 +129,9 @@ class Field:
 
     @property
     def rejected(self) -> np.ndarray:
-        """Rejected (or without a peak) and left so: not replaced."""
-        return ((self.flags & _REJECTED) != 0) & ~self.replaced & ~self.masked
+        """Rejected (without a peak, a failed test, without signal:
+        :func:`pairs_cl.validation.rejected`) and left so: not replaced."""
+        return rejected(self.flags) & ~self.replaced & ~self.masked
 
     @property
     def replaced(self) -> np.ndarray:
@@ -247,7 +239,7 @@ def probe_text(f: Field, xq: float | None, yq: float | None) -> str:
     lu, vu = f.length_unit, f.velocity_unit
     flag = int(f.flags[i, j])
     state = ("masked" if flag & FLAG_MASKED else "replaced" if flag & FLAG_REPLACED
-             else "no peak" if flag & FLAG_NO_PEAK else "rejected" if flag & _REJECTED
+             else "no peak" if flag & FLAG_NO_PEAK else "rejected" if rejected(flag)
              else "valid")
     return (f"x {xs:.4g} {lu}, y {ys:.4g} {lu}: u {f.u[i, j]:.4g} {vu}, "
             f"v {f.v[i, j]:.4g} {vu}, "

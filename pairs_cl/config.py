@@ -442,10 +442,11 @@ class DeformationConfig(_Serialisable):
     final_passes : int
         How many of the last passes use ``final_image_interpolation``.
     sparse_smoothing : float
-        Where the seeding is sparse (fewer than two particle images per vector cell,
-        counted in the frames), the field the next pass deforms the frames by is smoothed
-        by a Gaussian of ``sparse_smoothing * sqrt(s^2 - step^2 / 2)`` px, ``s`` the
-        local spacing of the particle images (:mod:`pairs_cl.seeding`): between the
+        Where the seeding is sparse (fewer than one particle image per vector cell,
+        counted in the frames: ``seeding.CELL_SHARE``), the field the next pass deforms
+        the frames by is smoothed by a Gaussian of ``sparse_smoothing * sqrt(s^2 -
+        step_y * step_x)`` px (at most half the pass's window), ``s = 1 / sqrt(density)``
+        the local spacing of the particle images (:mod:`pairs_cl.seeding`): between the
         particles the field is not measured, and without it keeps the earlier passes'
         errors.  0 (the default) turns it off; the result of the last pass is not
         smoothed.

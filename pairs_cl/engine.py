@@ -265,6 +265,7 @@ class Engine:
         a, b = check_pair(frame_a, frame_b, convert=False)
         pre = self.config.preprocess
         raw_shape = a.shape
+        recorded = (a, b)  # the frames as recorded, for the 'no signal' test
         if not pre.is_identity or backgrounds is not None:
             a, b = preprocess.apply_pair(a, b, pre, backgrounds=backgrounds)
         check_texture(a, "frame A")
@@ -286,7 +287,11 @@ class Engine:
         if plan.validation.signal_min is not None:
             from .texture import SignalMap
 
-            signal = SignalMap(a, b)
+            # the recorded frames after the geometry only: the intensity pre-processing
+            # is not camera noise (pairs_cl.texture.SignalMap)
+            signal = SignalMap(*(preprocess.geometry(f, pre) for f in recorded),
+                               masked=masked)
+        del recorded
         seeding = None
         if plan.sparse_smoothing > 0:
             from .seeding import seeding_map
@@ -299,6 +304,7 @@ class Engine:
             result, passes_run = self._run(plan, pair, masking, progress, cancel)
             noise = self._denoise(plan, result, masking)
             self._sweep_final(plan, result)
+            self._refill_no_signal(plan, result)
         except Exception as exc:
             if type(exc).__module__.startswith("pyopencl"):
                 from .runtime import translate_device_error
@@ -454,6 +460,29 @@ class Engine:
         field.u, field.v, field.flags = sweep_final(
             field.u, field.v, field.flags, vcfg, suspect=weak,
             median_stats=self._backend.median_stats(shp, vcfg.radius))
+        field.kind = field.coefs = None  # its interpolation coefficients are stale
+
+    @staticmethod
+    def _refill_no_signal(plan: MethodPlan, field: _Field) -> None:
+        """The windows without signal filled again, in place, from the final valid vectors
+        (:func:`~pairs_cl.validation.replace_outliers` of every rejected vector, kept at
+        those windows only): their fills were made before the filter and the final sweeps,
+        from vectors those may reject since (a window at the edge of an unseeded region
+        that passed the passes' median test); the fills kept their imprint (a uniform
+        flow: fills 2.4 px off, median, against 0.35 px filled from the final vectors).  A
+        result that keeps what was measured (``field.shown``) has NaN there already."""
+        vcfg = plan.validation
+        if vcfg.signal_min is None or vcfg.replacement == "none" or field.shown is not None:
+            return
+        ns = (field.flags & FLAG_NO_SIGNAL) > 0
+        if not ns.any():
+            return
+        holes = rejected(field.flags) | ((field.flags & FLAG_MASKED) > 0)
+        u, v = replace_outliers(field.u, field.v, holes,
+                                weighted=vcfg.replacement == "weighted")
+        put = ns & np.isfinite(u) & np.isfinite(v)  # none where no valid vector is left
+        field.u = np.where(put, u, field.u)
+        field.v = np.where(put, v, field.v)
         field.kind = field.coefs = None  # its interpolation coefficients are stale
 
     def _denoise(self, plan: MethodPlan, field: _Field,

@@ -12,7 +12,9 @@ Formats (``pairs-cl export RESULT --format F -o OUT``):
     ``units``, ``information``): a (n, 1) cell array per variable for a sequence, plain
     matrices for one pair. Pixel coordinates are MATLAB's, 1-based (x_pivlab = x + 1); v is
     positive downwards as in PIVlab. Typevector 1 measured, 2 replaced, 0 masked;
-    ``u_original`` is NaN where the vector was rejected or replaced.
+    ``u_original`` is NaN where the vector was rejected or replaced (the valid vectors are
+    those of :func:`pairs_cl.validation.rejected`'s complement, in every format: a
+    second-peak substitute is valid, a window without signal is not).
 ``pairs``
     MATLAB .mat as PaIRS-UniNa writes a pair (``x``, ``y``, ``U``, ``V``, ``CC``, ``Info``,
     ``SN``; one file per pair, ``OUT_00000.mat``...). PaIRS's coordinates are pixel-edge
@@ -62,9 +64,17 @@ FORMATS = {
     "netcdf": (".nc",),
 }
 
-_REJECTED = 1 | 2 | 8 | 16
 _REPLACED = 4
 _MASKED = 64
+
+
+def _measured(flags) -> np.ndarray:
+    """The vectors that passed validation as measured: neither rejected (the engine's
+    :func:`~pairs_cl.validation.rejected`: no peak, a failed test, no signal, replaced;
+    a second-peak substitute counts as measured) nor masked."""
+    from .validation import rejected
+
+    return ~rejected(flags) & ((np.asarray(flags) & _MASKED) == 0)
 
 
 def format_for(path, fmt: str | None) -> str:
@@ -189,7 +199,7 @@ def _pivlab(ds, path: Path) -> list[Path]:
             xx, yy = xx + 1.0, yy + 1.0  # MATLAB's 1-based pixel centres
             u, v = f["u"].values.astype(np.float64), f["v"].values.astype(np.float64)
         flags = f["flags"].values.astype(np.int64) if "flags" in f else np.zeros(u.shape, int)
-        measured = (flags & (_REJECTED | _REPLACED | _MASKED)) == 0
+        measured = _measured(flags)
         tv = _typevector(flags)
         vals = [xx, yy, np.where(measured, u, np.nan), np.where(measured, v, np.nan),
                 np.where(tv == 0, 0.0, 1.0), u, v, tv, np.zeros((0, 0)), np.zeros((0, 0))]
@@ -232,7 +242,7 @@ def _pairs(ds, path: Path) -> list[Path]:
             "x": xx + 0.5, "y": yy + 0.5,  # PaIRS's pixel-edge coordinates
             "U": f["u"].values.astype(np.float64), "V": f["v"].values.astype(np.float64),
             "CC": np.full(xx.shape, np.nan),
-            "Info": ((flags & (_REJECTED | _REPLACED | _MASKED)) == 0).astype(np.float64),
+            "Info": _measured(flags).astype(np.float64),
             "SN": (f["peak_ratio"].values.astype(np.float64) if "peak_ratio" in f
                    else np.full(xx.shape, np.nan)),
         }
@@ -287,7 +297,9 @@ def _openpiv(ds, path: Path) -> list[Path]:
             xx, yy = _grid(f)
             u, v = f["u"].values, f["v"].values
         flags = f["flags"].values.astype(np.int64) if "flags" in f else np.zeros(xx.shape, int)
-        oflags = np.where((flags & _REPLACED) > 0, 2, np.where((flags & _REJECTED) > 0, 1, 0))
+        # 2 replaced, 1 rejected and left so (no peak, a failed test, no signal), 0 valid
+        oflags = np.where((flags & _REPLACED) > 0, 2,
+                          np.where(_measured(flags) | ((flags & _MASKED) > 0), 0, 1))
         mask = ((flags & _MASKED) > 0).astype(int)
         out = io.StringIO()
         table = np.column_stack([m.ravel() for m in (xx, yy, u, v, oflags, mask)])

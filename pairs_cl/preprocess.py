@@ -54,6 +54,7 @@ __all__ = [
     "PreprocessConfig",
     "apply",
     "apply_pair",
+    "geometry",
     "output_shape",
     "BackgroundReport",
     "background",
@@ -135,6 +136,13 @@ def _geometry(img: np.ndarray, config: PreprocessConfig, what: str | None = None
         y0, x0, rh, rw = config.roi
         img = img[y0:y0 + rh, x0:x0 + rw]
     return img
+
+
+def geometry(frame, config: PreprocessConfig | None = None) -> np.ndarray:
+    """The raw ``frame`` rotated, flipped and cut to the region of interest only (steps 2-3
+    of :func:`apply`), in its own dtype (a view where possible): the frame as recorded, on
+    the grid of :func:`apply`'s output."""
+    return _geometry(np.asarray(frame), _config(config))
 
 
 def _cap(img: np.ndarray, k: float) -> np.ndarray:

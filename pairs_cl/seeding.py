@@ -23,7 +23,9 @@ that stand far out of the smoothed field, give nothing to their neighbours.
 
 :func:`particle_peaks` finds the particle images (local maxima of the frame smoothed by a
 3x3 binomial, standing out of their cell's median by 3 noise standard deviations, the
-noise measured from the frame's pixel differences); :func:`seeding_map` counts them in
+noise measured from the frame's pixel differences, and by 2 % of the brightest images'
+height, a few hot pixels or a small glare spot left out; masked pixels in neither);
+:func:`seeding_map` counts them in
 cells of a pair's first frame; :meth:`SeedingMap.sigma` gives the smoothing at a grid's vectors and
 :func:`smooth_field` applies it.  Counts are close to the truth up to ~0.02 particles/px
 (0.95 / 0.89 / 0.79 of 0.005 / 0.01 / 0.02) and saturate near 0.03 above, where
@@ -44,12 +46,14 @@ __all__ = ["CELL", "particle_peaks", "SeedingMap", "seeding_map", "smoothing_sig
 #: Cell size of the count, px.
 CELL = 16
 #: A particle image stands out of its cell's median by this many noise std (after the
-#: 3x3 binomial), and by :data:`FLOOR` of the frame's range: where the noise sets it,
+#: 3x3 binomial), and by :data:`FLOOR` of the brightest images' height over the median
+#: (:func:`_brightest`: the cells' maxima less their top 1 %): where the noise sets it,
 #: the noise alone gives ~1e-3 false peaks per px (more counted: less smoothing); at
 #: SNR 5 (0.05 particles/px) ~40 % of the images are counted, over one per 8x8 px cell.
 THRESHOLD = 3.0
-#: Without measurable noise (rendered frames), the least height of a particle image, as a
-#: share of the frame's range.
+#: The least height of a particle image, as a share of the brightest images' height (it
+#: sets the height in frames of little noise: rendered ones, and the sparse synthetic
+#: conditions and most real crops, where it exceeds the noise's 3 std).
 FLOOR = 0.02
 #: The density is averaged over this many cells around a vector (+-, along each axis): a
 #: 80 px square holds ~30 particle images at 0.005 particles/px (counting noise ~18 %).
@@ -69,13 +73,41 @@ def _binomial16(f: np.ndarray) -> np.ndarray:
     return s
 
 
-def _noise_std(f: np.ndarray) -> float:
+def _noise_std(f: np.ndarray, masked: np.ndarray | None = None) -> float:
     """The frame's noise standard deviation from its horizontal pixel differences on every
-    16th row (median absolute deviation, robust while most differences are background)."""
+    16th row (median absolute deviation, robust while most differences are background);
+    ``masked``: the differences touching it left out (unless all do)."""
     d = np.diff(f[::16], axis=1)
+    if masked is not None and d.size:
+        m = masked[::16]
+        live = ~(m[:, 1:] | m[:, :-1])
+        if live.any():
+            d = d[live]
     if d.size == 0:
         return 0.0
     return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
+
+
+def _brightest(s: np.ndarray, cell: int, masked: np.ndarray | None) -> tuple[float, np.ndarray]:
+    """The height of the brightest particle images of ``s`` (:func:`_binomial16` of a
+    frame) and the cells' maxima it comes from: the largest of the cells' maxima once the
+    brightest 1 % of the cells (at least one) are left out, so a few hot pixels or a small
+    glare spot do not set it; ``masked`` pixels are in no cell's maximum (cells wholly
+    masked are left out).  On the synthetic conditions of :mod:`pairs_cl.synthetic` it
+    gives the counts of the frame's maximum to 4 digits."""
+    h, w = s.shape[0] + 2, s.shape[1] + 2
+    ny, nx = -(-h // cell), -(-w // cell)
+    full = np.full((ny * cell, nx * cell), -np.inf, np.float32)
+    full[1:h - 1, 1:w - 1] = s
+    if masked is not None:
+        full[:h, :w][masked] = -np.inf
+    top = full.reshape(ny, cell, nx, cell).max(axis=(1, 3))
+    live = np.isfinite(top)
+    vals = top[live]
+    if vals.size == 0:
+        return float(s.max()), live
+    k = vals.size - 1 - min(max(1, vals.size // 100), vals.size - 1)
+    return float(np.partition(vals, k)[k]), live
 
 
 def _cell_median(f: np.ndarray, cell: int) -> np.ndarray:
@@ -95,17 +127,21 @@ def _cell_median(f: np.ndarray, cell: int) -> np.ndarray:
     return np.nanmedian(blocks, axis=2)
 
 
-def _peak_positions(frame, cell: int) -> tuple[np.ndarray, np.ndarray]:
-    """(rows, columns) of the peak pixels of the particle images of ``frame``."""
+def _peak_positions(frame, cell: int, masked: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, columns) of the peak pixels of the particle images of ``frame``; ``masked``
+    pixels are left out of the noise and of the brightest images' height."""
     f = np.asarray(frame, np.float32)
     h, w = f.shape
     if h < 5 or w < 5 or cell % 2:
         return np.zeros(0, int), np.zeros(0, int)
     s = _binomial16(f)  # pixel (i + 1, j + 1)
     # the binomial keeps 0.375 of white noise's variance along each axis: std x 0.375
-    noise = 16.0 * 0.375 * _noise_std(f)
+    noise = 16.0 * 0.375 * _noise_std(f, masked)
     med = 16.0 * _cell_median(f, cell)
-    height = max(THRESHOLD * noise, FLOOR * float(s.max() - np.median(med)), 1e-12)
+    top, live = _brightest(s, cell, masked)
+    base = float(np.median(med[live])) if live.any() else float(np.median(med))
+    height = max(THRESHOLD * noise, FLOOR * (top - base), 1e-12)
     # candidates: over the lowest cell median by the height and a maximum along their row
     # and column (whole-image operations; few pixels remain), then their cell's median and
     # the four diagonal neighbours (ties: the first in raster order wins)
@@ -144,7 +180,7 @@ def particle_peaks(frame, *, cell: int = CELL) -> np.ndarray:
 def _cell_counts(frame, cell: int, masked: np.ndarray | None = None) -> np.ndarray:
     h, w = np.shape(frame)
     ny, nx = -(-h // cell), -(-w // cell)
-    ys, xs = _peak_positions(frame, cell)
+    ys, xs = _peak_positions(frame, cell, masked)
     if masked is not None:
         fluid = ~masked[ys, xs]
         ys, xs = ys[fluid], xs[fluid]

@@ -9,8 +9,10 @@ tells them from the frames themselves, with one threshold for every recording:
   wavelet coefficient over 0.6745 (Donoho & Johnstone 1994), ``HH = (x00 - x01 - x10 +
   x11) / 2`` on the 2x2 blocks.  Background pixels are the majority of a PIV image, so
   the median is the camera noise's (particle images raise it a little: the estimate errs
-  towards fewer flags).  An integer frame's floor is at least its quantisation noise,
-  1/sqrt(12) grey level;
+  towards fewer flags), taken over the 2x2 blocks outside the mask.  An integer frame's
+  floor is at least its quantisation noise, 1/sqrt(12) grey level.  The frames are the
+  recorded ones (their dtype kept), after rotation, flip and region of interest only:
+  the intensity pre-processing is not camera noise (:class:`SignalMap`);
 * the **texture** of each window: the RMS over the window of a band-pass at the scale
   of particle images, on the 2x2 blocks of the frame (each block's mean less the mean of
   the 10x10 px around it: a smooth background, glare or uneven light has none of it),
@@ -22,7 +24,7 @@ tells them from the frames themselves, with one threshold for every recording:
   OpenPIV's 2image pairs against 2.5-3.5 in their flow.
 
 A window is *without signal* when the texture of frame A or frame B is below
-``ValidationConfig.signal_min`` (1.3 in ``accurate``; docs/presets.md gives the
+``ValidationConfig.signal_min`` (1.25 in ``accurate``; docs/presets.md gives the
 measurements).  The work is, per frame, a few passes over its 2x2 blocks on the host (numpy, sums of
 slices and running sums); the window sums of any grid come from running sums of the
 blocks' energy along the rows, taken at the grid's columns.
@@ -53,14 +55,25 @@ def binned(frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return (p + q) + (r + s), 0.5 * ((p - q) - (r - s))
 
 
-def noise_floor(frame: np.ndarray, hh: np.ndarray | None = None) -> float:
+def noise_floor(frame: np.ndarray, hh: np.ndarray | None = None, *,
+                masked: np.ndarray | None = None) -> float:
     """The camera-noise std of ``frame`` in grey levels (see the module's docstring);
-    ``hh`` its Haar coefficients if :func:`binned` made them already.  The median is
-    taken over every other coefficient of every other row (a regular subsample: a
-    quarter of the work for ~0.2 % of spread at 1 MPx)."""
+    ``hh`` its Haar coefficients if :func:`binned` made them already; ``masked`` (bool,
+    the frame's shape, True = not fluid): the 2x2 blocks touching it are left out (a
+    textured body behind the mask is not camera noise), unless every block does.  The
+    median is taken over every other coefficient of every other row (a regular
+    subsample: a quarter of the work for ~0.2 % of spread at 1 MPx)."""
     if hh is None:
         hh = binned(frame)[1]
-    flat = np.abs(hh[::2, ::2]).ravel()
+    coef = np.abs(hh)
+    if masked is not None:
+        m = np.asarray(masked, bool)[:coef.shape[0] * 2, :coef.shape[1] * 2]
+        live = ~((m[0::2, 0::2] | m[0::2, 1::2]) | (m[1::2, 0::2] | m[1::2, 1::2]))
+        flat = coef[::2, ::2][live[::2, ::2]]
+        if flat.size == 0:
+            flat = coef[::2, ::2].ravel()
+    else:
+        flat = coef[::2, ::2].ravel()
     n = float(np.partition(flat, flat.size // 2)[flat.size // 2]) / _MAD if flat.size else 0.0
     integer = np.issubdtype(np.asarray(frame).dtype, np.integer)
     return max(n, 1.0 / np.sqrt(12.0)) if integer else max(n, 1e-12)
@@ -91,14 +104,26 @@ class SignalMap:
     ``SignalMap(a, b).texture(grid)``: the (ny, nx) texture of the windows of ``grid``
     (the lower of frames A and B, in units of the noise); ``.no_signal(grid,
     signal_min)``: the windows below ``signal_min``.  ``noise``: each frame's floor.
+
+    ``a``, ``b`` are the frames as recorded (in their own dtype: an integer frame's floor
+    is at least its quantisation noise), after the geometry only: the engine passes them
+    rotated, flipped and cut to the region of interest but before any intensity
+    pre-processing (the high-pass and a background subtraction clip negative values to
+    0, which shrinks the median Haar coefficient of the noise far more than its band-pass:
+    pure noise then reads as texture: an unseeded region went from 100 % to 8 % flagged
+    with ``highpass = 4``; and the float32 of any pre-processing lost the integer floor).
+    A static pattern that a background subtraction removes is texture of the recording:
+    it is not flagged (mask it).  ``masked`` (bool, the frames' shape): left out of the
+    noise floor (:func:`noise_floor`).
     """
 
-    def __init__(self, frame_a: np.ndarray, frame_b: np.ndarray):
+    def __init__(self, frame_a: np.ndarray, frame_b: np.ndarray, *,
+                 masked: np.ndarray | None = None):
         self.shape = tuple(np.shape(frame_a))
         noise, self._energy = [], []
         for f in (frame_a, frame_b):
             blocks, hh = binned(f)
-            n = noise_floor(f, hh)
+            n = noise_floor(f, hh, masked=masked)
             p = band_pass(blocks)
             p *= np.float32(1.0 / (BAND_GAIN * n))
             np.square(p, out=p)

@@ -69,15 +69,19 @@ MOSTLY_INVALID = 0.5
 
 def rejected(flags) -> np.ndarray:
     """The vectors that failed a test and were not rescued by another correlation peak
-    (whether replaced or not); a window without signal is never rescued."""
+    (whether replaced or not), and every replaced vector: a window without signal is
+    never rescued, and a substituted vector that a later test replaced
+    (:func:`sweep_final`, the filter's median test: flags 32 | 4 | 2) is no longer the
+    peak that rescued it."""
     flags = np.asarray(flags)
     return (((flags & _REJECTING) != 0) & ((flags & FLAG_SUBSTITUTED) == 0)
-            | ((flags & FLAG_NO_SIGNAL) != 0))
+            | ((flags & (FLAG_NO_SIGNAL | FLAG_REPLACED)) != 0))
 
 
 def valid_fraction(flags) -> float:
     """The share of vectors outside masked windows that passed validation (substituted
-    ones count as valid); NaN when every window is masked."""
+    ones count as valid unless replaced later: :func:`rejected`); NaN when every window
+    is masked."""
     flags = np.asarray(flags)
     live = (flags & FLAG_MASKED) == 0
     n = int(np.count_nonzero(live))
