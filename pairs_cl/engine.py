@@ -303,8 +303,8 @@ class Engine:
             masking = _Masking(masked, signal)
             result, passes_run = self._run(plan, pair, masking, progress, cancel)
             noise = self._denoise(plan, result, masking)
-            self._sweep_final(plan, result)
             self._refill_no_signal(plan, result)
+            self._sweep_final(plan, result)
         except Exception as exc:
             if type(exc).__module__.startswith("pyopencl"):
                 from .runtime import translate_device_error
@@ -464,13 +464,16 @@ class Engine:
 
     @staticmethod
     def _refill_no_signal(plan: MethodPlan, field: _Field) -> None:
-        """The windows without signal filled again, in place, from the final valid vectors
-        (:func:`~pairs_cl.validation.replace_outliers` of every rejected vector, kept at
-        those windows only): their fills were made before the filter and the final sweeps,
-        from vectors those may reject since (a window at the edge of an unseeded region
-        that passed the passes' median test); the fills kept their imprint (a uniform
-        flow: fills 2.4 px off, median, against 0.35 px filled from the final vectors).  A
-        result that keeps what was measured (``field.shown``) has NaN there already."""
+        """The windows without signal filled again, in place, from the filtered field's
+        valid vectors (:func:`~pairs_cl.validation.replace_outliers` of every rejected
+        vector, kept at those windows only), before the final sweeps judge them: their
+        fills were made before the filter, from vectors its median test may reject (a
+        window at the edge of an unseeded region that passed the passes' test), and kept
+        their imprint (a uniform flow half unseeded: fills 2.43 px off, median, max 4.74;
+        0.29 / 0.70 filled again).  Filled after the sweeps instead, the sweeps no longer
+        smooth the fills: outliers of the real crops 2image_0 (behind the wall) 4 -> 11 of
+        2745, against 4 here.  A result that keeps what was measured (``field.shown``)
+        has NaN there already."""
         vcfg = plan.validation
         if vcfg.signal_min is None or vcfg.replacement == "none" or field.shown is not None:
             return

@@ -47,7 +47,7 @@ __all__ = ["CELL", "particle_peaks", "SeedingMap", "seeding_map", "smoothing_sig
 CELL = 16
 #: A particle image stands out of its cell's median by this many noise std (after the
 #: 3x3 binomial), and by :data:`FLOOR` of the brightest images' height over the median
-#: (:func:`_brightest`: the cells' maxima less their top 1 %): where the noise sets it,
+#: (:func:`_brightest`: the cells' maxima less their top 0.25 %): where the noise sets it,
 #: the noise alone gives ~1e-3 false peaks per px (more counted: less smoothing); at
 #: SNR 5 (0.05 particles/px) ~40 % of the images are counted, over one per 8x8 px cell.
 THRESHOLD = 3.0
@@ -90,11 +90,14 @@ def _noise_std(f: np.ndarray, masked: np.ndarray | None = None) -> float:
 
 def _brightest(s: np.ndarray, cell: int, masked: np.ndarray | None) -> tuple[float, np.ndarray]:
     """The height of the brightest particle images of ``s`` (:func:`_binomial16` of a
-    frame) and the cells' maxima it comes from: the largest of the cells' maxima once the
-    brightest 1 % of the cells (at least one) are left out, so a few hot pixels or a small
-    glare spot do not set it; ``masked`` pixels are in no cell's maximum (cells wholly
-    masked are left out).  On the synthetic conditions of :mod:`pairs_cl.synthetic` it
-    gives the counts of the frame's maximum to 4 digits."""
+    frame) and which cells have one: the largest of the cells' maxima once the brightest
+    0.25 % of the cells (at least one) are left out, so a hot pixel or a small glare spot
+    does not set it (one 3x3 saturated spot took the count of 0.005 particles/px of
+    peak 0.05 to 0.0003 with the frame's maximum); ``masked`` pixels are in no cell's
+    maximum (cells wholly masked are left out).  On every synthetic condition of
+    :mod:`pairs_cl.synthetic` the counts are those of the frame's maximum to 4 digits;
+    on the real crops of tests/test_real_samples.py within 5 % of them (leaving out 1 %
+    of the cells moved pair_4's to +19 %: its few bright particles set the height)."""
     h, w = s.shape[0] + 2, s.shape[1] + 2
     ny, nx = -(-h // cell), -(-w // cell)
     full = np.full((ny * cell, nx * cell), -np.inf, np.float32)
@@ -106,7 +109,7 @@ def _brightest(s: np.ndarray, cell: int, masked: np.ndarray | None) -> tuple[flo
     vals = top[live]
     if vals.size == 0:
         return float(s.max()), live
-    k = vals.size - 1 - min(max(1, vals.size // 100), vals.size - 1)
+    k = vals.size - 1 - min(max(1, vals.size // 400), vals.size - 1)
     return float(np.partition(vals, k)[k]), live
 
 
