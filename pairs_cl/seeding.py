@@ -93,17 +93,24 @@ def _brightest(s: np.ndarray, cell: int, masked: np.ndarray | None) -> tuple[flo
     frame) and which cells have one: the largest of the cells' maxima once the brightest
     0.25 % of the cells (at least one) are left out, so a hot pixel or a small glare spot
     does not set it (one 3x3 saturated spot took the count of 0.005 particles/px of
-    peak 0.05 to 0.0003 with the frame's maximum); ``masked`` pixels are in no cell's
-    maximum (cells wholly masked are left out).  On every synthetic condition of
-    :mod:`pairs_cl.synthetic` the counts are those of the frame's maximum to 4 digits;
-    on the real crops of tests/test_real_samples.py within 5 % of them (leaving out 1 %
-    of the cells moved pair_4's to +19 %: its few bright particles set the height)."""
+    peak 0.05 to 0.0003 with the frame's maximum); ``masked`` pixels and their
+    neighbours are in no cell's maximum (cells wholly masked are left out).  On every
+    synthetic condition of :mod:`pairs_cl.synthetic` the counts are those of the
+    frame's maximum to 4 digits; on the real crops of tests/test_real_samples.py within
+    5 % of them (leaving out 1 % of the cells moved pair_4's to +19 %: its few bright
+    particles set the height)."""
     h, w = s.shape[0] + 2, s.shape[1] + 2
     ny, nx = -(-h // cell), -(-w // cell)
     full = np.full((ny * cell, nx * cell), -np.inf, np.float32)
     full[1:h - 1, 1:w - 1] = s
-    if masked is not None:
-        full[:h, :w][masked] = -np.inf
+    if masked is not None:  # and the pixels next to it: their binomial reaches into it
+        near = np.array(masked, bool)
+        near[1:] |= masked[:-1]
+        near[:-1] |= masked[1:]
+        grown = near.copy()
+        grown[:, 1:] |= near[:, :-1]
+        grown[:, :-1] |= near[:, 1:]
+        full[:h, :w][grown] = -np.inf
     top = full.reshape(ny, cell, nx, cell).max(axis=(1, 3))
     live = np.isfinite(top)
     vals = top[live]

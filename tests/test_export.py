@@ -119,6 +119,28 @@ def test_openpiv_text_read_back_by_numpy_and_our_reader(tmp_path):
     assert back.flags.values[1, 2] == 4 and back.flags.values[3, 0] == 64
 
 
+def test_every_exporter_marks_the_engines_rejected_vectors(tmp_path):
+    # the valid column of each format is pairs_cl.validation.rejected()'s complement:
+    # a window without signal (128, NaN with replacement 'none'; 130 with the median test)
+    # is not valid, a second-peak substitute (34) is; the flags 128 exported as valid
+    # before (OpenPIV flag 0, PaIRS Info 1, PIVlab u_original finite)
+    ds = _pair()
+    flags = ds.flags.values.copy()
+    flags[0, 0], flags[0, 1], flags[0, 3] = 128, 130, 34
+    ds["u"].values[0, :2] = ds["v"].values[0, :2] = np.nan
+    ds["flags"].values[:] = flags
+    (txt,) = export(ds, tmp_path / "r.txt", "openpiv")
+    oflags = np.loadtxt(txt)[:, 4].reshape(NY, NX)
+    assert list(oflags[0, :4]) == [1, 1, 0, 0] and oflags[1, 2] == 2 and oflags[3, 0] == 0
+    (mat,) = export(ds, tmp_path / "p.mat", "pairs")
+    info = scipy.io.loadmat(mat)["Info"]
+    assert list(info[0, :4]) == [0, 0, 1, 1] and info[1, 2] == 0 and info[3, 0] == 0
+    (lab,) = export(ds, tmp_path / "l.mat", "pivlab")
+    orig = scipy.io.loadmat(lab)["u_original"]
+    assert np.isnan(orig[0, :2]).all() and np.isfinite(orig[0, 2:4]).all()
+    assert np.isnan(orig[1, 2]) and np.isnan(orig[3, 0])
+
+
 def test_csv_read_back_by_the_csv_module(tmp_path):
     ds = _sequence(2)
     (path,) = export(ds, tmp_path / "r.csv")

@@ -145,3 +145,32 @@ def test_a_mask_does_not_thin_the_seeding_beside_it():
     assert np.isinf(with_mask.density[20:]).all()
     grid = make_grid((512, 512), (32, 32), (8, 8))
     assert not with_mask.sigma(grid, 0.6, cap=16.0)[grid.y > 300].any()
+
+
+def test_a_bright_spot_or_a_masked_wall_does_not_set_the_height():
+    # dim particles (peak 0.05 of full scale, 0.005 per px): a particle image must stand
+    # 2 % of the brightest images' height out of its cell; with the frame's maximum, one
+    # 3x3 saturated spot made that 0.02 of full scale and the count fell from 0.0050 to
+    # 0.0003 (the predictor smoothed as if sparse: a vortex core 0.10 -> 0.24 px); now
+    # the brightest cell is left out (0.00499).  A masked bright wall (a lit solid with a
+    # saturated reflection line) is in neither the height nor the noise: measured 0.00295
+    # before, 0.00477 now, of 0.00496 without the wall (5 %: the tolerance)
+    spec = synthetic.ParticleImageSpec(density=0.005, peak_intensity=0.05, noise=0.001,
+                                       background=0.02)
+    a = synthetic.make_pair((256, 256), synthetic.Uniform(1, 1), spec, seed=2).frame_a
+    plain = seeding.seeding_map(a).mean
+    assert plain == pytest.approx(0.005, rel=0.1)
+    spot = a.copy()
+    spot[100:103, 100:103] = 65535
+    assert seeding.seeding_map(spot).mean == pytest.approx(plain, rel=0.02)
+    wall = a.copy()
+    wall[220:] = 30000
+    wall[220:222] = 65535
+    masked = np.zeros(a.shape, bool)
+    masked[220:] = True
+    assert seeding.seeding_map(wall, masked=masked).mean == pytest.approx(
+        seeding.seeding_map(a, masked=masked).mean, rel=0.05)
+    # the control: spots in more cells than are left out (3 of 256) set it again
+    for y, x in ((20, 20), (20, 200), (200, 20)):
+        spot[y:y + 3, x:x + 3] = 65535
+    assert seeding.seeding_map(spot).mean < 0.3 * plain

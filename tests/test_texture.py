@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 
 import pairs_cl
-from pairs_cl import synthetic
-from pairs_cl.config import ValidationConfig
+from pairs_cl import preprocess, synthetic
+from pairs_cl.config import PreprocessConfig, ValidationConfig
 from pairs_cl.errors import ConfigError, QualityWarning
 from pairs_cl.texture import SignalMap, noise_floor
 from pairs_cl.validation import (
+    FLAG_MASKED,
     FLAG_MEANINGS,
     FLAG_MEDIAN,
     FLAG_NO_SIGNAL,
@@ -166,3 +167,110 @@ def test_mark_no_signal_fills_from_valid_vectors_only():
     # the control: without the mark, the block keeps its 30 px
     uu, _, _ = mark_no_signal(u, v, flags, np.zeros((7, 7), bool), cfg)
     assert uu[3, 3] == 30.0
+
+
+def _half_seeded(shape=(256, 256), cut=128, **spec):
+    """A uniform flow (2, 1) px whose frames hold camera noise only (same background and
+    noise, no particle image) from row ``cut`` down; the windows wholly below it."""
+    kw = {"bit_depth": 16, "noise": 0.005, "background": 0.05, **spec}
+    p = synthetic.make_pair(shape, synthetic.Uniform(2.0, 1.0),
+                            synthetic.ParticleImageSpec(**kw), seed=3)
+    blank = synthetic.make_pair(shape, synthetic.Uniform(2.0, 1.0),
+                                synthetic.ParticleImageSpec(**{**kw, "density": 1e-9}), seed=4)
+    a, b = p.frame_a.copy(), p.frame_b.copy()
+    a[cut:], b[cut:] = blank.frame_a[cut:], blank.frame_b[cut:]
+    return a, b
+
+
+def _process(cfg, a, b, *, mask=None, runtime=None):
+    """``cfg``'s result on the numpy backend, or on OpenCL with ``runtime``."""
+    kw = {"runtime": runtime} if runtime is not None else {"backend": "numpy"}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QualityWarning)
+        return pairs_cl.Engine(cfg, **kw).process(a, b, mask=mask)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "opencl"])
+def test_no_signal_after_a_highpass(runtime, backend):
+    # the texture is measured on the recorded frames (after the geometry only): the
+    # high-pass clips the noise's negative half to 0, which shrank the floor's estimate
+    # (median |HH|) far more than the band-pass, and the unseeded half read as texture.
+    # Measured, both backends: 100 % of the unseeded windows flagged (8.3 % when the
+    # SignalMap saw the high-passed frames), their error 0.17 px RMS (3.7 px before)
+    a, b = _half_seeded()
+    acc = pairs_cl.preset("accurate")
+    cfg = acc.replace(preprocess=PreprocessConfig(highpass=4.0))
+    ds = _process(cfg, a, b, runtime=runtime if backend == "opencl" else None)
+    below = ds.y.values - 16 > 128
+    assert np.all(ds.flags.values[below] & FLAG_NO_SIGNAL)
+    err = np.hypot(ds.u.values[below] - 2.0, ds.v.values[below] - 1.0)
+    assert np.sqrt(np.mean(err ** 2)) < 0.5  # filled from the flow above, not noise
+    # the control: the high-passed frames' own texture flags few of those windows
+    g = make_grid(a.shape, (32, 32), (8, 8))
+    t = SignalMap(*preprocess.apply_pair(a, b, cfg.preprocess)).texture(g)
+    assert np.mean(t[g.y - 16 > 128] < acc.validation.signal_min) < 0.5
+
+
+def test_integer_floor_survives_preprocessing():
+    # 8-bit frames with 0.2 grey level of noise: the floor is the quantisation's,
+    # 1/sqrt(12); any pre-processing (here a region of interest of the whole frame) made
+    # the frames float32 and the floor 1e-12: none of the unseeded windows was flagged
+    a, b = _half_seeded(cut=96, bit_depth=8, noise=0.0008, background=0.04)
+    acc = pairs_cl.preset("accurate")
+    whole = acc.replace(preprocess=PreprocessConfig(roi=(0, 0, 256, 256)))
+    ds = _process(whole, a, b)
+    below = ds.y.values - 16 > 96
+    assert np.all(ds.flags.values[below] & FLAG_NO_SIGNAL)
+    geo = [preprocess.geometry(f, whole.preprocess) for f in (a, b)]
+    assert geo[0].dtype == np.uint8
+    assert SignalMap(*geo).noise[0] == pytest.approx(1 / np.sqrt(12))
+    # the control: the same frames as float32 lose the floor and the flags
+    g = make_grid(a.shape, (32, 32), (8, 8))
+    t = SignalMap(a.astype(np.float32), b.astype(np.float32)).texture(g)
+    assert not np.any(t[g.y - 16 > 96] < acc.validation.signal_min)
+
+
+def test_noise_floor_leaves_the_mask_out():
+    # a rough bright body (static, masked) over the left 150 columns: over the whole frame
+    # the median |HH| is the body's, 5224 grey levels against the fluid's 2832, and 54 %
+    # of the fluid windows read as without signal; over the unmasked blocks the floor is
+    # the fluid's and none does
+    spec = synthetic.ParticleImageSpec(density=0.01, noise=0.04, background=0.12)
+    p = synthetic.make_pair((256, 256), synthetic.Uniform(1.5, 0.5), spec, seed=3)
+    rng = np.random.default_rng(1)
+    body = np.clip(rng.normal(0.5, 0.15, (256, 150)) * 65535, 0, 65535).astype(np.uint16)
+    a, b = p.frame_a.copy(), p.frame_b.copy()
+    a[:, :150] = b[:, :150] = body
+    m = np.zeros(a.shape, bool)
+    m[:, :150] = True
+    fluid_only = SignalMap(p.frame_a, p.frame_b).noise
+    assert SignalMap(a, b, masked=m).noise == pytest.approx(fluid_only, rel=0.03)
+    ds = _process(pairs_cl.preset("accurate"), a, b, mask=m)
+    fluid = (ds.flags.values & FLAG_MASKED) == 0
+    assert fluid.sum() > 100 and not np.any(ds.flags.values[fluid] & FLAG_NO_SIGNAL)
+    # the control: without the mask the body sets the floor
+    assert SignalMap(a, b).noise[0] > 1.5 * fluid_only[0]
+
+
+def test_no_signal_fills_come_from_the_final_vectors(monkeypatch):
+    # the windows at the edge of an unseeded half pass the passes' median test, seed the
+    # no-signal fills, and are rejected by the filter's test later; the fills are made
+    # again from the filtered field's valid vectors.  Measured fills' error (uniform flow
+    # 2, 1): median 0.29 px, max 0.70 (the half-seeded edge windows set it); without the
+    # new fill 2.43 / 4.74 (the control)
+    a, b = _half_seeded()
+    acc = pairs_cl.preset("accurate")
+
+    def fills_error():
+        ds = _process(acc, a, b)
+        ns = (ds.flags.values & FLAG_NO_SIGNAL) > 0
+        assert ns.sum() > 100
+        err = np.hypot(ds.u.values - 2.0, ds.v.values - 1.0)[ns]
+        return float(np.median(err)), float(err.max())
+
+    med, top = fills_error()
+    assert med < 0.6 and top < 1.2, (med, top)
+    monkeypatch.setattr(pairs_cl.Engine, "_refill_no_signal",
+                        staticmethod(lambda plan, field: None))
+    med, top = fills_error()
+    assert med > 1.5, (med, top)

@@ -117,6 +117,22 @@ def test_valid_fraction_leaves_masked_and_substituted_out():
     assert valid_fraction(flags) == pytest.approx(2 / 3)
 
 
+def test_a_substitute_replaced_later_is_rejected():
+    # a vector rescued by its second peak in the passes (34) that the final sweeps then
+    # replace (38 = 32 | 4 | 2) is no longer what was measured: rejected, and out of the
+    # valid fraction (48 of 49); it counted as valid (49 of 49)
+    u, v = np.ones((7, 7)), np.zeros((7, 7))
+    u[3, 3] = 6.0
+    flags = np.zeros((7, 7), np.uint8)
+    flags[3, 3] = FLAG_MEDIAN | FLAG_SUBSTITUTED
+    su, _, sf = sweep_final(u, v, flags, ValidationConfig(final_sweeps=10))
+    assert su[3, 3] == pytest.approx(1.0)
+    assert sf[3, 3] == FLAG_MEDIAN | FLAG_SUBSTITUTED | FLAG_REPLACED and rejected(sf)[3, 3]
+    assert valid_fraction(sf) == pytest.approx(48 / 49)
+    # the control: the substitute the sweeps left alone is still valid
+    assert not rejected(flags)[3, 3] and valid_fraction(flags) == 1.0
+
+
 def test_method_none_keeps_everything():
     u, v, _, _ = smooth_field()
     pu, pv, bad = plant(u, v, 0.05)

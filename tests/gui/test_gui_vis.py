@@ -112,6 +112,16 @@ def test_probe():
     assert probe_text(f, None, 3) == ""
 
 
+def test_no_signal_and_substituted_states():
+    # the engine's rejected(): a window without signal left NaN (replacement 'none', flag
+    # 128) is rejected, a second-peak substitute (34) valid; both read otherwise before
+    ds = _ds()
+    ds["flags"].values[0, 0], ds["flags"].values[0, 1] = 128, 34
+    f = field_of(ds)
+    assert f.rejected[0, 0] and not f.rejected[0, 1] and f.rejected.sum() == 2
+    assert "(rejected)" in probe_text(f, 8, 8) and "(valid)" in probe_text(f, 24, 8)
+
+
 def test_the_vis_plot_draws_what_the_cli_plot_draws(display):
     """On a real Tk: the arrows' thinning and scale, the reference arrow, given colour
     limits, the axis labels and the physical Y up are the package's."""
