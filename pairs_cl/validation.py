@@ -19,7 +19,11 @@ device (``median.cl``) and the numpy functions here are its reference.
 
 Flags (bit mask, per vector): 1 no peak, 2 median test, 4 replaced, 8 peak ratio,
 16 peak height, 32 substituted by another correlation peak, 64 masked, 128 no signal (the
-window's image texture at the noise floor: ``ValidationConfig.signal_min``).
+window's image texture at the noise floor: ``ValidationConfig.signal_min``).  A vector is
+valid (:func:`rejected` false: the valid fraction, the exports' and plots' valid state, the
+sparse smoothing's trusted vectors) unless it is replaced (4), without signal (128), or
+failed a test (1, 2, 8, 16) and was not substituted (32); a substitute that a later test
+replaced carries 32 | 4 | 2.
 """
 
 from __future__ import annotations

@@ -50,7 +50,8 @@ def _add(frame, bg):
 def test_public_surface_is_pinned():
     assert sorted(preprocess.__all__) == sorted([
         "ROTATIONS", "FLIPS", "BACKGROUND_KINDS", "PreprocessConfig", "apply", "apply_pair",
-        "output_shape", "BackgroundReport", "background", "background_pair", "polygon_mask",
+        "geometry", "output_shape", "BackgroundReport", "background", "background_pair",
+        "polygon_mask",
         "load_mask", "combine_masks", "frame_mask", "window_mask_fraction",
     ])
 

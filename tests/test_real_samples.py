@@ -89,7 +89,9 @@ def test_real_recording_outliers(engines, name, rows, cols, bound):
 # final sweeps: the method before both): 2image_0's lower right corner behind the wall
 # (unseeded; 561 windows flagged): 4 / 46 (0.15 % / 1.68 %; 6 without the sweeps);
 # pair_4 straddling its black right half (1955 flagged): 37 / 171 (1.35 % / 6.23 %; 81
-# without the sweeps).  With the sweeps but without the test: 2 and 57.
+# without the sweeps).  With the sweeps but without the test: 2 and 57.  Remeasured
+# 2026-12-22 on wip/fixes (fills made again after the filter, the seeding height without
+# its brightest cell): 2image_0 4 (4 on main at eaca77e), pair_4 28 (23 on main).
 NO_SIGNAL_CASES = [("2image_0", slice(628, 1012), slice(496, 1008), 0.004, 400),
                    ("pair_4", slice(0, 384), slice(384, 896), 0.02, 1500)]
 
@@ -114,7 +116,8 @@ def test_windows_without_signal(engines, name, rows, cols, bound, flagged):
 # failing the test, each with its bound between accurate and accurate without the sweeps
 # (the control); measured outliers of 2745 (accurate / accurate-no-sweeps):
 # Camera1-0101's impeller blades and shaft: 28 / 64 (1.0 % / 2.3 %); pair_4's sparse
-# seeded half: 96 / 225 (3.5 % / 8.2 %)
+# seeded half: 96 / 225 (3.5 % / 8.2 %).  Remeasured 2026-12-22 (accurate, wip/fixes /
+# main at eaca77e): Camera1-0101 25 / 25, pair_4 72 / 84
 SWEEP_CASES = [("Camera1-0101", slice(600, 984), slice(1208, 1720), 0.015),
                ("pair_4", slice(0, 384), slice(0, 512), 0.05)]
 
