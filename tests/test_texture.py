@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import pairs_cl
-from pairs_cl import preprocess, synthetic
+from pairs_cl import preprocess, synthetic, texture
 from pairs_cl.config import PreprocessConfig, ValidationConfig
 from pairs_cl.errors import ConfigError, QualityWarning
 from pairs_cl.texture import SignalMap, noise_floor
@@ -212,7 +212,7 @@ def test_no_signal_after_a_highpass(runtime, backend):
     assert np.mean(t[g.y - 16 > 128] < acc.validation.signal_min) < 0.5
 
 
-def test_integer_floor_survives_preprocessing():
+def test_integer_floor_survives_preprocessing(monkeypatch):
     # 8-bit frames with 0.2 grey level of noise: the floor is the quantisation's,
     # 1/sqrt(12); any pre-processing (here a region of interest of the whole frame) made
     # the frames float32 and the floor 1e-12: none of the unseeded windows was flagged
@@ -224,8 +224,14 @@ def test_integer_floor_survives_preprocessing():
     assert np.all(ds.flags.values[below] & FLAG_NO_SIGNAL)
     geo = [preprocess.geometry(f, whole.preprocess) for f in (a, b)]
     assert geo[0].dtype == np.uint8
-    assert SignalMap(*geo).noise[0] == pytest.approx(1 / np.sqrt(12))
-    # the control: the same frames as float32 lose the floor and the flags
+    # the floor: at least the quantisation's 1/sqrt(12) = 0.289 (the lattice median of the
+    # Haar coefficients, interpolated within its bin, gives 0.335), never the 1e-12 of a
+    # float frame
+    assert 1 / np.sqrt(12) <= SignalMap(*geo).noise[0] < 0.4
+    # the control: frames whose grey-level lattice is not seen (as the pre-processed
+    # float32 frames were before the map took the recorded ones; float32 frames of integer
+    # values now keep it through pairs_cl.lattice) lose the floor and the flags
+    monkeypatch.setattr(texture, "quantum", lambda frame: 0.0)
     g = make_grid(a.shape, (32, 32), (8, 8))
     t = SignalMap(a.astype(np.float32), b.astype(np.float32)).texture(g)
     assert not np.any(t[g.y - 16 > 96] < acc.validation.signal_min)
