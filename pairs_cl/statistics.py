@@ -21,8 +21,11 @@ import numpy as np
 
 __all__ = ["RunningStats", "INVALID_FLAGS", "sequence_statistics"]
 
-#: flags that make a vector invalid for the statistics (all but 'substituted', 32)
-INVALID_FLAGS = 1 | 2 | 4 | 8 | 16 | 64
+#: flags that make a vector invalid for the statistics: every test's failure, replaced,
+#: masked and no-signal; a vector that failed a test but was rescued by its second or third
+#: correlation peak ('substituted', 32, e.g. flags 34) is measured and counts, unless it
+#: was replaced later (:func:`pairs_cl.validation.rejected`)
+INVALID_FLAGS = 1 | 2 | 4 | 8 | 16 | 64 | 128
 
 
 class RunningStats:
@@ -55,7 +58,12 @@ class RunningStats:
     def valid(self, u, v, flags=None) -> np.ndarray:
         ok = np.isfinite(u) & np.isfinite(v)
         if flags is not None and self.invalid_flags:
-            ok &= (np.asarray(flags).astype(np.int64) & self.invalid_flags) == 0
+            from .validation import FLAG_MASKED, FLAG_SUBSTITUTED, rejected
+
+            # the bits asked for, read as the engine means them (rejected(): a substitute
+            # is measured unless replaced later)
+            f = np.asarray(flags).astype(np.int64) & (self.invalid_flags | int(FLAG_SUBSTITUTED))
+            ok &= ~rejected(f) & ((f & int(FLAG_MASKED)) == 0)
         return ok
 
     def add(self, u, v, flags=None) -> None:

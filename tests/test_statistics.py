@@ -48,6 +48,21 @@ def test_welford_matches_numpy():
     np.testing.assert_array_equal(keep.n, np.isfinite(u).sum(0))
 
 
+def test_substitutes_count_and_no_signal_does_not():
+    # the engine's flag combinations: 34 = a median-test failure rescued by its second peak
+    # (measured: counts), 38 = that substitute replaced later (does not), 128 | 4 = a
+    # window without signal, filled (does not), 2 | 4 = replaced, 64 = masked
+    flags = np.array([[0, 34, 38, 132, 6, 64]], np.uint8)
+    u = np.ones(flags.shape)
+    s = RunningStats(flags.shape)
+    s.add(u, u, flags)
+    np.testing.assert_array_equal(s.n, [[1, 1, 0, 0, 0, 0]])
+    # control: the plain bitmask of the same flags (what the statistics did before) leaves
+    # the substitute out
+    plain = (flags.astype(np.int64) & INVALID_FLAGS) == 0
+    np.testing.assert_array_equal(plain, [[True, False, False, False, False, False]])
+
+
 def test_merge_is_the_whole():
     u, v, flags = _stack(seed=1)
     a, b, whole = (RunningStats(u.shape[1:]) for _ in range(3))
