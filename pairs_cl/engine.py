@@ -568,17 +568,38 @@ class Engine:
         share = valid_fraction(field.flags)
         data.attrs["valid_fraction"] = share
         data.attrs["mostly_invalid"] = int(share < MOSTLY_INVALID)
+        empty, signal_share = _no_signal_shares(field.flags)
+        data.attrs["no_signal_fraction"] = empty
         if share < MOSTLY_INVALID:
-            warnings.warn(
-                f"only {100 * share:.0f} % of the vectors passed validation (flags "
-                f"'mostly_invalid'): the frames barely correlate; check the pair, the "
-                f"seeding or the window size", QualityWarning, stacklevel=stacklevel + 1)
+            if empty >= 0.25:  # say why: most of the field sees no particle image
+                why = (f"{100 * empty:.0f} % of the windows hold no image signal (flag "
+                       f"no_signal: unseeded, dark or out-of-view parts of the frames; a "
+                       f"mask or a region of interest leaves them out), and "
+                       f"{100 * signal_share:.0f} % of the others passed")
+            else:
+                why = "the frames barely correlate; check the pair, the seeding or the window size"
+            warnings.warn(f"only {100 * share:.0f} % of the vectors passed validation (flags "
+                          f"'mostly_invalid'): {why}", QualityWarning, stacklevel=stacklevel + 1)
         if field.widths is not None:
             for axis, w in zip("xy", field.widths, strict=True):
                 data[f"window_width_{axis}"] = (
                     ("y", "x"), w.reshape(shp).astype(np.float32),
                     {"units": "px", "long_name": f"adaptive window width along {axis}"})
         return data
+
+
+def _no_signal_shares(flags: np.ndarray) -> tuple[float, float]:
+    """The share of the windows outside the mask flagged ``no_signal``, and the share of
+    the other windows (neither masked nor without signal) that passed validation (0, 1
+    where there are none)."""
+    flags = np.asarray(flags)
+    live = (flags & FLAG_MASKED) == 0
+    empty = live & ((flags & FLAG_NO_SIGNAL) != 0)
+    n, k = int(np.count_nonzero(live)), int(np.count_nonzero(empty))
+    others = live & ~empty
+    m = n - k
+    passed = int(np.count_nonzero(others & ~rejected(flags)))
+    return (k / n if n else 0.0), (passed / m if m else 1.0)
 
 
 def _sparse_smoothed(field: _Field, plan: MethodPlan, pair: _Pair) -> _Field:

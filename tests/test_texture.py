@@ -281,3 +281,24 @@ def test_no_signal_fills_come_from_the_final_vectors(monkeypatch):
                         staticmethod(lambda plan, field: None))
     med, top = fills_error()
     assert med > 1.5, (med, top)
+
+
+def test_a_mostly_unseeded_frame_says_why_it_is_mostly_invalid(runtime):
+    # frames seeded in their top quarter only: most windows hold no image signal, so fewer
+    # than half of the vectors pass; the warning says so (and how many of the seeded
+    # windows passed), not that the frames "barely correlate"
+    a, b = _half_seeded(cut=64)
+    engine = pairs_cl.Engine("accurate", runtime=runtime)
+    with pytest.warns(QualityWarning, match=r"% of the windows hold no image signal .* and "
+                                            r"([89]\d|100) % of the others passed"):
+        ds = engine.process(a, b)
+    assert ds.attrs["mostly_invalid"] == 1 and ds.attrs["no_signal_fraction"] > 0.6
+    # control: uncorrelated frames (every window has signal) keep the other reason
+    spec = synthetic.ParticleImageSpec(noise=0.005, background=0.05)
+    one, two = (synthetic.make_pair((256, 256), synthetic.Uniform(2.0, 1.0), spec, seed=s)
+                for s in (8, 9))
+    strict = pairs_cl.preset("accurate")  # a 0.3 peak-height minimum: see test_silent_failures
+    strict = strict.replace(validation=strict.validation.replace(peak_height_min=0.3))
+    with pytest.warns(QualityWarning, match="the frames barely correlate"):
+        ds = pairs_cl.Engine(strict, runtime=runtime).process(one.frame_a, two.frame_b)
+    assert ds.attrs["no_signal_fraction"] < 0.25
