@@ -10,21 +10,45 @@ unfiltered field, the filter's gains, power, floor and kept vectors, the peak he
 ratios, the truth at the vectors and the interior fluid mask (40 px from the border).
 ``bench/uncertainty_fit.py`` makes them itself (:func:`keep_all`) and fits the
 calibration on them.
+
+A name ``ind:ROW`` is row ROW of ``bench/independent_images.py`` (the images of the
+independent renderer, ``tests/independent_render.py``): its interior mask leaves out the
+vectors the engine rejected, as ``bench/independent_uncertainty.py`` does (there is no
+solid body; a rejected vector's value is a replacement, not a measurement).
 """
 
 from __future__ import annotations
 
 import argparse
 import itertools
+import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 import pairs_cl
 from pairs_cl import synthetic, uncertainty
+from pairs_cl.errors import QualityWarning
+from pairs_cl.validation import rejected
 
 MARGIN = 40
+#: the prefix of a condition name that is a row of bench/independent_images.py
+INDEPENDENT = "ind:"
+
+
+def _pair(name: str, size: int, seed: int):
+    """The pair of a condition (pairs_cl.synthetic) or of an independent row (``ind:ROW``)
+    and its fluid mask at points (x, y)."""
+    if not name.startswith(INDEPENDENT):
+        pair = synthetic.condition_pair(name, (size, size), seed=seed)
+        return pair, pair.fluid_at
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import independent_images as ii
+
+    pair = ii.ir.render_pair(ii.scene(name[len(INDEPENDENT):], size), seed=seed)
+    return pair, lambda x, y: np.ones(np.shape(x), bool)
 
 
 def fields(name: str, size: int, seed: int, engine) -> dict:
@@ -37,15 +61,19 @@ def fields(name: str, size: int, seed: int, engine) -> dict:
 
     uncertainty.vector_sigma = spy
     try:
-        pair = synthetic.condition_pair(name, (size, size), seed=seed)
-        ds = engine.process(pair.frame_a, pair.frame_b)
+        pair, fluid_at = _pair(name, size, seed)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", QualityWarning)
+            ds = engine.process(pair.frame_a, pair.frame_b)
     finally:
         uncertainty.vector_sigma = real
     f = seen["field"]
     yy, xx = np.meshgrid(ds.y.values, ds.x.values, indexing="ij")
     tu, tv = pair.truth(xx, yy)
     inside = ((xx >= MARGIN) & (xx <= size - 1 - MARGIN) & (yy >= MARGIN)
-              & (yy <= size - 1 - MARGIN) & pair.fluid_at(xx, yy))
+              & (yy <= size - 1 - MARGIN) & fluid_at(xx, yy))
+    if name.startswith(INDEPENDENT):
+        inside &= ~rejected(ds.flags.values)
     out = {"stats": f.stats, "u": f.u, "v": f.v, "tu": tu, "tv": tv, "inside": inside,
            "ratio": f.peaks.ratio.reshape(f.grid.shape),
            "height": f.peaks.height.reshape(f.grid.shape),

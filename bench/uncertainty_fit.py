@@ -24,6 +24,16 @@ filter, its validation between passes):
    error on the pattern against the truth, and its sparse exponent 1).  The default
    ``--seeds`` are :data:`~pairs_cl.uncertainty.CALIBRATION_SEEDS` (1 and 2), seed 3 is
    held out.
+   With ``--fit-independent`` the fit also takes the rows ``--independent`` (default
+   :data:`INDEPENDENT_ROWS`, 512 px: ``--independent-sizes``) of
+   ``bench/independent_images.py``: images of the independent renderer
+   (``tests/independent_render.py``), kept under their own folder (``PRESET-ind-HASH``,
+   the hash also over the renderer's two files); the same seeds are fitted and held out.
+   Without it (the default) those rows are a check only, reported beside the
+   conditions.  The stationary reflection bands ('band', 'glow-band') are never among
+   them: their error is the locked bias of a static pattern, not the random error σ
+   describes.  A refit on both generators (session 7, docs/uncertainty.md) could not
+   cover both with these terms: it is not shipped.
 3. It prints the shipped and the refitted constants' coverage side by side, per
    condition, size and seed class (fitted, check, held out), and the refitted
    ``Calibration(...)``; ``--write`` puts it into ``CALIBRATIONS`` in
@@ -31,8 +41,9 @@ filter, its validation between passes):
 
 Runtime on the shared 2-core machine at load 2-4: the 126 pairs of ``accurate`` (two
 sizes, three seeds) ~2-4 min, the search ~4-8 min (``--iterations``), ~10 min in all;
-``fast`` about the same.  Then run ``bench/uncertainty.py`` and the slow tests of
-``tests/test_uncertainty.py``, and copy the table into ``docs/uncertainty.md``.
+``fast`` about the same; the 33 independent pairs (11 rows, 512 px, three seeds) 60 s at
+load ~4; the search on both generators 416 s.  Then run ``bench/uncertainty.py`` and
+the slow tests of ``tests/test_uncertainty.py``, and copy the table into ``docs/uncertainty.md``.
 """
 
 from __future__ import annotations
@@ -69,6 +80,15 @@ FILTER_ONLY = ("filtered_scatter", "kept", "kept_per_doubling")
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_CACHE = Path.home() / ".cache" / "pairs-cl" / "uncertainty-fields"
 HELD_OUT_SEEDS = (3,)
+#: the rows of bench/independent_images.py fitted beside pairs_cl.synthetic's conditions
+#: (the independent renderer's images: shot noise, lognormal diameters, pixels of fill
+#: factor 0.6, particles in a 3-D sheet); not its stationary reflection bands ('band',
+#: 'glow-band'): their error is the locked bias of a static pattern, which no σ of the
+#: random error describes
+INDEPENDENT_ROWS = ("clean", "photons-8", "photons-4", "8bit", "sparse-0.01", "small-d1.2",
+                    "tophat-loss25", "uniform-d1", "rankine", "shear", "dense-0.1")
+INDEPENDENT_FILES = (ROOT / "tests" / "independent_render.py",
+                     ROOT / "bench" / "independent_images.py")
 
 
 def field_of(z, preset: str, size: int):
@@ -128,18 +148,28 @@ def fingerprint(preset: str) -> str:
     return h.hexdigest()[:16]
 
 
-def make_fields(cache: Path, preset: str, sizes, seeds) -> Path:
-    """The folder of kept pairs for the current source (made where missing)."""
+def make_fields(cache: Path, preset: str, sizes, seeds, conditions=None,
+                extra: tuple = ()) -> Path:
+    """The folder of kept pairs for the current source (made where missing): of
+    ``conditions`` (default: every condition of pairs_cl.synthetic), under a folder
+    whose fingerprint also covers the files ``extra`` (the independent renderer's, for
+    its rows: ``ind-`` folders)."""
     from uncertainty_fields import keep_all
 
-    folder = cache / f"{preset}-{fingerprint(preset)}"
+    tag = f"{preset}-ind" if extra else preset
+    h = hashlib.sha256(fingerprint(preset).encode())
+    for path in extra:
+        h.update(Path(path).read_bytes())
+    folder = cache / f"{tag}-{h.hexdigest()[:16] if extra else fingerprint(preset)}"
     # pairs of another source are never read again; removed once a day old (not at once:
     # another checkout may be fitting on them now)
-    for old in cache.glob(f"{preset}-*"):
-        if old.is_dir() and old != folder and time.time() - old.stat().st_mtime > 86400:
+    for old in cache.glob(f"{tag}-*"):
+        if (old.is_dir() and old != folder and (extra or not old.name.startswith(f"{preset}-ind-"))
+                and time.time() - old.stat().st_mtime > 86400):
             shutil.rmtree(old, ignore_errors=True)
     t = time.perf_counter()
-    made = keep_all(folder, preset, sizes, seeds, list(synthetic.CONDITIONS))
+    made = keep_all(folder, preset, sizes, seeds,
+                    list(synthetic.CONDITIONS) if conditions is None else list(conditions))
     print(f"# {made} pairs made in {time.perf_counter() - t:.0f} s under {folder}", flush=True)
     return folder
 
@@ -182,6 +212,13 @@ def main() -> None:
     ap.add_argument("--check-seeds", type=int, nargs="*",
                     default=list(uncertainty.CHECK_SEEDS))
     ap.add_argument("--held-out", type=int, nargs="*", default=list(HELD_OUT_SEEDS))
+    ap.add_argument("--independent", nargs="*", default=list(INDEPENDENT_ROWS),
+                    help="rows of bench/independent_images.py reported beside the conditions "
+                    "(none: pairs_cl.synthetic's only)")
+    ap.add_argument("--fit-independent", action="store_true",
+                    help="fit on the --independent rows too (default: they are a check, "
+                    "reported only)")
+    ap.add_argument("--independent-sizes", type=int, nargs="+", default=[512])
     ap.add_argument("--sample", type=int, default=3000, help="components per pair in the fit")
     ap.add_argument("--iterations", type=int, default=120,
                     help="of the search; 0: no search, the shipped constants' table")
@@ -195,8 +232,13 @@ def main() -> None:
                     help="put the refitted constants into pairs_cl/uncertainty.py")
     args = ap.parse_args()
     t_start = time.perf_counter()
-    folder = make_fields(args.cache, args.preset, args.sizes,
-                         sorted({*args.seeds, *args.check_seeds, *args.held_out}))
+    all_seeds = sorted({*args.seeds, *args.check_seeds, *args.held_out})
+    folder = make_fields(args.cache, args.preset, args.sizes, all_seeds)
+    ind_names = [f"ind:{row}" for row in args.independent]
+    ind_folder = (make_fields(args.cache, args.preset, args.independent_sizes, all_seeds,
+                              ind_names, INDEPENDENT_FILES) if ind_names else None)
+    groups = [(folder, args.sizes, list(synthetic.CONDITIONS)),
+              (ind_folder, args.independent_sizes, ind_names)]
     cal0 = uncertainty.calibration_for(pairs_cl.preset(args.preset))
     filtered = pairs_cl.preset(args.preset).denoise != "none"
     fixed = args.fixed if args.fixed is not None else (
@@ -210,8 +252,9 @@ def main() -> None:
 
     def gather(seeds, sample=None):
         data = {}
-        for size, seed, name in itertools.product(args.sizes, seeds, synthetic.CONDITIONS):
-            t = terms(folder / f"{args.preset}-{size}-{name}-{seed}.npz", args.preset,
+        for where, size, seed, name in ((w, *c) for w, sizes, names in groups
+                                        for c in itertools.product(sizes, seeds, names)):
+            t = terms(where / f"{args.preset}-{size}-{name}-{seed}.npz", args.preset,
                       size, cal0)
             if sample and t["e"].size > sample:
                 idx = rng.permutation(t["e"].size)[:sample]
@@ -220,6 +263,8 @@ def main() -> None:
         return data
 
     fit = gather(args.seeds, args.sample)
+    if not args.fit_independent:
+        fit = {k: v for k, v in fit.items() if not k[2].startswith("ind:")}
 
     def cal_of(p):
         return dataclasses.replace(start, **dict(zip(names, (float(x) for x in p),
@@ -253,17 +298,25 @@ def main() -> None:
     print("| condition | size | seed | shipped | refitted |\n|---|---|---|---|---|")
     for (size, seed, name), (label, before, after) in sorted(
             table.items(), key=lambda kv: (kv[0][2], kv[0][0], kv[0][1])):
+        if name.startswith("ind:") and not args.fit_independent:
+            label = "not fitted"
         print(f"| {name} | {size} | {seed} ({label}) | {100 * before:.1f} % | "
               f"{100 * after:.1f} % |")
     for label, _ in classes:
-        for size in args.sizes:
-            rows = [v for (s, _, _), v in table.items() if v[0] == label and s == size]
+        for gen, size in itertools.product(("synthetic", "independent"),
+                                           sorted({*args.sizes, *args.independent_sizes})):
+            rows = [v for (s, _, n), v in table.items() if v[0] == label and s == size
+                    and n.startswith("ind:") == (gen == "independent")]
             if not rows:
                 continue
             for i, which in ((1, "shipped"), (2, "refitted")):
                 c = [r[i] for r in rows]
-                print(f"# {label}, {size} px, {which}: {100 * min(c):.1f}-{100 * max(c):.1f} %,"
-                      f" worst {100 * max(abs(x - TARGET) for x in c):.1f} points")
+                out = sum(abs(x - TARGET) > 0.05 for x in c)
+                seeds_of = label if gen == "synthetic" or args.fit_independent else (
+                    f"{label} seeds (not fitted: a check)")
+                print(f"# {seeds_of}, {gen}, {size} px, {which}: {100 * min(c):.1f}-"
+                      f"{100 * max(c):.1f} %, worst {100 * max(abs(x - TARGET) for x in c):.1f}"
+                      f" points, {out} of {len(c)} outside 68 +- 5 %")
     print(cal)
     if args.write:
         write_calibration(cal)
