@@ -218,6 +218,70 @@ def test_coverage_at_1024_px_within_68_percent(name, runtime):
     assert cover(2.0) > HI and cover(0.5) < LO, (name, cover(2.0), cover(0.5))
 
 
+# -- coverage on images of the independent renderer (tests/independent_render.py) --------
+#
+# The calibration was fitted on pairs_cl.synthetic only.  These scenes come from a renderer
+# of its own physics (bench/independent_images.py's rows at 384 px: a Burgers vortex of
+# 6 px peak, 0.03 particles/px of lognormal diameters in a Gaussian light sheet with 5 %
+# out-of-plane loss, pixels of fill factor 0.6, shot + dark + read noise, 12 bits).  The
+# share of the interior components (40 px margin, vectors the engine did not reject)
+# inside +-1 sigma, measured on seeds 1-4 at 384 px: clean 64.8 / 67.8 / 64.4 / 62.7 %,
+# d 1.2 px 62.7 / 62.4 / 66.0 / 62.1 % (sigma x 0.5: 34-40 %, x 2: 90-93 %).  The bounds
+# are the goal's 68.3 +- 5 points widened by 3 for the sampling of one small field (its
+# ~2400 components are correlated over a window: the seeds spread by +-2.5 points); the
+# controls show that they reject a sigma half or twice as large.  At low light the
+# shipped sigma is too small (photons-8 below: 56.2-59.8 % on seeds 1-4, docs/
+# uncertainty.md "On the independent renderer's images"): a strict xfail, so that a fix
+# shows.
+IND_N = 384
+IND_LO, IND_HI = 0.603, 0.763
+
+
+def _independent_coverage(runtime, seeding=None, camera=None, seed=1):
+    import warnings
+
+    from independent_render import Burgers, Camera, Scene, Seeding, render_pair
+
+    from pairs_cl.errors import QualityWarning
+    from pairs_cl.validation import rejected
+
+    n = IND_N
+    flow = Burgers(centre=(0.5 * (n - 1) + 3.3, 0.5 * (n - 1) - 2.1), core=0.08 * n, peak=6.0)
+    scene = Scene(flow, (n, n), seeding or Seeding(), camera or Camera())
+    p = render_pair(scene, seed=seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QualityWarning)
+        ds = pairs_cl.Engine("accurate", runtime=runtime).process(p.frame_a, p.frame_b)
+    yy, xx = np.meshgrid(ds.y.values, ds.x.values, indexing="ij")
+    tu, tv = p.truth(xx, yy)
+    keep = ((xx >= MARGIN) & (xx <= n - 1 - MARGIN) & (yy >= MARGIN) & (yy <= n - 1 - MARGIN)
+            & ~rejected(ds.flags.values))
+    err = np.abs(np.concatenate([(ds.u.values - tu)[keep], (ds.v.values - tv)[keep]]))
+    sig = np.concatenate([ds.u_std.values[keep], ds.v_std.values[keep]])
+    return lambda scale: float(np.mean(err <= scale * sig))
+
+
+@pytest.mark.parametrize("case", ["clean", "small-d1.2"])
+def test_coverage_on_the_independent_renderer_and_a_scaled_sigma_fails(case, runtime):
+    from independent_render import Seeding
+
+    seeding = Seeding(diameter=1.2, log_spread=0.2) if case == "small-d1.2" else None
+    cover = _independent_coverage(runtime, seeding=seeding)
+    assert IND_LO <= cover(1.0) <= IND_HI, (case, cover(1.0))
+    assert cover(2.0) > IND_HI and cover(0.5) < IND_LO, (case, cover(2.0), cover(0.5))
+
+
+@pytest.mark.xfail(strict=True, reason="sigma too small at low light on the independent "
+                   "renderer's images (56-60 %): docs/uncertainty.md")
+def test_coverage_on_the_independent_renderer_at_low_light(runtime):
+    from independent_render import Camera
+
+    # SNR 8: the photons of a median particle (d 2.6 px, fill 0.6: 20 % on its peak pixel)
+    photons = 8 * np.sqrt(2.0 + 3.0 ** 2) / (0.6 * 0.2002)
+    cover = _independent_coverage(runtime, camera=Camera(photons=photons))
+    assert IND_LO <= cover(1.0) <= IND_HI, cover(1.0)
+
+
 def test_numpy_backend_gives_the_same_uncertainty(runtime, pair):
     cfg = _with(pairs_cl.preset("fast"))
     ref = pairs_cl.Engine(cfg, backend="numpy").process(pair.frame_a, pair.frame_b)
