@@ -7,7 +7,8 @@ The pairs come from ``tests/_samples.py`` (fetched from PyPI once, cached, never
 committed; its docstring says what each pair is).  By default one pair of each folder of
 the wheel (:data:`DEFAULT_PAIRS`); ``--all`` runs every distinct pair.  ``--configs``
 takes presets and the variants of :func:`_variants` (``accurate-no-texture``: ``accurate``
-without its 'no signal' test; ``accurate-no-sweeps``: without its final sweeps).  For each pair and
+without its 'no signal' test; ``accurate-no-sweeps``: without its final sweeps;
+``accurate-no-sparse-window``: without its sparse-window arbitration).  For each pair and
 configuration (every shipped preset, and OpenPIV's ``windef`` multipass with the settings
 of ``bench/peer_openpiv.py``, run in this process when ``openpiv`` imports) a cell gives:
 
@@ -54,7 +55,10 @@ def _variants() -> dict:
         signal_min=None)),
             # accurate without its final sweeps of the median test: the method before them
             "accurate-no-sweeps": acc.replace(validation=acc.validation.replace(
-                final_sweeps=0))}
+                final_sweeps=0)),
+            # accurate without its sparse-window arbitration (pairs_cl.sparse_window)
+            "accurate-no-sparse-window": acc.replace(correlation=acc.correlation.replace(
+                sparse_window=0.0))}
 
 
 def configuration(name: str):

@@ -81,6 +81,13 @@ def _no_texture() -> PIVConfig:
     return acc.replace(validation=acc.validation.replace(signal_min=None))
 
 
+def _no_sparse_window() -> PIVConfig:
+    # the shipped accurate preset without its sparse-window arbitration
+    # (pairs_cl.sparse_window)
+    c = pairs_cl.preset("accurate")
+    return c.replace(correlation=c.correlation.replace(sparse_window=0.0))
+
+
 def _unsmoothed() -> PIVConfig:
     # the shipped accurate preset without its sparse-seeding smoothing (pairs_cl.seeding)
     c = pairs_cl.preset("accurate")
@@ -91,11 +98,13 @@ def _unsmoothed() -> PIVConfig:
 #: ``accurate-before`` is the accurate preset before issue 13 (Blackman, 4 passes);
 #: ``accurate-unfiltered`` the shipped one without its final noise-adaptive filter;
 #: ``accurate-no-texture`` without its 'no signal' test; ``accurate-unsmoothed`` without
-#: its sparse-seeding smoothing.
+#: its sparse-seeding smoothing; ``accurate-no-sparse-window`` without its sparse-window
+#: arbitration.
 VARIANTS: dict[str, Callable[[], PIVConfig]] = {"accurate-before": _before,
                                                 "accurate-unfiltered": _unfiltered,
                                                 "accurate-no-texture": _no_texture,
                                                 "accurate-unsmoothed": _unsmoothed,
+                                                "accurate-no-sparse-window": _no_sparse_window,
                                                 "peer-like": _peer_like}
 
 

@@ -96,6 +96,9 @@ FIELDS: tuple[Field, ...] = (
           "Width of the 'gaussian' windows as a fraction of their size."),
     Field(("correlation", "mask_threshold"), "Mask threshold", "float", "expert",
           "Windows with more than this share of masked pixels give no vector."),
+    Field(("correlation", "sparse_window"), "Sparse window", "float", "expert",
+          "Where a window holds fewer than this many particle images, a window twice its "
+          "size picks its peak, or gives the vector; 0: off."),
     Field(("correlation", "uncertainty"), "Uncertainty", "choice", "expert",
           "Per-vector uncertainty u_std, v_std (px): 'statistics' is calibrated on the "
           "accurate preset (docs/uncertainty.md).", UNCERTAINTY_METHODS),

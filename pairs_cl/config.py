@@ -296,6 +296,14 @@ class CorrelationConfig(_Serialisable):
         Per-vector uncertainty (``u_std``, ``v_std`` in the result, px): ``statistics``
         computes the correlation statistics of the last pass's windows on the device
         (Wieneke 2015; see ``docs/uncertainty.md``).
+    sparse_window : float
+        In every pass that keeps the previous pass's window size, a window holding fewer
+        than this many particle
+        images (an effective count in frame A, :mod:`pairs_cl.sparse_window`) is
+        arbitrated by a window twice its size around the same point on the same deformed
+        frames: the window's own peak nearest the larger window's corrector is kept if
+        within 1 px, else the larger window's corrector is taken.  0 (the default) turns
+        it off.
     """
 
     weighting: str = "blackman"
@@ -303,6 +311,7 @@ class CorrelationConfig(_Serialisable):
     gaussian_sigma: float = 0.2
     mask_threshold: float = 0.5
     uncertainty: str = "none"
+    sparse_window: float = 0.0
 
     def __post_init__(self):
         _set(self, "weighting",
@@ -315,6 +324,8 @@ class CorrelationConfig(_Serialisable):
              check_choice("CorrelationConfig", "subpixel", self.subpixel, SUBPIXEL_METHODS))
         _set(self, "uncertainty", check_choice("CorrelationConfig", "uncertainty",
                                                self.uncertainty, UNCERTAINTY_METHODS))
+        _set(self, "sparse_window", check_number("CorrelationConfig", "sparse_window",
+                                                 self.sparse_window, lo=0.0, hi=1000.0))
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,10 @@ runs it on a :class:`~pairs_cl.backend.Backend`.  Each pass (:meth:`Engine._run`
 8. with ``PIVConfig.denoise = 'wiener'``, the final field goes through the
    noise-adaptive filter of :mod:`pairs_cl.denoise`.
 
+With ``CorrelationConfig.sparse_window``, in every pass that keeps the previous pass's
+window size, the windows that hold few particle images are arbitrated by windows twice
+their size on the same deformed frames (:mod:`pairs_cl.sparse_window`), between 3 and 4.
+
 The engine keeps the backend (compiled kernels, buffers) warm, so use one engine for
 many pairs; :func:`piv` is the one-call form.
 """
@@ -83,6 +87,9 @@ class _Field:
     unfiltered: tuple[np.ndarray, np.ndarray] | None = None  # (u, v) before the filter
     # the sparse-seeding smoothing width (px) at these vectors (uncertainty), None without
     seeding: np.ndarray | None = None
+    # the shares of the vectors judged by, and taken from, the larger windows
+    # (CorrelationConfig.sparse_window), None without
+    sparse_share: tuple[float, float] | None = None
 
     def coefficients(self, kind: str) -> tuple[np.ndarray, np.ndarray]:
         """The interpolation coefficients of (u, v) for ``kind`` (made once)."""
@@ -104,6 +111,7 @@ class _Pair:
     b: object
     coefs: dict = field(default_factory=dict)
     seeding: object | None = None
+    particles: object | None = None  # frame A's particle images (sparse_window.Particles)
 
 
 @dataclass
@@ -287,13 +295,21 @@ class Engine:
             from .texture import SignalMap
 
             signal = SignalMap(a, b)
-        seeding = None
-        if plan.sparse_smoothing > 0:
-            from .seeding import seeding_map
+        seeding = particles = None
+        if plan.sparse_smoothing > 0 or plan.sparse_window > 0:
+            from .seeding import particle_positions, seeding_map
 
-            seeding = seeding_map(a, masked=masked)  # frame B holds the same particles
+            # frame B holds the same particles
+            found = particle_positions(a, masked=masked, heights=True)
+            if plan.sparse_smoothing > 0:
+                seeding = seeding_map(a, masked=masked, positions=found)
+            if plan.sparse_window > 0:
+                from .sparse_window import Particles
+
+                particles = Particles(found[0], found[1], a.shape, found[2])
         try:
-            pair = _Pair(*self._backend.upload_pair(a, b), seeding=seeding)
+            pair = _Pair(*self._backend.upload_pair(a, b), seeding=seeding,
+                         particles=particles)
             del a, b  # the device holds them now (a 16 MPx pair is 128 MB of host memory)
             masking = _Masking(masked, signal)
             result, passes_run = self._run(plan, pair, masking, progress, cancel)
@@ -311,6 +327,9 @@ class Engine:
                             stacklevel)
         if noise is not None:
             data.attrs["denoise_noise_px"], data.attrs["denoise_change_px"] = noise
+        if result.sparse_share is not None:
+            (data.attrs["sparse_window_judged"],
+             data.attrs["sparse_window_taken"]) = result.sparse_share
         # the whole frame (after rotation/flip) that a region of interest was cut from
         data.attrs["frame_height"], data.attrs["frame_width"] = (
             preprocess.output_shape(raw_shape, pre.replace(roi=None)))
@@ -344,10 +363,14 @@ class Engine:
             # 2. the predictor at the new vectors (and an adaptive pass's window widths)
             pred_u, pred_v, widths = self._predictor(start, spec)
             # 3. correlate and find the peaks
+            fluid = masking.fluid(self._backend, start)
             peaks = self._backend.correlate_peaks(img_a, img_b, spec, widths=widths,
-                                                  fluid=masking.fluid(self._backend, start))
+                                                  fluid=fluid)
+            # (where the windows hold few particle images, those of twice the size)
+            peaks, share = self._sparse_window(plan, pair, spec, peaks, img_a, img_b, fluid)
             # 4-5. add the corrector, validate and replace
             new = self._validate(plan, spec, peaks, pred_u, pred_v, masking, widths)
+            new.sparse_share = share
             # 6. progress; stop once a repeated pass has converged
             if progress is not None:
                 progress(spec.position + 1, spec.total)
@@ -420,6 +443,32 @@ class Engine:
             if not np.isfinite(u + v).all():
                 u, v = np.zeros(shp), np.zeros(shp)
         return _Field(spec.grid, u, v, flags, peaks, widths, shown=shown)
+
+    def _sparse_window(self, plan: MethodPlan, pair: _Pair, spec: PassSpec, peaks: Peaks,
+                       img_a, img_b, fluid) -> tuple[Peaks, tuple[float, float] | None]:
+        """The pass's peaks, its windows that hold few particle images arbitrated by
+        windows twice their size on the same deformed frames
+        (``CorrelationConfig.sparse_window``, :mod:`pairs_cl.sparse_window`), and the
+        shares of the vectors judged and of those that took the larger window's
+        corrector; ``peaks`` as they are (shares None) without the stage, on the first
+        pass and on a pass whose window differs from the previous pass's."""
+        # the first pass has no predictor; in a pass whose window differs from the
+        # previous pass's, the larger windows would carry that pass's errors where the flow
+        # varies across them (measured: 20 px vortex core 0.036 -> 0.126 px)
+        if plan.sparse_window <= 0 or spec.first or spec.previous.window != spec.grid.window:
+            return peaks, None
+        from . import sparse_window as sw
+
+        grid = spec.grid
+        judged = sw.window_counts(pair.particles, grid, spec.weighting.support) < (
+            plan.sparse_window)
+        big, support = sw.large_grid(grid, spec.weighting.support)
+        if big is None or not judged.any():
+            return peaks, (0.0, 0.0)
+        big_peaks = self._backend.correlate_peaks(img_a, img_b, sw.large_spec(spec, big, support),
+                                                  fluid=fluid)
+        peaks, taken = sw.arbitrate(peaks, grid, big_peaks, big, judged)
+        return peaks, (float(judged.mean()), float(taken.mean()))
 
     @staticmethod
     def _mark_no_signal(plan: MethodPlan, field: _Field, masking: _Masking) -> None:

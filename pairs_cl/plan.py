@@ -156,6 +156,7 @@ class MethodPlan:
     convergence: float | None
     uncertainty: str = "none"
     sparse_smoothing: float = 0.0  # DeformationConfig.sparse_smoothing (pairs_cl.seeding)
+    sparse_window: float = 0.0  # CorrelationConfig.sparse_window (pairs_cl.sparse_window)
 
     @cached_property
     def last_grid(self) -> Grid:
@@ -174,7 +175,9 @@ class MethodPlan:
                    else "")
                 + (f", predictor smoothed where the seeding is sparse (x"
                    f"{self.sparse_smoothing:g} the particle spacing)"
-                   if self.sparse_smoothing > 0 else ""))
+                   if self.sparse_smoothing > 0 else "")
+                + (f", final windows doubled where they hold < {self.sparse_window:g} "
+                   f"particle images" if self.sparse_window > 0 else ""))
         return "\n".join([head] + ["  " + p.describe() for p in self.passes])
 
 
@@ -219,4 +222,5 @@ def resolve_plan(config: PIVConfig, shape, backend: str = "opencl") -> MethodPla
         ))
     return MethodPlan(shape, backend, tuple(specs), cfg.validation,
                       cfg.correlation.mask_threshold, cfg.convergence,
-                      cfg.correlation.uncertainty, cfg.deformation.sparse_smoothing)
+                      cfg.correlation.uncertainty, cfg.deformation.sparse_smoothing,
+                      cfg.correlation.sparse_window)

@@ -17,7 +17,8 @@ accurate         64/32 -> 32/16 -> 32/8 -> 32/8 + 4 iterations,      final resul
                  median test 1.5, second-peak substitution,
                  per-vector uncertainty (u_std, v_std),
                  noise-adaptive Wiener filter of the final field,
-                 the field between sparse particles smoothed
+                 the field between sparse particles smoothed,
+                 sparse windows arbitrated by windows twice the size
 high-resolution  the Blackman 4 passes + 4 more 32/8 iterations,     small structures, low bias
                  B-spline 7 in the last two, point predictor
 adaptive         the Blackman 4 passes (accurate before issue 13)    flows with both large and
@@ -77,10 +78,15 @@ def _accurate() -> PIVConfig:
     # pass starts from is smoothed over ~0.6 of the local particle spacing
     # (pairs_cl.seeding): between sparse particles the field is not measured, and it kept
     # the 64 px pass's errors (vortex core at 0.005 particles/px: 0.35 -> 0.07-0.09 px)
+    # in the passes that keep the previous pass's window, a window holding fewer than 12
+    # effective particle images (pairs_cl.sparse_window) is arbitrated by one twice its
+    # size: its own peak nearest the larger window's corrector if within 1 px, else that
+    # corrector (real pairs: pair_4 1.90 -> 0.36 %, Camera1-0101 0.35 -> 0.11 % outliers;
+    # the synthetic conditions and the MTF unchanged; ~20 % more time)
     return PIVConfig(
         passes=(PassConfig(64, 32), PassConfig(32, 16), PassConfig(32, 8), PassConfig(32, 8)),
         correlation=CorrelationConfig(weighting="gaussian", gaussian_sigma=0.3,
-                                      uncertainty="statistics"),
+                                      uncertainty="statistics", sparse_window=12.0),
         validation=ValidationConfig(threshold=1.5, substitute_peaks=1, replacement="weighted",
                                     signal_min=1.25, final_sweeps=10),
         deformation=DeformationConfig("bspline3", "bspline3", velocity_radius=3,

@@ -38,8 +38,8 @@ import numpy as np
 
 from .windows import Grid
 
-__all__ = ["CELL", "particle_peaks", "SeedingMap", "seeding_map", "smoothing_sigma",
-           "smooth_field", "regularise"]
+__all__ = ["CELL", "particle_peaks", "particle_positions", "SeedingMap", "seeding_map",
+           "smoothing_sigma", "smooth_field", "regularise"]
 
 #: Cell size of the count, px.
 CELL = 16
@@ -95,12 +95,14 @@ def _cell_median(f: np.ndarray, cell: int) -> np.ndarray:
     return np.nanmedian(blocks, axis=2)
 
 
-def _peak_positions(frame, cell: int) -> tuple[np.ndarray, np.ndarray]:
-    """(rows, columns) of the peak pixels of the particle images of ``frame``."""
+def _peak_positions(frame, cell: int, heights: bool = False) -> tuple[np.ndarray, ...]:
+    """(rows, columns) of the peak pixels of the particle images of ``frame``; with
+    ``heights``, (rows, columns, heights): each image's 3x3-binomial peak over its cell's
+    median, in the frame's grey levels."""
     f = np.asarray(frame, np.float32)
     h, w = f.shape
     if h < 5 or w < 5 or cell % 2:
-        return np.zeros(0, int), np.zeros(0, int)
+        return (np.zeros(0, int),) * 2 + ((np.zeros(0),) if heights else ())
     s = _binomial16(f)  # pixel (i + 1, j + 1)
     # the binomial keeps 0.375 of white noise's variance along each axis: std x 0.375
     noise = 16.0 * 0.375 * _noise_std(f)
@@ -126,6 +128,8 @@ def _peak_positions(frame, cell: int) -> tuple[np.ndarray, np.ndarray]:
         nb = s[ys + dy, xs + dx]
         ok = (val >= nb) if dy < 0 else (val > nb)
         ys, xs, val = ys[ok], xs[ok], val[ok]
+    if heights:
+        return ys + 1, xs + 1, (val - med[(ys + 1) // cell, (xs + 1) // cell]) / 16.0
     return ys + 1, xs + 1
 
 
@@ -141,13 +145,25 @@ def particle_peaks(frame, *, cell: int = CELL) -> np.ndarray:
     return out
 
 
-def _cell_counts(frame, cell: int, masked: np.ndarray | None = None) -> np.ndarray:
+def particle_positions(frame, *, masked: np.ndarray | None = None, cell: int = CELL,
+                       heights: bool = False) -> tuple[np.ndarray, ...]:
+    """(rows, columns) of the peak pixels of the particle images of ``frame`` (those of
+    :func:`particle_peaks`), without those on ``masked`` pixels (True = not fluid); with
+    ``heights``, (rows, columns, heights): each image's peak over its cell's median (grey
+    levels, after the 3x3 binomial)."""
+    found = _peak_positions(frame, cell, heights)
+    if masked is not None:
+        fluid = ~masked[found[0], found[1]]
+        found = tuple(a[fluid] for a in found)
+    return found
+
+
+def _cell_counts(frame, cell: int, masked: np.ndarray | None = None,
+                 positions=None) -> np.ndarray:
     h, w = np.shape(frame)
     ny, nx = -(-h // cell), -(-w // cell)
-    ys, xs = _peak_positions(frame, cell)
-    if masked is not None:
-        fluid = ~masked[ys, xs]
-        ys, xs = ys[fluid], xs[fluid]
+    ys, xs = (particle_positions(frame, masked=masked, cell=cell) if positions is None
+              else positions)[:2]
     idx = (ys // cell) * nx + xs // cell
     return np.bincount(idx, minlength=ny * nx).reshape(ny, nx).astype(np.float64)
 
@@ -179,13 +195,15 @@ class SeedingMap:
 
 
 def seeding_map(frame, *, masked: np.ndarray | None = None, cell: int = CELL,
-                reach: int = REACH) -> SeedingMap:
+                reach: int = REACH, positions=None) -> SeedingMap:
     """The :class:`SeedingMap` of a frame (of a pair's first frame: the second holds the
     same particles, moved, so its count adds little); ``masked`` (True = not fluid, the
     frame's shape): its pixels are neither counted nor part of any cell's area, so a
-    wall or a body does not thin the seeding counted beside it."""
+    wall or a body does not thin the seeding counted beside it; ``positions``: the
+    frame's :func:`particle_positions` (with the same ``masked`` and ``cell``), when
+    already found."""
     h, w = np.shape(frame)
-    counts = _cell_counts(frame, cell, masked)
+    counts = _cell_counts(frame, cell, masked, positions)
     # px per cell where a peak can be (not in the two outermost rows and columns)
     rows = _band(h, cell, counts.shape[0])
     cols = _band(w, cell, counts.shape[1])

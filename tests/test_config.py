@@ -31,6 +31,11 @@ def test_accurate_and_fast_presets_are_what_the_docs_say():
     assert acc.deformation.sparse_smoothing == 0.6
     assert all(preset(n).deformation.sparse_smoothing == 0.0 for n in preset_names()
                if n != "accurate")
+    # sparse windows arbitrated by windows twice the size (docs/presets.md, "Sparse
+    # windows"); off in the other presets
+    assert acc.correlation.sparse_window == 12.0
+    assert all(preset(n).correlation.sparse_window == 0.0 for n in preset_names()
+               if n != "accurate")
     fast = preset("fast")
     assert [p.window[0] for p in fast.passes] == [64, 32]
     assert fast.deformation.image_interpolation == "bilinear"
@@ -45,6 +50,7 @@ def test_accurate_and_fast_presets_are_what_the_docs_say():
     (lambda: DeformationConfig(image_interpolation="cubic"), ["image_interpolation", "cubic"]),
     (lambda: DeformationConfig(sparse_smoothing=-0.5), ["sparse_smoothing", ">= 0", "-0.5"]),
     (lambda: DeformationConfig(sparse_smoothing="lots"), ["sparse_smoothing", "lots"]),
+    (lambda: CorrelationConfig(sparse_window=-2), ["sparse_window", ">= 0", "-2"]),
     (lambda: PIVConfig(passes=()), ["passes", "at least one"]),
     (lambda: PIVConfig.from_dict({"passes": [{"window": 32, "stpe": 8}]}), ["stpe", "passes[0]"]),
     (lambda: PIVConfig.from_dict({"schema_version": 99}), ["schema_version", "99"]),

@@ -1,0 +1,204 @@
+"""Windows twice the size where the seeding is sparse (pairs_cl.sparse_window,
+``CorrelationConfig.sparse_window``)."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+import pairs_cl
+from pairs_cl import sparse_window as sw
+from pairs_cl import synthetic
+from pairs_cl.errors import ConfigError, QualityWarning
+from pairs_cl.peak import Peaks
+from pairs_cl.seeding import particle_positions
+from pairs_cl.windows import make_grid
+
+
+def test_effective_count_of_equal_and_of_mixed_images():
+    # one 32 px window: 9 equally bright images count 9; 2 bright ones among 20 of a
+    # tenth of their height count ~2 ((sum h^2)^2 / sum h^4 = (2 + 0.2)^2 / (2 + 0.002)
+    # = 2.42); the control: the plain number of images is 22
+    grid = make_grid((32, 32), (32, 32), (8, 8))
+    rows, cols = np.mgrid[4:29:10, 4:29:10].reshape(2, -1)
+    assert sw.window_counts(sw.Particles(rows, cols, (32, 32), np.full(9, 5.0)),
+                            grid)[0, 0] == pytest.approx(9.0)
+    rng = np.random.default_rng(0)
+    r, c = rng.integers(0, 32, 22), rng.integers(0, 32, 22)
+    h = np.r_[1.0, 1.0, np.full(20, 0.1)]
+    assert sw.window_counts(sw.Particles(r, c, (32, 32), h), grid)[0, 0] == pytest.approx(
+        2.2**2 / 2.002)
+
+
+def test_counts_follow_the_rendered_images():
+    # 40 isolated images of equal brightness on a lattice 12 px apart (no noise): each
+    # 24 px window counts the ones inside it (4), within 2 % (the images' heights differ
+    # by their sub-pixel positions)
+    ys, xs = np.mgrid[6:96:12, 6:60:12].reshape(2, -1).astype(float)
+    img = (synthetic.render_particles((100, 64), xs, ys, 0.6, 2.5) + 0.02).astype(np.float32)
+    r, c, h = particle_positions(img, heights=True)
+    assert r.size == xs.size
+    grid = make_grid(img.shape, (24, 24), (12, 12))
+    n = sw.window_counts(sw.Particles(r, c, img.shape, h), grid)
+    oy = grid.y0 + 12 * np.arange(grid.ny)
+    ox = grid.x0 + 12 * np.arange(grid.nx)
+    truth = np.array([[np.sum((ys >= y) & (ys < y + 24) & (xs >= x) & (xs < x + 24))
+                       for x in ox] for y in oy])
+    np.testing.assert_allclose(n, truth, rtol=0.02)
+
+
+@pytest.mark.parametrize("window,step,support", [((32, 32), (8, 8), None),
+                                                 ((32, 32), (8, 8), (24, 24)),
+                                                 ((64, 32), (16, 12), None)])
+def test_counts_match_a_brute_force_sum(window, step, support):
+    # random images and weights: the binned sums equal the sums over each window's pixels
+    rng = np.random.default_rng(3)
+    shape = (150, 173)
+    r, c = rng.integers(0, shape[0], 300), rng.integers(0, shape[1], 300)
+    h = rng.uniform(0.1, 2.0, 300)
+    grid = make_grid(shape, window, step)
+    n = sw.window_counts(sw.Particles(r, c, shape, h), grid, support)
+    sh, sw_ = support or window
+    wgt = (h / h.max()) ** 2
+    for iy in range(grid.ny):
+        for ix in range(grid.nx):
+            y0 = grid.y0 + iy * step[0] + (window[0] - sh) // 2
+            x0 = grid.x0 + ix * step[1] + (window[1] - sw_) // 2
+            m = (r >= y0) & (r < y0 + sh) & (c >= x0) & (c < x0 + sw_)
+            s1, s2 = wgt[m].sum(), (wgt[m] ** 2).sum()
+            assert n[iy, ix] == pytest.approx(s1 * s1 / s2 if s2 else 0.0)
+
+
+@pytest.mark.parametrize("window,step,support", [((32, 32), (8, 8), None),
+                                                 ((32, 32), (16, 16), None),
+                                                 ((32, 32), (8, 8), (24, 24))])
+def test_larger_windows_are_centred_on_vectors(window, step, support):
+    grid = make_grid((200, 333), window, step)
+    big, big_support = sw.large_grid(grid, support)
+    small = support or window
+    assert big.window == tuple(int(2 ** np.ceil(np.log2(2 * s))) for s in small)
+    assert big_support == (None if support is None else (48, 48))
+    assert big.step == (small[0], small[1])  # 50 % overlap
+    for centres, all_centres in ((big.y, grid.y), (big.x, grid.x)):
+        assert np.all(np.isin(centres, all_centres))
+    h, w = grid.image_shape
+    assert big.y0 >= 0 and big.x0 >= 0
+    assert big.y0 + (big.ny - 1) * big.step[0] + big.window[0] <= h
+    assert big.x0 + (big.nx - 1) * big.step[1] + big.window[1] <= w
+    # no larger window fits: no grid
+    assert sw.large_grid(make_grid((40, 200), (32, 32), (8, 8))) == (None, None)
+
+
+def _peaks(dx, dy, alt_dx, alt_dy, ratio=3.0, height=0.5):
+    n = np.size(dx)
+    return Peaks(np.asarray(dx, np.float32).ravel(), np.asarray(dy, np.float32).ravel(),
+                 np.full(n, height, np.float32), np.full(n, ratio, np.float32),
+                 np.ones(n, bool), np.asarray(alt_dx, np.float32).reshape(n, 2),
+                 np.asarray(alt_dy, np.float32).reshape(n, 2))
+
+
+def test_arbitration_keeps_the_agreeing_peak_or_takes_the_larger_window():
+    # a grid of 3x4 windows of 32 px, the larger ones (64 px) every 4 vectors: a 2x1
+    # grid, so every vector interpolates between two larger windows that both measure
+    # (1.0, 0.5). Vector (0, 0): its second peak agrees -> taken; (0, 1): no peak within
+    # 1 px -> the larger window's corrector; (0, 2): its first peak agrees -> unchanged;
+    # (1, 0): the same as (0, 1) but not judged -> unchanged (the control)
+    grid = make_grid((96, 120), (32, 32), (8, 8))
+    big, _ = sw.large_grid(grid)
+    shp = grid.shape
+    dx = np.full(shp, 4.0)
+    dy = np.full(shp, -3.0)
+    alt_dx = np.full(shp + (2,), 6.0)
+    alt_dy = np.full(shp + (2,), 6.0)
+    alt_dx[0, 0, 0], alt_dy[0, 0, 0] = 1.2, 0.7
+    dx[0, 2], dy[0, 2] = 0.9, 0.4
+    small = _peaks(dx, dy, alt_dx, alt_dy)
+    large = _peaks(np.full(big.shape, 1.0), np.full(big.shape, 0.5),
+                   np.full(big.shape + (2,), np.nan), np.full(big.shape + (2,), np.nan),
+                   ratio=9.0, height=0.7)
+    judged = np.ones(shp, bool)
+    judged[1, 0] = False
+    out, taken = sw.arbitrate(small, grid, large, big, judged)
+    odx, ody = out.dx.reshape(shp), out.dy.reshape(shp)
+    assert (odx[0, 0], ody[0, 0]) == pytest.approx((1.2, 0.7))
+    assert (odx[0, 1], ody[0, 1]) == pytest.approx((1.0, 0.5))
+    assert out.ratio.reshape(shp)[0, 1] == pytest.approx(9.0)  # the larger window's
+    assert out.alt_dx.reshape(shp + (2,))[0, 1, 0] == pytest.approx(4.0)  # own first peak
+    assert (odx[0, 2], ody[0, 2]) == pytest.approx((0.9, 0.4))
+    assert (odx[1, 0], ody[1, 0]) == pytest.approx((4.0, -3.0))
+    assert taken[0, 1] and not taken[0, 0] and not taken[0, 2] and not taken[1, 0]
+
+
+def test_config_field():
+    assert pairs_cl.CorrelationConfig().sparse_window == 0.0
+    with pytest.raises(ConfigError, match="sparse_window"):
+        pairs_cl.CorrelationConfig(sparse_window=-1.0)
+
+
+def half_sparse_pair(seed: int, shape=(256, 256), shift=(2.6, -1.3)):
+    """A uniform shift: the left half seeded densely (0.05 particles/px), the right half
+    sparsely (0.003 particles/px, ~3 per 32 px window) among faint unpaired blotches
+    (0.03 per px, a fifth to a quarter of the particles' brightness, different in each
+    frame) - like OpenPIV's JPEG pair_4."""
+    rng = np.random.default_rng(seed)
+    h, w = shape
+    n_dense, n_sparse = int(0.05 * h * w / 2), int(0.003 * h * w / 2)
+    xs = np.concatenate([rng.uniform(-4, w / 2, n_dense), rng.uniform(w / 2, w + 4, n_sparse)])
+    ys = rng.uniform(-4, h + 4, xs.size)
+    amp = rng.uniform(0.3, 1.0, xs.size)
+    frames = [synthetic.render_particles(shape, xs + s * shift[0] / 2, ys + s * shift[1] / 2,
+                                         amp, 2.5) for s in (-1, 1)]
+    nj = int(0.03 * h * w / 2)
+    for f in frames:
+        jx, jy = rng.uniform(w / 2, w, nj), rng.uniform(0, h, nj)
+        f += synthetic.render_particles(shape, jx, jy, rng.uniform(0.05, 0.2, nj), 3.0)
+    return tuple((f + 0.02 + 0.004 * rng.standard_normal(shape)).astype(np.float32)
+                 for f in frames)
+
+
+def _errors(engine, a, b, shift=(2.6, -1.3)):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QualityWarning)
+        ds = engine.process(a, b)
+    err = np.hypot(ds.u.values - shift[0], ds.v.values - shift[1])
+    x = ds.x.values
+    return ds, err[:, x > a.shape[1] / 2 + 32], err[:, x < a.shape[1] / 2 - 48]
+
+
+@pytest.mark.parametrize("backend,seeds", [("numpy", (0,)), ("opencl", (0, 2))])
+def test_sparse_half_gains_and_dense_half_is_unchanged(runtime, backend, seeds):
+    # accurate without its final filter (a global filter would move the dense half by
+    # what the sparse half changes), with the stage (12 effective images) and without
+    # it (the control). The sparse half's vectors off by more than 0.5 px, measured
+    # (256 px): seed 0 20 -> 11 of 290 (both backends), seed 2 20 -> 4; its RMS error
+    # 0.287 -> 0.264 and 0.274 -> 0.203 px. The dense half, 48 px and more from the
+    # middle, moves by at most 1.3e-4 px (the predictor's reach), its RMS not at all.
+    base = pairs_cl.preset("accurate").replace(denoise="none")
+    on = base.replace(correlation=base.correlation.replace(sparse_window=12.0))
+    kw = {"backend": backend} if backend == "numpy" else {"runtime": runtime}
+    engines = [pairs_cl.Engine(c, **kw) for c in (base, on)]
+    bad_off = bad_on = 0
+    for seed in seeds:
+        a, b = half_sparse_pair(seed)
+        (ds0, sp0, de0), (ds1, sp1, de1) = (_errors(e, a, b) for e in engines)
+        bad_off += int((sp0 > 0.5).sum())
+        bad_on += int((sp1 > 0.5).sum())
+        assert np.sqrt(np.mean(sp1**2)) < np.sqrt(np.mean(sp0**2))
+        assert np.abs(de1 - de0).max() < 2e-3
+        assert np.sqrt(np.mean(de1**2)) == pytest.approx(np.sqrt(np.mean(de0**2)), abs=1e-4)
+        # about half the vectors judged (the sparse half), a few taken from larger windows
+        assert 0.4 < ds1.attrs["sparse_window_judged"] < 0.65
+        assert 0.0 < ds1.attrs["sparse_window_taken"] < 0.1
+        assert "sparse_window_judged" not in ds0.attrs
+    assert bad_off >= 15 * len(seeds)  # the control: the sparse half has outliers
+    assert bad_on <= 0.7 * bad_off, (bad_on, bad_off)
+
+
+def test_dense_seeding_is_not_judged(runtime):
+    # the clean condition (0.05 particles/px): no window under 12 effective images in
+    # 256 px (1 % of them are at 512 px, seed 1, where nothing changes: docs/presets.md)
+    pair = synthetic.condition_pair("density-0.15", (256, 256), seed=1)
+    acc = pairs_cl.preset("accurate")
+    cfg = acc.replace(correlation=acc.correlation.replace(sparse_window=12.0))
+    ds = pairs_cl.Engine(cfg, runtime=runtime).process(pair.frame_a, pair.frame_b)
+    assert ds.attrs["sparse_window_judged"] == 0.0
