@@ -367,7 +367,8 @@ class Engine:
             peaks = self._backend.correlate_peaks(img_a, img_b, spec, widths=widths,
                                                   fluid=fluid)
             # (where the windows hold few particle images, those of twice the size)
-            peaks, share = self._sparse_window(plan, pair, spec, peaks, img_a, img_b, fluid)
+            peaks, share = self._sparse_window(plan, pair, spec, peaks, img_a, img_b, fluid,
+                                               masking)
             # 4-5. add the corrector, validate and replace
             new = self._validate(plan, spec, peaks, pred_u, pred_v, masking, widths)
             new.sparse_share = share
@@ -445,7 +446,8 @@ class Engine:
         return _Field(spec.grid, u, v, flags, peaks, widths, shown=shown)
 
     def _sparse_window(self, plan: MethodPlan, pair: _Pair, spec: PassSpec, peaks: Peaks,
-                       img_a, img_b, fluid) -> tuple[Peaks, tuple[float, float] | None]:
+                       img_a, img_b, fluid, masking: _Masking
+                       ) -> tuple[Peaks, tuple[float, float] | None]:
         """The pass's peaks, its windows that hold few particle images arbitrated by
         windows twice their size on the same deformed frames
         (``CorrelationConfig.sparse_window``, :mod:`pairs_cl.sparse_window`), and the
@@ -462,6 +464,13 @@ class Engine:
         grid = spec.grid
         judged = sw.window_counts(pair.particles, grid, spec.weighting.support) < (
             plan.sparse_window)
+        # windows without an image signal (ValidationConfig.signal_min) are not judged:
+        # a larger window there reaches into what the empty windows measured and gives a
+        # smooth wrong field that no median test sees (a noise patch of 96 px in 256 px:
+        # its fill 0.52 -> 1.74 px RMS when they were judged, 0.71 px since)
+        empty = masking.no_signal(grid, plan.validation.signal_min)
+        if empty is not None:
+            judged &= ~empty
         big, support = sw.large_grid(grid, spec.weighting.support)
         if big is None or not judged.any():
             return peaks, (0.0, 0.0)

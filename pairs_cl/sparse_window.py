@@ -6,10 +6,10 @@ outlier, and its neighbours, as sparse as it is, cannot correct it (the JPEG pai
 ``pair_4`` of the real samples: sparse bright particles over faint blotches).
 
 So in every pass that keeps the previous pass's window size, where a window holds fewer
-than ``n_min`` particle images
-(counted in frame A, :func:`window_counts`), a window twice its size centred on the same
-point, correlated on the same deformed frames, arbitrates: the pass's frames are deformed
-by its predictor, so both windows measure a corrector of the same predictor, and
+than ``n_min`` particle images (counted in frame A, :func:`window_counts`), a window
+twice its size centred on the same point, correlated on the same deformed frames,
+arbitrates: the pass's frames are deformed by its predictor, so both windows measure a
+corrector of the same predictor, and
 
 * if one of the window's own three correlation peaks lies within :data:`AGREE` px of the
   larger window's corrector, that peak is the measurement (the window's resolution kept:
@@ -17,14 +17,20 @@ by its predictor, so both windows measure a corrector of the same predictor, and
 * otherwise the larger window's corrector is (with its peak ratio and height, and the
   window's own first two peaks as the alternatives of the validation's substitution).
 
-The pass's validation then runs as always.  Not in the pass right after the window
-shrinks: there the predictor is the coarse pass's, and where the flow varies across the
-larger window its corrector is off by more than the tolerance while the window's own peak
-is right (a vortex of 20 px core, 512 px: RMS 0.036 -> 0.126 px when that pass was
-arbitrated too; 0.036 without).  Dense windows are not touched; the larger
-windows are correlated once per pass when any window needs them, every final-window
-size (half their own size: 50 % overlap), and their corrector is interpolated bilinearly
-to the vectors (a reference needs no finer sampling).  Cost: ~0.3 of a pass's correlation.
+The pass's validation then runs as always.  Dense windows are not touched.  The engine
+(:meth:`pairs_cl.engine.Engine._sparse_window`) leaves out two cases where a larger
+window would overrule a right peak or make up a smooth wrong field that no median test
+sees: the pass right after the window shrinks (its predictor is the coarse pass's; where
+the flow varies across the larger window, its corrector is off by more than the
+tolerance: a vortex of 20 px core, 512 px, RMS 0.036 -> 0.126 px when that pass was
+arbitrated too), and windows without an image signal (``ValidationConfig.signal_min``;
+without that test, an unseeded region is judged like a sparse one).
+
+The larger windows are correlated once per pass when any window needs them, one every
+final-window size (50 % overlap), and their corrector is interpolated bilinearly to the
+vectors (a reference needs no finer sampling; non-overlapping ones, 64 px every 64 px,
+lost the boundary layer of the ``wall-glare`` condition: 0.021 -> 0.46 px).  Cost: ~0.3 of
+a pass's correlation.
 
 The count is an effective number, ``(sum w)^2 / sum w^2`` over the particle images in the
 window with ``w`` their peak height squared (a correlation sums products of intensities):

@@ -32,8 +32,10 @@ def engines(runtime):
     no_texture = acc.replace(validation=acc.validation.replace(signal_min=None,
                                                                final_sweeps=0))
     no_sweeps = acc.replace(validation=acc.validation.replace(final_sweeps=0))
+    no_sparse = acc.replace(correlation=acc.correlation.replace(sparse_window=0.0))
     return {"accurate": pairs_cl.Engine(acc, runtime=runtime),
             "accurate-no-sweeps": pairs_cl.Engine(no_sweeps, runtime=runtime),
+            "accurate-no-sparse-window": pairs_cl.Engine(no_sparse, runtime=runtime),
             "accurate-no-texture": pairs_cl.Engine(no_texture, runtime=runtime),
             "accurate-noval": pairs_cl.Engine(without_validation(acc), runtime=runtime),
             "fast-noval": pairs_cl.Engine(without_validation(pairs_cl.preset("fast")),
@@ -89,9 +91,11 @@ def test_real_recording_outliers(engines, name, rows, cols, bound):
 # final sweeps: the method before both): 2image_0's lower right corner behind the wall
 # (unseeded; 561 windows flagged): 4 / 46 (0.15 % / 1.68 %; 6 without the sweeps);
 # pair_4 straddling its black right half (1955 flagged): 37 / 171 (1.35 % / 6.23 %; 81
-# without the sweeps).  With the sweeps but without the test: 2 and 57.
-NO_SIGNAL_CASES = [("2image_0", slice(628, 1012), slice(496, 1008), 0.004, 400),
-                   ("pair_4", slice(0, 384), slice(384, 896), 0.02, 1500)]
+# without the sweeps).  With the sweeps but without the test: 2 and 57.  Since the
+# sparse-window arbitration (CorrelationConfig.sparse_window, in both): 2 / 11 and
+# 7 / 44 (0.07 % / 0.40 % and 0.26 % / 1.60 %).
+NO_SIGNAL_CASES = [("2image_0", slice(628, 1012), slice(496, 1008), 0.0025, 400),
+                   ("pair_4", slice(0, 384), slice(384, 896), 0.008, 1500)]
 
 
 @pytest.mark.parametrize("name,rows,cols,bound,flagged", NO_SIGNAL_CASES,
@@ -114,9 +118,10 @@ def test_windows_without_signal(engines, name, rows, cols, bound, flagged):
 # failing the test, each with its bound between accurate and accurate without the sweeps
 # (the control); measured outliers of 2745 (accurate / accurate-no-sweeps):
 # Camera1-0101's impeller blades and shaft: 28 / 64 (1.0 % / 2.3 %); pair_4's sparse
-# seeded half: 96 / 225 (3.5 % / 8.2 %)
-SWEEP_CASES = [("Camera1-0101", slice(600, 984), slice(1208, 1720), 0.015),
-               ("pair_4", slice(0, 384), slice(0, 512), 0.05)]
+# seeded half: 96 / 225 (3.5 % / 8.2 %).  Since the sparse-window arbitration (in both):
+# 12 / 35 (0.44 % / 1.28 %) and 15 / 48 (0.55 % / 1.75 %).
+SWEEP_CASES = [("Camera1-0101", slice(600, 984), slice(1208, 1720), 0.008),
+               ("pair_4", slice(0, 384), slice(0, 512), 0.01)]
 
 
 @pytest.mark.parametrize("name,rows,cols,bound", SWEEP_CASES, ids=[c[0] for c in SWEEP_CASES])
@@ -126,13 +131,35 @@ def test_final_sweeps_on_real_recordings(engines, name, rows, cols, bound):
     assert share["accurate"] <= bound < share["accurate-no-sweeps"], share
 
 
+# The sparse-window arbitration (CorrelationConfig.sparse_window, pairs_cl.sparse_window):
+# crops where windows of few (effective) particle images gave outliers, each with its
+# bound between accurate and accurate without the arbitration (the control); measured
+# outliers of 2745 (accurate / accurate-no-sparse-window): pair_4's seeded upper left
+# (bright sparse particles over faint blotches): 15 / 84 (0.55 % / 3.06 %), its lower
+# left: 38 / 104 (1.38 % / 3.79 %); Camera1-0101's impeller (a bright moving solid,
+# few particle images on it): 12 / 25 (0.44 % / 0.91 %)
+SPARSE_CASES = [("pair_4", slice(0, 384), slice(0, 512), 0.015),
+                ("pair_4", slice(640, 1024), slice(0, 512), 0.022),
+                ("Camera1-0101", slice(600, 984), slice(1208, 1720), 0.0065)]
+
+
+@pytest.mark.parametrize("name,rows,cols,bound", SPARSE_CASES,
+                         ids=[f"{c[0]}-{c[1].start}" for c in SPARSE_CASES])
+def test_sparse_windows_on_real_recordings(engines, name, rows, cols, bound):
+    a, b = _crop(name, rows, cols)
+    share = _shares(engines, a, b, keys=("accurate", "accurate-no-sparse-window"))
+    assert share["accurate"] <= bound < share["accurate-no-sparse-window"], share
+
+
 def test_mostly_empty_jpeg(engines):
     # pair_4 (JPEG, sparse particles over the left half, the right half black): the crop
     # straddles the seeded part and the black part. The blank windows' statistics are
     # infinite; the per-vector uncertainty used to leak numpy's 'invalid value' warnings
     # (RuntimeWarning) from them; now silent and finite. Measured outliers: accurate 8.6 %
-    # (8.2 % with the 'no signal' test, 3.5 % with the final sweeps: 96 of 2745),
-    # accurate-noval 32 %, fast-noval 48 % (the sparse
+    # (8.2 % with the 'no signal' test, 3.5 % with the final sweeps: 96 of 2745; 0.55 %,
+    # 15, with the sparse-window arbitration), accurate-noval 32 % (9.5 % with the
+    # arbitration, which is part of the correlation, not of the validation), fast-noval
+    # 48 % (the sparse
     # JPEG seeding is hard for every method; OpenPIV 0.26.1 returns NaN everywhere on the
     # whole frame)
     a, b = _crop("pair_4", slice(0, 384), slice(384, 896))

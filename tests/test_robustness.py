@@ -35,9 +35,11 @@ def engines(runtime):
     accurate = pairs_cl.preset("accurate")
     return {"accurate": pairs_cl.Engine(accurate, runtime=runtime),
             # without the filter and the final sweeps that follow it (with the sweeps, the
-            # unfiltered field on exp1_001 has 0 outliers too)
+            # unfiltered field on exp1_001 has 0 outliers too), and without the
+            # sparse-window arbitration (with it, 0 too: pairs_cl.sparse_window)
             "unfiltered": pairs_cl.Engine(accurate.replace(
-                denoise="none", validation=accurate.validation.replace(final_sweeps=0)),
+                denoise="none", validation=accurate.validation.replace(final_sweeps=0),
+                correlation=accurate.correlation.replace(sparse_window=0.0)),
                 runtime=runtime),
             "before": pairs_cl.Engine(presets._accurate_blackman(), runtime=runtime)}
 

@@ -173,8 +173,9 @@ def test_sparse_half_gains_and_dense_half_is_unchanged(runtime, backend, seeds):
     # (256 px): seed 0 20 -> 11 of 290 (both backends), seed 2 20 -> 4; its RMS error
     # 0.287 -> 0.264 and 0.274 -> 0.203 px. The dense half, 48 px and more from the
     # middle, moves by at most 1.3e-4 px (the predictor's reach), its RMS not at all.
-    base = pairs_cl.preset("accurate").replace(denoise="none")
-    on = base.replace(correlation=base.correlation.replace(sparse_window=12.0))
+    acc = pairs_cl.preset("accurate").replace(denoise="none")
+    base = acc.replace(correlation=acc.correlation.replace(sparse_window=0.0))
+    on = acc.replace(correlation=acc.correlation.replace(sparse_window=12.0))
     kw = {"backend": backend} if backend == "numpy" else {"runtime": runtime}
     engines = [pairs_cl.Engine(c, **kw) for c in (base, on)]
     bad_off = bad_on = 0

@@ -106,7 +106,10 @@ def test_engine_fills_the_patch_from_its_neighbours(runtime, backend):
     assert np.isfinite(ds.u.values).all() and np.isfinite(ds.v.values).all()
     # filled from the uniform flow around it, not measured from noise: measured 0.51 px
     # (the error of the half-seeded windows around the patch, which the fill extends:
-    # 0.2-0.5 px, in the control too) against 5.5 px of random vectors in the control
+    # 0.2-0.5 px, in the control too) against 5.5 px of random vectors in the control;
+    # 0.71 px since the sparse-window arbitration (CorrelationConfig.sparse_window: the
+    # half-seeded windows at the patch's border are judged, and their larger windows
+    # reach into the patch; 1.74 px when the windows without signal were judged too)
     assert rms_in < 0.8 < 2.0 < out["control"][2], (rms_in, out["control"][2])
     assert rms_out <= 1.05 * out["control"][3] + 1e-3
     assert "no_signal" in ds.flags.attrs["flag_meanings"]
