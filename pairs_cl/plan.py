@@ -176,8 +176,9 @@ class MethodPlan:
                 + (f", predictor smoothed where the seeding is sparse (x"
                    f"{self.sparse_smoothing:g} the particle spacing)"
                    if self.sparse_smoothing > 0 else "")
-                + (f", final windows doubled where they hold < {self.sparse_window:g} "
-                   f"particle images" if self.sparse_window > 0 else ""))
+                + (f", windows of < {self.sparse_window:g} effective particle images "
+                   f"arbitrated by windows twice their size" if self.sparse_window > 0
+                   else ""))
         return "\n".join([head] + ["  " + p.describe() for p in self.passes])
 
 
