@@ -8,7 +8,8 @@ committed; its docstring says what each pair is).  By default one pair of each f
 the wheel (:data:`DEFAULT_PAIRS`); ``--all`` runs every distinct pair.  ``--configs``
 takes presets and the variants of :func:`_variants` (``accurate-no-texture``: ``accurate``
 without its 'no signal' test; ``accurate-no-sweeps``: without its final sweeps;
-``accurate-signal-1.15``: its 'no signal' threshold at 1.15).  For each pair and
+``accurate-signal-1.15``: its 'no signal' threshold at 1.15; ``accurate-no-sparse-window``:
+without its sparse-window arbitration).  For each pair and
 configuration (every shipped preset, and OpenPIV's ``windef`` multipass with the settings
 of ``bench/peer_openpiv.py``, run in this process when ``openpiv`` imports) a cell gives:
 
@@ -58,7 +59,10 @@ def _variants() -> dict:
                 final_sweeps=0)),
             # its 'no signal' threshold at 1.15 (bench/independent_images.py)
             "accurate-signal-1.15": acc.replace(validation=acc.validation.replace(
-                signal_min=1.15))}
+                signal_min=1.15)),
+            # accurate without its sparse-window arbitration (pairs_cl.sparse_window)
+            "accurate-no-sparse-window": acc.replace(correlation=acc.correlation.replace(
+                sparse_window=0.0))}
 
 
 def configuration(name: str):
