@@ -475,8 +475,15 @@ class Engine:
         # smooth wrong field that no median test sees (a noise patch of 96 px in 256 px:
         # its fill 0.52 -> 1.74 px RMS when they were judged, 0.71 px since)
         empty = masking.no_signal(grid, plan.validation.signal_min)
-        if empty is not None:
-            judged &= ~empty
+        if empty is not None and empty.any():
+            # nor those whose larger window reaches into such windows (half a window
+            # beyond each side): its corrector there is the empty part's (a uniform flow
+            # over an unseeded half: the edge row 0.41 -> 0.70 px when judged)
+            from .gridfilters import maximum_nearest
+
+            reach = -(-grid.window[0] // 2 // grid.step[0]), -(-grid.window[1] // 2 // grid.step[1])
+            size = 2 * max(reach) + 1
+            judged &= ~(maximum_nearest(empty.astype(np.uint8), size) > 0)
         big, support = sw.large_grid(grid, spec.weighting.support)
         if big is None or not judged.any():
             return peaks, (0.0, 0.0)
