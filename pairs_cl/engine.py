@@ -112,6 +112,9 @@ class _Pair:
     coefs: dict = field(default_factory=dict)
     seeding: object | None = None
     particles: object | None = None  # frame A's particle images (sparse_window.Particles)
+    # the shares of the last arbitrated pass, once an arbitration changed no vector (the
+    # later passes are not arbitrated: sparse_window.Engine._sparse_window)
+    arbitration_idle: tuple[float, float] | None = None
 
 
 @dataclass
@@ -459,6 +462,13 @@ class Engine:
         # varies across them (measured: 20 px vortex core 0.036 -> 0.126 px)
         if plan.sparse_window <= 0 or spec.first or spec.previous.window != spec.grid.window:
             return peaks, None
+        # once a pass's arbitration changed no vector (every judged window kept its first
+        # peak: dense seeding whose brightness varies, 1.5 % of the clean pair's windows),
+        # the later passes, starting from a field that moves less and less, are not
+        # arbitrated (they changed nothing either: the cost of the stage there, +33 %
+        # of the clean 1 MPx pair's time, falls to +5 %)
+        if pair.arbitration_idle is not None:
+            return peaks, pair.arbitration_idle
         from . import sparse_window as sw
 
         grid = spec.grid
@@ -476,8 +486,11 @@ class Engine:
             return peaks, (0.0, 0.0)
         big_peaks = self._backend.correlate_peaks(img_a, img_b, sw.large_spec(spec, big, support),
                                                   fluid=fluid)
-        peaks, taken = sw.arbitrate(peaks, grid, big_peaks, big, judged)
-        return peaks, (float(judged.mean()), float(taken.mean()))
+        out, taken = sw.arbitrate(peaks, grid, big_peaks, big, judged)
+        shares = (float(judged.mean()), float(taken.mean()))
+        if np.array_equal(out.dx, peaks.dx) and np.array_equal(out.dy, peaks.dy):
+            pair.arbitration_idle = shares
+        return out, shares
 
     @staticmethod
     def _mark_no_signal(plan: MethodPlan, field: _Field, masking: _Masking) -> None:

@@ -81,8 +81,9 @@ def _accurate() -> PIVConfig:
     # in the passes that keep the previous pass's window, a window holding fewer than 12
     # effective particle images (pairs_cl.sparse_window) is arbitrated by one twice its
     # size: its own peak nearest the larger window's corrector if within 1 px, else that
-    # corrector (real pairs: pair_4 1.90 -> 0.36 %, Camera1-0101 0.35 -> 0.11 % outliers;
-    # the synthetic conditions and the MTF unchanged; ~20 % more time)
+    # corrector (real pairs: pair_4 1.90 -> 0.36 %, Camera1-0101 0.35 -> 0.13 % outliers;
+    # the synthetic conditions and the MTF unchanged; 5 % more time on dense seeding,
+    # 17-28 % on the real pairs it judges: docs/presets.md, "Sparse windows")
     return PIVConfig(
         passes=(PassConfig(64, 32), PassConfig(32, 16), PassConfig(32, 8), PassConfig(32, 8)),
         correlation=CorrelationConfig(weighting="gaussian", gaussian_sigma=0.3,

@@ -30,7 +30,8 @@ The larger windows are correlated once per pass when any window needs them, one 
 final-window size (50 % overlap), and their corrector is interpolated bilinearly to the
 vectors (a reference needs no finer sampling; non-overlapping ones, 64 px every 64 px,
 lost the boundary layer of the ``wall-glare`` condition: 0.021 -> 0.46 px).  Cost: ~0.3 of
-a pass's correlation.
+a pass's correlation per arbitrated pass; once a pass's arbitration changes no vector, the
+engine arbitrates no later pass (dense seeding: one pass).
 
 The count is an effective number, ``(sum w)^2 / sum w^2`` over the particle images in the
 window with ``w`` their peak height squared (a correlation sums products of intensities):

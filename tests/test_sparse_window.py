@@ -203,3 +203,31 @@ def test_dense_seeding_is_not_judged(runtime):
     cfg = acc.replace(correlation=acc.correlation.replace(sparse_window=12.0))
     ds = pairs_cl.Engine(cfg, runtime=runtime).process(pair.frame_a, pair.frame_b)
     assert ds.attrs["sparse_window_judged"] == 0.0
+
+
+def test_arbitration_stops_once_it_changes_nothing(runtime):
+    # the clean condition at 512 px: ~1 % of the windows are judged (dense seeding whose
+    # brightness varies), all keep their first peak, so only the first arbitrated pass
+    # (the third of accurate's eight) correlates the larger windows; the control: the
+    # half-sparse pair, whose arbitration takes larger windows' correctors in every pass,
+    # correlates them in all six passes that keep the window size
+    calls = []
+    engine = pairs_cl.Engine("accurate", runtime=runtime)
+    backend = engine._backend
+    correlate = backend.correlate_peaks
+
+    def counted(a, b, spec, **kw):
+        calls.append(spec.grid.window)
+        return correlate(a, b, spec, **kw)
+
+    backend.correlate_peaks = counted
+    clean = synthetic.condition_pair("clean", (512, 512), seed=1)
+    ds = engine.process(clean.frame_a, clean.frame_b)
+    assert 0.0 < ds.attrs["sparse_window_judged"] < 0.05
+    assert ds.attrs["sparse_window_taken"] == 0.0
+    assert calls.count((64, 64)) == 2  # the first pass's and one arbitration's
+    calls.clear()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QualityWarning)
+        engine.process(*half_sparse_pair(0))
+    assert calls.count((64, 64)) == 7
