@@ -149,11 +149,18 @@ def _signal_min(value):
     return make
 
 
+def _relaxation(value):
+    acc = pairs_cl.preset("accurate")
+    return acc.replace(deformation=acc.deformation.replace(gradient_relaxation=value))
+
+
 #: configurations beside the presets: ``accurate`` without its 'no signal' test, and with
-#: its threshold at 1.15 (pure noise's texture: 0.97 +- 0.04, at most 1.12 of 60 000)
+#: its threshold at 1.15 (pure noise's texture: 0.97 +- 0.04, at most 1.12 of 60 000);
+#: without the over-relaxation of its final iterations in strong gradients
 VARIANTS: dict[str, Callable[[], pairs_cl.PIVConfig]] = {
     "accurate-no-texture": _signal_min(None),
     "accurate-signal-1.15": _signal_min(1.15),
+    "accurate-no-relaxation": lambda: _relaxation(1.0),
 }
 
 

@@ -58,7 +58,10 @@ def _variants() -> dict:
                 final_sweeps=0)),
             # its 'no signal' threshold at 1.15 (bench/independent_images.py)
             "accurate-signal-1.15": acc.replace(validation=acc.validation.replace(
-                signal_min=1.15))}
+                signal_min=1.15)),
+            # without the over-relaxation of its final iterations in strong gradients
+            "accurate-unrelaxed": acc.replace(deformation=acc.deformation.replace(
+                gradient_relaxation=1.0))}
 
 
 def configuration(name: str):

@@ -450,6 +450,16 @@ class DeformationConfig(_Serialisable):
         particles the field is not measured, and without it keeps the earlier passes'
         errors.  0 (the default) turns it off; the result of the last pass is not
         smoothed.
+    gradient_relaxation : float
+        Over-relaxation of the final iterations (the repetitions of the last pass) where
+        the flow has a strong gradient: there the corrector is multiplied by up to this
+        factor (1 to 2), ramped in with the predictor's velocity gradient from 0.08 to
+        0.16 px/px (2.6 to 5 px across a 32 px window; :mod:`pairs_cl.relaxation`).  A
+        window over a gradient measures only part of the predictor's error there (its
+        weighting averages the error over the window), and the iterations converge
+        slowly; the larger step converges in 4 iterations about as far as 8 plain ones,
+        at no cost, and leaves uniform and gently varying regions as they were
+        (``docs/presets.md``, "Strong gradients").  1 (the default) turns it off.
     """
 
     image_interpolation: str = "bspline3"
@@ -459,6 +469,7 @@ class DeformationConfig(_Serialisable):
     final_image_interpolation: str | None = None
     final_passes: int = 0
     sparse_smoothing: float = 0.0
+    gradient_relaxation: float = 1.0
 
     def __post_init__(self):
         o = "DeformationConfig"
@@ -480,6 +491,8 @@ class DeformationConfig(_Serialisable):
                         self.final_passes)
         _set(self, "sparse_smoothing",
              check_number(o, "sparse_smoothing", self.sparse_smoothing, lo=0.0, hi=4.0))
+        _set(self, "gradient_relaxation",
+             check_number(o, "gradient_relaxation", self.gradient_relaxation, lo=1.0, hi=2.0))
 
     def image_interpolation_of(self, index: int, n_passes: int) -> str:
         """The image interpolation that pass ``index`` (of ``n_passes``) uses."""

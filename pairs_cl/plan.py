@@ -101,6 +101,10 @@ class PassSpec:
         with one prefiltered kind, the raw frames are not needed again).
     converges : bool
         Whether the convergence test runs after this pass (a repetition of the last pass).
+    relaxation : float
+        The largest factor of the corrector where the flow's gradient is strong
+        (``DeformationConfig.gradient_relaxation`` in the repetitions of the last pass, 1
+        in the others: :mod:`pairs_cl.relaxation`).
     """
 
     position: int
@@ -119,6 +123,7 @@ class PassSpec:
     n_alt: int
     in_place: bool
     converges: bool
+    relaxation: float = 1.0
 
     @property
     def first(self) -> bool:
@@ -141,7 +146,9 @@ class PassSpec:
                if self.velocity.radius else "at the vectors")
         return (s + f", frames deformed by {self.image_interpolation}"
                 f"{' (in place)' if self.in_place else ''}, predictor "
-                f"{self.predictor_interpolation} {avg}")
+                f"{self.predictor_interpolation} {avg}"
+                + (f", corrector x up to {self.relaxation:g} where the gradient is strong"
+                   if self.relaxation != 1.0 else ""))
 
 
 @dataclass(frozen=True)
@@ -216,6 +223,8 @@ def resolve_plan(config: PIVConfig, shape, backend: str = "opencl") -> MethodPla
             n_alt=n_alt, in_place=in_place,
             converges=(cfg.convergence is not None and n >= len(cfg.passes)
                        and previous == grid),
+            relaxation=(cfg.deformation.gradient_relaxation
+                        if n >= len(cfg.passes) and previous == grid else 1.0),
         ))
     return MethodPlan(shape, backend, tuple(specs), cfg.validation,
                       cfg.correlation.mask_threshold, cfg.convergence,

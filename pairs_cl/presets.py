@@ -17,7 +17,9 @@ accurate         64/32 -> 32/16 -> 32/8 -> 32/8 + 4 iterations,      final resul
                  median test 1.5, second-peak substitution,
                  per-vector uncertainty (u_std, v_std),
                  noise-adaptive Wiener filter of the final field,
-                 the field between sparse particles smoothed
+                 the field between sparse particles smoothed,
+                 the final iterations over-relaxed in strong
+                 gradients
 high-resolution  the Blackman 4 passes + 4 more 32/8 iterations,     small structures, low bias
                  B-spline 7 in the last two, point predictor
 adaptive         the Blackman 4 passes (accurate before issue 13)    flows with both large and
@@ -76,7 +78,10 @@ def _accurate() -> PIVConfig:
     # where the frames hold fewer particle images than there are vectors, the field each
     # pass starts from is smoothed over ~0.6 of the local particle spacing
     # (pairs_cl.seeding): between sparse particles the field is not measured, and it kept
-    # the 64 px pass's errors (vortex core at 0.005 particles/px: 0.35 -> 0.07-0.09 px)
+    # the 64 px pass's errors (vortex core at 0.005 particles/px: 0.35 -> 0.07-0.09 px);
+    # where the velocity gradient is strong (> 0.08-0.16 px/px), the final iterations'
+    # corrector is doubled (pairs_cl.relaxation: they converged slowly there; tanh shear
+    # of 0.83 px/px at 512 px 0.165 -> 0.119 px, Rankine core 0.089 -> 0.076 px)
     return PIVConfig(
         passes=(PassConfig(64, 32), PassConfig(32, 16), PassConfig(32, 8), PassConfig(32, 8)),
         correlation=CorrelationConfig(weighting="gaussian", gaussian_sigma=0.3,
@@ -85,7 +90,7 @@ def _accurate() -> PIVConfig:
                                     signal_min=1.15, final_sweeps=10),
         deformation=DeformationConfig("bspline3", "bspline3", velocity_radius=3,
                                       final_image_interpolation="bspline7", final_passes=2,
-                                      sparse_smoothing=0.6),
+                                      sparse_smoothing=0.6, gradient_relaxation=2.0),
         final_iterations=4,
         denoise="wiener",
     )
