@@ -454,7 +454,8 @@ class DeformationConfig(_Serialisable):
         Over-relaxation of the final iterations (the repetitions of the last pass) where
         the flow has a strong gradient: there the corrector is multiplied by up to this
         factor (1 to 2), ramped in with the predictor's velocity gradient from 0.08 to
-        0.16 px/px (2.6 to 5 px across a 32 px window; :mod:`pairs_cl.relaxation`).  A
+        0.16 px/px (2.6 to 5 px across a 32 px window), the extra step at most 0.15 px
+        long (:mod:`pairs_cl.relaxation`).  A
         window over a gradient measures only part of the predictor's error there (its
         weighting averages the error over the window), and the iterations converge
         slowly; the larger step converges in 4 iterations about as far as 8 plain ones,

@@ -398,14 +398,14 @@ class Engine:
                   masking: _Masking, widths) -> _Field:
         """Corrector added to the predictor, then validated and the outliers replaced."""
         shp = spec.grid.shape
-        k = 1.0
+        dx, dy = peaks.dx.reshape(shp), peaks.dy.reshape(shp)
         if spec.relaxation != 1.0:
             # a final iteration over-relaxed where the gradient is strong (pairs_cl.relaxation)
-            from .relaxation import relaxation_factor
+            from .relaxation import relaxed_corrector
 
-            k = relaxation_factor(pred_u, pred_v, spec.grid.step, spec.relaxation)
-        u = pred_u + k * peaks.dx.reshape(shp)
-        v = pred_v + k * peaks.dy.reshape(shp)
+            dx, dy = relaxed_corrector(pred_u, pred_v, dx, dy, spec.grid.step, spec.relaxation)
+        u = pred_u + dx
+        v = pred_v + dy
         alternatives = [(pred_u + peaks.alt_dx[:, j].reshape(shp),
                          pred_v + peaks.alt_dy[:, j].reshape(shp)) for j in range(2)]
         vcfg = plan.validation

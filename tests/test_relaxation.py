@@ -58,10 +58,11 @@ def _near_layer_rms(engine, pair):
 def test_thin_shear_layer_converges_with_the_relaxation(runtime):
     # a tanh shear layer of the independent renderer, du 5 px over delta 6 px (0.83 px/px,
     # far thinner than the 32 px windows), 256 px, seed 1.  Measured (PoCL, seeds 1-3):
-    # near the layer (|y - y0| < 24 px) 0.383 / 0.405 / 0.447 px with the relaxation,
-    # 0.486 / 0.500 / 0.615 px without; away from it 0.038 / 0.040 / 0.038 against
-    # 0.041 / 0.044 / 0.038 px.  Bounds: near the layer below 0.43 px and at most 0.85 of
-    # the control's; away from it no worse than 5 % over the control.
+    # near the layer (|y - y0| < 24 px) 0.387 / 0.402 / 0.483 px with the relaxation,
+    # 0.486 / 0.500 / 0.615 px without; away from it 0.039 / 0.040 / 0.038 against
+    # 0.041 / 0.044 / 0.038 px.  Bounds (seed 1): near the layer below 0.43 px and at most
+    # 0.85 of the control's (0.80 measured); away from it no worse than 5 % over the
+    # control.
     pair = render_pair(Scene(ShearLayer(y0=0.5 * N + 0.3, du=5.0, delta=6.0),
                              shape=(N, N)), seed=1)
     acc = pairs_cl.preset("accurate")
