@@ -156,11 +156,11 @@ def _relaxation(value):
 
 #: configurations beside the presets: ``accurate`` without its 'no signal' test, and with
 #: its threshold at 1.15 (pure noise's texture: 0.97 +- 0.04, at most 1.12 of 60 000);
-#: without the over-relaxation of its final iterations in strong gradients
+#: with its final iterations over-relaxed in strong gradients (gradient_relaxation 2)
 VARIANTS: dict[str, Callable[[], pairs_cl.PIVConfig]] = {
     "accurate-no-texture": _signal_min(None),
     "accurate-signal-1.15": _signal_min(1.15),
-    "accurate-no-relaxation": lambda: _relaxation(1.0),
+    "accurate-relaxed": lambda: _relaxation(2.0),
 }
 
 

@@ -59,9 +59,9 @@ def _variants() -> dict:
             # its 'no signal' threshold at 1.15 (bench/independent_images.py)
             "accurate-signal-1.15": acc.replace(validation=acc.validation.replace(
                 signal_min=1.15)),
-            # without the over-relaxation of its final iterations in strong gradients
-            "accurate-unrelaxed": acc.replace(deformation=acc.deformation.replace(
-                gradient_relaxation=1.0))}
+            # its final iterations over-relaxed in strong gradients (pairs_cl.relaxation)
+            "accurate-relaxed": acc.replace(deformation=acc.deformation.replace(
+                gradient_relaxation=2.0))}
 
 
 def configuration(name: str):

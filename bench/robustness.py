@@ -87,24 +87,24 @@ def _unsmoothed() -> PIVConfig:
     return c.replace(deformation=c.deformation.replace(sparse_smoothing=0.0))
 
 
-def _unrelaxed() -> PIVConfig:
-    # the shipped accurate preset without the over-relaxation of its final iterations in
-    # strong gradients (pairs_cl.relaxation)
+def _relaxed() -> PIVConfig:
+    # the shipped accurate preset with its final iterations over-relaxed in strong
+    # gradients (pairs_cl.relaxation; off in the preset: docs/presets.md, "Strong gradients")
     c = pairs_cl.preset("accurate")
-    return c.replace(deformation=c.deformation.replace(gradient_relaxation=1.0))
+    return c.replace(deformation=c.deformation.replace(gradient_relaxation=2.0))
 
 
 #: Configurations beside the presets (name -> factory), for the comparison and tuning:
 #: ``accurate-before`` is the accurate preset before issue 13 (Blackman, 4 passes);
 #: ``accurate-unfiltered`` the shipped one without its final noise-adaptive filter;
 #: ``accurate-no-texture`` without its 'no signal' test; ``accurate-unsmoothed`` without
-#: its sparse-seeding smoothing; ``accurate-unrelaxed`` without the over-relaxation of its
-#: final iterations in strong gradients.
+#: its sparse-seeding smoothing; ``accurate-relaxed`` with its final iterations
+#: over-relaxed in strong gradients (``gradient_relaxation = 2``).
 VARIANTS: dict[str, Callable[[], PIVConfig]] = {"accurate-before": _before,
                                                 "accurate-unfiltered": _unfiltered,
                                                 "accurate-no-texture": _no_texture,
                                                 "accurate-unsmoothed": _unsmoothed,
-                                                "accurate-unrelaxed": _unrelaxed,
+                                                "accurate-relaxed": _relaxed,
                                                 "peer-like": _peer_like}
 
 

@@ -17,9 +17,7 @@ accurate         64/32 -> 32/16 -> 32/8 -> 32/8 + 4 iterations,      final resul
                  median test 1.5, second-peak substitution,
                  per-vector uncertainty (u_std, v_std),
                  noise-adaptive Wiener filter of the final field,
-                 the field between sparse particles smoothed,
-                 the final iterations over-relaxed in strong
-                 gradients
+                 the field between sparse particles smoothed
 high-resolution  the Blackman 4 passes + 4 more 32/8 iterations,     small structures, low bias
                  B-spline 7 in the last two, point predictor
 adaptive         the Blackman 4 passes (accurate before issue 13)    flows with both large and
@@ -79,9 +77,10 @@ def _accurate() -> PIVConfig:
     # pass starts from is smoothed over ~0.6 of the local particle spacing
     # (pairs_cl.seeding): between sparse particles the field is not measured, and it kept
     # the 64 px pass's errors (vortex core at 0.005 particles/px: 0.35 -> 0.07-0.09 px);
-    # where the velocity gradient is strong (> 0.08-0.16 px/px), the final iterations'
-    # corrector is doubled (pairs_cl.relaxation: they converged slowly there; tanh shear
-    # of 0.83 px/px at 512 px 0.165 -> 0.119 px, Rankine core 0.089 -> 0.076 px)
+    # DeformationConfig.gradient_relaxation (the final iterations over-relaxed in strong
+    # gradients, pairs_cl.relaxation) is left off: 2 takes the independent renderer's tanh
+    # shear at 512 px from 0.165 to 0.122 px, but the real pairs 2image_2 / 2image_5 get
+    # more outliers (0.12 -> 0.20 %, 0.15 -> 0.27 %: docs/presets.md, "Strong gradients")
     return PIVConfig(
         passes=(PassConfig(64, 32), PassConfig(32, 16), PassConfig(32, 8), PassConfig(32, 8)),
         correlation=CorrelationConfig(weighting="gaussian", gaussian_sigma=0.3,
@@ -90,7 +89,7 @@ def _accurate() -> PIVConfig:
                                     signal_min=1.15, final_sweeps=10),
         deformation=DeformationConfig("bspline3", "bspline3", velocity_radius=3,
                                       final_image_interpolation="bspline7", final_passes=2,
-                                      sparse_smoothing=0.6, gradient_relaxation=2.0),
+                                      sparse_smoothing=0.6),
         final_iterations=4,
         denoise="wiener",
     )

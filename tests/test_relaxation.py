@@ -38,10 +38,12 @@ def test_config_range_and_plan():
     with pytest.raises(ConfigError, match="gradient_relaxation"):
         DeformationConfig(gradient_relaxation=2.5)
     acc = pairs_cl.preset("accurate")
-    assert acc.deformation.gradient_relaxation == 2.0
-    plan = pairs_cl.Engine(acc, backend="numpy").plan((256, 256))
+    assert acc.deformation.gradient_relaxation == 1.0  # off in the preset (docs/presets.md)
+    on = acc.replace(deformation=acc.deformation.replace(gradient_relaxation=2.0))
+    plan = pairs_cl.Engine(on, backend="numpy").plan((256, 256))
     # only the repetitions of the last pass (4 of accurate's 8 passes) are over-relaxed
     assert [p.relaxation for p in plan.passes] == [1.0] * 4 + [2.0] * 4
+    assert "corrector x up to 2" in plan.describe()
 
 
 def _near_layer_rms(engine, pair):
@@ -56,7 +58,8 @@ def _near_layer_rms(engine, pair):
 
 
 def test_thin_shear_layer_converges_with_the_relaxation(runtime):
-    # a tanh shear layer of the independent renderer, du 5 px over delta 6 px (0.83 px/px,
+    # accurate with gradient_relaxation 2 against the preset (1, off); a tanh shear layer
+    # of the independent renderer, du 5 px over delta 6 px (0.83 px/px,
     # far thinner than the 32 px windows), 256 px, seed 1.  Measured (PoCL, seeds 1-3):
     # near the layer (|y - y0| < 24 px) 0.387 / 0.402 / 0.483 px with the relaxation,
     # 0.486 / 0.500 / 0.615 px without; away from it 0.039 / 0.040 / 0.038 against
@@ -65,9 +68,9 @@ def test_thin_shear_layer_converges_with_the_relaxation(runtime):
     # control.
     pair = render_pair(Scene(ShearLayer(y0=0.5 * N + 0.3, du=5.0, delta=6.0),
                              shape=(N, N)), seed=1)
-    acc = pairs_cl.preset("accurate")
-    off = acc.replace(deformation=acc.deformation.replace(gradient_relaxation=1.0))
-    near_on, far_on = _near_layer_rms(pairs_cl.Engine(acc, runtime=runtime), pair)
+    off = pairs_cl.preset("accurate")
+    on = off.replace(deformation=off.deformation.replace(gradient_relaxation=2.0))
+    near_on, far_on = _near_layer_rms(pairs_cl.Engine(on, runtime=runtime), pair)
     near_off, far_off = _near_layer_rms(pairs_cl.Engine(off, runtime=runtime), pair)
     assert near_on < 0.43 and near_on <= 0.85 * near_off
     assert near_off > 0.45  # the control: the plain iterations miss the bound

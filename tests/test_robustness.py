@@ -198,10 +198,8 @@ def test_filter_keeps_small_scales_that_are_no_noise(engines, noise, monkeypatch
 def test_final_sweeps_keep_small_scales(runtime, monkeypatch):
     # the final sweeps judge only the vectors of weak correlation (and the fills): on 32 px
     # structures of 1 px RMS, sharper than the median test's idea of smooth, they change
-    # nothing measurable (0.0546 px with and without, measured here); the control, judging
-    # every vector, smooths them: 0.0632 px, which fails (0.0731 px before the final
-    # iterations were over-relaxed in strong gradients, pairs_cl.relaxation: they restore
-    # part of what the sweeps smooth, so the control's bound is 1.1, not 1.2)
+    # nothing measurable (0.0548 px with and without, measured here); the control, judging
+    # every vector, smooths them: 0.0731 px, which fails
     from pairs_cl import engine as engine_module
 
     spec = synthetic.ParticleImageSpec(noise=0.005, background=0.02)
@@ -216,4 +214,4 @@ def test_final_sweeps_keep_small_scales(runtime, monkeypatch):
                         lambda ratio, height: np.ones(np.shape(ratio), bool))
     every = rms_error(pairs_cl.Engine(acc, runtime=runtime).process(pair.frame_a,
                                                                     pair.frame_b), pair)
-    assert every > 1.1 * err["off"], (every, err)
+    assert every > 1.2 * err["off"], (every, err)
