@@ -62,7 +62,10 @@ def _variants() -> dict:
                 signal_min=1.15)),
             # accurate without its sparse-window arbitration (pairs_cl.sparse_window)
             "accurate-no-sparse-window": acc.replace(correlation=acc.correlation.replace(
-                sparse_window=0.0))}
+                sparse_window=0.0)),
+            # its final iterations over-relaxed in strong gradients (pairs_cl.relaxation)
+            "accurate-relaxed": acc.replace(deformation=acc.deformation.replace(
+                gradient_relaxation=2.0))}
 
 
 def configuration(name: str):

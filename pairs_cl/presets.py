@@ -77,13 +77,17 @@ def _accurate() -> PIVConfig:
     # where the frames hold fewer particle images than there are vectors, the field each
     # pass starts from is smoothed over ~0.6 of the local particle spacing
     # (pairs_cl.seeding): between sparse particles the field is not measured, and it kept
-    # the 64 px pass's errors (vortex core at 0.005 particles/px: 0.35 -> 0.07-0.09 px)
+    # the 64 px pass's errors (vortex core at 0.005 particles/px: 0.35 -> 0.07-0.09 px);
     # in the passes that keep the previous pass's window, a window holding fewer than 12
     # effective particle images (pairs_cl.sparse_window) is arbitrated by one twice its
     # size: its own peak nearest the larger window's corrector if within 1 px, else that
     # corrector (real pairs: pair_4 1.90 -> 0.36 %, Camera1-0101 0.35 -> 0.13 % outliers;
     # the synthetic conditions and the MTF unchanged; 5 % more time on dense seeding,
-    # 17-28 % on the real pairs it judges: docs/presets.md, "Sparse windows")
+    # 17-28 % on the real pairs it judges: docs/presets.md, "Sparse windows");
+    # DeformationConfig.gradient_relaxation (the final iterations over-relaxed in strong
+    # gradients, pairs_cl.relaxation) is left off: 2 takes the independent renderer's tanh
+    # shear at 512 px from 0.165 to 0.122 px, but the real pairs 2image_2 / 2image_5 get
+    # more outliers (0.12 -> 0.20 %, 0.15 -> 0.27 %: docs/presets.md, "Strong gradients")
     return PIVConfig(
         passes=(PassConfig(64, 32), PassConfig(32, 16), PassConfig(32, 8), PassConfig(32, 8)),
         correlation=CorrelationConfig(weighting="gaussian", gaussian_sigma=0.3,
