@@ -161,7 +161,13 @@ VARIANTS: dict[str, Callable[[], pairs_cl.PIVConfig]] = {
     "accurate-no-texture": _signal_min(None),
     "accurate-signal-1.15": _signal_min(1.15),
     "accurate-relaxed": lambda: _relaxation(2.0),
+    "accurate-no-sparse-window": lambda: _no_sparse_window(),
 }
+
+
+def _no_sparse_window():
+    acc = pairs_cl.preset("accurate")
+    return acc.replace(correlation=acc.correlation.replace(sparse_window=0.0))
 
 
 def config_of(name: str) -> pairs_cl.PIVConfig:

@@ -68,7 +68,10 @@ def test_thin_shear_layer_converges_with_the_relaxation(runtime):
     # control.
     pair = render_pair(Scene(ShearLayer(y0=0.5 * N + 0.3, du=5.0, delta=6.0),
                              shape=(N, N)), seed=1)
-    off = pairs_cl.preset("accurate")
+    acc = pairs_cl.preset("accurate")
+    # the sparse-window arbitration off in both: it judges 63 % of this image's windows
+    # (varied brightness, few effective particle images) and moves the layer's vectors too
+    off = acc.replace(correlation=acc.correlation.replace(sparse_window=0.0))
     on = off.replace(deformation=off.deformation.replace(gradient_relaxation=2.0))
     near_on, far_on = _near_layer_rms(pairs_cl.Engine(on, runtime=runtime), pair)
     near_off, far_off = _near_layer_rms(pairs_cl.Engine(off, runtime=runtime), pair)
