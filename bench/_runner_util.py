@@ -93,3 +93,31 @@ def save(path: str, *, x, y, u, v, times, rss_base: int, t_wall_first: float, in
              u=np.asarray(u, np.float64), v=np.asarray(v, np.float64),
              times=np.asarray(times, np.float64), rss_peak=rss_peak(), rss_base=rss_base,
              t_wall_first=t_wall_first, info=json.dumps(info))
+
+
+def peer_field(script: str, venv: str, a, b, extra=(), timeout: float = 900.0):
+    """(x, y, u, v) of a peer's runner ``script`` (in this folder) run on the pair ``a``,
+    ``b`` with the Python of ``venv`` (this folder's, from setup_peers.sh), in pairs-cl's
+    coordinates; None when that environment is missing.  The runners' protocol: one
+    ``.npy`` of the stacked frames in (float frames stay float), an ``.npz`` of x, y, u, v
+    out."""
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent
+    py = here / venv / "bin" / "python"
+    if not py.exists():
+        return None
+    with tempfile.TemporaryDirectory(prefix="pairs-cl-peer-") as tmp:
+        src, out = Path(tmp) / "pair.npy", Path(tmp) / "out.npz"
+        np.save(src, np.stack([a, b]))
+        env = dict(os.environ, OMP_NUM_THREADS="2")
+        proc = subprocess.run([str(py), str(here / script), "--pair", str(src), "--out",
+                               str(out), "--repeats", "1", *extra], env=env,
+                              capture_output=True, text=True, timeout=timeout, check=False)
+        if proc.returncode != 0 or not out.exists():
+            tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
+            raise RuntimeError(f"{script} failed: " + " | ".join(tail))
+        d = np.load(out)
+        return d["x"], d["y"], d["u"], d["v"]

@@ -26,9 +26,7 @@ from __future__ import annotations
 
 import argparse
 import os
-import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -43,6 +41,7 @@ sys.path.insert(0, str(_HERE.parent / "tests"))
 sys.path.insert(0, str(_HERE))
 
 import independent_render as ir  # noqa: E402
+from _runner_util import peer_field  # noqa: E402
 
 MARGIN = 40
 OUTLIER = 0.5
@@ -208,22 +207,7 @@ def pairs_field(a, b):
 
 
 def _peer(script, venv, a, b, extra):
-    py = _HERE / venv / "bin" / "python"
-    if not py.exists():
-        return None
-    with tempfile.TemporaryDirectory(prefix="pairs-cl-indep-") as tmp:
-        src, out = Path(tmp) / "pair.npy", Path(tmp) / "out.npz"
-        # the peers' protocol takes one array: float frames stay float
-        np.save(src, np.stack([a, b]))
-        env = dict(os.environ, OMP_NUM_THREADS="2")
-        proc = subprocess.run([str(py), str(_HERE / script), "--pair", str(src), "--out",
-                               str(out), "--repeats", "1", *extra], env=env,
-                              capture_output=True, text=True, timeout=900, check=False)
-        if proc.returncode != 0 or not out.exists():
-            tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
-            raise RuntimeError(f"{script} failed: " + " | ".join(tail))
-        d = np.load(out)
-        return d["x"], d["y"], d["u"], d["v"]
+    return peer_field(script, venv, a, b, extra)
 
 
 PEERS = {"OpenPIV 0.26.1": openpiv_field, "PaIRS-UniNa 0.2.12": pairs_field}

@@ -30,9 +30,7 @@ import argparse
 import contextlib
 import io
 import os
-import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -48,6 +46,7 @@ sys.path.insert(0, str(_HERE.parent / "tests"))
 sys.path.insert(0, str(_HERE))
 
 import _samples  # noqa: E402
+from _runner_util import peer_field  # noqa: E402
 
 DEFAULT_ROWS = ("clean", "snr-5", "loss-25", "diameter-1.2", "density-0.01")
 MARGIN = 40
@@ -149,15 +148,14 @@ def rms(du, dv) -> float:
 
 def openpiv_field(a, b):
     """(x, y, u, v) of OpenPIV's windef multipass (bench/peer_openpiv.py's settings,
-    scipy backend) in pairs-cl's coordinates, or None when openpiv does not import."""
+    scipy backend) in pairs-cl's coordinates: in this process where openpiv imports, else
+    in ``bench/.venv-openpiv`` (bench/setup_peers.sh); None when neither has it."""
     try:
         import peer_openpiv
-    except ImportError:
-        return None
-    try:
+
         s = peer_openpiv.settings("scipy")
     except ImportError:
-        return None
+        return peer_field("peer_openpiv.py", ".venv-openpiv", a, b, ("--backend", "scipy"))
     with contextlib.redirect_stdout(io.StringIO()):  # its "Found 0 bad peak(s)" lines
         x, y, u, v = peer_openpiv.process(a.astype(np.float32), b.astype(np.float32), s)
     return x[0, :], y[:, 0], u, v
@@ -167,21 +165,7 @@ def pairs_field(a, b):
     """(x, y, u, v) of PaIRS-UniNa's C core (bench/peer_pairs.py's settings, the GUI's
     defaults matched to ``accurate``), run in ``bench/.venv-pairs`` (bench/setup_peers.sh),
     in pairs-cl's coordinates; or None when that environment is missing."""
-    py = _HERE / ".venv-pairs" / "bin" / "python"
-    if not py.exists():
-        return None
-    with tempfile.TemporaryDirectory(prefix="pairs-cl-robust-") as tmp:
-        src, out = Path(tmp) / "pair.npy", Path(tmp) / "out.npz"
-        np.save(src, np.stack([a, b]))
-        env = dict(os.environ, OMP_NUM_THREADS="2")
-        proc = subprocess.run([str(py), str(_HERE / "peer_pairs.py"), "--pair", str(src),
-                               "--out", str(out), "--repeats", "1"], env=env,
-                              capture_output=True, text=True, timeout=600, check=False)
-        if proc.returncode != 0 or not out.exists():
-            tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
-            raise RuntimeError("PaIRS-UniNa run failed: " + " | ".join(tail))
-        d = np.load(out)
-        return d["x"], d["y"], d["u"], d["v"]
+    return peer_field("peer_pairs.py", ".venv-pairs", a, b, timeout=600.0)
 
 
 PEERS = {"OpenPIV 0.26.1": openpiv_field, "PaIRS-UniNa 0.2.12": pairs_field}
