@@ -104,6 +104,15 @@ class Uniform(Flow):
         return np.full_like(x, self.u), np.full_like(x, self.v)
 
 
+def _rotation(x, y, centre, omega):
+    """The velocity (u, v) of a rotation about ``centre`` whose angular speed is
+    ``omega(r^2)`` (positive: +x towards +y)."""
+    dx = np.asarray(x, np.float64) - centre[0]
+    dy = np.asarray(y, np.float64) - centre[1]
+    w = omega(dx * dx + dy * dy)
+    return -w * dy, w * dx
+
+
 @dataclass(frozen=True)
 class Rankine(Flow):
     """A Rankine vortex: solid-body rotation inside ``radius``, potential outside; the
@@ -114,14 +123,10 @@ class Rankine(Flow):
     peak: float = 6.0
 
     def velocity(self, x, y):
-        dx = np.asarray(x, np.float64) - self.centre[0]
-        dy = np.asarray(y, np.float64) - self.centre[1]
-        r2 = dx * dx + dy * dy
-        a2 = self.radius ** 2
-        # u_theta / r: peak / a inside, peak a / r^2 outside
-        omega = np.where(r2 <= a2, self.peak / self.radius,
-                         self.peak * self.radius / np.maximum(r2, 1e-300))
-        return -omega * dy, omega * dx
+        def omega(r2):  # u_theta / r: peak / a inside, peak a / r^2 outside
+            return np.where(r2 <= self.radius ** 2, self.peak / self.radius,
+                            self.peak * self.radius / np.maximum(r2, 1e-300))
+        return _rotation(x, y, self.centre, omega)
 
 
 @dataclass(frozen=True)
@@ -135,14 +140,14 @@ class Burgers(Flow):
     peak: float = 6.0
 
     def velocity(self, x, y):
-        dx = np.asarray(x, np.float64) - self.centre[0]
-        dy = np.asarray(y, np.float64) - self.centre[1]
-        r2 = np.maximum(dx * dx + dy * dy, 1e-300)
-        q = r2 / self.core ** 2
         # max of (1 - exp(-q)) / sqrt(q) is 0.63817 at q = 1.2564
         g = self.peak / 0.6381726863389515 * self.core
-        omega = np.where(q > 1e-8, g * -np.expm1(-q) / r2, g / self.core ** 2)
-        return -omega * dy, omega * dx
+
+        def omega(r2):
+            r2 = np.maximum(r2, 1e-300)
+            q = r2 / self.core ** 2
+            return np.where(q > 1e-8, g * -np.expm1(-q) / r2, g / self.core ** 2)
+        return _rotation(x, y, self.centre, omega)
 
 
 @dataclass(frozen=True)
