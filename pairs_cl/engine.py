@@ -52,6 +52,7 @@ from .validation import (
     FLAG_SUBSTITUTED,
     MOSTLY_INVALID,
     mark_no_signal,
+    measured,
     rejected,
     replace_outliers,
     sweep_final,
@@ -454,10 +455,7 @@ class Engine:
             # the next pass's predictor must be continuous: the holes filled, and a field
             # without any valid vector predicts no displacement (as before the first pass)
             shown = (u, v)
-            holes = rejected(flags) | ((flags & FLAG_MASKED) > 0) | ~np.isfinite(u + v)
-            u, v = replace_outliers(u, v, holes)
-            if not np.isfinite(u + v).all():
-                u, v = np.zeros(shp), np.zeros(shp)
+            u, v = _filled(u, v, flags)
         return _Field(spec.grid, u, v, flags, peaks, widths, shown=shown)
 
     def _sparse_window(self, plan: MethodPlan, pair: _Pair, spec: PassSpec, peaks: Peaks,
@@ -525,10 +523,7 @@ class Engine:
             # replacement 'none' (or nothing valid left): the result keeps NaN there
             shown = field.shown if field.shown is not None else (field.u, field.v)
             field.shown = tuple(np.where(ns, np.nan, s) for s in shown)
-            holes = rejected(field.flags) | ((field.flags & FLAG_MASKED) > 0)
-            field.u, field.v = replace_outliers(field.u, field.v, holes)
-            if not np.isfinite(field.u + field.v).all():
-                field.u, field.v = np.zeros(field.grid.shape), np.zeros(field.grid.shape)
+            field.u, field.v = _filled(field.u, field.v, field.flags)
         field.kind = field.coefs = None  # its interpolation coefficients are stale
 
     def _sweep_final(self, plan: MethodPlan, field: _Field) -> None:
@@ -564,9 +559,7 @@ class Engine:
         ns = (field.flags & FLAG_NO_SIGNAL) > 0
         if not ns.any():
             return
-        holes = rejected(field.flags) | ((field.flags & FLAG_MASKED) > 0)
-        u, v = replace_outliers(field.u, field.v, holes,
-                                weighted=vcfg.replacement == "weighted")
+        u, v, _ = mark_no_signal(field.u, field.v, field.flags, ns, vcfg)
         put = ns & np.isfinite(u) & np.isfinite(v)  # none where no valid vector is left
         field.u = np.where(put, u, field.u)
         field.v = np.where(put, v, field.v)
@@ -672,6 +665,17 @@ class Engine:
         return data
 
 
+def _filled(u, v, flags) -> tuple[np.ndarray, np.ndarray]:
+    """``(u, v)`` with every rejected, masked or NaN vector filled from the valid ones
+    (the continuous field a predictor needs); zeros where no valid vector is left (no
+    displacement, as before the first pass)."""
+    holes = rejected(flags) | ((flags & FLAG_MASKED) > 0) | ~np.isfinite(u + v)
+    u, v = replace_outliers(u, v, holes)
+    if not np.isfinite(u + v).all():
+        u, v = np.zeros(np.shape(u)), np.zeros(np.shape(u))
+    return u, v
+
+
 def _no_signal_shares(flags: np.ndarray) -> tuple[float, float]:
     """The share of the windows outside the mask flagged ``no_signal``, and the share of
     the other windows (neither masked nor without signal) that passed validation (0, 1
@@ -700,7 +704,7 @@ def _sparse_smoothed(field: _Field, plan: MethodPlan, pair: _Pair) -> _Field:
         return field
     # the vectors the validation rejected (replaced from their neighbours) and the masked
     # ones give nothing to the smoothing
-    trusted = ~rejected(field.flags) & ((field.flags & FLAG_MASKED) == 0)
+    trusted = measured(field.flags)
     u, v = regularise(field.u, field.v, sigma, grid.step, trusted=trusted)
     return _Field(grid, u, v, field.flags, field.peaks, field.widths)
 

@@ -64,17 +64,16 @@ FORMATS = {
     "netcdf": (".nc",),
 }
 
-_REPLACED = 4
+_REPLACED = 4  # pairs_cl.validation.FLAG_REPLACED, FLAG_MASKED (not imported at start-up)
 _MASKED = 64
 
 
 def _measured(flags) -> np.ndarray:
-    """The vectors that passed validation as measured: neither rejected (the engine's
-    :func:`~pairs_cl.validation.rejected`: no peak, a failed test, no signal, replaced;
-    a second-peak substitute counts as measured) nor masked."""
-    from .validation import rejected
+    """:func:`pairs_cl.validation.measured`: neither rejected (no peak, a failed test, no
+    signal, replaced; a second-peak substitute counts as measured) nor masked."""
+    from .validation import measured
 
-    return ~rejected(flags) & ((np.asarray(flags) & _MASKED) == 0)
+    return measured(flags)
 
 
 def format_for(path, fmt: str | None) -> str:

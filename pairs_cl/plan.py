@@ -210,6 +210,7 @@ def resolve_plan(config: PIVConfig, shape, backend: str = "opencl") -> MethodPla
     for n, i in enumerate(schedule):
         p, grid = cfg.passes[i], grids[i]
         previous = None if n == 0 else grids[schedule[n - 1]]
+        repeat = n >= len(cfg.passes) and previous == grid  # a repeat of the last pass
         vkind, vradius = cfg.pass_velocity_window(i)
         specs.append(PassSpec(
             position=n, total=total, config_index=i, grid=grid, previous=previous,
@@ -225,10 +226,8 @@ def resolve_plan(config: PIVConfig, shape, backend: str = "opencl") -> MethodPla
             adaptive=AdaptiveSpec(grid.window, cfg.adaptive) if (p.adaptive and n) else None,
             velocity=VelocityWindow(vkind, vradius, sigma),
             n_alt=n_alt, in_place=in_place,
-            converges=(cfg.convergence is not None and n >= len(cfg.passes)
-                       and previous == grid),
-            relaxation=(cfg.deformation.gradient_relaxation
-                        if n >= len(cfg.passes) and previous == grid else 1.0),
+            converges=cfg.convergence is not None and repeat,
+            relaxation=cfg.deformation.gradient_relaxation if repeat else 1.0,
         ))
     return MethodPlan(shape, backend, tuple(specs), cfg.validation,
                       cfg.correlation.mask_threshold, cfg.convergence,

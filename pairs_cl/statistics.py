@@ -58,12 +58,12 @@ class RunningStats:
     def valid(self, u, v, flags=None) -> np.ndarray:
         ok = np.isfinite(u) & np.isfinite(v)
         if flags is not None and self.invalid_flags:
-            from .validation import FLAG_MASKED, FLAG_SUBSTITUTED, rejected
+            from .validation import FLAG_SUBSTITUTED, measured
 
-            # the bits asked for, read as the engine means them (rejected(): a substitute
-            # is measured unless replaced later)
-            f = np.asarray(flags).astype(np.int64) & (self.invalid_flags | int(FLAG_SUBSTITUTED))
-            ok &= ~rejected(f) & ((f & int(FLAG_MASKED)) == 0)
+            # the bits asked for, read as the engine means them (a substitute is measured
+            # unless replaced later)
+            ok &= measured(np.asarray(flags).astype(np.int64)
+                           & (self.invalid_flags | int(FLAG_SUBSTITUTED)))
         return ok
 
     def add(self, u, v, flags=None) -> None:

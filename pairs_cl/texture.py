@@ -127,32 +127,34 @@ class SignalMap:
     def __init__(self, frame_a: np.ndarray, frame_b: np.ndarray, *,
                  masked: np.ndarray | None = None):
         self.shape = tuple(np.shape(frame_a))
-        noise, self._energy = [], []
+        noise, self._rows = [], []
         for f in (frame_a, frame_b):
             blocks, hh = binned(f)
             n = noise_floor(f, hh, masked=masked)
             p = band_pass(blocks)
             p *= np.float32(1.0 / (BAND_GAIN * n))
-            np.square(p, out=p)
+            np.square(p, out=p)  # (band-pass / noise)^2 per 2x2 block
             noise.append(n)
-            self._energy.append(p)  # (band-pass / noise)^2 per 2x2 block
+            # its running sum along each block row (any grid's window sums start here)
+            c = np.zeros((p.shape[0], p.shape[1] + 1))
+            np.cumsum(p, axis=1, dtype=np.float64, out=c[:, 1:])
+            self._rows.append(c)
         self.noise = tuple(noise)
+        self._flags: dict = {}  # no_signal per (grid, signal_min): the passes share grids
 
     def texture(self, grid: Grid) -> np.ndarray:
         """(ny, nx): each window's RMS band-pass over the noise (min of A and B), from
         the 2x2 blocks inside the window (row sums by a running sum along each block row,
         taken at the grid's columns, then a running sum of those down the columns)."""
         wh, ww = grid.window
-        h, w = self._energy[0].shape
+        h, w = self._rows[0].shape[0], self._rows[0].shape[1] - 1
         oy = grid.y0 + grid.step[0] * np.arange(grid.ny)
         ox = grid.x0 + grid.step[1] * np.arange(grid.nx)
         y0, y1 = np.clip((oy + 1) // 2, 0, h), np.clip((oy + wh) // 2, 0, h)
         x0, x1 = np.clip((ox + 1) // 2, 0, w), np.clip((ox + ww) // 2, 0, w)
         count = np.maximum((y1 - y0)[:, None] * (x1 - x0)[None, :], 1)
         out = None
-        for q in self._energy:
-            c = np.zeros((h, w + 1))
-            np.cumsum(q, axis=1, dtype=np.float64, out=c[:, 1:])
+        for c in self._rows:
             cols = np.zeros((h + 1, grid.nx))
             np.cumsum(c[:, x1] - c[:, x0], axis=0, out=cols[1:])
             s = cols[y1] - cols[y0]
@@ -161,5 +163,9 @@ class SignalMap:
         return out
 
     def no_signal(self, grid: Grid, signal_min: float) -> np.ndarray:
-        """(ny, nx) bool: the windows of ``grid`` whose texture is below ``signal_min``."""
-        return self.texture(grid) < signal_min
+        """(ny, nx) bool: the windows of ``grid`` whose texture is below ``signal_min``
+        (made once per grid and threshold: do not modify it)."""
+        key = (grid, float(signal_min))
+        if key not in self._flags:
+            self._flags[key] = self.texture(grid) < signal_min
+        return self._flags[key]

@@ -45,6 +45,7 @@ __all__ = [
     "normalized_median_residual",
     "validate",
     "mark_no_signal",
+    "measured",
     "sweep_final",
     "weak_correlation",
     "replace_outliers",
@@ -80,6 +81,13 @@ def rejected(flags) -> np.ndarray:
     flags = np.asarray(flags)
     return (((flags & _REJECTING) != 0) & ((flags & FLAG_SUBSTITUTED) == 0)
             | ((flags & (FLAG_NO_SIGNAL | FLAG_REPLACED)) != 0))
+
+
+def measured(flags) -> np.ndarray:
+    """The vectors that stand as measured: neither :func:`rejected` (a second-peak
+    substitute counts as measured) nor masked."""
+    flags = np.asarray(flags)
+    return ~rejected(flags) & ((flags & FLAG_MASKED) == 0)
 
 
 def valid_fraction(flags) -> float:
@@ -333,7 +341,8 @@ def mark_no_signal(u, v, flags, no_signal, config: ValidationConfig):
     if config.replacement == "none":
         return np.where(ns, np.nan, u), np.where(ns, np.nan, v), flags
     # a window without signal is filled even if another of its peaks had passed
-    u, v = replace_outliers(u, v, rejected(flags) | ns | masked,
+    # (rejected() counts every FLAG_NO_SIGNAL)
+    u, v = replace_outliers(u, v, rejected(flags) | masked,
                             weighted=config.replacement == "weighted")
     flags[ns & np.isfinite(u) & np.isfinite(v)] |= FLAG_REPLACED
     return u, v, flags
