@@ -248,7 +248,8 @@ def submit(state: DaemonState, msg: Message) -> Reply:
         stereo = check_stereo_spec(
             stereo, lambda p, what: check_path(p, state.allowed_dirs, what=what),
             state.jobs.roots)
-        if stereo["warping"] and state.backend != "opencl":
+        # on a cluster the workers' engines run the pairs (and check their own backend)
+        if stereo["warping"] and dask is None and state.backend != "opencl":
             raise ContentError(f"stereo.warping runs on the OpenCL backend; this daemon's is "
                                f"{state.backend or 'not OpenCL'}")
     scaling = c.get("scaling")
