@@ -29,14 +29,22 @@ def test_isolated_particles_are_counted_one_by_one():
 
 
 def test_noise_alone_has_no_particle_images():
-    # Gaussian noise on a background, nothing else: ~1e-3 false peaks per px at the
-    # 3-sigma threshold (~70 in 256x256 px; a particle image's height sets a higher one);
-    # the control: the same frame with 50 particles counts them
+    # Gaussian noise on a background, nothing else: ~1.4e-3 false peaks per px at the
+    # 3-sigma threshold (measured 92 in 256x256 px); the control: the same frame with 50
+    # particles finds (nearly) every one of them within 1.5 px (measured 50 of 50; the
+    # noise-only peaks land near 1 of them)
     rng = np.random.default_rng(1)
     flat = (0.02 + 0.005 * rng.standard_normal((256, 256))).astype(np.float32)
     assert seeding.particle_peaks(flat).sum() <= 110
     xs, ys = rng.uniform(5, 250, 50), rng.uniform(5, 250, 50)
-    assert seeding.particle_peaks(flat + _frame((256, 256), xs, ys) - 0.02).sum() >= 45
+
+    def found(peaks):
+        py, px = np.nonzero(peaks)
+        d = np.hypot(px[None, :] - xs[:, None], py[None, :] - ys[:, None])
+        return int((d.min(axis=1) < 1.5).sum()) if d.size else 0
+
+    assert found(seeding.particle_peaks(flat + _frame((256, 256), xs, ys) - 0.02)) >= 45
+    assert found(seeding.particle_peaks(flat)) <= 5
 
 
 @pytest.mark.parametrize("name,low,high", [("density-0.005", 0.85, 1.1),

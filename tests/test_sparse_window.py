@@ -185,7 +185,7 @@ def test_sparse_half_gains_and_dense_half_is_unchanged(runtime, backend, seeds):
         bad_off += int((sp0 > 0.5).sum())
         bad_on += int((sp1 > 0.5).sum())
         assert np.sqrt(np.mean(sp1**2)) < np.sqrt(np.mean(sp0**2))
-        assert np.abs(de1 - de0).max() < 2e-3
+        assert np.abs(de1 - de0).max() < 5e-4  # measured 1.3e-4
         assert np.sqrt(np.mean(de1**2)) == pytest.approx(np.sqrt(np.mean(de0**2)), abs=1e-4)
         # about half the vectors judged (the sparse half), a few taken from larger windows
         assert 0.4 < ds1.attrs["sparse_window_judged"] < 0.65
@@ -196,8 +196,9 @@ def test_sparse_half_gains_and_dense_half_is_unchanged(runtime, backend, seeds):
 
 
 def test_dense_seeding_is_not_judged(runtime):
-    # the clean condition (0.05 particles/px): no window under 12 effective images in
-    # 256 px (1 % of them are at 512 px, seed 1, where nothing changes: docs/presets.md)
+    # dense seeding (0.15 particles/px): no window under 12 effective images in 256 px
+    # (the clean condition, 0.05, has ~1 % of them at 512 px, where nothing changes:
+    # docs/presets.md, and test_arbitration_stops_once_it_changes_nothing)
     pair = synthetic.condition_pair("density-0.15", (256, 256), seed=1)
     acc = pairs_cl.preset("accurate")
     cfg = acc.replace(correlation=acc.correlation.replace(sparse_window=12.0))

@@ -57,10 +57,16 @@ def test_substitutes_count_and_no_signal_does_not():
     s = RunningStats(flags.shape)
     s.add(u, u, flags)
     np.testing.assert_array_equal(s.n, [[1, 1, 0, 0, 0, 0]])
-    # control: the plain bitmask of the same flags (what the statistics did before) leaves
-    # the substitute out
-    plain = (flags.astype(np.int64) & INVALID_FLAGS) == 0
-    np.testing.assert_array_equal(plain, [[True, False, False, False, False, False]])
+    # control: with the plain bitmask of the same flags (what the statistics did before)
+    # the substitute is left out
+    class Plain(RunningStats):
+        def valid(self, u, v, flags=None):
+            return (np.isfinite(u) & np.isfinite(v)
+                    & ((np.asarray(flags).astype(np.int64) & self.invalid_flags) == 0))
+
+    plain = Plain(flags.shape)
+    plain.add(u, u, flags)
+    np.testing.assert_array_equal(plain.n, [[1, 0, 0, 0, 0, 0]])
 
 
 def test_merge_is_the_whole():

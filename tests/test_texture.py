@@ -57,7 +57,7 @@ def test_smooth_light_is_no_texture():
     a = _noise((256, 256), 1000.0, 10.0, 4) + ramp.astype(np.uint16)
     b = _noise((256, 256), 1000.0, 10.0, 5) + ramp.astype(np.uint16)
     t = SignalMap(a, b).texture(make_grid(a.shape, (32, 32), (16, 16)))
-    assert t.max() < 1.2
+    assert t.max() < 1.12  # under accurate's 1.15 (measured 1.064)
 
 
 def _patched_pair(seed=3):

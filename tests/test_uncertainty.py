@@ -439,7 +439,8 @@ def test_kept_share_grows_with_the_number_of_vectors_within_0_and_1():
     assert unc.kept_share(dataclasses.replace(cal, kept=0.99), top) == 1.0
     assert unc.kept_share(dataclasses.replace(cal, kept=-0.5), ref) == 0.0
     # the shipped accurate calibration keeps more of a 1024 px field's error than of a
-    # 512 px field's (the measured size effect), fast's has no filter (share 1)
+    # 512 px field's (the measured size effect); fast's calibration has no filter term
+    # (its kept share is 0 and unused)
     acc = unc.CALIBRATIONS["accurate"]
     assert unc.kept_share(acc, 125 * 125) > unc.kept_share(acc, ref)
 
