@@ -227,14 +227,13 @@ def test_coverage_at_1024_px_within_68_percent(name, runtime):
 # share of the interior components (40 px margin, vectors the engine did not reject)
 # inside +-1 sigma, measured on seeds 1-4 at 384 px: clean 64.8 / 67.8 / 64.4 / 62.7 %,
 # d 1.2 px 62.7 / 62.4 / 66.0 / 62.1 % (sigma x 0.5: 34-40 %, x 2: 90-93 %).  The bounds
-# are the goal's 68.3 +- 5 points widened by 3 for the sampling of one small field (its
-# ~2400 components are correlated over a window: the seeds spread by +-2.5 points); the
-# controls show that they reject a sigma half or twice as large.  At low light the
-# shipped sigma is too small (photons-8 below: 56.2-59.8 % on seeds 1-4, docs/
-# uncertainty.md "On the independent renderer's images"): a strict xfail, so that a fix
-# shows.
+# are the goal's 68.3 +- 5 points; the controls show that they reject a sigma half or
+# twice as large.  Small particles (seed 1: 62.7 %) and low light (photons-8 below:
+# 56.2-59.8 % on seeds 1-4) are biased low, not scattered: the shipped sigma is too
+# small there (docs/uncertainty.md "On the independent renderer's images"): strict
+# xfails, so that a fix shows.
 IND_N = 384
-IND_LO, IND_HI = 0.603, 0.763
+IND_LO, IND_HI = 0.633, 0.733
 
 
 def _independent_coverage(runtime, seeding=None, camera=None, seed=1):
@@ -261,7 +260,9 @@ def _independent_coverage(runtime, seeding=None, camera=None, seed=1):
     return lambda scale: float(np.mean(err <= scale * sig))
 
 
-@pytest.mark.parametrize("case", ["clean", "small-d1.2"])
+@pytest.mark.parametrize("case", ["clean", pytest.param("small-d1.2", marks=pytest.mark.xfail(
+    strict=True, reason="sigma too small for small particles on the independent renderer's "
+    "images (62-66 %): docs/uncertainty.md"))])
 def test_coverage_on_the_independent_renderer_and_a_scaled_sigma_fails(case, runtime):
     from independent_render import Seeding
 
