@@ -50,8 +50,12 @@ def engines(runtime):
 #   0.0620; density-0.01 0.0113 [0.0188] / 0.0157 / 0.0319 (the sparse-seeding smoothing,
 #   pairs_cl.seeding, is on in the unfiltered control too; without either, 0.0255; the
 #   smoothing alone: test_sparse_vortex_core).
-# Each bound is ~20 % above the shipped method (the filtered RMS varies more from seed to
-# seed than the unfiltered one: up to 10 %) and well below both controls.
+# Each bound is ~20 % above the shipped method on seed 5, the seed the test runs (the
+# filtered RMS varies more from seed to seed than the unfiltered one: up to 10 %, and
+# density-0.01 by 66 %: seed 6's 0.0188 would fail its bound, which holds for seed 5 only)
+# and below both controls.  The "unfiltered" control leaves out the filter, the final
+# sweeps and the sparse window together (exp1_001 needs all three off to fail): it is the
+# method without its final stages, not the filter alone.
 BOUNDS = [("clean", 0.0106), ("snr-5", 0.095), ("loss-25", 0.082), ("diameter-1.2", 0.037),
           ("density-0.01", 0.0135)]
 
