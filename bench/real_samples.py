@@ -19,6 +19,9 @@ of ``bench/peer_openpiv.py``, run in this process when ``openpiv`` imports) a ce
 * the valid fraction the engine reports (``valid_fraction``: vectors neither replaced nor
   invalid; OpenPIV: the share its validation did not flag);
 * the wall time of the processing call (the engine built and its kernels compiled before);
+* with ``--mask-solids``, for the pairs with a moving solid in view
+  (``_samples.SOLIDS``: the impeller of ``Camera1-0101``), a second line ``NAME
+  (solids masked)``: the solid passed as ``mask=``, the share over the vectors outside it;
 * anything odd: ``W`` a warning (``Q`` a :class:`~pairs_cl.errors.QualityWarning`), ``N``
   NaN vectors, ``E`` an error (the message is printed under the table).
 """
@@ -86,8 +89,8 @@ def openpiv_run(a, b):
     return np.asarray(u, float), np.asarray(v, float), None
 
 
-def engine_run(engine, a, b):
-    ds = engine.process(a, b)
+def engine_run(engine, a, b, mask=None):
+    ds = engine.process(a, b, mask=mask)
     return ds.u.values, ds.v.values, float(ds.attrs.get("valid_fraction", np.nan))
 
 
@@ -109,10 +112,15 @@ def cell(fn, *args):
         odd += "Q"
     elif caught:
         odd += "W"
-    nan = int(np.sum(~(np.isfinite(u) & np.isfinite(v))))
-    if nan:
+    finite = np.isfinite(u) & np.isfinite(v)
+    masked = len(args) > 3 and args[3] is not None  # engine_run's mask: NaN there
+    nan = int(np.sum(~finite))
+    if nan and not masked:
         odd += f"N{nan}"
-    share = float(np.mean(_samples.median_outliers(u, v)))
+    with warnings.catch_warnings():  # the masked windows' all-NaN neighbourhoods
+        warnings.simplefilter("ignore", RuntimeWarning)
+        out = _samples.median_outliers(u, v)
+        share = float(np.mean(out[finite])) if masked else float(np.mean(out))
     vf = "" if valid is None or np.isnan(valid) else f", {100 * valid:.0f} % valid"
     msgs = "; ".join(sorted({str(w.message).splitlines()[0][:120] for w in caught}))
     return f"{100 * share:.2f} %{vf}, {dt:.1f} s{' ' + odd if odd else ''}", msgs
@@ -126,6 +134,8 @@ def main() -> None:
     ap.add_argument("--configs", nargs="+", default=list(pairs_cl.preset_names()),
                     help="presets or " + ", ".join(_variants()))
     ap.add_argument("--no-openpiv", action="store_true")
+    ap.add_argument("--mask-solids", action="store_true",
+                    help="a second line for the pairs with a moving solid, masked")
     args = ap.parse_args()
     pairs = list(_samples.DISTINCT) if args.all else args.pairs
     try:
@@ -169,6 +179,11 @@ def main() -> None:
                 notes.append(f"{name} / {peer}: {msg}")
         size = f"{a.shape[1]}x{a.shape[0]} {a.dtype}"
         print(f"| {name} | {size} | " + " | ".join(cells) + " |", flush=True)
+        solid = _samples.solid_mask(name, a.shape) if args.mask_solids else None
+        if solid is not None:
+            cells = [cell(engine_run, e, a, b, solid)[0] for e in engines.values()]
+            print(f"| {name} (solids masked) | {size} | " + " | ".join(cells)
+                  + (" | |" if peer else " |"), flush=True)
     for n in notes:
         print("# " + n)
     print(f"# {time.perf_counter() - t_all:.0f} s, load average {os.getloadavg()[0]:.1f}")

@@ -46,8 +46,8 @@ import numpy as np
 from pairs_cl.fileio import atomic_write_bytes
 from pairs_cl.images import read_image
 
-__all__ = ["OPENPIV_VERSION", "PAIRS", "DISTINCT", "sample_dir", "fetch_wheel",
-           "openpiv_member", "openpiv_pair", "openpiv_exp1", "median_outliers"]
+__all__ = ["OPENPIV_VERSION", "PAIRS", "DISTINCT", "SOLIDS", "sample_dir", "fetch_wheel",
+           "openpiv_member", "openpiv_pair", "openpiv_exp1", "solid_mask", "median_outliers"]
 
 OPENPIV_VERSION = "0.26.1"
 _DATA = "openpiv/data/"
@@ -70,6 +70,27 @@ def _pairs() -> dict[str, tuple[str, str]]:
 PAIRS: dict[str, tuple[str, str]] = _pairs()
 #: The pairs that are not byte-for-byte copies of another (test6 repeats test5's 1..5).
 DISTINCT: tuple[str, ...] = tuple(k for k in PAIRS if not k.startswith("Pattern_000"))
+
+
+#: The moving solids in view, by pair: (first row, last row + 1, first column, last
+#: column + 1) rectangles, drawn by eye on frame A (2026-12-22, bench/outlier_crops.py):
+#: Camera1-0101's impeller, its cage (rows 940-1330, columns 1110 to the right edge, a
+#: margin of 10 px) and its shaft above it.  A user masks these (``mask=``); the bench
+#: counts the outliers outside them (bench/real_samples.py --mask-solids).
+SOLIDS: dict[str, tuple[tuple[int, int, int, int], ...]] = {
+    "Camera1-0101": ((930, 1345, 1110, 1720), (0, 930, 1385, 1475)),
+}
+
+
+def solid_mask(name: str, shape) -> np.ndarray | None:
+    """Bool (shape): True on the moving solids of :data:`SOLIDS` for pair ``name``
+    (None when it has none)."""
+    if name not in SOLIDS:
+        return None
+    m = np.zeros(tuple(shape), bool)
+    for r0, r1, c0, c1 in SOLIDS[name]:
+        m[r0:r1, c0:c1] = True
+    return m
 
 
 def sample_dir() -> Path:

@@ -17,7 +17,7 @@ import warnings
 
 import numpy as np
 import pytest
-from _samples import PAIRS, median_outliers, openpiv_pair
+from _samples import PAIRS, median_outliers, openpiv_pair, solid_mask
 
 import pairs_cl
 from pairs_cl.errors import QualityWarning
@@ -63,6 +63,15 @@ def _shares(engines, a, b, keys=("accurate", "accurate-noval", "fast-noval")):
 def test_every_listed_pair_is_in_the_wheel():
     # the names the bench and these tests use (the members read on demand)
     assert len(PAIRS) == 24 and PAIRS["pair_4"][0].endswith(".jpg")
+
+
+def test_solid_mask():
+    # the impeller's cage and shaft of Camera1-0101 (bench/real_samples.py --mask-solids);
+    # a pair without a solid in view has none
+    m = solid_mask("Camera1-0101", (2304, 1720))
+    assert m.shape == (2304, 1720) and m.sum() == 415 * 610 + 930 * 90
+    assert m[1100, 1500] and not m[1100, 1000] and not m[500, 1000]
+    assert solid_mask("exp1_001", (369, 511)) is None
 
 
 # (pair, crop rows, crop cols, bound): measured accurate / accurate-noval / fast-noval:
