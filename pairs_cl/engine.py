@@ -59,7 +59,6 @@ from .validation import (
     valid_fraction,
     validate,
     weak_correlation,
-    weak_signal,
 )
 from .windows import Grid
 
@@ -325,7 +324,7 @@ class Engine:
             result, passes_run = self._run(plan, pair, masking, progress, cancel)
             noise = self._denoise(plan, result, masking)
             self._refill_no_signal(plan, result)
-            self._sweep_final(plan, result, masking)
+            self._sweep_final(plan, result)
         except Exception as exc:
             if type(exc).__module__.startswith("pyopencl"):
                 from .runtime import translate_device_error
@@ -527,25 +526,16 @@ class Engine:
             field.u, field.v = _filled(field.u, field.v, field.flags)
         field.kind = field.coefs = None  # its interpolation coefficients are stale
 
-    def _sweep_final(self, plan: MethodPlan, field: _Field, masking: _Masking) -> None:
+    def _sweep_final(self, plan: MethodPlan, field: _Field) -> None:
         """The final (filtered) field swept with the median test, in place
         (``ValidationConfig.final_sweeps``, :func:`pairs_cl.validation.sweep_final`): the
-        vectors of weak correlation, those of weak image signal (with the 'no signal'
-        test: :func:`~pairs_cl.validation.weak_signal`) and the fills are judged; a
-        result that keeps what was measured (``field.shown``) is left as it is."""
+        vectors of weak correlation and the fills are judged; a result that keeps what
+        was measured (``field.shown``) is left as it is."""
         vcfg = plan.validation
         if vcfg.final_sweeps <= 0 or vcfg.method == "none" or field.shown is not None:
             return
         shp = field.grid.shape
         weak = weak_correlation(field.peaks.ratio.reshape(shp), field.peaks.height.reshape(shp))
-        if masking.signal is not None and vcfg.signal_min is not None:
-            # a window far fainter than the field's typical one (half of it in an
-            # unseeded region, a few particle images) can give a strong-looking peak that
-            # is wrong: judged too (docs/presets.md, "Weak image signal": the real pairs'
-            # outliers 2image_0..5 141 -> 106, pair_4 121 -> 91, Camera1-0101 88 -> 79;
-            # the synthetic and the independent renderer's rows unchanged)
-            weak |= weak_signal(masking.signal.texture(field.grid), vcfg.signal_min,
-                                live=(field.flags & FLAG_MASKED) == 0)
         field.u, field.v, field.flags = sweep_final(
             field.u, field.v, field.flags, vcfg, suspect=weak,
             median_stats=self._backend.median_stats(shp, vcfg.radius))

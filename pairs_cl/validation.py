@@ -48,7 +48,6 @@ __all__ = [
     "measured",
     "sweep_final",
     "weak_correlation",
-    "weak_signal",
     "replace_outliers",
     "rejected",
     "valid_fraction",
@@ -369,42 +368,13 @@ def weak_correlation(ratio, height) -> np.ndarray:
         return ~(ratio >= SWEEP_RATIO) | ~(height >= SWEEP_HEIGHT * hmed)
 
 
-#: ... and the measured vectors whose window's image signal is weak: texture
-#: (:mod:`pairs_cl.texture`) below SWEEP_SIGNAL times the median texture of the field's
-#: windows with signal (docs/presets.md, "Weak image signal": the half-seeded windows at
-#: the border of an unseeded region and the faintest seeded ones, whose peak can look
-#: strong on one or two particle images).  Relative, not a multiple of ``signal_min``:
-#: twice ``signal_min`` judged most windows of the noisy images of
-#: ``bench/independent_images.py`` and cost them 2-6 % RMS; 0.6 of the median costs
-#: none there (a beam falling 10:1 across the frame: +1.4-2 %).
-SWEEP_SIGNAL = 0.6
-
-
-def weak_signal(texture, signal_min: float, *, live=None) -> np.ndarray:
-    """Bool: the windows whose image texture (``SignalMap.texture``) is below
-    :data:`SWEEP_SIGNAL` times the median texture of the windows with signal (texture at
-    least ``signal_min``; with ``live``, bool, only those where it is true: the engine
-    leaves the masked ones out), the measured vectors :func:`sweep_final` judges beside
-    those of :func:`weak_correlation`.  Those below ``signal_min`` are 'no signal'
-    (:func:`sweep_final` judges them as fills); all False when no window has signal."""
-    texture = np.asarray(texture, float)
-    with np.errstate(invalid="ignore"):
-        signal = texture >= float(signal_min)
-        if live is not None:
-            signal &= np.asarray(live, bool)
-        if not signal.any():
-            return np.zeros(texture.shape, bool)
-        return ~(texture >= SWEEP_SIGNAL * float(np.median(texture[signal])))
-
-
 def sweep_final(u, v, flags, config: ValidationConfig, *, median_stats=None, suspect=None):
     """The final field ``(u, v, flags)`` swept ``config.final_sweeps`` times with the
     median test (``config``'s method, threshold, eps and radius); the sweeps stop once no
     vector fails.  In each sweep:
 
     * a measured vector (neither masked nor without signal; with ``suspect``, bool, only
-      where it is true: the engine passes :func:`weak_correlation`, and
-      :func:`weak_signal` with the 'no signal' test) that fails the test
+      where it is true: the engine passes :func:`weak_correlation`) that fails the test
       against its measured neighbours takes their median and is flagged
       :data:`FLAG_MEDIAN` | :data:`FLAG_REPLACED`;
     * a window without signal (:data:`FLAG_NO_SIGNAL`: its vector is a fill) that fails

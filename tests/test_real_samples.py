@@ -162,23 +162,6 @@ def test_sparse_windows_on_real_recordings(engines, name, rows, cols, bound):
     assert share["accurate"] <= bound < share["accurate-no-sparse-window"], share
 
 
-# The windows of weak image signal judged by the final sweeps (validation.weak_signal:
-# texture below 0.6 of the field's median, the half-seeded windows at the border of the
-# black half and the faintest seeded ones): pair_4's seeded left half at mid height,
-# bounded between accurate and accurate with those windows not judged (the control, the
-# method before: engine.weak_signal judging none); measured outliers of 2745: 54 / 71
-# (1.97 % / 2.59 %)
-def test_weak_signal_windows_on_real_recordings(engines, monkeypatch):
-    from pairs_cl import engine as engine_module
-
-    a, b = _crop("pair_4", slice(300, 684), slice(0, 512))
-    share = _shares(engines, a, b, keys=("accurate",))["accurate"]
-    monkeypatch.setattr(engine_module, "weak_signal",
-                        lambda texture, signal_min, live=None: np.zeros(np.shape(texture), bool))
-    control = _shares(engines, a, b, keys=("accurate",))["accurate"]
-    assert share <= 0.023 < control, (share, control)
-
-
 def test_mostly_empty_jpeg(engines):
     # pair_4 (JPEG, sparse particles over the left half, the right half black): the crop
     # straddles the seeded part and the black part. The blank windows' statistics are

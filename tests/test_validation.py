@@ -25,7 +25,6 @@ from pairs_cl.validation import (
     valid_fraction,
     validate,
     weak_correlation,
-    weak_signal,
 )
 
 
@@ -393,24 +392,3 @@ def test_weak_correlation():
     ratio = np.array([1.0, 1.9, 2.0, 5.0, 5.0, np.nan])
     height = np.array([0.9, 0.9, 0.9, 0.9, 0.4, 0.9])  # median 0.9: half is 0.45
     assert weak_correlation(ratio, height).tolist() == [True, True, False, False, True, True]
-
-
-def test_weak_signal_is_relative_to_the_field():
-    # SWEEP_SIGNAL 0.6 of the median texture of the windows with signal (>= signal_min):
-    # here the median of [1.3, 3, 3, 3, 3.1, 10] is 3, so below 1.8 is weak; 0.9 is 'no
-    # signal' (below signal_min) and left to the fills' judging, but weak too (not >= 1.8)
-    tex = np.array([0.9, 1.3, 1.79, 3.0, 3.0, 3.0, 3.1, 10.0])
-    expect = [True, True, True, False, False, False, False, False]
-    assert weak_signal(tex, 1.15).tolist() == expect
-    # relative: a frame lit twice as brightly has the same weak windows (the control: an
-    # absolute bound, e.g. texture < 2.3, would flag 1.3, 1.79 at x1 and none at x2)
-    assert weak_signal(2.0 * tex, 1.15).tolist() == expect
-    # the median over the live windows only (the masked ones left out)
-    live = np.array([True] * 6 + [False, False])  # median of [1.3, 1.79, 3, 3, 3] = 3
-    assert weak_signal(tex, 1.15, live=live).tolist() == expect
-    # (median of [1.3, 1.79, 3.1, 10] = 2.445: below 1.467 is weak, so 1.79 is not)
-    live = np.array([True, True, True, False, False, False, True, True])
-    assert weak_signal(tex, 1.15, live=live).tolist() == [True, True] + [False] * 6
-    # no window with signal: none judged (every window is a fill)
-    assert not weak_signal(np.full(4, 0.5), 1.15).any()
-    assert weak_signal(np.array([np.nan, 3.0, 3.0]), 1.15).tolist() == [True, False, False]
