@@ -14,7 +14,10 @@ falls 10:1 across the frame: the RMS error of the vectors the rule changed, befo
 after.  Measured 2026-12-22: the outliers fall (2image_0..5 121 -> 106 of 6 x 15 129,
 pair_4 121 -> 91, Camera1-0101 88 -> 79) while the changed vectors move away from
 high-resolution on 2image (58 of 75 on 2image_0) and get worse against the truth (0 of
-~20 better, 0.33 -> 0.59 px): not shipped.
+~20 better, 0.33 -> 0.59 px): not shipped.  Last, what the independent test counts on
+faint 8-bit turbulence with the truth (no rule): its outliers and, at them, the error of
+the vector and of its neighbours' median (measured: 0.08-0.24 % outliers, as on
+2image_*, and at all 32 of seeds 2-4 the vector nearer the truth than the median).
 """
 
 from __future__ import annotations
@@ -130,6 +133,33 @@ def main():
             line += (f", their RMS {np.sqrt(np.mean(e0[ch]**2)):.3f} -> "
                      f"{np.sqrt(np.mean(e1[ch]**2)):.3f} px, better {int((e1[ch] < e0[ch]).sum())}")
         print(line, flush=True)
+    truth_outliers(eng)
+
+
+def truth_outliers(engine):
+    """The independent test's outliers on faint 8-bit turbulence, with the truth."""
+    specs = {"faint 8-bit": synthetic.ParticleImageSpec(
+        noise=0.03, background=0.09, bit_depth=8, peak_intensity=0.25),
+        "faint 8-bit, beam 0.1-1": synthetic.ParticleImageSpec(
+        noise=0.03, background=0.09, bit_depth=8, peak_intensity=0.4, illumination=0.9)}
+    for lab, spec in specs.items():
+        for seed in (2, 3, 4):
+            p = synthetic.make_pair((512, 512), _Drift(tr._Turbulence(seed=seed)), spec,
+                                    seed=seed)
+            ds = engine.process(p.frame_a, p.frame_b)
+            u, v = ds.u.values, ds.v.values
+            xx, yy = np.meshgrid(ds.x.values, ds.y.values)
+            tu, tv = p.truth(xx, yy)
+            out = _samples.median_outliers(u, v)
+            mu = np.nanmedian(_samples._neighbour_stack(u), 0)
+            mv = np.nanmedian(_samples._neighbour_stack(v), 0)
+            e, em = np.hypot(u - tu, v - tv)[out], np.hypot(mu - tu, mv - tv)[out]
+            line = f"{lab}, seed {seed}: {int(out.sum())} outliers of {out.size}"
+            if out.any():
+                line += (f"; their error {np.sqrt(np.mean(e**2)):.3f} px RMS, their "
+                         f"neighbours' median's {np.sqrt(np.mean(em**2)):.3f}; the median "
+                         f"nearer the truth at {int((em < e).sum())}")
+            print(line, flush=True)
 
 
 if __name__ == "__main__":
