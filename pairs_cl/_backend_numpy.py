@@ -9,7 +9,7 @@ import numpy as np
 
 from .adaptive import profile_tables, window_weights
 from .averaging import velocity_average_numpy
-from .backend import PlanCache
+from .backend import PlanCache, subset_of_fft
 from .correlation import correlate_direct_numpy, correlate_numpy
 from .interpolation import deform_numpy, prefilter_numpy
 from .peak import Peaks, find_peaks_numpy
@@ -64,7 +64,10 @@ class NumpyBackend:
     def fluid(self, fluid: np.ndarray):
         return np.asarray(fluid, np.float32)
 
-    def correlate_peaks(self, a, b, spec: PassSpec, *, fluid=None, widths=None) -> Peaks:
+    def correlate_peaks(self, a, b, spec: PassSpec, *, fluid=None, widths=None,
+                        windows=None) -> Peaks:
+        if windows is not None:
+            subset_of_fft(spec, widths)
         if widths is not None:
             tx, ty = self._adaptive_tables(spec)
             weight = window_weights(tx, ty, *widths)
@@ -73,7 +76,8 @@ class NumpyBackend:
         if spec.direct is not None:
             planes = correlate_direct_numpy(a, b, spec.grid, weight, spec.direct.radius)
         else:
-            planes = correlate_numpy(a, b, spec.grid, weight, fluid, spec.weighting.support)
+            planes = correlate_numpy(a, b, spec.grid, weight, fluid, spec.weighting.support,
+                                     windows)
         return find_peaks_numpy(planes, spec.search_radius, spec.subpixel, spec.n_alt)
 
     def _adaptive_tables(self, spec: PassSpec):

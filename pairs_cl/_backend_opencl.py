@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from .averaging import VelocityAverager
-from .backend import PlanCache
+from .backend import PlanCache, subset_of_fft
 from .correlation import CHUNK_BYTES, Correlator, DirectCorrelator, plane_bytes
 from .interpolation import Deformer, Prefilter, takes_rows
 from .peak import PeakFinder, Peaks
@@ -120,8 +120,12 @@ class OpenCLBackend:
         self.rt.write(buf, np.asarray(fluid, np.float32))
         return buf
 
-    def correlate_peaks(self, a, b, spec: PassSpec, *, fluid=None, widths=None) -> Peaks:
+    def correlate_peaks(self, a, b, spec: PassSpec, *, fluid=None, widths=None,
+                        windows=None) -> Peaks:
+        if windows is not None:
+            subset_of_fft(spec, widths)
         grid = spec.grid
+        n, origins, place = grid.size, None, None  # the windows correlated; a subset's
         scratch = self._scratch(plane_bytes(grid, spec.direct is not None))
         if spec.direct is not None:
             corr = self._plans.get(("direct", grid, spec.weighting, spec.direct),
@@ -144,16 +148,26 @@ class OpenCLBackend:
                                   support=spec.weighting.support)
 
             corr = self._plans.get(("corr", grid, spec.weighting, masked, adaptive), make)
-            run = lambda first: corr(a, b, fluid, widths=widths, first=first)  # noqa: E731
+            if windows is not None:
+                origins, n, place = corr.subset(windows)
+
+            def run(first):
+                return corr(a, b, fluid, widths=widths, first=first, origins=origins,
+                            count=n - first)
+
+        # a subset's peaks in a finder of the grid's padded size (its layout may hold more
+        # windows than the grid)
+        size = grid.size if place is None else corr.n_padded
         peaks = self._plans.get(
-            ("peak", grid.window, grid.size, spec.search_radius, spec.subpixel, spec.n_alt),
-            lambda: PeakFinder(self.rt, grid.window, grid.size, spec.search_radius,
+            ("peak", grid.window, size, spec.search_radius, spec.subpixel, spec.n_alt),
+            lambda: PeakFinder(self.rt, grid.window, size, spec.search_radius,
                                spec.subpixel, spec.n_alt),
         )
         # chunk by chunk through the same plane buffers (the queue is in order)
-        for first in range(0, grid.size, corr.chunk):
-            peaks.enqueue(run(first), first, min(corr.chunk, grid.size - first))
-        return peaks.read()
+        for first in range(0, n, corr.chunk):
+            peaks.enqueue(run(first), first, min(corr.chunk, n - first))
+        found = peaks.read()
+        return found if place is None else found.take(place)
 
     def correlation_statistics(self, a, b, spec: PassSpec) -> np.ndarray:
         """The statistics of ``uncertainty.cl``: one launch, 9 floats per window back."""

@@ -96,9 +96,12 @@ class Backend(Protocol):
         """The fluid-weight image (float32 (H, W), 0 where masked) of a masked pass."""
 
     def correlate_peaks(self, a: Image, b: Image, spec: PassSpec, *, fluid: Image | None = None,
-                        widths: tuple[np.ndarray, np.ndarray] | None = None) -> Peaks:
+                        widths: tuple[np.ndarray, np.ndarray] | None = None,
+                        windows: np.ndarray | None = None) -> Peaks:
         """Correlate the windows of ``spec.grid`` and find their peaks (``widths``: the
-        per-window adaptive width indices (ix, iy) of an adaptive pass)."""
+        per-window adaptive width indices (ix, iy) of an adaptive pass).  ``windows``
+        (flat indices into the grid, FFT correlation without ``widths``): only those
+        windows, their peaks in that order, bit for bit the whole grid's there."""
 
     def correlation_statistics(self, a: Image, b: Image, spec: PassSpec) -> np.ndarray:
         """The correlation statistics (9, n) float32 of the windows of ``spec.grid`` on
@@ -111,6 +114,15 @@ class Backend(Protocol):
     def median_stats(self, shape: tuple[int, int], radius: int) -> Callable:
         """What computes validation's neighbourhood medians for grids of ``shape``:
         ``f(u, v, radius, valid) -> [(med u, res u), (med v, res v)]``."""
+
+
+def subset_of_fft(spec: PassSpec, widths) -> None:
+    """Refuse a window subset (``correlate_peaks(windows=...)``) of a pass it is not
+    made for: direct correlation, or adaptive widths."""
+    if spec.direct is not None or widths is not None:
+        raise ValueError("correlate_peaks(windows=...) takes FFT correlation without "
+                         "adaptive widths (the larger windows of "
+                         "CorrelationConfig.sparse_window)")
 
 
 def make_backend(name: str, runtime=None) -> Backend:

@@ -19,10 +19,13 @@ __all__ = ["cut_windows", "correlate_numpy", "Correlator", "correlate_direct_num
            "DirectCorrelator", "direct_span", "plane_bytes", "CHUNK_BYTES"]
 
 
-def cut_windows(image: np.ndarray, grid: Grid) -> np.ndarray:
-    """The windows of ``grid`` from ``image`` as a stack (n, wh, ww), a copy."""
+def cut_windows(image: np.ndarray, grid: Grid, windows: np.ndarray | None = None) -> np.ndarray:
+    """The windows of ``grid`` from ``image`` as a stack (n, wh, ww), a copy; ``windows``
+    (flat indices into the grid): those only, in that order."""
     view = np.lib.stride_tricks.sliding_window_view(image, grid.window)
     oy, ox = grid.origins()
+    if windows is not None:
+        oy, ox = oy[windows], ox[windows]
     return view[oy, ox]
 
 
@@ -50,7 +53,7 @@ def _prepare(windows: np.ndarray, sqrt_weight: np.ndarray, fluid=None,
 
 
 def correlate_numpy(image_a, image_b, grid: Grid, weight: np.ndarray, fluid=None,
-                    support=None) -> np.ndarray:
+                    support=None, windows=None) -> np.ndarray:
     """Normalised circular cross-correlation planes (n, wh, ww), float32, zero shift at [0, 0].
 
     Parameters
@@ -68,11 +71,13 @@ def correlate_numpy(image_a, image_b, grid: Grid, weight: np.ndarray, fluid=None
         The interrogation window (h, w) centred in the grid's planes when it is smaller
         (a window that is not a power of two, zero-padded to the FFT size; ``weight`` is
         zero outside it): the means are taken over the support only.
+    windows : ndarray of int, optional
+        Flat indices into ``grid``: the planes of those windows only, in that order.
     """
     sw = np.sqrt(np.clip(weight, 0.0, None))
-    fw = None if fluid is None else cut_windows(np.asarray(fluid, np.float64), grid)
-    a = _prepare(cut_windows(np.asarray(image_a), grid), sw, fw, support)
-    b = _prepare(cut_windows(np.asarray(image_b), grid), sw, fw, support)
+    fw = None if fluid is None else cut_windows(np.asarray(fluid, np.float64), grid, windows)
+    a = _prepare(cut_windows(np.asarray(image_a), grid, windows), sw, fw, support)
+    b = _prepare(cut_windows(np.asarray(image_b), grid, windows), sw, fw, support)
     fa = np.fft.rfft2(a)
     fb = np.fft.rfft2(b)
     r = np.fft.irfft2(np.conj(fa) * fb, s=grid.window)
@@ -156,8 +161,10 @@ class Correlator:
         pad = self.n_padded - self.n
         oy = np.concatenate([oy, np.full(pad, oy[-1], np.int32)])
         ox = np.concatenate([ox, np.full(pad, ox[-1], np.int32)])
+        self._origins = (oy, ox)
         self._oy = runtime.to_device(oy)
         self._ox = runtime.to_device(ox)
+        self._subset = None  # the origin buffers of subset(), made at its first call
         self._sw = runtime.to_device(np.sqrt(np.clip(weight, 0, None)).astype(np.float32).ravel())
         tw = [*_twiddles(ww), *_twiddles(wh)]
         self._tw = [runtime.to_device(t) for t in tw]
@@ -174,14 +181,52 @@ class Correlator:
         else:
             self._tab = self._widx = self._sw
 
-    def __call__(self, image_a, image_b, fluid=None, widths=None, first: int = 0):
+    def subset(self, windows: np.ndarray) -> tuple[tuple, int, np.ndarray]:
+        """Lay out the windows of flat indices ``windows`` for :meth:`__call__`:
+        (``origins`` to pass it, how many windows to correlate, where each of
+        ``windows`` is among them).
+
+        A work-item's two halves of 8 windows share one inverse FFT (``correlate.cl``),
+        so a window's plane depends, in its last bits, on the window it shares a lane
+        with (k and k + 8 in a block of 16 of the grid, the grid's padding past its end
+        repeating its last window): each window is correlated beside the same partner as
+        in the whole grid, so its plane is the whole grid's bit for bit."""
+        if self.adaptive:
+            raise ValueError("a Correlator planned with tables takes no window subset")
+        w = np.asarray(windows, np.int64).ravel()
+        low = w - w % 16 + w % 8  # the first window of each lane's pair
+        pairs = np.unique(low)
+        slots = -(-pairs.size // LANES) * LANES
+        lo = np.concatenate([pairs, np.full(slots - pairs.size, pairs[-1])]).reshape(-1, 1, 8)
+        order = np.concatenate([lo, lo + 8], axis=1).ravel()
+        count = order.size
+        launched = -(-count // (2 * LANES * LOCAL_SIZE)) * 2 * LANES * LOCAL_SIZE
+        order = np.minimum(np.concatenate([order, np.full(launched - count, order[-1])]),
+                           self.n_padded - 1)
+        if self._subset is None:
+            self._subset = tuple(self.runtime.empty(4 * self.n_padded) for _ in range(2))
+        for buf, o in zip(self._subset, self._origins, strict=True):
+            self.runtime.write(buf, o[order])
+        p = np.searchsorted(pairs, low)
+        place = 2 * LANES * (p // LANES) + LANES * (w % 16 // LANES) + p % LANES
+        return self._subset, count, place
+
+    def __call__(self, image_a, image_b, fluid=None, widths=None, first: int = 0,
+                 origins=None, count: int | None = None):
         """Correlate the chunk of windows from ``first`` on two device images; ``fluid``
         (device image, 1 fluid / 0 masked) is required by a plan made with
         ``masked=True``, and ``widths`` ((ix, iy) table indices of every window of the grid,
-        host arrays; uploaded with the first chunk) by one made with ``tables``."""
+        host arrays; uploaded with the first chunk) by one made with ``tables``.
+        ``origins`` and ``count``: the windows of :meth:`subset` instead of the grid's,
+        ``count`` of them from ``first`` (at most the chunk)."""
         q = self.runtime.queue
         if self.masked and fluid is None:
             raise ValueError("this Correlator was planned with masked=True: pass fluid")
+        oy, ox = self._oy, self._ox
+        items = self.items
+        if origins is not None:
+            oy, ox = origins
+            items = -(-min(count, self.chunk) // (2 * LANES * LOCAL_SIZE)) * LOCAL_SIZE
         if self.adaptive:
             if widths is None:
                 raise ValueError("this Correlator was planned with tables: pass widths")
@@ -192,11 +237,11 @@ class Correlator:
                 widx[self.n:] = widx[self.n - 1]
                 self.runtime.write(self._widx, widx)
         self.kernel.set_args(
-            image_a, image_b, np.int32(self.grid.image_shape[1]), self._oy, self._ox, self._sw,
+            image_a, image_b, np.int32(self.grid.image_shape[1]), oy, ox, self._sw,
             *self._tw, self.planes, self._im,
             fluid if self.masked else self._sw, self._widx, self._tab, np.int32(first),
         )
-        self.runtime.cl.enqueue_nd_range_kernel(q, self.kernel, (self.items,), (LOCAL_SIZE,))
+        self.runtime.cl.enqueue_nd_range_kernel(q, self.kernel, (items,), (LOCAL_SIZE,))
         return self.planes
 
     def planes_to_numpy(self) -> np.ndarray:

@@ -501,8 +501,14 @@ class Engine:
         big, support = sw.large_grid(grid, spec.weighting.support)
         if big is None or not judged.any():
             return peaks, (0.0, 0.0)
-        big_peaks = self._backend.correlate_peaks(img_a, img_b, sw.large_spec(spec, big, support),
-                                                  fluid=fluid)
+        # only the larger windows whose corrector the judged vectors read (sw.needed; the
+        # others no peak): 292 of the 961 of the 1 MPx vortex (1.7 % judged), 588 of 1209
+        # on pair_4, 740 of 900 on 2image_0; the OpenCL backend adds their lane partners
+        # (Correlator.subset): 480, 832, 896
+        need = sw.needed(grid, big, judged)
+        part = self._backend.correlate_peaks(img_a, img_b, sw.large_spec(spec, big, support),
+                                             fluid=fluid, windows=need)
+        big_peaks = sw.spread(part, need, big.size)
         out, taken = sw.arbitrate(peaks, grid, big_peaks, big, judged)
         shares = (float(judged.mean()), float(taken.mean()))
         if np.array_equal(out.dx, peaks.dx) and np.array_equal(out.dy, peaks.dy):

@@ -52,6 +52,15 @@ class Peaks:
     alt_dy: np.ndarray | None = None
     alt_height: np.ndarray | None = None
 
+    def take(self, index: np.ndarray) -> Peaks:
+        """The peaks of the windows ``index`` (an index array into these), in that order."""
+        def pick(values):
+            return None if values is None else values[index]
+
+        return Peaks(self.dx[index], self.dy[index], self.height[index], self.ratio[index],
+                     self.valid[index], pick(self.alt_dx), pick(self.alt_dy),
+                     pick(self.alt_height))
+
 
 def _shifts(n: int) -> np.ndarray:
     return np.fft.fftfreq(n, 1.0 / n).astype(np.int64)

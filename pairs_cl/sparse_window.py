@@ -50,7 +50,8 @@ import numpy as np
 from .peak import Peaks
 from .windows import Grid, fft_size
 
-__all__ = ["AGREE", "Particles", "window_counts", "large_grid", "large_spec", "arbitrate"]
+__all__ = ["AGREE", "Particles", "window_counts", "large_grid", "large_spec", "needed",
+           "spread", "arbitrate"]
 
 #: A window's own peak within this many px of the larger window's corrector is kept.
 AGREE = 1.0
@@ -155,14 +156,55 @@ def _positions(small: Grid, large: Grid) -> tuple[np.ndarray, np.ndarray]:
     return out[0], out[1]
 
 
+def _cell(f: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The two larger windows (indices along one axis of ``n``) between which each
+    fractional index ``f`` lies (the last one twice at the end)."""
+    i0 = np.minimum(np.floor(f).astype(int), n - 1)
+    return i0, np.minimum(i0 + 1, n - 1)
+
+
 def _bilinear(f: np.ndarray, fy: np.ndarray, fx: np.ndarray) -> np.ndarray:
     ny, nx = f.shape
-    y0 = np.minimum(np.floor(fy).astype(int), ny - 1)
-    x0 = np.minimum(np.floor(fx).astype(int), nx - 1)
-    y1, x1 = np.minimum(y0 + 1, ny - 1), np.minimum(x0 + 1, nx - 1)
+    y0, y1 = _cell(fy, ny)
+    x0, x1 = _cell(fx, nx)
     ty, tx = (fy - y0)[:, None], (fx - x0)[None, :]
     return ((1 - ty) * ((1 - tx) * f[np.ix_(y0, x0)] + tx * f[np.ix_(y0, x1)])
             + ty * ((1 - tx) * f[np.ix_(y1, x0)] + tx * f[np.ix_(y1, x1)]))
+
+
+def needed(small_grid: Grid, large_grid_: Grid, judged: np.ndarray) -> np.ndarray:
+    """The flat indices (ascending) of the larger windows whose corrector
+    :func:`arbitrate` reads for the ``judged`` vectors ((ny, nx) bool of ``small_grid``):
+    the 2 x 2 around each judged vector that the bilinear interpolation weights (a weight
+    of zero included: it multiplies the value) and the nearest one (its validity, peak
+    ratio and height).  Only these need correlating (:func:`spread` gives the others no
+    peak)."""
+    fy, fx = _positions(small_grid, large_grid_)
+    ny, nx = large_grid_.shape
+    rows = (*_cell(fy, ny), np.rint(fy).astype(int))
+    cols = (*_cell(fx, nx), np.rint(fx).astype(int))
+    jy, jx = np.nonzero(np.asarray(judged, bool))
+    need = np.zeros((ny, nx), bool)
+    for r in rows:
+        for c in cols:
+            need[r[jy], c[jx]] = True
+    return np.flatnonzero(need)
+
+
+def spread(part: Peaks, index: np.ndarray, n: int) -> Peaks:
+    """The peaks of a grid of ``n`` windows: ``part`` (those of the windows ``index``,
+    in that order) at ``index``, and no peak elsewhere (NaN, not valid)."""
+
+    def put(values, fill):
+        if values is None:
+            return None
+        out = np.full((n, *np.shape(values)[1:]), fill, np.asarray(values).dtype)
+        out[index] = values
+        return out
+
+    return Peaks(put(part.dx, np.nan), put(part.dy, np.nan), put(part.height, np.nan),
+                 put(part.ratio, np.nan), put(part.valid, False), put(part.alt_dx, np.nan),
+                 put(part.alt_dy, np.nan), put(part.alt_height, np.nan))
 
 
 def arbitrate(small: Peaks, small_grid: Grid, large: Peaks, large_grid_: Grid,

@@ -129,6 +129,104 @@ def test_arbitration_keeps_the_agreeing_peak_or_takes_the_larger_window():
     assert taken[0, 1] and not taken[0, 0] and not taken[0, 2] and not taken[1, 0]
 
 
+def _random_peaks(rng, n, offset=0.0):
+    return Peaks(*(rng.uniform(-2, 2, n).astype(np.float32) + offset for _ in range(2)),
+                 rng.uniform(0.1, 1, n).astype(np.float32),
+                 rng.uniform(1, 5, n).astype(np.float32), rng.random(n) > 0.1,
+                 *(rng.uniform(-2, 2, (n, 2)).astype(np.float32) + 2 * offset
+                   for _ in range(2)), rng.uniform(0.1, 1, (n, 2)).astype(np.float32))
+
+
+def test_arbitration_reads_only_the_needed_larger_windows():
+    # arbitrate() given only the larger windows of needed() (the others no peak, spread())
+    # gives what it gives with all of them, bit for bit; they are a small part of the
+    # larger grid where few vectors are judged. The control: without one of them a judged
+    # vector changes (the small windows' peaks are 10 px off the larger ones', so every
+    # judged vector takes the larger windows' corrector)
+    rng = np.random.default_rng(4)
+    grid = make_grid((600, 711), (32, 32), (8, 8))
+    big, _ = sw.large_grid(grid)
+    small = _random_peaks(rng, grid.size, offset=10.0)
+    large = _random_peaks(rng, big.size)
+    judged = rng.random(grid.shape) < 0.005
+    judged[-1, -1] = judged[0, 0] = True  # the grid's corners (clamped positions)
+    full = sw.arbitrate(small, grid, large, big, judged)
+    need = sw.needed(grid, big, judged)
+    assert 0 < need.size < 0.5 * big.size
+    part = sw.arbitrate(small, grid, sw.spread(large.take(need), need, big.size), big, judged)
+    for got, want in zip((*vars(part[0]).values(), part[1]), (*vars(full[0]).values(), full[1]),
+                         strict=True):
+        assert (got is None and want is None) or np.array_equal(got, want, equal_nan=True)
+    fewer = np.delete(need, need.size // 2)
+    less = sw.arbitrate(small, grid, sw.spread(large.take(fewer), fewer, big.size), big,
+                        judged)
+    assert not np.array_equal(less[0].dx, full[0].dx)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "opencl"])
+@pytest.mark.parametrize("masked", [False, True])
+def test_a_window_subset_correlates_as_the_whole_grid(runtime, backend, masked):
+    # correlate_peaks(windows=...) on the larger windows of accurate's third pass: the
+    # peaks of those windows, in their order, bit for bit the whole grid's there (the
+    # engine's results do not change); the control: a wrong index map differs
+    from pairs_cl.backend import make_backend
+
+    pair = synthetic.make_pair((300, 420), synthetic.LambOseenVortex((150, 210), 40.0, 8.0),
+                               seed=3)
+    spec = pairs_cl.Engine("accurate", backend="numpy").plan(pair.frame_a.shape).passes[3]
+    big, support = sw.large_grid(spec.grid, spec.weighting.support)
+    big_spec = sw.large_spec(spec, big, support)
+    be = make_backend(backend, runtime)
+    a, b = be.upload_pair(pair.frame_a, pair.frame_b)
+    fluid = None
+    if masked:
+        f = np.ones(pair.frame_a.shape, np.float32)
+        f[:70, :130] = 0.0
+        fluid = be.fluid(f)
+    whole = be.correlate_peaks(a, b, big_spec, fluid=fluid)
+    rng = np.random.default_rng(1)
+    fields = ("dx", "dy", "height", "ratio", "valid", "alt_dx", "alt_dy", "alt_height")
+    for count in (1, 9, 40, big.size - 3):
+        idx = np.sort(rng.choice(big.size, count, replace=False))
+        part = be.correlate_peaks(a, b, big_spec, fluid=fluid, windows=idx[::-1])
+        for k in fields:
+            assert np.array_equal(getattr(part, k), getattr(whole, k)[idx[::-1]],
+                                  equal_nan=k != "valid"), (count, k)
+        assert not np.array_equal(part.dx, whole.dx[(idx[::-1] + 1) % big.size])
+    with pytest.raises(ValueError, match="FFT correlation"):
+        be.correlate_peaks(a, b, pairs_cl.Engine("fast", backend="numpy").plan(
+            pair.frame_a.shape).passes[0], windows=idx, widths=(idx, idx))
+
+
+def test_a_window_subset_keeps_each_window_beside_its_lane_partner(runtime):
+    # why Correlator.subset lays the windows out in their pairs (k, k + 8 of a block of
+    # 16): the two halves of a work-item share one inverse FFT, so a window packed beside
+    # another partner gets a plane that differs in its last bits (the control of the
+    # test above on OpenCL: the same windows, packed in order, are not bit for bit the
+    # whole grid's)
+    from pairs_cl.correlation import Correlator
+
+    pair = synthetic.make_pair((300, 420), synthetic.Uniform(1.3, -0.7), seed=3)
+    grid = make_grid(pair.frame_a.shape, (64, 64), (32, 32))
+    weight = sw.large_spec(pairs_cl.Engine("accurate", backend="numpy").plan(
+        pair.frame_a.shape).passes[3], grid, None).weighting.array()
+    corr = Correlator(runtime, grid, weight)
+    a, b = (runtime.to_device(f.astype(np.float32)) for f in (pair.frame_a, pair.frame_b))
+    corr(a, b)
+    whole = corr.planes_to_numpy()
+    idx = np.arange(0, grid.size, 3)
+    origins, count, place = corr.subset(idx)
+    corr(a, b, origins=origins, count=count)
+    assert np.array_equal(corr.planes_to_numpy()[place], whole[idx])
+    oy, ox = grid.origins()
+    packed = np.concatenate([idx, np.full(-idx.size % 64, idx[-1])])
+    corr(a, b, origins=(runtime.to_device(oy[packed]), runtime.to_device(ox[packed])),
+         count=idx.size)
+    got = corr.planes_to_numpy()[: idx.size]
+    assert np.allclose(got, whole[idx], atol=1e-6)
+    assert not np.array_equal(got, whole[idx])
+
+
 def test_config_field():
     assert pairs_cl.CorrelationConfig().sparse_window == 0.0
     with pytest.raises(ConfigError, match="sparse_window"):
