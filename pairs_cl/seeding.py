@@ -127,9 +127,10 @@ def _brightest(s: np.ndarray, cell: int, masked: np.ndarray | None) -> tuple[flo
 
 
 def _cell_median(f: np.ndarray, cell: int) -> np.ndarray:
-    """Median of ``f`` over each cell of ``cell`` px, from every other row of the cell
-    (partial cells at the far edges take the median of their own pixels), as a
-    (ceil(h/cell), ceil(w/cell)) array."""
+    """Median of ``f`` over each cell of ``cell`` px, as a (ceil(h/cell), ceil(w/cell))
+    array: of every other row of the cell (float32) where the frame is a whole number of
+    cells; otherwise of all the cell's pixels (float64, the mean of the two middle values
+    for an even count), the partial cells at the far edges of their own pixels."""
     h, w = f.shape
     ny, nx = -(-h // cell), -(-w // cell)
     if ny * cell == h and nx * cell == w:
@@ -137,10 +138,34 @@ def _cell_median(f: np.ndarray, cell: int) -> np.ndarray:
             ny, nx, -1)
         k = blocks.shape[2] // 2
         return np.partition(blocks, k, axis=2)[:, :, k]
-    pad = np.pad(f.astype(np.float64), ((0, ny * cell - h), (0, nx * cell - w)),
-                 constant_values=np.nan)
-    blocks = pad.reshape(ny, cell, nx, cell).transpose(0, 2, 1, 3).reshape(ny, nx, -1)
-    return np.nanmedian(blocks, axis=2)
+    if np.isnan(f).any():  # NaN pixels left out of their cell's median
+        pad = np.pad(f.astype(np.float64), ((0, ny * cell - h), (0, nx * cell - w)),
+                     constant_values=np.nan)
+        blocks = pad.reshape(ny, cell, nx, cell).transpose(0, 2, 1, 3).reshape(ny, nx, -1)
+        return np.nanmedian(blocks, axis=2)
+    # what np.nanmedian of the NaN-padded cells gives, bit for bit (the mean of the two
+    # middle values in float64), by one partition of each run of cells of one size (one
+    # kth: a partition at two is 20x slower): 6 ms instead of 200 for a 1012 x 1008 px frame
+    out = np.empty((ny, nx))
+    for y0, y1, cy in _runs(h, cell):
+        for x0, x1, cx in _runs(w, cell):
+            nbx = (x1 - x0) // cx
+            blocks = f[y0:y1, x0:x1].reshape(-1, cy, nbx, cx).transpose(0, 2, 1, 3).reshape(
+                -1, nbx, cy * cx)
+            k = blocks.shape[2] // 2
+            part = np.partition(blocks, k, axis=2)
+            hi = part[:, :, k].astype(np.float64)
+            lo = hi if blocks.shape[2] % 2 else part[:, :, :k].max(axis=2)
+            out[y0 // cell:-(-y1 // cell), x0 // cell:-(-x1 // cell)] = (lo + hi) / 2.0
+    return out
+
+
+def _runs(n: int, cell: int) -> list[tuple[int, int, int]]:
+    """The runs of cells of one size along an axis of ``n`` px: (first px, end px, cell
+    size) for the whole cells and the partial one at the far edge."""
+    whole = n // cell * cell
+    runs = [(0, whole, cell)] if whole else []
+    return runs + ([(whole, n, n - whole)] if n > whole else [])
 
 
 def _peak_positions(frame, cell: int, masked: np.ndarray | None = None,

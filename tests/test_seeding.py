@@ -182,3 +182,28 @@ def test_a_bright_spot_or_a_masked_wall_does_not_set_the_height():
     for y, x in ((20, 20), (20, 200), (200, 20)):
         spot[y:y + 3, x:x + 3] = 65535
     assert seeding.seeding_map(spot).mean < 0.3 * plain
+
+
+@pytest.mark.parametrize("shape,cell", [((1012, 1008), 16), ((37, 50), 16), ((9, 23), 4)])
+def test_cell_medians_of_a_frame_not_a_whole_number_of_cells(shape, cell):
+    # a frame that is not a whole number of cells (2image_0: 1012 x 1008 px): each cell's
+    # median is np.nanmedian's of its pixels (the partial cells' of their own) bit for bit,
+    # on grey levels with ties, signed values and magnitudes 1e-8..1e8 (partitions instead
+    # of nanmedian's masked sort: 6 ms instead of 200 at 1 MPx); the control: a cell one
+    # pixel off (the frame shifted by a row) differs
+    def reference(f):
+        ny, nx = -(-f.shape[0] // cell), -(-f.shape[1] // cell)
+        pad = np.pad(f.astype(np.float64), ((0, ny * cell - f.shape[0]),
+                                            (0, nx * cell - f.shape[1])), constant_values=np.nan)
+        return np.nanmedian(pad.reshape(ny, cell, nx, cell).transpose(0, 2, 1, 3).reshape(
+            ny, nx, -1), axis=2)
+
+    rng = np.random.default_rng(2)
+    frames = [rng.integers(0, 6, shape).astype(np.float32),
+              rng.standard_normal(shape).astype(np.float32),
+              (rng.standard_normal(shape) * 10.0 ** rng.integers(-8, 8, shape)).astype(np.float32)]
+    for f in frames:
+        got = seeding._cell_median(f, cell)
+        assert got.dtype == np.float64 and np.array_equal(got, reference(f))
+    shifted = np.roll(frames[1], 1, axis=0)
+    assert not np.array_equal(seeding._cell_median(shifted, cell), reference(frames[1]))
