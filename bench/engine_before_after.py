@@ -8,7 +8,8 @@ The package of commit ``--rev`` is extracted (``git archive``) into a temporary 
 ``pairs_cl_old`` and imported beside ``pairs_cl``; for each preset and pair both engines
 are warmed up, then process the same pair alternately, ``--rounds`` times each, old first
 in even rounds and new first in odd ones, so that a busy machine's load falls on both
-alike.  Prints seconds per pair (best and median), the load, and whether the two results
+alike.  Prints seconds per pair (best and median; ``cpu``: the process's CPU time, all
+its threads, which the load moves less), the load, and whether the two results
 are identical (u, v, flags, peak ratio and height, u_std and v_std, bit for bit; where
 not, how many vectors differ and by how much).  The old package reads the kernels of this
 tree (``pairs_cl.kernels``): compare commits whose kernels agree.
@@ -115,14 +116,16 @@ def main() -> None:
                 warm = (old, new, old, new) if args.rounds else ()
                 for e in warm:  # programs, plans, buffers
                     e.process(a_, b_)
-                t: dict[str, list[float]] = {"old": [], "new": []}
+                t: dict[str, list[float]] = {"old": [], "new": [], "old cpu": [],
+                                             "new cpu": []}
                 for r in range(args.rounds):
                     order = (("old", old), ("new", new)) if r % 2 == 0 else (("new", new),
                                                                               ("old", old))
                     for label, e in order:
-                        t0 = time.perf_counter()
+                        t0, c0 = time.perf_counter(), time.process_time()
                         e.process(a_, b_)
                         t[label].append(time.perf_counter() - t0)
+                        t[f"{label} cpu"].append(time.process_time() - c0)
                 ra, rb = old.process(a_, b_), new.process(a_, b_)
                 cell = {k: {"best": round(min(v), 4), "median": round(float(np.median(v)), 4)}
                         for k, v in t.items() if v}

@@ -315,7 +315,7 @@ class Engine:
             if plan.sparse_window > 0:
                 from .sparse_window import Particles
 
-                particles = Particles(found[0], found[1], a.shape, found[2])
+                particles = Particles(found[0], found[1], found[2])
         try:
             pair = _Pair(*self._backend.upload_pair(a, b), seeding=seeding,
                          particles=particles)

@@ -58,16 +58,14 @@ AGREE = 1.0
 
 
 class Particles:
-    """The particle images of a frame of ``shape``: their peak pixels' ``rows`` and
-    ``cols`` and their weights ``w = (height / largest height)^2`` (``heights`` over the
-    background)."""
+    """The particle images of a frame: their peak pixels' ``rows`` and ``cols`` and their
+    weights ``w = (height / largest height)^2`` (``heights`` over the background)."""
 
-    def __init__(self, rows, cols, shape, heights):
+    def __init__(self, rows, cols, heights):
         self.rows = np.asarray(rows, np.int64)
         self.cols = np.asarray(cols, np.int64)
         h = np.maximum(np.asarray(heights, np.float64), 0.0)
         self.weights = (h / max(float(h.max()) if h.size else 1.0, 1e-30)) ** 2
-        self.shape = (int(shape[0]), int(shape[1]))
 
 
 def _edges(origin: int, step: int, size: int, n: int):

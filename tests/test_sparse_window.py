@@ -21,12 +21,12 @@ def test_effective_count_of_equal_and_of_mixed_images():
     # = 2.42); the control: the plain number of images is 22
     grid = make_grid((32, 32), (32, 32), (8, 8))
     rows, cols = np.mgrid[4:29:10, 4:29:10].reshape(2, -1)
-    assert sw.window_counts(sw.Particles(rows, cols, (32, 32), np.full(9, 5.0)),
+    assert sw.window_counts(sw.Particles(rows, cols, np.full(9, 5.0)),
                             grid)[0, 0] == pytest.approx(9.0)
     rng = np.random.default_rng(0)
     r, c = rng.integers(0, 32, 22), rng.integers(0, 32, 22)
     h = np.r_[1.0, 1.0, np.full(20, 0.1)]
-    assert sw.window_counts(sw.Particles(r, c, (32, 32), h), grid)[0, 0] == pytest.approx(
+    assert sw.window_counts(sw.Particles(r, c, h), grid)[0, 0] == pytest.approx(
         2.2**2 / 2.002)
 
 
@@ -39,7 +39,7 @@ def test_counts_follow_the_rendered_images():
     r, c, h = particle_positions(img, heights=True)
     assert r.size == xs.size
     grid = make_grid(img.shape, (24, 24), (12, 12))
-    n = sw.window_counts(sw.Particles(r, c, img.shape, h), grid)
+    n = sw.window_counts(sw.Particles(r, c, h), grid)
     oy = grid.y0 + 12 * np.arange(grid.ny)
     ox = grid.x0 + 12 * np.arange(grid.nx)
     truth = np.array([[np.sum((ys >= y) & (ys < y + 24) & (xs >= x) & (xs < x + 24))
@@ -57,7 +57,7 @@ def test_counts_match_a_brute_force_sum(window, step, support):
     r, c = rng.integers(0, shape[0], 300), rng.integers(0, shape[1], 300)
     h = rng.uniform(0.1, 2.0, 300)
     grid = make_grid(shape, window, step)
-    n = sw.window_counts(sw.Particles(r, c, shape, h), grid, support)
+    n = sw.window_counts(sw.Particles(r, c, h), grid, support)
     sh, sw_ = support or window
     wgt = (h / h.max()) ** 2
     for iy in range(grid.ny):
