@@ -194,11 +194,14 @@ class Correlator:
         if self.adaptive:
             raise ValueError("a Correlator planned with tables takes no window subset")
         w = np.asarray(windows, np.int64).ravel()
-        low = w - w % 16 + w % 8  # the first window of each lane's pair
+        if w.size == 0:
+            return (self._oy, self._ox), 0, w
+        low = w - w % (2 * LANES) + w % LANES  # the first window of each lane's pair
         pairs = np.unique(low)
         slots = -(-pairs.size // LANES) * LANES
-        lo = np.concatenate([pairs, np.full(slots - pairs.size, pairs[-1])]).reshape(-1, 1, 8)
-        order = np.concatenate([lo, lo + 8], axis=1).ravel()
+        lo = np.concatenate([pairs, np.full(slots - pairs.size, pairs[-1])]).reshape(
+            -1, 1, LANES)
+        order = np.concatenate([lo, lo + LANES], axis=1).ravel()
         count = order.size
         launched = -(-count // (2 * LANES * LOCAL_SIZE)) * 2 * LANES * LOCAL_SIZE
         order = np.minimum(np.concatenate([order, np.full(launched - count, order[-1])]),
@@ -208,7 +211,7 @@ class Correlator:
         for buf, o in zip(self._subset, self._origins, strict=True):
             self.runtime.write(buf, o[order])
         p = np.searchsorted(pairs, low)
-        place = 2 * LANES * (p // LANES) + LANES * (w % 16 // LANES) + p % LANES
+        place = 2 * LANES * (p // LANES) + LANES * (w % (2 * LANES) // LANES) + p % LANES
         return self._subset, count, place
 
     def __call__(self, image_a, image_b, fluid=None, widths=None, first: int = 0,

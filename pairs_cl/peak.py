@@ -157,7 +157,7 @@ def find_peaks_numpy(planes: np.ndarray, radius, subpixel: str = "gauss3",
     n, wh, ww = planes.shape
     mask = search_mask((wh, ww), radius)
     p = planes.astype(np.float64)
-    flat = np.where(mask[None], p, -np.inf).reshape(n, -1).argmax(axis=1)
+    flat = np.where(mask[None], p, -np.inf).reshape(n, wh * ww).argmax(axis=1)
     iy, ix = np.divmod(flat, ww)
     c0 = p[np.arange(n), iy, ix]
     dy, dx = _locate(p, iy, ix, subpixel)
@@ -174,7 +174,7 @@ def find_peaks_numpy(planes: np.ndarray, radius, subpixel: str = "gauss3",
             none = np.full(n, np.nan)
             alt.append((none, none, none))
             break
-        cand = np.where(local & ~taken, p, -np.inf).reshape(n, -1)
+        cand = np.where(local & ~taken, p, -np.inf).reshape(n, wh * ww)
         f = cand.argmax(axis=1)
         h = cand[np.arange(n), f]
         jy, jx = np.divmod(f, ww)

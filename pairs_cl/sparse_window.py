@@ -26,12 +26,16 @@ tolerance: a vortex of 20 px core, 512 px, RMS 0.036 -> 0.126 px when that pass 
 arbitrated too), and windows without an image signal (``ValidationConfig.signal_min``;
 without that test, an unseeded region is judged like a sparse one).
 
-The larger windows are correlated once per pass when any window needs them, one every
-final-window size (50 % overlap), and their corrector is interpolated bilinearly to the
-vectors (a reference needs no finer sampling; non-overlapping ones, 64 px every 64 px,
-lost the boundary layer of the ``wall-glare`` condition: 0.021 -> 0.46 px).  Cost: ~0.3 of
-a pass's correlation per arbitrated pass; once a pass's arbitration changes no vector, the
-engine arbitrates no later pass (dense seeding: one pass).
+The larger windows lie on a grid, one every final-window size (50 % overlap), and their
+corrector is interpolated bilinearly to the vectors (a reference needs no finer sampling;
+non-overlapping ones, 64 px every 64 px, lost the boundary layer of the ``wall-glare``
+condition: 0.021 -> 0.46 px).  Once per pass where any window is judged, only the larger
+windows that the judged vectors read are correlated (:func:`needed`: the 2 x 2 around
+each; :func:`spread` gives the others no peak), bit for bit as the whole grid would be
+(``correlate_peaks(windows=...)``).  Cost: up to ~0.3 of a pass's correlation per
+arbitrated pass (the whole larger grid), less where few windows are judged; once a pass's
+arbitration changes no vector, the engine arbitrates no later pass (dense seeding: one
+pass).
 
 The count is an effective number, ``(sum w)^2 / sum w^2`` over the particle images in the
 window with ``w`` their peak height squared (a correlation sums products of intensities):

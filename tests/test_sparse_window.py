@@ -193,6 +193,7 @@ def test_a_window_subset_correlates_as_the_whole_grid(runtime, backend, masked):
             assert np.array_equal(getattr(part, k), getattr(whole, k)[idx[::-1]],
                                   equal_nan=k != "valid"), (count, k)
         assert not np.array_equal(part.dx, whole.dx[(idx[::-1] + 1) % big.size])
+    assert be.correlate_peaks(a, b, big_spec, fluid=fluid, windows=idx[:0]).dx.size == 0
     with pytest.raises(ValueError, match="FFT correlation"):
         be.correlate_peaks(a, b, pairs_cl.Engine("fast", backend="numpy").plan(
             pair.frame_a.shape).passes[0], windows=idx, widths=(idx, idx))
