@@ -52,6 +52,15 @@ class Peaks:
     alt_dy: np.ndarray | None = None
     alt_height: np.ndarray | None = None
 
+    def take(self, index: np.ndarray) -> Peaks:
+        """The peaks of the windows ``index`` (an index array into these), in that order."""
+        def pick(values):
+            return None if values is None else values[index]
+
+        return Peaks(self.dx[index], self.dy[index], self.height[index], self.ratio[index],
+                     self.valid[index], pick(self.alt_dx), pick(self.alt_dy),
+                     pick(self.alt_height))
+
 
 def _shifts(n: int) -> np.ndarray:
     return np.fft.fftfreq(n, 1.0 / n).astype(np.int64)
@@ -148,7 +157,7 @@ def find_peaks_numpy(planes: np.ndarray, radius, subpixel: str = "gauss3",
     n, wh, ww = planes.shape
     mask = search_mask((wh, ww), radius)
     p = planes.astype(np.float64)
-    flat = np.where(mask[None], p, -np.inf).reshape(n, -1).argmax(axis=1)
+    flat = np.where(mask[None], p, -np.inf).reshape(n, wh * ww).argmax(axis=1)
     iy, ix = np.divmod(flat, ww)
     c0 = p[np.arange(n), iy, ix]
     dy, dx = _locate(p, iy, ix, subpixel)
@@ -165,7 +174,7 @@ def find_peaks_numpy(planes: np.ndarray, radius, subpixel: str = "gauss3",
             none = np.full(n, np.nan)
             alt.append((none, none, none))
             break
-        cand = np.where(local & ~taken, p, -np.inf).reshape(n, -1)
+        cand = np.where(local & ~taken, p, -np.inf).reshape(n, wh * ww)
         f = cand.argmax(axis=1)
         h = cand[np.arange(n), f]
         jy, jx = np.divmod(f, ww)
