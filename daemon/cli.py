@@ -100,47 +100,40 @@ def register(subparsers) -> None:
 
 def _add_stereo_arguments(s) -> None:
     """``submit``'s stereo options: those of ``pairs-cl stereo`` (docs/protocol.md's STEREO)."""
+    from pairs_cl.stereo.cli import add_stereo_options
+
     g = s.add_argument_group("stereo job", "as pairs-cl stereo computes it, one 3C file per pair")
     g.add_argument("--stereo", nargs="+", metavar="CALIBRATION", default=None,
                    help="CalVi camera file(s): one file holding both cameras, or one per "
                         "camera, in camera order")
-    g.add_argument("--cam1", nargs="+", metavar="IMAGE", default=None,
-                   help="camera 1's frames: A B [A B ...]")
-    g.add_argument("--cam2", nargs="+", metavar="IMAGE", default=None,
-                   help="camera 2's frames, the same pairs in the same order")
-    g.add_argument("--no-disparity", action="store_true",
-                   help="skip the disparity correction (the sheet is on the target plane)")
-    g.add_argument("--surface", action="store_true",
-                   help="disparity correction: also fit a smooth (quadratic) sheet surface")
-    g.add_argument("--tolerance", type=float, default=None, metavar="PX",
-                   help="disparity correction: stop below this residual disparity (0.1)")
-    g.add_argument("--disparity-pairs", type=int, default=None, metavar="N",
-                   help="disparity correction: the A frames of the first N pairs (20)")
-    g.add_argument("--spacing", type=float, default=None, metavar="MM",
-                   help="grid spacing of the dewarped images (default: the cameras' own)")
-    g.add_argument("--region", type=float, nargs=4, default=None,
-                   metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
-                   help="region of the measurement plane to process (mm)")
-    g.add_argument("--no-w-filter", action="store_true",
-                   help="leave w as reconstructed (no second Wiener filter of w)")
-    g.add_argument("--warping", action="store_true",
-                   help="the paper's warping approach (about 2.5x the time)")
+    add_stereo_options(g, cameras_required=False, daemon=True)
 
 
-_STEREO_ONLY = ("cam1", "cam2", "no_disparity", "surface", "tolerance", "disparity_pairs",
-                "spacing", "region", "no_w_filter", "warping")
+#: the options of a 2C job's physical units (add_scaling_arguments) that a stereo job,
+#: in mm already, refuses; and those that need --scale or --calibration on a 2C job
+_PLANAR = ("scale", "calibration", "origin", "y_axis", "plane_z")
+_NEED_SCALING = ("dt", "origin", "y_axis", "plane_z")
+
+
+def _given_flags(args, dests) -> list[str]:
+    """The flags of the options among ``dests`` that ``args`` has (given: neither None nor
+    False)."""
+    return ["--" + k.replace("_", "-") for k in dests
+            if getattr(args, k, None) is not None and getattr(args, k) is not False]
 
 
 def stereo_spec_from_args(args) -> dict | None:
     """The submit_request's ``stereo`` map of ``--stereo ...`` (None for a 2C job), with only
     the keys that differ from the daemon's defaults (an older daemon refuses newer keys).
     Raises :class:`PathError` for a mistake of the command line."""
-    given = [k for k in _STEREO_ONLY
-             if getattr(args, k, None) is not None and getattr(args, k) is not False]
+    from pairs_cl.stereo.cli import STEREO_OPTIONS
+
+    from .stereo_jobs import stereo_request
+
+    given = _given_flags(args, STEREO_OPTIONS)
     if args.stereo is None:
         if given:
-            flag = "--" + given[0].replace("_", "-")
-            raise PathError(f"{flag} is a stereo option: give --stereo CALIBRATION with "
+            raise PathError(f"{given[0]} is a stereo option: give --stereo CALIBRATION with "
                             f"--cam1 and --cam2")
         return None
     if len(args.stereo) > 2:
@@ -152,9 +145,7 @@ def stereo_spec_from_args(args) -> dict | None:
     if not args.cam1 or not args.cam2:
         raise PathError("a stereo job needs both cameras' frames: --cam1 A B [A B ...] and "
                         "--cam2 A B [A B ...]")
-    planar = [f for f, k in (("--scale", "scale"), ("--calibration", "calibration"),
-                             ("--origin", "origin"), ("--y-axis", "y_axis"),
-                             ("--plane-z", "plane_z")) if getattr(args, k, None) is not None]
+    planar = _given_flags(args, _PLANAR)
     if planar:
         raise PathError(f"a stereo job's results are in mm already: {planar[0]} is for 2C jobs "
                         "(--dt gives the velocities in m/s)")
@@ -166,20 +157,14 @@ def stereo_spec_from_args(args) -> dict | None:
                             f"{args.config} is for 2C jobs")
     if args.dt is not None and not (math.isfinite(args.dt) and args.dt > 0):
         raise PathError(f"--dt must be a positive time in seconds; got {args.dt}")
-    spec: dict = {"calibration": [str(Path(p).expanduser().absolute()) for p in args.stereo]}
-    if args.no_disparity:
-        spec["disparity"] = False
-    for key in ("surface", "warping"):
-        if getattr(args, key):
-            spec[key] = True
-    if args.no_w_filter:
-        spec["w_filter"] = False
-    for key in ("tolerance", "disparity_pairs", "spacing", "dt"):  # --dt: stereo.dt
-        if getattr(args, key) is not None:
-            spec[key] = getattr(args, key)
-    if args.region is not None:
-        spec["region"] = list(args.region)
-    return spec  # the daemon checks the values and the files, and says what is wrong
+    # the daemon checks the values and the files, and says what is wrong
+    return stereo_request(
+        [str(Path(p).expanduser().absolute()) for p in args.stereo],
+        disparity=not args.no_disparity, surface=args.surface, tolerance=args.tolerance,
+        disparity_pairs=args.disparity_pairs, spacing=args.spacing,
+        region=None if args.region is None else list(args.region),
+        w_filter=False if args.no_w_filter else None, warping=args.warping,
+        dt=args.dt)  # --dt: stereo.dt
 
 
 def _connection(args) -> Path:
@@ -363,8 +348,7 @@ def _cmd_submit(args) -> int:
     config = None if config is None else config.to_dict()
     scaling = None if stereo is not None else scaling_spec_from_args(args)  # the daemon checks
     if stereo is None and scaling is None:
-        alone = [f for f, k in (("--dt", "dt"), ("--origin", "origin"), ("--y-axis", "y_axis"),
-                                ("--plane-z", "plane_z")) if getattr(args, k, None) is not None]
+        alone = _given_flags(args, _NEED_SCALING)
         if alone:
             return _fail("submit", PathError(f"{alone[0]} needs --scale or --calibration (the "
                                              "physical units of a 2C job), or --stereo"))

@@ -20,7 +20,7 @@ from .errors import ContentError, PathError
 from .paths import check_inside, fd_path, open_file, read_image_at
 from .protocol import short_repr
 
-__all__ = ["check_stereo_spec", "StereoPairs", "STEREO_DEFAULTS"]
+__all__ = ["check_stereo_spec", "stereo_request", "StereoPairs", "STEREO_DEFAULTS"]
 
 log = logging.getLogger("pairs_cl.daemon.stereo")
 
@@ -30,6 +30,20 @@ STEREO_DEFAULTS = {"disparity": True, "tolerance": 0.1, "disparity_pairs": 20, "
 #: configuration's final filter; ``spacing``, ``region``: the cameras' own grid)
 _OPTIONAL = {"dt", "w_filter", "spacing", "region"}
 _KEYS = {"calibration", *_OPTIONAL, *STEREO_DEFAULTS}
+
+
+def stereo_request(calibration, **options) -> dict:
+    """A submit_request's ``stereo`` map: ``calibration`` and those of ``options`` (the keys
+    of the map) that ask for something, neither None nor the daemon's default
+    (:data:`STEREO_DEFAULTS`).  A job that asks nothing new is then one an older daemon
+    takes: it refuses the keys it does not know (``surface`` came in protocol 1.3,
+    ``w_filter``, ``warping``, ``spacing`` and ``region`` in 1.6)."""
+    unknown = set(options) - _KEYS
+    if unknown:
+        raise TypeError(f"stereo_request: no option(s) {', '.join(sorted(unknown))}")
+    return {"calibration": calibration,
+            **{k: v for k, v in options.items()
+               if v is not None and not (k in STEREO_DEFAULTS and v == STEREO_DEFAULTS[k])}}
 
 
 def _load_models(paths: list[str], roots) -> list:
@@ -68,11 +82,10 @@ def check_stereo_spec(spec: Any, check_path, roots=None) -> dict:
     if not isinstance(cal, list) or not 1 <= len(cal) <= 2:
         raise ContentError("stereo.calibration must be the path of a CalVi file holding both "
                            "cameras, or a list of two files, one per camera")
-    out = {**STEREO_DEFAULTS, **{k: spec[k] for k in STEREO_DEFAULTS if k in spec}}
+    # the keys given over the defaults; an optional key left out is the processor's choice
+    out = {**STEREO_DEFAULTS, **{k: v for k, v in spec.items() if k != "calibration"}}
     out["calibration"] = [check_path(p, what=f"stereo.calibration[{k}]")
                           for k, p in enumerate(cal)]
-    if "w_filter" in spec:
-        out["w_filter"] = spec["w_filter"]
     for key in ("disparity", "surface", "warping", "w_filter"):
         if key in out and not isinstance(out[key], bool):
             raise ContentError(f"stereo.{key} must be true or false; got "
@@ -82,12 +95,13 @@ def check_stereo_spec(spec: Any, check_path, roots=None) -> dict:
     if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 200:
         raise ContentError(f"stereo.disparity_pairs must be an integer 1..200; got "
                            f"{short_repr(n)}")
-    if "dt" in spec:  # the time between frames: velocities (m/s) beside the displacements
-        out["dt"] = _positive(spec["dt"], "dt", "seconds")
-    if "spacing" in spec:  # the common grid's spacing on the measurement plane
-        out["spacing"] = _positive(spec["spacing"], "spacing", "mm")
-    if "region" in spec:  # the part of the measurement plane processed
-        out["region"] = _check_region(spec["region"])
+    # dt: the time between frames (velocities in m/s beside the displacements); spacing:
+    # the common grid's on the measurement plane
+    for key, unit in (("dt", "seconds"), ("spacing", "mm")):
+        if key in out:
+            out[key] = _positive(out[key], key, unit)
+    if "region" in out:  # the part of the measurement plane processed
+        out["region"] = _check_region(out["region"])
     models = _load_models(out["calibration"], roots)  # not a calibration: said now
     _check_grid(models, out)
     return out
@@ -109,7 +123,7 @@ def _check_grid(models, spec: dict) -> None:
     if any(size is None for size in sizes):
         return  # checked against the images when the job starts
     from pairs_cl.errors import InputError
-    from pairs_cl.stereo.geometry import common_grid
+    from pairs_cl.stereo.geometry import common_grid, own_spacing
 
     region = spec.get("region")
     try:
@@ -120,18 +134,13 @@ def _check_grid(models, spec: dict) -> None:
     nodes = grid.shape[0] * grid.shape[1]
     pixels = max(int(w) * int(h) for w, h in sizes)
     if nodes > MAX_GRID_PER_PIXEL * pixels:
+        # the cameras' own spacing at the grid's centre (within half a node of its region's)
+        own = own_spacing(models, (grid.x0 + 0.5 * grid.spacing * (grid.shape[1] - 1),
+                                   grid.y0 + 0.5 * grid.spacing * (grid.shape[0] - 1)))
         raise ContentError(f"stereo.spacing {spec.get('spacing', 'default')} mm makes a "
                            f"common grid of {grid.shape[1]}x{grid.shape[0]} nodes, over "
                            f"{MAX_GRID_PER_PIXEL:g}x the cameras' {pixels} px; give a "
-                           f"coarser spacing (the cameras' own is about "
-                           f"{_own_spacing(models, sizes, region):.4g} mm)")
-
-
-def _own_spacing(models, sizes, region) -> float:
-    from pairs_cl.stereo.geometry import common_grid
-
-    return common_grid(models, [tuple(size) for size in sizes],
-                       region=None if region is None else tuple(region)).spacing
+                           f"coarser spacing (the cameras' own is about {own:.4g} mm)")
 
 
 def _positive(value: Any, key: str, unit: str) -> float:

@@ -159,6 +159,8 @@ def calibration_path(project, proc) -> Path:
 def submit_stereo(rq, job, proc, cal: Path) -> None:
     """Submit a stereo process as the daemon's stereo job (in the queue's worker thread);
     the outcome goes to ``rq.events`` as the queue's other submissions do."""
+    from pairs_cl.daemon.stereo_jobs import stereo_request
+
     from . import inputs
     from .runqueue import _within, daemon_listing, run_folder
 
@@ -193,14 +195,14 @@ def submit_stereo(rq, job, proc, cal: Path) -> None:
             kw["output_dir"] = out
         else:
             job.copy_to = str(out)
-        stereo = {"calibration": str(cal), "disparity": opts["disparity"],
-                  "tolerance": opts["tolerance"], "disparity_pairs": opts["disparity_pairs"]}
-        if opts["surface"]:  # sent only when asked: a plane-only job stays protocol 1.2's
-            stereo["surface"] = True
-        if not opts["w_filter"]:  # 1.6's keys, likewise only when not the default
-            stereo["w_filter"] = False
-        if opts["warping"]:
-            stereo["warping"] = True
+        # only the options not the default travel: a plain job stays protocol 1.2's
+        # (w_filter True: as the configuration's final filter, the daemon's own choice)
+        stereo = stereo_request(str(cal), disparity=opts["disparity"],
+                                tolerance=opts["tolerance"],
+                                disparity_pairs=opts["disparity_pairs"],
+                                surface=opts["surface"],
+                                w_filter=None if opts["w_filter"] else False,
+                                warping=opts["warping"])
         job_id = rq.client.submit([[str(p) for p in e.paths] for e in entries],
                                   stereo=stereo, timeout=60.0, **kw)
     except (PairsError, OSError) as exc:

@@ -9,9 +9,64 @@ from pathlib import Path
 
 from ..errors import InputError
 
-__all__ = ["register"]
+__all__ = ["register", "add_stereo_options", "STEREO_OPTIONS"]
 
 log = logging.getLogger(__name__)
+
+
+#: the options of a stereo computation, as ``pairs-cl stereo`` and ``pairs-cl submit
+#: --stereo`` (the daemon's stereo job) both take them: dest -> (flag, add_argument's
+#: keywords).  Every default is None or False, so that an option the user gave can be told
+#: from one left out (``submit`` sends only those given: an older daemon refuses the keys
+#: it does not know); ``disparity_pairs`` is the daemon's alone (``pairs-cl stereo``
+#: corrects the disparity on the A frames of every pair).
+STEREO_OPTIONS: dict[str, tuple[str, dict]] = {
+    "cam1": ("--cam1", dict(nargs="+", metavar="IMAGE",
+                            help="camera 1's frames: A B [A B ...] (one pair or a sequence "
+                                 "of pairs)")),
+    "cam2": ("--cam2", dict(nargs="+", metavar="IMAGE",
+                            help="camera 2's frames, the same pairs in the same order")),
+    "no_disparity": ("--no-disparity", dict(
+        action="store_true",
+        help="skip the disparity correction (the sheet is on the target plane)")),
+    "surface": ("--surface", dict(
+        action="store_true",
+        help="disparity correction: fit a smooth (quadratic) sheet surface beside the plane "
+             "and dewarp onto it (a curved sheet)")),
+    "tolerance": ("--tolerance", dict(
+        type=float, metavar="PX",
+        help="disparity correction: stop below this residual disparity (default 0.1)")),
+    "disparity_pairs": ("--disparity-pairs", dict(
+        type=int, metavar="N",
+        help="disparity correction: the A frames of the first N pairs (default 20)")),
+    "spacing": ("--spacing", dict(
+        type=float, metavar="MM",
+        help="grid spacing of the dewarped images (default: the cameras' own)")),
+    "region": ("--region", dict(
+        type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
+        help="region of the measurement plane to process (mm)")),
+    "no_w_filter": ("--no-w-filter", dict(
+        action="store_true",
+        help="leave w as reconstructed (by default, with a final-field filter as accurate "
+             "has, w goes through the Wiener filter again with its own noise floor; "
+             "docs/stereo.md)")),
+    "warping": ("--warping", dict(
+        action="store_true",
+        help="the paper's warping approach: the 2C passes after the first deform the "
+             "original images through the mapping (about 2.5x the time; default: "
+             "dewarping, docs/stereo.md)")),
+}
+
+
+def add_stereo_options(p, *, cameras_required: bool, daemon: bool = False) -> None:
+    """Add :data:`STEREO_OPTIONS` to ``p`` (a parser or an argument group): ``--cam1`` and
+    ``--cam2`` required or not, ``--disparity-pairs`` only with ``daemon``."""
+    for dest, (flag, kw) in STEREO_OPTIONS.items():
+        if dest == "disparity_pairs" and not daemon:
+            continue
+        if dest in ("cam1", "cam2"):
+            kw = {**kw, "required": cameras_required}
+        p.add_argument(flag, dest=dest, **kw)
 
 
 def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -25,32 +80,10 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("calibration", nargs="+",
                    help="CalVi camera file(s) (pairs-cl calibrate -o): one file holding both "
                    "cameras, or one file per camera, in camera order")
-    p.add_argument("--cam1", nargs="+", required=True, metavar="IMAGE",
-                   help="camera 1's frames: A B [A B ...] (one pair or a sequence of pairs)")
-    p.add_argument("--cam2", nargs="+", required=True, metavar="IMAGE",
-                   help="camera 2's frames, the same pairs in the same order")
+    add_stereo_options(p, cameras_required=True)
     p.add_argument("-o", "--output", required=True, help="result file (.nc)")
-    p.add_argument("--no-disparity", action="store_true",
-                   help="skip the disparity correction (the sheet is on the target plane)")
-    p.add_argument("--surface", action="store_true",
-                   help="disparity correction: fit a smooth (quadratic) sheet surface beside "
-                   "the plane and dewarp onto it (a curved sheet)")
-    p.add_argument("--tolerance", type=float, default=0.1, metavar="PX",
-                   help="disparity correction: stop below this residual disparity (default 0.1)")
-    p.add_argument("--spacing", type=float, metavar="MM",
-                   help="grid spacing of the dewarped images (default: the cameras' own)")
-    p.add_argument("--region", type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
-                   help="region of the measurement plane to process (mm)")
     p.add_argument("--dt", type=float, metavar="S",
                    help="time between the frames (s): adds velocities in m/s")
-    p.add_argument("--no-w-filter", action="store_true",
-                   help="leave w as reconstructed (by default, with a final-field filter as "
-                   "accurate has, w goes through the Wiener filter again with its own noise "
-                   "floor; docs/stereo.md)")
-    p.add_argument("--warping", action="store_true",
-                   help="the paper's warping approach: the 2C passes after the first deform "
-                   "the original images through the mapping (about 2.5x the time; default: "
-                   "dewarping, docs/stereo.md)")
     p.add_argument("--dask", metavar="SCHEDULER",
                    help="run the pairs on a Dask cluster (tcp://host:8786, or local:N for N "
                    "worker processes here): the disparity correction runs here, each pair "
@@ -134,9 +167,10 @@ def _cmd_stereo(args) -> int:
         runtime = Runtime()
     disparity = None
     if not args.no_disparity:
+        tolerance = {} if args.tolerance is None else {"tolerance": args.tolerance}
         disparity = correct_disparity(setup, [[p[0] for p in cam] for cam in frames],
-                                      tolerance=args.tolerance, progress=say, runtime=runtime,
-                                      surface=args.surface)
+                                      progress=say, runtime=runtime, surface=args.surface,
+                                      **tolerance)
         setup = disparity.setup
         say(disparity.describe())
     w_filter = False if args.no_w_filter else None

@@ -25,8 +25,8 @@ import numpy as np
 from ..errors import InputError
 
 __all__ = ["CameraModel", "SheetFrame", "PlaneGrid", "common_grid", "projection_jacobian",
-           "camera_scale", "surface_basis", "surface_z", "surface_gradient", "inplane_jacobian",
-           "sheet_points"]
+           "camera_scale", "own_spacing", "surface_basis", "surface_z", "surface_gradient",
+           "inplane_jacobian", "sheet_points"]
 
 
 class CameraModel(Protocol):
@@ -202,6 +202,14 @@ def camera_scale(model: CameraModel, point: np.ndarray, frame: SheetFrame | None
     return float(np.sqrt(abs(np.linalg.det(j[:, :2]))))
 
 
+def own_spacing(models: Sequence[CameraModel], centre, frame: SheetFrame | None = None) -> float:
+    """The cameras' own grid spacing (mm) at the sheet point ``centre`` = (x, y): the mean
+    of their mm/px there (a dewarped image of that spacing has about as many pixels as a
+    camera image)."""
+    point = np.array([[float(centre[0]), float(centre[1]), 0.0]])
+    return float(np.mean([1.0 / camera_scale(m, point, frame) for m in models]))
+
+
 def _footprint(model: CameraModel, size: tuple[int, int], frame: SheetFrame,
                n: int = 16) -> np.ndarray:
     """The image border of a camera (``size`` = (width, height)) on the sheet plane:
@@ -312,8 +320,8 @@ def common_grid(models: Sequence[CameraModel], image_sizes: Sequence[tuple[int, 
                 f"y {common[2]:.3f}..{common[3]:.3f} mm")
         region = (x_min, x_max, y_min, y_max)
     if spacing is None:
-        centre = np.array([[0.5 * (region[0] + region[1]), 0.5 * (region[2] + region[3]), 0]])
-        spacing = float(np.mean([1.0 / camera_scale(m, centre, frame) for m in models]))
+        spacing = own_spacing(models, (0.5 * (region[0] + region[1]),
+                                       0.5 * (region[2] + region[3])), frame)
     nx = int(np.floor((region[1] - region[0]) / spacing)) + 1
     ny = int(np.floor((region[3] - region[2]) / spacing)) + 1
     return PlaneGrid(float(region[0]), float(region[2]), float(spacing), (ny, nx))

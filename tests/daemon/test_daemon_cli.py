@@ -315,3 +315,29 @@ def test_submit_wait_says_why_a_job_failed(monkeypatch, data_dir, tmp_path, caps
         code, out, err = run(["submit", str(data_dir / "a0.tif"), str(data_dir / "b0.tif"),
                               "--wait", *quiet], capsys)
         assert code == 1 and "InputError: the common grid is too small" in err, err
+
+
+def test_a_too_fine_grid_names_the_cameras_own_spacing(tmp_path):
+    """The refusal of a too-fine stereo.spacing says the cameras' own spacing: the one the
+    default grid has (to the 4 digits shown), not the refused one."""
+    import re
+
+    from _daemon_helpers import write_stereo_recording
+
+    from pairs_cl import calvi
+    from pairs_cl.daemon.errors import ContentError
+    from pairs_cl.daemon.stereo_jobs import _check_grid
+    from pairs_cl.stereo.geometry import common_grid
+
+    _, cal = write_stereo_recording(tmp_path, 128, (0.1, 0.0, 0.05), 1)
+    models = list(calvi.load(cal))
+    sizes = [tuple(m.image_size) for m in models]
+    for region in (None, [-2.0, 2.0, -1.5, 1.5]):
+        own = common_grid(models, sizes, region=None if region is None else tuple(region))
+        spec = {"spacing": 1e-5} if region is None else {"spacing": 1e-5, "region": region}
+        with pytest.raises(ContentError, match="makes a common grid of") as err:
+            _check_grid(models, spec)
+        said = float(re.search(r"own is about ([0-9.e+-]+) mm", str(err.value)).group(1))
+        assert said == float(f"{own.spacing:.4g}") and abs(said - 1e-5) > 1e-3
+        _check_grid(models, {"spacing": own.spacing, **({} if region is None else
+                                                          {"region": region})})  # the control

@@ -90,7 +90,8 @@ def test_quadruplets_calibration_and_the_project_file(frames, tmp_path):
 
 def test_the_surface_option_goes_into_the_stereo_job(frames, tmp_path):
     """The Stereo tab's "fit a smooth sheet surface" is the job's ``stereo.surface``; left
-    off, the job spec is protocol 1.2's (no ``surface`` key: older daemons take it)."""
+    off, the job spec is protocol 1.2's (no ``surface`` key: older daemons take it); an
+    option not the default travels, and the daemon reads the spec as the tab meant it."""
     import queue
     from types import SimpleNamespace
 
@@ -120,7 +121,8 @@ def test_the_surface_option_goes_into_the_stereo_job(frames, tmp_path):
         submit_stereo(rq, SimpleNamespace(project="st", copy_to=None), st, cal)
         assert rq.events.get_nowait()[0] == "submitted"
     assert [s.get("surface") for s in sent] == [None, True]
-    assert "surface" not in sent[0] and sent[0]["disparity"] is True
+    # the defaults (disparity on, tolerance 0.1, 20 pairs) are the daemon's own: not sent
+    assert sent[0] == {"calibration": str(cal)}
     # protocol 1.6's w_filter and warping: sent only when not the default
     assert "w_filter" not in sent[0] and "warping" not in sent[0]
     st = _stereo(proj, cam1, cam2, calibration=str(cal), w_filter=False, warping=True)
@@ -128,6 +130,13 @@ def test_the_surface_option_goes_into_the_stereo_job(frames, tmp_path):
     submit_stereo(rq, SimpleNamespace(project="st", copy_to=None), st, cal)
     assert rq.events.get_nowait()[0] == "submitted"
     assert sent[-1]["w_filter"] is False and sent[-1]["warping"] is True
+    st = _stereo(proj, cam1, cam2, calibration=str(cal), disparity=False, tolerance=0.05,
+                 disparity_pairs=3)
+    st.output.folder = str(tmp_path / "out")
+    submit_stereo(rq, SimpleNamespace(project="st", copy_to=None), st, cal)
+    assert rq.events.get_nowait()[0] == "submitted"
+    assert sent[-1] == {"calibration": str(cal), "disparity": False, "tolerance": 0.05,
+                        "disparity_pairs": 3}
 
 
 def test_the_queue_refuses_what_the_daemon_cannot_run(frames, tmp_path, client):
