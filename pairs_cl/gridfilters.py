@@ -12,8 +12,8 @@ function here gives what the scipy function it names gives, tested against it
 * :func:`correlate_nearest` = ``ndimage.correlate(x, k, mode="nearest")``, to the bit:
   the same products summed in the same order (weights under DBL_EPSILON left out, as
   scipy does);
-* :func:`gaussian_nearest` = ``ndimage.gaussian_filter(x, sigma, mode="nearest")``
-  (``truncate=4``, ``axes``), to the bit: the same weights, folded the way scipy folds a
+* :func:`gaussian_nearest` = ``ndimage.gaussian_filter(x, sigma, mode="nearest",
+  axes=axes)`` (scipy's ``truncate=4``), to the bit: the same weights, folded the way scipy folds a
   symmetric kernel;
 * :func:`maximum_nearest` = ``ndimage.maximum_filter(x, size, mode="nearest")``, exact
   (for arrays without NaN);
@@ -69,14 +69,10 @@ def _box_1d(x: np.ndarray, size: int, axis: int) -> np.ndarray:
 
 
 def box_mean(x, size: int) -> np.ndarray:
-    """The mean over ``size`` x ``size`` neighbours, edge values repeated:
+    """The mean over ``size`` x ``size`` neighbours (``size`` >= 2), edge values repeated:
     ``scipy.ndimage.uniform_filter(x, size, mode="nearest")`` to the bit."""
     size = int(size)
-    if size < 1:
-        raise ValueError(f"box_mean: size must be at least 1, not {size}")
     out = np.asarray(x, np.float64)
-    if size == 1:
-        return out.copy()
     for axis in range(out.ndim):
         out = _box_1d(out, size, axis)
     return out
@@ -93,9 +89,6 @@ def correlate_nearest(x, weights) -> np.ndarray:
     summed in the weights' C order, those with ``|w| <= DBL_EPSILON`` left out)."""
     x = np.asarray(x, np.float64)
     w = np.asarray(weights, np.float64)
-    if w.ndim != x.ndim:
-        raise ValueError(f"correlate_nearest: weights of {w.ndim} dimensions for an array "
-                         f"of {x.ndim}")
     centre = [s // 2 for s in w.shape]
     pad = _pad_nearest(x, centre, [s - 1 - c for s, c in zip(w.shape, centre, strict=True)])
     out = np.zeros_like(x)
@@ -130,20 +123,16 @@ def _symmetric_1d(x: np.ndarray, fw: np.ndarray, axis: int) -> np.ndarray:
     return np.moveaxis(out, 0, axis)
 
 
-def gaussian_nearest(x, sigma: float, truncate: float = 4.0, axes=None) -> np.ndarray:
+def gaussian_nearest(x, sigma: float, axes) -> np.ndarray:
     """The Gaussian filter of standard deviation ``sigma`` (grid steps, radius
-    ``int(truncate sigma + 0.5)``) along ``axes`` (all by default), edge values
-    repeated: ``scipy.ndimage.gaussian_filter(x, sigma, mode="nearest",
-    truncate=truncate, axes=axes)`` to the bit.  (Several fields stacked along an axis
-    left out of ``axes`` are filtered at once, each as on its own.)"""
+    ``int(4 sigma + 0.5)``) along ``axes``, edge values repeated:
+    ``scipy.ndimage.gaussian_filter(x, sigma, mode="nearest", axes=axes)`` to the bit.
+    (Several fields stacked along an axis left out of ``axes`` are filtered at once, each
+    as on its own.)"""
     out = np.asarray(x, np.float64)
-    sigma = float(sigma)
-    if sigma <= 1e-15:
-        return out.copy()
-    fw = _gaussian_weights(sigma, int(truncate * sigma + 0.5))[::-1]
-    if np.any(np.abs(fw - fw[::-1]) > _EPS):  # scipy's test (never so for a Gaussian)
-        raise AssertionError("gaussian_nearest: asymmetric weights")
-    for axis in range(out.ndim) if axes is None else axes:
+    # scipy's weights, reversed as its correlate1d takes them (a Gaussian is symmetric)
+    fw = _gaussian_weights(float(sigma), int(4.0 * float(sigma) + 0.5))[::-1]
+    for axis in axes:
         out = _symmetric_1d(out, fw, axis)
     return out
 
@@ -162,17 +151,14 @@ def maximum_nearest(x, size: int = 3) -> np.ndarray:
     return out
 
 
-def erode_cross(mask, iterations: int = 1, border_value: int = 0) -> np.ndarray:
-    """``mask`` eroded ``iterations`` times by the cross (a point and its 4 (2-D)
+def erode_cross(mask, iterations: int, border_value: int = 0) -> np.ndarray:
+    """``mask`` eroded ``iterations`` (>= 1) times by the cross (a point and its 4 (2-D)
     neighbours), the outside taken as ``border_value``:
     ``scipy.ndimage.binary_erosion(mask, iterations=iterations,
     border_value=border_value)``."""
     out = np.asarray(mask, bool).copy()
     border = bool(border_value)
-    n = int(iterations)
-    done = 0
-    while n < 1 or done < n:  # under 1: until it changes no more (scipy's rule)
-        done += 1
+    for _ in range(int(iterations)):
         pad = np.pad(out, 1, constant_values=border)
         core = tuple(slice(1, -1) for _ in range(out.ndim))
         eroded = pad[core].copy()
@@ -182,7 +168,7 @@ def erode_cross(mask, iterations: int = 1, border_value: int = 0) -> np.ndarray:
                 idx[axis] = slice(shift, shift + out.shape[axis])
                 eroded &= pad[tuple(idx)]
         if np.array_equal(eroded, out):
-            break
+            break  # the next erosions change nothing either
         out = eroded
     return out
 
@@ -251,13 +237,11 @@ def idctn_ortho(x) -> np.ndarray:
 
 
 def median(x):
-    """``numpy.median(x)`` of all the values, by numpy's own steps (a partition at the
-    middle and at the last place, the mean of the one or two middle values; NaN where
-    there is one) without its ``numpy.ma`` import."""
+    """``numpy.median(x)`` of all the values (at least one), by numpy's own steps (a
+    partition at the middle and at the last place, the mean of the one or two middle
+    values; NaN where there is one) without its ``numpy.ma`` import."""
     a = np.asarray(x)
     size = a.size
-    if size == 0:
-        return np.median(a)  # numpy's warning and NaN
     kth = [size // 2 - 1, size // 2] if size % 2 == 0 else [(size - 1) // 2]
     inexact = np.issubdtype(a.dtype, np.inexact)
     if inexact:
