@@ -147,9 +147,29 @@ def _number_regex(pattern: str) -> tuple[str, re.Pattern] | None:
     return None
 
 
+_MAGIC = re.compile(r"[*?[]")
+
+
+def _wildcard_text(pattern: str, path: str) -> str:
+    """The part of ``path`` that the wildcards of the glob ``pattern`` matched: the path
+    less the pattern's fixed head (before the first wildcard) and tail (after the last),
+    so that ``2image_?0.tif`` numbers ``2image_30.tif`` 3, not 30 (the basename of a path
+    that does not share them; the whole basename without a wildcard)."""
+    first = _MAGIC.search(pattern)
+    if first is None:
+        return os.path.basename(path)
+    head = pattern[:first.start()]
+    last = max(pattern.rfind("*"), pattern.rfind("?"), pattern.rfind("]"))
+    tail = pattern[last + 1:]
+    if path.startswith(head) and path.endswith(tail) and len(head) + len(tail) <= len(path):
+        return path[len(head):len(path) - len(tail)]
+    return os.path.basename(path)
+
+
 def _expand(pattern: str) -> dict[int | str, Path]:
     """Files matching ``pattern``, keyed by their number (numbered pattern, or a glob whose
-    matches all carry a distinct number) or by their sorted position."""
+    matches all carry a distinct number in the part its wildcards match) or by their
+    sorted position."""
     numbered = _number_regex(pattern)
     if numbered is not None:
         globbed, regex = numbered
@@ -164,7 +184,7 @@ def _expand(pattern: str) -> dict[int | str, Path]:
         paths = [p for p in paths if os.path.isfile(p)]
     else:
         paths = [pattern]
-    numbers = [_NUMBER.search(os.path.basename(p)) for p in paths]
+    numbers = [_NUMBER.search(_wildcard_text(pattern, p)) for p in paths]
     if all(numbers) and len({int(m.group(1)) for m in numbers}) == len(paths):
         return {int(m.group(1)): Path(p) for m, p in zip(numbers, paths, strict=True)}
     return {f"#{i}": Path(p) for i, p in enumerate(paths)}
@@ -221,14 +241,14 @@ def _refuse_time_resolved(pairing: str, source: str) -> None:
                          f"leave --pairing out)")
 
 
-def _check_gaps(found: dict, source: str) -> None:
+def _check_gaps(found: dict, source: str, hint: str = "") -> None:
     keys = [k for k in found if isinstance(k, int)]
     if len(keys) == len(found) and len(keys) > 1:
         missing = sorted(set(range(keys[0], keys[-1] + 1)) - set(keys))
         if missing:
             shown = ", ".join(map(str, missing[:5])) + (" ..." if len(missing) > 5 else "")
             raise InputError(f"{source}: frame number(s) {shown} missing from the numbered "
-                             f"run {keys[0]}..{keys[-1]} (the pairing would shift)")
+                             f"run {keys[0]}..{keys[-1]} (the pairing would shift){hint}")
 
 
 def from_patterns(pattern_a: str, pattern_b: str | None = None, *,
@@ -297,7 +317,9 @@ def from_folder(folder, *, pairing: str = "1-2/3-4") -> Sequence:
             numbers[int(m.group(1))] = p
     if len(numbers) == len(files) and len(files) > 1:
         found = dict(sorted(numbers.items()))
-        _check_gaps(found, str(folder))
+        _check_gaps(found, str(folder), "; if its files are A and B frames named "
+                    "otherwise, give them as two patterns ('DIR/*0.tif' 'DIR/*1.tif') or a "
+                    "list file")
         return _pair_run(_run_frames(list(found.values())), pairing, f"{folder} (numbered run)")
     pages = [_pages(p) for p in files]
     if all(n == 2 for n in pages):

@@ -38,6 +38,29 @@ def test_two_numbered_patterns_pair_by_number_not_by_text(tmp_path):
                                (2, "A009.tif", "B009.tif"), (3, "A010.tif", "B010.tif")]
 
 
+def test_glob_patterns_pair_by_the_number_their_wildcards_match(tmp_path):
+    """OpenPIV's test2 naming, 2image_N0.tif (A) and 2image_N1.tif (B): the number of a
+    frame is the one its pattern's wildcard matched (N), not the name's last number (N0,
+    N1: no A frame would have its B frame)."""
+    for n in (1, 2, 3):
+        _write(tmp_path / f"2image_{n}0.tif")
+        _write(tmp_path / f"2image_{n}1.tif")
+    want = [(k, f"2image_{n}0.tif", f"2image_{n}1.tif") for k, n in enumerate((1, 2, 3))]
+    for wild in ("?", "*"):
+        assert _names(from_patterns(f"{tmp_path}/2image_{wild}0.tif",
+                                    f"{tmp_path}/2image_{wild}1.tif")) == want
+    for n in (1, 2):  # a wildcard in the folder: run1/frame_a.tif ...
+        (tmp_path / f"run{n}").mkdir()
+        _write(tmp_path / f"run{n}" / "frame_a.tif")
+        _write(tmp_path / f"run{n}" / "frame_b.tif")
+    seq = from_patterns(f"{tmp_path}/run*/frame_a.tif", f"{tmp_path}/run*/frame_b.tif")
+    assert [(p.a.path.parent.name, p.b.path.parent.name) for p in seq] == [("run1", "run1"),
+                                                                          ("run2", "run2")]
+    (tmp_path / "2image_31.tif").unlink()  # the control: a missing B frame is still named
+    with pytest.raises(InputError, match=r"A frames without a B frame: .*2image_30\.tif"):
+        from_patterns(f"{tmp_path}/2image_?0.tif", f"{tmp_path}/2image_?1.tif")
+
+
 def test_unpaired_frames_are_named(tmp_path):
     for n in (1, 2, 3):
         _write(tmp_path / f"A{n}.tif")
