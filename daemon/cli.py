@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from pairs_cl.cli import add_config_arguments, config_from_args
-from pairs_cl.cli_experiment import add_scaling_arguments, scaling_spec_from_args
+from pairs_cl.cli_experiment import PairsBar, add_scaling_arguments, scaling_spec_from_args
 from pairs_cl.errors import PairsError
 
 from .__main__ import KEY_ENV, add_server_args, preview_config_from
@@ -358,7 +358,7 @@ def _cmd_submit(args) -> int:
         print(job, flush=True)
         if not args.wait:
             return 0
-        bar = None if args.quiet else _ProgressBar(len(pairs))
+        bar = None if args.quiet else PairsBar(len(pairs), "pairs-cl submit")
         try:
             summary = c.wait(job, timeout=args.timeout, poll=0.5,
                              progress=None if bar is None else bar.update)
@@ -390,28 +390,6 @@ def _pairs_of(paths: list[str], what: str) -> list[tuple[str, str]]:
             f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""))
     return [(str(images[i].absolute()), str(images[i + 1].absolute()))
             for i in range(0, len(images), 2)]
-
-
-class _ProgressBar:
-    """A tqdm bar on stderr over a job's pairs (done and failed), with the rate and the
-    time left; fed by :meth:`Client.wait`'s ``progress``."""
-
-    def __init__(self, total: int):
-        from tqdm import tqdm
-
-        self.bar = tqdm(total=total, unit="pair", file=sys.stderr, dynamic_ncols=True,
-                        desc="pairs-cl submit", smoothing=0.1)
-
-    def update(self, done: int, failed: int, total: int) -> None:
-        if total != self.bar.total:
-            self.bar.total = total
-        self.bar.n = done + failed
-        if failed:
-            self.bar.set_postfix_str(f"{failed} failed", refresh=False)
-        self.bar.refresh()
-
-    def close(self) -> None:
-        self.bar.close()
 
 
 # -- pairs-cl piv --daemon -------------------------------------------------------------------

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from .errors import ConfigError, InputError
 
-__all__ = ["add_piv_arguments", "add_scaling_arguments", "add_plot_arguments",
+__all__ = ["add_piv_arguments", "add_scaling_arguments", "add_plot_arguments", "PairsBar",
            "plot_options_from_args", "scaling_spec_from_args", "cmd_piv",
            "register", "check_output", "check_plot_path",
            "PLOT_SUFFIXES", "COMMAND_HELP"]
@@ -294,19 +294,40 @@ def _dt(args, scaling):
     return scaling.dt if scaling is not None else args.dt
 
 
+class PairsBar:
+    """A tqdm bar on stderr over the pairs of a run, with the rate and the time left, fed
+    with counts (``update(done, failed, total)``): ``pairs-cl piv`` on a sequence and
+    ``submit --wait``.  The pairs done at the first count (those a resumed store or job
+    already holds) are the bar's ``initial``: the rate and the time left are of this
+    run's pairs, not inflated by the ones it skipped."""
+
+    def __init__(self, total: int, desc: str):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, unit="pair", file=sys.stderr, dynamic_ncols=True,
+                        desc=desc, smoothing=0.1)
+        self._first = True
+
+    def update(self, done: int, failed: int = 0, total: int | None = None) -> None:
+        if total is not None and total != self.bar.total:
+            self.bar.total = total
+        if self._first:
+            self._first = False
+            self.bar.initial = done + failed
+        self.bar.n = done + failed
+        if failed:
+            self.bar.set_postfix_str(f"{failed} failed", refresh=False)
+        self.bar.refresh()
+
+    def close(self) -> None:
+        self.bar.close()
+
+
 def _progress_bar(args, total: int):
     if args.quiet or total < 2:
         return None, None
-    from tqdm import tqdm
-
-    bar = tqdm(total=total, unit="pair", file=sys.stderr, dynamic_ncols=True,
-               desc="pairs-cl piv", smoothing=0.1)
-
-    def show(done, _total):
-        bar.n = done
-        bar.refresh()
-
-    return show, bar
+    bar = PairsBar(total, "pairs-cl piv")
+    return (lambda done, _total: bar.update(done)), bar
 
 
 def cmd_piv(args, config_from_args, single_via_daemon=None) -> int:

@@ -338,3 +338,19 @@ def test_double_frame_tiffs_and_time_resolved_selection(tmp_path, capsys):
     assert list(t.pair.values) == [1, 3]
     assert [os.path.basename(f) for f in t.frame_a.values] == ["img0001.tif", "img0003.tif"]
     assert [os.path.basename(f) for f in t.frame_b.values] == ["img0002.tif", "img0004.tif"]
+
+
+def test_the_progress_bar_rate_counts_only_this_runs_pairs():
+    """A resumed store (4 of 10 pairs done before): after one new pair in 10 s the bar
+    says 10 s a pair and 50 s left, not 2 s a pair (5 pairs "in" 10 s) and 10 s left."""
+    from pairs_cl.cli_experiment import PairsBar
+
+    bar = PairsBar(10, "pairs-cl piv")
+    try:
+        bar.bar.start_t = bar.bar._time() - 10.0
+        bar.update(4)  # the first count: the pairs the store already holds
+        bar.update(5)
+        text = bar.bar.format_meter(**{**bar.bar.format_dict, "elapsed": 10.0})
+        assert "5/10" in text and "10.00s/pair" in text and "<00:50" in text, text
+    finally:
+        bar.close()
