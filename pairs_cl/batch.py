@@ -17,13 +17,14 @@ import logging
 import queue
 import threading
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import CancelledError
+from .errors import CancelledError, QualityWarning
 
-__all__ = ["process_sequence", "SequenceReport", "provenance_attrs"]
+__all__ = ["process_sequence", "SequenceReport", "provenance_attrs", "warn_mostly_invalid"]
 
 log = logging.getLogger(__name__)
 
@@ -135,6 +136,20 @@ class _Writer:
             self._thread.join()
 
 
+def warn_mostly_invalid(store, stacklevel: int = 2) -> None:
+    """One QualityWarning naming the pairs of ``store`` (a ResultStore) that the engine
+    found mostly invalid, at the end of a run (the engine's warning of each pair is
+    silenced in a sequence: a long run would repeat it, or drop repeats of one text)."""
+    bad = store.mostly_invalid()
+    if not bad:
+        return
+    shown = ", ".join(f"{i} ({name}: {100 * share:.0f} %)" for i, name, share in bad[:5])
+    warnings.warn(f"{len(bad)} of {store.done_count} pairs mostly invalid (fewer than half of "
+                  f"their vectors passed validation; mostly_invalid = 1 in the store): "
+                  f"pair{'s' if len(bad) > 1 else ''} {shown}{' ...' if len(bad) > 5 else ''}",
+                  QualityWarning, stacklevel=stacklevel + 1)
+
+
 def open_store(sequence, output, attrs: dict, progress):
     """The result store of ``sequence`` with the provenance ``attrs`` (made, or opened to
     resume) and what is left to do: ``(store, todo, skipped, total)``;
@@ -179,6 +194,7 @@ def process_sequence(sequence, output, *, config, engine=None, backend: str = "o
     attrs = provenance_attrs(sequence, config, scaling, dt)
     store, todo, skipped, total = open_store(sequence, output, attrs, progress)
     if not todo:
+        warn_mostly_invalid(store)
         return SequenceReport(Path(output), 0, skipped, total, time.perf_counter() - t0, 0.0)
     if engine is None:
         from .engine import Engine
@@ -203,7 +219,9 @@ def process_sequence(sequence, output, *, config, engine=None, backend: str = "o
                                      f"resume")
             pair, a, b, h = item
             c0 = time.perf_counter()
-            ds = engine.process(a, b, mask=mask, backgrounds=backgrounds, cancel=cancel)
+            with warnings.catch_warnings():  # said once, at the end, for all the pairs
+                warnings.simplefilter("ignore", QualityWarning)
+                ds = engine.process(a, b, mask=mask, backgrounds=backgrounds, cancel=cancel)
             compute += time.perf_counter() - c0
             del a, b
             if scaling is not None:
@@ -219,5 +237,6 @@ def process_sequence(sequence, output, *, config, engine=None, backend: str = "o
             except queue.Empty:
                 reader.join(0.05)
     written = writer.written
+    warn_mostly_invalid(store)
     return SequenceReport(Path(output), written, skipped, total, time.perf_counter() - t0,
                           compute)

@@ -233,12 +233,13 @@ def process_sequence_distributed(sequence, output, *, config, client, backend: s
     """
     from distributed import as_completed
 
-    from .batch import SequenceReport, open_store, provenance_attrs
+    from .batch import SequenceReport, open_store, provenance_attrs, warn_mostly_invalid
 
     t0 = time.perf_counter()
     attrs = provenance_attrs(sequence, config, scaling, dt)
     store, todo, skipped, total = open_store(sequence, output, attrs, progress)
     if not todo:
+        warn_mostly_invalid(store)
         return SequenceReport(Path(output), 0, skipped, total, time.perf_counter() - t0, 0.0)
     client.register_plugin(EnginePlugin(config.to_json(), backend, engine_factory),
                            name=PLUGIN_NAME)
@@ -266,5 +267,6 @@ def process_sequence_distributed(sequence, output, *, config, client, backend: s
     except BaseException:
         client.cancel(futures)
         raise
+    warn_mostly_invalid(store)  # the workers' warnings stay on the workers
     return SequenceReport(Path(output), written, skipped, total, time.perf_counter() - t0,
                           compute)

@@ -36,9 +36,20 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["ResultStore", "is_store", "open_store", "iter_pairs", "remove_store", "STORE_TITLE"]
+__all__ = ["ResultStore", "is_store", "open_store", "iter_pairs", "remove_store", "STORE_TITLE",
+           "PAIR_QUALITY"]
 
 STORE_TITLE = "pairs-cl 2C PIV results of a sequence"
+#: the engine's quality attributes of a result, kept per pair along ``t`` (each describes
+#: one pair: as the store's attributes they said the first pair's alone)
+PAIR_QUALITY = {
+    "valid_fraction": ("f4", np.nan, {"units": "1", "long_name": "share of the vectors that "
+                                      "passed validation"}),
+    "mostly_invalid": ("u1", None, {"long_name": "1 when fewer than half of the vectors "
+                                    "passed validation"}),
+    "no_signal_fraction": ("f4", np.nan, {"units": "1", "long_name": "share of the windows "
+                                          "holding no image signal"}),
+}
 _NAME_WIDTH = 1024  # characters kept of a frame path
 _HASH_WIDTH = 71  # "sha256:" + 64 hex
 
@@ -181,6 +192,7 @@ class ResultStore:
             "hash_b": (f"<U{_HASH_WIDTH}", None, {"long_name": "sha256 of frame B's file"}),
             "seconds": ("f8", np.nan, {"units": "s", "long_name": "engine time"}),
             "done": ("u1", None, {"long_name": "1 once the pair is written"}),
+            **PAIR_QUALITY,
         }
         for name, (dtype, fill, attrs) in per_pair.items():
             root.create_array(name, shape=(n,), chunks=(1,), dtype=dtype, fill_value=fill,
@@ -204,7 +216,8 @@ class ResultStore:
                        f" created by pairs-cl",
             **{k: _jsonable(v) for k, v in self.attrs.items()},
             **{k: _jsonable(v) for k, v in ds.attrs.items()
-               if k not in self.attrs and k not in ("seconds", "passes_run", "title")},
+               if k not in self.attrs and k not in ("seconds", "passes_run", "title")
+               and k not in PAIR_QUALITY},
         })
         zarr.consolidate_metadata(tmp, zarr_format=2)
 
@@ -228,8 +241,24 @@ class ResultStore:
         arrays["hash_a"][k] = hashes[0]
         arrays["hash_b"][k] = hashes[1]
         arrays["seconds"][k] = float(ds.attrs.get("seconds", np.nan))
+        for name in PAIR_QUALITY:
+            if name in arrays and name in ds.attrs:  # (a store of an older pairs-cl: none)
+                arrays[name][k] = ds.attrs[name]
         arrays["done"][k] = 1  # last: the pair is complete
         self._done.add(pair.index)
+
+
+    def mostly_invalid(self) -> list[tuple[int, str, float]]:
+        """(pair index, frame A, share of valid vectors) of the pairs of this run's
+        selection that the store holds and the engine found mostly invalid."""
+        arrays = getattr(self, "_arrays", {})
+        if "mostly_invalid" not in arrays:
+            return []
+        flag, done = np.asarray(arrays["mostly_invalid"][:]), np.asarray(arrays["done"][:])
+        share = np.asarray(arrays["valid_fraction"][:])
+        slots = [(p, self._slot.get(p.index)) for p in self.pairs]
+        return [(p.index, Path(p.a.name).name, float(share[k])) for p, k in slots
+                if k is not None and done[k] and flag[k]]
 
 
 def remove_store(path) -> None:

@@ -147,3 +147,54 @@ def test_unreadable_frame_named_and_earlier_pairs_kept(tmp_path):
     assert list(open_store(out).pair.values) == [0, 1]
     # the reader and writer threads ended
     assert not [t for t in threading.enumerate() if t.name.startswith("pairs-cl-")]
+
+
+class QualityEngine(FakeEngine):
+    """FakeEngine whose calls in ``bad`` give a mostly invalid field: the engine's quality
+    attributes and its QualityWarning."""
+
+    def __init__(self, bad):
+        super().__init__()
+        self.bad = set(bad)
+
+    def process(self, a, b, **kw):
+        import warnings
+
+        from pairs_cl.errors import QualityWarning
+
+        ds = super().process(a, b, **kw)
+        share = 0.3 if self.calls - 1 in self.bad else 0.98
+        ds.attrs.update(valid_fraction=share, mostly_invalid=int(share < 0.5),
+                        no_signal_fraction=0.0)
+        if share < 0.5:
+            warnings.warn("only 30 % of the vectors passed validation", QualityWarning,
+                          stacklevel=2)
+        return ds
+
+
+def test_mostly_invalid_pairs_are_kept_per_pair_and_named_once(tmp_path):
+    """A sequence's quality is per pair: each pair's valid share and mostly_invalid flag
+    along t (not the first pair's as the store's attributes), and one warning at the end
+    naming the mostly invalid pairs (not one per pair: a long run would repeat it, and
+    repeats of one text are dropped), again when a re-run finds them done."""
+    from pairs_cl.errors import QualityWarning
+
+    seq = _run_files(tmp_path, 4)
+    out = tmp_path / "run.zarr"
+    cfg = pairs_cl.preset("preview")
+    with pytest.warns(QualityWarning) as record:
+        process_sequence(seq, out, config=cfg, engine=QualityEngine({1, 3}))
+    assert len(record) == 1, [str(w.message) for w in record]
+    said = str(record[0].message)
+    assert "2 of 4 pairs mostly invalid" in said
+    assert "pairs 1 (f002.tif: 30 %), 3 (f006.tif: 30 %)" in said
+    ds = open_store(out)
+    assert ds["mostly_invalid"].values.tolist() == [0, 1, 0, 1]
+    np.testing.assert_allclose(ds["valid_fraction"].values, [0.98, 0.3, 0.98, 0.3], rtol=1e-6)
+    assert not {"valid_fraction", "mostly_invalid", "no_signal_fraction"} & set(ds.attrs)
+    with pytest.warns(QualityWarning, match="2 of 4 pairs mostly invalid"):
+        rep = process_sequence(seq, out, config=cfg, engine=QualityEngine(set()))
+    assert rep.written == 0
+    good = tmp_path / "good.zarr"  # the control: a sequence of good pairs says nothing
+    process_sequence(seq, good, config=cfg, engine=QualityEngine(set()))
+    assert open_store(good)["mostly_invalid"].values.tolist() == [0, 0, 0, 0]
