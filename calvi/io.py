@@ -102,6 +102,9 @@ def load(path: str | os.PathLike[str]) -> Any:
             doc = json.load(f)
     except json.JSONDecodeError as e:
         raise ModelFileError(f"{os.fspath(path)!r} is not valid JSON ({e}).") from None
+    except UnicodeDecodeError:
+        raise ModelFileError(f"{os.fspath(path)!r} is not a CalVi camera file (JSON text); "
+                             "it is binary: an image?") from None
     if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
         raise ModelFileError(
             f"{os.fspath(path)!r} is not a CalVi camera file (schema {SCHEMA!r} expected)."

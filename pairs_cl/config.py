@@ -821,6 +821,9 @@ def read_config_file(path: str | Path) -> dict[str, Any]:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot read configuration file {str(path)!r}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"configuration file {str(path)!r} is not a text file (TOML or "
+                          f"JSON); is it an image?") from None
     try:
         if path.suffix.lower() == ".json":
             data = json.loads(text)

@@ -128,11 +128,20 @@ def decode_image(data: bytes, suffix: str, name: str) -> np.ndarray:
         elif suffix == ".npy":
             img = np.load(io.BytesIO(data), allow_pickle=False)
         else:
+            import imageio.config
             import imageio.v3 as iio
 
-            img = np.asarray(iio.imread(data, extension=suffix))
+            if suffix and suffix not in imageio.config.known_extensions:
+                raise InputError(f"cannot read image {name}: {suffix} is not an image format "
+                                 f"(TIFF, PNG, BMP, JPEG, .npy ...)")
+            with warnings.catch_warnings():  # its plugins' deprecations are not the user's
+                warnings.simplefilter("ignore", DeprecationWarning)
+                img = np.asarray(iio.imread(data, extension=suffix))
+    except InputError:
+        raise
     except Exception as exc:
-        raise InputError(f"cannot read image {name}: {exc}") from None
+        what = f"its content is not a {suffix} image" if suffix else "not an image"
+        raise InputError(f"cannot read image {name}: {what} ({exc})") from None
     return check_frame(img, f"image {name}")
 
 

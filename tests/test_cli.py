@@ -46,13 +46,28 @@ def test_piv_on_tiff_files(tmp_path, capsys):
 @pytest.mark.parametrize("args,words", [
     (["piv", "missing_a.tif", "missing_b.tif", "-o", "r.nc"], "does not exist"),
     (["piv", "A", "B", "-o", "r.nc", "--config", "nope.toml"], "cannot read configuration"),
+    # an image (binary) where a text file is due: was a UnicodeDecodeError's traceback
+    (["piv", "a.tif", "a.tif", "-o", "r.nc", "--config", "j.bmp"], "is not a text file"),
+    (["piv", "a.tif", "a.tif", "-o", "r.nc", "--calibration", "j.bmp", "--dt", "1"],
+     "is not a CalVi camera file"),
+    (["stereo", "j.bmp", "--cam1", "a.tif", "a.tif", "--cam2", "a.tif", "a.tif", "-o",
+      "s.nc"], "is not a CalVi camera file"),
+    # a text file where an image is due: was imageio's plugin deprecation line and jargon
+    (["piv", "a.tif", "notes.txt", "-o", "r.nc"], ".txt is not an image format"),
+    (["piv", "a.tif", "notes.png", "-o", "r.nc"], "its content is not a .png image"),
 ])
 def test_user_errors_are_one_line_with_exit_2(tmp_path, capsys, monkeypatch, args, words):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "A").write_bytes(b"x")
+    (tmp_path / "j.bmp").write_bytes(b"BM\xe6\x00\xff" * 20)
+    (tmp_path / "notes.txt").write_text("not an image\n")
+    (tmp_path / "notes.png").write_text("not an image\n")
+    pair = synthetic.make_pair((64, 64), synthetic.Uniform(1.0, 0.0), seed=1)
+    tifffile.imwrite(tmp_path / "a.tif", pair.frame_a)
     assert main(args) == 2
     err = capsys.readouterr().err.strip()
-    assert words in err and len(err.splitlines()) == 1 and "Traceback" not in err
+    assert words in err and len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert not (tmp_path / "r.nc").exists() and not (tmp_path / "s.nc").exists()
 
 
 def test_frames_of_different_sizes(tmp_path, capsys):
