@@ -174,7 +174,7 @@ def add_scaling_arguments(p: argparse.ArgumentParser) -> None:
 def add_plot_arguments(p: argparse.ArgumentParser) -> None:
     """What ``--plot`` draws (:class:`pairs_cl.plot.PlotOptions`)."""
     g = p.add_argument_group("picture (--plot)")
-    g.add_argument("--plot-quantity", default="magnitude",
+    g.add_argument("--plot-quantity", default=None,
                    choices=("magnitude", "u", "v", "vorticity", "flags"),
                    help="the colour map: |V| (default), u, v, vorticity (> 0 "
                         "counter-clockwise) or each vector's validation state")
@@ -184,14 +184,33 @@ def add_plot_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--plot-reference", type=float, metavar="LENGTH",
                    help="reference arrow in the velocity's units, px or m/s (default a "
                         "round value near the largest arrows; 0: none)")
-    g.add_argument("--plot-axes", default="auto", choices=("auto", "px", "physical"),
+    g.add_argument("--plot-axes", default=None, choices=("auto", "px", "physical"),
                    help="axes in px, or in mm with m/s (default: physical when scaled)")
-    g.add_argument("--plot-arrows", type=int, default=32, metavar="N",
+    g.add_argument("--plot-arrows", type=int, default=None, metavar="N",
                    help="at most N arrows along each axis (default 32)")
 
 
+#: the options of :func:`add_plot_arguments` (dest -> PlotOptions field)
+_PLOT_OPTIONS = {"plot_quantity": "quantity", "plot_limits": None,
+                 "plot_reference": "reference", "plot_axes": "axes",
+                 "plot_arrows": "max_arrows"}
+
+
+def _check_plot_options_need_plot(args) -> None:
+    """An InputError for a ``--plot-*`` option given without ``--plot`` (it would draw
+    nothing, and a bad value would pass unseen)."""
+    if getattr(args, "plot", None):
+        return
+    given = [d for d in _PLOT_OPTIONS if getattr(args, d, None) is not None]
+    if given:
+        flag = "--" + given[0].replace("_", "-")
+        raise InputError(f"{flag} says what the --plot picture shows; give --plot "
+                         f"PICTURE.png too, or leave {flag} out")
+
+
 def plot_options_from_args(args):
-    """The :class:`~pairs_cl.plot.PlotOptions` of :func:`add_plot_arguments`' options."""
+    """The :class:`~pairs_cl.plot.PlotOptions` of :func:`add_plot_arguments`' options
+    (those not given: PlotOptions' defaults)."""
     from .plot import PlotOptions
 
     vmin = vmax = None
@@ -201,10 +220,9 @@ def plot_options_from_args(args):
         except ValueError:
             raise ConfigError(f"--plot-limits must be VMIN,VMAX; got "
                               f"{args.plot_limits!r}") from None
-    return PlotOptions(quantity=getattr(args, "plot_quantity", "magnitude"), vmin=vmin,
-                       vmax=vmax, reference=getattr(args, "plot_reference", None),
-                       axes=getattr(args, "plot_axes", "auto"),
-                       max_arrows=getattr(args, "plot_arrows", 32))
+    given = {field: getattr(args, dest) for dest, field in _PLOT_OPTIONS.items()
+             if field is not None and getattr(args, dest, None) is not None}
+    return PlotOptions(vmin=vmin, vmax=vmax, **given)
 
 
 def add_piv_arguments(p: argparse.ArgumentParser) -> None:
@@ -357,6 +375,7 @@ def cmd_piv(args, config_from_args, single_via_daemon=None) -> int:
     check_output(out, inputs=inputs, force=args.force,
                  kind="store" if suffix == ".zarr" else "file")
     plot = None
+    _check_plot_options_need_plot(args)
     if args.plot:
         plot = check_plot_path(args.plot, inputs=inputs + [out], force=args.force)
         args.plot_options = plot_options_from_args(args)  # a bad option: said before

@@ -149,6 +149,9 @@ def test_demo_size_zero(tmp_path, capsys):
     (["--scale", "ten", "--dt", "1"], "--scale must be"),
     (["--dt", "-1"], "--dt must be positive"),
     (["--first", "5"], "--first must be in 0..0"),
+    # a picture's option without the picture drew nothing and hid its bad value
+    (["--plot-limits", "1"], "--plot-limits says what the --plot picture shows"),
+    (["--plot-quantity", "vorticity"], "give --plot PICTURE.png too"),
 ])
 def test_bad_sequence_options(tmp_path, capsys, pair, extra, words):
     a, b = pair
