@@ -592,10 +592,16 @@ def _cmd_export(args) -> int:
     return 0
 
 
+#: the store's attributes a statistics file keeps: the method, the package, the units and
+#: the frames its pairs came from
+_PROVENANCE = ("source", "pairs_cl_version", "config", "dt_s", "scaling", "sequence_source",
+               "sequence_pairs")
+
+
 def _cmd_stats(args) -> int:
     from .fileio import atomic_path
     from .statistics import INVALID_FLAGS, sequence_statistics
-    from .store import is_store, iter_pairs
+    from .store import is_store, iter_pairs, open_store
 
     if not is_store(args.result):
         raise InputError(f"{args.result!r} is not a pairs-cl result store (.zarr from "
@@ -608,6 +614,8 @@ def _cmd_stats(args) -> int:
                              invalid_flags=0 if args.all_vectors else INVALID_FLAGS)
     st.attrs["title"] = "pairs-cl statistics of a sequence"
     st.attrs["source_store"] = str(args.result)
+    source = open_store(args.result, done_only=False).attrs  # where the pairs came from
+    st.attrs.update({k: source[k] for k in _PROVENANCE if k in source})
     with atomic_path(out) as tmp:
         st.to_netcdf(tmp, engine="h5netcdf")
     if not args.quiet:

@@ -50,6 +50,10 @@ def test_sequence_folder_to_store_resume_stats_and_export(tmp_path, capsys):
     assert main(["stats", str(out), "-o", str(tmp_path / "st.nc"), "-q"]) == 0
     with xr.open_dataset(tmp_path / "st.nc") as st:
         assert st.attrs["fields"] == 3 and st.mean_U.attrs["units"] == "m s-1"
+        # where the statistics come from: the store's method, package, units and frames
+        source = open_store(out).attrs
+        for key in ("config", "pairs_cl_version", "dt_s", "scaling", "sequence_source"):
+            assert st.attrs[key] == source[key], key
         np.testing.assert_allclose(st.mean_U, open_store(out).U.mean("t"), rtol=1e-5)
     # export: one PIVlab file holding the three pairs
     assert main(["export", str(out), "-o", str(tmp_path / "r.mat"), "--format", "pivlab",
