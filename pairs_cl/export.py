@@ -277,7 +277,7 @@ def _vtk(ds, path: Path) -> list[Path]:
         legacy = not target.name.lower().endswith(".vtu")
         with atomic_path(target) as tmp:
             if legacy:
-                meshio.write(tmp, mesh, file_format="vtk", binary=False)
+                meshio.write(tmp, mesh, file_format="vtk", binary=True)  # meshio nags ASCII
             else:
                 meshio.write(tmp, mesh, file_format="vtu")
         written.append(target)

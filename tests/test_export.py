@@ -91,9 +91,12 @@ def test_pairs_layout_one_file_per_pair(tmp_path):
 
 
 @pytest.mark.parametrize("suffix", [".vtk", ".vtu"])
-def test_vtk_read_back_by_meshio(tmp_path, suffix):
+def test_vtk_read_back_by_meshio(tmp_path, suffix, capfd):
     ds = apply_scaling(_pair(), Scaling((10.0, 10.0), 1e-3))
     (path,) = export(ds, tmp_path / f"r{suffix}")
+    # nothing on the terminal (legacy ASCII made meshio print "Warning: VTK ASCII files
+    # are only meant for debugging." per file, also under -q)
+    assert capfd.readouterr().err == ""
     mesh = meshio.read(path)
     xx, yy = np.meshgrid(ds.x_mm, ds.y_mm)
     np.testing.assert_allclose(mesh.points[:, 0], xx.ravel())
