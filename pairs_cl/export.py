@@ -292,9 +292,11 @@ def _openpiv(ds, path: Path) -> list[Path]:
         if grid is not None and "U" in f:
             xx, yy = grid
             u, v = f["U"].values, f["V"].values
-        else:
+        else:  # OpenPIV's frame, as its tools.transform_coordinates makes it before its
+            # windef saves a field: the rows top first, their y reversed (y up), v negated
             xx, yy = _grid(f)
-            u, v = f["u"].values, f["v"].values
+            yy = yy.min() + yy.max() - yy
+            u, v = f["u"].values, -f["v"].values
         flags = f["flags"].values.astype(np.int64) if "flags" in f else np.zeros(xx.shape, int)
         # 2 replaced, 1 rejected and left so (no peak, a failed test, no signal), 0 valid
         oflags = np.where((flags & _REPLACED) > 0, 2,
@@ -370,9 +372,15 @@ def _dataset_from_columns(x, y, fields: dict, attrs: dict):
 
 
 def read_openpiv(path):
-    """An OpenPIV text file (``x y u v [flags [mask]]``, image axes as OpenPIV's
-    ``tools.save`` writes them before ``transform_coordinates``) as a Dataset on pairs-cl's
-    axes (same pixel centres: OpenPIV's window centres are at (W - 1)/2 like ours)."""
+    """An OpenPIV text file (``x y u v [flags [mask]]``, ``tools.save``'s columns) as a
+    Dataset on pairs-cl's axes (the same pixel positions: ``bench/peer_openpiv.py``).
+
+    OpenPIV's own files (``windef``'s, and ``tools.save`` after
+    ``tools.transform_coordinates``, as its tutorials do) are in its right-handed frame: the
+    top row of vectors first but labelled with the largest y, v positive upwards.  A field
+    saved before ``transform_coordinates`` (the image axes) has its y growing along the
+    file.  The order of the rows tells them apart, and the first is turned into the image
+    axes (y downwards, v downwards)."""
     try:
         table = np.loadtxt(path, comments="#", ndmin=2)
     except (OSError, ValueError) as exc:
@@ -380,14 +388,17 @@ def read_openpiv(path):
     if table.shape[1] < 4:
         raise InputError(f"{str(path)!r}: expected columns x y u v [flags mask]; got "
                          f"{table.shape[1]}")
-    fields = {"u": (table[:, 2], {"units": "px"}), "v": (table[:, 3], {"units": "px"})}
+    y, v = table[:, 1], table[:, 3]
+    if y[0] > y[-1]:  # OpenPIV's y-up frame (transform_coordinates)
+        y, v = y.min() + y.max() - y, -v
+    fields = {"u": (table[:, 2], {"units": "px"}), "v": (v, {"units": "px"})}
     if table.shape[1] >= 5:
         of = table[:, 4].astype(int)
         flags = np.where(of == 2, _REPLACED, np.where(of == 1, 2, 0))
         if table.shape[1] >= 6:
             flags = flags | np.where(table[:, 5] > 0, _MASKED, 0)
         fields["flags"] = (flags, {})
-    ds = _dataset_from_columns(table[:, 0], table[:, 1], fields,
+    ds = _dataset_from_columns(table[:, 0], y, fields,
                                {"source": f"OpenPIV text {Path(path).name}"})
     if "flags" in ds:
         ds["flags"] = ds["flags"].fillna(0).astype(np.uint8)

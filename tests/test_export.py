@@ -116,10 +116,42 @@ def test_openpiv_text_read_back_by_numpy_and_our_reader(tmp_path):
     np.testing.assert_allclose(table[:, 2], np.nan_to_num(ds.u.values.ravel(), nan=np.nan),
                                rtol=1e-4)  # %.4e: 5 significant digits
     assert table[1 * NX + 2, 4] == 2 and table[3 * NX + 0, 5] == 1
+    # OpenPIV's frame (what its windef writes and display_vector_field draws): the top
+    # row first, labelled with the largest y; v upwards
+    np.testing.assert_allclose(table[:NX, 1], ds.y.values[-1])
+    np.testing.assert_allclose(table[:, 3], -ds.v.values.ravel(), rtol=1e-4)
     back = read_openpiv(path)
     np.testing.assert_allclose(back.x, ds.x)
+    np.testing.assert_allclose(back.y, ds.y)
     np.testing.assert_allclose(back.v, ds.v, rtol=1e-4)
     assert back.flags.values[1, 2] == 4 and back.flags.values[3, 0] == 64
+
+
+def _openpiv_save(path, x, y, u, v, flags, mask):
+    """openpiv.tools.save (0.26.1) of 2-D arrays: their rows in order, '%.4e', tabs."""
+    table = np.column_stack([a.ravel() for a in (x, y, u, v, flags, mask)])
+    np.savetxt(path, table, fmt="%.4e", delimiter="\t",
+               header="\t".join(("x", "y", "u", "v", "flags", "mask")))
+
+
+@pytest.mark.parametrize("transformed", [True, False])
+def test_openpiv_files_of_either_frame_are_read_on_our_axes(tmp_path, transformed):
+    """OpenPIV's windef saves after tools.transform_coordinates (y = y[::-1], v *= -1):
+    its v is up and its rows are labelled bottom-up; a field saved before it is on the
+    image axes. Both read back as the field itself (the transformed one was read with v
+    of the wrong sign and upside down)."""
+    ds = _pair()
+    x, y = np.meshgrid(ds.x.values, ds.y.values)  # get_coordinates: image axes
+    u, v = ds.u.values.astype(float), ds.v.values.astype(float)
+    flags = np.zeros_like(u)
+    if transformed:  # openpiv.tools.transform_coordinates, as windef.piv calls it
+        y, v = y[::-1, :], -v
+    _openpiv_save(tmp_path / "f.txt", x, y, u, v, flags, flags)
+    back = read_openpiv(tmp_path / "f.txt")
+    np.testing.assert_allclose(back.y, ds.y)
+    np.testing.assert_allclose(back.u, ds.u, rtol=1e-4)
+    np.testing.assert_allclose(back.v, ds.v, rtol=1e-4)
+    assert not np.allclose(back.v, -ds.v, rtol=1e-4)  # the control: the sign is seen
 
 
 def test_every_exporter_marks_the_engines_rejected_vectors(tmp_path):
