@@ -265,6 +265,9 @@ class Client:
         wake = threading.Event()
         ended = False
         counts = {"done": 0, "failed": 0}
+        # the pairs the events told of, by index: a status poll may have counted a pair
+        # before its event arrives, so the counts are the larger of the two, never the sum
+        seen: dict[str, set] = {"done": set(), "failed": set()}
         lock = threading.Lock()
 
         def on_event(msg: Message) -> None:
@@ -274,8 +277,10 @@ class Client:
             if msg.msg_type in _JOB_END_EVENTS:
                 ended = True
             elif msg.msg_type == "job_pair_done":
+                kind = "failed" if "ename" in msg.content else "done"
                 with lock:
-                    counts["failed" if "ename" in msg.content else "done"] += 1
+                    seen[kind].add(msg.content.get("pair", len(seen[kind])))
+                    counts[kind] = max(counts[kind], len(seen[kind]))
             wake.set()
 
         topics = _JOB_END_EVENTS + (("job_pair_done",) if progress is not None else ())

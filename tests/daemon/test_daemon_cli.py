@@ -341,3 +341,38 @@ def test_a_too_fine_grid_names_the_cameras_own_spacing(tmp_path):
         assert said == float(f"{own.spacing:.4g}") and abs(said - 1e-5) > 1e-3
         _check_grid(models, {"spacing": own.spacing, **({} if region is None else
                                                           {"region": region})})  # the control
+
+
+def test_wait_counts_a_pair_once_when_its_event_follows_the_status_poll():
+    """A pair that failed is counted by the status poll; its job_pair_done event, arriving
+    after, counted it again: the bar of one pair read '2 pair, 2 failed'."""
+    from pairs_cl.daemon.client import Client
+    from pairs_cl.daemon.protocol import Message
+
+    c = Client.__new__(Client)  # no daemon: the two sources of counts scripted
+    delivered = {}
+    polls = []
+
+    class Sub:
+        def close(self):
+            pass
+
+    def subscribe(callback, **kw):
+        delivered["cb"] = callback
+        return Sub()
+
+    def status(job_id):
+        polls.append(job_id)
+        if len(polls) == 2:  # the first poll saw the failure; its event comes now
+            delivered["cb"](Message({"msg_type": "job_pair_done"}, {},
+                                    {"job_id": "j", "pair": 0, "ename": "InputError",
+                                     "evalue": "bad"}))
+        state = "done" if len(polls) == 3 else "running"
+        return {"job": {"state": state, "pairs_done": 0, "pairs_failed": 1,
+                        "pairs_total": 1}}
+
+    c.subscribe, c.status = subscribe, status
+    seen = []
+    c.wait("j", poll=0.01, timeout=5, progress=lambda *a: seen.append(a))
+    assert seen and all(done + failed <= total for done, failed, total in seen), seen
+    assert seen[-1] == (0, 1, 1)
