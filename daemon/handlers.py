@@ -35,7 +35,7 @@ from .errors import (
     error_name,
 )
 from .jobs import DONE, FAILED, JobQueue
-from .paths import check_inside, fd_path, open_file
+from .paths import check_inside, fd_path, open_file, said_of
 from .preview import PreviewItem, PreviewSlot
 from .protocol import (
     PROTOCOL_VERSION,
@@ -174,6 +174,8 @@ def check_scaling(state: DaemonState, spec: Any) -> str:
         fd = open_file(where, what=what)
         try:
             return load_camera(fd_path(fd), what)
+        except InputError as exc:
+            raise InputError(said_of(str(exc), fd, path)) from None
         finally:
             os.close(fd)
 

@@ -30,7 +30,7 @@ from pairs_cl.images import decode_image
 from .errors import LimitError, PathError
 from .protocol import short_repr
 
-__all__ = ["open_dir", "open_file", "held_dir", "fd_path", "read_bytes", "read_image_at",
+__all__ = ["open_dir", "open_file", "held_dir", "fd_path", "said_of", "read_bytes", "read_image_at",
            "check_inside"]
 
 _DIR_FLAGS = os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC
@@ -115,6 +115,12 @@ def open_file(path: str | os.PathLike, *, what: str = "file") -> int:
 def fd_path(fd: int) -> Path:
     """A path naming the open file or directory ``fd`` itself (Linux ``/proc``)."""
     return Path(f"/proc/self/fd/{fd}")
+
+
+def said_of(message: str, fd: int, path) -> str:
+    """``message`` (a reader's error about the file opened as ``fd``) with the
+    ``/proc/self/fd/N`` name it was read through said as ``path``, the client's name."""
+    return message.replace(str(fd_path(fd)), str(path))
 
 
 def read_bytes(path: str | os.PathLike, *, what: str = "file",

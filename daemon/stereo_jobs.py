@@ -17,7 +17,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from .errors import ContentError, PathError
-from .paths import check_inside, fd_path, open_file, read_image_at
+from .paths import check_inside, fd_path, open_file, read_image_at, said_of
 from .protocol import short_repr
 
 __all__ = ["check_stereo_spec", "stereo_request", "StereoPairs", "STEREO_DEFAULTS"]
@@ -56,8 +56,9 @@ def _load_models(paths: list[str], roots) -> list:
         fd = open_file(where, what=f"stereo.calibration[{k}]")
         try:
             loaded = calvi.load(fd_path(fd))
-        except ValueError as exc:  # CalibrationError, and UnicodeDecodeError: binary
-            raise ContentError(f"stereo.calibration[{k}] {short_repr(p)}: {exc}") from None
+        except ValueError as exc:  # CalibrationError (a binary file too)
+            raise ContentError(f"stereo.calibration[{k}] {short_repr(p)}: "
+                               f"{said_of(str(exc), fd, p)}") from None
         finally:
             os.close(fd)
         models.extend(loaded if isinstance(loaded, tuple) else [loaded])

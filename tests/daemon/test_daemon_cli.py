@@ -376,3 +376,16 @@ def test_wait_counts_a_pair_once_when_its_event_follows_the_status_poll():
     c.wait("j", poll=0.01, timeout=5, progress=lambda *a: seen.append(a))
     assert seen and all(done + failed <= total for done, failed, total in seen), seen
     assert seen[-1] == (0, 1, 1)
+
+
+def test_a_bad_calibration_is_named_as_given_not_by_the_daemons_fd(server, data_dir,
+                                                                   capsys):
+    """The daemon reads a calibration through /proc/self/fd/N (opened where it was
+    checked); its refusal named that instead of the user's file."""
+    bad = data_dir / "cam.bmp"
+    bad.write_bytes(b"BM\xe6\x00\xff" * 20)
+    code, out, err = run(["submit", str(data_dir / "a0.tif"), str(data_dir / "b0.tif"),
+                          "--daemon", str(server.connection_file), "--calibration", str(bad),
+                          "--dt", "1e-3"], capsys)
+    assert code == 2 and "is not a CalVi camera file" in err and str(bad) in err, err
+    assert "/proc/self/fd" not in err
