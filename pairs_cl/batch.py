@@ -13,6 +13,7 @@ it are kept, and a re-run goes on from there.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import queue
 import threading
@@ -22,9 +23,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import CancelledError, QualityWarning
+from .errors import CancelledError, InputError, QualityWarning
 
-__all__ = ["process_sequence", "SequenceReport", "provenance_attrs", "warn_mostly_invalid"]
+__all__ = ["process_sequence", "SequenceReport", "provenance_attrs", "warn_mostly_invalid",
+           "pair_errors"]
 
 log = logging.getLogger(__name__)
 
@@ -136,6 +138,16 @@ class _Writer:
             self._thread.join()
 
 
+@contextlib.contextmanager
+def pair_errors(pair):
+    """An InputError of ``pair``'s computation (a blank frame...) names the pair and its
+    frames: the engine's own message says "frame B", not which of a sequence's files."""
+    try:
+        yield
+    except InputError as exc:
+        raise InputError(f"pair {pair.index} ({pair.a.name} + {pair.b.name}): {exc}") from None
+
+
 def warn_mostly_invalid(store, stacklevel: int = 2) -> None:
     """One QualityWarning naming the pairs of ``store`` (a ResultStore) that the engine
     found mostly invalid, at the end of a run (the engine's warning of each pair is
@@ -219,8 +231,8 @@ def process_sequence(sequence, output, *, config, engine=None, backend: str = "o
                                      f"resume")
             pair, a, b, h = item
             c0 = time.perf_counter()
-            with warnings.catch_warnings():  # said once, at the end, for all the pairs
-                warnings.simplefilter("ignore", QualityWarning)
+            with warnings.catch_warnings(), pair_errors(pair):
+                warnings.simplefilter("ignore", QualityWarning)  # said once, at the end
                 ds = engine.process(a, b, mask=mask, backgrounds=backgrounds, cancel=cancel)
             compute += time.perf_counter() - c0
             del a, b

@@ -189,12 +189,14 @@ def process_arrays(frame_a, frame_b, plugin_name: str):
 
 
 def _compute(plugin, pair, scaling_json: str, hashes: bool):
+    from .batch import pair_errors
     from .sequence import file_hash, read_frame
 
     engine = plugin.get_engine()
     a, b = read_frame(pair.a), read_frame(pair.b)
     h = (file_hash(pair.a.path), file_hash(pair.b.path)) if hashes else ("", "")
-    ds = engine.process(a, b)
+    with pair_errors(pair):
+        ds = engine.process(a, b)
     if scaling_json:
         from .units import from_json
 

@@ -198,3 +198,20 @@ def test_mostly_invalid_pairs_are_kept_per_pair_and_named_once(tmp_path):
     good = tmp_path / "good.zarr"  # the control: a sequence of good pairs says nothing
     process_sequence(seq, good, config=cfg, engine=QualityEngine(set()))
     assert open_store(good)["mostly_invalid"].values.tolist() == [0, 0, 0, 0]
+
+
+def test_an_input_error_of_a_pair_names_the_pair_and_its_frames(tmp_path):
+    """The engine's "frame B is blank" says not which of a sequence's files it is."""
+
+    class BlankAt(FakeEngine):
+        def process(self, a, b, **kw):
+            if self.calls == 1:
+                raise InputError("frame B is blank: every pixel is 0")
+            return super().process(a, b, **kw)
+
+    seq = _run_files(tmp_path, 3)
+    out = tmp_path / "run.zarr"
+    with pytest.raises(InputError, match=r"^pair 1 \(.*f002\.tif \+ .*f003\.tif\): frame B is "
+                                         r"blank"):
+        process_sequence(seq, out, config=pairs_cl.preset("preview"), engine=BlankAt())
+    assert open_store(out).pair.values.tolist() == [0]  # the pair before it is kept

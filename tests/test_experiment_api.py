@@ -9,7 +9,7 @@ SURFACE = {
                           "from_folder", "from_list", "from_paths", "sequence_from_args",
                           "read_frame", "file_hash"],
     "pairs_cl.batch": ["process_sequence", "SequenceReport", "provenance_attrs",
-                       "warn_mostly_invalid"],
+                       "warn_mostly_invalid", "pair_errors"],
     "pairs_cl.store": ["ResultStore", "is_store", "open_store", "iter_pairs", "remove_store",
                        "STORE_TITLE", "PAIR_QUALITY"],
     "pairs_cl.units": ["Scaling", "PlaneCalibration", "apply_scaling", "parse_scale",
