@@ -87,51 +87,6 @@ def config_from_args(args):
     return parse_config(args.preset)
 
 
-
-
-def _cmd_piv(args) -> int:
-    from .images import read_image
-    from .result import write_result
-
-    config = config_from_args(args)
-    a = read_image(args.frame_a)
-    b = read_image(args.frame_b)
-    mask = None
-    if args.mask:
-        from .preprocess import load_mask
-
-        mask = load_mask(args.mask)
-    backgrounds = None
-    if args.background:
-        backgrounds = tuple(read_image(p) for p in args.background)
-    t0 = time.perf_counter()
-    if args.daemon and (mask is not None or backgrounds is not None):
-        raise InputError("--mask and --background are not sent to a daemon yet; "
-                         "run without --daemon")
-    if args.daemon:
-        from .daemon.cli import piv_via_daemon
-
-        ds = piv_via_daemon(args.daemon, a, b, config,
-                            scaling=getattr(args, "scaling_spec", None))
-    else:
-        from .engine import Engine
-
-        engine = Engine(config, backend=args.backend)
-        ds = engine.process(a, b, mask=mask, backgrounds=backgrounds,
-                            progress=_progress_printer(args.quiet))
-    write_result(ds, args.output)
-    if args.plot:
-        from .plot import plot_result
-
-        plot_result(ds, args.plot, title=f"{Path(args.frame_a).name} -> {Path(args.frame_b).name}",
-                    options=getattr(args, "plot_options", None))
-    if not args.quiet:
-        n_rep = int((ds.flags.values & 4).astype(bool).sum())
-        print(f"{ds.u.size} vectors ({n_rep} replaced) in {time.perf_counter() - t0:.2f} s "
-              f"-> {args.output}")
-    return 0
-
-
 def _cmd_background(args) -> int:
     import numpy as np
     import tifffile
@@ -231,7 +186,7 @@ def _add_method_args(p: argparse.ArgumentParser, default_preset: str) -> None:
 def _cmd_piv_experiment(args) -> int:
     from .cli_experiment import cmd_piv
 
-    return cmd_piv(args, config_from_args, _cmd_piv)
+    return cmd_piv(args, config_from_args)
 
 
 def build_parser(command: str | None = "*") -> argparse.ArgumentParser:

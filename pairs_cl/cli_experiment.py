@@ -348,7 +348,7 @@ def _progress_bar(args, total: int):
     return (lambda done, _total: bar.update(done)), bar
 
 
-def cmd_piv(args, config_from_args, single_via_daemon=None) -> int:
+def cmd_piv(args, config_from_args) -> int:
     """``pairs-cl piv``: one pair to .nc, or a sequence to a .zarr store."""
     from .sequence import sequence_from_args
 
@@ -386,9 +386,10 @@ def cmd_piv(args, config_from_args, single_via_daemon=None) -> int:
         if len(seq) > 1 or suffix != ".nc" or seq[0].a.page is not None:
             raise InputError("--daemon takes one pair of image files with a .nc output; "
                              "queue a sequence with 'pairs-cl submit'")
-        args.frame_a, args.frame_b = str(seq[0].a.path), str(seq[0].b.path)
+        if args.mask or args.background:
+            raise InputError("--mask and --background are not sent to a daemon yet; "
+                             "run without --daemon")
         args.scaling_spec = scaling_spec  # the daemon applies it
-        return single_via_daemon(args)
     mask = backgrounds = None
     if args.mask:
         from .preprocess import load_mask
@@ -433,26 +434,32 @@ def _single_pair(args, seq, config, scaling, mask, backgrounds, out: Path, plot)
     pair = seq[0]
     a, b = read_frame(pair.a), read_frame(pair.b)
     t0 = time.perf_counter()
-    engine = Engine(config, backend=args.backend)
-    # the writer's modules load while the pair runs on the device (not earlier: the
-    # imports above hold the GIL too)
-    _import_in_background(("xarray", "h5netcdf") if scaling is not None or plot is not None
-                          else ("h5netcdf",))
-    data = engine.process_data(a, b, mask=mask, backgrounds=backgrounds)
-    result = data
-    if scaling is not None:
-        result = scaling.apply(data.to_dataset())
-    elif plot is not None:
-        result = data.to_dataset()
-    result.attrs.update({k: v for k, v in provenance_attrs(seq, config, scaling,
-                                                           _dt(args, scaling)).items()
-                         if k not in result.attrs or k in ("dt_s", "scaling")})
+    if args.daemon:  # the daemon computes it and applies the scaling
+        from .daemon.cli import piv_via_daemon
+
+        result = data = piv_via_daemon(args.daemon, a, b, config, scaling=args.scaling_spec)
+    else:
+        engine = Engine(config, backend=args.backend)
+        # the writer's modules load while the pair runs on the device (not earlier: the
+        # imports above hold the GIL too)
+        _import_in_background(("xarray", "h5netcdf") if scaling is not None or plot is not None
+                              else ("h5netcdf",))
+        data = engine.process_data(a, b, mask=mask, backgrounds=backgrounds)
+        result = data
+        if scaling is not None:
+            result = scaling.apply(data.to_dataset())
+        elif plot is not None:
+            result = data.to_dataset()
+    if config is not None:  # None: the daemon's own, which its result records
+        result.attrs.update({k: v for k, v in provenance_attrs(seq, config, scaling,
+                                                               _dt(args, scaling)).items()
+                             if k not in result.attrs or k in ("dt_s", "scaling")})
     result.attrs.update({"Conventions": "CF-1.10", "frame_a": pair.a.name,
                          "frame_b": pair.b.name, "hash_a": file_hash(pair.a.path),
                          "hash_b": file_hash(pair.b.path)})
     with atomic_path(out) as tmp:
-        if result is data:
-            data.write_netcdf(tmp)
+        if hasattr(result, "write_netcdf"):  # the engine's ResultData: no xarray needed
+            result.write_netcdf(tmp)
         else:
             result.to_netcdf(tmp, engine="h5netcdf")
     if plot is not None:

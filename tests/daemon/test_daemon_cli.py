@@ -389,3 +389,36 @@ def test_a_bad_calibration_is_named_as_given_not_by_the_daemons_fd(server, data_
                           "--dt", "1e-3"], capsys)
     assert code == 2 and "is not a CalVi camera file" in err and str(bad) in err, err
     assert "/proc/self/fd" not in err
+
+
+def test_piv_daemon_records_provenance_and_leaves_nothing_on_a_failed_plot(
+        server, data_dir, capsys, monkeypatch):
+    """``piv A B -o r.nc --daemon``: the frames' names and hashes and CF's Conventions, as
+    without --daemon (they were missing); a plot that fails takes the new result with it
+    (the .nc was left behind an error exit)."""
+    import pairs_cl.plot
+    from pairs_cl.cli import main as pairs_cl_main
+
+    def run(argv, capsys):
+        code = pairs_cl_main(argv)
+        out, err = capsys.readouterr()
+        return code, out, err
+
+    a, b, out = str(data_dir / "a0.tif"), str(data_dir / "b0.tif"), data_dir / "r.nc"
+    code, _, err = run(["piv", a, b, "-o", str(out), "--daemon", str(server.connection_file),
+                        "--preset", "preview", "-q"], capsys)
+    assert code == 0, err
+    with xr.open_dataset(out) as ds:
+        assert ds.attrs["frame_a"] == a and ds.attrs["hash_b"].startswith("sha256:")
+        assert ds.attrs["Conventions"] == "CF-1.10" and "pairs_cl_version" in ds.attrs
+    out.unlink()
+
+    def full(*args, **kw):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(pairs_cl.plot, "plot_result", full)
+    code, _, err = run(["piv", a, b, "-o", str(out), "--daemon", str(server.connection_file),
+                        "--preset", "preview", "--plot", str(data_dir / "r.png"), "-q"],
+                       capsys)
+    assert code == 2 and "No space left on device" in err
+    assert not out.exists() and not (data_dir / "r.png").exists()
