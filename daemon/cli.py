@@ -7,7 +7,6 @@ callable ``func(args) -> exit status``.  User mistakes print one line on stderr 
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import signal
@@ -426,7 +425,9 @@ def piv_via_daemon(connection_file, frame_a, frame_b, config, *, scaling=None,
 
 def main(argv=None) -> int:
     """``python -m pairs_cl.daemon.cli``: these subcommands alone (for tests and scripts)."""
-    parser = argparse.ArgumentParser(prog="pairs-cl")
+    from pairs_cl.cli import OneLineParser
+
+    parser = OneLineParser(prog="pairs-cl")
     sub = parser.add_subparsers(dest="command")
     register(sub)
     args = parser.parse_args(argv)

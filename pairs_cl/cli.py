@@ -24,7 +24,7 @@ from pathlib import Path
 
 from .errors import DeviceError, InputError, PairsError
 
-__all__ = ["main", "add_config_arguments", "config_from_args"]
+__all__ = ["main", "add_config_arguments", "config_from_args", "OneLineParser"]
 
 #: subcommand -> the module that registers it with ``register(subparsers)`` (imported only
 #: when it is the command)
@@ -59,6 +59,16 @@ _HELP = {
 }
 
 log = logging.getLogger("pairs_cl")
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose mistakes (a missing option, a bad choice or number) are one
+    line on stderr with exit status 2, as every other user mistake: the error and where
+    the options are listed, not the whole usage block.  Subcommands' parsers are of this
+    class too (``add_subparsers`` makes them of the parent's)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def add_config_arguments(p: argparse.ArgumentParser, default_preset: str | None) -> None:
@@ -197,7 +207,7 @@ def build_parser(command: str | None = "*") -> argparse.ArgumentParser:
     def wanted(name: str) -> bool:
         return command == "*" or command == name
 
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="pairs-cl",
         description="Particle image velocimetry by iterative image deformation, on OpenCL.",
     )

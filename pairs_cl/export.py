@@ -102,11 +102,18 @@ def open_result(path):
     path = Path(path)
     if is_store(path):
         return open_store(path)
+    if path.is_dir():
+        raise InputError(f"result {str(path)!r} is a folder that is not a pairs-cl result "
+                         f"store (a .zarr store or a .nc file is expected)")
     if not path.is_file():
         raise InputError(f"result {str(path)!r} does not exist (a .zarr store or a .nc file "
                          f"is expected)")
+    import h5py
     import xarray as xr
 
+    if not h5py.is_hdf5(path):  # HDF5's own words: "file signature not found"
+        raise InputError(f"result {str(path)!r} is not a netCDF-4 file (a .nc result of "
+                         f"pairs-cl piv or stats, or a .zarr store, is expected)")
     try:
         with xr.open_dataset(path, engine="h5netcdf") as ds:
             return ds.load()

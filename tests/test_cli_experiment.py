@@ -361,3 +361,36 @@ def test_the_progress_bar_rate_counts_only_this_runs_pairs():
         assert "5/10" in text and "10.00s/pair" in text and "<00:50" in text, text
     finally:
         bar.close()
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["piv", "{a}", "{b}"], "pairs-cl piv: error: the following arguments are required: "
+                            "-o/--output (see pairs-cl piv --help)"),
+    (["piv", "{a}", "{b}", "-o", "r.nc", "--pairing", "1-3"], "argument --pairing: invalid "
+                                                                "choice: '1-3'"),
+    (["piv", "{a}", "{b}", "-o", "r.nc", "--count", "x"], "invalid int value: 'x'"),
+    (["export", "r.zarr", "-o", "x.csv", "--format", "xyz"], "invalid choice: 'xyz'"),
+    (["nonsense"], "pairs-cl: error: argument COMMAND: invalid choice: 'nonsense'"),
+])
+def test_a_parser_mistake_is_one_line_not_the_usage(tmp_path, capsys, pair, monkeypatch,
+                                                    argv, words):
+    """A missing option, a bad choice or number: one line and exit status 2 (argparse's
+    usage block of 13 lines came first)."""
+    a, b = pair
+    monkeypatch.chdir(tmp_path)
+    before = _listing(tmp_path)
+    with pytest.raises(SystemExit) as e:
+        main([w.format(a=a, b=b) for w in argv])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and err.count("\n") == 1 and words in err, err
+    assert _listing(tmp_path) == before
+
+
+def test_export_of_something_not_a_result_is_said_plainly(tmp_path, capsys, pair):
+    (tmp_path / "other.nc").write_text("not netCDF")
+    (tmp_path / "folder").mkdir()
+    err = _mistake(tmp_path, capsys, ["export", str(tmp_path / "other.nc"), "-o",
+                                      str(tmp_path / "x.csv")], "is not a netCDF-4 file")
+    assert "signature" not in err  # HDF5's words
+    _mistake(tmp_path, capsys, ["export", str(tmp_path / "folder"), "-o",
+                                str(tmp_path / "x.csv")], "is a folder that is not a pairs-cl")
