@@ -382,6 +382,16 @@ def cmd_piv(args, config_from_args) -> int:
         if args.plot_options.axes == "physical" and scaling is None:
             raise ConfigError("--plot-axes physical needs a scaling (--scale/--dt, "
                               "--calibration/--dt or the configuration's [scaling])")
+    if getattr(args, "dask", None):  # said before any work (and before the progress bar)
+        if args.daemon:
+            raise InputError("give --daemon (one pair on a daemon) or --dask (a sequence on "
+                             "a Dask cluster), not both")
+        if suffix == ".nc":
+            raise InputError("--dask runs a sequence into a store (-o NAME.zarr); one pair "
+                             "into a .nc file runs here: leave --dask out")
+        if args.mask or args.background:
+            raise InputError("--mask and --background are not sent to Dask workers yet; "
+                             "run without --dask")
     if args.daemon:
         if len(seq) > 1 or suffix != ".nc" or seq[0].a.page is not None:
             raise InputError("--daemon takes one pair of image files with a .nc output; "
@@ -485,7 +495,7 @@ def _sequence(args, seq, config, scaling, mask, backgrounds, out: Path, plot) ->
     show, bar = _progress_bar(args, len(seq))
     try:
         if getattr(args, "dask", None):
-            rep = _on_dask(args, seq, config, scaling, mask, backgrounds, out, show)
+            rep = _on_dask(args, seq, config, scaling, out, show)
         else:
             rep = process_sequence(seq, out, config=config, backend=args.backend,
                                    scaling=scaling, dt=_dt(args, scaling), mask=mask,
@@ -506,10 +516,7 @@ def _sequence(args, seq, config, scaling, mask, backgrounds, out: Path, plot) ->
     return 0
 
 
-def _on_dask(args, seq, config, scaling, mask, backgrounds, out, show):
-    if mask is not None or backgrounds is not None:
-        raise InputError("--mask and --background are not sent to Dask workers yet; run "
-                         "without --dask")
+def _on_dask(args, seq, config, scaling, out, show):
     with dask_client(args) as client:
         from .distributed import process_sequence_distributed
 

@@ -156,6 +156,10 @@ def test_demo_size_zero(tmp_path, capsys):
     # a picture's option without the picture drew nothing and hid its bad value
     (["--plot-limits", "1"], "--plot-limits says what the --plot picture shows"),
     (["--plot-quantity", "vorticity"], "give --plot PICTURE.png too"),
+    # --dask on one pair into a .nc file was ignored (the pair ran here), and beside
+    # --daemon too; beside --mask it was refused only after the progress bar was drawn
+    (["--dask", "local:1"], "one pair into a .nc file runs here: leave --dask out"),
+    (["--dask", "local:1", "--daemon", "d.json"], "not both"),
 ])
 def test_bad_sequence_options(tmp_path, capsys, pair, extra, words):
     a, b = pair
@@ -394,3 +398,11 @@ def test_export_of_something_not_a_result_is_said_plainly(tmp_path, capsys, pair
     assert "signature" not in err  # HDF5's words
     _mistake(tmp_path, capsys, ["export", str(tmp_path / "folder"), "-o",
                                 str(tmp_path / "x.csv")], "is a folder that is not a pairs-cl")
+
+
+def test_dask_with_a_mask_is_refused_before_any_work(tmp_path, capsys, pair):
+    """(It was refused after the progress bar of the pairs was drawn.)"""
+    run = _frames(tmp_path / "two", 2, shape=(64, 64))
+    _mistake(tmp_path, capsys, ["piv", str(run), "-o", str(tmp_path / "r.zarr"),
+                                "--dask", "local:1", "--mask", str(pair[0])],
+             "not sent to Dask workers yet")
