@@ -100,15 +100,37 @@ def _frame(ds):
         if s is not None and s.y_axis == "down":  # into the right-handed Y-up frame
             y, v = -y, -v
         return x, y, u, v, "s-1"
+    if "u" not in ds:  # a plane calibration's U, V alone: taken on the pixel grid
+        from .errors import InputError
+
+        raise InputError("the derived quantities of a plane calibration's results are "
+                         "taken on the pixel grid, from u, v: for statistics, pairs-cl stats "
+                         "--units pixels")
     return ds["x"].values, -ds["y"].values, ds["u"].values, -ds["v"].values, "1"
+
+
+def _velocity_field(ds):
+    """``ds`` itself, or for the statistics of a sequence (``pairs-cl stats``: ``mean_u``,
+    ``mean_v``, ``mean_U``, ``mean_V``) its mean field under the plain names, and the words
+    saying which; an InputError when it holds no velocity field."""
+    if "u" in ds or "U" in ds:
+        return ds, ""
+    if "mean_u" not in ds and "mean_U" not in ds:
+        from .errors import InputError
+
+        raise InputError("no velocity field to differentiate: neither u, v or U, V (a "
+                         "result) nor their means (statistics) in the data")
+    names = {f"mean_{c}": c for c in ("u", "v", "U", "V") if f"mean_{c}" in ds}
+    return ds[list(names)].rename(names), " of the mean velocity field"
 
 
 def add_derived(ds, names=tuple(DERIVED)):
     """``ds`` with the derived quantities ``names`` added as variables (see the module
-    docstring for the frame and the units)."""
-    x, y, u, v, unit = _frame(ds)
+    docstring for the frame and the units); of statistics, those of the mean field."""
+    field, of = _velocity_field(ds)
+    x, y, u, v, unit = _frame(field)
     grad = velocity_gradient(x, y, u, v)
-    dims = ds["u"].dims
+    dims = field["U" if "U" in field else "u"].dims
     out = ds.copy()
     funcs = {"vorticity": vorticity, "divergence": divergence, "shear_strain": shear_strain,
              "strain_rate": strain_rate, "q_criterion": q_criterion,
@@ -120,7 +142,7 @@ def add_derived(ds, names=tuple(DERIVED)):
             raise ConfigError(f"derived quantity must be one of {', '.join(funcs)}; "
                               f"got {name!r}")
         units = {"q_criterion": "s-2"}.get(name, unit) if unit != "1" else "1"
-        attrs = {"units": units, "long_name": DERIVED[name],
+        attrs = {"units": units, "long_name": DERIVED[name] + of,
                  "comment": "right-handed frame, Y up, Z towards the viewer"}
         out[name] = (dims, funcs[name](grad).astype(np.float32), attrs)
     return out

@@ -54,6 +54,12 @@ def test_sequence_folder_to_store_resume_stats_and_export(tmp_path, capsys):
         source = open_store(out).attrs
         for key in ("config", "pairs_cl_version", "dt_s", "scaling", "sequence_source"):
             assert st.attrs[key] == source[key], key
+    # the derived quantities of the mean field, in 1/s (a uniform flow: no vorticity)
+    assert main(["export", str(tmp_path / "st.nc"), "-o", str(tmp_path / "sd.nc"),
+                 "--derived", "-q"]) == 0
+    with xr.open_dataset(tmp_path / "sd.nc") as sd:
+        assert sd.vorticity.attrs["units"] == "s-1"
+        assert float(np.abs(sd.vorticity.isel(x=slice(1, -1), y=slice(1, -1))).max()) < 20
         np.testing.assert_allclose(st.mean_U, open_store(out).U.mean("t"), rtol=1e-5)
     # export: one PIVlab file holding the three pairs
     assert main(["export", str(out), "-o", str(tmp_path / "r.mat"), "--format", "pivlab",

@@ -100,3 +100,25 @@ def test_scaled_results_in_per_second():
     assert d.vorticity.attrs["units"] == "s-1" and d.q_criterion.attrs["units"] == "s-2"
     # the pixel route gives the same in px/px per frame interval
     assert float(add_derived(ds).vorticity.mean()) == pytest.approx(2 * om * s.dt, rel=1e-5)
+
+
+def test_statistics_give_the_derived_quantities_of_their_mean_field():
+    """``pairs-cl export stats.nc --derived`` (mean_u, mean_v, no u) was a KeyError
+    traceback; the mean of solid-body rotations plus noise that averages out has the
+    rotation's vorticity, in 1/s for scaled statistics too."""
+    from pairs_cl.errors import InputError
+    from pairs_cl.statistics import sequence_statistics
+
+    om = 0.7
+    rng = np.random.default_rng(2)
+    noise = rng.normal(size=(2, *XX.shape))
+    fields = [_ds_y_up(-om * YY + s * noise[0], om * XX + s * noise[1])
+              .assign(flags=(("y", "x"), np.zeros(XX.shape, np.uint8))) for s in (1.0, -1.0)]
+    st = sequence_statistics(iter(fields))
+    d = add_derived(st)
+    np.testing.assert_allclose(d.vorticity, 2 * om, atol=1e-9)
+    assert "mean velocity field" in d.vorticity.attrs["long_name"]
+    # the control: one field alone is not the mean (its noise has vorticity)
+    assert np.abs(add_derived(fields[0]).vorticity - 2 * om).max() > 0.1
+    with pytest.raises(InputError, match="no velocity field"):
+        add_derived(st[["count"]])
