@@ -517,12 +517,25 @@ def _sequence(args, seq, config, scaling, mask, backgrounds, out: Path, plot) ->
 
 
 def _on_dask(args, seq, config, scaling, out, show):
+    from .errors import PairsError
+
     with dask_client(args) as client:
         from .distributed import process_sequence_distributed
 
-        return process_sequence_distributed(seq, out, config=config, client=client,
-                                            backend=args.backend, scaling=scaling,
-                                            dt=_dt(args, scaling), progress=show)
+        try:
+            return process_sequence_distributed(seq, out, config=config, client=client,
+                                                backend=args.backend, scaling=scaling,
+                                                dt=_dt(args, scaling), progress=show)
+        except (PairsError, OSError):  # a pair's own error, said as in-process
+            raise
+        except Exception as exc:  # the cluster's: its environment, a lost scheduler...
+            import logging
+
+            logging.getLogger(__name__).debug("the cluster failed", exc_info=True)
+            raise InputError(f"the Dask cluster {args.dask!r} failed: "
+                             f"{' '.join(str(exc).split())} (its scheduler and workers need "
+                             f"pairs-cl, the version of this one; -v shows the "
+                             f"traceback)") from None
 
 
 def _check_address(address: str) -> None:

@@ -412,3 +412,25 @@ def test_dask_with_a_mask_is_refused_before_any_work(tmp_path, capsys, pair):
     _mistake(tmp_path, capsys, ["piv", str(run), "-o", str(tmp_path / "r.zarr"),
                                 "--dask", "local:1", "--mask", str(pair[0])],
              "not sent to Dask workers yet")
+
+
+def test_a_cluster_failure_is_one_line(tmp_path, capsys, pair, monkeypatch):
+    """A scheduler without pairs-cl (the task graph cannot be unpickled there) raised
+    distributed's multi-line RuntimeError through the CLI: a traceback."""
+    import contextlib
+
+    import pairs_cl.cli_experiment as ce
+    import pairs_cl.distributed as dist
+
+    def broken(*args, **kw):
+        raise RuntimeError("Error during deserialization of the task graph. This "
+                           "frequently\noccurs if the Scheduler and Client have different "
+                           "environments.")
+
+    monkeypatch.setattr(ce, "dask_client", lambda args: contextlib.nullcontext(None))
+    monkeypatch.setattr(dist, "process_sequence_distributed", broken)
+    err = _mistake(tmp_path, capsys, ["piv", str(pair[0]), str(pair[1]), "-o",
+                                      str(tmp_path / "r.zarr"), "--dask", "tcp://127.0.0.1:1"],
+                   "the Dask cluster 'tcp://127.0.0.1:1' failed: Error during "
+                   "deserialization of the task graph. This frequently occurs")
+    assert "need pairs-cl" in err
