@@ -29,6 +29,7 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import os
+import re
 import shutil
 from pathlib import Path
 
@@ -61,6 +62,33 @@ def is_store(path) -> bool:
         return json.loads(attrs.read_text()).get("title") == STORE_TITLE
     except (OSError, ValueError):
         return False
+
+
+_PAGE = re.compile(r"^(.*)\[(\d+)\]$")
+
+
+def _same_frame(frame, recorded: str, recorded_hash: str) -> bool:
+    """Whether ``frame`` (a sequence's Frame) is the frame a store recorded as
+    ``recorded`` (its name as given then) with the content hash ``recorded_hash``: the
+    same name, else the same file (another spelling of its path), else the same bytes (a
+    folder moved or named from elsewhere)."""
+    name = frame.name[:_NAME_WIDTH]
+    if recorded == name:
+        return True
+    m = _PAGE.match(recorded)
+    path, page = (m.group(1), int(m.group(2))) if m else (recorded, None)
+    if page != frame.page:
+        return False
+    try:
+        if os.path.samefile(path, frame.path):
+            return True
+    except OSError:  # not there (a relative name of another working directory)
+        pass
+    if not recorded_hash:
+        return False
+    from .sequence import file_hash
+
+    return file_hash(frame.path) == recorded_hash
 
 
 def _dims(name_dims):
@@ -117,6 +145,7 @@ class ResultStore:
         done = np.asarray(root["done"][:])
         self._slot = {int(p): k for k, p in enumerate(pair_index) if p >= 0}
         self._done = {int(p) for p, d in zip(pair_index, done, strict=True) if d}
+        self._check_frames(root)
         new = [p.index for p in self.pairs if p.index not in self._slot]
         if new:  # a wider selection than before: more slots along t
             n0 = pair_index.size
@@ -131,6 +160,25 @@ class ResultStore:
             zarr.consolidate_metadata(self.path, zarr_format=2)
             root = zarr.open_group(self.path, mode="r+", zarr_format=2, use_consolidated=False)
         self._use(root)
+
+    def _check_frames(self, root) -> None:
+        """Refuse (InputError) a store whose pairs done were made of other frames than
+        this run's pairs of the same index (another recording, A and B swapped): they
+        would be skipped as done."""
+        mine = [p for p in self.pairs if p.index in self._done]
+        if not mine:
+            return
+        names = {k: np.asarray(root[k][:]) for k in ("frame_a", "frame_b")}
+        hashes = {k: np.asarray(root[k][:]) for k in ("hash_a", "hash_b")}
+        for p in mine:
+            k = self._slot[p.index]
+            if _same_frame(p.a, str(names["frame_a"][k]), str(hashes["hash_a"][k])) and \
+                    _same_frame(p.b, str(names["frame_b"][k]), str(hashes["hash_b"][k])):
+                continue
+            raise InputError(
+                f"{str(self.path)!r} holds pair {p.index} of other frames "
+                f"({names['frame_a'][k]} + {names['frame_b'][k]}), not {p.a.name} + "
+                f"{p.b.name}; choose another output, or --force to start it again")
 
     def _use(self, root) -> None:
         self._root = root

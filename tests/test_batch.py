@@ -215,3 +215,33 @@ def test_an_input_error_of_a_pair_names_the_pair_and_its_frames(tmp_path):
                                          r"blank"):
         process_sequence(seq, out, config=pairs_cl.preset("preview"), engine=BlankAt())
     assert open_store(out).pair.values.tolist() == [0]  # the pair before it is kept
+
+
+def test_a_store_of_other_frames_is_not_resumed_as_done(tmp_path, monkeypatch):
+    """Other frames into an existing store of the same configuration: their pairs were
+    "already done" (skipped, exit 0) though the store held another recording's."""
+    seq = _run_files(tmp_path, 2)
+    out = tmp_path / "run.zarr"
+    cfg = pairs_cl.preset("preview")
+    process_sequence(seq, out, config=cfg, engine=FakeEngine())
+    other = tmp_path / "other"
+    other.mkdir()
+    for k in range(4):  # another recording: the same names, other particles
+        pair = synthetic.make_pair((64, 64), synthetic.Uniform(0.5, 0.5), seed=10 + k)
+        tifffile.imwrite(other / f"f{k:03d}.tif", pair.frame_a.astype(np.uint16))
+    with pytest.raises(InputError, match=r"holds pair 0 of other frames .*f000\.tif"):
+        process_sequence(from_patterns(f"{other}/f*.tif").check(), out, config=cfg,
+                         engine=FakeEngine())
+    # the controls: the same frames named from another directory, or copied elsewhere,
+    # are the store's (by the file, by its bytes)
+    monkeypatch.chdir(tmp_path)
+    rep = process_sequence(from_patterns("f*.tif").check(), out, config=cfg,
+                           engine=FakeEngine())
+    assert rep.skipped == 2 and rep.written == 0
+    copy = tmp_path / "copy"
+    copy.mkdir()
+    for p in sorted(tmp_path.glob("f*.tif")):
+        (copy / p.name).write_bytes(p.read_bytes())
+    rep = process_sequence(from_patterns(f"{copy}/f*.tif").check(), out, config=cfg,
+                           engine=FakeEngine())
+    assert rep.skipped == 2
