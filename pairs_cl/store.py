@@ -136,10 +136,11 @@ class ResultStore:
             raise InputError(f"{str(self.path)!r} exists and is not a pairs-cl result store; "
                              f"choose another output, or --force to replace it")
         root = zarr.open_group(self.path, mode="r+", zarr_format=2, use_consolidated=False)
-        for key in ("config", "scaling"):
+        for key, what in (("config", "config"), ("scaling", "scaling"),
+                          ("dt_s", "time between frames (--dt)")):
             if root.attrs.get(key) != self.attrs.get(key):
                 raise InputError(
-                    f"{str(self.path)!r} holds results made with another {key}; choose "
+                    f"{str(self.path)!r} holds results made with another {what}; choose "
                     f"another output, or --force to start it again")
         pair_index = np.asarray(root["pair"][:])
         done = np.asarray(root["done"][:])

@@ -245,3 +245,15 @@ def test_a_store_of_other_frames_is_not_resumed_as_done(tmp_path, monkeypatch):
     rep = process_sequence(from_patterns(f"{copy}/f*.tif").check(), out, config=cfg,
                            engine=FakeEngine())
     assert rep.skipped == 2
+
+
+def test_a_store_of_another_dt_is_not_resumed(tmp_path):
+    """A wider selection with another --dt was added to the store under the first dt_s."""
+    seq = _run_files(tmp_path, 3)
+    out = tmp_path / "run.zarr"
+    cfg = pairs_cl.preset("preview")
+    process_sequence(seq.select(count=2), out, config=cfg, engine=FakeEngine(), dt=1e-4)
+    with pytest.raises(InputError, match=r"another time between frames \(--dt\)"):
+        process_sequence(seq, out, config=cfg, engine=FakeEngine(), dt=5e-4)
+    rep = process_sequence(seq, out, config=cfg, engine=FakeEngine(), dt=1e-4)  # control
+    assert rep.written == 1 and rep.skipped == 2
