@@ -16,7 +16,13 @@ import time
 from pathlib import Path
 
 from pairs_cl.cli import add_config_arguments, config_from_args
-from pairs_cl.cli_experiment import PairsBar, add_scaling_arguments, scaling_spec_from_args
+from pairs_cl.cli_experiment import (
+    PairsBar,
+    add_scaling_arguments,
+    add_sequence_arguments,
+    scaling_spec_from_args,
+    sequence_of_args,
+)
 from pairs_cl.errors import PairsError
 
 from .__main__ import KEY_ENV, add_server_args, preview_config_from
@@ -71,11 +77,15 @@ def register(subparsers) -> None:
     p.set_defaults(func=_guarded("daemon stop", _cmd_stop))
 
     s = subparsers.add_parser("submit", help="queue image pairs on a running daemon",
-                              description="Queue a batch job: IMAGES are frame A and frame B "
-                                          "of each pair in turn (a0 b0 a1 b1 ...); a stereo "
-                                          "job takes --stereo CALIBRATION and each camera's "
-                                          "frames with --cam1 and --cam2 instead.")
-    s.add_argument("images", nargs="*", metavar="IMAGE")
+                              description="Queue a batch job of a sequence, given as "
+                                          "pairs-cl piv takes it: frames A and B of each pair "
+                                          "in turn (a0 b0 a1 b1 ...), two patterns for the A "
+                                          "and B frames, one pattern, a folder or a list file "
+                                          "(paired by --pairing); a stereo job takes --stereo "
+                                          "CALIBRATION and each camera's frames with --cam1 "
+                                          "and --cam2 instead.")
+    s.add_argument("images", nargs="*", metavar="INPUT")
+    add_sequence_arguments(s)
     add_config_arguments(s, None)  # neither: the daemon's configuration
     s.add_argument("--daemon", metavar="CONNECTION", default=None,
                    help=f"the daemon's connection file (default {default_connection_file()})")
@@ -336,7 +346,7 @@ def _cmd_submit(args) -> int:
         if not args.images:
             return _fail("submit", PathError("no images given: frame A and frame B of each "
                                              "pair (or --stereo with --cam1 and --cam2)"))
-        pairs = _pairs_of(args.images, "IMAGE")
+        pairs = _sequence_pairs(args)
     else:
         cams = [_pairs_of(args.cam1, "--cam1"), _pairs_of(args.cam2, "--cam2")]
         if len(cams[0]) != len(cams[1]):
@@ -374,6 +384,17 @@ def _cmd_submit(args) -> int:
     for f in summary.get("failures", []):
         print(f"  pair {f['pair']}: {f['ename']}: {f['evalue']}", file=sys.stderr)
     return 0 if summary["state"] == "done" and not summary["pairs_failed"] else 1
+
+
+def _sequence_pairs(args) -> list[tuple[str, str]]:
+    """The (A, B) absolute paths of a 2C job's sequence (``pairs-cl piv``'s forms); a
+    double-frame TIFF is refused: the daemon reads one image per file."""
+    seq = sequence_of_args(args.images, args)
+    paged = [f for f in seq.frames() if f.page is not None]
+    if paged:
+        raise PathError(f"{paged[0].name} is a page of a multi-page TIFF: the daemon reads "
+                        f"one image per file; process it with pairs-cl piv")
+    return [(str(p.a.path.absolute()), str(p.b.path.absolute())) for p in seq]
 
 
 def _pairs_of(paths: list[str], what: str) -> list[tuple[str, str]]:

@@ -25,6 +25,7 @@ from pathlib import Path
 from .errors import ConfigError, InputError
 
 __all__ = ["add_piv_arguments", "add_scaling_arguments", "add_plot_arguments", "PairsBar",
+           "add_sequence_arguments", "sequence_of_args",
            "plot_options_from_args", "scaling_spec_from_args", "cmd_piv",
            "register", "check_output", "check_plot_path",
            "PLOT_SUFFIXES", "COMMAND_HELP"]
@@ -225,6 +226,26 @@ def plot_options_from_args(args):
     return PlotOptions(vmin=vmin, vmax=vmax, **given)
 
 
+def add_sequence_arguments(p: argparse.ArgumentParser) -> None:
+    """How the inputs pair up and which pairs are taken (``piv`` and ``submit``); read
+    them with :func:`sequence_of_args`."""
+    p.add_argument("--pairing", default="1-2/3-4", choices=("1-2/3-4", "1-2/2-3"),
+                   help="pairs of a single run of frames: 1-2/3-4 (default) or "
+                        "time-resolved 1-2/2-3")
+    p.add_argument("--first", type=int, default=0, help="first pair (from 0; default 0)")
+    p.add_argument("--count", type=int, default=None, help="number of pairs (default all)")
+    p.add_argument("--step", type=int, default=1, help="take every STEP-th pair (default 1)")
+
+
+def sequence_of_args(inputs, args):
+    """The checked :class:`~pairs_cl.sequence.Sequence` of ``inputs`` by the options of
+    :func:`add_sequence_arguments`."""
+    from .sequence import sequence_from_args
+
+    return sequence_from_args(inputs, pairing=args.pairing, first=args.first,
+                              count=args.count, step=args.step)
+
+
 def add_piv_arguments(p: argparse.ArgumentParser) -> None:
     """The sequence, output, scaling and plotting arguments of ``piv``."""
     p.add_argument("inputs", nargs="+", metavar="INPUT",
@@ -235,12 +256,7 @@ def add_piv_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", required=True,
                    help="result: NAME.nc for one pair, NAME.zarr for a sequence (resumed "
                         "when it exists)")
-    p.add_argument("--pairing", default="1-2/3-4", choices=("1-2/3-4", "1-2/2-3"),
-                   help="pairs of a single run of frames: 1-2/3-4 (default) or "
-                        "time-resolved 1-2/2-3")
-    p.add_argument("--first", type=int, default=0, help="first pair (from 0; default 0)")
-    p.add_argument("--count", type=int, default=None, help="number of pairs (default all)")
-    p.add_argument("--step", type=int, default=1, help="take every STEP-th pair (default 1)")
+    add_sequence_arguments(p)
     add_scaling_arguments(p)
     p.add_argument("--force", action="store_true",
                    help="replace an output that is not a pairs-cl result (or start a store "
@@ -350,8 +366,6 @@ def _progress_bar(args, total: int):
 
 def cmd_piv(args, config_from_args) -> int:
     """``pairs-cl piv``: one pair to .nc, or a sequence to a .zarr store."""
-    from .sequence import sequence_from_args
-
     config = config_from_args(args)
     scaling_spec = scaling_spec_from_args(args)  # the options and the [scaling] table
     if scaling_spec is None:
@@ -360,8 +374,7 @@ def cmd_piv(args, config_from_args) -> int:
         from .units import scaling_from_dict
 
         scaling = scaling_from_dict(scaling_spec)  # checked here, before any work
-    seq = sequence_from_args(args.inputs, pairing=args.pairing, first=args.first,
-                             count=args.count, step=args.step)
+    seq = sequence_of_args(args.inputs, args)
     out = Path(args.output)
     suffix = out.suffix.lower()
     if suffix not in (".nc", ".zarr"):

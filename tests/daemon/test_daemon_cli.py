@@ -43,8 +43,9 @@ def test_submit_with_a_config_file(server, data_dir, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, match", [
-    (["{d}/a0.tif"], "even number"),
-    (["{d}/a0.tif", "{d}/nope.tif"], "no image file"),
+    (["{d}/a0.tif"], "an odd number of frames (1)"),
+    (["{d}/a0.tif", "{d}/nope.tif"], "does not exist"),
+    (["{d}/a*.tif", "{d}/c*.tif"], "no file matches"),
     (["/etc/hostname", "/etc/hostname"], "outside the directories"),
     (["{d}/a0.tif", "{d}/b0.tif", "--preset", "bogus"], "unknown preset"),
 ])
@@ -422,3 +423,21 @@ def test_piv_daemon_records_provenance_and_leaves_nothing_on_a_failed_plot(
                        capsys)
     assert code == 2 and "No space left on device" in err
     assert not out.exists() and not (data_dir / "r.png").exists()
+
+
+
+def test_submit_takes_a_sequence_as_piv_does(server, data_dir, capsys):
+    """Two patterns (or a folder, a list file) and --first/--count/--step, as pairs-cl
+    piv takes them: patterns were taken for file names ("no image file")."""
+    import tifffile
+
+    d = data_dir
+    code, out, err = run(["submit", f"{d}/a*.tif", f"{d}/b*.tif", "--count", "1", "--first",
+                          "1", "--daemon", str(server.connection_file)], capsys)
+    assert code == 0, err
+    assert server.state.jobs.get(out.strip()).pairs == [[str(d / "a1.tif"),
+                                                         str(d / "b1.tif")]]
+    tifffile.imwrite(d / "double.tif", np.zeros((2, 64, 64), np.uint16))
+    code, out, err = run(["submit", str(d / "double.tif"), "--daemon",
+                          str(server.connection_file)], capsys)
+    assert code == 2 and "page of a multi-page TIFF" in err and err.count("\n") == 1
