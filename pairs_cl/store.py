@@ -170,9 +170,13 @@ class ResultStore:
         if not mine:
             return
         names = {k: np.asarray(root[k][:]) for k in ("frame_a", "frame_b")}
-        hashes = {k: np.asarray(root[k][:]) for k in ("hash_a", "hash_b")}
+        hashes: dict = {}  # read only if a name differs (a chunk file per pair each)
         for p in mine:
             k = self._slot[p.index]
+            if (str(names["frame_a"][k]), str(names["frame_b"][k])) == (
+                    p.a.name[:_NAME_WIDTH], p.b.name[:_NAME_WIDTH]):
+                continue
+            hashes = hashes or {h: np.asarray(root[h][:]) for h in ("hash_a", "hash_b")}
             if _same_frame(p.a, str(names["frame_a"][k]), str(hashes["hash_a"][k])) and \
                     _same_frame(p.b, str(names["frame_b"][k]), str(hashes["hash_b"][k])):
                 continue
