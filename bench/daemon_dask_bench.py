@@ -106,7 +106,7 @@ def main(argv=None) -> int:
                       f"{extra})", flush=True)
                 for n in args.workers:
                     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                           host="127.0.0.1", dashboard_address=None,
+                                           host="127.0.0.1", dashboard_address="127.0.0.1:0",
                                            silence_logs=logging.ERROR)
                     try:
                         _job(c, pairs[:2 * n], args.preset, cluster.scheduler_address, stereo)

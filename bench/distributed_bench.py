@@ -61,7 +61,7 @@ def main(argv=None) -> int:
               flush=True)
         for n in args.workers:
             with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                              host="127.0.0.1", dashboard_address=None,
+                              host="127.0.0.1", dashboard_address="127.0.0.1:0",
                               silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
                 t0 = time.perf_counter()
                 process_sequence_distributed(warm, tmp / f"warm{n}.zarr", config=cfg,

@@ -593,7 +593,7 @@ def dask_client(args):
         if n < 1:
             raise InputError(f"--dask local:N needs N >= 1 workers; got {address!r}")
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None, silence_logs=40)
+                               host="127.0.0.1", dashboard_address="127.0.0.1:0", silence_logs=40)
         address = cluster
     try:
         if cluster is None:

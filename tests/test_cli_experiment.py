@@ -434,3 +434,27 @@ def test_a_cluster_failure_is_one_line(tmp_path, capsys, pair, monkeypatch):
                    "the Dask cluster 'tcp://127.0.0.1:1' failed: Error during "
                    "deserialization of the task graph. This frequently occurs")
     assert "need pairs-cl" in err
+
+
+def test_dask_local_workers_whatever_holds_port_8787(tmp_path, capsys, pair):
+    """``--dask local:N``'s cluster asked for its HTTP server on Dask's default 8787
+    (dashboard_address=None does not turn it off): with the port taken it printed
+    distributed's "Port 8787 is already in use ..." and an unclosed-socket warning; the
+    test suites' clusters, with warnings as errors, failed to start."""
+    import socket
+
+    holder = socket.socket()
+    try:
+        holder.bind(("127.0.0.1", 8787))
+        holder.listen()
+    except OSError:  # someone holds it already: the same test
+        pass
+    try:
+        code = main(["piv", str(pair[0]), str(pair[1]), "-o", str(tmp_path / "r.zarr"),
+                     "--dask", "local:1", "--preset", "preview", "--backend", "numpy"])
+    finally:
+        holder.close()
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert "8787" not in err and "warning" not in err, err
+    assert open_store(tmp_path / "r.zarr")["done"].values.tolist() == [1]
