@@ -7,7 +7,6 @@ callable ``func(args) -> exit status``.  User mistakes print one line on stderr 
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import signal
@@ -17,7 +16,13 @@ import time
 from pathlib import Path
 
 from pairs_cl.cli import add_config_arguments, config_from_args
-from pairs_cl.cli_experiment import add_scaling_arguments, scaling_spec_from_args
+from pairs_cl.cli_experiment import (
+    PairsBar,
+    add_scaling_arguments,
+    add_sequence_arguments,
+    scaling_spec_from_args,
+    sequence_of_args,
+)
 from pairs_cl.errors import PairsError
 
 from .__main__ import KEY_ENV, add_server_args, preview_config_from
@@ -72,11 +77,15 @@ def register(subparsers) -> None:
     p.set_defaults(func=_guarded("daemon stop", _cmd_stop))
 
     s = subparsers.add_parser("submit", help="queue image pairs on a running daemon",
-                              description="Queue a batch job: IMAGES are frame A and frame B "
-                                          "of each pair in turn (a0 b0 a1 b1 ...); a stereo "
-                                          "job takes --stereo CALIBRATION and each camera's "
-                                          "frames with --cam1 and --cam2 instead.")
-    s.add_argument("images", nargs="*", metavar="IMAGE")
+                              description="Queue a batch job of a sequence, given as "
+                                          "pairs-cl piv takes it: frames A and B of each pair "
+                                          "in turn (a0 b0 a1 b1 ...), two patterns for the A "
+                                          "and B frames, one pattern, a folder or a list file "
+                                          "(paired by --pairing); a stereo job takes --stereo "
+                                          "CALIBRATION and each camera's frames with --cam1 "
+                                          "and --cam2 instead.")
+    s.add_argument("images", nargs="*", metavar="INPUT")
+    add_sequence_arguments(s)
     add_config_arguments(s, None)  # neither: the daemon's configuration
     s.add_argument("--daemon", metavar="CONNECTION", default=None,
                    help=f"the daemon's connection file (default {default_connection_file()})")
@@ -100,47 +109,40 @@ def register(subparsers) -> None:
 
 def _add_stereo_arguments(s) -> None:
     """``submit``'s stereo options: those of ``pairs-cl stereo`` (docs/protocol.md's STEREO)."""
+    from pairs_cl.stereo.cli import add_stereo_options
+
     g = s.add_argument_group("stereo job", "as pairs-cl stereo computes it, one 3C file per pair")
     g.add_argument("--stereo", nargs="+", metavar="CALIBRATION", default=None,
                    help="CalVi camera file(s): one file holding both cameras, or one per "
                         "camera, in camera order")
-    g.add_argument("--cam1", nargs="+", metavar="IMAGE", default=None,
-                   help="camera 1's frames: A B [A B ...]")
-    g.add_argument("--cam2", nargs="+", metavar="IMAGE", default=None,
-                   help="camera 2's frames, the same pairs in the same order")
-    g.add_argument("--no-disparity", action="store_true",
-                   help="skip the disparity correction (the sheet is on the target plane)")
-    g.add_argument("--surface", action="store_true",
-                   help="disparity correction: also fit a smooth (quadratic) sheet surface")
-    g.add_argument("--tolerance", type=float, default=None, metavar="PX",
-                   help="disparity correction: stop below this residual disparity (0.1)")
-    g.add_argument("--disparity-pairs", type=int, default=None, metavar="N",
-                   help="disparity correction: the A frames of the first N pairs (20)")
-    g.add_argument("--spacing", type=float, default=None, metavar="MM",
-                   help="grid spacing of the dewarped images (default: the cameras' own)")
-    g.add_argument("--region", type=float, nargs=4, default=None,
-                   metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
-                   help="region of the measurement plane to process (mm)")
-    g.add_argument("--no-w-filter", action="store_true",
-                   help="leave w as reconstructed (no second Wiener filter of w)")
-    g.add_argument("--warping", action="store_true",
-                   help="the paper's warping approach (about 2.5x the time)")
+    add_stereo_options(g, cameras_required=False, daemon=True)
 
 
-_STEREO_ONLY = ("cam1", "cam2", "no_disparity", "surface", "tolerance", "disparity_pairs",
-                "spacing", "region", "no_w_filter", "warping")
+#: the options of a 2C job's physical units (add_scaling_arguments) that a stereo job,
+#: in mm already, refuses; and those that need --scale or --calibration on a 2C job
+_PLANAR = ("scale", "calibration", "origin", "y_axis", "plane_z")
+_NEED_SCALING = ("dt", "origin", "y_axis", "plane_z")
+
+
+def _given_flags(args, dests) -> list[str]:
+    """The flags of the options among ``dests`` that ``args`` has (given: neither None nor
+    False)."""
+    return ["--" + k.replace("_", "-") for k in dests
+            if getattr(args, k, None) is not None and getattr(args, k) is not False]
 
 
 def stereo_spec_from_args(args) -> dict | None:
     """The submit_request's ``stereo`` map of ``--stereo ...`` (None for a 2C job), with only
     the keys that differ from the daemon's defaults (an older daemon refuses newer keys).
     Raises :class:`PathError` for a mistake of the command line."""
-    given = [k for k in _STEREO_ONLY
-             if getattr(args, k, None) is not None and getattr(args, k) is not False]
+    from pairs_cl.stereo.cli import STEREO_OPTIONS
+
+    from .stereo_jobs import stereo_request
+
+    given = _given_flags(args, STEREO_OPTIONS)
     if args.stereo is None:
         if given:
-            flag = "--" + given[0].replace("_", "-")
-            raise PathError(f"{flag} is a stereo option: give --stereo CALIBRATION with "
+            raise PathError(f"{given[0]} is a stereo option: give --stereo CALIBRATION with "
                             f"--cam1 and --cam2")
         return None
     if len(args.stereo) > 2:
@@ -152,9 +154,7 @@ def stereo_spec_from_args(args) -> dict | None:
     if not args.cam1 or not args.cam2:
         raise PathError("a stereo job needs both cameras' frames: --cam1 A B [A B ...] and "
                         "--cam2 A B [A B ...]")
-    planar = [f for f, k in (("--scale", "scale"), ("--calibration", "calibration"),
-                             ("--origin", "origin"), ("--y-axis", "y_axis"),
-                             ("--plane-z", "plane_z")) if getattr(args, k, None) is not None]
+    planar = _given_flags(args, _PLANAR)
     if planar:
         raise PathError(f"a stereo job's results are in mm already: {planar[0]} is for 2C jobs "
                         "(--dt gives the velocities in m/s)")
@@ -166,20 +166,14 @@ def stereo_spec_from_args(args) -> dict | None:
                             f"{args.config} is for 2C jobs")
     if args.dt is not None and not (math.isfinite(args.dt) and args.dt > 0):
         raise PathError(f"--dt must be a positive time in seconds; got {args.dt}")
-    spec: dict = {"calibration": [str(Path(p).expanduser().absolute()) for p in args.stereo]}
-    if args.no_disparity:
-        spec["disparity"] = False
-    for key in ("surface", "warping"):
-        if getattr(args, key):
-            spec[key] = True
-    if args.no_w_filter:
-        spec["w_filter"] = False
-    for key in ("tolerance", "disparity_pairs", "spacing", "dt"):  # --dt: stereo.dt
-        if getattr(args, key) is not None:
-            spec[key] = getattr(args, key)
-    if args.region is not None:
-        spec["region"] = list(args.region)
-    return spec  # the daemon checks the values and the files, and says what is wrong
+    # the daemon checks the values and the files, and says what is wrong
+    return stereo_request(
+        [str(Path(p).expanduser().absolute()) for p in args.stereo],
+        disparity=not args.no_disparity, surface=args.surface, tolerance=args.tolerance,
+        disparity_pairs=args.disparity_pairs, spacing=args.spacing,
+        region=None if args.region is None else list(args.region),
+        w_filter=False if args.no_w_filter else None, warping=args.warping,
+        dt=args.dt)  # --dt: stereo.dt
 
 
 def _connection(args) -> Path:
@@ -352,7 +346,7 @@ def _cmd_submit(args) -> int:
         if not args.images:
             return _fail("submit", PathError("no images given: frame A and frame B of each "
                                              "pair (or --stereo with --cam1 and --cam2)"))
-        pairs = _pairs_of(args.images, "IMAGE")
+        pairs = _sequence_pairs(args)
     else:
         cams = [_pairs_of(args.cam1, "--cam1"), _pairs_of(args.cam2, "--cam2")]
         if len(cams[0]) != len(cams[1]):
@@ -363,8 +357,7 @@ def _cmd_submit(args) -> int:
     config = None if config is None else config.to_dict()
     scaling = None if stereo is not None else scaling_spec_from_args(args)  # the daemon checks
     if stereo is None and scaling is None:
-        alone = [f for f, k in (("--dt", "dt"), ("--origin", "origin"), ("--y-axis", "y_axis"),
-                                ("--plane-z", "plane_z")) if getattr(args, k, None) is not None]
+        alone = _given_flags(args, _NEED_SCALING)
         if alone:
             return _fail("submit", PathError(f"{alone[0]} needs --scale or --calibration (the "
                                              "physical units of a 2C job), or --stereo"))
@@ -374,7 +367,7 @@ def _cmd_submit(args) -> int:
         print(job, flush=True)
         if not args.wait:
             return 0
-        bar = None if args.quiet else _ProgressBar(len(pairs))
+        bar = None if args.quiet else PairsBar(len(pairs), "pairs-cl submit")
         try:
             summary = c.wait(job, timeout=args.timeout, poll=0.5,
                              progress=None if bar is None else bar.update)
@@ -393,6 +386,17 @@ def _cmd_submit(args) -> int:
     return 0 if summary["state"] == "done" and not summary["pairs_failed"] else 1
 
 
+def _sequence_pairs(args) -> list[tuple[str, str]]:
+    """The (A, B) absolute paths of a 2C job's sequence (``pairs-cl piv``'s forms); a
+    double-frame TIFF is refused: the daemon reads one image per file."""
+    seq = sequence_of_args(args.images, args)
+    paged = [f for f in seq.frames() if f.page is not None]
+    if paged:
+        raise PathError(f"{paged[0].name} is a page of a multi-page TIFF: the daemon reads "
+                        f"one image per file; process it with pairs-cl piv")
+    return [(str(p.a.path.absolute()), str(p.b.path.absolute())) for p in seq]
+
+
 def _pairs_of(paths: list[str], what: str) -> list[tuple[str, str]]:
     """``a0 b0 a1 b1 ...`` as absolute (A, B) pairs; a missing file or an odd count is a
     :class:`PathError` naming ``what``."""
@@ -406,28 +410,6 @@ def _pairs_of(paths: list[str], what: str) -> list[tuple[str, str]]:
             f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""))
     return [(str(images[i].absolute()), str(images[i + 1].absolute()))
             for i in range(0, len(images), 2)]
-
-
-class _ProgressBar:
-    """A tqdm bar on stderr over a job's pairs (done and failed), with the rate and the
-    time left; fed by :meth:`Client.wait`'s ``progress``."""
-
-    def __init__(self, total: int):
-        from tqdm import tqdm
-
-        self.bar = tqdm(total=total, unit="pair", file=sys.stderr, dynamic_ncols=True,
-                        desc="pairs-cl submit", smoothing=0.1)
-
-    def update(self, done: int, failed: int, total: int) -> None:
-        if total != self.bar.total:
-            self.bar.total = total
-        self.bar.n = done + failed
-        if failed:
-            self.bar.set_postfix_str(f"{failed} failed", refresh=False)
-        self.bar.refresh()
-
-    def close(self) -> None:
-        self.bar.close()
 
 
 # -- pairs-cl piv --daemon -------------------------------------------------------------------
@@ -464,7 +446,9 @@ def piv_via_daemon(connection_file, frame_a, frame_b, config, *, scaling=None,
 
 def main(argv=None) -> int:
     """``python -m pairs_cl.daemon.cli``: these subcommands alone (for tests and scripts)."""
-    parser = argparse.ArgumentParser(prog="pairs-cl")
+    from pairs_cl.cli import OneLineParser
+
+    parser = OneLineParser(prog="pairs-cl")
     sub = parser.add_subparsers(dest="command")
     register(sub)
     args = parser.parse_args(argv)

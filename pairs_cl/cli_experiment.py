@@ -24,7 +24,8 @@ from pathlib import Path
 
 from .errors import ConfigError, InputError
 
-__all__ = ["add_piv_arguments", "add_scaling_arguments", "add_plot_arguments",
+__all__ = ["add_piv_arguments", "add_scaling_arguments", "add_plot_arguments", "PairsBar",
+           "add_sequence_arguments", "sequence_of_args",
            "plot_options_from_args", "scaling_spec_from_args", "cmd_piv",
            "register", "check_output", "check_plot_path",
            "PLOT_SUFFIXES", "COMMAND_HELP"]
@@ -174,7 +175,7 @@ def add_scaling_arguments(p: argparse.ArgumentParser) -> None:
 def add_plot_arguments(p: argparse.ArgumentParser) -> None:
     """What ``--plot`` draws (:class:`pairs_cl.plot.PlotOptions`)."""
     g = p.add_argument_group("picture (--plot)")
-    g.add_argument("--plot-quantity", default="magnitude",
+    g.add_argument("--plot-quantity", default=None,
                    choices=("magnitude", "u", "v", "vorticity", "flags"),
                    help="the colour map: |V| (default), u, v, vorticity (> 0 "
                         "counter-clockwise) or each vector's validation state")
@@ -184,14 +185,33 @@ def add_plot_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--plot-reference", type=float, metavar="LENGTH",
                    help="reference arrow in the velocity's units, px or m/s (default a "
                         "round value near the largest arrows; 0: none)")
-    g.add_argument("--plot-axes", default="auto", choices=("auto", "px", "physical"),
+    g.add_argument("--plot-axes", default=None, choices=("auto", "px", "physical"),
                    help="axes in px, or in mm with m/s (default: physical when scaled)")
-    g.add_argument("--plot-arrows", type=int, default=32, metavar="N",
+    g.add_argument("--plot-arrows", type=int, default=None, metavar="N",
                    help="at most N arrows along each axis (default 32)")
 
 
+#: the options of :func:`add_plot_arguments` (dest -> PlotOptions field)
+_PLOT_OPTIONS = {"plot_quantity": "quantity", "plot_limits": None,
+                 "plot_reference": "reference", "plot_axes": "axes",
+                 "plot_arrows": "max_arrows"}
+
+
+def _check_plot_options_need_plot(args) -> None:
+    """An InputError for a ``--plot-*`` option given without ``--plot`` (it would draw
+    nothing, and a bad value would pass unseen)."""
+    if getattr(args, "plot", None):
+        return
+    given = [d for d in _PLOT_OPTIONS if getattr(args, d, None) is not None]
+    if given:
+        flag = "--" + given[0].replace("_", "-")
+        raise InputError(f"{flag} says what the --plot picture shows; give --plot "
+                         f"PICTURE.png too, or leave {flag} out")
+
+
 def plot_options_from_args(args):
-    """The :class:`~pairs_cl.plot.PlotOptions` of :func:`add_plot_arguments`' options."""
+    """The :class:`~pairs_cl.plot.PlotOptions` of :func:`add_plot_arguments`' options
+    (those not given: PlotOptions' defaults)."""
     from .plot import PlotOptions
 
     vmin = vmax = None
@@ -201,10 +221,29 @@ def plot_options_from_args(args):
         except ValueError:
             raise ConfigError(f"--plot-limits must be VMIN,VMAX; got "
                               f"{args.plot_limits!r}") from None
-    return PlotOptions(quantity=getattr(args, "plot_quantity", "magnitude"), vmin=vmin,
-                       vmax=vmax, reference=getattr(args, "plot_reference", None),
-                       axes=getattr(args, "plot_axes", "auto"),
-                       max_arrows=getattr(args, "plot_arrows", 32))
+    given = {field: getattr(args, dest) for dest, field in _PLOT_OPTIONS.items()
+             if field is not None and getattr(args, dest, None) is not None}
+    return PlotOptions(vmin=vmin, vmax=vmax, **given)
+
+
+def add_sequence_arguments(p: argparse.ArgumentParser) -> None:
+    """How the inputs pair up and which pairs are taken (``piv`` and ``submit``); read
+    them with :func:`sequence_of_args`."""
+    p.add_argument("--pairing", default="1-2/3-4", choices=("1-2/3-4", "1-2/2-3"),
+                   help="pairs of a single run of frames: 1-2/3-4 (default) or "
+                        "time-resolved 1-2/2-3")
+    p.add_argument("--first", type=int, default=0, help="first pair (from 0; default 0)")
+    p.add_argument("--count", type=int, default=None, help="number of pairs (default all)")
+    p.add_argument("--step", type=int, default=1, help="take every STEP-th pair (default 1)")
+
+
+def sequence_of_args(inputs, args):
+    """The checked :class:`~pairs_cl.sequence.Sequence` of ``inputs`` by the options of
+    :func:`add_sequence_arguments`."""
+    from .sequence import sequence_from_args
+
+    return sequence_from_args(inputs, pairing=args.pairing, first=args.first,
+                              count=args.count, step=args.step)
 
 
 def add_piv_arguments(p: argparse.ArgumentParser) -> None:
@@ -217,12 +256,7 @@ def add_piv_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", required=True,
                    help="result: NAME.nc for one pair, NAME.zarr for a sequence (resumed "
                         "when it exists)")
-    p.add_argument("--pairing", default="1-2/3-4", choices=("1-2/3-4", "1-2/2-3"),
-                   help="pairs of a single run of frames: 1-2/3-4 (default) or "
-                        "time-resolved 1-2/2-3")
-    p.add_argument("--first", type=int, default=0, help="first pair (from 0; default 0)")
-    p.add_argument("--count", type=int, default=None, help="number of pairs (default all)")
-    p.add_argument("--step", type=int, default=1, help="take every STEP-th pair (default 1)")
+    add_sequence_arguments(p)
     add_scaling_arguments(p)
     p.add_argument("--force", action="store_true",
                    help="replace an output that is not a pairs-cl result (or start a store "
@@ -294,25 +328,44 @@ def _dt(args, scaling):
     return scaling.dt if scaling is not None else args.dt
 
 
+class PairsBar:
+    """A tqdm bar on stderr over the pairs of a run, with the rate and the time left, fed
+    with counts (``update(done, failed, total)``): ``pairs-cl piv`` on a sequence and
+    ``submit --wait``.  The pairs done at the first count (those a resumed store or job
+    already holds) are the bar's ``initial``: the rate and the time left are of this
+    run's pairs, not inflated by the ones it skipped."""
+
+    def __init__(self, total: int, desc: str):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, unit="pair", file=sys.stderr, dynamic_ncols=True,
+                        desc=desc, smoothing=0.1)
+        self._first = True
+
+    def update(self, done: int, failed: int = 0, total: int | None = None) -> None:
+        if total is not None and total != self.bar.total:
+            self.bar.total = total
+        if self._first:
+            self._first = False
+            self.bar.initial = done + failed
+        self.bar.n = done + failed
+        if failed:
+            self.bar.set_postfix_str(f"{failed} failed", refresh=False)
+        self.bar.refresh()
+
+    def close(self) -> None:
+        self.bar.close()
+
+
 def _progress_bar(args, total: int):
     if args.quiet or total < 2:
         return None, None
-    from tqdm import tqdm
-
-    bar = tqdm(total=total, unit="pair", file=sys.stderr, dynamic_ncols=True,
-               desc="pairs-cl piv", smoothing=0.1)
-
-    def show(done, _total):
-        bar.n = done
-        bar.refresh()
-
-    return show, bar
+    bar = PairsBar(total, "pairs-cl piv")
+    return (lambda done, _total: bar.update(done)), bar
 
 
-def cmd_piv(args, config_from_args, single_via_daemon=None) -> int:
+def cmd_piv(args, config_from_args) -> int:
     """``pairs-cl piv``: one pair to .nc, or a sequence to a .zarr store."""
-    from .sequence import sequence_from_args
-
     config = config_from_args(args)
     scaling_spec = scaling_spec_from_args(args)  # the options and the [scaling] table
     if scaling_spec is None:
@@ -321,8 +374,7 @@ def cmd_piv(args, config_from_args, single_via_daemon=None) -> int:
         from .units import scaling_from_dict
 
         scaling = scaling_from_dict(scaling_spec)  # checked here, before any work
-    seq = sequence_from_args(args.inputs, pairing=args.pairing, first=args.first,
-                             count=args.count, step=args.step)
+    seq = sequence_of_args(args.inputs, args)
     out = Path(args.output)
     suffix = out.suffix.lower()
     if suffix not in (".nc", ".zarr"):
@@ -336,19 +388,31 @@ def cmd_piv(args, config_from_args, single_via_daemon=None) -> int:
     check_output(out, inputs=inputs, force=args.force,
                  kind="store" if suffix == ".zarr" else "file")
     plot = None
+    _check_plot_options_need_plot(args)
     if args.plot:
         plot = check_plot_path(args.plot, inputs=inputs + [out], force=args.force)
         args.plot_options = plot_options_from_args(args)  # a bad option: said before
         if args.plot_options.axes == "physical" and scaling is None:
             raise ConfigError("--plot-axes physical needs a scaling (--scale/--dt, "
                               "--calibration/--dt or the configuration's [scaling])")
+    if getattr(args, "dask", None):  # said before any work (and before the progress bar)
+        if args.daemon:
+            raise InputError("give --daemon (one pair on a daemon) or --dask (a sequence on "
+                             "a Dask cluster), not both")
+        if suffix == ".nc":
+            raise InputError("--dask runs a sequence into a store (-o NAME.zarr); one pair "
+                             "into a .nc file runs here: leave --dask out")
+        if args.mask or args.background:
+            raise InputError("--mask and --background are not sent to Dask workers yet; "
+                             "run without --dask")
     if args.daemon:
         if len(seq) > 1 or suffix != ".nc" or seq[0].a.page is not None:
             raise InputError("--daemon takes one pair of image files with a .nc output; "
                              "queue a sequence with 'pairs-cl submit'")
-        args.frame_a, args.frame_b = str(seq[0].a.path), str(seq[0].b.path)
+        if args.mask or args.background:
+            raise InputError("--mask and --background are not sent to a daemon yet; "
+                             "run without --daemon")
         args.scaling_spec = scaling_spec  # the daemon applies it
-        return single_via_daemon(args)
     mask = backgrounds = None
     if args.mask:
         from .preprocess import load_mask
@@ -393,26 +457,32 @@ def _single_pair(args, seq, config, scaling, mask, backgrounds, out: Path, plot)
     pair = seq[0]
     a, b = read_frame(pair.a), read_frame(pair.b)
     t0 = time.perf_counter()
-    engine = Engine(config, backend=args.backend)
-    # the writer's modules load while the pair runs on the device (not earlier: the
-    # imports above hold the GIL too)
-    _import_in_background(("xarray", "h5netcdf") if scaling is not None or plot is not None
-                          else ("h5netcdf",))
-    data = engine.process_data(a, b, mask=mask, backgrounds=backgrounds)
-    result = data
-    if scaling is not None:
-        result = scaling.apply(data.to_dataset())
-    elif plot is not None:
-        result = data.to_dataset()
-    result.attrs.update({k: v for k, v in provenance_attrs(seq, config, scaling,
-                                                           _dt(args, scaling)).items()
-                         if k not in result.attrs or k in ("dt_s", "scaling")})
+    if args.daemon:  # the daemon computes it and applies the scaling
+        from .daemon.cli import piv_via_daemon
+
+        result = data = piv_via_daemon(args.daemon, a, b, config, scaling=args.scaling_spec)
+    else:
+        engine = Engine(config, backend=args.backend)
+        # the writer's modules load while the pair runs on the device (not earlier: the
+        # imports above hold the GIL too)
+        _import_in_background(("xarray", "h5netcdf") if scaling is not None or plot is not None
+                              else ("h5netcdf",))
+        data = engine.process_data(a, b, mask=mask, backgrounds=backgrounds)
+        result = data
+        if scaling is not None:
+            result = scaling.apply(data.to_dataset())
+        elif plot is not None:
+            result = data.to_dataset()
+    if config is not None:  # None: the daemon's own, which its result records
+        result.attrs.update({k: v for k, v in provenance_attrs(seq, config, scaling,
+                                                               _dt(args, scaling)).items()
+                             if k not in result.attrs or k in ("dt_s", "scaling")})
     result.attrs.update({"Conventions": "CF-1.10", "frame_a": pair.a.name,
                          "frame_b": pair.b.name, "hash_a": file_hash(pair.a.path),
                          "hash_b": file_hash(pair.b.path)})
     with atomic_path(out) as tmp:
-        if result is data:
-            data.write_netcdf(tmp)
+        if hasattr(result, "write_netcdf"):  # the engine's ResultData: no xarray needed
+            result.write_netcdf(tmp)
         else:
             result.to_netcdf(tmp, engine="h5netcdf")
     if plot is not None:
@@ -438,7 +508,7 @@ def _sequence(args, seq, config, scaling, mask, backgrounds, out: Path, plot) ->
     show, bar = _progress_bar(args, len(seq))
     try:
         if getattr(args, "dask", None):
-            rep = _on_dask(args, seq, config, scaling, mask, backgrounds, out, show)
+            rep = _on_dask(args, seq, config, scaling, out, show)
         else:
             rep = process_sequence(seq, out, config=config, backend=args.backend,
                                    scaling=scaling, dt=_dt(args, scaling), mask=mask,
@@ -459,16 +529,26 @@ def _sequence(args, seq, config, scaling, mask, backgrounds, out: Path, plot) ->
     return 0
 
 
-def _on_dask(args, seq, config, scaling, mask, backgrounds, out, show):
-    if mask is not None or backgrounds is not None:
-        raise InputError("--mask and --background are not sent to Dask workers yet; run "
-                         "without --dask")
+def _on_dask(args, seq, config, scaling, out, show):
+    from .errors import PairsError
+
     with dask_client(args) as client:
         from .distributed import process_sequence_distributed
 
-        return process_sequence_distributed(seq, out, config=config, client=client,
-                                            backend=args.backend, scaling=scaling,
-                                            dt=_dt(args, scaling), progress=show)
+        try:
+            return process_sequence_distributed(seq, out, config=config, client=client,
+                                                backend=args.backend, scaling=scaling,
+                                                dt=_dt(args, scaling), progress=show)
+        except (PairsError, OSError):  # a pair's own error, said as in-process
+            raise
+        except Exception as exc:  # the cluster's: its environment, a lost scheduler...
+            import logging
+
+            logging.getLogger(__name__).debug("the cluster failed", exc_info=True)
+            raise InputError(f"the Dask cluster {args.dask!r} failed: "
+                             f"{' '.join(str(exc).split())} (its scheduler and workers need "
+                             f"pairs-cl, the version of this one; -v shows the "
+                             f"traceback)") from None
 
 
 def _check_address(address: str) -> None:
@@ -513,7 +593,7 @@ def dask_client(args):
         if n < 1:
             raise InputError(f"--dask local:N needs N >= 1 workers; got {address!r}")
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None, silence_logs=40)
+                               host="127.0.0.1", dashboard_address="127.0.0.1:0", silence_logs=40)
         address = cluster
     try:
         if cluster is None:
@@ -552,10 +632,16 @@ def _cmd_export(args) -> int:
     return 0
 
 
+#: the store's attributes a statistics file keeps: the method, the package, the units and
+#: the frames its pairs came from
+_PROVENANCE = ("source", "pairs_cl_version", "config", "dt_s", "scaling", "sequence_source",
+               "sequence_pairs")
+
+
 def _cmd_stats(args) -> int:
     from .fileio import atomic_path
     from .statistics import INVALID_FLAGS, sequence_statistics
-    from .store import is_store, iter_pairs
+    from .store import is_store, iter_pairs, open_store
 
     if not is_store(args.result):
         raise InputError(f"{args.result!r} is not a pairs-cl result store (.zarr from "
@@ -568,6 +654,8 @@ def _cmd_stats(args) -> int:
                              invalid_flags=0 if args.all_vectors else INVALID_FLAGS)
     st.attrs["title"] = "pairs-cl statistics of a sequence"
     st.attrs["source_store"] = str(args.result)
+    source = open_store(args.result, done_only=False).attrs  # where the pairs came from
+    st.attrs.update({k: source[k] for k in _PROVENANCE if k in source})
     with atomic_path(out) as tmp:
         st.to_netcdf(tmp, engine="h5netcdf")
     if not args.quiet:

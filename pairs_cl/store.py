@@ -29,6 +29,7 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import os
+import re
 import shutil
 from pathlib import Path
 
@@ -36,9 +37,20 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["ResultStore", "is_store", "open_store", "iter_pairs", "remove_store", "STORE_TITLE"]
+__all__ = ["ResultStore", "is_store", "open_store", "iter_pairs", "remove_store", "STORE_TITLE",
+           "PAIR_QUALITY"]
 
 STORE_TITLE = "pairs-cl 2C PIV results of a sequence"
+#: the engine's quality attributes of a result, kept per pair along ``t`` (each describes
+#: one pair: as the store's attributes they said the first pair's alone)
+PAIR_QUALITY = {
+    "valid_fraction": ("f4", np.nan, {"units": "1", "long_name": "share of the vectors that "
+                                      "passed validation"}),
+    "mostly_invalid": ("u1", None, {"long_name": "1 when fewer than half of the vectors "
+                                    "passed validation"}),
+    "no_signal_fraction": ("f4", np.nan, {"units": "1", "long_name": "share of the windows "
+                                          "holding no image signal"}),
+}
 _NAME_WIDTH = 1024  # characters kept of a frame path
 _HASH_WIDTH = 71  # "sha256:" + 64 hex
 
@@ -50,6 +62,33 @@ def is_store(path) -> bool:
         return json.loads(attrs.read_text()).get("title") == STORE_TITLE
     except (OSError, ValueError):
         return False
+
+
+_PAGE = re.compile(r"^(.*)\[(\d+)\]$")
+
+
+def _same_frame(frame, recorded: str, recorded_hash: str) -> bool:
+    """Whether ``frame`` (a sequence's Frame) is the frame a store recorded as
+    ``recorded`` (its name as given then) with the content hash ``recorded_hash``: the
+    same name, else the same file (another spelling of its path), else the same bytes (a
+    folder moved or named from elsewhere)."""
+    name = frame.name[:_NAME_WIDTH]
+    if recorded == name:
+        return True
+    m = _PAGE.match(recorded)
+    path, page = (m.group(1), int(m.group(2))) if m else (recorded, None)
+    if page != frame.page:
+        return False
+    try:
+        if os.path.samefile(path, frame.path):
+            return True
+    except OSError:  # not there (a relative name of another working directory)
+        pass
+    if not recorded_hash:
+        return False
+    from .sequence import file_hash
+
+    return file_hash(frame.path) == recorded_hash
 
 
 def _dims(name_dims):
@@ -97,15 +136,17 @@ class ResultStore:
             raise InputError(f"{str(self.path)!r} exists and is not a pairs-cl result store; "
                              f"choose another output, or --force to replace it")
         root = zarr.open_group(self.path, mode="r+", zarr_format=2, use_consolidated=False)
-        for key in ("config", "scaling"):
+        for key, what in (("config", "config"), ("scaling", "scaling"),
+                          ("dt_s", "time between frames (--dt)")):
             if root.attrs.get(key) != self.attrs.get(key):
                 raise InputError(
-                    f"{str(self.path)!r} holds results made with another {key}; choose "
+                    f"{str(self.path)!r} holds results made with another {what}; choose "
                     f"another output, or --force to start it again")
         pair_index = np.asarray(root["pair"][:])
         done = np.asarray(root["done"][:])
         self._slot = {int(p): k for k, p in enumerate(pair_index) if p >= 0}
         self._done = {int(p) for p, d in zip(pair_index, done, strict=True) if d}
+        self._check_frames(root)
         new = [p.index for p in self.pairs if p.index not in self._slot]
         if new:  # a wider selection than before: more slots along t
             n0 = pair_index.size
@@ -120,6 +161,29 @@ class ResultStore:
             zarr.consolidate_metadata(self.path, zarr_format=2)
             root = zarr.open_group(self.path, mode="r+", zarr_format=2, use_consolidated=False)
         self._use(root)
+
+    def _check_frames(self, root) -> None:
+        """Refuse (InputError) a store whose pairs done were made of other frames than
+        this run's pairs of the same index (another recording, A and B swapped): they
+        would be skipped as done."""
+        mine = [p for p in self.pairs if p.index in self._done]
+        if not mine:
+            return
+        names = {k: np.asarray(root[k][:]) for k in ("frame_a", "frame_b")}
+        hashes: dict = {}  # read only if a name differs (a chunk file per pair each)
+        for p in mine:
+            k = self._slot[p.index]
+            if (str(names["frame_a"][k]), str(names["frame_b"][k])) == (
+                    p.a.name[:_NAME_WIDTH], p.b.name[:_NAME_WIDTH]):
+                continue
+            hashes = hashes or {h: np.asarray(root[h][:]) for h in ("hash_a", "hash_b")}
+            if _same_frame(p.a, str(names["frame_a"][k]), str(hashes["hash_a"][k])) and \
+                    _same_frame(p.b, str(names["frame_b"][k]), str(hashes["hash_b"][k])):
+                continue
+            raise InputError(
+                f"{str(self.path)!r} holds pair {p.index} of other frames "
+                f"({names['frame_a'][k]} + {names['frame_b'][k]}), not {p.a.name} + "
+                f"{p.b.name}; choose another output, or --force to start it again")
 
     def _use(self, root) -> None:
         self._root = root
@@ -181,6 +245,7 @@ class ResultStore:
             "hash_b": (f"<U{_HASH_WIDTH}", None, {"long_name": "sha256 of frame B's file"}),
             "seconds": ("f8", np.nan, {"units": "s", "long_name": "engine time"}),
             "done": ("u1", None, {"long_name": "1 once the pair is written"}),
+            **PAIR_QUALITY,
         }
         for name, (dtype, fill, attrs) in per_pair.items():
             root.create_array(name, shape=(n,), chunks=(1,), dtype=dtype, fill_value=fill,
@@ -204,7 +269,8 @@ class ResultStore:
                        f" created by pairs-cl",
             **{k: _jsonable(v) for k, v in self.attrs.items()},
             **{k: _jsonable(v) for k, v in ds.attrs.items()
-               if k not in self.attrs and k not in ("seconds", "passes_run", "title")},
+               if k not in self.attrs and k not in ("seconds", "passes_run", "title")
+               and k not in PAIR_QUALITY},
         })
         zarr.consolidate_metadata(tmp, zarr_format=2)
 
@@ -228,8 +294,24 @@ class ResultStore:
         arrays["hash_a"][k] = hashes[0]
         arrays["hash_b"][k] = hashes[1]
         arrays["seconds"][k] = float(ds.attrs.get("seconds", np.nan))
+        for name in PAIR_QUALITY:
+            if name in arrays and name in ds.attrs:  # (a store of an older pairs-cl: none)
+                arrays[name][k] = ds.attrs[name]
         arrays["done"][k] = 1  # last: the pair is complete
         self._done.add(pair.index)
+
+
+    def mostly_invalid(self) -> list[tuple[int, str, float]]:
+        """(pair index, frame A, share of valid vectors) of the pairs of this run's
+        selection that the store holds and the engine found mostly invalid."""
+        arrays = getattr(self, "_arrays", {})
+        if "mostly_invalid" not in arrays:
+            return []
+        flag, done = np.asarray(arrays["mostly_invalid"][:]), np.asarray(arrays["done"][:])
+        share = np.asarray(arrays["valid_fraction"][:])
+        slots = [(p, self._slot.get(p.index)) for p in self.pairs]
+        return [(p.index, Path(p.a.name).name, float(share[k])) for p, k in slots
+                if k is not None and done[k] and flag[k]]
 
 
 def remove_store(path) -> None:

@@ -50,6 +50,16 @@ def test_sequence_folder_to_store_resume_stats_and_export(tmp_path, capsys):
     assert main(["stats", str(out), "-o", str(tmp_path / "st.nc"), "-q"]) == 0
     with xr.open_dataset(tmp_path / "st.nc") as st:
         assert st.attrs["fields"] == 3 and st.mean_U.attrs["units"] == "m s-1"
+        # where the statistics come from: the store's method, package, units and frames
+        source = open_store(out).attrs
+        for key in ("config", "pairs_cl_version", "dt_s", "scaling", "sequence_source"):
+            assert st.attrs[key] == source[key], key
+    # the derived quantities of the mean field, in 1/s (a uniform flow: no vorticity)
+    assert main(["export", str(tmp_path / "st.nc"), "-o", str(tmp_path / "sd.nc"),
+                 "--derived", "-q"]) == 0
+    with xr.open_dataset(tmp_path / "sd.nc") as sd:
+        assert sd.vorticity.attrs["units"] == "s-1"
+        assert float(np.abs(sd.vorticity.isel(x=slice(1, -1), y=slice(1, -1))).max()) < 20
         np.testing.assert_allclose(st.mean_U, open_store(out).U.mean("t"), rtol=1e-5)
     # export: one PIVlab file holding the three pairs
     assert main(["export", str(out), "-o", str(tmp_path / "r.mat"), "--format", "pivlab",
@@ -149,6 +159,13 @@ def test_demo_size_zero(tmp_path, capsys):
     (["--scale", "ten", "--dt", "1"], "--scale must be"),
     (["--dt", "-1"], "--dt must be positive"),
     (["--first", "5"], "--first must be in 0..0"),
+    # a picture's option without the picture drew nothing and hid its bad value
+    (["--plot-limits", "1"], "--plot-limits says what the --plot picture shows"),
+    (["--plot-quantity", "vorticity"], "give --plot PICTURE.png too"),
+    # --dask on one pair into a .nc file was ignored (the pair ran here), and beside
+    # --daemon too; beside --mask it was refused only after the progress bar was drawn
+    (["--dask", "local:1"], "one pair into a .nc file runs here: leave --dask out"),
+    (["--dask", "local:1", "--daemon", "d.json"], "not both"),
 ])
 def test_bad_sequence_options(tmp_path, capsys, pair, extra, words):
     a, b = pair
@@ -338,3 +355,106 @@ def test_double_frame_tiffs_and_time_resolved_selection(tmp_path, capsys):
     assert list(t.pair.values) == [1, 3]
     assert [os.path.basename(f) for f in t.frame_a.values] == ["img0001.tif", "img0003.tif"]
     assert [os.path.basename(f) for f in t.frame_b.values] == ["img0002.tif", "img0004.tif"]
+
+
+def test_the_progress_bar_rate_counts_only_this_runs_pairs():
+    """A resumed store (4 of 10 pairs done before): after one new pair in 10 s the bar
+    says 10 s a pair and 50 s left, not 2 s a pair (5 pairs "in" 10 s) and 10 s left."""
+    from pairs_cl.cli_experiment import PairsBar
+
+    bar = PairsBar(10, "pairs-cl piv")
+    try:
+        bar.bar.start_t = bar.bar._time() - 10.0
+        bar.update(4)  # the first count: the pairs the store already holds
+        bar.update(5)
+        text = bar.bar.format_meter(**{**bar.bar.format_dict, "elapsed": 10.0})
+        assert "5/10" in text and "10.00s/pair" in text and "<00:50" in text, text
+    finally:
+        bar.close()
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["piv", "{a}", "{b}"], "pairs-cl piv: error: the following arguments are required: "
+                            "-o/--output (see pairs-cl piv --help)"),
+    (["piv", "{a}", "{b}", "-o", "r.nc", "--pairing", "1-3"], "argument --pairing: invalid "
+                                                                "choice: '1-3'"),
+    (["piv", "{a}", "{b}", "-o", "r.nc", "--count", "x"], "invalid int value: 'x'"),
+    (["export", "r.zarr", "-o", "x.csv", "--format", "xyz"], "invalid choice: 'xyz'"),
+    (["nonsense"], "pairs-cl: error: argument COMMAND: invalid choice: 'nonsense'"),
+])
+def test_a_parser_mistake_is_one_line_not_the_usage(tmp_path, capsys, pair, monkeypatch,
+                                                    argv, words):
+    """A missing option, a bad choice or number: one line and exit status 2 (argparse's
+    usage block of 13 lines came first)."""
+    a, b = pair
+    monkeypatch.chdir(tmp_path)
+    before = _listing(tmp_path)
+    with pytest.raises(SystemExit) as e:
+        main([w.format(a=a, b=b) for w in argv])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and err.count("\n") == 1 and words in err, err
+    assert _listing(tmp_path) == before
+
+
+def test_export_of_something_not_a_result_is_said_plainly(tmp_path, capsys, pair):
+    (tmp_path / "other.nc").write_text("not netCDF")
+    (tmp_path / "folder").mkdir()
+    err = _mistake(tmp_path, capsys, ["export", str(tmp_path / "other.nc"), "-o",
+                                      str(tmp_path / "x.csv")], "is not a netCDF-4 file")
+    assert "signature" not in err  # HDF5's words
+    _mistake(tmp_path, capsys, ["export", str(tmp_path / "folder"), "-o",
+                                str(tmp_path / "x.csv")], "is a folder that is not a pairs-cl")
+
+
+def test_dask_with_a_mask_is_refused_before_any_work(tmp_path, capsys, pair):
+    """(It was refused after the progress bar of the pairs was drawn.)"""
+    run = _frames(tmp_path / "two", 2, shape=(64, 64))
+    _mistake(tmp_path, capsys, ["piv", str(run), "-o", str(tmp_path / "r.zarr"),
+                                "--dask", "local:1", "--mask", str(pair[0])],
+             "not sent to Dask workers yet")
+
+
+def test_a_cluster_failure_is_one_line(tmp_path, capsys, pair, monkeypatch):
+    """A scheduler without pairs-cl (the task graph cannot be unpickled there) raised
+    distributed's multi-line RuntimeError through the CLI: a traceback."""
+    import contextlib
+
+    import pairs_cl.cli_experiment as ce
+    import pairs_cl.distributed as dist
+
+    def broken(*args, **kw):
+        raise RuntimeError("Error during deserialization of the task graph. This "
+                           "frequently\noccurs if the Scheduler and Client have different "
+                           "environments.")
+
+    monkeypatch.setattr(ce, "dask_client", lambda args: contextlib.nullcontext(None))
+    monkeypatch.setattr(dist, "process_sequence_distributed", broken)
+    err = _mistake(tmp_path, capsys, ["piv", str(pair[0]), str(pair[1]), "-o",
+                                      str(tmp_path / "r.zarr"), "--dask", "tcp://127.0.0.1:1"],
+                   "the Dask cluster 'tcp://127.0.0.1:1' failed: Error during "
+                   "deserialization of the task graph. This frequently occurs")
+    assert "need pairs-cl" in err
+
+
+def test_dask_local_workers_whatever_holds_port_8787(tmp_path, capsys, pair):
+    """``--dask local:N``'s cluster asked for its HTTP server on Dask's default 8787
+    (dashboard_address=None does not turn it off): with the port taken it printed
+    distributed's "Port 8787 is already in use ..." and an unclosed-socket warning; the
+    test suites' clusters, with warnings as errors, failed to start."""
+    import socket
+
+    holder = socket.socket()
+    try:
+        holder.bind(("127.0.0.1", 8787))
+        holder.listen()
+    except OSError:  # someone holds it already: the same test
+        pass
+    try:
+        code = main(["piv", str(pair[0]), str(pair[1]), "-o", str(tmp_path / "r.zarr"),
+                     "--dask", "local:1", "--preset", "preview", "--backend", "numpy"])
+    finally:
+        holder.close()
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert "8787" not in err and "warning" not in err, err
+    assert open_store(tmp_path / "r.zarr")["done"].values.tolist() == [1]

@@ -43,8 +43,9 @@ def test_submit_with_a_config_file(server, data_dir, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, match", [
-    (["{d}/a0.tif"], "even number"),
-    (["{d}/a0.tif", "{d}/nope.tif"], "no image file"),
+    (["{d}/a0.tif"], "an odd number of frames (1)"),
+    (["{d}/a0.tif", "{d}/nope.tif"], "does not exist"),
+    (["{d}/a*.tif", "{d}/c*.tif"], "no file matches"),
     (["/etc/hostname", "/etc/hostname"], "outside the directories"),
     (["{d}/a0.tif", "{d}/b0.tif", "--preset", "bogus"], "unknown preset"),
 ])
@@ -315,3 +316,128 @@ def test_submit_wait_says_why_a_job_failed(monkeypatch, data_dir, tmp_path, caps
         code, out, err = run(["submit", str(data_dir / "a0.tif"), str(data_dir / "b0.tif"),
                               "--wait", *quiet], capsys)
         assert code == 1 and "InputError: the common grid is too small" in err, err
+
+
+def test_a_too_fine_grid_names_the_cameras_own_spacing(tmp_path):
+    """The refusal of a too-fine stereo.spacing says the cameras' own spacing: the one the
+    default grid has (to the 4 digits shown), not the refused one."""
+    import re
+
+    from _daemon_helpers import write_stereo_recording
+
+    from pairs_cl import calvi
+    from pairs_cl.daemon.errors import ContentError
+    from pairs_cl.daemon.stereo_jobs import _check_grid
+    from pairs_cl.stereo.geometry import common_grid
+
+    _, cal = write_stereo_recording(tmp_path, 128, (0.1, 0.0, 0.05), 1)
+    models = list(calvi.load(cal))
+    sizes = [tuple(m.image_size) for m in models]
+    for region in (None, [-2.0, 2.0, -1.5, 1.5]):
+        own = common_grid(models, sizes, region=None if region is None else tuple(region))
+        spec = {"spacing": 1e-5} if region is None else {"spacing": 1e-5, "region": region}
+        with pytest.raises(ContentError, match="makes a common grid of") as err:
+            _check_grid(models, spec)
+        said = float(re.search(r"own is about ([0-9.e+-]+) mm", str(err.value)).group(1))
+        assert said == float(f"{own.spacing:.4g}") and abs(said - 1e-5) > 1e-3
+        _check_grid(models, {"spacing": own.spacing, **({} if region is None else
+                                                          {"region": region})})  # the control
+
+
+def test_wait_counts_a_pair_once_when_its_event_follows_the_status_poll():
+    """A pair that failed is counted by the status poll; its job_pair_done event, arriving
+    after, counted it again: the bar of one pair read '2 pair, 2 failed'."""
+    from pairs_cl.daemon.client import Client
+    from pairs_cl.daemon.protocol import Message
+
+    c = Client.__new__(Client)  # no daemon: the two sources of counts scripted
+    delivered = {}
+    polls = []
+
+    class Sub:
+        def close(self):
+            pass
+
+    def subscribe(callback, **kw):
+        delivered["cb"] = callback
+        return Sub()
+
+    def status(job_id):
+        polls.append(job_id)
+        if len(polls) == 2:  # the first poll saw the failure; its event comes now
+            delivered["cb"](Message({"msg_type": "job_pair_done"}, {},
+                                    {"job_id": "j", "pair": 0, "ename": "InputError",
+                                     "evalue": "bad"}))
+        state = "done" if len(polls) == 3 else "running"
+        return {"job": {"state": state, "pairs_done": 0, "pairs_failed": 1,
+                        "pairs_total": 1}}
+
+    c.subscribe, c.status = subscribe, status
+    seen = []
+    c.wait("j", poll=0.01, timeout=5, progress=lambda *a: seen.append(a))
+    assert seen and all(done + failed <= total for done, failed, total in seen), seen
+    assert seen[-1] == (0, 1, 1)
+
+
+def test_a_bad_calibration_is_named_as_given_not_by_the_daemons_fd(server, data_dir,
+                                                                   capsys):
+    """The daemon reads a calibration through /proc/self/fd/N (opened where it was
+    checked); its refusal named that instead of the user's file."""
+    bad = data_dir / "cam.bmp"
+    bad.write_bytes(b"BM\xe6\x00\xff" * 20)
+    code, out, err = run(["submit", str(data_dir / "a0.tif"), str(data_dir / "b0.tif"),
+                          "--daemon", str(server.connection_file), "--calibration", str(bad),
+                          "--dt", "1e-3"], capsys)
+    assert code == 2 and "is not a CalVi camera file" in err and str(bad) in err, err
+    assert "/proc/self/fd" not in err
+
+
+def test_piv_daemon_records_provenance_and_leaves_nothing_on_a_failed_plot(
+        server, data_dir, capsys, monkeypatch):
+    """``piv A B -o r.nc --daemon``: the frames' names and hashes and CF's Conventions, as
+    without --daemon (they were missing); a plot that fails takes the new result with it
+    (the .nc was left behind an error exit)."""
+    import pairs_cl.plot
+    from pairs_cl.cli import main as pairs_cl_main
+
+    def run(argv, capsys):
+        code = pairs_cl_main(argv)
+        out, err = capsys.readouterr()
+        return code, out, err
+
+    a, b, out = str(data_dir / "a0.tif"), str(data_dir / "b0.tif"), data_dir / "r.nc"
+    code, _, err = run(["piv", a, b, "-o", str(out), "--daemon", str(server.connection_file),
+                        "--preset", "preview", "-q"], capsys)
+    assert code == 0, err
+    with xr.open_dataset(out) as ds:
+        assert ds.attrs["frame_a"] == a and ds.attrs["hash_b"].startswith("sha256:")
+        assert ds.attrs["Conventions"] == "CF-1.10" and "pairs_cl_version" in ds.attrs
+    out.unlink()
+
+    def full(*args, **kw):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(pairs_cl.plot, "plot_result", full)
+    code, _, err = run(["piv", a, b, "-o", str(out), "--daemon", str(server.connection_file),
+                        "--preset", "preview", "--plot", str(data_dir / "r.png"), "-q"],
+                       capsys)
+    assert code == 2 and "No space left on device" in err
+    assert not out.exists() and not (data_dir / "r.png").exists()
+
+
+
+def test_submit_takes_a_sequence_as_piv_does(server, data_dir, capsys):
+    """Two patterns (or a folder, a list file) and --first/--count/--step, as pairs-cl
+    piv takes them: patterns were taken for file names ("no image file")."""
+    import tifffile
+
+    d = data_dir
+    code, out, err = run(["submit", f"{d}/a*.tif", f"{d}/b*.tif", "--count", "1", "--first",
+                          "1", "--daemon", str(server.connection_file)], capsys)
+    assert code == 0, err
+    assert server.state.jobs.get(out.strip()).pairs == [[str(d / "a1.tif"),
+                                                         str(d / "b1.tif")]]
+    tifffile.imwrite(d / "double.tif", np.zeros((2, 64, 64), np.uint16))
+    code, out, err = run(["submit", str(d / "double.tif"), "--daemon",
+                          str(server.connection_file)], capsys)
+    assert code == 2 and "page of a multi-page TIFF" in err and err.count("\n") == 1
