@@ -654,6 +654,28 @@ def pack_dataset(ds, buffers: list) -> dict[str, Any]:
     }
 
 
+#: CF attributes whose values have the variable's own type (msgpack carries numbers and
+#: lists of them only, which would come back as int64 / float64)
+_VARIABLE_TYPED = ("flag_values", "flag_masks", "valid_min", "valid_max", "valid_range",
+                   "_FillValue", "missing_value")
+
+
+def _typed_attrs(attrs: dict, dtype) -> dict:
+    """``attrs`` with the :data:`_VARIABLE_TYPED` ones cast to the variable's ``dtype``
+    (a value that does not fit it is left as it came)."""
+    for key in _VARIABLE_TYPED:
+        value = attrs.get(key)
+        if isinstance(value, (list, int, float)) and not isinstance(value, bool):
+            try:
+                with np.errstate(invalid="ignore", over="ignore"):
+                    cast = np.asarray(value).astype(dtype)
+            except (TypeError, ValueError, OverflowError):
+                continue
+            if cast.shape == np.shape(value) and np.array_equal(cast, np.asarray(value)):
+                attrs[key] = cast
+    return attrs
+
+
 def unpack_dataset(desc: Any, buffers: Sequence, *, limits: Limits | None = None):
     """The ``xarray.Dataset`` a :func:`pack_dataset` description refers to."""
     import xarray as xr
@@ -672,7 +694,7 @@ def unpack_dataset(desc: Any, buffers: Sequence, *, limits: Limits | None = None
                 raise ContentError(f"dataset.{group}.{name} must be a map {{dims, data, attrs}}")
             arr = unpack_array(v.get("data"), buffers, limits=limits,
                                what=f"dataset.{group}.{name}.data", used=used)
-            out[name] = (v["dims"], arr, dict(v.get("attrs") or {}))
+            out[name] = (v["dims"], arr, _typed_attrs(dict(v.get("attrs") or {}), arr.dtype))
         parts[group] = out
     attrs = desc.get("attrs") or {}
     if not isinstance(attrs, Mapping):

@@ -139,6 +139,25 @@ def test_dataset_roundtrip():
     xr.testing.assert_identical(out, ds.assign_attrs(n=3, t=[1, 2]))
 
 
+def test_dataset_roundtrip_keeps_cf_attributes_in_the_variables_type():
+    """CF wants flag_masks / flag_values / _FillValue of the variable's own type; msgpack
+    carries plain numbers, which come back as int64 unless cast (the control: a value
+    that does not fit the type stays as it came)."""
+    flags = xr.Variable(("y", "x"), np.zeros((2, 3), np.uint8),
+                        {"flag_masks": np.array([1, 2, 128], np.uint8),
+                         "flag_values": np.array([0, 300]), "_FillValue": 1.5})
+    ds = xr.Dataset({"flags": flags})
+    buffers = []
+    desc = pack_dataset(ds, buffers)
+    _, frames = Session(KEY).serialize("x", {"dataset": desc}, buffers=buffers)
+    msg = roundtrip([bytes(f) for f in frames])
+    attrs = unpack_dataset(msg.content["dataset"], msg.buffers)["flags"].attrs
+    assert attrs["flag_masks"].dtype == np.uint8
+    assert attrs["flag_masks"].tolist() == [1, 2, 128]
+    assert attrs["flag_values"] == [0, 300]  # 300 does not fit uint8: left as a list
+    assert attrs["_FillValue"] == 1.5
+
+
 # -- signing ---------------------------------------------------------------------------
 def test_unsigned_and_wrongly_signed_messages_are_refused():
     _, frames = Session("").serialize("info_request", {})
