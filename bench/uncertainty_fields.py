@@ -5,7 +5,8 @@
 
 For each condition of :data:`pairs_cl.synthetic.CONDITIONS`, size and seed it processes
 the pair with the preset and the uncertainty on and writes ``DIR/PRESET-SIZE-NAME-SEED.npz``:
-the last pass's correlation statistics, the final and (where the final filter ran) the
+the last pass's correlation statistics, the effective particle count per window (where
+the engine counted frame A's particle images), the final and (where the final filter ran) the
 unfiltered field, the filter's gains, power, floor and kept vectors, the peak heights and
 ratios, the truth at the vectors and the interior fluid mask (40 px from the border).
 ``bench/uncertainty_fit.py`` makes them itself (:func:`keep_all`) and fits the
@@ -80,6 +81,8 @@ def fields(name: str, size: int, seed: int, engine) -> dict:
            "u_std": ds.u_std.values, "v_std": ds.v_std.values}
     if getattr(f, "seeding", None) is not None:
         out["smoothing"] = f.seeding
+    if getattr(f, "counts", None) is not None:
+        out["counts"] = f.counts
     d = getattr(f, "denoised", None)
     if d is not None and d.gain is not None and f.unfiltered is not None:
         out.update(raw_u=f.unfiltered[0], raw_v=f.unfiltered[1], gain=d.gain, power=d.power,

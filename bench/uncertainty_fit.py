@@ -15,7 +15,8 @@ filter, its validation between passes):
 2. It computes the terms of :func:`~pairs_cl.uncertainty.sigma_terms` (the window term,
    the curvature, the scatter before and after the final filter, the filter's variance
    factor, the peak-locking pattern, the peak width, the sparse-seeding term from the
-   smoothing the engine applied) and searches the weights
+   smoothing the engine applied, the brightness spread of the particle images the engine
+   counted per window) and searches the weights
    (differential evolution, started from the shipped constants) for the smallest worst
    |coverage - 68.3 %| over the conditions and sizes of ``--seeds``: the objective is the
    largest deviation (times 0.3) plus the 8-norm of the deviations, on a smooth coverage
@@ -24,16 +25,20 @@ filter, its validation between passes):
    error on the pattern against the truth, and its sparse exponent 1).  The default
    ``--seeds`` are :data:`~pairs_cl.uncertainty.CALIBRATION_SEEDS` (1 and 2), seed 3 is
    held out.
-   With ``--fit-independent`` the fit also takes the rows ``--independent`` (default
-   :data:`INDEPENDENT_ROWS`, 512 px: ``--independent-sizes``) of
-   ``bench/independent_images.py``: images of the independent renderer
-   (``tests/independent_render.py``), kept under their own folder (``PRESET-ind-HASH``,
-   the hash also over the renderer's two files); the same seeds are fitted and held out.
-   Without it (the default) those rows are a check only, reported beside the
-   conditions.  The stationary reflection bands ('band', 'glow-band') are never among
-   them: their error is the locked bias of a static pattern, not the random error σ
-   describes.  A refit on both generators (session 7, docs/uncertainty.md) could not
-   cover both with these terms: it is not shipped.
+   The fit also takes the rows ``--independent`` (default :data:`INDEPENDENT_ROWS`,
+   512 px: ``--independent-sizes``) of ``bench/independent_images.py``: images of the
+   independent renderer (``tests/independent_render.py``), kept under their own folder
+   (``PRESET-ind-HASH``, the hash also over the renderer's two files); the same seeds are
+   fitted and held out.  That is the default for a method whose engine counts frame A's
+   particle images (``CorrelationConfig.sparse_window``: ``accurate``): its
+   brightness-spread term (:func:`~pairs_cl.uncertainty.spread_factor`) acts where the
+   particle images differ in brightness, which only those rows have (pairs_cl.synthetic
+   draws them equally bright).  Their largest deviation weighs ``--independent-weight``
+   (0.1) in the objective against the conditions' 0.3, so that the conditions are not
+   traded for them.  ``--no-fit-independent``: those rows are a check only, reported
+   beside the conditions (the default for the other methods).  The stationary
+   reflection bands ('band', 'glow-band') are never among them: their error is the
+   locked bias of a static pattern, not the random error σ describes.
 3. It prints the shipped and the refitted constants' coverage side by side, per
    condition, size and seed class (fitted, check, held out), and the refitted
    ``Calibration(...)``; ``--write`` puts it into ``CALIBRATIONS`` in
@@ -73,7 +78,8 @@ BOUNDS = {"window": (0.2, 2.0), "scatter": (0.0, 2.5), "filtered_scatter": (0.0,
           "kept": (0.0, 1.0), "curvature_exponent": (0.0, 3.0),
           "lock_amplitude": (0.0, 3.0), "lock_width": (0.0, 25.0),
           "kept_per_doubling": (-0.2, 0.3), "sparse": (0.0, 5.0),
-          "sparse_exponent": (0.25, 2.0)}
+          "sparse_exponent": (0.25, 2.0), "spread_reference": (0.3, 0.8),
+          "spread_exponent": (0.0, 5.0)}
 #: weights that only a filtered method has (and ``sparse`` only a method with the
 #: sparse-seeding smoothing)
 FILTER_ONLY = ("filtered_scatter", "kept", "kept_per_doubling")
@@ -97,7 +103,7 @@ def field_of(z, preset: str, size: int):
     grid = make_grid((size, size), last.window, last.step)
     assert grid.shape == z["u"].shape, (grid.shape, z["u"].shape)
     f = SimpleNamespace(grid=grid, stats=z["stats"], u=z["u"], v=z["v"], denoised=None,
-                        unfiltered=None, seeding=z.get("smoothing"))
+                        unfiltered=None, seeding=z.get("smoothing"), counts=z.get("counts"))
     if "gain" in z:
         f.denoised = WienerResult(z["u"], z["v"], float(z["noise"]), 0.0, ~z["kept"],
                                   z["gain"], z["power"], z["kept"])
@@ -215,9 +221,13 @@ def main() -> None:
     ap.add_argument("--independent", nargs="*", default=list(INDEPENDENT_ROWS),
                     help="rows of bench/independent_images.py reported beside the conditions "
                     "(none: pairs_cl.synthetic's only)")
-    ap.add_argument("--fit-independent", action="store_true",
-                    help="fit on the --independent rows too (default: they are a check, "
-                    "reported only)")
+    ap.add_argument("--fit-independent", action=argparse.BooleanOptionalAction, default=None,
+                    help="fit on the --independent rows too (default: yes for a method whose "
+                    "engine counts the particle images: its brightness-spread term acts on "
+                    "those rows only; --no-fit-independent: they are a check, reported only)")
+    ap.add_argument("--independent-weight", type=float, default=0.1,
+                    help="the weight of the independent rows' largest deviation in the "
+                    "objective (the conditions' is 0.3)")
     ap.add_argument("--independent-sizes", type=int, nargs="+", default=[512])
     ap.add_argument("--sample", type=int, default=3000, help="components per pair in the fit")
     ap.add_argument("--iterations", type=int, default=120,
@@ -244,8 +254,13 @@ def main() -> None:
     fixed = args.fixed if args.fixed is not None else (
         ["lock_width", "sparse_exponent"] if args.preset == "accurate" else [])
     sparse = pairs_cl.preset(args.preset).deformation.sparse_smoothing > 0
+    # the engine counts frame A's particle images only for the sparse windows
+    counted = pairs_cl.preset(args.preset).correlation.sparse_window > 0
+    if args.fit_independent is None:
+        args.fit_independent = counted and bool(ind_names)
     names = [n for n in BOUNDS if (filtered or n not in FILTER_ONLY)
-             and (sparse or not n.startswith("sparse")) and n not in fixed]
+             and (sparse or not n.startswith("sparse"))
+             and (counted or not n.startswith("spread")) and n not in fixed]
     start = dataclasses.replace(cal0, **{k: float(v) for k, v in
                                          (item.split("=", 1) for item in args.start)})
     rng = np.random.default_rng(0)
@@ -270,10 +285,15 @@ def main() -> None:
         return dataclasses.replace(start, **dict(zip(names, (float(x) for x in p),
                                                     strict=True)))
 
+    independent = np.array([k[2].startswith("ind:") for k in fit])
+
     def objective(p):
         cal = cal_of(p)
         dev = np.abs(np.array([smooth_coverage(cal, t) for t in fit.values()]) - TARGET)
-        return float(np.mean(dev**8) ** 0.125 + 0.3 * dev.max())
+        out = np.mean(dev**8) ** 0.125 + 0.3 * dev[~independent].max()
+        if independent.any():
+            out += args.independent_weight * dev[independent].max()
+        return float(out)
 
     x0 = [float(np.clip(getattr(start, n), *BOUNDS[n])) for n in names]
     t = time.perf_counter()

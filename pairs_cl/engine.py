@@ -88,6 +88,10 @@ class _Field:
     unfiltered: tuple[np.ndarray, np.ndarray] | None = None  # (u, v) before the filter
     # the sparse-seeding smoothing width (px) at these vectors (uncertainty), None without
     seeding: np.ndarray | None = None
+    # frame A's particle images in each of the last pass's windows (2, ny, nx): their
+    # effective number and their number (sparse_window.window_counts; uncertainty), None
+    # where the engine does not find them
+    counts: np.ndarray | None = None
     # the shares of the vectors judged by, and taken from, the larger windows
     # (CorrelationConfig.sparse_window), None without
     sparse_share: tuple[float, float] | None = None
@@ -358,6 +362,16 @@ class Engine:
             if pair.seeding is not None:
                 # the smoothing the last pass's predictor had here (0 where dense)
                 field.seeding = _smoothing_width(field.grid, plan, pair)
+            if pair.particles is not None:
+                from .sparse_window import Particles, window_counts
+
+                # the particle images each window holds: their effective number (weighted
+                # by their brightness) and their number (the uncertainty's brightness
+                # spread)
+                p = pair.particles
+                field.counts = np.stack([window_counts(q, field.grid, spec.weighting.support)
+                                         for q in (p, Particles(p.rows, p.cols, p.shape,
+                                                                np.ones(p.rows.size)))])
         return field, done
 
     def _passes(self, plan: MethodPlan, pair: _Pair, masking: _Masking, progress,

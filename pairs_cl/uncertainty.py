@@ -45,7 +45,8 @@ from .windows import Grid
 __all__ = ["STAT_FIELDS", "correlation_statistics_numpy", "StatisticsKernel",
            "wieneke_sigma", "peak_curvature", "sparse_term", "peak_width", "local_scatter",
            "filter_variance_factor", "Calibration", "CALIBRATIONS", "calibration_for",
-           "locking_pattern", "lock_amplitude", "kept_share", "KEPT_REFERENCE_VECTORS",
+           "locking_pattern", "lock_amplitude", "kept_share", "brightness_spread",
+           "spread_factor", "KEPT_REFERENCE_VECTORS",
            "KEPT_LARGEST_VECTORS",
            "TERM_KEYS", "sigma_terms", "combine", "vector_sigma"]
 
@@ -160,25 +161,28 @@ def wieneke_sigma(stats: np.ndarray, lag: int = 0) -> tuple[np.ndarray, np.ndarr
     (S0 for ``lag`` 0, S1 for 1) moved from C- to C+ and back through the 3-point
     Gaussian fit (a parabola where a value is not positive), half the spread of the two
     positions (Wieneke 2015); NaN where the fit has no maximum."""
-    both = _wieneke_both(stats)
-    return both[lag, 0], both[lag, 1]
+    if lag not in (0, 1):
+        raise ValueError(f"wieneke_sigma: lag is 0 (S0) or 1 (S1), not {lag!r}")
+    out = _wieneke(stats, (lag,))
+    return out[0, 0], out[0, 1]
 
 
-def _wieneke_both(stats: np.ndarray) -> np.ndarray:
-    """:func:`wieneke_sigma` for both lags, (2 lags, 2 axes, n).  One small 3-point fit
-    per row, not one over the stacked rows: arrays of a few hundred KB are several times
-    slower per element here (fresh pages from the allocator), measured 1.1 against
+def _wieneke(stats: np.ndarray, lags=(0, 1)) -> np.ndarray:
+    """:func:`wieneke_sigma` for each of ``lags``, (lags, 2 axes, n).  One small 3-point
+    fit per row, not one over the stacked rows: arrays of a few hundred KB are several
+    times slower per element here (fresh pages from the allocator), measured 1.1 against
     3.4 ms at 63^2 windows and 5.9 against 25 ms at 125^2."""
     st = np.asarray(stats, np.float64)
     c0 = st[0]
     with np.errstate(invalid="ignore", divide="ignore"):
         l0 = np.log(np.where(c0 > TINY, c0, 1.0))  # used only where c0 > TINY
-    out = np.empty((2, 2, st.shape[1]))
+    out = np.empty((len(lags), 2, st.shape[1]))
     for axis, (cm, cp, s0, s1) in enumerate((st[1:5], st[5:9])):
-        for lag, s in enumerate((s0, s1)):
+        for i, lag in enumerate(lags):
+            s = (s0, s1)[lag]
             hi = _fit3(cm - s / 2, c0, cp + s / 2, l0)
             lo = _fit3(cm + s / 2, c0, cp - s / 2, l0)
-            out[lag, axis] = 0.5 * np.abs(hi - lo)
+            out[i, axis] = 0.5 * np.abs(hi - lo)
     return out
 
 
@@ -200,8 +204,11 @@ class Calibration:
     ``kept_per_doubling`` per doubling of the field's number of vectors over
     :data:`KEPT_REFERENCE_VECTORS` (the filter keeps more long-wavelength error on a
     larger field: :func:`kept_share`); ``sparse``: the weight of the sparse-seeding term
-    (:func:`sparse_term`, its smoothing ratio to the power ``sparse_exponent``).
-    ``method`` names the preset it was fitted on."""
+    (:func:`sparse_term`, its smoothing ratio to the power ``sparse_exponent``); the
+    random terms (window and scatter) grow in variance by (``spread_reference`` /
+    ρ)^``spread_exponent`` where the brightness spread ρ of a window's particle images
+    is below ``spread_reference`` (:func:`spread_factor`).  ``method`` names the preset it
+    was fitted on."""
 
     method: str
     window: float
@@ -217,6 +224,8 @@ class Calibration:
     kept_per_doubling: float = 0.0
     sparse: float = 0.0
     sparse_exponent: float = 1.0
+    spread_reference: float = 0.0
+    spread_exponent: float = 0.0
 
 
 #: the calibrations, fitted (differential evolution on the largest |coverage - 68.3 %|
@@ -463,25 +472,63 @@ def sparse_term(smoothing, step, scatter: np.ndarray, exponent: float = 1.0) -> 
     return (np.asarray(smoothing, np.float64) / mean_step) ** exponent * scatter
 
 
+def brightness_spread(counts) -> np.ndarray | None:
+    """The brightness spread of each window's particle images, (ny, nx): their effective
+    number over their number, ``counts[0] / counts[1]`` (``counts`` the engine's
+    ``field.counts``: :func:`pairs_cl.sparse_window.window_counts` of frame A's images
+    weighted by their peak heights squared, (sum h^2)^2 / sum h^4, and unweighted): 1
+    where every image is equally bright, less where a few bright ones stand among faint
+    ones; NaN where a window holds no image, None without the counts."""
+    if counts is None:
+        return None
+    eff, plain = (np.asarray(c, np.float64) for c in counts)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(plain >= 1.0, eff / plain, np.nan)
+
+
+def spread_factor(cal: Calibration, spread) -> np.ndarray | float:
+    """The factor of the random terms' variance for windows of brightness spread
+    ``spread`` (:func:`brightness_spread`): max(1, ``spread_reference`` /
+    spread)^``spread_exponent``; 1 where the spread is unknown (None, NaN) or the
+    calibration has no such term.
+
+    Why: pairs_cl.synthetic draws every particle image equally bright (the spread of its
+    windows is 0.6-1: images merge, their sub-pixel positions differ); particles of
+    lognormal diameters crossing a Gaussian light sheet at every depth (the independent
+    renderer, and real recordings) give 0.45-0.6.  There a few bright images carry each
+    window's correlation; overlapping windows share them, so the random error is
+    correlated over more vectors than the windows' overlap makes it: the field's local
+    scatter sees less of it and the final filter keeps more (docs/uncertainty.md, "The
+    brightness spread")."""
+    if spread is None or cal.spread_exponent == 0.0 or cal.spread_reference <= 0.0:
+        return 1.0
+    rho = np.nan_to_num(np.asarray(spread, np.float64), nan=np.inf)
+    return np.maximum(1.0, cal.spread_reference / np.maximum(rho, 1e-3)) ** cal.spread_exponent
+
+
 def sigma_terms(field, cal: Calibration) -> dict:
     """The per-vector terms :func:`vector_sigma` combines with ``cal``'s weights, each a
     pair (u, v) of (ny, nx) arrays: ``window`` max(σ_S1, s0_share σ_S0), ``kappa``
     |curvature| of the peak, ``scatter`` (the unfiltered field's local scatter),
     ``r`` (the filter's variance factor, 1 without it), ``filtered_scatter`` (zeros
     without the filter), ``pattern`` (:func:`locking_pattern`), ``sparse``
-    (:func:`sparse_term`, zeros without the sparse-seeding smoothing), ``width`` the field's
+    (:func:`sparse_term`, zeros without the sparse-seeding smoothing), ``spread`` (the
+    brightness spread of the particle images per window, :func:`brightness_spread` of
+    ``field.counts``, NaN where the engine did not count them), ``width`` the field's
     peak width (float) and ``vectors`` the field's number of vectors (int)."""
     shp = field.grid.shape
     result = getattr(field, "denoised", None)
     raw_uv = getattr(field, "unfiltered", None)
     filtered = result is not None and result.gain is not None and raw_uv is not None
     raw = raw_uv if filtered else (field.u, field.v)
-    s0, s1 = _wieneke_both(field.stats)
+    s0, s1 = _wieneke(field.stats)
     kappa = peak_curvature(field.stats)
     r = filter_variance_factor(result) if filtered else np.ones(shp)
     zero = np.zeros(shp)
     scatter = tuple(local_scatter(c) for c in raw)
     smoothing = getattr(field, "seeding", None)
+    spread = brightness_spread(getattr(field, "counts", None))
+    spread = np.full(shp, np.nan) if spread is None else spread.reshape(shp)
     return {
         "window": tuple(np.fmax(b, cal.s0_share * a).reshape(shp)
                         for a, b in zip(s0, s1, strict=True)),
@@ -494,29 +541,32 @@ def sigma_terms(field, cal: Calibration) -> dict:
                                    result if filtered else None),
         "sparse": tuple(sparse_term(smoothing, field.grid.step, c, cal.sparse_exponent)
                         for c in scatter),
+        "spread": (spread, spread),
         "width": peak_width(field.stats, kappa),
         "vectors": int(np.prod(shp)),
     }
 
 
 #: the per-component terms of :func:`sigma_terms`, in :func:`combine`'s order
-TERM_KEYS = ("window", "kappa", "scatter", "r", "filtered_scatter", "pattern", "sparse")
+TERM_KEYS = ("window", "kappa", "scatter", "r", "filtered_scatter", "pattern", "sparse",
+             "spread")
 
 
 def combine(cal: Calibration, window, kappa, scatter, r, filtered_scatter, pattern,
-            sparse, width, vectors):
+            sparse, spread, width, vectors):
     """σ of one component from its :func:`sigma_terms` (arrays of any one shape; the
-    :data:`TERM_KEYS`, then ``width`` and ``vectors``):
+    :data:`TERM_KEYS`, then ``width`` and ``vectors``; ``spread`` may be None):
 
-        σ² = share ((window_weight g window)² + (scatter_weight scatter)²)
+        σ² = share c ((window_weight g window)² + (scatter_weight scatter)²)
              + (filtered_scatter_weight filtered_scatter)² + (A pattern)²
              + (sparse_weight sparse)²,
 
     g = min(1, kappa)^curvature_exponent, share = k + (1 - k) r with k from
-    :func:`kept_share` (1 without the filter: r = 1), A from :func:`lock_amplitude`."""
+    :func:`kept_share` (1 without the filter: r = 1), c from :func:`spread_factor`, A
+    from :func:`lock_amplitude`."""
     g = np.minimum(1.0, kappa) ** cal.curvature_exponent
     kept = kept_share(cal, vectors)
-    share = kept + (1.0 - kept) * r
+    share = (kept + (1.0 - kept) * r) * spread_factor(cal, spread)
     amp = lock_amplitude(cal, width)
     return np.sqrt(share * ((cal.window * g * window) ** 2 + (cal.scatter * scatter) ** 2)
                    + (cal.filtered_scatter * filtered_scatter) ** 2 + (amp * pattern) ** 2

@@ -3,6 +3,8 @@ reference, what the statistic means on cases with a known answer, the configurat
 Dataset and the store, and the coverage against the truth of synthetic conditions (with
 the control that a σ scaled by 2 or 1/2 fails the same bounds)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import xarray as xr
@@ -103,6 +105,24 @@ def test_an_exact_match_has_no_uncertainty_and_unpaired_particles_correlated_ter
                                synthetic.ParticleImageSpec(noise=0.0, pair_loss=0.25), seed=2)
     st = _windows_stats(lost.frame_a, lost.frame_b)
     assert np.median(st[4] / st[3]) > 1.4 and np.median(st[8] / st[7]) > 1.4
+
+
+def test_wieneke_sigma_computes_the_lag_asked_for():
+    """wieneke_sigma(stats, lag) is the lag's half of what sigma_terms uses (both lags in
+    one call), computed alone; S1 > S0 here (unpaired images), so the lags differ."""
+    from pairs_cl import uncertainty as unc
+
+    lost = synthetic.make_pair((256, 256), synthetic.Uniform(0.3, 0.0),
+                               synthetic.ParticleImageSpec(noise=0.0, pair_loss=0.25), seed=2)
+    st = _windows_stats(lost.frame_a, lost.frame_b)
+    both = unc._wieneke(st)
+    for lag in (0, 1):
+        got = wieneke_sigma(st, lag)
+        np.testing.assert_array_equal(got[0], both[lag, 0])
+        np.testing.assert_array_equal(got[1], both[lag, 1])
+    assert np.nanmedian(both[1, 0]) > 1.2 * np.nanmedian(both[0, 0])
+    with pytest.raises(ValueError):
+        wieneke_sigma(st, 2)
 
 
 def test_the_statistic_grows_in_proportion_to_the_noise():
@@ -462,18 +482,43 @@ def test_sparse_term_is_the_smoothing_over_the_step_times_the_scatter():
     cal = unc.CALIBRATIONS["accurate"]
     ones, zeros = np.ones(4), np.zeros(4)
     args = (0.01 * ones, ones, 0.01 * ones, ones, zeros, zeros)
-    base = unc.combine(cal, *args, zeros, 1.0, 61 * 61)
-    more = unc.combine(cal, *args, np.array([0.0, 0.01, 0.02, 0.04]), 1.0, 61 * 61)
+    base = unc.combine(cal, *args, zeros, None, 1.0, 61 * 61)
+    more = unc.combine(cal, *args, np.array([0.0, 0.01, 0.02, 0.04]), None, 1.0, 61 * 61)
     assert more[0] == base[0] and cal.sparse > 0
     np.testing.assert_allclose(more**2 - base**2,
                                (cal.sparse * np.array([0.0, 0.01, 0.02, 0.04]))**2)
+
+
+def test_spread_factor_raises_the_random_terms_below_the_reference_spread():
+    """The brightness spread (effective over plain count) and its factor of the random
+    terms' variance: max(1, reference / spread)^exponent, 1 at or above the reference,
+    for an unknown spread (NaN, a window without images, or no counts) and for a
+    calibration without the term (fast); in σ it multiplies the random terms only."""
+    from pairs_cl import uncertainty as unc
+
+    counts = np.array([[[10.0, 5.0, 4.0, 0.0]], [[10.0, 10.0, 16.0, 0.0]]])
+    rho = unc.brightness_spread(counts)
+    np.testing.assert_allclose(rho[0, :3], [1.0, 0.5, 0.25])
+    assert np.isnan(rho[0, 3]) and unc.brightness_spread(None) is None
+    cal = dataclasses.replace(unc.CALIBRATIONS["accurate"], spread_reference=0.5,
+                              spread_exponent=2.0)
+    np.testing.assert_allclose(unc.spread_factor(cal, rho[0]), [1.0, 1.0, 4.0, 1.0])
+    assert unc.spread_factor(cal, None) == 1.0
+    assert unc.spread_factor(unc.CALIBRATIONS["fast"], rho[0]) == 1.0
+    ones, zeros = np.ones(3), np.zeros(3)
+    args = (0.01 * ones, ones, 0.01 * ones, ones, zeros, 0.01 * ones, zeros)
+    base = unc.combine(cal, *args, None, 1.0, 61 * 61)
+    more = unc.combine(cal, *args, np.array([1.0, 0.5, 0.25]), 1.0, 61 * 61)
+    # the lock pattern (here 0.01 px times its amplitude at width 1) is not multiplied
+    lock = (unc.lock_amplitude(cal, 1.0) * 0.01) ** 2
+    np.testing.assert_allclose(more**2 - lock, [1.0, 1.0, 4.0] * (base**2 - lock))
 
 
 def test_the_engine_keeps_the_smoothing_for_the_uncertainty(runtime):
     """The smoothing width the engine hands to the uncertainty (the last pass's grid):
     ~7 px at 0.005 particles/px (a spacing s ~ 14 px against an 8 px step:
     0.6 sqrt(14^2 - 8^2)), nothing on the clean 0.05 particles/px pair, and None for a
-    method without the smoothing (fast)."""
+    method without the smoothing (fast); and the effective particle count per window."""
     from pairs_cl import uncertainty as unc
 
     seen = []
@@ -501,6 +546,20 @@ def test_the_engine_keeps_the_smoothing_for_the_uncertainty(runtime):
     assert fast.seeding is None
     t = unc.sigma_terms(sparse, unc.calibration_for(pairs_cl.preset("accurate")))
     assert np.median(t["sparse"][0]) > 0
+    # the effective particle count per window (frame A's images): 0.005 particles/px in a
+    # 32 px window of Gaussian weighting (sparse_window.window_counts counts the whole
+    # window: ~5), 0.05 on the clean pair (~19: images merge and their brightness varies,
+    # sparse_window's docstring); none for fast (it counts no particle images)
+    assert sparse.counts.shape == (2, *sparse.grid.shape)
+    assert 2 < np.median(sparse.counts[0]) < 8 < 14 < np.median(dense.counts[0]) < 25, (
+        np.median(sparse.counts[0]), np.median(dense.counts[0]))
+    # ... and their brightness spread, effective over plain count: ~1 where sparse images
+    # seldom merge, ~0.6 on the clean pair (measured 0.99 and 0.63 at 512 px)
+    rho = unc.sigma_terms(dense, unc.CALIBRATIONS["accurate"])["spread"][0]
+    assert 0.5 < np.median(rho) < 0.75 < 0.9 < np.nanmedian(
+        unc.brightness_spread(sparse.counts)), np.median(rho)
+    assert fast.counts is None
+    assert np.isnan(unc.sigma_terms(fast, unc.CALIBRATIONS["fast"])["spread"][0]).all()
 
 
 def test_peak_width_measures_the_gaussian_peak():
