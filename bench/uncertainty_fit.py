@@ -225,13 +225,19 @@ def main() -> None:
                     help="fit on the --independent rows too (default: yes for a method whose "
                     "engine counts the particle images: its brightness-spread term acts on "
                     "those rows only; --no-fit-independent: they are a check, reported only)")
-    ap.add_argument("--independent-weight", type=float, default=0.1,
-                    help="the weight of the independent rows' largest deviation in the "
-                    "objective (the conditions' is 0.3)")
+    ap.add_argument("--independent-weight", type=float, default=1.0,
+                    help="the weight in the objective of the independent rows' mean "
+                    "deviation beyond 3.5 points, each capped at 3 points")
     ap.add_argument("--independent-sizes", type=int, nargs="+", default=[512])
     ap.add_argument("--sample", type=int, default=3000, help="components per pair in the fit")
+    ap.add_argument("--search", choices=("local", "global"), default="local",
+                    help="local: Nelder-Mead from the start (the shipped constants), "
+                    "--evaluations of the objective; global: differential evolution over "
+                    "BOUNDS, --iterations generations")
+    ap.add_argument("--evaluations", type=int, default=1500,
+                    help="of the local search")
     ap.add_argument("--iterations", type=int, default=120,
-                    help="of the search; 0: no search, the shipped constants' table")
+                    help="of the global search; 0: no search, the shipped constants' table")
     ap.add_argument("--fixed", nargs="*", default=None,
                     help="weights kept at the module's values (default: accurate's lock "
                     "width, from the truth regression, and its sparse exponent 1; none for "
@@ -261,8 +267,12 @@ def main() -> None:
     names = [n for n in BOUNDS if (filtered or n not in FILTER_ONLY)
              and (sparse or not n.startswith("sparse"))
              and (counted or not n.startswith("spread")) and n not in fixed]
-    start = dataclasses.replace(cal0, **{k: float(v) for k, v in
-                                         (item.split("=", 1) for item in args.start)})
+    start = cal0
+    if counted and cal0.spread_exponent == 0.0:
+        # a calibration from before the brightness-spread term: start it where it acts
+        start = dataclasses.replace(start, spread_reference=0.55, spread_exponent=2.0)
+    start = dataclasses.replace(start, **{k: float(v) for k, v in
+                                          (item.split("=", 1) for item in args.start)})
     rng = np.random.default_rng(0)
 
     def gather(seeds, sample=None):
@@ -282,22 +292,32 @@ def main() -> None:
         fit = {k: v for k, v in fit.items() if not k[2].startswith("ind:")}
 
     def cal_of(p):
-        return dataclasses.replace(start, **dict(zip(names, (float(x) for x in p),
-                                                    strict=True)))
+        return dataclasses.replace(start, **{n: float(np.clip(x, *BOUNDS[n]))
+                                             for n, x in zip(names, p, strict=True)})
 
     independent = np.array([k[2].startswith("ind:") for k in fit])
 
     def objective(p):
+        """The conditions' 8-norm of |coverage - 68.3 %| plus 0.3 times their largest;
+        plus, for the independent rows, the mean of their deviations beyond 3.5 points,
+        each capped at 3 (a count of the rows outside 68 +- 5 % made smooth: a row that
+        no weight reaches, SNR 4, does not pull every other σ up)."""
         cal = cal_of(p)
         dev = np.abs(np.array([smooth_coverage(cal, t) for t in fit.values()]) - TARGET)
-        out = np.mean(dev**8) ** 0.125 + 0.3 * dev[~independent].max()
+        ours = dev[~independent]
+        out = np.mean(ours**8) ** 0.125 + 0.3 * ours.max()
         if independent.any():
-            out += args.independent_weight * dev[independent].max()
+            out += args.independent_weight * np.mean(
+                np.clip(dev[independent] - 0.035, 0.0, 0.03))
         return float(out)
 
     x0 = [float(np.clip(getattr(start, n), *BOUNDS[n])) for n in names]
     t = time.perf_counter()
-    if args.iterations > 0:
+    if args.iterations > 0 and args.search == "local":
+        res = optimize.minimize(objective, x0, method="Nelder-Mead",
+                                options={"maxfev": args.evaluations, "xatol": 1e-3,
+                                         "fatol": 1e-5})
+    elif args.iterations > 0:
         res = optimize.differential_evolution(objective, [BOUNDS[n] for n in names],
                                               maxiter=args.iterations, popsize=12,
                                               tol=1e-7, seed=1, polish=False, x0=x0)
