@@ -240,18 +240,20 @@ def test_coverage_at_1024_px_within_68_percent(name, runtime):
 
 # -- coverage on images of the independent renderer (tests/independent_render.py) --------
 #
-# The calibration was fitted on pairs_cl.synthetic only.  These scenes come from a renderer
-# of its own physics (bench/independent_images.py's rows at 384 px: a Burgers vortex of
-# 6 px peak, 0.03 particles/px of lognormal diameters in a Gaussian light sheet with 5 %
+# The calibration is fitted on pairs_cl.synthetic and on 11 rows of this renderer at 512 px
+# (bench/uncertainty_fit.py, seeds 1-2; its brightness-spread term acts where the particle
+# images differ in brightness, which only these images have).  These scenes are not among
+# the fitted ones: bench/independent_images.py's rows at 384 px (a Burgers vortex of 6 px
+# peak, 0.03 particles/px of lognormal diameters in a Gaussian light sheet with 5 %
 # out-of-plane loss, pixels of fill factor 0.6, shot + dark + read noise, 12 bits).  The
 # share of the interior components (40 px margin, vectors the engine did not reject)
-# inside +-1 sigma, measured on seeds 1-4 at 384 px: clean 64.8 / 67.8 / 64.4 / 62.7 %,
-# d 1.2 px 62.7 / 62.4 / 66.0 / 62.1 % (sigma x 0.5: 34-40 %, x 2: 90-93 %).  The bounds
-# are the goal's 68.3 +- 5 points; the controls show that they reject a sigma half or
-# twice as large.  Small particles (seed 1: 62.7 %) and low light (photons-8 below:
-# 56.2-59.8 % on seeds 1-4) are biased low, not scattered: the shipped sigma is too
-# small there (docs/uncertainty.md "On the independent renderer's images"): strict
-# xfails, so that a fix shows.
+# inside +-1 sigma, measured on seeds 1-4 at 384 px: clean 71.5 / 73.7 / 70.9 / 68.0 %
+# (before the term 64.8 / 67.8 / 64.4 / 62.7 %; sigma x 0.5: 39-45 %, x 2: 94-96 %).
+# The bounds are the goal's 68.3 +- 5 points; the controls show that they reject a sigma
+# half or twice as large.  Small particles (d 1.2 px: 73.9 / 72.8 / 77.1 / 73.1 %, before
+# 62-66 %) now over-cover at this size (at 512 px: 72.5-73.8 %), and low light (photons-8
+# below: 58.2 / 56.7 / 57.9 / 59.8 %, before 56.2-59.8 %) is still biased low
+# (docs/uncertainty.md "The brightness spread"): strict xfails, so that a fix shows.
 IND_N = 384
 IND_LO, IND_HI = 0.633, 0.733
 
@@ -281,8 +283,9 @@ def _independent_coverage(runtime, seeding=None, camera=None, seed=1):
 
 
 @pytest.mark.parametrize("case", ["clean", pytest.param("small-d1.2", marks=pytest.mark.xfail(
-    strict=True, reason="sigma too small for small particles on the independent renderer's "
-    "images (62-66 %): docs/uncertainty.md"))])
+    strict=True, reason="sigma too large for small particles on the independent renderer's "
+    "384 px images (73-77 % on seeds 1-4; 62-66 % before the brightness-spread term): "
+    "docs/uncertainty.md"))])
 def test_coverage_on_the_independent_renderer_and_a_scaled_sigma_fails(case, runtime):
     from independent_render import Seeding
 
@@ -293,7 +296,7 @@ def test_coverage_on_the_independent_renderer_and_a_scaled_sigma_fails(case, run
 
 
 @pytest.mark.xfail(strict=True, reason="sigma too small at low light on the independent "
-                   "renderer's images (56-60 %): docs/uncertainty.md")
+                   "renderer's images (57-60 %): docs/uncertainty.md")
 def test_coverage_on_the_independent_renderer_at_low_light(runtime):
     from independent_render import Camera
 
