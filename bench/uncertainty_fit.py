@@ -17,10 +17,12 @@ filter, its validation between passes):
    factor, the peak-locking pattern, the peak width, the sparse-seeding term from the
    smoothing the engine applied, the brightness spread of the particle images the engine
    counted per window) and searches the weights
-   (differential evolution, started from the shipped constants) for the smallest worst
-   |coverage - 68.3 %| over the conditions and sizes of ``--seeds``: the objective is the
-   largest deviation (times 0.3) plus the 8-norm of the deviations, on a smooth coverage
-   (a logistic step of 5 % in |error| / σ).  The weights named by ``--fixed`` are kept
+   (``--search local``, the default: Nelder-Mead from the shipped constants,
+   ``--evaluations``; ``--search global``: differential evolution over :data:`BOUNDS`,
+   ``--iterations`` generations) for the smallest worst |coverage - 68.3 %| over the
+   conditions and sizes of ``--seeds``: the objective is their largest deviation (times
+   0.3) plus the 8-norm of their deviations, on a smooth coverage (a logistic step of 5 %
+   in |error| / σ).  The weights named by ``--fixed`` are kept
    (accurate's: its peak-locking width, 8.5 / px^2, the regression of the unfiltered
    error on the pattern against the truth, and its sparse exponent 1).  The default
    ``--seeds`` are :data:`~pairs_cl.uncertainty.CALIBRATION_SEEDS` (1 and 2), seed 3 is
@@ -33,10 +35,11 @@ filter, its validation between passes):
    particle images (``CorrelationConfig.sparse_window``: ``accurate``): its
    brightness-spread term (:func:`~pairs_cl.uncertainty.spread_factor`) acts where the
    particle images differ in brightness, which only those rows have (pairs_cl.synthetic
-   draws them equally bright).  Their largest deviation weighs ``--independent-weight``
-   (0.1) in the objective against the conditions' 0.3, so that the conditions are not
-   traded for them.  ``--no-fit-independent``: those rows are a check only, reported
-   beside the conditions (the default for the other methods).  The stationary
+   draws them equally bright).  They add ``--independent-weight`` (1) times the mean of
+   their deviations beyond 3.5 points, each capped at 3 (a smooth count of the rows
+   outside 68 +- 5 %: a row that no weight reaches does not pull every σ up, and the
+   conditions are not traded for them).  ``--no-fit-independent``: those rows are a
+   check only, reported beside the conditions (the default for the other methods).  The stationary
    reflection bands ('band', 'glow-band') are never among them: their error is the
    locked bias of a static pattern, not the random error σ describes.
 3. It prints the shipped and the refitted constants' coverage side by side, per
@@ -47,8 +50,10 @@ filter, its validation between passes):
 Runtime on the shared 2-core machine at load 2-4: the 126 pairs of ``accurate`` (two
 sizes, three seeds) ~2-4 min, the search ~4-8 min (``--iterations``), ~10 min in all;
 ``fast`` about the same; the 33 independent pairs (11 rows, 512 px, three seeds) 60 s at
-load ~4; the search on both generators 416 s.  Then run ``bench/uncertainty.py`` and
-the slow tests of ``tests/test_uncertainty.py``, and copy the table into ``docs/uncertainty.md``.
+load ~4; the global search on both generators 416 s.  Session 8, the pairs kept: the
+local search on both generators 41 s, 47 s in all (load ~7).  Then run
+``bench/uncertainty.py``, ``bench/independent_uncertainty.py`` and the slow tests of
+``tests/test_uncertainty.py``, and copy the tables into ``docs/uncertainty.md``.
 """
 
 from __future__ import annotations
