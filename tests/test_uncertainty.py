@@ -306,8 +306,12 @@ def test_coverage_on_the_independent_renderer_at_low_light(runtime):
     assert IND_LO <= cover(1.0) <= IND_HI, cover(1.0)
 
 
-def test_numpy_backend_gives_the_same_uncertainty(runtime, pair):
-    cfg = _with(pairs_cl.preset("fast"))
+@pytest.mark.parametrize("preset", ["fast", "accurate"])
+def test_numpy_backend_gives_the_same_uncertainty(runtime, pair, preset):
+    """The window statistics come from the device, the rest (accurate's particle counts
+    and brightness spread included) is host arithmetic: both backends give the same σ
+    (measured on accurate: within 2.3e-6 relative; the bound is float32 statistics')."""
+    cfg = _with(pairs_cl.preset(preset))
     ref = pairs_cl.Engine(cfg, backend="numpy").process(pair.frame_a, pair.frame_b)
     got = pairs_cl.Engine(cfg, runtime=runtime).process(pair.frame_a, pair.frame_b)
     for name in ("u_std", "v_std"):
