@@ -577,12 +577,14 @@ def vector_sigma(field, config=None) -> tuple[np.ndarray, np.ndarray]:
     """(σu, σv) px of every vector of ``field`` (the engine's last field, with ``stats``
     of its last pass), with the calibration of the method (:func:`calibration_for`):
 
-        σ² = share ((window g max(σ_S1, s0_share σ_S0))² + (scatter · local scatter)²)
+        σ² = share c ((window g max(σ_S1, s0_share σ_S0))² + (scatter · local scatter)²)
              + (filtered_scatter · the filtered field's local scatter)² + σ_lock²
              + (sparse · (smoothing / step)^sparse_exponent · local scatter)²
 
     σ_S0, σ_S1 from :func:`wieneke_sigma`, g = min(1, |curvature|)^curvature_exponent
-    (:func:`peak_curvature`), the scatter from :func:`local_scatter`, σ_lock from
+    (:func:`peak_curvature`), c from :func:`spread_factor` (the brightness spread of the
+    window's particle images, ``field.counts``; 1 where the engine did not count them),
+    the scatter from :func:`local_scatter`, σ_lock from
     :func:`locking_pattern` and :func:`lock_amplitude` (the bias amplitude from the
     particle image size the correlation peak measures), the last from
     :func:`sparse_term` (where the sparse-seeding smoothing acted, ``field.seeding`` its
