@@ -370,7 +370,7 @@ class Engine:
                 # spread)
                 p = pair.particles
                 field.counts = np.stack([window_counts(q, field.grid, spec.weighting.support)
-                                         for q in (p, Particles(p.rows, p.cols, p.shape,
+                                         for q in (p, Particles(p.rows, p.cols,
                                                                 np.ones(p.rows.size)))])
         return field, done
 
