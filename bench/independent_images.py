@@ -161,12 +161,21 @@ VARIANTS: dict[str, Callable[[], pairs_cl.PIVConfig]] = {
     "accurate-signal-1.15": _signal_min(1.15),
     "accurate-relaxed": lambda: _relaxation(2.0),
     "accurate-no-sparse-window": lambda: _no_sparse_window(),
+    "accurate-sparse-all": lambda: _sparse_all(),
 }
+
+
+def _sparse_all():
+    """``accurate`` whose arbitration judges every window of under 12 images, doubtful or
+    not (the preset before ``sparse_window_always``; docs/presets.md, "Sparse windows")."""
+    acc = pairs_cl.preset("accurate")
+    return acc.replace(correlation=acc.correlation.replace(sparse_window_always=None))
 
 
 def _no_sparse_window():
     acc = pairs_cl.preset("accurate")
-    return acc.replace(correlation=acc.correlation.replace(sparse_window=0.0))
+    return acc.replace(correlation=acc.correlation.replace(sparse_window=0.0,
+                                                           sparse_window_always=None))
 
 
 def config_of(name: str) -> pairs_cl.PIVConfig:

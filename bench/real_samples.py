@@ -9,9 +9,11 @@ the wheel (:data:`DEFAULT_PAIRS`); ``--all`` runs every distinct pair.  ``--conf
 takes presets and the variants of :func:`_variants` (``accurate-no-texture``: ``accurate``
 without its 'no signal' test; ``accurate-no-sweeps``: without its final sweeps;
 ``accurate-signal-1.15``: its 'no signal' threshold at 1.15; ``accurate-no-sparse-window``:
-without its sparse-window arbitration).  For each pair and
-configuration (every shipped preset, and OpenPIV's ``windef`` multipass with the settings
-of ``bench/peer_openpiv.py``, run in this process when ``openpiv`` imports) a cell gives:
+without its sparse-window arbitration; ``accurate-sparse-all``: that arbitration judging
+every window of under 12 images, doubtful or not, as before ``sparse_window_always``).
+For each pair and configuration (every shipped preset, and OpenPIV's ``windef`` multipass
+with the settings of ``bench/peer_openpiv.py``, run in this process when ``openpiv``
+imports) a cell gives:
 
 * the share of vectors failing the independent normalized median test
   (``_samples.median_outliers``: Westerweel & Scarano 2005, eps 0.1 px, threshold 2, 3x3;
@@ -62,7 +64,11 @@ def _variants() -> dict:
                 signal_min=1.15)),
             # accurate without its sparse-window arbitration (pairs_cl.sparse_window)
             "accurate-no-sparse-window": acc.replace(correlation=acc.correlation.replace(
-                sparse_window=0.0)),
+                sparse_window=0.0, sparse_window_always=None)),
+            # its arbitration judging every window under 12 images, doubtful or not (the
+            # preset before sparse_window_always: docs/presets.md, "Sparse windows")
+            "accurate-sparse-all": acc.replace(correlation=acc.correlation.replace(
+                sparse_window_always=None)),
             # its final iterations over-relaxed in strong gradients (pairs_cl.relaxation)
             "accurate-relaxed": acc.replace(deformation=acc.deformation.replace(
                 gradient_relaxation=2.0))}

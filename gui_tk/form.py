@@ -99,6 +99,11 @@ FIELDS: tuple[Field, ...] = (
     Field(("correlation", "sparse_window"), "Sparse window", "float", "expert",
           "Where a window holds fewer than this many particle images, a window twice its "
           "size picks its peak, or gives the vector; 0: off."),
+    Field(("correlation", "sparse_window_always"), "Sparse window always", "optfloat",
+          "expert",
+          "Windows of fewer images than this are arbitrated whatever their vector, those "
+          "up to 'Sparse window' only where their vector disagrees with its neighbours; "
+          "empty: all."),
     Field(("correlation", "uncertainty"), "Uncertainty", "choice", "expert",
           "Per-vector uncertainty u_std, v_std (px): 'statistics' is calibrated on the "
           "accurate preset (docs/uncertainty.md).", UNCERTAINTY_METHODS),

@@ -304,6 +304,15 @@ class CorrelationConfig(_Serialisable):
         frames: the window's own peak nearest the larger window's corrector is kept if
         within 1 px, else the larger window's corrector is taken.  0 (the default) turns
         it off.
+    sparse_window_always : float, optional
+        With ``sparse_window``: only the windows of fewer than this many effective
+        particle images are arbitrated whatever their vector; those between it and
+        ``sparse_window`` only where their own vector is doubtful, its normalized median
+        residual among its 3x3 neighbours over
+        :data:`pairs_cl.sparse_window.DOUBT` (where the flow varies across the larger
+        window its corrector is another displacement: 8 in ``accurate``, see
+        docs/presets.md, "Sparse windows").  None (the default): every window under
+        ``sparse_window`` is; at most ``sparse_window``.
     """
 
     weighting: str = "blackman"
@@ -312,6 +321,7 @@ class CorrelationConfig(_Serialisable):
     mask_threshold: float = 0.5
     uncertainty: str = "none"
     sparse_window: float = 0.0
+    sparse_window_always: float | None = None
 
     def __post_init__(self):
         _set(self, "weighting",
@@ -326,6 +336,10 @@ class CorrelationConfig(_Serialisable):
                                                self.uncertainty, UNCERTAINTY_METHODS))
         _set(self, "sparse_window", check_number("CorrelationConfig", "sparse_window",
                                                  self.sparse_window, lo=0.0, hi=1000.0))
+        if self.sparse_window_always is not None:
+            _set(self, "sparse_window_always",
+                 check_number("CorrelationConfig", "sparse_window_always",
+                              self.sparse_window_always, lo=0.0, hi=self.sparse_window))
 
 
 @dataclass(frozen=True)

@@ -378,7 +378,7 @@ class Engine:
                                                   fluid=fluid)
             # (where the windows hold few particle images, those of twice the size)
             peaks, share = self._sparse_window(plan, pair, spec, peaks, img_a, img_b, fluid,
-                                               masking)
+                                               masking, (pred_u, pred_v))
             # 4-5. add the corrector, validate and replace
             new = self._validate(plan, spec, peaks, pred_u, pred_v, masking, widths)
             new.sparse_share = share
@@ -459,14 +459,15 @@ class Engine:
         return _Field(spec.grid, u, v, flags, peaks, widths, shown=shown)
 
     def _sparse_window(self, plan: MethodPlan, pair: _Pair, spec: PassSpec, peaks: Peaks,
-                       img_a, img_b, fluid, masking: _Masking
+                       img_a, img_b, fluid, masking: _Masking, predictor
                        ) -> tuple[Peaks, tuple[float, float] | None]:
         """The pass's peaks, its windows that hold few particle images arbitrated by
         windows twice their size on the same deformed frames
         (``CorrelationConfig.sparse_window``, :mod:`pairs_cl.sparse_window`), and the
         shares of the vectors judged and of those that took the larger window's
         corrector; ``peaks`` as they are (shares None) without the stage, on the first
-        pass and on a pass whose window differs from the previous pass's."""
+        pass and on a pass whose window differs from the previous pass's.  ``predictor``:
+        the pass's (u, v) at the vectors (for ``sparse_window_always``'s doubt test)."""
         # the first pass has no predictor; in a pass whose window differs from the
         # previous pass's, the larger windows would carry that pass's errors where the flow
         # varies across them (measured: 20 px vortex core 0.036 -> 0.126 px)
@@ -482,8 +483,19 @@ class Engine:
         from . import sparse_window as sw
 
         grid = spec.grid
-        judged = sw.window_counts(pair.particles, grid, spec.weighting.support) < (
-            plan.sparse_window)
+        counts = sw.window_counts(pair.particles, grid, spec.weighting.support)
+        judged = counts < plan.sparse_window
+        always = plan.sparse_window_always
+        if always is not None and always < plan.sparse_window and judged.any():
+            # from sparse_window_always images on, only the windows whose own vector is
+            # doubtful: where the flow varies across the larger window, its corrector
+            # overruled right peaks of vectors that agreed with their neighbours
+            # (independent renderer, 512 px: tanh shear 0.165 -> 0.200 px when judged,
+            # 0.166 since; docs/presets.md, "Sparse windows")
+            shp = grid.shape
+            judged &= (counts < always) | sw.doubtful(
+                predictor[0] + peaks.dx.reshape(shp), predictor[1] + peaks.dy.reshape(shp),
+                peaks.valid.reshape(shp), plan.validation.eps)
         # windows without an image signal (ValidationConfig.signal_min) are not judged:
         # a larger window there reaches into what the empty windows measured and gives a
         # smooth wrong field that no median test sees (a noise patch of 96 px in 256 px:

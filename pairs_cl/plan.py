@@ -164,6 +164,7 @@ class MethodPlan:
     uncertainty: str = "none"
     sparse_smoothing: float = 0.0  # DeformationConfig.sparse_smoothing (pairs_cl.seeding)
     sparse_window: float = 0.0  # CorrelationConfig.sparse_window (pairs_cl.sparse_window)
+    sparse_window_always: float | None = None  # CorrelationConfig.sparse_window_always
 
     @cached_property
     def last_grid(self) -> Grid:
@@ -185,7 +186,10 @@ class MethodPlan:
                    if self.sparse_smoothing > 0 else "")
                 + (f", windows of < {self.sparse_window:g} effective particle images "
                    f"arbitrated by windows twice their size" if self.sparse_window > 0
-                   else ""))
+                   else "")
+                + (f" (from {self.sparse_window_always:g} only where their vector is doubtful)"
+                   if self.sparse_window > 0 and self.sparse_window_always is not None
+                   and self.sparse_window_always < self.sparse_window else ""))
         return "\n".join([head] + ["  " + p.describe() for p in self.passes])
 
 
@@ -232,4 +236,4 @@ def resolve_plan(config: PIVConfig, shape, backend: str = "opencl") -> MethodPla
     return MethodPlan(shape, backend, tuple(specs), cfg.validation,
                       cfg.correlation.mask_threshold, cfg.convergence,
                       cfg.correlation.uncertainty, cfg.deformation.sparse_smoothing,
-                      cfg.correlation.sparse_window)
+                      cfg.correlation.sparse_window, cfg.correlation.sparse_window_always)

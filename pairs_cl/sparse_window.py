@@ -33,6 +33,19 @@ lost the boundary layer of the ``wall-glare`` condition: 0.021 -> 0.46 px).  Cos
 a pass's correlation per arbitrated pass; once a pass's arbitration changes no vector, the
 engine arbitrates no later pass (dense seeding: one pass).
 
+Where the flow varies across the larger window (a thin shear layer, a small vortex
+core), its corrector is another displacement than the window's, and a window whose own
+peak was right is overruled: on the independent renderer's images (lognormal image
+diameters: 77 % of the windows count under 12), the tanh shear layer 0.165 -> 0.200 px, the
+Rankine core 0.089 -> 0.098 px, from some 30 of 3721 windows.  Those windows count 8-12
+images and their vectors agree with their neighbours; the real pairs' windows that the
+stage corrects mostly count under 6 (``pair_4``: a median of 2.8) or disagree with their
+neighbours.  So with ``CorrelationConfig.sparse_window_always`` (8 in ``accurate``), a
+window counting between it and ``sparse_window`` is judged only where its own vector is
+doubtful (:func:`doubtful`: its normalized median residual among its 3x3 neighbours, eps
+the validation's, over :data:`DOUBT`); the shear and the Rankine core are then as without
+the stage (docs/presets.md, "Sparse windows").
+
 The count is an effective number, ``(sum w)^2 / sum w^2`` over the particle images in the
 window with ``w`` their peak height squared (a correlation sums products of intensities):
 the count where the images are equally bright, and about the number of bright ones where
@@ -50,10 +63,17 @@ import numpy as np
 from .peak import Peaks
 from .windows import Grid, fft_size
 
-__all__ = ["AGREE", "Particles", "window_counts", "large_grid", "large_spec", "arbitrate"]
+__all__ = ["AGREE", "DOUBT", "Particles", "window_counts", "doubtful", "large_grid",
+           "large_spec", "arbitrate"]
 
 #: A window's own peak within this many px of the larger window's corrector is kept.
 AGREE = 1.0
+
+#: A window of ``sparse_window_always`` to ``sparse_window`` images is judged where its
+#: vector's normalized median residual exceeds this (the threshold of ``accurate``'s
+#: median test; at 1.0 the renderer's shear layer was judged again: 0.175 px instead of
+#: 0.166, docs/presets.md, "Sparse windows").
+DOUBT = 1.5
 
 
 class Particles:
@@ -105,6 +125,19 @@ def window_counts(particles: Particles, grid: Grid,
     s1, s2 = sums
     ok = s2 > 0
     return np.where(ok, s1 * s1 / np.where(ok, s2, 1.0), 0.0)
+
+
+def doubtful(u, v, valid, eps: float) -> np.ndarray:
+    """(ny, nx) bool: the vectors ``(u, v)`` (px) whose normalized median residual among
+    their valid 3x3 neighbours (``eps`` px) exceeds :data:`DOUBT`, and those that are not
+    ``valid`` or have no valid neighbour."""
+    from .validation import normalized_median_residual
+
+    valid = np.asarray(valid, bool) & np.isfinite(u) & np.isfinite(v)
+    with np.errstate(invalid="ignore"):
+        r = normalized_median_residual(np.where(valid, u, 0.0), np.where(valid, v, 0.0),
+                                       radius=1, eps=eps, valid=valid)
+    return ~valid | ~(r <= DOUBT)
 
 
 def large_grid(grid: Grid, support: tuple[int, int] | None = None
