@@ -161,21 +161,20 @@ VARIANTS: dict[str, Callable[[], pairs_cl.PIVConfig]] = {
     "accurate-signal-1.15": _signal_min(1.15),
     "accurate-relaxed": lambda: _relaxation(2.0),
     "accurate-no-sparse-window": lambda: _no_sparse_window(),
-    "accurate-sparse-all": lambda: _sparse_all(),
+    "accurate-sparse-doubt": lambda: _sparse_doubt(),
 }
 
 
-def _sparse_all():
-    """``accurate`` whose arbitration judges every window of under 12 images, doubtful or
-    not (the preset before ``sparse_window_always``; docs/presets.md, "Sparse windows")."""
+def _sparse_doubt():
+    """``accurate`` whose arbitration judges the windows of 8 to 12 images only where their
+    vector is doubtful (``sparse_window_always`` 8; docs/presets.md, "Sparse windows")."""
     acc = pairs_cl.preset("accurate")
-    return acc.replace(correlation=acc.correlation.replace(sparse_window_always=None))
+    return acc.replace(correlation=acc.correlation.replace(sparse_window_always=8.0))
 
 
 def _no_sparse_window():
     acc = pairs_cl.preset("accurate")
-    return acc.replace(correlation=acc.correlation.replace(sparse_window=0.0,
-                                                           sparse_window_always=None))
+    return acc.replace(correlation=acc.correlation.replace(sparse_window=0.0))
 
 
 def config_of(name: str) -> pairs_cl.PIVConfig:

@@ -80,6 +80,13 @@ def _no_texture() -> PIVConfig:
     return acc.replace(validation=acc.validation.replace(signal_min=None))
 
 
+def _sparse_doubt() -> PIVConfig:
+    # its arbitration judging the windows of 8-12 images only where their vector is
+    # doubtful (CorrelationConfig.sparse_window_always; docs/presets.md, "Sparse windows")
+    c = pairs_cl.preset("accurate")
+    return c.replace(correlation=c.correlation.replace(sparse_window_always=8.0))
+
+
 def _no_sparse_window() -> PIVConfig:
     # the shipped accurate preset without its sparse-window arbitration
     # (pairs_cl.sparse_window)
@@ -112,6 +119,7 @@ VARIANTS: dict[str, Callable[[], PIVConfig]] = {"accurate-before": _before,
                                                 "accurate-no-texture": _no_texture,
                                                 "accurate-unsmoothed": _unsmoothed,
                                                 "accurate-no-sparse-window": _no_sparse_window,
+                                                "accurate-sparse-doubt": _sparse_doubt,
                                                 "accurate-relaxed": _relaxed,
                                                 "peer-like": _peer_like}
 

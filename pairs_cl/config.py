@@ -310,9 +310,9 @@ class CorrelationConfig(_Serialisable):
         ``sparse_window`` only where their own vector is doubtful, its normalized median
         residual among its 3x3 neighbours over
         :data:`pairs_cl.sparse_window.DOUBT` (where the flow varies across the larger
-        window its corrector is another displacement: 8 in ``accurate``, see
-        docs/presets.md, "Sparse windows").  None (the default): every window under
-        ``sparse_window`` is; at most ``sparse_window``.
+        window its corrector is another displacement: docs/presets.md, "Sparse
+        windows", where 8 is measured; not in the presets).  None (the default), or a
+        count of at least ``sparse_window``: every window under ``sparse_window`` is.
     """
 
     weighting: str = "blackman"
@@ -339,7 +339,7 @@ class CorrelationConfig(_Serialisable):
         if self.sparse_window_always is not None:
             _set(self, "sparse_window_always",
                  check_number("CorrelationConfig", "sparse_window_always",
-                              self.sparse_window_always, lo=0.0, hi=self.sparse_window))
+                              self.sparse_window_always, lo=0.0, hi=1000.0))
 
 
 @dataclass(frozen=True)

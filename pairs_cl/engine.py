@@ -491,7 +491,7 @@ class Engine:
             # doubtful: where the flow varies across the larger window, its corrector
             # overruled right peaks of vectors that agreed with their neighbours
             # (independent renderer, 512 px: tanh shear 0.165 -> 0.200 px when judged,
-            # 0.166 since; docs/presets.md, "Sparse windows")
+            # 0.166 px with this test; docs/presets.md, "Sparse windows")
             shp = grid.shape
             judged &= (counts < always) | sw.doubtful(
                 predictor[0] + peaks.dx.reshape(shp), predictor[1] + peaks.dy.reshape(shp),

@@ -83,12 +83,7 @@ def _accurate() -> PIVConfig:
     # size: its own peak nearest the larger window's corrector if within 1 px, else that
     # corrector (real pairs: pair_4 1.90 -> 0.36 %, Camera1-0101 0.35 -> 0.13 % outliers;
     # the synthetic conditions and the MTF unchanged; 5 % more time on dense seeding,
-    # 17-28 % on the real pairs it judges: docs/presets.md, "Sparse windows"); from 8
-    # images on only where the window's vector is doubtful among its neighbours (its
-    # normalized median residual over 1.5): the independent renderer's tanh shear layer
-    # and Rankine core had lost 0.035 and 0.009 px RMS to larger windows overruling right
-    # peaks there (0.200 -> 0.166 px, 0.098 -> 0.086 px since, the real pairs within
-    # their noise);
+    # 17-28 % on the real pairs it judges: docs/presets.md, "Sparse windows");
     # DeformationConfig.gradient_relaxation (the final iterations over-relaxed in strong
     # gradients, pairs_cl.relaxation) is left off: 2 takes the independent renderer's tanh
     # shear at 512 px from 0.165 to 0.122 px, but the real pairs 2image_2 / 2image_5 get
@@ -96,8 +91,7 @@ def _accurate() -> PIVConfig:
     return PIVConfig(
         passes=(PassConfig(64, 32), PassConfig(32, 16), PassConfig(32, 8), PassConfig(32, 8)),
         correlation=CorrelationConfig(weighting="gaussian", gaussian_sigma=0.3,
-                                      uncertainty="statistics", sparse_window=12.0,
-                                      sparse_window_always=8.0),
+                                      uncertainty="statistics", sparse_window=12.0),
         validation=ValidationConfig(threshold=1.5, substitute_peaks=1, replacement="weighted",
                                     signal_min=1.15, final_sweeps=10),
         deformation=DeformationConfig("bspline3", "bspline3", velocity_radius=3,

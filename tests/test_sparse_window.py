@@ -133,6 +133,14 @@ def test_config_field():
     assert pairs_cl.CorrelationConfig().sparse_window == 0.0
     with pytest.raises(ConfigError, match="sparse_window"):
         pairs_cl.CorrelationConfig(sparse_window=-1.0)
+    assert pairs_cl.CorrelationConfig().sparse_window_always is None
+    assert pairs_cl.preset("accurate").correlation.sparse_window_always is None
+    with pytest.raises(ConfigError, match="sparse_window_always"):
+        pairs_cl.CorrelationConfig(sparse_window=12.0, sparse_window_always=-1.0)
+    # it travels through the config's dict form
+    cfg = pairs_cl.preset("accurate")
+    cfg = cfg.replace(correlation=cfg.correlation.replace(sparse_window_always=8.0))
+    assert type(cfg).from_dict(cfg.to_dict()) == cfg
 
 
 def half_sparse_pair(seed: int, shape=(256, 256), shift=(2.6, -1.3)):
@@ -211,24 +219,88 @@ def test_arbitration_stops_once_it_changes_nothing(runtime):
     # brightness varies), all keep their first peak, so only the first arbitrated pass
     # (the third of accurate's eight) correlates the larger windows; the control: the
     # half-sparse pair, whose arbitration takes larger windows' correctors in every pass,
-    # correlates them in all six passes that keep the window size
+    # correlates them in all six passes that keep the window size. With
+    # sparse_window_always 8 (from 8 images on only doubtful vectors) none of the clean
+    # pair's windows is judged (they count 8-12 and agree with their neighbours) and no
+    # larger window is correlated after the first pass
     calls = []
-    engine = pairs_cl.Engine("accurate", runtime=runtime)
-    backend = engine._backend
-    correlate = backend.correlate_peaks
+    acc = pairs_cl.preset("accurate")
+    engines = [pairs_cl.Engine(acc, runtime=runtime), pairs_cl.Engine(acc.replace(
+        correlation=acc.correlation.replace(sparse_window_always=8.0)), runtime=runtime)]
+    for engine in engines:
+        backend = engine._backend
+        correlate = backend.correlate_peaks
 
-    def counted(a, b, spec, **kw):
-        calls.append(spec.grid.window)
-        return correlate(a, b, spec, **kw)
+        def counted(a, b, spec, _correlate=correlate, **kw):
+            calls.append(spec.grid.window)
+            return _correlate(a, b, spec, **kw)
 
-    backend.correlate_peaks = counted
+        backend.correlate_peaks = counted
     clean = synthetic.condition_pair("clean", (512, 512), seed=1)
-    ds = engine.process(clean.frame_a, clean.frame_b)
+    ds = engines[0].process(clean.frame_a, clean.frame_b)
     assert 0.0 < ds.attrs["sparse_window_judged"] < 0.05
     assert ds.attrs["sparse_window_taken"] == 0.0
     assert calls.count((64, 64)) == 2  # the first pass's and one arbitration's
     calls.clear()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", QualityWarning)
-        engine.process(*half_sparse_pair(0))
-    assert calls.count((64, 64)) == 7
+    ds = engines[1].process(clean.frame_a, clean.frame_b)
+    assert ds.attrs["sparse_window_judged"] == 0.0
+    assert calls.count((64, 64)) == 1  # the first pass's
+    for engine in engines:
+        calls.clear()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", QualityWarning)
+            engine.process(*half_sparse_pair(0))
+        assert calls.count((64, 64)) == 7
+
+
+def test_doubtful_vectors():
+    # a linear shear of 0.5 px per vector (a strong gradient, no noise): no vector inside
+    # is doubtful, whatever the gradient (the first and last rows are: their neighbours
+    # lie on one side, residual 0.5 / 0.1 = 5, and are judged as before); one vector 1 px
+    # off is (1 / (0 + eps 0.1) = 10), its neighbours are not (their median moves by at
+    # most half a step, their residual spread with it); a window without a peak is
+    yy, xx = np.mgrid[0:9, 0:11].astype(float)
+    u, v = 0.5 * yy, 0.1 * xx
+    valid = np.ones(u.shape, bool)
+    d = sw.doubtful(u, v, valid, 0.1)
+    assert not d[1:-1].any() and d[0].all() and d[-1].all()
+    u2 = u.copy()
+    u2[4, 5] += 1.0
+    d = sw.doubtful(u2, v, valid, 0.1)[1:-1]
+    assert d[3, 5] and d.sum() == 1  # the control: the same field with one wrong vector
+    valid[2, 2] = False
+    d = sw.doubtful(u, np.where(valid, v, np.nan), valid, 0.1)[1:-1]
+    assert d[1, 2] and d.sum() == 1
+
+
+def _gradient_pair(flow):
+    from independent_render import Rankine, Scene, ShearLayer, render_pair
+
+    flows = {"shear": ShearLayer(y0=256.3, du=5.0, delta=6.0),  # 0.83 px/px at y0
+             "rankine": Rankine((254.3, 258.2), 30.0, 7.0)}  # 7 px at r = 30 px
+    return render_pair(Scene(flows[flow], shape=(512, 512)), seed=1)
+
+
+@pytest.mark.parametrize("flow,bound", [("shear", 0.18), ("rankine", 0.092)])
+def test_strong_gradients_keep_their_right_peaks(runtime, flow, bound):
+    # the independent renderer's rows of bench/independent_images.py (512 px, seed 1:
+    # lognormal image diameters, so 77 % of the windows count under 12 images): where the
+    # flow varies across the larger window, its corrector overruled right peaks of
+    # vectors that agreed with their neighbours. RMS error px over the interior
+    # (measured, PoCL): sparse_window_always 8 (from 8 images on only doubtful vectors
+    # judged) 0.1655 / 0.0861, without the stage 0.1651 / 0.0892, the control - accurate,
+    # every window under 12 judged - 0.2003 / 0.0984 (seeds 2-3: shear 0.166-0.172
+    # against 0.225-0.266). The bounds: ~5 % over the option's seeds 1-3 (shear) and its
+    # spread under a 0.1 change of the counts (Rankine 0.085-0.089).
+    acc = pairs_cl.preset("accurate")
+    doubt = acc.replace(correlation=acc.correlation.replace(sparse_window_always=8.0))
+    pair = _gradient_pair(flow)
+    rms = []
+    for cfg in (doubt, acc):
+        ds = pairs_cl.Engine(cfg, runtime=runtime).process(pair.frame_a, pair.frame_b)
+        y, x = np.meshgrid(ds.y.values, ds.x.values, indexing="ij")
+        tu, tv = pair.truth(x, y)
+        inside = (x >= 40) & (x <= 471) & (y >= 40) & (y <= 471)
+        e = np.hypot(ds.u.values - tu, ds.v.values - tv)[inside]
+        rms.append(float(np.sqrt(np.mean(e ** 2))))
+    assert rms[0] <= bound < rms[1], rms
