@@ -83,7 +83,12 @@ def _accurate() -> PIVConfig:
     # size: its own peak nearest the larger window's corrector if within 1 px, else that
     # corrector (real pairs: pair_4 1.90 -> 0.36 %, Camera1-0101 0.35 -> 0.13 % outliers;
     # the synthetic conditions and the MTF unchanged; 5 % more time on dense seeding,
-    # 17-28 % on the real pairs it judges: docs/presets.md, "Sparse windows");
+    # 17-28 % on the real pairs it judges: docs/presets.md, "Sparse windows"); from 8
+    # images on, only where the window's own vector is doubtful (sparse_window_always: the
+    # larger window's corrector overruled right peaks where the flow varies across it,
+    # independent renderer's tanh shear at 512 px 0.200 / 0.225 / 0.266 px on seeds 1-3
+    # with every window under 12 judged, 0.166 / 0.166 / 0.172 with this; whole real
+    # pairs within the noise of their shares: pair_4 0.62 -> 0.53 %);
     # DeformationConfig.gradient_relaxation (the final iterations over-relaxed in strong
     # gradients, pairs_cl.relaxation) is left off: 2 takes the independent renderer's tanh
     # shear at 512 px from 0.165 to 0.122 px, but the real pairs 2image_2 / 2image_5 get
@@ -91,7 +96,8 @@ def _accurate() -> PIVConfig:
     return PIVConfig(
         passes=(PassConfig(64, 32), PassConfig(32, 16), PassConfig(32, 8), PassConfig(32, 8)),
         correlation=CorrelationConfig(weighting="gaussian", gaussian_sigma=0.3,
-                                      uncertainty="statistics", sparse_window=12.0),
+                                      uncertainty="statistics", sparse_window=12.0,
+                                      sparse_window_always=8.0),
         validation=ValidationConfig(threshold=1.5, substitute_peaks=1, replacement="weighted",
                                     signal_min=1.15, final_sweeps=10),
         deformation=DeformationConfig("bspline3", "bspline3", velocity_radius=3,

@@ -233,12 +233,13 @@ def test_config_field():
     with pytest.raises(ConfigError, match="sparse_window"):
         pairs_cl.CorrelationConfig(sparse_window=-1.0)
     assert pairs_cl.CorrelationConfig().sparse_window_always is None
-    assert pairs_cl.preset("accurate").correlation.sparse_window_always is None
+    assert pairs_cl.preset("accurate").correlation.sparse_window_always == 8.0
     with pytest.raises(ConfigError, match="sparse_window_always"):
         pairs_cl.CorrelationConfig(sparse_window=12.0, sparse_window_always=-1.0)
     # it travels through the config's dict form
     cfg = pairs_cl.preset("accurate")
-    cfg = cfg.replace(correlation=cfg.correlation.replace(sparse_window_always=8.0))
+    assert type(cfg).from_dict(cfg.to_dict()) == cfg
+    cfg = cfg.replace(correlation=cfg.correlation.replace(sparse_window_always=None))
     assert type(cfg).from_dict(cfg.to_dict()) == cfg
 
 
@@ -318,14 +319,15 @@ def test_arbitration_stops_once_it_changes_nothing(runtime):
     # brightness varies), all keep their first peak, so only the first arbitrated pass
     # (the third of accurate's eight) correlates the larger windows; the control: the
     # half-sparse pair, whose arbitration takes larger windows' correctors in every pass,
-    # correlates them in all six passes that keep the window size. With
+    # correlates them in all six passes that keep the window size. With accurate's
     # sparse_window_always 8 (from 8 images on only doubtful vectors) none of the clean
     # pair's windows is judged (they count 8-12 and agree with their neighbours) and no
     # larger window is correlated after the first pass
     calls = []
     acc = pairs_cl.preset("accurate")
-    engines = [pairs_cl.Engine(acc, runtime=runtime), pairs_cl.Engine(acc.replace(
-        correlation=acc.correlation.replace(sparse_window_always=8.0)), runtime=runtime)]
+    engines = [pairs_cl.Engine(acc.replace(
+        correlation=acc.correlation.replace(sparse_window_always=None)), runtime=runtime),
+        pairs_cl.Engine(acc, runtime=runtime)]
     for engine in engines:
         backend = engine._backend
         correlate = backend.correlate_peaks
@@ -386,16 +388,16 @@ def test_strong_gradients_keep_their_right_peaks(runtime, flow, bound):
     # lognormal image diameters, so 77 % of the windows count under 12 images): where the
     # flow varies across the larger window, its corrector overruled right peaks of
     # vectors that agreed with their neighbours. RMS error px over the interior
-    # (measured, PoCL): sparse_window_always 8 (from 8 images on only doubtful vectors
-    # judged) 0.1655 / 0.0861, without the stage 0.1651 / 0.0892, the control - accurate,
+    # (measured, PoCL): accurate (sparse_window_always 8: from 8 images on only doubtful
+    # vectors judged) 0.1655 / 0.0861, without the stage 0.1651 / 0.0892, the control -
     # every window under 12 judged - 0.2003 / 0.0984 (seeds 2-3: shear 0.166-0.172
     # against 0.225-0.266). The bounds: ~5 % over the option's seeds 1-3 (shear) and its
     # spread under a 0.1 change of the counts (Rankine 0.085-0.089).
     acc = pairs_cl.preset("accurate")
-    doubt = acc.replace(correlation=acc.correlation.replace(sparse_window_always=8.0))
+    every = acc.replace(correlation=acc.correlation.replace(sparse_window_always=None))
     pair = _gradient_pair(flow)
     rms = []
-    for cfg in (doubt, acc):
+    for cfg in (acc, every):
         ds = pairs_cl.Engine(cfg, runtime=runtime).process(pair.frame_a, pair.frame_b)
         y, x = np.meshgrid(ds.y.values, ds.x.values, indexing="ij")
         tu, tv = pair.truth(x, y)
