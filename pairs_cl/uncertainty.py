@@ -242,10 +242,10 @@ class Calibration:
 #: smoothing's reach in grid steps; fitted, 0.59 was no better); the rest is fitted
 CALIBRATIONS = {
     "accurate": Calibration(
-        method="accurate", window=0.3419, scatter=1.404, curvature_exponent=0.7735,
-        s0_share=0.4, kept=0.1743, filtered_scatter=1.15, lock_amplitude=1.316,
-        lock_width=8.5, lock_period=1.0, lock_footprint=6.0, kept_per_doubling=0.04255,
-        sparse=1.825, sparse_exponent=1.0, spread_reference=0.5347, spread_exponent=2.461),
+        method="accurate", window=0.2753, scatter=1.406, curvature_exponent=0.5542,
+        s0_share=0.4, kept=0.19, filtered_scatter=1.123, lock_amplitude=1.271,
+        lock_width=8.5, lock_period=1.0, lock_footprint=6.0, kept_per_doubling=0.04071,
+        sparse=1.852, sparse_exponent=1.0, spread_reference=0.5139, spread_exponent=2.904),
     "fast": Calibration(
         method="fast", window=1.418, scatter=0.486, curvature_exponent=2.581,
         lock_amplitude=0.118, lock_width=0.422, lock_period=2.0, lock_footprint=0.0),
