@@ -69,15 +69,16 @@ def provenance_attrs(sequence, config, scaling=None, dt=None) -> dict:
 
 
 def _reader(pairs, out: queue.Queue, stop: threading.Event, hashes: bool):
-    from .sequence import file_hash, read_frame
+    from .sequence import read_frame
+    from .store import frame_record
 
     try:
         for pair in pairs:
             if stop.is_set():
                 return
+            h = frame_record(pair, hashes)  # before reading: a change meanwhile shows
             a = read_frame(pair.a)
             b = read_frame(pair.b)
-            h = (file_hash(pair.a.path), file_hash(pair.b.path)) if hashes else ("", "")
             while not stop.is_set():
                 try:
                     out.put((pair, a, b, h), timeout=0.1)

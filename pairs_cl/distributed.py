@@ -190,11 +190,12 @@ def process_arrays(frame_a, frame_b, plugin_name: str):
 
 def _compute(plugin, pair, scaling_json: str, hashes: bool):
     from .batch import pair_errors
-    from .sequence import file_hash, read_frame
+    from .sequence import read_frame
+    from .store import frame_record
 
     engine = plugin.get_engine()
+    h = frame_record(pair, hashes)  # before reading: a change meanwhile shows
     a, b = read_frame(pair.a), read_frame(pair.b)
-    h = (file_hash(pair.a.path), file_hash(pair.b.path)) if hashes else ("", "")
     with pair_errors(pair):
         ds = engine.process(a, b)
     if scaling_json:

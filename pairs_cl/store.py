@@ -19,7 +19,8 @@ Why Zarr (format 2, through ``zarr``) rather than netCDF-4 with an unlimited dim
 Layout: dimensions ``t`` (one entry per pair of the selection, in order), ``y``, ``x``.
 Per pair (along ``t``): every field of the engine's result (``u``, ``v``, ``flags``, ...;
 ``U``, ``V`` when scaled), ``pair`` (its index in the whole sequence), ``frame_a``,
-``frame_b`` (paths), ``hash_a``, ``hash_b`` (sha256 of the files), ``seconds`` (engine
+``frame_b`` (paths as given), ``path_a``, ``path_b`` (resolved), ``stamp_a``, ``stamp_b``
+(size and modification time), ``hash_a``, ``hash_b`` (sha256 of the files), ``seconds`` (engine
 time) and ``done`` (1 once the pair is complete). Attributes: ``Conventions``, the
 configuration, the package version, the time between frames, the scaling, the source.
 """
@@ -53,6 +54,7 @@ PAIR_QUALITY = {
 }
 _NAME_WIDTH = 1024  # characters kept of a frame path
 _HASH_WIDTH = 71  # "sha256:" + 64 hex
+_STAMP_WIDTH = 48  # "SIZE:MTIME_NS"
 
 
 def is_store(path) -> bool:
@@ -67,28 +69,69 @@ def is_store(path) -> bool:
 _PAGE = re.compile(r"^(.*)\[(\d+)\]$")
 
 
-def _same_frame(frame, recorded: str, recorded_hash: str) -> bool:
-    """Whether ``frame`` (a sequence's Frame) is the frame a store recorded as
-    ``recorded`` (its name as given then) with the content hash ``recorded_hash``: the
-    same name, else the same file (another spelling of its path), else the same bytes (a
-    folder moved or named from elsewhere)."""
-    name = frame.name[:_NAME_WIDTH]
-    if recorded == name:
-        return True
-    m = _PAGE.match(recorded)
-    path, page = (m.group(1), int(m.group(2))) if m else (recorded, None)
-    if page != frame.page:
-        return False
+def frame_stamp(path) -> str:
+    """``SIZE:MTIME_NS`` of a file: recorded with each pair, so that resuming a store
+    tells a file changed in place (or another file of the same name) without hashing
+    every frame again; "" when it cannot be read."""
     try:
-        if os.path.samefile(path, frame.path):
-            return True
-    except OSError:  # not there (a relative name of another working directory)
-        pass
-    if not recorded_hash:
-        return False
+        st = os.stat(path)
+    except OSError:
+        return ""
+    return f"{st.st_size}:{st.st_mtime_ns}"
+
+
+def _resolved(frame) -> str:
+    """The frame's absolute path (symbolic links resolved), with ``[page]``."""
+    path = str(Path(frame.path).resolve())
+    return (path if frame.page is None else f"{path}[{frame.page}]")[:_NAME_WIDTH]
+
+
+def frame_record(pair, hashes: bool = True) -> dict:
+    """What a store records of ``pair``'s files besides their names: each one's resolved
+    path, its :func:`frame_stamp` and (``hashes``) its sha256. Taken before the frames are
+    read, so that a file changed while it is processed reads as changed on resuming."""
     from .sequence import file_hash
 
-    return file_hash(frame.path) == recorded_hash
+    rec = {}
+    for side, frame in (("a", pair.a), ("b", pair.b)):
+        rec[f"path_{side}"] = _resolved(frame)
+        rec[f"stamp_{side}"] = frame_stamp(frame.path)
+    for side, frame in (("a", pair.a), ("b", pair.b)):
+        rec[f"hash_{side}"] = file_hash(frame.path) if hashes else ""
+    return rec
+
+
+def _frame_differs(frame, name: str, digest: str, path: str, stamp: str) -> str | None:
+    """Why ``frame`` (a sequence's Frame) is not the frame a store recorded with the name
+    ``name`` (as given then), the sha256 ``digest``, the resolved ``path`` and the
+    ``stamp`` (the last two "" in a store of an older pairs-cl), or None when it is the
+    same: the same file unchanged (its path and stamp), else the same bytes (a folder
+    moved, or named from elsewhere)."""
+    here = _resolved(frame)
+    if path and stamp and path == here and frame_stamp(frame.path) == stamp:
+        return None
+    m = _PAGE.match(path or name)
+    if (int(m.group(2)) if m else None) != frame.page:
+        return f"is page {frame.page}, the store's {path or name} another"
+    if digest:
+        from .sequence import file_hash
+
+        if file_hash(frame.path) == digest:
+            return None
+        what = "changed since (other bytes)" if path == here else "holds other bytes"
+        return f"{what} than the store's {path or name}"
+    if path:
+        what = "changed since (size or time)" if path == here else "is another file"
+        return f"{what} than the store's {path}, which has no hash to compare its bytes"
+    # a store of an older pairs-cl without hashes: by the name, or the same file
+    if name == frame.name[:_NAME_WIDTH]:
+        return None
+    try:
+        if os.path.samefile(m.group(1) if m else name, frame.path):
+            return None
+    except OSError:  # not there (a relative name of another working directory)
+        pass
+    return f"is another file than the store's {name}"
 
 
 def _dims(name_dims):
@@ -164,26 +207,25 @@ class ResultStore:
 
     def _check_frames(self, root) -> None:
         """Refuse (InputError) a store whose pairs done were made of other frames than
-        this run's pairs of the same index (another recording, A and B swapped): they
-        would be skipped as done."""
+        this run's pairs of the same index (another recording of the same names, a file
+        changed in place, A and B swapped): they would be skipped as done."""
         mine = [p for p in self.pairs if p.index in self._done]
         if not mine:
             return
-        names = {k: np.asarray(root[k][:]) for k in ("frame_a", "frame_b")}
-        hashes: dict = {}  # read only if a name differs (a chunk file per pair each)
+        keys = [f"{what}_{side}" for what in ("frame", "hash", "path", "stamp")
+                for side in "ab"]
+        rec = {k: np.asarray(root[k][:]) if k in root else None for k in keys}
         for p in mine:
             k = self._slot[p.index]
-            if (str(names["frame_a"][k]), str(names["frame_b"][k])) == (
-                    p.a.name[:_NAME_WIDTH], p.b.name[:_NAME_WIDTH]):
-                continue
-            hashes = hashes or {h: np.asarray(root[h][:]) for h in ("hash_a", "hash_b")}
-            if _same_frame(p.a, str(names["frame_a"][k]), str(hashes["hash_a"][k])) and \
-                    _same_frame(p.b, str(names["frame_b"][k]), str(hashes["hash_b"][k])):
-                continue
-            raise InputError(
-                f"{str(self.path)!r} holds pair {p.index} of other frames "
-                f"({names['frame_a'][k]} + {names['frame_b'][k]}), not {p.a.name} + "
-                f"{p.b.name}; choose another output, or --force to start it again")
+            for side, frame in (("a", p.a), ("b", p.b)):
+                got = [str(rec[f"{w}_{side}"][k]) if rec[f"{w}_{side}"] is not None else ""
+                       for w in ("frame", "hash", "path", "stamp")]
+                why = _frame_differs(frame, *got)
+                if why is not None:
+                    raise InputError(
+                        f"{str(self.path)!r} holds pair {p.index} of other frames: frame "
+                        f"{side.upper()} {frame.name} {why}; choose another output, or "
+                        f"--force to start it again")
 
     def _use(self, root) -> None:
         self._root = root
@@ -243,6 +285,12 @@ class ResultStore:
             "frame_b": (f"<U{_NAME_WIDTH}", None, {"long_name": "frame B file"}),
             "hash_a": (f"<U{_HASH_WIDTH}", None, {"long_name": "sha256 of frame A's file"}),
             "hash_b": (f"<U{_HASH_WIDTH}", None, {"long_name": "sha256 of frame B's file"}),
+            "path_a": (f"<U{_NAME_WIDTH}", None, {"long_name": "frame A file, resolved"}),
+            "path_b": (f"<U{_NAME_WIDTH}", None, {"long_name": "frame B file, resolved"}),
+            "stamp_a": (f"<U{_STAMP_WIDTH}", None, {"long_name": "frame A file's size and "
+                                                    "modification time (bytes:ns)"}),
+            "stamp_b": (f"<U{_STAMP_WIDTH}", None, {"long_name": "frame B file's size and "
+                                                    "modification time (bytes:ns)"}),
             "seconds": ("f8", np.nan, {"units": "s", "long_name": "engine time"}),
             "done": ("u1", None, {"long_name": "1 once the pair is written"}),
             **PAIR_QUALITY,
@@ -275,8 +323,10 @@ class ResultStore:
         zarr.consolidate_metadata(tmp, zarr_format=2)
 
     # -- writing -----------------------------------------------------------------------
-    def write(self, pair, ds, hashes=("", "")) -> None:
-        """Write the result ``ds`` of ``pair`` into its slot; ``done`` last."""
+    def write(self, pair, ds, record: dict | None = None) -> None:
+        """Write the result ``ds`` of ``pair`` into its slot; ``done`` last. ``record``:
+        :func:`frame_record` of the pair, taken when its frames were read (default: none,
+        the pair is then recognised on resuming by its frames' names alone)."""
         if self._root is None:
             self._create(ds)
         arrays = self._arrays
@@ -291,8 +341,9 @@ class ResultStore:
                 arr[k] = ds[name].values.astype(arr.dtype)
         arrays["frame_a"][k] = pair.a.name[:_NAME_WIDTH]
         arrays["frame_b"][k] = pair.b.name[:_NAME_WIDTH]
-        arrays["hash_a"][k] = hashes[0]
-        arrays["hash_b"][k] = hashes[1]
+        for key, value in (record or {}).items():
+            if key in arrays:  # (a store of an older pairs-cl: no path_*, stamp_*)
+                arrays[key][k] = value
         arrays["seconds"][k] = float(ds.attrs.get("seconds", np.nan))
         for name in PAIR_QUALITY:
             if name in arrays and name in ds.attrs:  # (a store of an older pairs-cl: none)
@@ -331,6 +382,7 @@ def open_store(path, *, done_only: bool = True):
         raise InputError(f"{str(path)!r} is not a pairs-cl result store")
     ds = xr.open_zarr(path, consolidated=True)
     ds = ds.set_coords([c for c in ("pair", "frame_a", "frame_b", "hash_a", "hash_b",
+                                    "path_a", "path_b", "stamp_a", "stamp_b",
                                     "x_mm", "y_mm", "X_mm", "Y_mm") if c in ds])
     if done_only:
         done = ds["done"].values.astype(bool)

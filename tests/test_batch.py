@@ -1,6 +1,7 @@
 """A sequence into one Zarr store: overlap of reading and computing, crash, resume."""
 
 import json
+import os
 import threading
 import time
 
@@ -229,7 +230,7 @@ def test_a_store_of_other_frames_is_not_resumed_as_done(tmp_path, monkeypatch):
     for k in range(4):  # another recording: the same names, other particles
         pair = synthetic.make_pair((64, 64), synthetic.Uniform(0.5, 0.5), seed=10 + k)
         tifffile.imwrite(other / f"f{k:03d}.tif", pair.frame_a.astype(np.uint16))
-    with pytest.raises(InputError, match=r"holds pair 0 of other frames .*f000\.tif"):
+    with pytest.raises(InputError, match=r"holds pair 0 of other frames: .*f000\.tif"):
         process_sequence(from_patterns(f"{other}/f*.tif").check(), out, config=cfg,
                          engine=FakeEngine())
     # the controls: the same frames named from another directory, or copied elsewhere,
@@ -245,6 +246,55 @@ def test_a_store_of_other_frames_is_not_resumed_as_done(tmp_path, monkeypatch):
     rep = process_sequence(from_patterns(f"{copy}/f*.tif").check(), out, config=cfg,
                            engine=FakeEngine())
     assert rep.skipped == 2
+
+
+def test_a_store_of_frames_of_the_same_names_elsewhere_or_changed_is_not_resumed(
+        tmp_path, monkeypatch):
+    """The same relative names from another recording's folder, or a frame rewritten in
+    place: "0 pair(s) written, 2 already done" (exit 0) when the check took the same name
+    for the same frame."""
+    rec_a, rec_b = tmp_path / "recA", tmp_path / "recB"
+    rec_a.mkdir()
+    rec_b.mkdir()
+    _run_files(rec_a, 2)
+    for k in range(4):  # recB: the same names, other particles
+        pair = synthetic.make_pair((64, 64), synthetic.Uniform(0.5, 0.5), seed=10 + k)
+        tifffile.imwrite(rec_b / f"f{k:03d}.tif", pair.frame_a.astype(np.uint16))
+    out = tmp_path / "run.zarr"
+    cfg = pairs_cl.preset("preview")
+    monkeypatch.chdir(rec_a)
+    process_sequence(from_patterns("f*.tif").check(), out, config=cfg, engine=FakeEngine())
+    store = open_store(out)
+    assert store.path_a.values[0] == str(rec_a.resolve() / "f000.tif")
+    assert store.stamp_a.values[0].count(":") == 1
+    monkeypatch.chdir(rec_b)
+    with pytest.raises(InputError, match=r"holds pair 0 of other frames: frame A f000\.tif "
+                                         r"holds other bytes than the store's .*recA"):
+        process_sequence(from_patterns("f*.tif").check(), out, config=cfg,
+                         engine=FakeEngine())
+    # control: the same recording again is resumed, by its paths and stamps alone
+    monkeypatch.chdir(rec_a)
+    hashed = []
+    import pairs_cl.sequence as sequence_module
+
+    real = sequence_module.file_hash
+    monkeypatch.setattr(sequence_module, "file_hash", lambda p: hashed.append(p) or real(p))
+    rep = process_sequence(from_patterns("f*.tif").check(), out, config=cfg,
+                           engine=FakeEngine())
+    assert rep.skipped == 2 and rep.written == 0 and hashed == []
+    # a frame rewritten in place (other bytes, a later time)
+    pair = synthetic.make_pair((64, 64), synthetic.Uniform(0.5, 0.5), seed=99)
+    tifffile.imwrite(rec_a / "f003.tif", pair.frame_a.astype(np.uint16))
+    with pytest.raises(InputError, match=r"holds pair 1 of other frames: frame B f003\.tif "
+                                         r"changed since \(other bytes\)"):
+        process_sequence(from_patterns("f*.tif").check(), out, config=cfg,
+                         engine=FakeEngine())
+    # only its time changed (touched, copied without -p): its bytes are the store's
+    before = (rec_a / "f001.tif").stat()
+    os.utime(rec_a / "f001.tif", ns=(before.st_atime_ns, before.st_mtime_ns + 10**9))
+    rep = process_sequence(from_patterns("f00[01].tif").check(), out, config=cfg,
+                           engine=FakeEngine())
+    assert rep.skipped == 1 and rep.written == 0
 
 
 def test_a_store_of_another_dt_is_not_resumed(tmp_path):
