@@ -141,10 +141,15 @@ class _Writer:
 
 @contextlib.contextmanager
 def pair_errors(pair):
-    """An InputError of ``pair``'s computation (a blank frame...) names the pair and its
-    frames: the engine's own message says "frame B", not which of a sequence's files."""
+    """The computation of a sequence's ``pair``, in the process or on a Dask worker: an
+    InputError (a blank frame...) names the pair and its frames (the engine's own message
+    says "frame B", not which of a sequence's files), and the engine's QualityWarning of
+    the pair is silenced (:func:`warn_mostly_invalid` says it once, at the end: a long
+    run would repeat it, or drop repeats of one text)."""
     try:
-        yield
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", QualityWarning)
+            yield
     except InputError as exc:
         raise InputError(f"pair {pair.index} ({pair.a.name} + {pair.b.name}): {exc}") from None
 
@@ -232,8 +237,7 @@ def process_sequence(sequence, output, *, config, engine=None, backend: str = "o
                                      f"resume")
             pair, a, b, h = item
             c0 = time.perf_counter()
-            with warnings.catch_warnings(), pair_errors(pair):
-                warnings.simplefilter("ignore", QualityWarning)  # said once, at the end
+            with pair_errors(pair):
                 ds = engine.process(a, b, mask=mask, backgrounds=backgrounds, cancel=cancel)
             compute += time.perf_counter() - c0
             del a, b

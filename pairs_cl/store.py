@@ -238,7 +238,14 @@ class ResultStore:
 
     @property
     def done_count(self) -> int:
-        return sum(p.index in self._done for p in self.pairs)
+        """The pairs of this run's selection done, as the store on disk says (the pairs
+        that Dask workers wrote through their own ResultStore included)."""
+        arrays = getattr(self, "_arrays", {})
+        if "done" not in arrays:
+            return sum(p.index in self._done for p in self.pairs)
+        done = np.asarray(arrays["done"][:])
+        slots = (self._slot.get(p.index) for p in self.pairs)
+        return sum(bool(done[k]) for k in slots if k is not None)
 
     # -- creation at the first result ------------------------------------------------
     def _create(self, ds):

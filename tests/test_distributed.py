@@ -258,3 +258,64 @@ def test_a_killed_worker_loses_no_stereo_pair(tmp_path, client):
         ref = proc.process([(a1, b1), (a2, b2)])
         np.testing.assert_allclose(ds.w.values, ref.w.values, rtol=1e-5, atol=1e-6,
                                    equal_nan=True)
+
+
+class WarningEngine(MeanEngine):
+    """MeanEngine whose field is mostly invalid, with the engine's QualityWarning."""
+
+    def process(self, a, b, **kw):
+        import warnings
+
+        from pairs_cl.errors import QualityWarning
+
+        ds = super().process(a, b, **kw)
+        ds.attrs.update(valid_fraction=0.3, mostly_invalid=1, no_signal_fraction=0.0)
+        warnings.warn("only 30 % of the vectors passed validation", QualityWarning,
+                      stacklevel=2)
+        return ds
+
+
+class _Plugin:
+    def __init__(self, engine):
+        self.engine = engine
+
+    def get_engine(self):
+        return self.engine
+
+
+def test_a_workers_pair_silences_the_engines_quality_warning_till_the_end(tmp_path):
+    """The worker's computation printed the engine's QualityWarning of every bad pair
+    (the in-process one silences it, to say it once at the end); under
+    filterwarnings = error it would raise here."""
+    from pairs_cl.distributed import _compute
+
+    seq = _run(tmp_path, 1)
+    ds, record = _compute(_Plugin(WarningEngine(None, "x")), seq.pairs[0], "", False)
+    assert int(ds.attrs["mostly_invalid"]) == 1 and record["hash_a"] == ""
+
+
+def test_the_closing_count_includes_the_pairs_other_writers_wrote(tmp_path):
+    """The client's store counted only its own writes (the first pair), the workers' own
+    ResultStore wrote the others: "1 of 1 pairs mostly invalid" of a run of 3."""
+    import warnings
+
+    from pairs_cl.batch import provenance_attrs, warn_mostly_invalid
+    from pairs_cl.errors import QualityWarning
+    from pairs_cl.store import ResultStore, frame_record
+
+    seq = _run(tmp_path, 3)
+    cfg = pairs_cl.preset("preview")
+    attrs = provenance_attrs(seq, cfg, None, None)
+    out = tmp_path / "s.zarr"
+    engine = WarningEngine(cfg, "x")
+    client_store = ResultStore(out, seq.pairs, attrs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QualityWarning)
+        results = [engine.process(np.zeros((16, 16)), None) for _ in seq.pairs]
+    client_store.write(seq.pairs[0], results[0], frame_record(seq.pairs[0], False))
+    worker_store = ResultStore(out, seq.pairs, attrs)  # a worker's, as in _pair_task
+    for p, ds in zip(seq.pairs[1:], results[1:], strict=True):
+        worker_store.write(p, ds, frame_record(p, False))
+    assert client_store.done_count == 3
+    with pytest.warns(QualityWarning, match=r"^3 of 3 pairs mostly invalid"):
+        warn_mostly_invalid(client_store)
