@@ -37,6 +37,10 @@ Formats (``pairs-cl export RESULT --format F -o OUT``):
 With a scaling or a plane calibration (results with ``U``, ``V``), tecplot and csv also
 carry the physical coordinates (columns ``X_mm``, ``Y_mm``) and velocities, vtk and openpiv
 are written in mm and m/s, pivlab in metres and m/s (``units`` says so).
+Statistics (``pairs-cl stats``): vtk and openpiv write the mean field (``mean_u``, ``mean_v``,
+or ``mean_U``, ``mean_V``) as the velocity (openpiv flags a point without any valid vector
+invalid), vtk's scalars, tecplot, csv and netcdf every statistic; the pivlab and pairs
+layouts, a PIV result's, are refused.
 Every file is written atomically (:mod:`pairs_cl.fileio`).
 """
 
@@ -161,6 +165,18 @@ def _physical_grid(f):
     return None
 
 
+def _velocity_names(f, physical: bool) -> tuple[str, str]:
+    """The velocity fields of ``f`` to write: U, V (m/s) where ``physical`` and the data
+    hold them, else u, v (px); of statistics (``pairs-cl stats``), their means (mean_U,
+    mean_V / mean_u, mean_v). An InputError when there is none."""
+    choices = (("U", "V"), ("mean_U", "mean_V")) if physical else ()
+    for a, b in (*choices, ("u", "v"), ("mean_u", "mean_v")):
+        if a in f and b in f:
+            return a, b
+    raise InputError("no velocity field to export: neither u, v or U, V (a result) nor "
+                     "their means (statistics) in the data")
+
+
 def _tecplot(ds, path: Path) -> list[Path]:
     out = io.StringIO()
     first = next(_fields(ds))[1]
@@ -273,7 +289,7 @@ def _vtk(ds, path: Path) -> list[Path]:
         j, i = np.meshgrid(np.arange(ny - 1), np.arange(nx - 1), indexing="ij")
         p0 = (j * nx + i).ravel()
         quads = np.column_stack([p0, p0 + 1, p0 + nx + 1, p0 + nx])
-        a, b = ("U", "V") if "U" in f else ("u", "v")
+        a, b = _velocity_names(f, grid is not None)
         vel = np.column_stack([f[a].values.ravel(), f[b].values.ravel(),
                                np.zeros(xx.size)]).astype(np.float64)
         point_data = {"velocity": vel}
@@ -296,19 +312,22 @@ def _openpiv(ds, path: Path) -> list[Path]:
     written = []
     for pair, f in frames:
         grid = _physical_grid(f)
-        if grid is not None and "U" in f:
+        a, b = _velocity_names(f, grid is not None)
+        if a.endswith("U"):
             xx, yy = grid
-            u, v = f["U"].values, f["V"].values
+            u, v = f[a].values, f[b].values
         else:  # OpenPIV's frame, as its tools.transform_coordinates makes it before its
             # windef saves a field: the rows top first, their y reversed (y up), v negated
             xx, yy = _grid(f)
             yy = yy.min() + yy.max() - yy
-            u, v = f["u"].values, -f["v"].values
+            u, v = f[a].values, -f[b].values
         flags = f["flags"].values.astype(np.int64) if "flags" in f else np.zeros(xx.shape, int)
         # 2 replaced, 1 rejected and left so (no peak, a failed test, no signal), 0 valid
         oflags = np.where((flags & _REPLACED) > 0, 2,
                           np.where(_measured(flags) | ((flags & _MASKED) > 0), 0, 1))
         mask = ((flags & _MASKED) > 0).astype(int)
+        if "flags" not in f and "count" in f:  # statistics: no valid vector there, no mean
+            oflags = np.where(f["count"].values > 0, 0, 1)
         out = io.StringIO()
         table = np.column_stack([m.ravel() for m in (xx, yy, u, v, oflags, mask)])
         np.savetxt(out, table, fmt="%.4e", delimiter="\t",

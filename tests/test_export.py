@@ -215,3 +215,47 @@ def test_readers_refuse_foreign_files(tmp_path):
     (tmp_path / "bad.txt").write_text("1 2\n3 4\n")
     with pytest.raises(InputError, match="expected columns"):
         read_openpiv(tmp_path / "bad.txt")
+
+
+@pytest.mark.parametrize("scaled", [False, True])
+def test_every_format_of_statistics_writes_the_mean_field_or_refuses(tmp_path, scaled):
+    """``pairs-cl export STATS.nc -o x.vtk`` / ``x.txt`` (mean_u, mean_v; no u) was a
+    KeyError traceback: vtk and openpiv write the mean field as the velocity, tecplot,
+    csv and netcdf every statistic, the MAT layouts of a PIV result refuse in words."""
+    from pairs_cl.statistics import sequence_statistics
+
+    fields = [_pair(k) for k in range(3)]
+    if scaled:
+        fields = [apply_scaling(f, Scaling((10.0, 10.0), 1e-3)) for f in fields]
+    st = sequence_statistics(iter(fields))
+    a, b = ("mean_U", "mean_V") if scaled else ("mean_u", "mean_v")
+    assert "u" not in st and a in st
+    for suffix in (".vtk", ".vtu"):
+        (path,) = export(st, tmp_path / f"s{suffix}")
+        mesh = meshio.read(path)
+        np.testing.assert_allclose(mesh.point_data["velocity"][:, 0], st[a].values.ravel(),
+                                   rtol=1e-6)
+        np.testing.assert_allclose(mesh.point_data["std_" + a[-1]], st["std_" + a[-1]]
+                                   .values.ravel(), rtol=1e-6)
+    (path,) = export(st, tmp_path / "s.txt")
+    table = np.loadtxt(path)
+    assert table.shape == (NX * NY, 6)
+    # OpenPIV's frame in pixels (v up); in mm and m/s as the statistics' own V
+    sign = 1 if scaled else -1
+    np.testing.assert_allclose(table[:, 3], sign * st[b].values.ravel(), rtol=1e-4)
+    if not scaled:
+        back = read_openpiv(path)
+        np.testing.assert_allclose(back.u, st.mean_u, rtol=1e-4)
+        np.testing.assert_allclose(back.v, st.mean_v, rtol=1e-4)
+    # the point masked in every pair has no mean: flagged invalid
+    assert table[3 * NX + 0, 4] == 1 and table[0, 4] == 0
+    for suffix in (".dat", ".csv"):
+        (path,) = export(st, tmp_path / f"s{suffix}")
+        assert a in path.read_text().splitlines()[1 if suffix == ".dat" else 0]
+    with xr.open_dataset(export(st, tmp_path / "s.nc")[0]) as back:
+        np.testing.assert_allclose(back[a], st[a])
+    for fmt in ("pivlab", "pairs"):
+        with pytest.raises(InputError, match=f"the {fmt} layout needs u and v"):
+            export(st, tmp_path / f"{fmt}.mat", fmt)
+    with pytest.raises(InputError, match="no velocity field to export"):  # the control
+        export(st[["count"]], tmp_path / "c.vtk")
