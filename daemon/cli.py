@@ -346,13 +346,14 @@ def _cmd_submit(args) -> int:
         if not args.images:
             return _fail("submit", PathError("no images given: frame A and frame B of each "
                                              "pair (or --stereo with --cam1 and --cam2)"))
-        pairs = _sequence_pairs(args)
+        pairs, indices = _sequence_pairs(args)
     else:
         cams = [_pairs_of(args.cam1, "--cam1"), _pairs_of(args.cam2, "--cam2")]
         if len(cams[0]) != len(cams[1]):
             return _fail("submit", PathError(f"camera 1 has {len(cams[0])} pairs and camera 2 "
                                              f"{len(cams[1])}; give the same pairs of both"))
         pairs = [(*p1, *p2) for p1, p2 in zip(*cams, strict=True)]
+        indices = None
     config = config_from_args(args)  # checked here: a bad name or file is one line
     config = None if config is None else config.to_dict()
     scaling = None if stereo is not None else scaling_spec_from_args(args)  # the daemon checks
@@ -363,7 +364,7 @@ def _cmd_submit(args) -> int:
                                              "physical units of a 2C job), or --stereo"))
     with Client(_connection(args), timeout=30.0) as c:
         job = c.submit(pairs, config=config, output_dir=args.out, name=args.name,
-                       scaling=scaling, dask=args.dask, stereo=stereo)
+                       scaling=scaling, dask=args.dask, stereo=stereo, pair_indices=indices)
         print(job, flush=True)
         if not args.wait:
             return 0
@@ -386,15 +387,17 @@ def _cmd_submit(args) -> int:
     return 0 if summary["state"] == "done" and not summary["pairs_failed"] else 1
 
 
-def _sequence_pairs(args) -> list[tuple[str, str]]:
-    """The (A, B) absolute paths of a 2C job's sequence (``pairs-cl piv``'s forms); a
-    double-frame TIFF is refused: the daemon reads one image per file."""
+def _sequence_pairs(args) -> tuple[list[tuple[str, str]], list[int]]:
+    """The (A, B) absolute paths of a 2C job's sequence (``pairs-cl piv``'s forms) and
+    each pair's index in the sequence (``--first``/``--step``: the ``pair`` of its
+    result); a double-frame TIFF is refused: the daemon reads one image per file."""
     seq = sequence_of_args(args.images, args)
     paged = [f for f in seq.frames() if f.page is not None]
     if paged:
         raise PathError(f"{paged[0].name} is a page of a multi-page TIFF: the daemon reads "
                         f"one image per file; process it with pairs-cl piv")
-    return [(str(p.a.path.absolute()), str(p.b.path.absolute())) for p in seq]
+    return ([(str(p.a.path.absolute()), str(p.b.path.absolute())) for p in seq],
+            [p.index for p in seq])
 
 
 def _pairs_of(paths: list[str], what: str) -> list[tuple[str, str]]:

@@ -195,7 +195,8 @@ class Client:
                config: PIVConfig | str | Mapping | None = None,
                output_dir: str | os.PathLike | None = None, name: str | None = None,
                stereo: Mapping | None = None, scaling: Any = None,
-               dask: str | None = None, timeout: float | None = None) -> str:
+               dask: str | None = None, timeout: float | None = None,
+               pair_indices: Sequence[int] | None = None) -> str:
         """Queue a job of image pairs, by path (made absolute here) or as arrays; returns
         the job id. A stereo job (``stereo={"calibration": path, ...}``, docs/protocol.md)
         takes four paths per pair: camera 1's A and B, then camera 2's.  ``scaling``: the
@@ -203,8 +204,12 @@ class Client:
         "y_axis"?}`` or ``{"calibration": path, "dt", "plane_z"?}``, or a
         :class:`pairs_cl.units.Scaling`.  ``dask``: a Dask scheduler's address
         (``tcp://host:8786``): the daemon sends the job's pairs to that cluster instead
-        of computing them itself."""
+        of computing them itself.  ``pair_indices``: each pair's index in the sequence it
+        was selected from, recorded in its result as ``pair`` (an older daemon ignores
+        it)."""
         content: dict[str, Any] = {}
+        if pair_indices is not None:
+            content["pair_indices"] = [int(k) for k in pair_indices]
         buffers: list = []
         if pairs is not None:
             content["pairs"] = [[os.path.abspath(os.fspath(p)) for p in pair] for pair in pairs]

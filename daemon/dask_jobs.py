@@ -133,7 +133,7 @@ class _Pairs2C:
         return a, b
 
     def finish(self, i, ds):
-        return ds if self.scaling is None else self.scaling.apply(ds)
+        return self.job.label_result(i, ds if self.scaling is None else self.scaling.apply(ds))
 
 
 class _PairsStereo:

@@ -276,6 +276,14 @@ def submit(state: DaemonState, msg: Message) -> Reply:
             raise PathError(f"output_dir {_q(output_dir)} already holds results ({first.name}); "
                             "choose another directory")
     kwargs: dict[str, Any] = {}
+    indices = c.get("pair_indices")
+    if indices is not None:
+        if (not isinstance(indices, list) or len(indices) != len(items) or not all(
+                isinstance(k, int) and not isinstance(k, bool) and k >= 0 for k in indices)):
+            raise ContentError(f"pair_indices must be a list of {len(items)} integers >= 0 "
+                               f"(each pair's index in its sequence); got "
+                               f"{short_repr(indices)}")
+        kwargs["indices"] = indices
     if pairs is not None:
         if msg.buffers:
             raise ArrayError("a job of paths takes no buffers")

@@ -104,6 +104,9 @@ class Job:
     scaling: str | None = None
     #: the Dask scheduler's address when the job runs on a cluster (:mod:`.dask_jobs`)
     dask: str | None = None
+    #: each pair's index in the sequence it was selected from (``pairs-cl submit --first
+    #: --count --step``; submit_request's optional ``pair_indices``), or None
+    indices: list[int] | None = None
     # not persisted
     parent: dict = field(default_factory=dict, repr=False)
     cancel_event: threading.Event = field(default_factory=threading.Event, repr=False)
@@ -147,7 +150,23 @@ class Job:
                 "config": self.config, "output_dir": self.output_dir,
                 "progress": self.progress, "failures": self.failures, "error": self.error,
                 "created": self.created, "started": self.started, "finished": self.finished,
-                "stereo": self.stereo, "scaling": self.scaling, "dask": self.dask}
+                "stereo": self.stereo, "scaling": self.scaling, "dask": self.dask,
+                "indices": self.indices}
+
+    def label_result(self, i: int, ds):
+        """Pair ``i``'s result with what ``pairs-cl piv`` records of a pair: its frames'
+        files (a job of paths) and, given at submit, its index in the sequence (``pair``)."""
+        if not self.stereo and not self.arrays:
+            ds.attrs.update({"frame_a": self.pairs[i][0], "frame_b": self.pairs[i][1]})
+        if self.indices is not None:
+            ds.attrs["pair"] = int(self.indices[i])
+        return ds
+
+    @property
+    def arrays(self) -> bool:
+        """Whether the job's frames came as arrays (stored as .npy in its directory)."""
+        return bool(self.pairs) and Path(self.pairs[0][0]).parent.name == "frames" and \
+            Path(self.pairs[0][0]).parent.parent.name == self.job_id
 
 
 class JobQueue:
@@ -202,7 +221,8 @@ class JobQueue:
                           failures=state.get("failures", []), error=state.get("error"),
                           created=state["created"], started=state.get("started"),
                           finished=state.get("finished"), stereo=state.get("stereo"),
-                          scaling=state.get("scaling"), dask=state.get("dask"))
+                          scaling=state.get("scaling"), dask=state.get("dask"),
+                          indices=state.get("indices"))
                 if len(job.progress) != len(pairs) or job.state not in STATES:
                     raise ValueError("inconsistent job state")
             except (OSError, ValueError, KeyError, TypeError) as exc:
@@ -258,7 +278,8 @@ class JobQueue:
             frames: list[tuple[np.ndarray, np.ndarray]] | None = None,
             output_dir: str | None = None, name: str = "", parent: dict | None = None,
             job_id: str | None = None, stereo: dict | None = None,
-            scaling: str | None = None, dask: str | None = None) -> Job:
+            scaling: str | None = None, dask: str | None = None,
+            indices: list[int] | None = None) -> Job:
         """Create a job (paths or frames; a ``stereo`` job: four paths per pair), persist it
         and queue it."""
         if stereo is not None and (frames is not None or any(len(p) != 4 for p in pairs)):
@@ -287,7 +308,7 @@ class JobQueue:
             job = Job(job_id=job_id, config=config.to_dict(), pairs=[list(p) for p in pairs],
                       output_dir=str(out), name=name, parent=dict(parent or {}),
                       stereo=None if stereo is None else dict(stereo), scaling=scaling,
-                      dask=dask)
+                      dask=dask, indices=None if indices is None else list(indices))
             write_json_atomic(jdir / "pairs.json", job.pairs)
             self._save(job)
         except BaseException:
@@ -445,7 +466,7 @@ def _pair_processor(job: Job, jobs: JobQueue, engines: EngineCache):
         a, b = _load_pair(job.pairs[i], jobs.roots)
         check_frames(a, b, what=f"pair {i}")
         ds = engine.process(a, b, progress=progress, cancel=cancel)
-        return ds if scaling is None else scaling.apply(ds)
+        return job.label_result(i, ds if scaling is None else scaling.apply(ds))
 
     return process
 

@@ -441,3 +441,34 @@ def test_submit_takes_a_sequence_as_piv_does(server, data_dir, capsys):
     code, out, err = run(["submit", str(d / "double.tif"), "--daemon",
                           str(server.connection_file)], capsys)
     assert code == 2 and "page of a multi-page TIFF" in err and err.count("\n") == 1
+
+
+def test_submit_of_a_selection_labels_each_result_with_its_frames_and_sequence_index(
+        server, data_dir, capsys):
+    """``submit --first/--count/--step`` sent the paths alone: the results, named by their
+    position in the job, said neither which frames nor which pair of the sequence they
+    were (pairs-cl piv records both)."""
+    d = data_dir
+    code, out, err = run(["submit", f"{d}/a*.tif", f"{d}/b*.tif", "--first", "1", "--daemon",
+                          str(server.connection_file), "--out", str(d / "sel"), "--wait",
+                          "--timeout", "20", "--preset", "preview"], capsys)
+    assert code == 0, err
+    job = server.state.jobs.get(out.strip())
+    assert job.indices == [1]
+    with xr.open_dataset(d / "sel" / "pair_00000.nc") as ds:
+        assert ds.attrs["pair"] == 1
+        assert ds.attrs["frame_a"] == str((d / "a1.tif").resolve())
+        assert ds.attrs["frame_b"] == str((d / "b1.tif").resolve())
+    # a job of arrays names no frame files; a bad pair_indices is refused at submit
+    from pairs_cl.daemon.client import Client
+    from pairs_cl.daemon.errors import RemoteError
+
+    with Client(server.connection_file, timeout=10) as c:
+        with pytest.raises(RemoteError, match="pair_indices must be a list of 1 integers"):
+            c.submit([(d / "a0.tif", d / "b0.tif")], pair_indices=[-1])
+        frame = np.zeros((64, 64), np.uint16)
+        frame[::7, ::5] = 900
+        jid = c.submit(frames=[(frame, frame)], config=preset("preview"))
+        c.wait(jid, timeout=20)
+        res = c.result(jid, 0)
+    assert "frame_a" not in res.attrs and "pair" not in res.attrs
