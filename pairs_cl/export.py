@@ -27,7 +27,8 @@ Formats (``pairs-cl export RESULT --format F -o OUT``):
     scalar field; one file per pair for a sequence.
 ``openpiv``
     OpenPIV's text format (``openpiv.tools.save``): tab-separated columns
-    ``x y u v flags mask``, a ``#`` header, row-major; flags 0 valid, 1 invalid, 2 replaced.
+    ``x y u v flags mask``, a ``#`` header (its second line names the frame), row-major;
+    flags 0 valid, 1 invalid, 2 replaced.
     One file per pair for a sequence.
 ``csv``
     One row per vector (and pair): ``pair, x, y, u, v, ...`` with a header row.
@@ -316,11 +317,13 @@ def _openpiv(ds, path: Path) -> list[Path]:
         if a.endswith("U"):
             xx, yy = grid
             u, v = f[a].values, f[b].values
+            frame = _OPENPIV_AS_GIVEN
         else:  # OpenPIV's frame, as its tools.transform_coordinates makes it before its
             # windef saves a field: the rows top first, their y reversed (y up), v negated
             xx, yy = _grid(f)
             yy = yy.min() + yy.max() - yy
             u, v = f[a].values, -f[b].values
+            frame = _OPENPIV_Y_UP
         flags = f["flags"].values.astype(np.int64) if "flags" in f else np.zeros(xx.shape, int)
         # 2 replaced, 1 rejected and left so (no peak, a failed test, no signal), 0 valid
         oflags = np.where((flags & _REPLACED) > 0, 2,
@@ -331,10 +334,32 @@ def _openpiv(ds, path: Path) -> list[Path]:
         out = io.StringIO()
         table = np.column_stack([m.ravel() for m in (xx, yy, u, v, oflags, mask)])
         np.savetxt(out, table, fmt="%.4e", delimiter="\t",
-                   header="\t".join(("x", "y", "u", "v", "flags", "mask")))
+                   header="\t".join(("x", "y", "u", "v", "flags", "mask")) + "\n" + frame)
         target = _numbered(path, pair, len(frames) > 1)
         written.append(atomic_write_text(target, out.getvalue()))
     return written
+
+
+#: the second header line of our OpenPIV files: which frame the columns are in (the order
+#: of the rows cannot tell it for a field of one row of vectors)
+_OPENPIV_Y_UP = "pairs-cl: OpenPIV frame (y up, v up)"
+_OPENPIV_AS_GIVEN = "pairs-cl: physical frame (mm, m/s), as the scaling gives it"
+
+
+def _openpiv_marker(path) -> str | None:
+    """The frame our writer named in the header of ``path`` (the comment lines before the
+    first row), or None (another tool's file)."""
+    try:
+        with open(path, encoding="utf-8", errors="replace") as fh:
+            for line in fh:
+                if not line.startswith("#"):
+                    return None
+                text = line[1:].strip()
+                if text in (_OPENPIV_Y_UP, _OPENPIV_AS_GIVEN):
+                    return text
+    except OSError:
+        return None
+    return None
 
 
 def _csv(ds, path: Path) -> list[Path]:
@@ -405,8 +430,9 @@ def read_openpiv(path):
     ``tools.transform_coordinates``, as its tutorials do) are in its right-handed frame: the
     top row of vectors first but labelled with the largest y, v positive upwards.  A field
     saved before ``transform_coordinates`` (the image axes) has its y growing along the
-    file.  The order of the rows tells them apart, and the first is turned into the image
-    axes (y downwards, v downwards)."""
+    file.  Our writer names the frame in a second header line; without it the order of
+    the rows tells them apart (a field of one row of vectors is taken in OpenPIV's frame),
+    and the first is turned into the image axes (y downwards, v downwards)."""
     try:
         table = np.loadtxt(path, comments="#", ndmin=2)
     except (OSError, ValueError) as exc:
@@ -415,7 +441,13 @@ def read_openpiv(path):
         raise InputError(f"{str(path)!r}: expected columns x y u v [flags mask]; got "
                          f"{table.shape[1]}")
     y, v = table[:, 1], table[:, 3]
-    if y[0] > y[-1]:  # OpenPIV's y-up frame (transform_coordinates)
+    marker = _openpiv_marker(path)
+    if marker is not None:  # ours: the header says the frame
+        y_up = marker == _OPENPIV_Y_UP
+    else:  # OpenPIV's: its y-up frame (transform_coordinates) numbers its rows downwards;
+        # one row of vectors cannot tell, and is taken in OpenPIV's frame, as windef saves
+        y_up = bool(y[0] > y[-1]) or bool(np.all(y == y[0]))
+    if y_up:
         y, v = y.min() + y.max() - y, -v
     fields = {"u": (table[:, 2], {"units": "px"}), "v": (v, {"units": "px"})}
     if table.shape[1] >= 5:

@@ -259,3 +259,22 @@ def test_every_format_of_statistics_writes_the_mean_field_or_refuses(tmp_path, s
             export(st, tmp_path / f"{fmt}.mat", fmt)
     with pytest.raises(InputError, match="no velocity field to export"):  # the control
         export(st[["count"]], tmp_path / "c.vtk")
+
+
+def test_an_openpiv_file_of_one_row_of_vectors_round_trips(tmp_path):
+    """The reader told OpenPIV's y-up frame from the image axes by the order of the rows'
+    y: of one row it took our (y-up) file for the image axes, and read v upside down."""
+    ds = _pair().isel(y=[1])
+    (path,) = export(ds, tmp_path / "row.txt")
+    assert path.read_text().splitlines()[1] == "# pairs-cl: OpenPIV frame (y up, v up)"
+    back = read_openpiv(path)
+    np.testing.assert_allclose(back.y, ds.y)
+    np.testing.assert_allclose(back.v, ds.v, rtol=1e-4)
+    assert not np.allclose(back.v, -ds.v, rtol=1e-4)  # the control: the sign is seen
+    # several rows still round-trip, and a file without our line (OpenPIV's) is read by
+    # the order of its rows
+    (path,) = export(_pair(), tmp_path / "r.txt")
+    np.testing.assert_allclose(read_openpiv(path).v, _pair().v, rtol=1e-4)
+    lines = path.read_text().splitlines()
+    (tmp_path / "theirs.txt").write_text("\n".join([lines[0], *lines[2:]]) + "\n")
+    np.testing.assert_allclose(read_openpiv(tmp_path / "theirs.txt").v, _pair().v, rtol=1e-4)
