@@ -70,6 +70,25 @@ class OneLineParser(argparse.ArgumentParser):
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
+    def parse_args(self, args=None, namespace=None):
+        """As argparse's, but an unknown option is the error of the subcommand used
+        (``pairs-cl piv ... --bogus``: "see pairs-cl piv --help", whose options those are;
+        argparse says it from the top-level parser, whose --help lists none of them)."""
+        args, extra = self.parse_known_args(args, namespace)
+        if extra:
+            self._used(args).error(f"unrecognized arguments: {' '.join(extra)}")
+        return args
+
+    def _used(self, args) -> argparse.ArgumentParser:
+        """The innermost (sub)parser that ``args`` went through."""
+        parser = self
+        while True:
+            subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+            name = getattr(args, subs[0].dest, None) if subs and subs[0].dest else None
+            if name not in (subs[0].choices if subs else {}):
+                return parser
+            parser = subs[0].choices[name]
+
 
 def add_config_arguments(p: argparse.ArgumentParser, default_preset: str | None) -> None:
     """The one ``--preset NAME | --config FILE`` choice (the ``piv``, ``demo``, ``mtf`` and

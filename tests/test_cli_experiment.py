@@ -381,6 +381,14 @@ def test_the_progress_bar_rate_counts_only_this_runs_pairs():
     (["piv", "{a}", "{b}", "-o", "r.nc", "--count", "x"], "invalid int value: 'x'"),
     (["export", "r.zarr", "-o", "x.csv", "--format", "xyz"], "invalid choice: 'xyz'"),
     (["nonsense"], "pairs-cl: error: argument COMMAND: invalid choice: 'nonsense'"),
+    # an unknown option points at the subcommand's help, which lists its options (the
+    # top-level "see pairs-cl --help" lists none of them)
+    (["piv", "{a}", "{b}", "-o", "x.nc", "--bogus"], "pairs-cl piv: error: unrecognized "
+                                                     "arguments: --bogus (see pairs-cl piv "
+                                                     "--help)"),
+    (["daemon", "status", "--bogus"], "pairs-cl daemon status: error: unrecognized "
+                                      "arguments: --bogus (see pairs-cl daemon status "
+                                      "--help)"),
 ])
 def test_a_parser_mistake_is_one_line_not_the_usage(tmp_path, capsys, pair, monkeypatch,
                                                     argv, words):
