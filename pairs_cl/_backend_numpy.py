@@ -67,7 +67,7 @@ class NumpyBackend:
     def correlate_peaks(self, a, b, spec: PassSpec, *, fluid=None, widths=None,
                         windows=None) -> Peaks:
         if windows is not None:
-            subset_of_fft(spec, widths)
+            windows = subset_of_fft(spec, widths, windows)
         if widths is not None:
             tx, ty = self._adaptive_tables(spec)
             weight = window_weights(tx, ty, *widths)

@@ -123,7 +123,7 @@ class OpenCLBackend:
     def correlate_peaks(self, a, b, spec: PassSpec, *, fluid=None, widths=None,
                         windows=None) -> Peaks:
         if windows is not None:
-            subset_of_fft(spec, widths)
+            windows = subset_of_fft(spec, widths, windows)
         grid = spec.grid
         n, origins, place = grid.size, None, None  # the windows correlated; a subset's
         scratch = self._scratch(plane_bytes(grid, spec.direct is not None))

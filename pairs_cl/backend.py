@@ -116,13 +116,26 @@ class Backend(Protocol):
         ``f(u, v, radius, valid) -> [(med u, res u), (med v, res v)]``."""
 
 
-def subset_of_fft(spec: PassSpec, widths) -> None:
-    """Refuse a window subset (``correlate_peaks(windows=...)``) of a pass it is not
-    made for: direct correlation, or adaptive widths."""
+def subset_of_fft(spec: PassSpec, widths, windows) -> np.ndarray:
+    """The window subset ``windows`` (``correlate_peaks(windows=...)``) as flat int64
+    indices, checked: a ValueError for a pass it is not made for (direct correlation,
+    adaptive widths), or an index outside the grid (OpenCL correlated a window of the
+    padding there and returned a valid-looking peak, numpy raised IndexError, or wrapped a
+    negative index round)."""
     if spec.direct is not None or widths is not None:
         raise ValueError("correlate_peaks(windows=...) takes FFT correlation without "
                          "adaptive widths (the larger windows of "
                          "CorrelationConfig.sparse_window)")
+    w = np.asarray(windows)
+    if w.size and not np.issubdtype(w.dtype, np.integer):
+        raise ValueError(f"correlate_peaks(windows=...) takes integer window indices; got "
+                         f"{w.dtype}")
+    w = w.astype(np.int64).ravel()
+    bad = w[(w < 0) | (w >= spec.grid.size)]
+    if bad.size:
+        raise ValueError(f"correlate_peaks(windows=...): window index {int(bad[0])} is "
+                         f"outside the grid's {spec.grid.size} windows")
+    return w
 
 
 def make_backend(name: str, runtime=None) -> Backend:

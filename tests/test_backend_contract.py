@@ -173,3 +173,17 @@ def test_in_place_prefilter_replaces_the_frames_in_both(backends, pair):
         ga, _ = be.prefilter_pair(fa, fb, "bspline3", SHAPE, in_place=True)
         assert np.array_equal(be.read(ga, SHAPE), want)
         assert np.array_equal(be.read(fa, SHAPE), want)  # the frame itself now holds them
+
+
+def test_a_window_subset_outside_the_grid_is_refused_by_both(backends, pair):
+    """``correlate_peaks(windows=[0, n])``: OpenCL correlated a window of the padding and
+    returned a valid-looking peak, numpy raised IndexError (and wrapped -1 round)."""
+    spec = resolve_plan(PIVConfig(passes=(PassConfig(window=32, step=16),)), SHAPE).passes[0]
+    n = spec.grid.size
+    for be in backends:
+        a, b = be.upload_pair(pair.frame_a, pair.frame_b)
+        for bad in ([0, n], [-1], [0.5]):
+            with pytest.raises(ValueError, match="window ind"):
+                be.correlate_peaks(a, b, spec, windows=np.asarray(bad))
+        # the control: the last window of the grid is in it
+        assert be.correlate_peaks(a, b, spec, windows=np.asarray([0, n - 1])).dx.size == 2
