@@ -137,19 +137,30 @@ def check_plot_path(path, *, inputs=(), force=False, option: str = "--plot") -> 
     return check_output(path, inputs=inputs, force=force, kind="picture", what="plot")
 
 
-def _plot_atomically(ds, path: Path, title: str, options=None) -> None:
+@contextlib.contextmanager
+def _plot_staged(ds, path: Path, title: str, options=None):
     """Plot into a hidden temporary file beside ``path`` (with the right suffix, from
-    which matplotlib takes the format), then rename it."""
+    which matplotlib takes the format), then run the block (which writes the result the
+    plot shows) and rename the plot into place; a failure of either leaves ``path`` and
+    the block's output as they were (a failed plot kept neither the new result nor,
+    under --force, the old one)."""
     from .plot import plot_result
 
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
     os.close(fd)
     try:
         plot_result(ds, tmp, title=title, options=options)
+        yield
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def _plot_atomically(ds, path: Path, title: str, options=None) -> None:
+    """Plot into a hidden temporary file beside ``path``, then rename it."""
+    with _plot_staged(ds, path, title, options):
+        pass
 
 
 # -- piv ----------------------------------------------------------------------------------
@@ -480,18 +491,15 @@ def _single_pair(args, seq, config, scaling, mask, backgrounds, out: Path, plot)
     result.attrs.update({"Conventions": "CF-1.10", "frame_a": pair.a.name,
                          "frame_b": pair.b.name, "hash_a": file_hash(pair.a.path),
                          "hash_b": file_hash(pair.b.path)})
-    with atomic_path(out) as tmp:
+    # the plot first: one that fails leaves no new result behind its error exit, and
+    # under --force the old result in place
+    staged = (contextlib.nullcontext() if plot is None else _plot_staged(
+        result, plot, f"{pair.a.path.name} -> {pair.b.path.name}", args.plot_options))
+    with staged, atomic_path(out) as tmp:
         if hasattr(result, "write_netcdf"):  # the engine's ResultData: no xarray needed
             result.write_netcdf(tmp)
         else:
             result.to_netcdf(tmp, engine="h5netcdf")
-    if plot is not None:
-        try:
-            _plot_atomically(result, plot, f"{pair.a.path.name} -> {pair.b.path.name}",
-                             args.plot_options)
-        except BaseException:
-            out.unlink(missing_ok=True)  # no result behind an error exit
-            raise
     if not args.quiet:
         n_rep = int((data["flags"] & 4).astype(bool).sum())
         print(f"{data['u'].size} vectors ({n_rep} replaced) in {time.perf_counter() - t0:.2f} s "

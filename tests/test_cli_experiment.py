@@ -466,3 +466,31 @@ def test_dask_local_workers_whatever_holds_port_8787(tmp_path, capsys, pair):
     assert code == 0, err
     assert "8787" not in err and "warning" not in err, err
     assert open_store(tmp_path / "r.zarr")["done"].values.tolist() == [1]
+
+
+def test_a_failed_plot_under_force_keeps_the_old_result(tmp_path, capsys, pair, monkeypatch):
+    """``piv A B -o r.nc --force --plot r.png`` over an existing r.nc: the new .nc was
+    written first and unlinked when the plot failed, so neither the old nor the new
+    result was left."""
+    import pairs_cl.plot
+
+    a, b = pair
+    out, png = tmp_path / "r.nc", tmp_path / "r.png"
+    base = ["piv", str(a), str(b), "-o", str(out), "--preset", "preview", "-q"]
+    assert main(base) == 0
+    old = out.read_bytes()
+
+    def full(*args, **kw):
+        raise OSError(28, "No space left on device")
+
+    real = pairs_cl.plot.plot_result
+    monkeypatch.setattr(pairs_cl.plot, "plot_result", full)
+    assert main(base + ["--force", "--plot", str(png)]) == 2
+    assert "No space left on device" in capsys.readouterr().err
+    assert out.read_bytes() == old and not png.exists()
+    assert _listing(tmp_path) == sorted(["r.nc", "run", "run/run000_a.tif",
+                                         "run/run000_b.tif"])  # no temporary file left
+    # the control: the plot that works writes both
+    monkeypatch.setattr(pairs_cl.plot, "plot_result", real)
+    assert main(base + ["--force", "--plot", str(png)]) == 0
+    assert png.stat().st_size > 0 and out.exists()
