@@ -212,14 +212,21 @@ class ResultStore:
         mine = [p for p in self.pairs if p.index in self._done]
         if not mine:
             return
-        keys = [f"{what}_{side}" for what in ("frame", "hash", "path", "stamp")
-                for side in "ab"]
-        rec = {k: np.asarray(root[k][:]) if k in root else None for k in keys}
+        rec: dict = {}
+
+        def recorded(key, k):  # each array read once, and only if needed (a chunk file
+            if key not in rec:  # per pair each): names and hashes only off the fast path
+                rec[key] = np.asarray(root[key][:]) if key in root else None
+            return "" if rec[key] is None else str(rec[key][k])
+
         for p in mine:
             k = self._slot[p.index]
             for side, frame in (("a", p.a), ("b", p.b)):
-                got = [str(rec[f"{w}_{side}"][k]) if rec[f"{w}_{side}"] is not None else ""
-                       for w in ("frame", "hash", "path", "stamp")]
+                path, stamp = recorded(f"path_{side}", k), recorded(f"stamp_{side}", k)
+                if path and stamp and path == _resolved(frame) and \
+                        frame_stamp(frame.path) == stamp:
+                    continue  # the same file, unchanged
+                got = [recorded(f"frame_{side}", k), recorded(f"hash_{side}", k), path, stamp]
                 why = _frame_differs(frame, *got)
                 if why is not None:
                     raise InputError(
