@@ -69,15 +69,16 @@ def provenance_attrs(sequence, config, scaling=None, dt=None) -> dict:
 
 
 def _reader(pairs, out: queue.Queue, stop: threading.Event, hashes: bool):
-    from .sequence import file_hash, read_frame
+    from .sequence import read_frame
+    from .store import frame_record
 
     try:
         for pair in pairs:
             if stop.is_set():
                 return
+            h = frame_record(pair, hashes)  # before reading: a change meanwhile shows
             a = read_frame(pair.a)
             b = read_frame(pair.b)
-            h = (file_hash(pair.a.path), file_hash(pair.b.path)) if hashes else ("", "")
             while not stop.is_set():
                 try:
                     out.put((pair, a, b, h), timeout=0.1)
@@ -140,10 +141,15 @@ class _Writer:
 
 @contextlib.contextmanager
 def pair_errors(pair):
-    """An InputError of ``pair``'s computation (a blank frame...) names the pair and its
-    frames: the engine's own message says "frame B", not which of a sequence's files."""
+    """The computation of a sequence's ``pair``, in the process or on a Dask worker: an
+    InputError (a blank frame...) names the pair and its frames (the engine's own message
+    says "frame B", not which of a sequence's files), and the engine's QualityWarning of
+    the pair is silenced (:func:`warn_mostly_invalid` says it once, at the end: a long
+    run would repeat it, or drop repeats of one text)."""
     try:
-        yield
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", QualityWarning)
+            yield
     except InputError as exc:
         raise InputError(f"pair {pair.index} ({pair.a.name} + {pair.b.name}): {exc}") from None
 
@@ -231,8 +237,7 @@ def process_sequence(sequence, output, *, config, engine=None, backend: str = "o
                                      f"resume")
             pair, a, b, h = item
             c0 = time.perf_counter()
-            with warnings.catch_warnings(), pair_errors(pair):
-                warnings.simplefilter("ignore", QualityWarning)  # said once, at the end
+            with pair_errors(pair):
                 ds = engine.process(a, b, mask=mask, backgrounds=backgrounds, cancel=cancel)
             compute += time.perf_counter() - c0
             del a, b

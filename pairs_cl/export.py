@@ -27,7 +27,8 @@ Formats (``pairs-cl export RESULT --format F -o OUT``):
     scalar field; one file per pair for a sequence.
 ``openpiv``
     OpenPIV's text format (``openpiv.tools.save``): tab-separated columns
-    ``x y u v flags mask``, a ``#`` header, row-major; flags 0 valid, 1 invalid, 2 replaced.
+    ``x y u v flags mask``, a ``#`` header (its second line names the frame), row-major;
+    flags 0 valid, 1 invalid, 2 replaced.
     One file per pair for a sequence.
 ``csv``
     One row per vector (and pair): ``pair, x, y, u, v, ...`` with a header row.
@@ -37,6 +38,10 @@ Formats (``pairs-cl export RESULT --format F -o OUT``):
 With a scaling or a plane calibration (results with ``U``, ``V``), tecplot and csv also
 carry the physical coordinates (columns ``X_mm``, ``Y_mm``) and velocities, vtk and openpiv
 are written in mm and m/s, pivlab in metres and m/s (``units`` says so).
+Statistics (``pairs-cl stats``): vtk and openpiv write the mean field (``mean_u``, ``mean_v``,
+or ``mean_U``, ``mean_V``) as the velocity (openpiv flags a point without any valid vector
+invalid), vtk's scalars, tecplot, csv and netcdf every statistic; the pivlab and pairs
+layouts, a PIV result's, are refused.
 Every file is written atomically (:mod:`pairs_cl.fileio`).
 """
 
@@ -161,6 +166,18 @@ def _physical_grid(f):
     return None
 
 
+def _velocity_names(f, physical: bool) -> tuple[str, str]:
+    """The velocity fields of ``f`` to write: U, V (m/s) where ``physical`` and the data
+    hold them, else u, v (px); of statistics (``pairs-cl stats``), their means (mean_U,
+    mean_V / mean_u, mean_v). An InputError when there is none."""
+    choices = (("U", "V"), ("mean_U", "mean_V")) if physical else ()
+    for a, b in (*choices, ("u", "v"), ("mean_u", "mean_v")):
+        if a in f and b in f:
+            return a, b
+    raise InputError("no velocity field to export: neither u, v or U, V (a result) nor "
+                     "their means (statistics) in the data")
+
+
 def _tecplot(ds, path: Path) -> list[Path]:
     out = io.StringIO()
     first = next(_fields(ds))[1]
@@ -273,7 +290,7 @@ def _vtk(ds, path: Path) -> list[Path]:
         j, i = np.meshgrid(np.arange(ny - 1), np.arange(nx - 1), indexing="ij")
         p0 = (j * nx + i).ravel()
         quads = np.column_stack([p0, p0 + 1, p0 + nx + 1, p0 + nx])
-        a, b = ("U", "V") if "U" in f else ("u", "v")
+        a, b = _velocity_names(f, grid is not None)
         vel = np.column_stack([f[a].values.ravel(), f[b].values.ravel(),
                                np.zeros(xx.size)]).astype(np.float64)
         point_data = {"velocity": vel}
@@ -296,26 +313,53 @@ def _openpiv(ds, path: Path) -> list[Path]:
     written = []
     for pair, f in frames:
         grid = _physical_grid(f)
-        if grid is not None and "U" in f:
+        a, b = _velocity_names(f, grid is not None)
+        if a.endswith("U"):
             xx, yy = grid
-            u, v = f["U"].values, f["V"].values
+            u, v = f[a].values, f[b].values
+            frame = _OPENPIV_AS_GIVEN
         else:  # OpenPIV's frame, as its tools.transform_coordinates makes it before its
             # windef saves a field: the rows top first, their y reversed (y up), v negated
             xx, yy = _grid(f)
             yy = yy.min() + yy.max() - yy
-            u, v = f["u"].values, -f["v"].values
+            u, v = f[a].values, -f[b].values
+            frame = _OPENPIV_Y_UP
         flags = f["flags"].values.astype(np.int64) if "flags" in f else np.zeros(xx.shape, int)
         # 2 replaced, 1 rejected and left so (no peak, a failed test, no signal), 0 valid
         oflags = np.where((flags & _REPLACED) > 0, 2,
                           np.where(_measured(flags) | ((flags & _MASKED) > 0), 0, 1))
         mask = ((flags & _MASKED) > 0).astype(int)
+        if "flags" not in f and "count" in f:  # statistics: no valid vector there, no mean
+            oflags = np.where(f["count"].values > 0, 0, 1)
         out = io.StringIO()
         table = np.column_stack([m.ravel() for m in (xx, yy, u, v, oflags, mask)])
         np.savetxt(out, table, fmt="%.4e", delimiter="\t",
-                   header="\t".join(("x", "y", "u", "v", "flags", "mask")))
+                   header="\t".join(("x", "y", "u", "v", "flags", "mask")) + "\n" + frame)
         target = _numbered(path, pair, len(frames) > 1)
         written.append(atomic_write_text(target, out.getvalue()))
     return written
+
+
+#: the second header line of our OpenPIV files: which frame the columns are in (the order
+#: of the rows cannot tell it for a field of one row of vectors)
+_OPENPIV_Y_UP = "pairs-cl: OpenPIV frame (y up, v up)"
+_OPENPIV_AS_GIVEN = "pairs-cl: physical frame (mm, m/s), as the scaling gives it"
+
+
+def _openpiv_marker(path) -> str | None:
+    """The frame our writer named in the header of ``path`` (the comment lines before the
+    first row), or None (another tool's file)."""
+    try:
+        with open(path, encoding="utf-8", errors="replace") as fh:
+            for line in fh:
+                if not line.startswith("#"):
+                    return None
+                text = line[1:].strip()
+                if text in (_OPENPIV_Y_UP, _OPENPIV_AS_GIVEN):
+                    return text
+    except OSError:
+        return None
+    return None
 
 
 def _csv(ds, path: Path) -> list[Path]:
@@ -386,8 +430,9 @@ def read_openpiv(path):
     ``tools.transform_coordinates``, as its tutorials do) are in its right-handed frame: the
     top row of vectors first but labelled with the largest y, v positive upwards.  A field
     saved before ``transform_coordinates`` (the image axes) has its y growing along the
-    file.  The order of the rows tells them apart, and the first is turned into the image
-    axes (y downwards, v downwards)."""
+    file.  Our writer names the frame in a second header line; without it the order of
+    the rows tells them apart (a field of one row of vectors is taken in OpenPIV's frame),
+    and the first is turned into the image axes (y downwards, v downwards)."""
     try:
         table = np.loadtxt(path, comments="#", ndmin=2)
     except (OSError, ValueError) as exc:
@@ -396,7 +441,13 @@ def read_openpiv(path):
         raise InputError(f"{str(path)!r}: expected columns x y u v [flags mask]; got "
                          f"{table.shape[1]}")
     y, v = table[:, 1], table[:, 3]
-    if y[0] > y[-1]:  # OpenPIV's y-up frame (transform_coordinates)
+    marker = _openpiv_marker(path)
+    if marker is not None:  # ours: the header says the frame
+        y_up = marker == _OPENPIV_Y_UP
+    else:  # OpenPIV's: its y-up frame (transform_coordinates) numbers its rows downwards;
+        # one row of vectors cannot tell, and is taken in OpenPIV's frame, as windef saves
+        y_up = bool(y[0] > y[-1]) or bool(np.all(y == y[0]))
+    if y_up:
         y, v = y.min() + y.max() - y, -v
     fields = {"u": (table[:, 2], {"units": "px"}), "v": (v, {"units": "px"})}
     if table.shape[1] >= 5:
