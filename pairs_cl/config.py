@@ -311,7 +311,7 @@ class CorrelationConfig(_Serialisable):
         residual among its 3x3 neighbours over
         :data:`pairs_cl.sparse_window.DOUBT` (where the flow varies across the larger
         window its corrector is another displacement: docs/presets.md, "Sparse
-        windows", where 8 is measured; not in the presets).  None (the default), or a
+        windows", where 8 is measured; 8 in ``accurate``).  None (the default), or a
         count of at least ``sparse_window``: every window under ``sparse_window`` is.
     """
 

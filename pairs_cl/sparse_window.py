@@ -44,8 +44,8 @@ diameters: 77 % of the windows count under 12), the tanh shear layer 0.165 -> 0.
 Rankine core 0.089 -> 0.098 px, from some 30 of 3721 windows.  Those windows count 8-12
 images and their vectors agree with their neighbours; the real pairs' windows that the
 stage corrects mostly count under 6 (``pair_4``: a median of 2.8) or disagree with their
-neighbours.  With ``CorrelationConfig.sparse_window_always`` (an option: 8 measured,
-not in the presets), a window counting between it and ``sparse_window`` is judged only
+neighbours.  With ``CorrelationConfig.sparse_window_always`` (8 in ``accurate``
+since session 8), a window counting between it and ``sparse_window`` is judged only
 where its own vector is doubtful (:func:`doubtful`: its normalized median residual among
 its 3x3 neighbours, eps the validation's, over :data:`DOUBT`); the shear and the Rankine
 core are then as without the stage, but the real pairs keep only part of its gain (crops

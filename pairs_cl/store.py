@@ -68,6 +68,17 @@ def is_store(path) -> bool:
 
 _PAGE = re.compile(r"^(.*)\[(\d+)\]$")
 
+#: the per-pair arrays of where each frame's file is and how it looked when read: (dtype,
+#: fill, attributes); a store of an older pairs-cl lacks them until a resume adds them
+_LOCATION_ARRAYS = {
+    "path_a": (f"<U{_NAME_WIDTH}", None, {"long_name": "frame A file, resolved"}),
+    "path_b": (f"<U{_NAME_WIDTH}", None, {"long_name": "frame B file, resolved"}),
+    "stamp_a": (f"<U{_STAMP_WIDTH}", None, {"long_name": "frame A file's size and "
+                                            "modification time (bytes:ns)"}),
+    "stamp_b": (f"<U{_STAMP_WIDTH}", None, {"long_name": "frame B file's size and "
+                                            "modification time (bytes:ns)"}),
+}
+
 
 def frame_stamp(path) -> str:
     """``SIZE:MTIME_NS`` of a file: recorded with each pair, so that resuming a store
@@ -118,11 +129,14 @@ def _frame_differs(frame, name: str, digest: str, path: str, stamp: str) -> str 
 
         if file_hash(frame.path) == digest:
             return None
-        what = "changed since (other bytes)" if path == here else "holds other bytes"
-        return f"{what} than the store's {path or name}"
+        if path == here:
+            return "has changed since the store's run (other bytes)"
+        return f"holds other bytes than the store's {path or name}"
     if path:
-        what = "changed since (size or time)" if path == here else "is another file"
-        return f"{what} than the store's {path}, which has no hash to compare its bytes"
+        if path == here:
+            return ("has changed since the store's run (its size or time), and the store "
+                    "has no hash to compare its bytes")
+        return f"is another file than the store's {path}, which has no hash to compare its bytes"
     # a store of an older pairs-cl without hashes: by the name, or the same file
     if name == frame.name[:_NAME_WIDTH]:
         return None
@@ -219,6 +233,7 @@ class ResultStore:
                 rec[key] = np.asarray(root[key][:]) if key in root else None
             return "" if rec[key] is None else str(rec[key][k])
 
+        fresh = []  # (slot, side, frame) recognised off the fast path
         for p in mine:
             k = self._slot[p.index]
             for side, frame in (("a", p.a), ("b", p.b)):
@@ -233,6 +248,28 @@ class ResultStore:
                         f"{str(self.path)!r} holds pair {p.index} of other frames: frame "
                         f"{side.upper()} {frame.name} {why}; choose another output, or "
                         f"--force to start it again")
+                fresh.append((k, side, frame))
+        if fresh:
+            self._record_locations(root, fresh)
+
+    def _record_locations(self, root, fresh) -> None:
+        """Record where the frames recognised off the fast path (by their hash: a folder
+        moved or copied, a file touched; or a store of an older pairs-cl) are now, and
+        their stamps, so that the next resume takes the fast path again instead of hashing
+        them every time; a store of an older pairs-cl gets the arrays first."""
+        import zarr
+
+        missing = [name for name in _LOCATION_ARRAYS if name not in root]
+        n = root["pair"].shape[0]
+        for name in missing:
+            dtype, fill, attrs = _LOCATION_ARRAYS[name]
+            root.create_array(name, shape=(n,), chunks=(1,), dtype=dtype, fill_value=fill,
+                              attributes={**_dims(("t",)), **attrs})
+        if missing:
+            zarr.consolidate_metadata(self.path, zarr_format=2)
+        for k, side, frame in fresh:
+            root[f"path_{side}"][k] = _resolved(frame)
+            root[f"stamp_{side}"][k] = frame_stamp(frame.path)
 
     def _use(self, root) -> None:
         self._root = root
@@ -299,12 +336,7 @@ class ResultStore:
             "frame_b": (f"<U{_NAME_WIDTH}", None, {"long_name": "frame B file"}),
             "hash_a": (f"<U{_HASH_WIDTH}", None, {"long_name": "sha256 of frame A's file"}),
             "hash_b": (f"<U{_HASH_WIDTH}", None, {"long_name": "sha256 of frame B's file"}),
-            "path_a": (f"<U{_NAME_WIDTH}", None, {"long_name": "frame A file, resolved"}),
-            "path_b": (f"<U{_NAME_WIDTH}", None, {"long_name": "frame B file, resolved"}),
-            "stamp_a": (f"<U{_STAMP_WIDTH}", None, {"long_name": "frame A file's size and "
-                                                    "modification time (bytes:ns)"}),
-            "stamp_b": (f"<U{_STAMP_WIDTH}", None, {"long_name": "frame B file's size and "
-                                                    "modification time (bytes:ns)"}),
+            **_LOCATION_ARRAYS,
             "seconds": ("f8", np.nan, {"units": "s", "long_name": "engine time"}),
             "done": ("u1", None, {"long_name": "1 once the pair is written"}),
             **PAIR_QUALITY,
@@ -339,8 +371,8 @@ class ResultStore:
     # -- writing -----------------------------------------------------------------------
     def write(self, pair, ds, record: dict | None = None) -> None:
         """Write the result ``ds`` of ``pair`` into its slot; ``done`` last. ``record``:
-        :func:`frame_record` of the pair, taken when its frames were read (default: none,
-        the pair is then recognised on resuming by its frames' names alone)."""
+        :func:`frame_record` of the pair, taken when its frames were read (default: none:
+        on resuming, the pair's frames are then recognised by their names alone)."""
         if self._root is None:
             self._create(ds)
         arrays = self._arrays

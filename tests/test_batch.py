@@ -286,15 +286,53 @@ def test_a_store_of_frames_of_the_same_names_elsewhere_or_changed_is_not_resumed
     pair = synthetic.make_pair((64, 64), synthetic.Uniform(0.5, 0.5), seed=99)
     tifffile.imwrite(rec_a / "f003.tif", pair.frame_a.astype(np.uint16))
     with pytest.raises(InputError, match=r"holds pair 1 of other frames: frame B f003\.tif "
-                                         r"changed since \(other bytes\)"):
+                                         r"has changed since the store's run \(other bytes\)"):
         process_sequence(from_patterns("f*.tif").check(), out, config=cfg,
                          engine=FakeEngine())
     # only its time changed (touched, copied without -p): its bytes are the store's
     before = (rec_a / "f001.tif").stat()
     os.utime(rec_a / "f001.tif", ns=(before.st_atime_ns, before.st_mtime_ns + 10**9))
+    hashed.clear()
     rep = process_sequence(from_patterns("f00[01].tif").check(), out, config=cfg,
                            engine=FakeEngine())
-    assert rep.skipped == 1 and rep.written == 0
+    assert rep.skipped == 1 and rep.written == 0 and len(hashed) == 1  # f001 by its hash
+    # ... and its new stamp recorded: the next resume takes the fast path again (it
+    # hashed f001 on every resume before)
+    hashed.clear()
+    rep = process_sequence(from_patterns("f00[01].tif").check(), out, config=cfg,
+                           engine=FakeEngine())
+    assert rep.skipped == 1 and hashed == []
+
+
+def test_a_store_of_an_older_version_gets_its_frames_locations_once(tmp_path, monkeypatch):
+    """A store written before the resolved paths and stamps were recorded (emulated by
+    removing those arrays) is checked by the frames' hashes once; the arrays are then
+    added, and the next resume reads no frame (the control: the first resume hashes)."""
+    import shutil
+
+    import zarr
+
+    _run_files(tmp_path, 2)
+    out = tmp_path / "run.zarr"
+    cfg = pairs_cl.preset("preview")
+    monkeypatch.chdir(tmp_path)
+    process_sequence(from_patterns("f*.tif").check(), out, config=cfg, engine=FakeEngine())
+    for name in ("path_a", "path_b", "stamp_a", "stamp_b"):
+        shutil.rmtree(out / name)
+    zarr.consolidate_metadata(out, zarr_format=2)
+    hashed = []
+    import pairs_cl.sequence as sequence_module
+
+    real = sequence_module.file_hash
+    monkeypatch.setattr(sequence_module, "file_hash", lambda p: hashed.append(p) or real(p))
+    rep = process_sequence(from_patterns("f*.tif").check(), out, config=cfg,
+                           engine=FakeEngine())
+    assert rep.skipped == 2 and rep.written == 0 and len(hashed) == 4
+    hashed.clear()
+    rep = process_sequence(from_patterns("f*.tif").check(), out, config=cfg,
+                           engine=FakeEngine())
+    assert rep.skipped == 2 and hashed == []
+    assert open_store(out).path_a.values[0] == str(tmp_path.resolve() / "f000.tif")
 
 
 def test_a_store_of_another_dt_is_not_resumed(tmp_path):
