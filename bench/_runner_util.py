@@ -112,7 +112,7 @@ def peer_field(script: str, venv: str, a, b, extra=(), timeout: float = 900.0):
     with tempfile.TemporaryDirectory(prefix="pairs-cl-peer-") as tmp:
         src, out = Path(tmp) / "pair.npy", Path(tmp) / "out.npz"
         np.save(src, np.stack([a, b]))
-        env = dict(os.environ, OMP_NUM_THREADS="2")
+        env = dict(os.environ, **THREAD_ENV)
         proc = subprocess.run([str(py), str(here / script), "--pair", str(src), "--out",
                                str(out), "--repeats", "1", *extra], env=env,
                               capture_output=True, text=True, timeout=timeout, check=False)

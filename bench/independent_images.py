@@ -161,15 +161,16 @@ VARIANTS: dict[str, Callable[[], pairs_cl.PIVConfig]] = {
     "accurate-signal-1.15": _signal_min(1.15),
     "accurate-relaxed": lambda: _relaxation(2.0),
     "accurate-no-sparse-window": lambda: _no_sparse_window(),
-    "accurate-sparse-doubt": lambda: _sparse_doubt(),
+    "accurate-all-judged": lambda: _all_judged(),
 }
 
 
-def _sparse_doubt():
-    """``accurate`` whose arbitration judges the windows of 8 to 12 images only where their
-    vector is doubtful (``sparse_window_always`` 8; docs/presets.md, "Sparse windows")."""
+def _all_judged():
+    """``accurate`` whose arbitration judges every window under 12 images, doubtful or not
+    (``accurate`` before session 8: ``sparse_window_always`` unset; docs/presets.md,
+    "Sparse windows")."""
     acc = pairs_cl.preset("accurate")
-    return acc.replace(correlation=acc.correlation.replace(sparse_window_always=8.0))
+    return acc.replace(correlation=acc.correlation.replace(sparse_window_always=None))
 
 
 def _no_sparse_window():

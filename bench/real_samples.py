@@ -9,8 +9,8 @@ the wheel (:data:`DEFAULT_PAIRS`); ``--all`` runs every distinct pair.  ``--conf
 takes presets and the variants of :func:`_variants` (``accurate-no-texture``: ``accurate``
 without its 'no signal' test; ``accurate-no-sweeps``: without its final sweeps;
 ``accurate-signal-1.15``: its 'no signal' threshold at 1.15; ``accurate-no-sparse-window``:
-without its sparse-window arbitration; ``accurate-sparse-doubt``: that arbitration judging
-the windows of 8 to 12 images only where their vector is doubtful, sparse_window_always 8).
+without its sparse-window arbitration; ``accurate-all-judged``: that arbitration judging
+every window under 12 images, doubtful or not, as before session 8).
 For each pair and configuration (every shipped preset, and OpenPIV's ``windef`` multipass
 with the settings of ``bench/peer_openpiv.py``, run in this process when ``openpiv``
 imports) a cell gives:
@@ -68,10 +68,10 @@ def _variants() -> dict:
             # accurate without its sparse-window arbitration (pairs_cl.sparse_window)
             "accurate-no-sparse-window": acc.replace(correlation=acc.correlation.replace(
                 sparse_window=0.0)),
-            # its arbitration judging the windows of 8-12 images only where their vector
-            # is doubtful (sparse_window_always: docs/presets.md, "Sparse windows")
-            "accurate-sparse-doubt": acc.replace(correlation=acc.correlation.replace(
-                sparse_window_always=8.0)),
+            # its arbitration judging every window under 12 images, doubtful or not
+            # (before session 8: docs/presets.md, "Sparse windows")
+            "accurate-all-judged": acc.replace(correlation=acc.correlation.replace(
+                sparse_window_always=None)),
             # its final iterations over-relaxed in strong gradients (pairs_cl.relaxation)
             "accurate-relaxed": acc.replace(deformation=acc.deformation.replace(
                 gradient_relaxation=2.0))}

@@ -80,11 +80,11 @@ def _no_texture() -> PIVConfig:
     return acc.replace(validation=acc.validation.replace(signal_min=None))
 
 
-def _sparse_doubt() -> PIVConfig:
-    # its arbitration judging the windows of 8-12 images only where their vector is
-    # doubtful (CorrelationConfig.sparse_window_always; docs/presets.md, "Sparse windows")
+def _all_judged() -> PIVConfig:
+    # its arbitration judging every window under 12 images, doubtful or not (accurate
+    # before session 8: sparse_window_always unset; docs/presets.md, "Sparse windows")
     c = pairs_cl.preset("accurate")
-    return c.replace(correlation=c.correlation.replace(sparse_window_always=8.0))
+    return c.replace(correlation=c.correlation.replace(sparse_window_always=None))
 
 
 def _no_sparse_window() -> PIVConfig:
@@ -119,7 +119,7 @@ VARIANTS: dict[str, Callable[[], PIVConfig]] = {"accurate-before": _before,
                                                 "accurate-no-texture": _no_texture,
                                                 "accurate-unsmoothed": _unsmoothed,
                                                 "accurate-no-sparse-window": _no_sparse_window,
-                                                "accurate-sparse-doubt": _sparse_doubt,
+                                                "accurate-all-judged": _all_judged,
                                                 "accurate-relaxed": _relaxed,
                                                 "peer-like": _peer_like}
 

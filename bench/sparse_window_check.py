@@ -2,7 +2,7 @@
 renderer's strong gradients and its gain on the real pairs (docs/presets.md, "Sparse
 windows").
 
-    python bench/sparse_window_check.py [--configs accurate accurate-sparse-doubt ...]
+    python bench/sparse_window_check.py [--configs accurate accurate-all-judged ...]
                                         [--rows shear rankine] [--seeds 1 2 3]
                                         [--pairs pair_4 Camera1-0101 ...] [--size 512]
 
@@ -10,7 +10,7 @@ A row per configuration: the RMS error length (px) of each renderer row and seed
 (``bench/independent_images.py``'s rows, interior vectors), then each real pair's share of
 vectors failing the independent median test (``bench/real_samples.py``'s cell, without
 its timing).  ``--configs`` takes presets and the variants of both scripts
-(``accurate-sparse-doubt``, ``accurate-no-sparse-window``, ``accurate-relaxed``, ...).  The
+(``accurate-all-judged``, ``accurate-no-sparse-window``, ``accurate-relaxed``, ...).  The
 real shares move by ~0.03 % (a few vectors of a 1 MPx pair) with any change of the field:
 compare configurations within one run.
 """
@@ -48,7 +48,7 @@ def configuration(name: str) -> pairs_cl.PIVConfig:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--configs", nargs="+",
-                    default=["accurate", "accurate-sparse-doubt", "accurate-no-sparse-window"])
+                    default=["accurate", "accurate-all-judged", "accurate-no-sparse-window"])
     ap.add_argument("--rows", nargs="+", default=["shear", "rankine"])
     ap.add_argument("--seeds", nargs="+", type=int, default=[1])
     ap.add_argument("--pairs", nargs="*", default=list(PAIRS))

@@ -147,13 +147,16 @@ def test_final_sweeps_on_real_recordings(engines, name, rows, cols, bound):
 # The sparse-window arbitration (CorrelationConfig.sparse_window, pairs_cl.sparse_window):
 # crops where windows of few (effective) particle images gave outliers, each with its
 # bound between accurate and accurate without the arbitration (the control); measured
-# outliers of 2745 (accurate / accurate-no-sparse-window): pair_4's seeded upper left
-# (bright sparse particles over faint blotches): 15 / 84 (0.55 % / 3.06 %), its lower
-# left: 38 / 104 (1.38 % / 3.79 %); Camera1-0101's impeller (a bright moving solid,
-# few particle images on it): 12 / 25 (0.44 % / 0.91 %)
-SPARSE_CASES = [("pair_4", slice(0, 384), slice(0, 512), 0.015),
+# outliers of 2745 (accurate / accurate-no-sparse-window), measured since accurate's
+# sparse_window_always 8 (session 8; before it, with every window under 12 judged:
+# 15 / 84, 38 / 104, 12 / 25): pair_4's seeded upper left (bright sparse particles over
+# faint blotches): 28 / 72 (1.02 % / 2.62 %), its lower left: 53 / 117 (1.93 % /
+# 4.26 %); Camera1-0101's impeller (a bright moving solid, few particle images on it):
+# 9 / 25 (0.33 % / 0.91 %); the bounds leave 6-8 vectors over accurate's count (the
+# counts move by 5-10 vectors under a 0.2 change of the count bounds, docs/presets.md)
+SPARSE_CASES = [("pair_4", slice(0, 384), slice(0, 512), 0.013),
                 ("pair_4", slice(640, 1024), slice(0, 512), 0.022),
-                ("Camera1-0101", slice(600, 984), slice(1208, 1720), 0.0065)]
+                ("Camera1-0101", slice(600, 984), slice(1208, 1720), 0.0055)]
 
 
 @pytest.mark.parametrize("name,rows,cols,bound", SPARSE_CASES,
