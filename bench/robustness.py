@@ -74,37 +74,13 @@ def _unfiltered() -> PIVConfig:
     return pairs_cl.preset("accurate").replace(denoise="none")
 
 
-def _no_texture() -> PIVConfig:
-    # the shipped accurate preset without its 'no signal' test (pairs_cl.texture)
-    acc = pairs_cl.preset("accurate")
-    return acc.replace(validation=acc.validation.replace(signal_min=None))
-
-
-def _all_judged() -> PIVConfig:
-    # its arbitration judging every window under 12 images, doubtful or not (accurate
-    # before session 8: sparse_window_always unset; docs/presets.md, "Sparse windows")
-    c = pairs_cl.preset("accurate")
-    return c.replace(correlation=c.correlation.replace(sparse_window_always=None))
-
-
-def _no_sparse_window() -> PIVConfig:
-    # the shipped accurate preset without its sparse-window arbitration
-    # (pairs_cl.sparse_window)
-    c = pairs_cl.preset("accurate")
-    return c.replace(correlation=c.correlation.replace(sparse_window=0.0))
-
-
-def _unsmoothed() -> PIVConfig:
-    # the shipped accurate preset without its sparse-seeding smoothing (pairs_cl.seeding)
-    c = pairs_cl.preset("accurate")
-    return c.replace(deformation=c.deformation.replace(sparse_smoothing=0.0))
-
-
-def _relaxed() -> PIVConfig:
-    # the shipped accurate preset with its final iterations over-relaxed in strong
-    # gradients (pairs_cl.relaxation; off in the preset: docs/presets.md, "Strong gradients")
-    c = pairs_cl.preset("accurate")
-    return c.replace(deformation=c.deformation.replace(gradient_relaxation=2.0))
+def _accurate_with(section: str, **changes) -> Callable[[], PIVConfig]:
+    """A factory of the shipped accurate preset with ``changes`` to one of its sections
+    (``correlation``, ``validation``, ``deformation``)."""
+    def make() -> PIVConfig:
+        c = pairs_cl.preset("accurate")
+        return c.replace(**{section: getattr(c, section).replace(**changes)})
+    return make
 
 
 #: Configurations beside the presets (name -> factory), for the comparison and tuning:
@@ -112,15 +88,28 @@ def _relaxed() -> PIVConfig:
 #: ``accurate-unfiltered`` the shipped one without its final noise-adaptive filter;
 #: ``accurate-no-texture`` without its 'no signal' test; ``accurate-unsmoothed`` without
 #: its sparse-seeding smoothing; ``accurate-no-sparse-window`` without its sparse-window
-#: arbitration; ``accurate-relaxed`` with its final iterations over-relaxed in strong
-#: gradients (``gradient_relaxation = 2``).
+#: arbitration; ``accurate-all-judged`` with it judging every window under 12 images (the
+#: method before session 8); ``accurate-relaxed`` with its final iterations over-relaxed
+#: in strong gradients (``gradient_relaxation = 2``).
 VARIANTS: dict[str, Callable[[], PIVConfig]] = {"accurate-before": _before,
                                                 "accurate-unfiltered": _unfiltered,
-                                                "accurate-no-texture": _no_texture,
-                                                "accurate-unsmoothed": _unsmoothed,
-                                                "accurate-no-sparse-window": _no_sparse_window,
-                                                "accurate-all-judged": _all_judged,
-                                                "accurate-relaxed": _relaxed,
+                                                # without the 'no signal' test
+                                                "accurate-no-texture": _accurate_with(
+                                                    "validation", signal_min=None),
+                                                # without the sparse-seeding smoothing
+                                                "accurate-unsmoothed": _accurate_with(
+                                                    "deformation", sparse_smoothing=0.0),
+                                                # without the sparse-window arbitration
+                                                "accurate-no-sparse-window": _accurate_with(
+                                                    "correlation", sparse_window=0.0),
+                                                # arbitration of every window under 12
+                                                # images, doubtful or not (before session 8)
+                                                "accurate-all-judged": _accurate_with(
+                                                    "correlation", sparse_window_always=None),
+                                                # final iterations over-relaxed in strong
+                                                # gradients (off in the preset)
+                                                "accurate-relaxed": _accurate_with(
+                                                    "deformation", gradient_relaxation=2.0),
                                                 "peer-like": _peer_like}
 
 

@@ -191,10 +191,17 @@ def _coverage(name, size, runtime, seed=3, preset="accurate", denoise=None):
         cfg = cfg.replace(denoise=denoise)
     eng = pairs_cl.Engine(cfg, runtime=runtime)
     ds = eng.process(pair.frame_a, pair.frame_b)
+    return _cover(ds, pair.truth, size, lambda xx, yy: pair.fluid_at(xx, yy))
+
+
+def _cover(ds, truth, size, keep):
+    """``scale -> `` the share of the interior components (``MARGIN`` px from the border of
+    a ``size`` px frame, where ``keep(xx, yy)``) whose error against ``truth(x, y)`` lies
+    within ``scale`` times their sigma (u_std, v_std)."""
     yy, xx = np.meshgrid(ds.y.values, ds.x.values, indexing="ij")
-    tu, tv = pair.truth(xx, yy)
+    tu, tv = truth(xx, yy)
     inside = ((xx >= MARGIN) & (xx <= size - 1 - MARGIN) & (yy >= MARGIN)
-              & (yy <= size - 1 - MARGIN) & pair.fluid_at(xx, yy))
+              & (yy <= size - 1 - MARGIN) & keep(xx, yy))
     err = np.abs(np.concatenate([(ds.u.values - tu)[inside], (ds.v.values - tv)[inside]]))
     sig = np.concatenate([ds.u_std.values[inside], ds.v_std.values[inside]])
     return lambda scale: float(np.mean(err <= scale * sig))
@@ -255,7 +262,6 @@ def test_coverage_at_1024_px_within_68_percent(name, runtime):
 # below: 58.2 / 56.7 / 57.9 / 59.8 %, before 56.2-59.8 %) is still biased low
 # (docs/uncertainty.md "The brightness spread"): strict xfails, so that a fix shows.
 IND_N = 384
-IND_LO, IND_HI = 0.633, 0.733
 
 
 def _independent_coverage(runtime, seeding=None, camera=None, seed=1):
@@ -273,13 +279,8 @@ def _independent_coverage(runtime, seeding=None, camera=None, seed=1):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", QualityWarning)
         ds = pairs_cl.Engine("accurate", runtime=runtime).process(p.frame_a, p.frame_b)
-    yy, xx = np.meshgrid(ds.y.values, ds.x.values, indexing="ij")
-    tu, tv = p.truth(xx, yy)
-    keep = ((xx >= MARGIN) & (xx <= n - 1 - MARGIN) & (yy >= MARGIN) & (yy <= n - 1 - MARGIN)
-            & ~rejected(ds.flags.values))
-    err = np.abs(np.concatenate([(ds.u.values - tu)[keep], (ds.v.values - tv)[keep]]))
-    sig = np.concatenate([ds.u_std.values[keep], ds.v_std.values[keep]])
-    return lambda scale: float(np.mean(err <= scale * sig))
+    measured = ~rejected(ds.flags.values)
+    return _cover(ds, p.truth, n, lambda xx, yy: measured)
 
 
 @pytest.mark.parametrize("case", ["clean", pytest.param("small-d1.2", marks=pytest.mark.xfail(
@@ -291,8 +292,8 @@ def test_coverage_on_the_independent_renderer_and_a_scaled_sigma_fails(case, run
 
     seeding = Seeding(diameter=1.2, log_spread=0.2) if case == "small-d1.2" else None
     cover = _independent_coverage(runtime, seeding=seeding)
-    assert IND_LO <= cover(1.0) <= IND_HI, (case, cover(1.0))
-    assert cover(2.0) > IND_HI and cover(0.5) < IND_LO, (case, cover(2.0), cover(0.5))
+    assert LO <= cover(1.0) <= HI, (case, cover(1.0))
+    assert cover(2.0) > HI and cover(0.5) < LO, (case, cover(2.0), cover(0.5))
 
 
 @pytest.mark.xfail(strict=True, reason="sigma too small at low light on the independent "
@@ -303,7 +304,7 @@ def test_coverage_on_the_independent_renderer_at_low_light(runtime):
     # SNR 8: the photons of a median particle (d 2.6 px, fill 0.6: 20 % on its peak pixel)
     photons = 8 * np.sqrt(2.0 + 3.0 ** 2) / (0.6 * 0.2002)
     cover = _independent_coverage(runtime, camera=Camera(photons=photons))
-    assert IND_LO <= cover(1.0) <= IND_HI, cover(1.0)
+    assert LO <= cover(1.0) <= HI, cover(1.0)
 
 
 @pytest.mark.parametrize("preset", ["fast", "accurate"])
