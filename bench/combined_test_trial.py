@@ -74,11 +74,7 @@ def main() -> None:
             warnings.simplefilter("ignore")
             return eng.process(a, b)
 
-    for name in args.real:
-        pair, why = _samples.openpiv_pair(name)
-        if pair is None:
-            print(f"# {name}: {why}")
-            continue
+    for name, pair in _samples.available_pairs(args.real):
         cells = []
         for rule in rules:
             _RULE["rule"] = rule

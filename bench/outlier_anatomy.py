@@ -76,11 +76,7 @@ def main():
 
     print(f"# load average {os.getloadavg()[0]:.1f}")
     engines = {c: pairs_cl.Engine(real_samples.configuration(c)) for c in args.configs}
-    for name in args.pairs:
-        pair, why = _samples.openpiv_pair(name)
-        if pair is None:
-            print(f"# {name}: {why}")
-            continue
+    for name, pair in _samples.available_pairs(args.pairs):
         for c, e in engines.items():
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")

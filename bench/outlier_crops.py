@@ -123,12 +123,7 @@ def main():
     eng = pairs_cl.Engine(real_samples.configuration(args.config))
     ref_eng = (pairs_cl.Engine(real_samples.configuration(args.reference))
                if args.reference else None)
-    for name in args.pairs:
-        pair, why = _samples.openpiv_pair(name)
-        if pair is None:
-            print(f"# {name}: {why}")
-            continue
-        a, b = pair
+    for name, (a, b) in _samples.available_pairs(args.pairs):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             ds = eng.process(a, b)

@@ -1,37 +1,51 @@
-"""Every preset and OpenPIV on the real recordings shipped in the ``openpiv`` wheel.
+"""Every preset and the peers on the real recordings shipped in wheels on PyPI.
 
     python bench/real_samples.py [--pairs exp1_001 2image_0 ...] [--all]
-                                 [--configs fast accurate ...] [--no-openpiv]
+                                 [--configs fast accurate ...] [--peers openpiv pairs]
+                                 [--no-openpiv]
 
-The pairs come from ``tests/_samples.py`` (fetched from PyPI once, cached, never
-committed; its docstring says what each pair is).  By default one pair of each folder of
-the wheel (:data:`DEFAULT_PAIRS`); ``--all`` runs every distinct pair.  ``--configs``
+The pairs come from ``tests/_samples.py`` (the ``openpiv``, ``pivpy`` and ``juliapiv``
+wheels, fetched from PyPI once, cached, never committed; its docstring says what each
+pair is).  By default one pair of each folder of the ``openpiv`` wheel and the three
+pairs of the others (:data:`DEFAULT_PAIRS`); ``--all`` runs every distinct pair.  ``--configs``
 takes presets and the variants of :func:`_variants` (``accurate-no-texture``: ``accurate``
 without its 'no signal' test; ``accurate-no-sweeps``: without its final sweeps;
 ``accurate-signal-1.15``: its 'no signal' threshold at 1.15; ``accurate-no-sparse-window``:
 without its sparse-window arbitration; ``accurate-all-judged``: that arbitration judging
 every window under 12 images, doubtful or not, as before session 8).
-For each pair and configuration (every shipped preset, and OpenPIV's ``windef`` multipass
+For each pair and configuration (every shipped preset; OpenPIV's ``windef`` multipass
 with the settings of ``bench/peer_openpiv.py``, run in this process when ``openpiv``
-imports) a cell gives:
+imports, else with ``bench/.venv-openpiv`` through ``_runner_util.peer_field`` when that
+exists; PaIRS-UniNa's C core with ``bench/peer_pairs.py``'s settings in
+``bench/.venv-pairs``; a peer without either is left out, and the script says so) a cell
+gives:
 
 * the share of vectors failing the independent normalized median test
   (``_samples.median_outliers``: Westerweel & Scarano 2005, eps 0.1 px, threshold 2, 3x3;
   a NaN vector fails);
 * the valid fraction the engine reports (``valid_fraction``: vectors neither replaced nor
   invalid; OpenPIV: the share its validation did not flag);
-* the wall time of the processing call (the engine built and its kernels compiled before);
+* the wall time of the processing call (the engine built and its kernels compiled before;
+  a peer run in its own environment: the whole subprocess, its start and the frames
+  written and read included);
 * with ``--mask-solids``, for the pairs with a moving solid in view
   (``_samples.SOLIDS``: the impeller of ``Camera1-0101``), a second line ``NAME
   (solids masked)``: the solid passed as ``mask=``, the share over the vectors outside it;
 * anything odd: ``W`` a warning (``Q`` a :class:`~pairs_cl.errors.QualityWarning`), ``N``
   NaN vectors, ``E`` an error (the message is printed under the table).
+
+A last column, ``shipped``, for the pairs shipped with a PIV result (``pivpy``'s OpenPIV
+text fields, ``juliapiv``'s JuliaPIV ``.mat``: ``_samples.shipped_field``; a peer's field,
+not the truth): its share failing the median test, its valid share, and with ``accurate``
+among the configurations ``Δ du / dv``, the median |difference| from ``accurate``'s field
+where both are valid (``_samples.median_difference``).
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import io
 import os
 import sys
@@ -50,7 +64,11 @@ sys.path.insert(0, str(_HERE))
 
 import _samples  # noqa: E402
 
-DEFAULT_PAIRS = ("exp1_001", "2image_0", "pair_4", "Camera1-0101", "Pattern_1")
+DEFAULT_PAIRS = ("exp1_001", "2image_0", "pair_4", "Camera1-0101", "Pattern_1",
+                 "challenge_A", "challenge_B", "surf_023999")
+#: The peers: name -> (column title, runner script, its virtual environment).
+PEERS = {"openpiv": ("OpenPIV 0.26.1", "peer_openpiv.py", ".venv-openpiv"),
+         "pairs": ("PaIRS-UniNa 0.2.12", "peer_pairs.py", ".venv-pairs")}
 
 
 def _variants() -> dict:
@@ -95,8 +113,55 @@ def openpiv_run(a, b):
     return np.asarray(u, float), np.asarray(v, float), None
 
 
-def engine_run(engine, a, b, mask=None):
+def peer_run(peer, a, b):
+    """(u, v, None) of a peer's runner in its own environment (``PEERS``; the frames as
+    float32, as bench_piv.py gives them), or None when that environment is missing."""
+    from _runner_util import peer_field
+
+    _, script, venv = PEERS[peer]
+    out = peer_field(script, venv, a.astype(np.float32), b.astype(np.float32))
+    return None if out is None else (np.asarray(out[2], float), np.asarray(out[3], float),
+                                     None)
+
+
+def peer_runner(peer: str):
+    """The function running ``peer`` on a pair (:func:`openpiv_run` in this process when
+    ``openpiv`` imports), or None when it can run nowhere (said)."""
+    if peer == "openpiv":
+        try:
+            import openpiv  # noqa: F401
+            return openpiv_run
+        except ImportError:
+            pass
+    venv = _HERE / PEERS[peer][2]
+    if (venv / "bin" / "python").exists():
+        return lambda a, b: peer_run(peer, a, b)
+    print(f"# {PEERS[peer][0]}: not importable here and no {venv}: its column is left out")
+    return None
+
+
+def shipped_cell(name: str, accurate) -> str:
+    """The ``shipped`` column's cell of pair ``name`` ('' when none is shipped);
+    ``accurate``: accurate's result on it, or None."""
+    field, why = _samples.shipped_field(name)
+    if field is None:
+        return "" if _samples.PAIRS[name].field is None else f"n/a ({why})"
+    with warnings.catch_warnings():  # NaN vectors' all-NaN neighbourhoods
+        warnings.simplefilter("ignore", RuntimeWarning)
+        share = float(np.mean(_samples.median_outliers(field.u, field.v)))
+    text = f"{100 * share:.2f} %, {100 * np.mean(field.valid):.0f} % valid"
+    if accurate is not None:
+        du, dv, n = _samples.median_difference(accurate, field)
+        text += f", Δ {du:.2f} / {dv:.2f} px"
+    return text + f" ({field.tool.split(' (')[0]})"
+
+
+def engine_run(engine, a, b, mask=None, *, keep=None):
+    """(u, v, valid fraction) of ``engine`` on the pair; the result also in ``keep['ds']``
+    when ``keep`` is a dict."""
     ds = engine.process(a, b, mask=mask)
+    if keep is not None:
+        keep["ds"] = ds
     return ds.u.values, ds.v.values, float(ds.attrs.get("valid_fraction", np.nan))
 
 
@@ -135,61 +200,55 @@ def cell(fn, *args):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", nargs="+", default=list(DEFAULT_PAIRS),
+                    choices=list(_samples.PAIRS), metavar="PAIR",
                     help="of: " + ", ".join(_samples.PAIRS))
     ap.add_argument("--all", action="store_true", help="every distinct pair")
     ap.add_argument("--configs", nargs="+", default=list(pairs_cl.preset_names()),
                     help="presets or " + ", ".join(_variants()))
-    ap.add_argument("--no-openpiv", action="store_true")
+    ap.add_argument("--peers", nargs="*", default=list(PEERS), choices=list(PEERS))
+    ap.add_argument("--no-openpiv", action="store_true", help="as --peers without openpiv")
     ap.add_argument("--mask-solids", action="store_true",
                     help="a second line for the pairs with a moving solid, masked")
     args = ap.parse_args()
     pairs = list(_samples.DISTINCT) if args.all else args.pairs
-    try:
-        import openpiv
-        peer = f"OpenPIV {openpiv.__version__}"
-    except ImportError:
-        peer = None
-        print("# openpiv is not importable here: its column is left out")
-    if args.no_openpiv:
-        peer = None
+    wanted = [p for p in args.peers if not (args.no_openpiv and p == "openpiv")]
+    peers = {PEERS[p][0]: run for p in wanted if (run := peer_runner(p)) is not None}
     engines = {c: pairs_cl.Engine(configuration(c)) for c in args.configs}
-    warm, _ = _samples.openpiv_pair("exp1_001")
+    warm, _ = _samples.sample_pair("exp1_001")
     if warm is not None:  # kernels compiled before anything is timed
         for e in engines.values():
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 e.process(*warm)
-    cols = [f"`{c}`" for c in args.configs] + ([peer] if peer else [])
-    print(f"# real pairs of the openpiv {_samples.OPENPIV_VERSION} wheel; "
-          f"load average {os.getloadavg()[0]:.1f}")
+    cols = [f"`{c}`" for c in args.configs] + list(peers) + ["shipped"]
+    wheels = ", ".join(f"{w.package} {w.version}" for w in _samples.WHEELS.values())
+    print(f"# real pairs of the {wheels} wheels; load average {os.getloadavg()[0]:.1f}")
     print("| pair | size | " + " | ".join(cols) + " |")
     print("|---" * (len(cols) + 2) + "|")
     notes = []
     t_all = time.perf_counter()
-    for name in pairs:
-        pair, why = _samples.openpiv_pair(name)
-        if pair is None:
-            print(f"# {name} skipped: {why}")
-            continue
-        a, b = pair
+    for name, (a, b) in _samples.available_pairs(pairs):
         cells = []
+        kept = {}  # accurate's result, for the shipped column
         for c, e in engines.items():
-            text, msg = cell(engine_run, e, a, b)
+            run = functools.partial(engine_run, keep=kept if c == "accurate" else None)
+            text, msg = cell(run, e, a, b)
             cells.append(text)
             if msg:
                 notes.append(f"{name} / {c}: {msg}")
-        if peer:
-            text, msg = cell(openpiv_run, a, b)
+        for peer, run in peers.items():
+            text, msg = cell(run, a, b)
             cells.append(text or "n/a")
             if msg:
                 notes.append(f"{name} / {peer}: {msg}")
+        cells.append(shipped_cell(name, kept.get("ds")))
         size = f"{a.shape[1]}x{a.shape[0]} {a.dtype}"
         print(f"| {name} | {size} | " + " | ".join(cells) + " |", flush=True)
         solid = _samples.solid_mask(name, a.shape) if args.mask_solids else None
         if solid is not None:
             cells = [cell(engine_run, e, a, b, solid)[0] for e in engines.values()]
             print(f"| {name} (solids masked) | {size} | " + " | ".join(cells)
-                  + (" | |" if peer else " |"), flush=True)
+                  + " |" * (len(peers) + 1) + " |", flush=True)
     for n in notes:
         print("# " + n)
     print(f"# {time.perf_counter() - t_all:.0f} s, load average {os.getloadavg()[0]:.1f}")

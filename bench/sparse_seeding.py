@@ -78,12 +78,7 @@ def main() -> None:
                                          (size, size))
                     cells.append(f"{core:.4f} / {whole:.4f}")
                 print(f"| {row} | {size} | {seed} | " + " | ".join(cells) + " |", flush=True)
-    for name in args.real:
-        got, why = _samples.openpiv_pair(name)
-        if got is None:
-            print(f"({name} skipped: {why})")
-            continue
-        a, b = got
+    for name, (a, b) in _samples.available_pairs(args.real):
         counted = seeding.seeding_map(a)
         cells = []
         for e in engines.values():

@@ -56,13 +56,7 @@ def main() -> None:
     args = ap.parse_args()
     rendered = {(r, s): ir.render_pair(ii.scene(r, args.size), seed=s)
                 for r in args.rows for s in args.seeds}
-    real = {}
-    for name in args.pairs:
-        pair, why = _samples.openpiv_pair(name)
-        if pair is None:
-            print(f"# {name} skipped: {why}")
-        else:
-            real[name] = pair
+    real = dict(_samples.available_pairs(args.pairs))
     cols = [f"{r} s{s}" for r, s in rendered] + list(real)
     print(f"# {args.size} px renderer rows (RMS px), real pairs (% failing the median test); "
           f"load average {os.getloadavg()[0]:.1f}")

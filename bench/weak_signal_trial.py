@@ -102,11 +102,7 @@ def main():
     eng = pairs_cl.Engine("accurate")
     ref = pairs_cl.Engine("high-resolution")
     print(f"# load average {os.getloadavg()[0]:.1f}; fraction {args.fraction}")
-    for name in [] if args.no_real else args.pairs:
-        pair, why = _samples.openpiv_pair(name)
-        if pair is None:
-            print(f"# {name}: {why}")
-            continue
+    for name, pair in _samples.available_pairs([] if args.no_real else args.pairs):
         (u0, v0, _), (u1, v1, _) = both(eng, *pair, args.fraction)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
