@@ -58,7 +58,6 @@ import os
 import subprocess
 import sys
 import tempfile
-import warnings
 import zipfile
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
@@ -229,22 +228,16 @@ def openpiv_member(member: str, *, timeout: float = 180.0) -> tuple[Path | None,
 def _read_grey(path: Path) -> np.ndarray:
     """The frame at ``path`` as :func:`read_image` reads it, but a colour image whose
     channels are equal (the surf pair) as its one grey channel in its own dtype, without
-    the engine's 'converted to grey' warning (the values are those of the mean)."""
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        img = read_image(path)
-    colour = [w for w in caught if "colour image" in str(w.message)]
-    for w in caught:
-        if w not in colour:
-            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    if colour:
+    the engine's 'converted to grey' warning (the values are those of the mean; and
+    without its float32 mean of 15 M values, 0.4 s a frame)."""
+    if path.suffix.lower() in (".jpg", ".jpeg", ".png", ".bmp"):
         import imageio.v3 as iio
 
         raw = np.asarray(iio.imread(path))
-        if raw.ndim == 3 and all(np.array_equal(raw[..., 0], raw[..., i])
-                                 for i in range(1, min(raw.shape[2], 3))):
+        if raw.ndim == 3 and raw.shape[2] in (3, 4) and all(
+                np.array_equal(raw[..., 0], raw[..., i]) for i in (1, 2)):
             return raw[..., 0]
-    return img
+    return read_image(path)
 
 
 def sample_pair(name: str, *, timeout: float = 180.0

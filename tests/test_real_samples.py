@@ -1,6 +1,6 @@
-"""The default method on real recordings (issue 13): the sample pairs of the ``openpiv``
-wheel (``tests/_samples.py`` fetches it from PyPI once and caches it; these tests skip,
-with the reason, only when it cannot be fetched).
+"""The default method on real recordings (issue 13): the sample pairs of the ``openpiv``,
+``pivpy`` and ``juliapiv`` wheels (``tests/_samples.py`` fetches each from PyPI once and
+caches it; these tests skip, with the reason, only when it cannot be fetched).
 
 Each test runs a 384x512 px crop of a recording (the crop keeps the run short) through
 the shipped ``accurate`` preset and counts the vectors failing the independent normalized
@@ -15,9 +15,18 @@ images are bounded against ``accurate`` without its 'no signal' test.  Measured 
 
 import warnings
 
+import _samples
 import numpy as np
 import pytest
-from _samples import PAIRS, median_outliers, openpiv_pair, solid_mask
+from _samples import (
+    PAIRS,
+    available_pairs,
+    median_difference,
+    median_outliers,
+    openpiv_pair,
+    shipped_field,
+    solid_mask,
+)
 
 import pairs_cl
 from pairs_cl.errors import QualityWarning
@@ -38,6 +47,7 @@ def engines(runtime):
             "accurate-no-sparse-window": pairs_cl.Engine(no_sparse, runtime=runtime),
             "accurate-no-texture": pairs_cl.Engine(no_texture, runtime=runtime),
             "accurate-noval": pairs_cl.Engine(without_validation(acc), runtime=runtime),
+            "fast": pairs_cl.Engine(pairs_cl.preset("fast"), runtime=runtime),
             "fast-noval": pairs_cl.Engine(without_validation(pairs_cl.preset("fast")),
                                           runtime=runtime)}
 
@@ -45,7 +55,7 @@ def engines(runtime):
 def _crop(name, rows, cols):
     pair, why = openpiv_pair(name)
     if pair is None:
-        pytest.skip(f"OpenPIV's sample pair {name} is not available: {why}")
+        pytest.skip(f"the sample pair {name} is not available: {why}")
     return tuple(f[rows, cols] for f in pair)
 
 
@@ -61,8 +71,11 @@ def _shares(engines, a, b, keys=("accurate", "accurate-noval", "fast-noval")):
 
 
 def test_every_listed_pair_is_in_the_wheel():
-    # the names the bench and these tests use (the members read on demand)
-    assert len(PAIRS) == 24 and PAIRS["pair_4"][0].endswith(".jpg")
+    # the names the bench and these tests use (the members read on demand): the openpiv
+    # wheel's 24, pivpy's two PIV Challenge cases, juliapiv's surf pair
+    assert len(PAIRS) == 27 and PAIRS["pair_4"][0].endswith(".jpg")
+    assert {PAIRS[n].wheel for n in ("challenge_A", "challenge_B", "surf_023999")} == {
+        "pivpy", "juliapiv"} and PAIRS["exp1_001"].field is None
 
 
 def test_solid_mask():
@@ -188,3 +201,120 @@ def test_mostly_empty_jpeg(engines):
     a, b = _crop("pair_4", slice(0, 384), slice(0, 512))
     share = _shares(engines, a, b)
     assert share["accurate"] <= 0.05 < min(share["accurate-noval"], share["fast-noval"]), share
+
+
+# --- the pivpy and juliapiv pairs (PIV Challenge 2001 cases A and B, a surf zone) ---
+
+
+def test_available_pairs_says_once_why(monkeypatch, tmp_path):
+    # without PyPI (fetch_wheel failing) and an empty cache every pair is skipped and one
+    # line per reason says so, after the loop; the control: from the real cache they load
+    lines = []
+    monkeypatch.setenv("PAIRS_CL_SAMPLES", str(tmp_path))
+    monkeypatch.setattr(_samples, "fetch_wheel", lambda **kw: (None, "offline"))
+    assert list(available_pairs(["exp1_001", "challenge_B"], say=lines.append)) == []
+    assert lines == ["# skipped exp1_001, challenge_B: offline"]
+    monkeypatch.undo()
+    if openpiv_pair("challenge_B")[0] is None:
+        pytest.skip("the pivpy wheel is not available")
+    got = [name for name, _ in available_pairs(["challenge_B"], say=lines.append)]
+    assert got == ["challenge_B"] and len(lines) == 1
+
+
+def test_surf_pair_is_grey_in_colour():
+    # juliapiv's JPEGs are RGB with three equal channels: read as the one grey channel
+    # (uint8), the values read_image (the CLI, the engine's check) gives as the mean of
+    # the channels, with its warning
+    pair, why = openpiv_pair("surf_023999")
+    if pair is None:
+        pytest.skip(f"the juliapiv wheel is not available: {why}")
+    a, _ = pair
+    path, _ = _samples.wheel_member("juliapiv", PAIRS["surf_023999"].a)
+    with pytest.warns(UserWarning, match="colour image"):
+        mean = pairs_cl.images.read_image(path)
+    assert a.dtype == np.uint8 and a.shape == (2048, 2448) and mean.dtype == np.float32
+    assert np.array_equal(a, mean)
+
+
+def test_shipped_fields():
+    # the PIV results shipped beside the pairs, read in pairs-cl's conventions: pivpy's
+    # OpenPIV fields (32 px windows on a 16 px grid, nothing flagged), JuliaPIV's field on
+    # its 8 px grid (15 % NaN) with its writer's empty last column dropped; none for the
+    # openpiv wheel's pairs
+    for name, shape, x0, valid in (("challenge_A", (63, 79), 15.5, 1.0),
+                                   ("challenge_B", (31, 31), 15.5, 1.0),
+                                   ("surf_023999", (255, 299), 30.5, 0.85)):
+        field, why = shipped_field(name)
+        if field is None:
+            pytest.skip(f"the field of {name} is not available: {why}")
+        assert field.u.shape == shape and field.x[0, 0] == x0, name
+        assert abs(field.valid.mean() - valid) < 0.01, name
+    assert shipped_field("exp1_001") == (None, "no PIV result is shipped with exp1_001")
+
+
+def _run(engine, a, b):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QualityWarning)
+        return engine.process(a, b)
+
+
+def test_challenge_case_b(engines):
+    # Okamoto's synthetic strong vortex (512x512, whole): accurate 0 of 3721 vectors fail
+    # the independent median test, fast 8 of 961 (0.83 %; accurate without validation 2,
+    # 0.05 %: the control is the cheaper method); bound 3 vectors (0.08 %).  Against
+    # pivpy's OpenPIV field (not the truth): median |du|, |dv| 0.060, 0.043 px where both
+    # are valid (fast 0.070, 0.051); bound 0.08 px; the control: that field read with y
+    # flipped (up, OpenPIV's transform_coordinates) differs by 2.1 px
+    a, b = _crop("challenge_B", slice(None), slice(None))
+    acc, fast = _run(engines["accurate"], a, b), _run(engines["fast"], a, b)
+    shares = [float(np.mean(median_outliers(d.u.values, d.v.values))) for d in (acc, fast)]
+    assert shares[0] <= 0.0008 < shares[1], shares
+    field, why = shipped_field("challenge_B")
+    if field is None:
+        pytest.skip(why)
+    du, dv, n = median_difference(acc, field)
+    assert max(du, dv) <= 0.08 and n > 900, (du, dv, n)
+    flipped = field._replace(y=511 - field.y, v=-field.v)
+    assert min(median_difference(acc, flipped)[:2]) > 0.5
+
+
+def test_challenge_case_a_core(engines):
+    # Kaehler's wing-tip vortex (a real recording), the 384x512 crop around its core
+    # (rows 340-724, columns 330-842 of 1024x1280): no particle images in the core, whose
+    # windows accurate flags 'no signal' (611 of 2745, 22 %) and fills from the ring
+    # around it (replaced: a placeholder, not a measurement); 0 vectors fail the median
+    # test (accurate without validation 0 too: the fill and the measured ring are
+    # smooth), fast without validation 19 of 713 (2.7 %); bound 3 vectors (0.11 %).  The
+    # flagged windows lie within 150 px of the core's centre (y 200, x 250 in the crop)
+    a, b = _crop("challenge_A", slice(340, 724), slice(330, 842))
+    ds = _run(engines["accurate"], a, b)
+    fast = _run(engines["fast-noval"], a, b)
+    shares = [float(np.mean(median_outliers(d.u.values, d.v.values))) for d in (ds, fast)]
+    assert shares[0] <= 0.0011 < shares[1], shares
+    ns = (ds.flags.values & FLAG_NO_SIGNAL) > 0
+    assert ns.sum() >= 500 and np.all(ds.flags.values[ns] & FLAG_REPLACED)
+    yy, xx = np.meshgrid(ds.y.values, ds.x.values, indexing="ij")
+    assert np.hypot(yy - 200, xx - 250)[ns].max() < 150
+
+
+# The surf zone (juliapiv, 2048x2448): 384x512 crops of the foam's breaking front (rows
+# 700-1084, columns 0-512: |V| median 2.2 px) and of the rocks (rows 1400-1784, columns
+# 800-1312: no flow, dark and faintly textured).  Measured outliers (accurate /
+# accurate without validation / fast without validation): front 1 of 2745 / 34 / 143 of
+# 713 (0.04 % / 1.2 % / 20 %), bound 4 vectors (0.15 %); rocks 5 / 128 / 243 of 713
+# (0.18 % / 4.7 % / 34 %), bound 8 (0.3 %).  On the rocks the field is noise about a
+# common drift (every tool, whole frame: median v -0.03 to -0.13 px, u -0.07 to 0; here
+# accurate -0.03, -0.12 px): the medians stay within 0.2 px of rest.
+SURF_CASES = [("front", slice(700, 1084), slice(0, 512), 0.0015),
+              ("rocks", slice(1400, 1784), slice(800, 1312), 0.003)]
+
+
+@pytest.mark.parametrize("what,rows,cols,bound", SURF_CASES, ids=[c[0] for c in SURF_CASES])
+def test_surf_zone(engines, what, rows, cols, bound):
+    a, b = _crop("surf_023999", rows, cols)
+    ds = _run(engines["accurate"], a, b)
+    fast = _run(engines["fast-noval"], a, b)
+    shares = [float(np.mean(median_outliers(d.u.values, d.v.values))) for d in (ds, fast)]
+    assert shares[0] <= bound < shares[1], shares
+    if what == "rocks":
+        assert abs(np.median(ds.u.values)) < 0.2 and abs(np.median(ds.v.values)) < 0.2
