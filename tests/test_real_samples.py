@@ -215,8 +215,9 @@ def test_available_pairs_says_once_why(monkeypatch, tmp_path):
     assert list(available_pairs(["exp1_001", "challenge_B"], say=lines.append)) == []
     assert lines == ["# skipped exp1_001, challenge_B: offline"]
     monkeypatch.undo()
-    if openpiv_pair("challenge_B")[0] is None:
-        pytest.skip("the pivpy wheel is not available")
+    pair, why = openpiv_pair("challenge_B")
+    if pair is None:
+        pytest.skip(f"the pivpy wheel is not available: {why}")
     got = [name for name, _ in available_pairs(["challenge_B"], say=lines.append)]
     assert got == ["challenge_B"] and len(lines) == 1
 
