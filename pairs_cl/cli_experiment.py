@@ -636,7 +636,9 @@ def _cmd_export(args) -> int:
     written = export(ds, args.output, fmt)
     if not args.quiet:
         extra = f" ({len(written)} files)" if len(written) > 1 else ""
-        print(f"{fmt} ({FORMATS[fmt][0]}){extra} -> {written[0]}")
+        suffix = Path(written[0]).suffix.lower()  # .vtu or .vtk: the file as written
+        shown = suffix if suffix in FORMATS[fmt] else FORMATS[fmt][0]
+        print(f"{fmt} ({shown}){extra} -> {written[0]}")
     return 0
 
 

@@ -68,6 +68,11 @@ def test_sequence_folder_to_store_resume_stats_and_export(tmp_path, capsys):
     assert main(["export", str(out), "-o", str(tmp_path / "v.vtk"), "-q"]) == 0
     assert sorted(p.name for p in tmp_path.glob("v_*.vtk")) == [
         "v_00000.vtk", "v_00001.vtk", "v_00002.vtk"]
+    # the line printed names the file kind written: XML .vtu here, not the legacy .vtk
+    capsys.readouterr()
+    assert main(["export", str(out), "-o", str(tmp_path / "w.vtu")]) == 0
+    said = capsys.readouterr().out
+    assert "vtk (.vtu) (3 files)" in said and ".vtk" not in said, said
 
 
 def test_one_pair_to_netcdf_with_provenance(tmp_path, capsys):
