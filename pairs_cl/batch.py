@@ -22,6 +22,7 @@ import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from .errors import CancelledError, InputError, QualityWarning
 
@@ -168,19 +169,41 @@ def warn_mostly_invalid(store, stacklevel: int = 2) -> None:
                   QualityWarning, stacklevel=stacklevel + 1)
 
 
-def open_store(sequence, output, attrs: dict, progress):
-    """The result store of ``sequence`` with the provenance ``attrs`` (made, or opened to
-    resume) and what is left to do: ``(store, todo, skipped, total)``;
-    ``progress(skipped, total)`` is called once."""
+@dataclass
+class RunStart:
+    """A run of a sequence begun: its store (made, or opened to resume), its provenance
+    ``attrs``, the pairs left to do and the count of those already done."""
+
+    output: Path
+    store: Any
+    attrs: dict
+    todo: list
+    skipped: int
+    total: int
+    t0: float
+
+    def finish(self, written: int, compute: float) -> SequenceReport:
+        """The run's report, after one QualityWarning naming its mostly invalid pairs."""
+        warn_mostly_invalid(self.store, stacklevel=3)
+        return SequenceReport(self.output, written, self.skipped, self.total,
+                              time.perf_counter() - self.t0, compute)
+
+
+def start_run(sequence, output, config, scaling, dt, progress) -> RunStart:
+    """Begin processing ``sequence`` into the store ``output`` (one start for the
+    in-process and the Dask runs): the provenance attributes, the store, what is left to
+    do; ``progress(skipped, total)`` is called once."""
     from .store import ResultStore
 
+    t0 = time.perf_counter()
+    attrs = provenance_attrs(sequence, config, scaling, dt)
     store = ResultStore(output, sequence.pairs, attrs)
     todo = store.todo()
     total = len(sequence)
     skipped = total - len(todo)
     if progress is not None:
         progress(skipped, total)
-    return store, todo, skipped, total
+    return RunStart(Path(output), store, attrs, todo, skipped, total, t0)
 
 
 def process_sequence(sequence, output, *, config, engine=None, backend: str = "opencl",
@@ -208,12 +231,10 @@ def process_sequence(sequence, output, *, config, engine=None, backend: str = "o
     prefetch : int
         How many pairs the reader may hold ahead of the engine.
     """
-    t0 = time.perf_counter()
-    attrs = provenance_attrs(sequence, config, scaling, dt)
-    store, todo, skipped, total = open_store(sequence, output, attrs, progress)
-    if not todo:
-        warn_mostly_invalid(store)
-        return SequenceReport(Path(output), 0, skipped, total, time.perf_counter() - t0, 0.0)
+    run = start_run(sequence, output, config, scaling, dt, progress)
+    if not run.todo:
+        return run.finish(0, 0.0)
+    store, todo, skipped, total = run.store, run.todo, run.skipped, run.total
     if engine is None:
         from .engine import Engine
 
@@ -253,7 +274,4 @@ def process_sequence(sequence, output, *, config, engine=None, backend: str = "o
                 q.get_nowait()
             except queue.Empty:
                 reader.join(0.05)
-    written = writer.written
-    warn_mostly_invalid(store)
-    return SequenceReport(Path(output), written, skipped, total, time.perf_counter() - t0,
-                          compute)
+    return run.finish(writer.written, compute)

@@ -236,14 +236,12 @@ def process_sequence_distributed(sequence, output, *, config, client, backend: s
     """
     from distributed import as_completed
 
-    from .batch import SequenceReport, open_store, provenance_attrs, warn_mostly_invalid
+    from .batch import start_run
 
-    t0 = time.perf_counter()
-    attrs = provenance_attrs(sequence, config, scaling, dt)
-    store, todo, skipped, total = open_store(sequence, output, attrs, progress)
-    if not todo:
-        warn_mostly_invalid(store)
-        return SequenceReport(Path(output), 0, skipped, total, time.perf_counter() - t0, 0.0)
+    run = start_run(sequence, output, config, scaling, dt, progress)
+    if not run.todo:
+        return run.finish(0, 0.0)
+    store, todo, skipped, total, attrs = run.store, run.todo, run.skipped, run.total, run.attrs
     client.register_plugin(EnginePlugin(config.to_json(), backend, engine_factory),
                            name=PLUGIN_NAME)
     scaling_json = scaling.to_json() if scaling is not None else ""
@@ -270,6 +268,4 @@ def process_sequence_distributed(sequence, output, *, config, client, backend: s
     except BaseException:
         client.cancel(futures)
         raise
-    warn_mostly_invalid(store)  # the workers' warnings stay on the workers
-    return SequenceReport(Path(output), written, skipped, total, time.perf_counter() - t0,
-                          compute)
+    return run.finish(written, compute)  # the workers' warnings stay on the workers
