@@ -13,9 +13,11 @@ from pairs_cl.daemon.testing import fake_engine_factory
 KEY = "0123456789abcdef" * 4
 
 
-def run_cli(argv, capsys):
-    """``pairs-cl`` daemon subcommands in-process: (exit status, stdout, stderr)."""
-    from pairs_cl.daemon.cli import main
+def run_cli(argv, capsys, main=None):
+    """``pairs-cl`` daemon subcommands in-process (or any ``main``, e.g. pairs_cl.cli's for
+    ``piv --daemon``): (exit status, stdout, stderr)."""
+    if main is None:
+        from pairs_cl.daemon.cli import main
 
     code = main(argv)
     out, err = capsys.readouterr()

@@ -400,14 +400,12 @@ def test_piv_daemon_records_provenance_and_leaves_nothing_on_a_failed_plot(
     import pairs_cl.plot
     from pairs_cl.cli import main as pairs_cl_main
 
-    def run(argv, capsys):
-        code = pairs_cl_main(argv)
-        out, err = capsys.readouterr()
-        return code, out, err
+    def piv(argv):
+        return run(argv, capsys, pairs_cl_main)
 
     a, b, out = str(data_dir / "a0.tif"), str(data_dir / "b0.tif"), data_dir / "r.nc"
-    code, _, err = run(["piv", a, b, "-o", str(out), "--daemon", str(server.connection_file),
-                        "--preset", "preview", "-q"], capsys)
+    code, _, err = piv(["piv", a, b, "-o", str(out), "--daemon", str(server.connection_file),
+                        "--preset", "preview", "-q"])
     assert code == 0, err
     with xr.open_dataset(out) as ds:
         assert ds.attrs["frame_a"] == a and ds.attrs["hash_b"].startswith("sha256:")
@@ -418,9 +416,8 @@ def test_piv_daemon_records_provenance_and_leaves_nothing_on_a_failed_plot(
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(pairs_cl.plot, "plot_result", full)
-    code, _, err = run(["piv", a, b, "-o", str(out), "--daemon", str(server.connection_file),
-                        "--preset", "preview", "--plot", str(data_dir / "r.png"), "-q"],
-                       capsys)
+    code, _, err = piv(["piv", a, b, "-o", str(out), "--daemon", str(server.connection_file),
+                        "--preset", "preview", "--plot", str(data_dir / "r.png"), "-q"])
     assert code == 2 and "No space left on device" in err
     assert not out.exists() and not (data_dir / "r.png").exists()
 
