@@ -136,6 +136,37 @@ def test_the_statistic_grows_in_proportion_to_the_noise():
     assert 3.0 < meds[1] / meds[0] < 5.0
 
 
+def test_the_statistic_sees_photon_noise_as_it_sees_flat_noise():
+    """Shot noise (variance = the photons of each pixel: on the particle images, where the
+    correlation's signal is) against Gaussian noise of the same mean variance (flat, as
+    pairs_cl.synthetic adds it): over 40 realisations of each on the same particle image
+    (zero shift, ~100 photons at the brightest pixel), the spread of each window's 3-point
+    fit of C-, C0, C+ over its RMS σ_S1 is ~0.98 for both (measured 0.985 / 0.976), so
+    the window term needs no photon-noise correction (docs/uncertainty.md, session 9: the
+    unfiltered error over it is 1.9-2.1 on both generators).  Bounds ±15 %: 40
+    realisations give the spread within ~11 % (2 standard errors); the control, σ × 2,
+    gives ~0.49."""
+    from pairs_cl.uncertainty import _fit3
+
+    pair = synthetic.make_pair((256, 256), synthetic.Uniform(0.0, 0.0),
+                               synthetic.ParticleImageSpec(noise=0.0), seed=2)
+    photons = pair.frame_a.astype(np.float64)
+    photons *= 100.0 / photons.max()
+    rng = np.random.default_rng(5)
+    noises = {"shot": lambda: rng.poisson(photons).astype(np.float64),
+              "flat": lambda: photons + rng.standard_normal(photons.shape)
+              * np.sqrt(photons.mean())}
+    for make in noises.values():
+        fits, sig = [], []
+        for _ in range(40):
+            st = _windows_stats(make(), make())
+            fits.append(_fit3(st[1], st[0], st[2]))
+            sig.append(wieneke_sigma(st, 1)[0])
+        ratio = np.median(np.nanstd(fits, axis=0) / np.sqrt(np.nanmean(np.square(sig), axis=0)))
+        assert 0.85 < ratio < 1.15
+        assert not 0.85 < ratio / 2.0 < 1.15
+
+
 def test_the_option_is_validated_and_off_by_default():
     assert CorrelationConfig().uncertainty == "none"
     assert CorrelationConfig(uncertainty="STATISTICS").uncertainty == "statistics"
