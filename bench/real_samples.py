@@ -78,6 +78,10 @@ def _variants() -> dict:
 
 
 def configuration(name: str):
+    if "=" in name:  # accurate changed by KEY=VALUE terms (bench/gradient_stages.py)
+        from gradient_stages import config_of
+
+        return config_of(name)
     return _variants()[name] if name in _variants() else pairs_cl.preset(name)
 
 
