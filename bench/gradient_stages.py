@@ -3,15 +3,18 @@
 
     python bench/gradient_stages.py [--size 512] [--seed 1] [--rows rankine sinusoid shear]
                                     [--variants accurate no-denoise ...] [--no-peer]
+                                    [--crops 0,0 4,4 ...]
 
 The rows are bench/independent_images.py's (images of tests/independent_render.py).
 Each variant is ``accurate`` with one stage switched off or one setting changed
 (:data:`VARIANTS`, or ``KEY=VALUE`` terms joined by ``+``: :func:`config_of`; also taken
-by bench/real_samples.py and bench/real_crop_spread.py); PaIRS-UniNa 0.2.12 (bench/peer_pairs.py, bench/.venv-pairs) is the
-reference column.  A cell: RMS error length px over the vectors >= 40 px from the border,
-then the RMS in each region of :func:`regions` (the Rankine core's inside / its rim /
-outside; the sinusoid's strong-gradient / strong-curvature halves; the shear layer /
-away from it).
+by bench/real_samples.py and bench/real_crop_spread.py); PaIRS-UniNa 0.2.12
+(bench/peer_pairs.py, bench/.venv-pairs) is the reference column.  ``--crops`` repeats
+each row on the frames cropped at the top left (the grid's phase against the flow; the
+errors against the truth at the shifted positions).  A cell: RMS error length px over
+the vectors >= 40 px from the border, then the RMS in each region of :func:`regions`
+(the Rankine core's inside / its rim / outside; the sinusoid's strong-gradient /
+strong-curvature halves; the shear layer / away from it).
 """
 
 from __future__ import annotations
@@ -123,10 +126,13 @@ def regions(row: str, x, y, pair) -> dict[str, np.ndarray]:
     return {}
 
 
-def cell(row, x, y, u, v, pair) -> str:
+def cell(row, x, y, u, v, pair, crop=(0, 0)) -> str:
+    """The cell of one field; ``crop`` (dy, dx) px: the field is of the frames cropped by
+    that much at the top left (its coordinates shifted back to the scene's)."""
     x, y = np.asarray(x, float), np.asarray(y, float)
     if x.ndim == 1:
         y, x = np.meshgrid(y, x, indexing="ij")
+    x, y = x + crop[1], y + crop[0]
     tu, tv = pair.truth(x, y)
     h, w = pair.scene.shape
     m = ii.MARGIN
@@ -150,20 +156,28 @@ def main() -> None:
     ap.add_argument("--rows", nargs="+", default=["rankine", "sinusoid", "shear"])
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS))
     ap.add_argument("--no-peer", action="store_true")
+    ap.add_argument("--crops", nargs="+", default=["0,0"],
+                    help="dy,dx px cut off the frames' top left (the grid's phase), one "
+                         "block each")
     args = ap.parse_args()
+    crops = [tuple(int(t) for t in c.split(",")) for c in args.crops]
     print("# uptime:" + os.popen("uptime").read().rstrip())
     t0 = time.perf_counter()
     engines = {k: pairs_cl.Engine(config_of(k)) for k in args.variants}
     for row in args.rows:
         pair = ii.ir.render_pair(ii.scene(row, args.size), seed=args.seed)
-        print(f"## {row} ({args.size} px, seed {args.seed})", flush=True)
-        if not args.no_peer:
-            out = ii.pairs_field(pair.frame_a, pair.frame_b)
-            print(f"| PaIRS-UniNa | {cell(row, *out, pair)} |", flush=True)
-        for k in args.variants:
-            ds = engines[k].process(pair.frame_a, pair.frame_b)
-            text = cell(row, ds.x.values, ds.y.values, ds.u.values, ds.v.values, pair)
-            print(f"| {k} | {text} |", flush=True)
+        for dy, dx in crops:
+            a, b = pair.frame_a[dy:, dx:], pair.frame_b[dy:, dx:]
+            at = f", crop {dy},{dx}" if (dy, dx) != (0, 0) else ""
+            print(f"## {row} ({args.size} px, seed {args.seed}{at})", flush=True)
+            if not args.no_peer:
+                out = ii.pairs_field(a, b)
+                print(f"| PaIRS-UniNa | {cell(row, *out, pair, (dy, dx))} |", flush=True)
+            for k in args.variants:
+                ds = engines[k].process(a, b)
+                text = cell(row, ds.x.values, ds.y.values, ds.u.values, ds.v.values, pair,
+                            (dy, dx))
+                print(f"| {k} | {text} |", flush=True)
     print(f"# {time.perf_counter() - t0:.0f} s; uptime:" + os.popen("uptime").read().rstrip())
 
 
