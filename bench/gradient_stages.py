@@ -126,6 +126,28 @@ def regions(row: str, x, y, pair) -> dict[str, np.ndarray]:
     return {}
 
 
+def rings(x, y, u, v, pair, crop=(0, 0), width=4.0, r_max=80.0) -> str:
+    """The Rankine row's error in rings of ``width`` px around the centre: per ring, the
+    RMS error length and the mean azimuthal error (px, + along the rotation), and the
+    number of vectors."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if x.ndim == 1:
+        y, x = np.meshgrid(y, x, indexing="ij")
+    x, y = x + crop[1], y + crop[0]
+    tu, tv = pair.truth(x, y)
+    cx, cy = pair.scene.flow.centre
+    r = np.hypot(x - cx, y - cy)
+    ex, ey = np.asarray(u, float) - tu, np.asarray(v, float) - tv
+    ea = (-(y - cy) * ex + (x - cx) * ey) / np.maximum(r, 1e-9)
+    out = []
+    for lo in np.arange(0.0, r_max, width):
+        m = (r >= lo) & (r < lo + width) & np.isfinite(ex) & np.isfinite(ey)
+        if m.any():
+            rms = np.sqrt(np.mean(ex[m] ** 2 + ey[m] ** 2))
+            out.append(f"{lo:.0f}-{lo + width:.0f}: {rms:.3f} {np.mean(ea[m]):+.3f} ({m.sum()})")
+    return "; ".join(out)
+
+
 def cell(row, x, y, u, v, pair, crop=(0, 0)) -> str:
     """The cell of one field; ``crop`` (dy, dx) px: the field is of the frames cropped by
     that much at the top left (its coordinates shifted back to the scene's)."""
@@ -159,6 +181,8 @@ def main() -> None:
     ap.add_argument("--crops", nargs="+", default=["0,0"],
                     help="dy,dx px cut off the frames' top left (the grid's phase), one "
                          "block each")
+    ap.add_argument("--rings", action="store_true",
+                    help="Rankine: also the error per 4 px ring (RMS, mean azimuthal, n)")
     args = ap.parse_args()
     crops = [tuple(int(t) for t in c.split(",")) for c in args.crops]
     print("# uptime:" + os.popen("uptime").read().rstrip())
@@ -173,11 +197,14 @@ def main() -> None:
             if not args.no_peer:
                 out = ii.pairs_field(a, b)
                 print(f"| PaIRS-UniNa | {cell(row, *out, pair, (dy, dx))} |", flush=True)
+                if args.rings and row == "rankine":
+                    print(f"#   rings: {rings(*out, pair, (dy, dx))}")
             for k in args.variants:
                 ds = engines[k].process(a, b)
-                text = cell(row, ds.x.values, ds.y.values, ds.u.values, ds.v.values, pair,
-                            (dy, dx))
-                print(f"| {k} | {text} |", flush=True)
+                f = (ds.x.values, ds.y.values, ds.u.values, ds.v.values)
+                print(f"| {k} | {cell(row, *f, pair, (dy, dx))} |", flush=True)
+                if args.rings and row == "rankine":
+                    print(f"#   rings: {rings(*f, pair, (dy, dx))}")
     print(f"# {time.perf_counter() - t0:.0f} s; uptime:" + os.popen("uptime").read().rstrip())
 
 
