@@ -11,8 +11,9 @@ PaIRS-UniNa's error.  The rule tried: a vector whose first-to-second peak ratio 
 least R is an outlier only above threshold T (the others above 1.5).  Patched in here
 (``engine.validate``: its normalized residual scaled by 1.5 / T at those vectors; with a
 third field ``f``, also in the test after the Wiener filter, with the last pass's
-ratios), never in the package, and only for the variant ``strong`` (``accurate`` with
-eps 0.1 px + 1e-9, which marks it): ``accurate`` in the same run is unchanged.
+ratios; ``F``: only there), never in the package, and only for the variant ``strong``
+(``accurate`` with eps 0.1 px + 1e-9, which marks it): ``accurate`` in the same run is
+unchanged.
 """
 
 from __future__ import annotations
@@ -34,7 +35,9 @@ import pairs_cl.validation as va  # noqa: E402
 _parts = os.environ.get("SPEC", "2.0:4.0").split(":")
 T_STRONG, R_STRONG = float(_parts[0]), float(_parts[1])
 #: a third field 'f': the test after the Wiener filter lenient too (the last pass's ratios)
-AFTER_FILTER = len(_parts) > 2 and _parts[2] == "f"
+AFTER_FILTER = len(_parts) > 2 and _parts[2] in ("f", "F")
+#: 'F': only there (the passes' tests as in accurate)
+ONLY_AFTER = len(_parts) > 2 and _parts[2] == "F"
 _scale: dict[str, np.ndarray] = {}
 #: the trial's configuration is told apart by its eps (0.1 px + 1e-9: no effect)
 MARK = 0.1 + 1e-9
@@ -52,6 +55,8 @@ def _lenient_validate(u, v, no_peak, config, *, ratio=None, **kw):
         return _validate(u, v, no_peak, config, ratio=ratio, **kw)
     if ratio is not None:
         _scale["last_ratio"] = np.asarray(ratio, float)
+        if ONLY_AFTER:
+            return _validate(u, v, no_peak, config, ratio=ratio, **kw)
     elif AFTER_FILTER and np.shape(_scale.get("last_ratio")) == np.shape(u):
         ratio = _scale["last_ratio"]  # the test after the filter: the last pass's ratios
     if ratio is not None and config.method == "median":
