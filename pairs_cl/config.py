@@ -541,7 +541,9 @@ class AdaptiveConfig(_Serialisable):
     Parameters
     ----------
     weighting : str
-        The family of the adaptive windows (default Blackman).
+        The family of the adaptive windows (default Blackman).  A ``gaussian`` family has
+        a standard deviation of 0.2 of each width (``CorrelationConfig.gaussian_sigma``
+        sets the fixed window of the other passes, not these).
     min_width : int
         Smallest window width, px (>= 8).
     random_error : float
