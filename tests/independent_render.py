@@ -30,6 +30,16 @@ spread, pair loss by re-drawing particles, point-sampled Gaussian spots).  Here:
   stationary between frames), hot pixels (fixed pixels with a large dark charge, the same
   in both frames).
 
+* **scenes of real recordings** (``bench/rehearsal.py``): flows :class:`Jet`,
+  :class:`CylinderWake`, :class:`WakeDeficit`, sums of them with :class:`Vortices`
+  (:class:`Superpose`), and :class:`Perspective` (an object-plane flow imaged by a camera
+  tilted about its y axis: the exact homography, so the magnification changes across the
+  frame); :class:`Optics` (position-dependent seeding density, sheet intensity and
+  particle-image blur per axis: elongated, defocused images) and :class:`Body` (a circular
+  body in the sheet, stationary in both frames, dark or with a bright reflecting rim and a
+  surface texture, that casts a shadow - no lit particles - away from a light source).
+  :meth:`RenderedPair.excluded` says which points lie on the body or in its shadow.
+
 Rendering is vectorised: each particle fills a (2r+1)^2 patch from the outer product of
 its per-axis erf integrals, accumulated with ``np.bincount``: ~1-2 s for a 1024^2 pair
 at 0.05 particles/px.
@@ -46,7 +56,9 @@ import numpy as np
 from scipy.special import erf
 
 __all__ = ["Flow", "Uniform", "Rankine", "Burgers", "ShearLayer", "Sinusoid",
-           "Camera", "Seeding", "Background", "Scene", "RenderedPair", "render_pair"]
+           "Superpose", "Vortices", "Jet", "CylinderWake", "WakeDeficit", "Perspective",
+           "Camera", "Seeding", "Background", "Optics", "Body", "Scene", "RenderedPair",
+           "render_pair"]
 
 
 # ---------------------------------------------------------------------------------------
@@ -180,6 +192,162 @@ class Sinusoid(Flow):
         return np.full_like(x, self.u0), self.amplitude * np.sin(2 * np.pi * x / self.wavelength)
 
 
+@dataclass(frozen=True)
+class Superpose(Flow):
+    """The sum of the velocities of ``flows``."""
+
+    flows: tuple = ()
+
+    def velocity(self, x, y):
+        u = np.zeros(np.shape(x))
+        v = np.zeros(np.shape(x))
+        for f in self.flows:
+            a, b = f.velocity(x, y)
+            u, v = u + a, v + b
+        return u, v
+
+
+@dataclass(frozen=True)
+class Vortices(Flow):
+    """Lamb-Oseen vortices: ``items`` of (x, y, core, peak) (peak azimuthal speed px at
+    r = 1.12 core; positive: +x towards +y); each decays like 1/r far away."""
+
+    items: tuple = ()
+
+    def velocity(self, x, y):
+        x = np.asarray(x, np.float64)
+        y = np.asarray(y, np.float64)
+        u = np.zeros(x.shape)
+        v = np.zeros(x.shape)
+        for (cx, cy, core, peak) in self.items:
+            a, b = Burgers(centre=(cx, cy), core=core, peak=peak).velocity(x, y)
+            u, v = u + a, v + b
+        return u, v
+
+
+def _top_hat(y, half, delta):
+    """0.5 (tanh((y + half) / delta) - tanh((y - half) / delta)): 1 inside |y| < half."""
+    return 0.5 * (np.tanh((y + half) / delta) - np.tanh((y - half) / delta))
+
+
+@dataclass(frozen=True)
+class Jet(Flow):
+    """A planar jet along +x from a nozzle at x = ``x0``: a top-hat core of speed ``uc``
+    (half-width ``half`` px about row ``y0``) over an ambient ``ua``, its two tanh shear
+    layers of thickness ``delta0 + spread (x - x0)`` (thin upstream); v = 0."""
+
+    y0: float = 256.0
+    half: float = 60.0
+    uc: float = 8.0
+    ua: float = 0.2
+    x0: float = -40.0
+    delta0: float = 3.0
+    spread: float = 0.04
+
+    def delta(self, x):
+        return self.delta0 + self.spread * np.maximum(np.asarray(x, np.float64) - self.x0, 0.0)
+
+    def velocity(self, x, y):
+        y = np.asarray(y, np.float64)
+        g = _top_hat(y - self.y0, self.half, self.delta(x))
+        return self.ua + (self.uc - self.ua) * g, np.zeros_like(y)
+
+
+@dataclass(frozen=True)
+class CylinderWake(Flow):
+    """The potential flow of a free stream ``U`` along +x past a circular cylinder
+    (centre, ``radius``), with a wake deficit behind it (``deficit`` of U at the centre
+    line, Gaussian of half-width ``radius (0.6 + 0.01 (x - cx))``, ramped in over one
+    radius behind the body); zero inside the body."""
+
+    centre: tuple[float, float] = (128.0, 256.0)
+    radius: float = 30.0
+    U: float = 6.0
+    deficit: float = 0.5
+
+    def velocity(self, x, y):
+        dx = np.asarray(x, np.float64) - self.centre[0]
+        dy = np.asarray(y, np.float64) - self.centre[1]
+        z = dx + 1j * dy
+        r2 = np.maximum(dx * dx + dy * dy, 1e-12)
+        w = self.U * (1.0 - self.radius ** 2 / np.where(r2 > 1e-12, z, 1.0) ** 2)
+        u, v = w.real, -w.imag
+        s = self.radius * (0.6 + 0.01 * np.maximum(dx, 0.0))
+        ramp = 0.5 * (1.0 + np.tanh((dx - self.radius) / self.radius))
+        u = u - self.U * self.deficit * ramp * np.exp(-0.5 * (dy / s) ** 2) * \
+            np.sqrt(0.6 * self.radius / s)
+        inside = r2 < self.radius ** 2
+        return np.where(inside, 0.0, u), np.where(inside, 0.0, v)
+
+
+@dataclass(frozen=True)
+class WakeDeficit(Flow):
+    """A wide wake: u = U (1 - D (s0 / s) exp(-(y - y0)^2 / (2 s^2))), s = s0 + k (x -
+    x0), v = 0 (a far wake's self-similar deficit)."""
+
+    y0: float = 512.0
+    U: float = 5.0
+    D: float = 0.45
+    s0: float = 90.0
+    k: float = 0.08
+    x0: float = 0.0
+
+    def velocity(self, x, y):
+        y = np.asarray(y, np.float64)
+        s = self.s0 + self.k * (np.asarray(x, np.float64) - self.x0)
+        return self.U * (1.0 - self.D * self.s0 / s * np.exp(-0.5 * ((y - self.y0) / s) ** 2)), \
+            np.zeros_like(y)
+
+
+@dataclass(frozen=True)
+class Perspective(Flow):
+    """An object-plane flow ``inner`` (px of the magnification at the image centre, object
+    origin at the image point ``centre``) seen by a camera tilted by ``angle`` degrees
+    about its y axis at ``distance`` px: x' = X cos(a) D / (D + X sin(a)), y' = Y D / (D +
+    X sin(a)) (the exact homography).  Particles move in the object plane; the truth is
+    the image of their chord."""
+
+    inner: Flow = field(default_factory=Uniform)
+    centre: tuple[float, float] = (256.0, 256.0)
+    angle: float = 35.0
+    distance: float = 2000.0
+
+    def _cs(self):
+        a = np.deg2rad(self.angle)
+        return np.cos(a), np.sin(a)
+
+    def to_object(self, x, y):
+        c, s = self._cs()
+        d = self.distance
+        xi = np.asarray(x, np.float64) - self.centre[0]
+        yi = np.asarray(y, np.float64) - self.centre[1]
+        big_x = xi * d / (c * d - xi * s)
+        return big_x, yi * (d + big_x * s) / d
+
+    def to_image(self, big_x, big_y):
+        c, s = self._cs()
+        d = self.distance
+        k = d / (d + big_x * s)
+        return big_x * c * k + self.centre[0], big_y * k + self.centre[1]
+
+    def magnification(self, x, y):
+        """Image px per object px (the square root of the Jacobian's determinant)."""
+        big_x, big_y = self.to_object(x, y)
+        c, s = self._cs()
+        d = self.distance
+        k = d / (d + big_x * s)
+        # d(x', y')/d(X, Y) = [[c k^2, 0], [-Y s k^2 / d, k]]
+        return np.sqrt(c * k ** 3)
+
+    def half_paths(self, x, y):
+        big_x, big_y = self.to_object(x, y)
+        (xa, ya), (xb, yb) = self.inner.half_paths(big_x, big_y)
+        return self.to_image(xa, ya), self.to_image(xb, yb)
+
+    def velocity(self, x, y):
+        return self.truth(x, y)
+
+
 # ---------------------------------------------------------------------------------------
 # scene
 
@@ -240,12 +408,86 @@ class Background:
 
 
 @dataclass(frozen=True)
+class Optics:
+    """Position-dependent seeding and imaging, callables of image (x, y) arrays (None: 1):
+    ``density`` the relative seeding density (0..1; particles are kept with that
+    probability at their mid-time position), ``light`` the relative sheet intensity at a
+    particle's position in each frame, ``blur`` -> (fx, fy) the factors on the particle
+    image's std along x and along y (defocus, astigmatism: elongated images; the energy
+    is kept, so the peak drops)."""
+
+    density: object = None
+    light: object = None
+    blur: object = None
+
+
+@dataclass(frozen=True)
+class Body:
+    """A circular body in the sheet's plane, stationary in both frames: no particles in
+    it; its image is ``surface`` photons per px times a fixed smooth random texture (0.5
+    .. 1.5) plus, for ``rim`` > 0, a bright reflection of the sheet on its rim (``rim``
+    photons, 1/e^2 half-width ``rim_width`` px, brightest facing the light); the sheet,
+    coming from the point ``light_source``, is blocked behind it: no particle is lit in
+    the wedge the body shadows (``shadow`` True)."""
+
+    centre: tuple[float, float] = (128.0, 256.0)
+    radius: float = 30.0
+    surface: float = 300.0
+    rim: float = 0.0
+    rim_width: float = 2.0
+    light_source: tuple[float, float] = (-2000.0, 256.0)
+    shadow: bool = True
+
+    def inside(self, x, y, grow: float = 0.0):
+        return np.hypot(np.asarray(x, np.float64) - self.centre[0],
+                        np.asarray(y, np.float64) - self.centre[1]) < self.radius + grow
+
+    def in_shadow(self, x, y, grow: float = 0.0):
+        """Points whose ray from the light source crosses the body (and lie beyond its
+        centre): the sheet does not reach them; ``grow`` px widens the wedge."""
+        if not self.shadow:
+            return np.zeros(np.shape(x), bool)
+        sx, sy = self.light_source
+        cx, cy = self.centre
+        px = np.asarray(x, np.float64) - sx
+        py = np.asarray(y, np.float64) - sy
+        ax, ay = cx - sx, cy - sy
+        dist = np.hypot(ax, ay)
+        along = (px * ax + py * ay) / dist
+        across = np.abs(px * ay - py * ax) / dist
+        # the wedge's half-width grows linearly from the radius at the centre
+        half = (self.radius + grow) * along / dist
+        return (along > dist) & (across < half)
+
+    def image(self, shape, rng) -> np.ndarray:
+        """Photons per pixel of the body (0 outside it)."""
+        from scipy.ndimage import gaussian_filter
+
+        h, w = shape
+        yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+        r = np.hypot(xx - self.centre[0], yy - self.centre[1])
+        tex = gaussian_filter(rng.standard_normal(shape), 2.0)
+        tex = 1.0 + 0.5 * np.clip(tex / (tex.std() + 1e-12), -2, 2) / 2
+        out = np.where(r < self.radius, self.surface * tex, 0.0)
+        if self.rim > 0:
+            # brightest facing the light source
+            lx, ly = self.light_source[0] - self.centre[0], self.light_source[1] - self.centre[1]
+            cosang = ((xx - self.centre[0]) * lx + (yy - self.centre[1]) * ly) / (
+                np.maximum(r, 1e-9) * np.hypot(lx, ly))
+            out += self.rim * (0.3 + 0.7 * np.clip(cosang, 0, 1)) * \
+                np.exp(-2.0 * ((r - self.radius) / self.rim_width) ** 2)
+        return out
+
+
+@dataclass(frozen=True)
 class Scene:
     flow: Flow
     shape: tuple[int, int] = (512, 512)
     seeding: Seeding = field(default_factory=Seeding)
     camera: Camera = field(default_factory=Camera)
     background: Background = field(default_factory=Background)
+    optics: Optics | None = None
+    body: Body | None = None
 
     def replace(self, **kw) -> Scene:
         return replace(self, **kw)
@@ -268,6 +510,13 @@ class RenderedPair:
     def truth(self, x, y):
         return self.scene.flow.truth(x, y)
 
+    def excluded(self, x, y, grow: float = 0.0):
+        """Bool: the points on the body or in its shadow (widened by ``grow`` px)."""
+        body = self.scene.body
+        if body is None:
+            return np.zeros(np.shape(x), bool)
+        return body.inside(x, y, grow) | body.in_shadow(x, y, grow)
+
 
 def _sheet(z, seeding: Seeding):
     t = seeding.thickness
@@ -276,9 +525,10 @@ def _sheet(z, seeding: Seeding):
     return np.exp(-8.0 * z * z / (t * t))
 
 
-def _spots(shape, x, y, energy, sigma, fill: float, radius: int) -> np.ndarray:
-    """Sum of Gaussian spots (total ``energy`` each, std ``sigma``) integrated over the
-    light-sensitive square (side sqrt(fill)) of every pixel."""
+def _spots(shape, x, y, energy, sigma, fill: float, radius: int, sigma_y=None) -> np.ndarray:
+    """Sum of Gaussian spots (total ``energy`` each, std ``sigma``; along y ``sigma_y``
+    where given) integrated over the light-sensitive square (side sqrt(fill)) of every
+    pixel."""
     h, w = shape
     out = np.zeros(h * w)
     if x.size == 0:
@@ -286,17 +536,18 @@ def _spots(shape, x, y, energy, sigma, fill: float, radius: int) -> np.ndarray:
     half = 0.5 * np.sqrt(fill)
     offs = np.arange(-radius, radius + 1)
     cx, cy = np.rint(x).astype(np.int64), np.rint(y).astype(np.int64)
-    s2 = np.sqrt(2.0) * sigma[:, None]
+    s2x = np.sqrt(2.0) * sigma[:, None]
+    s2y = s2x if sigma_y is None else np.sqrt(2.0) * sigma_y[:, None]
 
-    def axis(c, p):
+    def axis(c, p, s2):
         pix = c[:, None] + offs[None, :]
         d = pix - p[:, None]
         # the share of a 1-D Gaussian in [d - half, d + half], over the sensitive width:
         # the spot's irradiance integrated over the sensitive area (energy per pixel)
         return pix, 0.5 * (erf((d + half) / s2) - erf((d - half) / s2))
 
-    px, gx = axis(cx, x)
-    py, gy = axis(cy, y)
+    px, gx = axis(cx, x, s2x)
+    py, gy = axis(cy, y, s2y)
     chunk = max(1, 2_000_000 // (offs.size ** 2))
     for i in range(0, x.size, chunk):
         sl = slice(i, i + chunk)
@@ -361,18 +612,36 @@ def render_pair(scene: Scene, seed: int = 0) -> RenderedPair:
     ym = rng.uniform(-margin, h + margin, n)
     zm = rng.uniform(-depth, depth, n)
     d = np.clip(sd.diameter * np.exp(sd.log_spread * rng.standard_normal(n)), sd.d_min, sd.d_max)
+    opt, body = scene.optics, scene.body
+    if opt is not None and opt.density is not None:
+        keep = rng.uniform(size=n) < np.asarray(opt.density(xm, ym), np.float64)
+        xm, ym, zm, d = xm[keep], ym[keep], zm[keep], d[keep]
+        n = xm.size
     sigma = d / 4.0
+    sigma_y = None
+    if opt is not None and opt.blur is not None:
+        fx, fy = opt.blur(xm, ym)
+        sigma, sigma_y = sigma * np.asarray(fx), sigma * np.asarray(fy)
     scatter = cam.photons * (d / sd.diameter) ** 2
-    radius = int(np.ceil(3.0 * float(np.quantile(sigma, 0.999)) + 1)) if n else 1
+    widest = sigma if sigma_y is None else np.maximum(sigma, sigma_y)
+    radius = int(np.ceil(3.0 * float(np.quantile(widest, 0.999)) + 1)) if n else 1
     (xa, ya), (xb, yb) = scene.flow.half_paths(xm, ym)
     za, zb = zm - 0.5 * sd.w, zm + 0.5 * sd.w
     ia, ib = _sheet(za, sd), _sheet(zb, sd)
+    for (px, py, inten) in ((xa, ya, ia), (xb, yb, ib)):
+        if opt is not None and opt.light is not None:
+            inten *= np.asarray(opt.light(px, py), np.float64)
+        if body is not None:
+            inten[body.inside(px, py) | body.in_shadow(px, py)] = 0.0
     light, hot = _static_light(scene.shape, scene.background, rng)
+    if body is not None:
+        # its own stream: the particles and the noise stay those of the scene without it
+        light = light + body.image(scene.shape, np.random.default_rng(seed + 7919))
     frames = []
     for (px, py, inten) in ((xa, ya, ia), (xb, yb, ib)):
         lit = inten > 1e-4
         img = _spots(scene.shape, px[lit], py[lit], scatter[lit] * inten[lit], sigma[lit],
-                     cam.fill_factor, radius)
+                     cam.fill_factor, radius, None if sigma_y is None else sigma_y[lit])
         frames.append(_expose(img + light, hot, cam, rng))
     e2 = np.exp(-2.0)
     in_a = (ia > e2) & (xa >= 0) & (xa <= w - 1) & (ya >= 0) & (ya <= h - 1)
