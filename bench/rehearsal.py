@@ -23,8 +23,8 @@ such a recording has (``tests/rehearsal_scenes.py``):
 * ``wake``: 1024^2 px, particle images d 1.2 px (fill factor 0.4), 0.015 particles/px,
   low light (SNR ~12), a wide self-similar wake deficit (5 px free stream, 45 % deficit)
   with weak random vortices;
-* ``stereo``: a plane seen at 40 degrees (exact homography: x-magnification 1.25x from
-  one side to the other, seeding per image px following it), a vortex in a 3 px stream
+* ``stereo``: a plane seen at 40 degrees (exact homography: x-magnification 1.69x (y 1.30x)
+  from one side to the other, seeding per image px following it), a vortex in a 3 px stream
   on the plane, particle images sharp on the left and elongated along x and defocused
   towards the right (std x2.5 along x, x1.6 along y: a Scheimpflug condition not quite
   met), and a sheet brighter at the top-left than at the bottom-right (x3).

@@ -124,7 +124,7 @@ SCENES = {
                  "row, free stream 6 px", cylinder, 512),
     "wake": ("1024^2, d 1.2 px fill 0.4, 0.015 ppp, SNR 12, wide wake deficit + vortices",
              wake, 1024),
-    "stereo": ("plane at 40 deg: magnification 1.25x across, blur x2.5 / x1.6 to one side, "
+    "stereo": ("plane at 40 deg: x-magnification 1.69x across, blur x2.5 / x1.6 to one side, "
                "light 3x uneven", stereo, 512),
 }
 

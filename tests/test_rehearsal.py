@@ -1,0 +1,169 @@
+"""``accurate`` on the rehearsal of issue 13's kept-aside recordings (``rehearsal_scenes``).
+
+Issue 13 checks the default method on four real recordings we do not have (a jet, a
+cylinder wake with the body in view, a large wake, a stereo camera view) by the share of
+vectors failing an independent normalized median test (``_samples.median_outliers``),
+goal <= 0.05 %.  The scenes rebuild them in the independent renderer
+(``tests/independent_render.py``), 512 px here (the large wake's field of view scaled
+down from 1024 px: its wake and vortices scale with the side).  ``bench/rehearsal.py``
+prints the full table beside PaIRS-UniNa and OpenPIV.
+
+Measured (PoCL, 2 cores, load ~5, seeds 1-3; the tests run seed 1): see each test.  The
+RMS bounds sit between ``accurate`` and the best peer's RMS on the same scene (seeds 1-2
+of the bench), and every test has a control that fails it.
+"""
+
+import warnings
+from dataclasses import replace
+
+import _samples
+import independent_render as ir
+import numpy as np
+import pytest
+from rehearsal_scenes import scene
+
+import pairs_cl
+from pairs_cl.seeding import particle_positions
+
+SIZE = 512
+MARGIN = 32
+#: vectors within this of the body or its shadow are not 'fluid' (px; half a 32 px window)
+GROW = 16.0
+
+
+@pytest.fixture(scope="module")
+def engines(runtime):
+    return {name: pairs_cl.Engine(pairs_cl.preset(name), runtime=runtime)
+            for name in ("accurate", "fast")}
+
+
+@pytest.fixture(scope="module")
+def pairs():
+    cache = {}
+
+    def get(name, seed=1):
+        if (name, seed) not in cache:
+            cache[name, seed] = ir.render_pair(scene(name, SIZE, seed), seed=seed)
+        return cache[name, seed]
+    return get
+
+
+def _check(engine, pair, scale=1.0):
+    """(median-test outlier share over the whole field, over the fluid vectors, RMS error
+    px over the fluid vectors >= MARGIN from the border); the truth times ``scale``."""
+    with warnings.catch_warnings():
+        # the engine's quality warnings; numpy's all-NaN slices next to a masked body
+        warnings.simplefilter("ignore")
+        ds = engine.process(pair.frame_a, pair.frame_b)
+        out = _samples.median_outliers(ds.u.values, ds.v.values)
+    yy, xx = np.meshgrid(ds.y.values, ds.x.values, indexing="ij")
+    fluid = ~pair.excluded(xx, yy, GROW)
+    inner = fluid & (xx >= MARGIN) & (xx <= SIZE - 1 - MARGIN) & (yy >= MARGIN) & (
+        yy <= SIZE - 1 - MARGIN)
+    tu, tv = pair.truth(xx, yy)
+    e = np.hypot(ds.u.values - scale * tu, ds.v.values - scale * tv)[inner]
+    return float(np.mean(out)), float(np.mean(out[fluid])), float(np.sqrt(np.nanmean(e ** 2)))
+
+
+GOAL = 0.0005  # issue 13: <= 0.05 % outliers
+
+
+def test_jet(engines, pairs):
+    # planar jet 8 px, shear layers 3 -> 30 px thick with vortices, jet fluid 4x denser
+    # than the ambient, SNR 25: accurate 0 outliers of 3721, RMS 0.107-0.115 px (PaIRS
+    # 0.141-0.147, OpenPIV 0.231-0.233); bound 0.13.  Control: fast (0.73-1.14 %,
+    # 0.28-0.33 px) fails both
+    p = pairs("jet")
+    share, _, rms = _check(engines["accurate"], p)
+    assert share <= GOAL and rms < 0.13
+    f_share, _, f_rms = _check(engines["fast"], p)
+    assert f_share > GOAL and f_rms > 0.13
+
+
+def test_stereo_view(engines, pairs):
+    # a plane at 40 deg (x-magnification 1.69x across), images elongated and defocused to
+    # one side, light 3x uneven: accurate 0 outliers, 0.089-0.093 px (OpenPIV
+    # 0.115-0.124, PaIRS 0.167-0.169); bound 0.105.  Control: fast (0.21-0.52 %,
+    # 0.141-0.147 px), and accurate against a 5 % wrong truth
+    p = pairs("stereo")
+    share, _, rms = _check(engines["accurate"], p)
+    assert share <= GOAL and rms < 0.105
+    f_share, _, f_rms = _check(engines["fast"], p)
+    assert f_share > GOAL and f_rms > 0.105
+    assert _check(engines["accurate"], p, scale=1.05)[2] > 0.105
+
+
+def test_large_wake(engines, pairs):
+    # d 1.2 px on pixels of fill factor 0.4, 0.015 particles/px, SNR 12, a wide wake
+    # deficit with weak vortices: accurate 0 outliers (1 of 15625 at 1024 px), 0.197-0.206
+    # px (at 1024 px 0.18-0.20; OpenPIV 0.33-0.56, PaIRS 0.36-0.46); bound 0.24.
+    # Control: fast (6.4-7.4 %, 0.27-0.36 px)
+    p = pairs("wake")
+    share, _, rms = _check(engines["accurate"], p)
+    assert share <= GOAL and rms < 0.24
+    f_share, _, f_rms = _check(engines["fast"], p)
+    assert f_share > GOAL and f_rms > 0.24
+
+
+def _body_polygon(body, grow=2.0, n=64):
+    t = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    return [[(body.centre[0] + (body.radius + grow) * np.cos(a),
+              body.centre[1] + (body.radius + grow) * np.sin(a)) for a in t]]
+
+
+def test_cylinder_with_the_body_masked(engines, pairs, runtime):
+    # the cylinder in view (textured, bright rim, stationary), its shadow wedge, a Karman
+    # row: with the body masked by a polygon (as a user does), accurate leaves 1-2 fluid
+    # outliers of ~3200 (0.03-0.06 %) and 0.070-0.071 px off the body and its shadow;
+    # bounds 0.1 % and 0.1 px.  Control: the same without the mask (0.60-0.64 px: windows
+    # on the stationary rim lock on zero, and the rim hides the particles from the
+    # seeding count, see the next test)
+    p = pairs("cylinder")
+    acc = pairs_cl.preset("accurate")
+    masked = pairs_cl.Engine(acc.replace(preprocess=acc.preprocess.replace(
+        mask_polygons=_body_polygon(p.scene.body))), runtime=runtime)
+    _, fluid_share, rms = _check(masked, p)
+    assert fluid_share <= 0.001 and rms < 0.1
+    assert _check(engines["accurate"], p)[2] > 0.1
+
+
+@pytest.mark.xfail(strict=True, reason="a stationary bright rim (3 % of the 16 px cells) "
+                   "sets pairs_cl.seeding's brightest-image height (only 0.25 % of the "
+                   "cells left out): the count falls from 0.018 to 0.0003 per px, so "
+                   "accurate's sparse smoothing and sparse windows act everywhere")
+def test_seeding_count_beside_a_bright_body(pairs):
+    # the counted particle images per px of the cylinder's frame A: 0.0003 (seeds 1-3)
+    # with the rim, 0.0172-0.0177 with the rim dark or the body masked (true in-sheet
+    # 0.031; the count misses the faint ones at SNR 25).  Bound: half the count without
+    # the rim.  Control (passes today): the dark-rim scene meets it
+    p = pairs("cylinder")
+    dark = ir.render_pair(replace(p.scene, body=replace(p.scene.body, rim=0.0)), seed=1)
+    n_dark = len(particle_positions(dark.frame_a)[0])
+    assert n_dark > 0.015 * SIZE * SIZE
+    assert len(particle_positions(p.frame_a)[0]) > 0.5 * n_dark
+
+
+def test_renderer_perspective_and_shadow():
+    # the homography's inverse is exact, and the magnification (the square root of the
+    # Jacobian's determinant) changes across the frame by 1.48x at 40 deg (x 1.69x, y
+    # 1.30x; 1 at 0 deg: the control); the shadow wedge holds no lit
+    # particle (its 99.9th percentile within the background's noise: pedestal 100 +
+    # dark + read, < 120 DN) while the same wedge without the shadow is seeded (> 140)
+    st = scene("stereo", 256, 1)
+    flow = st.flow
+    x, y = np.meshgrid(np.linspace(0, 255, 9), np.linspace(0, 255, 9))
+    bx, by = flow.to_object(x, y)
+    rx, ry = flow.to_image(bx, by)
+    assert np.max(np.hypot(rx - x, ry - y)) < 1e-9
+    ratio = flow.magnification(0.0, 128.0) / flow.magnification(255.0, 128.0)
+    assert 1.4 < ratio < 1.56
+    flat = replace(flow, angle=0.0)
+    assert flat.magnification(0.0, 128.0) == pytest.approx(flat.magnification(255.0, 128.0))
+    cyl = scene("cylinder", 256, 1)
+    yy, xx = np.mgrid[0:256, 0:256]
+    wedge = cyl.body.in_shadow(xx, yy, -4.0) & ~cyl.body.inside(xx, yy, 4.0)
+    assert wedge.sum() > 1000
+    lit = ir.render_pair(cyl, seed=1).frame_a
+    assert np.quantile(lit[wedge], 0.999) < 120
+    open_ = ir.render_pair(replace(cyl, body=replace(cyl.body, shadow=False)), seed=1).frame_a
+    assert np.quantile(open_[wedge], 0.999) > 140
