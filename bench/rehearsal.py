@@ -19,7 +19,8 @@ such a recording has (``tests/rehearsal_scenes.py``):
 * ``cylinder``: a cylinder (r 40 px) in view, stationary in both frames with a textured
   surface and a bright reflecting rim, lit by a sheet from below-left that leaves a wedge
   behind it without lit particles; potential flow of a 6 px free stream, a wake deficit
-  and a row of alternating vortices behind it, SNR ~25;
+  and a row of alternating vortices behind it, SNR ~25; ``cylinder-dark``: the same
+  with a dark textured body (no rim);
 * ``wake``: 1024^2 px, particle images d 1.2 px (fill factor 0.4), 0.015 particles/px,
   low light (SNR ~12), a wide self-similar wake deficit (5 px free stream, 45 % deficit)
   with weak random vortices;

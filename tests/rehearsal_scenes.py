@@ -13,7 +13,7 @@ from dataclasses import replace
 import independent_render as ir
 import numpy as np
 
-__all__ = ["SCENES", "scene", "jet", "cylinder", "wake", "stereo"]
+__all__ = ["SCENES", "scene", "jet", "cylinder", "cylinder_dark", "wake", "stereo"]
 
 
 def _photons_for(snr: float, d: float, fill: float, cam: ir.Camera) -> float:
@@ -74,6 +74,12 @@ def cylinder(size: int = 512, seed: int = 0) -> ir.Scene:
                     camera=cam, body=body)
 
 
+def cylinder_dark(size: int = 512, seed: int = 0) -> ir.Scene:
+    """:func:`cylinder` with a dark body (its textured surface, no bright rim)."""
+    s = cylinder(size, seed)
+    return replace(s, body=replace(s.body, rim=0.0))
+
+
 def wake(size: int = 1024, seed: int = 0) -> ir.Scene:
     rng = np.random.default_rng(200 + seed)
     wd = ir.WakeDeficit(y0=0.5 * size - 0.7, U=5.0, D=0.45, s0=0.1 * size, k=0.08)
@@ -122,6 +128,8 @@ SCENES = {
             jet, 512),
     "cylinder": ("cylinder r 40 px in view (textured, bright rim), shadow wedge, Karman "
                  "row, free stream 6 px", cylinder, 512),
+    "cylinder-dark": ("the cylinder with a dark textured body (no bright rim)",
+                      cylinder_dark, 512),
     "wake": ("1024^2, d 1.2 px fill 0.4, 0.015 ppp, SNR 12, wide wake deficit + vortices",
              wake, 1024),
     "stereo": ("plane at 40 deg: x-magnification 1.69x across, blur x2.5 / x1.6 to one side, "

@@ -48,9 +48,10 @@ def pairs():
     return get
 
 
-def _check(engine, pair, scale=1.0):
+def _check(engine, pair, scale=1.0, away=GROW):
     """(median-test outlier share over the whole field, over the fluid vectors, RMS error
-    px over the fluid vectors >= MARGIN from the border); the truth times ``scale``."""
+    px over the fluid vectors >= MARGIN from the border and >= ``away`` px from the body
+    and its shadow); the truth times ``scale``."""
     with warnings.catch_warnings():
         # the engine's quality warnings; numpy's all-NaN slices next to a masked body
         warnings.simplefilter("ignore")
@@ -58,8 +59,9 @@ def _check(engine, pair, scale=1.0):
         out = _samples.median_outliers(ds.u.values, ds.v.values)
     yy, xx = np.meshgrid(ds.y.values, ds.x.values, indexing="ij")
     fluid = ~pair.excluded(xx, yy, GROW)
-    inner = fluid & (xx >= MARGIN) & (xx <= SIZE - 1 - MARGIN) & (yy >= MARGIN) & (
+    inside = (xx >= MARGIN) & (xx <= SIZE - 1 - MARGIN) & (yy >= MARGIN) & (
         yy <= SIZE - 1 - MARGIN)
+    inner = ~pair.excluded(xx, yy, away) & inside
     tu, tv = pair.truth(xx, yy)
     e = np.hypot(ds.u.values - scale * tu, ds.v.values - scale * tv)[inner]
     return float(np.mean(out)), float(np.mean(out[fluid])), float(np.sqrt(np.nanmean(e ** 2)))
@@ -125,6 +127,19 @@ def test_cylinder_with_the_body_masked(engines, pairs, runtime):
     _, fluid_share, rms = _check(masked, p)
     assert fluid_share <= 0.001 and rms < 0.1
     assert _check(engines["accurate"], p)[2] > 0.1
+
+
+def test_cylinder_dark_body_unmasked(engines, pairs):
+    # the cylinder with a dark textured body (no rim), unmasked: accurate's fluid outliers
+    # 1 / 1 / 1 of ~3200 (seeds 1-3; whole field 1-2, two of them at the last column
+    # where a wake vortex leaves the frame, flagged and replaced by accurate itself), RMS
+    # 0.074-0.078 px >= 40 px from the body and its shadow (OpenPIV 0.118-0.136,
+    # high-resolution 0.135); bounds 0.1 % and 0.1 px.  Control: fast (1.1 %, 0.136 px)
+    p = ir.render_pair(scene("cylinder-dark", SIZE, 1), seed=1)
+    _, fluid_share, far = _check(engines["accurate"], p, away=40.0)
+    assert fluid_share <= 0.001 and far < 0.1
+    _, f_share, f_far = _check(engines["fast"], p, away=40.0)
+    assert f_share > 0.001 and f_far > 0.1
 
 
 @pytest.mark.xfail(strict=True, reason="a stationary bright rim (3 % of the 16 px cells) "
