@@ -40,14 +40,16 @@ def _layer_vortices(jet: ir.Jet, width: int, rng) -> tuple:
     return tuple(items)
 
 
-def jet(size: int = 512, seed: int = 0) -> ir.Scene:
+def jet(size: int = 512, seed: int = 0, reverse: bool = False) -> ir.Scene:
+    """The planar jet; ``reverse``: the ambient seeded 4x denser than the jet fluid."""
     rng = np.random.default_rng(100 + seed)
     j = ir.Jet(y0=0.5 * size + 0.4, half=0.14 * size, uc=8.0, ua=0.2, x0=-40.0,
                delta0=3.0, spread=0.05)
     flow = ir.Superpose((j, ir.Vortices(_layer_vortices(j, size, rng))))
 
-    def density(x, y):  # jet fluid 4x denser than the ambient
-        return 0.25 + 0.75 * ir._top_hat(np.asarray(y) - j.y0, j.half, 1.5 * j.delta(x))
+    def density(x, y):  # jet fluid 4x denser than the ambient (or the reverse)
+        g = ir._top_hat(np.asarray(y) - j.y0, j.half, 1.5 * j.delta(x))
+        return 1.0 - 0.75 * g if reverse else 0.25 + 0.75 * g
 
     cam = ir.Camera()
     cam = replace(cam, photons=_photons_for(25, 2.4, cam.fill_factor, cam))
@@ -126,6 +128,8 @@ def stereo(size: int = 512, seed: int = 0) -> ir.Scene:
 SCENES = {
     "jet": ("planar jet 8 px, shear layers 3 -> 30 px, layer vortices, jet fluid 4x denser",
             jet, 512),
+    "jet-reverse": ("the jet with the ambient seeded 4x denser than the jet fluid",
+                    lambda size, seed: jet(size, seed, reverse=True), 512),
     "cylinder": ("cylinder r 40 px in view (textured, bright rim), shadow wedge, Karman "
                  "row, free stream 6 px", cylinder, 512),
     "cylinder-dark": ("the cylinder with a dark textured body (no bright rim)",
