@@ -148,17 +148,26 @@ def _signal_min(value):
     return make
 
 
+def _texture_only():
+    """``accurate`` whose 'no signal' test is the texture alone, without the particle
+    count (``signal_particles`` unset: the method before it)."""
+    acc = pairs_cl.preset("accurate")
+    return acc.replace(validation=acc.validation.replace(signal_particles=None))
+
+
 def _relaxation(value):
     acc = pairs_cl.preset("accurate")
     return acc.replace(deformation=acc.deformation.replace(gradient_relaxation=value))
 
 
 #: configurations beside the presets: ``accurate`` without its 'no signal' test, and with
-#: its threshold at 1.15 (pure noise's texture: 0.97 +- 0.04, at most 1.12 of 60 000);
+#: its threshold at 1.15 (pure noise's texture: 0.97 +- 0.04, at most 1.12 of 60 000),
+#: and by the texture alone (no particle count, ``signal_particles`` unset);
 #: with its final iterations over-relaxed in strong gradients (gradient_relaxation 2)
 VARIANTS: dict[str, Callable[[], pairs_cl.PIVConfig]] = {
     "accurate-no-texture": _signal_min(None),
     "accurate-signal-1.15": _signal_min(1.15),
+    "accurate-texture-only": lambda: _texture_only(),
     "accurate-relaxed": lambda: _relaxation(2.0),
     "accurate-no-sparse-window": lambda: _no_sparse_window(),
     "accurate-all-judged": lambda: _all_judged(),

@@ -10,6 +10,7 @@ pair is).  By default one pair of each folder of the ``openpiv`` wheel and the t
 pairs of the others (:data:`DEFAULT_PAIRS`); ``--all`` runs every distinct pair.  ``--configs``
 takes presets and the variants of :func:`_variants` (``accurate-no-texture``: ``accurate``
 without its 'no signal' test; ``accurate-no-sweeps``: without its final sweeps;
+``accurate-texture-only``: that test by the texture alone, without the particle count;
 ``accurate-signal-1.15``: its 'no signal' threshold at 1.15; ``accurate-no-sparse-window``:
 without its sparse-window arbitration; ``accurate-all-judged``: that arbitration judging
 every window under 12 images, doubtful or not, as before session 8).
@@ -24,7 +25,9 @@ gives:
   (``_samples.median_outliers``: Westerweel & Scarano 2005, eps 0.1 px, threshold 2, 3x3;
   a NaN vector fails);
 * the valid fraction the engine reports (``valid_fraction``: vectors neither replaced nor
-  invalid; OpenPIV: the share its validation did not flag);
+  invalid; OpenPIV: the share its validation did not flag) and, for the engine's
+  configurations with the 'no signal' test, the share of the windows it flagged
+  (``no_signal_fraction``);
 * the wall time of the processing call (the engine built and its kernels compiled before;
   a peer run in its own environment: the whole subprocess, its start and the frames
   written and read included);
@@ -80,6 +83,10 @@ def _variants() -> dict:
             # accurate without its final sweeps of the median test: the method before them
             "accurate-no-sweeps": acc.replace(validation=acc.validation.replace(
                 final_sweeps=0)),
+            # its 'no signal' test by the texture alone, without the particle count
+            # (ValidationConfig.signal_particles: the method before it)
+            "accurate-texture-only": acc.replace(validation=acc.validation.replace(
+                signal_particles=None)),
             # its 'no signal' threshold at 1.15 (bench/independent_images.py)
             "accurate-signal-1.15": acc.replace(validation=acc.validation.replace(
                 signal_min=1.15)),
@@ -157,12 +164,14 @@ def shipped_cell(name: str, accurate) -> str:
 
 
 def engine_run(engine, a, b, mask=None, *, keep=None):
-    """(u, v, valid fraction) of ``engine`` on the pair; the result also in ``keep['ds']``
+    """(u, v, valid fraction, share flagged 'no signal' or None) of ``engine`` on the pair;
+    the result also in ``keep['ds']``
     when ``keep`` is a dict."""
     ds = engine.process(a, b, mask=mask)
     if keep is not None:
         keep["ds"] = ds
-    return ds.u.values, ds.v.values, float(ds.attrs.get("valid_fraction", np.nan))
+    return (ds.u.values, ds.v.values, float(ds.attrs.get("valid_fraction", np.nan)),
+            ds.attrs.get("no_signal_fraction"))
 
 
 def cell(fn, *args):
@@ -177,7 +186,8 @@ def cell(fn, *args):
         dt = time.perf_counter() - t0
     if out is None:
         return None, ""
-    u, v, valid = out
+    u, v, valid = out[:3]
+    empty = out[3] if len(out) > 3 else None  # the share flagged 'no signal'
     odd = ""
     if any(issubclass(w.category, QualityWarning) for w in caught):
         odd += "Q"
@@ -193,6 +203,8 @@ def cell(fn, *args):
         out = _samples.median_outliers(u, v)
         share = float(np.mean(out[finite])) if masked else float(np.mean(out))
     vf = "" if valid is None or np.isnan(valid) else f", {100 * valid:.0f} % valid"
+    if empty is not None:
+        vf += f", {100 * float(empty):.2f} % no signal"
     msgs = "; ".join(sorted({str(w.message).splitlines()[0][:120] for w in caught}))
     return f"{100 * share:.2f} %{vf}, {dt:.1f} s{' ' + odd if odd else ''}", msgs
 

@@ -86,7 +86,8 @@ def _accurate_with(section: str, **changes) -> Callable[[], PIVConfig]:
 #: Configurations beside the presets (name -> factory), for the comparison and tuning:
 #: ``accurate-before`` is the accurate preset before issue 13 (Blackman, 4 passes);
 #: ``accurate-unfiltered`` the shipped one without its final noise-adaptive filter;
-#: ``accurate-no-texture`` without its 'no signal' test; ``accurate-unsmoothed`` without
+#: ``accurate-no-texture`` without its 'no signal' test, ``accurate-texture-only`` with it
+#: by the texture alone (no particle count); ``accurate-unsmoothed`` without
 #: its sparse-seeding smoothing; ``accurate-no-sparse-window`` without its sparse-window
 #: arbitration; ``accurate-all-judged`` with it judging every window under 12 images (the
 #: method before session 8); ``accurate-relaxed`` with its final iterations over-relaxed
@@ -96,6 +97,10 @@ VARIANTS: dict[str, Callable[[], PIVConfig]] = {"accurate-before": _before,
                                                 # without the 'no signal' test
                                                 "accurate-no-texture": _accurate_with(
                                                     "validation", signal_min=None),
+                                                # the 'no signal' test by the texture
+                                                # alone (before the particle count)
+                                                "accurate-texture-only": _accurate_with(
+                                                    "validation", signal_particles=None),
                                                 # without the sparse-seeding smoothing
                                                 "accurate-unsmoothed": _accurate_with(
                                                     "deformation", sparse_smoothing=0.0),

@@ -370,6 +370,14 @@ class ValidationConfig(_Serialisable):
         holds no usable signal: its vector is flagged ``no_signal``, left out of the
         median test's neighbourhoods and filled from valid neighbours (e.g. 1.15, as in
         ``accurate``; None: no test).
+    signal_particles : int, optional
+        With ``signal_min``: a window whose texture is below ``signal_min`` still holds a
+        signal when frames A and B each hold at least this many particle images in it
+        (:func:`pairs_cl.texture.particle_blocks`: each over its local background by 4
+        times the local noise), so that a thinned seeding over a dark background is
+        measured where the frame's noise estimate is that of its dense seeding elsewhere
+        (PIV Challenge 2001 case A's vortex core; e.g. 8, as in ``accurate``; None: the
+        texture alone decides).
     final_sweeps : int
         Sweeps of the median test over the final field, after the filter
         (``PIVConfig.denoise``) and the replacements: each sweep replaces the vectors of
@@ -397,6 +405,7 @@ class ValidationConfig(_Serialisable):
     peak_ratio_min: float | None = None
     peak_height_min: float | None = None
     signal_min: float | None = None
+    signal_particles: int | None = None
     final_sweeps: int = 0
     substitute_peaks: int = 0
     replacement: str = "average"
@@ -418,6 +427,9 @@ class ValidationConfig(_Serialisable):
         if self.signal_min is not None:
             _set(self, "signal_min",
                  check_number(o, "signal_min", self.signal_min, lo=0.0, lo_open=True))
+        if self.signal_particles is not None:
+            _set(self, "signal_particles",
+                 check_int(o, "signal_particles", self.signal_particles, lo=1))
         _set(self, "final_sweeps", check_int(o, "final_sweeps", self.final_sweeps, lo=0))
         _set(self, "substitute_peaks",
              check_int(o, "substitute_peaks", self.substitute_peaks, lo=0))

@@ -306,7 +306,8 @@ class Engine:
             # the recorded frames after the geometry only: the intensity pre-processing
             # is not camera noise (pairs_cl.texture.SignalMap)
             signal = SignalMap(*(preprocess.geometry(f, pre) for f in recorded),
-                               masked=masked)
+                               masked=masked,
+                               particles_min=plan.validation.signal_particles)
         del recorded
         seeding = particles = None
         if plan.sparse_smoothing > 0 or plan.sparse_window > 0:

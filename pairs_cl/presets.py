@@ -99,7 +99,7 @@ def _accurate() -> PIVConfig:
                                       uncertainty="statistics", sparse_window=12.0,
                                       sparse_window_always=8.0),
         validation=ValidationConfig(threshold=1.5, substitute_peaks=1, replacement="weighted",
-                                    signal_min=1.15, final_sweeps=10),
+                                    signal_min=1.15, signal_particles=8, final_sweeps=10),
         deformation=DeformationConfig("bspline3", "bspline3", velocity_radius=3,
                                       final_image_interpolation="bspline7", final_passes=2,
                                       sparse_smoothing=0.6),

@@ -37,7 +37,8 @@ def test_noise_floor_of_pure_noise(std):
 
 def test_noise_floor_with_particles_errs_high():
     # particle images raise the median of the Haar coefficients a little: the estimate
-    # errs towards a higher floor (fewer windows flagged), never below the noise
+    # errs towards a higher floor (the texture is over it: more windows flagged), never
+    # below the noise
     p = synthetic.condition_pair("snr-10", (256, 256), seed=3)
     true = p.spec.noise * 65535
     assert true <= noise_floor(p.frame_a) <= 1.4 * true
@@ -305,3 +306,137 @@ def test_a_mostly_unseeded_frame_says_why_it_is_mostly_invalid(runtime):
     with pytest.warns(QualityWarning, match="the frames barely correlate"):
         ds = pairs_cl.Engine(strict, runtime=runtime).process(one.frame_a, two.frame_b)
     assert ds.attrs["no_signal_fraction"] < 0.25
+
+
+# The particle count (ValidationConfig.signal_particles, texture.particle_blocks): a
+# window of low texture holding at least 8 particle images in frames A and B holds a
+# signal.  Why: the noise floor of a frame densely seeded with fine particle images is
+# the particles' (PIV Challenge 2001 case A: 25.8 grey levels, its vortex core's own
+# 2.2), so that a thinned seeding reads as texture under 1.15 although it is measurable.
+_DENSE = dict(density=0.3, diameter=1.2, noise=0.004, background=0.01, bit_depth=8,
+              peak_intensity=0.5, intensity_spread=0.5)
+
+
+def _line_noise(shape, rng):
+    """uint8 noise of 2 grey levels about 50 plus an offset of 2 grey levels per row."""
+    return np.clip(np.round(50 + 2 * rng.standard_normal(shape)
+                            + 2 * rng.standard_normal((shape[0], 1))), 0, 255).astype(np.uint8)
+
+
+def _cored_pair(core, seed=5):
+    """256x256 8-bit frames of a uniform flow, densely seeded with fine images (0.3
+    particles/px, d 1.2 px; camera noise 1.0 grey level), whose disc of radius 64 px at
+    the centre holds: 'sparse' 0.03 particles/px over the same background; 'noise' the
+    background and noise only; 'black' zeros; 'clipped' noise of 3 grey levels about 0.5,
+    clipped at 0 (a background-subtracted unseeded region); 'line' noise of 2 grey levels
+    with row offsets as large (:func:`_line_noise`)."""
+    flow = synthetic.Uniform(2.3, -1.4)
+    spec = synthetic.ParticleImageSpec(**_DENSE)
+    p = synthetic.make_pair((256, 256), flow, spec, seed=seed)
+    rng = np.random.default_rng(seed)
+    if core == "sparse":
+        q = synthetic.make_pair((256, 256), flow,
+                                synthetic.ParticleImageSpec(**{**_DENSE, "density": 0.03}),
+                                seed=seed + 1)
+        ca, cb = q.frame_a, q.frame_b
+    elif core == "black":
+        ca = cb = np.zeros((256, 256), np.uint8)
+    elif core == "line":
+        ca, cb = (_line_noise((256, 256), rng) for _ in range(2))
+    else:
+        level, std = (2.55, 1.02) if core == "noise" else (0.5, 3.0)
+        ca, cb = (np.clip(np.round(level + std * rng.standard_normal((256, 256))), 0,
+                          255).astype(np.uint8) for _ in range(2))
+    yy, xx = np.mgrid[0:256, 0:256]
+    inside = np.hypot(yy - 128, xx - 128) < 64
+    return np.where(inside, ca, p.frame_a), np.where(inside, cb, p.frame_b)
+
+
+def _core_windows(g):
+    oy, ox = (o.reshape(g.shape) for o in g.origins())
+    return np.hypot(oy + 16 - 128, ox + 16 - 128) < 40  # wholly inside the disc
+
+
+@pytest.mark.parametrize("seed", [5, 6])
+def test_thinned_core_of_dense_fine_seeding_holds_a_signal(seed):
+    a, b = _cored_pair("sparse", seed)
+    g = make_grid(a.shape, (32, 32), (8, 8))
+    core = _core_windows(g)
+    sm = SignalMap(a, b, particles_min=8)
+    # the cause: the floor is the dense seeding's, 12 times the camera's 1.02 grey level
+    # (measured 12.4 / 12.7), so the core's 0.03 particles/px read as texture 0.65-1.11
+    assert sm.noise[0] > 8 * 1.02
+    # the control (the texture alone, the test before the count): every core window flagged
+    assert np.all(sm.texture(g)[core] < 1.15)
+    # counted: a median of 25 / 21 images per window (at least 16 / 14), none flagged
+    assert np.median(sm.particles(g)[core]) > 15
+    assert not sm.no_signal(g, 1.15)[core].any()
+
+
+@pytest.mark.parametrize("core", ["noise", "black", "clipped", "line"])
+def test_unseeded_core_of_dense_seeding_stays_flagged(core):
+    # the same frames with no particle image in the disc: every core window flagged, by
+    # the texture and still with the count (measured: no image counted in any core
+    # window; the clipped noise's lower quartile reads as no noise, and its maxima stay
+    # under 5 % of the brightest images' height: a median of 22 per window with the
+    # engine detector's 2 %; the line noise neither: texture at most 0.30, no image)
+    a, b = _cored_pair(core)
+    g = make_grid(a.shape, (32, 32), (8, 8))
+    inside = _core_windows(g)
+    sm = SignalMap(a, b, particles_min=8)
+    assert sm.particles(g)[inside].max() <= 2
+    assert np.all(sm.no_signal(g, 1.15)[inside])
+
+
+@pytest.mark.parametrize("kind", ["white-8bit", "white-16bit", "clipped"])
+def test_noise_alone_counts_no_particle_images(kind, monkeypatch):
+    # frames of noise alone (512x512, every window flagged by the texture): pure white
+    # noise (8 and 16 bit), noise of 3 grey levels about 1 clipped at the black level:
+    # none counted (no image stands out of the noise by BRIGHT_MIN, measured 4.3 and 7.1),
+    # so the flags are the texture's; the control: without that guard the clipped noise's
+    # maxima count (its lower quartile reads as no noise: measured up to 36 per window)
+    rng = np.random.default_rng(7)
+    shape = (512, 512)
+    make = {"white-8bit": lambda: _noise(shape, 100, 3.0, int(rng.integers(1 << 30))).astype(
+                np.uint8),
+            "white-16bit": lambda: _noise(shape, 1000, 20.0, int(rng.integers(1 << 30))),
+            "clipped": lambda: np.clip(np.round(1 + 3 * rng.standard_normal(shape)), 0,
+                                       255).astype(np.uint8)}[kind]
+    a, b = make(), make()
+    g = make_grid(shape, (32, 32), (8, 8))
+    sm = SignalMap(a, b, particles_min=8)
+    assert sm.particles(g).max() == 0
+    assert np.all(sm.no_signal(g, 1.15)) and np.all(sm.texture(g) < 1.15)
+    if kind == "clipped":
+        monkeypatch.setattr(texture, "BRIGHT_MIN", 0.0)
+        assert SignalMap(a, b, particles_min=8).particles(g).max() > 8
+
+
+def test_particle_count_config():
+    assert pairs_cl.preset("accurate").validation.signal_particles == 8
+    assert ValidationConfig().signal_particles is None
+    for bad in (0, -1, 2.5, "x"):
+        with pytest.raises(ConfigError, match="signal_particles"):
+            ValidationConfig(signal_particles=bad)
+    a, b = _cored_pair("sparse")
+    with pytest.raises(ValueError, match="particles_min"):
+        SignalMap(a, b).particles(make_grid(a.shape, (32, 32), (8, 8)))
+
+
+def test_engine_measures_the_thinned_core(runtime):
+    # the engine with accurate: the thinned core measured (the uniform flow within
+    # 0.1 px: measured RMS 0.045 px), not flagged; with the texture alone (the control)
+    # every core window flagged and filled (from the uniform flow around: 0.14 px)
+    a, b = _cored_pair("sparse")
+    acc = pairs_cl.preset("accurate")
+    out = {}
+    for name, cfg in (("accurate", acc), ("control", acc.replace(
+            validation=acc.validation.replace(signal_particles=None)))):
+        ds = _process(cfg, a, b, runtime=runtime)
+        x, y = np.meshgrid(ds.x.values, ds.y.values)
+        core = np.hypot(x - 128, y - 128) < 40
+        out[name] = (np.mean((ds.flags.values[core] & FLAG_NO_SIGNAL) > 0),
+                     float(np.sqrt(np.mean(np.hypot(ds.u.values - 2.3,
+                                                    ds.v.values + 1.4)[core] ** 2))))
+    assert out["accurate"][0] == 0 and out["accurate"][1] < 0.1, out
+    assert out["control"][0] == 1, out
