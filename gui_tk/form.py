@@ -120,8 +120,9 @@ FIELDS: tuple[Field, ...] = (
           "is pure noise; accurate: 1.15) hold no signal: flagged no_signal, filled from "
           "valid neighbours."),
     Field(("validation", "signal_particles"), "Min particle images", "optint", "expert",
-          "A window of low texture still holds a signal where frames A and B each hold at "
-          "least this many particle images in it (accurate: 8; empty: the texture alone)."),
+          "A window of low texture still holds a signal where frames A and B hold at least "
+          "this many particle images in it (geometric mean; accurate: 8; empty: the "
+          "texture alone)."),
     Field(("validation", "final_sweeps"), "Final sweeps", "int", "expert",
           "Sweeps of the median test over the final, filtered field: weak-correlation "
           "vectors and fills that fail it take their neighbours' median (accurate: 10)."),

@@ -372,7 +372,8 @@ class ValidationConfig(_Serialisable):
         ``accurate``; None: no test).
     signal_particles : int, optional
         With ``signal_min``: a window whose texture is below ``signal_min`` still holds a
-        signal when frames A and B each hold at least this many particle images in it
+        signal when frames A and B hold at least this many particle images in it (the
+        geometric mean of their counts)
         (:func:`pairs_cl.texture.particle_blocks`: each over its local background by 4
         times the local noise), so that a thinned seeding over a dark background is
         measured where the frame's noise estimate is that of its dense seeding elsewhere

@@ -34,7 +34,8 @@ tells them from the frames themselves, with one threshold for every recording:
 A window is *without signal* when the texture of frame A or frame B is below
 ``ValidationConfig.signal_min`` (1.15 in ``accurate``; docs/presets.md gives the
 measurements) and, with ``ValidationConfig.signal_particles`` (8 in ``accurate``),
-frame A or frame B holds fewer particle images than that in it: a thinned seeding
+frames A and B hold fewer particle images than that in it (the geometric mean of their
+counts: none where either holds none): a thinned seeding
 over a dark background, in a frame whose floor is its dense seeding's, is measurable
 (case A's core: within 0.20 px of PaIRS-UniNa at 40-80 px from its centre).  The
 **particle count** (:func:`particle_blocks`) takes the local maxima of the frame smoothed
@@ -398,10 +399,13 @@ class SignalMap:
         return out
 
     def particles(self, grid: Grid, where: np.ndarray | None = None) -> np.ndarray:
-        """(ny, nx): the particle images each window of ``grid`` holds, the fewer of frames
-        A and B (:func:`particle_blocks`), counted in the windows of ``where`` (bool (ny,
-        nx); all by default; 0 in the others): the frames' candidates are found once, the
-        thresholds of a cell once it is first asked for."""
+        """(ny, nx): the particle images each window of ``grid`` holds, the geometric mean
+        of frames A's and B's counts (:func:`particle_blocks`; 0 where either holds none;
+        the fewer of the two left 18 % of case A's measurable core flagged, against 4 %:
+        its frames differ in brightness, and the dimmer one's faint images go uncounted),
+        counted in the windows of ``where`` (bool (ny, nx); all by default; 0 in the
+        others): the frames' candidates are found once, the thresholds of a cell once it
+        is first asked for."""
         if self.particles_min is None:
             raise ValueError("this SignalMap was made without particles_min: it counts "
                              "no particle images")
@@ -411,14 +415,13 @@ class SignalMap:
         want = np.ones(grid.shape, bool) if where is None else np.asarray(where, bool)
         cells = _cells_of(grid, want, self._particles[0].cells)
         y0, y1, x0, x1 = self._blocks(grid)
-        out = None
+        out = np.ones(grid.shape)
         for p in self._particles:
             n = p.counts(cells)
             c = np.zeros((n.shape[0], n.shape[1] + 1))
             np.cumsum(n, axis=1, out=c[:, 1:])
-            r = self._window_sums(c, y0, y1, x0, x1)
-            out = r if out is None else np.minimum(out, r)
-        return np.where(want, out, 0.0)
+            out *= self._window_sums(c, y0, y1, x0, x1)
+        return np.where(want, np.sqrt(np.maximum(out, 0.0)), 0.0)
 
     def no_signal(self, grid: Grid, signal_min: float) -> np.ndarray:
         """(ny, nx) bool: the windows of ``grid`` whose texture is below ``signal_min``

@@ -42,10 +42,13 @@ def engines(runtime):
                                                                final_sweeps=0))
     no_sweeps = acc.replace(validation=acc.validation.replace(final_sweeps=0))
     no_sparse = acc.replace(correlation=acc.correlation.replace(sparse_window=0.0))
+    # the 'no signal' test by the texture alone (before the particle count)
+    texture_only = acc.replace(validation=acc.validation.replace(signal_particles=None))
     return {"accurate": pairs_cl.Engine(acc, runtime=runtime),
             "accurate-no-sweeps": pairs_cl.Engine(no_sweeps, runtime=runtime),
             "accurate-no-sparse-window": pairs_cl.Engine(no_sparse, runtime=runtime),
             "accurate-no-texture": pairs_cl.Engine(no_texture, runtime=runtime),
+            "accurate-texture-only": pairs_cl.Engine(texture_only, runtime=runtime),
             "accurate-noval": pairs_cl.Engine(without_validation(acc), runtime=runtime),
             "fast": pairs_cl.Engine(pairs_cl.preset("fast"), runtime=runtime),
             "fast-noval": pairs_cl.Engine(without_validation(pairs_cl.preset("fast")),
@@ -279,23 +282,53 @@ def test_challenge_case_b(engines):
     assert min(median_difference(acc, flipped)[:2]) > 0.5
 
 
+def _azimuthal(ds, centre):
+    """(r, u_theta) of every vector of ``ds`` about ``centre`` (y, x), px."""
+    yy, xx = np.meshgrid(ds.y.values, ds.x.values, indexing="ij")
+    th = np.arctan2(yy - centre[0], xx - centre[1])
+    return (np.hypot(yy - centre[0], xx - centre[1]),
+            -ds.u.values * np.sin(th) + ds.v.values * np.cos(th))
+
+
 def test_challenge_case_a_core(engines):
     # Kaehler's wing-tip vortex (a real recording), the 384x512 crop around its core
-    # (rows 340-724, columns 330-842 of 1024x1280): no particle images in the core, whose
-    # windows accurate flags 'no signal' (611 of 2745, 22 %) and fills from the ring
-    # around it (replaced: a placeholder, not a measurement); 0 vectors fail the median
-    # test (accurate without validation 0 too: the fill and the measured ring are
-    # smooth), fast without validation 19 of 713 (2.7 %); bound 3 vectors (0.11 %).  The
-    # flagged windows lie within 150 px of the core's centre (y 200, x 250 in the crop)
+    # (rows 340-724, columns 330-842 of 1024x1280; centre y 200, x 251 in the crop): the
+    # dense fine seeding thins out towards the core, so the frame's noise floor (the
+    # seeding's: 23 / 31 grey levels, the core's own 2) leaves the core's texture at
+    # 0.3-1.1 (medians of 20 px rings), and the texture alone flagged 611 windows 'no
+    # signal' (526 of the 626 at
+    # 40-120 px from the centre) and filled them from the ring around: a pinwheel of flat
+    # sectors (|u_theta| 8.1, 8.8, 9.1, 8.9 px in the rings from 20 to 100 px).  With the
+    # particle count (a median of 12-18 images per window at 20-120 px, the 10th
+    # percentile 9-14) the core is measured: 30 windows
+    # flagged (23 at 40-120 px), and |u_theta| rises through the core as a vortex's does
+    # (5.0, 6.6, 8.3, 9.0 px; without the test 4.9, 6.7, 8.3, 9.0; PaIRS-UniNa on the
+    # whole frame 6.9, 7.3, 8.3, 9.0, and within 0.20 px of it at 40-80 px, 0.08 px at
+    # 80-120, docs/presets.md).  Bounds: at most 10 % of the windows at 40-120 px flagged,
+    # |u_theta| rising by at least 0.5 px from each 20 px ring to the next between 20
+    # and 80 px (measured 1.6, 1.7, 0.7); the control, the texture alone, fails both (84 %;
+    # 0.7, 0.3, -0.2).  0 vectors fail the median test in either (the fill is smooth),
+    # fast without validation 19 of 713 (2.7 %); bound 3 vectors (0.11 %)
     a, b = _crop("challenge_A", slice(340, 724), slice(330, 842))
     ds = _run(engines["accurate"], a, b)
     fast = _run(engines["fast-noval"], a, b)
     shares = [float(np.mean(median_outliers(d.u.values, d.v.values))) for d in (ds, fast)]
     assert shares[0] <= 0.0011 < shares[1], shares
-    ns = (ds.flags.values & FLAG_NO_SIGNAL) > 0
-    assert ns.sum() >= 500 and np.all(ds.flags.values[ns] & FLAG_REPLACED)
-    yy, xx = np.meshgrid(ds.y.values, ds.x.values, indexing="ij")
-    assert np.hypot(yy - 200, xx - 250)[ns].max() < 150
+    assert np.isfinite(ds.u.values).all() and np.isfinite(ds.v.values).all()
+
+    def core(result):
+        r, ut = _azimuthal(result, (200, 251))
+        ns = (result.flags.values & FLAG_NO_SIGNAL) > 0
+        assert np.all(result.flags.values[ns] & FLAG_REPLACED)
+        ring = (r >= 40) & (r < 120)
+        rise = np.diff([np.median(np.abs(ut[(r >= lo) & (r < lo + 20)]))
+                        for lo in (20, 40, 60, 80)])
+        return float(np.mean(ns[ring])), rise
+
+    flagged, rise = core(ds)
+    assert flagged <= 0.10 and np.all(rise >= 0.5), (flagged, rise)
+    flagged, rise = core(_run(engines["accurate-texture-only"], a, b))
+    assert flagged > 0.5 and not np.all(rise >= 0.5), (flagged, rise)
 
 
 # The surf zone (juliapiv, 2048x2448): 384x512 crops of the foam's breaking front (rows
