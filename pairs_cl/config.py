@@ -378,7 +378,7 @@ class ValidationConfig(_Serialisable):
         times the local noise), so that a thinned seeding over a dark background is
         measured where the frame's noise estimate is that of its dense seeding elsewhere
         (PIV Challenge 2001 case A's vortex core; e.g. 8, as in ``accurate``; None: the
-        texture alone decides).
+        texture alone decides).  Per window, whatever the pass's window size.
     final_sweeps : int
         Sweeps of the median test over the final field, after the filter
         (``PIVConfig.denoise``) and the replacements: each sweep replaces the vectors of

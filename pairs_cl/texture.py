@@ -155,12 +155,12 @@ def _lattice_quantile(values: np.ndarray, p: float, step: float) -> np.ndarray:
     return lo + width * np.clip((p - below) / np.maximum(at, 1e-12), 0.0, 1.0)
 
 
-def _cells(d: np.ndarray, cell: int, rows, cols) -> np.ndarray:
-    """The values of ``d`` in the whole cells (``rows``, ``cols``) of ``cell`` px: (k, cell
-    * cell), one row per cell."""
-    r = np.asarray(rows)[:, None, None] * cell + np.arange(cell)[None, :, None]
-    c = np.asarray(cols)[:, None, None] * cell + np.arange(cell)[None, None, :]
-    return d[r, c].reshape(r.shape[0], -1)
+def _cells(f: np.ndarray, cell: int, rows, cols, size: int) -> np.ndarray:
+    """The ``size`` x ``size`` px of ``f`` from the corner of each cell (``rows``,
+    ``cols``) of ``cell`` px: (k, size, size) float32."""
+    r = np.asarray(rows)[:, None, None] * cell + np.arange(size)[None, :, None]
+    c = np.asarray(cols)[:, None, None] * cell + np.arange(size)[None, None, :]
+    return np.asarray(f[r, c], np.float32)
 
 
 def local_noise(frame: np.ndarray, cell: int = _CELL, *,
@@ -176,7 +176,7 @@ def local_noise(frame: np.ndarray, cell: int = _CELL, *,
     coefficients (:func:`noise_floor`) is the particles' where dense fine seeding covers
     most of the frame (PIV Challenge 2001 case A: 25.8 grey levels, against 2.2 in its
     vortex core, whose seeding thinned out)."""
-    f = np.asarray(frame, np.float32)
+    f = np.asarray(frame)
     q = quantum(frame)
     h, w = f.shape
     ny, nx = -(-h // cell), -(-w // cell)
@@ -190,8 +190,10 @@ def local_noise(frame: np.ndarray, cell: int = _CELL, *,
     src[:, wx - 1] |= want[:, wx:].any(axis=1)
     ry, rx = np.nonzero(src[:hy, :wx])
     est = np.zeros(ry.size)
-    for d in (np.abs(np.diff(f, axis=1))[:-1], np.abs(np.diff(f, axis=0))[:, :-1]):
-        e = _lattice_quantile(_cells(d, cell, ry, rx), 0.25, q) / (_P25 * np.sqrt(2.0))
+    b = _cells(f, cell, ry, rx, cell + 1)  # each cell and the next row and column
+    for d in (b[:, :cell, 1:] - b[:, :cell, :cell], b[:, 1:, :cell] - b[:, :cell, :cell]):
+        np.abs(d, out=d)
+        e = _lattice_quantile(d.reshape(ry.size, -1), 0.25, q) / (_P25 * np.sqrt(2.0))
         est = np.maximum(est, e)
     full = np.full((ny, nx), np.nan)
     full[ry, rx] = est
@@ -222,12 +224,13 @@ class _Peaks:
         self.height = np.full(self.cells, np.nan)  # the least height per cell (x 16)
         self.tiles = np.zeros((-(-self.cells[0] // _TILE), -(-self.cells[1] // _TILE)), bool)
         self.found: list[tuple[np.ndarray, ...]] = []  # (rows, cols, excess) per tile
+        self._s = None
+        self.floor = np.inf
         if h < 5 or w < 5:
-            self.tiles[:] = True
-            self.height[:] = np.inf
             return
         # the brightest images' height over the cells' median background, whole frame
         s = _binomial16(f)
+        self._s = s  # kept for the tiles of the first call to counts(), then dropped
         self.med = 16.0 * _cell_median(f, _CELL)
         top, live = _brightest(s, _CELL, self.masked)
         base = float(np.median(self.med[live])) if live.any() else float(np.median(self.med))
@@ -247,11 +250,14 @@ class _Peaks:
         c0, c1 = max(tx * t, 2), min((tx + 1) * t, w - 2)
         if r1 <= r0 or c1 <= c0:
             return
-        f = np.asarray(self.frame[r0 - 2:r1 + 2, c0 - 2:c1 + 2], np.float32)
-        s = _binomial16(f)  # rows r0 - 1 .. r1, columns c0 - 1 .. c1
+        if self._s is not None:  # the whole frame's: pixel (i + 1, j + 1)
+            s = self._s[r0 - 2:r1, c0 - 2:c1]
+        else:
+            s = _binomial16(np.asarray(self.frame[r0 - 2:r1 + 2, c0 - 2:c1 + 2], np.float32))
+        # s: rows r0 - 1 .. r1, columns c0 - 1 .. c1
         c = s[1:-1, 1:-1]  # the candidate pixels
-        ys, xs = np.mgrid[r0:r1, c0:c1]
-        cand = c > self.med[ys // _CELL, xs // _CELL] + self.floor
+        iy, ix = np.arange(r0, r1) // _CELL, np.arange(c0, c1) // _CELL
+        cand = c > self.med[iy[:, None], ix[None, :]] + self.floor
         for dy, dx in ((0, -1), (-1, 0), (-1, -1), (-1, 1)):
             cand &= c >= s[1 + dy:s.shape[0] - 1 + dy, 1 + dx:s.shape[1] - 1 + dx]
             cand &= c > s[1 - dy:s.shape[0] - 1 - dy, 1 - dx:s.shape[1] - 1 - dx]
@@ -268,6 +274,9 @@ class _Peaks:
         ``cells`` (bool, the cell lattice; found and given their thresholds now if not
         yet) and in those counted before."""
         cells = np.asarray(cells, bool)
+        if not np.isfinite(self.floor):  # nothing stands out of the frame's noise
+            self._s = None
+            return np.zeros(self.blocks)
         todo = cells & np.isnan(self.height)
         if todo.any():
             ny, nx = self.cells
@@ -278,6 +287,7 @@ class _Peaks:
             for ty, tx in np.argwhere(wanted & ~self.tiles):
                 self._find(int(ty), int(tx))
             self.tiles |= wanted
+            self._s = None
             n = local_noise(self.frame, _CELL, which=todo)
             # the binomial keeps 0.375 of white noise's std (pairs_cl.seeding)
             self.height[todo] = np.maximum(self.threshold * 16.0 * 0.375 * n[todo],
