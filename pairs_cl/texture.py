@@ -35,8 +35,8 @@ A window is *without signal* when the texture of frame A or frame B is below
 ``ValidationConfig.signal_min`` (1.15 in ``accurate``; docs/presets.md gives the
 measurements) and, with ``ValidationConfig.signal_particles`` (8 in ``accurate``),
 frames A and B hold fewer particle images than that in it (the geometric mean of their
-counts: none where either holds none): a thinned seeding
-over a dark background, in a frame whose floor is its dense seeding's, is measurable
+counts: none where either holds none): a thinned seeding over a dark background, in a
+frame whose floor is its dense seeding's, is measurable
 (case A's core: within 0.20 px of PaIRS-UniNa at 40-80 px from its centre).  The
 **particle count** (:func:`particle_blocks`) takes the local maxima of the frame smoothed
 by a 3x3 binomial (:mod:`pairs_cl.seeding`'s detector) that stand out of their 16 px
@@ -47,12 +47,14 @@ rows and down the columns (the larger), the background's where particle images a
 dense, not the frame's median (the particles', the cause above); the 5 % keeps the
 maxima of noise clipped at the black level out (its lower quartile reads as no noise),
 and a frame whose brightest images stand out of its noise by less than
-:data:`BRIGHT_MIN` counts nothing (noise alone).  Unseeded regions count 0-2 images per
-32 px window (the unseeded corner of ``2image_0``, the black half of ``pair_4``, the
-walls around the ``Pattern_*`` tank: none of their flags lost), the thinned core of case
-A 8-16.  Limits: noise clipped at the black level in a frame without particle images
-brighter than 20 times its maxima, and noise correlated over more than a pixel (JPEG),
-read as particle images; the texture alone does not flag the latter either.
+:data:`BRIGHT_MIN` counts nothing (noise alone).  The windows of low texture of
+the real pairs count (32 px windows, the 99th percentile): ``2image_0`` 1.4 (its unseeded
+corner and left edge: none of its flags lost), ``pair_4``'s black half, the walls around
+the ``Pattern_1`` tank and the surf pair's dark rocks 0, ``Camera1-0101``'s dark bands 7.7
+(59 of 6535 reach 8), the thinned core of case A a median of 12.5.  Limits: noise
+clipped at the black level in a frame without particle images brighter than 20 times its
+maxima, and noise correlated over more than a pixel (JPEG), read as particle images; the
+texture alone does not flag the latter either.
 
 The work is, per frame, a few passes over its 2x2 blocks on the host (numpy, sums of
 slices and running sums); the window sums of any grid come from running sums of the
@@ -350,7 +352,10 @@ class SignalMap:
     with ``highpass = 4``; and the float32 of any pre-processing lost the integer floor).
     A static pattern that a background subtraction removes is texture of the recording:
     it is not flagged (mask it).  ``masked`` (bool, the frames' shape): left out of the
-    noise floor (:func:`noise_floor`).
+    noise floor (:func:`noise_floor`) and of the particle count.  ``particles_min``: a
+    window of low texture whose particle count (:meth:`particles`) reaches it holds a
+    signal (``ValidationConfig.signal_particles``; None: the texture alone); the frames
+    are then kept until the first count.
     """
 
     def __init__(self, frame_a: np.ndarray, frame_b: np.ndarray, *,
@@ -435,9 +440,9 @@ class SignalMap:
 
     def no_signal(self, grid: Grid, signal_min: float) -> np.ndarray:
         """(ny, nx) bool: the windows of ``grid`` whose texture is below ``signal_min``
-        and, with ``particles_min``, that hold fewer particle images than that in frame A
-        or B (:meth:`particles`; counted only where a window's texture is low), made once
-        per grid and threshold: do not modify it."""
+        and, with ``particles_min``, whose particle count (:meth:`particles`: the geometric
+        mean of frame A's and B's; counted only where a window's texture is low) is below
+        that, made once per grid and threshold: do not modify it."""
         key = (grid, float(signal_min))
         if key not in self._flags:
             low = self.texture(grid) < signal_min
