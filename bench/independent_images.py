@@ -155,14 +155,25 @@ def _relaxation(value):
 
 #: configurations beside the presets: ``accurate`` without its 'no signal' test, and with
 #: its threshold at 1.15 (pure noise's texture: 0.97 +- 0.04, at most 1.12 of 60 000);
-#: with its final iterations over-relaxed in strong gradients (gradient_relaxation 2)
+#: with its final iterations over-relaxed in strong gradients (gradient_relaxation 2);
+#: with the pair's stationary light taken away or kept (accurate-stationary /
+#: accurate-no-stationary)
 VARIANTS: dict[str, Callable[[], pairs_cl.PIVConfig]] = {
     "accurate-no-texture": _signal_min(None),
     "accurate-signal-1.15": _signal_min(1.15),
     "accurate-relaxed": lambda: _relaxation(2.0),
     "accurate-no-sparse-window": lambda: _no_sparse_window(),
     "accurate-all-judged": lambda: _all_judged(),
+    "accurate-stationary": lambda: _stationary("auto"),
+    "accurate-no-stationary": lambda: _stationary("none"),
 }
+
+
+def _stationary(mode: str):
+    """``accurate`` with the stationary light of the pair taken away ('auto') or kept
+    ('none'): ``PreprocessConfig.stationary`` (pairs_cl.stationary)."""
+    acc = pairs_cl.preset("accurate")
+    return acc.replace(preprocess=acc.preprocess.replace(stationary=mode))
 
 
 def _all_judged():

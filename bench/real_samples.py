@@ -74,7 +74,12 @@ def _variants() -> dict:
                 sparse_window_always=None)),
             # its final iterations over-relaxed in strong gradients (pairs_cl.relaxation)
             "accurate-relaxed": acc.replace(deformation=acc.deformation.replace(
-                gradient_relaxation=2.0))}
+                gradient_relaxation=2.0)),
+            # the pair's stationary light taken away or kept (pairs_cl.stationary)
+            "accurate-stationary": acc.replace(preprocess=acc.preprocess.replace(
+                stationary="auto")),
+            "accurate-no-stationary": acc.replace(preprocess=acc.preprocess.replace(
+                stationary="none"))}
 
 
 def configuration(name: str):

@@ -76,7 +76,7 @@ def _unfiltered() -> PIVConfig:
 
 def _accurate_with(section: str, **changes) -> Callable[[], PIVConfig]:
     """A factory of the shipped accurate preset with ``changes`` to one of its sections
-    (``correlation``, ``validation``, ``deformation``)."""
+    (``correlation``, ``validation``, ``deformation``, ``preprocess``)."""
     def make() -> PIVConfig:
         c = pairs_cl.preset("accurate")
         return c.replace(**{section: getattr(c, section).replace(**changes)})
@@ -90,7 +90,8 @@ def _accurate_with(section: str, **changes) -> Callable[[], PIVConfig]:
 #: its sparse-seeding smoothing; ``accurate-no-sparse-window`` without its sparse-window
 #: arbitration; ``accurate-all-judged`` with it judging every window under 12 images (the
 #: method before session 8); ``accurate-relaxed`` with its final iterations over-relaxed
-#: in strong gradients (``gradient_relaxation = 2``).
+#: in strong gradients (``gradient_relaxation = 2``); ``accurate-stationary`` /
+#: ``accurate-no-stationary`` with ``PreprocessConfig.stationary`` 'auto' / 'none'.
 VARIANTS: dict[str, Callable[[], PIVConfig]] = {"accurate-before": _before,
                                                 "accurate-unfiltered": _unfiltered,
                                                 # without the 'no signal' test
@@ -110,6 +111,12 @@ VARIANTS: dict[str, Callable[[], PIVConfig]] = {"accurate-before": _before,
                                                 # gradients (off in the preset)
                                                 "accurate-relaxed": _accurate_with(
                                                     "deformation", gradient_relaxation=2.0),
+                                                # the stationary light of the pair
+                                                # taken away, or kept (pairs_cl.stationary)
+                                                "accurate-stationary": _accurate_with(
+                                                    "preprocess", stationary="auto"),
+                                                "accurate-no-stationary": _accurate_with(
+                                                    "preprocess", stationary="none"),
                                                 "peer-like": _peer_like}
 
 

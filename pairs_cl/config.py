@@ -47,6 +47,7 @@ __all__ = [
     "PreprocessConfig",
     "ROTATIONS",
     "FLIPS",
+    "STATIONARY_MODES",
     "PIVConfig",
     "load_config",
     "read_config_file",
@@ -568,6 +569,9 @@ class AdaptiveConfig(_Serialisable):
 ROTATIONS = (0, 90, 180, 270)
 #: Allowed flips: 'horizontal' mirrors left-right (x -> W-1-x), 'vertical' upside down.
 FLIPS = ("none", "horizontal", "vertical")
+#: What PreprocessConfig.stationary does with light that is the same in both frames of a
+#: pair: nothing, or find it in the pair and take it away (pairs_cl.stationary)
+STATIONARY_MODES = ("none", "auto")
 
 
 @dataclass(frozen=True)
@@ -598,6 +602,12 @@ class PreprocessConfig(_Serialisable):
         Each polygon a list of at least three ``(x, y)`` vertices in px on the raw
         camera image (x = column, y = row downwards, centre of pixel (0, 0) at
         (0.0, 0.0)); pixels whose centres lie inside (even-odd rule) are masked.
+    stationary : {'none', 'auto'}
+        Light that is the same in frame A and frame B (a reflection band, the glare line
+        of a wall, a body in view), estimated from the pair itself and subtracted from
+        both frames after the steps above (:mod:`pairs_cl.stationary`; the engine does
+        it, :func:`pairs_cl.preprocess.apply` works on one frame and leaves it); 'auto'
+        leaves a pair in which none is found unchanged.  Default 'none'.
     """
 
     roi: Any = None
@@ -606,6 +616,7 @@ class PreprocessConfig(_Serialisable):
     cap: float | None = None
     highpass: float | None = None
     mask_polygons: Any = ()
+    stationary: str = "none"
 
     def __post_init__(self):
         o = "PreprocessConfig"
@@ -623,6 +634,8 @@ class PreprocessConfig(_Serialisable):
         if self.highpass is not None:
             _set(self, "highpass", check_number(o, "highpass", self.highpass, lo=0.0, lo_open=True))
         _set(self, "mask_polygons", check_polygons(o, self.mask_polygons))
+        _set(self, "stationary", check_choice(o, "stationary", self.stationary,
+                                              STATIONARY_MODES))
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -632,6 +645,7 @@ class PreprocessConfig(_Serialisable):
             "cap": self.cap,
             "highpass": self.highpass,
             "mask_polygons": [[list(v) for v in poly] for poly in self.mask_polygons],
+            "stationary": self.stationary,
         }
 
     @property

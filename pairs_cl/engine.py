@@ -18,6 +18,10 @@ runs it on a :class:`~pairs_cl.backend.Backend`.  Each pass (:meth:`Engine._run`
 8. with ``PIVConfig.denoise = 'wiener'``, the final field goes through the
    noise-adaptive filter of :mod:`pairs_cl.denoise`.
 
+Before the passes, the frames are pre-processed (:mod:`pairs_cl.preprocess`) and, with
+``PreprocessConfig.stationary = 'auto'``, the light that is the same in both is taken
+away (:mod:`pairs_cl.stationary`, on the host: both backends get the same frames).
+
 With ``CorrelationConfig.sparse_window``, in every pass that keeps the previous pass's
 window size, the windows that hold few particle images are arbitrated by windows twice
 their size on the same deformed frames (:mod:`pairs_cl.sparse_window`), between 3 and 4.
@@ -284,6 +288,14 @@ class Engine:
         recorded = (a, b)  # the frames as recorded, for the 'no signal' test
         if not pre.is_identity or backgrounds is not None:
             a, b = preprocess.apply_pair(a, b, pre, backgrounds=backgrounds)
+        # the particle images are counted on frame A with its stationary light: the
+        # count's least height follows the brightest images (pairs_cl.seeding), and the
+        # count beside a glare that is taken away would change far from it
+        counted = a
+        if pre.stationary != "none":
+            from .stationary import remove_stationary
+
+            a, b, _ = remove_stationary(a, b)
         check_texture(a, "frame A")
         check_texture(b, "frame B")
         if mask is not None:
@@ -313,13 +325,14 @@ class Engine:
             from .seeding import particle_positions, seeding_map
 
             # frame B holds the same particles
-            found = particle_positions(a, masked=masked, heights=True)
+            found = particle_positions(counted, masked=masked, heights=True)
             if plan.sparse_smoothing > 0:
-                seeding = seeding_map(a, masked=masked, positions=found)
+                seeding = seeding_map(counted, masked=masked, positions=found)
             if plan.sparse_window > 0:
                 from .sparse_window import Particles
 
                 particles = Particles(found[0], found[1], found[2])
+        del counted
         try:
             pair = _Pair(*self._backend.upload_pair(a, b), seeding=seeding,
                          particles=particles)

@@ -1,0 +1,190 @@
+"""Light that does not move between the two frames of ONE pair: found and taken away.
+
+A reflection band, the glare line of a wall, a bright body in view: light that is the
+same in frame A and frame B correlates with itself at zero displacement and pulls the
+vectors near it towards zero.  Over a sequence the per-pixel minimum removes it
+(:func:`pairs_cl.preprocess.background`); with a single pair there is no sequence, and
+the per-pixel ``min(A, B)`` alone holds, besides the stationary light, the chance
+overlaps of particle images of A and B.  :func:`stationary_light` estimates the
+stationary light from the pair itself (Adrian & Westerweel 2011, sec. 8.1: the background
+as what stays; Honkanen & Nobach 2005 for its removal before the correlation):
+
+1. ``m = min(A, B)`` pixel by pixel;
+2. the union (pixel-wise maximum) of grey openings of ``m`` by line segments of
+   :data:`LENGTH` px along x and along y (:data:`ANGLES`): a structure that holds a line
+   of that length in x or y (a band, a wall's glare line, a body) stays; a chance
+   overlap of particle images (a few px across) goes.  Oblique segments are left out: on
+   the steep flank of a band a tilted segment whose lowest pixel is a particle overlap
+   keeps it (measured: the band row of ``bench/independent_images.py`` 0.037 px RMS with
+   eight directions 22.5 degrees apart, 0.022 with x and y); a thin oblique line (under
+   ~10 px across at 45 degrees) is therefore not found, and left as it is.  Across the
+   flank of a band the segment along y keeps the minimum itself, overlaps and all, up to
+   ~L px from its ridge where the band is steeper than the noise: there the overlaps go
+   with the light (taking the opening along the flank instead left the flanks of the
+   wavy band: 0.068 px against 0.022);
+3. the local floor of the result (the median over blocks of :data:`BLOCK` px, smoothed
+   over 3x3 blocks and interpolated): what is left over it is the *excess*;
+4. the excess counts where it is over :data:`K_NOISE` times its robust spread (1.4826 x
+   the median absolute deviation: the noise of the opened minimum), in connected regions
+   that reach at least :data:`EXTENT` px in x or y (a chain of particle overlaps that
+   survived the opening, in dense seeding, is shorter), grown by :data:`GROW` px so that
+   the flanks of a band go with it.
+
+The excess there is subtracted from both frames (:func:`remove_stationary`).  Because the
+opening is at most ``m``, a frame minus the excess is at least the floor: nothing is
+clipped.  Where no region is found (a clean pair; a stagnant, seeded region whose
+particles are the same in both frames: particle images a few px across, which the
+opening drops) the frames are returned unchanged, so a false alarm of step 4 is the only
+way the treatment can touch a clean pair.
+
+Host-side (numpy and scipy), before the frames go to a backend: the OpenCL and the numpy
+backends see the same images.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["LENGTH", "ANGLES", "BLOCK", "K_NOISE", "EXTENT", "GROW", "StationaryLight",
+           "stationary_light", "remove_stationary"]
+
+#: Line segments of the opening, px: longer than a particle image (1-5 px) or a chance
+#: overlap of two, shorter than a band's or a body's extent.
+LENGTH = 15
+#: Directions of the segments, degrees (0: along x, 90: along y); see the module docstring
+#: for why no oblique ones.
+ANGLES = (0.0, 90.0)
+#: Blocks of the floor's median, px.
+BLOCK = 64
+#: Threshold of the excess, times its robust spread.
+K_NOISE = 4.0
+#: The least extent in x or y of a region of stationary light, px.
+EXTENT = 64
+#: Growth of the regions found, px (the flanks of a band under the threshold).
+GROW = 2
+
+
+@dataclass(frozen=True)
+class StationaryLight:
+    """What :func:`stationary_light` found.
+
+    Attributes
+    ----------
+    light : ndarray (H, W) float32 or None
+        The excess to subtract from both frames (0 outside the regions); None when no
+        region was found.
+    share : float
+        Share of the pixels in the regions.
+    threshold : float
+        The excess threshold (grey levels of the frames).
+    """
+
+    light: np.ndarray | None
+    share: float
+    threshold: float
+
+
+def _segment(length: int, angle: float) -> np.ndarray:
+    """A boolean footprint: a digital line segment of ``length`` pixels at ``angle``
+    degrees (counter-clockwise from +x as displayed; row = y down)."""
+    t = np.deg2rad(angle)
+    s = np.linspace(-(length - 1) / 2.0, (length - 1) / 2.0, length)
+    cols = np.rint(s * np.cos(t)).astype(int)
+    rows = np.rint(-s * np.sin(t)).astype(int)
+    r, c = int(np.abs(rows).max()), int(np.abs(cols).max())
+    fp = np.zeros((2 * r + 1, 2 * c + 1), bool)
+    fp[rows + r, cols + c] = True
+    return fp
+
+
+def _opened(m: np.ndarray, length: int, angles) -> np.ndarray:
+    from scipy import ndimage  # deferred: ~0.3-0.8 s to import
+
+    opened = []
+    for angle in angles:
+        fp = _segment(length, angle)
+        if fp.shape[0] == 1 or fp.shape[1] == 1:  # separable: the fast 1-D filters
+            opened.append(ndimage.grey_opening(m, size=fp.shape, mode="nearest"))
+        else:
+            opened.append(ndimage.grey_opening(m, footprint=fp, mode="nearest"))
+    out = opened[0].copy()
+    for o in opened[1:]:
+        np.maximum(out, o, out=out)
+    return out
+
+
+def _floor(s: np.ndarray, block: int) -> np.ndarray:
+    """The local floor: block medians, their 3x3 median, bilinear back to the pixels."""
+    from scipy import ndimage
+
+    h, w = s.shape
+    ny, nx = max(1, h // block), max(1, w // block)
+    ey, ex = np.linspace(0, h, ny + 1).astype(int), np.linspace(0, w, nx + 1).astype(int)
+    med = np.empty((ny, nx), np.float32)
+    for i in range(ny):
+        for j in range(nx):
+            med[i, j] = np.median(s[ey[i]:ey[i + 1], ex[j]:ex[j + 1]])
+    med = ndimage.median_filter(med, size=3, mode="nearest")
+    # block centres -> pixels (linear, constant beyond the outer centres)
+    cy = 0.5 * (ey[:-1] + ey[1:]) - 0.5
+    cx = 0.5 * (ex[:-1] + ex[1:]) - 0.5
+    fy = np.interp(np.arange(h), cy, np.arange(ny))
+    fx = np.interp(np.arange(w), cx, np.arange(nx))
+    return ndimage.map_coordinates(med, np.meshgrid(fy, fx, indexing="ij"), order=1,
+                                   mode="nearest").astype(np.float32)
+
+
+def stationary_light(frame_a: np.ndarray, frame_b: np.ndarray, *, length: int = LENGTH,
+                     angles=ANGLES, block: int = BLOCK, k: float = K_NOISE,
+                     extent: int = EXTENT, grow: int = GROW) -> StationaryLight:
+    """The light that is the same in both frames of a pair, from the pair alone (see the
+    module docstring).  The frames: float arrays of one shape (pre-processed)."""
+    from scipy import ndimage
+
+    m = np.minimum(np.asarray(frame_a, np.float32), np.asarray(frame_b, np.float32))
+    s = _opened(m, length, angles)
+    excess = s - _floor(s, block)
+    dev = np.abs(excess - np.median(excess))
+    spread = 1.4826 * float(np.median(dev))
+    if spread == 0.0:  # quantised, mostly flat: the mean deviation (> 0 unless constant)
+        spread = float(dev.mean())
+    threshold = k * spread
+    if threshold <= 0.0:
+        return StationaryLight(None, 0.0, threshold)
+    labels, n = ndimage.label(excess > threshold, structure=np.ones((3, 3), bool))
+    if n == 0:
+        return StationaryLight(None, 0.0, threshold)
+    keep = np.zeros(n + 1, bool)
+    for i, sl in enumerate(ndimage.find_objects(labels), start=1):
+        if sl is not None and max(sl[0].stop - sl[0].start, sl[1].stop - sl[1].start) >= extent:
+            keep[i] = True
+    if not keep.any():
+        return StationaryLight(None, 0.0, threshold)
+    region = keep[labels]
+    if grow > 0:
+        region = ndimage.binary_dilation(region, iterations=grow)
+    light = np.where(region, np.maximum(excess, 0.0), 0.0).astype(np.float32)
+    if _integral(frame_a) and _integral(frame_b):
+        # whole grey levels (rounded down: a frame minus the light stays at least the
+        # floor), so that the frames keep their lattice of grey levels: the noise floors
+        # measured on it (pairs_cl.lattice: particle detection, 'no signal' test) are
+        # those of the camera, everywhere
+        np.floor(light, out=light)
+    return StationaryLight(light, float(region.mean()), threshold)
+
+
+def _integral(frame) -> bool:
+    f = np.asarray(frame)
+    return f.dtype.kind in "iub" or bool(np.all(f == np.rint(f)))
+
+
+def remove_stationary(frame_a: np.ndarray, frame_b: np.ndarray, **kw
+                      ) -> tuple[np.ndarray, np.ndarray, StationaryLight]:
+    """Both frames minus their stationary light (:func:`stationary_light`; the frames
+    themselves, unchanged, where none was found) and what was found."""
+    found = stationary_light(frame_a, frame_b, **kw)
+    if found.light is None:
+        return frame_a, frame_b, found
+    return frame_a - found.light, frame_b - found.light, found

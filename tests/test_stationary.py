@@ -1,0 +1,151 @@
+"""The stationary light of one pair (pairs_cl.stationary): found, taken away, left alone."""
+
+import numpy as np
+import pytest
+
+import pairs_cl
+from pairs_cl import ConfigError
+from pairs_cl.preprocess import PreprocessConfig, apply_pair
+from pairs_cl.stationary import remove_stationary, stationary_light
+from pairs_cl.synthetic import ParticleImageSpec, Uniform, make_pair
+
+SHAPE = (256, 256)
+SHIFT = (3.3, -1.6)
+# 16-bit, some noise (0.5 % of full scale), 0.03 particles/px of 2.6 px
+SPEC = ParticleImageSpec(density=0.03, diameter=2.6, noise=0.005, background=0.02,
+                         bit_depth=16)
+BAND = 40000.0  # peak of the band, grey levels (0.6 of full scale)
+
+
+def _band(shape=SHAPE, row=0.6):
+    """A reflection band along x (1/e^2 half-width 4 px, wavy by +-3 px), as
+    tests/independent_render.py draws it."""
+    h, w = shape
+    yy = np.arange(h, dtype=np.float64)[:, None]
+    xx = np.arange(w, dtype=np.float64)[None, :]
+    centre = row * h + 3.0 * np.sin(2 * np.pi * xx / (0.8 * w))
+    return BAND * np.exp(-2.0 * ((yy - centre) / 4.0) ** 2)
+
+
+def _distance(shape=SHAPE, row=0.6):
+    """Distance in y of every pixel from the band's centre line."""
+    h, w = shape
+    yy = np.arange(h, dtype=np.float64)[:, None]
+    xx = np.arange(w, dtype=np.float64)[None, :]
+    return np.abs(yy - (row * h + 3.0 * np.sin(2 * np.pi * xx / (0.8 * w))))
+
+
+def _pair(field=None, band=None, seed=3):
+    p = make_pair(SHAPE, field or Uniform(*SHIFT), SPEC, seed=seed)
+    a, b = p.frame_a.astype(np.float32), p.frame_b.astype(np.float32)
+    if band is not None:
+        band = np.rint(band).astype(np.float32)  # whole grey levels, as a camera gives
+        a, b = a + band, b + band
+    return a, b
+
+
+def test_the_band_is_found_and_taken_away():
+    band = _band()
+    a, b = _pair(band=band)
+    found = stationary_light(a, b)
+    assert found.light is not None
+    inside = band > 0.1 * BAND
+    # the band is found where it is: the light it left is within 3 % of its peak there
+    # (the rest: the noise's min of two frames, the chance overlaps the opening leaves,
+    # and the flanks under the threshold; 1.1 % measured)
+    assert np.sqrt(np.mean((found.light - band)[inside] ** 2)) < 0.03 * BAND
+    # and nothing away from it: the threshold (1.5 % of the peak here) is crossed 5.8 px
+    # from the band's centre; the opening along y keeps the minimum itself up to L - 1 =
+    # 14 px beyond, where the band is steeper than the noise; the region grows by 2 px:
+    # no light over 5.8 + 14 + 2 = 21.8 px from the centre
+    assert np.all(found.light[_distance() > 21.8] == 0)
+    assert 0.04 < found.share < 0.1  # measured 7.1 %
+    a2, b2, _ = remove_stationary(a, b)
+    # control: the raw pixel-wise minimum keeps the particle overlaps on the band; the
+    # opening does not (they would be subtracted from both frames, taking signal away)
+    m = np.minimum(a, b)
+    floor = np.median(m)
+    raw = np.sqrt(np.mean(((m - floor) - band)[inside] ** 2))
+    kept = np.sqrt(np.mean((found.light - band)[inside] ** 2))
+    assert kept < 0.5 * raw
+    # nothing is clipped: a frame minus the light is at least the floor
+    assert a2.min() >= 0.0 and b2.min() >= 0.0
+
+
+def test_a_clean_pair_is_left_unchanged():
+    a, b = _pair()
+    found = stationary_light(a, b)
+    assert found.light is None and found.share == 0.0
+    a2, b2, _ = remove_stationary(a, b)
+    assert a2 is a and b2 is b  # the very arrays: nothing changed
+    # control: the same particles with the band are changed
+    band = _band()
+    assert stationary_light(a + band.astype(np.float32), b + band.astype(np.float32)
+                            ).light is not None
+
+
+def _stagnant(x, y):
+    """The uniform shift outside a 96 px square, no motion inside it."""
+    inside = (np.abs(x - 128) < 48) & (np.abs(y - 128) < 48)
+    return np.where(inside, 0.0, SHIFT[0]), np.where(inside, 0.0, SHIFT[1])
+
+
+def test_a_seeded_stagnant_region_is_not_taken_for_stationary_light():
+    # its particles are the same in both frames (A = B there but for the noise): the
+    # opening drops particle images, so nothing is found and its zero vectors stay
+    a, b = _pair(field=_stagnant)
+    assert np.corrcoef(a[96:160, 96:160].ravel(), b[96:160, 96:160].ravel())[0, 1] > 0.9
+    assert stationary_light(a, b).light is None
+    # control: a band across the same pair is found
+    band = _band(row=0.85)
+    assert stationary_light(a + band.astype(np.float32), b + band.astype(np.float32)
+                            ).light is not None
+
+
+def _errors(cfg, a, b):
+    ds = pairs_cl.Engine(cfg, backend="numpy").process(a, b)
+    y, x = np.meshgrid(ds.y.values, ds.x.values, indexing="ij")
+    near = np.abs(y - 0.6 * SHAPE[0]) < 24  # the vectors on and near the band
+    err = np.hypot(ds.u.values - SHIFT[0], ds.v.values - SHIFT[1])
+    return float(np.sqrt(np.mean(err[near] ** 2))), ds
+
+
+def test_the_engine_takes_the_band_away_with_stationary_auto():
+    base = pairs_cl.preset("standard")
+    a, b = _pair(band=_band())
+    kept, _ = _errors(base.replace(preprocess=PreprocessConfig(stationary="none")), a, b)
+    taken, ds = _errors(base.replace(preprocess=PreprocessConfig(stationary="auto")), a, b)
+    # measured 0.50 px with the band kept (its zero-displacement peak wins windows on it)
+    # and 0.023 px with it taken away (the numpy backend, 'standard')
+    assert kept > 0.3  # control: the band does pull the vectors
+    assert taken < 0.06
+    assert ds.attrs["config"]  # the option travels in the result's config
+    assert '"stationary": "auto"' in ds.attrs["config"]
+
+
+def test_preprocess_apply_pair_leaves_the_light_to_the_engine():
+    # per-frame pre-processing does not take the pair's light (the engine does, after it)
+    a, b = _pair(band=_band())
+    got = apply_pair(a, b, PreprocessConfig(stationary="auto"))
+    np.testing.assert_array_equal(got[0], a)
+    assert PreprocessConfig(stationary="auto").is_identity
+
+
+def test_the_light_is_whole_grey_levels_on_integer_frames():
+    # so that the frames keep their lattice of grey levels (noise floors of
+    # pairs_cl.lattice); control: float frames of fractional levels keep fractions
+    a, b = _pair(band=_band())
+    light = stationary_light(a, b).light
+    assert np.all(light == np.floor(light))
+    frac = stationary_light(a + 0.25, b + 0.5).light
+    assert not np.all(frac == np.floor(frac))
+
+
+def test_the_option_is_validated_and_serialised():
+    cfg = PreprocessConfig(stationary="AUTO")
+    assert cfg.stationary == "auto"
+    assert PreprocessConfig.from_dict(cfg.to_dict()) == cfg
+    assert PreprocessConfig().stationary == "none"
+    with pytest.raises(ConfigError, match=r"PreprocessConfig\.stationary must be one of "
+                                          r"'none', 'auto'"):
+        PreprocessConfig(stationary="min")
