@@ -16,6 +16,7 @@ from typing import Any
 
 from pairs_cl.config import (
     INTERPOLATIONS,
+    STATIONARY_MODES,
     SUBPIXEL_METHODS,
     UNCERTAINTY_METHODS,
     WEIGHTINGS,
@@ -61,6 +62,11 @@ FIELDS: tuple[Field, ...] = (
           "'wiener': a final filter that measures the field's noise and removes only what "
           "the noise swamps (nothing on clean images); 'none': the field as measured.",
           DENOISERS),
+    Field(("preprocess", "stationary"), "Stationary light", "choice", "advanced",
+          "'auto': light that is the same in both frames (a reflection band, a wall's "
+          "glare line, a body) is found in the pair and taken away before the "
+          "correlation; a pair without it is left unchanged.",
+          STATIONARY_MODES),
     Field(("validation", "method"), "Validation", "choice", "advanced",
           "Normalized median test (Westerweel & Scarano 2005), classic median test, or none.",
           ("median", "classic", "none")),

@@ -127,13 +127,25 @@ def _floor(s: np.ndarray, block: int) -> np.ndarray:
         for j in range(nx):
             med[i, j] = np.median(s[ey[i]:ey[i + 1], ex[j]:ex[j + 1]])
     med = ndimage.median_filter(med, size=3, mode="nearest")
-    # block centres -> pixels (linear, constant beyond the outer centres)
-    cy = 0.5 * (ey[:-1] + ey[1:]) - 0.5
-    cx = 0.5 * (ex[:-1] + ex[1:]) - 0.5
-    fy = np.interp(np.arange(h), cy, np.arange(ny))
-    fx = np.interp(np.arange(w), cx, np.arange(nx))
-    return ndimage.map_coordinates(med, np.meshgrid(fy, fx, indexing="ij"), order=1,
-                                   mode="nearest").astype(np.float32)
+    # block centres -> pixels, linear (constant beyond the outer centres), separably
+    wy = _linear_weights(h, 0.5 * (ey[:-1] + ey[1:]) - 0.5)
+    wx = _linear_weights(w, 0.5 * (ex[:-1] + ex[1:]) - 0.5)
+    return (wy @ med @ wx.T).astype(np.float32)
+
+
+def _linear_weights(n: int, centres: np.ndarray) -> np.ndarray:
+    """(n, len(centres)) weights of linear interpolation from the centres to 0..n-1."""
+    k = centres.size
+    out = np.zeros((n, k), np.float32)
+    if k == 1:
+        out[:, 0] = 1.0
+        return out
+    f = np.interp(np.arange(n), centres, np.arange(k))
+    i = np.minimum(f.astype(int), k - 2)
+    t = (f - i).astype(np.float32)
+    out[np.arange(n), i] = 1.0 - t
+    out[np.arange(n), i + 1] += t
+    return out
 
 
 def stationary_light(frame_a: np.ndarray, frame_b: np.ndarray, *, length: int = LENGTH,
@@ -151,9 +163,10 @@ def stationary_light(frame_a: np.ndarray, frame_b: np.ndarray, *, length: int = 
     if spread == 0.0:  # quantised, mostly flat: the mean deviation (> 0 unless constant)
         spread = float(dev.mean())
     threshold = k * spread
-    if threshold <= 0.0:
+    above = excess > threshold
+    if threshold <= 0.0 or not above.any():
         return StationaryLight(None, 0.0, threshold)
-    labels, n = ndimage.label(excess > threshold, structure=np.ones((3, 3), bool))
+    labels, n = ndimage.label(above, structure=np.ones((3, 3), bool))
     if n == 0:
         return StationaryLight(None, 0.0, threshold)
     keep = np.zeros(n + 1, bool)
@@ -163,8 +176,8 @@ def stationary_light(frame_a: np.ndarray, frame_b: np.ndarray, *, length: int = 
     if not keep.any():
         return StationaryLight(None, 0.0, threshold)
     region = keep[labels]
-    if grow > 0:
-        region = ndimage.binary_dilation(region, iterations=grow)
+    if grow > 0:  # by a square (separable: fast), as ``grow`` 8-connected dilations
+        region = ndimage.maximum_filter(region, size=2 * grow + 1, mode="constant")
     light = np.where(region, np.maximum(excess, 0.0), 0.0).astype(np.float32)
     if _integral(frame_a) and _integral(frame_b):
         # whole grey levels (rounded down: a frame minus the light stays at least the

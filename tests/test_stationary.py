@@ -149,3 +149,18 @@ def test_the_option_is_validated_and_serialised():
     with pytest.raises(ConfigError, match=r"PreprocessConfig\.stationary must be one of "
                                           r"'none', 'auto'"):
         PreprocessConfig(stationary="min")
+
+
+def test_both_backends_get_the_same_frames(runtime):
+    # host-side: the OpenCL and the numpy backends see the same treated frames, so their
+    # fields agree to the backends' float32 agreement (tests/test_engine.py: 2e-3 px)
+    cfg = pairs_cl.preset("standard").replace(preprocess=PreprocessConfig(stationary="auto"))
+    a, b = _pair(band=_band())
+    cl = pairs_cl.Engine(cfg, runtime=runtime).process(a, b)
+    ref = pairs_cl.Engine(cfg, backend="numpy").process(a, b)
+    assert np.max(np.abs(cl.u.values - ref.u.values)) < 2e-3
+    assert np.max(np.abs(cl.v.values - ref.v.values)) < 2e-3
+    # control: the band is gone on OpenCL too (0.5 px near it when kept)
+    near = np.abs(cl.y.values - 0.6 * SHAPE[0]) < 24
+    err = np.hypot(cl.u.values - SHIFT[0], cl.v.values - SHIFT[1])[near]
+    assert np.sqrt(np.mean(err ** 2)) < 0.06
