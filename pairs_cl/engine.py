@@ -291,11 +291,11 @@ class Engine:
         # the particle images are counted on frame A with its stationary light: the
         # count's least height follows the brightest images (pairs_cl.seeding), and the
         # count beside a glare that is taken away would change far from it
-        counted = a
+        counted, stationary = a, None
         if pre.stationary != "none":
             from .stationary import remove_stationary
 
-            a, b, _ = remove_stationary(a, b)
+            a, b, stationary = remove_stationary(a, b)
         check_texture(a, "frame A")
         check_texture(b, "frame B")
         if mask is not None:
@@ -354,6 +354,9 @@ class Engine:
                             stacklevel)
         if noise is not None:
             data.attrs["denoise_noise_px"], data.attrs["denoise_change_px"] = noise
+        if stationary is not None:
+            # the share of the frame whose stationary light was taken away (0: none found)
+            data.attrs["stationary_share"] = stationary.share
         if result.sparse_share is not None:
             (data.attrs["sparse_window_judged"],
              data.attrs["sparse_window_taken"]) = result.sparse_share

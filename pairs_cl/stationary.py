@@ -27,8 +27,9 @@ as what stays; Honkanen & Nobach 2005 for its removal before the correlation):
 4. the excess counts where it is over :data:`K_NOISE` times its robust spread (1.4826 x
    the median absolute deviation: the noise of the opened minimum), in connected regions
    that reach at least :data:`EXTENT` px in x or y (a chain of particle overlaps that
-   survived the opening, in dense seeding, is shorter), grown by :data:`GROW` px so that
-   the flanks of a band go with it.
+   survived the opening is shorter) and are at most :data:`THICK` px thick on average
+   (a band, a glare line, a rod; not a wall with its glow, not a body), grown by
+   :data:`GROW` px so that the flanks of a band go with it.
 
 The excess there is subtracted from both frames (:func:`remove_stationary`).  Because the
 opening is at most ``m``, a frame minus the excess is at least the floor: nothing is
@@ -47,7 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LENGTH", "ANGLES", "BLOCK", "K_NOISE", "EXTENT", "GROW", "StationaryLight",
+__all__ = ["LENGTH", "ANGLES", "BLOCK", "K_NOISE", "EXTENT", "THICK", "GROW", "StationaryLight",
            "stationary_light", "remove_stationary"]
 
 #: Line segments of the opening, px: longer than a particle image (1-5 px) or a chance
@@ -60,8 +61,17 @@ ANGLES = (0.0, 90.0)
 BLOCK = 64
 #: Threshold of the excess, times its robust spread.
 K_NOISE = 4.0
-#: The least extent in x or y of a region of stationary light, px.
-EXTENT = 64
+#: The least extent in x or y of a region of stationary light, px: chains of particle
+#: overlaps that survive the opening reach 66-80 px (8-bit saturated particles, 3.5 px
+#: images), a band crosses the frame.
+EXTENT = 128
+#: The largest mean thickness (area over extent) of a region, px: a band, a glare line,
+#: a thin rod (the band rows: 13-17 px); a wall's glow with the solid's edge (52 px on
+#: the wall-glare condition of pairs_cl.synthetic, 48 on OpenPIV's 2image pairs) or a
+#: body (the impeller of Camera1-0101: 33-54) is left as it is: there the light marks a
+#: solid, whose vectors read ~0 with it and noise without it (mask it), and the fluid
+#: beside it is slow.
+THICK = 32.0
 #: Growth of the regions found, px (the flanks of a band under the threshold).
 GROW = 2
 
@@ -150,7 +160,8 @@ def _linear_weights(n: int, centres: np.ndarray) -> np.ndarray:
 
 def stationary_light(frame_a: np.ndarray, frame_b: np.ndarray, *, length: int = LENGTH,
                      angles=ANGLES, block: int = BLOCK, k: float = K_NOISE,
-                     extent: int = EXTENT, grow: int = GROW) -> StationaryLight:
+                     extent: int = EXTENT, thick: float = THICK, grow: int = GROW
+                     ) -> StationaryLight:
     """The light that is the same in both frames of a pair, from the pair alone (see the
     module docstring).  The frames: float arrays of one shape (pre-processed)."""
     from scipy import ndimage
@@ -170,9 +181,12 @@ def stationary_light(frame_a: np.ndarray, frame_b: np.ndarray, *, length: int = 
     if n == 0:
         return StationaryLight(None, 0.0, threshold)
     keep = np.zeros(n + 1, bool)
+    areas = np.bincount(labels.ravel(), minlength=n + 1)
     for i, sl in enumerate(ndimage.find_objects(labels), start=1):
-        if sl is not None and max(sl[0].stop - sl[0].start, sl[1].stop - sl[1].start) >= extent:
-            keep[i] = True
+        if sl is None:
+            continue
+        reach = max(sl[0].stop - sl[0].start, sl[1].stop - sl[1].start)
+        keep[i] = reach >= extent and areas[i] <= thick * reach
     if not keep.any():
         return StationaryLight(None, 0.0, threshold)
     region = keep[labels]

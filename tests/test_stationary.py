@@ -119,7 +119,8 @@ def test_the_engine_takes_the_band_away_with_stationary_auto():
     # and 0.023 px with it taken away (the numpy backend, 'standard')
     assert kept > 0.3  # control: the band does pull the vectors
     assert taken < 0.06
-    assert ds.attrs["config"]  # the option travels in the result's config
+    assert 0.04 < ds.attrs["stationary_share"] < 0.1  # the band's rows, as found above
+    assert "stationary_share" not in _errors(base, a, b)[1].attrs  # off: not reported
     assert '"stationary": "auto"' in ds.attrs["config"]
 
 
