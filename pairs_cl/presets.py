@@ -18,7 +18,8 @@ accurate         64/32 -> 32/16 -> 32/8 -> 32/8 + 4 iterations,      final resul
                  per-vector uncertainty (u_std, v_std),
                  noise-adaptive Wiener filter of the final field,
                  the field between sparse particles smoothed,
-                 sparse windows arbitrated by windows twice the size
+                 sparse windows arbitrated by windows twice the size,
+                 a pair's stationary band or glare line taken away
 high-resolution  the Blackman 4 passes + 4 more 32/8 iterations,     small structures, low bias
                  B-spline 7 in the last two, point predictor
 adaptive         the Blackman 4 passes (accurate before issue 13)    flows with both large and
@@ -33,6 +34,7 @@ from .config import (
     DeformationConfig,
     PassConfig,
     PIVConfig,
+    PreprocessConfig,
     ValidationConfig,
 )
 from .errors import ConfigError
@@ -92,7 +94,14 @@ def _accurate() -> PIVConfig:
     # DeformationConfig.gradient_relaxation (the final iterations over-relaxed in strong
     # gradients, pairs_cl.relaxation) is left off: 2 takes the independent renderer's tanh
     # shear at 512 px from 0.165 to 0.122 px, but the real pairs 2image_2 / 2image_5 get
-    # more outliers (0.12 -> 0.20 %, 0.15 -> 0.27 %: docs/presets.md, "Strong gradients")
+    # more outliers (0.12 -> 0.20 %, 0.15 -> 0.27 %: docs/presets.md, "Strong gradients");
+    # light that is the same in both frames and lies in thin extended regions (a
+    # reflection band, a glare line: pairs_cl.stationary) is found in the pair and taken
+    # away: the independent renderer's band rows at 512 px 0.338 / 0.341 -> 0.022 / 0.021
+    # px (PaIRS-UniNa 0.311 / 0.314), every other row, the synthetic conditions, the MTF
+    # and OpenPIV's 2image pairs unchanged (nothing found), Camera1-0101 0.17 -> 0.15 %
+    # outliers, Pattern_1-10 5 -> 4 vectors; +0.25 s per MPx on the host
+    # (docs/presets.md, "Stationary light of one pair")
     return PIVConfig(
         passes=(PassConfig(64, 32), PassConfig(32, 16), PassConfig(32, 8), PassConfig(32, 8)),
         correlation=CorrelationConfig(weighting="gaussian", gaussian_sigma=0.3,
@@ -105,6 +114,7 @@ def _accurate() -> PIVConfig:
                                       sparse_smoothing=0.6),
         final_iterations=4,
         denoise="wiener",
+        preprocess=PreprocessConfig(stationary="auto"),
     )
 
 

@@ -165,3 +165,28 @@ def test_both_backends_get_the_same_frames(runtime):
     near = np.abs(cl.y.values - 0.6 * SHAPE[0]) < 24
     err = np.hypot(cl.u.values - SHIFT[0], cl.v.values - SHIFT[1])[near]
     assert np.sqrt(np.mean(err ** 2)) < 0.06
+
+
+def test_a_lit_solid_is_left_as_it_is():
+    # a wall: the lower 56 rows a lit solid without particles (its light 0.3 of full
+    # scale, textured along x), the fluid above glowing next to it: a region 32-40 px
+    # thick on average, over THICK: left (its vectors read ~0 with the light and noise
+    # without it: mask it)
+    a, b = _pair()
+    yy, xx = np.mgrid[: SHAPE[0], : SHAPE[1]]
+    wall = 200
+    glow = np.where(yy >= wall, 20000.0 * (0.8 + 0.2 * np.sin(xx / 5.0)),
+                    20000.0 * np.exp(-(wall - yy) / 12.0))
+    glow = np.rint(glow).astype(np.float32)
+    solid_a = np.where(yy >= wall, glow + (a - np.median(a)) * 0.1, a + glow)
+    solid_b = np.where(yy >= wall, glow + (b - np.median(b)) * 0.1, b + glow)
+    found = stationary_light(np.rint(solid_a), np.rint(solid_b))
+    assert found.light is None
+    # control: with the thickness allowed up to 40 px it is found (19 % of the frame)
+    assert stationary_light(np.rint(solid_a), np.rint(solid_b), thick=40.0).light is not None
+
+
+def test_accurate_takes_the_stationary_light_and_the_other_presets_do_not():
+    assert pairs_cl.preset("accurate").preprocess.stationary == "auto"
+    others = set(pairs_cl.preset_names()) - {"accurate"}
+    assert {pairs_cl.preset(n).preprocess.stationary for n in others} == {"none"}
