@@ -28,8 +28,10 @@ as what stays; Honkanen & Nobach 2005 for its removal before the correlation):
    the median absolute deviation: the noise of the opened minimum), in connected regions
    that reach at least :data:`EXTENT` px in x or y (a chain of particle overlaps that
    survived the opening is shorter) and are at most :data:`THICK` px thick on average
-   (a band, a glare line, a rod; not a wall with its glow, not a body), grown by
-   :data:`GROW` px so that the flanks of a band go with it.
+   (a band, a glare line, a rod; not a wall with its glow, not a body), and whose
+   spread of ``A - B`` is at most :data:`SHOT` times that outside them (not a light whose
+   shot noise drowns the particle images on it), grown by :data:`GROW` px so that the
+   flanks of a band go with it.
 
 The excess there is subtracted from both frames (:func:`remove_stationary`).  Because the
 opening is at most ``m``, a frame minus the excess is at least the floor: nothing is
@@ -48,8 +50,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LENGTH", "ANGLES", "BLOCK", "K_NOISE", "EXTENT", "THICK", "GROW", "StationaryLight",
-           "stationary_light", "remove_stationary"]
+__all__ = ["LENGTH", "ANGLES", "BLOCK", "K_NOISE", "EXTENT", "THICK", "SHOT", "GROW",
+           "StationaryLight", "stationary_light", "remove_stationary"]
 
 #: Line segments of the opening, px: longer than a particle image (1-5 px) or a chance
 #: overlap of two, shorter than a band's or a body's extent.
@@ -72,6 +74,12 @@ EXTENT = 128
 #: solid, whose vectors read ~0 with it and noise without it (mask it), and the fluid
 #: beside it is slow.
 THICK = 32.0
+#: The largest spread of A - B in a region, times its spread outside the regions: where
+#: the light's shot noise is larger, the particle images on it are lost in it, and the
+#: light taken away leaves noise whose random vectors are worse than the zeros it gave
+#: (the band of the independent renderer with particles of SNR 4 / 8 / 30, ratio 11.4 /
+#: 8.9 / 3.4: 0.72 -> 1.40 / 0.67 -> 0.81 / 0.56 -> 0.34 px; SNR ~700: 1.11).
+SHOT = 5.0
 #: Growth of the regions found, px (the flanks of a band under the threshold).
 GROW = 2
 
@@ -160,8 +168,8 @@ def _linear_weights(n: int, centres: np.ndarray) -> np.ndarray:
 
 def stationary_light(frame_a: np.ndarray, frame_b: np.ndarray, *, length: int = LENGTH,
                      angles=ANGLES, block: int = BLOCK, k: float = K_NOISE,
-                     extent: int = EXTENT, thick: float = THICK, grow: int = GROW
-                     ) -> StationaryLight:
+                     extent: int = EXTENT, thick: float = THICK, shot: float | None = SHOT,
+                     grow: int = GROW) -> StationaryLight:
     """The light that is the same in both frames of a pair, from the pair alone (see the
     module docstring).  The frames: float arrays of one shape (pre-processed)."""
     from scipy import ndimage
@@ -181,12 +189,21 @@ def stationary_light(frame_a: np.ndarray, frame_b: np.ndarray, *, length: int = 
     if n == 0:
         return StationaryLight(None, 0.0, threshold)
     keep = np.zeros(n + 1, bool)
-    areas = np.bincount(labels.ravel(), minlength=n + 1)
+    flat = labels.ravel()
+    areas = np.bincount(flat, minlength=n + 1)
     for i, sl in enumerate(ndimage.find_objects(labels), start=1):
         if sl is None:
             continue
         reach = max(sl[0].stop - sl[0].start, sl[1].stop - sl[1].start)
         keep[i] = reach >= extent and areas[i] <= thick * reach
+    if keep.any() and shot is not None:
+        # the spread of A - B in each region over that outside all of them: the light's
+        # shot noise, where the particle images are lost in it
+        d = (np.asarray(frame_a, np.float64) - np.asarray(frame_b, np.float64)).ravel()
+        s1 = np.bincount(flat, weights=d, minlength=n + 1)
+        s2 = np.bincount(flat, weights=d * d, minlength=n + 1)
+        var = s2 / np.maximum(areas, 1) - (s1 / np.maximum(areas, 1)) ** 2
+        keep &= np.sqrt(np.maximum(var, 0.0)) <= shot * np.sqrt(max(var[0], 1e-30))
     if not keep.any():
         return StationaryLight(None, 0.0, threshold)
     region = keep[labels]
