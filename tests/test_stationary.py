@@ -190,3 +190,22 @@ def test_accurate_takes_the_stationary_light_and_the_other_presets_do_not():
     assert pairs_cl.preset("accurate").preprocess.stationary == "auto"
     others = set(pairs_cl.preset_names()) - {"accurate"}
     assert {pairs_cl.preset(n).preprocess.stationary for n in others} == {"none"}
+
+
+def test_a_band_whose_shot_noise_drowns_the_particles_is_left():
+    # the band's own noise (independent in A and B, 8000 grey levels at its peak) over
+    # particle images of ~1300: the spread of A - B on it is ~12x that elsewhere, over
+    # SHOT (5): taking the band would leave noise whose random vectors are worse than the
+    # zeros (the independent renderer at SNR 4: 0.72 -> 1.40 px)
+    faint = ParticleImageSpec(density=0.03, diameter=2.6, peak_intensity=0.02, noise=0.005,
+                              background=0.02, bit_depth=16)
+    p = make_pair(SHAPE, Uniform(*SHIFT), faint, seed=3)
+    band = np.rint(_band()).astype(np.float32)
+    rng = np.random.default_rng(0)
+    noisy = [np.rint(f.astype(np.float32) + band
+                     + 8000.0 * np.sqrt(band / BAND) * rng.standard_normal(SHAPE))
+             for f in (p.frame_a, p.frame_b)]
+    noisy = [np.clip(f, 0, None).astype(np.float32) for f in noisy]
+    assert stationary_light(*noisy).light is None
+    # control: without the shot-noise rule the band is found
+    assert stationary_light(*noisy, shot=None).light is not None
