@@ -11,7 +11,7 @@ as what stays; Honkanen & Nobach 2005 for its removal before the correlation):
 
 1. ``m = min(A, B)`` pixel by pixel;
 2. the union (pixel-wise maximum) of grey openings of ``m`` by line segments of
-   :data:`LENGTH` px along x and along y (:data:`ANGLES`): a structure that holds a line
+   :data:`LENGTH` px along x and along y: a structure that holds a line
    of that length in x or y (a band, a wall's glare line, a body) stays; a chance
    overlap of particle images (a few px across) goes.  Oblique segments are left out: on
    the steep flank of a band a tilted segment whose lowest pixel is a particle overlap
@@ -50,15 +50,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LENGTH", "ANGLES", "BLOCK", "K_NOISE", "EXTENT", "THICK", "SHOT", "GROW",
+__all__ = ["LENGTH", "BLOCK", "K_NOISE", "EXTENT", "THICK", "SHOT", "GROW",
            "StationaryLight", "stationary_light", "remove_stationary"]
 
 #: Line segments of the opening, px: longer than a particle image (1-5 px) or a chance
 #: overlap of two, shorter than a band's or a body's extent.
 LENGTH = 15
-#: Directions of the segments, degrees (0: along x, 90: along y); see the module docstring
-#: for why no oblique ones.
-ANGLES = (0.0, 90.0)
 #: Blocks of the floor's median, px.
 BLOCK = 64
 #: Threshold of the excess, times its robust spread.
@@ -104,39 +101,61 @@ class StationaryLight:
     threshold: float
 
 
-def _segment(length: int, angle: float) -> np.ndarray:
-    """A boolean footprint: a digital line segment of ``length`` pixels at ``angle``
-    degrees (counter-clockwise from +x as displayed; row = y down)."""
-    t = np.deg2rad(angle)
-    s = np.linspace(-(length - 1) / 2.0, (length - 1) / 2.0, length)
-    cols = np.rint(s * np.cos(t)).astype(int)
-    rows = np.rint(-s * np.sin(t)).astype(int)
-    r, c = int(np.abs(rows).max()), int(np.abs(cols).max())
-    fp = np.zeros((2 * r + 1, 2 * c + 1), bool)
-    fp[rows + r, cols + c] = True
-    return fp
+def _running(x: np.ndarray, length: int, axis: int, op) -> np.ndarray:
+    """The running ``op`` (np.minimum or np.maximum) over ``length`` (odd) samples
+    centred on each, along ``axis``, the edges continued by their last value (scipy's
+    ``mode='nearest'``); by doubling: log2(length) + 1 passes, numpy only."""
+    half = length // 2
+    pad = [(0, 0), (0, 0)]
+    pad[axis] = (half, half)
+    y = np.pad(x, pad, mode="edge")
+    n = x.shape[axis]
+
+    def cut(a, start, size):
+        return a[start:start + size] if axis == 0 else a[:, start:start + size]
+
+    span, w = 1, y
+    while 2 * span <= length:
+        size = w.shape[axis] - span
+        w = op(cut(w, 0, size), cut(w, span, size))
+        span *= 2
+    # w[j] covers span samples from j: two of them cover the window
+    return op(cut(w, 0, n), cut(w, length - span, n))
 
 
-def _opened(m: np.ndarray, length: int, angles) -> np.ndarray:
-    from scipy import ndimage  # deferred: ~0.3-0.8 s to import
-
-    opened = []
-    for angle in angles:
-        fp = _segment(length, angle)
-        if fp.shape[0] == 1 or fp.shape[1] == 1:  # separable: the fast 1-D filters
-            opened.append(ndimage.grey_opening(m, size=fp.shape, mode="nearest"))
-        else:
-            opened.append(ndimage.grey_opening(m, footprint=fp, mode="nearest"))
-    out = opened[0].copy()
-    for o in opened[1:]:
-        np.maximum(out, o, out=out)
+def _opened(m: np.ndarray, length: int) -> np.ndarray:
+    """The pixel-wise maximum of the grey openings of ``m`` by segments of ``length``
+    px along x and along y (numpy only: the engine's start-up imports no scipy)."""
+    out = None
+    for axis in (1, 0):
+        o = _running(_running(m, length, axis, np.minimum), length, axis, np.maximum)
+        out = o if out is None else np.maximum(out, o, out=out)
     return out
+
+
+def _median3(g: np.ndarray) -> np.ndarray:
+    """The 3x3 median of a small grid, the edges continued (scipy's median_filter with
+    ``mode='nearest'``)."""
+    p = np.pad(g, 1, mode="edge")
+    h, w = g.shape
+    stack = [p[i:i + h, j:j + w] for i in range(3) for j in range(3)]
+    return np.median(np.stack(stack), axis=0).astype(g.dtype)
+
+
+def _long_enough(above: np.ndarray, extent: int) -> bool:
+    """Whether the pixels over the threshold can hold a region reaching ``extent`` px in
+    x or y: a run of that many columns (rows) each holding one (a necessary condition,
+    numpy only, so that a pair without such light imports no scipy)."""
+    for axis in (0, 1):
+        hit = above.any(axis=axis).astype(np.int8)
+        edges = np.flatnonzero(np.diff(np.concatenate(([0], hit, [0]))))
+        if edges.size and int((edges[1::2] - edges[0::2]).max()) >= extent:
+            return True
+    return False
 
 
 def _floor(s: np.ndarray, block: int) -> np.ndarray:
     """The local floor: block medians, their 3x3 median, bilinear back to the pixels."""
-    from scipy import ndimage
-
     h, w = s.shape
     ny, nx = max(1, h // block), max(1, w // block)
     ey, ex = np.linspace(0, h, ny + 1).astype(int), np.linspace(0, w, nx + 1).astype(int)
@@ -144,7 +163,7 @@ def _floor(s: np.ndarray, block: int) -> np.ndarray:
     for i in range(ny):
         for j in range(nx):
             med[i, j] = np.median(s[ey[i]:ey[i + 1], ex[j]:ex[j + 1]])
-    med = ndimage.median_filter(med, size=3, mode="nearest")
+    med = _median3(med)
     # block centres -> pixels, linear (constant beyond the outer centres), separably
     wy = _linear_weights(h, 0.5 * (ey[:-1] + ey[1:]) - 0.5)
     wx = _linear_weights(w, 0.5 * (ex[:-1] + ex[1:]) - 0.5)
@@ -167,15 +186,13 @@ def _linear_weights(n: int, centres: np.ndarray) -> np.ndarray:
 
 
 def stationary_light(frame_a: np.ndarray, frame_b: np.ndarray, *, length: int = LENGTH,
-                     angles=ANGLES, block: int = BLOCK, k: float = K_NOISE,
+                     block: int = BLOCK, k: float = K_NOISE,
                      extent: int = EXTENT, thick: float = THICK, shot: float | None = SHOT,
                      grow: int = GROW) -> StationaryLight:
     """The light that is the same in both frames of a pair, from the pair alone (see the
     module docstring).  The frames: float arrays of one shape (pre-processed)."""
-    from scipy import ndimage
-
     m = np.minimum(np.asarray(frame_a, np.float32), np.asarray(frame_b, np.float32))
-    s = _opened(m, length, angles)
+    s = _opened(m, length)
     excess = s - _floor(s, block)
     dev = np.abs(excess - np.median(excess))
     spread = 1.4826 * float(np.median(dev))
@@ -183,8 +200,10 @@ def stationary_light(frame_a: np.ndarray, frame_b: np.ndarray, *, length: int = 
         spread = float(dev.mean())
     threshold = k * spread
     above = excess > threshold
-    if threshold <= 0.0 or not above.any():
+    if threshold <= 0.0 or not _long_enough(above, extent):
         return StationaryLight(None, 0.0, threshold)
+    from scipy import ndimage  # deferred (~0.3-0.8 s to import): only where one may be
+
     labels, n = ndimage.label(above, structure=np.ones((3, 3), bool))
     if n == 0:
         return StationaryLight(None, 0.0, threshold)

@@ -209,3 +209,23 @@ def test_a_band_whose_shot_noise_drowns_the_particles_is_left():
     assert stationary_light(*noisy).light is None
     # control: without the shot-noise rule the band is found
     assert stationary_light(*noisy, shot=None).light is not None
+
+
+def test_the_numpy_filters_are_scipys():
+    # the running min / max (by doubling) and the 3x3 median are scipy.ndimage's with
+    # mode 'nearest', exactly; control: a window one sample shorter is not
+    from scipy import ndimage
+
+    from pairs_cl.stationary import _median3, _running
+
+    x = np.random.default_rng(1).normal(size=(37, 53)).astype(np.float32)
+    for length in (3, 7, 15, 31):
+        for axis, size in ((1, (1, length)), (0, (length, 1))):
+            want = ndimage.minimum_filter(x, size=size, mode="nearest")
+            assert np.array_equal(_running(x, length, axis, np.minimum), want)
+            want = ndimage.maximum_filter(x, size=size, mode="nearest")
+            assert np.array_equal(_running(x, length, axis, np.maximum), want)
+    assert not np.array_equal(_running(x, 13, 1, np.minimum),
+                              ndimage.minimum_filter(x, size=(1, 15), mode="nearest"))
+    g = x[:9, :11]
+    assert np.array_equal(_median3(g), ndimage.median_filter(g, size=3, mode="nearest"))
