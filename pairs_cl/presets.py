@@ -100,7 +100,7 @@ def _accurate() -> PIVConfig:
     # away: the independent renderer's band rows at 512 px 0.338 / 0.341 -> 0.022 / 0.021
     # px (PaIRS-UniNa 0.311 / 0.314), every other row, the synthetic conditions, the MTF
     # and OpenPIV's 2image pairs unchanged (nothing found), Camera1-0101 0.17 -> 0.15 %
-    # outliers, Pattern_1-10 5 -> 4 vectors; +0.25 s per MPx on the host
+    # outliers, Pattern_1-10 5 -> 4 vectors; 0.09-0.14 s per MPx on the host
     # (docs/presets.md, "Stationary light of one pair")
     return PIVConfig(
         passes=(PassConfig(64, 32), PassConfig(32, 16), PassConfig(32, 8), PassConfig(32, 8)),
