@@ -6,8 +6,10 @@ vectors near it towards zero.  Over a sequence the per-pixel minimum removes it
 (:func:`pairs_cl.preprocess.background`); with a single pair there is no sequence, and
 the per-pixel ``min(A, B)`` alone holds, besides the stationary light, the chance
 overlaps of particle images of A and B.  :func:`stationary_light` estimates the
-stationary light from the pair itself (Adrian & Westerweel 2011, sec. 8.1: the background
-as what stays; Honkanen & Nobach 2005 for its removal before the correlation):
+stationary light from the pair itself (a reference intensity map per realisation, from
+local filters, subtracted before the correlation: Mejia-Alvarez & Christensen 2013, Meas.
+Sci. Technol. 24 027003; everything that stays between the two frames is background:
+Honkanen & Nobach 2005, Exp. Fluids 38):
 
 1. ``m = min(A, B)`` pixel by pixel;
 2. the union (pixel-wise maximum) of grey openings of ``m`` by line segments of
@@ -40,8 +42,9 @@ particles are the same in both frames: particle images a few px across, which th
 opening drops) the frames are returned unchanged, so a false alarm of step 4 is the only
 way the treatment can touch a clean pair.
 
-Host-side (numpy and scipy), before the frames go to a backend: the OpenCL and the numpy
-backends see the same images.
+Host-side, before the frames go to a backend: the OpenCL and the numpy backends see the
+same images.  Numpy only until a region may be there (a run of :data:`EXTENT` columns or
+rows over the threshold); then scipy labels the regions.
 """
 
 from __future__ import annotations
