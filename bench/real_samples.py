@@ -10,7 +10,9 @@ takes presets and the variants of :func:`_variants` (``accurate-no-texture``: ``
 without its 'no signal' test; ``accurate-no-sweeps``: without its final sweeps;
 ``accurate-signal-1.15``: its 'no signal' threshold at 1.15; ``accurate-no-sparse-window``:
 without its sparse-window arbitration; ``accurate-all-judged``: that arbitration judging
-every window under 12 images, doubtful or not, as before session 8).
+every window under 12 images, doubtful or not, as before session 8;
+``accurate-no-stationary``: without taking the pair's stationary light away,
+``accurate-stationary``: with it, as ``accurate`` since session 9).
 For each pair and configuration (every shipped preset, and OpenPIV's ``windef`` multipass
 with the settings of ``bench/peer_openpiv.py``, run in this process when ``openpiv``
 imports) a cell gives:
