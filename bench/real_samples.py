@@ -13,7 +13,9 @@ without its 'no signal' test; ``accurate-no-sweeps``: without its final sweeps;
 ``accurate-texture-only``: that test by the texture alone, without the particle count;
 ``accurate-signal-1.15``: its 'no signal' threshold at 1.15; ``accurate-no-sparse-window``:
 without its sparse-window arbitration; ``accurate-all-judged``: that arbitration judging
-every window under 12 images, doubtful or not, as before session 8).
+every window under 12 images, doubtful or not, as before session 8;
+``accurate-no-stationary``: without taking the pair's stationary light away,
+``accurate-stationary``: with it, as ``accurate`` since session 9).
 For each pair and configuration (every shipped preset; OpenPIV's ``windef`` multipass
 with the settings of ``bench/peer_openpiv.py``, run in this process when ``openpiv``
 imports, else with ``bench/.venv-openpiv`` through ``_runner_util.peer_field`` when that
@@ -99,7 +101,12 @@ def _variants() -> dict:
                 sparse_window_always=None)),
             # its final iterations over-relaxed in strong gradients (pairs_cl.relaxation)
             "accurate-relaxed": acc.replace(deformation=acc.deformation.replace(
-                gradient_relaxation=2.0))}
+                gradient_relaxation=2.0)),
+            # the pair's stationary light taken away or kept (pairs_cl.stationary)
+            "accurate-stationary": acc.replace(preprocess=acc.preprocess.replace(
+                stationary="auto")),
+            "accurate-no-stationary": acc.replace(preprocess=acc.preprocess.replace(
+                stationary="none"))}
 
 
 def configuration(name: str):

@@ -1,0 +1,256 @@
+"""Light that does not move between the two frames of ONE pair: found and taken away.
+
+A reflection band, the glare line of a wall, a bright body in view: light that is the
+same in frame A and frame B correlates with itself at zero displacement and pulls the
+vectors near it towards zero.  Over a sequence the per-pixel minimum removes it
+(:func:`pairs_cl.preprocess.background`); with a single pair there is no sequence, and
+the per-pixel ``min(A, B)`` alone holds, besides the stationary light, the chance
+overlaps of particle images of A and B.  :func:`stationary_light` estimates the
+stationary light from the pair itself (a reference intensity map per realisation, from
+local filters, subtracted before the correlation: Mejia-Alvarez & Christensen 2013, Meas.
+Sci. Technol. 24 027003; everything that stays between the two frames is background:
+Honkanen & Nobach 2005, Exp. Fluids 38):
+
+1. ``m = min(A, B)`` pixel by pixel;
+2. the union (pixel-wise maximum) of grey openings of ``m`` by line segments of
+   :data:`LENGTH` px along x and along y: a structure that holds a line
+   of that length in x or y (a band, a wall's glare line, a body) stays; a chance
+   overlap of particle images (a few px across) goes.  Oblique segments are left out: on
+   the steep flank of a band a tilted segment whose lowest pixel is a particle overlap
+   keeps it (measured: the band row of ``bench/independent_images.py`` 0.037 px RMS with
+   eight directions 22.5 degrees apart, 0.022 with x and y); a thin oblique line (under
+   ~10 px across at 45 degrees) is therefore not found, and left as it is.  Across the
+   flank of a band the segment along y keeps the minimum itself, overlaps and all, up to
+   ~L px from its ridge where the band is steeper than the noise: there the overlaps go
+   with the light (taking the opening along the flank instead left the flanks of the
+   wavy band: 0.068 px against 0.022);
+3. the local floor of the result (the median over blocks of :data:`BLOCK` px, smoothed
+   over 3x3 blocks and interpolated): what is left over it is the *excess*;
+4. the excess counts where it is over :data:`K_NOISE` times its robust spread (1.4826 x
+   the median absolute deviation: the noise of the opened minimum), in connected regions
+   that reach at least :data:`EXTENT` px in x or y (a chain of particle overlaps that
+   survived the opening is shorter) and are at most :data:`THICK` px thick on average
+   (a band, a glare line, a rod; not a wall with its glow, not a body), and whose
+   spread of ``A - B`` is at most :data:`SHOT` times that outside them (not a light whose
+   shot noise drowns the particle images on it), grown by :data:`GROW` px so that the
+   flanks of a band go with it.
+
+The excess there is subtracted from both frames (:func:`remove_stationary`).  Because the
+opening is at most ``m``, a frame minus the excess is at least the floor: nothing is
+clipped.  Where no region is found (a clean pair; a stagnant, seeded region whose
+particles are the same in both frames: particle images a few px across, which the
+opening drops) the frames are returned unchanged, so a false alarm of step 4 is the only
+way the treatment can touch a clean pair.
+
+Host-side, before the frames go to a backend: the OpenCL and the numpy backends see the
+same images.  Numpy only until a region may be there (a run of :data:`EXTENT` columns or
+rows over the threshold); then scipy labels the regions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["LENGTH", "BLOCK", "K_NOISE", "EXTENT", "THICK", "SHOT", "GROW",
+           "StationaryLight", "stationary_light", "remove_stationary"]
+
+#: Line segments of the opening, px: longer than a particle image (1-5 px) or a chance
+#: overlap of two, shorter than a band's or a body's extent.
+LENGTH = 15
+#: Blocks of the floor's median, px.
+BLOCK = 64
+#: Threshold of the excess, times its robust spread.
+K_NOISE = 4.0
+#: The least extent in x or y of a region of stationary light, px: chains of particle
+#: overlaps that survive the opening reach 66-80 px (8-bit saturated particles, 3.5 px
+#: images), a band crosses the frame.
+EXTENT = 128
+#: The largest mean thickness (area over extent) of a region, px: a band, a glare line,
+#: a thin rod (the band rows: 13-17 px); a wall's glow with the solid's edge (52 px on
+#: the wall-glare condition of pairs_cl.synthetic, 48 on OpenPIV's 2image pairs) or a
+#: body (the impeller of Camera1-0101: 33-54) is left as it is: there the light marks a
+#: solid, whose vectors read ~0 with it and noise without it (mask it), and the fluid
+#: beside it is slow.
+THICK = 32.0
+#: The largest spread of A - B in a region, times its spread outside the regions: where
+#: the light's shot noise is larger, the particle images on it are lost in it, and the
+#: light taken away leaves noise whose random vectors are worse than the zeros it gave
+#: (the band of the independent renderer with particles of SNR 4 / 8 / 30, ratio 11.4 /
+#: 8.9 / 3.4: 0.72 -> 1.40 / 0.67 -> 0.81 / 0.56 -> 0.34 px; SNR ~700: 1.11).
+SHOT = 5.0
+#: Growth of the regions found, px (the flanks of a band under the threshold).
+GROW = 2
+
+
+@dataclass(frozen=True)
+class StationaryLight:
+    """What :func:`stationary_light` found.
+
+    Attributes
+    ----------
+    light : ndarray (H, W) float32 or None
+        The excess to subtract from both frames (0 outside the regions); None when no
+        region was found.
+    share : float
+        Share of the pixels in the regions.
+    threshold : float
+        The excess threshold (grey levels of the frames).
+    """
+
+    light: np.ndarray | None
+    share: float
+    threshold: float
+
+
+def _running(x: np.ndarray, length: int, axis: int, op) -> np.ndarray:
+    """The running ``op`` (np.minimum or np.maximum) over ``length`` (odd) samples
+    centred on each, along ``axis``, the edges continued by their last value (scipy's
+    ``mode='nearest'``); by doubling: log2(length) + 1 passes, numpy only."""
+    half = length // 2
+    pad = [(0, 0), (0, 0)]
+    pad[axis] = (half, half)
+    y = np.pad(x, pad, mode="edge")
+    n = x.shape[axis]
+
+    def cut(a, start, size):
+        return a[start:start + size] if axis == 0 else a[:, start:start + size]
+
+    span, w = 1, y
+    while 2 * span <= length:
+        size = w.shape[axis] - span
+        w = op(cut(w, 0, size), cut(w, span, size))
+        span *= 2
+    # w[j] covers span samples from j: two of them cover the window
+    return op(cut(w, 0, n), cut(w, length - span, n))
+
+
+def _opened(m: np.ndarray, length: int) -> np.ndarray:
+    """The pixel-wise maximum of the grey openings of ``m`` by segments of ``length``
+    px along x and along y (numpy only: the engine's start-up imports no scipy)."""
+    out = None
+    for axis in (1, 0):
+        o = _running(_running(m, length, axis, np.minimum), length, axis, np.maximum)
+        out = o if out is None else np.maximum(out, o, out=out)
+    return out
+
+
+def _median3(g: np.ndarray) -> np.ndarray:
+    """The 3x3 median of a small grid, the edges continued (scipy's median_filter with
+    ``mode='nearest'``)."""
+    p = np.pad(g, 1, mode="edge")
+    h, w = g.shape
+    stack = [p[i:i + h, j:j + w] for i in range(3) for j in range(3)]
+    return np.median(np.stack(stack), axis=0).astype(g.dtype)
+
+
+def _long_enough(above: np.ndarray, extent: int) -> bool:
+    """Whether the pixels over the threshold can hold a region reaching ``extent`` px in
+    x or y: a run of that many columns (rows) each holding one (a necessary condition,
+    numpy only, so that a pair without such light imports no scipy)."""
+    for axis in (0, 1):
+        hit = above.any(axis=axis).astype(np.int8)
+        edges = np.flatnonzero(np.diff(np.concatenate(([0], hit, [0]))))
+        if edges.size and int((edges[1::2] - edges[0::2]).max()) >= extent:
+            return True
+    return False
+
+
+def _floor(s: np.ndarray, block: int) -> np.ndarray:
+    """The local floor: block medians, their 3x3 median, bilinear back to the pixels."""
+    h, w = s.shape
+    ny, nx = max(1, h // block), max(1, w // block)
+    ey, ex = np.linspace(0, h, ny + 1).astype(int), np.linspace(0, w, nx + 1).astype(int)
+    med = np.empty((ny, nx), np.float32)
+    for i in range(ny):
+        for j in range(nx):
+            med[i, j] = np.median(s[ey[i]:ey[i + 1], ex[j]:ex[j + 1]])
+    med = _median3(med)
+    # block centres -> pixels, linear (constant beyond the outer centres), separably
+    wy = _linear_weights(h, 0.5 * (ey[:-1] + ey[1:]) - 0.5)
+    wx = _linear_weights(w, 0.5 * (ex[:-1] + ex[1:]) - 0.5)
+    return (wy @ med @ wx.T).astype(np.float32)
+
+
+def _linear_weights(n: int, centres: np.ndarray) -> np.ndarray:
+    """(n, len(centres)) weights of linear interpolation from the centres to 0..n-1."""
+    k = centres.size
+    out = np.zeros((n, k), np.float32)
+    if k == 1:
+        out[:, 0] = 1.0
+        return out
+    f = np.interp(np.arange(n), centres, np.arange(k))
+    i = np.minimum(f.astype(int), k - 2)
+    t = (f - i).astype(np.float32)
+    out[np.arange(n), i] = 1.0 - t
+    out[np.arange(n), i + 1] += t
+    return out
+
+
+def stationary_light(frame_a: np.ndarray, frame_b: np.ndarray, *, length: int = LENGTH,
+                     block: int = BLOCK, k: float = K_NOISE,
+                     extent: int = EXTENT, thick: float = THICK, shot: float | None = SHOT,
+                     grow: int = GROW) -> StationaryLight:
+    """The light that is the same in both frames of a pair, from the pair alone (see the
+    module docstring).  The frames: float arrays of one shape (pre-processed)."""
+    m = np.minimum(np.asarray(frame_a, np.float32), np.asarray(frame_b, np.float32))
+    s = _opened(m, length)
+    excess = s - _floor(s, block)
+    dev = np.abs(excess - np.median(excess))
+    spread = 1.4826 * float(np.median(dev))
+    if spread == 0.0:  # quantised, mostly flat: the mean deviation (> 0 unless constant)
+        spread = float(dev.mean())
+    threshold = k * spread
+    above = excess > threshold
+    if threshold <= 0.0 or not _long_enough(above, extent):
+        return StationaryLight(None, 0.0, threshold)
+    from scipy import ndimage  # deferred (~0.3-0.8 s to import): only where one may be
+
+    labels, n = ndimage.label(above, structure=np.ones((3, 3), bool))
+    if n == 0:
+        return StationaryLight(None, 0.0, threshold)
+    keep = np.zeros(n + 1, bool)
+    flat = labels.ravel()
+    areas = np.bincount(flat, minlength=n + 1)
+    for i, sl in enumerate(ndimage.find_objects(labels), start=1):
+        if sl is None:
+            continue
+        reach = max(sl[0].stop - sl[0].start, sl[1].stop - sl[1].start)
+        keep[i] = reach >= extent and areas[i] <= thick * reach
+    if keep.any() and shot is not None:
+        # the spread of A - B in each region over that outside all of them: the light's
+        # shot noise, where the particle images are lost in it
+        d = (np.asarray(frame_a, np.float64) - np.asarray(frame_b, np.float64)).ravel()
+        s1 = np.bincount(flat, weights=d, minlength=n + 1)
+        s2 = np.bincount(flat, weights=d * d, minlength=n + 1)
+        var = s2 / np.maximum(areas, 1) - (s1 / np.maximum(areas, 1)) ** 2
+        keep &= np.sqrt(np.maximum(var, 0.0)) <= shot * np.sqrt(max(var[0], 1e-30))
+    if not keep.any():
+        return StationaryLight(None, 0.0, threshold)
+    region = keep[labels]
+    if grow > 0:  # by a square (separable: fast), as ``grow`` 8-connected dilations
+        region = ndimage.maximum_filter(region, size=2 * grow + 1, mode="constant")
+    light = np.where(region, np.maximum(excess, 0.0), 0.0).astype(np.float32)
+    if _integral(frame_a) and _integral(frame_b):
+        # whole grey levels (rounded down: a frame minus the light stays at least the
+        # floor), so that the frames keep their lattice of grey levels: the noise floors
+        # measured on it (pairs_cl.lattice: particle detection, 'no signal' test) are
+        # those of the camera, everywhere
+        np.floor(light, out=light)
+    return StationaryLight(light, float(region.mean()), threshold)
+
+
+def _integral(frame) -> bool:
+    f = np.asarray(frame)
+    return f.dtype.kind in "iub" or bool(np.all(f == np.rint(f)))
+
+
+def remove_stationary(frame_a: np.ndarray, frame_b: np.ndarray, **kw
+                      ) -> tuple[np.ndarray, np.ndarray, StationaryLight]:
+    """Both frames minus their stationary light (:func:`stationary_light`; the frames
+    themselves, unchanged, where none was found) and what was found."""
+    found = stationary_light(frame_a, frame_b, **kw)
+    if found.light is None:
+        return frame_a, frame_b, found
+    return frame_a - found.light, frame_b - found.light, found
