@@ -289,9 +289,10 @@ class Engine:
         if not pre.is_identity or backgrounds is not None:
             a, b = preprocess.apply_pair(a, b, pre, backgrounds=backgrounds)
         # the particle images are counted on frame A with its stationary light: the
-        # count's least height follows the brightest images (pairs_cl.seeding), and the
-        # count beside a glare that is taken away would change far from it
-        counted, stationary = a, None
+        # count's least height follows the brightest images (pairs_cl.seeding: the
+        # stationary cells, told apart by frame B, left out of it), and the count beside
+        # a glare that is taken away would change far from it
+        counted, counted_b, stationary = a, b, None
         if pre.stationary != "none":
             from .stationary import remove_stationary
 
@@ -325,15 +326,17 @@ class Engine:
         if plan.sparse_smoothing > 0 or plan.sparse_window > 0:
             from .seeding import particle_positions, seeding_map
 
-            # frame B holds the same particles
-            found = particle_positions(counted, masked=masked, heights=True)
+            # frame B holds the same particles, moved: it tells stationary light apart
+            # (pairs_cl.seeding._still_cells)
+            found = particle_positions(counted, masked=masked, heights=True,
+                                       frame_b=counted_b)
             if plan.sparse_smoothing > 0:
                 seeding = seeding_map(counted, masked=masked, positions=found)
             if plan.sparse_window > 0:
                 from .sparse_window import Particles
 
                 particles = Particles(found[0], found[1], found[2])
-        del counted
+        del counted, counted_b
         try:
             pair = _Pair(*self._backend.upload_pair(a, b), seeding=seeding,
                          particles=particles)

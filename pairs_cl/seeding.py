@@ -24,7 +24,9 @@ that stand far out of the smoothed field, give nothing to their neighbours.
 :func:`particle_peaks` finds the particle images (local maxima of the frame smoothed by a
 3x3 binomial, standing out of their cell's median by 3 noise standard deviations, the
 noise measured from the frame's pixel differences, and by 2 % of the brightest images'
-height, a few hot pixels or a small glare spot left out; masked pixels in neither);
+height, a few hot pixels or a small glare spot left out, and, given the pair's second
+frame, whatever is as bright there at the same pixel: stationary light, not a particle;
+masked pixels in neither);
 :func:`seeding_map` counts them in
 cells of a pair's first frame; :meth:`SeedingMap.sigma` gives the smoothing at a grid's vectors and
 :func:`smooth_field` applies it.  Counts are close to the truth up to ~0.02 particles/px
@@ -38,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import InputError
 from .lattice import lattice_median, quantum
 from .windows import Grid
 
@@ -56,6 +59,13 @@ THRESHOLD = 3.0
 #: sets the height in frames of little noise: rendered ones, and the sparse synthetic
 #: conditions and most real crops, where it exceeds the noise's 3 std).
 FLOOR = 0.02
+#: A cell is stationary (:func:`_still_cells`) where its brightest pixel of frame A stands
+#: out of its cell's median in frame B by the same height within this share.
+STILL = 0.25
+#: The stationary cells are left out of the brightest images' height only while the
+#: others are at least this share of the cells (a slow flow, whose particle images barely
+#: move, keeps them all).
+MOVING_MIN = 0.5
 #: The density is averaged over this many cells around a vector (+-, along each axis): a
 #: 80 px square holds ~30 particle images at 0.005 particles/px (counting noise ~18 %).
 REACH = 2
@@ -94,7 +104,8 @@ def _noise_std(f: np.ndarray, q: float = 0.0, masked: np.ndarray | None = None) 
     return float(1.4826 * lattice_median(dev, q) / np.sqrt(2.0))
 
 
-def _brightest(s: np.ndarray, cell: int, masked: np.ndarray | None) -> tuple[float, np.ndarray]:
+def _brightest(s: np.ndarray, cell: int, masked: np.ndarray | None, frame_b=None,
+               med: np.ndarray | None = None) -> tuple[float, np.ndarray]:
     """The height of the brightest particle images of ``s`` (:func:`_binomial16` of a
     frame) and which cells have one: the largest of the cells' maxima once the brightest
     0.25 % of the cells (at least one) are left out, so a hot pixel or a small glare spot
@@ -104,7 +115,16 @@ def _brightest(s: np.ndarray, cell: int, masked: np.ndarray | None) -> tuple[flo
     synthetic condition of :mod:`pairs_cl.synthetic` the counts are those of the
     frame's maximum to 4 digits; on the real crops of tests/test_real_samples.py within
     5 % of them (leaving out 1 % of the cells moved pair_4's to +19 %: its few bright
-    particles set the height)."""
+    particles set the height).
+
+    With ``frame_b`` (the pair's second frame; ``med``: 16 x frame A's cell medians) the
+    stationary cells (:func:`_still_cells`: a body's bright rim, a reflection, a hot
+    pixel) are left out first, while the others are :data:`MOVING_MIN` of the cells: a
+    bright rim in 3 % of the cells of the rehearsal's cylinder (tests/rehearsal_scenes.py)
+    set the height from frame A alone and the count fell from 0.018 to 0.0003 particles
+    per px.  On every synthetic condition and every shipped real pair but 2image_1..5
+    the count is the same, particle for particle; there +1.7..5.0 %, where a stationary
+    saturated glare (rows 433-615, columns 864-1007) set it."""
     h, w = s.shape[0] + 2, s.shape[1] + 2
     ny, nx = -(-h // cell), -(-w // cell)
     full = np.full((ny * cell, nx * cell), -np.inf, np.float32)
@@ -117,13 +137,48 @@ def _brightest(s: np.ndarray, cell: int, masked: np.ndarray | None) -> tuple[flo
         grown[:, 1:] |= near[:, :-1]
         grown[:, :-1] |= near[:, 1:]
         full[:h, :w][grown] = -np.inf
-    top = full.reshape(ny, cell, nx, cell).max(axis=(1, 3))
+    if frame_b is None:
+        top = full.reshape(ny, cell, nx, cell).max(axis=(1, 3))
+        still = None
+    else:
+        top, still = _still_cells(full, cell, med, frame_b)
     live = np.isfinite(top)
     vals = top[live]
     if vals.size == 0:
         return float(s.max()), live
+    if still is not None:
+        moving = top[live & ~still]
+        if moving.size >= MOVING_MIN * vals.size:
+            vals = moving
     k = vals.size - 1 - min(max(1, vals.size // 400), vals.size - 1)
     return float(np.partition(vals, k)[k]), live
+
+
+def _still_cells(full: np.ndarray, cell: int, med: np.ndarray,
+                 frame_b) -> tuple[np.ndarray, np.ndarray]:
+    """(each cell's maximum of ``full``, whether the cell is stationary): whether its
+    brightest pixel stands as high over its cell's median in ``frame_b`` (16 x its 3x3
+    binomial there, within :data:`STILL`): a stationary object (a body's rim, a
+    reflection, a hot pixel), where a particle image moves off its pixel; ``full`` the
+    frame's binomial on the cells' pixels (-inf off the frame and where masked), ``med``
+    16 x frame A's cell medians."""
+    ny, nx = full.shape[0] // cell, full.shape[1] // cell
+    b = np.asarray(frame_b, np.float32)
+    h, w = b.shape
+    blocks = full.reshape(ny, cell, nx, cell).transpose(0, 2, 1, 3).reshape(ny, nx, -1)
+    at = blocks.argmax(axis=2)
+    top = np.take_along_axis(blocks, at[:, :, None], axis=2)[:, :, 0]
+    r = np.clip(np.arange(ny)[:, None] * cell + at // cell, 1, h - 2)
+    c = np.clip(np.arange(nx)[None, :] * cell + at % cell, 1, w - 2)
+    sb = np.zeros((ny, nx), np.float64)
+    for dy, wy in ((-1, 1.0), (0, 2.0), (1, 1.0)):
+        for dx, wx in ((-1, 1.0), (0, 2.0), (1, 1.0)):
+            sb += wy * wx * b[r + dy, c + dx]
+    rise_a = top - med
+    rise_b = sb - 16.0 * _cell_median(b, cell)
+    with np.errstate(invalid="ignore"):
+        still = np.isfinite(top) & (rise_a > 0) & (np.abs(rise_b - rise_a) <= STILL * rise_a)
+    return top, still
 
 
 def _cell_median(f: np.ndarray, cell: int) -> np.ndarray:
@@ -169,7 +224,7 @@ def _runs(n: int, cell: int) -> list[tuple[int, int, int]]:
 
 
 def _peak_positions(frame, cell: int, masked: np.ndarray | None = None,
-                    heights: bool = False) -> tuple[np.ndarray, ...]:
+                    heights: bool = False, frame_b=None) -> tuple[np.ndarray, ...]:
     """(rows, columns) of the peak pixels of the particle images of ``frame``; ``masked``
     pixels are left out of the noise and of the brightest images' height; with
     ``heights``, (rows, columns, heights): each image's 3x3-binomial peak over its cell's
@@ -182,7 +237,7 @@ def _peak_positions(frame, cell: int, masked: np.ndarray | None = None,
     # the binomial keeps 0.375 of white noise's variance along each axis: std x 0.375
     noise = 16.0 * 0.375 * _noise_std(f, quantum(frame), masked)
     med = 16.0 * _cell_median(f, cell)
-    top, live = _brightest(s, cell, masked)
+    top, live = _brightest(s, cell, masked, frame_b, med)
     base = float(np.median(med[live])) if live.any() else float(np.median(med))
     height = max(THRESHOLD * noise, FLOOR * (top - base), 1e-12)
     # candidates: over the lowest cell median by the height and a maximum along their row
@@ -223,12 +278,17 @@ def particle_peaks(frame, *, cell: int = CELL) -> np.ndarray:
 
 
 def particle_positions(frame, *, masked: np.ndarray | None = None, cell: int = CELL,
-                       heights: bool = False) -> tuple[np.ndarray, ...]:
+                       heights: bool = False, frame_b=None) -> tuple[np.ndarray, ...]:
     """(rows, columns) of the peak pixels of the particle images of ``frame`` (those of
     :func:`particle_peaks`), without those on ``masked`` pixels (True = not fluid); with
     ``heights``, (rows, columns, heights): each image's peak over its cell's median (grey
-    levels, after the 3x3 binomial)."""
-    found = _peak_positions(frame, cell, masked, heights)
+    levels, after the 3x3 binomial); ``frame_b``: the pair's second frame (the same
+    shape), which tells stationary light from the particle images (:func:`_brightest`;
+    without it, frame A alone sets the brightest images' height)."""
+    if frame_b is not None and np.shape(frame_b) != np.shape(frame):
+        raise InputError(f"frame_b has shape {np.shape(frame_b)} but frame A "
+                         f"{np.shape(frame)}; give the pair's two frames")
+    found = _peak_positions(frame, cell, masked, heights, frame_b)
     if masked is not None:
         fluid = ~masked[found[0], found[1]]
         found = tuple(a[fluid] for a in found)
@@ -236,11 +296,11 @@ def particle_positions(frame, *, masked: np.ndarray | None = None, cell: int = C
 
 
 def _cell_counts(frame, cell: int, masked: np.ndarray | None = None,
-                 positions=None) -> np.ndarray:
+                 positions=None, frame_b=None) -> np.ndarray:
     h, w = np.shape(frame)
     ny, nx = -(-h // cell), -(-w // cell)
-    ys, xs = (particle_positions(frame, masked=masked, cell=cell) if positions is None
-              else positions)[:2]
+    ys, xs = (particle_positions(frame, masked=masked, cell=cell, frame_b=frame_b)
+              if positions is None else positions)[:2]
     idx = (ys // cell) * nx + xs // cell
     return np.bincount(idx, minlength=ny * nx).reshape(ny, nx).astype(np.float64)
 
@@ -272,15 +332,16 @@ class SeedingMap:
 
 
 def seeding_map(frame, *, masked: np.ndarray | None = None, cell: int = CELL,
-                reach: int = REACH, positions=None) -> SeedingMap:
+                reach: int = REACH, positions=None, frame_b=None) -> SeedingMap:
     """The :class:`SeedingMap` of a frame (of a pair's first frame: the second holds the
     same particles, moved, so its count adds little); ``masked`` (True = not fluid, the
     frame's shape): its pixels are neither counted nor part of any cell's area, so a
     wall or a body does not thin the seeding counted beside it; ``positions``: the
-    frame's :func:`particle_positions` (with the same ``masked`` and ``cell``), when
-    already found."""
+    frame's :func:`particle_positions` (with the same ``masked``, ``cell`` and
+    ``frame_b``), when already found; ``frame_b``: the pair's second frame
+    (:func:`particle_positions`)."""
     h, w = np.shape(frame)
-    counts = _cell_counts(frame, cell, masked, positions)
+    counts = _cell_counts(frame, cell, masked, positions, frame_b)
     # px per cell where a peak can be (not in the two outermost rows and columns)
     rows = _band(h, cell, counts.shape[0])
     cols = _band(w, cell, counts.shape[1])

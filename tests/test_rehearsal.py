@@ -117,9 +117,9 @@ def test_cylinder_with_the_body_masked(engines, pairs, runtime):
     # the cylinder in view (textured, bright rim, stationary), its shadow wedge, a Karman
     # row: with the body masked by a polygon (as a user does), accurate leaves 1-2 fluid
     # outliers of ~3200 (0.03-0.06 %) and 0.070-0.071 px off the body and its shadow;
-    # bounds 0.1 % and 0.1 px.  Control: the same without the mask (0.60-0.64 px: windows
-    # on the stationary rim lock on zero, and the rim hides the particles from the
-    # seeding count, see the next test)
+    # bounds 0.1 % and 0.1 px.  Control: the same without the mask (0.39-0.50 px, seeds
+    # 1-3: windows on the stationary rim lock on zero; 0.60-0.64 px while the rim also
+    # hid the particles from the seeding count, see test_seeding_count_beside_a_bright_body)
     p = pairs("cylinder")
     acc = pairs_cl.preset("accurate")
     masked = pairs_cl.Engine(acc.replace(preprocess=acc.preprocess.replace(
@@ -142,20 +142,19 @@ def test_cylinder_dark_body_unmasked(engines, pairs):
     assert f_share > 0.001 and f_far > 0.1
 
 
-@pytest.mark.xfail(strict=True, reason="a stationary bright rim (3 % of the 16 px cells) "
-                   "sets pairs_cl.seeding's brightest-image height (only 0.25 % of the "
-                   "cells left out): the count falls from 0.018 to 0.0003 per px, so "
-                   "accurate's sparse smoothing and sparse windows act everywhere")
 def test_seeding_count_beside_a_bright_body(pairs):
     # the counted particle images per px of the cylinder's frame A: 0.0003 (seeds 1-3)
-    # with the rim, 0.0172-0.0177 with the rim dark or the body masked (true in-sheet
-    # 0.031; the count misses the faint ones at SNR 25).  Bound: half the count without
-    # the rim.  Control (passes today): the dark-rim scene meets it
+    # from frame A alone (the stationary rim, brighter than every particle in ~3 % of the
+    # cells, set the brightest images' height), 0.0181-0.0186 with frame B telling the
+    # rim's cells apart (pairs_cl.seeding._still_cells), 0.0173-0.0177 with the rim dark
+    # from frame A alone (true in-sheet 0.031; the count misses the faint ones at SNR
+    # 25).  Bound: half the dark-rim count.  Control: frame A alone (the old rule) fails
     p = pairs("cylinder")
     dark = ir.render_pair(replace(p.scene, body=replace(p.scene.body, rim=0.0)), seed=1)
     n_dark = len(particle_positions(dark.frame_a)[0])
     assert n_dark > 0.015 * SIZE * SIZE
-    assert len(particle_positions(p.frame_a)[0]) > 0.5 * n_dark
+    assert len(particle_positions(p.frame_a, frame_b=p.frame_b)[0]) > 0.5 * n_dark
+    assert len(particle_positions(p.frame_a)[0]) < 0.5 * n_dark
 
 
 def test_renderer_perspective_and_shadow():

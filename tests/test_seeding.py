@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from pairs_cl import seeding, synthetic
+from pairs_cl.errors import InputError
 from pairs_cl.windows import make_grid
 
 
@@ -182,6 +183,49 @@ def test_a_bright_spot_or_a_masked_wall_does_not_set_the_height():
     for y, x in ((20, 20), (20, 200), (200, 20)):
         spot[y:y + 3, x:x + 3] = 65535
     assert seeding.seeding_map(spot).mean < 0.3 * plain
+
+
+def test_a_bright_stationary_body_does_not_set_the_height():
+    # dim particles (peak 0.02 of full scale, 0.005 per px) moving (3, 1) px beside a
+    # stationary body (r 32 px, 1500 DN) with a rim at 60000 DN (~30x a particle's peak)
+    # in 17 of the 256 cells: more than the 0.25 % of cells left out, so frame A alone
+    # takes the rim for the brightest images and counts 0 outside the body (the control:
+    # the old rule); with frame B the rim's cells, as bright there, are left out: 308 of
+    # the 302 without the body (the body's edge adds a few; 5 %: the tolerance).  A hot
+    # pixel in both frames, or in frame A only, still sets nothing; with nothing moving
+    # (frame B = frame A: a slow flow) every cell is stationary and the rule is frame A's
+    spec = synthetic.ParticleImageSpec(density=0.005, peak_intensity=0.02, noise=0.0005,
+                                       background=0.02)
+    p = synthetic.make_pair((256, 256), synthetic.Uniform(3, 1), spec, seed=2)
+    yy, xx = np.mgrid[0:256, 0:256]
+    r = np.hypot(xx - 128.3, yy - 120.6)
+    body = r < 32
+
+    def with_body(f):
+        g = f.copy()
+        g[body] = 1500
+        g[np.abs(r - 30) < 2.0] = 60000
+        return g
+
+    def outside(f, **kw):
+        ys, xs = seeding.particle_positions(f, **kw)
+        return int((~body[ys, xs]).sum())
+
+    plain = outside(p.frame_a, frame_b=p.frame_b)
+    assert plain == outside(p.frame_a) and plain == pytest.approx(0.005 * 256 * 256 * 0.95,
+                                                                  rel=0.15)
+    a, b = with_body(p.frame_a), with_body(p.frame_b)
+    assert outside(a, frame_b=b) == pytest.approx(plain, rel=0.05)
+    assert outside(a) < 0.3 * plain  # the old rule: frame A alone
+    assert outside(a, frame_b=a) == outside(a)
+    hot_a, hot_b = a.copy(), b.copy()
+    hot_a[60, 200] = hot_b[60, 200] = 65535
+    hot_a[200, 40] = 65535  # a flicker: frame A only
+    assert outside(hot_a, frame_b=hot_b) == pytest.approx(outside(a, frame_b=b), abs=2)
+    m = seeding.seeding_map(a, frame_b=b)
+    assert m.mean == pytest.approx(seeding.seeding_map(p.frame_a).mean, rel=0.1)
+    with pytest.raises(InputError, match="frame_b has shape"):
+        seeding.particle_positions(a, frame_b=b[:-1])
 
 
 @pytest.mark.parametrize("shape,cell", [((1012, 1008), 16), ((37, 50), 16), ((9, 23), 4)])
