@@ -64,8 +64,14 @@ FLOOR = 0.02
 STILL = 0.25
 #: The stationary cells are left out of the brightest images' height only while the
 #: others are at least this share of the cells (a slow flow, whose particle images barely
-#: move, keeps them all).
+#: move, keeps them all) ...
 MOVING_MIN = 0.5
+#: ... and where they raise it more than this many times over the moving cells' height
+#: (over the cells' median): the stationary saturated glare of 2image_1..5 raised it
+#: 1.05-1.16x (the count 2-5 % lower, kept: their results as they were), the dark
+#: textured body of the rehearsal's cylinder 2.1-3.5x, its bright rim 37-45x (the count
+#: 0.0003 particles/px instead of 0.018).
+GATE = 2.0
 #: The density is averaged over this many cells around a vector (+-, along each axis): a
 #: 80 px square holds ~30 particle images at 0.005 particles/px (counting noise ~18 %).
 REACH = 2
@@ -118,13 +124,16 @@ def _brightest(s: np.ndarray, cell: int, masked: np.ndarray | None, frame_b=None
     particles set the height).
 
     With ``frame_b`` (the pair's second frame; ``med``: 16 x frame A's cell medians) the
-    stationary cells (:func:`_still_cells`: a body's bright rim, a reflection, a hot
-    pixel) are left out first, while the others are :data:`MOVING_MIN` of the cells: a
-    bright rim in 3 % of the cells of the rehearsal's cylinder (tests/rehearsal_scenes.py)
-    set the height from frame A alone and the count fell from 0.018 to 0.0003 particles
-    per px.  On every synthetic condition and every shipped real pair but 2image_1..5
-    the count is the same, particle for particle; there +1.7..5.0 %, where a stationary
-    saturated glare (rows 433-615, columns 864-1007) set it."""
+    height is that of the moving cells alone (the stationary ones, :func:`_still_cells`:
+    a body's bright rim, a reflection, a hot pixel, left out; as many cells left out of
+    the rest as of all) where they are :data:`MOVING_MIN` of the cells and all the cells'
+    height over their median is more than :data:`GATE` times theirs: a bright rim in 3 %
+    of the cells of the rehearsal's cylinder (tests/rehearsal_scenes.py) set the height
+    from frame A alone and the count fell from 0.018 to 0.0003 particles per px.  On
+    every synthetic condition and every shipped real pair the count is the same with
+    ``frame_b``, particle for particle (without the gate 2image_1..5's were 1.7-5.0 %
+    higher, where a stationary saturated glare, rows 433-615 and columns 864-1007, set
+    the height 1.05-1.16x, and their outliers 0.68 -> 0.78 % summed over the five)."""
     h, w = s.shape[0] + 2, s.shape[1] + 2
     ny, nx = -(-h // cell), -(-w // cell)
     full = np.full((ny * cell, nx * cell), -np.inf, np.float32)
@@ -146,12 +155,22 @@ def _brightest(s: np.ndarray, cell: int, masked: np.ndarray | None, frame_b=None
     vals = top[live]
     if vals.size == 0:
         return float(s.max()), live
+    out = max(1, vals.size // 400)  # the cells left out: 0.25 % of them, at least one
+    height = _top(vals, out)
     if still is not None:
         moving = top[live & ~still]
         if moving.size >= MOVING_MIN * vals.size:
-            vals = moving
-    k = vals.size - 1 - min(max(1, vals.size // 400), vals.size - 1)
-    return float(np.partition(vals, k)[k]), live
+            base = float(np.median(med[live]))
+            lower = _top(moving, out)
+            if lower > base and height - base > GATE * (lower - base):
+                height = lower
+    return height, live
+
+
+def _top(vals: np.ndarray, out: int) -> float:
+    """The largest of ``vals`` once its ``out`` largest are left out (at least one stays)."""
+    k = vals.size - 1 - min(out, vals.size - 1)
+    return float(np.partition(vals, k)[k])
 
 
 def _still_cells(full: np.ndarray, cell: int, med: np.ndarray,

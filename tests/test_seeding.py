@@ -226,6 +226,18 @@ def test_a_bright_stationary_body_does_not_set_the_height():
     assert m.mean == pytest.approx(seeding.seeding_map(p.frame_a).mean, rel=0.1)
     with pytest.raises(InputError, match="frame_b has shape"):
         seeding.particle_positions(a, frame_b=b[:-1])
+    # the gate (seeding.GATE, 2x): a rim that raises the height 1.9x over the moving cells'
+    # (3000 DN) leaves it as frame A alone gives it; at 2.5x (3500 DN) it is the moving
+    # cells' (the control: the gate acts)
+    def heights(rim):
+        f, g = with_body(p.frame_a), with_body(p.frame_b)
+        f[np.abs(r - 30) < 2.0] = g[np.abs(r - 30) < 2.0] = rim
+        s, med = seeding._binomial16(f.astype(np.float32)), 16.0 * seeding._cell_median(f, 16)
+        return seeding._brightest(s, 16, None)[0], seeding._brightest(s, 16, None, g, med)[0]
+
+    assert heights(3000)[1] == heights(3000)[0]
+    old, new = heights(3500)
+    assert new < 0.8 * old and new == pytest.approx(heights(1500)[1], rel=0.01)
 
 
 @pytest.mark.parametrize("shape,cell", [((1012, 1008), 16), ((37, 50), 16), ((9, 23), 4)])
