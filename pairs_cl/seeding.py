@@ -259,32 +259,38 @@ def _peak_positions(frame, cell: int, masked: np.ndarray | None = None,
     top, live = _brightest(s, cell, masked, frame_b, med)
     base = float(np.median(med[live])) if live.any() else float(np.median(med))
     height = max(THRESHOLD * noise, FLOOR * (top - base), 1e-12)
-    # candidates: over the lowest cell median by the height and a maximum along their row
-    # and column (whole-image operations; few pixels remain), then their cell's median and
-    # the four diagonal neighbours (ties: the first in raster order wins)
+    # candidates: over the lowest cell median by the height, the 8-neighbour maxima of
+    # the binomial, then over their own cell's median by the height
     c = s[1:-1, 1:-1]  # pixel (i + 2, j + 2)
-    cand = c > float(med.min()) + height
-    cand &= c >= s[1:-1, :-2]
-    cand &= c > s[1:-1, 2:]
-    cand &= c >= s[:-2, 1:-1]
-    cand &= c > s[2:, 1:-1]
-    ys, xs = np.nonzero(cand)
+    ys, xs = local_maxima(s, c > float(med.min()) + height)
     ys, xs = ys + 1, xs + 1  # indices into s
     val = s[ys, xs]
     keep = val - med[(ys + 1) // cell, (xs + 1) // cell] > height
     ys, xs, val = ys[keep], xs[keep], val[keep]
-    for dy, dx in _NEIGHBOURS:
-        if dy == 0 or dx == 0:
-            continue
-        nb = s[ys + dy, xs + dx]
-        ok = (val >= nb) if dy < 0 else (val > nb)
-        ys, xs, val = ys[ok], xs[ok], val[ok]
     if heights:
         return ys + 1, xs + 1, (val - med[(ys + 1) // cell, (xs + 1) // cell]) / 16.0
     return ys + 1, xs + 1
 
 
-_NEIGHBOURS = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
+def local_maxima(s: np.ndarray, cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The candidates ``cand`` (bool, the shape of ``s[1:-1, 1:-1]``; changed in place)
+    that are maxima of ``s`` over their 8 neighbours, ties to the first in raster order
+    (a pixel beats an equal neighbour before it, not one after it): their (rows, columns)
+    in ``s[1:-1, 1:-1]``.  The one peak test of the particle images, here and in
+    :mod:`pairs_cl.texture`: the 4 axis neighbours over the whole image, the diagonals
+    at the few pixels left."""
+    c = s[1:-1, 1:-1]
+    hh, ww = s.shape
+    for dy, dx in ((0, -1), (-1, 0)):  # the neighbour before, then the one after
+        cand &= c >= s[1 + dy:hh - 1 + dy, 1 + dx:ww - 1 + dx]
+        cand &= c > s[1 - dy:hh - 1 - dy, 1 - dx:ww - 1 - dx]
+    iy, ix = np.nonzero(cand)
+    val = c[iy, ix]
+    for dy, dx in ((-1, -1), (-1, 1), (1, -1), (1, 1)):
+        nb = s[iy + 1 + dy, ix + 1 + dx]
+        ok = (val >= nb) if dy < 0 else (val > nb)
+        iy, ix, val = iy[ok], ix[ok], val[ok]
+    return iy, ix
 
 
 def particle_peaks(frame, *, cell: int = CELL) -> np.ndarray:

@@ -244,7 +244,7 @@ class _Peaks:
     def _find(self, ty: int, tx: int) -> None:
         """The candidates of tile (ty, tx): local maxima of the binomial (ties: the first in
         raster order wins) over their cell's median by at least the brightness floor."""
-        from .seeding import _binomial16
+        from .seeding import _binomial16, local_maxima
 
         h, w = self.shape
         t = _TILE * _CELL
@@ -259,11 +259,7 @@ class _Peaks:
         # s: rows r0 - 1 .. r1, columns c0 - 1 .. c1
         c = s[1:-1, 1:-1]  # the candidate pixels
         iy, ix = np.arange(r0, r1) // _CELL, np.arange(c0, c1) // _CELL
-        cand = c > self.med[iy[:, None], ix[None, :]] + self.floor
-        for dy, dx in ((0, -1), (-1, 0), (-1, -1), (-1, 1)):
-            cand &= c >= s[1 + dy:s.shape[0] - 1 + dy, 1 + dx:s.shape[1] - 1 + dx]
-            cand &= c > s[1 - dy:s.shape[0] - 1 - dy, 1 - dx:s.shape[1] - 1 - dx]
-        iy, ix = np.nonzero(cand)
+        iy, ix = local_maxima(s, c > self.med[iy[:, None], ix[None, :]] + self.floor)
         ys, xs = iy + r0, ix + c0
         if self.masked is not None:
             fluid = ~self.masked[ys, xs]
