@@ -291,13 +291,6 @@ class Engine:
         # the particle images are counted on frame A with its stationary light: the
         # count's least height follows the brightest images (pairs_cl.seeding), and the
         # count beside a glare that is taken away would change far from it
-        counted, stationary = a, None
-        if pre.stationary != "none":
-            from .stationary import remove_stationary
-
-            a, b, stationary = remove_stationary(a, b)
-        check_texture(a, "frame A")
-        check_texture(b, "frame B")
         if mask is not None:
             mask = np.asarray(mask)
             if mask.shape != raw_shape:
@@ -307,6 +300,14 @@ class Engine:
         masked = preprocess.frame_mask(raw_shape, pre, mask=mask)
         if masked is not None and not masked.any():
             masked = None
+        counted, stationary = a, None
+        if pre.stationary != "none":
+            from .stationary import remove_stationary
+
+            # the masked pixels join no region and leave the spreads it measures alone
+            a, b, stationary = remove_stationary(a, b, masked=masked)
+        check_texture(a, "frame A")
+        check_texture(b, "frame B")
         if masked is not None and any(p.direct for p in self.config.passes):
             raise ConfigError("direct correlation does not take a mask yet; use the FFT "
                               "correlation (PassConfig.direct = false) for masked images")

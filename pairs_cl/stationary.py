@@ -33,7 +33,21 @@ Honkanen & Nobach 2005, Exp. Fluids 38):
    (a band, a glare line, a rod; not a wall with its glow, not a body), and whose
    spread of ``A - B`` is at most :data:`SHOT` times that outside them (not a light whose
    shot noise drowns the particle images on it), grown by :data:`GROW` px so that the
-   flanks of a band go with it.
+   flanks of a band go with it;
+5. and whose light does not move (:func:`_moved`): each frame opened alone (the particle
+   images go, the light stays), the mean square of opened A minus opened B shifted by
+   every integer offset up to :data:`SHIFT_REACH` px in x and y over the region's pixels,
+   its least value refined by a parabola in x and in y: the residual at zero shift over
+   that least value is what a moving light would leave when taken away from both frames
+   (a light that moves along itself, a band along its length, leaves none); a region is
+   taken only where it is at most :data:`MOVE` times the variance of ``A - B`` outside
+   the regions (the particle images' signal).  A bright filament of foam moving with the
+   flow keeps most of itself in ``min(A, B)`` and passes rules 1-4: taken away, it left
+   two flanks that correlate at neither zero nor the flow.
+
+Masked pixels (``masked``: the user's mask and the region-of-interest border, as
+:func:`pairs_cl.preprocess.frame_mask` gives it) join no region and are left out of the
+noise spread of step 4 and of the variance of ``A - B`` outside the regions.
 
 The excess there is subtracted from both frames (:func:`remove_stationary`).  Because the
 opening is at most ``m``, a frame minus the excess is at least the floor: nothing is
@@ -54,6 +68,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["LENGTH", "BLOCK", "K_NOISE", "EXTENT", "THICK", "SHOT", "GROW",
+           "SHIFT_REACH", "MOVE",
            "StationaryLight", "stationary_light", "remove_stationary"]
 
 #: Line segments of the opening, px: longer than a particle image (1-5 px) or a chance
@@ -82,6 +97,15 @@ THICK = 32.0
 SHOT = 5.0
 #: Growth of the regions found, px (the flanks of a band under the threshold).
 GROW = 2
+#: The largest offset, px, at which the light of a region is compared between the frames.
+SHIFT_REACH = 2
+#: The largest residual of a region's light at zero shift over its least (sub-pixel) one,
+#: times the variance of ``A - B`` outside the regions: measured 0.000-0.004 on the
+#: stationary bands (tests/test_stationary.py's, a tenth of it, the independent
+#: renderer's band and glow-band), 0.28 / 0.68 on a textured filament advected by (3.3,
+#: -1.6) px (half-width 8 / 4 px), 0.002-2.7 on the 21 regions in the surf_023999 foam
+#: (all but two over 0.02; the one under 0.01 reads (-0.04, -0.04) px: stationary).
+MOVE = 0.01
 
 
 @dataclass(frozen=True)
@@ -191,18 +215,34 @@ def _linear_weights(n: int, centres: np.ndarray) -> np.ndarray:
 def stationary_light(frame_a: np.ndarray, frame_b: np.ndarray, *, length: int = LENGTH,
                      block: int = BLOCK, k: float = K_NOISE,
                      extent: int = EXTENT, thick: float = THICK, shot: float | None = SHOT,
-                     grow: int = GROW) -> StationaryLight:
+                     grow: int = GROW, move: float | None = MOVE,
+                     masked: np.ndarray | None = None) -> StationaryLight:
     """The light that is the same in both frames of a pair, from the pair alone (see the
-    module docstring).  The frames: float arrays of one shape (pre-processed)."""
-    m = np.minimum(np.asarray(frame_a, np.float32), np.asarray(frame_b, np.float32))
+    module docstring).  The frames: float arrays of one shape (pre-processed); ``masked``:
+    None or a bool array of that shape, True where a pixel is masked out."""
+    a = np.asarray(frame_a, np.float32)
+    b = np.asarray(frame_b, np.float32)
+    m = np.minimum(a, b)
     s = _opened(m, length)
     excess = s - _floor(s, block)
-    dev = np.abs(excess - np.median(excess))
+    if masked is not None:
+        masked = np.asarray(masked, bool)
+        if not masked.any():
+            masked = None
+    if masked is None:
+        dev = np.abs(excess - np.median(excess))
+    else:
+        if masked.shape != m.shape:
+            raise ValueError(f"masked has shape {masked.shape}, the frames {m.shape}")
+        free = excess[~masked]
+        dev = np.abs(free - np.median(free)) if free.size else np.zeros(1, np.float32)
     spread = 1.4826 * float(np.median(dev))
     if spread == 0.0:  # quantised, mostly flat: the mean deviation (> 0 unless constant)
         spread = float(dev.mean())
     threshold = k * spread
     above = excess > threshold
+    if masked is not None:
+        above &= ~masked
     if threshold <= 0.0 or not _long_enough(above, extent):
         return StationaryLight(None, 0.0, threshold)
     from scipy import ndimage  # deferred (~0.3-0.8 s to import): only where one may be
@@ -210,27 +250,38 @@ def stationary_light(frame_a: np.ndarray, frame_b: np.ndarray, *, length: int = 
     labels, n = ndimage.label(above, structure=np.ones((3, 3), bool))
     if n == 0:
         return StationaryLight(None, 0.0, threshold)
-    keep = np.zeros(n + 1, bool)
+    keep = np.zeros(n + 2, bool)  # n + 1: the masked pixels, in no region
+    if masked is not None:
+        labels[masked] = n + 1
     flat = labels.ravel()
-    areas = np.bincount(flat, minlength=n + 1)
-    for i, sl in enumerate(ndimage.find_objects(labels), start=1):
+    areas = np.bincount(flat, minlength=n + 2)
+    objects = ndimage.find_objects(labels, max_label=n)
+    for i, sl in enumerate(objects, start=1):
         if sl is None:
             continue
         reach = max(sl[0].stop - sl[0].start, sl[1].stop - sl[1].start)
         keep[i] = reach >= extent and areas[i] <= thick * reach
-    if keep.any() and shot is not None:
-        # the spread of A - B in each region over that outside all of them: the light's
-        # shot noise, where the particle images are lost in it
-        d = (np.asarray(frame_a, np.float64) - np.asarray(frame_b, np.float64)).ravel()
-        s1 = np.bincount(flat, weights=d, minlength=n + 1)
-        s2 = np.bincount(flat, weights=d * d, minlength=n + 1)
-        var = s2 / np.maximum(areas, 1) - (s1 / np.maximum(areas, 1)) ** 2
-        keep &= np.sqrt(np.maximum(var, 0.0)) <= shot * np.sqrt(max(var[0], 1e-30))
+    var0 = None
+    if keep.any() and (shot is not None or move is not None):
+        # the spread of A - B in each region and outside all of them (label 0)
+        d = (a.astype(np.float64) - b).ravel()
+        s1 = np.bincount(flat, weights=d, minlength=n + 2)
+        s2 = np.bincount(flat, weights=d * d, minlength=n + 2)
+        var = np.maximum(s2 / np.maximum(areas, 1) - (s1 / np.maximum(areas, 1)) ** 2, 0.0)
+        var0 = max(float(var[0]), 1e-30)
+        if shot is not None:
+            # the light's shot noise, where the particle images are lost in it
+            keep &= np.sqrt(var) <= shot * np.sqrt(var0)
+    if keep.any() and move is not None:
+        for i in np.flatnonzero(keep):
+            keep[i] = _moved(a, b, labels, i, objects[i - 1], length, grow) <= move * var0
     if not keep.any():
         return StationaryLight(None, 0.0, threshold)
     region = keep[labels]
     if grow > 0:  # by a square (separable: fast), as ``grow`` 8-connected dilations
         region = ndimage.maximum_filter(region, size=2 * grow + 1, mode="constant")
+    if masked is not None:
+        region &= ~masked
     light = np.where(region, np.maximum(excess, 0.0), 0.0).astype(np.float32)
     if _integral(frame_a) and _integral(frame_b):
         # whole grey levels (rounded down: a frame minus the light stays at least the
@@ -239,6 +290,47 @@ def stationary_light(frame_a: np.ndarray, frame_b: np.ndarray, *, length: int = 
         # those of the camera, everywhere
         np.floor(light, out=light)
     return StationaryLight(light, float(region.mean()), threshold)
+
+
+def _moved(a: np.ndarray, b: np.ndarray, labels: np.ndarray, i: int, sl, length: int,
+           grow: int, reach: int = SHIFT_REACH) -> float:
+    """What region ``i`` (bounding box ``sl``) would leave if its light moved: the mean
+    square of opened A minus opened B over its pixels (grown by ``grow``) at zero shift,
+    less its least value over the integer shifts up to ``reach`` px, refined by a parabola
+    along x and along y through the least one (grey levels squared)."""
+    from scipy import ndimage
+
+    h, w = a.shape
+    pad = length + reach + grow
+    y0, y1 = max(sl[0].start - pad, 0), min(sl[0].stop + pad, h)
+    x0, x1 = max(sl[1].start - pad, 0), min(sl[1].stop + pad, w)
+    oa = _opened(a[y0:y1, x0:x1], length)
+    ob = _opened(b[y0:y1, x0:x1], length)
+    sel = labels[y0:y1, x0:x1] == i
+    if grow > 0:
+        sel = ndimage.maximum_filter(sel, size=2 * grow + 1, mode="constant")
+    # the pixels whose every shifted partner is inside the box
+    sel[:reach], sel[-reach:], sel[:, :reach], sel[:, -reach:] = False, False, False, False
+    ys, xs = np.nonzero(sel)
+    if ys.size == 0:
+        return 0.0
+    va = oa[ys, xs].astype(np.float64)
+    n = 2 * reach + 1
+    res = np.empty((n, n))
+    for dy in range(-reach, reach + 1):
+        for dx in range(-reach, reach + 1):
+            res[dy + reach, dx + reach] = np.mean((va - ob[ys + dy, xs + dx]) ** 2)
+    j = np.unravel_index(int(np.argmin(res)), res.shape)
+    least = res[j]
+    for axis in (0, 1):  # the parabola's drop below the least sample, along y and x
+        k = j[axis]
+        if 0 < k < n - 1:
+            lo = res[(k - 1, j[1]) if axis == 0 else (j[0], k - 1)]
+            hi = res[(k + 1, j[1]) if axis == 0 else (j[0], k + 1)]
+            den = lo - 2.0 * least + hi
+            if den > 0:
+                least -= (lo - hi) ** 2 / (8.0 * den)
+    return float(res[reach, reach] - max(least, 0.0))
 
 
 def _integral(frame) -> bool:

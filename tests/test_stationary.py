@@ -207,8 +207,10 @@ def test_a_band_whose_shot_noise_drowns_the_particles_is_left():
              for f in (p.frame_a, p.frame_b)]
     noisy = [np.clip(f, 0, None).astype(np.float32) for f in noisy]
     assert stationary_light(*noisy).light is None
-    # control: without the shot-noise rule the band is found
-    assert stationary_light(*noisy, shot=None).light is not None
+    assert stationary_light(*noisy, move=None).light is None  # by this rule alone
+    # control: without the shot-noise rule (and the motion rule, which the band's noise
+    # in the opened frames fails too) the band is found
+    assert stationary_light(*noisy, shot=None, move=None).light is not None
 
 
 def test_the_numpy_filters_are_scipys():
@@ -229,3 +231,99 @@ def test_the_numpy_filters_are_scipys():
                               ndimage.minimum_filter(x, size=(1, 15), mode="nearest"))
     g = x[:9, :11]
     assert np.array_equal(_median3(g), ndimage.median_filter(g, size=3, mode="nearest"))
+
+
+def _filament(half_width, shift=(0.0, 0.0), row=0.6, peak=BAND):
+    """A bright filament along x (a streak of foam; 1/e^2 half-width ``half_width`` px,
+    wavy by +-3 px), textured along it (eight harmonics of 64 px) and across it (a 11 px
+    oblique ripple), drawn shifted by ``shift`` (x, y) px: advected with the flow."""
+    h, w = SHAPE
+    yy = np.arange(h, dtype=np.float64)[:, None] - shift[1]
+    xx = np.arange(w, dtype=np.float64)[None, :] - shift[0]
+    phases = np.random.default_rng(5).uniform(0, 2 * np.pi, 8)
+    tex = 1.0 + sum(0.25 / np.sqrt(k) * np.sin(2 * np.pi * k * xx / 64.0 + phases[k - 1])
+                    for k in range(1, 9))
+    ripple = 1.0 + 0.2 * np.sin(2 * np.pi * (xx + 2 * yy) / 11.0)
+    centre = row * h + 3.0 * np.sin(2 * np.pi * xx / (0.8 * w))
+    light = peak * np.clip(tex, 0.2, None) * ripple * np.exp(-2.0 * ((yy - centre)
+                                                                      / half_width) ** 2)
+    return np.rint(light).astype(np.float32)
+
+
+@pytest.mark.parametrize("half_width", [4.0, 8.0])
+def test_a_bright_filament_moving_with_the_flow_is_left(half_width):
+    # light that moves keeps most of itself in min(A, B) and passes the rules of shape
+    # and noise; taken away from both frames it leaves its two flanks, which correlate at
+    # neither zero nor the flow (the reviewer's case: 'accurate' near it 0.005 -> 0.110
+    # px).  Opened A against opened B is best near the flow's (2, -2) px here: left.
+    a, b = _pair()
+    a, b = a + _filament(half_width), b + _filament(half_width, SHIFT)
+    assert stationary_light(a, b).light is None
+    # control: without the motion rule it is found (7.1 % / 12.4 % of the frame), as before
+    found = stationary_light(a, b, move=None)
+    assert found.light is not None and found.share > 0.05
+    # control: the same filament standing still is taken
+    still = _filament(half_width)
+    a0, b0 = _pair()
+    assert stationary_light(a0 + still, b0 + still).light is not None
+
+
+def test_the_engine_leaves_a_moving_filament_to_the_correlation():
+    # the filament moves with the flow, so its light is signal: 'auto' leaves the frames
+    # as they are and measures as 'none' near it (0.018 px, numpy backend, 'standard';
+    # 2x margin); the frames with it taken away, as before the motion rule: 0.20 px
+    base = pairs_cl.preset("standard")
+    a, b = _pair()
+    a, b = a + _filament(4.0), b + _filament(4.0, SHIFT)
+    taken, ds = _errors(base.replace(preprocess=PreprocessConfig(stationary="auto")), a, b)
+    assert taken < 0.04
+    assert ds.attrs["stationary_share"] == 0.0
+    a2, b2, found = remove_stationary(a, b, move=None)
+    assert found.light is not None
+    before, _ = _errors(base, a2, b2)
+    assert before > 2 * taken + 0.05  # control: taking it away does hurt
+
+
+def test_masked_pixels_join_no_region():
+    # a band under the user's mask is not the fluid's light: nothing is found
+    band = _band()
+    a, b = _pair(band=band)
+    masked = _distance() < 24
+    assert stationary_light(a, b, masked=masked).light is None
+    assert stationary_light(a, b).light is not None  # control: unmasked, it is found
+    # a mask over part of it: what is found is outside the mask only
+    part = np.zeros(SHAPE, bool)
+    part[:, :64] = True
+    found = stationary_light(a, b, masked=part)
+    assert found.light is not None and not found.light[part].any()
+    assert found.light[:, 64:].any()
+
+
+def test_masked_pixels_are_left_out_of_the_spread_outside():
+    # the shot-noise band of the test above with a masked, noisy lit solid (A - B spread
+    # 40x the fluid's over a quarter of the frame): counted outside, the solid's noise
+    # would raise the spread there and let the band pass SHOT; masked, it does not
+    faint = ParticleImageSpec(density=0.03, diameter=2.6, peak_intensity=0.02, noise=0.005,
+                              background=0.02, bit_depth=16)
+    p = make_pair(SHAPE, Uniform(*SHIFT), faint, seed=3)
+    band = np.rint(_band()).astype(np.float32)
+    rng = np.random.default_rng(0)
+    solid = np.zeros(SHAPE, bool)
+    solid[:64, :] = True
+    frames = []
+    for f in (p.frame_a, p.frame_b):
+        g = f.astype(np.float32) + band + 8000.0 * np.sqrt(band / BAND) * rng.standard_normal(
+            SHAPE)
+        g[solid] += 20000.0 + 8000.0 * rng.standard_normal(int(solid.sum()))
+        frames.append(np.clip(np.rint(g), 0, None).astype(np.float32))
+    assert stationary_light(*frames, masked=solid, move=None).light is None
+    # control: with the solid counted outside, the band passes the shot-noise rule
+    assert stationary_light(*frames, move=None).light is not None
+
+
+def test_the_engine_passes_the_mask_to_the_estimate():
+    base = pairs_cl.preset("standard").replace(preprocess=PreprocessConfig(stationary="auto"))
+    a, b = _pair(band=_band())
+    engine = pairs_cl.Engine(base, backend="numpy")
+    assert engine.process(a, b, mask=_distance() < 24).attrs["stationary_share"] == 0.0
+    assert engine.process(a, b).attrs["stationary_share"] > 0.04  # control
