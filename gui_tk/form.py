@@ -63,9 +63,10 @@ FIELDS: tuple[Field, ...] = (
           "the noise swamps (nothing on clean images); 'none': the field as measured.",
           DENOISERS),
     Field(("preprocess", "stationary"), "Stationary light", "choice", "advanced",
-          "'auto': light that is the same in both frames (a reflection band, a wall's "
-          "glare line, a body) is found in the pair and taken away before the "
-          "correlation; a pair without it is left unchanged.",
+          "'auto': a thin band of light that does not move between the frames (a "
+          "reflection band, a glare line) is found in the pair and taken away before "
+          "the correlation; a pair without one, and light that moves, are left "
+          "unchanged. A lit body or wall is not taken: mask it.",
           STATIONARY_MODES),
     Field(("validation", "method"), "Validation", "choice", "advanced",
           "Normalized median test (Westerweel & Scarano 2005), classic median test, or none.",

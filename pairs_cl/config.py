@@ -618,9 +618,9 @@ class PreprocessConfig(_Serialisable):
         camera image (x = column, y = row downwards, centre of pixel (0, 0) at
         (0.0, 0.0)); pixels whose centres lie inside (even-odd rule) are masked.
     stationary : {'none', 'auto'}
-        Light that is the same in frame A and frame B in thin extended regions (a
-        reflection band, a glare line; not a wall with its glow, not a body: mask
-        those), estimated from the pair itself and subtracted from
+        Light that is the same in frame A and frame B, and does not move between
+        them, in thin extended regions (a reflection band, a glare line; not a wall
+        with its glow, not a body: mask those), estimated from the pair itself and subtracted from
         both frames after the steps above (:mod:`pairs_cl.stationary`; the engine does
         it, :func:`pairs_cl.preprocess.apply` works on one frame and leaves it); 'auto'
         leaves a pair in which none is found unchanged.  Default 'none'; the

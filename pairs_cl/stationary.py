@@ -1,7 +1,7 @@
 """Light that does not move between the two frames of ONE pair: found and taken away.
 
-A reflection band, the glare line of a wall, a bright body in view: light that is the
-same in frame A and frame B correlates with itself at zero displacement and pulls the
+A reflection band, the glare line of a wall: light that is the same in frame A and
+frame B, and does not move between them, correlates with itself at zero displacement and pulls the
 vectors near it towards zero.  Over a sequence the per-pixel minimum removes it
 (:func:`pairs_cl.preprocess.background`); with a single pair there is no sequence, and
 the per-pixel ``min(A, B)`` alone holds, besides the stationary light, the chance

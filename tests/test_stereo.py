@@ -4,6 +4,7 @@ disparity correction, and the whole chain on rendered stereo recordings."""
 import numpy as np
 import pytest
 
+import pairs_cl
 from pairs_cl import calvi, stereo
 from pairs_cl.errors import InputError
 from pairs_cl.stereo.dewarp import camera_map, dewarp
@@ -796,3 +797,52 @@ def test_the_w_filter_leaves_turbulent_w_alone(small_rig, small_setup):
     wn = reconstruct(noise, [np.broadcast_to(j, (64,) + j.shape) for j in jac],
                      [np.broadcast_to(j, (64,) + j.shape) for j in inplane])[2]
     assert float(np.sqrt(np.mean(wn ** 2))) == pytest.approx(ceiling, rel=0.03)
+
+
+def test_the_warping_approach_refuses_per_frame_pre_processing(small_setup):
+    # its passes after the first sample the cameras' original frames, which the per-frame
+    # steps never saw: a high-pass would hold for the first pass only
+    cfg = pairs_cl.preset("standard")
+    cfg = cfg.replace(preprocess=cfg.preprocess.replace(highpass=4))
+    with pytest.raises(InputError, match="original frames.*first pass only"):
+        stereo.StereoProcessor(small_setup, cfg, warping=True)
+    stereo.StereoProcessor(small_setup, cfg)  # control: with dewarping it is taken
+
+
+def test_the_warping_approach_takes_the_stationary_light_from_the_original_frames(
+        small_rig, small_setup):
+    # the warp samples the cameras' original frames at every pass after the first: the
+    # stationary light (a band across each camera's frames) must be gone from those too,
+    # not only from the dewarped frames of the first pass
+    rec = make_recording(small_rig, Vortex3C((0.0, 0.0), 8.0, 0.3, 0.2), LaserSheet(1.0),
+                         seed=3)[0]
+    h, w = small_rig.image_shape
+    yy = np.arange(h, dtype=np.float64)[:, None]
+    top = max(float(np.max(f)) for pair in rec.frames for f in pair)
+    band = np.rint(0.6 * top * np.exp(-2.0 * ((yy - 0.6 * h) / 4.0) ** 2)
+                   * np.ones((1, w))).astype(np.float32)
+    frames = [tuple(np.asarray(f, np.float32) + band for f in pair) for pair in rec.frames]
+    cfg = pairs_cl.preset("standard")
+    cfg = cfg.replace(preprocess=cfg.preprocess.replace(stationary="auto"))
+    proc = stereo.StereoProcessor(small_setup, cfg, warping=True)
+    seen = []
+    make = proc._warp
+
+    def spy(c, fa, fb):
+        seen.append((fa, fb))
+        return make(c, fa, fb)
+
+    proc._warp = spy
+    proc.process(frames)
+    rows = np.abs(yy[:, 0] - 0.6 * h) < 3
+    for (fa, fb), (ra, rb) in zip(seen, frames, strict=True):
+        # the band's rows lost most of its light (0.6 of the frames' top) in both frames
+        assert np.mean((ra - fa)[rows]) > 0.3 * top and np.mean((rb - fb)[rows]) > 0.3 * top
+    # control: with the light kept ('none') the warp gets the frames as recorded
+    cfg = cfg.replace(preprocess=cfg.preprocess.replace(stationary="none"))
+    proc = stereo.StereoProcessor(small_setup, cfg, runtime=proc.runtime, warping=True)
+    seen.clear()
+    make = proc._warp
+    proc._warp = spy
+    proc.process(frames)
+    assert all(np.array_equal(fa, ra) for (fa, _), (ra, _) in zip(seen, frames, strict=True))

@@ -165,6 +165,14 @@ class StereoProcessor:
         if warping and predictor != "none":
             raise InputError("the stereo warping approach takes no stereo predictor; give "
                              "one or the other")
+        if warping and not engine.config.preprocess.is_identity:
+            # every pass after the first samples the cameras' original frames, which the
+            # per-frame steps never saw: they would hold for the first pass only
+            raise InputError("the stereo warping approach samples each camera's original "
+                             "frames at every pass after the first, so the pre-processing "
+                             "(roi, rotate, flip, cap, highpass) would apply to the first "
+                             "pass only; leave PreprocessConfig at its defaults, or drop "
+                             "warping")
         self.warping = bool(warping)
         self._moved = None          # the warping's moved maps, made at the first pair
         self._samplers: dict = {}   # and its device samplers per (camera, kind)
@@ -199,6 +207,14 @@ class StereoProcessor:
 
         results = []
         for c, (fa, fb) in enumerate(frames):
+            if self.warping and self.engine.config.preprocess.stationary != "none":
+                # the light that stays is stationary in the camera's pixels: taken from its
+                # original frames, which every pass after the first samples (the engine's
+                # own step on the dewarped frames then finds none left)
+                from ..stationary import remove_stationary
+
+                fa, fb, _ = remove_stationary(np.asarray(fa, np.float32),
+                                              np.asarray(fb, np.float32))
             da, db = self._dewarp(c, fa), self._dewarp(c, fb)
             if self.warping:
                 self.engine.bind(self._warp(c, fa, fb))
