@@ -100,11 +100,17 @@ GROW = 2
 #: The largest offset, px, at which the light of a region is compared between the frames.
 SHIFT_REACH = 2
 #: The largest residual of a region's light at zero shift over its least (sub-pixel) one,
-#: times the variance of ``A - B`` outside the regions: measured 0.000-0.004 on the
-#: stationary bands (tests/test_stationary.py's, a tenth of it, the independent
-#: renderer's band and glow-band), 0.28 / 0.68 on a textured filament advected by (3.3,
-#: -1.6) px (half-width 8 / 4 px), 0.002-2.7 on the 21 regions in the surf_023999 foam
-#: (all but two over 0.02; the one under 0.01 reads (-0.04, -0.04) px: stationary).
+#: times the variance of ``A - B`` outside the regions.  Measured on light that does not
+#: move: 0.000-0.004 on the stationary bands (tests/test_stationary.py's, a tenth of it,
+#: the independent renderer's band and glow-band), 0.000-0.021 on the tank's walls and
+#: rods of Pattern_1/3/10 (the thin rods highest: across them the opening keeps the
+#: frame itself, particle images and all, and these move); on light that moves: 0.28 /
+#: 0.68 on a textured filament advected by (3.3, -1.6) px (half-width 8 / 4 px), 0.10-0.45
+#: on the impeller of Camera1-0101, 0.055-2.7 on 19 of the 21 regions in the surf_023999
+#: foam (the other two 0.002, at (-0.04, -0.04) px, and 0.023).  Where in doubt the light
+#: is left: kept, a light costs what 'none' costs; taken while it moves, it costs more
+#: (0.005 -> 0.110 px on the filament).  So the least of the doubtful values (0.020, a
+#: rod of the tank) halved: the rods are left, the walls and the bands taken.
 MOVE = 0.01
 
 
