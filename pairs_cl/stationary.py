@@ -67,6 +67,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import InputError
+
 __all__ = ["LENGTH", "BLOCK", "K_NOISE", "EXTENT", "THICK", "SHOT", "GROW",
            "SHIFT_REACH", "MOVE",
            "StationaryLight", "stationary_light", "remove_stationary"]
@@ -239,7 +241,9 @@ def stationary_light(frame_a: np.ndarray, frame_b: np.ndarray, *, length: int = 
         dev = np.abs(excess - np.median(excess))
     else:
         if masked.shape != m.shape:
-            raise ValueError(f"masked has shape {masked.shape}, the frames {m.shape}")
+            raise InputError(f"the mask of the stationary light is {masked.shape[0]}x"
+                             f"{masked.shape[1]} px but the frames are {m.shape[0]}x"
+                             f"{m.shape[1]} px; give a mask of the frames' size")
         free = excess[~masked]
         dev = np.abs(free - np.median(free)) if free.size else np.zeros(1, np.float32)
     spread = 1.4826 * float(np.median(dev))
@@ -280,7 +284,8 @@ def stationary_light(frame_a: np.ndarray, frame_b: np.ndarray, *, length: int = 
             keep &= np.sqrt(var) <= shot * np.sqrt(var0)
     if keep.any() and move is not None:
         for i in np.flatnonzero(keep):
-            keep[i] = _moved(a, b, labels, i, objects[i - 1], length, grow) <= move * var0
+            keep[i] = (_moved(a, b, labels, i, objects[i - 1], length, grow, masked)
+                       <= move * var0)
     if not keep.any():
         return StationaryLight(None, 0.0, threshold)
     region = keep[labels]
@@ -299,9 +304,10 @@ def stationary_light(frame_a: np.ndarray, frame_b: np.ndarray, *, length: int = 
 
 
 def _moved(a: np.ndarray, b: np.ndarray, labels: np.ndarray, i: int, sl, length: int,
-           grow: int, reach: int = SHIFT_REACH) -> float:
+           grow: int, masked: np.ndarray | None = None, reach: int = SHIFT_REACH) -> float:
     """What region ``i`` (bounding box ``sl``) would leave if its light moved: the mean
-    square of opened A minus opened B over its pixels (grown by ``grow``) at zero shift,
+    square of opened A minus opened B over its pixels (grown by ``grow``, the masked ones
+    left out) at zero shift,
     less its least value over the integer shifts up to ``reach`` px, refined by a parabola
     along x and along y through the least one (grey levels squared)."""
     from scipy import ndimage
@@ -315,6 +321,8 @@ def _moved(a: np.ndarray, b: np.ndarray, labels: np.ndarray, i: int, sl, length:
     sel = labels[y0:y1, x0:x1] == i
     if grow > 0:
         sel = ndimage.maximum_filter(sel, size=2 * grow + 1, mode="constant")
+    if masked is not None:
+        sel &= ~masked[y0:y1, x0:x1]
     # the pixels whose every shifted partner is inside the box
     sel[:reach], sel[-reach:], sel[:, :reach], sel[:, -reach:] = False, False, False, False
     ys, xs = np.nonzero(sel)
