@@ -51,6 +51,19 @@ PAIR_QUALITY = {
                                     "passed validation"}),
     "no_signal_fraction": ("f4", np.nan, {"units": "1", "long_name": "share of the windows "
                                           "holding no image signal"}),
+    # set only when the configuration asks for the step (NaN where a pair has none)
+    "stationary_share": ("f4", np.nan, {"units": "1", "long_name": "share of the frame "
+                                        "whose stationary light was taken away"}),
+    "sparse_window_judged": ("f4", np.nan, {"units": "1", "long_name": "share of the "
+                                            "vectors judged against windows twice their "
+                                            "size (last pass)"}),
+    "sparse_window_taken": ("f4", np.nan, {"units": "1", "long_name": "share of the vectors "
+                                           "that took the larger window's corrector (last "
+                                           "pass)"}),
+    "denoise_noise_px": ("f4", np.nan, {"units": "px", "long_name": "noise floor of the "
+                                        "field that denoising measured"}),
+    "denoise_change_px": ("f4", np.nan, {"units": "px", "long_name": "RMS change denoising "
+                                         "made to the field"}),
 }
 _NAME_WIDTH = 1024  # characters kept of a frame path
 _HASH_WIDTH = 71  # "sha256:" + 64 hex

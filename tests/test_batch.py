@@ -201,6 +201,99 @@ def test_mostly_invalid_pairs_are_kept_per_pair_and_named_once(tmp_path):
     assert open_store(good)["mostly_invalid"].values.tolist() == [0, 0, 0, 0]
 
 
+#: each per-pair attribute the engine may set (pairs_cl/engine.py), as two pairs differ in it
+_PER_PAIR = {"valid_fraction": (0.98, 0.7), "mostly_invalid": (0, 0),
+             "no_signal_fraction": (0.0, 0.1), "stationary_share": (0.05, 0.25),
+             "sparse_window_judged": (0.5, 0.6), "sparse_window_taken": (0.01, 0.04),
+             "denoise_noise_px": (0.02, 0.09), "denoise_change_px": (0.03, 0.07)}
+
+
+def test_every_quality_attribute_of_the_engine_is_kept_per_pair(tmp_path):
+    """Each pair's own value of every per-pair attribute the engine sets (stationary
+    light, sparse windows, denoising, besides the validation shares) is a variable along
+    t: as the store's attributes they said the first pair's alone for the whole run."""
+    from pairs_cl.store import PAIR_QUALITY
+
+    class Differing(FakeEngine):
+        def process(self, a, b, **kw):
+            ds = super().process(a, b, **kw)
+            ds.attrs.update({k: v[self.calls - 1] for k, v in _PER_PAIR.items()})
+            return ds
+
+    seq = _run_files(tmp_path, 2)
+    out = tmp_path / "run.zarr"
+    process_sequence(seq, out, config=pairs_cl.preset("preview"), engine=Differing())
+    ds = open_store(out)
+    assert not set(_PER_PAIR) & set(ds.attrs), "a pair's value as the whole run's"
+    for name, values in _PER_PAIR.items():
+        assert ds[name].dims == ("t",), name
+        # float32 along t: 1e-6 relative is its rounding of these values
+        np.testing.assert_allclose(ds[name].values, values, rtol=1e-6, err_msg=name)
+    assert set(_PER_PAIR) <= set(PAIR_QUALITY)
+    # a run whose engine sets none of the optional ones: NaN along t (the control of the
+    # fill: a value is only there when the engine gave one)
+    plain = tmp_path / "plain.zarr"
+    process_sequence(seq, plain, config=pairs_cl.preset("preview"), engine=FakeEngine())
+    assert np.isnan(open_store(plain)["stationary_share"].values).all()
+
+
+def test_the_engine_sets_no_per_pair_attribute_the_store_does_not_know():
+    """Each attribute the engine sets on a result after making it (``data.attrs[...]``
+    in pairs_cl/engine.py) is either per pair in the store (PAIR_QUALITY) or the same
+    for every pair of a sequence (the frame's size): a new one has to be sorted here
+    (the control: the names found include the ones known to be there)."""
+    import re
+    from pathlib import Path
+
+    from pairs_cl import engine
+    from pairs_cl.store import PAIR_QUALITY
+
+    source = Path(engine.__file__).read_text()
+    found = set(re.findall(r"data\.attrs\[\"(\w+)\"\]", source))
+    assert {"valid_fraction", "stationary_share", "frame_width"} <= found
+    assert found - set(PAIR_QUALITY) == {"frame_height", "frame_width"}
+
+
+def test_a_store_without_the_newer_quality_variables_resumes_and_exports(tmp_path):
+    """A store of an older pairs-cl (emulated by removing the variables) lacks some of
+    the quality variables: a resume writes the others, and it opens, exports to netCDF
+    and gives its statistics (the control: the new store's netCDF holds them)."""
+    import shutil
+
+    import zarr
+
+    from pairs_cl.export import export, open_result
+    from pairs_cl.statistics import sequence_statistics
+
+    class Differing(FakeEngine):
+        def process(self, a, b, **kw):
+            ds = super().process(a, b, **kw)
+            ds.attrs.update({k: v[(self.calls - 1) % 2] for k, v in _PER_PAIR.items()})
+            return ds
+
+    seq = _run_files(tmp_path, 2)
+    out = tmp_path / "run.zarr"
+    cfg = pairs_cl.preset("preview")
+    process_sequence(seq.select(count=1), out, config=cfg, engine=Differing())
+    export(open_result(out), tmp_path / "new.nc")
+    with xr.open_dataset(tmp_path / "new.nc") as nc:
+        np.testing.assert_allclose(nc["stationary_share"].values, [0.05], rtol=1e-6)
+    older = ("stationary_share", "sparse_window_judged", "sparse_window_taken",
+             "denoise_noise_px", "denoise_change_px")
+    for name in older:
+        shutil.rmtree(out / name)
+    zarr.consolidate_metadata(out, zarr_format=2)
+    rep = process_sequence(seq, out, config=cfg, engine=Differing())
+    assert rep.written == 1 and rep.skipped == 1
+    ds = open_store(out)
+    assert not set(older) & set(ds.variables)
+    np.testing.assert_allclose(ds["valid_fraction"].values, [0.98, 0.98], rtol=1e-6)
+    export(open_result(out), tmp_path / "old.nc")
+    with xr.open_dataset(tmp_path / "old.nc") as nc:
+        assert nc.sizes["t"] == 2 and "stationary_share" not in nc
+    assert sequence_statistics(iter_pairs(out)).attrs["fields"] == 2
+
+
 def test_an_input_error_of_a_pair_names_the_pair_and_its_frames(tmp_path):
     """The engine's "frame B is blank" says not which of a sequence's files it is."""
 
