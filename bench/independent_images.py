@@ -144,7 +144,10 @@ DEFAULT_CONFIGS = ("accurate", "fast", "standard", "high-resolution")
 def _signal_min(value):
     def make():
         acc = pairs_cl.preset("accurate")
-        return acc.replace(validation=acc.validation.replace(signal_min=value))
+        # (without the test, its particle count goes too: it qualifies the test alone)
+        count = acc.validation.signal_particles if value is not None else None
+        return acc.replace(validation=acc.validation.replace(signal_min=value,
+                                                             signal_particles=count))
     return make
 
 

@@ -81,7 +81,7 @@ def _variants() -> dict:
     acc = pairs_cl.preset("accurate")
     # accurate without the 'no signal' test (pairs_cl.texture): the method before it
     return {"accurate-no-texture": acc.replace(validation=acc.validation.replace(
-        signal_min=None)),
+        signal_min=None, signal_particles=None)),
             # accurate without its final sweeps of the median test: the method before them
             "accurate-no-sweeps": acc.replace(validation=acc.validation.replace(
                 final_sweeps=0)),

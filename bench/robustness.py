@@ -97,7 +97,8 @@ VARIANTS: dict[str, Callable[[], PIVConfig]] = {"accurate-before": _before,
                                                 "accurate-unfiltered": _unfiltered,
                                                 # without the 'no signal' test
                                                 "accurate-no-texture": _accurate_with(
-                                                    "validation", signal_min=None),
+                                                    "validation", signal_min=None,
+                                                    signal_particles=None),
                                                 # the 'no signal' test by the texture
                                                 # alone (before the particle count)
                                                 "accurate-texture-only": _accurate_with(

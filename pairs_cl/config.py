@@ -379,7 +379,8 @@ class ValidationConfig(_Serialisable):
         times the local noise), so that a thinned seeding over a dark background is
         measured where the frame's noise estimate is that of its dense seeding elsewhere
         (PIV Challenge 2001 case A's vortex core; e.g. 8, as in ``accurate``; None: the
-        texture alone decides).  Per window, whatever the pass's window size.
+        texture alone decides).  Per window, whatever the pass's window size.  Needs
+        ``signal_min`` (a ConfigError without it: the count would never be used).
     final_sweeps : int
         Sweeps of the median test over the final field, after the filter
         (``PIVConfig.denoise``) and the replacements: each sweep replaces the vectors of
@@ -432,6 +433,9 @@ class ValidationConfig(_Serialisable):
         if self.signal_particles is not None:
             _set(self, "signal_particles",
                  check_int(o, "signal_particles", self.signal_particles, lo=1))
+            if self.signal_min is None:  # the count qualifies the texture test alone
+                raise _fail(o, "signal_particles", "needs signal_min to be set (or clear "
+                            "signal_particles too)", self.signal_particles)
         _set(self, "final_sweeps", check_int(o, "final_sweeps", self.final_sweeps, lo=0))
         _set(self, "substitute_peaks",
              check_int(o, "substitute_peaks", self.substitute_peaks, lo=0))

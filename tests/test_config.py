@@ -63,6 +63,20 @@ def test_errors_name_the_field_the_allowed_values_and_the_value(make, words):
         assert w in str(info.value)
 
 
+def test_a_particle_count_needs_the_texture_test():
+    """signal_particles qualifies the texture test (signal_min): without it the count
+    would be taken and never used; the control: both, or neither, are taken."""
+    with pytest.raises(ConfigError, match=r"ValidationConfig\.signal_particles needs "
+                       r"signal_min to be set.*; got 8"):
+        ValidationConfig(signal_particles=8)
+    assert ValidationConfig(signal_min=1.15, signal_particles=8).signal_particles == 8
+    assert ValidationConfig().signal_particles is None
+    acc = preset("accurate").validation
+    with pytest.raises(ConfigError, match="signal_particles needs signal_min"):
+        acc.replace(signal_min=None)
+    assert acc.replace(signal_min=None, signal_particles=None).signal_min is None
+
+
 def test_rectangular_windows_and_replace():
     p = PassConfig(window=(16, 32), step=(8, 16))
     assert p.window == (16, 32) and p.step == (8, 16)

@@ -39,6 +39,7 @@ def engines(runtime):
     acc = pairs_cl.preset("accurate")
     # the method before the 'no signal' test and the final sweeps
     no_texture = acc.replace(validation=acc.validation.replace(signal_min=None,
+                                                               signal_particles=None,
                                                                final_sweeps=0))
     no_sweeps = acc.replace(validation=acc.validation.replace(final_sweeps=0))
     no_sparse = acc.replace(correlation=acc.correlation.replace(sparse_window=0.0))

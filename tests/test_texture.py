@@ -93,7 +93,7 @@ def test_engine_fills_the_patch_from_its_neighbours(runtime, backend):
     out = {}
     for name, cfg in (("accurate", acc),
                       ("control", acc.replace(validation=acc.validation.replace(
-                          signal_min=None)))):
+                          signal_min=None, signal_particles=None)))):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", QualityWarning)
             ds = pairs_cl.Engine(cfg, **kw).process(a, b)

@@ -83,6 +83,21 @@ def test_invalid_values_are_refused_with_the_configs_message(form, path, text):
         assert form.set(path, ok) is None and not form.blocking()
 
 
+def test_clearing_the_texture_test_with_a_particle_count_says_what_to_clear(form):
+    """accurate sets signal_min and signal_particles: clearing signal_min alone is
+    refused with the configuration's message naming the count (not a traceback), and
+    clearing the count first lets it go."""
+    assert form.set_preset("accurate") is None
+    before = dict(form.process.config)
+    err = form.set(("validation", "signal_min"), "")
+    assert err and "signal_particles needs signal_min to be set" in err, err
+    assert form.process.config == before and err in form.blocking()[0]
+    assert form.set(("validation", "signal_min"), "1.15") is None and not form.blocking()
+    assert form.set(("validation", "signal_particles"), "") is None
+    assert form.set(("validation", "signal_min"), "") is None
+    assert form.process.piv_config().validation.signal_min is None
+
+
 def test_pass_table_refusals(form):
     err = form.set_pass(1, "max_displacement", "20")
     assert err.startswith("pass 2: ") and "half the window minus one" in err
