@@ -144,8 +144,10 @@ def test_the_statistic_sees_photon_noise_as_it_sees_flat_noise():
     fit of C-, C0, C+ over its RMS σ_S1 is ~0.98 for both (measured 0.985 / 0.976), so
     the window term needs no photon-noise correction (docs/uncertainty.md, session 9: the
     unfiltered error over it is 1.9-2.1 on both generators).  Bounds ±15 %: 40
-    realisations give the spread within ~11 % (2 standard errors); the control, σ × 2,
-    gives ~0.49."""
+    realisations give the spread within ~11 % (2 standard errors); the control: the
+    statistic of the same frames with their noise's σ × 2 (what a statistic misjudging
+    the noise twofold would say) over the fits of the frames as they are gives 0.47 /
+    0.48 (shot / flat; the test itself, with these seeds, 0.96 / 0.99)."""
     from pairs_cl.uncertainty import _fit3
 
     pair = synthetic.make_pair((256, 256), synthetic.Uniform(0.0, 0.0),
@@ -156,15 +158,23 @@ def test_the_statistic_sees_photon_noise_as_it_sees_flat_noise():
     noises = {"shot": lambda: rng.poisson(photons).astype(np.float64),
               "flat": lambda: photons + rng.standard_normal(photons.shape)
               * np.sqrt(photons.mean())}
+
+    def spread_over_sigma(fits, sig):
+        return np.median(np.nanstd(fits, axis=0) / np.sqrt(np.nanmean(np.square(sig), axis=0)))
+
     for make in noises.values():
-        fits, sig = [], []
+        fits, sig, sig2 = [], [], []
         for _ in range(40):
-            st = _windows_stats(make(), make())
+            a, b = make(), make()
+            st = _windows_stats(a, b)
             fits.append(_fit3(st[1], st[0], st[2]))
             sig.append(wieneke_sigma(st, 1)[0])
-        ratio = np.median(np.nanstd(fits, axis=0) / np.sqrt(np.nanmean(np.square(sig), axis=0)))
+            # the control: the same noise twice as strong (σ x 2) in both frames
+            sig2.append(wieneke_sigma(_windows_stats(2 * a - photons, 2 * b - photons), 1)[0])
+        ratio = spread_over_sigma(fits, sig)
         assert 0.85 < ratio < 1.15
-        assert not 0.85 < ratio / 2.0 < 1.15
+        control = spread_over_sigma(fits, sig2)
+        assert not 0.85 < control < 1.15
 
 
 def test_the_option_is_validated_and_off_by_default():
