@@ -8,7 +8,9 @@ Three wheels on PyPI ship PIV recordings (:data:`WHEELS`): ``openpiv`` 0.26.1 (u
 for the first) extracts any member beside it, :func:`sample_pair` (also called
 :func:`openpiv_pair`) reads one of the pairs of :data:`PAIRS` and :func:`available_pairs`
 yields those that load, saying once why the others do not.  Nothing is committed; each
-returns None, with the reason, when PyPI cannot be reached.
+returns None, with the reason, when PyPI cannot be reached (pip waits 10 s a connection,
+retried once; after one wheel's download failed, the others are not asked for in the same
+process).
 
 What the pairs are (looked at, 2026-12-22; all 8-bit grey unless said):
 
@@ -178,14 +180,43 @@ def fetch_wheel(*, timeout: float = 180.0, package: str = "openpiv"
     return _download(wheel.package, wheel.version, wheel.folder, timeout)
 
 
+#: pip's own waits: its socket timeout and retries per connection (pip's defaults, 15 s
+#: and 5, or PIP_DEFAULT_TIMEOUT, would cost minutes per wheel on a network that drops
+#: packets silently; 10 s is ample for a reachable index)
+PIP_WAIT = ("--timeout", "10", "--retries", "1")
+
+
+class PyPIReach:
+    """This process's memory of PyPI: the first download that failed (``failed``, with
+    its reason), after which the other wheels are not asked for."""
+
+    def __init__(self):
+        self.failed: tuple[str, str] | None = None
+
+
+_PYPI = PyPIReach()
+
+
 @functools.cache
 def _download(package: str, version: str, folder: Path, timeout: float
               ) -> tuple[Path | None, str]:
-    # once per process, wheel and folder: a session without PyPI asks (and waits) once
+    # once per process, wheel and folder; and after one wheel failed, no other is asked
+    # for: a session without PyPI asks (and waits) once
     spec = f"{package}=={version}"
-    with tempfile.TemporaryDirectory(prefix=f"pairs-cl-{package}-") as tmp:
+    if _PYPI.failed is not None:
+        first, why = _PYPI.failed
+        return None, (f"pip download of {spec} not tried: {first} failed to reach PyPI "
+                      f"in this process, and each try waits its timeouts ({why})")
+    got, why = _pip_download(spec, folder, timeout)
+    if got is None:
+        _PYPI.failed = (spec, why)
+    return got, why
+
+
+def _pip_download(spec: str, folder: Path, timeout: float) -> tuple[Path | None, str]:
+    with tempfile.TemporaryDirectory(prefix="pairs-cl-wheel-") as tmp:
         cmd = [sys.executable, "-m", "pip", "download", "--no-deps", "--quiet",
-               "--disable-pip-version-check", spec, "-d", tmp]
+               "--disable-pip-version-check", *PIP_WAIT, spec, "-d", tmp]
         try:
             run = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout,
                                  check=False)

@@ -226,6 +226,38 @@ def test_available_pairs_says_once_why(monkeypatch, tmp_path):
     assert got == ["challenge_B"] and len(lines) == 1
 
 
+def test_one_failure_to_reach_pypi_stops_the_other_downloads(monkeypatch, tmp_path):
+    """On a network that drops packets each pip download waits its timeouts: pip is
+    asked for short ones (--timeout 10 --retries 1), and after one download fails the
+    other wheels are not asked for in the same process, the reason saying why (the
+    control: the first wheel is asked for, with those options)."""
+    import functools
+    import subprocess
+
+    calls = []
+
+    def dropping(cmd, **kw):
+        calls.append(cmd)
+        raise subprocess.TimeoutExpired(cmd, kw.get("timeout"))
+
+    monkeypatch.setenv("PAIRS_CL_SAMPLES", str(tmp_path))  # an empty cache
+    monkeypatch.setattr(_samples.subprocess, "run", dropping)
+    # this process's memory of PyPI, fresh (the other tests' stays as it was)
+    monkeypatch.setattr(_samples, "_download", functools.cache(_samples._download.__wrapped__))
+    monkeypatch.setattr(_samples, "_PYPI", _samples.PyPIReach())
+    path, first = _samples.fetch_wheel(package="openpiv")
+    assert path is None and "pip download of openpiv==0.26.1 failed" in first
+    assert len(calls) == 1
+    i = calls[0].index("--timeout")
+    assert calls[0][i:i + 4] == ["--timeout", "10", "--retries", "1"]
+    path, second = _samples.fetch_wheel(package="pivpy")
+    assert path is None and len(calls) == 1  # not attempted
+    assert "pivpy==0.4.0 not tried" in second and "openpiv==0.26.1" in second, second
+    lines = []
+    assert list(available_pairs(["challenge_B", "surf_023999"], say=lines.append)) == []
+    assert len(calls) == 1 and len(lines) == 2 and all("not tried" in w for w in lines)
+
+
 def test_surf_pair_is_grey_in_colour():
     # juliapiv's JPEGs are RGB with three equal channels: read as the one grey channel
     # (uint8), the values read_image (the CLI, the engine's check) gives as the mean of
