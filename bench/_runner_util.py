@@ -121,3 +121,22 @@ def peer_field(script: str, venv: str, a, b, extra=(), timeout: float = 900.0):
             raise RuntimeError(f"{script} failed: " + " | ".join(tail))
         d = np.load(out)
         return d["x"], d["y"], d["u"], d["v"]
+
+
+def peer_with_gain(run, a, b, label: str):
+    """``(field, gain)`` of ``run(a, b)``, a peer on a pair.  PaIRS-UniNa stops with
+    'Not enough correct vectors' on frames of low grey levels (float 0..1, or particles a
+    few tens of DN): then once more on the frames times the gain that puts frame A's
+    99.9th percentile at 4000 (the same images); ``(None, gain)`` when that fails too,
+    ``gain`` None when the first run went through."""
+    import sys
+
+    try:
+        return run(a, b), None
+    except RuntimeError as exc:
+        print(f"# {label}: {exc}", file=sys.stderr)
+        k = 4000.0 / float(np.quantile(a, 0.999))
+        try:
+            return run(a * k, b * k), k
+        except RuntimeError:
+            return None, k

@@ -41,7 +41,7 @@ sys.path.insert(0, str(_HERE.parent / "tests"))
 sys.path.insert(0, str(_HERE))
 
 import independent_render as ir  # noqa: E402
-from _runner_util import peer_field  # noqa: E402
+from _runner_util import peer_field, peer_with_gain  # noqa: E402
 
 MARGIN = 40
 OUTLIER = 0.5
@@ -279,21 +279,11 @@ def main() -> None:
             extra = f" ({100 * ns:.0f} % ns)" if args.flags and ns > 0 else ""
             cells.append(f"{r:.4f} / {100 * o:.1f} %{extra}")
         for peer in args.peers:
-            mark = ""
-            try:
-                out = PEERS[peer](pair.frame_a, pair.frame_b)
-            except RuntimeError as exc:
-                # PaIRS stops at 'Not enough correct vectors' on frames of low grey levels
-                # (float 0..1, particles a few tens of DN): once more with the frames
-                # multiplied so that their 99.9th percentile is 4000 (a gain: the same images)
-                print(f"# {row}, {peer}: {exc}", file=sys.stderr)
-                k = 4000.0 / float(np.quantile(pair.frame_a, 0.999))
-                try:
-                    out = PEERS[peer](pair.frame_a * k, pair.frame_b * k)
-                    mark = f" (x{k:.3g})"
-                except RuntimeError:
-                    cells.append("fails")
-                    continue
+            out, k = peer_with_gain(PEERS[peer], pair.frame_a, pair.frame_b, f"{row}, {peer}")
+            mark = "" if k is None else f" (x{k:.3g})"
+            if out is None and k is not None:
+                cells.append("fails")
+                continue
             if out is None:
                 cells.append("n/a")
                 continue

@@ -59,7 +59,7 @@ sys.path.insert(0, str(_HERE))
 
 import _samples  # noqa: E402
 import independent_render as ir  # noqa: E402
-from _runner_util import peer_field  # noqa: E402
+from _runner_util import peer_field, peer_with_gain  # noqa: E402
 from rehearsal_scenes import SCENES, scene  # noqa: E402
 
 #: vectors this close to the border are left out of the RMS (px)
@@ -161,19 +161,10 @@ def main() -> None:
             times[c] = time.perf_counter() - t1
         for peer in args.peers:
             t1 = time.perf_counter()
-            try:
-                out = PEERS[peer](pair.frame_a, pair.frame_b)
-            except RuntimeError as exc:
-                # PaIRS stops at 'Not enough correct vectors' on frames of low grey levels
-                # (particles a few tens of DN): once more on the frames times a gain that
-                # puts their 99.9th percentile at 4000 (bench/independent_images.py)
-                print(f"# {name}, {peer}: {exc}", file=sys.stderr)
-                k = 4000.0 / float(np.quantile(pair.frame_a, 0.999))
-                try:
-                    out = PEERS[peer](pair.frame_a * k, pair.frame_b * k)
-                    gains[peer] = k
-                except RuntimeError:
-                    out = None
+            out, k = peer_with_gain(PEERS[peer], pair.frame_a, pair.frame_b,
+                                    f"{name}, {peer}")
+            if k is not None and out is not None:
+                gains[peer] = k
             times[peer] = time.perf_counter() - t1
             if out is not None:
                 results[peer] = evaluate(*out, pair)
