@@ -189,6 +189,45 @@ def _long_enough(above: np.ndarray, extent: int) -> bool:
     return False
 
 
+def _blocks_reach(above: np.ndarray, extent: int, block: int = 4, rounds: int = 64) -> bool:
+    """Whether an 8-connected region of ``above`` can reach ``extent`` px in x or y, on
+    a coarse grid (numpy only): the ``block`` px blocks holding a pixel over the
+    threshold, labelled by propagating the least label over their 8 neighbours; a
+    region reaching ``extent`` px lies in one 8-connected set of blocks reaching at least
+    ``extent // block`` of them, so False means that no region can (True when the
+    labels have not settled in ``rounds``).  On a clean pair the pixels over the
+    threshold are many (in every column) but in small clusters: this spares the labels
+    of scipy.ndimage, and its import."""
+    h, w = above.shape
+    ny, nx = -(-h // block), -(-w // block)
+    pad = np.zeros((ny * block, nx * block), bool)
+    pad[:h, :w] = above
+    on = pad.reshape(ny, block, nx, block).any(axis=(1, 3))
+    if not on.any():
+        return False
+    none = ny * nx
+    lab = np.where(on, np.arange(none).reshape(ny, nx), none)
+    for _ in range(rounds):
+        p = np.pad(lab, 1, constant_values=none)
+        low = lab.copy()
+        for dy in range(3):
+            for dx in range(3):
+                np.minimum(low, p[dy:dy + ny, dx:dx + nx], out=low)
+        low[~on] = none
+        if np.array_equal(low, lab):
+            break
+        lab = low
+    else:
+        return True
+    ys, xs = np.nonzero(on)
+    order = np.argsort(lab[ys, xs], kind="stable")
+    ys, xs, lab = ys[order], xs[order], lab[ys, xs][order]
+    starts = np.flatnonzero(np.r_[True, lab[1:] != lab[:-1]])
+    reach = np.maximum(np.maximum.reduceat(ys, starts) - np.minimum.reduceat(ys, starts),
+                       np.maximum.reduceat(xs, starts) - np.minimum.reduceat(xs, starts)) + 1
+    return bool((reach >= extent // block).any())
+
+
 def _floor(s: np.ndarray, block: int) -> np.ndarray:
     """The local floor: block medians, their 3x3 median, bilinear back to the pixels."""
     h, w = s.shape
@@ -253,7 +292,7 @@ def stationary_light(frame_a: np.ndarray, frame_b: np.ndarray, *, length: int = 
     above = excess > threshold
     if masked is not None:
         above &= ~masked
-    if threshold <= 0.0 or not _long_enough(above, extent):
+    if threshold <= 0.0 or not _long_enough(above, extent) or not _blocks_reach(above, extent):
         return StationaryLight(None, 0.0, threshold)
     from scipy import ndimage  # deferred (~0.3-0.8 s to import): only where one may be
 

@@ -327,3 +327,64 @@ def test_the_engine_passes_the_mask_to_the_estimate():
     engine = pairs_cl.Engine(base, backend="numpy")
     assert engine.process(a, b, mask=_distance() < 24).attrs["stationary_share"] == 0.0
     assert engine.process(a, b).attrs["stationary_share"] > 0.04  # control
+
+
+def test_the_coarse_reach_check_never_drops_a_region_scipy_would_reach():
+    """``_blocks_reach`` (numpy only) is a necessary condition: wherever scipy's 8-connected
+    labels give a region reaching ``extent`` px, it says True; random masks of 0.5-40 %
+    pixels, a third with a random-walk line across, extents 8-160 px."""
+    from scipy import ndimage
+
+    from pairs_cl.stationary import _blocks_reach
+
+    rng = np.random.default_rng(0)
+    reached = dropped = spared = 0
+    for t in range(200):
+        h, w = (int(v) for v in rng.integers(20, 260, 2))
+        above = rng.random((h, w)) < rng.uniform(0.005, 0.4)
+        if t % 3 == 0:
+            y = int(rng.integers(0, h))
+            for x in range(w):
+                y = int(np.clip(y + rng.integers(-1, 2), 0, h - 1))
+                above[y, x] = True
+        extent = int(rng.integers(8, 160))
+        labels, _ = ndimage.label(above, structure=np.ones((3, 3), bool))
+        reach = max((max(s[0].stop - s[0].start, s[1].stop - s[1].start)
+                     for s in ndimage.find_objects(labels) if s), default=0)
+        says = _blocks_reach(above, extent)
+        reached += reach >= extent
+        dropped += reach >= extent and not says
+        spared += reach < extent and not says
+    assert reached > 30 and dropped == 0
+    # and it does spare the labels (15 of the 200 here): the control that it is not always True
+    assert spared >= 10
+
+
+_CLEAN = """
+import json, sys
+import numpy as np
+from pairs_cl import synthetic, stationary
+p = synthetic.condition_pair("clean", (1024, 1024), seed=1)
+if {force!r}:
+    stationary._blocks_reach = lambda *a, **k: True
+a, b = (np.asarray(f, np.float32) for f in (p.frame_a, p.frame_b))
+r = stationary.stationary_light(a, b)
+print(json.dumps([r.light is None, "scipy.ndimage" in sys.modules]))
+"""
+
+
+@pytest.mark.parametrize("force", [False, True])
+def test_a_clean_mpx_pair_needs_no_scipy_labels(force):
+    """The clean 1 MPx pair has 1.5 % of its pixels over the threshold, in every column
+    (the numpy pre-check passes), in small clusters: the coarse reach check finds none
+    can reach 128 px, so nothing is found without importing scipy.ndimage (0.1-0.15 s of
+    a fresh process).  Control: with the check forced True, the labels import it (and
+    find nothing either)."""
+    import json
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-c", _CLEAN.format(force=force)],
+                         capture_output=True, text=True, timeout=180)
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout.strip().splitlines()[-1]) == [True, force]
