@@ -157,6 +157,31 @@ def _lattice_quantile(values: np.ndarray, p: float, step: float) -> np.ndarray:
     return lo + width * np.clip((p - below) / np.maximum(at, 1e-12), 0.0, 1.0)
 
 
+def _lattice_quantile_of(values: np.ndarray, live: np.ndarray, p: float, step: float,
+                         least: int = 16) -> np.ndarray:
+    """:func:`_lattice_quantile` of each row over its ``live`` entries only (NaN where
+    fewer than ``least`` are live); the same numbers where every entry is live."""
+    n = live.sum(axis=-1)
+    v = np.where(live, values, np.inf)
+    k = np.clip((p * n).astype(int), 0, np.maximum(n - 1, 0))
+    v = np.take_along_axis(np.sort(v, axis=-1), k[:, None], axis=-1)[:, 0]
+    out = np.full(values.shape[0], np.nan)
+    ok = n >= least
+    if not ok.any():
+        return out
+    vals, lv, v, n = values[ok], live[ok], v[ok], n[ok]
+    if step <= 0:
+        out[ok] = v
+        return out
+    half = 0.5 * step
+    below = np.count_nonzero(lv & (vals < (v - half)[:, None]), axis=-1) / n
+    at = np.count_nonzero(lv & (np.abs(vals - v[:, None]) < half), axis=-1) / n
+    lo = np.maximum(v - half, 0.0)
+    width = np.where(v < half, half, step)
+    out[ok] = lo + width * np.clip((p - below) / np.maximum(at, 1e-12), 0.0, 1.0)
+    return out
+
+
 def _cells(f: np.ndarray, cell: int, rows, cols, size: int) -> np.ndarray:
     """The ``size`` x ``size`` px of ``f`` from the corner of each cell (``rows``,
     ``cols``) of ``cell`` px: (k, size, size) float32."""
@@ -166,7 +191,8 @@ def _cells(f: np.ndarray, cell: int, rows, cols, size: int) -> np.ndarray:
 
 
 def local_noise(frame: np.ndarray, cell: int = _CELL, *,
-                which: np.ndarray | None = None) -> np.ndarray:
+                which: np.ndarray | None = None,
+                masked: np.ndarray | None = None) -> np.ndarray:
     """The camera noise's std in each ``cell`` x ``cell`` px cell of ``frame`` (grey
     levels, (ceil(h/cell), ceil(w/cell)); a partial cell at the far edges takes its whole
     neighbour's; only the cells of ``which`` (bool, that shape) where given, NaN
@@ -177,7 +203,10 @@ def local_noise(frame: np.ndarray, cell: int = _CELL, *,
     cover less than about half of the cell's pixel pairs; the median of the frame's Haar
     coefficients (:func:`noise_floor`) is the particles' where dense fine seeding covers
     most of the frame (PIV Challenge 2001 case A: 25.8 grey levels, against 2.2 in its
-    vortex core, whose seeding thinned out)."""
+    vortex core, whose seeding thinned out).  ``masked`` (bool, the frame's shape): the
+    differences touching a masked pixel are left out (a cell with fewer than 16 left
+    along both axes gets NaN: nothing is counted there), so that a masked body's flat
+    image does not pull the quartile of the cells it straddles down."""
     f = np.asarray(frame)
     q = quantum(frame)
     h, w = f.shape
@@ -193,10 +222,22 @@ def local_noise(frame: np.ndarray, cell: int = _CELL, *,
     ry, rx = np.nonzero(src[:hy, :wx])
     est = np.zeros(ry.size)
     b = _cells(f, cell, ry, rx, cell + 1)  # each cell and the next row and column
-    for d in (b[:, :cell, 1:] - b[:, :cell, :cell], b[:, 1:, :cell] - b[:, :cell, :cell]):
+    mb = None
+    if masked is not None and np.any(masked):
+        mb = _cells(np.asarray(masked, np.float32), cell, ry, rx, cell + 1) > 0.5
+        est = np.full(ry.size, np.nan)
+    for d, live in ((b[:, :cell, 1:] - b[:, :cell, :cell],
+                     None if mb is None else ~(mb[:, :cell, 1:] | mb[:, :cell, :cell])),
+                    (b[:, 1:, :cell] - b[:, :cell, :cell],
+                     None if mb is None else ~(mb[:, 1:, :cell] | mb[:, :cell, :cell]))):
         np.abs(d, out=d)
-        e = _lattice_quantile(d.reshape(ry.size, -1), 0.25, q) / (_P25 * np.sqrt(2.0))
-        est = np.maximum(est, e)
+        if live is None:
+            e = _lattice_quantile(d.reshape(ry.size, -1), 0.25, q)
+            est = np.maximum(est, e / (_P25 * np.sqrt(2.0)))
+        else:
+            e = _lattice_quantile_of(d.reshape(ry.size, -1), live.reshape(ry.size, -1),
+                                     0.25, q)
+            est = np.fmax(est, e / (_P25 * np.sqrt(2.0)))
     full = np.full((ny, nx), np.nan)
     full[ry, rx] = est
     full[hy:, :wx] = full[hy - 1:hy, :wx]
@@ -286,10 +327,11 @@ class _Peaks:
                 self._find(int(ty), int(tx))
             self.tiles |= wanted
             self._s = None
-            n = local_noise(self.frame, _CELL, which=todo)
+            n = local_noise(self.frame, _CELL, which=todo, masked=self.masked)
             # the binomial keeps 0.375 of white noise's std (pairs_cl.seeding)
-            self.height[todo] = np.maximum(self.threshold * 16.0 * 0.375 * n[todo],
-                                           self.floor)
+            hgt = np.maximum(self.threshold * 16.0 * 0.375 * n[todo], self.floor)
+            # a cell too masked for a noise estimate counts nothing (and is not asked again)
+            self.height[todo] = np.where(np.isnan(hgt), np.inf, hgt)
         out = np.zeros(self.blocks)
         for ys, xs, excess in self.found:
             hgt = self.height[ys // _CELL, xs // _CELL]

@@ -440,3 +440,25 @@ def test_engine_measures_the_thinned_core(runtime):
                                                     ds.v.values + 1.4)[core] ** 2))))
     assert out["accurate"][0] == 0 and out["accurate"][1] < 0.1, out
     assert out["control"][0] == 1, out
+
+
+def test_the_local_noise_leaves_the_masked_pixels_out():
+    """A masked body, zero-filled, straddling 16 px cells: its flat pixels pulled the lower
+    quartile of those cells' differences down (0.56 grey levels for noise of std 3), so the
+    particle count's threshold dropped beside a mask; with the mask the quartile is the
+    unmasked pixels' (3.4), the unmasked cells are bit for bit as without it, and the
+    wholly masked cells get no estimate (NaN: nothing counted there)."""
+    from pairs_cl.texture import local_noise
+
+    rng = np.random.default_rng(1)
+    clean = np.rint(100 + 3 * rng.standard_normal((128, 160)))
+    masked = np.zeros(clean.shape, bool)
+    masked[:, :72] = True  # the edge at x = 72: inside the cells of columns 64-79
+    frame = clean.copy()
+    frame[masked] = 0
+    blind = local_noise(frame, 16)
+    seen = local_noise(frame, 16, masked=masked)
+    assert np.nanmedian(blind[:, 4]) < 1.0  # the control: the defect, without the mask
+    assert 2.6 < np.nanmedian(seen[:, 4]) < 3.8  # noise std 3 (3.18 on the clean frame)
+    assert np.array_equal(blind[:, 5:], seen[:, 5:])
+    assert np.isnan(seen[:, :4]).all()
