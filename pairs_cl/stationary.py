@@ -58,7 +58,8 @@ way the treatment can touch a clean pair.
 
 Host-side, before the frames go to a backend: the OpenCL and the numpy backends see the
 same images.  Numpy only until a region may be there (a run of :data:`EXTENT` columns or
-rows over the threshold); then scipy labels the regions.
+rows over the threshold, and a set of 8-connected 4 px blocks over it that reaches
+``EXTENT / 4`` of them, :func:`_blocks_reach`); then scipy labels the regions.
 """
 
 from __future__ import annotations
@@ -68,6 +69,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
+from .gridfilters import maximum_nearest
 
 __all__ = ["LENGTH", "BLOCK", "K_NOISE", "EXTENT", "THICK", "SHOT", "GROW",
            "SHIFT_REACH", "MOVE",
@@ -208,11 +210,9 @@ def _blocks_reach(above: np.ndarray, extent: int, block: int = 4, rounds: int = 
     none = ny * nx
     lab = np.where(on, np.arange(none).reshape(ny, nx), none)
     for _ in range(rounds):
-        p = np.pad(lab, 1, constant_values=none)
-        low = lab.copy()
-        for dy in range(3):
-            for dx in range(3):
-                np.minimum(low, p[dy:dy + ny, dx:dx + nx], out=low)
+        # the least label of the 3x3 blocks around (edge blocks repeated: their own
+        # neighbours, so no false link)
+        low = -maximum_nearest(-lab, 3)
         low[~on] = none
         if np.array_equal(low, lab):
             break

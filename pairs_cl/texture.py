@@ -139,43 +139,38 @@ _CELL = 16  # the cells of the local noise and background, px (those of pairs_cl
 _P25 = 0.3186  # the 25th percentile of |x| / std of a normal variable
 
 
-def _lattice_quantile(values: np.ndarray, p: float, step: float) -> np.ndarray:
+def _lattice_quantile(values: np.ndarray, p: float, step: float,
+                      live: np.ndarray | None = None, least: int = 16) -> np.ndarray:
     """The ``p``-quantile of each row of ``values`` (>= 0, on multiples of ``step``),
     interpolated within its bin as :func:`pairs_cl.lattice.lattice_median` does (bin k:
     ``(k - 1/2) step .. (k + 1/2) step``, bin 0: ``0 .. step/2``); plain where ``step``
-    is 0."""
-    n = values.shape[-1]
-    k = min(max(int(p * n), 0), n - 1)
-    v = np.partition(values, k, axis=-1)[..., k]
-    if step <= 0:
-        return v.astype(np.float64)
-    half = 0.5 * step
-    below = np.count_nonzero(values < (v - half)[..., None], axis=-1) / n
-    at = np.count_nonzero(np.abs(values - v[..., None]) < half, axis=-1) / n
-    lo = np.maximum(v - half, 0.0)
-    width = np.where(v < half, half, step)
-    return lo + width * np.clip((p - below) / np.maximum(at, 1e-12), 0.0, 1.0)
-
-
-def _lattice_quantile_of(values: np.ndarray, live: np.ndarray, p: float, step: float,
-                         least: int = 16) -> np.ndarray:
-    """:func:`_lattice_quantile` of each row over its ``live`` entries only (NaN where
-    fewer than ``least`` are live); the same numbers where every entry is live."""
-    n = live.sum(axis=-1)
-    v = np.where(live, values, np.inf)
-    k = np.clip((p * n).astype(int), 0, np.maximum(n - 1, 0))
-    v = np.take_along_axis(np.sort(v, axis=-1), k[:, None], axis=-1)[:, 0]
-    out = np.full(values.shape[0], np.nan)
-    ok = n >= least
-    if not ok.any():
-        return out
-    vals, lv, v, n = values[ok], live[ok], v[ok], n[ok]
+    is 0.  With ``live`` (bool, the shape of ``values``) over each row's live entries only,
+    NaN where fewer than ``least`` are live; the same numbers where all are."""
+    if live is None:
+        n = values.shape[-1]
+        k = min(max(int(p * n), 0), n - 1)
+        v = np.partition(values, k, axis=-1)[..., k]
+        out = np.empty(values.shape[0])
+        ok = slice(None)
+    else:
+        n = live.sum(axis=-1)
+        k = np.clip((p * n).astype(int), 0, np.maximum(n - 1, 0))
+        v = np.sort(np.where(live, values, np.inf), axis=-1)
+        v = np.take_along_axis(v, k[:, None], axis=-1)[:, 0]
+        out = np.full(values.shape[0], np.nan)
+        ok = n >= least
+        values, live, v, n = values[ok], live[ok], v[ok], n[ok]
     if step <= 0:
         out[ok] = v
         return out
     half = 0.5 * step
-    below = np.count_nonzero(lv & (vals < (v - half)[:, None]), axis=-1) / n
-    at = np.count_nonzero(lv & (np.abs(vals - v[:, None]) < half), axis=-1) / n
+    below = values < (v - half)[:, None]
+    at = np.abs(values - v[:, None]) < half
+    if live is not None:
+        below &= live
+        at &= live
+    below = np.count_nonzero(below, axis=-1) / n
+    at = np.count_nonzero(at, axis=-1) / n
     lo = np.maximum(v - half, 0.0)
     width = np.where(v < half, half, step)
     out[ok] = lo + width * np.clip((p - below) / np.maximum(at, 1e-12), 0.0, 1.0)
@@ -220,24 +215,18 @@ def local_noise(frame: np.ndarray, cell: int = _CELL, *,
     src[hy - 1] |= want[hy:].any(axis=0)
     src[:, wx - 1] |= want[:, wx:].any(axis=1)
     ry, rx = np.nonzero(src[:hy, :wx])
-    est = np.zeros(ry.size)
+    est = np.full(ry.size, np.nan)
     b = _cells(f, cell, ry, rx, cell + 1)  # each cell and the next row and column
     mb = None
     if masked is not None and np.any(masked):
         mb = _cells(np.asarray(masked, np.float32), cell, ry, rx, cell + 1) > 0.5
-        est = np.full(ry.size, np.nan)
-    for d, live in ((b[:, :cell, 1:] - b[:, :cell, :cell],
-                     None if mb is None else ~(mb[:, :cell, 1:] | mb[:, :cell, :cell])),
-                    (b[:, 1:, :cell] - b[:, :cell, :cell],
-                     None if mb is None else ~(mb[:, 1:, :cell] | mb[:, :cell, :cell]))):
+    for d, m in ((b[:, :cell, 1:] - b[:, :cell, :cell], (slice(None, cell), slice(1, None))),
+                 (b[:, 1:, :cell] - b[:, :cell, :cell], (slice(1, None), slice(None, cell)))):
         np.abs(d, out=d)
-        if live is None:
-            e = _lattice_quantile(d.reshape(ry.size, -1), 0.25, q)
-            est = np.maximum(est, e / (_P25 * np.sqrt(2.0)))
-        else:
-            e = _lattice_quantile_of(d.reshape(ry.size, -1), live.reshape(ry.size, -1),
-                                     0.25, q)
-            est = np.fmax(est, e / (_P25 * np.sqrt(2.0)))
+        live = None if mb is None else ~(mb[:, m[0], m[1]] | mb[:, :cell, :cell])
+        e = _lattice_quantile(d.reshape(ry.size, -1), 0.25, q,
+                              None if live is None else live.reshape(ry.size, -1))
+        est = np.fmax(est, e / (_P25 * np.sqrt(2.0)))
     full = np.full((ny, nx), np.nan)
     full[ry, rx] = est
     full[hy:, :wx] = full[hy - 1:hy, :wx]
