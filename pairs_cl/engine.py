@@ -288,10 +288,6 @@ class Engine:
         recorded = (a, b)  # the frames as recorded, for the 'no signal' test
         if not pre.is_identity or backgrounds is not None:
             a, b = preprocess.apply_pair(a, b, pre, backgrounds=backgrounds)
-        # the particle images are counted on frame A with its stationary light: the
-        # count's least height follows the brightest images (pairs_cl.seeding: the
-        # stationary cells, told apart by frame B, left out of it), and the count beside
-        # a glare that is taken away would change far from it
         if mask is not None:
             mask = np.asarray(mask)
             if mask.shape != raw_shape:
@@ -301,6 +297,10 @@ class Engine:
         masked = preprocess.frame_mask(raw_shape, pre, mask=mask)
         if masked is not None and not masked.any():
             masked = None
+        # the particle images are counted on frame A with its stationary light: the
+        # count's least height follows the brightest images (pairs_cl.seeding: the
+        # stationary cells, told apart by frame B, left out of it), and the count beside
+        # a glare that is taken away would change far from it
         counted, counted_b, stationary = a, b, None
         if pre.stationary != "none":
             from .stationary import remove_stationary
